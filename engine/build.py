@@ -1,0 +1,196 @@
+"""From input tables (user units) to a validated :class:`BlockProblem` in the block frame.
+
+This is the engine's edge for units: degrees become radians, pixels become millimetres in the
+principal-point frame (x right, y up), CRS coordinates become block-frame Cartesian ones.
+"""
+import numpy as np
+
+from .errors import InputError
+from .frames import GeodeticFrame, LocalFrame
+from .problem import (KIND_CHECK, KIND_CODES, KIND_TIE, BlockProblem, Cameras,
+                      ControlObservations, ImageObservations, Photos, Points)
+from .tables import first_duplicate
+
+MIN_POINTS_PER_PHOTO = 3
+
+
+def pixels_to_mm(col, row, width_px, height_px, pixel_size):
+    """Pixel coordinates (origin at the top-left corner of the image, rows down) to mm
+    about the image centre with y up: x = (col - w/2) s, y = (h/2 - row) s."""
+    return (col - 0.5 * width_px) * pixel_size, (0.5 * height_px - row) * pixel_size
+
+
+def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
+                  units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0):
+    """Validate the tables and build the problem.
+
+    cameras/photos/measurements/control are :class:`engine.tables.Table`; ``frame`` is
+    "local" or "geodetic" (then ``crs`` is required); ``units`` "mm" or "px" for the
+    measurements; ``image_sigma`` in those units is used where the sigma field is empty.
+    """
+    warnings = []
+    # cameras
+    cam_ids = cameras.ids("camera_id")
+    dup = first_duplicate(cam_ids)
+    if dup is not None:
+        raise cameras.error(f"duplicate camera id {cam_ids[dup]!r}", dup, "camera_id")
+    focal = cameras.numbers("focal_mm")
+    bad = np.flatnonzero(focal <= 0)
+    if len(bad):
+        raise cameras.error("the focal length must be positive", bad[0], "focal_mm")
+    x0 = cameras.numbers("x0_mm", default=0.0)
+    y0 = cameras.numbers("y0_mm", default=0.0)
+    if units == "px":
+        w = cameras.numbers("width_px")
+        h = cameras.numbers("height_px")
+        ps = cameras.numbers("pixel_size_mm")
+        for key, col in (("width_px", w), ("height_px", h), ("pixel_size_mm", ps)):
+            bad = np.flatnonzero(col <= 0)
+            if len(bad):
+                raise cameras.error("must be positive for measurements in pixels", bad[0], key)
+    elif units != "mm":
+        raise ValueError(f"unknown measurement units {units!r}")
+    cam_index = {c: i for i, c in enumerate(cam_ids)}
+
+    # photos
+    ph_ids = photos.ids("photo_id")
+    dup = first_duplicate(ph_ids)
+    if dup is not None:
+        raise photos.error(f"duplicate photo id {ph_ids[dup]!r}", dup, "photo_id")
+    ph_cam_ids = photos.ids("camera_id")
+    ph_cam = np.empty(len(ph_ids), dtype=int)
+    for i, c in enumerate(ph_cam_ids):
+        if c not in cam_index:
+            raise photos.error(f"unknown camera id {c!r} (not in CAMERAS)", i, "camera_id")
+        ph_cam[i] = cam_index[c]
+    ph_xyz = np.stack([photos.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
+    ph_ang = np.radians(np.stack([photos.numbers(k) for k in ("omega", "phi", "kappa")], axis=-1))
+    ph_index = {p: i for i, p in enumerate(ph_ids)}
+
+    # measurements
+    m_photo_ids = measurements.ids("photo_id")
+    m_point_ids = measurements.ids("point_id")
+    xs = measurements.numbers("x")
+    ys = measurements.numbers("y")
+    sig = measurements.numbers("sigma", default=image_sigma)
+    bad = np.flatnonzero(sig <= 0)
+    if len(bad):
+        raise measurements.error("sigma must be positive", bad[0], "sigma")
+    active = measurements.booleans("active", default=True)
+    m_photo = np.empty(measurements.n, dtype=int)
+    for i, p in enumerate(m_photo_ids):
+        j = ph_index.get(p)
+        if j is None:
+            raise measurements.error(f"unknown photo id {p!r} (not in PHOTOS)", i, "photo_id")
+        m_photo[i] = j
+    if units == "px":
+        c = ph_cam[m_photo]
+        xs, ys = pixels_to_mm(xs, ys, w[c], h[c], ps[c])
+        sig = sig * ps[c]
+    key = np.char.add(np.char.add(m_photo_ids.astype(str), "\x00"), m_point_ids.astype(str))
+    dup = first_duplicate(key)
+    if dup is not None:
+        raise measurements.error(
+            f"point {m_point_ids[dup]!r} is measured twice in photo {m_photo_ids[dup]!r}", dup,
+            "point_id")
+
+    # control
+    if control is not None and control.n:
+        c_ids = control.ids("point_id")
+        dup = first_duplicate(c_ids)
+        if dup is not None:
+            raise control.error(f"duplicate control point {c_ids[dup]!r}", dup, "point_id")
+        kind_names = ([str(k).strip().lower() for k in control.columns["kind"]]
+                      if control.has("kind") else ["full"] * control.n)
+        c_kind = np.empty(control.n, dtype=int)
+        for i, k in enumerate(kind_names):
+            if k not in KIND_CODES or KIND_CODES[k] == KIND_TIE:
+                raise control.error(f"unknown kind {k!r}: use full, horizontal, vertical or check",
+                                    i, "kind")
+            c_kind[i] = KIND_CODES[k]
+        c_xyz = np.stack([control.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
+        sxy = control.numbers("sigma_xy", default=default_sigma_xy)
+        sz = control.numbers("sigma_z", default=default_sigma_z)
+        for key_, col in (("sigma_xy", sxy), ("sigma_z", sz)):
+            bad = np.flatnonzero(col < 0)
+            if len(bad):
+                raise control.error("sigma must not be negative (0 means fixed)", bad[0], key_)
+        c_active = control.booleans("active", default=True)
+        c_rows = control.rows
+    else:
+        c_ids = np.zeros(0, dtype=str)
+        c_kind = np.zeros(0, dtype=int)
+        c_xyz = np.zeros((0, 3))
+        sxy = sz = np.zeros(0)
+        c_active = np.zeros(0, dtype=bool)
+        c_rows = np.zeros(0, dtype=int)
+
+    # points: every id measured; rays that do not determine a point are dropped with a warning
+    kind_of = {pid: k for pid, k in zip(c_ids, c_kind)}
+    uniq, m_point = np.unique(m_point_ids, return_inverse=True)
+    n_rays = np.bincount(m_point[active], minlength=len(uniq))
+    is_control = np.array([kind_of.get(pid, KIND_TIE) not in (KIND_TIE, KIND_CHECK)
+                           for pid in uniq], dtype=bool)
+    control_active = {pid: a for pid, a in zip(c_ids, c_active)}
+    is_control &= np.array([bool(control_active.get(pid, False)) for pid in uniq], dtype=bool)
+    keep = (n_rays >= 2) | (is_control & (n_rays >= 1))
+    excluded = [str(p) for p in uniq[~keep]]
+    if excluded:
+        warnings.append(f"{len(excluded)} point(s) seen in fewer than 2 photos were excluded: "
+                        + ", ".join(excluded[:50]) + (" ..." if len(excluded) > 50 else ""))
+    renum = np.cumsum(keep) - 1
+    sel = keep[m_point]
+    pt_ids = uniq[keep]
+    pt_kind = np.array([kind_of.get(pid, KIND_TIE) for pid in pt_ids], dtype=int)
+    pt_index = {p: i for i, p in enumerate(pt_ids)}
+
+    # photos with too few points
+    counts = np.bincount(m_photo[sel & active], minlength=len(ph_ids))
+    few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
+    if len(few):
+        listing = ", ".join(f"{ph_ids[j]} ({counts[j]})" for j in few[:20])
+        raise InputError("MEASUREMENTS", "photo(s) with fewer than "
+                         f"{MIN_POINTS_PER_PHOTO} measured points cannot be oriented: {listing}")
+
+    # frame
+    if frame == "geodetic":
+        if crs is None:
+            raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
+        centre = np.r_[ph_xyz[:, :2].mean(axis=0), np.median(c_xyz[:, 2]) if len(c_xyz) else 0.0]
+        if not GeodeticFrame(crs, centre).is_geographic:
+            centre[:2] = np.round(centre[:2])
+        fr = GeodeticFrame(crs, centre)
+    elif frame == "local":
+        fr = LocalFrame(origin=np.round(ph_xyz.mean(axis=0) * [1, 1, 0]))
+    else:
+        raise ValueError(f"unknown frame {frame!r}")
+
+    # control rows of measured points; unmeasured control is reported, not used
+    c_point = np.array([pt_index.get(pid, -1) for pid in c_ids], dtype=int)
+    unmeasured = [str(p) for p, i in zip(c_ids, c_point) if i < 0]
+    if unmeasured:
+        warnings.append(f"{len(unmeasured)} control/check point(s) are not measured in any photo "
+                        "and were ignored: " + ", ".join(unmeasured[:50]))
+    use = c_point >= 0
+    order = np.argsort(m_photo[sel], kind="stable")
+    r_idx = np.flatnonzero(sel)[order]
+    rays = ImageObservations(photo=m_photo[r_idx], point=renum[m_point[r_idx]],
+                             xy=np.stack([xs[r_idx], ys[r_idx]], axis=-1),
+                             sigma=np.stack([sig[r_idx], sig[r_idx]], axis=-1),
+                             active=active[r_idx], row=measurements.rows[r_idx])
+    ctrl = ControlObservations(point=c_point[use], kind=c_kind[use],
+                               xyz=fr.to_frame(c_xyz[use]) if use.any() else np.zeros((0, 3)),
+                               input_xyz=c_xyz[use],
+                               sigma=np.stack([sxy[use], sxy[use], sz[use]], axis=-1),
+                               active=c_active[use], row=c_rows[use])
+    return BlockProblem(
+        cameras=Cameras(cam_ids, focal, x0, y0),
+        photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
+        points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
+        warnings=warnings, excluded_points=excluded)
+
+
+def tables_from_simulation(sim):
+    """The simulator's dicts as :class:`Table` objects (for tests and benchmarks)."""
+    from .tables import Table
+    return {name: Table(name.upper(), dict(cols)) for name, cols in sim.items()}

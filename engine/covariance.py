@@ -1,0 +1,32 @@
+"""Exact marginal covariances from the factorized reduced system (no dense inverse).
+
+Photo j: the 6x6 diagonal block of S^-1. Point p:
+    Cov_p = V_p^-1 + Y_p' [S^-1]_p Y_p,   Y_jp = W_jp V_p^-1,
+where [S^-1]_p holds the blocks of S^-1 between the photos that see p: all on the band, so the
+selected inverse suffices. Both are cofactor matrices: multiply by the variance factor.
+"""
+import numpy as np
+
+
+def photo_cofactors(structure, z):
+    """(n, 6, 6) diagonal blocks of S^-1 in photo order."""
+    return z.data[structure.slot_index[structure.diag_slot]].reshape(-1, 6, 6)
+
+
+def point_cofactors(structure, z, v_inv, W, fixed):
+    """(m, 3, 3) marginal cofactor blocks of all points; fixed components get zero."""
+    q = v_inv.copy()
+    zs = z.data[structure.slot_index].reshape(-1, 6, 6)
+    # both orientations of every slot block, so that block (a, b) is one gather
+    both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
+    for g in structure.groups:
+        P, n = len(g.points), g.n
+        y = np.matmul(W[g.rays], v_inv[g.points][:, None])          # (P, n, 6, 3)
+        blocks = both[g.full_slot + structure.n_slots * g.full_trans]   # (P, n, n, 6, 6)
+        # (Z_p Y_p)_a = sum_b Z_ab Y_b
+        zy = np.matmul(blocks, y[:, None]).sum(axis=2)               # (P, n, 6, 3)
+        q[g.points] += np.matmul(np.swapaxes(y.reshape(P, 6 * n, 3), 1, 2),
+                                 zy.reshape(P, 6 * n, 3))
+    if fixed.any():
+        q[fixed[:, :, None] | fixed[:, None, :]] = 0.0
+    return 0.5 * (q + np.swapaxes(q, 1, 2))

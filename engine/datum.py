@@ -1,0 +1,60 @@
+"""Datum check: does the control fix the seven parameters of a spatial similarity transform?
+
+A block of photos and points is determined by its rays only up to a similarity transform
+(3 shifts, 3 rotations, 1 scale). The control fixes it when the linearized transform, observed
+through the controlled components, has rank 7.
+"""
+import numpy as np
+
+from .errors import DatumDefectError
+
+DATUM_NAMES = ("shift east", "shift north", "shift up", "rotation about east",
+               "rotation about north", "rotation about up", "scale")
+
+
+def similarity_jacobian(xyz):
+    """(g, 3, 7): derivative of X' = X + t + r x X + s X at X by (t, r, s)."""
+    g = len(xyz)
+    jac = np.zeros((g, 3, 7))
+    jac[:, :, :3] = np.eye(3)
+    x, y, z = xyz.T
+    zero = np.zeros(g)
+    # r x X = [[0, z, -y], [-z, 0, x], [y, -x, 0]] @ r
+    jac[:, :, 3:6] = np.stack([np.stack([zero, z, -y], -1), np.stack([-z, zero, x], -1),
+                               np.stack([y, -x, zero], -1)], axis=-2)
+    jac[:, :, 6] = xyz
+    return jac
+
+
+def check_datum(control_xyz, components, level, ids):
+    """Raise :class:`DatumDefectError` unless the controlled components fix all 7 parameters.
+
+    control_xyz (g, 3) block frame; components (g, 3) bool, which level-frame components are
+    controlled; level (g, 3, 3) block -> level rotation at each control point."""
+    n_h = int(np.count_nonzero(components[:, 0] & components[:, 1]))
+    n_v = int(np.count_nonzero(components[:, 2]))
+    if len(control_xyz):
+        centre = control_xyz.mean(axis=0)
+        spread = max(float(np.abs(control_xyz - centre).max()), 1e-9)
+        jac = np.einsum("gij,gjk->gik", level, similarity_jacobian((control_xyz - centre) / spread))
+        rows = jac[components]
+    else:
+        rows = np.zeros((0, 7))
+    if len(rows) >= 7:
+        _, s, vt = np.linalg.svd(rows, full_matrices=True)
+        rank = int(np.sum(s > 1e-8 * s[0]))
+    else:
+        rank = np.linalg.matrix_rank(rows) if len(rows) else 0
+        _, _, vt = np.linalg.svd(rows if len(rows) else np.zeros((1, 7)), full_matrices=True)
+    if rank >= 7:
+        return
+    null = vt[rank:]
+    # name the datum parameters the control leaves free (largest share of the null space)
+    share = np.sqrt((null ** 2).sum(axis=0))
+    free = [DATUM_NAMES[i] for i in np.argsort(-share) if share[i] > 0.3][: 7 - rank]
+    raise DatumDefectError(
+        f"Datum defect: the ground control fixes only {rank} of the 7 datum parameters of the "
+        f"block; left undetermined: {', '.join(free)}. Active control: {n_h} point(s) with "
+        f"horizontal and {n_v} with vertical coordinates ({', '.join(ids[:20]) or 'none'}). "
+        "A block needs at least 2 horizontal control points and 3 vertical control points "
+        "that are not on one line.")

@@ -1,0 +1,154 @@
+"""Computation frames: where coordinates become Cartesian.
+
+The engine never treats map-projection coordinates as Cartesian. Every frame maps the user's
+coordinates (E, N, h or X, Y, Z) to a Cartesian *block frame* and back, and gives for each
+position the rotation from the block frame to the local level frame (east, north, up) there,
+which is what photo attitudes, control sigmas and output precisions refer to.
+
+* :class:`LocalFrame`: the coordinates already are a Cartesian engineering system with parallel
+  verticals (close range, a site grid, DBAT/PhotoModeler); identity maps.
+* :class:`GeodeticFrame`: the coordinates are in a CRS (projected or geographic) with
+  ellipsoidal heights; the block frame is the local level frame at the block centre, a rigid
+  rotation and shift of the Earth-centred Cartesian frame (pyproj ``+proj=cart``), so it is exact.
+"""
+import numpy as np
+from pyproj import CRS, Transformer
+from pyproj.enums import TransformDirection
+
+
+def enu_rotation(lon, lat):
+    """Rows east, north, up at geodetic (lon, lat) in radians: R with enu = R @ d_ecef.
+
+    e = (-sin l, cos l, 0), n = (-sin p cos l, -sin p sin l, cos p),
+    u = (cos p cos l, cos p sin l, sin p) (e.g. Hofmann-Wellenhof, GNSS, eq. 10.15).
+    """
+    lon = np.atleast_1d(np.asarray(lon, dtype=float))
+    lat = np.atleast_1d(np.asarray(lat, dtype=float))
+    sl, cl = np.sin(lon), np.cos(lon)
+    sp, cp = np.sin(lat), np.cos(lat)
+    zero = np.zeros_like(lon)
+    e = np.stack([-sl, cl, zero], axis=-1)
+    n = np.stack([-sp * cl, -sp * sl, cp], axis=-1)
+    u = np.stack([cp * cl, cp * sl, sp], axis=-1)
+    return np.stack([e, n, u], axis=-2)
+
+
+class LocalFrame:
+    """Cartesian engineering coordinates: the block frame is the input system itself."""
+
+    name = "local"
+
+    def __init__(self, origin=None):
+        # Shifting to an origin near the block keeps the normal equations well scaled.
+        self.origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=float)
+
+    def to_frame(self, xyz):
+        return np.asarray(xyz, dtype=float) - self.origin
+
+    def from_frame(self, local):
+        return np.asarray(local, dtype=float) + self.origin
+
+    def level_rotations(self, local):
+        """Block frame -> local level frame at each position: the identity here."""
+        return np.broadcast_to(np.eye(3), (len(local), 3, 3)).copy()
+
+    def grid_convergence(self, local):
+        """Angle from geodetic north to grid north (rad), zero for an engineering system."""
+        return np.zeros(len(local))
+
+    def ground_differences(self, xyz_a, xyz_b):
+        """Differences a - b of input coordinates, in metres along grid east, north, up."""
+        return np.asarray(xyz_a, dtype=float) - np.asarray(xyz_b, dtype=float)
+
+
+class GeodeticFrame:
+    """A CRS with ellipsoidal heights, computed rigorously in an Earth-centred frame."""
+
+    name = "geodetic"
+
+    def __init__(self, crs, centre_xyz):
+        """``crs``: anything pyproj.CRS accepts (WKT, 'EPSG:xxxx'); ``centre_xyz``: one position
+        in that CRS near the block, whose local level frame becomes the block frame."""
+        self.crs = CRS.from_user_input(crs)
+        geodetic = self.crs.geodetic_crs
+        if geodetic is None:
+            raise ValueError(f"CRS {self.crs.name} has no geodetic datum")
+        ellipsoid = self.crs.ellipsoid
+        self._to_lonlat = Transformer.from_crs(self.crs, geodetic, always_xy=True)
+        self._cart = Transformer.from_pipeline(
+            "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
+            f"+step +proj=cart +a={ellipsoid.semi_major_metre!r} +rf={ellipsoid.inverse_flattening!r}"
+            if ellipsoid.inverse_flattening > 0 else
+            "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
+            f"+step +proj=cart +R={ellipsoid.semi_major_metre!r}")
+        self.is_geographic = self.crs.is_geographic
+        centre = np.asarray(centre_xyz, dtype=float).reshape(1, 3)
+        lon0, lat0, _ = self._lonlat(centre)
+        self.origin_ecef = self._ecef(centre)[0]
+        self.rotation = enu_rotation(np.radians(lon0), np.radians(lat0))[0]
+
+    def _lonlat(self, xyz):
+        xyz = np.asarray(xyz, dtype=float)
+        if self.is_geographic:
+            lon, lat = xyz[:, 0], xyz[:, 1]
+        else:
+            lon, lat = self._to_lonlat.transform(xyz[:, 0], xyz[:, 1])
+        return np.asarray(lon, dtype=float), np.asarray(lat, dtype=float), xyz[:, 2]
+
+    def _ecef(self, xyz):
+        lon, lat, h = self._lonlat(xyz)
+        x, y, z = self._cart.transform(lon, lat, h)
+        return np.stack([x, y, z], axis=-1)
+
+    def _ecef_to_lonlat(self, ecef):
+        lon, lat, h = self._cart.transform(ecef[:, 0], ecef[:, 1], ecef[:, 2],
+                                           direction=TransformDirection.INVERSE)
+        return np.asarray(lon), np.asarray(lat), np.asarray(h)
+
+    def to_frame(self, xyz):
+        """CRS coordinates (E, N, h) -> block frame: R0 (X_ecef - X0_ecef)."""
+        xyz = np.atleast_2d(np.asarray(xyz, dtype=float))
+        return (self._ecef(xyz) - self.origin_ecef) @ self.rotation.T
+
+    def from_frame(self, local):
+        """Block frame -> CRS coordinates (E, N, h): the exact inverse of :meth:`to_frame`."""
+        local = np.atleast_2d(np.asarray(local, dtype=float))
+        ecef = local @ self.rotation + self.origin_ecef
+        lon, lat, h = self._ecef_to_lonlat(ecef)
+        if self.is_geographic:
+            return np.stack([lon, lat, h], axis=-1)
+        e, n = self._to_lonlat.transform(lon, lat, direction=TransformDirection.INVERSE)
+        return np.stack([np.asarray(e), np.asarray(n), h], axis=-1)
+
+    def level_rotations(self, local):
+        """Block frame -> local level (east, north, up) at each position: R_enu(p) R0^T."""
+        local = np.atleast_2d(np.asarray(local, dtype=float))
+        ecef = local @ self.rotation + self.origin_ecef
+        lon, lat, _ = self._ecef_to_lonlat(ecef)
+        return enu_rotation(np.radians(lon), np.radians(lat)) @ self.rotation.T
+
+    def grid_convergence(self, local):
+        """Meridian convergence: the angle from geodetic north to grid north (rad, clockwise).
+
+        Computed from the projection itself: the grid bearing of a short step along the
+        meridian, so that it holds for any projection pyproj knows.
+        """
+        if self.is_geographic:
+            return np.zeros(len(local))
+        xyz = self.from_frame(local)
+        lon, lat, _ = self._lonlat(xyz)
+        step = 1e-5
+        e1, n1 = self._to_lonlat.transform(lon, lat - step, direction=TransformDirection.INVERSE)
+        e2, n2 = self._to_lonlat.transform(lon, lat + step, direction=TransformDirection.INVERSE)
+        # grid azimuth of north = -convergence; so convergence = -atan2(dE, dN)
+        return -np.arctan2(np.asarray(e2) - e1, np.asarray(n2) - n1)
+
+    def ground_differences(self, xyz_a, xyz_b):
+        """Differences a - b in metres along grid east, north, up (CRS units if projected)."""
+        xyz_a = np.atleast_2d(np.asarray(xyz_a, dtype=float))
+        xyz_b = np.atleast_2d(np.asarray(xyz_b, dtype=float))
+        if not self.is_geographic:
+            return xyz_a - xyz_b
+        la, lb = self.to_frame(xyz_a), self.to_frame(xyz_b)
+        rot = self.level_rotations(lb)
+        return np.einsum("nij,nj->ni", rot, la - lb)

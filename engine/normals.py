@@ -1,0 +1,108 @@
+"""Linearization of all observations and the normal equations by blocks.
+
+Notation of engine-notes.md: per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3);
+U_j = sum_p B' P B (6x6), V_p = sum_j C' P C (3x3), W_jp = B' P C (6x3), g = A' P l.
+Nothing of size (all unknowns)^2 is formed.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .collinearity import linearize_rays
+from .rotation import rotation_and_derivatives
+
+
+@dataclass
+class Linearization:
+    """Everything observation-level at one linearization point (kept for sequential updates
+    and statistics)."""
+    photo_level: np.ndarray     # (n, 3, 3) block -> level frame at each centre
+    point_level: np.ndarray     # (m, 3, 3) block -> level frame at each point
+    predicted: np.ndarray       # (k, 2) mm
+    residual: np.ndarray        # (k, 2) observed - predicted, mm
+    jac_photo: np.ndarray       # (k, 2, 6)
+    jac_point: np.ndarray       # (k, 2, 3)
+    weight: np.ndarray          # (k, 2) 1/sigma^2, 0 for inactive rays
+    control_residual: np.ndarray  # (g, 3) observed - current, level axes at the point, m
+    control_weight: np.ndarray    # (g, 3) 1/sigma^2 of weighted active components, else 0
+
+
+@dataclass
+class Normals:
+    U: np.ndarray       # (n, 6, 6)
+    V: np.ndarray       # (m, 3, 3)
+    W: np.ndarray       # (k, 6, 3)
+    g_photo: np.ndarray  # (n, 6)
+    g_point: np.ndarray  # (m, 3)
+    cost: float          # v' P v at the linearization point
+
+
+def sum_by(index, values, n):  # used where no layout is at hand (intersection)
+    """Sum of rows of ``values`` (k, ...) grouped by ``index`` (k,) into (n, ...)."""
+    flat = values.reshape(len(values), -1)
+    out = np.empty((n, flat.shape[1]))
+    for c in range(flat.shape[1]):
+        out[:, c] = np.bincount(index, weights=flat[:, c], minlength=n)
+    return out.reshape((n,) + values.shape[1:])
+
+
+def linearize(problem, state, ray_weight, control_weight, frame):
+    """Linearize the collinearity and control observations at ``state``.
+
+    ray_weight (k, 2) and control_weight (g, 3) already carry the active flags (0 = off)."""
+    cams = problem.cameras
+    rays = problem.rays
+    photo_level = frame.level_rotations(state.centres)
+    point_level = frame.level_rotations(state.points)
+    m, dm = rotation_and_derivatives(state.angles)
+    m_tot = m @ photo_level
+    dm_tot = [d @ photo_level for d in dm]
+    j, p = rays.photo, rays.point
+    cam = problem.photos.camera[j]
+    predicted, jac_photo, jac_point = linearize_rays(
+        m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
+        cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p])
+    residual = rays.xy - predicted
+    ctrl = problem.control
+    diff = ctrl.xyz - state.points[ctrl.point]
+    control_residual = np.einsum("gij,gj->gi", point_level[ctrl.point], diff)
+    return Linearization(photo_level, point_level, predicted, residual, jac_photo, jac_point,
+                         ray_weight, control_residual, control_weight)
+
+
+def form_normals(problem, lin, fixed, structure):
+    """Normal equation blocks from a :class:`Linearization`; ``fixed`` (m, 3) marks point
+    components held fixed (their unknowns are removed: unit diagonal, zero coupling).
+
+    U and V are Gram matrices of the weighted Jacobian rows of each photo / point, formed as
+    batched products over the layouts of ``structure``."""
+    sw = np.sqrt(lin.weight)
+    rb = lin.jac_photo * sw[:, :, None]
+    rc = lin.jac_point * sw[:, :, None]
+    wr = sw * lin.residual
+    U = structure.gram_per_photo(rb)
+    g_photo = structure.sum_per_photo(np.matmul(np.swapaxes(rb, 1, 2), wr[:, :, None])[:, :, 0])
+    V, g_point = structure.gram_per_point(rc, wr)
+    W = np.matmul(np.swapaxes(rb, 1, 2), rc)
+    cost = float(np.sum(wr ** 2))
+    # control priors act on the point's own level-frame components: diagonal in those axes
+    cp = problem.control.point
+    cw = lin.control_weight
+    i3 = np.arange(3)
+    np.add.at(V, (cp[:, None], i3[None, :], i3[None, :]), cw)
+    np.add.at(g_point, cp, cw * lin.control_residual)
+    cost += float(np.sum(cw * lin.control_residual ** 2))
+    if fixed.any():
+        W *= ~fixed[problem.rays.point][:, None, :]
+        V[fixed[:, :, None] | fixed[:, None, :]] = 0.0
+        idx = np.nonzero(fixed)
+        V[idx[0], idx[1], idx[1]] = 1.0
+        g_point[fixed] = 0.0
+    return Normals(U, V, W, g_photo, g_point, cost)
+
+
+def observation_counts(problem, ray_weight, control_weight, fixed):
+    """(observations, unknowns) of the active problem, for the degrees of freedom."""
+    n_obs = int(np.count_nonzero(ray_weight)) + int(np.count_nonzero(control_weight))
+    n_unk = 6 * len(problem.photos.ids) + 3 * len(problem.points.ids) - int(fixed.sum())
+    return n_obs, n_unk

@@ -1,0 +1,234 @@
+"""Simulated aerial blocks: a regular grid of strips and photos over terrain with relief.
+
+The classical test-block design (Ackermann's simulated blocks): true orientations and points,
+image coordinates from the collinearity equations plus Gaussian noise, approximate
+orientations with chosen errors, control chosen by a named layout. Outputs the same tables the
+block adjustment reads (in user units: degrees, mm, input CRS), plus the truth.
+"""
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .collinearity import project
+from .frames import GeodeticFrame, LocalFrame
+from .rotation import rotation_matrix
+
+CONTROL_LAYOUTS = ("corners-and-sides", "perimeter-every-2-bases", "none")
+
+
+@dataclass
+class SimulationSpec:
+    strips: int = 3
+    photos_per_strip: int = 6
+    forward_overlap: float = 0.6
+    side_overlap: float = 0.3
+    flying_height: float = 1500.0      # m above mean terrain
+    focal_length: float = 153.0        # mm
+    image_format: float = 230.0        # mm, square
+    pixel_size: float = 0.012          # mm, for the camera's pixel fields
+    image_noise: float = 0.005         # mm, standard deviation
+    points_per_photo: int = 30
+    control_layout: str = "corners-and-sides"
+    control_sigma_xy: float = 0.02     # m
+    control_sigma_z: float = 0.03      # m
+    check_points: int = 8
+    approx_position_error: float = 5.0  # m
+    approx_angle_error: float = 1.0     # deg
+    attitude_sigma: float = 0.5        # deg, true omega/phi scatter of the aircraft
+    terrain_height: float = 200.0      # m, mean ellipsoidal height
+    relief: float = 50.0               # m, amplitude
+    seed: int = 1
+    crs: Optional[str] = None          # None: a local engineering system
+    centre: tuple = (500000.0, 5000000.0)
+
+
+def _terrain(e, n, spec, phases, length):
+    """Smooth terrain: two crossed sinusoids of the block's own length scale."""
+    u = 2 * np.pi * e / length
+    v = 2 * np.pi * n / length
+    return spec.terrain_height + spec.relief * (
+        0.6 * np.sin(u + phases[0]) * np.cos(0.7 * v + phases[1])
+        + 0.4 * np.sin(1.9 * u + 1.3 * v + phases[2]))
+
+
+def simulate_block(spec: SimulationSpec):
+    """Returns a dict of tables (dicts of numpy arrays) and the frame name."""
+    if spec.control_layout not in CONTROL_LAYOUTS:
+        raise ValueError(f"unknown control layout {spec.control_layout!r}")
+    if spec.strips < 1 or spec.photos_per_strip < 2:
+        raise ValueError("a block needs at least one strip of two photos")
+    rng = np.random.default_rng(spec.seed)
+    ground = spec.image_format / 1000.0 * spec.flying_height / (spec.focal_length / 1000.0)
+    base = ground * (1 - spec.forward_overlap)
+    spacing = ground * (1 - spec.side_overlap)
+    S, P = spec.strips, spec.photos_per_strip
+    e0, n0 = spec.centre
+    strip_n = n0 + (np.arange(S) - (S - 1) / 2) * spacing
+    photo_e = e0 + (np.arange(P) - (P - 1) / 2) * base
+    ee, nn = np.meshgrid(photo_e, strip_n)             # (S, P)
+    n_photos = S * P
+    # flight lines alternate in direction: kappa 0 and 180 degrees
+    heading = np.repeat(np.where(np.arange(S) % 2 == 0, 0.0, np.pi), P)
+    att = np.radians(spec.attitude_sigma)
+    true_angles = np.stack([rng.normal(0, att, n_photos), rng.normal(0, att, n_photos),
+                            heading + rng.normal(0, att, n_photos)], axis=-1)
+    true_centre_user = np.stack([ee.ravel(), nn.ravel(),
+                                 spec.terrain_height + spec.flying_height
+                                 + rng.normal(0, 5.0, n_photos)], axis=-1)
+    frame = (GeodeticFrame(spec.crs, (e0, n0, spec.terrain_height)) if spec.crs
+             else LocalFrame())
+    # points: uniform density so that a photo's footprint holds points_per_photo on average
+    e_lo, e_hi = photo_e[0] - 0.45 * ground, photo_e[-1] + 0.45 * ground
+    n_lo, n_hi = strip_n[0] - 0.45 * ground, strip_n[-1] + 0.45 * ground
+    area = (e_hi - e_lo) * (n_hi - n_lo)
+    n_pts = int(round(spec.points_per_photo * area / ground ** 2))
+    pe = rng.uniform(e_lo, e_hi, n_pts)
+    pn = rng.uniform(n_lo, n_hi, n_pts)
+    phases = rng.uniform(0, 2 * np.pi, 3)
+    ph = _terrain(pe - e0, pn - n0, spec, phases, max(e_hi - e_lo, n_hi - n_lo))
+    true_pts_user = np.stack([pe, pn, ph], axis=-1)
+    # candidate photos by grid arithmetic, then visibility by projection into the format
+    si = np.clip(np.rint((pn - strip_n[0]) / spacing).astype(int), 0, S - 1)
+    pi = np.clip(np.rint((pe - photo_e[0]) / base).astype(int), 0, P - 1)
+    reach = int(np.ceil(0.5 / (1 - spec.forward_overlap))) + 1
+    cand_p, cand_j = [], []
+    for ds in (-1, 0, 1):
+        for dp in range(-reach, reach + 1):
+            s2, p2 = si + ds, pi + dp
+            ok = (s2 >= 0) & (s2 < S) & (p2 >= 0) & (p2 < P)
+            cand_p.append(np.flatnonzero(ok))
+            cand_j.append((s2 * P + p2)[ok])
+    cand_p = np.concatenate(cand_p)
+    cand_j = np.concatenate(cand_j)
+    centres = frame.to_frame(true_centre_user)
+    points = frame.to_frame(true_pts_user)
+    m_tot = rotation_matrix(true_angles) @ frame.level_rotations(centres)
+    zeros = np.zeros(len(cand_p))
+    xy, u = project(m_tot[cand_j], centres[cand_j], points[cand_p], spec.focal_length + zeros,
+                    zeros, zeros)
+    half = 0.49 * spec.image_format
+    vis = (np.abs(xy[:, 0]) < half) & (np.abs(xy[:, 1]) < half) & (u[:, 2] < 0)
+    ray_p, ray_j, ray_xy = cand_p[vis], cand_j[vis], xy[vis]
+    n_rays = np.bincount(ray_p, minlength=n_pts)
+    keep = n_rays >= 2
+    renum = np.cumsum(keep) - 1
+    sel = keep[ray_p]
+    ray_p, ray_j, ray_xy = renum[ray_p[sel]], ray_j[sel], ray_xy[sel]
+    true_pts_user, n_rays = true_pts_user[keep], n_rays[keep]
+    n_pts = len(true_pts_user)
+    order = np.lexsort((ray_p, ray_j))
+    ray_p, ray_j, ray_xy = ray_p[order], ray_j[order], ray_xy[order]
+    obs_xy = ray_xy + rng.normal(0, spec.image_noise, ray_xy.shape)
+
+    point_ids = np.array([f"P{i + 1}" for i in range(n_pts)])
+    photo_ids = np.array([f"S{s + 1}_{p + 1:03d}" for s in range(S) for p in range(P)])
+    kinds = np.full(n_pts, "tie", dtype=object)
+    control_idx, control_kind = _control_layout(spec, true_pts_user, n_rays, photo_e, strip_n,
+                                                base, spacing, ground)
+    kinds[control_idx] = control_kind
+    tie = np.flatnonzero((kinds == "tie") & (n_rays >= 3))
+    inner = tie[(np.abs(true_pts_user[tie, 0] - e0) < 0.4 * (e_hi - e_lo))
+                & (np.abs(true_pts_user[tie, 1] - n0) < 0.4 * (n_hi - n_lo))]
+    pool = inner if len(inner) >= spec.check_points else tie
+    check_idx = rng.choice(pool, size=min(spec.check_points, len(pool)), replace=False) \
+        if spec.check_points > 0 and len(pool) else np.zeros(0, dtype=int)
+    kinds[check_idx] = "check"
+    ctrl_idx = np.concatenate([control_idx, check_idx]).astype(int)
+    ctrl_kind = np.concatenate([np.asarray(control_kind, dtype=object),
+                                np.full(len(check_idx), "check", dtype=object)])
+    noise_sd = np.where(ctrl_kind == "check", 0.0, 1.0)
+    ctrl_xyz = true_pts_user[ctrl_idx].copy()
+    # observed control = truth + its stated noise, expressed back in the CRS
+    c_local = frame.to_frame(ctrl_xyz)
+    enu_noise = np.stack([rng.normal(0, spec.control_sigma_xy, len(ctrl_idx)),
+                          rng.normal(0, spec.control_sigma_xy, len(ctrl_idx)),
+                          rng.normal(0, spec.control_sigma_z, len(ctrl_idx))], -1) * noise_sd[:, None]
+    level = frame.level_rotations(c_local)
+    ctrl_xyz = frame.from_frame(c_local + np.einsum("gji,gj->gi", level, enu_noise))
+
+    approx_centre = true_centre_user.copy()
+    approx_local = centres + rng.normal(0, spec.approx_position_error, centres.shape)
+    approx_centre = frame.from_frame(approx_local)
+    approx_angles = true_angles + np.radians(rng.normal(0, spec.approx_angle_error, true_angles.shape))
+
+    def deg(a):
+        return np.degrees(a)
+
+    tables = {
+        "cameras": {"camera_id": np.array(["CAM1"]), "focal_mm": np.array([spec.focal_length]),
+                    "x0_mm": np.zeros(1), "y0_mm": np.zeros(1),
+                    "width_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
+                    "height_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
+                    "pixel_size_mm": np.array([spec.pixel_size])},
+        "photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
+                   "X": approx_centre[:, 0], "Y": approx_centre[:, 1], "Z": approx_centre[:, 2],
+                   "omega": deg(approx_angles[:, 0]), "phi": deg(approx_angles[:, 1]),
+                   "kappa": deg(_wrap(approx_angles[:, 2]))},
+        "measurements": {"photo_id": photo_ids[ray_j], "point_id": point_ids[ray_p],
+                         "x": obs_xy[:, 0], "y": obs_xy[:, 1],
+                         "sigma": np.full(len(ray_p), spec.image_noise if spec.image_noise > 0 else 0.001),
+                         "active": np.ones(len(ray_p), dtype=bool)},
+        "control": {"point_id": point_ids[ctrl_idx], "kind": ctrl_kind.astype(str),
+                    "X": ctrl_xyz[:, 0], "Y": ctrl_xyz[:, 1], "Z": ctrl_xyz[:, 2],
+                    "sigma_xy": np.where(ctrl_kind == "check", 0.0, spec.control_sigma_xy),
+                    "sigma_z": np.where(ctrl_kind == "check", 0.0, spec.control_sigma_z)},
+        "true_points": {"point_id": point_ids, "kind": kinds.astype(str),
+                        "X": true_pts_user[:, 0], "Y": true_pts_user[:, 1], "Z": true_pts_user[:, 2],
+                        "n_rays": n_rays},
+        "true_photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
+                        "X": true_centre_user[:, 0], "Y": true_centre_user[:, 1],
+                        "Z": true_centre_user[:, 2], "omega": deg(true_angles[:, 0]),
+                        "phi": deg(true_angles[:, 1]), "kappa": deg(_wrap(true_angles[:, 2]))},
+    }
+    return tables
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _control_layout(spec, pts, n_rays, photo_e, strip_n, base, spacing, ground):
+    """Indices and kinds of control points: the points nearest to the layout's targets."""
+    if spec.control_layout == "none":
+        return np.zeros(0, dtype=int), []
+    e_lo, e_hi = photo_e[0] - 0.3 * ground, photo_e[-1] + 0.3 * ground
+    n_lo, n_hi = strip_n[0] - 0.3 * ground, strip_n[-1] + 0.3 * ground
+    targets, kinds = [], []
+    if spec.control_layout == "corners-and-sides":
+        em, nm = 0.5 * (e_lo + e_hi), 0.5 * (n_lo + n_hi)
+        for e, n in [(e_lo, n_lo), (e_hi, n_lo), (e_lo, n_hi), (e_hi, n_hi),
+                     (em, n_lo), (em, n_hi), (e_lo, nm), (e_hi, nm)]:
+            targets.append((e, n))
+            kinds.append("full")
+        # vertical control at both ends of every strip overlap, and at the block ends of strips
+        mids = np.concatenate([[strip_n[0]], 0.5 * (strip_n[1:] + strip_n[:-1]), [strip_n[-1]]])
+        for n in mids:
+            for e in (photo_e[0], photo_e[-1]):
+                targets.append((e, n))
+                kinds.append("vertical")
+    else:  # perimeter-every-2-bases
+        e_steps = np.arange(photo_e[0], photo_e[-1] + 1e-6, 2 * base)
+        for e in e_steps:
+            for n in (n_lo, n_hi):
+                targets.append((e, n))
+                kinds.append("full")
+        for n in 0.5 * (strip_n[1:] + strip_n[:-1]) if len(strip_n) > 1 else []:
+            for e in (e_lo, e_hi):
+                targets.append((e, n))
+                kinds.append("full")
+        for e in (e_lo, e_hi):
+            for n in (n_lo, n_hi):
+                targets.append((e, n))
+                kinds.append("full")
+    targets = np.asarray(targets)
+    cand = np.flatnonzero(n_rays >= 2)
+    chosen, chosen_kind = [], []
+    for (e, n), k in zip(targets, kinds):
+        d = np.hypot(pts[cand, 0] - e, pts[cand, 1] - n)
+        for i in np.argsort(d)[:10]:
+            if cand[i] not in chosen:
+                chosen.append(cand[i])
+                chosen_kind.append(k)
+                break
+    return np.asarray(chosen, dtype=int), chosen_kind

@@ -1,0 +1,244 @@
+"""Gauss-Newton (Levenberg-Marquardt damped when a step fails) bundle block adjustment.
+
+Each iteration linearizes all observations, forms the normal equations by blocks, eliminates
+the points (3x3 blocks) to the reduced camera system, factors that banded system
+(reverse Cuthill-McKee order, block tridiagonal Cholesky), and back-substitutes the points.
+After convergence the marginal covariances of every photo and point come from the selected
+inverse of the same factorization.
+"""
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from .blocktridiag import SingularBlockError
+from .covariance import photo_cofactors, point_cofactors
+from .datum import check_datum
+from .errors import CancelledError, DivergenceError, SingularSystemError
+from .intersection import intersect_points, intersect_with_height
+from .normals import form_normals, linearize, observation_counts
+from .problem import KIND_NAMES
+from .reduced import ReducedStructure
+from .results import BlockResult, IterationRecord
+from .schur import SingularPointsError, back_substitute, reduce_points
+from .state import BlockState
+
+
+@dataclass
+class SolverOptions:
+    max_iterations: int = 20
+    tolerance: float = 1e-9          # relative step (positions / mean ray length) and rad
+    variance_factor: str = "a-posteriori"   # or "a-priori"
+    covariances: bool = True
+
+
+def weights(problem):
+    """Ray weights (k, 2), control weights (g, 3) and the fixed components (m, 3) per point."""
+    rays = problem.rays
+    ray_w = np.where(rays.active[:, None], 1.0 / rays.sigma ** 2, 0.0)
+    ctrl = problem.control
+    comp = ctrl.components()
+    weighted = comp & (ctrl.sigma > 0)
+    ctrl_w = np.zeros(comp.shape)
+    ctrl_w[weighted] = 1.0 / ctrl.sigma[weighted] ** 2
+    fixed = np.zeros((len(problem.points.ids), 3), dtype=bool)
+    fix_rows = comp & (ctrl.sigma <= 0)
+    fixed[ctrl.point[fix_rows.any(axis=1)]] |= fix_rows[fix_rows.any(axis=1)]
+    return ray_w, ctrl_w, fixed
+
+
+def initial_state(problem, fixed):
+    """Photo approximations as given; points from control where given, otherwise by forward
+    intersection; fixed components put exactly on their control values."""
+    frame = problem.frame
+    centres = problem.photos.centre.copy()
+    angles = problem.photos.angles.copy()
+    points = intersect_points(problem, centres, angles, problem.rays.active, frame)
+    if problem.points.approx is not None:
+        given = ~np.isnan(problem.points.approx).any(axis=1)
+        points[given] = problem.points.approx[given]
+    ctrl = problem.control
+    comp = ctrl.components()
+    full = comp.all(axis=1)
+    points[ctrl.point[full]] = ctrl.xyz[full]
+    # partial control (or a control point on one ray only): combine what is known
+    missing = np.isnan(points).any(axis=1)
+    if missing.any():
+        _complete_single_rays(problem, centres, angles, points, missing)
+    partial = comp.any(axis=1) & ~full
+    if partial.any():
+        p = ctrl.point[partial]
+        level = frame.level_rotations(points[p])
+        diff = np.einsum("gij,gj->gi", level, ctrl.xyz[partial] - points[p])
+        points[p] += np.einsum("gji,gj->gi", level, diff * comp[partial])
+    return BlockState(centres, angles, points)
+
+
+def _complete_single_rays(problem, centres, angles, points, missing):
+    """Approximations of control points on a single ray: intersect the ray with the control
+    height (vertical or full control), or with the mean height of the other points."""
+    ctrl = problem.control
+    rays = problem.rays
+    up_known = ~np.isnan(points[:, 2]) & ~missing
+    mean_up = float(np.nanmean(points[up_known, 2])) if up_known.any() else 0.0
+    target = np.full(len(points), mean_up)
+    has_up = ctrl.components()[:, 2]
+    target[ctrl.point[has_up]] = ctrl.xyz[has_up, 2]
+    idx = np.flatnonzero(missing)
+    first_ray = np.full(len(points), -1)
+    act = np.flatnonzero(rays.active)
+    first_ray[rays.point[act][::-1]] = act[::-1]
+    idx = idx[first_ray[idx] >= 0]
+    if len(idx):
+        points[idx] = intersect_with_height(problem, centres, angles, first_ray[idx],
+                                            target[idx], problem.frame)
+
+
+def _apply_step(state, frame, photo_level, point_level, dx_photo, dx_point):
+    """New state from corrections in level axes: X += R^T d for centres and points."""
+    new = state.copy()
+    new.centres += np.einsum("nji,nj->ni", photo_level, dx_photo[:, :3])
+    new.angles += dx_photo[:, 3:]
+    new.points += np.einsum("mji,mj->mi", point_level, dx_point)
+    return new
+
+
+def _factor(problem, structure, normals, damping=0.0):
+    """Reduce, factor, and turn numerical failures into messages that name photos or points."""
+    try:
+        mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point, damping)
+        return mat, rhs, v_inv, mat.cholesky()
+    except SingularPointsError as exc:
+        ids = ", ".join(str(problem.points.ids[p]) for p in exc.points[:20])
+        raise SingularSystemError(
+            f"{len(exc.points)} point(s) are not determined by their active observations "
+            f"(rays nearly parallel or missing): {ids}") from exc
+    except SingularBlockError as exc:
+        raise SingularSystemError(_singular_message(problem, structure, exc)) from exc
+
+
+def _singular_message(problem, structure, exc):
+    bs = structure.photos_per_block
+    photos = structure.order[exc.block * bs:(exc.block + 1) * bs]
+    if exc.column is not None:
+        photos = structure.order[exc.block * bs + exc.column // 6: exc.block * bs + exc.column // 6 + 1]
+    ids = ", ".join(str(problem.photos.ids[j]) for j in photos[:10])
+    return ("The normal equations are singular (the block is not determined) at photo(s) "
+            f"{ids}: check that they share enough points with the rest of the block and that "
+            "their approximate orientations are plausible.")
+
+
+def datum_description(problem):
+    ctrl = problem.control
+    comp = ctrl.components()
+    kinds = {}
+    for code in np.unique(ctrl.kind[comp.any(axis=1)]):
+        sel = (ctrl.kind == code) & comp.any(axis=1)
+        fixed = np.all((ctrl.sigma[sel] <= 0) | ~comp[sel], axis=1)
+        kinds[KIND_NAMES[code]] = (int(sel.sum()), int(fixed.sum()))
+    parts = [f"{n} {k} ({f} fixed, {n - f} weighted)" for k, (n, f) in kinds.items()]
+    return ("Datum: the ground control, " + (", ".join(parts) or "none")
+            + f"; frame: {problem.frame.name}.")
+
+
+def adjust(problem, options=None, progress: Optional[Callable] = None,
+           is_cancelled: Optional[Callable] = None):
+    """Adjust a :class:`BlockProblem`; returns a :class:`BlockResult`.
+
+    ``progress(fraction, message)`` and ``is_cancelled()`` connect to the caller's feedback;
+    cancellation is honoured between iterations.
+    """
+    options = options or SolverOptions()
+    progress = progress or (lambda f, m: None)
+    is_cancelled = is_cancelled or (lambda: False)
+    frame = problem.frame
+    rays = problem.rays
+    timings = {}
+    t0 = time.perf_counter()
+    ray_w, ctrl_w, fixed = weights(problem)
+    ctrl = problem.control
+    comp = ctrl.components()
+    used = comp.any(axis=1)
+    state = initial_state(problem, fixed)
+    check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
+                [str(problem.points.ids[p]) for p in ctrl.point[used]])
+    structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
+                                 len(problem.points.ids), centres=state.centres)
+    scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],
+                                           axis=1)))
+    timings["setup"] = time.perf_counter() - t0
+    history = []
+    damping = 0.0
+    lin = linearize(problem, state, ray_w, ctrl_w, frame)
+    normals = form_normals(problem, lin, fixed, structure)
+    cost = normals.cost
+    if not np.isfinite(cost):
+        raise DivergenceError("The residuals of the approximate orientations are not finite: "
+                              "check for points behind a camera or approximations far off.")
+    converged = False
+    t_iter = time.perf_counter()
+    for it in range(1, options.max_iterations + 1):
+        if is_cancelled():
+            raise CancelledError("Adjustment cancelled by the user.")
+        mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
+        dx_photo = structure.from_ordered(factor.solve(rhs))
+        dx_point = back_substitute(normals, v_inv, dx_photo, rays.photo, structure)
+        trial = _apply_step(state, frame, lin.photo_level, lin.point_level, dx_photo, dx_point)
+        trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
+        trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
+                           + np.sum(ctrl_w * trial_lin.control_residual ** 2))
+        pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
+                       float(np.abs(dx_point).max(initial=0))) / scale
+        ang_step = float(np.abs(dx_photo[:, 3:]).max(initial=0))
+        accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
+        history.append(IterationRecord(it, trial_cost if accepted else cost, damping,
+                                       pos_step * scale, ang_step, bool(accepted)))
+        progress(min(0.9, it / options.max_iterations),
+                 f"Iteration {it}: v'Pv = {trial_cost:.6g}" + ("" if accepted else " (rejected, damping)"))
+        if accepted:
+            small = pos_step < options.tolerance and ang_step < options.tolerance
+            stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
+            state, lin, cost = trial, trial_lin, trial_cost
+            normals = form_normals(problem, lin, fixed, structure)
+            damping = 0.0 if damping <= 1e-6 else damping / 10.0
+            if small or stalled:
+                converged = True
+                break
+        else:
+            damping = 1e-4 if damping == 0.0 else damping * 10.0
+            if damping > 1e8:
+                break
+    timings["iterations"] = time.perf_counter() - t_iter
+    if not converged:
+        raise DivergenceError(
+            f"The adjustment did not converge in {len(history)} iterations (last v'Pv "
+            f"{cost:.6g}, last step {history[-1].max_position_step:.3g} m / "
+            f"{history[-1].max_angle_step:.3g} rad): check the approximate orientations, "
+            "gross errors in the measurements, or raise the iteration limit.")
+    t_cov = time.perf_counter()
+    mat, rhs, v_inv, factor = _factor(problem, structure, normals)
+    n_obs, n_unk = observation_counts(problem, ray_w, ctrl_w, fixed)
+    dof = n_obs - n_unk
+    sigma0 = float(np.sqrt(cost / dof)) if dof > 0 else float("nan")
+    if options.variance_factor == "a-priori" or dof <= 0:
+        factor_used, source = 1.0, "a-priori"
+    else:
+        factor_used, source = sigma0 ** 2, "a-posteriori"
+    photo_cov = point_cov = None
+    z = None
+    if options.covariances:
+        z = factor.selected_inverse()
+        photo_cov = factor_used * photo_cofactors(structure, z)
+        point_cov = factor_used * point_cofactors(structure, z, v_inv, normals.W, fixed)
+    timings["covariance"] = time.perf_counter() - t_cov
+    timings["total"] = time.perf_counter() - t0
+    progress(1.0, f"Converged after {len(history)} iterations, sigma0 = {sigma0:.4g}")
+    return BlockResult(
+        state=state, photo_cov=photo_cov, point_cov=point_cov,
+        ray_residual=lin.residual, control_residual=lin.control_residual,
+        sigma0=sigma0, dof=dof, n_observations=n_obs, n_unknowns=n_unk,
+        variance_factor=factor_used, variance_factor_source=source, iterations=history,
+        timings=timings, converged=converged, datum=datum_description(problem),
+        structure=structure, linearization=lin, normals=normals, factor=factor,
+        selected_inverse=z, fixed=fixed)

@@ -1,0 +1,105 @@
+"""Input tables as the engine sees them: named columns of numpy arrays plus row labels.
+
+The QGIS algorithms (and tests) fill :class:`Table` from any source; the engine validates it and
+names the table, the row (feature id or line) and the user's field in every error.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass
+class Table:
+    name: str                       # e.g. "MEASUREMENTS"
+    columns: dict                   # canonical name -> numpy array
+    rows: np.ndarray = None         # label of each row for messages (feature id)
+    fields: dict = field(default_factory=dict)  # canonical name -> user's field name
+
+    def __post_init__(self):
+        n = len(next(iter(self.columns.values()))) if self.columns else 0
+        for key, col in self.columns.items():
+            if len(col) != n:
+                raise ValueError(f"{self.name}: column {key} has {len(col)} rows, expected {n}")
+        if self.rows is None:
+            self.rows = np.arange(1, n + 1)
+        self.n = n
+
+    def has(self, key):
+        return key in self.columns and self.columns[key] is not None
+
+    def field_name(self, key):
+        return self.fields.get(key, key)
+
+    def error(self, message, index=None, key=None):
+        row = None if index is None else self.rows[index]
+        return InputError(self.name, message, row=row,
+                          field=None if key is None else self.field_name(key))
+
+    def ids(self, key):
+        """A column of identifiers as stripped strings; empty or missing ids are errors."""
+        if not self.has(key):
+            raise InputError(self.name, "required field is missing", field=self.field_name(key))
+        col = np.array([("" if v is None else str(v)).strip() for v in self.columns[key]], dtype=object)
+        bad = np.flatnonzero(col == "")
+        if len(bad):
+            raise self.error("empty identifier", bad[0], key)
+        return col.astype(str)
+
+    def numbers(self, key, default=None, required=True):
+        """A numeric column as float; NULL cells take ``default`` (or are errors)."""
+        if not self.has(key):
+            if default is not None:
+                return np.full(self.n, float(default))
+            if required:
+                raise InputError(self.name, "required field is missing", field=self.field_name(key))
+            return None
+        out = np.empty(self.n)
+        for i, v in enumerate(self.columns[key]):
+            if v is None or (isinstance(v, str) and v.strip() == ""):
+                if default is None:
+                    raise self.error("value is missing", i, key)
+                out[i] = default
+                continue
+            try:
+                out[i] = float(v)
+            except (TypeError, ValueError):
+                raise self.error(f"not a number: {v!r}", i, key) from None
+        bad = np.flatnonzero(~np.isfinite(out))
+        if len(bad):
+            raise self.error("value is not a finite number (NaN or infinite)", bad[0], key)
+        return out
+
+    def booleans(self, key, default=True):
+        """A boolean column ('true', '1', 'yes', ... ); missing field or NULL: ``default``."""
+        if not self.has(key):
+            return np.full(self.n, bool(default))
+        out = np.empty(self.n, dtype=bool)
+        for i, v in enumerate(self.columns[key]):
+            if v is None or (isinstance(v, str) and v.strip() == ""):
+                out[i] = default
+            elif isinstance(v, (bool, np.bool_)):
+                out[i] = bool(v)
+            elif isinstance(v, (int, float, np.integer, np.floating)):
+                out[i] = bool(v)
+            else:
+                s = str(v).strip().lower()
+                if s in ("true", "t", "yes", "y", "1", "on"):
+                    out[i] = True
+                elif s in ("false", "f", "no", "n", "0", "off"):
+                    out[i] = False
+                else:
+                    raise self.error(f"not a boolean: {v!r}", i, key)
+        return out
+
+
+def first_duplicate(ids):
+    """Index of the first repeated id, or None."""
+    _, first, counts = np.unique(ids, return_index=True, return_counts=True)
+    if np.all(counts == 1):
+        return None
+    dup = first[counts > 1]
+    ids_list = list(ids)
+    value = ids[dup.min()]
+    return [i for i, v in enumerate(ids_list) if v == value][1]

@@ -1,0 +1,158 @@
+"""Readers for the published reference blocks under ../shared/reference-data (read in place)."""
+import os
+
+import numpy as np
+
+from engine.tables import Table
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(os.path.dirname(HERE))
+REF = os.environ.get("SEQADJUST_REFERENCE_DATA",
+                     os.path.join(os.path.dirname(REPO), "shared", "reference-data"))
+
+
+def ref_path(*parts):
+    return os.path.join(REF, *parts)
+
+
+def helmert_approximation(image_xy, ground_xyz, focal):
+    """Approximate exterior orientation of a near-vertical photo from control: a 2D similarity
+    image -> ground (X = a x - b y + tx, Y = b x + a y + ty) gives the nadir point, kappa =
+    atan2(b, a) and the scale; the height is mean Z + focal * scale. Returns centre, angles (rad)."""
+    x, y = image_xy[:, 0], image_xy[:, 1]
+    n = len(x)
+    A = np.zeros((2 * n, 4))
+    A[0::2] = np.stack([x, -y, np.ones(n), np.zeros(n)], -1)
+    A[1::2] = np.stack([y, x, np.zeros(n), np.ones(n)], -1)
+    l = ground_xyz[:, :2].ravel()
+    a, b, tx, ty = np.linalg.lstsq(A, l, rcond=None)[0]
+    scale = np.hypot(a, b)
+    return (np.array([tx, ty, ground_xyz[:, 2].mean() + focal * scale]),
+            np.array([0.0, 0.0, np.arctan2(b, a)]))
+
+
+def _yaml_block(path):
+    """The few YAML constructs of pyBundleBlock's files, read without a YAML dependency."""
+    gcp, images, section, photo = {}, {}, None, None
+    focal = None
+    for raw in open(path, encoding="utf-8"):
+        line = raw.split("#")[0].rstrip()
+        if not line.strip():
+            continue
+        indent = len(line) - len(line.lstrip())
+        key, _, val = line.strip().partition(":")
+        if indent == 0:
+            section = key.strip()
+            continue
+        if section == "Project" and key.strip() == "FocLen":
+            focal = float(val)
+        elif section == "GCP":
+            gcp[key.strip()] = [float(v) for v in val.strip(" []").split(",")]
+        elif section == "Image":
+            if not val.strip():
+                photo = key.strip()
+                images[photo] = {}
+            else:
+                images[photo][key.strip()] = [float(v) for v in val.strip(" []").split(",")]
+    return focal, gcp, images
+
+
+def rc30_tables():
+    """The two-photo RC-30 block (GCPs fixed, photo coordinates in mm, equal weights)."""
+    focal, gcp, images = _yaml_block(ref_path("pybundleblock-rc30-two-photo",
+                                              "Block_62_63_6TP_TLE2020.yml"))
+    photo_ids, centres, angles = [], [], []
+    m_photo, m_point, mx, my = [], [], [], []
+    for pid, meas in images.items():
+        ids = list(meas)
+        xy = np.array([meas[i] for i in ids])
+        ctrl = [i for i in ids if i in gcp]
+        c, a = helmert_approximation(np.array([meas[i] for i in ctrl]) / 1000.0,
+                                     np.array([gcp[i] for i in ctrl]), focal / 1000.0)
+        photo_ids.append(pid)
+        centres.append(c)
+        angles.append(a)
+        m_photo += [pid] * len(ids)
+        m_point += ids
+        mx += list(xy[:, 0])
+        my += list(xy[:, 1])
+    centres, angles = np.array(centres), np.degrees(np.array(angles))
+    gids = list(gcp)
+    g = np.array([gcp[i] for i in gids])
+    return {
+        "cameras": Table("CAMERAS", {"camera_id": np.array(["RC30"]), "focal_mm": np.array([focal])}),
+        "photos": Table("PHOTOS", {"photo_id": np.array(photo_ids), "camera_id": np.array(["RC30"] * 2),
+                                   "X": centres[:, 0], "Y": centres[:, 1], "Z": centres[:, 2],
+                                   "omega": angles[:, 0], "phi": angles[:, 1], "kappa": angles[:, 2]}),
+        "measurements": Table("MEASUREMENTS", {"photo_id": np.array(m_photo), "point_id": np.array(m_point),
+                                               "x": np.array(mx), "y": np.array(my)}),
+        "control": Table("CONTROL", {"point_id": np.array(gids), "kind": np.array(["full"] * len(gids)),
+                                     "X": g[:, 0], "Y": g[:, 1], "Z": g[:, 2],
+                                     "sigma_xy": np.zeros(len(gids)), "sigma_z": np.zeros(len(gids))}),
+    }
+
+
+SXB = ("dbat", "data", "script", "sxb")
+SXB_CAMERA = dict(width_px=8858, height_px=12996, pixel_size_mm=0.006, focal_mm=123.9392,
+                  pp_mm=(26.5770, 38.8110))
+SXB_CHECK = ("351", "410")
+
+
+def _csv_rows(path):
+    rows = []
+    for raw in open(path, encoding="utf-8"):
+        if raw.startswith("#") or not raw.strip():
+            continue
+        rows.append([v.strip() for v in raw.split(",")])
+    return rows
+
+
+def sxb_tables(pixel_origin=0.0):
+    """The SXB aerial block of DBAT's sxb.xml: 14 weighted control points, 351 and 410 as check
+    points, mark points sigma 0.5 px and smart points 1.0 px. DBAT gives the principal point in
+    mm from the top-left image corner with y down; our camera table takes it about the image
+    centre with y up. ``pixel_origin`` is added to the pixel coordinates (0.5 when a
+    convention puts pixel centres at integers)."""
+    cam = SXB_CAMERA
+    w, h, ps = cam["width_px"], cam["height_px"], cam["pixel_size_mm"]
+    x0 = cam["pp_mm"][0] - 0.5 * w * ps
+    y0 = 0.5 * h * ps - cam["pp_mm"][1]
+    ctrl = _csv_rows(ref_path(*SXB, "reference", "sxb-control.txt"))
+    ids = np.array([r[0] for r in ctrl])
+    xyz = np.array([[float(v) for v in r[2:5]] for r in ctrl])
+    sig = np.array([[float(v) for v in r[5:8]] for r in ctrl])
+    kind = np.array(["check" if i in SXB_CHECK else "full" for i in ids])
+    meas = []
+    for name, sxy in (("markpts.txt", 0.5), ("smartpts.txt", 1.0)):
+        for r in _csv_rows(ref_path(*SXB, "measurements", name)):
+            meas.append((r[1], r[0], float(r[2]) + pixel_origin, float(r[3]) + pixel_origin, sxy))
+    photo = np.array([m[0] for m in meas])
+    point = np.array([m[1] for m in meas])
+    px = np.array([[m[2], m[3]] for m in meas])
+    sig_px = np.array([m[4] for m in meas])
+    photo_ids = sorted(set(photo), key=int)
+    centres, angles = [], []
+    ctrl_index = {i: k for k, i in enumerate(ids)}
+    for pid in photo_ids:
+        sel = [k for k in range(len(meas)) if photo[k] == pid and point[k] in ctrl_index
+               and kind[ctrl_index[point[k]]] == "full"]
+        xy_mm = np.stack([(px[sel, 0] - 0.5 * w) * ps - x0, (0.5 * h - px[sel, 1]) * ps - y0], -1)
+        c, a = helmert_approximation(xy_mm / 1000.0, xyz[[ctrl_index[point[k]] for k in sel]],
+                                     cam["focal_mm"] / 1000.0)
+        centres.append(c)
+        angles.append(a)
+    centres, angles = np.array(centres), np.degrees(np.array(angles))
+    n = len(photo_ids)
+    return {
+        "cameras": Table("CAMERAS", {"camera_id": np.array(["SXB"]), "focal_mm": np.array([cam["focal_mm"]]),
+                                     "x0_mm": np.array([x0]), "y0_mm": np.array([y0]),
+                                     "width_px": np.array([w]), "height_px": np.array([h]),
+                                     "pixel_size_mm": np.array([ps])}),
+        "photos": Table("PHOTOS", {"photo_id": np.array(photo_ids), "camera_id": np.array(["SXB"] * n),
+                                   "X": centres[:, 0], "Y": centres[:, 1], "Z": centres[:, 2],
+                                   "omega": angles[:, 0], "phi": angles[:, 1], "kappa": angles[:, 2]}),
+        "measurements": Table("MEASUREMENTS", {"photo_id": photo, "point_id": point, "x": px[:, 0],
+                                               "y": px[:, 1], "sigma": sig_px}),
+        "control": Table("CONTROL", {"point_id": ids, "kind": kind, "X": xyz[:, 0], "Y": xyz[:, 1],
+                                     "Z": xyz[:, 2], "sigma_xy": sig[:, 0], "sigma_z": sig[:, 2]}),
+    }
