@@ -26,7 +26,8 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
 
     cameras/photos/measurements/control are :class:`engine.tables.Table`; ``frame`` is
     "local" or "geodetic" (then ``crs`` is required); ``units`` "mm" or "px" for the
-    measurements; ``image_sigma`` in those units is used where the sigma field is empty.
+    measurements (the sigma field is in those units too); ``image_sigma`` (mm) is used where a
+    measurement has no sigma.
     """
     warnings = []
     # cameras
@@ -72,7 +73,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     m_point_ids = measurements.ids("point_id")
     xs = measurements.numbers("x")
     ys = measurements.numbers("y")
-    sig = measurements.numbers("sigma", default=image_sigma)
+    sig = measurements.numbers("sigma", default=np.nan)   # in the measurement units
     bad = np.flatnonzero(sig <= 0)
     if len(bad):
         raise measurements.error("sigma must be positive", bad[0], "sigma")
@@ -87,6 +88,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         c = ph_cam[m_photo]
         xs, ys = pixels_to_mm(xs, ys, w[c], h[c], ps[c])
         sig = sig * ps[c]
+    sig = np.where(np.isnan(sig), image_sigma, sig)
     key = np.char.add(np.char.add(m_photo_ids.astype(str), "\x00"), m_point_ids.astype(str))
     dup = first_duplicate(key)
     if dup is not None:
@@ -157,8 +159,6 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         if crs is None:
             raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
         centre = np.r_[ph_xyz[:, :2].mean(axis=0), np.median(c_xyz[:, 2]) if len(c_xyz) else 0.0]
-        if not GeodeticFrame(crs, centre).is_geographic:
-            centre[:2] = np.round(centre[:2])
         fr = GeodeticFrame(crs, centre)
     elif frame == "local":
         fr = LocalFrame(origin=np.round(ph_xyz.mean(axis=0) * [1, 1, 0]))

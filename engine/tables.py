@@ -51,22 +51,24 @@ class Table:
         """A numeric column as float; NULL cells take ``default`` (or are errors)."""
         if not self.has(key):
             if default is not None:
-                return np.full(self.n, float(default))
+                return np.full(self.n, float(default))  # NaN allowed: "fill in later"
             if required:
                 raise InputError(self.name, "required field is missing", field=self.field_name(key))
             return None
         out = np.empty(self.n)
+        given = np.ones(self.n, dtype=bool)
         for i, v in enumerate(self.columns[key]):
             if v is None or (isinstance(v, str) and v.strip() == ""):
                 if default is None:
                     raise self.error("value is missing", i, key)
                 out[i] = default
+                given[i] = False
                 continue
             try:
                 out[i] = float(v)
             except (TypeError, ValueError):
                 raise self.error(f"not a number: {v!r}", i, key) from None
-        bad = np.flatnonzero(~np.isfinite(out))
+        bad = np.flatnonzero(~np.isfinite(out) & given)
         if len(bad):
             raise self.error("value is not a finite number (NaN or infinite)", bad[0], key)
         return out

@@ -156,3 +156,68 @@ def sxb_tables(pixel_origin=0.0):
         "control": Table("CONTROL", {"point_id": ids, "kind": kind, "X": xyz[:, 0], "Y": xyz[:, 1],
                                      "Z": xyz[:, 2], "sigma_xy": sig[:, 0], "sigma_z": sig[:, 2]}),
     }
+
+
+def _decimals(text):
+    text = text.strip().rstrip("%")
+    return len(text.split(".")[1]) if "." in text else 0
+
+
+class Printed(float):
+    """A number as printed in a report, carrying its printed precision (half a last digit)."""
+
+    def __new__(cls, text):
+        obj = super().__new__(cls, float(text))
+        obj.tolerance = 0.5 * 10.0 ** (-_decimals(text))
+        return obj
+
+
+def dbat_report(path):
+    """sigma0, per-photo EO (values and deviations) and the posterior control and check points
+    of a DBAT result file."""
+    lines = open(path, encoding="utf-8").read().splitlines()
+    out = {"photos": {}, "ctrl": {}, "check": {}}
+    photo = param = None
+    section = None
+    for i, line in enumerate(lines):
+        s = line.strip()
+        if s.startswith("Sigma0:"):
+            out["sigma0"] = Printed(s.split(":")[1])
+        elif s.startswith("Sigma0 (pixels):"):
+            out["sigma0_px"] = Printed(s.split(":")[1])
+        elif s.startswith("Redundancy"):
+            out["dof"] = int(s.split()[-1])
+        elif s.startswith("Photo ") and ":" in s and s.split()[1].rstrip(":").isdigit():
+            photo = s.split()[1].rstrip(":")
+            out["photos"][photo] = {}
+        elif photo and s.rstrip(":") in ("Omega", "Phi", "Kappa", "Xc", "Yc", "Zc"):
+            param = s.rstrip(":")
+        elif photo and param and s.startswith("Value:"):
+            out["photos"][photo][param] = Printed(s.split()[1])
+        elif photo and param and s.startswith("Deviation:"):
+            out["photos"][photo][param + "_sd"] = Printed(s.split()[1])
+        elif s.startswith("Quality"):
+            photo = param = None
+        elif s.startswith("Ctrl measurements") or s.startswith("Control measurements"):
+            section = "ctrl"
+        elif s.startswith("Check measurements"):
+            section = "check"
+        elif s.startswith("Posterior"):
+            sub = "post"
+        elif s.startswith("Prior") or s.startswith("Diff"):
+            sub = None
+        elif section and s and s[0].isdigit() and "," in s and locals().get("sub") == "post":
+            f = [v.strip() for v in s.split(",")]
+            out[section][f[0]] = [Printed(v) for v in f[1:7]]
+    return out
+
+
+def rc30_published():
+    """Adjusted EO, sigmas and tie points printed in pyBundleBlock's README (version c8a41f1)."""
+    import re
+    text = open(ref_path("pybundleblock-rc30-two-photo", "README-c8a41f1.md"), encoding="utf-8").read()
+    out = {}
+    for name, value, unit, prec in re.findall(
+            r"<tr><td>(\S+)\s*</td><td>(-?[\d.]+) (m|deg)\.?\s*</td><td>\+/-([\d.]+)", text):
+        out[name] = (Printed(value), Printed(prec))
+    return out

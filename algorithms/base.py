@@ -1,0 +1,233 @@
+"""What every SeqAdjust algorithm shares: field parameters, reading sources into engine tables,
+feedback, errors, sinks and styles. Algorithms stay thin: parse, call the engine, write."""
+import os
+
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsFeature, QgsFeatureRequest, QgsField,
+                       QgsFields, QgsGeometry, QgsPoint, QgsProcessingAlgorithm,
+                       QgsProcessingException, QgsProcessingLayerPostProcessorInterface,
+                       QgsProcessingParameterField, QgsVectorLayer, QgsWkbTypes)
+from qgis.PyQt.QtCore import QCoreApplication, QVariant
+
+from ..engine.errors import AdjustmentError, CancelledError
+from ..engine.tables import Table
+from .compat import FAST_INSERT, FIELD_ANY, FLAG_ADVANCED
+
+PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+STYLES = os.path.join(PLUGIN_DIR, "resources", "styles")
+ICON = os.path.join(PLUGIN_DIR, "resources", "icons", "seqadjust.svg")
+
+
+class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
+    """Base class: translation, instances, icon, shared helpers."""
+
+    def tr(self, text):
+        return QCoreApplication.translate("SeqAdjust", text)
+
+    def createInstance(self):  # noqa: N802
+        return type(self)()
+
+    def icon(self):
+        from qgis.PyQt.QtGui import QIcon
+        return QIcon(ICON)
+
+    # ---- parameters -------------------------------------------------------------------
+    def add_fields(self, parent, specs):
+        """One optional field parameter per (canonical name, description), default = the name,
+        advanced so that the dialog stays short: users map their own columns when needed."""
+        for key, description in specs:
+            p = QgsProcessingParameterField(field_param(parent, key), self.tr(description),
+                                            defaultValue=key, parentLayerParameterName=parent,
+                                            type=FIELD_ANY, optional=True)
+            p.setFlags(p.flags() | FLAG_ADVANCED)
+            self.addParameter(p)
+
+    # ---- reading ------------------------------------------------------------------------
+    def read_table(self, parameters, context, feedback, parent, keys, geometry_xyz=False):
+        """Read source ``parent`` into an engine :class:`Table` of the canonical ``keys``.
+
+        A key whose field is not in the source is left out (the engine then applies its
+        default or reports the missing field). With ``geometry_xyz``, X/Y/Z come from point
+        geometries where those fields are absent."""
+        source = self.parameterAsSource(parameters, parent, context)
+        if source is None:
+            return None
+        names = source.fields().names()
+        mapping, missing = {}, []
+        for key in keys:
+            field = self.parameterAsString(parameters, field_param(parent, key), context) or key
+            if field in names:
+                mapping[key] = field
+            else:
+                missing.append((key, field))
+        use_geom = {}
+        if geometry_xyz and QgsWkbTypes.geometryType(source.wkbType()) == QgsWkbTypes.PointGeometry:
+            for i, key in enumerate(("X", "Y", "Z")):
+                if key in keys and key not in mapping:
+                    use_geom[key] = i
+        index = {key: names.index(f) for key, f in mapping.items()}
+        cols = {key: [] for key in list(index) + list(use_geom)}
+        rows = []
+        request = QgsFeatureRequest()
+        if not use_geom:
+            request.setFlags(QgsFeatureRequest.NoGeometry)
+        total = max(source.featureCount(), 1)
+        for n, f in enumerate(source.getFeatures(request)):
+            if n % 20000 == 0 and feedback.isCanceled():
+                raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
+            attrs = f.attributes()
+            for key, i in index.items():
+                cols[key].append(_python_value(attrs[i]))
+            if use_geom:
+                g = f.geometry()
+                p = g.constGet() if not g.isNull() else None
+                if p is not None and not g.isMultipart():
+                    vals = (p.x(), p.y(), p.z() if p.is3D() else None)
+                else:
+                    vals = (None, None, None)
+                for key, i in use_geom.items():
+                    cols[key].append(vals[i])
+            rows.append(f.id())
+        feedback.pushDebugInfo(f"{parent}: {len(rows)} rows of {total} read")
+        fields = dict(mapping)
+        fields.update({k: f"geometry {k.lower()}" for k in use_geom})
+        for key, field in missing:
+            fields.setdefault(key, field)
+        return Table(parent, {k: np.array(v, dtype=object) for k, v in cols.items()},
+                     rows=np.array(rows), fields=fields)
+
+    def source_crs(self, parameters, context, parent):
+        source = self.parameterAsSource(parameters, parent, context)
+        return source.sourceCrs() if source is not None else QgsCoordinateReferenceSystem()
+
+
+def field_param(parent, key):
+    """Name of the field parameter of ``key`` in source ``parent``, e.g. PHOTOS_FIELD_photo_id."""
+    return f"{parent}_FIELD_{key}"
+
+
+def _python_value(v):
+    if v is None:
+        return None
+    if isinstance(v, QVariant):
+        return None if v.isNull() else v.value()
+    return v
+
+
+def engine_errors(func):
+    """Run engine code, turning its typed errors into QgsProcessingException."""
+    try:
+        return func()
+    except CancelledError as exc:
+        raise QgsProcessingException(str(exc)) from exc
+    except AdjustmentError as exc:
+        raise QgsProcessingException(str(exc)) from exc
+
+
+class EngineFeedback:
+    """Adapts QgsProcessingFeedback to the engine's progress/cancel callbacks over a range of
+    the progress bar."""
+
+    def __init__(self, feedback, start=0.0, stop=100.0):
+        self.feedback, self.start, self.stop = feedback, start, stop
+
+    def progress(self, fraction, message):
+        self.feedback.setProgress(self.start + (self.stop - self.start) * fraction)
+        self.feedback.pushInfo(message)
+
+    def is_cancelled(self):
+        return self.feedback.isCanceled()
+
+
+# ---- writing ----------------------------------------------------------------------------
+FIELD_TYPES = {"str": QVariant.String, "float": QVariant.Double, "int": QVariant.Int,
+               "bool": QVariant.Bool}
+
+
+def make_fields(spec):
+    fields = QgsFields()
+    for name, kind in spec:
+        fields.append(QgsField(name, FIELD_TYPES[kind]))
+    return fields
+
+
+def _cell(v):
+    """Plain Python values: numpy scalars reach the QVariant as opaque Python objects, which
+    file writers cannot convert."""
+    if isinstance(v, (np.bool_, bool)):
+        return bool(v)
+    if isinstance(v, (np.floating, float)):
+        return None if np.isnan(v) else float(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.str_):
+        return str(v)
+    return v
+
+
+def write_rows(sink, fields, columns, geometries=None, feedback=None, what="features"):
+    """Add one feature per row: ``columns`` is a list of arrays in field order; ``geometries``
+    a list of QgsGeometry (or None for tables)."""
+    n = len(columns[0]) if columns else 0
+    batch = []
+    for i in range(n):
+        f = QgsFeature(fields)
+        f.setAttributes([_cell(c[i]) for c in columns])
+        if geometries is not None:
+            f.setGeometry(geometries[i])
+        batch.append(f)
+        if len(batch) == 5000:
+            _flush(sink, batch, what)
+            if feedback is not None and feedback.isCanceled():
+                raise QgsProcessingException("Cancelled while writing " + what)
+    _flush(sink, batch, what)
+
+
+def _flush(sink, batch, what):
+    if batch and not sink.addFeatures(batch, FAST_INSERT):
+        raise QgsProcessingException(f"Could not write {what}: {sink.lastError()}")
+    batch.clear()
+
+
+def points_z(xyz):
+    return [QgsGeometry(QgsPoint(float(x), float(y), float(z))) for x, y, z in xyz]
+
+
+def polygons_from_rings(rings):
+    """QgsGeometry polygons from closed rings (m, v, 2), built through WKB in one numpy pass."""
+    m, v, _ = rings.shape
+    header = np.zeros(m, dtype=[("order", "u1"), ("type", "<u4"), ("nrings", "<u4"), ("npts", "<u4")])
+    header["order"] = 1
+    header["type"] = 3
+    header["nrings"] = 1
+    header["npts"] = v
+    coords = np.ascontiguousarray(rings, dtype="<f8").reshape(m, -1)
+    out = []
+    hb = header.tobytes()
+    hs = header.dtype.itemsize
+    for i in range(m):
+        g = QgsGeometry()
+        g.fromWkb(hb[i * hs:(i + 1) * hs] + coords[i].tobytes())
+        out.append(g)
+    return out
+
+
+class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
+    """Applies a QML style from resources/styles to an output loaded into the project."""
+    _keep = []   # post-processors must outlive processAlgorithm
+
+    def __init__(self, qml):
+        super().__init__()
+        self.qml = qml
+
+    def postProcessLayer(self, layer, context, feedback):  # noqa: N802
+        if isinstance(layer, QgsVectorLayer) and os.path.exists(self.qml):
+            layer.loadNamedStyle(self.qml)
+            layer.triggerRepaint()
+
+    @classmethod
+    def attach(cls, context, dest_id, style_name):
+        if dest_id and context.willLoadLayerOnCompletion(dest_id):
+            proc = cls(os.path.join(STYLES, style_name + ".qml"))
+            cls._keep.append(proc)
+            context.layerToLoadOnCompletionDetails(dest_id).setPostProcessor(proc)

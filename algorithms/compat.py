@@ -1,0 +1,29 @@
+"""Enum values that exist in QGIS 3.22 and stay valid in later 3.x (never plain ints: 3.36+
+raise TypeError on them, 3.22 accepts them silently)."""
+from qgis.core import (Qgis, QgsFeatureSink, QgsProcessing, QgsProcessingParameterDefinition,
+                       QgsProcessingParameterField, QgsProcessingParameterNumber, QgsWkbTypes)
+
+
+def _pick(new, old):
+    """``new`` as 'Enum.Value' under Qgis (3.26+), else the 3.22 scoped enum ``old``."""
+    owner = Qgis
+    try:
+        for part in new.split("."):
+            owner = getattr(owner, part)
+        return owner
+    except AttributeError:
+        return old
+
+
+FIELD_ANY = _pick("ProcessingFieldParameterDataType.Any", QgsProcessingParameterField.DataType.Any)
+NUMBER_DOUBLE = _pick("ProcessingNumberParameterType.Double", QgsProcessingParameterNumber.Type.Double)
+NUMBER_INTEGER = _pick("ProcessingNumberParameterType.Integer", QgsProcessingParameterNumber.Type.Integer)
+FLAG_ADVANCED = _pick("ProcessingParameterFlag.Advanced", QgsProcessingParameterDefinition.Flag.FlagAdvanced)
+SOURCE_VECTOR = _pick("ProcessingSourceType.Vector", QgsProcessing.SourceType.TypeVector)
+SOURCE_ANY_GEOMETRY = _pick("ProcessingSourceType.VectorAnyGeometry", QgsProcessing.SourceType.TypeVectorAnyGeometry)
+SOURCE_POINT = _pick("ProcessingSourceType.VectorPoint", QgsProcessing.SourceType.TypeVectorPoint)
+SOURCE_POLYGON = _pick("ProcessingSourceType.VectorPolygon", QgsProcessing.SourceType.TypeVectorPolygon)
+WKB_POINTZ = _pick("WkbType.PointZ", QgsWkbTypes.Type.PointZ)
+WKB_POLYGON = _pick("WkbType.Polygon", QgsWkbTypes.Type.Polygon)
+WKB_NOGEOMETRY = _pick("WkbType.NoGeometry", QgsWkbTypes.Type.NoGeometry)
+FAST_INSERT = QgsFeatureSink.Flag.FastInsert

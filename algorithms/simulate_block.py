@@ -1,0 +1,164 @@
+"""seqadjust:simulateblock - a fictitious aerial block with its truth, for planning and tests."""
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
+                       QgsProcessingException, QgsProcessingOutputNumber, QgsProcessingParameterCrs,
+                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
+                       QgsProcessingParameterNumber, QgsProcessingParameterPoint)
+
+from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
+from .base import SeqAdjustAlgorithm, make_fields, points_z, write_rows
+from .compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
+                     WKB_NOGEOMETRY, WKB_POINTZ)
+
+FRAMES = ["geodetic", "local"]
+DEFAULT_CRS = "EPSG:32632"
+
+HELP = """<p>Makes a fictitious aerial block the way the classical simulated test blocks were made:
+a regular grid of STRIPS x PHOTOS_PER_STRIP photos with the given forward and side overlap, flown at
+FLYING_HEIGHT above terrain with relief, alternating flight direction; true orientations and points,
+image coordinates from the collinearity equations plus Gaussian noise (IMAGE_NOISE), approximate
+orientations with the given errors, and ground control by layout:
+<b>corners-and-sides</b> (full control at the corners and side midpoints, vertical control at the
+strip ends), <b>perimeter-every-2-bases</b> (full control around the block every two bases),
+<b>none</b>. CHECK_POINTS interior points become check points.</p>
+<p>The outputs are the tables that <i>Bundle block adjustment</i> reads (cameras, approximate
+photos, image measurements in mm, control) plus the truth (true points, true photos), so that a
+model (simulate, then adjust) shows what a block design delivers. With the geodetic frame the block
+lies in CRS (a projected CRS) around CENTRE and is computed rigorously on the ellipsoid.</p>"""
+
+CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
+               ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float")]
+PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
+              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
+MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),
+             ("sigma", "float"), ("active", "bool")]
+CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
+                ("sigma_xy", "float"), ("sigma_z", "float")]
+TRUE_POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"),
+                   ("Z", "float"), ("n_rays", "int")]
+
+
+class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "simulateblock"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Simulate aerial block")
+
+    def group(self):
+        return self.tr("Photogrammetry")
+
+    def groupId(self):  # noqa: N802
+        return "photogrammetry"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Makes a simulated aerial block (cameras, photos, measurements, control) "
+                       "with its truth.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        d = SimulationSpec()
+
+        def number(name, desc, default, kind=NUMBER_DOUBLE, minimum=None, maximum=None, advanced=False):
+            p = QgsProcessingParameterNumber(name, self.tr(desc), kind, defaultValue=default)
+            if minimum is not None:
+                p.setMinimum(minimum)
+            if maximum is not None:
+                p.setMaximum(maximum)
+            if advanced:
+                p.setFlags(p.flags() | FLAG_ADVANCED)
+            self.addParameter(p)
+
+        number("STRIPS", "Strips", d.strips, NUMBER_INTEGER, 1, 500)
+        number("PHOTOS_PER_STRIP", "Photos per strip", d.photos_per_strip, NUMBER_INTEGER, 2, 2000)
+        number("FORWARD_OVERLAP", "Forward overlap (%)", 100 * d.forward_overlap, minimum=1, maximum=90)
+        number("SIDE_OVERLAP", "Side overlap (%)", 100 * d.side_overlap, minimum=0, maximum=90)
+        number("FLYING_HEIGHT", "Flying height above terrain (m)", d.flying_height, minimum=1)
+        number("FOCAL_LENGTH", "Focal length (mm)", d.focal_length, minimum=1)
+        number("IMAGE_FORMAT", "Image format, square (mm)", d.image_format, minimum=1, advanced=True)
+        number("IMAGE_NOISE", "Image noise, standard deviation (mm)", d.image_noise, minimum=0)
+        number("POINTS_PER_PHOTO", "Points per photo (mean)", d.points_per_photo, NUMBER_INTEGER, 6, 100000)
+        self.addParameter(QgsProcessingParameterEnum(
+            "CONTROL_LAYOUT", self.tr("Control layout"), options=list(CONTROL_LAYOUTS), defaultValue=0))
+        number("CONTROL_SIGMA_XY", "Control sigma XY (m)", d.control_sigma_xy, minimum=0)
+        number("CONTROL_SIGMA_Z", "Control sigma Z (m)", d.control_sigma_z, minimum=0)
+        number("CHECK_POINTS", "Check points", d.check_points, NUMBER_INTEGER, 0, 100000)
+        number("APPROX_POSITION_ERROR", "Approximation error of positions (m)", d.approx_position_error, minimum=0)
+        number("APPROX_ANGLE_ERROR", "Approximation error of angles (deg)", d.approx_angle_error, minimum=0)
+        number("TERRAIN_HEIGHT", "Mean terrain height (m)", d.terrain_height, advanced=True)
+        number("RELIEF", "Terrain relief amplitude (m)", d.relief, minimum=0, advanced=True)
+        number("SEED", "Random seed", d.seed, NUMBER_INTEGER, 0)
+        self.addParameter(QgsProcessingParameterEnum("FRAME", self.tr("Frame"), options=FRAMES, defaultValue=0))
+        # optional: QGIS 3.22 rejects a missing non-optional CRS even when it has a default
+        self.addParameter(QgsProcessingParameterCrs("CRS", self.tr("CRS (projected)"),
+                                                    defaultValue=DEFAULT_CRS, optional=True))
+        self.addParameter(QgsProcessingParameterPoint(
+            "CENTRE", self.tr("Block centre (empty: 500000, 5000000 in the CRS)"), optional=True))
+        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
+                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
+                                 ("OUTPUT_MEASUREMENTS", "Image measurements", SOURCE_VECTOR),
+                                 ("OUTPUT_CONTROL", "Ground control and check points", SOURCE_POINT),
+                                 ("OUTPUT_TRUE_POINTS", "True points", SOURCE_POINT),
+                                 ("OUTPUT_TRUE_PHOTOS", "True photos", SOURCE_POINT)):
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        for name, desc in (("N_PHOTOS", "Photos"), ("N_POINTS", "Points"),
+                           ("N_MEASUREMENTS", "Image measurements")):
+            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+        frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
+        crs = self.parameterAsCrs(parameters, "CRS", context)
+        if not crs.isValid():
+            crs = QgsCoordinateReferenceSystem(DEFAULT_CRS)
+        if frame == "geodetic" and (not crs.isValid() or crs.isGeographic()):
+            raise QgsProcessingException(self.tr(
+                "The simulated block is laid out on a map grid: give a projected CRS, or use the "
+                "local frame."))
+        centre = (self.parameterAsPoint(parameters, "CENTRE", context, crs)
+                  if parameters.get("CENTRE") not in (None, "") else QgsPointXY(500000.0, 5000000.0))
+        p = lambda n: self.parameterAsDouble(parameters, n, context)  # noqa: E731
+        i = lambda n: self.parameterAsInt(parameters, n, context)  # noqa: E731
+        spec = SimulationSpec(
+            strips=i("STRIPS"), photos_per_strip=i("PHOTOS_PER_STRIP"),
+            forward_overlap=p("FORWARD_OVERLAP") / 100.0, side_overlap=p("SIDE_OVERLAP") / 100.0,
+            flying_height=p("FLYING_HEIGHT"), focal_length=p("FOCAL_LENGTH"),
+            image_format=p("IMAGE_FORMAT"), image_noise=p("IMAGE_NOISE"),
+            points_per_photo=i("POINTS_PER_PHOTO"),
+            control_layout=CONTROL_LAYOUTS[self.parameterAsEnum(parameters, "CONTROL_LAYOUT", context)],
+            control_sigma_xy=p("CONTROL_SIGMA_XY"), control_sigma_z=p("CONTROL_SIGMA_Z"),
+            check_points=i("CHECK_POINTS"), approx_position_error=p("APPROX_POSITION_ERROR"),
+            approx_angle_error=p("APPROX_ANGLE_ERROR"), terrain_height=p("TERRAIN_HEIGHT"),
+            relief=p("RELIEF"), seed=i("SEED"),
+            crs=(crs.authid() or crs.toWkt()) if frame == "geodetic" else None,
+            centre=(centre.x(), centre.y()))
+        feedback.pushInfo(self.tr("Simulating {} x {} photos").format(spec.strips, spec.photos_per_strip))
+        try:
+            sim = simulate_block(spec)
+        except ValueError as exc:
+            raise QgsProcessingException(str(exc)) from exc
+        feedback.setProgress(40)
+        out_crs = crs if crs.isValid() else QgsCoordinateReferenceSystem()
+        results = {}
+
+        def sink(name, spec_, wkb, columns, xyz=None):
+            fields = make_fields(spec_)
+            s, results[name] = self.parameterAsSink(parameters, name, context, fields, wkb,
+                                                    out_crs if xyz is not None else QgsCoordinateReferenceSystem())
+            write_rows(s, fields, columns, points_z(xyz) if xyz is not None else None, feedback, name)
+
+        c, ph, m, g = sim["cameras"], sim["photos"], sim["measurements"], sim["control"]
+        tp, tph = sim["true_points"], sim["true_photos"]
+        sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c[k] for k, _ in CAMERA_SPEC])
+        xyz = lambda t: np.stack([t["X"], t["Y"], t["Z"]], -1)  # noqa: E731
+        sink("OUTPUT_PHOTOS", PHOTO_SPEC, WKB_POINTZ, [ph[k] for k, _ in PHOTO_SPEC], xyz(ph))
+        feedback.setProgress(50)
+        sink("OUTPUT_MEASUREMENTS", MEAS_SPEC, WKB_NOGEOMETRY, [m[k] for k, _ in MEAS_SPEC])
+        feedback.setProgress(85)
+        sink("OUTPUT_CONTROL", CONTROL_SPEC, WKB_POINTZ, [g[k] for k, _ in CONTROL_SPEC], xyz(g))
+        sink("OUTPUT_TRUE_POINTS", TRUE_POINT_SPEC, WKB_POINTZ, [tp[k] for k, _ in TRUE_POINT_SPEC], xyz(tp))
+        sink("OUTPUT_TRUE_PHOTOS", PHOTO_SPEC, WKB_POINTZ, [tph[k] for k, _ in PHOTO_SPEC], xyz(tph))
+        results.update({"N_PHOTOS": len(ph["photo_id"]), "N_POINTS": len(tp["point_id"]),
+                        "N_MEASUREMENTS": len(m["x"])})
+        return results

@@ -1,0 +1,179 @@
+"""Results in user terms: input CRS coordinates, degrees, grid axes, error ellipses.
+
+Pure numpy; the QGIS algorithms only copy these arrays into features.
+Conventions: residuals v = adjusted - observed (the correction added to an observation);
+check-point differences d = adjusted - given; sigmas along grid east, north and up;
+ellipse azimuths in degrees clockwise from grid north, major axis, in [0, 180).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from .problem import KIND_CHECK, KIND_NAMES
+
+
+def grid_rotation(gamma):
+    """(n, 2, 2) level (east, north) -> grid (E, N) rotation for convergence gamma (rad):
+    a vector at geodetic azimuth a has grid azimuth a - gamma."""
+    c, s = np.cos(gamma), np.sin(gamma)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def ellipse_axes(cov2):
+    """1-sigma semi-axes a >= b and the major axis azimuth (rad, from north, in [0, pi)) of
+    (n, 2, 2) covariances in (east, north): eigen-decomposition of the symmetric 2x2."""
+    e = cov2[:, 0, 0]
+    n = cov2[:, 1, 1]
+    en = cov2[:, 0, 1]
+    mean = 0.5 * (e + n)
+    rad = np.sqrt(np.maximum(0.25 * (e - n) ** 2 + en ** 2, 0.0))
+    a = np.sqrt(np.maximum(mean + rad, 0.0))
+    b = np.sqrt(np.maximum(mean - rad, 0.0))
+    # major axis direction (east, north) = eigenvector of the largest eigenvalue
+    azimuth = 0.5 * np.arctan2(2 * en, n - e)   # angle from north towards east
+    return a, b, np.mod(azimuth, np.pi)
+
+
+def confidence_scale(confidence):
+    """Factor from the 1-sigma ellipse to the ellipse at ``confidence`` (2 dof chi-square)."""
+    return float(np.sqrt(chi2.ppf(confidence, 2)))
+
+
+@dataclass
+class PointRows:
+    ids: np.ndarray
+    kind: np.ndarray        # str
+    xyz: np.ndarray         # (m, 3) input CRS
+    sigma: np.ndarray       # (m, 3) grid east, north, up (m)
+    ellipse: np.ndarray     # (m, 3) a, b (m), azimuth (deg)
+    n_rays: np.ndarray
+    check_diff: np.ndarray  # (m, 3), NaN where not a check point
+    cov_grid: np.ndarray    # (m, 3, 3) in grid east, north, up
+
+
+def point_rows(problem, result):
+    frame = problem.frame
+    pts = result.state.points
+    xyz = frame.from_frame(pts)
+    gamma = frame.grid_convergence(pts)
+    rot = np.zeros((len(pts), 3, 3))
+    rot[:, :2, :2] = grid_rotation(gamma)
+    rot[:, 2, 2] = 1.0
+    cov = rot @ result.point_cov @ np.swapaxes(rot, 1, 2)
+    sigma = np.sqrt(np.maximum(np.einsum("mii->mi", cov), 0.0))
+    a, b, az = ellipse_axes(cov[:, :2, :2])
+    n_rays = np.bincount(problem.rays.point[problem.rays.active], minlength=len(pts))
+    check = np.full((len(pts), 3), np.nan)
+    ctrl = problem.control
+    is_check = ctrl.kind == KIND_CHECK
+    if is_check.any():
+        p = ctrl.point[is_check]
+        check[p] = frame.ground_differences(xyz[p], ctrl.input_xyz[is_check])
+    return PointRows(problem.points.ids, np.array([KIND_NAMES[k] for k in problem.points.kind]),
+                     xyz, sigma, np.stack([a, b, np.degrees(az)], -1), n_rays, check, cov)
+
+
+def ellipse_rings(problem, result, rows, confidence, scale, vertices=48):
+    """Closed rings (m, vertices + 1, 2) in CRS coordinates: the confidence ellipse of every
+    point, enlarged ``scale`` times, built in the point's level frame and transformed
+    rigorously (so that it is right in any CRS)."""
+    frame = problem.frame
+    k = confidence_scale(confidence) * scale
+    t = np.linspace(0, 2 * np.pi, vertices + 1)
+    a, b, az = rows.ellipse[:, 0], rows.ellipse[:, 1], np.radians(rows.ellipse[:, 2])
+    # axes directions in grid (E, N): major at azimuth az, minor at az + 90 deg
+    major = np.stack([np.sin(az), np.cos(az)], -1)
+    minor = np.stack([np.cos(az), -np.sin(az)], -1)
+    off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
+               + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
+    gamma = frame.grid_convergence(result.state.points)
+    to_level = np.swapaxes(grid_rotation(gamma), 1, 2)                            # grid -> level
+    off_level = np.einsum("mij,mvj->mvi", to_level, off)
+    level = result.linearization.point_level
+    enu = np.concatenate([off_level, np.zeros(off_level.shape[:2] + (1,))], axis=-1)
+    local = result.state.points[:, None, :] + np.einsum("mji,mvj->mvi", level, enu)
+    ring = frame.from_frame(local.reshape(-1, 3)).reshape(local.shape)
+    return ring[:, :, :2]
+
+
+def automatic_ellipse_scale(problem, result, rows):
+    """An enlargement that makes the median ellipse about 1/150 of the block's extent, rounded
+    to 1, 2 or 5 times a power of ten."""
+    pts = result.state.points
+    extent = float(np.max(np.ptp(pts[:, :2], axis=0))) if len(pts) > 1 else 1.0
+    a = np.median(rows.ellipse[:, 0][np.isfinite(rows.ellipse[:, 0]) & (rows.ellipse[:, 0] > 0)]) \
+        if np.any(rows.ellipse[:, 0] > 0) else 0.0
+    if not a > 0:
+        return 1.0
+    raw = extent / 150.0 / a
+    exp = np.floor(np.log10(raw))
+    for m in (1, 2, 5, 10):
+        if m * 10 ** exp >= raw:
+            return float(m * 10 ** exp)
+    return float(raw)
+
+
+@dataclass
+class PhotoRows:
+    ids: np.ndarray
+    camera: np.ndarray
+    xyz: np.ndarray        # (n, 3) input CRS
+    angles: np.ndarray     # (n, 3) deg
+    sigma: np.ndarray      # (n, 6): sX, sY, sZ (m, level axes), s_omega, s_phi, s_kappa (deg)
+    n_points: np.ndarray
+
+
+def photo_rows(problem, result):
+    xyz = problem.frame.from_frame(result.state.centres)
+    sd = np.sqrt(np.maximum(np.einsum("nii->ni", result.photo_cov), 0.0))
+    sd[:, 3:] = np.degrees(sd[:, 3:])
+    kappa = np.degrees((result.state.angles + np.pi) % (2 * np.pi) - np.pi)
+    ang = np.degrees(result.state.angles)
+    ang[:, 2] = kappa[:, 2]
+    n_points = np.bincount(problem.rays.photo[problem.rays.active], minlength=len(xyz))
+    return PhotoRows(problem.photos.ids, problem.cameras.ids[problem.photos.camera], xyz, ang, sd,
+                     n_points)
+
+
+@dataclass
+class ResidualRows:
+    key: np.ndarray
+    photo_id: np.ndarray
+    point_id: np.ndarray
+    v: np.ndarray          # (k, 2) mm, adjusted - observed
+    active: np.ndarray
+    row: np.ndarray
+
+
+def residual_rows(problem, result):
+    rays = problem.rays
+    photo = problem.photos.ids[rays.photo]
+    point = problem.points.ids[rays.point]
+    key = np.char.add(np.char.add(photo.astype(str), "/"), point.astype(str))
+    return ResidualRows(key, photo, point, -result.ray_residual, rays.active, rays.row)
+
+
+@dataclass
+class ControlRows:
+    ids: np.ndarray
+    kind: np.ndarray
+    v: np.ndarray          # (g, 3) adjusted - given, level east/north/up (m); NaN for check
+    active: np.ndarray
+
+
+def control_rows(problem, result):
+    ctrl = problem.control
+    v = -result.control_residual.copy()
+    v[ctrl.kind == KIND_CHECK] = np.nan
+    return ControlRows(problem.points.ids[ctrl.point], np.array([KIND_NAMES[k] for k in ctrl.kind]),
+                       v, ctrl.active)
+
+
+def check_statistics(rows):
+    """RMSE and mean of check point differences per coordinate, and their count."""
+    d = rows.check_diff[~np.isnan(rows.check_diff).any(axis=1)]
+    if not len(d):
+        return None
+    return {"n": len(d), "rmse": np.sqrt((d ** 2).mean(axis=0)), "mean": d.mean(axis=0),
+            "max": np.abs(d).max(axis=0)}

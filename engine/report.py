@@ -1,0 +1,115 @@
+"""The HTML report of a block adjustment: self-contained, no external resources."""
+import html
+import time
+
+import numpy as np
+
+from .output import check_statistics
+
+CSS = """body{font-family:sans-serif;margin:1.5em;color:#222}h1{font-size:1.4em}
+h2{font-size:1.15em;border-bottom:1px solid #bbb;margin-top:1.6em}
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;
+text-align:right}th{background:#eee}td.l,th.l{text-align:left}.warn{color:#a40}"""
+
+
+def _table(header, rows, left=1):
+    out = ["<table><tr>"]
+    out += [f"<th class='l'>{html.escape(h)}</th>" if i < left else f"<th>{html.escape(h)}</th>"
+            for i, h in enumerate(header)]
+    out.append("</tr>")
+    for r in rows:
+        out.append("<tr>" + "".join(
+            f"<td class='l'>{html.escape(str(v))}</td>" if i < left else f"<td>{html.escape(str(v))}</td>"
+            for i, v in enumerate(r)) + "</tr>")
+    out.append("</table>")
+    return "".join(out)
+
+
+def _f(x, d=4):
+    return "" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{d}f}"
+
+
+def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
+                 title="SeqAdjust bundle block adjustment"):
+    """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options."""
+    rays = problem.rays
+    n_act = int(rays.active.sum())
+    stats = check_statistics(points)
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+             f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>",
+             f"<p>{html.escape(time.strftime('%Y-%m-%d %H:%M:%S'))}</p>"]
+    parts.append("<h2>Summary</h2>")
+    summary = [
+        ("Photos", len(problem.photos.ids)), ("Cameras", len(problem.cameras.ids)),
+        ("Object points", len(problem.points.ids)),
+        ("Image measurements (active / total)", f"{n_act} / {len(rays.photo)}"),
+        ("Control points used", int(problem.control.components().any(axis=1).sum())),
+        ("Check points", int((problem.control.kind == 4).sum())),
+        ("Observations", result.n_observations), ("Unknowns", result.n_unknowns),
+        ("Degrees of freedom", result.dof),
+        ("A-posteriori sigma0", _f(result.sigma0, 4)),
+        ("Covariances scaled by", f"{result.variance_factor_source} variance factor "
+                                  f"({_f(result.variance_factor, 4)})"),
+        ("Iterations", len(result.iterations)),
+        ("Frame", problem.frame.name),
+    ]
+    parts.append(_table(["Item", "Value"], summary))
+    parts.append(f"<p>{html.escape(result.datum)} Precisions refer to this datum.</p>")
+    if problem.warnings:
+        parts.append("<h2>Warnings</h2><ul>" + "".join(
+            f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
+    parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
+    parts.append("<h2>Convergence</h2>" + _table(
+        ["Iteration", "v'Pv", "Damping", "Max position step (m)", "Max angle step (rad)", "Accepted"],
+        [(r.iteration, f"{r.cost:.6g}", f"{r.damping:.3g}", f"{r.max_position_step:.3g}",
+          f"{r.max_angle_step:.3g}", "yes" if r.accepted else "no") for r in result.iterations]))
+    parts.append("<h2>Check points</h2>")
+    if stats:
+        parts.append(_table(["Statistic", "dX (m)", "dY (m)", "dZ (m)"], [
+            ("RMSE", *[_f(v) for v in stats["rmse"]]), ("Mean", *[_f(v) for v in stats["mean"]]),
+            ("Max |d|", *[_f(v) for v in stats["max"]])]))
+        sel = np.flatnonzero(~np.isnan(points.check_diff).any(axis=1))
+        parts.append(_table(["Point", "dX (m)", "dY (m)", "dZ (m)", "sx", "sy", "sz"],
+                            [(points.ids[i], *[_f(v) for v in points.check_diff[i]],
+                              *[_f(v) for v in points.sigma[i]]) for i in sel]))
+        parts.append("<p>d = adjusted - given coordinates; check points do not enter the "
+                     "adjustment.</p>")
+    else:
+        parts.append("<p>No check points.</p>")
+    parts.append("<h2>Control point residuals</h2>")
+    used = ~np.isnan(controls.v).any(axis=1)
+    if used.any():
+        rows = [(controls.ids[i], controls.kind[i], *[_f(v) for v in controls.v[i]],
+                 "yes" if controls.active[i] else "no") for i in np.flatnonzero(used)]
+        parts.append(_table(["Point", "Kind", "vE (m)", "vN (m)", "vU (m)", "Active"], rows, left=2))
+        parts.append("<p>v = adjusted - given, along east, north and up at the point "
+                     "(components that a kind does not constrain are shown but not used).</p>")
+    else:
+        parts.append("<p>No control.</p>")
+    parts.append("<h2>Precision of object points</h2>")
+    s = points.sigma
+    ok = ~np.isnan(s).any(axis=1)
+    parts.append(_table(["", "sx (m)", "sy (m)", "sz (m)", "ellipse a (m)"], [
+        ("mean", *[_f(v) for v in s[ok].mean(axis=0)], _f(points.ellipse[ok, 0].mean())),
+        ("max", *[_f(v) for v in s[ok].max(axis=0)], _f(points.ellipse[ok, 0].max()))]))
+    ps = photos.sigma
+    parts.append("<h2>Precision of photos</h2>" + _table(
+        ["", "sX (m)", "sY (m)", "sZ (m)", "s_omega (deg)", "s_phi (deg)", "s_kappa (deg)"], [
+            ("mean", *[_f(v, 5) for v in ps.mean(axis=0)]), ("max", *[_f(v, 5) for v in ps.max(axis=0)])]))
+    v = -result.ray_residual[rays.active]
+    if len(v):
+        rms = np.sqrt((v ** 2).mean(axis=0))
+        parts.append("<h2>Image residuals</h2>" + _table(
+            ["", "vx (mm)", "vy (mm)"], [("RMS", _f(rms[0], 5), _f(rms[1], 5)),
+                                         ("max |v|", _f(np.abs(v[:, 0]).max(), 5), _f(np.abs(v[:, 1]).max(), 5))]))
+    timings = dict(result.timings)
+    timings.update(extra_timings or {})
+    parts.append("<h2>Timings</h2>" + _table(["Step", "Seconds"],
+                                             [(k, f"{t:.3f}") for k, t in timings.items()]))
+    parts.append("<h2>Conventions</h2><p>Rotation M = R_kappa R_phi R_omega (object to image, "
+                 "Wolf/Dewitt), angles relative to the local level frame (east, north, up) at the "
+                 "projection centre; x = x0 - c (M dX)_1/(M dX)_3, y = y0 - c (M dX)_2/(M dX)_3. "
+                 "Point sigmas along grid east, north and up; ellipse azimuths clockwise from "
+                 "grid north; photo position sigmas along the local east, north, up axes.</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)

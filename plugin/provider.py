@@ -1,0 +1,30 @@
+"""The SeqAdjust Processing provider (id ``seqadjust``)."""
+import os
+
+from qgis.core import QgsProcessingProvider
+from qgis.PyQt.QtGui import QIcon
+
+ICON = os.path.join(os.path.dirname(os.path.dirname(__file__)), "resources", "icons", "seqadjust.svg")
+
+
+class SeqAdjustProvider(QgsProcessingProvider):
+    def id(self):
+        return "seqadjust"
+
+    def name(self):
+        return "SeqAdjust"
+
+    def longName(self):  # noqa: N802
+        return "SeqAdjust - photogrammetric and geodetic adjustment"
+
+    def icon(self):
+        return QIcon(ICON)
+
+    def svgIconPath(self):  # noqa: N802
+        return ICON
+
+    def loadAlgorithms(self):  # noqa: N802
+        from ..algorithms.block_adjustment import BlockAdjustmentAlgorithm
+        from ..algorithms.simulate_block import SimulateBlockAlgorithm
+        for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm()):
+            self.addAlgorithm(alg)

@@ -1,0 +1,47 @@
+"""Block tridiagonal Cholesky, solve and selected inverse against dense numpy."""
+import numpy as np
+import pytest
+
+from engine.blocktridiag import BlockTridiagonal, SingularBlockError
+
+
+def _random(nb, m, seed):
+    rng = np.random.default_rng(seed)
+    size = nb * m
+    band = m
+    a = rng.normal(size=(size, size))
+    a = a @ a.T
+    i, j = np.indices((size, size))
+    # keep entries within a band of width m, so that the matrix is block tridiagonal
+    a[np.abs(i - j) > band - 1] = 0.0
+    a += size * np.eye(size)
+    return a
+
+
+@pytest.mark.parametrize("nb,m", [(1, 6), (3, 6), (5, 12)])
+def test_factor_solve_selected_inverse(nb, m):
+    a = _random(nb, m, nb * m)
+    bt = BlockTridiagonal(nb, m)
+    for b in range(nb):
+        bt.diag[b] = np.tril(a[b * m:(b + 1) * m, b * m:(b + 1) * m])   # lower part only
+        if b < nb - 1:
+            bt.sub[b] = a[(b + 1) * m:(b + 2) * m, b * m:(b + 1) * m]
+    f = bt.cholesky()
+    rhs = np.random.default_rng(1).normal(size=(nb * m, 3))
+    assert np.allclose(f.solve(rhs), np.linalg.solve(a, rhs), rtol=1e-11, atol=1e-13)
+    z = f.selected_inverse()
+    inv = np.linalg.inv(a)
+    for b in range(nb):
+        assert np.allclose(z.diag[b], inv[b * m:(b + 1) * m, b * m:(b + 1) * m], rtol=1e-10, atol=1e-14)
+        if b < nb - 1:
+            assert np.allclose(z.sub[b], inv[(b + 1) * m:(b + 2) * m, b * m:(b + 1) * m],
+                               rtol=1e-10, atol=1e-14)
+
+
+def test_indefinite_matrix_names_its_block():
+    bt = BlockTridiagonal(2, 3)
+    bt.diag[0] = np.eye(3)
+    bt.diag[1] = -np.eye(3)
+    with pytest.raises(SingularBlockError) as err:
+        bt.cholesky()
+    assert err.value.block == 1

@@ -1,0 +1,87 @@
+"""The structured solution (Schur complement, block tridiagonal Cholesky, selected inverse)
+equals a dense textbook solution of the same normal equations: x = N^-1 A'Pl, Q = N^-1."""
+import numpy as np
+import pytest
+
+from engine import normals as nrm
+from engine.build import build_problem, tables_from_simulation
+from engine.covariance import photo_cofactors, point_cofactors
+from engine.reduced import ReducedStructure
+from engine.schur import back_substitute, reduce_points
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solver import adjust, initial_state, weights
+from dense import dense_system
+
+CASES = {
+    "local, weighted control": dict(spec=dict(strips=2, photos_per_strip=4, points_per_photo=12)),
+    "local, fixed control, several band blocks": dict(
+        spec=dict(strips=2, photos_per_strip=9, points_per_photo=10, control_sigma_xy=0.0,
+                  control_sigma_z=0.0)),
+    "geodetic UTM, mixed kinds": dict(
+        spec=dict(strips=3, photos_per_strip=5, points_per_photo=10, crs="EPSG:32632",
+                  centre=(690000.0, 5300000.0))),
+}
+
+
+def _problem(spec):
+    spec = SimulationSpec(**spec)
+    t = tables_from_simulation(simulate_block(spec))
+    return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
+                         frame="geodetic" if spec.crs else "local", crs=spec.crs)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_one_step_and_cofactors_equal_dense(case):
+    problem = _problem(CASES[case]["spec"])
+    ray_w, ctrl_w, fixed = weights(problem)
+    state = initial_state(problem, fixed)
+    structure = ReducedStructure(len(problem.photos.ids), problem.rays.photo, problem.rays.point,
+                                 len(problem.points.ids), centres=state.centres)
+    lin = nrm.linearize(problem, state, ray_w, ctrl_w, problem.frame)
+    normals = nrm.form_normals(problem, lin, fixed, structure)
+    mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point)
+    factor = mat.cholesky()
+    dx_photo = structure.from_ordered(factor.solve(rhs))
+    dx_point = back_substitute(normals, v_inv, dx_photo, problem.rays.photo, structure)
+
+    A, p, l, N, g, keep = dense_system(problem, lin, fixed)
+    x = np.linalg.solve(N, g)
+    full = np.zeros(len(keep))
+    full[keep] = x
+    n = len(problem.photos.ids)
+    ours = np.r_[dx_photo.ravel(), dx_point.ravel()]
+    assert np.abs(ours - full).max() <= 1e-9 * np.abs(full).max()
+
+    Q = np.linalg.inv(N)
+    Qfull = np.zeros((len(keep), len(keep)))
+    Qfull[np.ix_(keep, keep)] = Q
+    z = factor.selected_inverse()
+    qp = photo_cofactors(structure, z)
+    qx = point_cofactors(structure, z, v_inv, normals.W, fixed)
+    ref_p = np.stack([Qfull[6 * j:6 * j + 6, 6 * j:6 * j + 6] for j in range(n)])
+    ref_x = np.stack([Qfull[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * i:6 * n + 3 * i + 3]
+                      for i in range(len(problem.points.ids))])
+    # relative to the size of each block's diagonal (the blocks differ by orders of magnitude)
+    scale_p = np.sqrt(np.einsum("nii->ni", ref_p))
+    scale_x = np.sqrt(np.einsum("mii->mi", ref_x))
+    assert np.abs((qp - ref_p) / (scale_p[:, :, None] * scale_p[:, None, :])).max() < 1e-9
+    ok = ~fixed
+    free = ok[:, :, None] & ok[:, None, :]
+    denom = np.where(free, scale_x[:, :, None] * scale_x[:, None, :], 1.0)
+    assert np.abs(((qx - ref_x) / denom)[free]).max() < 1e-9
+    if fixed.any():
+        assert np.all(qx[fixed] == 0.0)
+    if "several" in case:
+        assert structure.nb >= 2, "the case is meant to exercise more than one band block"
+
+
+def test_converged_sigma0_equals_dense_residuals():
+    problem = _problem(CASES["local, weighted control"]["spec"])
+    result = adjust(problem)
+    ray_w, ctrl_w, fixed = weights(problem)
+    A, p, l, N, g, keep = dense_system(problem, result.linearization, fixed)
+    # at convergence the dense step is zero and v'Pv / (n - u) is sigma0^2
+    assert np.abs(np.linalg.solve(N, g)).max() < 1e-6
+    n_obs = int(np.count_nonzero(p))
+    assert result.dof == n_obs - A.shape[1]
+    assert abs(result.sigma0 ** 2 - np.sum(p * l ** 2) / result.dof) < 1e-9 * result.sigma0 ** 2
