@@ -98,7 +98,7 @@ def ellipse_rings(problem, result, rows, confidence, scale, vertices=48):
 
 
 def automatic_ellipse_scale(problem, result, rows):
-    """An enlargement that makes the median ellipse about 1/150 of the block's extent, rounded
+    """An enlargement that makes the median 1-sigma ellipse about 1/300 of the block's extent, rounded
     to 1, 2 or 5 times a power of ten."""
     pts = result.state.points
     extent = float(np.max(np.ptp(pts[:, :2], axis=0))) if len(pts) > 1 else 1.0
@@ -106,7 +106,7 @@ def automatic_ellipse_scale(problem, result, rows):
         if np.any(rows.ellipse[:, 0] > 0) else 0.0
     if not a > 0:
         return 1.0
-    raw = extent / 150.0 / a
+    raw = extent / 300.0 / a
     exp = np.floor(np.log10(raw))
     for m in (1, 2, 5, 10):
         if m * 10 ** exp >= raw:

@@ -1,0 +1,287 @@
+"""The algorithms through processing.run in a real QGIS, outputs checked by value."""
+import hashlib
+import os
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from conftest import layer_rows
+
+SIM_OUT = ("OUTPUT_CAMERAS", "OUTPUT_PHOTOS", "OUTPUT_MEASUREMENTS", "OUTPUT_CONTROL",
+           "OUTPUT_TRUE_POINTS", "OUTPUT_TRUE_PHOTOS")
+ADJ_OUT = {"OUTPUT_POINTS": "points.gpkg", "OUTPUT_ELLIPSES": "ellipses.gpkg",
+           "OUTPUT_PHOTOS": "photos.gpkg", "OUTPUT_RESIDUALS": "residuals.csv",
+           "OUTPUT_REPORT": "report.html"}
+
+
+def simulate(run, folder, **params):
+    folder.mkdir(parents=True, exist_ok=True)
+    p = {"STRIPS": 3, "PHOTOS_PER_STRIP": 6, "POINTS_PER_PHOTO": 30, "SEED": 11}
+    p.update(params)
+    for name in SIM_OUT:
+        ext = "csv" if name in ("OUTPUT_CAMERAS", "OUTPUT_MEASUREMENTS") else "gpkg"
+        p[name] = str(folder / f"{name.lower()[7:]}.{ext}")
+    return run("seqadjust:simulateblock", p)
+
+
+def adjust(run, sim, folder, **params):
+    folder.mkdir(parents=True, exist_ok=True)
+    p = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+         "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"]}
+    p.update({k: str(folder / v) for k, v in ADJ_OUT.items()})
+    p.update(params)
+    return run("seqadjust:blockadjustment", p)
+
+
+@pytest.fixture(scope="module")
+def block(qgis_app, tmp_path_factory):
+    import processing
+    run = lambda a, p: processing.run(a, p)  # noqa: E731
+    root = tmp_path_factory.mktemp("block")
+    sim = simulate(run, root / "sim", CHECK_POINTS=12, CRS="EPSG:32632",
+                   CENTRE="690000,5300000 [EPSG:32632]")
+    res = adjust(run, sim, root / "adj")
+    return sim, res
+
+
+def _by_id(rows, key):
+    return {str(r[key]): r for r in rows}
+
+
+def test_points_against_truth_within_bounds(block):
+    sim, res = block
+    pts, lyr = layer_rows(res["OUTPUT_POINTS"])
+    truth, _ = layer_rows(sim["OUTPUT_TRUE_POINTS"])
+    truth = _by_id(truth, "point_id")
+    assert lyr.crs().authid() == "EPSG:32632"
+    assert len(pts) == len(truth)
+    check = [r for r in pts if r["kind"] == "check"]
+    assert len(check) == 12
+    z2 = []
+    for r in check:
+        t = truth[str(r["point_id"])]
+        for c, s in (("X", "sx"), ("Y", "sy"), ("Z", "sz")):
+            z2.append(((float(r[c]) - float(t[c])) / float(r[s])) ** 2)
+        # dX, dY, dZ = adjusted - given (given check coordinates are exact in the simulation)
+        assert abs(float(r["dX"]) - (float(r["X"]) - float(t["X"]))) < 1e-6
+        g = r["_geom"].constGet()
+        assert abs(g.x() - float(r["X"])) < 1e-6 and abs(g.z() - float(r["Z"])) < 1e-6
+    lo, hi = chi2.ppf([0.0005, 0.9995], len(z2))
+    assert lo < sum(z2) < hi
+    for r in pts:
+        assert float(r["ellipse_a"]) >= float(r["ellipse_b"]) > 0
+        assert 0 <= float(r["ellipse_azimuth"]) < 180
+        assert int(r["n_rays"]) >= (1 if r["kind"] != "tie" else 2)
+
+
+def test_sigma0_equals_weighted_residuals_of_the_output(block):
+    """sigma0^2 = (sum over image rays of (v/sigma)^2 + control terms) / dof, recomputed from
+    the residual and control layers."""
+    sim, res = block
+    rows, _ = layer_rows(res["OUTPUT_RESIDUALS"])
+    meas, _ = layer_rows(sim["OUTPUT_MEASUREMENTS"])
+    sig = {f"{m['photo_id']}/{m['point_id']}": float(m["sigma"]) for m in meas}
+    ctrl, _ = layer_rows(sim["OUTPUT_CONTROL"])
+    csig = {str(c["point_id"]): (float(c["sigma_xy"]), float(c["sigma_z"]), c["kind"]) for c in ctrl}
+    vtpv = 0.0
+    n_image = 0
+    for r in rows:
+        if r["type"] == "image":
+            s = sig[str(r["key"])]
+            vtpv += (float(r["vx"]) / s) ** 2 + (float(r["vy"]) / s) ** 2
+            n_image += 1
+        else:
+            sxy, sz, kind = csig[str(r["point_id"])]
+            if kind in ("full", "horizontal"):
+                vtpv += (float(r["vE"]) / sxy) ** 2 + (float(r["vN"]) / sxy) ** 2
+            if kind in ("full", "vertical"):
+                vtpv += (float(r["vU"]) / sz) ** 2
+    assert n_image == len(meas)
+    assert res["SIGMA0"] ** 2 == pytest.approx(vtpv / res["DOF"], rel=1e-6)
+    assert 0.8 < res["SIGMA0"] < 1.2
+
+
+def test_photos_against_truth(block):
+    sim, res = block
+    photos, _ = layer_rows(res["OUTPUT_PHOTOS"])
+    truth = _by_id(layer_rows(sim["OUTPUT_TRUE_PHOTOS"])[0], "photo_id")
+    assert len(photos) == 18
+    d2 = 0.0
+    for p in photos:
+        t = truth[str(p["photo_id"])]
+        for c, s in (("omega", "s_omega"), ("phi", "s_phi"), ("kappa", "s_kappa")):
+            diff = (float(p[c]) - float(t[c]) + 180) % 360 - 180
+            d2 += (diff / float(p[s])) ** 2
+        assert int(p["n_points"]) >= 3
+    lo, hi = chi2.ppf([0.0005, 0.9995], 3 * len(photos))
+    # photo angles of one block are correlated; this bound is loose but catches unit errors
+    assert d2 < 3 * hi
+
+
+def test_ellipses_are_polygons_around_their_points(block):
+    sim, res = block
+    ell, lyr = layer_rows(res["OUTPUT_ELLIPSES"])
+    pts = _by_id(layer_rows(res["OUTPUT_POINTS"])[0], "point_id")
+    k = np.sqrt(chi2.ppf(0.95, 2)) * res["ELLIPSE_SCALE_USED"]
+    for e in ell[:50]:
+        p = pts[str(e["point_id"])]
+        g = e["_geom"]
+        assert g.wkbType() == 3
+        c = g.centroid().asPoint()
+        assert abs(c.x() - float(p["X"])) < 1e-3 * k and abs(c.y() - float(p["Y"])) < 1e-3 * k
+        # area of an ellipse: pi a b (scaled)
+        assert g.area() == pytest.approx(np.pi * k ** 2 * float(e["a"]) * float(e["b"]), rel=0.01)
+
+
+def test_report_has_the_figures(block):
+    sim, res = block
+    text = open(res["OUTPUT_REPORT"], encoding="utf-8").read()
+    assert f"{res['SIGMA0']:.4f}" in text
+    assert str(res["DOF"]) in text
+    for heading in ("Check points", "Control point residuals", "Convergence", "Datum"):
+        assert heading in text
+
+
+def test_pixel_measurements_and_own_field_names_give_the_same_result(run, block, tmp_path):
+    from qgis.core import QgsFeature, QgsField, QgsVectorLayer, QgsVectorFileWriter
+    from qgis.PyQt.QtCore import QVariant
+    sim, res = block
+    cams, _ = layer_rows(sim["OUTPUT_CAMERAS"])
+    ps, w, h = float(cams[0]["pixel_size_mm"]), int(cams[0]["width_px"]), int(cams[0]["height_px"])
+    meas, _ = layer_rows(sim["OUTPUT_MEASUREMENTS"])
+    lyr = QgsVectorLayer("None?field=img:string&field=pt:string&field=col:double&field=row:double"
+                         "&field=s_px:double", "m", "memory")
+    feats = []
+    for m in meas:
+        f = QgsFeature(lyr.fields())
+        f.setAttributes([m["photo_id"], m["point_id"], float(m["x"]) / ps + w / 2,
+                         h / 2 - float(m["y"]) / ps, float(m["sigma"]) / ps])
+        feats.append(f)
+    lyr.dataProvider().addFeatures(feats)
+    out = adjust(run, sim, tmp_path, MEASUREMENTS=lyr, MEASUREMENT_UNITS=1,
+                 MEASUREMENTS_FIELD_photo_id="img", MEASUREMENTS_FIELD_point_id="pt",
+                 MEASUREMENTS_FIELD_x="col", MEASUREMENTS_FIELD_y="row",
+                 MEASUREMENTS_FIELD_sigma="s_px")
+    assert out["SIGMA0"] == pytest.approx(res["SIGMA0"], rel=1e-9)
+    a = _by_id(layer_rows(out["OUTPUT_POINTS"])[0], "point_id")
+    b = _by_id(layer_rows(res["OUTPUT_POINTS"])[0], "point_id")
+    for pid in list(a)[:100]:
+        for c in ("X", "Y", "Z", "sx", "sz"):
+            assert float(a[pid][c]) == pytest.approx(float(b[pid][c]), abs=1e-6)
+
+
+def test_photos_from_point_geometry_alone(run, block, tmp_path):
+    from qgis.core import QgsFeature, QgsGeometry, QgsPoint, QgsVectorLayer
+    sim, res = block
+    photos, src = layer_rows(sim["OUTPUT_PHOTOS"])
+    lyr = QgsVectorLayer("PointZ?crs=EPSG:32632&field=photo_id:string&field=camera_id:string"
+                         "&field=omega:double&field=phi:double&field=kappa:double", "p", "memory")
+    feats = []
+    for p in photos:
+        f = QgsFeature(lyr.fields())
+        f.setAttributes([p["photo_id"], p["camera_id"], p["omega"], p["phi"], p["kappa"]])
+        f.setGeometry(QgsGeometry(QgsPoint(float(p["X"]), float(p["Y"]), float(p["Z"]))))
+        feats.append(f)
+    lyr.dataProvider().addFeatures(feats)
+    out = adjust(run, sim, tmp_path, PHOTOS=lyr)
+    assert out["SIGMA0"] == pytest.approx(res["SIGMA0"], rel=1e-9)
+
+
+def _digest(paths):
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(open(p.split("|")[0], "rb").read())
+    return h.hexdigest()
+
+
+def test_bad_input_names_table_row_field_and_writes_nothing(run, block, tmp_path):
+    from qgis.core import QgsFeature, QgsProcessingException, QgsVectorLayer
+    sim, _ = block
+    meas, _ = layer_rows(sim["OUTPUT_MEASUREMENTS"])
+    lyr = QgsVectorLayer("None?field=photo_id:string&field=point_id:string&field=x:double"
+                         "&field=y:double&field=sigma:double", "m", "memory")
+    feats = []
+    for i, m in enumerate(meas):
+        f = QgsFeature(lyr.fields())
+        f.setAttributes(["GHOST" if i == 7 else m["photo_id"], m["point_id"], float(m["x"]),
+                         float(m["y"]), float(m["sigma"])])
+        feats.append(f)
+    lyr.dataProvider().addFeatures(feats)
+    fid = [f.id() for f in lyr.getFeatures()][7]
+    inputs = [sim["OUTPUT_CAMERAS"], sim["OUTPUT_PHOTOS"], sim["OUTPUT_CONTROL"]]
+    before = _digest(inputs)
+    with pytest.raises(QgsProcessingException) as err:
+        adjust(run, sim, tmp_path, MEASUREMENTS=lyr)
+    msg = str(err.value)
+    assert f"MEASUREMENTS, row {fid}, field 'photo_id': unknown photo id 'GHOST'" in msg
+    assert not any(os.path.exists(tmp_path / v) for v in ADJ_OUT.values())
+    assert _digest(inputs) == before
+
+
+def test_datum_defect_is_a_processing_error(run, block, tmp_path):
+    from qgis.core import QgsProcessingException
+    sim, _ = block
+    with pytest.raises(QgsProcessingException, match="Datum defect"):
+        adjust(run, sim, tmp_path, CONTROL=None)
+
+
+def test_dbat_sxb_block_through_the_algorithm(run, tmp_path):
+    """The SXB block of DBAT in pixels, FRAME local: sigma0 and check points as DBAT prints."""
+    from refdata import SXB, dbat_report, ref_path, sxb_tables
+    from qgis.core import QgsFeature, QgsVectorLayer
+    if not os.path.isdir(ref_path()):
+        pytest.skip("reference data not found")
+    t = sxb_tables()
+
+    def memory(table, geometry="None"):
+        keys = list(table.columns)
+        spec = "&".join(f"field={k}:{'double' if k not in ('camera_id', 'photo_id', 'point_id', 'kind') else 'string'}"
+                        for k in keys)
+        lyr = QgsVectorLayer(f"{geometry}?{spec}", table.name, "memory")
+        feats = []
+        for i in range(table.n):
+            f = QgsFeature(lyr.fields())
+            f.setAttributes([v.item() if hasattr(v, "item") else v for v in (table.columns[k][i] for k in keys)])
+            feats.append(f)
+        lyr.dataProvider().addFeatures(feats)
+        return lyr
+
+    out = run("seqadjust:blockadjustment", {
+        "CAMERAS": memory(t["cameras"]), "PHOTOS": memory(t["photos"]),
+        "MEASUREMENTS": memory(t["measurements"]), "CONTROL": memory(t["control"]),
+        "FRAME": 1, "MEASUREMENT_UNITS": 1,
+        "OUTPUT_POINTS": str(tmp_path / "p.gpkg"), "OUTPUT_ELLIPSES": "TEMPORARY_OUTPUT",
+        "OUTPUT_PHOTOS": str(tmp_path / "ph.gpkg"), "OUTPUT_RESIDUALS": "TEMPORARY_OUTPUT"})
+    ref = dbat_report(ref_path(*SXB, "result", "report.txt"))
+    assert out["DOF"] == ref["dof"]
+    assert abs(out["SIGMA0"] - ref["sigma0"]) <= ref["sigma0"].tolerance
+    pts = _by_id(layer_rows(out["OUTPUT_POINTS"])[0], "point_id")
+    for pid, vals in ref["check"].items():
+        for k, c in enumerate("XYZ"):
+            assert abs(float(pts[pid][c]) - vals[k]) <= vals[k].tolerance + 1e-9
+    photos = _by_id(layer_rows(out["OUTPUT_PHOTOS"])[0], "photo_id")
+    for pid, r in ref["photos"].items():
+        assert abs(float(photos[pid]["kappa"]) - r["Kappa"]) <= r["Kappa"].tolerance + 1e-9
+
+
+def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+    sim, _ = block
+    project = QgsProject.instance()
+    project.clear()
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"]}
+    params.update({k: str(tmp_path / v) for k, v in ADJ_OUT.items()})
+    processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(),
+                                 context=ctx)
+    layers = {lyr.source().split("|")[0]: lyr for lyr in project.mapLayers().values()}
+    pts = layers[str(tmp_path / "points.gpkg")]
+    assert pts.renderer().type() == "categorizedSymbol"
+    assert pts.renderer().classAttribute() == "kind"
+    ell = layers[str(tmp_path / "ellipses.gpkg")]
+    assert ell.renderer().symbol().symbolLayer(0).brushStyle() == 0   # Qt.NoBrush: outline only
+    project.clear()
