@@ -151,32 +151,32 @@ def make_fields(spec):
     return fields
 
 
-def _cell(v):
-    """Plain Python values: numpy scalars reach the QVariant as opaque Python objects, which
-    file writers cannot convert."""
-    if isinstance(v, (np.bool_, bool)):
-        return bool(v)
-    if isinstance(v, (np.floating, float)):
-        return None if np.isnan(v) else float(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.str_):
-        return str(v)
-    return v
+def _python_column(col):
+    """A column as a list of plain Python values (numpy scalars reach the QVariant as opaque
+    Python objects, which file writers cannot convert); NaN becomes NULL."""
+    arr = np.asarray(col)
+    if arr.dtype.kind == "f":
+        out = arr.tolist()
+        if np.isnan(arr).any():
+            out = [None if v != v else v for v in out]
+        return out
+    if arr.dtype.kind in "iub":
+        return arr.tolist()
+    return [None if v is None else str(v) for v in arr.tolist()]
 
 
 def write_rows(sink, fields, columns, geometries=None, feedback=None, what="features"):
     """Add one feature per row: ``columns`` is a list of arrays in field order; ``geometries``
     a list of QgsGeometry (or None for tables)."""
-    n = len(columns[0]) if columns else 0
+    rows = list(zip(*[_python_column(c) for c in columns])) if columns else []
     batch = []
-    for i in range(n):
+    for i, row in enumerate(rows):
         f = QgsFeature(fields)
-        f.setAttributes([_cell(c[i]) for c in columns])
+        f.setAttributes(list(row))
         if geometries is not None:
             f.setGeometry(geometries[i])
         batch.append(f)
-        if len(batch) == 5000:
+        if len(batch) == 10000:
             _flush(sink, batch, what)
             if feedback is not None and feedback.isCanceled():
                 raise QgsProcessingException("Cancelled while writing " + what)

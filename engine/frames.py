@@ -56,6 +56,10 @@ class LocalFrame:
         """Angle from geodetic north to grid north (rad), zero for an engineering system."""
         return np.zeros(len(local))
 
+    def grid_jacobian(self, local):
+        """d(x, y)/d(east, north): the identity for an engineering system."""
+        return np.broadcast_to(np.eye(2), (len(local), 2, 2)).copy()
+
     def ground_differences(self, xyz_a, xyz_b):
         """Differences a - b of input coordinates, in metres along grid east, north, up."""
         return np.asarray(xyz_a, dtype=float) - np.asarray(xyz_b, dtype=float)
@@ -127,21 +131,27 @@ class GeodeticFrame:
         lon, lat, _ = self._ecef_to_lonlat(ecef)
         return enu_rotation(np.radians(lon), np.radians(lat)) @ self.rotation.T
 
-    def grid_convergence(self, local):
-        """Meridian convergence: the angle from geodetic north to grid north (rad, clockwise).
+    def grid_jacobian(self, local):
+        """(m, 2, 2): derivatives of the CRS coordinates (x, y) by east and north metres of the
+        local level frame at each position, by central differences over +-0.5 m (CRS units per
+        metre; degrees per metre for a geographic CRS)."""
+        local = np.atleast_2d(np.asarray(local, dtype=float))
+        level = self.level_rotations(local)
+        jac = np.empty((len(local), 2, 2))
+        for axis in range(2):
+            step = 0.5 * level[:, axis, :]
+            plus = self.from_frame(local + step)[:, :2]
+            minus = self.from_frame(local - step)[:, :2]
+            jac[:, :, axis] = plus - minus
+        return jac
 
-        Computed from the projection itself: the grid bearing of a short step along the
-        meridian, so that it holds for any projection pyproj knows.
-        """
+    def grid_convergence(self, local):
+        """Meridian convergence: the angle from geodetic north to grid north (rad, clockwise),
+        from the grid bearing of the north axis: -atan2(dx/dn, dy/dn)."""
         if self.is_geographic:
-            return np.zeros(len(local))
-        xyz = self.from_frame(local)
-        lon, lat, _ = self._lonlat(xyz)
-        step = 1e-5
-        e1, n1 = self._to_lonlat.transform(lon, lat - step, direction=TransformDirection.INVERSE)
-        e2, n2 = self._to_lonlat.transform(lon, lat + step, direction=TransformDirection.INVERSE)
-        # grid azimuth of north = -convergence; so convergence = -atan2(dE, dN)
-        return -np.arctan2(np.asarray(e2) - e1, np.asarray(n2) - n1)
+            return np.zeros(len(np.atleast_2d(local)))
+        jac = self.grid_jacobian(local)
+        return -np.arctan2(jac[:, 0, 1], jac[:, 1, 1])
 
     def ground_differences(self, xyz_a, xyz_b):
         """Differences a - b in metres along grid east, north, up (CRS units if projected)."""

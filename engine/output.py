@@ -76,8 +76,9 @@ def point_rows(problem, result):
 
 def ellipse_rings(problem, result, rows, confidence, scale, vertices=48):
     """Closed rings (m, vertices + 1, 2) in CRS coordinates: the confidence ellipse of every
-    point, enlarged ``scale`` times, built in the point's level frame and transformed
-    rigorously (so that it is right in any CRS)."""
+    point, enlarged ``scale`` times, drawn in the point's level frame and mapped to the CRS
+    through the projection's Jacobian at the point (exact to the second-order term d^2 / R,
+    under a millimetre for ellipses drawn tens of metres wide)."""
     frame = problem.frame
     k = confidence_scale(confidence) * scale
     t = np.linspace(0, 2 * np.pi, vertices + 1)
@@ -88,13 +89,9 @@ def ellipse_rings(problem, result, rows, confidence, scale, vertices=48):
     off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
                + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
     gamma = frame.grid_convergence(result.state.points)
-    to_level = np.swapaxes(grid_rotation(gamma), 1, 2)                            # grid -> level
-    off_level = np.einsum("mij,mvj->mvi", to_level, off)
-    level = result.linearization.point_level
-    enu = np.concatenate([off_level, np.zeros(off_level.shape[:2] + (1,))], axis=-1)
-    local = result.state.points[:, None, :] + np.einsum("mji,mvj->mvi", level, enu)
-    ring = frame.from_frame(local.reshape(-1, 3)).reshape(local.shape)
-    return ring[:, :, :2]
+    # grid-axis metres -> level metres -> CRS units
+    to_crs = frame.grid_jacobian(result.state.points) @ np.swapaxes(grid_rotation(gamma), 1, 2)
+    return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(to_crs, 1, 2))
 
 
 def automatic_ellipse_scale(problem, result, rows):

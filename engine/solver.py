@@ -1,8 +1,9 @@
 """Gauss-Newton (Levenberg-Marquardt damped when a step fails) bundle block adjustment.
 
 Each iteration linearizes all observations, forms the normal equations by blocks, eliminates
-the points (3x3 blocks) to the reduced camera system, factors that banded system
-(reverse Cuthill-McKee order, block tridiagonal Cholesky), and back-substitutes the points.
+the points (3x3 blocks) to the reduced camera system, factors that banded system (photos in
+reverse Cuthill-McKee or block-axis order, whichever gives the narrower band; block tridiagonal
+Cholesky), and back-substitutes the points.
 After convergence the marginal covariances of every photo and point come from the selected
 inverse of the same factorization.
 """
@@ -48,7 +49,7 @@ def weights(problem):
     return ray_w, ctrl_w, fixed
 
 
-def initial_state(problem, fixed):
+def initial_state(problem):
     """Photo approximations as given; points from control where given, otherwise by forward
     intersection; fixed components put exactly on their control values."""
     frame = problem.frame
@@ -95,7 +96,7 @@ def _complete_single_rays(problem, centres, angles, points, missing):
                                             target[idx], problem.frame)
 
 
-def _apply_step(state, frame, photo_level, point_level, dx_photo, dx_point):
+def _apply_step(state, photo_level, point_level, dx_photo, dx_point):
     """New state from corrections in level axes: X += R^T d for centres and points."""
     new = state.copy()
     new.centres += np.einsum("nji,nj->ni", photo_level, dx_photo[:, :3])
@@ -160,7 +161,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     ctrl = problem.control
     comp = ctrl.components()
     used = comp.any(axis=1)
-    state = initial_state(problem, fixed)
+    state = initial_state(problem)
     check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
                 [str(problem.points.ids[p]) for p in ctrl.point[used]])
     structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
@@ -184,7 +185,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
         dx_photo = structure.from_ordered(factor.solve(rhs))
         dx_point = back_substitute(normals, v_inv, dx_photo, rays.photo, structure)
-        trial = _apply_step(state, frame, lin.photo_level, lin.point_level, dx_photo, dx_point)
+        trial = _apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point)
         trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
         trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
                            + np.sum(ctrl_w * trial_lin.control_residual ** 2))

@@ -55,9 +55,16 @@ class Table:
             if required:
                 raise InputError(self.name, "required field is missing", field=self.field_name(key))
             return None
+        col = self.columns[key]
+        try:   # the common case in one pass; the loop below only locates what is wrong
+            out = np.asarray(col, dtype=float)
+            if out.shape == (self.n,) and np.isfinite(out).all():
+                return out
+        except (TypeError, ValueError):
+            pass
         out = np.empty(self.n)
         given = np.ones(self.n, dtype=bool)
-        for i, v in enumerate(self.columns[key]):
+        for i, v in enumerate(col):
             if v is None or (isinstance(v, str) and v.strip() == ""):
                 if default is None:
                     raise self.error("value is missing", i, key)

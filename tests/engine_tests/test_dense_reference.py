@@ -34,7 +34,7 @@ def _problem(spec):
 def test_one_step_and_cofactors_equal_dense(case):
     problem = _problem(CASES[case]["spec"])
     ray_w, ctrl_w, fixed = weights(problem)
-    state = initial_state(problem, fixed)
+    state = initial_state(problem)
     structure = ReducedStructure(len(problem.photos.ids), problem.rays.photo, problem.rays.point,
                                  len(problem.points.ids), centres=state.centres)
     lin = nrm.linearize(problem, state, ray_w, ctrl_w, problem.frame)

@@ -1,0 +1,21 @@
+"""The benchmark blocks (simulateblock), identical for SeqAdjust, qgis_process and the peers."""
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from engine.simulate import SimulationSpec  # noqa: E402
+
+CASES = {
+    # name: (strips, photos per strip); 290 points per photo, 5 m / 1 degree approximation errors
+    "10x20": (10, 20),
+    "20x50": (20, 50),
+}
+
+
+def spec(name, seed=1):
+    strips, photos = CASES[name]
+    return SimulationSpec(strips=strips, photos_per_strip=photos, points_per_photo=290,
+                          approx_position_error=5.0, approx_angle_error=1.0, seed=seed,
+                          crs="EPSG:32632", centre=(500000.0, 5000000.0))

@@ -1,0 +1,53 @@
+"""User-facing outputs: ellipses, grid axes, check point differences."""
+import numpy as np
+import pytest
+
+from engine.build import build_problem, tables_from_simulation
+from engine.output import ellipse_rings, grid_rotation, point_rows
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solver import adjust
+
+
+@pytest.fixture(scope="module")
+def geodetic_block():
+    spec = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=20, crs="EPSG:32633",
+                          centre=(830000.0, 6100000.0))
+    t = tables_from_simulation(simulate_block(spec))
+    problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
+                            frame="geodetic", crs=spec.crs)
+    return problem, adjust(problem)
+
+
+def test_ellipse_rings_match_the_rigorous_transform_of_every_vertex(geodetic_block):
+    problem, result = geodetic_block
+    rows = point_rows(problem, result)
+    scale = 2000.0
+    rings = ellipse_rings(problem, result, rows, 0.95, scale, vertices=16)
+    # rigorous: each vertex built in the point's level frame and transformed through the CRS
+    frame = problem.frame
+    k = np.sqrt(-2 * np.log(0.05)) * scale
+    t = np.linspace(0, 2 * np.pi, 17)
+    a, b, az = rows.ellipse[:, 0], rows.ellipse[:, 1], np.radians(rows.ellipse[:, 2])
+    gamma = frame.grid_convergence(result.state.points)
+    for i in range(0, len(rows.ids), 7):
+        major = np.array([np.sin(az[i]), np.cos(az[i])])
+        minor = np.array([np.cos(az[i]), -np.sin(az[i])])
+        off_grid = k * (a[i] * np.cos(t)[:, None] * major + b[i] * np.sin(t)[:, None] * minor)
+        off_level = off_grid @ grid_rotation(gamma[i:i + 1])[0]     # grid -> level (R^T x)
+        level = result.linearization.point_level[i]
+        local = result.state.points[i] + np.c_[off_level, np.zeros(len(t))] @ level
+        exact = frame.from_frame(local)[:, :2]
+        assert np.abs(rings[i] - exact).max() < 1e-3
+
+
+def test_grid_sigmas_are_the_level_covariance_rotated_by_the_convergence(geodetic_block):
+    problem, result = geodetic_block
+    rows = point_rows(problem, result)
+    gamma = problem.frame.grid_convergence(result.state.points)
+    assert np.all(np.abs(np.degrees(gamma)) > 3)     # far from the central meridian
+    r = grid_rotation(gamma)
+    cov = r @ result.point_cov[:, :2, :2] @ np.swapaxes(r, 1, 2)
+    assert np.allclose(rows.sigma[:, :2], np.sqrt(np.einsum("mii->mi", cov)))
+    # the trace (and so the ellipse size) does not depend on the axes
+    assert np.allclose(rows.ellipse[:, 0] ** 2 + rows.ellipse[:, 1] ** 2,
+                       np.trace(result.point_cov[:, :2, :2], axis1=1, axis2=2))
