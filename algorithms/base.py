@@ -11,7 +11,7 @@ from qgis.PyQt.QtCore import QCoreApplication, QVariant
 
 from ..engine.errors import AdjustmentError, CancelledError
 from ..engine.tables import Table
-from .compat import FAST_INSERT, FIELD_ANY, FLAG_ADVANCED
+from .compat import FAST_INSERT, FIELD_ANY, FLAG_ADVANCED, GEOMETRY_POINT, REQUEST_NO_GEOMETRY
 
 PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STYLES = os.path.join(PLUGIN_DIR, "resources", "styles")
@@ -61,7 +61,7 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
             else:
                 missing.append((key, field))
         use_geom = {}
-        if geometry_xyz and QgsWkbTypes.geometryType(source.wkbType()) == QgsWkbTypes.PointGeometry:
+        if geometry_xyz and QgsWkbTypes.geometryType(source.wkbType()) == GEOMETRY_POINT:
             for i, key in enumerate(("X", "Y", "Z")):
                 if key in keys and key not in mapping:
                     use_geom[key] = i
@@ -70,7 +70,7 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         rows = []
         request = QgsFeatureRequest()
         if not use_geom:
-            request.setFlags(QgsFeatureRequest.NoGeometry)
+            request.setFlags(REQUEST_NO_GEOMETRY)
         total = max(source.featureCount(), 1)
         for n, f in enumerate(source.getFeatures(request)):
             if n % 20000 == 0 and feedback.isCanceled():

@@ -1,7 +1,8 @@
 """Enum values that exist in QGIS 3.22 and stay valid in later 3.x (never plain ints: 3.36+
 raise TypeError on them, 3.22 accepts them silently)."""
-from qgis.core import (Qgis, QgsFeatureSink, QgsProcessing, QgsProcessingParameterDefinition,
-                       QgsProcessingParameterField, QgsProcessingParameterNumber, QgsWkbTypes)
+from qgis.core import (Qgis, QgsFeatureRequest, QgsFeatureSink, QgsProcessing,
+                       QgsProcessingParameterDefinition, QgsProcessingParameterField,
+                       QgsProcessingParameterNumber, QgsWkbTypes)
 
 
 def _pick(new, old):
@@ -27,3 +28,5 @@ WKB_POINTZ = _pick("WkbType.PointZ", QgsWkbTypes.Type.PointZ)
 WKB_POLYGON = _pick("WkbType.Polygon", QgsWkbTypes.Type.Polygon)
 WKB_NOGEOMETRY = _pick("WkbType.NoGeometry", QgsWkbTypes.Type.NoGeometry)
 FAST_INSERT = QgsFeatureSink.Flag.FastInsert
+REQUEST_NO_GEOMETRY = _pick("FeatureRequestFlag.NoGeometry", QgsFeatureRequest.Flag.NoGeometry)
+GEOMETRY_POINT = _pick("GeometryType.Point", QgsWkbTypes.GeometryType.PointGeometry)

@@ -109,3 +109,22 @@ def test_pixel_units_need_the_camera_format(tables):
     tables["cameras"] = Table(c.name, {k: v for k, v in c.columns.items() if k != "pixel_size_mm"})
     with pytest.raises(InputError, match="pixel_size_mm"):
         _build(tables, units="px")
+
+
+def test_cancel_is_honoured_between_iterations(tables):
+    from engine.errors import CancelledError
+    calls = []
+
+    def cancelled():
+        calls.append(1)
+        return len(calls) > 2
+    with pytest.raises(CancelledError):
+        adjust(_build(tables), is_cancelled=cancelled)
+    assert len(calls) == 3
+
+
+def test_progress_is_reported(tables):
+    seen = []
+    adjust(_build(tables), progress=lambda f, m: seen.append((f, m)))
+    assert seen[-1][0] == 1.0 and "Converged" in seen[-1][1]
+    assert all(0 <= f <= 1 for f, _ in seen) and len(seen) >= 3
