@@ -1,0 +1,262 @@
+"""GNU Gama gama-local input (.gkf XML) to SeqAdjust's POINTS and GEODETIC tables.
+
+Gama's conventions, converted here (the edge): coordinates x, y along the axes named by
+``axes-xy`` (e.g. "ne": x north, y east; "en": x east, y north; "sw": x south, y west) become
+E, N; ``angles`` "left-handed" means clockwise (our convention), "right-handed" counterclockwise
+(values negated). Angles are gon unless they contain '-' (d-m-s); angle stdevs are in cc for gon
+input and arc seconds for d-m-s; distance stdevs in mm; ``dh dist`` in km (stdev
+sigma_apr * sqrt(dist) when no stdev is given). Elements that SeqAdjust cannot take are
+reported by name, never dropped silently.
+"""
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from .errors import InputError
+
+AXES = {  # (x, y) -> (E, N) as a 2x2 matrix [[dE/dx, dE/dy], [dN/dx, dN/dy]]
+    "ne": ((0, 1), (1, 0)), "en": ((1, 0), (0, 1)), "sw": ((0, -1), (-1, 0)),
+    "ws": ((-1, 0), (0, -1)), "es": ((1, 0), (0, -1)), "se": ((0, 1), (-1, 0)),
+    "nw": ((0, -1), (1, 0)), "wn": ((-1, 0), (0, 1)),
+}
+SUPPORTED_OBS = {"direction", "distance", "angle", "s-distance", "z-angle", "azimuth", "dh"}
+
+
+def _local(tag):
+    return tag.rsplit("}", 1)[-1]
+
+
+def _angle(text):
+    """An angle value in radians: gon, or d-m-s when written with '-' (e.g. 12-30-15.5)."""
+    text = text.strip()
+    if re.match(r"^-?\d+-\d+-[\d.]+$", text):
+        neg = text.startswith("-")
+        d, m, s = (float(v) for v in text.lstrip("-").split("-"))
+        deg = d + m / 60.0 + s / 3600.0
+        return np.radians(-deg if neg else deg), True
+    return float(text) * np.pi / 200.0, False
+
+
+def _stdev_list(text):
+    return [float(v) for v in text.split()] if text else None
+
+
+class GamaNetwork:
+    """The parsed network: tables as dicts of columns, plus what was not taken."""
+
+    def __init__(self, points, observations, sigma_apr, unsupported, axes, angles, description):
+        self.points = points
+        self.observations = observations
+        self.sigma_apr = sigma_apr
+        self.unsupported = unsupported
+        self.axes = axes
+        self.angles = angles
+        self.description = description
+
+
+def read_gama(path):
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise InputError("GAMA", f"not a readable XML file: {exc}") from exc
+    if _local(root.tag) != "gama-local":
+        raise InputError("GAMA", f"not a gama-local document (root element {_local(root.tag)})")
+    network = next((e for e in root if _local(e.tag) == "network"), None)
+    if network is None:
+        raise InputError("GAMA", "no <network> element")
+    axes = network.get("axes-xy", "ne").strip()
+    angles = network.get("angles", "left-handed").strip()
+    if axes not in AXES:
+        raise InputError("GAMA", f"axes-xy={axes!r} is not known")
+    m = np.array(AXES[axes], dtype=float)
+    sense = 1.0 if angles == "left-handed" else -1.0
+    # the x axis direction as a geodetic azimuth (for azimuth observations)
+    x_az = np.arctan2(m[0, 0], m[1, 0])
+    sigma_apr = 10.0
+    unsupported = []
+    description = ""
+    pts = {}
+    order = []
+    obs = {k: [] for k in ("obs_id", "kind", "station", "target", "backsight", "value", "sigma",
+                           "set_id", "instrument_height", "target_height")}
+    set_counter = [0]
+    n_obs = [0]
+
+    def add(kind, station, target, value, sigma, backsight=None, set_id=None, hi=0.0, ht=0.0):
+        n_obs[0] += 1
+        obs["obs_id"].append(str(n_obs[0]))
+        obs["kind"].append(kind)
+        obs["station"].append(station)
+        obs["target"].append(target)
+        obs["backsight"].append(backsight)
+        obs["value"].append(value)
+        obs["sigma"].append(sigma)
+        obs["set_id"].append(set_id)
+        obs["instrument_height"].append(hi)
+        obs["target_height"].append(ht)
+
+    for el in network:
+        tag = _local(el.tag)
+        if tag == "description":
+            description = (el.text or "").strip()
+        elif tag == "parameters":
+            if el.get("sigma-apr"):
+                sigma_apr = float(el.get("sigma-apr"))
+        elif tag == "points-observations":
+            defaults = {k: _stdev_list(el.get(k)) for k in (
+                "distance-stdev", "direction-stdev", "angle-stdev", "zenith-angle-stdev",
+                "azimuth-stdev")}
+            for item in el:
+                t = _local(item.tag)
+                if t == "point":
+                    pid = item.get("id").strip()
+                    if pid not in pts:
+                        order.append(pid)
+                        pts[pid] = {"x": None, "y": None, "z": None, "fix": "", "adj": ""}
+                    p = pts[pid]
+                    for c in "xyz":
+                        if item.get(c) is not None:
+                            p[c] = float(item.get(c))
+                    p["fix"] += (item.get("fix") or "")
+                    p["adj"] += (item.get("adj") or "")
+                elif t == "obs":
+                    station = (item.get("from") or "").strip()   # else on each observation
+                    set_counter[0] += 1
+                    set_id = f"{station or 'set'}#{set_counter[0]}"
+                    hi0 = float(item.get("from_dh", 0) or 0)
+                    for o in item:
+                        ot = _local(o.tag)
+                        if ot not in SUPPORTED_OBS:
+                            unsupported.append(f"<{ot}> in <obs from={station}>")
+                            continue
+                        _observation(add, ot, o, station, set_id, hi0, defaults, sigma_apr,
+                                     sense, x_az, unsupported)
+                elif t == "height-differences":
+                    for o in item:
+                        if _local(o.tag) != "dh":
+                            unsupported.append(f"<{_local(o.tag)}> in <height-differences>")
+                            continue
+                        _observation(add, "dh", o, o.get("from").strip(), None, 0.0, defaults,
+                                     sigma_apr, sense, x_az, unsupported)
+                else:
+                    unsupported.append(f"<{t}> (observed coordinates/vectors with covariance)")
+        else:
+            unsupported.append(f"<{tag}>")
+    # points: map coordinates, flags per component (E, N, U)
+    ids, xyz, fix, adj, constrained = [], [], [], [], []
+    for pid in order:
+        p = pts[pid]
+        x, y = p["x"], p["y"]
+        if x is not None and y is not None:
+            e, n = m @ np.array([x, y])
+        else:
+            e = n = np.nan
+        ids.append(pid)
+        xyz.append((e, n, np.nan if p["z"] is None else p["z"]))
+        f, a = p["fix"], p["adj"]
+        fix.append(("x" in f.lower() or "y" in f.lower(), "z" in f.lower()))
+        adj.append(("x" in a.lower() or "y" in a.lower(), "z" in a.lower()))
+        constrained.append(any(c in a for c in "XYZ"))
+    xyz = np.array(xyz, dtype=float).reshape(-1, 3)
+    points = {"point_id": np.array(ids), "X": xyz[:, 0], "Y": xyz[:, 1], "Z": xyz[:, 2],
+              "fix_xy": np.array([f[0] for f in fix], dtype=bool),
+              "fix_z": np.array([f[1] for f in fix], dtype=bool),
+              "adj_xy": np.array([a[0] for a in adj], dtype=bool),
+              "adj_z": np.array([a[1] for a in adj], dtype=bool),
+              "constrained": np.array(constrained, dtype=bool)}
+    observations = {k: np.array(v, dtype=object) for k, v in obs.items()}
+    return GamaNetwork(points, observations, sigma_apr, unsupported, axes, angles, description)
+
+
+def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, x_az, unsupported):
+    """One Gama observation element in our kinds and units (radians, metres)."""
+    station = (o.get("from") or station or "").strip()
+    target = (o.get("to") or o.get("fs") or "").strip()
+    if not station or not target:
+        unsupported.append(f"<{tag}> without from/to")
+        return
+    hi = float(o.get("from_dh", hi0) or 0.0)
+    ht = float(o.get("to_dh", 0.0) or 0.0)
+    stdev = o.get("stdev")
+    val = o.get("val")
+    if tag in ("direction", "angle", "z-angle", "azimuth"):
+        value, dms = _angle(val)
+        key = {"direction": "direction-stdev", "angle": "angle-stdev", "z-angle": "zenith-angle-stdev",
+               "azimuth": "azimuth-stdev"}[tag]
+        sd = float(stdev) if stdev else (defaults[key][0] if defaults[key] else None)
+        if sd is None:
+            unsupported.append(f"<{tag}> from {station} to {target} without stdev")
+            return
+        sigma = np.radians(sd / 3600.0) if dms else sd * 1e-4 * np.pi / 200.0
+        if tag == "direction":
+            add("direction", station, target, np.mod(sense * value, 2 * np.pi), sigma,
+                set_id=set_id, hi=hi, ht=ht)
+        elif tag == "angle":
+            add("angle", (o.get("from") or station).strip(), target, np.mod(sense * value, 2 * np.pi),
+                sigma, backsight=o.get("bs").strip(), hi=hi, ht=ht)
+        elif tag == "z-angle":
+            add("zenith", station, target, value, sigma, hi=hi, ht=ht)
+        else:
+            # Gama's azimuths are bearings from north whatever the axes (checked on the
+            # Ghilani 16.2 network, axes "en", and on the "sw" azimuth networks)
+            add("azimuth", station, target, np.mod(sense * value, 2 * np.pi), sigma, hi=hi, ht=ht)
+        return
+    value = float(val)
+    if tag == "dh":
+        if stdev:
+            sigma = float(stdev) * 1e-3
+        elif o.get("dist"):
+            sigma = sigma_apr * np.sqrt(float(o.get("dist"))) * 1e-3
+        else:
+            unsupported.append(f"<dh> from {station} to {target} without stdev or dist")
+            return
+        add("height_difference", station, target, value, sigma)
+        return
+    kind = "horizontal_distance" if tag == "distance" else "slope_distance"
+    if stdev:
+        sigma = float(stdev) * 1e-3
+    elif defaults["distance-stdev"]:
+        a = defaults["distance-stdev"]
+        # Gama: a [mm] + b [mm/km^c] * D^c
+        b = a[1] if len(a) > 1 else 0.0
+        c = a[2] if len(a) > 2 else 1.0
+        sigma = (a[0] + b * (value / 1000.0) ** c) * 1e-3
+    else:
+        unsupported.append(f"<{tag}> from {station} to {target} without stdev")
+        return
+    add(kind, station, target, value, sigma, hi=hi, ht=ht)
+
+
+def read_gama_result(path):
+    """Adjusted coordinates (x, y, z as Gama writes them), their standard deviations from the
+    diagonal of cov-mat (mm), dof and m0 a posteriori of a gama-local-adjustment XML file."""
+    root = ET.parse(path).getroot()
+    out = {"points": {}, "order": []}
+    for el in root.iter():
+        tag = _local(el.tag)
+        if tag in ("degrees-of-freedom", "apriori", "aposteriori", "sum-of-squares", "defect"):
+            out[tag] = float(el.text)
+        elif tag == "used":
+            out["used"] = el.text.strip()
+        elif tag == "adjusted":
+            for p in el:
+                pid = next(c.text.strip() for c in p if _local(c.tag) == "id")
+                vals = {}
+                for c in p:
+                    t = _local(c.tag)
+                    if t in ("x", "y", "z", "X", "Y", "Z"):
+                        vals[t.lower()] = float(c.text)
+                        out["order"].append((pid, t.lower()))
+                out["points"][pid] = vals
+        elif tag == "cov-mat":
+            dim = int(next(c.text for c in el if _local(c.tag) == "dim"))
+            band = int(next(c.text for c in el if _local(c.tag) == "band"))
+            flt = [float(c.text) for c in el if _local(c.tag) == "flt"]
+            diag = []
+            pos = 0
+            for i in range(dim):
+                diag.append(flt[pos])
+                pos += min(band, dim - 1 - i) + 1
+            out["cov_diag"] = np.array(diag)
+    return out

@@ -1,0 +1,53 @@
+"""Geodetic observation equations: values against textbook formulas, Jacobians against central
+differences, with tilted station frames as in the geodetic frame."""
+import numpy as np
+import pytest
+
+from engine.frames import enu_rotation
+from engine.geodetic import (ANGLE, AZIMUTH, DIRECTION, HDIST, SLOPE, ZENITH, predict, wrap)
+
+RNG = np.random.default_rng(8)
+K = 20
+STATION = RNG.normal(0, 500, (K, 3))
+TARGET = STATION + RNG.normal(0, 300, (K, 3))
+BACK = STATION + RNG.normal(0, 300, (K, 3))
+LEVEL = enu_rotation(RNG.uniform(0, 1, K), RNG.uniform(0.5, 1.0, K))
+UP_S = LEVEL[:, 2]
+UP_T = LEVEL[:, 2]
+HI = RNG.uniform(1.2, 1.7, K)
+HT = RNG.uniform(0.0, 2.0, K)
+
+
+def _value(kind, s, t, b):
+    return predict(kind, s, t, b, LEVEL, UP_S, UP_T, HI, HT)[0]
+
+
+def test_values_are_the_textbook_quantities():
+    d = (TARGET + HT[:, None] * UP_T) - (STATION + HI[:, None] * UP_S)
+    loc = np.einsum("kij,kj->ki", LEVEL, d)
+    assert np.allclose(_value(SLOPE, STATION, TARGET, BACK), np.linalg.norm(d, axis=1))
+    assert np.allclose(_value(HDIST, STATION, TARGET, BACK), np.hypot(loc[:, 0], loc[:, 1]))
+    # zenith: cos z = du / |d|
+    assert np.allclose(np.cos(_value(ZENITH, STATION, TARGET, BACK)), loc[:, 2] / np.linalg.norm(d, axis=1))
+    az = _value(AZIMUTH, STATION, TARGET, BACK)
+    assert np.allclose(np.sin(az) * np.hypot(loc[:, 0], loc[:, 1]), loc[:, 0])
+    assert np.all((az >= 0) & (az < 2 * np.pi))
+
+
+@pytest.mark.parametrize("kind", [SLOPE, HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE])
+def test_jacobians_by_central_differences(kind):
+    _, js, jt, jb, jo = predict(kind, STATION, TARGET, BACK, LEVEL, UP_S, UP_T, HI, HT)
+    h = 1e-4
+    for which, jac in (("s", js), ("t", jt), ("b", jb)):
+        for c in range(3):
+            e = np.zeros(3)
+            e[c] = h
+            args_p = [STATION, TARGET, BACK]
+            args_m = [STATION, TARGET, BACK]
+            i = "stb".index(which)
+            args_p = [a + e if n == i else a for n, a in enumerate(args_p)]
+            args_m = [a - e if n == i else a for n, a in enumerate(args_m)]
+            fd = wrap(_value(kind, *args_p) - _value(kind, *args_m)) / (2 * h)
+            assert np.abs(fd - jac[:, c]).max() < 1e-7 * max(1.0, np.abs(jac).max()), (which, c)
+    if kind == DIRECTION:
+        assert np.all(jo == -1.0)
