@@ -185,6 +185,9 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
         key = {"direction": "direction-stdev", "angle": "angle-stdev", "z-angle": "zenith-angle-stdev",
                "azimuth": "azimuth-stdev"}[tag]
         sd = float(stdev) if stdev else (defaults[key][0] if defaults[key] else None)
+        if sd is None and tag == "angle" and defaults["direction-stdev"]:
+            # Gama: an angle is the difference of two directions
+            sd = defaults["direction-stdev"][0] * np.sqrt(2.0)
         if sd is None:
             unsupported.append(f"<{tag}> from {station} to {target} without stdev")
             return

@@ -42,6 +42,7 @@ class NetworkProblem:
     prior_sigma: np.ndarray  # (m, 3) weighted coordinate priors (m), 0 = none
     observations: GeodeticSet
     frame: object
+    datum_points: np.ndarray = None   # (m,) bool: points of the minimum-trace datum (free network)
     warnings: list = field(default_factory=list)
 
 
@@ -58,76 +59,118 @@ class NetworkResult:
     n_unknowns: int
     iterations: int
     variance_factor: float
+    datum: str = ""
+    defect: int = 0
 
 
 def approximate(problem):
-    """Approximate coordinates where missing: polar points from oriented stations (direction
-    sets oriented on known targets, or azimuths) with horizontal or slope distances (and zenith
-    angles for heights), heights from levelled height differences; repeated until nothing new.
-    Returns the completed (m, 3) array; raises naming the points that stay unknown."""
+    """Approximate coordinates where missing, repeated until nothing new can be computed:
+    oriented rays (direction sets oriented on their known targets, azimuths, angles from a
+    known backsight) with a horizontal or slope distance give polar points; two or more rays
+    from known stations intersect; heights follow from slope distances with zenith angles,
+    horizontal distances with zenith angles, or levelled height differences.
+    Raises naming the points that stay unknown."""
     x = problem.approx.copy()
     o = problem.observations
     act = o.active
-    need = problem.unknown | ~np.isnan(x)
-    for _ in range(len(x) + 1):
+    for _ in range(len(x) + 2):
         known_h = ~np.isnan(x[:, :2]).any(axis=1)
         known_z = ~np.isnan(x[:, 2])
         before = (known_h.sum(), known_z.sum())
-        # orientation of every direction set from its known targets (circular mean)
-        orient = {}
-        for s in np.unique(o.set_index[(o.set_index >= 0) & act]):
-            sel = np.flatnonzero((o.set_index == s) & act & known_h[o.target] & known_h[o.station])
-            if len(sel):
-                d = x[o.target[sel], :2] - x[o.station[sel], :2]
-                az = np.arctan2(d[:, 0], d[:, 1])
-                diff = az - o.value[sel]
-                orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
-        # horizontal distances available between each (station, target)
+        rays = _oriented_rays(o, x, known_h)
         dist = {}
         for i in np.flatnonzero(act & np.isin(o.kind, (HDIST, SLOPE))):
-            key = (o.station[i], o.target[i])
-            if o.kind[i] == HDIST or key not in dist:
-                dist[key] = (o.kind[i], o.value[i])
-        zen = {(o.station[i], o.target[i]): o.value[i] for i in np.flatnonzero(act & (o.kind == ZENITH))}
-        for i in np.flatnonzero(act & np.isin(o.kind, (DIRECTION, AZIMUTH))):
-            s, t = o.station[i], o.target[i]
-            if not known_h[s] or known_h[t]:
+            for key in ((o.station[i], o.target[i]), (o.target[i], o.station[i])):
+                if o.kind[i] == HDIST or key not in dist:
+                    dist[key] = (o.kind[i], o.value[i])
+        zen = {(o.station[i], o.target[i]): (o.value[i], i)
+               for i in np.flatnonzero(act & (o.kind == ZENITH))}
+        by_target = {}
+        for s_, t, az in rays:
+            by_target.setdefault(t, []).append((s_, az))
+        for t, lst in by_target.items():
+            if known_h[t]:
                 continue
-            if o.kind[i] == DIRECTION and o.set_index[i] not in orient:
+            polar = [(s_, az, dist[(s_, t)]) for s_, az in lst if (s_, t) in dist]
+            if polar:
+                s_, az, (kind, val) = polar[0]
+                z = zen.get((s_, t))
+                h = val if kind == HDIST else val * (np.sin(z[0]) if z is not None else 1.0)
+                x[t, :2] = x[s_, :2] + h * np.array([np.sin(az), np.cos(az)])
+            elif len({s_ for s_, _ in lst}) >= 2:
+                x[t, :2] = _intersect(x, lst)
+            else:
                 continue
-            az = o.value[i] + (orient[o.set_index[i]] if o.kind[i] == DIRECTION else 0.0)
-            d = dist.get((s, t)) or dist.get((t, s))
-            if d is None:
-                continue
-            kind, val = d
-            z = zen.get((s, t))
-            h = val if kind == HDIST else val * (np.sin(z) if z is not None else 1.0)
-            x[t, 0] = x[s, 0] + h * np.sin(az)
-            x[t, 1] = x[s, 1] + h * np.cos(az)
             known_h[t] = True
-            if np.isnan(x[t, 2]) and known_z[s] and z is not None and kind == SLOPE:
-                x[t, 2] = x[s, 2] + val * np.cos(z) + o.hi[i] - o.ht[i]
-                known_z[t] = True
+        # heights
+        for (s_, t), (z, i) in zen.items():
+            for a, b, sign in ((s_, t, 1.0), (t, s_, -1.0)):
+                if known_z[a] and not known_z[b] and known_h[a] and known_h[b]:
+                    kind_val = dist.get((s_, t))
+                    if kind_val is None:
+                        continue
+                    kind, val = kind_val
+                    dz = val * np.cos(z) if kind == SLOPE else np.hypot(*(x[t, :2] - x[s_, :2])) / np.tan(z)
+                    x[b, 2] = x[a, 2] + sign * (dz + o.hi[i] - o.ht[i])
+                    known_z[b] = True
         for i in np.flatnonzero(act & (o.kind == HDIFF)):
-            s, t = o.station[i], o.target[i]
-            if known_z[s] and not known_z[t]:
-                x[t, 2] = x[s, 2] + o.value[i]
+            s_, t = o.station[i], o.target[i]
+            if known_z[s_] and not known_z[t]:
+                x[t, 2] = x[s_, 2] + o.value[i]
                 known_z[t] = True
-            elif known_z[t] and not known_z[s]:
-                x[s, 2] = x[t, 2] - o.value[i]
-                known_z[s] = True
+            elif known_z[t] and not known_z[s_]:
+                x[s_, 2] = x[t, 2] - o.value[i]
+                known_z[s_] = True
         if (known_h.sum(), known_z.sum()) == before:
             break
-    # components that nobody adjusts or fixes (e.g. heights in a 2D network) do not matter
-    horizontal_needed = problem.unknown[:, :2].any(axis=1) | np.isin(
-        np.arange(len(x)), o.station[np.isin(o.kind, (SLOPE, HDIST, AZIMUTH, DIRECTION, ANGLE, ZENITH))])
+    horizontal_obs = np.isin(o.kind, (SLOPE, HDIST, AZIMUTH, DIRECTION, ANGLE, ZENITH))
+    used = np.zeros(len(x), dtype=bool)
+    used[o.station[horizontal_obs]] = True
+    used[o.target[horizontal_obs]] = True
     missing = [str(problem.point_ids[i]) for i in np.flatnonzero(
-        (np.isnan(x[:, :2]).any(axis=1) & horizontal_needed) | (np.isnan(x[:, 2]) & problem.unknown[:, 2]))]
+        (np.isnan(x[:, :2]).any(axis=1) & (problem.unknown[:, :2].any(axis=1) | used))
+        | (np.isnan(x[:, 2]) & problem.unknown[:, 2]))]
     if missing:
         raise InputError("POINTS", "no approximate coordinates could be computed for: "
                          + ", ".join(missing[:30]) + "; give approximations in the POINTS table")
     x[np.isnan(x)] = 0.0
     return x
+
+
+def _oriented_rays(o, x, known_h):
+    """(station, target, azimuth) of every ray whose azimuth is known now."""
+    act = o.active
+    rays = []
+    for s in np.unique(o.set_index[(o.set_index >= 0) & act]):
+        members = np.flatnonzero((o.set_index == s) & act)
+        ok = members[known_h[o.target[members]] & known_h[o.station[members]]]
+        if not len(ok):
+            continue
+        d = x[o.target[ok], :2] - x[o.station[ok], :2]
+        diff = np.arctan2(d[:, 0], d[:, 1]) - o.value[ok]
+        orient = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+        rays += [(o.station[i], o.target[i], o.value[i] + orient) for i in members
+                 if known_h[o.station[i]]]
+    rays += [(o.station[i], o.target[i], o.value[i])
+             for i in np.flatnonzero(act & (o.kind == AZIMUTH)) if known_h[o.station[i]]]
+    for i in np.flatnonzero(act & (o.kind == ANGLE)):
+        s, b = o.station[i], o.backsight[i]
+        if known_h[s] and known_h[b]:
+            d = x[b, :2] - x[s, :2]
+            rays.append((s, o.target[i], np.arctan2(d[0], d[1]) + o.value[i]))
+    return rays
+
+
+def _intersect(x, rays):
+    """Least-squares intersection of horizontal rays (station, azimuth)."""
+    a = np.zeros((2, 2))
+    b = np.zeros(2)
+    for s, az in rays:
+        d = np.array([np.sin(az), np.cos(az)])
+        p = np.eye(2) - np.outer(d, d)
+        a += p
+        b += p @ x[s, :2]
+    return np.linalg.solve(a, b)
 
 
 def _heights(frame, pts):
@@ -201,8 +244,8 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
         N = (A.T @ sp.diags(w) @ A).tocsc()
         g = A.T @ (w * resid)
         N, g = _add_priors(N, g, problem, x, index)
-        lu = _factor(N, problem, index)
-        dx = lu.solve(g)
+        system = DatumSystem(problem, x, A, w, N, index)
+        dx = system.solve(g)
         level = problem.frame.level_rotations(x)
         d_level = np.zeros(x.shape)
         d_level[problem.unknown] = dx[:int(problem.unknown.sum())]
@@ -220,16 +263,16 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     N = (A.T @ sp.diags(w) @ A).tocsc()
     g = A.T @ (w * resid)
     N, g = _add_priors(N, g, problem, x, index)
-    lu = _factor(N, problem, index)
+    system = DatumSystem(problem, x, A, w, N, index)
     vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x)
     n_obs = int(np.count_nonzero(w)) + int(np.count_nonzero(prior[problem.unknown]))
     n_unk = N.shape[0]
-    dof = n_obs - n_unk
+    dof = n_obs - n_unk + system.defect
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     factor = sigma0 ** 2 if variance_factor == "a-posteriori" and dof > 0 else 1.0
-    q_pts, q_orient = _marginals(lu, index, n_unk, n_sets)
+    q_pts, q_orient = _marginals(system.lu, index, system.size, n_sets, n_unk)
     return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), resid, sigma0,
-                         dof, n_obs, n_unk, it, factor)
+                         dof, n_obs, n_unk, it, factor, system.description, system.defect)
 
 
 def _add_priors(N, g, problem, x, index):
@@ -258,6 +301,95 @@ def _prior_vtpv(problem, x):
     return float(np.sum((diff[sel] / prior[sel]) ** 2))
 
 
+class DatumSystem:
+    """The normal equations with their datum: plain when the control fixes the network, the
+    bordered system [[N, H], [H', 0]] with the inner constraints H' x = 0 over the datum points
+    when it does not (a free network: minimum trace over those points, Koch 1999, 3.4).
+
+    The datum defect is found, not assumed: the columns of a spatial similarity transform (3
+    shifts, 3 rotations, scale, with their effect on set orientations) that the weighted design
+    matrix annihilates span the null space of N."""
+
+    def __init__(self, problem, x, A, w, N, index):
+        self.n = N.shape[0]
+        null = _null_space(problem, x, A, w, index)
+        self.defect = null.shape[1]
+        if self.defect == 0:
+            self.lu = _factor(N, problem, index)
+            self.size = self.n
+            self.description = "fixed or weighted points"
+            return
+        pts = problem.datum_points
+        if pts is None or not pts.any():
+            pts = problem.unknown.any(axis=1)
+        sel = np.zeros(self.n, dtype=bool)
+        cols = index[pts][problem.unknown[pts]]
+        sel[cols] = True
+        H = null * sel[:, None]
+        if np.linalg.matrix_rank(H) < self.defect:
+            raise DatumDefectError("The datum points of the free network do not fix its "
+                                   f"{self.defect} datum parameters: choose more datum points.")
+        K = sp.bmat([[N, sp.csc_matrix(H)], [sp.csc_matrix(H.T), None]], format="csc")
+        try:
+            self.lu = splu(K, permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError as exc:
+            raise DatumDefectError("The free network has a further defect (a point without "
+                                   "enough observations).") from exc
+        self.size = K.shape[0]
+        self.description = (f"free network, defect {self.defect}, minimum trace over "
+                            f"{int(pts.sum())} point(s)")
+
+    def solve(self, g):
+        if self.size == self.n:
+            return self.lu.solve(g)
+        return self.lu.solve(np.r_[g, np.zeros(self.size - self.n)])[:self.n]
+
+
+def _null_space(problem, x, A, w, index):
+    """Orthonormal (u, d) basis of the datum directions that the observations leave free."""
+    u = A.shape[1]
+    n_sets = u - int(problem.unknown.sum())
+    unk = problem.unknown
+    c = x[unk.any(axis=1)].mean(axis=0) if unk.any() else np.zeros(3)
+    spread = max(float(np.abs(x[unk.any(axis=1)] - c).max()), 1.0) if unk.any() else 1.0
+    r = (x - c) / spread
+    level = problem.frame.level_rotations(x)
+    # block-frame displacements of each similarity parameter, then in level axes
+    disp = np.zeros((len(x), 3, 7))
+    disp[:, :, :3] = np.eye(3)
+    zero = np.zeros(len(x))
+    rx, ry, rz = r.T
+    disp[:, :, 3] = np.stack([zero, -rz, ry], -1)      # rotation about east
+    disp[:, :, 4] = np.stack([rz, zero, -rx], -1)      # about north
+    disp[:, :, 5] = np.stack([-ry, rx, zero], -1)      # about up (counterclockwise)
+    disp[:, :, 6] = r
+    disp = np.einsum("mij,mjk->mik", level, disp)
+    G = np.zeros((u, 7))
+    G[index[unk]] = disp[unk]
+    # a counterclockwise turn decreases every azimuth: the orientations follow it
+    G[u - n_sets:, 5] = -1.0 / spread
+    # an orthonormal basis of the similarity directions that move some unknown (columns that
+    # move nothing, or depend on others, are not datum directions)
+    q, r, _ = _qr_pivoted(G)
+    keep = np.abs(np.diag(r)) > 1e-9 * max(np.abs(np.diag(r)).max(initial=0), 1e-300)
+    q = q[:, :int(keep.sum())]
+    if not q.shape[1]:
+        return np.zeros((u, 0))
+    AQ = (A @ q) * np.sqrt(w)[:, None]
+    _, sv, vt = np.linalg.svd(AQ, full_matrices=True)
+    sv = np.r_[sv, np.zeros(q.shape[1] - len(sv))]
+    scale = np.sqrt(max(float((A.multiply(A) @ np.ones(u) * w).max()), 1e-300))
+    free = vt[sv <= 1e-9 * scale]
+    if not len(free):
+        return np.zeros((u, 0))
+    return q @ free.T
+
+
+def _qr_pivoted(a):
+    from scipy.linalg import qr
+    return qr(a, mode="economic", pivoting=True)
+
+
 def _factor(N, problem, index):
     try:
         lu = splu(N, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -275,13 +407,14 @@ def _factor(N, problem, index):
     return lu
 
 
-def _marginals(lu, index, n_unk, n_sets, chunk=256):
-    """3x3 blocks of N^-1 for every point and the orientation variances, by solves on chunks of
-    unit columns (memory O(n x chunk))."""
+def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256):
+    """3x3 blocks of the cofactor matrix for every point and the orientation variances, by
+    solves on chunks of unit columns (memory O(n x chunk)); ``n_unk`` is the size of the
+    factored system (the bordered one for a free network), ``n_params`` that of the unknowns."""
     m = len(index)
     q = np.zeros((m, 3, 3))
     qo = np.zeros(n_sets)
-    n_pt = n_unk - n_sets
+    n_pt = (n_params if n_params is not None else n_unk) - n_sets
     pts = np.flatnonzero((index >= 0).any(axis=1))
     for a in range(0, len(pts), chunk // 3):
         group = pts[a:a + chunk // 3]
@@ -298,7 +431,7 @@ def _marginals(lu, index, n_unk, n_sets, chunk=256):
                     if ci >= 0 and cj >= 0:
                         q[p, i, j] = x[ci, pos[cj]]
     for a in range(0, n_sets, chunk):
-        cols = np.arange(n_pt + a, min(n_pt + a + chunk, n_unk))
+        cols = np.arange(n_pt + a, min(n_pt + a + chunk, n_pt + n_sets))
         e = np.zeros((n_unk, len(cols)))
         e[cols, np.arange(len(cols))] = 1.0
         qo[a:a + len(cols)] = lu.solve(e)[cols, np.arange(len(cols))]
@@ -335,4 +468,7 @@ def problem_from_gama(net, frame):
         set_index=set_index.astype(int), hi=o["instrument_height"].astype(float),
         ht=o["target_height"].astype(float), active=np.ones(len(kinds), dtype=bool),
         set_ids=set_ids[valid])
-    return NetworkProblem(ids, approx, unknown, np.zeros(approx.shape), obs, frame)
+    # Gama marks the points of a free network's datum by upper case adj flags ("XY", "Z")
+    datum = p["constrained"] if p["constrained"].any() else None
+    return NetworkProblem(ids, approx, unknown, np.zeros(approx.shape), obs, frame,
+                          datum_points=datum)

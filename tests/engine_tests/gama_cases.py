@@ -57,7 +57,7 @@ def compare(name):
         smax = max(smax, abs(np.sqrt(var) * 1000 / np.sqrt(ref["cov_diag"][k]) - 1))
     m0 = res.sigma0 * net.sigma_apr
     dof_ok = res.dof == int(ref["degrees-of-freedom"])
-    m0_rel = abs(m0 / ref["aposteriori"] - 1)
+    m0_rel = abs(m0 / ref["aposteriori"] - 1) if ref["aposteriori"] else abs(m0)
     ok = dmax < COORD_TOL and smax < SD_TOL and dof_ok and m0_rel < M0_TOL and not net.unsupported
     detail = (f"dof {res.dof} ({int(ref['degrees-of-freedom'])}), m0 {m0:.6g} ({ref['aposteriori']:.6g}), "
               f"max coordinate difference {dmax * 1000:.2g} mm, max sd difference {100 * smax:.2g} %")
