@@ -207,8 +207,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         confidence = self.parameterAsDouble(parameters, "CONFIDENCE", context)
         scale = self.parameterAsDouble(parameters, "ELLIPSE_SCALE", context)
         if scale <= 0:
-            scale = automatic_ellipse_scale(problem, result, points)
-        rings = ellipse_rings(problem, result, points, confidence, scale)
+            scale = automatic_ellipse_scale(result.state.points, points)
+        rings = ellipse_rings(problem.frame, result.state.points, points, confidence, scale)
         if feedback.isCanceled():
             raise QgsProcessingException(self.tr("Cancelled"))
 

@@ -60,6 +60,10 @@ class LocalFrame:
         """d(x, y)/d(east, north): the identity for an engineering system."""
         return np.broadcast_to(np.eye(2), (len(local), 2, 2)).copy()
 
+    def heights(self, local):
+        """Heights of block-frame positions: the up coordinate (parallel verticals)."""
+        return np.asarray(local, dtype=float)[:, 2] + self.origin[2]
+
     def ground_differences(self, xyz_a, xyz_b):
         """Differences a - b of input coordinates, in metres along grid east, north, up."""
         return np.asarray(xyz_a, dtype=float) - np.asarray(xyz_b, dtype=float)
@@ -152,6 +156,11 @@ class GeodeticFrame:
             return np.zeros(len(np.atleast_2d(local)))
         jac = self.grid_jacobian(local)
         return -np.arctan2(jac[:, 0, 1], jac[:, 1, 1])
+
+    def heights(self, local):
+        """Ellipsoidal heights of block-frame positions."""
+        local = np.atleast_2d(np.asarray(local, dtype=float))
+        return self._ecef_to_lonlat(local @ self.rotation + self.origin_ecef)[2]
 
     def ground_differences(self, xyz_a, xyz_b):
         """Differences a - b in metres along grid east, north, up (CRS units if projected)."""

@@ -263,3 +263,30 @@ def read_gama_result(path):
                 pos += min(band, dim - 1 - i) + 1
             out["cov_diag"] = np.array(diag)
     return out
+
+
+GON = 200.0 / np.pi
+
+
+def gama_tables(net):
+    """POINTS and GEODETIC tables (user units: angles and their sigmas in gon, metres) of a
+    parsed network, as importgama writes them and networkadjustment reads them."""
+    p = net.points
+    fix = np.where(p["fix_xy"], "xy", "").astype(object) + np.where(p["fix_z"], "z", "")
+    adj = np.where(p["adj_xy"], "xy", "").astype(object) + np.where(p["adj_z"], "z", "")
+    points = {"point_id": p["point_id"], "X": p["X"], "Y": p["Y"], "Z": p["Z"],
+              "fix": fix.astype(str), "adjust": adj.astype(str), "datum": p["constrained"]}
+    o = net.observations
+    angular = np.isin(o["kind"], ("direction", "angle", "zenith", "azimuth"))
+    value = o["value"].astype(float)
+    sigma = o["sigma"].astype(float)
+    geodetic = {
+        "obs_id": o["obs_id"].astype(str), "kind": o["kind"].astype(str),
+        "station": o["station"].astype(str), "target": o["target"].astype(str),
+        "backsight": np.array(["" if b is None else b for b in o["backsight"]], dtype=str),
+        "value": np.where(angular, value * GON, value), "sigma": np.where(angular, sigma * GON, sigma),
+        "unit": np.where(angular, "gon", "m"),
+        "set_id": np.array(["" if s is None else s for s in o["set_id"]], dtype=str),
+        "instrument_height": o["instrument_height"].astype(float),
+        "target_height": o["target_height"].astype(float)}
+    return points, geodetic

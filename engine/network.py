@@ -173,11 +173,6 @@ def _intersect(x, rays):
     return np.linalg.solve(a, b)
 
 
-def _heights(frame, pts):
-    h = getattr(frame, "heights", None)
-    return h(pts) if h is not None else pts[:, 2]
-
-
 def linearize(problem, x, orient):
     """Residuals (k,) and the sparse design matrix (k x u) at (x, orient); u unknowns are the
     adjusted point components in level axes, then one orientation per direction set."""
@@ -198,8 +193,8 @@ def linearize(problem, x, orient):
         pred, js, jt, jb, jo = predict(kind, x[s], x[t], x[b], level[s], level[s, 2], level[t, 2],
                                        o.hi[sel], o.ht[sel])
         if kind == HDIFF:
-            hts = _heights(frame, x)
-            pred = hts[t] - hts[s] + o.ht[sel] * 0.0
+            hts = frame.heights(x)
+            pred = hts[t] - hts[s]
         if kind == DIRECTION:
             pred = pred - orient[o.set_index[sel]]
         r = o.value[sel] - pred

@@ -52,34 +52,39 @@ class PointRows:
     cov_grid: np.ndarray    # (m, 3, 3) in grid east, north, up
 
 
-def point_rows(problem, result):
-    frame = problem.frame
-    pts = result.state.points
-    xyz = frame.from_frame(pts)
-    gamma = frame.grid_convergence(pts)
-    rot = np.zeros((len(pts), 3, 3))
+def precision_rows(frame, ids, kind, points, cov_level, n_obs):
+    """Rows of adjusted points from block-frame positions and level-axes covariances."""
+    xyz = frame.from_frame(points)
+    gamma = frame.grid_convergence(points)
+    rot = np.zeros((len(points), 3, 3))
     rot[:, :2, :2] = grid_rotation(gamma)
     rot[:, 2, 2] = 1.0
-    cov = rot @ result.point_cov @ np.swapaxes(rot, 1, 2)
+    cov = rot @ cov_level @ np.swapaxes(rot, 1, 2)
     sigma = np.sqrt(np.maximum(np.einsum("mii->mi", cov), 0.0))
     a, b, az = ellipse_axes(cov[:, :2, :2])
-    n_rays = np.bincount(problem.rays.point[problem.rays.active], minlength=len(pts))
-    check = np.full((len(pts), 3), np.nan)
+    return PointRows(np.asarray(ids), np.asarray(kind), xyz, sigma,
+                     np.stack([a, b, np.degrees(az)], -1), np.asarray(n_obs),
+                     np.full((len(points), 3), np.nan), cov)
+
+
+def point_rows(problem, result):
+    n_rays = np.bincount(problem.rays.point[problem.rays.active], minlength=len(problem.points.ids))
+    rows = precision_rows(problem.frame, problem.points.ids,
+                          np.array([KIND_NAMES[k] for k in problem.points.kind]),
+                          result.state.points, result.point_cov, n_rays)
     ctrl = problem.control
     is_check = ctrl.kind == KIND_CHECK
     if is_check.any():
         p = ctrl.point[is_check]
-        check[p] = frame.ground_differences(xyz[p], ctrl.input_xyz[is_check])
-    return PointRows(problem.points.ids, np.array([KIND_NAMES[k] for k in problem.points.kind]),
-                     xyz, sigma, np.stack([a, b, np.degrees(az)], -1), n_rays, check, cov)
+        rows.check_diff[p] = problem.frame.ground_differences(rows.xyz[p], ctrl.input_xyz[is_check])
+    return rows
 
 
-def ellipse_rings(problem, result, rows, confidence, scale, vertices=48):
+def ellipse_rings(frame, points, rows, confidence, scale, vertices=48):
     """Closed rings (m, vertices + 1, 2) in CRS coordinates: the confidence ellipse of every
     point, enlarged ``scale`` times, drawn in the point's level frame and mapped to the CRS
     through the projection's Jacobian at the point (exact to the second-order term d^2 / R,
     under a millimetre for ellipses drawn tens of metres wide)."""
-    frame = problem.frame
     k = confidence_scale(confidence) * scale
     t = np.linspace(0, 2 * np.pi, vertices + 1)
     a, b, az = rows.ellipse[:, 0], rows.ellipse[:, 1], np.radians(rows.ellipse[:, 2])
@@ -88,16 +93,16 @@ def ellipse_rings(problem, result, rows, confidence, scale, vertices=48):
     minor = np.stack([np.cos(az), -np.sin(az)], -1)
     off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
                + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
-    gamma = frame.grid_convergence(result.state.points)
+    gamma = frame.grid_convergence(points)
     # grid-axis metres -> level metres -> CRS units
-    to_crs = frame.grid_jacobian(result.state.points) @ np.swapaxes(grid_rotation(gamma), 1, 2)
+    to_crs = frame.grid_jacobian(points) @ np.swapaxes(grid_rotation(gamma), 1, 2)
     return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(to_crs, 1, 2))
 
 
-def automatic_ellipse_scale(problem, result, rows):
+def automatic_ellipse_scale(points, rows):
     """An enlargement that makes the median 1-sigma ellipse about 1/300 of the block's extent, rounded
     to 1, 2 or 5 times a power of ten."""
-    pts = result.state.points
+    pts = points
     extent = float(np.max(np.ptp(pts[:, :2], axis=0))) if len(pts) > 1 else 1.0
     a = np.median(rows.ellipse[:, 0][np.isfinite(rows.ellipse[:, 0]) & (rows.ellipse[:, 0] > 0)]) \
         if np.any(rows.ellipse[:, 0] > 0) else 0.0

@@ -65,7 +65,9 @@ class Table:
         out = np.empty(self.n)
         given = np.ones(self.n, dtype=bool)
         for i, v in enumerate(col):
-            if v is None or (isinstance(v, str) and v.strip() == ""):
+            # NULL, an empty cell, or an in-memory NaN float (a NULL from a numpy column)
+            if v is None or (isinstance(v, str) and v.strip() == "") or \
+                    (isinstance(v, (float, np.floating)) and np.isnan(v)):
                 if default is None:
                     raise self.error("value is missing", i, key)
                 out[i] = default

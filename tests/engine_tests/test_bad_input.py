@@ -27,7 +27,7 @@ def _build(t, **kw):
 
 @pytest.mark.parametrize("table,key,value,message", [
     ("measurements", "photo_id", "NOPE", "unknown photo id 'NOPE'"),
-    ("measurements", "x", float("nan"), "not a finite number"),
+    ("measurements", "x", float("nan"), "value is missing"),    # a NaN is a NULL
     ("measurements", "y", "abc", "not a number"),
     ("measurements", "sigma", 0.0, "sigma must be positive"),
     ("measurements", "sigma", -1.0, "sigma must be positive"),

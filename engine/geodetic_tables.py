@@ -1,0 +1,231 @@
+"""POINTS and GEODETIC tables (user units) to a validated NetworkProblem in the block frame.
+
+The units edge of the geodetic part: angles in deg, gon, rad or dms (d.mmss, e.g. 12.3015 is
+12 deg 30' 15"), sigmas in the unit of their value; distances and heights in metres, distance
+sigmas may add ``sigma_ppm`` (sigma = sigma + ppm 1e-6 D, the instrument makers' form).
+"""
+import numpy as np
+
+from .errors import InputError
+from .frames import GeodeticFrame, LocalFrame
+from .geodetic import ANGLE, ANGULAR, DIRECTION, HDIFF, HDIST, KIND_CODES, SLOPE, ZENITH
+from .network import GeodeticSet, NetworkProblem
+from .tables import first_duplicate
+
+ANGLE_UNITS = ("deg", "gon", "rad", "dms")
+HORIZONTAL_KINDS = {SLOPE, HDIST, ZENITH, KIND_CODES["azimuth"], DIRECTION, ANGLE}
+VERTICAL_KINDS = {SLOPE, ZENITH, HDIFF}
+
+
+def dms_to_degrees(v):
+    """d.mmss (sexagesimal packed in a decimal number) to decimal degrees."""
+    v = np.asarray(v, dtype=float)
+    x = np.abs(v)
+    d = np.floor(x + 1e-12)
+    rest = (x - d) * 100.0
+    m = np.floor(rest + 1e-9)
+    s = (rest - m) * 100.0
+    return np.sign(v) * (d + m / 60.0 + s / 3600.0)
+
+
+def degrees_to_dms(v):
+    """Inverse of :func:`dms_to_degrees`."""
+    v = np.asarray(v, dtype=float)
+    x = np.abs(v)
+    d = np.floor(x)
+    m = np.floor((x - d) * 60.0)
+    s = ((x - d) * 60.0 - m) * 60.0
+    return np.sign(v) * (d + m / 100.0 + s / 10000.0)
+
+
+def to_radians(values, units):
+    """Angles in their units to radians (vectorized over a units column)."""
+    values = np.asarray(values, dtype=float)
+    units = np.asarray(units)
+    out = np.array(values, dtype=float)
+    out = np.where(units == "deg", np.radians(values), out)
+    out = np.where(units == "gon", values * np.pi / 200.0, out)
+    out = np.where(units == "dms", np.radians(dms_to_degrees(values)), out)
+    return out
+
+
+def from_radians(values, units):
+    values = np.asarray(values, dtype=float)
+    units = np.asarray(units)
+    out = np.array(values, dtype=float)
+    out = np.where(units == "deg", np.degrees(values), out)
+    out = np.where(units == "gon", values * 200.0 / np.pi, out)
+    out = np.where(units == "dms", degrees_to_dms(np.degrees(values)), out)
+    return out
+
+
+def _flags(table, key, n, allowed):
+    if not table.has(key):
+        return [None] * n
+    out = []
+    for i, v in enumerate(table.columns[key]):
+        s = "" if v is None else str(v).strip().lower()
+        if any(c not in allowed for c in s):
+            raise table.error(f"{s!r} is not a combination of {', '.join(allowed)}", i, key)
+        out.append(s)
+    return out
+
+
+def build_network(points, geodetic, frame="local", crs=None):
+    """Validate the tables (engine.tables.Table) and build the network problem."""
+    ids = points.ids("point_id")
+    dup = first_duplicate(ids)
+    if dup is not None:
+        raise points.error(f"duplicate point id {ids[dup]!r}", dup, "point_id")
+    xyz = np.stack([points.numbers(k, default=np.nan) for k in ("X", "Y", "Z")], -1)
+    fix = _flags(points, "fix", points.n, "xyz")
+    adjust = _flags(points, "adjust", points.n, "xyz")
+    sxy = points.numbers("sigma_xy", default=0.0)
+    sz = points.numbers("sigma_z", default=0.0)
+    for key, col in (("sigma_xy", sxy), ("sigma_z", sz)):
+        bad = np.flatnonzero(col < 0)
+        if len(bad):
+            raise points.error("sigma must not be negative", bad[0], key)
+    datum = points.booleans("datum", default=False)
+    index = {p: i for i, p in enumerate(ids)}
+
+    g = geodetic
+    obs_ids = g.ids("obs_id")
+    dup = first_duplicate(obs_ids)
+    if dup is not None:
+        raise g.error(f"duplicate observation id {obs_ids[dup]!r}", dup, "obs_id")
+    kinds = np.empty(g.n, dtype=int)
+    for i, k in enumerate(g.ids("kind")):
+        k = k.lower()
+        if k not in KIND_CODES:
+            raise g.error(f"unknown kind {k!r}: use {', '.join(KIND_CODES)}", i, "kind")
+        kinds[i] = KIND_CODES[k]
+
+    def point_index(key, required):
+        out = np.full(g.n, -1)
+        col = g.columns.get(key)
+        for i in range(g.n):
+            v = None if col is None else col[i]
+            v = "" if v is None else str(v).strip()
+            if not v:
+                if required[i]:
+                    raise g.error("point id is missing", i, key)
+                continue
+            if v not in index:
+                raise g.error(f"unknown point {v!r} (not in POINTS)", i, key)
+            out[i] = index[v]
+        return out
+
+    station = point_index("station", np.ones(g.n, dtype=bool))
+    target = point_index("target", np.ones(g.n, dtype=bool))
+    backsight = point_index("backsight", kinds == ANGLE)
+    same = np.flatnonzero(station == target)
+    if len(same):
+        raise g.error("station and target are the same point", same[0], "target")
+    value = g.numbers("value")
+    sigma = g.numbers("sigma")
+    bad = np.flatnonzero(sigma <= 0)
+    if len(bad):
+        raise g.error("sigma must be positive", bad[0], "sigma")
+    angular = np.isin(kinds, ANGULAR)
+    units = np.array([("" if v is None else str(v).strip().lower()) for v in
+                      (g.columns["unit"] if g.has("unit") else [None] * g.n)], dtype=object)
+    for i in range(g.n):
+        if angular[i]:
+            if units[i] == "":
+                units[i] = "gon"
+            if units[i] not in ANGLE_UNITS:
+                raise g.error(f"angle unit {units[i]!r}: use deg, gon, rad or dms", i, "unit")
+        else:
+            if units[i] == "":
+                units[i] = "m"
+            if units[i] != "m":
+                raise g.error(f"length unit {units[i]!r}: use m", i, "unit")
+    units = units.astype(str)
+    value_si = np.where(angular, to_radians(value, units), value)
+    sigma_si = np.where(angular, to_radians(sigma, units), sigma)
+    ppm = g.numbers("sigma_ppm", default=0.0)
+    distance = np.isin(kinds, (SLOPE, HDIST))
+    sigma_si = np.where(distance, sigma_si + ppm * 1e-6 * np.abs(value), sigma_si)
+    set_col = g.columns.get("set_id")
+    sets = np.array([("" if set_col is None or set_col[i] is None else str(set_col[i]).strip())
+                     for i in range(g.n)], dtype=object)
+    # a direction without a set id forms a set with the other directions of its station
+    for i in np.flatnonzero((kinds == DIRECTION) & (sets == "")):
+        sets[i] = f"station {ids[station[i]]}"
+    set_ids, set_index = np.unique(np.where(kinds == DIRECTION, sets, "").astype(str), return_inverse=True)
+    valid = set_ids != ""
+    remap = np.cumsum(valid) - 1
+    set_index = np.where(kinds == DIRECTION, remap[set_index], -1)
+    hi = g.numbers("instrument_height", default=0.0)
+    ht = g.numbers("target_height", default=0.0)
+    active = g.booleans("active", default=True)
+
+    # which coordinates are unknown: as given, else what the observations determine
+    unknown = np.zeros((points.n, 3), dtype=bool)
+    horiz = np.zeros(points.n, dtype=bool)
+    vert = np.zeros(points.n, dtype=bool)
+    for k in HORIZONTAL_KINDS:
+        sel = kinds == k
+        horiz[station[sel]] = True
+        horiz[target[sel]] = True
+    horiz[backsight[backsight >= 0]] = True
+    for k in VERTICAL_KINDS:
+        sel = kinds == k
+        vert[station[sel]] = True
+        vert[target[sel]] = True
+    fixed = np.zeros((points.n, 3), dtype=bool)
+    for i in range(points.n):
+        f = fix[i] or ""
+        fixed[i] = ("x" in f or "y" in f, "x" in f or "y" in f, "z" in f)
+        a = adjust[i]
+        if a is None or a == "":
+            want = (horiz[i], horiz[i], vert[i])
+        else:
+            want = ("x" in a or "y" in a, "x" in a or "y" in a, "z" in a)
+        unknown[i] = np.array(want) & ~fixed[i]
+        if fixed[i, 0] and np.isnan(xyz[i, :2]).any():
+            raise points.error("fixed horizontal coordinates need X and Y", i, "X")
+        if fixed[i, 2] and np.isnan(xyz[i, 2]):
+            raise points.error("a fixed height needs Z", i, "Z")
+    prior = np.zeros((points.n, 3))
+    prior[:, 0] = prior[:, 1] = np.where(unknown[:, 0], sxy, 0.0)
+    prior[:, 2] = np.where(unknown[:, 2], sz, 0.0)
+    for c, key in ((0, "X"), (2, "Z")):
+        bad = np.flatnonzero((prior[:, c] > 0) & np.isnan(xyz[:, c]))
+        if len(bad):
+            raise points.error("a weighted coordinate needs a value", bad[0], key)
+
+    # frame
+    known = ~np.isnan(xyz[:, :2]).any(axis=1)
+    if frame == "geodetic":
+        if crs is None:
+            raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
+        if not known.any():
+            raise InputError("POINTS", "no point has coordinates to place the network")
+        centre = np.r_[np.nanmean(xyz[known, :2], axis=0), 0.0]
+        fr = GeodeticFrame(crs, centre)
+    else:
+        origin = np.r_[np.round(np.nanmean(xyz[known, :2], axis=0)) if known.any() else [0.0, 0.0], 0.0]
+        fr = LocalFrame(origin=origin)
+    local = np.full(xyz.shape, np.nan)
+    full = known & ~np.isnan(xyz[:, 2])
+    if full.any():
+        local[full] = fr.to_frame(xyz[full])
+    flat = known & np.isnan(xyz[:, 2])
+    if flat.any():
+        # 2D coordinates: placed at height 0 until a height is known
+        tmp = xyz[flat].copy()
+        tmp[:, 2] = 0.0
+        local[flat, :2] = fr.to_frame(tmp)[:, :2]
+    height_only = ~known & ~np.isnan(xyz[:, 2])
+    local[height_only, 2] = xyz[height_only, 2] - (fr.origin[2] if isinstance(fr, LocalFrame) else 0.0)
+
+    obs = GeodeticSet(ids=obs_ids, kind=kinds, station=station, target=target, backsight=backsight,
+                      value=value_si, sigma=sigma_si, set_index=set_index.astype(int), hi=hi, ht=ht,
+                      active=active, set_ids=set_ids[valid])
+    problem = NetworkProblem(ids, local, unknown, prior, obs, fr,
+                             datum_points=datum if datum.any() else None)
+    problem.units = units
+    problem.input_xyz = xyz
+    return problem

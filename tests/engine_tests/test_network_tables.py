@@ -1,0 +1,80 @@
+"""The network through its tables (the path of importgama -> networkadjustment): units, defaults,
+bad input, and Gama's gama-local network again through the tables."""
+import os
+
+import numpy as np
+import pytest
+
+from engine.errors import InputError
+from engine.gama import AXES, gama_tables, read_gama, read_gama_result
+from engine.geodetic_tables import build_network, degrees_to_dms, dms_to_degrees, to_radians
+from engine.network import adjust_network
+from engine.tables import Table
+from refdata import ref_path
+
+GAMA = ref_path("gnu-gama", "gama-local")
+
+
+def test_angle_units():
+    assert np.isclose(dms_to_degrees(12.3015), 12 + 30 / 60 + 15 / 3600)
+    assert np.isclose(dms_to_degrees(-0.0030), -0.5 / 60 * 1.0)
+    assert np.isclose(degrees_to_dms(dms_to_degrees(123.45594)), 123.45594)
+    r = to_radians([200.0, 180.0, np.pi, 180.0], ["gon", "deg", "rad", "dms"])
+    assert np.allclose(r, np.pi)
+
+
+def _tables(name):
+    net = read_gama(os.path.join(GAMA, name + ".gkf"))
+    pts, geo = gama_tables(net)
+    return net, Table("POINTS", pts), Table("GEODETIC", geo)
+
+
+@pytest.mark.skipif(not os.path.isdir(GAMA), reason="reference data not found")
+@pytest.mark.parametrize("name", ["gama-local", "mikhail-7.4", "krumm/2D/Ghilani16_2_DistanceAngleAzimuth_fix",
+                                  "krumm/3D/Wolf_3D_DistanceVerticalAngle_fix", "krumm/1D/Niemeier_Height_free"])
+def test_gama_networks_through_the_tables(name):
+    net, pts, geo = _tables(name)
+    problem = build_network(pts, geo, frame="local")
+    res = adjust_network(problem)
+    ref = read_gama_result(os.path.join(GAMA, name + ".xml"))
+    m = np.array(AXES[net.axes], dtype=float)
+    ids = list(problem.point_ids)
+    xyz = problem.frame.from_frame(res.points)
+    for pid, c in ref["order"]:
+        i = ids.index(pid)
+        v = (m[:, "xy".index(c)] @ xyz[i, :2]) if c in "xy" else xyz[i, 2]
+        assert abs(v - ref["points"][pid][c]) < 1e-4, (pid, c)
+    assert res.dof == int(ref["degrees-of-freedom"])
+
+
+def test_bad_geodetic_rows_are_named():
+    pts = Table("POINTS", {"point_id": np.array(["A", "B"]), "X": np.array([0.0, 100.0]),
+                           "Y": np.array([0.0, 0.0]), "Z": np.array([0.0, 0.0]),
+                           "fix": np.array(["xyz", ""])})
+    base = {"obs_id": np.array(["1"]), "kind": np.array(["slope_distance"]),
+            "station": np.array(["A"]), "target": np.array(["B"]), "value": np.array([100.0]),
+            "sigma": np.array([0.003])}
+    for key, value, message in (("kind", "length", "unknown kind 'length'"),
+                                ("target", "C", "unknown point 'C'"),
+                                ("target", "A", "station and target are the same point"),
+                                ("sigma", 0.0, "sigma must be positive")):
+        cols = {k: v.astype(object) for k, v in base.items()}
+        cols[key] = np.array([value], dtype=object)
+        with pytest.raises(InputError) as err:
+            build_network(pts, Table("GEODETIC", cols))
+        assert message in str(err.value) and "GEODETIC, row 1" in str(err.value)
+    cols = dict(base, kind=np.array(["zenith"]), unit=np.array(["furlong"]))
+    with pytest.raises(InputError, match="angle unit 'furlong'"):
+        build_network(pts, Table("GEODETIC", cols))
+
+
+def test_sigma_ppm_adds_to_the_distance_sigma():
+    pts = Table("POINTS", {"point_id": np.array(["A", "B"]), "X": np.array([0.0, 2000.0]),
+                           "Y": np.array([0.0, 0.0]), "Z": np.array([0.0, 0.0]),
+                           "fix": np.array(["xyz", "yz"])})
+    geo = Table("GEODETIC", {"obs_id": np.array(["1"]), "kind": np.array(["horizontal_distance"]),
+                             "station": np.array(["A"]), "target": np.array(["B"]),
+                             "value": np.array([2000.0]), "sigma": np.array([0.003]),
+                             "sigma_ppm": np.array([2.0])})
+    problem = build_network(pts, geo)
+    assert np.isclose(problem.observations.sigma[0], 0.003 + 2e-6 * 2000.0)
