@@ -41,7 +41,7 @@ def degrees_to_dms(v):
 def to_radians(values, units):
     """Angles in their units to radians (vectorized over a units column)."""
     values = np.asarray(values, dtype=float)
-    units = np.asarray(units)
+    units = np.asarray(units, dtype=str)
     out = np.array(values, dtype=float)
     out = np.where(units == "deg", np.radians(values), out)
     out = np.where(units == "gon", values * np.pi / 200.0, out)
@@ -51,7 +51,7 @@ def to_radians(values, units):
 
 def from_radians(values, units):
     values = np.asarray(values, dtype=float)
-    units = np.asarray(units)
+    units = np.asarray(units, dtype=str)
     out = np.array(values, dtype=float)
     out = np.where(units == "deg", np.degrees(values), out)
     out = np.where(units == "gon", values * 200.0 / np.pi, out)

@@ -113,3 +113,35 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
                  "grid north; photo position sigmas along the local east, north, up axes.</p>")
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def network_report(problem, result, rows, residual_rows, settings, title="SeqAdjust network adjustment"):
+    """HTML report of a geodetic network adjustment."""
+    o = problem.observations
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+             f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>",
+             f"<p>{html.escape(time.strftime('%Y-%m-%d %H:%M:%S'))}</p><h2>Summary</h2>"]
+    from .geodetic import KINDS
+    counts = ", ".join(f"{KINDS[k]} {int((o.kind == k).sum())}" for k in np.unique(o.kind))
+    parts.append(_table(["Item", "Value"], [
+        ("Points", len(problem.point_ids)), ("Observations", counts),
+        ("Direction sets", 0 if o.set_ids is None else len(o.set_ids)),
+        ("Unknowns", result.n_unknowns), ("Datum defect", result.defect),
+        ("Degrees of freedom", result.dof), ("A-posteriori sigma0", _f(result.sigma0, 4)),
+        ("Variance factor applied", _f(result.variance_factor, 4)), ("Iterations", result.iterations),
+        ("Frame", problem.frame.name)]))
+    parts.append(f"<p>Datum: {html.escape(result.datum)}. Precisions refer to this datum.</p>")
+    parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
+    parts.append("<h2>Adjusted points</h2>" + _table(
+        ["Point", "Kind", "X", "Y", "Z", "sx (m)", "sy (m)", "sz (m)", "a (m)", "b (m)", "azimuth (deg)"],
+        [(rows.ids[i], rows.kind[i], _f(rows.xyz[i, 0]), _f(rows.xyz[i, 1]), _f(rows.xyz[i, 2]),
+          *[_f(v, 4) for v in rows.sigma[i]], _f(rows.ellipse[i, 0], 4), _f(rows.ellipse[i, 1], 4),
+          _f(rows.ellipse[i, 2], 1)) for i in range(len(rows.ids))], left=2))
+    ids, kinds, stations, targets, v, units = residual_rows
+    worst = np.argsort(-np.abs(result.residual / np.where(o.sigma > 0, o.sigma, 1.0)))[:20]
+    parts.append("<h2>Largest normalized residuals</h2>" + _table(
+        ["Observation", "Kind", "Station", "Target", "v", "unit", "|v|/sigma"],
+        [(ids[i], kinds[i], stations[i], targets[i], f"{v[i]:.6g}", units[i],
+          f"{abs(result.residual[i]) / o.sigma[i]:.2f}") for i in worst], left=4))
+    parts.append("<p>v = adjusted - observed, in the unit of the observation.</p></body></html>")
+    return "\n".join(parts)

@@ -25,6 +25,9 @@ class SeqAdjustProvider(QgsProcessingProvider):
 
     def loadAlgorithms(self):  # noqa: N802
         from ..algorithms.block_adjustment import BlockAdjustmentAlgorithm
+        from ..algorithms.import_gama import ImportGamaAlgorithm
+        from ..algorithms.network_adjustment import NetworkAdjustmentAlgorithm
         from ..algorithms.simulate_block import SimulateBlockAlgorithm
-        for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm()):
+        for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm(), ImportGamaAlgorithm(),
+                    NetworkAdjustmentAlgorithm()):
             self.addAlgorithm(alg)

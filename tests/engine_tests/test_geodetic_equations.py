@@ -51,3 +51,25 @@ def test_jacobians_by_central_differences(kind):
             assert np.abs(fd - jac[:, c]).max() < 1e-7 * max(1.0, np.abs(jac).max()), (which, c)
     if kind == DIRECTION:
         assert np.all(jo == -1.0)
+
+
+def test_azimuth_in_the_geodetic_frame_agrees_with_the_geodesic_azimuth():
+    """Independent: pyproj's geodesic forward azimuth on the ellipsoid. Over a few kilometres
+    the normal-section azimuth at the station and the geodesic one agree to ~1e-8 rad."""
+    from pyproj import Geod, Transformer
+    from engine.frames import GeodeticFrame
+    frame = GeodeticFrame("EPSG:32633", (840000.0, 5500000.0, 0.0))
+    pts = np.array([[840000.0, 5500000.0, 0.0], [843500.0, 5502200.0, 0.0], [838000.0, 5496500.0, 0.0]])
+    loc = frame.to_frame(pts)
+    level = frame.level_rotations(loc)
+    lon, lat = Transformer.from_crs("EPSG:32633", "EPSG:4326", always_xy=True).transform(pts[:, 0], pts[:, 1])
+    geod = Geod(ellps="WGS84")
+    for t in (1, 2):
+        az = predict(AZIMUTH, loc[[0]], loc[[t]], loc[[0]], level[[0]], level[[0], 2], level[[t], 2],
+                     np.zeros(1), np.zeros(1))[0][0]
+        fwd, _, dist = geod.inv(lon[0], lat[0], lon[t], lat[t])
+        assert abs(wrap(az - np.radians(fwd))) < 5e-8
+        # and the zenith angle of a target on the ellipsoid dips below the horizon by ~ s / 2R
+        z = predict(ZENITH, loc[[0]], loc[[t]], loc[[0]], level[[0]], level[[0], 2], level[[t], 2],
+                    np.zeros(1), np.zeros(1))[0][0]
+        assert abs((z - np.pi / 2) - dist / (2 * 6.38e6)) < 0.01 * dist / (2 * 6.38e6)

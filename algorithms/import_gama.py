@@ -1,0 +1,76 @@
+"""seqadjust:importgama - GNU Gama gama-local XML input to POINTS and GEODETIC tables."""
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
+                       QgsProcessingOutputString, QgsProcessingParameterFeatureSink,
+                       QgsProcessingParameterFile)
+
+from ..engine.gama import gama_tables, read_gama
+from .base import SeqAdjustAlgorithm, engine_errors, make_fields, write_rows
+from .compat import SOURCE_VECTOR, WKB_NOGEOMETRY
+
+POINT_SPEC = [("point_id", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"), ("fix", "str"),
+              ("adjust", "str"), ("datum", "bool")]
+GEODETIC_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
+                 ("backsight", "str"), ("value", "float"), ("sigma", "float"), ("unit", "str"),
+                 ("set_id", "str"), ("instrument_height", "float"), ("target_height", "float")]
+
+HELP = """<p>Reads a GNU Gama gama-local input file (.gkf) into the POINTS and GEODETIC tables that
+<i>Geodetic network adjustment</i> reads, so that Gama networks move over and results can be
+compared with Gama's.</p>
+<p>Coordinates are converted from Gama's axes (<code>axes-xy</code>: ne, en, sw, ...) to X = east,
+Y = north; angles (gon or d-m-s) are written in gon with their sigmas, right-handed angle systems
+negated to clockwise; distance sigmas in metres. Points keep their fix/adj flags (fix, adjust;
+upper case adj becomes datum = true, the points of a free network's datum). Elements that cannot
+be taken (observed coordinates and vectors with their covariance matrices) are listed in
+UNSUPPORTED and in the log, never dropped silently.</p>"""
+
+
+class ImportGamaAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "importgama"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Import GNU Gama network")
+
+    def group(self):
+        return self.tr("Geodetic networks")
+
+    def groupId(self):  # noqa: N802
+        return "geodesy"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Reads a gama-local .gkf network into points and geodetic observation tables.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        self.addParameter(QgsProcessingParameterFile("INPUT", self.tr("Gama input (.gkf)"),
+                                                     extension="gkf"))
+        self.addParameter(QgsProcessingParameterFeatureSink("OUTPUT_POINTS", self.tr("Points"),
+                                                            SOURCE_VECTOR))
+        self.addParameter(QgsProcessingParameterFeatureSink("OUTPUT_GEODETIC",
+                                                            self.tr("Geodetic observations"), SOURCE_VECTOR))
+        self.addOutput(QgsProcessingOutputNumber("N_POINTS", self.tr("Points")))
+        self.addOutput(QgsProcessingOutputNumber("N_OBSERVATIONS", self.tr("Observations")))
+        self.addOutput(QgsProcessingOutputString("UNSUPPORTED", self.tr("Elements not imported")))
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+        path = self.parameterAsFile(parameters, "INPUT", context)
+        net = engine_errors(lambda: read_gama(path))
+        points, geodetic = gama_tables(net)
+        feedback.pushInfo(self.tr("Gama axes {}, angles {}: written as X = east, Y = north, clockwise "
+                                  "angles in gon").format(net.axes, net.angles))
+        unsupported = sorted(set(net.unsupported))
+        for item in unsupported:
+            feedback.reportError(self.tr("Not imported: {}").format(item), fatalError=False)
+        results = {}
+        none = QgsCoordinateReferenceSystem()
+        for name, spec, table in (("OUTPUT_POINTS", POINT_SPEC, points),
+                                  ("OUTPUT_GEODETIC", GEODETIC_SPEC, geodetic)):
+            fields = make_fields(spec)
+            sink, results[name] = self.parameterAsSink(parameters, name, context, fields,
+                                                       WKB_NOGEOMETRY, none)
+            write_rows(sink, fields, [table[k] for k, _ in spec], None, feedback, name)
+        results.update({"N_POINTS": len(points["point_id"]), "N_OBSERVATIONS": len(geodetic["obs_id"]),
+                        "UNSUPPORTED": "; ".join(unsupported)})
+        return results

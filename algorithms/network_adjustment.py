@@ -1,0 +1,183 @@
+"""seqadjust:networkadjustment - adjustment of a geodetic network (no photos)."""
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
+                       QgsProcessingOutputNumber, QgsProcessingParameterCrs,
+                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
+                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination,
+                       QgsProcessingParameterNumber)
+
+from ..engine.geodetic import ANGULAR, KINDS
+from ..engine.geodetic_tables import build_network, from_radians
+from ..engine.network import adjust_network
+from ..engine.output import automatic_ellipse_scale, ellipse_rings, precision_rows
+from ..engine.report import network_report
+from .base import (SeqAdjustAlgorithm, StylePostProcessor, engine_errors, make_fields, points_z,
+                   polygons_from_rings, write_rows)
+from .block_adjustment import ELLIPSE_SPEC, POINT_SPEC, _crs_for_engine
+from .compat import (NUMBER_DOUBLE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
+                     WKB_POINTZ, WKB_POLYGON)
+
+FRAMES = ["geodetic", "local"]
+VARIANCE = ["a-posteriori", "a-priori"]
+POINT_FIELDS = [("point_id", "Point id field"), ("X", "X field"), ("Y", "Y field"), ("Z", "Z field"),
+                ("fix", "Fixed coordinates field (x, y, z)"), ("adjust", "Adjusted coordinates field"),
+                ("sigma_xy", "Sigma XY (m) field"), ("sigma_z", "Sigma Z (m) field"),
+                ("datum", "Free-network datum point field")]
+GEODETIC_FIELDS = [("obs_id", "Observation id field"), ("kind", "Kind field"), ("station", "Station field"),
+                   ("target", "Target field"), ("backsight", "Backsight field"), ("value", "Value field"),
+                   ("sigma", "Sigma field"), ("unit", "Unit field"), ("sigma_ppm", "Sigma ppm field"),
+                   ("set_id", "Direction set field"), ("instrument_height", "Instrument height field"),
+                   ("target_height", "Target height field"), ("active", "Active field")]
+RESIDUAL_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
+                 ("residual", "float"), ("unit", "str"), ("normalized", "float"), ("active", "bool")]
+ORIENT_SPEC = [("set_id", "str"), ("orientation", "float"), ("sigma", "float"), ("unit", "str")]
+
+HELP = """<p>Least-squares adjustment of a classical 1D/2D/3D survey network: slope and horizontal
+distances, zenith angles, azimuths, directions in sets (one orientation unknown per set), angles
+and height differences, with their sigmas.</p>
+<h3>Inputs</h3>
+<ul><li><b>Points</b>: point_id, X, Y, Z (empty: approximations are computed where possible),
+fix (the fixed coordinates: xy, z, xyz), adjust (the adjusted ones; empty: those the observations
+determine), sigma_xy, sigma_z (weighted coordinates), datum (points of a free network's
+datum).</li>
+<li><b>Geodetic observations</b>: obs_id, kind (slope_distance, horizontal_distance, zenith, azimuth,
+direction, angle, height_difference), station, target, backsight (angles), value, sigma (in the unit
+of the value), unit (m; deg, gon, rad or dms = d.mmss), sigma_ppm, set_id (directions),
+instrument_height, target_height, active.</li></ul>
+<h3>Datum</h3><p>Fixed or weighted points; without enough of them the network is adjusted as a free
+network (inner constraints, minimum trace over the datum points or all points) and reported as
+such.</p>
+<h3>Frame</h3><p><b>geodetic</b>: coordinates in the CRS with ellipsoidal heights, every observation
+referred to its station's own ellipsoid normal. <b>local</b>: a local engineering system with
+parallel verticals (construction sites, gama-local).</p>
+<p>Residuals v = adjusted - observed, in the unit of the observation.</p>"""
+
+
+class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "networkadjustment"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Geodetic network adjustment")
+
+    def group(self):
+        return self.tr("Geodetic networks")
+
+    def groupId(self):  # noqa: N802
+        return "geodesy"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Adjusts a survey network of distances, angles, directions, zenith angles, "
+                       "azimuths and height differences.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        self.addParameter(QgsProcessingParameterFeatureSource("POINTS", self.tr("Points"), [SOURCE_VECTOR]))
+        self.addParameter(QgsProcessingParameterFeatureSource("GEODETIC", self.tr("Geodetic observations"),
+                                                              [SOURCE_VECTOR]))
+        self.addParameter(QgsProcessingParameterEnum("FRAME", self.tr("Computation frame"),
+                                                     options=FRAMES, defaultValue=0))
+        self.addParameter(QgsProcessingParameterCrs(
+            "CRS", self.tr("CRS of the coordinates (empty: that of the points layer)"), optional=True))
+        self.addParameter(QgsProcessingParameterEnum(
+            "VARIANCE_FACTOR", self.tr("Scale precisions by the variance factor"), options=VARIANCE,
+            defaultValue=0))
+        self.addParameter(QgsProcessingParameterNumber(
+            "CONFIDENCE", self.tr("Confidence level of the ellipse polygons"), NUMBER_DOUBLE,
+            defaultValue=0.95, minValue=0.01, maxValue=0.9999))
+        self.addParameter(QgsProcessingParameterNumber(
+            "ELLIPSE_SCALE", self.tr("Ellipse enlargement (0 = automatic)"), NUMBER_DOUBLE,
+            defaultValue=0.0, minValue=0.0))
+        self.add_fields("POINTS", POINT_FIELDS)
+        self.add_fields("GEODETIC", GEODETIC_FIELDS)
+        for name, desc, kind in (("OUTPUT_POINTS", "Adjusted points", SOURCE_POINT),
+                                 ("OUTPUT_ELLIPSES", "Error ellipses", SOURCE_POLYGON),
+                                 ("OUTPUT_ORIENTATIONS", "Direction set orientations", SOURCE_VECTOR),
+                                 ("OUTPUT_RESIDUALS", "Residuals", SOURCE_VECTOR)):
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        self.addParameter(QgsProcessingParameterFileDestination(
+            "OUTPUT_REPORT", self.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
+        for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
+                           ("DEFECT", "Datum defect")):
+            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+        frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
+        crs = self.parameterAsCrs(parameters, "CRS", context)
+        if not crs.isValid():
+            crs = self.source_crs(parameters, context, "POINTS")
+        if frame == "geodetic" and not crs.isValid():
+            raise QgsProcessingException(self.tr(
+                "The geodetic frame needs the CRS of the coordinates: set CRS, give the points layer "
+                "a CRS, or choose the local frame for a local engineering system."))
+        points = self.read_table(parameters, context, feedback, "POINTS", [k for k, _ in POINT_FIELDS],
+                                 geometry_xyz=True)
+        geodetic = self.read_table(parameters, context, feedback, "GEODETIC", [k for k, _ in GEODETIC_FIELDS])
+        problem = engine_errors(lambda: build_network(
+            points, geodetic, frame=frame, crs=_crs_for_engine(crs) if frame == "geodetic" else None))
+        feedback.setProgress(20)
+        variance = VARIANCE[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
+        result = engine_errors(lambda: adjust_network(problem, variance_factor=variance))
+        feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, datum: {}").format(
+            result.sigma0, result.dof, result.datum))
+        feedback.setProgress(70)
+        o = problem.observations
+        fixed_any = ~problem.unknown.any(axis=1)
+        weighted = (problem.prior_sigma > 0).any(axis=1)
+        kind = np.where(fixed_any, "fixed", np.where(weighted, "weighted", "survey"))
+        n_obs = np.bincount(np.r_[o.station, o.target], minlength=len(problem.point_ids))
+        rows = precision_rows(problem.frame, problem.point_ids, kind, result.points, result.point_cov, n_obs)
+        confidence = self.parameterAsDouble(parameters, "CONFIDENCE", context)
+        scale = self.parameterAsDouble(parameters, "ELLIPSE_SCALE", context)
+        if scale <= 0:
+            scale = automatic_ellipse_scale(result.points, rows)
+        rings = ellipse_rings(problem.frame, result.points, rows, confidence, scale)
+        angular = np.isin(o.kind, ANGULAR)
+        v = np.where(angular, from_radians(-result.residual, problem.units), -result.residual)
+        ids = problem.point_ids
+        out_crs = crs if crs.isValid() else QgsCoordinateReferenceSystem()
+        results = {}
+
+        def sink(name, spec, wkb, columns, geoms=None, sink_crs=None):
+            fields = make_fields(spec)
+            s, results[name] = self.parameterAsSink(parameters, name, context, fields, wkb,
+                                                    sink_crs or QgsCoordinateReferenceSystem())
+            write_rows(s, fields, columns, geoms, feedback, name)
+
+        m = len(ids)
+        sink("OUTPUT_POINTS", POINT_SPEC, WKB_POINTZ, [
+            rows.ids, rows.kind, *rows.xyz.T, *rows.sigma.T, *rows.ellipse.T, rows.n_rays,
+            *rows.check_diff.T], points_z(rows.xyz), out_crs)
+        sink("OUTPUT_ELLIPSES", ELLIPSE_SPEC, WKB_POLYGON, [
+            rows.ids, rows.kind, np.full(m, confidence), np.full(m, scale), *rows.ellipse.T],
+            polygons_from_rings(rings), out_crs)
+        n_sets = len(result.orientations)
+        set_units = np.array(["gon"] * n_sets)
+        for s in range(n_sets):
+            members = np.flatnonzero(o.set_index == s)
+            if len(members):
+                set_units[s] = problem.units[members[0]]
+        sink("OUTPUT_ORIENTATIONS", ORIENT_SPEC, WKB_NOGEOMETRY, [
+            o.set_ids if o.set_ids is not None else np.zeros(0, dtype=str),
+            from_radians(np.mod(result.orientations, 2 * np.pi), set_units),
+            from_radians(result.orientation_sd, set_units), set_units])
+        kinds = np.array([KINDS[k] for k in o.kind])
+        sink("OUTPUT_RESIDUALS", RESIDUAL_SPEC, WKB_NOGEOMETRY, [
+            o.ids, kinds, ids[o.station], ids[o.target], v, problem.units,
+            np.abs(result.residual) / o.sigma, o.active])
+        report_path = self.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
+        if report_path:
+            html = network_report(problem, result, rows, (o.ids, kinds, ids[o.station], ids[o.target],
+                                                          v, problem.units),
+                                  [("Frame", frame), ("CRS", crs.authid() or "none"),
+                                   ("Variance factor", variance), ("Confidence", confidence),
+                                   ("Ellipse enlargement", scale)])
+            with open(report_path, "w", encoding="utf-8") as fh:
+                fh.write(html)
+            results["OUTPUT_REPORT"] = report_path
+        for key, style in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses")):
+            StylePostProcessor.attach(context, results[key], style)
+        results.update({"SIGMA0": result.sigma0, "DOF": result.dof, "DEFECT": result.defect})
+        return results

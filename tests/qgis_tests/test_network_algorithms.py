@@ -1,0 +1,125 @@
+"""importgama and networkadjustment through processing.run and qgis_process, checked against
+Gama's stored results."""
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import QGIS_PROCESS, layer_rows
+from refdata import ref_path
+
+GAMA = ref_path("gnu-gama", "gama-local")
+pytestmark = pytest.mark.skipif(not os.path.isdir(GAMA), reason="reference data not found")
+
+
+def _expected(name):
+    from seqadjust.engine.gama import AXES, read_gama, read_gama_result
+    net = read_gama(os.path.join(GAMA, name + ".gkf"))
+    return np.array(AXES[net.axes], dtype=float), read_gama_result(os.path.join(GAMA, name + ".xml"))
+
+
+@pytest.mark.parametrize("name", ["gama-local", "mikhail-7.4", "krumm/2D/Ghilani16_2_DistanceAngleAzimuth_fix",
+                                  "krumm/3D/Wolf_3D_DistanceVerticalAngle_fix", "jezerka-dir"])
+def test_import_then_adjust_reproduces_gama(run, tmp_path, name):
+    imp = run("seqadjust:importgama", {"INPUT": os.path.join(GAMA, name + ".gkf"),
+                                        "OUTPUT_POINTS": str(tmp_path / "points.csv"),
+                                        "OUTPUT_GEODETIC": str(tmp_path / "geodetic.csv")})
+    assert imp["UNSUPPORTED"] == ""
+    out = run("seqadjust:networkadjustment", {
+        "POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"], "FRAME": 1,
+        "OUTPUT_POINTS": str(tmp_path / "adj.gpkg"), "OUTPUT_ELLIPSES": str(tmp_path / "ell.gpkg"),
+        "OUTPUT_ORIENTATIONS": str(tmp_path / "or.csv"), "OUTPUT_RESIDUALS": str(tmp_path / "res.csv"),
+        "OUTPUT_REPORT": str(tmp_path / "report.html")})
+    m, ref = _expected(name)
+    assert out["DOF"] == int(ref["degrees-of-freedom"])
+    pts = {r["point_id"]: r for r in layer_rows(out["OUTPUT_POINTS"])[0]}
+    for k, (pid, c) in enumerate(ref["order"]):
+        r = pts[pid]
+        if c in "xy":
+            axis = m[:, "xy".index(c)]
+            value = axis @ np.array([float(r["X"]), float(r["Y"])])
+            # the axes are aligned with east/north: the sigma of x is that of X or Y
+            sd = float(r["sx"]) if abs(axis[0]) > 0.5 else float(r["sy"])
+        else:
+            value, sd = float(r["Z"]), float(r["sz"])
+        assert abs(value - ref["points"][pid][c]) < 1e-4, (pid, c)
+        assert sd * 1000 == pytest.approx(np.sqrt(ref["cov_diag"][k]), rel=0.01)
+    res = layer_rows(out["OUTPUT_RESIDUALS"])[0]
+    assert len(res) == int(imp["N_OBSERVATIONS"])
+    assert {r["unit"] for r in res} <= {"gon", "m"}
+    assert "Datum" in open(out["OUTPUT_REPORT"], encoding="utf-8").read()
+
+
+def test_unsupported_elements_are_reported(run, tmp_path):
+    imp = run("seqadjust:importgama", {"INPUT": os.path.join(GAMA, "bug", "tst-tetrahedron-1.gkf"),
+                                        "OUTPUT_POINTS": str(tmp_path / "p.csv"),
+                                        "OUTPUT_GEODETIC": str(tmp_path / "g.csv")})
+    assert "vectors" in imp["UNSUPPORTED"]
+    assert imp["N_OBSERVATIONS"] > 0
+
+
+def test_geodetic_frame_network_in_a_crs(run, tmp_path):
+    """A small traverse in UTM far from the central meridian, adjusted rigorously: with
+    error-free observations computed from known coordinates the adjustment returns them."""
+    from qgis.core import QgsFeature, QgsVectorLayer
+    from seqadjust.engine.frames import GeodeticFrame
+    from seqadjust.engine.geodetic import predict, HDIST, AZIMUTH, ZENITH, SLOPE
+    frame = GeodeticFrame("EPSG:32633", (840000.0, 5500000.0, 300.0))
+    truth = np.array([[840000.0, 5500000.0, 300.0], [841500.0, 5500800.0, 320.0],
+                      [843100.0, 5499900.0, 290.0], [842000.0, 5498500.0, 350.0]])
+    loc = frame.to_frame(truth)
+    level = frame.level_rotations(loc)
+    obs = []
+    for s, t in ((0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)):
+        args = (loc[[s]], loc[[t]], loc[[s]], level[[s]], level[[s], 2], level[[t], 2], np.zeros(1), np.zeros(1))
+        for kind, name in ((SLOPE, "slope_distance"), (ZENITH, "zenith"), (AZIMUTH, "azimuth")):
+            val = predict(kind, *args)[0][0]
+            unit, sigma = ("m", 0.003) if kind == SLOPE else ("gon", 0.0005)
+            obs.append((name, str(s), str(t), val if kind == SLOPE else val * 200 / np.pi, sigma, unit))
+    pts = QgsVectorLayer("None?field=point_id:string&field=X:double&field=Y:double&field=Z:double"
+                         "&field=fix:string", "p", "memory")
+    feats = []
+    for i, (x, y, z) in enumerate(truth):
+        f = QgsFeature(pts.fields())
+        # point 0 fixed; the others start 20 m off
+        f.setAttributes([str(i), float(x) + (0 if i == 0 else 20.0), float(y) - (0 if i == 0 else 15.0),
+                         float(z), "xyz" if i == 0 else ""])
+        feats.append(f)
+    pts.dataProvider().addFeatures(feats)
+    geo = QgsVectorLayer("None?field=obs_id:string&field=kind:string&field=station:string&field=target:string"
+                         "&field=value:double&field=sigma:double&field=unit:string", "g", "memory")
+    feats = []
+    for i, (kind, s, t, val, sigma, unit) in enumerate(obs):
+        f = QgsFeature(geo.fields())
+        f.setAttributes([str(i), kind, s, t, float(val), sigma, unit])
+        feats.append(f)
+    geo.dataProvider().addFeatures(feats)
+    out = run("seqadjust:networkadjustment", {
+        "POINTS": pts, "GEODETIC": geo, "FRAME": 0, "CRS": "EPSG:32633",
+        "OUTPUT_POINTS": str(tmp_path / "a.gpkg"), "OUTPUT_ELLIPSES": "TEMPORARY_OUTPUT",
+        "OUTPUT_ORIENTATIONS": "TEMPORARY_OUTPUT", "OUTPUT_RESIDUALS": "TEMPORARY_OUTPUT"})
+    rows = {r["point_id"]: r for r in layer_rows(out["OUTPUT_POINTS"])[0]}
+    for i, (x, y, z) in enumerate(truth):
+        r = rows[str(i)]
+        assert abs(float(r["X"]) - x) < 1e-4 and abs(float(r["Y"]) - y) < 1e-4 and abs(float(r["Z"]) - z) < 1e-4
+    assert out["SIGMA0"] < 1e-3
+
+
+def test_qgis_process_import_and_adjust(qgis_profile, tmp_path):
+    gkf = os.path.join(GAMA, "gama-local.gkf")
+    p = subprocess.run([QGIS_PROCESS, "--json", "run", "seqadjust:importgama", "--", f"INPUT={gkf}",
+                        f"OUTPUT_POINTS={tmp_path / 'p.csv'}", f"OUTPUT_GEODETIC={tmp_path / 'g.csv'}"],
+                       env=qgis_profile, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    p = subprocess.run([QGIS_PROCESS, "--json", "run", "seqadjust:networkadjustment", "--",
+                        f"POINTS={tmp_path / 'p.csv'}", f"GEODETIC={tmp_path / 'g.csv'}", "FRAME=1",
+                        f"OUTPUT_POINTS={tmp_path / 'a.gpkg'}", "OUTPUT_ELLIPSES=TEMPORARY_OUTPUT",
+                        "OUTPUT_ORIENTATIONS=TEMPORARY_OUTPUT", f"OUTPUT_RESIDUALS={tmp_path / 'r.csv'}"],
+                       env=qgis_profile, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    res = json.loads(p.stdout)["results"]
+    m, ref = _expected("gama-local")
+    assert res["DOF"] == 37
+    assert res["SIGMA0"] * 10.0 == pytest.approx(ref["aposteriori"], rel=1e-5)
