@@ -7,7 +7,7 @@ import numpy as np
 
 from .errors import InputError
 from .frames import GeodeticFrame, LocalFrame
-from .problem import (KIND_CHECK, KIND_CODES, KIND_TIE, BlockProblem, Cameras,
+from .problem import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
                       ControlObservations, ImageObservations, Photos, Points)
 from .tables import first_duplicate
 
@@ -21,13 +21,15 @@ def pixels_to_mm(col, row, width_px, height_px, pixel_size):
 
 
 def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
-                  units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0):
+                  units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0,
+                  geodetic=None):
     """Validate the tables and build the problem.
 
     cameras/photos/measurements/control are :class:`engine.tables.Table`; ``frame`` is
     "local" or "geodetic" (then ``crs`` is required); ``units`` "mm" or "px" for the
     measurements (the sigma field is in those units too); ``image_sigma`` (mm) is used where a
-    measurement has no sigma.
+    measurement has no sigma. ``geodetic``: optional GEODETIC table (engine.geodetic_tables):
+    its points join the block, those without rays as survey points.
     """
     warnings = []
     # cameras
@@ -106,7 +108,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                       if control.has("kind") else ["full"] * control.n)
         c_kind = np.empty(control.n, dtype=int)
         for i, k in enumerate(kind_names):
-            if k not in KIND_CODES or KIND_CODES[k] == KIND_TIE:
+            if k not in KIND_CODES or KIND_CODES[k] in (KIND_TIE, KIND_SURVEY):
                 raise control.error(f"unknown kind {k!r}: use full, horizontal, vertical or check",
                                     i, "kind")
             c_kind[i] = KIND_CODES[k]
@@ -129,13 +131,20 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
 
     # points: every id measured; rays that do not determine a point are dropped with a warning
     kind_of = {pid: k for pid, k in zip(c_ids, c_kind)}
-    uniq, m_point = np.unique(m_point_ids, return_inverse=True)
+    geo_ids = set()
+    if geodetic is not None and geodetic.n:
+        for key in ("station", "target", "backsight"):
+            if geodetic.has(key):
+                geo_ids |= {str(v).strip() for v in geodetic.columns[key] if v is not None and str(v).strip()}
+    uniq = np.unique(np.r_[m_point_ids.astype(str), np.array(sorted(geo_ids), dtype=str)])
+    m_point = np.searchsorted(uniq, m_point_ids.astype(str))
     n_rays = np.bincount(m_point[active], minlength=len(uniq))
+    has_geodetic = np.isin(uniq, np.array(sorted(geo_ids), dtype=str))
     is_control = np.array([kind_of.get(pid, KIND_TIE) not in (KIND_TIE, KIND_CHECK)
                            for pid in uniq], dtype=bool)
     control_active = {pid: a for pid, a in zip(c_ids, c_active)}
     is_control &= np.array([bool(control_active.get(pid, False)) for pid in uniq], dtype=bool)
-    keep = (n_rays >= 2) | (is_control & (n_rays >= 1))
+    keep = (n_rays >= 2) | (is_control & (n_rays >= 1)) | has_geodetic
     excluded = [str(p) for p in uniq[~keep]]
     if excluded:
         warnings.append(f"{len(excluded)} point(s) seen in fewer than 2 photos were excluded: "
@@ -144,6 +153,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     sel = keep[m_point]
     pt_ids = uniq[keep]
     pt_kind = np.array([kind_of.get(pid, KIND_TIE) for pid in pt_ids], dtype=int)
+    pt_kind[(pt_kind == KIND_TIE) & (n_rays[keep] == 0)] = KIND_SURVEY
     pt_index = {p: i for i, p in enumerate(pt_ids)}
 
     # photos with too few points
@@ -183,11 +193,15 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                                input_xyz=c_xyz[use],
                                sigma=np.stack([sxy[use], sxy[use], sz[use]], axis=-1),
                                active=c_active[use], row=c_rows[use])
+    geo = geo_units = None
+    if geodetic is not None and geodetic.n:
+        from .geodetic_tables import parse_geodetic
+        geo, geo_units = parse_geodetic(geodetic, pt_index, pt_ids)
     return BlockProblem(
         cameras=Cameras(cam_ids, focal, x0, y0),
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
-        warnings=warnings, excluded_points=excluded)
+        warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units)
 
 
 def tables_from_simulation(sim):

@@ -13,9 +13,12 @@ def photo_cofactors(structure, z):
     return z.data[structure.slot_index[structure.diag_slot]].reshape(-1, 6, 6)
 
 
-def point_cofactors(structure, z, v_inv, W, fixed):
-    """(m, 3, 3) marginal cofactor blocks of all points; fixed components get zero."""
+def point_cofactors(structure, z, inverses, W, fixed, n_sets=0):
+    """(m, 3, 3) marginal cofactor blocks of all points (fixed components get zero), and the
+    cofactors of the set orientations (n_sets,)."""
+    v_inv, vc_inv = inverses
     q = v_inv.copy()
+    q_sets = np.zeros(n_sets)
     zs = z.data[structure.slot_index].reshape(-1, 6, 6)
     # both orientations of every slot block, so that block (a, b) is one gather
     both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
@@ -27,6 +30,24 @@ def point_cofactors(structure, z, v_inv, W, fixed):
         zy = np.matmul(blocks, y[:, None]).sum(axis=2)               # (P, n, 6, 3)
         q[g.points] += np.matmul(np.swapaxes(y.reshape(P, 6 * n, 3), 1, 2),
                                  zy.reshape(P, 6 * n, 3))
+    m = len(q)
+    for k, g in enumerate(structure.cluster_groups):
+        P, n, u = len(g.clusters), g.n, g.u
+        qc = vc_inv[k].copy()
+        if n:
+            idx = g.local[:, :, None] + np.arange(3)[None, None, :]
+            rows = np.take_along_axis(vc_inv[k][:, None, :, :], idx[..., None], axis=2)  # (P,n,3,u)
+            y = np.matmul(W[g.rays], rows)                                           # (P,n,6,u)
+            blocks = both[g.full_slot + structure.n_slots * g.full_trans]           # (P,n,n,6,6)
+            zy = np.matmul(blocks, y[:, None]).sum(axis=2)                          # (P,n,6,u)
+            qc += np.matmul(np.swapaxes(y.reshape(P, 6 * n, u), 1, 2), zy.reshape(P, 6 * n, u))
+        # points first (3 unknowns each), then the sets: the same layout for the whole group
+        unk = g.unknowns
+        n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
+        for lp in range(0, 3 * n_pts, 3):
+            q[unk[:, lp] // 3] = qc[:, lp:lp + 3, lp:lp + 3]
+        for ls in range(3 * n_pts, u):
+            q_sets[unk[:, ls] - 3 * m] = qc[:, ls, ls]
     if fixed.any():
         q[fixed[:, :, None] | fixed[:, None, :]] = 0.0
-    return 0.5 * (q + np.swapaxes(q, 1, 2))
+    return 0.5 * (q + np.swapaxes(q, 1, 2)), q_sets

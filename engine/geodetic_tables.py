@@ -71,24 +71,9 @@ def _flags(table, key, n, allowed):
     return out
 
 
-def build_network(points, geodetic, frame="local", crs=None):
-    """Validate the tables (engine.tables.Table) and build the network problem."""
-    ids = points.ids("point_id")
-    dup = first_duplicate(ids)
-    if dup is not None:
-        raise points.error(f"duplicate point id {ids[dup]!r}", dup, "point_id")
-    xyz = np.stack([points.numbers(k, default=np.nan) for k in ("X", "Y", "Z")], -1)
-    fix = _flags(points, "fix", points.n, "xyz")
-    adjust = _flags(points, "adjust", points.n, "xyz")
-    sxy = points.numbers("sigma_xy", default=0.0)
-    sz = points.numbers("sigma_z", default=0.0)
-    for key, col in (("sigma_xy", sxy), ("sigma_z", sz)):
-        bad = np.flatnonzero(col < 0)
-        if len(bad):
-            raise points.error("sigma must not be negative", bad[0], key)
-    datum = points.booleans("datum", default=False)
-    index = {p: i for i, p in enumerate(ids)}
-
+def parse_geodetic(geodetic, index, ids):
+    """The GEODETIC table as a GeodeticSet (radians, metres) and the unit of each row;
+    ``index`` maps point ids to indices (unknown ids are errors naming the row and field)."""
     g = geodetic
     obs_ids = g.ids("obs_id")
     dup = first_duplicate(obs_ids)
@@ -161,6 +146,33 @@ def build_network(points, geodetic, frame="local", crs=None):
     ht = g.numbers("target_height", default=0.0)
     active = g.booleans("active", default=True)
 
+    obs = GeodeticSet(ids=obs_ids, kind=kinds, station=station, target=target, backsight=backsight,
+                      value=value_si, sigma=sigma_si, set_index=set_index.astype(int), hi=hi, ht=ht,
+                      active=active, set_ids=set_ids[valid])
+    return obs, units
+
+
+def build_network(points, geodetic, frame="local", crs=None):
+    """Validate the tables (engine.tables.Table) and build the network problem."""
+    ids = points.ids("point_id")
+    dup = first_duplicate(ids)
+    if dup is not None:
+        raise points.error(f"duplicate point id {ids[dup]!r}", dup, "point_id")
+    xyz = np.stack([points.numbers(k, default=np.nan) for k in ("X", "Y", "Z")], -1)
+    fix = _flags(points, "fix", points.n, "xyz")
+    adjust = _flags(points, "adjust", points.n, "xyz")
+    sxy = points.numbers("sigma_xy", default=0.0)
+    sz = points.numbers("sigma_z", default=0.0)
+    for key, col in (("sigma_xy", sxy), ("sigma_z", sz)):
+        bad = np.flatnonzero(col < 0)
+        if len(bad):
+            raise points.error("sigma must not be negative", bad[0], key)
+    datum = points.booleans("datum", default=False)
+    index = {p: i for i, p in enumerate(ids)}
+
+    obs, units = parse_geodetic(geodetic, index, ids)
+    g = geodetic
+    kinds, station, target, backsight = obs.kind, obs.station, obs.target, obs.backsight
     # which coordinates are unknown: as given, else what the observations determine
     unknown = np.zeros((points.n, 3), dtype=bool)
     horiz = np.zeros(points.n, dtype=bool)
@@ -221,9 +233,6 @@ def build_network(points, geodetic, frame="local", crs=None):
     height_only = ~known & ~np.isnan(xyz[:, 2])
     local[height_only, 2] = xyz[height_only, 2] - (fr.origin[2] if isinstance(fr, LocalFrame) else 0.0)
 
-    obs = GeodeticSet(ids=obs_ids, kind=kinds, station=station, target=target, backsight=backsight,
-                      value=value_si, sigma=sigma_si, set_index=set_index.astype(int), hi=hi, ht=ht,
-                      active=active, set_ids=set_ids[valid])
     problem = NetworkProblem(ids, local, unknown, prior, obs, fr,
                              datum_points=datum if datum.any() else None)
     problem.units = units

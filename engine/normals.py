@@ -7,6 +7,7 @@ Nothing of size (all unknowns)^2 is formed.
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from .collinearity import linearize_rays
 from .rotation import rotation_and_derivatives
@@ -35,6 +36,8 @@ class Normals:
     g_photo: np.ndarray  # (n, 6)
     g_point: np.ndarray  # (m, 3)
     cost: float          # v' P v at the linearization point
+    VC: list = None      # per cluster group: (P, u, u) normal blocks of the clusters
+    gC: list = None      # per cluster group: (P, u)
 
 
 def sum_by(index, values, n):  # used where no layout is at hand (intersection)
@@ -70,12 +73,13 @@ def linearize(problem, state, ray_weight, control_weight, frame):
                          ray_weight, control_residual, control_weight)
 
 
-def form_normals(problem, lin, fixed, structure):
+def form_normals(problem, lin, fixed, structure, geodetic=None):
     """Normal equation blocks from a :class:`Linearization`; ``fixed`` (m, 3) marks point
     components held fixed (their unknowns are removed: unit diagonal, zero coupling).
 
     U and V are Gram matrices of the weighted Jacobian rows of each photo / point, formed as
-    batched products over the layouts of ``structure``."""
+    batched products over the layouts of ``structure``. ``geodetic``: (residual, A, weight) of
+    the geodetic observations (engine.geodetic_block), which go into the cluster blocks."""
     sw = np.sqrt(lin.weight)
     rb = lin.jac_photo * sw[:, :, None]
     rc = lin.jac_point * sw[:, :, None]
@@ -98,7 +102,65 @@ def form_normals(problem, lin, fixed, structure):
         idx = np.nonzero(fixed)
         V[idx[0], idx[1], idx[1]] = 1.0
         g_point[fixed] = 0.0
-    return Normals(U, V, W, g_photo, g_point, cost)
+    VC = gC = None
+    if structure.cluster_groups:
+        VC, gC, gcost = _cluster_normals(structure, V, g_point, fixed, geodetic, len(V))
+        cost += gcost
+    return Normals(U, V, W, g_photo, g_point, cost, VC, gC)
+
+
+def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
+    """Dense normal blocks of every cluster: the points' own 3x3 blocks (rays and control)
+    plus the geodetic normal equations A' P A, in the clusters' local numbering."""
+    cl = structure.clusters
+    gcost = 0.0
+    if geodetic is not None:
+        resid, A, w = geodetic
+        Ng = (A.T @ sp.diags(w) @ A).tocoo()
+        gg = A.T @ (w * resid)
+        gcost = float(np.sum(w * resid ** 2))
+    where = {}
+    for gi, g in enumerate(structure.cluster_groups):
+        for pos, c in enumerate(g.clusters):
+            where[c] = (gi, pos)
+    group_of = np.array([where[c][0] for c in range(len(cl.size))])
+    pos_in = np.array([where[c][1] for c in range(len(cl.size))])
+    VC, gC = [], []
+    for g in structure.cluster_groups:
+        unk = g.unknowns
+        is_pt = unk < 3 * m
+        p = np.where(is_pt, unk // 3, 0)
+        c = np.where(is_pt, unk % 3, 0)
+        same = is_pt[:, :, None] & is_pt[:, None, :] & (p[:, :, None] == p[:, None, :])
+        blk = V[p[:, :, None], c[:, :, None], c[:, None, :]] * same
+        vec = np.where(is_pt, g_point[p, c], 0.0)
+        VC.append(blk)
+        gC.append(vec)
+    if geodetic is not None and Ng.nnz:
+        rc = cl.unknown_cluster[Ng.row]
+        ok = rc >= 0
+        gi, pi = group_of[rc[ok]], pos_in[rc[ok]]
+        lr, lc = cl.unknown_local[Ng.row[ok]], cl.unknown_local[Ng.col[ok]]
+        for k in np.unique(gi):
+            sel = gi == k
+            np.add.at(VC[k], (pi[sel], lr[sel], lc[sel]), Ng.data[ok][sel])
+        nz = np.flatnonzero(gg)
+        uc = cl.unknown_cluster[nz]
+        ok = uc >= 0
+        for k in np.unique(group_of[uc[ok]]):
+            sel = group_of[uc[ok]] == k
+            np.add.at(gC[k], (pos_in[uc[ok]][sel], cl.unknown_local[nz[ok]][sel]), gg[nz[ok]][sel])
+    # fixed components of cluster points: unit diagonal, no coupling
+    fixed_unknown = np.zeros(len(cl.unknown_cluster), dtype=bool)
+    fixed_unknown[:3 * m] = fixed.ravel()
+    for k, g in enumerate(structure.cluster_groups):
+        f = fixed_unknown[g.unknowns]
+        if f.any():
+            VC[k][f[:, :, None] | f[:, None, :]] = 0.0
+            pi, li = np.nonzero(f)
+            VC[k][pi, li, li] = 1.0
+            gC[k][f] = 0.0
+    return VC, gC, gcost
 
 
 def observation_counts(problem, ray_weight, control_weight, fixed):

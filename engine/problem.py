@@ -10,8 +10,9 @@ from typing import Optional
 import numpy as np
 
 # control kinds: which components of a control point enter the adjustment
-KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL, KIND_CHECK = range(5)
-KIND_NAMES = ("tie", "full", "horizontal", "vertical", "check")
+KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL, KIND_CHECK, KIND_SURVEY = range(6)
+# survey: a point determined by geodetic observations only (no image ray, no control)
+KIND_NAMES = ("tie", "full", "horizontal", "vertical", "check", "survey")
 KIND_CODES = {name: code for code, name in enumerate(KIND_NAMES)}
 # control components (east, north, up) that each kind constrains
 KIND_COMPONENTS = {
@@ -93,3 +94,10 @@ class BlockProblem:
     frame: object
     warnings: list = field(default_factory=list)
     excluded_points: list = field(default_factory=list)
+    geodetic: Optional[object] = None      # engine.network.GeodeticSet, or None
+    geodetic_units: Optional[np.ndarray] = None
+
+    @property
+    def n_sets(self):
+        g = self.geodetic
+        return 0 if g is None or g.set_ids is None else len(g.set_ids)

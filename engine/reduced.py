@@ -34,15 +34,42 @@ class PointGroup:
     full_trans: np.ndarray  # (P, n, n) True where that slot holds block (b, a)
 
 
+@dataclass
+class ClusterGroup:
+    """Clusters of geodetically connected points (engine.geodetic_block) that all have r rays
+    and u unknowns: each is eliminated as one (u x u) block."""
+    n: int                   # rays per cluster
+    u: int                   # unknowns per cluster
+    clusters: np.ndarray     # (P,) cluster ids
+    rays: np.ndarray         # (P, n) ray indices
+    local: np.ndarray        # (P, n) first local unknown of each ray's point
+    unknowns: np.ndarray     # (P, u) block unknown index of each local unknown
+    pair_point: np.ndarray
+    pair_a: np.ndarray
+    pair_b: np.ndarray
+    to_slots: object
+    full_slot: np.ndarray
+    full_trans: np.ndarray
+
+
 class ReducedStructure:
-    def __init__(self, n_photos, ray_photo, ray_point, n_points, centres=None):
+    def __init__(self, n_photos, ray_photo, ray_point, n_points, centres=None, clusters=None):
         """``centres`` (n, 3), optional: photo positions, to try orderings along the block's
-        axes besides reverse Cuthill-McKee (a regular block across its strips is banded best)."""
+        axes besides reverse Cuthill-McKee (a regular block across its strips is banded best).
+        ``clusters`` (engine.geodetic_block.Clusters), optional: points eliminated together."""
         self.n_photos, self.n_points = n_photos, n_points
         ray_photo = np.asarray(ray_photo, dtype=np.int64)
         ray_point = np.asarray(ray_point, dtype=np.int64)
         self.n_rays = k = len(ray_photo)
-        incidence = sp.csr_matrix((np.ones(k), (ray_photo, ray_point)), shape=(n_photos, n_points))
+        self.clusters = clusters
+        self.ray_point = ray_point
+        in_cluster = np.zeros(n_points, dtype=bool) if clusters is None else clusters.of_point >= 0
+        # a cluster couples every photo that sees one of its points: it is one "point" here
+        owner = ray_point.copy()
+        if clusters is not None:
+            owner = np.where(in_cluster[ray_point], n_points + clusters.of_point[ray_point], ray_point)
+        n_owners = n_points + (len(clusters.size) if clusters is not None else 0)
+        incidence = sp.csr_matrix((np.ones(k), (ray_photo, owner)), shape=(n_photos, n_owners))
         graph = (incidence @ incidence.T).tocsr()
         graph.data[:] = 1.0
         graph = (graph + sp.identity(n_photos, format="csr")).tocsr()
@@ -73,41 +100,72 @@ class ReducedStructure:
         self.photo_rays = np.where(slot < cnt[:, None],
                                    by_photo[np.minimum(start[:, None] + slot, max(k - 1, 0))], k)
 
-        # rays per point, grouped by count
+        # rays per point, grouped by count (points of clusters are left to the clusters)
         by_point = np.argsort(ray_point, kind="stable")
         pcnt = np.bincount(ray_point, minlength=n_points)
         pstart = np.r_[0, np.cumsum(pcnt)[:-1]]
         pos_of_ray = pos[ray_photo]
         raw = []
-        for n in np.unique(pcnt[pcnt > 0]):
-            pts_all = np.flatnonzero(pcnt == n)
+        single = (pcnt > 0) & ~in_cluster
+        for n in np.unique(pcnt[single]):
+            pts_all = np.flatnonzero((pcnt == n) & single)
             step = max(1, int(GROUP_BUDGET // (36 * n * n)))
             for c0 in range(0, len(pts_all), step):
                 pts = pts_all[c0:c0 + step]
                 rays = by_point[pstart[pts][:, None] + np.arange(n)[None, :]]
-                pr = pos_of_ray[rays]                                   # (P, n)
-                later = pr[:, :, None] > pr[:, None, :]
-                full_trans = pr[:, :, None] < pr[:, None, :]
-                a_idx = np.arange(n)
-                keep = later | (a_idx[:, None] == a_idx[None, :])[None]
-                pi, ai, bi = np.nonzero(keep)
-                hi = np.maximum(pr[:, :, None], pr[:, None, :])
-                lo = np.minimum(pr[:, :, None], pr[:, None, :])
-                raw.append((n, pts, rays, pi, ai, bi, hi * n_photos + lo, full_trans))
+                raw.append(("point", pts, rays, None) + _pairs(pos_of_ray[rays], n_photos))
+        if clusters is not None and len(clusters.size):
+            raw += self._cluster_items(clusters, ray_point, pos_of_ray, n_points, n_photos)
         diag_keys = np.arange(n_photos, dtype=np.int64) * (n_photos + 1)
-        keys = np.unique(np.concatenate([diag_keys] + [r[6].ravel() for r in raw]))
+        keys = np.unique(np.concatenate([diag_keys] + [r[7].ravel() for r in raw]))
         self.slot_rows, self.slot_cols = keys // n_photos, keys % n_photos
         self.n_slots = len(keys)
         self.diag_slot = np.searchsorted(keys, pos * (n_photos + 1))
         self.slot_index = self._flat_indices(self.slot_rows, self.slot_cols)
         self.groups = []
-        for n, pts, rays, pi, ai, bi, full_keys, full_trans in raw:
+        self.cluster_groups = []
+        for kind, members, rays, extra, pi, ai, bi, full_keys, full_trans in raw:
             full_slot = np.searchsorted(keys, full_keys)
             pair_slot = full_slot[pi, ai, bi]
             to_slots = sp.csr_matrix((np.ones(len(pi)), (pair_slot, np.arange(len(pi)))),
                                      shape=(self.n_slots, len(pi)))
-            self.groups.append(PointGroup(int(n), pts, rays, pi, ai, bi, to_slots, full_slot,
-                                          full_trans))
+            n = rays.shape[1]
+            if kind == "point":
+                self.groups.append(PointGroup(int(n), members, rays, pi, ai, bi, to_slots,
+                                              full_slot, full_trans))
+            else:
+                local, unknowns = extra
+                self.cluster_groups.append(ClusterGroup(int(n), unknowns.shape[1], members, rays,
+                                                        local, unknowns, pi, ai, bi, to_slots,
+                                                        full_slot, full_trans))
+        self.singles = single
+
+    def _cluster_items(self, clusters, ray_point, pos_of_ray, n_points, n_photos):
+        """Raw groups of clusters with the same numbers of rays and unknowns."""
+        n_cl = len(clusters.size)
+        ray_cluster = clusters.of_point[ray_point]
+        rc = np.flatnonzero(ray_cluster >= 0)
+        rc = rc[np.argsort(ray_cluster[rc], kind="stable")]
+        n_rays = np.bincount(ray_cluster[rc], minlength=n_cl)
+        rstart = np.r_[0, np.cumsum(n_rays)[:-1]]
+        uc = np.flatnonzero(clusters.unknown_cluster >= 0)
+        uc = uc[np.lexsort((clusters.unknown_local[uc], clusters.unknown_cluster[uc]))]
+        ustart = np.r_[0, np.cumsum(clusters.size)[:-1]]
+        items = []
+        # one layout per group: the same rays, points and sets (points first, then sets)
+        shapes = np.stack([n_rays, clusters.n_points, clusters.n_sets], -1)
+        for n, c, s in np.unique(shapes, axis=0):
+            u = 3 * c + s
+            members = np.flatnonzero((n_rays == n) & (clusters.n_points == c) & (clusters.n_sets == s))
+            step = max(1, int(GROUP_BUDGET // max(36 * n * n, u * u, 1)))
+            for c0 in range(0, len(members), step):
+                cl = members[c0:c0 + step]
+                rays = rc[rstart[cl][:, None] + np.arange(n)[None, :]].reshape(len(cl), n)
+                local = clusters.point_local[ray_point[rays]].reshape(len(cl), n)
+                unknowns = uc[ustart[cl][:, None] + np.arange(u)[None, :]]
+                items.append(("cluster", cl, rays, (local, unknowns))
+                             + _pairs(pos_of_ray[rays], n_photos))
+        return items
 
     def _flat_indices(self, prow, pcol):
         """(s, 36) flat indices into BlockTridiagonal.data of the 6x6 block at ordering
@@ -165,6 +223,12 @@ class ReducedStructure:
             if rhs is not None:
                 rb = rhs[g.rays].reshape(len(g.points), -1)
                 vec[g.points] = np.einsum("pri,pr->pi", block, rb)
+        for g in self.cluster_groups:   # rays of cluster points, summed per point
+            rr = g.rays.ravel()
+            pts = self.ray_point[rr]
+            np.add.at(out, pts, np.matmul(np.swapaxes(rows[rr], 1, 2), rows[rr]))
+            if rhs is not None:
+                np.add.at(vec, pts, np.einsum("kri,kr->ki", rows[rr], rhs[rr]))
         return out if rhs is None else (out, vec)
 
 
@@ -178,3 +242,17 @@ def _axis_orders(centres):
     spread = max(np.ptp(major), np.ptp(minor), 1e-9)
     q = spread / max(np.sqrt(len(centres)), 1.0) / 4.0
     return [np.lexsort((minor, np.round(major / q))), np.lexsort((major, np.round(minor / q)))]
+
+
+def _pairs(pr, n_photos):
+    """Ray pairs (a, b) of each item that contribute to the lower band: a's photo later in
+    the ordering than b's, or both in the same photo (a == b for a point; two points of a
+    cluster can share a photo). Returns pi, ai, bi, the slot keys of every ordered pair and
+    whether the slot holds the transposed block."""
+    later = pr[:, :, None] > pr[:, None, :]
+    same = pr[:, :, None] == pr[:, None, :]
+    full_trans = pr[:, :, None] < pr[:, None, :]
+    pi, ai, bi = np.nonzero(later | same)
+    hi = np.maximum(pr[:, :, None], pr[:, None, :])
+    lo = np.minimum(pr[:, :, None], pr[:, None, :])
+    return pi, ai, bi, hi * n_photos + lo, full_trans

@@ -44,3 +44,6 @@ class BlockResult:
     factor: Any = None
     selected_inverse: Any = None
     fixed: Optional[np.ndarray] = None
+    geodetic_residual: Optional[np.ndarray] = None   # (k_g,) observed - adjusted (rad, m)
+    orient_sd: Optional[np.ndarray] = None           # (n_sets,) rad
+    clusters: Any = None

@@ -40,7 +40,13 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         U = U.copy()
         i = np.arange(6)
         U[:, i, i] *= 1.0 + damping
-    v_inv = point_inverses(normals.V, damping)
+    V = normals.V
+    single = structure.singles
+    if not single.all():
+        # points of clusters are eliminated with their cluster, not on their own
+        V = V.copy()
+        V[~single] = np.eye(3)
+    v_inv = point_inverses(V, damping)
     z = np.matmul(normals.W, cholesky3(v_inv)[ray_point])
     sums = np.zeros((structure.n_slots, 36))
     sums[structure.diag_slot] += U.reshape(-1, 36)
@@ -49,19 +55,77 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         zg = z[g.rays].reshape(P, 6 * n, 3)
         r = np.matmul(zg, np.swapaxes(zg, 1, 2)).reshape(P, n, 6, n, 6)
         sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
+    q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
+    per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
+    per_ray[~single[ray_point]] = 0.0
+    vc_inv = []
+    for k, g in enumerate(structure.cluster_groups):
+        P, n, u = len(g.clusters), g.n, g.u
+        vc = normals.VC[k]
+        if damping:
+            vc = vc.copy()
+            i = np.arange(u)
+            vc[:, i, i] *= 1.0 + damping
+        inv = _cluster_inverses(vc, g)
+        vc_inv.append(inv)
+        if n:
+            ln = np.linalg.cholesky(inv)
+            zc = np.matmul(normals.W[g.rays], _rows_of(ln, g)).reshape(P, 6 * n, u)
+            r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
+            sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
+            qc = np.matmul(inv, normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
+            qr = np.take_along_axis(qc[:, None, :].repeat(n, 1),
+                                    g.local[:, :, None] + np.arange(3)[None, None, :], axis=2)
+            per_ray[g.rays] = np.matmul(normals.W[g.rays], qr[..., None])[..., 0]
     mat = structure.new_matrix()
     mat.data[structure.slot_index.ravel()] = sums.ravel()
-    q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
-    reduced_g = normals.g_photo - structure.sum_per_photo(
-        np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0])
-    return mat, structure.to_ordered(reduced_g), v_inv
+    reduced_g = normals.g_photo - structure.sum_per_photo(per_ray)
+    return mat, structure.to_ordered(reduced_g), (v_inv, vc_inv)
 
 
-def back_substitute(normals, v_inv, dx_photo, ray_photo, structure):
-    """dx_p = V_p^-1 (g_p - sum_j W_jp' dx_j) for all points."""
+def _rows_of(mat, g):
+    """(P, n, 3, u): the three rows of each cluster matrix that belong to each ray's point."""
+    idx = g.local[:, :, None] + np.arange(3)[None, None, :]          # (P, n, 3)
+    return np.take_along_axis(mat[:, None, :, :], idx[..., None], axis=2)
+
+
+def _cluster_inverses(vc, g):
+    try:
+        inv = np.linalg.inv(vc)
+        np.linalg.cholesky(inv)
+    except np.linalg.LinAlgError:
+        bad = [int(c) for c in g.clusters[~np.all(np.linalg.eigvalsh(vc) > 0, axis=1)]]
+        raise SingularClustersError(bad) from None
+    return 0.5 * (inv + np.swapaxes(inv, 1, 2))
+
+
+class SingularClustersError(SingularSystemError):
+    def __init__(self, clusters):
+        self.clusters = clusters
+        super().__init__(f"{len(clusters)} geodetically connected point group(s) are not determined")
+
+
+def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0):
+    """dx_p = V_p^-1 (g_p - sum_j W_jp' dx_j) for all points; for a cluster the same with its
+    block. Returns (dx_points (m, 3), dx_sets (n_sets,))."""
+    v_inv, vc_inv = inverses
     w_dx = np.matmul(np.swapaxes(normals.W, 1, 2), dx_photo[ray_photo][:, :, None])[:, :, 0]
     rhs = normals.g_point - _sum_per_point(structure, w_dx)
-    return np.matmul(v_inv, rhs[:, :, None])[:, :, 0]
+    dx = np.matmul(v_inv, rhs[:, :, None])[:, :, 0]
+    d_sets = np.zeros(n_sets)
+    m = len(dx)
+    for k, g in enumerate(structure.cluster_groups):
+        rc = normals.gC[k].copy()
+        if g.n:
+            idx = g.local[:, :, None] + np.arange(3)[None, None, :]
+            pi = np.repeat(np.arange(len(g.clusters)), g.n * 3).reshape(idx.shape)
+            np.add.at(rc, (pi, idx), -w_dx[g.rays])
+        d = np.matmul(vc_inv[k], rc[:, :, None])[:, :, 0]
+        unk = g.unknowns
+        pt = unk < 3 * m
+        dx.reshape(-1)[unk[pt]] = d[pt]
+        d_sets[unk[~pt] - 3 * m] = d[~pt]
+    return dx, d_sets
 
 
 def _sum_per_point(structure, values):

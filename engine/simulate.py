@@ -41,6 +41,9 @@ class SimulationSpec:
     seed: int = 1
     crs: Optional[str] = None          # None: a local engineering system
     centre: tuple = (500000.0, 5000000.0)
+    # geodetic observations between neighbouring points: how many of each kind
+    geodetic: dict = None              # {"slope_distance": 20, "zenith": 20, ...}
+    geodetic_points: float = 0.05      # fraction of the points that stations and targets come from
 
 
 def _terrain(e, n, spec, phases, length):
@@ -155,6 +158,7 @@ def simulate_block(spec: SimulationSpec):
     def deg(a):
         return np.degrees(a)
 
+    geo_table = _simulate_geodetic(spec, rng, frame, point_ids, true_pts_user, kinds, n_rays)
     tables = {
         "cameras": {"camera_id": np.array(["CAM1"]), "focal_mm": np.array([spec.focal_length]),
                     "x0_mm": np.zeros(1), "y0_mm": np.zeros(1),
@@ -176,6 +180,7 @@ def simulate_block(spec: SimulationSpec):
         "true_points": {"point_id": point_ids, "kind": kinds.astype(str),
                         "X": true_pts_user[:, 0], "Y": true_pts_user[:, 1], "Z": true_pts_user[:, 2],
                         "n_rays": n_rays},
+        "geodetic": geo_table,
         "true_photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
                         "X": true_centre_user[:, 0], "Y": true_centre_user[:, 1],
                         "Z": true_centre_user[:, 2], "omega": deg(true_angles[:, 0]),
@@ -232,3 +237,92 @@ def _control_layout(spec, pts, n_rays, photo_e, strip_n, base, spacing, ground):
                 chosen_kind.append(k)
                 break
     return np.asarray(chosen, dtype=int), chosen_kind
+
+
+GEODETIC_SIGMAS = {  # (constant, ppm): 3 mm + 2 ppm distances, 1 mgon angles
+    "slope_distance": (0.003, 2.0), "horizontal_distance": (0.003, 2.0),
+    "zenith": (1e-3 * np.pi / 200, 0.0), "azimuth": (1e-3 * np.pi / 200, 0.0),
+    "direction": (1e-3 * np.pi / 200, 0.0), "angle": (1e-3 * np.pi / 200 * np.sqrt(2), 0.0),
+}
+
+
+def _simulate_geodetic(spec, rng, frame, point_ids, truth, kinds, n_rays):
+    """Geodetic observations from the truth plus noise, between each station and its nearest
+    neighbour among a random subset of the tie points (so that they form small clusters).
+    Values in gon and metres, sigmas as stated (levelling 1 mm per sqrt(km))."""
+    from .geodetic import KIND_CODES, predict, wrap
+    cols = {k: [] for k in ("obs_id", "kind", "station", "target", "backsight", "value", "sigma",
+                            "unit", "set_id", "instrument_height", "target_height", "sigma_ppm")}
+    wanted = {k: int(v) for k, v in (spec.geodetic or {}).items() if v}
+    if not wanted:
+        return {k: np.array(v, dtype=object if k in ("obs_id", "kind", "station", "target",
+                                                      "backsight", "unit", "set_id") else float)
+                for k, v in cols.items()}
+    unknown = set(wanted) - set(KIND_CODES)
+    if unknown:
+        raise ValueError(f"unknown geodetic kinds {sorted(unknown)}")
+    pool = np.flatnonzero((kinds == "tie") & (n_rays >= 3))
+    n_sub = max(4, int(round(spec.geodetic_points * len(truth))))
+    sub = rng.choice(pool, size=min(n_sub, len(pool)), replace=False)
+    local = frame.to_frame(truth)
+    level = frame.level_rotations(local)
+    heights = frame.heights(local)
+    d = np.linalg.norm(local[sub, None, :2] - local[None, sub, :2], axis=-1) if len(sub) < 6000 else None
+    if d is None:
+        raise ValueError("too many geodetic points for the simulation")
+    np.fill_diagonal(d, np.inf)
+    order = np.argsort(d, axis=1)
+    n_obs = 0
+    for kind, count in wanted.items():
+        code = KIND_CODES[kind]
+        st = rng.choice(len(sub), size=count, replace=True)
+        for i in st:
+            s_, t_, b_ = sub[i], sub[order[i, 0]], sub[order[i, 1]]
+            hi, ht = (1.5, 1.3) if kind not in ("height_difference",) else (0.0, 0.0)
+            args = (local[[s_]], local[[t_]], local[[b_]], level[[s_]], level[[s_], 2], level[[t_], 2],
+                    np.array([hi]), np.array([ht]))
+            if kind == "height_difference":
+                value = heights[t_] - heights[s_]
+                km = np.linalg.norm(local[t_] - local[s_]) / 1000.0
+                sigma, ppm = 0.001 * np.sqrt(max(km, 0.01)), 0.0
+            else:
+                value = float(predict(code, *args)[0][0])
+                sigma, ppm = GEODETIC_SIGMAS[kind]
+                if kind == "direction":
+                    value = float(np.mod(value - 0.7, 2 * np.pi))   # an arbitrary set orientation
+            total = sigma + ppm * 1e-6 * abs(value) if kind.endswith("distance") else sigma
+            value = value + rng.normal(0, total)
+            angular = kind in ("zenith", "azimuth", "direction", "angle")
+            if angular:
+                value = float(np.mod(value, 2 * np.pi)) if kind != "zenith" else value
+            n_obs += 1
+            cols["obs_id"].append(f"G{n_obs}")
+            cols["kind"].append(kind)
+            cols["station"].append(point_ids[s_])
+            cols["target"].append(point_ids[t_])
+            cols["backsight"].append(point_ids[b_] if kind == "angle" else "")
+            cols["value"].append(value * 200 / np.pi if angular else value)
+            cols["sigma"].append(sigma * 200 / np.pi if angular else sigma)
+            cols["unit"].append("gon" if angular else "m")
+            cols["set_id"].append(f"set{n_obs}" if kind == "direction" else "")
+            cols["instrument_height"].append(hi)
+            cols["target_height"].append(ht)
+            cols["sigma_ppm"].append(ppm)
+    # a direction alone cannot be adjusted: give every set a second direction (to the backsight)
+    extra = [i for i, k in enumerate(cols["kind"]) if k == "direction"]
+    for i in extra:
+        s_ = int(np.flatnonzero(point_ids == cols["station"][i])[0])
+        b_ = sub[order[np.flatnonzero(sub == s_)[0], 1]]
+        args = (local[[s_]], local[[b_]], local[[b_]], level[[s_]], level[[s_], 2], level[[b_], 2],
+                np.array([1.5]), np.array([1.3]))
+        value = float(np.mod(predict(KIND_CODES["direction"], *args)[0][0] - 0.7, 2 * np.pi))
+        value += rng.normal(0, GEODETIC_SIGMAS["direction"][0])
+        n_obs += 1
+        for key, v in (("obs_id", f"G{n_obs}"), ("kind", "direction"), ("station", cols["station"][i]),
+                       ("target", point_ids[b_]), ("backsight", ""), ("value", value * 200 / np.pi),
+                       ("sigma", GEODETIC_SIGMAS["direction"][0] * 200 / np.pi), ("unit", "gon"),
+                       ("set_id", cols["set_id"][i]), ("instrument_height", 1.5),
+                       ("target_height", 1.3), ("sigma_ppm", 0.0)):
+            cols[key].append(v)
+    text = ("obs_id", "kind", "station", "target", "backsight", "unit", "set_id")
+    return {k: np.array(v, dtype=str if k in text else float) for k, v in cols.items()}

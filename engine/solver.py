@@ -22,7 +22,8 @@ from .normals import form_normals, linearize, observation_counts
 from .problem import KIND_NAMES
 from .reduced import ReducedStructure
 from .results import BlockResult, IterationRecord
-from .schur import SingularPointsError, back_substitute, reduce_points
+from .geodetic_block import find_clusters, linearize_geodetic
+from .schur import SingularClustersError, SingularPointsError, back_substitute, reduce_points
 from .state import BlockState
 
 
@@ -73,7 +74,37 @@ def initial_state(problem):
         level = frame.level_rotations(points[p])
         diff = np.einsum("gij,gj->gi", level, ctrl.xyz[partial] - points[p])
         points[p] += np.einsum("gji,gj->gi", level, diff * comp[partial])
-    return BlockState(centres, angles, points)
+    orient = np.zeros(problem.n_sets)
+    if problem.geodetic is not None:
+        points = _complete_from_geodetic(problem, points)
+        orient = _set_orientations(problem.geodetic, points, frame, problem.n_sets)
+    return BlockState(centres, angles, points, orient)
+
+
+def _complete_from_geodetic(problem, points):
+    """Survey points without rays: approximations from the geodetic observations (polar
+    points, intersections, levelling) relative to the points known so far."""
+    missing = np.isnan(points).any(axis=1)
+    if not missing.any():
+        return points
+    from .network import NetworkProblem, approximate
+    unknown = np.zeros(points.shape, dtype=bool)
+    unknown[missing] = True
+    net = NetworkProblem(problem.points.ids, points, unknown, np.zeros(points.shape),
+                         problem.geodetic, problem.frame)
+    return approximate(net)
+
+
+def _set_orientations(obs, points, frame, n_sets):
+    """Orientation of every direction set: circular mean of azimuth - direction."""
+    orient = np.zeros(n_sets)
+    level = frame.level_rotations(points)
+    for s in range(n_sets):
+        sel = np.flatnonzero(obs.set_index == s)
+        d = np.einsum("kij,kj->ki", level[obs.station[sel]], points[obs.target[sel]] - points[obs.station[sel]])
+        diff = np.arctan2(d[:, 0], d[:, 1]) - obs.value[sel]
+        orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+    return orient
 
 
 def _complete_single_rays(problem, centres, angles, points, missing):
@@ -96,13 +127,33 @@ def _complete_single_rays(problem, centres, angles, points, missing):
                                             target[idx], problem.frame)
 
 
-def _apply_step(state, photo_level, point_level, dx_photo, dx_point):
+def _apply_step(state, photo_level, point_level, dx_photo, dx_point, dx_sets):
     """New state from corrections in level axes: X += R^T d for centres and points."""
     new = state.copy()
     new.centres += np.einsum("nji,nj->ni", photo_level, dx_photo[:, :3])
     new.angles += dx_photo[:, 3:]
     new.points += np.einsum("mji,mj->mi", point_level, dx_point)
+    new.orient = new.orient + dx_sets
     return new
+
+
+class _Geodetic:
+    """The geodetic part of the block: weights and its linearization at a state."""
+
+    def __init__(self, problem):
+        self.obs = problem.geodetic
+        self.frame = problem.frame
+        self.w = (np.where(self.obs.active, 1.0 / self.obs.sigma ** 2, 0.0)
+                  if self.obs is not None else None)
+
+    def linearize(self, state, point_level):
+        if self.obs is None:
+            return None
+        resid, A = linearize_geodetic(self.obs, state.points, state.orient, self.frame, point_level)
+        return resid, A, self.w
+
+    def cost(self, lin):
+        return 0.0 if lin is None else float(np.sum(lin[2] * lin[0] ** 2))
 
 
 def _factor(problem, structure, normals, damping=0.0):
@@ -110,6 +161,13 @@ def _factor(problem, structure, normals, damping=0.0):
     try:
         mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point, damping)
         return mat, rhs, v_inv, mat.cholesky()
+    except SingularClustersError as exc:
+        cl = structure.clusters
+        names = [", ".join(str(problem.points.ids[p]) for p in np.flatnonzero(cl.of_point == c)[:8])
+                 for c in exc.clusters[:5]]
+        raise SingularSystemError(
+            "Points connected by geodetic observations are not determined by their active "
+            "observations (add rays, control or observations): " + "; ".join(names)) from exc
     except SingularPointsError as exc:
         ids = ", ".join(str(problem.points.ids[p]) for p in exc.points[:20])
         raise SingularSystemError(
@@ -162,17 +220,24 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     comp = ctrl.components()
     used = comp.any(axis=1)
     state = initial_state(problem)
-    check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
-                [str(problem.points.ids[p]) for p in ctrl.point[used]])
+    geo = _Geodetic(problem)
+    if problem.geodetic is None or not problem.geodetic.active.any():
+        # with geodetic observations (distances give scale, azimuths orientation) the datum can
+        # come from them too: then the factorization tells
+        check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
+                    [str(problem.points.ids[p]) for p in ctrl.point[used]])
+    clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
+                if problem.geodetic is not None else None)
     structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
-                                 len(problem.points.ids), centres=state.centres)
+                                 len(problem.points.ids), centres=state.centres, clusters=clusters)
     scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],
                                            axis=1)))
     timings["setup"] = time.perf_counter() - t0
     history = []
     damping = 0.0
     lin = linearize(problem, state, ray_w, ctrl_w, frame)
-    normals = form_normals(problem, lin, fixed, structure)
+    glin = geo.linearize(state, lin.point_level)
+    normals = form_normals(problem, lin, fixed, structure, glin)
     cost = normals.cost
     if not np.isfinite(cost):
         raise DivergenceError("The residuals of the approximate orientations are not finite: "
@@ -184,14 +249,17 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
             raise CancelledError("Adjustment cancelled by the user.")
         mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
         dx_photo = structure.from_ordered(factor.solve(rhs))
-        dx_point = back_substitute(normals, v_inv, dx_photo, rays.photo, structure)
-        trial = _apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point)
+        dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, rays.photo, structure,
+                                            problem.n_sets)
+        trial = _apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets)
         trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
+        trial_glin = geo.linearize(trial, trial_lin.point_level)
         trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
-                           + np.sum(ctrl_w * trial_lin.control_residual ** 2))
+                           + np.sum(ctrl_w * trial_lin.control_residual ** 2)) + geo.cost(trial_glin)
         pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
                        float(np.abs(dx_point).max(initial=0))) / scale
-        ang_step = float(np.abs(dx_photo[:, 3:]).max(initial=0))
+        ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
+                       float(np.abs(dx_sets).max(initial=0)))
         accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
         history.append(IterationRecord(it, trial_cost if accepted else cost, damping,
                                        pos_step * scale, ang_step, bool(accepted)))
@@ -200,8 +268,8 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         if accepted:
             small = pos_step < options.tolerance and ang_step < options.tolerance
             stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
-            state, lin, cost = trial, trial_lin, trial_cost
-            normals = form_normals(problem, lin, fixed, structure)
+            state, lin, glin, cost = trial, trial_lin, trial_glin, trial_cost
+            normals = form_normals(problem, lin, fixed, structure, glin)
             damping = 0.0 if damping <= 1e-6 else damping / 10.0
             if small or stalled:
                 converged = True
@@ -220,18 +288,23 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     t_cov = time.perf_counter()
     mat, rhs, v_inv, factor = _factor(problem, structure, normals)
     n_obs, n_unk = observation_counts(problem, ray_w, ctrl_w, fixed)
+    if glin is not None:
+        n_obs += int(np.count_nonzero(glin[2]))
+        n_unk += problem.n_sets
     dof = n_obs - n_unk
     sigma0 = float(np.sqrt(cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:
         factor_used, source = 1.0, "a-priori"
     else:
         factor_used, source = sigma0 ** 2, "a-posteriori"
-    photo_cov = point_cov = None
+    photo_cov = point_cov = orient_sd = None
     z = None
     if options.covariances:
         z = factor.selected_inverse()
         photo_cov = factor_used * photo_cofactors(structure, z)
-        point_cov = factor_used * point_cofactors(structure, z, v_inv, normals.W, fixed)
+        q_pts, q_sets = point_cofactors(structure, z, v_inv, normals.W, fixed, problem.n_sets)
+        point_cov = factor_used * q_pts
+        orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
     timings["covariance"] = time.perf_counter() - t_cov
     timings["total"] = time.perf_counter() - t0
     progress(1.0, f"Converged after {len(history)} iterations, sigma0 = {sigma0:.4g}")
@@ -242,4 +315,5 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         variance_factor=factor_used, variance_factor_source=source, iterations=history,
         timings=timings, converged=converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=normals, factor=factor,
-        selected_inverse=z, fixed=fixed)
+        selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[0],
+        orient_sd=orient_sd, clusters=clusters)

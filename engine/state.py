@@ -1,5 +1,5 @@
 """The estimated parameters of a block, in the block frame."""
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -9,6 +9,8 @@ class BlockState:
     centres: np.ndarray   # (n, 3) projection centres, block frame
     angles: np.ndarray    # (n, 3) omega, phi, kappa (rad) relative to each centre's level frame
     points: np.ndarray    # (m, 3) object points, block frame
+    orient: np.ndarray = field(default_factory=lambda: np.zeros(0))  # direction set orientations
 
     def copy(self):
-        return BlockState(self.centres.copy(), self.angles.copy(), self.points.copy())
+        return BlockState(self.centres.copy(), self.angles.copy(), self.points.copy(),
+                          self.orient.copy())

@@ -9,6 +9,7 @@ from engine.covariance import photo_cofactors, point_cofactors
 from engine.reduced import ReducedStructure
 from engine.schur import back_substitute, reduce_points
 from engine.simulate import SimulationSpec, simulate_block
+from engine.geodetic_block import find_clusters, linearize_geodetic
 from engine.solver import adjust, initial_state, weights
 from dense import dense_system
 
@@ -20,6 +21,11 @@ CASES = {
     "geodetic UTM, mixed kinds": dict(
         spec=dict(strips=3, photos_per_strip=5, points_per_photo=10, crs="EPSG:32632",
                   centre=(690000.0, 5300000.0))),
+    "geodetic observations of every kind (clusters, direction sets)": dict(
+        spec=dict(strips=2, photos_per_strip=6, points_per_photo=20, crs="EPSG:32633",
+                  centre=(820000.0, 5500000.0), geodetic_points=0.3,
+                  geodetic={"slope_distance": 6, "horizontal_distance": 4, "zenith": 6, "azimuth": 3,
+                            "direction": 3, "angle": 3, "height_difference": 5})),
 }
 
 
@@ -27,7 +33,8 @@ def _problem(spec):
     spec = SimulationSpec(**spec)
     t = tables_from_simulation(simulate_block(spec))
     return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
-                         frame="geodetic" if spec.crs else "local", crs=spec.crs)
+                         frame="geodetic" if spec.crs else "local", crs=spec.crs,
+                         geodetic=t["geodetic"] if spec.geodetic else None)
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -35,21 +42,30 @@ def test_one_step_and_cofactors_equal_dense(case):
     problem = _problem(CASES[case]["spec"])
     ray_w, ctrl_w, fixed = weights(problem)
     state = initial_state(problem)
+    clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
+                if problem.geodetic is not None else None)
     structure = ReducedStructure(len(problem.photos.ids), problem.rays.photo, problem.rays.point,
-                                 len(problem.points.ids), centres=state.centres)
+                                 len(problem.points.ids), centres=state.centres, clusters=clusters)
     lin = nrm.linearize(problem, state, ray_w, ctrl_w, problem.frame)
-    normals = nrm.form_normals(problem, lin, fixed, structure)
+    glin = None
+    if problem.geodetic is not None:
+        g = problem.geodetic
+        res, A = linearize_geodetic(g, state.points, state.orient, problem.frame, lin.point_level)
+        glin = (res, A, np.where(g.active, 1.0 / g.sigma ** 2, 0.0))
+        assert len(clusters.size) >= 2
+    normals = nrm.form_normals(problem, lin, fixed, structure, glin)
     mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point)
     factor = mat.cholesky()
     dx_photo = structure.from_ordered(factor.solve(rhs))
-    dx_point = back_substitute(normals, v_inv, dx_photo, problem.rays.photo, structure)
+    dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, problem.rays.photo, structure,
+                                        problem.n_sets)
 
-    A, p, l, N, g, keep = dense_system(problem, lin, fixed)
+    A, p, l, N, g, keep = dense_system(problem, lin, fixed, glin)
     x = np.linalg.solve(N, g)
     full = np.zeros(len(keep))
     full[keep] = x
     n = len(problem.photos.ids)
-    ours = np.r_[dx_photo.ravel(), dx_point.ravel()]
+    ours = np.r_[dx_photo.ravel(), dx_point.ravel(), dx_sets]
     assert np.abs(ours - full).max() <= 1e-9 * np.abs(full).max()
 
     Q = np.linalg.inv(N)
@@ -57,7 +73,7 @@ def test_one_step_and_cofactors_equal_dense(case):
     Qfull[np.ix_(keep, keep)] = Q
     z = factor.selected_inverse()
     qp = photo_cofactors(structure, z)
-    qx = point_cofactors(structure, z, v_inv, normals.W, fixed)
+    qx, q_sets = point_cofactors(structure, z, v_inv, normals.W, fixed, problem.n_sets)
     ref_p = np.stack([Qfull[6 * j:6 * j + 6, 6 * j:6 * j + 6] for j in range(n)])
     ref_x = np.stack([Qfull[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * i:6 * n + 3 * i + 3]
                       for i in range(len(problem.points.ids))])
@@ -71,6 +87,9 @@ def test_one_step_and_cofactors_equal_dense(case):
     assert np.abs(((qx - ref_x) / denom)[free]).max() < 1e-9
     if fixed.any():
         assert np.all(qx[fixed] == 0.0)
+    if problem.n_sets:
+        ref_s = np.diag(Qfull)[-problem.n_sets:]
+        assert np.abs(q_sets / ref_s - 1).max() < 1e-9
     if "several" in case:
         assert structure.nb >= 2, "the case is meant to exercise more than one band block"
 
