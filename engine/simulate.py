@@ -14,7 +14,7 @@ from .collinearity import project
 from .frames import GeodeticFrame, LocalFrame
 from .rotation import rotation_matrix
 
-CONTROL_LAYOUTS = ("corners-and-sides", "perimeter-every-2-bases", "none")
+CONTROL_LAYOUTS = ("corners-and-sides", "perimeter-every-2-bases", "none", "corners")
 
 
 @dataclass
@@ -200,7 +200,11 @@ def _control_layout(spec, pts, n_rays, photo_e, strip_n, base, spacing, ground):
     e_lo, e_hi = photo_e[0] - 0.3 * ground, photo_e[-1] + 0.3 * ground
     n_lo, n_hi = strip_n[0] - 0.3 * ground, strip_n[-1] + 0.3 * ground
     targets, kinds = [], []
-    if spec.control_layout == "corners-and-sides":
+    if spec.control_layout == "corners":
+        for e, n in [(e_lo, n_lo), (e_hi, n_lo), (e_lo, n_hi), (e_hi, n_hi)]:
+            targets.append((e, n))
+            kinds.append("full")
+    elif spec.control_layout == "corners-and-sides":
         em, nm = 0.5 * (e_lo + e_hi), 0.5 * (n_lo + n_hi)
         for e, n in [(e_lo, n_lo), (e_hi, n_lo), (e_lo, n_hi), (e_hi, n_hi),
                      (em, n_lo), (em, n_hi), (e_lo, nm), (e_hi, nm)]:

@@ -1,0 +1,78 @@
+"""A 20 km block far from the central meridian, control only at its corners, geodetic
+observations inside: the rigorous frame fits them at their sigma and finds the truth within
+the computed bounds; treating the map grid as Cartesian misses by decimetres."""
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from engine.build import build_problem, tables_from_simulation
+from engine.geodetic import KIND_CODES
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solver import SolverOptions, adjust
+
+GEODETIC = {"slope_distance": 40, "horizontal_distance": 20, "zenith": 40, "azimuth": 15,
+            "direction": 10, "angle": 10, "height_difference": 30}
+
+
+@pytest.fixture(scope="module")
+def block():
+    # 340 km east of the central meridian of UTM 33: grid scale about 1 + 1.4e-3
+    spec = SimulationSpec(strips=7, photos_per_strip=12, flying_height=3000.0, points_per_photo=40,
+                          control_layout="corners", check_points=25, crs="EPSG:32633",
+                          centre=(840000.0, 5500000.0), geodetic=GEODETIC, geodetic_points=0.06,
+                          seed=20)
+    sim = simulate_block(spec)
+    t = tables_from_simulation(sim)
+    return sim, t, spec
+
+
+def _adjust(t, frame, spec):
+    problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame=frame,
+                            crs=spec.crs, geodetic=t["geodetic"])
+    return problem, adjust(problem, SolverOptions(variance_factor="a-priori"))
+
+
+def test_block_is_20_km_wide(block):
+    sim, t, spec = block
+    x, y = sim["true_points"]["X"], sim["true_points"]["Y"]
+    assert np.ptp(x) > 19000 and np.ptp(y) > 19000
+
+
+def test_rigorous_frame_fits_geodetic_observations_at_their_sigma(block):
+    sim, t, spec = block
+    problem, result = _adjust(t, "geodetic", spec)
+    lo, hi = chi2.ppf([0.0005, 0.9995], result.dof)
+    assert lo < result.sigma0 ** 2 * result.dof < hi
+    g = problem.geodetic
+    z = result.geodetic_residual / g.sigma
+    for kind in ("slope_distance", "horizontal_distance", "zenith", "height_difference"):
+        sel = g.kind == KIND_CODES[kind]
+        assert sel.sum() >= 10
+        # residuals are a part of the observation error (redundancy < 1): at most their sigma
+        assert np.sqrt(np.mean(z[sel] ** 2)) < 1.2, kind
+        assert np.abs(z[sel]).max() < 4.5, kind
+
+
+def test_check_points_within_their_computed_bounds(block):
+    sim, t, spec = block
+    problem, result = _adjust(t, "geodetic", spec)
+    tp = sim["true_points"]
+    idx = {p: i for i, p in enumerate(tp["point_id"])}
+    check = np.flatnonzero(problem.points.kind == 4)
+    assert len(check) == 25
+    rows = np.array([idx[p] for p in problem.points.ids[check]])
+    truth = problem.frame.to_frame(np.stack([tp["X"], tp["Y"], tp["Z"]], -1)[rows])
+    err = np.einsum("mij,mj->mi", result.linearization.point_level[check],
+                    result.state.points[check] - truth)
+    z = err / np.sqrt(np.einsum("mii->mi", result.point_cov[check]))
+    assert np.abs(z).max() < 4.0
+
+
+def test_map_grid_taken_as_cartesian_misses_by_decimetres(block):
+    sim, t, spec = block
+    problem, result = _adjust(t, "local", spec)
+    g = problem.geodetic
+    dist = np.isin(g.kind, (KIND_CODES["slope_distance"], KIND_CODES["horizontal_distance"]))
+    # grid distances are longer than true ones by the scale factor (1.4 mm per metre here)
+    assert np.abs(result.geodetic_residual[dist]).max() > 0.10
+    assert result.sigma0 > 3.0
