@@ -9,8 +9,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingParameterNumber)
 
 from ..engine.build import build_problem
-from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, photo_rows,
-                             point_rows, residual_rows)
+from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
+                             photo_rows, point_rows, residual_rows)
 from ..engine.report import block_report
 from ..engine.solver import SolverOptions, adjust
 from .base import (EngineFeedback, SeqAdjustAlgorithm, StylePostProcessor, engine_errors,
@@ -37,6 +37,11 @@ MEASUREMENT_FIELDS = [("photo_id", "Photo id field"), ("point_id", "Point id fie
 CONTROL_FIELDS = [("point_id", "Point id field"), ("kind", "Kind field"), ("X", "X field"),
                   ("Y", "Y field"), ("Z", "Z field"), ("sigma_xy", "Sigma XY (m) field"),
                   ("sigma_z", "Sigma Z (m) field"), ("active", "Active field")]
+GEODETIC_FIELDS = [("obs_id", "Observation id field"), ("kind", "Kind field"), ("station", "Station field"),
+                   ("target", "Target field"), ("backsight", "Backsight field"), ("value", "Value field"),
+                   ("sigma", "Sigma field"), ("unit", "Unit field"), ("sigma_ppm", "Sigma ppm field"),
+                   ("set_id", "Direction set field"), ("instrument_height", "Instrument height field"),
+                   ("target_height", "Target height field"), ("active", "Active field")]
 
 POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
               ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
@@ -50,7 +55,8 @@ PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "
               ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int")]
 RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
                  ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
-                 ("vU", "float"), ("active", "bool")]
+                 ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
+                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool")]
 
 HELP = """<p>Simultaneous least-squares adjustment of an aerial or close-range photogrammetric block:
 image measurements, cameras, approximate photo orientations and ground control in, adjusted
@@ -66,7 +72,13 @@ pixels with the origin at the top-left image corner and rows down), sigma (in th
 empty: Image sigma), active (optional, default true).</li>
 <li><b>Ground control</b> (table or PointZ layer): point_id, kind (full, horizontal, vertical,
 check), X, Y, Z, sigma_xy, sigma_z (m; 0 means fixed). Check points never enter the adjustment;
-their adjusted coordinates are compared with the given ones (dX, dY, dZ = adjusted - given).</li></ul>
+their adjusted coordinates are compared with the given ones (dX, dY, dZ = adjusted - given).</li>
+<li><b>Geodetic observations</b> (optional): obs_id, kind (slope_distance, horizontal_distance,
+zenith, azimuth, direction, angle, height_difference), station, target, backsight (angles), value,
+sigma (unit of the value), unit (m; deg, gon, rad, dms = d.mmss), sigma_ppm (distances), set_id
+(directions: one orientation unknown per set), instrument_height, target_height, active. They enter
+the same simultaneous adjustment; every observation refers to its station's own ellipsoid normal.
+Points with geodetic observations but no image ray are survey points.</li></ul>
 <p>Field names are the defaults of the advanced field parameters: map your own columns there.
 Tie point approximations are computed by forward intersection.</p>
 <h3>Frame</h3>
@@ -108,7 +120,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                 ("CAMERAS", "Cameras", [SOURCE_VECTOR], False),
                 ("PHOTOS", "Photos (approximate orientations)", [SOURCE_VECTOR], False),
                 ("MEASUREMENTS", "Image measurements", [SOURCE_VECTOR], False),
-                ("CONTROL", "Ground control and check points", [SOURCE_VECTOR], True)):
+                ("CONTROL", "Ground control and check points", [SOURCE_VECTOR], True),
+                ("GEODETIC", "Geodetic observations", [SOURCE_VECTOR], True)):
             self.addParameter(QgsProcessingParameterFeatureSource(name, self.tr(desc), types,
                                                                   optional=optional))
         self.addParameter(QgsProcessingParameterCrs(
@@ -143,6 +156,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.add_fields("PHOTOS", PHOTO_FIELDS)
         self.add_fields("MEASUREMENTS", MEASUREMENT_FIELDS)
         self.add_fields("CONTROL", CONTROL_FIELDS)
+        self.add_fields("GEODETIC", GEODETIC_FIELDS)
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_POINTS", self.tr("Adjusted points"), SOURCE_POINT))
         self.addParameter(QgsProcessingParameterFeatureSink(
@@ -177,6 +191,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                             [k for k, _ in MEASUREMENT_FIELDS]),
             "control": self.read_table(parameters, context, feedback, "CONTROL", [k for k, _ in CONTROL_FIELDS],
                                        geometry_xyz=True),
+            "geodetic": self.read_table(parameters, context, feedback, "GEODETIC",
+                                        [k for k, _ in GEODETIC_FIELDS]),
         }
         for key in ("cameras", "photos", "measurements"):
             if tables[key] is None:
@@ -188,7 +204,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             frame=frame, crs=crs_text, units=units,
             image_sigma=self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             default_sigma_xy=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
-            default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context)))
+            default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
+            geodetic=tables["geodetic"]))
         for w in problem.warnings:
             feedback.reportError(w, fatalError=False)
         feedback.pushInfo(self.tr("{} photos, {} points, {} image measurements").format(
@@ -235,15 +252,29 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         sink, results["OUTPUT_RESIDUALS"] = self.parameterAsSink(
             parameters, "OUTPUT_RESIDUALS", context, make_fields(RESIDUAL_SPEC), WKB_NOGEOMETRY,
             QgsCoordinateReferenceSystem())
-        k, g = len(residuals.key), len(controls.ids)
-        nan_k, nan_g = np.full(k, np.nan), np.full(g, np.nan)
+        geo = geodetic_rows(problem, result)
+        k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
+        nan = np.full(k + g + q, np.nan)
+        none = np.full(k + g + q, None, dtype=object)
+
+        def col(image=None, control=None, geodetic=None, fill=nan):
+            out = fill.copy()
+            for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, None), geodetic)):
+                if v is not None:
+                    out[sl] = v
+            return out
         write_rows(sink, make_fields(RESIDUAL_SPEC), [
-            np.r_[residuals.key, np.char.add("GCP:", controls.ids.astype(str))],
-            np.r_[np.full(k, "image"), np.char.add("control ", controls.kind.astype(str))],
-            np.r_[residuals.photo_id, np.full(g, None)], np.r_[residuals.point_id, controls.ids],
-            np.r_[residuals.v[:, 0], nan_g], np.r_[residuals.v[:, 1], nan_g],
-            np.r_[nan_k, controls.v[:, 0]], np.r_[nan_k, controls.v[:, 1]],
-            np.r_[nan_k, controls.v[:, 2]], np.r_[residuals.active, controls.active]],
+            col(residuals.key, np.char.add("GCP:", controls.ids.astype(str)), geo["obs_id"], none),
+            col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
+                np.full(q, "geodetic"), none),
+            col(residuals.photo_id, None, None, none),
+            col(residuals.point_id, controls.ids, None, none),
+            col(residuals.v[:, 0]), col(residuals.v[:, 1]),
+            col(None, controls.v[:, 0]), col(None, controls.v[:, 1]), col(None, controls.v[:, 2]),
+            col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
+            col(None, None, geo["station"], none), col(None, None, geo["target"], none),
+            col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
+            col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))],
             None, feedback, "residuals")
         feedback.setProgress(97)
         t_write = time.perf_counter()

@@ -13,7 +13,7 @@ from ..engine.output import automatic_ellipse_scale, ellipse_rings, precision_ro
 from ..engine.report import network_report
 from .base import (SeqAdjustAlgorithm, StylePostProcessor, engine_errors, make_fields, points_z,
                    polygons_from_rings, write_rows)
-from .block_adjustment import ELLIPSE_SPEC, POINT_SPEC, _crs_for_engine
+from .block_adjustment import ELLIPSE_SPEC, GEODETIC_FIELDS, POINT_SPEC, _crs_for_engine
 from .compat import (NUMBER_DOUBLE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
                      WKB_POINTZ, WKB_POLYGON)
 
@@ -23,11 +23,6 @@ POINT_FIELDS = [("point_id", "Point id field"), ("X", "X field"), ("Y", "Y field
                 ("fix", "Fixed coordinates field (x, y, z)"), ("adjust", "Adjusted coordinates field"),
                 ("sigma_xy", "Sigma XY (m) field"), ("sigma_z", "Sigma Z (m) field"),
                 ("datum", "Free-network datum point field")]
-GEODETIC_FIELDS = [("obs_id", "Observation id field"), ("kind", "Kind field"), ("station", "Station field"),
-                   ("target", "Target field"), ("backsight", "Backsight field"), ("value", "Value field"),
-                   ("sigma", "Sigma field"), ("unit", "Unit field"), ("sigma_ppm", "Sigma ppm field"),
-                   ("set_id", "Direction set field"), ("instrument_height", "Instrument height field"),
-                   ("target_height", "Target height field"), ("active", "Active field")]
 RESIDUAL_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
                  ("residual", "float"), ("unit", "str"), ("normalized", "float"), ("active", "bool")]
 ORIENT_SPEC = [("set_id", "str"), ("orientation", "float"), ("sigma", "float"), ("unit", "str")]

@@ -24,7 +24,11 @@ strip ends), <b>perimeter-every-2-bases</b> (full control around the block every
 <p>The outputs are the tables that <i>Bundle block adjustment</i> reads (cameras, approximate
 photos, image measurements in mm, control) plus the truth (true points, true photos), so that a
 model (simulate, then adjust) shows what a block design delivers. With the geodetic frame the block
-lies in CRS (a projected CRS) around CENTRE and is computed rigorously on the ellipsoid.</p>"""
+lies in CRS (a projected CRS) around CENTRE and is computed rigorously on the ellipsoid.</p>
+<p>Geodetic observations (counts per kind, default none) are simulated between neighbouring points of
+a random subset of the tie points (GEODETIC_POINTS percent), from the truth with realistic noise:
+3 mm + 2 ppm distances, 1 mgon angles and directions, 1 mm per sqrt(km) levelling; each direction set
+gets two directions.</p>"""
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
                ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float")]
@@ -36,6 +40,12 @@ CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "flo
                 ("sigma_xy", "float"), ("sigma_z", "float")]
 TRUE_POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"),
                    ("Z", "float"), ("n_rays", "int")]
+GEODETIC_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
+                 ("backsight", "str"), ("value", "float"), ("sigma", "float"), ("unit", "str"),
+                 ("sigma_ppm", "float"), ("set_id", "str"), ("instrument_height", "float"),
+                 ("target_height", "float")]
+GEODETIC_KINDS = ("slope_distance", "horizontal_distance", "zenith", "azimuth", "direction", "angle",
+                  "height_difference")
 
 
 class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
@@ -90,6 +100,11 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         number("TERRAIN_HEIGHT", "Mean terrain height (m)", d.terrain_height, advanced=True)
         number("RELIEF", "Terrain relief amplitude (m)", d.relief, minimum=0, advanced=True)
         number("SEED", "Random seed", d.seed, NUMBER_INTEGER, 0)
+        for kind in GEODETIC_KINDS:
+            number(f"N_{kind.upper()}", f"Geodetic observations: {kind.replace('_', ' ')}s", 0,
+                   NUMBER_INTEGER, 0, 100000)
+        number("GEODETIC_POINTS", "Points carrying geodetic observations (%)", 100 * d.geodetic_points,
+               minimum=0.1, maximum=100, advanced=True)
         self.addParameter(QgsProcessingParameterEnum("FRAME", self.tr("Frame"), options=FRAMES, defaultValue=0))
         # optional: QGIS 3.22 rejects a missing non-optional CRS even when it has a default
         self.addParameter(QgsProcessingParameterCrs("CRS", self.tr("CRS (projected)"),
@@ -103,6 +118,10 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                                  ("OUTPUT_TRUE_POINTS", "True points", SOURCE_POINT),
                                  ("OUTPUT_TRUE_PHOTOS", "True photos", SOURCE_POINT)):
             self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        # optional: only blocks simulated with geodetic observations need it
+        self.addParameter(QgsProcessingParameterFeatureSink(
+            "OUTPUT_GEODETIC", self.tr("Geodetic observations"), SOURCE_VECTOR, optional=True,
+            createByDefault=False))
         for name, desc in (("N_PHOTOS", "Photos"), ("N_POINTS", "Points"),
                            ("N_MEASUREMENTS", "Image measurements")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
@@ -132,7 +151,9 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             approx_angle_error=p("APPROX_ANGLE_ERROR"), terrain_height=p("TERRAIN_HEIGHT"),
             relief=p("RELIEF"), seed=i("SEED"),
             crs=(crs.authid() or crs.toWkt()) if frame == "geodetic" else None,
-            centre=(centre.x(), centre.y()))
+            centre=(centre.x(), centre.y()),
+            geodetic={k: i(f"N_{k.upper()}") for k in GEODETIC_KINDS},
+            geodetic_points=p("GEODETIC_POINTS") / 100.0)
         feedback.pushInfo(self.tr("Simulating {} x {} photos").format(spec.strips, spec.photos_per_strip))
         try:
             sim = simulate_block(spec)
@@ -144,8 +165,11 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
 
         def sink(name, spec_, wkb, columns, xyz=None):
             fields = make_fields(spec_)
-            s, results[name] = self.parameterAsSink(parameters, name, context, fields, wkb,
-                                                    out_crs if xyz is not None else QgsCoordinateReferenceSystem())
+            s, dest = self.parameterAsSink(parameters, name, context, fields, wkb,
+                                           out_crs if xyz is not None else QgsCoordinateReferenceSystem())
+            if s is None:       # an optional output that was not asked for
+                return
+            results[name] = dest
             write_rows(s, fields, columns, points_z(xyz) if xyz is not None else None, feedback, name)
 
         c, ph, m, g = sim["cameras"], sim["photos"], sim["measurements"], sim["control"]
@@ -159,6 +183,8 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         sink("OUTPUT_CONTROL", CONTROL_SPEC, WKB_POINTZ, [g[k] for k, _ in CONTROL_SPEC], xyz(g))
         sink("OUTPUT_TRUE_POINTS", TRUE_POINT_SPEC, WKB_POINTZ, [tp[k] for k, _ in TRUE_POINT_SPEC], xyz(tp))
         sink("OUTPUT_TRUE_PHOTOS", PHOTO_SPEC, WKB_POINTZ, [tph[k] for k, _ in PHOTO_SPEC], xyz(tph))
+        gd = sim["geodetic"]
+        sink("OUTPUT_GEODETIC", GEODETIC_SPEC, WKB_NOGEOMETRY, [gd[k] for k, _ in GEODETIC_SPEC])
         results.update({"N_PHOTOS": len(ph["photo_id"]), "N_POINTS": len(tp["point_id"]),
                         "N_MEASUREMENTS": len(m["x"])})
         return results

@@ -33,7 +33,8 @@ def worker_engine(case):
     t = tables_from_simulation(sim)
     t0 = time.perf_counter()
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
-                            frame="geodetic", crs="EPSG:32632")
+                            frame="geodetic", crs="EPSG:32632",
+                            geodetic=t["geodetic"] if case.endswith("+geodetic") else None)
     t1 = time.perf_counter()
     tracemalloc.start()
     t2 = time.perf_counter()
@@ -125,7 +126,7 @@ def run_worker(kind, case, python=sys.executable):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cases", default="10x20,20x50")
+    ap.add_argument("--cases", default="10x20,20x50,20x50+geodetic")
     ap.add_argument("--no-qgis", action="store_true")
     ap.add_argument("--no-ceres", action="store_true")
     ap.add_argument("--repeat", type=int, default=3)
@@ -143,18 +144,22 @@ def main():
     ceres_python = os.environ.get("CERES_PYTHON", os.path.join(HERE, ".venv", "bin", "python"))
     for case in args.cases.split(","):
         entry = {}
+        geodetic_case = case.endswith("+geodetic")
         runs = [run_worker("engine", case) for _ in range(args.repeat)]
         entry["engine"] = min((r for r in runs if "error" not in r), key=lambda r: r["adjust_s"],
                               default=runs[0])
-        if not args.no_ceres:
+        if not args.no_ceres and not geodetic_case:
             if os.path.exists(ceres_python):
                 runs = [run_worker("ceres", case, ceres_python) for _ in range(args.repeat)]
                 ok = [r for r in runs if "error" not in r]
                 entry["ceres"] = min(ok, key=lambda r: r["solve_s"]) if ok else runs[0]
             else:
                 entry["ceres"] = {"error": f"no {ceres_python}: run benchmarks/setup-peers.sh"}
-        if not args.no_qgis:
+        if not args.no_qgis and not geodetic_case:
             entry["qgis_process"] = run_worker("qgis", case)
+        base = results["cases"].get(case.split("+")[0], {}).get("engine", {})
+        if geodetic_case and "adjust_s" in base and "adjust_s" in entry["engine"]:
+            entry["ratio_to_photogrammetric_only"] = entry["engine"]["adjust_s"] / base["adjust_s"]
         e, c = entry["engine"], entry.get("ceres", {})
         if "adjust_s" in e and "solve_s" in c:
             entry["ratio_to_ceres"] = e["adjust_s"] / c["solve_s"]
@@ -176,6 +181,10 @@ def table(results):
                      f"{f(en, 'adjust_s')} | {f(en, 'iterations', '{}')} | {f(en, 'adjust_peak_mib', '{:.0f}')} | "
                      f"{f(en, 'process_peak_rss_mib', '{:.0f}')} | {f(ce, 'solve_s')} | {f(e, 'ratio_to_ceres')} | "
                      f"{f(qp, 'wall_s')} | {f(qp, 'peak_rss_mib', '{:.0f}')} |")
+    for case, e in results["cases"].items():
+        if "ratio_to_photogrammetric_only" in e:
+            lines.append(f"\n{case}: {e['engine']['adjust_s']:.2f} s, {e['engine']['iterations']} iterations, "
+                         f"{e['ratio_to_photogrammetric_only']:.2f} times the photogrammetric-only block")
     return "\n".join(lines)
 
 

@@ -11,11 +11,18 @@ CASES = {
     # name: (strips, photos per strip); 290 points per photo, 5 m / 1 degree approximation errors
     "10x20": (10, 20),
     "20x50": (20, 50),
+    "20x50+geodetic": (20, 50),
 }
+# issue 3: geodetic observations on 5 % of the points of the 1000-photo block, between
+# neighbouring points of that subset (10,400 observations of all kinds)
+GEODETIC = {"slope_distance": 3000, "zenith": 3000, "height_difference": 2000,
+            "horizontal_distance": 1000, "azimuth": 500, "direction": 300, "angle": 300}
 
 
 def spec(name, seed=1):
     strips, photos = CASES[name]
     return SimulationSpec(strips=strips, photos_per_strip=photos, points_per_photo=290,
                           approx_position_error=5.0, approx_angle_error=1.0, seed=seed,
-                          crs="EPSG:32632", centre=(500000.0, 5000000.0))
+                          crs="EPSG:32632", centre=(500000.0, 5000000.0),
+                          geodetic=GEODETIC if name.endswith("+geodetic") else None,
+                          geodetic_points=0.05)

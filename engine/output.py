@@ -179,3 +179,21 @@ def check_statistics(rows):
         return None
     return {"n": len(d), "rmse": np.sqrt((d ** 2).mean(axis=0)), "mean": d.mean(axis=0),
             "max": np.abs(d).max(axis=0)}
+
+
+def geodetic_rows(problem, result):
+    """Residuals v = adjusted - observed of the geodetic observations, in their own units."""
+    g = problem.geodetic
+    if g is None:
+        empty = np.zeros(0)
+        return {"obs_id": empty.astype(str), "kind": empty.astype(str), "station": empty.astype(str),
+                "target": empty.astype(str), "residual": empty, "unit": empty.astype(str),
+                "active": empty.astype(bool)}
+    from .geodetic import ANGULAR, KINDS
+    from .geodetic_tables import from_radians
+    v = -result.geodetic_residual
+    angular = np.isin(g.kind, ANGULAR)
+    ids = problem.points.ids
+    return {"obs_id": g.ids, "kind": np.array([KINDS[k] for k in g.kind]), "station": ids[g.station],
+            "target": ids[g.target], "residual": np.where(angular, from_radians(v, problem.geodetic_units), v),
+            "unit": problem.geodetic_units, "active": g.active}

@@ -261,12 +261,18 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
                        float(np.abs(dx_sets).max(initial=0)))
         accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
+        small = pos_step < options.tolerance and ang_step < options.tolerance
+        if small and np.isfinite(trial_cost) and not accepted and trial_cost <= cost * (1 + 1e-9):
+            # a step below the tolerance that changes v'Pv only at rounding level: converged at
+            # the current state (repeating it with more damping would not change anything)
+            history.append(IterationRecord(it, cost, damping, pos_step * scale, ang_step, False))
+            converged = True
+            break
         history.append(IterationRecord(it, trial_cost if accepted else cost, damping,
                                        pos_step * scale, ang_step, bool(accepted)))
         progress(min(0.9, it / options.max_iterations),
                  f"Iteration {it}: v'Pv = {trial_cost:.6g}" + ("" if accepted else " (rejected, damping)"))
         if accepted:
-            small = pos_step < options.tolerance and ang_step < options.tolerance
             stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
             state, lin, glin, cost = trial, trial_lin, trial_glin, trial_cost
             normals = form_normals(problem, lin, fixed, structure, glin)

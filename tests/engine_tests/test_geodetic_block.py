@@ -76,3 +76,40 @@ def test_map_grid_taken_as_cartesian_misses_by_decimetres(block):
     # grid distances are longer than true ones by the scale factor (1.4 mm per metre here)
     assert np.abs(result.geodetic_residual[dist]).max() > 0.10
     assert result.sigma0 > 3.0
+
+
+def test_pure_survey_point_without_rays():
+    from engine.geodetic import predict
+    from engine.problem import KIND_SURVEY
+    from engine.tables import Table
+    spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=30, crs="EPSG:32633",
+                          centre=(700000.0, 5400000.0), seed=4)
+    sim = simulate_block(spec)
+    t = tables_from_simulation(sim)
+    tp = sim["true_points"]
+    tie = np.flatnonzero((tp["kind"] == "tie") & (tp["n_rays"] >= 4))[:2]
+    from engine.frames import GeodeticFrame
+    frame = GeodeticFrame(spec.crs, (700000.0, 5400000.0, 0.0))
+    sv = np.array([tp["X"][tie[0]] + 120.0, tp["Y"][tie[0]] - 80.0, tp["Z"][tie[0]] + 3.0])
+    pts = np.vstack([np.stack([tp["X"][tie], tp["Y"][tie], tp["Z"][tie]], -1), sv])
+    loc = frame.to_frame(pts)
+    lev = frame.level_rotations(loc)
+    rows = []
+    for s in (0, 1):
+        args = (loc[[s]], loc[[2]], loc[[s]], lev[[s]], lev[[s], 2], lev[[2], 2], np.zeros(1), np.zeros(1))
+        for kind, code, sigma, unit, scale in (("slope_distance", 0, 0.003, "m", 1.0),
+                                               ("zenith", 2, 0.001, "gon", 200 / np.pi),
+                                               ("azimuth", 3, 0.001, "gon", 200 / np.pi)):
+            rows.append((f"{kind}{s}", kind, tp["point_id"][tie[s]], "SV1", predict(code, *args)[0][0] * scale,
+                         sigma, unit))
+    geo = Table("GEODETIC", {k: np.array([r[i] for r in rows], dtype=object) for i, k in enumerate(
+        ("obs_id", "kind", "station", "target", "value", "sigma", "unit"))})
+    problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                            crs=spec.crs, geodetic=geo)
+    i = list(problem.points.ids).index("SV1")
+    assert problem.points.kind[i] == KIND_SURVEY
+    result = adjust(problem)
+    est = problem.frame.from_frame(result.state.points[[i]])[0]
+    # error-free observations: the survey point follows its stations (within their precision)
+    sd = np.sqrt(np.diag(result.point_cov[i]))
+    assert np.all(np.abs(est - sv) < 4 * sd + 1e-3)

@@ -285,3 +285,36 @@ def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
     ell = layers[str(tmp_path / "ellipses.gpkg")]
     assert ell.renderer().symbol().symbolLayer(0).brushStyle() == 0   # Qt.NoBrush: outline only
     project.clear()
+
+
+def test_block_with_geodetic_observations(run, tmp_path):
+    """simulateblock with geodetic observations, adjusted with them: one residual row per
+    geodetic observation in its unit, survey points, and sigma0 from all residuals."""
+    sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
+                   N_SLOPE_DISTANCE=10, N_ZENITH=10, N_HEIGHT_DIFFERENCE=8, N_DIRECTION=4,
+                   N_AZIMUTH=4, N_ANGLE=4, N_HORIZONTAL_DISTANCE=6, GEODETIC_POINTS=20,
+                   OUTPUT_GEODETIC=str(tmp_path / "sim" / "geodetic.csv"))
+    res = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"])
+    geo, _ = layer_rows(sim["OUTPUT_GEODETIC"])
+    rows, _ = layer_rows(res["OUTPUT_RESIDUALS"])
+    grows = [r for r in rows if r["type"] == "geodetic"]
+    assert len(grows) == len(geo) >= 46
+    sig = {g["obs_id"]: float(g["sigma"]) + float(g["sigma_ppm"] or 0) * 1e-6 * abs(float(g["value"]))
+           if g["kind"].endswith("distance") else float(g["sigma"]) for g in geo}
+    assert all(r["unit"] in ("m", "gon") for r in grows)
+    geo_vtpv = sum((float(r["residual"]) / sig[r["obs_id"]]) ** 2 for r in grows)
+    meas, _ = layer_rows(sim["OUTPUT_MEASUREMENTS"])
+    s = {f"{m['photo_id']}/{m['point_id']}": float(m["sigma"]) for m in meas}
+    ctrl = {c["point_id"]: c for c in layer_rows(sim["OUTPUT_CONTROL"])[0]}
+    vtpv = geo_vtpv
+    for r in rows:
+        if r["type"] == "image":
+            vtpv += (float(r["vx"]) ** 2 + float(r["vy"]) ** 2) / s[r["key"]] ** 2
+        elif r["type"].startswith("control") and r["type"] != "control check":
+            c = ctrl[r["point_id"]]
+            if c["kind"] in ("full", "horizontal"):
+                vtpv += (float(r["vE"]) ** 2 + float(r["vN"]) ** 2) / float(c["sigma_xy"]) ** 2
+            if c["kind"] in ("full", "vertical"):
+                vtpv += float(r["vU"]) ** 2 / float(c["sigma_z"]) ** 2
+    assert res["SIGMA0"] ** 2 == pytest.approx(vtpv / res["DOF"], rel=1e-6)
+    assert geo_vtpv > 0
