@@ -13,8 +13,8 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .errors import DatumDefectError, DivergenceError, InputError
-from .geodetic import (ANGLE, ANGULAR, AZIMUTH, DIRECTION, HDIFF, HDIST, KINDS, SLOPE, ZENITH,
-                       predict, wrap)
+from .geodetic import ANGLE, AZIMUTH, DIRECTION, HDIFF, HDIST, KINDS, SLOPE, ZENITH
+from .geodetic_block import linearize_geodetic
 
 
 @dataclass
@@ -175,46 +175,14 @@ def _intersect(x, rays):
 
 def linearize(problem, x, orient):
     """Residuals (k,) and the sparse design matrix (k x u) at (x, orient); u unknowns are the
-    adjusted point components in level axes, then one orientation per direction set."""
-    o = problem.observations
-    frame = problem.frame
-    level = frame.level_rotations(x)
+    adjusted point components in level axes, then one orientation per direction set (the
+    columns of the block's geodetic design matrix that are unknowns here)."""
+    level = problem.frame.level_rotations(x)
+    resid, A = linearize_geodetic(problem.observations, x, orient, problem.frame, level)
     index = np.full(problem.unknown.shape, -1)
     index[problem.unknown] = np.arange(int(problem.unknown.sum()))
-    n_pt = int(problem.unknown.sum())
-    n_sets = 0 if o.set_ids is None else len(o.set_ids)
-    k = len(o.kind)
-    resid = np.zeros(k)
-    rows, cols, vals = [], [], []
-    for kind in np.unique(o.kind):
-        sel = np.flatnonzero(o.kind == kind)
-        s, t = o.station[sel], o.target[sel]
-        b = np.where(o.backsight[sel] >= 0, o.backsight[sel], s)
-        pred, js, jt, jb, jo = predict(kind, x[s], x[t], x[b], level[s], level[s, 2], level[t, 2],
-                                       o.hi[sel], o.ht[sel])
-        if kind == HDIFF:
-            hts = frame.heights(x)
-            pred = hts[t] - hts[s]
-        if kind == DIRECTION:
-            pred = pred - orient[o.set_index[sel]]
-        r = o.value[sel] - pred
-        resid[sel] = wrap(r) if kind in ANGULAR else r
-        for jac, pts in ((js, s), (jt, t), (jb, b if kind == ANGLE else None)):
-            if pts is None:
-                continue
-            jl = np.einsum("kj,kij->ki", jac, level[pts])      # J R^T: by level components
-            for c in range(3):
-                ok = index[pts, c] >= 0
-                rows.append(sel[ok])
-                cols.append(index[pts[ok], c])
-                vals.append(jl[ok, c])
-        if kind == DIRECTION:
-            rows.append(sel)
-            cols.append(n_pt + o.set_index[sel])
-            vals.append(jo)
-    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(k, n_pt + n_sets))
-    return resid, A, index
+    cols = np.r_[np.flatnonzero(problem.unknown.ravel()), 3 * len(x) + np.arange(len(orient))]
+    return resid, A[:, cols].tocsr(), index
 
 
 def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor="a-posteriori"):

@@ -54,7 +54,9 @@ def compare(name):
         else:
             value, var = res.points[i, 2], res.point_cov[i, 2, 2]
         dmax = max(dmax, abs(value - ref["points"][pid][c]))
-        smax = max(smax, abs(np.sqrt(var) * 1000 / np.sqrt(ref["cov_diag"][k]) - 1))
+        ref_sd = np.sqrt(ref["cov_diag"][k])
+        # Gama writes zero covariances when it has no degrees of freedom
+        smax = max(smax, abs(np.sqrt(var) * 1000 / ref_sd - 1) if ref_sd > 0 else np.inf)
     m0 = res.sigma0 * net.sigma_apr
     dof_ok = res.dof == int(ref["degrees-of-freedom"])
     m0_rel = abs(m0 / ref["aposteriori"] - 1) if ref["aposteriori"] else abs(m0)
