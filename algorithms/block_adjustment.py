@@ -121,7 +121,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                 ("PHOTOS", "Photos (approximate orientations)", [SOURCE_VECTOR], False),
                 ("MEASUREMENTS", "Image measurements", [SOURCE_VECTOR], False),
                 ("CONTROL", "Ground control and check points", [SOURCE_VECTOR], True),
-                ("GEODETIC", "Geodetic observations", [SOURCE_VECTOR], True)):
+                ("GEODETIC", "Geodetic observations", [SOURCE_VECTOR], True),
+                ("COVARIANCE", "Covariances of correlated geodetic observations", [SOURCE_VECTOR], True)):
             self.addParameter(QgsProcessingParameterFeatureSource(name, self.tr(desc), types,
                                                                   optional=optional))
         self.addParameter(QgsProcessingParameterCrs(
@@ -193,6 +194,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                        geometry_xyz=True),
             "geodetic": self.read_table(parameters, context, feedback, "GEODETIC",
                                         [k for k, _ in GEODETIC_FIELDS]),
+            "covariance": self.read_table(parameters, context, feedback, "COVARIANCE",
+                                          ["obs_id_a", "obs_id_b", "value"]),
         }
         for key in ("cameras", "photos", "measurements"):
             if tables[key] is None:
@@ -205,7 +208,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             image_sigma=self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             default_sigma_xy=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
-            geodetic=tables["geodetic"]))
+            geodetic=tables["geodetic"], covariance=tables["covariance"]))
         for w in problem.warnings:
             feedback.reportError(w, fatalError=False)
         feedback.pushInfo(self.tr("{} photos, {} points, {} image measurements").format(

@@ -9,19 +9,21 @@ from .compat import SOURCE_VECTOR, WKB_NOGEOMETRY
 
 POINT_SPEC = [("point_id", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"), ("fix", "str"),
               ("adjust", "str"), ("datum", "bool")]
+COVARIANCE_SPEC = [("obs_id_a", "str"), ("obs_id_b", "str"), ("value", "float")]
 GEODETIC_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
                  ("backsight", "str"), ("value", "float"), ("sigma", "float"), ("unit", "str"),
                  ("set_id", "str"), ("instrument_height", "float"), ("target_height", "float")]
 
 HELP = """<p>Reads a GNU Gama gama-local input file (.gkf) into the POINTS and GEODETIC tables that
 <i>Geodetic network adjustment</i> reads, so that Gama networks move over and results can be
-compared with Gama's.</p>
+compared with Gama's. Observed coordinates and vectors (<code>&lt;coordinates&gt;</code>,
+<code>&lt;vectors&gt;</code>) become coordinate_x/y/z and vector_dx/dy/dz observations, their
+covariance matrices (mm^2) the COVARIANCE table (m^2).</p>
 <p>Coordinates are converted from Gama's axes (<code>axes-xy</code>: ne, en, sw, ...) to X = east,
 Y = north; angles (gon or d-m-s) are written in gon with their sigmas, right-handed angle systems
 negated to clockwise; distance sigmas in metres. Points keep their fix/adj flags (fix, adjust;
 upper case adj becomes datum = true, the points of a free network's datum). Elements that cannot
-be taken (observed coordinates and vectors with their covariance matrices) are listed in
-UNSUPPORTED and in the log, never dropped silently.</p>"""
+be taken are listed in UNSUPPORTED and in the log, never dropped silently.</p>"""
 
 
 class ImportGamaAlgorithm(SeqAdjustAlgorithm):
@@ -50,6 +52,9 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
                                                             SOURCE_VECTOR))
         self.addParameter(QgsProcessingParameterFeatureSink("OUTPUT_GEODETIC",
                                                             self.tr("Geodetic observations"), SOURCE_VECTOR))
+        self.addParameter(QgsProcessingParameterFeatureSink(
+            "OUTPUT_COVARIANCE", self.tr("Covariances of correlated observations"), SOURCE_VECTOR,
+            optional=True, createByDefault=False))
         self.addOutput(QgsProcessingOutputNumber("N_POINTS", self.tr("Points")))
         self.addOutput(QgsProcessingOutputNumber("N_OBSERVATIONS", self.tr("Observations")))
         self.addOutput(QgsProcessingOutputString("UNSUPPORTED", self.tr("Elements not imported")))
@@ -57,7 +62,7 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
         path = self.parameterAsFile(parameters, "INPUT", context)
         net = engine_errors(lambda: read_gama(path))
-        points, geodetic = gama_tables(net)
+        points, geodetic, covariance = gama_tables(net)
         feedback.pushInfo(self.tr("Gama axes {}, angles {}: written as X = east, Y = north, clockwise "
                                   "angles in gon").format(net.axes, net.angles))
         unsupported = sorted(set(net.unsupported))
@@ -66,10 +71,17 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
         results = {}
         none = QgsCoordinateReferenceSystem()
         for name, spec, table in (("OUTPUT_POINTS", POINT_SPEC, points),
-                                  ("OUTPUT_GEODETIC", GEODETIC_SPEC, geodetic)):
+                                  ("OUTPUT_GEODETIC", GEODETIC_SPEC, geodetic),
+                                  ("OUTPUT_COVARIANCE", COVARIANCE_SPEC, covariance)):
             fields = make_fields(spec)
-            sink, results[name] = self.parameterAsSink(parameters, name, context, fields,
-                                                       WKB_NOGEOMETRY, none)
+            sink, dest = self.parameterAsSink(parameters, name, context, fields, WKB_NOGEOMETRY, none)
+            if sink is None:
+                if name == "OUTPUT_COVARIANCE" and len(covariance["value"]):
+                    feedback.reportError(self.tr("The network has correlated observations: give "
+                                                 "OUTPUT_COVARIANCE to keep their covariances"),
+                                         fatalError=False)
+                continue
+            results[name] = dest
             write_rows(sink, fields, [table[k] for k, _ in spec], None, feedback, name)
         results.update({"N_POINTS": len(points["point_id"]), "N_OBSERVATIONS": len(geodetic["obs_id"]),
                         "UNSUPPORTED": "; ".join(unsupported)})

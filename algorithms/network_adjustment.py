@@ -36,9 +36,12 @@ fix (the fixed coordinates: xy, z, xyz), adjust (the adjusted ones; empty: those
 determine), sigma_xy, sigma_z (weighted coordinates), datum (points of a free network's
 datum).</li>
 <li><b>Geodetic observations</b>: obs_id, kind (slope_distance, horizontal_distance, zenith, azimuth,
-direction, angle, height_difference), station, target, backsight (angles), value, sigma (in the unit
+direction, angle, height_difference; coordinate_x/y/z and vector_dx/dy/dz along the frame's
+Cartesian axes: local east/north/up, geodetic Earth-centred), station, target, backsight (angles), value, sigma (in the unit
 of the value), unit (m; deg, gon, rad or dms = d.mmss), sigma_ppm, set_id (directions),
-instrument_height, target_height, active.</li></ul>
+instrument_height, target_height, active.</li>
+<li><b>Covariances</b> (optional): obs_id_a, obs_id_b, value (in the product of the two units):
+correlated observations, e.g. GNSS vectors or observed coordinates with their covariance matrix.</li></ul>
 <h3>Datum</h3><p>Fixed or weighted points; without enough of them the network is adjusted as a free
 network (inner constraints, minimum trace over the datum points or all points) and reported as
 such.</p>
@@ -72,6 +75,8 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterFeatureSource("POINTS", self.tr("Points"), [SOURCE_VECTOR]))
         self.addParameter(QgsProcessingParameterFeatureSource("GEODETIC", self.tr("Geodetic observations"),
                                                               [SOURCE_VECTOR]))
+        self.addParameter(QgsProcessingParameterFeatureSource(
+            "COVARIANCE", self.tr("Covariances of correlated observations"), [SOURCE_VECTOR], optional=True))
         self.addParameter(QgsProcessingParameterEnum("FRAME", self.tr("Computation frame"),
                                                      options=FRAMES, defaultValue=0))
         self.addParameter(QgsProcessingParameterCrs(
@@ -110,8 +115,11 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         points = self.read_table(parameters, context, feedback, "POINTS", [k for k, _ in POINT_FIELDS],
                                  geometry_xyz=True)
         geodetic = self.read_table(parameters, context, feedback, "GEODETIC", [k for k, _ in GEODETIC_FIELDS])
+        covariance = self.read_table(parameters, context, feedback, "COVARIANCE",
+                                     ["obs_id_a", "obs_id_b", "value"])
         problem = engine_errors(lambda: build_network(
-            points, geodetic, frame=frame, crs=_crs_for_engine(crs) if frame == "geodetic" else None))
+            points, geodetic, frame=frame, crs=_crs_for_engine(crs) if frame == "geodetic" else None,
+            covariance=covariance))
         feedback.setProgress(20)
         variance = VARIANCE[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
         result = engine_errors(lambda: adjust_network(problem, variance_factor=variance))

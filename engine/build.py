@@ -22,7 +22,7 @@ def pixels_to_mm(col, row, width_px, height_px, pixel_size):
 
 def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
                   units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0,
-                  geodetic=None):
+                  geodetic=None, covariance=None):
     """Validate the tables and build the problem.
 
     cameras/photos/measurements/control are :class:`engine.tables.Table`; ``frame`` is
@@ -195,8 +195,9 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                                active=c_active[use], row=c_rows[use])
     geo = geo_units = None
     if geodetic is not None and geodetic.n:
-        from .geodetic_tables import parse_geodetic
+        from .geodetic_tables import parse_covariance, parse_geodetic
         geo, geo_units = parse_geodetic(geodetic, pt_index, pt_ids)
+        geo.cov_groups = parse_covariance(covariance, geo, geo_units)
     return BlockProblem(
         cameras=Cameras(cam_ids, focal, x0, y0),
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),

@@ -60,6 +60,10 @@ class LocalFrame:
         """d(x, y)/d(east, north): the identity for an engineering system."""
         return np.broadcast_to(np.eye(2), (len(local), 2, 2)).copy()
 
+    def cartesian(self):
+        """(R, o): the frame's Cartesian coordinates are x = R x_block + o (here the input system)."""
+        return np.eye(3), self.origin.copy()
+
     def heights(self, local):
         """Heights of block-frame positions: the up coordinate (parallel verticals)."""
         return np.asarray(local, dtype=float)[:, 2] + self.origin[2]
@@ -156,6 +160,10 @@ class GeodeticFrame:
             return np.zeros(len(np.atleast_2d(local)))
         jac = self.grid_jacobian(local)
         return -np.arctan2(jac[:, 0, 1], jac[:, 1, 1])
+
+    def cartesian(self):
+        """(R, o): Earth-centred coordinates are x = R x_block + o."""
+        return self.rotation.T.copy(), self.origin_ecef.copy()
 
     def heights(self, local):
         """Ellipsoidal heights of block-frame positions."""

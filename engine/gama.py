@@ -82,6 +82,7 @@ def read_gama(path):
                            "set_id", "instrument_height", "target_height")}
     set_counter = [0]
     n_obs = [0]
+    covariances = []
 
     def add(kind, station, target, value, sigma, backsight=None, set_id=None, hi=0.0, ht=0.0):
         n_obs[0] += 1
@@ -139,8 +140,11 @@ def read_gama(path):
                             continue
                         _observation(add, "dh", o, o.get("from").strip(), None, 0.0, defaults,
                                      sigma_apr, sense, x_az, unsupported)
+                elif t in ("vectors", "coordinates"):
+                    _cluster_with_covariance(t, item, add, pts, order, m, covariances, n_obs,
+                                             unsupported)
                 else:
-                    unsupported.append(f"<{t}> (observed coordinates/vectors with covariance)")
+                    unsupported.append(f"<{t}>")
         else:
             unsupported.append(f"<{tag}>")
     # points: map coordinates, flags per component (E, N, U)
@@ -166,7 +170,79 @@ def read_gama(path):
               "adj_z": np.array([a[1] for a in adj], dtype=bool),
               "constrained": np.array(constrained, dtype=bool)}
     observations = {k: np.array(v, dtype=object) for k, v in obs.items()}
-    return GamaNetwork(points, observations, sigma_apr, unsupported, axes, angles, description)
+    net = GamaNetwork(points, observations, sigma_apr, unsupported, axes, angles, description)
+    net.covariances = covariances
+    return net
+
+
+def _axis_map(m):
+    """Each Gama axis as (our component, sign): the axes-xy maps are signed permutations."""
+    out = {}
+    for j, name in enumerate("xy"):
+        comp = int(np.flatnonzero(m[:, j])[0])
+        out[name] = (comp, float(m[comp, j]))
+    out["z"] = (2, 1.0)
+    return out
+
+
+def _cov_values(el):
+    """Upper band of a Gama cov-mat (text or <flt> children), as a full symmetric matrix."""
+    dim, band = int(el.get("dim")), int(el.get("band"))
+    vals = [float(v) for v in (el.text or "").split()] + [float(c.text) for c in el if _local(c.tag) == "flt"]
+    cov = np.zeros((dim, dim))
+    pos = 0
+    for i in range(dim):
+        for j in range(i, min(dim, i + band + 1)):
+            cov[i, j] = cov[j, i] = vals[pos]
+            pos += 1
+    return cov
+
+
+def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, unsupported):
+    """<vectors> (vec from to dx dy dz) and <coordinates> (point x y z): one observation per
+    component, mapped to our axes, with the cluster's covariance matrix (mm^2 -> m^2)."""
+    amap = _axis_map(m)
+    kinds = {"vectors": "vector_d", "coordinates": "coordinate_"}[tag]
+    ids = []
+    cov_el = None
+    for el in item:
+        t = _local(el.tag)
+        if t == "cov-mat":
+            cov_el = el
+        elif t == "vec" and tag == "vectors":
+            s, to = el.get("from").strip(), el.get("to").strip()
+            for name in "xyz":
+                comp, sign = amap[name]
+                val = float(el.get("d" + name))
+                add(kinds + "xyz"[comp], s, to, sign * val, 1.0)
+                ids.append((n_obs[0] - 1, sign))
+        elif t == "point" and tag == "coordinates":
+            pid = el.get("id").strip()
+            if pid not in pts:
+                order.append(pid)
+                pts[pid] = {"x": None, "y": None, "z": None, "fix": "", "adj": ""}
+            p = pts[pid]
+            p["adj"] += el.get("adj") or ""
+            p["fix"] += el.get("fix") or ""
+            for name in "xyz":
+                if el.get(name) is not None:
+                    comp, sign = amap[name]
+                    val = float(el.get(name))
+                    if p[name] is None:
+                        p[name] = val
+                    add(kinds + "xyz"[comp], pid, pid, sign * val, 1.0)
+                    ids.append((n_obs[0] - 1, sign))
+        else:
+            unsupported.append(f"<{t}> in <{tag}>")
+    if cov_el is None:
+        unsupported.append(f"<{tag}> without cov-mat")
+        return
+    cov = _cov_values(cov_el) * 1e-6
+    if cov.shape[0] != len(ids):
+        unsupported.append(f"<{tag}> whose cov-mat dimension {cov.shape[0]} is not {len(ids)}")
+        return
+    signs = np.array([sg for _, sg in ids])
+    covariances.append((np.array([i for i, _ in ids]), cov * np.outer(signs, signs)))
 
 
 def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, x_az, unsupported):
@@ -269,8 +345,9 @@ GON = 200.0 / np.pi
 
 
 def gama_tables(net):
-    """POINTS and GEODETIC tables (user units: angles and their sigmas in gon, metres) of a
-    parsed network, as importgama writes them and networkadjustment reads them."""
+    """POINTS, GEODETIC and COVARIANCE tables (user units: angles and their sigmas in gon,
+    metres, covariances in m^2) of a parsed network, as importgama writes them and
+    networkadjustment reads them."""
     p = net.points
     fix = np.where(p["fix_xy"], "xy", "").astype(object) + np.where(p["fix_z"], "z", "")
     adj = np.where(p["adj_xy"], "xy", "").astype(object) + np.where(p["adj_z"], "z", "")
@@ -280,6 +357,15 @@ def gama_tables(net):
     angular = np.isin(o["kind"], ("direction", "angle", "zenith", "azimuth"))
     value = o["value"].astype(float)
     sigma = o["sigma"].astype(float)
+    cov_rows = {"obs_id_a": [], "obs_id_b": [], "value": []}
+    for idx, cov in getattr(net, "covariances", []):
+        sigma[idx] = np.sqrt(np.diag(cov))
+        for a in range(len(idx)):
+            for b in range(a + 1, len(idx)):
+                if cov[a, b] != 0.0:
+                    cov_rows["obs_id_a"].append(str(o["obs_id"][idx[a]]))
+                    cov_rows["obs_id_b"].append(str(o["obs_id"][idx[b]]))
+                    cov_rows["value"].append(float(cov[a, b]))
     geodetic = {
         "obs_id": o["obs_id"].astype(str), "kind": o["kind"].astype(str),
         "station": o["station"].astype(str), "target": o["target"].astype(str),
@@ -289,4 +375,7 @@ def gama_tables(net):
         "set_id": np.array(["" if s is None else s for s in o["set_id"]], dtype=str),
         "instrument_height": o["instrument_height"].astype(float),
         "target_height": o["target_height"].astype(float)}
-    return points, geodetic
+    covariance = {"obs_id_a": np.array(cov_rows["obs_id_a"], dtype=str),
+                  "obs_id_b": np.array(cov_rows["obs_id_b"], dtype=str),
+                  "value": np.array(cov_rows["value"], dtype=float)}
+    return points, geodetic, covariance

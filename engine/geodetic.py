@@ -18,8 +18,13 @@ instrument/target height vectors as constant (their change with position is of t
 import numpy as np
 
 KINDS = ("slope_distance", "horizontal_distance", "zenith", "azimuth", "direction", "angle",
-         "height_difference")
+         "height_difference", "coordinate_x", "coordinate_y", "coordinate_z", "vector_dx",
+         "vector_dy", "vector_dz")
 SLOPE, HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE, HDIFF = range(7)
+# observed coordinates of a point and coordinate differences (e.g. GNSS vectors), along the
+# axes of the frame's Cartesian system (local: east, north, up; geodetic: Earth-centred X, Y, Z)
+COORDINATE_KINDS = (7, 8, 9)
+VECTOR_KINDS = (10, 11, 12)
 KIND_CODES = {name: i for i, name in enumerate(KINDS)}
 ANGULAR = (ZENITH, AZIMUTH, DIRECTION, ANGLE)
 

@@ -15,7 +15,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError
-from .geodetic import ANGLE, ANGULAR, DIRECTION, HDIFF, predict, wrap
+from .geodetic import (ANGLE, ANGULAR, COORDINATE_KINDS, DIRECTION, HDIFF, VECTOR_KINDS, predict,
+                       wrap)
 
 MAX_CLUSTER_UNKNOWNS = 300
 
@@ -40,6 +41,10 @@ def find_clusters(n_points, obs, n_sets):
     pairs = [np.stack([obs.station[act], obs.target[act]], -1)]
     b = act & (obs.backsight >= 0)
     pairs.append(np.stack([obs.station[b], obs.backsight[b]], -1))
+    for idx, _ in (getattr(obs, "cov_groups", None) or []):
+        # correlated observations are one unit: all their points in one cluster
+        pts = np.unique(np.r_[obs.station[idx], obs.target[idx]])
+        pairs.append(np.stack([np.full(len(pts), pts[0]), pts], -1))
     pairs = np.concatenate(pairs)
     involved = np.zeros(n_points, dtype=bool)
     involved[pairs.ravel()] = True
@@ -96,9 +101,28 @@ def linearize_geodetic(obs, points, orient, frame, point_level):
     rows, cols, vals = [], [], []
     up = point_level[:, 2]
     heights = None
+    rc, oc = frame.cartesian()
     for kind in np.unique(obs.kind):
         sel = np.flatnonzero(obs.kind == kind)
         s, t = obs.station[sel], obs.target[sel]
+        if kind in COORDINATE_KINDS or kind in VECTOR_KINDS:
+            # x_c = R x_block + o: a coordinate, or a difference target - station, component c
+            c = (kind - COORDINATE_KINDS[0]) % 3
+            row = rc[c]
+            if kind in COORDINATE_KINDS:
+                pred = points[s] @ row + oc[c]
+                parts = ((row, s),)
+            else:
+                pred = (points[t] - points[s]) @ row
+                parts = ((row, t), (-row, s))
+            resid[sel] = obs.value[sel] - pred
+            for jac, pts in parts:
+                jl = np.einsum("j,kij->ki", jac, point_level[pts])
+                for cc in range(3):
+                    rows.append(sel)
+                    cols.append(3 * pts + cc)
+                    vals.append(jl[:, cc])
+            continue
         b = np.where(obs.backsight[sel] >= 0, obs.backsight[sel], s)
         pred, js, jt, jb, jo = predict(kind, points[s], points[t], points[b], point_level[s], up[s],
                                        up[t], obs.hi[sel], obs.ht[sel])
@@ -125,3 +149,35 @@ def linearize_geodetic(obs, points, orient, frame, point_level):
     A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(k, 3 * m + n_sets))
     return resid, A
+
+
+def whitening(obs):
+    """Sparse W (k x k) with W C W' = I for the observations' covariance C: 1/sigma for
+    independent observations, L^-1 (C = L L') for each correlated group (obs.cov_groups).
+    Whitened rows W A, W l then carry unit weights."""
+    k = len(obs.kind)
+    diag = np.where(obs.active, 1.0 / obs.sigma, 0.0)
+    groups = getattr(obs, "cov_groups", None) or []
+    if not groups:
+        return sp.diags(diag).tocsr()
+    rows, cols, vals = [np.arange(k)], [np.arange(k)], [diag]
+    in_group = np.zeros(k, dtype=bool)
+    for idx, cov in groups:
+        act = obs.active[idx]
+        idx, cov = idx[act], cov[np.ix_(act, act)]
+        if not len(idx):
+            continue
+        in_group[idx] = True
+        try:
+            linv = np.linalg.inv(np.linalg.cholesky(cov))
+        except np.linalg.LinAlgError:
+            raise InputError("COVARIANCE", "the covariance matrix of observations "
+                             + ", ".join(str(obs.ids[i]) for i in idx[:6])
+                             + " is not positive definite") from None
+        r, c = np.meshgrid(idx, idx, indexing="ij")
+        rows.append(r.ravel())
+        cols.append(c.ravel())
+        vals.append(linv.ravel())
+    vals[0] = np.where(in_group, 0.0, diag)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(k, k))

@@ -8,13 +8,16 @@ import numpy as np
 
 from .errors import InputError
 from .frames import GeodeticFrame, LocalFrame
-from .geodetic import ANGLE, ANGULAR, DIRECTION, HDIFF, HDIST, KIND_CODES, SLOPE, ZENITH
+from .geodetic import (ANGLE, ANGULAR, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, KIND_CODES, SLOPE,
+                       ZENITH)
 from .network import GeodeticSet, NetworkProblem
 from .tables import first_duplicate
 
 ANGLE_UNITS = ("deg", "gon", "rad", "dms")
-HORIZONTAL_KINDS = {SLOPE, HDIST, ZENITH, KIND_CODES["azimuth"], DIRECTION, ANGLE}
-VERTICAL_KINDS = {SLOPE, ZENITH, HDIFF}
+HORIZONTAL_KINDS = {SLOPE, HDIST, ZENITH, KIND_CODES["azimuth"], DIRECTION, ANGLE,
+                    KIND_CODES["coordinate_x"], KIND_CODES["coordinate_y"], KIND_CODES["vector_dx"],
+                    KIND_CODES["vector_dy"]}
+VERTICAL_KINDS = {SLOPE, ZENITH, HDIFF, KIND_CODES["coordinate_z"], KIND_CODES["vector_dz"]}
 
 
 def dms_to_degrees(v):
@@ -101,10 +104,12 @@ def parse_geodetic(geodetic, index, ids):
             out[i] = index[v]
         return out
 
+    coordinate = np.isin(kinds, COORDINATE_KINDS)
     station = point_index("station", np.ones(g.n, dtype=bool))
-    target = point_index("target", np.ones(g.n, dtype=bool))
+    target = point_index("target", ~coordinate)
+    target = np.where(coordinate, station, target)    # an observed coordinate has one point
     backsight = point_index("backsight", kinds == ANGLE)
-    same = np.flatnonzero(station == target)
+    same = np.flatnonzero((station == target) & ~coordinate)
     if len(same):
         raise g.error("station and target are the same point", same[0], "target")
     value = g.numbers("value")
@@ -152,7 +157,44 @@ def parse_geodetic(geodetic, index, ids):
     return obs, units
 
 
-def build_network(points, geodetic, frame="local", crs=None):
+def parse_covariance(table, obs, units):
+    """Correlations between observations (COVARIANCE table: obs_id_a, obs_id_b, value in the
+    product of the two observations' units) as groups [(indices, covariance in SI units)]:
+    observations linked by covariances form one group, its diagonal their sigma^2."""
+    if table is None or not table.n:
+        return None
+    index = {oid: i for i, oid in enumerate(obs.ids)}
+    a_ids, b_ids = table.ids("obs_id_a"), table.ids("obs_id_b")
+    value = table.numbers("value")
+    ia, ib = np.empty(table.n, dtype=int), np.empty(table.n, dtype=int)
+    for i in range(table.n):
+        for key, oid, out in (("obs_id_a", a_ids[i], ia), ("obs_id_b", b_ids[i], ib)):
+            if oid not in index:
+                raise table.error(f"unknown observation {oid!r} (not in GEODETIC)", i, key)
+            out[i] = index[oid]
+    factor = np.where(np.isin(obs.kind, ANGULAR), to_radians(np.ones(len(units)), units), 1.0)
+    cov = value * factor[ia] * factor[ib]
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    k = len(obs.ids)
+    graph = sp.csr_matrix((np.ones(table.n), (ia, ib)), shape=(k, k))
+    _, label = connected_components(graph, directed=False)
+    involved = np.unique(np.r_[ia, ib])
+    groups = []
+    for lab in np.unique(label[involved]):
+        idx = np.flatnonzero(label == lab)
+        pos = {j: n for n, j in enumerate(idx)}
+        c = np.diag(obs.sigma[idx] ** 2)
+        for j in np.flatnonzero(label[ia] == lab):
+            if ia[j] == ib[j]:
+                c[pos[ia[j]], pos[ia[j]]] = cov[j]
+            else:
+                c[pos[ia[j]], pos[ib[j]]] = c[pos[ib[j]], pos[ia[j]]] = cov[j]
+        groups.append((idx, c))
+    return groups
+
+
+def build_network(points, geodetic, frame="local", crs=None, covariance=None):
     """Validate the tables (engine.tables.Table) and build the network problem."""
     ids = points.ids("point_id")
     dup = first_duplicate(ids)
@@ -171,6 +213,7 @@ def build_network(points, geodetic, frame="local", crs=None):
     index = {p: i for i, p in enumerate(ids)}
 
     obs, units = parse_geodetic(geodetic, index, ids)
+    obs.cov_groups = parse_covariance(covariance, obs, units)
     g = geodetic
     kinds, station, target, backsight = obs.kind, obs.station, obs.target, obs.backsight
     # which coordinates are unknown: as given, else what the observations determine

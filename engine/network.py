@@ -14,7 +14,7 @@ from scipy.sparse.linalg import splu
 
 from .errors import DatumDefectError, DivergenceError, InputError
 from .geodetic import ANGLE, AZIMUTH, DIRECTION, HDIFF, HDIST, KINDS, SLOPE, ZENITH
-from .geodetic_block import linearize_geodetic
+from .geodetic_block import linearize_geodetic, whitening
 
 
 @dataclass
@@ -32,6 +32,7 @@ class GeodeticSet:
     ht: np.ndarray
     active: np.ndarray
     set_ids: np.ndarray = None
+    cov_groups: list = None   # [(indices (d,), covariance (d, d) in radians / metres)]
 
 
 @dataclass
@@ -73,6 +74,7 @@ def approximate(problem):
     x = problem.approx.copy()
     o = problem.observations
     act = o.active
+    _from_coordinate_observations(problem, x)
     for _ in range(len(x) + 2):
         known_h = ~np.isnan(x[:, :2]).any(axis=1)
         known_z = ~np.isnan(x[:, 2])
@@ -137,6 +139,26 @@ def approximate(problem):
     return x
 
 
+def _from_coordinate_observations(problem, x):
+    """Observed coordinates (and vectors from known points) as approximations."""
+    from .geodetic import COORDINATE_KINDS, VECTOR_KINDS
+    o = problem.observations
+    rc, oc = problem.frame.cartesian()
+    for _ in range(3):
+        for i in np.flatnonzero(o.active & np.isin(o.kind, COORDINATE_KINDS + VECTOR_KINDS)):
+            c = (o.kind[i] - COORDINATE_KINDS[0]) % 3
+            if abs(rc[c, c]) < 1 - 1e-9:
+                continue    # Earth-centred axes: not one block axis; left to the other methods
+            sign = rc[c, c]
+            p = o.station[i] if o.kind[i] in COORDINATE_KINDS else o.target[i]
+            if not np.isnan(x[p, c]):
+                continue
+            if o.kind[i] in COORDINATE_KINDS:
+                x[p, c] = sign * (o.value[i] - oc[c])
+            elif not np.isnan(x[o.station[i], c]):
+                x[p, c] = x[o.station[i], c] + sign * o.value[i]
+
+
 def _oriented_rays(o, x, known_h):
     """(station, target, azimuth) of every ray whose azimuth is known now."""
     act = o.active
@@ -198,12 +220,14 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
         d = x[o.target[sel], :2] - x[o.station[sel], :2]
         diff = np.arctan2(d[:, 0], d[:, 1]) - o.value[sel]
         orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
-    w = np.where(o.active, 1.0 / o.sigma ** 2, 0.0)
+    white = whitening(o)
+    w = o.active.astype(float)       # unit weights of the whitened rows
     prior = problem.prior_sigma
     scale = max(float(np.ptp(x[:, :2], axis=0).max()), 1.0)
     converged = False
     for it in range(1, max_iterations + 1):
         resid, A, index = linearize(problem, x, orient)
+        resid, A = white @ resid, (white @ A).tocsr()
         N = (A.T @ sp.diags(w) @ A).tocsc()
         g = A.T @ (w * resid)
         N, g = _add_priors(N, g, problem, x, index)
@@ -222,7 +246,8 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     if not converged:
         raise DivergenceError(f"The network adjustment did not converge in {max_iterations} "
                               "iterations: check the approximations and gross errors.")
-    resid, A, index = linearize(problem, x, orient)
+    raw, A, index = linearize(problem, x, orient)
+    resid, A = white @ raw, (white @ A).tocsr()
     N = (A.T @ sp.diags(w) @ A).tocsc()
     g = A.T @ (w * resid)
     N, g = _add_priors(N, g, problem, x, index)
@@ -234,7 +259,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     factor = sigma0 ** 2 if variance_factor == "a-posteriori" and dof > 0 else 1.0
     q_pts, q_orient = _marginals(system.lu, index, system.size, n_sets, n_unk)
-    return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), resid, sigma0,
+    return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), raw, sigma0,
                          dof, n_obs, n_unk, it, factor, system.description, system.defect)
 
 
@@ -431,6 +456,11 @@ def problem_from_gama(net, frame):
         set_index=set_index.astype(int), hi=o["instrument_height"].astype(float),
         ht=o["target_height"].astype(float), active=np.ones(len(kinds), dtype=bool),
         set_ids=set_ids[valid])
+    if getattr(net, "covariances", None):
+        obs.cov_groups = []
+        for idx, cov in net.covariances:
+            obs.sigma[idx] = np.sqrt(np.diag(cov))
+            obs.cov_groups.append((idx, cov))
     # Gama marks the points of a free network's datum by upper case adj flags ("XY", "Z")
     datum = p["constrained"] if p["constrained"].any() else None
     return NetworkProblem(ids, approx, unknown, np.zeros(approx.shape), obs, frame,

@@ -115,7 +115,7 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
     cl = structure.clusters
     gcost = 0.0
     if geodetic is not None:
-        resid, A, w = geodetic
+        resid, A, w = geodetic[:3]
         Ng = (A.T @ sp.diags(w) @ A).tocoo()
         gg = A.T @ (w * resid)
         gcost = float(np.sum(w * resid ** 2))

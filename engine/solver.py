@@ -22,7 +22,7 @@ from .normals import form_normals, linearize, observation_counts
 from .problem import KIND_NAMES
 from .reduced import ReducedStructure
 from .results import BlockResult, IterationRecord
-from .geodetic_block import find_clusters, linearize_geodetic
+from .geodetic_block import find_clusters, linearize_geodetic, whitening
 from .schur import SingularClustersError, SingularPointsError, back_substitute, reduce_points
 from .state import BlockState
 
@@ -143,14 +143,17 @@ class _Geodetic:
     def __init__(self, problem):
         self.obs = problem.geodetic
         self.frame = problem.frame
-        self.w = (np.where(self.obs.active, 1.0 / self.obs.sigma ** 2, 0.0)
-                  if self.obs is not None else None)
+        if self.obs is not None:
+            # whitened rows (correlated groups too) with unit weights
+            self.white = whitening(self.obs)
+            self.w = self.obs.active.astype(float)
 
     def linearize(self, state, point_level):
+        """(whitened residual, whitened design matrix, unit weights, raw residual)."""
         if self.obs is None:
             return None
         resid, A = linearize_geodetic(self.obs, state.points, state.orient, self.frame, point_level)
-        return resid, A, self.w
+        return self.white @ resid, (self.white @ A).tocsr(), self.w, resid
 
     def cost(self, lin):
         return 0.0 if lin is None else float(np.sum(lin[2] * lin[0] ** 2))
@@ -321,5 +324,5 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         variance_factor=factor_used, variance_factor_source=source, iterations=history,
         timings=timings, converged=converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=normals, factor=factor,
-        selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[0],
+        selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
         orient_sd=orient_sd, clusters=clusters)

@@ -51,7 +51,7 @@ def test_one_step_and_cofactors_equal_dense(case):
     if problem.geodetic is not None:
         g = problem.geodetic
         res, A = linearize_geodetic(g, state.points, state.orient, problem.frame, lin.point_level)
-        glin = (res, A, np.where(g.active, 1.0 / g.sigma ** 2, 0.0))
+        glin = (res, A, np.where(g.active, 1.0 / g.sigma ** 2, 0.0), res)
         assert len(clusters.size) >= 2
     normals = nrm.form_normals(problem, lin, fixed, structure, glin)
     mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point)
@@ -60,7 +60,7 @@ def test_one_step_and_cofactors_equal_dense(case):
     dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, problem.rays.photo, structure,
                                         problem.n_sets)
 
-    A, p, l, N, g, keep = dense_system(problem, lin, fixed, glin)
+    A, p, l, N, g, keep = dense_system(problem, lin, fixed, None if glin is None else glin[:3])
     x = np.linalg.solve(N, g)
     full = np.zeros(len(keep))
     full[keep] = x

@@ -25,16 +25,17 @@ def test_angle_units():
 
 def _tables(name):
     net = read_gama(os.path.join(GAMA, name + ".gkf"))
-    pts, geo = gama_tables(net)
-    return net, Table("POINTS", pts), Table("GEODETIC", geo)
+    pts, geo, cov = gama_tables(net)
+    return net, Table("POINTS", pts), Table("GEODETIC", geo), Table("COVARIANCE", cov)
 
 
 @pytest.mark.skipif(not os.path.isdir(GAMA), reason="reference data not found")
 @pytest.mark.parametrize("name", ["gama-local", "mikhail-7.4", "krumm/2D/Ghilani16_2_DistanceAngleAzimuth_fix",
-                                  "krumm/3D/Wolf_3D_DistanceVerticalAngle_fix", "krumm/1D/Niemeier_Height_free"])
+                                  "krumm/3D/Wolf_3D_DistanceVerticalAngle_fix", "krumm/1D/Niemeier_Height_free",
+                                  "bug/tst-tetrahedron-3-gon", "krumm/1D/Krumm_Height_dyn"])
 def test_gama_networks_through_the_tables(name):
-    net, pts, geo = _tables(name)
-    problem = build_network(pts, geo, frame="local")
+    net, pts, geo, cov = _tables(name)
+    problem = build_network(pts, geo, frame="local", covariance=cov)
     res = adjust_network(problem)
     ref = read_gama_result(os.path.join(GAMA, name + ".xml"))
     m = np.array(AXES[net.axes], dtype=float)

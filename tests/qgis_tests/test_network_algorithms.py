@@ -52,11 +52,12 @@ def test_import_then_adjust_reproduces_gama(run, tmp_path, name):
     assert "Datum" in open(out["OUTPUT_REPORT"], encoding="utf-8").read()
 
 
-def test_unsupported_elements_are_reported(run, tmp_path):
+def test_vectors_with_covariance_are_imported(run, tmp_path):
     imp = run("seqadjust:importgama", {"INPUT": os.path.join(GAMA, "bug", "tst-tetrahedron-1.gkf"),
                                         "OUTPUT_POINTS": str(tmp_path / "p.csv"),
                                         "OUTPUT_GEODETIC": str(tmp_path / "g.csv")})
-    assert "vectors" in imp["UNSUPPORTED"]
+    # vectors with their covariance are imported now; what remains unsupported is reported
+    assert imp["UNSUPPORTED"] == ""
     assert imp["N_OBSERVATIONS"] > 0
 
 
