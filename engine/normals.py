@@ -119,12 +119,7 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
         Ng = (A.T @ sp.diags(w) @ A).tocoo()
         gg = A.T @ (w * resid)
         gcost = float(np.sum(w * resid ** 2))
-    where = {}
-    for gi, g in enumerate(structure.cluster_groups):
-        for pos, c in enumerate(g.clusters):
-            where[c] = (gi, pos)
-    group_of = np.array([where[c][0] for c in range(len(cl.size))])
-    pos_in = np.array([where[c][1] for c in range(len(cl.size))])
+    group_of, pos_in = structure.cluster_group_of, structure.cluster_pos_in
     VC, gC = [], []
     for g in structure.cluster_groups:
         unk = g.unknowns

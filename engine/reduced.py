@@ -139,6 +139,13 @@ class ReducedStructure:
                                                         local, unknowns, pi, ai, bi, to_slots,
                                                         full_slot, full_trans))
         self.singles = single
+        # where each cluster lives: its group and its position in the group
+        n_cl = 0 if clusters is None else len(clusters.size)
+        self.cluster_group_of = np.full(n_cl, -1)
+        self.cluster_pos_in = np.full(n_cl, -1)
+        for k, g in enumerate(self.cluster_groups):
+            self.cluster_group_of[g.clusters] = k
+            self.cluster_pos_in[g.clusters] = np.arange(len(g.clusters))
 
     def _cluster_items(self, clusters, ray_point, pos_of_ray, n_points, n_photos):
         """Raw groups of clusters with the same numbers of rays and unknowns."""

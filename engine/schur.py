@@ -33,8 +33,9 @@ class SingularPointsError(SingularSystemError):
 
 def reduce_points(structure, normals, ray_point, damping=0.0):
     """Reduced camera matrix S (BlockTridiagonal), its right-hand side (ordered, padded) and
-    V^-1 (m, 3, 3). ``damping`` multiplies the diagonals of U and V by (1 + lambda)
-    (Levenberg-Marquardt) before the elimination."""
+    the inverses (V^-1 (m, 3, 3) of the single points, [V_C^-1 per cluster group]).
+    ``damping`` multiplies the diagonals of U, V and V_C by (1 + lambda) (Levenberg-Marquardt)
+    before the elimination."""
     U = normals.U
     if damping:
         U = U.copy()
@@ -66,10 +67,9 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
             vc = vc.copy()
             i = np.arange(u)
             vc[:, i, i] *= 1.0 + damping
-        inv = _cluster_inverses(vc, g)
+        inv, ln = _cluster_inverses(vc, g)
         vc_inv.append(inv)
         if n:
-            ln = np.linalg.cholesky(inv)
             zc = np.matmul(normals.W[g.rays], _rows_of(ln, g)).reshape(P, 6 * n, u)
             r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
             sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
@@ -90,13 +90,14 @@ def _rows_of(mat, g):
 
 
 def _cluster_inverses(vc, g):
+    """V_C^-1 of every cluster of a group and its Cholesky factor (V_C^-1 = L L')."""
     try:
         inv = np.linalg.inv(vc)
-        np.linalg.cholesky(inv)
+        inv = 0.5 * (inv + np.swapaxes(inv, 1, 2))
+        return inv, np.linalg.cholesky(inv)
     except np.linalg.LinAlgError:
         bad = [int(c) for c in g.clusters[~np.all(np.linalg.eigvalsh(vc) > 0, axis=1)]]
         raise SingularClustersError(bad) from None
-    return 0.5 * (inv + np.swapaxes(inv, 1, 2))
 
 
 class SingularClustersError(SingularSystemError):
