@@ -16,6 +16,7 @@ from .compat import FAST_INSERT, FIELD_ANY, FLAG_ADVANCED, GEOMETRY_POINT, REQUE
 PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STYLES = os.path.join(PLUGIN_DIR, "resources", "styles")
 ICON = os.path.join(PLUGIN_DIR, "resources", "icons", "seqadjust.svg")
+VARIANCE_FACTORS = ["a-posteriori", "a-priori"]
 
 
 class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
@@ -41,6 +42,20 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
                                             type=FIELD_ANY, optional=True)
             p.setFlags(p.flags() | FLAG_ADVANCED)
             self.addParameter(p)
+
+    def add_precision_parameters(self):
+        """VARIANCE_FACTOR, CONFIDENCE and ELLIPSE_SCALE, as every adjustment offers them."""
+        from qgis.core import QgsProcessingParameterEnum, QgsProcessingParameterNumber
+        from .compat import NUMBER_DOUBLE
+        self.addParameter(QgsProcessingParameterEnum(
+            "VARIANCE_FACTOR", self.tr("Scale precisions by the variance factor"),
+            options=VARIANCE_FACTORS, defaultValue=0))
+        self.addParameter(QgsProcessingParameterNumber(
+            "CONFIDENCE", self.tr("Confidence level of the ellipse polygons"), NUMBER_DOUBLE,
+            defaultValue=0.95, minValue=0.01, maxValue=0.9999))
+        self.addParameter(QgsProcessingParameterNumber(
+            "ELLIPSE_SCALE", self.tr("Ellipse enlargement (0 = automatic)"), NUMBER_DOUBLE,
+            defaultValue=0.0, minValue=0.0))
 
     # ---- reading ------------------------------------------------------------------------
     def read_table(self, parameters, context, feedback, parent, keys, geometry_xyz=False):

@@ -13,15 +13,14 @@ from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_ring
                              photo_rows, point_rows, residual_rows)
 from ..engine.report import block_report
 from ..engine.solver import SolverOptions, adjust
-from .base import (EngineFeedback, SeqAdjustAlgorithm, StylePostProcessor, engine_errors,
-                   make_fields, points_z, polygons_from_rings, write_rows)
+from .base import (VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, StylePostProcessor,
+                   engine_errors, make_fields, points_z, polygons_from_rings, write_rows)
 from .compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_POLYGON,
                      SOURCE_VECTOR, WKB_NOGEOMETRY,
                      WKB_POINTZ, WKB_POLYGON)
 
 FRAMES = ["geodetic", "local"]
 UNITS = ["mm", "px"]
-VARIANCE = ["a-posteriori", "a-priori"]
 
 CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (mm) field"),
                  ("x0_mm", "Principal point x0 (mm) field"), ("y0_mm", "Principal point y0 (mm) field"),
@@ -90,7 +89,8 @@ are an engineering Cartesian system (close range, a site grid; as DBAT and Photo
 <p>M = R_kappa R_phi R_omega (object to image; omega about X, phi about Y, kappa about Z; Wolf and
 Dewitt), angles relative to the local level frame (east, north, up) at the projection centre;
 x = x0 - c (M dX)_1/(M dX)_3, y = y0 - c (M dX)_2/(M dX)_3 with dX = point - projection centre.
-Residuals v = adjusted - observed: vx, vy (mm) for image measurements, vE, vN, vU (m, along east, north, up at the point) for control. Point sigmas along grid east, north, up (m); ellipse axes are
+Residuals v = adjusted - observed: vx, vy (mm) for image measurements, vE, vN, vU (m, along east,
+north, up at the point) for control. Point sigmas along grid east, north, up (m); ellipse axes are
 1-sigma semi-axes, azimuth in degrees clockwise from grid north; the ellipse polygons are drawn at
 the Confidence level and enlarged Ellipse scale times (0 = automatic).</p>"""
 
@@ -134,15 +134,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterNumber(
             "IMAGE_SIGMA", self.tr("Image sigma where a measurement has none (mm)"), NUMBER_DOUBLE,
             defaultValue=0.005, minValue=1e-9))
-        self.addParameter(QgsProcessingParameterEnum(
-            "VARIANCE_FACTOR", self.tr("Scale precisions by the variance factor"), options=VARIANCE,
-            defaultValue=0))
-        self.addParameter(QgsProcessingParameterNumber(
-            "CONFIDENCE", self.tr("Confidence level of the ellipse polygons"), NUMBER_DOUBLE,
-            defaultValue=0.95, minValue=0.01, maxValue=0.9999))
-        self.addParameter(QgsProcessingParameterNumber(
-            "ELLIPSE_SCALE", self.tr("Ellipse enlargement (0 = automatic)"), NUMBER_DOUBLE,
-            defaultValue=0.0, minValue=0.0))
+        self.add_precision_parameters()
         for name, desc, default in (("DEFAULT_SIGMA_XY", "Control sigma XY where none is given (m, 0 = fixed)", 0.0),
                                     ("DEFAULT_SIGMA_Z", "Control sigma Z where none is given (m, 0 = fixed)", 0.0)):
             p = QgsProcessingParameterNumber(name, self.tr(desc), NUMBER_DOUBLE, defaultValue=default,
@@ -215,7 +207,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             len(problem.photos.ids), len(problem.points.ids), len(problem.rays.photo)))
         options = SolverOptions(
             max_iterations=self.parameterAsInt(parameters, "MAX_ITERATIONS", context),
-            variance_factor=VARIANCE[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)])
+            variance_factor=VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)])
         fb = EngineFeedback(feedback, 5, 80)
         result = engine_errors(lambda: adjust(problem, options, fb.progress, fb.is_cancelled))
         t_adj = time.perf_counter()

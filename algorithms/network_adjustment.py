@@ -11,14 +11,13 @@ from ..engine.geodetic_tables import build_network, from_radians
 from ..engine.network import adjust_network
 from ..engine.output import automatic_ellipse_scale, ellipse_rings, precision_rows
 from ..engine.report import network_report
-from .base import (SeqAdjustAlgorithm, StylePostProcessor, engine_errors, make_fields, points_z,
-                   polygons_from_rings, write_rows)
+from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, StylePostProcessor, engine_errors,
+                   make_fields, points_z, polygons_from_rings, write_rows)
 from .block_adjustment import ELLIPSE_SPEC, GEODETIC_FIELDS, POINT_SPEC, _crs_for_engine
 from .compat import (NUMBER_DOUBLE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
                      WKB_POINTZ, WKB_POLYGON)
 
 FRAMES = ["geodetic", "local"]
-VARIANCE = ["a-posteriori", "a-priori"]
 POINT_FIELDS = [("point_id", "Point id field"), ("X", "X field"), ("Y", "Y field"), ("Z", "Z field"),
                 ("fix", "Fixed coordinates field (x, y, z)"), ("adjust", "Adjusted coordinates field"),
                 ("sigma_xy", "Sigma XY (m) field"), ("sigma_z", "Sigma Z (m) field"),
@@ -81,15 +80,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                                      options=FRAMES, defaultValue=0))
         self.addParameter(QgsProcessingParameterCrs(
             "CRS", self.tr("CRS of the coordinates (empty: that of the points layer)"), optional=True))
-        self.addParameter(QgsProcessingParameterEnum(
-            "VARIANCE_FACTOR", self.tr("Scale precisions by the variance factor"), options=VARIANCE,
-            defaultValue=0))
-        self.addParameter(QgsProcessingParameterNumber(
-            "CONFIDENCE", self.tr("Confidence level of the ellipse polygons"), NUMBER_DOUBLE,
-            defaultValue=0.95, minValue=0.01, maxValue=0.9999))
-        self.addParameter(QgsProcessingParameterNumber(
-            "ELLIPSE_SCALE", self.tr("Ellipse enlargement (0 = automatic)"), NUMBER_DOUBLE,
-            defaultValue=0.0, minValue=0.0))
+        self.add_precision_parameters()
         self.add_fields("POINTS", POINT_FIELDS)
         self.add_fields("GEODETIC", GEODETIC_FIELDS)
         for name, desc, kind in (("OUTPUT_POINTS", "Adjusted points", SOURCE_POINT),
@@ -121,7 +112,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             points, geodetic, frame=frame, crs=_crs_for_engine(crs) if frame == "geodetic" else None,
             covariance=covariance))
         feedback.setProgress(20)
-        variance = VARIANCE[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
+        variance = VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
         result = engine_errors(lambda: adjust_network(problem, variance_factor=variance))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, datum: {}").format(
             result.sigma0, result.dof, result.datum))

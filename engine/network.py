@@ -226,12 +226,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     scale = max(float(np.ptp(x[:, :2], axis=0).max()), 1.0)
     converged = False
     for it in range(1, max_iterations + 1):
-        resid, A, index = linearize(problem, x, orient)
-        resid, A = white @ resid, (white @ A).tocsr()
-        N = (A.T @ sp.diags(w) @ A).tocsc()
-        g = A.T @ (w * resid)
-        N, g = _add_priors(N, g, problem, x, index)
-        system = DatumSystem(problem, x, A, w, N, index)
+        _, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
         dx = system.solve(g)
         level = problem.frame.level_rotations(x)
         d_level = np.zeros(x.shape)
@@ -246,12 +241,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     if not converged:
         raise DivergenceError(f"The network adjustment did not converge in {max_iterations} "
                               "iterations: check the approximations and gross errors.")
-    raw, A, index = linearize(problem, x, orient)
-    resid, A = white @ raw, (white @ A).tocsr()
-    N = (A.T @ sp.diags(w) @ A).tocsc()
-    g = A.T @ (w * resid)
-    N, g = _add_priors(N, g, problem, x, index)
-    system = DatumSystem(problem, x, A, w, N, index)
+    raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
     vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x)
     n_obs = int(np.count_nonzero(w)) + int(np.count_nonzero(prior[problem.unknown]))
     n_unk = N.shape[0]
@@ -261,6 +251,17 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     q_pts, q_orient = _marginals(system.lu, index, system.size, n_sets, n_unk)
     return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), raw, sigma0,
                          dof, n_obs, n_unk, it, factor, system.description, system.defect)
+
+
+def _normal_system(problem, x, orient, white, w):
+    """Linearize at (x, orient), whiten, form N = A'A and g = A'l with the coordinate priors,
+    and set up the datum: (raw residuals, whitened residuals, index, N, g, DatumSystem)."""
+    raw, A, index = linearize(problem, x, orient)
+    resid, A = white @ raw, (white @ A).tocsr()
+    N = (A.T @ sp.diags(w) @ A).tocsc()
+    g = A.T @ (w * resid)
+    N, g = _add_priors(N, g, problem, x, index)
+    return raw, resid, index, N, g, DatumSystem(problem, x, A, w, N, index)
 
 
 def _add_priors(N, g, problem, x, index):
