@@ -71,8 +71,6 @@ def read_gama(path):
         raise InputError("GAMA", f"axes-xy={axes!r} is not known")
     m = np.array(AXES[axes], dtype=float)
     sense = 1.0 if angles == "left-handed" else -1.0
-    # the x axis direction as a geodetic azimuth (for azimuth observations)
-    x_az = np.arctan2(m[0, 0], m[1, 0])
     sigma_apr = 10.0
     unsupported = []
     description = ""
@@ -132,14 +130,14 @@ def read_gama(path):
                             unsupported.append(f"<{ot}> in <obs from={station}>")
                             continue
                         _observation(add, ot, o, station, set_id, hi0, defaults, sigma_apr,
-                                     sense, x_az, unsupported)
+                                     sense, unsupported)
                 elif t == "height-differences":
                     for o in item:
                         if _local(o.tag) != "dh":
                             unsupported.append(f"<{_local(o.tag)}> in <height-differences>")
                             continue
                         _observation(add, "dh", o, o.get("from").strip(), None, 0.0, defaults,
-                                     sigma_apr, sense, x_az, unsupported)
+                                     sigma_apr, sense, unsupported)
                 elif t in ("vectors", "coordinates"):
                     _cluster_with_covariance(t, item, add, pts, order, m, covariances, n_obs,
                                              unsupported)
@@ -245,7 +243,7 @@ def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, 
     covariances.append((np.array([i for i, _ in ids]), cov * np.outer(signs, signs)))
 
 
-def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, x_az, unsupported):
+def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, unsupported):
     """One Gama observation element in our kinds and units (radians, metres)."""
     station = (o.get("from") or station or "").strip()
     target = (o.get("to") or o.get("fs") or "").strip()

@@ -37,7 +37,7 @@ def wrap(a):
 def _horizontal(level, d):
     """(de, dn, du) and the derivatives of the horizontal distance and azimuth by d."""
     loc = np.einsum("kij,kj->ki", level, d)
-    de, dn, du = loc.T
+    de, dn = loc[:, 0], loc[:, 1]
     h2 = de ** 2 + dn ** 2
     h = np.sqrt(h2)
     e, n, u = level[:, 0], level[:, 1], level[:, 2]

@@ -214,7 +214,6 @@ def build_network(points, geodetic, frame="local", crs=None, covariance=None):
 
     obs, units = parse_geodetic(geodetic, index, ids)
     obs.cov_groups = parse_covariance(covariance, obs, units)
-    g = geodetic
     kinds, station, target, backsight = obs.kind, obs.station, obs.target, obs.backsight
     # which coordinates are unknown: as given, else what the observations determine
     unknown = np.zeros((points.n, 3), dtype=bool)
