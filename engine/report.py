@@ -102,6 +102,26 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
         parts.append("<h2>Image residuals</h2>" + _table(
             ["", "vx (mm)", "vy (mm)"], [("RMS", _f(rms[0], 5), _f(rms[1], 5)),
                                          ("max |v|", _f(np.abs(v[:, 0]).max(), 5), _f(np.abs(v[:, 1]).max(), 5))]))
+    g = problem.geodetic
+    if g is not None and len(g.kind):
+        from .geodetic import ANGULAR, KINDS
+        from .geodetic_tables import from_radians
+        z = result.geodetic_residual / g.sigma
+        rows = []
+        for k in np.unique(g.kind):
+            sel = (g.kind == k) & g.active
+            if not sel.any():
+                continue
+            unit = problem.geodetic_units[sel][0]
+            v = -result.geodetic_residual[sel]
+            v = from_radians(v, problem.geodetic_units[sel]) if k in ANGULAR else v
+            rows.append((KINDS[k], int(sel.sum()), unit, f"{np.sqrt(np.mean(v ** 2)):.5g}",
+                         f"{np.sqrt(np.mean(z[sel] ** 2)):.2f}", f"{np.abs(z[sel]).max():.2f}"))
+        n_survey = int(np.count_nonzero(problem.points.kind == 5))
+        parts.append("<h2>Geodetic observations</h2>" + _table(
+            ["Kind", "Active", "Unit", "RMS residual", "RMS v/sigma", "max |v|/sigma"], rows, left=1))
+        parts.append(f"<p>{problem.n_sets} direction set(s); {n_survey} survey point(s) determined by "
+                     "geodetic observations only. v = adjusted - observed.</p>")
     timings = dict(result.timings)
     timings.update(extra_timings or {})
     parts.append("<h2>Timings</h2>" + _table(["Step", "Seconds"],

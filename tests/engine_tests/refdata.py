@@ -1,5 +1,6 @@
 """Readers for the published reference blocks under ../shared/reference-data (read in place)."""
 import os
+from pathlib import Path
 
 import numpy as np
 
@@ -175,7 +176,7 @@ class Printed(float):
 def dbat_report(path):
     """sigma0, per-photo EO (values and deviations) and the posterior control and check points
     of a DBAT result file."""
-    lines = open(path, encoding="utf-8").read().splitlines()
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
     out = {"photos": {}, "ctrl": {}, "check": {}}
     photo = param = None
     section = None
@@ -215,7 +216,7 @@ def dbat_report(path):
 def rc30_published():
     """Adjusted EO, sigmas and tie points printed in pyBundleBlock's README (version c8a41f1)."""
     import re
-    text = open(ref_path("pybundleblock-rc30-two-photo", "README-c8a41f1.md"), encoding="utf-8").read()
+    text = Path(ref_path("pybundleblock-rc30-two-photo", "README-c8a41f1.md")).read_text(encoding="utf-8")
     out = {}
     for name, value, unit, prec in re.findall(
             r"<tr><td>(\S+)\s*</td><td>(-?[\d.]+) (m|deg)\.?\s*</td><td>\+/-([\d.]+)", text):

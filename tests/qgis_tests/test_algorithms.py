@@ -1,6 +1,7 @@
 """The algorithms through processing.run in a real QGIS, outputs checked by value."""
 import hashlib
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -136,7 +137,7 @@ def test_ellipses_are_polygons_around_their_points(block):
 
 def test_report_has_the_figures(block):
     sim, res = block
-    text = open(res["OUTPUT_REPORT"], encoding="utf-8").read()
+    text = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert f"{res['SIGMA0']:.4f}" in text
     assert str(res["DOF"]) in text
     for heading in ("Check points", "Control point residuals", "Convergence", "Datum"):
@@ -318,3 +319,5 @@ def test_block_with_geodetic_observations(run, tmp_path):
                 vtpv += float(r["vU"]) ** 2 / float(c["sigma_z"]) ** 2
     assert res["SIGMA0"] ** 2 == pytest.approx(vtpv / res["DOF"], rel=1e-6)
     assert geo_vtpv > 0
+    report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "Geodetic observations" in report and "slope_distance" in report

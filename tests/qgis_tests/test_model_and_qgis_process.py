@@ -1,6 +1,7 @@
 """The model builder and the real qgis_process binary, on files, outputs checked by value."""
 import json
 import os
+from pathlib import Path
 import subprocess
 
 import pytest
@@ -68,7 +69,7 @@ def test_qgis_process_simulate_then_adjust(qgis_profile, tmp_path):
     assert lyr.crs().authid() == "EPSG:32632"
     worst = max(abs(float(r["Z"]) - float(truth[r["point_id"]]["Z"])) / float(r["sz"]) for r in pts)
     assert worst < 5.5
-    assert f"{res['SIGMA0']:.4f}" in open(tmp_path / "report.html", encoding="utf-8").read()
+    assert f"{res['SIGMA0']:.4f}" in Path(tmp_path / "report.html").read_text(encoding="utf-8")
     assert len(layer_rows(g, "residuals")[0]) > len(pts)
 
 

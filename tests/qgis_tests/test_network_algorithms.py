@@ -2,6 +2,7 @@
 Gama's stored results."""
 import json
 import os
+from pathlib import Path
 import subprocess
 
 import numpy as np
@@ -49,7 +50,7 @@ def test_import_then_adjust_reproduces_gama(run, tmp_path, name):
     res = layer_rows(out["OUTPUT_RESIDUALS"])[0]
     assert len(res) == int(imp["N_OBSERVATIONS"])
     assert {r["unit"] for r in res} <= {"gon", "m"}
-    assert "Datum" in open(out["OUTPUT_REPORT"], encoding="utf-8").read()
+    assert "Datum" in Path(out["OUTPUT_REPORT"]).read_text(encoding="utf-8")
 
 
 def test_vectors_with_covariance_are_imported(run, tmp_path):
