@@ -120,31 +120,36 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
         gg = A.T @ (w * resid)
         gcost = float(np.sum(w * resid ** 2))
     group_of, pos_in = structure.cluster_group_of, structure.cluster_pos_in
+    vc_flat = np.zeros(structure.vc_offset[-1])
+    gc_flat = np.zeros(structure.gc_offset[-1])
     VC, gC = [], []
-    for g in structure.cluster_groups:
+    for k, g in enumerate(structure.cluster_groups):
+        P, u = len(g.clusters), g.u
         unk = g.unknowns
         is_pt = unk < 3 * m
         p = np.where(is_pt, unk // 3, 0)
         c = np.where(is_pt, unk % 3, 0)
         same = is_pt[:, :, None] & is_pt[:, None, :] & (p[:, :, None] == p[:, None, :])
-        blk = V[p[:, :, None], c[:, :, None], c[:, None, :]] * same
-        vec = np.where(is_pt, g_point[p, c], 0.0)
+        blk = vc_flat[structure.vc_offset[k]:structure.vc_offset[k + 1]].reshape(P, u, u)
+        blk[...] = V[p[:, :, None], c[:, :, None], c[:, None, :]] * same
+        vec = gc_flat[structure.gc_offset[k]:structure.gc_offset[k + 1]].reshape(P, u)
+        vec[...] = np.where(is_pt, g_point[p, c], 0.0)
         VC.append(blk)
         gC.append(vec)
     if geodetic is not None and Ng.nnz:
         rc = cl.unknown_cluster[Ng.row]
         ok = rc >= 0
-        gi, pi = group_of[rc[ok]], pos_in[rc[ok]]
-        lr, lc = cl.unknown_local[Ng.row[ok]], cl.unknown_local[Ng.col[ok]]
-        for k in np.unique(gi):
-            sel = gi == k
-            np.add.at(VC[k], (pi[sel], lr[sel], lc[sel]), Ng.data[ok][sel])
+        k = group_of[rc[ok]]
+        u = structure.group_u[k]
+        flat = (structure.vc_offset[k] + pos_in[rc[ok]] * u * u
+                + cl.unknown_local[Ng.row[ok]] * u + cl.unknown_local[Ng.col[ok]])
+        vc_flat += np.bincount(flat, weights=Ng.data[ok], minlength=len(vc_flat))
         nz = np.flatnonzero(gg)
         uc = cl.unknown_cluster[nz]
         ok = uc >= 0
-        for k in np.unique(group_of[uc[ok]]):
-            sel = group_of[uc[ok]] == k
-            np.add.at(gC[k], (pos_in[uc[ok]][sel], cl.unknown_local[nz[ok]][sel]), gg[nz[ok]][sel])
+        k = group_of[uc[ok]]
+        flat = structure.gc_offset[k] + pos_in[uc[ok]] * structure.group_u[k] + cl.unknown_local[nz[ok]]
+        gc_flat += np.bincount(flat, weights=gg[nz[ok]], minlength=len(gc_flat))
     # fixed components of cluster points: unit diagonal, no coupling
     fixed_unknown = np.zeros(len(cl.unknown_cluster), dtype=bool)
     fixed_unknown[:3 * m] = fixed.ravel()

@@ -139,6 +139,13 @@ class ReducedStructure:
                                                         local, unknowns, pi, ai, bi, to_slots,
                                                         full_slot, full_trans))
         self.singles = single
+        # all cluster pairs summed into slots by one product (one per group would fill a full
+        # n_slots x 36 array each time)
+        if self.cluster_groups:
+            slots = np.concatenate([g.full_slot[g.pair_point, g.pair_a, g.pair_b]
+                                    for g in self.cluster_groups])
+            self.cluster_to_slots = sp.csr_matrix(
+                (np.ones(len(slots)), (slots, np.arange(len(slots)))), shape=(self.n_slots, len(slots)))
         # where each cluster lives: its group and its position in the group
         n_cl = 0 if clusters is None else len(clusters.size)
         self.cluster_group_of = np.full(n_cl, -1)
@@ -146,6 +153,12 @@ class ReducedStructure:
         for k, g in enumerate(self.cluster_groups):
             self.cluster_group_of[g.clusters] = k
             self.cluster_pos_in[g.clusters] = np.arange(len(g.clusters))
+        # one flat buffer for all cluster blocks (views per group): scatters are one bincount
+        sizes_vc = [len(g.clusters) * g.u * g.u for g in self.cluster_groups]
+        sizes_gc = [len(g.clusters) * g.u for g in self.cluster_groups]
+        self.vc_offset = np.r_[0, np.cumsum(sizes_vc)].astype(np.int64)
+        self.gc_offset = np.r_[0, np.cumsum(sizes_gc)].astype(np.int64)
+        self.group_u = np.array([g.u for g in self.cluster_groups], dtype=np.int64)
 
     def _cluster_items(self, clusters, ray_point, pos_of_ray, n_points, n_photos):
         """Raw groups of clusters with the same numbers of rays and unknowns."""

@@ -60,6 +60,7 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
     per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
     per_ray[~single[ray_point]] = 0.0
     vc_inv = []
+    pair_blocks = []
     for k, g in enumerate(structure.cluster_groups):
         P, n, u = len(g.clusters), g.n, g.u
         vc = normals.VC[k]
@@ -72,11 +73,13 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         if n:
             zc = np.matmul(normals.W[g.rays], _rows_of(ln, g)).reshape(P, 6 * n, u)
             r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
-            sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
+            pair_blocks.append(r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36))
             qc = np.matmul(inv, normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
             qr = np.take_along_axis(qc[:, None, :].repeat(n, 1),
                                     g.local[:, :, None] + np.arange(3)[None, None, :], axis=2)
             per_ray[g.rays] = np.matmul(normals.W[g.rays], qr[..., None])[..., 0]
+    if pair_blocks:
+        sums -= structure.cluster_to_slots @ np.concatenate(pair_blocks)
     mat = structure.new_matrix()
     mat.data[structure.slot_index.ravel()] = sums.ravel()
     reduced_g = normals.g_photo - structure.sum_per_photo(per_ray)
