@@ -60,6 +60,11 @@ class LocalFrame:
         """d(x, y)/d(east, north): the identity for an engineering system."""
         return np.broadcast_to(np.eye(2), (len(local), 2, 2)).copy()
 
+    def frame_turn_rates(self, local):
+        """(m, 2, 3): how the level frame turns per metre moved east / north (zero here:
+        parallel verticals)."""
+        return np.zeros((len(local), 2, 3))
+
     def cartesian(self):
         """(R, o): the frame's Cartesian coordinates are x = R x_block + o (here the input system)."""
         return np.eye(3), self.origin.copy()
@@ -160,6 +165,26 @@ class GeodeticFrame:
             return np.zeros(len(np.atleast_2d(local)))
         jac = self.grid_jacobian(local)
         return -np.arctan2(jac[:, 0, 1], jac[:, 1, 1])
+
+    def frame_turn_rates(self, local):
+        """(m, 2, 3): rotation vectors (rad per metre, in each point's own east-north-up axes)
+        by which the local level frame turns when the point moves one metre east, or north.
+        East: about the Earth's axis (0, cos p, sin p) by 1 / ((N + h) cos p); north: about the
+        east axis by -1 / (M + h), with the prime vertical and meridian radii N and M."""
+        local = np.atleast_2d(np.asarray(local, dtype=float))
+        _, lat, h = self._ecef_to_lonlat(local @ self.rotation + self.origin_ecef)
+        p = np.radians(lat)
+        a = self.crs.ellipsoid.semi_major_metre
+        inv_f = self.crs.ellipsoid.inverse_flattening
+        e2 = 0.0 if not inv_f else (2.0 - 1.0 / inv_f) / inv_f
+        w = np.sqrt(1.0 - e2 * np.sin(p) ** 2)
+        n_rad = a / w
+        m_rad = a * (1.0 - e2) / w ** 3
+        out = np.zeros((len(local), 2, 3))
+        out[:, 0, 1] = np.cos(p) / ((n_rad + h) * np.cos(p))
+        out[:, 0, 2] = np.sin(p) / ((n_rad + h) * np.cos(p))
+        out[:, 1, 0] = -1.0 / (m_rad + h)
+        return out
 
     def cartesian(self):
         """(R, o): Earth-centred coordinates are x = R x_block + o."""

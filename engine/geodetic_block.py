@@ -15,10 +15,12 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError
-from .geodetic import (ANGLE, ANGULAR, COORDINATE_KINDS, DIRECTION, HDIFF, VECTOR_KINDS, predict,
-                       wrap)
+from .geodetic import (ANGLE, ANGULAR, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST,
+                       VECTOR_KINDS, ZENITH, predict, wrap)
 
 MAX_CLUSTER_UNKNOWNS = 300
+# observations that depend on the station's level frame (not slope distances or heights)
+FRAME_KINDS = (HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)
 
 
 @dataclass
@@ -102,6 +104,7 @@ def linearize_geodetic(obs, points, orient, frame, point_level):
     up = point_level[:, 2]
     heights = None
     rc, oc = frame.cartesian()
+    rates = None
     for kind in np.unique(obs.kind):
         sel = np.flatnonzero(obs.kind == kind)
         s, t = obs.station[sel], obs.target[sel]
@@ -134,8 +137,14 @@ def linearize_geodetic(obs, points, orient, frame, point_level):
             pred = pred - orient[obs.set_index[sel]]
         r = obs.value[sel] - pred
         resid[sel] = wrap(r) if kind in ANGULAR else r
-        for jac, pts in ((js, s), (jt, t)) + (((jb, b),) if kind == ANGLE else ()):
+        turn = None
+        if kind in FRAME_KINDS:
+            turn = _frame_turn_terms(kind, points, point_level, up, obs, sel, s, t, b, jt, jb,
+                                     rates if rates is not None else frame.frame_turn_rates(points))
+        for which, (jac, pts) in enumerate(((js, s), (jt, t)) + (((jb, b),) if kind == ANGLE else ())):
             jl = np.einsum("kj,kij->ki", jac, point_level[pts])
+            if which == 0 and turn is not None:
+                jl[:, :2] += turn
             for c in range(3):
                 rows.append(sel)
                 cols.append(3 * pts + c)
@@ -181,3 +190,24 @@ def whitening(obs):
     vals[0] = np.where(in_group, 0.0, diag)
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                          shape=(k, k))
+
+
+def _frame_turn_terms(kind, points, point_level, up, obs, sel, s, t, b, jt, jb, rates):
+    """(k, 2): the part of the derivative by the station's east and north corrections that
+    comes from its level frame turning as it moves. An observation f(loc), loc = R_S d, changes
+    by df/dloc . (-(w x loc)) for the frame's rotation vector w (rates, in the station's axes);
+    df/dloc = (df/dd) R_S' is the target derivative, and for angles the backsight's too."""
+    level = point_level[s]
+    w = rates[s]                                                   # (k, 2, 3)
+    hi, ht = obs.hi[sel], obs.ht[sel]
+    st = points[s] + hi[:, None] * up[s]
+    vectors = [(jt, points[t] + ht[:, None] * up[t] - st)]
+    if kind == ANGLE:
+        vectors.append((jb, points[b] - st))
+    out = np.zeros((len(s), 2))
+    for jac, d in vectors:
+        loc = np.einsum("kij,kj->ki", level, d)
+        grad = np.einsum("kj,kij->ki", jac, level)                 # df/dloc
+        dloc = -np.cross(w, loc[:, None, :])                       # (k, 2, 3)
+        out += np.einsum("ki,kci->kc", grad, dloc)
+    return out

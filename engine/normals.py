@@ -62,9 +62,11 @@ def linearize(problem, state, ray_weight, control_weight, frame):
     dm_tot = [d @ photo_level for d in dm]
     j, p = rays.photo, rays.point
     cam = problem.photos.camera[j]
+    turn = frame.frame_turn_rates(state.centres)
     predicted, jac_photo, jac_point = linearize_rays(
         m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
-        cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p])
+        cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p],
+        turn[j] if turn.any() else None)
     residual = rays.xy - predicted
     ctrl = problem.control
     diff = ctrl.xyz - state.points[ctrl.point]
