@@ -139,8 +139,12 @@ def linearize_geodetic(obs, points, orient, frame, point_level):
         resid[sel] = wrap(r) if kind in ANGULAR else r
         turn = None
         if kind in FRAME_KINDS:
-            turn = _frame_turn_terms(kind, points, point_level, up, obs, sel, s, t, b, jt, jb,
-                                     rates if rates is not None else frame.frame_turn_rates(points))
+            if rates is None:
+                # turn rates of the stations only (one pyproj call for all of them)
+                stations = np.unique(obs.station[np.isin(obs.kind, FRAME_KINDS)])
+                rates = np.zeros((len(points), 2, 3))
+                rates[stations] = frame.frame_turn_rates(points[stations])
+            turn = _frame_turn_terms(kind, points, point_level, up, obs, sel, s, t, b, jt, jb, rates)
         for which, (jac, pts) in enumerate(((js, s), (jt, t)) + (((jb, b),) if kind == ANGLE else ())):
             jl = np.einsum("kj,kij->ki", jac, point_level[pts])
             if which == 0 and turn is not None:
