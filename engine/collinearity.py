@@ -22,9 +22,9 @@ def linearize_rays(m, dm, centre, point, focal, x0, y0, photo_level, point_level
     (omega, phi, kappa), a tuple of three (k, 3, 3); photo_level / point_level: (k, 3, 3)
     block frame -> local level rotations at the photo centre and at the point.
     Returns predicted (k, 2), B (k, 2, 6) for (dE, dN, dU, domega, dphi, dkappa) of the photo,
-    C (k, 2, 3) for (dE, dN, dU) of the point. ``turn`` (k, 2, 3, 3), optional: for a photo whose
-    level frame turns by w_c per metre moved east / north (the attitude refers to that frame,
-    so moving the centre also turns the camera), K_c = -M [w_c]x R_j, du = K_c d. Derivatives of the quotient x = x0 - c u1/u3:
+    C (k, 2, 3) for (dE, dN, dU) of the point. ``turn`` (k, 2, 3), optional: the rotation vectors
+    (block frame, per metre moved east / north) by which each photo's level frame turns; the
+    attitude refers to that frame, so moving the centre also turns the camera. Derivatives of the quotient x = x0 - c u1/u3:
     dx/dX = -c (u3 du1/dX - u1 du3/dX) / u3^2 with du/dX = M (Wolf eq. D-10 to D-14 in vector
     form).
     """
@@ -43,10 +43,10 @@ def linearize_rays(m, dm, centre, point, focal, x0, y0, photo_level, point_level
     jac_point = np.einsum("kij,klj->kil", dxy_dx, point_level)   # @ point_level^T
     jac_centre = -np.einsum("kij,klj->kil", dxy_dx, photo_level)
     if turn is not None:
-        # turn (k, 2, 3, 3): per ray the matrices K_c = -M [w_c]x R_j, so that du = K_c d
+        # du = -M [w_c]x R_j d = -m (W_c x d) with W_c = R_j' w_c in the block frame, so the
+        # extra term is -dxy/dX (W_c x d): one cross product per ray
         for c in range(2):
-            du = np.matmul(turn[:, c], d[:, :, None])[:, :, 0]
-            jac_centre[:, :, c] += np.matmul(dxy_du, du[:, :, None])[:, :, 0]
+            jac_centre[:, :, c] -= np.einsum("kij,kj->ki", dxy_dx, np.cross(turn[:, c], d))
     jac_angles = np.stack([np.einsum("kij,kj->ki", dxy_du, np.einsum("kij,kj->ki", dmi, d))
                            for dmi in dm], axis=-1)
     return predicted, np.concatenate([jac_centre, jac_angles], axis=-1), jac_point

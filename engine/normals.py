@@ -62,15 +62,9 @@ def linearize(problem, state, ray_weight, control_weight, frame):
     dm_tot = [d @ photo_level for d in dm]
     j, p = rays.photo, rays.point
     cam = problem.photos.camera[j]
-    rates = frame.frame_turn_rates(state.centres)                  # (n, 2, 3)
-    turn = None
-    if rates.any():
-        # per photo K_c = -M [w_c]x R_j (M the attitude rotation, R_j the level frame)
-        skew = np.zeros(rates.shape + (3,))
-        wx, wy, wz = rates[..., 0], rates[..., 1], rates[..., 2]
-        skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -wz, wy, -wx
-        skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = wz, -wy, wx
-        turn = -np.matmul(np.matmul(m[:, None], skew), photo_level[:, None])[j]
+    rates = frame.frame_turn_rates(state.centres)                  # (n, 2, 3), level axes
+    # in the block frame: W_c = R_j' w_c
+    turn = np.einsum("nji,ncj->nci", photo_level, rates)[j] if rates.any() else None
     predicted, jac_photo, jac_point = linearize_rays(
         m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
         cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
