@@ -180,22 +180,23 @@ def _python_column(col):
     return [None if v is None else str(v) for v in arr.tolist()]
 
 
-def write_rows(sink, fields, columns, geometries=None, feedback=None, what="features"):
+def write_rows(sink, fields, columns, geometries=None, feedback=None, what="features", chunk=10000):
     """Add one feature per row: ``columns`` is a list of arrays in field order; ``geometries``
-    a list of QgsGeometry (or None for tables)."""
-    rows = list(zip(*[_python_column(c) for c in columns])) if columns else []
-    batch = []
-    for i, row in enumerate(rows):
-        f = QgsFeature(fields)
-        f.setAttributes(list(row))
-        if geometries is not None:
-            f.setGeometry(geometries[i])
-        batch.append(f)
-        if len(batch) == 10000:
-            _flush(sink, batch, what)
-            if feedback is not None and feedback.isCanceled():
-                raise QgsProcessingException("Cancelled while writing " + what)
-    _flush(sink, batch, what)
+    a list of QgsGeometry (or None for tables). Converted and written in slices, so that only
+    one slice of rows exists as Python objects at a time."""
+    n = len(columns[0]) if columns else 0
+    for a in range(0, n, chunk):
+        batch = []
+        rows = zip(*[_python_column(np.asarray(c)[a:a + chunk]) for c in columns])
+        for i, row in enumerate(rows, start=a):
+            f = QgsFeature(fields)
+            f.setAttributes(list(row))
+            if geometries is not None:
+                f.setGeometry(geometries[i])
+            batch.append(f)
+        _flush(sink, batch, what)
+        if feedback is not None and feedback.isCanceled():
+            raise QgsProcessingException("Cancelled while writing " + what)
 
 
 def _flush(sink, batch, what):
