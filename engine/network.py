@@ -412,13 +412,13 @@ def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256):
         e = np.zeros((n_unk, len(flat)))
         e[flat, np.arange(len(flat))] = 1.0
         x = lu.solve(e)
-        pos = {c: i for i, c in enumerate(flat)}
-        for p in group:
-            for i in range(3):
-                for j in range(3):
-                    ci, cj = index[p, i], index[p, j]
-                    if ci >= 0 and cj >= 0:
-                        q[p, i, j] = x[ci, pos[cj]]
+        # column of the solution that belongs to each unknown of the chunk
+        colpos = np.full(n_unk, -1)
+        colpos[flat] = np.arange(len(flat))
+        ci, cj = cols[:, :, None], cols[:, None, :]                  # (P, 3, 1), (P, 1, 3)
+        ok = (ci >= 0) & (cj >= 0)
+        blocks = np.where(ok, x[np.maximum(ci, 0), colpos[np.maximum(cj, 0)]], 0.0)
+        q[group] = blocks
     for a in range(0, n_sets, chunk):
         cols = np.arange(n_pt + a, min(n_pt + a + chunk, n_pt + n_sets))
         e = np.zeros((n_unk, len(cols)))
