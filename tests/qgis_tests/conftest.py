@@ -79,3 +79,21 @@ def layer_rows(path, layer=None):
         d["_geom"] = f.geometry()
         rows.append(d)
     return rows, lyr
+
+
+def memory_layer(uri, rows, geometries=None):
+    """A memory layer ("None?field=a:string&..." or "PointZ?crs=...&field=...") holding ``rows``
+    (lists of plain Python values in field order) and optional QgsGeometry objects."""
+    from qgis.core import QgsFeature, QgsVectorLayer
+    layer = QgsVectorLayer(uri, "memory", "memory")
+    assert layer.isValid(), uri
+    feats = []
+    for i, row in enumerate(rows):
+        f = QgsFeature(layer.fields())
+        f.setAttributes(list(row))
+        if geometries is not None:
+            f.setGeometry(geometries[i])
+        feats.append(f)
+    ok, _ = layer.dataProvider().addFeatures(feats)
+    assert ok, "memory layer rejected the features (numpy values?)"
+    return layer

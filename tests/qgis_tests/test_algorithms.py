@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from conftest import layer_rows
+from conftest import layer_rows, memory_layer
 
 SIM_OUT = ("OUTPUT_CAMERAS", "OUTPUT_PHOTOS", "OUTPUT_MEASUREMENTS", "OUTPUT_CONTROL",
            "OUTPUT_TRUE_POINTS", "OUTPUT_TRUE_PHOTOS")
@@ -145,21 +145,14 @@ def test_report_has_the_figures(block):
 
 
 def test_pixel_measurements_and_own_field_names_give_the_same_result(run, block, tmp_path):
-    from qgis.core import QgsFeature, QgsField, QgsVectorLayer, QgsVectorFileWriter
-    from qgis.PyQt.QtCore import QVariant
     sim, res = block
     cams, _ = layer_rows(sim["OUTPUT_CAMERAS"])
     ps, w, h = float(cams[0]["pixel_size_mm"]), int(cams[0]["width_px"]), int(cams[0]["height_px"])
     meas, _ = layer_rows(sim["OUTPUT_MEASUREMENTS"])
-    lyr = QgsVectorLayer("None?field=img:string&field=pt:string&field=col:double&field=row:double"
-                         "&field=s_px:double", "m", "memory")
-    feats = []
-    for m in meas:
-        f = QgsFeature(lyr.fields())
-        f.setAttributes([m["photo_id"], m["point_id"], float(m["x"]) / ps + w / 2,
-                         h / 2 - float(m["y"]) / ps, float(m["sigma"]) / ps])
-        feats.append(f)
-    lyr.dataProvider().addFeatures(feats)
+    lyr = memory_layer("None?field=img:string&field=pt:string&field=col:double&field=row:double"
+                       "&field=s_px:double",
+                       [[m["photo_id"], m["point_id"], float(m["x"]) / ps + w / 2,
+                         h / 2 - float(m["y"]) / ps, float(m["sigma"]) / ps] for m in meas])
     out = adjust(run, sim, tmp_path, MEASUREMENTS=lyr, MEASUREMENT_UNITS=1,
                  MEASUREMENTS_FIELD_photo_id="img", MEASUREMENTS_FIELD_point_id="pt",
                  MEASUREMENTS_FIELD_x="col", MEASUREMENTS_FIELD_y="row",
@@ -173,18 +166,13 @@ def test_pixel_measurements_and_own_field_names_give_the_same_result(run, block,
 
 
 def test_photos_from_point_geometry_alone(run, block, tmp_path):
-    from qgis.core import QgsFeature, QgsGeometry, QgsPoint, QgsVectorLayer
+    from qgis.core import QgsGeometry, QgsPoint
     sim, res = block
-    photos, src = layer_rows(sim["OUTPUT_PHOTOS"])
-    lyr = QgsVectorLayer("PointZ?crs=EPSG:32632&field=photo_id:string&field=camera_id:string"
-                         "&field=omega:double&field=phi:double&field=kappa:double", "p", "memory")
-    feats = []
-    for p in photos:
-        f = QgsFeature(lyr.fields())
-        f.setAttributes([p["photo_id"], p["camera_id"], p["omega"], p["phi"], p["kappa"]])
-        f.setGeometry(QgsGeometry(QgsPoint(float(p["X"]), float(p["Y"]), float(p["Z"]))))
-        feats.append(f)
-    lyr.dataProvider().addFeatures(feats)
+    photos, _ = layer_rows(sim["OUTPUT_PHOTOS"])
+    lyr = memory_layer("PointZ?crs=EPSG:32632&field=photo_id:string&field=camera_id:string"
+                       "&field=omega:double&field=phi:double&field=kappa:double",
+                       [[p["photo_id"], p["camera_id"], p["omega"], p["phi"], p["kappa"]] for p in photos],
+                       [QgsGeometry(QgsPoint(float(p["X"]), float(p["Y"]), float(p["Z"]))) for p in photos])
     out = adjust(run, sim, tmp_path, PHOTOS=lyr)
     assert out["SIGMA0"] == pytest.approx(res["SIGMA0"], rel=1e-9)
 
@@ -197,18 +185,13 @@ def _digest(paths):
 
 
 def test_bad_input_names_table_row_field_and_writes_nothing(run, block, tmp_path):
-    from qgis.core import QgsFeature, QgsProcessingException, QgsVectorLayer
+    from qgis.core import QgsProcessingException
     sim, _ = block
     meas, _ = layer_rows(sim["OUTPUT_MEASUREMENTS"])
-    lyr = QgsVectorLayer("None?field=photo_id:string&field=point_id:string&field=x:double"
-                         "&field=y:double&field=sigma:double", "m", "memory")
-    feats = []
-    for i, m in enumerate(meas):
-        f = QgsFeature(lyr.fields())
-        f.setAttributes(["GHOST" if i == 7 else m["photo_id"], m["point_id"], float(m["x"]),
-                         float(m["y"]), float(m["sigma"])])
-        feats.append(f)
-    lyr.dataProvider().addFeatures(feats)
+    lyr = memory_layer("None?field=photo_id:string&field=point_id:string&field=x:double"
+                       "&field=y:double&field=sigma:double",
+                       [["GHOST" if i == 7 else m["photo_id"], m["point_id"], float(m["x"]),
+                         float(m["y"]), float(m["sigma"])] for i, m in enumerate(meas)])
     fid = [f.id() for f in lyr.getFeatures()][7]
     inputs = [sim["OUTPUT_CAMERAS"], sim["OUTPUT_PHOTOS"], sim["OUTPUT_CONTROL"]]
     before = _digest(inputs)
@@ -230,23 +213,17 @@ def test_datum_defect_is_a_processing_error(run, block, tmp_path):
 def test_dbat_sxb_block_through_the_algorithm(run, tmp_path):
     """The SXB block of DBAT in pixels, FRAME local: sigma0 and check points as DBAT prints."""
     from refdata import SXB, dbat_report, ref_path, sxb_tables
-    from qgis.core import QgsFeature, QgsVectorLayer
     if not os.path.isdir(ref_path()):
         pytest.skip("reference data not found")
     t = sxb_tables()
 
-    def memory(table, geometry="None"):
+    def memory(table):
         keys = list(table.columns)
-        spec = "&".join(f"field={k}:{'double' if k not in ('camera_id', 'photo_id', 'point_id', 'kind') else 'string'}"
-                        for k in keys)
-        lyr = QgsVectorLayer(f"{geometry}?{spec}", table.name, "memory")
-        feats = []
-        for i in range(table.n):
-            f = QgsFeature(lyr.fields())
-            f.setAttributes([v.item() if hasattr(v, "item") else v for v in (table.columns[k][i] for k in keys)])
-            feats.append(f)
-        lyr.dataProvider().addFeatures(feats)
-        return lyr
+        text = ("camera_id", "photo_id", "point_id", "kind")
+        spec = "&".join(f"field={k}:{'string' if k in text else 'double'}" for k in keys)
+        return memory_layer(f"None?{spec}", [[v.item() if hasattr(v, "item") else v
+                                              for v in (table.columns[k][i] for k in keys)]
+                                             for i in range(table.n)])
 
     out = run("seqadjust:blockadjustment", {
         "CAMERAS": memory(t["cameras"]), "PHOTOS": memory(t["photos"]),

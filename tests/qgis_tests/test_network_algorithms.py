@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import QGIS_PROCESS, layer_rows
+from conftest import QGIS_PROCESS, layer_rows, memory_layer
 from refdata import ref_path
 
 GAMA = ref_path("gnu-gama", "gama-local")
@@ -65,7 +65,6 @@ def test_vectors_with_covariance_are_imported(run, tmp_path):
 def test_geodetic_frame_network_in_a_crs(run, tmp_path):
     """A small traverse in UTM far from the central meridian, adjusted rigorously: with
     error-free observations computed from known coordinates the adjustment returns them."""
-    from qgis.core import QgsFeature, QgsVectorLayer
     from seqadjust.engine.frames import GeodeticFrame
     from seqadjust.engine.geodetic import predict, HDIST, AZIMUTH, ZENITH, SLOPE
     frame = GeodeticFrame("EPSG:32633", (840000.0, 5500000.0, 300.0))
@@ -80,24 +79,15 @@ def test_geodetic_frame_network_in_a_crs(run, tmp_path):
             val = predict(kind, *args)[0][0]
             unit, sigma = ("m", 0.003) if kind == SLOPE else ("gon", 0.0005)
             obs.append((name, str(s), str(t), val if kind == SLOPE else val * 200 / np.pi, sigma, unit))
-    pts = QgsVectorLayer("None?field=point_id:string&field=X:double&field=Y:double&field=Z:double"
-                         "&field=fix:string", "p", "memory")
-    feats = []
-    for i, (x, y, z) in enumerate(truth):
-        f = QgsFeature(pts.fields())
-        # point 0 fixed; the others start 20 m off
-        f.setAttributes([str(i), float(x) + (0 if i == 0 else 20.0), float(y) - (0 if i == 0 else 15.0),
-                         float(z), "xyz" if i == 0 else ""])
-        feats.append(f)
-    pts.dataProvider().addFeatures(feats)
-    geo = QgsVectorLayer("None?field=obs_id:string&field=kind:string&field=station:string&field=target:string"
-                         "&field=value:double&field=sigma:double&field=unit:string", "g", "memory")
-    feats = []
-    for i, (kind, s, t, val, sigma, unit) in enumerate(obs):
-        f = QgsFeature(geo.fields())
-        f.setAttributes([str(i), kind, s, t, float(val), sigma, unit])
-        feats.append(f)
-    geo.dataProvider().addFeatures(feats)
+    # point 0 fixed; the others start 20 m off
+    pts = memory_layer("None?field=point_id:string&field=X:double&field=Y:double&field=Z:double"
+                       "&field=fix:string",
+                       [[str(i), float(x) + (0 if i == 0 else 20.0), float(y) - (0 if i == 0 else 15.0),
+                         float(z), "xyz" if i == 0 else ""] for i, (x, y, z) in enumerate(truth)])
+    geo = memory_layer("None?field=obs_id:string&field=kind:string&field=station:string"
+                       "&field=target:string&field=value:double&field=sigma:double&field=unit:string",
+                       [[str(i), kind, s, t, float(val), sigma, unit]
+                        for i, (kind, s, t, val, sigma, unit) in enumerate(obs)])
     out = run("seqadjust:networkadjustment", {
         "POINTS": pts, "GEODETIC": geo, "FRAME": 0, "CRS": "EPSG:32633",
         "OUTPUT_POINTS": str(tmp_path / "a.gpkg"), "OUTPUT_ELLIPSES": "TEMPORARY_OUTPUT",
