@@ -13,10 +13,11 @@ def photo_cofactors(structure, z):
     return z.data[structure.slot_index[structure.diag_slot]].reshape(-1, 6, 6)
 
 
-def point_cofactors(structure, z, inverses, W, fixed, n_sets=0):
+def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
     """(m, 3, 3) marginal cofactor blocks of all points (fixed components get zero), and the
-    cofactors of the set orientations (n_sets,)."""
+    cofactors of the set orientations (n_sets,), from the engine.normals.Normals W and WC."""
     v_inv, vc_inv = inverses
+    W, WC = normals.W, normals.WC
     q = v_inv.copy()
     q_sets = np.zeros(n_sets)
     zs = z.data[structure.slot_index].reshape(-1, 6, 6)
@@ -35,9 +36,7 @@ def point_cofactors(structure, z, inverses, W, fixed, n_sets=0):
         P, n, u = len(g.clusters), g.n, g.u
         qc = vc_inv[k].copy()
         if n:
-            idx = g.local[:, :, None] + np.arange(3)[None, None, :]
-            rows = np.take_along_axis(vc_inv[k][:, None, :, :], idx[..., None], axis=2)  # (P,n,3,u)
-            y = np.matmul(W[g.rays], rows)                                           # (P,n,6,u)
+            y = np.matmul(WC[k], vc_inv[k][:, None])                                # (P,n,6,u)
             blocks = both[g.full_slot + structure.n_slots * g.full_trans]           # (P,n,n,6,6)
             zy = np.matmul(blocks, y[:, None]).sum(axis=2)                          # (P,n,6,u)
             qc += np.matmul(np.swapaxes(y.reshape(P, 6 * n, u), 1, 2), zy.reshape(P, 6 * n, u))

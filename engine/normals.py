@@ -38,6 +38,7 @@ class Normals:
     cost: float          # v' P v at the linearization point
     VC: list = None      # per cluster group: (P, u, u) normal blocks of the clusters
     gC: list = None      # per cluster group: (P, u)
+    WC: list = None      # per cluster group: (P, n, 6, u) photo-cluster coupling blocks
 
 
 def sum_by(index, values, n):  # used where no layout is at hand (intersection)
@@ -105,11 +106,12 @@ def form_normals(problem, lin, fixed, structure, geodetic=None):
         idx = np.nonzero(fixed)
         V[idx[0], idx[1], idx[1]] = 1.0
         g_point[fixed] = 0.0
-    VC = gC = None
+    VC = gC = WC = None
     if structure.cluster_groups:
         VC, gC, gcost = _cluster_normals(structure, V, g_point, fixed, geodetic, len(V))
+        WC = structure.cluster_couplings(W)
         cost += gcost
-    return Normals(U, V, W, g_photo, g_point, cost, VC, gC)
+    return Normals(U, V, W, g_photo, g_point, cost, VC, gC, WC)
 
 
 def _cluster_normals(structure, V, g_point, fixed, geodetic, m):

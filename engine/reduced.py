@@ -36,13 +36,14 @@ class PointGroup:
 
 @dataclass
 class ClusterGroup:
-    """Clusters of geodetically connected points (engine.geodetic_block) that all have r rays
-    and u unknowns: each is eliminated as one (u x u) block."""
-    n: int                   # rays per cluster
+    """Clusters of geodetically connected points (engine.geodetic_block) that all are seen by
+    n photos and have u unknowns: each is eliminated as one (u x u) block. Its coupling to
+    the photos is one (6 x u) block per photo (the rays of all its points in that photo
+    summed), so the Schur products are n x n photo blocks, not one per pair of rays."""
+    n: int                   # photos per cluster
     u: int                   # unknowns per cluster
     clusters: np.ndarray     # (P,) cluster ids
-    rays: np.ndarray         # (P, n) ray indices
-    local: np.ndarray        # (P, n) first local unknown of each ray's point
+    photos: np.ndarray       # (P, n) photo of each photo slot
     unknowns: np.ndarray     # (P, u) block unknown index of each local unknown
     pair_point: np.ndarray
     pair_a: np.ndarray
@@ -134,9 +135,8 @@ class ReducedStructure:
                 self.groups.append(PointGroup(int(n), members, rays, pi, ai, bi, to_slots,
                                               full_slot, full_trans))
             else:
-                local, unknowns = extra
-                self.cluster_groups.append(ClusterGroup(int(n), unknowns.shape[1], members, rays,
-                                                        local, unknowns, pi, ai, bi, to_slots,
+                self.cluster_groups.append(ClusterGroup(int(n), extra.shape[1], members, rays,
+                                                        extra, pi, ai, bi, to_slots,
                                                         full_slot, full_trans))
         self.singles = single
         # all cluster pairs summed into slots by one product (one per group would fill a full
@@ -159,33 +159,62 @@ class ReducedStructure:
         self.vc_offset = np.r_[0, np.cumsum(sizes_vc)].astype(np.int64)
         self.gc_offset = np.r_[0, np.cumsum(sizes_gc)].astype(np.int64)
         self.group_u = np.array([g.u for g in self.cluster_groups], dtype=np.int64)
+        sizes_wc = [len(g.clusters) * g.n * NODE * g.u for g in self.cluster_groups]
+        self.wc_offset = np.r_[0, np.cumsum(sizes_wc)].astype(np.int64)
+        if self.cluster_groups:
+            self.wc_index = self._cluster_coupling_index(clusters)
+
+    def cluster_couplings(self, W):
+        """Per cluster group the (P, n, 6, u) blocks W_jC of its photos: the (6 x 3) blocks of
+        the rays of its points in photo j, placed at the points' unknowns."""
+        flat = np.bincount(self.wc_index.ravel(), weights=W[self.cluster_rays].ravel(),
+                           minlength=self.wc_offset[-1])
+        return [flat[self.wc_offset[k]:self.wc_offset[k + 1]].reshape(len(g.clusters), g.n, NODE, g.u)
+                for k, g in enumerate(self.cluster_groups)]
 
     def _cluster_items(self, clusters, ray_point, pos_of_ray, n_points, n_photos):
-        """Raw groups of clusters with the same numbers of rays and unknowns."""
+        """Raw groups of clusters with the same numbers of photos, points and sets; sets
+        self.cluster_rays and the photo slot of each of them (self._cluster_ray_slot)."""
         n_cl = len(clusters.size)
         ray_cluster = clusters.of_point[ray_point]
         rc = np.flatnonzero(ray_cluster >= 0)
-        rc = rc[np.argsort(ray_cluster[rc], kind="stable")]
-        n_rays = np.bincount(ray_cluster[rc], minlength=n_cl)
-        rstart = np.r_[0, np.cumsum(n_rays)[:-1]]
+        # the distinct (cluster, photo) pairs, photos in ordering position within a cluster
+        key = ray_cluster[rc] * n_photos + pos_of_ray[rc]
+        uniq, ray_pair = np.unique(key, return_inverse=True)
+        pair_cluster, pair_pos = uniq // n_photos, uniq % n_photos
+        n_ph = np.bincount(pair_cluster, minlength=n_cl)
+        pstart = np.r_[0, np.cumsum(n_ph)[:-1]]
+        self.cluster_rays = rc
+        self._cluster_ray_slot = ray_pair - pstart[ray_cluster[rc]]
         uc = np.flatnonzero(clusters.unknown_cluster >= 0)
         uc = uc[np.lexsort((clusters.unknown_local[uc], clusters.unknown_cluster[uc]))]
         ustart = np.r_[0, np.cumsum(clusters.size)[:-1]]
         items = []
-        # one layout per group: the same rays, points and sets (points first, then sets)
-        shapes = np.stack([n_rays, clusters.n_points, clusters.n_sets], -1)
+        # one layout per group: the same photos, points and sets (points first, then sets)
+        shapes = np.stack([n_ph, clusters.n_points, clusters.n_sets], -1)
         for n, c, s in np.unique(shapes, axis=0):
             u = 3 * c + s
-            members = np.flatnonzero((n_rays == n) & (clusters.n_points == c) & (clusters.n_sets == s))
+            members = np.flatnonzero((n_ph == n) & (clusters.n_points == c) & (clusters.n_sets == s))
             step = max(1, int(GROUP_BUDGET // max(36 * n * n, u * u, 1)))
             for c0 in range(0, len(members), step):
                 cl = members[c0:c0 + step]
-                rays = rc[rstart[cl][:, None] + np.arange(n)[None, :]].reshape(len(cl), n)
-                local = clusters.point_local[ray_point[rays]].reshape(len(cl), n)
+                pos = pair_pos[pstart[cl][:, None] + np.arange(n)[None, :]].reshape(len(cl), n)
                 unknowns = uc[ustart[cl][:, None] + np.arange(u)[None, :]]
-                items.append(("cluster", cl, rays, (local, unknowns))
-                             + _pairs(pos_of_ray[rays], n_photos))
+                items.append(("cluster", cl, self.order[pos], unknowns) + _pairs(pos, n_photos))
         return items
+
+    def _cluster_coupling_index(self, clusters):
+        """Flat index into the buffer of all (P, n, 6, u) coupling blocks of every element
+        (6 x 3) of W for each cluster ray: one bincount forms all of them."""
+        rc = self.cluster_rays
+        cl = clusters.of_point[self.ray_point[rc]]
+        k = self.cluster_group_of[cl]
+        n = np.array([g.n for g in self.cluster_groups], dtype=np.int64)[k]
+        u = self.group_u[k]
+        local = clusters.point_local[self.ray_point[rc]]
+        base = self.wc_offset[k] + (self.cluster_pos_in[cl] * n + self._cluster_ray_slot) * 6 * u + local
+        rows = np.arange(NODE)[None, :, None] * u[:, None, None]
+        return base[:, None, None] + rows + np.arange(3)[None, None, :]
 
     def _flat_indices(self, prow, pcol):
         """(s, 36) flat indices into BlockTridiagonal.data of the 6x6 block at ordering
@@ -243,12 +272,17 @@ class ReducedStructure:
             if rhs is not None:
                 rb = rhs[g.rays].reshape(len(g.points), -1)
                 vec[g.points] = np.einsum("pri,pr->pi", block, rb)
-        for g in self.cluster_groups:   # rays of cluster points, summed per point
-            rr = g.rays.ravel()
+        if self.cluster_groups:   # rays of cluster points, summed per point
+            rr = self.cluster_rays
             pts = self.ray_point[rr]
-            np.add.at(out, pts, np.matmul(np.swapaxes(rows[rr], 1, 2), rows[rr]))
+            m = self.n_points
+            gram = np.matmul(np.swapaxes(rows[rr], 1, 2), rows[rr]).reshape(len(rr), -1)
+            flat = pts[:, None] * (c * c) + np.arange(c * c)[None, :]
+            out += np.bincount(flat.ravel(), weights=gram.ravel(), minlength=m * c * c).reshape(m, c, c)
             if rhs is not None:
-                np.add.at(vec, pts, np.einsum("kri,kr->ki", rows[rr], rhs[rr]))
+                g_r = np.einsum("kri,kr->ki", rows[rr], rhs[rr])
+                flat = pts[:, None] * c + np.arange(c)[None, :]
+                vec += np.bincount(flat.ravel(), weights=g_r.ravel(), minlength=m * c).reshape(m, c)
         return out if rhs is None else (out, vec)
 
 

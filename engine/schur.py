@@ -59,6 +59,7 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
     q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
     per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
     per_ray[~single[ray_point]] = 0.0
+    photo_terms = []
     vc_inv = []
     pair_blocks = []
     for k, g in enumerate(structure.cluster_groups):
@@ -71,25 +72,23 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         inv, ln = _cluster_inverses(vc, g)
         vc_inv.append(inv)
         if n:
-            zc = np.matmul(normals.W[g.rays], _rows_of(ln, g)).reshape(P, 6 * n, u)
+            wc = normals.WC[k]                                            # (P, n, 6, u)
+            zc = np.matmul(wc.reshape(P, 6 * n, u), ln)
             r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
             pair_blocks.append(r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36))
             qc = np.matmul(inv, normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
-            qr = np.take_along_axis(qc[:, None, :].repeat(n, 1),
-                                    g.local[:, :, None] + np.arange(3)[None, None, :], axis=2)
-            per_ray[g.rays] = np.matmul(normals.W[g.rays], qr[..., None])[..., 0]
+            photo_terms.append((g.photos.ravel(), np.einsum("pasu,pu->pas", wc, qc).reshape(-1, 6)))
     if pair_blocks:
         sums -= structure.cluster_to_slots @ np.concatenate(pair_blocks)
     mat = structure.new_matrix()
     mat.data[structure.slot_index.ravel()] = sums.ravel()
     reduced_g = normals.g_photo - structure.sum_per_photo(per_ray)
+    if photo_terms:
+        photos = np.concatenate([t[0] for t in photo_terms])
+        terms = np.concatenate([t[1] for t in photo_terms])
+        flat = (photos[:, None] * 6 + np.arange(6)[None, :]).ravel()
+        reduced_g -= np.bincount(flat, weights=terms.ravel(), minlength=reduced_g.size).reshape(-1, 6)
     return mat, structure.to_ordered(reduced_g), (v_inv, vc_inv)
-
-
-def _rows_of(mat, g):
-    """(P, n, 3, u): the three rows of each cluster matrix that belong to each ray's point."""
-    idx = g.local[:, :, None] + np.arange(3)[None, None, :]          # (P, n, 3)
-    return np.take_along_axis(mat[:, None, :, :], idx[..., None], axis=2)
 
 
 def _cluster_inverses(vc, g):
@@ -119,11 +118,9 @@ def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0)
     d_sets = np.zeros(n_sets)
     m = len(dx)
     for k, g in enumerate(structure.cluster_groups):
-        rc = normals.gC[k].copy()
+        rc = normals.gC[k]
         if g.n:
-            idx = g.local[:, :, None] + np.arange(3)[None, None, :]
-            pi = np.repeat(np.arange(len(g.clusters)), g.n * 3).reshape(idx.shape)
-            np.add.at(rc, (pi, idx), -w_dx[g.rays])
+            rc = rc - np.einsum("pasu,pas->pu", normals.WC[k], dx_photo[g.photos])
         d = np.matmul(vc_inv[k], rc[:, :, None])[:, :, 0]
         unk = g.unknowns
         pt = unk < 3 * m

@@ -277,9 +277,24 @@ def _simulate_geodetic(spec, rng, frame, point_ids, truth, kinds, n_rays):
     np.fill_diagonal(d, np.inf)
     order = np.argsort(d, axis=1)
     n_obs = 0
+    # a line (unordered pair) gets a slope or a horizontal distance, not both: a surveyor
+    # records one of them (the instrument reduces one to the other with the zenith angle), and
+    # the two together without a zenith angle make the height difference a two-valued
+    # sqrt(s^2 - h^2), a needlessly non-linear start for Gauss-Newton
+    nearest = order[:, 0]
+    line = np.minimum(np.arange(len(sub)), nearest) * len(sub) + np.maximum(np.arange(len(sub)), nearest)
+    distance_lines = {}
     for kind, count in wanted.items():
         code = KIND_CODES[kind]
-        st = rng.choice(len(sub), size=count, replace=True)
+        candidates = np.arange(len(sub))
+        if kind in ("slope_distance", "horizontal_distance"):
+            other = distance_lines.get("horizontal_distance" if kind == "slope_distance" else "slope_distance")
+            if other is not None:
+                free = candidates[~np.isin(line, other)]
+                candidates = free if len(free) else candidates
+        st = rng.choice(candidates, size=count, replace=True)
+        if kind in ("slope_distance", "horizontal_distance"):
+            distance_lines[kind] = np.unique(line[st])
         for i in st:
             s_, t_, b_ = sub[i], sub[order[i, 0]], sub[order[i, 1]]
             hi, ht = (1.5, 1.3) if kind not in ("height_difference",) else (0.0, 0.0)

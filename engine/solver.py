@@ -35,6 +35,10 @@ class SolverOptions:
     covariances: bool = True
 
 
+# relative rise of v'Pv taken as rounding when a step near the tolerance is rejected (adjust)
+ROUNDING = 1e-9
+
+
 def weights(problem):
     """Ray weights (k, 2), control weights (g, 3) and the fixed components (m, 3) per point."""
     rays = problem.rays
@@ -265,9 +269,15 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
                        float(np.abs(dx_sets).max(initial=0)))
         accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
         small = pos_step < options.tolerance and ang_step < options.tolerance
-        if small and np.isfinite(trial_cost) and not accepted and trial_cost <= cost * (1 + 1e-9):
-            # a step below the tolerance that changes v'Pv only at rounding level: converged at
-            # the current state (repeating it with more damping would not change anything)
+        # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
+        # length, 1e-6 rad, far below any standard deviation) that does not lower v'Pv but
+        # changes it only at the level at which v'Pv itself is computed (heights through PROJ:
+        # about 1e-10 relative): the current state is the minimum
+        settled = (damping == 0.0 and pos_step < 1e3 * options.tolerance
+                   and ang_step < 1e3 * options.tolerance)
+        if (small or settled) and np.isfinite(trial_cost) and not accepted and trial_cost <= cost * (1 + ROUNDING):
+            # converged at the current state (repeating the step with more damping would not
+            # change anything)
             history.append(IterationRecord(it, cost, damping, pos_step * scale, ang_step, False))
             converged = True
             break
@@ -311,7 +321,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     if options.covariances:
         z = factor.selected_inverse()
         photo_cov = factor_used * photo_cofactors(structure, z)
-        q_pts, q_sets = point_cofactors(structure, z, v_inv, normals.W, fixed, problem.n_sets)
+        q_pts, q_sets = point_cofactors(structure, z, v_inv, normals, fixed, problem.n_sets)
         point_cov = factor_used * q_pts
         orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
     timings["covariance"] = time.perf_counter() - t_cov

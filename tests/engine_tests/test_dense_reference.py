@@ -73,7 +73,7 @@ def test_one_step_and_cofactors_equal_dense(case):
     Qfull[np.ix_(keep, keep)] = Q
     z = factor.selected_inverse()
     qp = photo_cofactors(structure, z)
-    qx, q_sets = point_cofactors(structure, z, v_inv, normals.W, fixed, problem.n_sets)
+    qx, q_sets = point_cofactors(structure, z, v_inv, normals, fixed, problem.n_sets)
     ref_p = np.stack([Qfull[6 * j:6 * j + 6, 6 * j:6 * j + 6] for j in range(n)])
     ref_x = np.stack([Qfull[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * i:6 * n + 3 * i + 3]
                       for i in range(len(problem.points.ids))])
