@@ -1,7 +1,7 @@
 """Symmetric positive definite matrices stored as dense blocks on a block tridiagonal band.
 
-The reduced camera system of a photogrammetric block, ordered by reverse Cuthill-McKee, is
-banded; cutting it into diagonal blocks at least as wide as the band makes it block
+The reduced camera system of a photogrammetric block, suitably ordered, is banded; cutting it
+into diagonal blocks at least as wide as the band where they stand makes it block
 tridiagonal. Its Cholesky factor keeps that structure, and so do the entries of the inverse
 that the marginal covariances need (the Takahashi recurrence). Every step is a dense BLAS-3
 operation on blocks, so the cost is O(n b^2) with n unknowns and bandwidth b.
@@ -11,34 +11,63 @@ from scipy.linalg import LinAlgError, cholesky, solve_triangular
 
 
 class BlockTridiagonal:
-    """nb diagonal blocks (m x m, lower triangle used) and nb-1 subdiagonal blocks, in one buffer
-    so that entries can be scattered with precomputed flat indices."""
+    """Diagonal blocks (m_i x m_i, lower triangle used) and subdiagonal blocks (m_{i+1} x m_i)
+    of sizes ``sizes`` (one per diagonal block; they may differ, so that the blocks follow a
+    band that is wider in some places than in others), in one buffer so that entries can be
+    scattered with precomputed flat indices."""
 
-    def __init__(self, nb, m):
-        self.nb, self.m = nb, m
-        self.data = np.zeros(nb * m * m + max(nb - 1, 0) * m * m)
-        self.diag = self.data[: nb * m * m].reshape(nb, m, m)
-        self.sub = self.data[nb * m * m:].reshape(max(nb - 1, 0), m, m)
+    def __init__(self, sizes):
+        self.sizes = sizes = np.asarray(sizes, dtype=np.int64)
+        self.nb = len(sizes)
+        self.n = int(sizes.sum())
+        d_len = sizes ** 2
+        s_len = sizes[1:] * sizes[:-1]
+        self.diag_offset = np.r_[0, np.cumsum(d_len)].astype(np.int64)
+        self.sub_offset = self.diag_offset[-1] + np.r_[0, np.cumsum(s_len)].astype(np.int64)
+        self.data = np.zeros(int(self.sub_offset[-1]))
+        self.diag = _Blocks([self.data[a:b].reshape(m, m) for a, b, m in
+                             zip(self.diag_offset[:-1], self.diag_offset[1:], sizes)])
+        self.sub = _Blocks([self.data[a:b].reshape(r, c) for a, b, r, c in
+                            zip(self.sub_offset[:-1], self.sub_offset[1:], sizes[1:], sizes[:-1])])
+
+    @classmethod
+    def uniform(cls, nb, m):
+        return cls(np.full(nb, m))
 
     def cholesky(self):
         """Block Cholesky factor L (S = L L^T): L_ii = chol(D_i - L_{i,i-1} L_{i,i-1}^T),
         L_{i+1,i} = E_i L_ii^-T. Raises :class:`SingularBlockError` naming the failing block."""
-        diag = np.empty_like(self.diag)
-        sub = np.empty_like(self.sub)
+        diag, sub = [], []
         carry = None
         for i in range(self.nb):
             d = self.diag[i] if carry is None else self.diag[i] - carry
             try:
-                diag[i] = cholesky(d, lower=True, check_finite=False)
+                li = cholesky(d, lower=True, check_finite=False)
             except LinAlgError as exc:
                 raise SingularBlockError(i, _failing_column(d)) from exc
-            if not np.all(np.isfinite(diag[i])):
+            if not np.all(np.isfinite(li)):
                 raise SingularBlockError(i, None)
+            diag.append(li)
             if i < self.nb - 1:
-                sub[i] = solve_triangular(diag[i], self.sub[i].T, lower=True,
-                                          check_finite=False).T
+                sub.append(solve_triangular(li, self.sub[i].T, lower=True, check_finite=False).T)
                 carry = sub[i] @ sub[i].T
         return BlockCholesky(diag, sub)
+
+
+class _Blocks:
+    """The block views of a BlockTridiagonal: ``blocks[i] = a`` writes into the buffer."""
+
+    def __init__(self, views):
+        self._views = views
+
+    def __getitem__(self, i):
+        return self._views[i]
+
+    def __setitem__(self, i, value):
+        self._views[i][...] = value
+
+    def __len__(self):
+        return len(self._views)
 
 
 class SingularBlockError(Exception):
@@ -59,33 +88,36 @@ def _failing_column(d):
 
 
 class BlockCholesky:
-    """The factor L of a :class:`BlockTridiagonal`, with solves and the selected inverse."""
+    """The factor L of a :class:`BlockTridiagonal` (lists of its diagonal and subdiagonal
+    blocks), with solves and the selected inverse."""
 
     def __init__(self, diag, sub):
         self.diag, self.sub = diag, sub
-        self.nb, self.m = diag.shape[0], diag.shape[1]
+        self.nb = len(diag)
+        self.sizes = np.array([d.shape[0] for d in diag], dtype=np.int64)
+        self.bounds = np.r_[0, np.cumsum(self.sizes)].astype(np.int64)
 
     def solve(self, rhs):
-        """x with L L^T x = rhs; rhs (nb*m,) or (nb*m, q) for several right-hand sides."""
-        b = np.asarray(rhs, dtype=float).reshape(self.nb, self.m, -1)
-        y = np.empty_like(b)
+        """x with L L^T x = rhs; rhs (n,) or (n, q) for several right-hand sides."""
+        b = np.asarray(rhs, dtype=float).reshape(self.bounds[-1], -1)
+        blocks = [b[self.bounds[i]:self.bounds[i + 1]] for i in range(self.nb)]
+        y = []
         for i in range(self.nb):
-            r = b[i] if i == 0 else b[i] - self.sub[i - 1] @ y[i - 1]
-            y[i] = solve_triangular(self.diag[i], r, lower=True, check_finite=False)
-        x = np.empty_like(b)
+            r = blocks[i] if i == 0 else blocks[i] - self.sub[i - 1] @ y[i - 1]
+            y.append(solve_triangular(self.diag[i], r, lower=True, check_finite=False))
+        x = [None] * self.nb
         for i in range(self.nb - 1, -1, -1):
             r = y[i] if i == self.nb - 1 else y[i] - self.sub[i].T @ x[i + 1]
             x[i] = solve_triangular(self.diag[i], r, lower=True, trans="T", check_finite=False)
-        return x.reshape(np.shape(rhs))
+        return np.concatenate(x).reshape(np.shape(rhs))
 
     def selected_inverse(self):
         """Blocks of S^-1 on the block tridiagonal band (Takahashi, Fagan & Chen 1973):
         Z_{i+1,i} = -Z_{i+1,i+1} L_{i+1,i} L_ii^-1,
         Z_ii = L_ii^-T L_ii^-1 - Z_{i+1,i}^T L_{i+1,i} L_ii^-1, from the last block upward."""
-        z = BlockTridiagonal(self.nb, self.m)
-        eye = np.eye(self.m)
+        z = BlockTridiagonal(self.sizes)
         for i in range(self.nb - 1, -1, -1):
-            linv = solve_triangular(self.diag[i], eye, lower=True, check_finite=False)
+            linv = solve_triangular(self.diag[i], np.eye(self.sizes[i]), lower=True, check_finite=False)
             zii = linv.T @ linv
             if i < self.nb - 1:
                 g = self.sub[i] @ linv                     # L_{i+1,i} L_ii^-1

@@ -82,15 +82,21 @@ class ReducedStructure:
         for order in candidates:
             pos = np.empty(n_photos, dtype=np.int64)
             pos[order] = np.arange(n_photos)
-            band = int(np.abs(pos[coo.row] - pos[coo.col]).max()) if coo.nnz else 0
-            if best is None or band < best[2]:
-                best = (order, pos, band)
-        order, pos, band = best
+            hi, lo = np.maximum(pos[coo.row], pos[coo.col]), np.minimum(pos[coo.row], pos[coo.col])
+            reach_to = np.arange(n_photos)
+            np.minimum.at(reach_to, hi, lo)
+            bounds, cost = partition_blocks(reach_to)
+            if best is None or cost < best[3]:
+                best = (order, pos, bounds, cost, int((hi - lo).max(initial=0)))
+        order, pos, bounds, _, band = best
         self.order, self.pos, self.band = order, pos, band
-        self.photos_per_block = max(band, 1)
-        self.nb = -(-n_photos // self.photos_per_block)
-        self.m = self.photos_per_block * NODE
-        self.size = self.nb * self.m
+        # diagonal blocks: photos bounds[b] .. bounds[b+1]-1 in ordering positions
+        self.bounds = bounds
+        self.nb = len(bounds) - 1
+        self.block_of = np.repeat(np.arange(self.nb), np.diff(bounds))
+        self.block_sizes = np.diff(bounds) * NODE
+        self.size = n_photos * NODE
+        self._layout = BlockTridiagonal(self.block_sizes)
 
         # rays per photo, padded with index k (a zero row appended by the users)
         by_photo = np.argsort(ray_photo, kind="stable")
@@ -219,33 +225,31 @@ class ReducedStructure:
     def _flat_indices(self, prow, pcol):
         """(s, 36) flat indices into BlockTridiagonal.data of the 6x6 block at ordering
         positions (prow, pcol), prow >= pcol, in the lower band."""
-        bs, m, nb = self.photos_per_block, self.m, self.nb
-        bi, bj = prow // bs, pcol // bs
-        ri, rj = (prow % bs) * NODE, (pcol % bs) * NODE
+        bi, bj = self.block_of[prow], self.block_of[pcol]
         if np.any((bi != bj) & (bi != bj + 1)):
             raise AssertionError("pair outside the block tridiagonal band")
-        base = np.where(bi == bj, bi * m * m, nb * m * m + bj * m * m) + ri * m + rj
-        local = (np.arange(NODE)[:, None] * m + np.arange(NODE)[None, :]).ravel()
-        return base[:, None] + local[None, :]
+        ri = (prow - self.bounds[bi]) * NODE
+        rj = (pcol - self.bounds[bj]) * NODE
+        stride = self.block_sizes[bj]     # columns of the diagonal (bi == bj) or sub block
+        lay = self._layout
+        base = np.where(bi == bj, lay.diag_offset[bi], lay.sub_offset[np.maximum(bj, 0)]
+                        if lay.nb > 1 else 0) + ri * stride + rj
+        local = np.arange(NODE)[None, :, None] * stride[:, None, None] + np.arange(NODE)[None, None, :]
+        return base[:, None] + local.reshape(len(base), -1)
 
     def new_matrix(self):
-        """An empty reduced matrix; padding rows past the last photo get a unit diagonal."""
-        mat = BlockTridiagonal(self.nb, self.m)
-        pad = np.arange(self.n_photos * NODE, self.size)
-        if len(pad):
-            local = pad - (self.nb - 1) * self.m
-            mat.diag[-1][local, local] = 1.0
-        return mat
+        """An empty reduced matrix."""
+        return BlockTridiagonal(self.block_sizes)
 
     def to_ordered(self, x):
-        """(n_photos, 6, ...) in photo order -> padded vector in ordering positions."""
-        out = np.zeros((self.nb * self.photos_per_block, NODE) + x.shape[2:])
+        """(n_photos, 6, ...) in photo order -> vector in ordering positions."""
+        out = np.zeros((self.n_photos, NODE) + x.shape[2:])
         out[self.pos] = x
         return out.reshape((self.size,) + x.shape[2:])
 
     def from_ordered(self, v):
         """Inverse of :meth:`to_ordered`."""
-        v = v.reshape((self.nb * self.photos_per_block, NODE) + v.shape[1:])
+        v = v.reshape((self.n_photos, NODE) + v.shape[1:])
         return v[self.pos]
 
     def sum_per_photo(self, values):
@@ -284,6 +288,71 @@ class ReducedStructure:
                 flat = pts[:, None] * c + np.arange(c)[None, :]
                 vec += np.bincount(flat.ravel(), weights=g_r.ravel(), minlength=m * c).reshape(m, c)
         return out if rhs is None else (out, vec)
+
+
+# Cost model of the block tridiagonal factorization and selected inverse in flops, per block of
+# m unknowns after one of m_prev: Cholesky m^3/3, the subdiagonal solve m m_prev^2 and its
+# product m^2 m_prev, about as much again for the selected inverse; plus the per-block overhead
+# of the LAPACK calls (about 60 microseconds, some 6e5 flops here).
+BLOCK_OVERHEAD = 6e5
+
+
+def _block_cost(m, m_prev):
+    return 2.0 * (m ** 3 / 3.0 + m * m_prev ** 2 + m ** 2 * m_prev) + BLOCK_OVERHEAD
+
+
+def partition_blocks(reach_to, max_sizes=32):
+    """Diagonal blocks of the cheapest block tridiagonal form of a matrix whose row i (ordering
+    position of a photo) couples down to column reach_to[i]: the rows of block k+1 may only
+    reach into blocks k and k+1. Dynamic programming over (end of a block, its size), sizes
+    up to the band (at most ``max_sizes`` distinct ones, so that the cost stays
+    O(n max_sizes^2)); the last block takes whatever size remains. Returns (bounds (nb+1,) in
+    photo positions, cost in flops)."""
+    n = len(reach_to)
+    reach_to = np.asarray(reach_to, dtype=np.int64)
+    band = int((np.arange(n) - reach_to).max(initial=0)) + 1
+    if n <= band:
+        return np.array([0, n], dtype=np.int64), float(_block_cost(NODE * n, 0.0))
+    sizes = np.unique(np.linspace(1, band, min(band, max_sizes)).round().astype(np.int64))
+    w = sizes.astype(float) * NODE
+    cost = _block_cost(w[:, None], w[None, :])        # (new size, previous size)
+    f = np.full((n + 1, len(sizes)), np.inf)   # f[e, j]: cheapest partition of [0, e) whose
+    back = np.full((n + 1, len(sizes)), -1)    # last block has size sizes[j]
+    first = sizes < n
+    f[sizes[first], np.flatnonzero(first)] = _block_cost(w[first], 0.0)
+    tail = (np.inf, None)
+    for e in range(1, n):
+        fe = f[e]
+        if not np.isfinite(fe).any():
+            continue
+        window = np.minimum.accumulate(reach_to[e:e + band])   # min reach of rows e .. e+s-1
+        # the last block: [e, n), if it is not wider than the band
+        if n - e <= band:
+            allowed = sizes >= e - window[n - e - 1]
+            c = np.where(allowed, fe + _block_cost(NODE * (n - e), w), np.inf)
+            j = int(c.argmin())
+            if c[j] < tail[0]:
+                tail = (float(c[j]), (e, j))
+        j_new = np.flatnonzero(sizes < n - e)
+        if not len(j_new):
+            continue
+        lowest = window[sizes[j_new] - 1]
+        # the previous block [e - s_prev, e) must contain that reach: s_prev >= e - lowest
+        allowed = sizes[None, :] >= (e - lowest)[:, None]
+        total = np.where(allowed, fe[None, :] + cost[j_new], np.inf)
+        best = total.argmin(axis=1)
+        val = total[np.arange(len(j_new)), best]
+        ends = e + sizes[j_new]
+        better = val < f[ends, j_new]
+        f[ends[better], j_new[better]] = val[better]
+        back[ends[better], j_new[better]] = best[better]
+    total_cost, (e, j) = tail
+    bounds = [n]
+    while j >= 0:
+        bounds.append(e)
+        e, j = e - sizes[j], back[e, j]
+    bounds.append(0)
+    return np.array(bounds[::-1], dtype=np.int64), total_cost
 
 
 def _axis_orders(centres):

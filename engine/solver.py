@@ -2,8 +2,8 @@
 
 Each iteration linearizes all observations, forms the normal equations by blocks, eliminates
 the points (3x3 blocks) to the reduced camera system, factors that banded system (photos in
-reverse Cuthill-McKee or block-axis order, whichever gives the narrower band; block tridiagonal
-Cholesky), and back-substitutes the points.
+reverse Cuthill-McKee or block-axis order, whichever is cheaper cut into block tridiagonal form;
+block Cholesky), and back-substitutes the points.
 After convergence the marginal covariances of every photo and point come from the selected
 inverse of the same factorization.
 """
@@ -185,10 +185,10 @@ def _factor(problem, structure, normals, damping=0.0):
 
 
 def _singular_message(problem, structure, exc):
-    bs = structure.photos_per_block
-    photos = structure.order[exc.block * bs:(exc.block + 1) * bs]
+    first, last = structure.bounds[exc.block], structure.bounds[exc.block + 1]
+    photos = structure.order[first:last]
     if exc.column is not None:
-        photos = structure.order[exc.block * bs + exc.column // 6: exc.block * bs + exc.column // 6 + 1]
+        photos = structure.order[first + exc.column // 6: first + exc.column // 6 + 1]
     ids = ", ".join(str(problem.photos.ids[j]) for j in photos[:10])
     return ("The normal equations are singular (the block is not determined) at photo(s) "
             f"{ids}: check that they share enough points with the rest of the block and that "

@@ -21,7 +21,7 @@ def _random(nb, m, seed):
 @pytest.mark.parametrize("nb,m", [(1, 6), (3, 6), (5, 12)])
 def test_factor_solve_selected_inverse(nb, m):
     a = _random(nb, m, nb * m)
-    bt = BlockTridiagonal(nb, m)
+    bt = BlockTridiagonal.uniform(nb, m)
     for b in range(nb):
         bt.diag[b] = np.tril(a[b * m:(b + 1) * m, b * m:(b + 1) * m])   # lower part only
         if b < nb - 1:
@@ -39,9 +39,35 @@ def test_factor_solve_selected_inverse(nb, m):
 
 
 def test_indefinite_matrix_names_its_block():
-    bt = BlockTridiagonal(2, 3)
+    bt = BlockTridiagonal.uniform(2, 3)
     bt.diag[0] = np.eye(3)
     bt.diag[1] = -np.eye(3)
     with pytest.raises(SingularBlockError) as err:
         bt.cholesky()
     assert err.value.block == 1
+
+
+def test_blocks_of_different_sizes():
+    sizes = [6, 18, 12, 30, 6]
+    n = sum(sizes)
+    edges = np.r_[0, np.cumsum(sizes)]
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(n, n))
+    a = a @ a.T + n * np.eye(n)
+    blk = np.searchsorted(edges, np.arange(n), side="right") - 1
+    a[np.abs(blk[:, None] - blk[None, :]) > 1] = 0.0      # block tridiagonal
+    bt = BlockTridiagonal(sizes)
+    for b in range(len(sizes)):
+        bt.diag[b] = np.tril(a[edges[b]:edges[b + 1], edges[b]:edges[b + 1]])
+        if b < len(sizes) - 1:
+            bt.sub[b] = a[edges[b + 1]:edges[b + 2], edges[b]:edges[b + 1]]
+    f = bt.cholesky()
+    rhs = rng.normal(size=n)
+    assert np.allclose(f.solve(rhs), np.linalg.solve(a, rhs), rtol=1e-11, atol=1e-13)
+    z = f.selected_inverse()
+    inv = np.linalg.inv(a)
+    for b in range(len(sizes)):
+        assert np.allclose(z.diag[b], inv[edges[b]:edges[b + 1], edges[b]:edges[b + 1]], rtol=1e-10, atol=1e-14)
+        if b < len(sizes) - 1:
+            assert np.allclose(z.sub[b], inv[edges[b + 1]:edges[b + 2], edges[b]:edges[b + 1]],
+                               rtol=1e-10, atol=1e-14)
