@@ -15,6 +15,8 @@ MUST_PASS = {
     "bug/2019-08-20-knin_test",
     "bug/extern-tst-tetrahedron-3-gon",
     "bug/test-linearization-angle",
+    "bug/tst-tetrahedron-1",
+    "bug/tst-tetrahedron-2",
     "bug/tst-tetrahedron-3-deg",
     "bug/tst-tetrahedron-3-gon",
     "ctu/2019-zeman",
@@ -64,8 +66,12 @@ MUST_PASS = {
     "krumm/3D/Wolf_SpatialPolygonTraverse_fix",
     "mikhail-7.4",
     "mikhail-7.4-cov",
+    "minimal",
     "seq-dsuloha-d",
     "stroner-levelling-a",
+    "tetrahedron",
+    "triangle-1",
+    "triangle-2",
     "zoltan-test_2d_dms",
     "zoltan-test_2d_gon",
 }
@@ -75,8 +81,10 @@ ALL = networks() if os.path.isdir(GAMA) else []
 
 
 def test_the_networks_of_the_issue_are_in_the_passing_set():
-    # issue 3 names: gama-local and its azimuth variants, mikhail-7.4, the Krumm/Ghilani examples
+    # issue 3 names: gama-local and its azimuth variants, mikhail-7.4, the tetrahedra, a ctu
+    # network, the Krumm/Ghilani examples
     for name in ("gama-local", "azimuth-distance", "fixed-azimuth", "mikhail-7.4",
+                 "bug/tst-tetrahedron-1", "bug/tst-tetrahedron-2", "tetrahedron",
                  "bug/tst-tetrahedron-3-gon", "bug/tst-tetrahedron-3-deg", "ctu/2019-zeman",
                  "krumm/1D/Ghilani12_6_Height_fix", "krumm/2D/Ghilani14_5_Distance_fix",
                  "krumm/2D/Ghilani16_2_DistanceAngleAzimuth_fix",
