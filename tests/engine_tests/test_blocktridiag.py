@@ -71,3 +71,21 @@ def test_blocks_of_different_sizes():
         if b < len(sizes) - 1:
             assert np.allclose(z.sub[b], inv[edges[b + 1]:edges[b + 2], edges[b]:edges[b + 1]],
                                rtol=1e-10, atol=1e-14)
+
+
+def test_partition_keeps_every_coupling_within_neighbouring_blocks():
+    from engine.reduced import _block_cost, partition_blocks
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        n = int(rng.integers(1, 120))
+        reach_to = np.maximum(np.arange(n) - rng.integers(0, 20, n) * (rng.random(n) < 0.3)
+                              - rng.integers(0, 6, n), 0)
+        bounds, cost = partition_blocks(reach_to)
+        assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) > 0)
+        block = np.searchsorted(bounds, np.arange(n), side="right") - 1
+        assert np.all(block - block[reach_to] <= 1)
+        # never dearer than cutting uniformly at the band
+        band = int((np.arange(n) - reach_to).max()) + 1
+        uniform = np.r_[np.arange(0, n, band), n]
+        sizes = 6.0 * np.diff(uniform)
+        assert cost <= _block_cost(sizes, np.r_[0.0, sizes[:-1]]).sum() * (1 + 1e-12)
