@@ -47,3 +47,4 @@ class BlockResult:
     geodetic_residual: Optional[np.ndarray] = None   # (k_g,) observed - adjusted (rad, m)
     orient_sd: Optional[np.ndarray] = None           # (n_sets,) rad
     clusters: Any = None
+    inverses: Any = None            # (V_p^-1 (m, 3, 3), [V_C^-1 per cluster group]) of the factorization

@@ -33,6 +33,7 @@ class SolverOptions:
     tolerance: float = 1e-9          # relative step (positions / mean ray length) and rad
     variance_factor: str = "a-posteriori"   # or "a-priori"
     covariances: bool = True
+    require_convergence: bool = True   # False: stop after max_iterations without an error
 
 
 # relative rise of v'Pv taken as rounding when a step near the tolerance is rejected (adjust)
@@ -209,11 +210,12 @@ def datum_description(problem):
 
 
 def adjust(problem, options=None, progress: Optional[Callable] = None,
-           is_cancelled: Optional[Callable] = None):
+           is_cancelled: Optional[Callable] = None, start: Optional[BlockState] = None):
     """Adjust a :class:`BlockProblem`; returns a :class:`BlockResult`.
 
     ``progress(fraction, message)`` and ``is_cancelled()`` connect to the caller's feedback;
-    cancellation is honoured between iterations.
+    cancellation is honoured between iterations. ``start``: a state to start from instead of
+    the approximations (a warm start, e.g. after sequential updates).
     """
     options = options or SolverOptions()
     progress = progress or (lambda f, m: None)
@@ -226,7 +228,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     ctrl = problem.control
     comp = ctrl.components()
     used = comp.any(axis=1)
-    state = initial_state(problem)
+    state = initial_state(problem) if start is None else start.copy()
     geo = _Geodetic(problem)
     if problem.geodetic is None or not problem.geodetic.active.any():
         # with geodetic observations (distances give scale, azimuths orientation) the datum can
@@ -298,7 +300,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
             if damping > 1e8:
                 break
     timings["iterations"] = time.perf_counter() - t_iter
-    if not converged:
+    if not converged and options.require_convergence:
         raise DivergenceError(
             f"The adjustment did not converge in {len(history)} iterations (last v'Pv "
             f"{cost:.6g}, last step {history[-1].max_position_step:.3g} m / "
@@ -335,4 +337,4 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         timings=timings, converged=converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=normals, factor=factor,
         selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
-        orient_sd=orient_sd, clusters=clusters)
+        orient_sd=orient_sd, clusters=clusters, inverses=v_inv)

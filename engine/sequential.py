@@ -1,0 +1,548 @@
+"""Sequential updates of a block adjustment: observations switched off and on, the solution and
+its precision updated without a new factorization.
+
+Everything happens on the reduced camera system S (photos only, points eliminated). Every
+image measurement and control point belongs to one point p, and p contributes to S and r
+    S_p = blockdiag_a(B_a' P_a B_a) - W_p V_p^-1 W_p',   r_p = (B_a' P_a l_a)_a - W_p V_p^-1 g_p
+over its active rays a (W_p stacks W_a = B_a' P_a C_a; V_p = sum_a C_a' P_a C_a + control
+weights). Changing the observations of some points changes S by D = sum_p (S_p,new - S_p,old)
+on the photos they touch; with D_p = F L F' (eigen-decomposition, rank q) and U = E F (E puts
+those photos' rows in place), Sherman-Morrison-Woodbury gives
+    S+^-1 = S^-1 - K M^-1 K',   K = S^-1 U,   M = L^-1 + U' K.
+Adding observations has L > 0, removing them L < 0 (Pg -> -Pg). S+ is positive definite iff M
+has as many negative eigenvalues as L (Haynsworth inertia additivity): that is how a removal
+that would leave photos undetermined is recognized. S^-1 is never formed: K comes from solves
+with the base Cholesky factor and the chain of earlier corrections.
+The update is linear at the base linearization. Photo corrections dx = S+^-1 r+; points
+dx_p = V_p^-1 (g_p - W_p' dx) for all points. Cofactors:
+    Q_j+ = Q_j - K_j M^-1 K_j'                                         (photos)
+    Q_p+ = Q_p - T_p M^-1 T_p',  T_p = sum_a Y_a' K_j(a),  Y_a = W_a V_p^-1   (untouched points)
+    Q_p+ = V_p^-1 + Y_p' S+^-1 Y_p                                      (points whose observations changed)
+and v'Pv = l'Pl - r' S^-1 r - sum_p g_p' V_p^-1 g_p (the minimum of the linearized problem).
+Geodetic observations, and image measurements of points tied into geodetic clusters, are
+updated by a warm-started re-adjustment instead (said in the report).
+"""
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .covariance import photo_cofactors
+from .errors import AdjustmentError, InputError
+from .problem import KIND_COMPONENTS
+from .results import BlockResult
+from .schur import back_substitute, reduce_points
+from .solver import SolverOptions, _apply_step, adjust
+
+MAX_CHAIN_RANK = 120      # corrections kept before the reduced system is refactorized
+EIG_TOL = 1e-10           # eigenvalues of D below this (relative) are rounding
+
+
+class UndeterminedError(AdjustmentError):
+    """A removal would leave photos or points undetermined."""
+
+
+@dataclass
+class UpdateReport:
+    """What one sequential update did."""
+    rays_on: int = 0
+    rays_off: int = 0
+    control_on: int = 0
+    control_off: int = 0
+    geodetic_changed: int = 0
+    rank: int = 0                    # rank of the Woodbury correction
+    method: str = "sequential"       # "sequential", "refactorized" or "re-adjusted"
+    reason: str = ""
+    dropped_points: list = field(default_factory=list)
+    left_points: list = field(default_factory=list)
+    seconds: float = 0.0
+    relinearized: int = 0
+
+
+class SequentialBlock:
+    """A converged block adjustment that takes sequential updates.
+
+    ``problem`` and ``result`` from :func:`engine.solver.adjust`. The problem's active flags
+    are updated in place as observations are switched (the problem then describes the
+    current adjustment)."""
+
+    def __init__(self, problem, result, options=None):
+        self.options = options or SolverOptions()
+        self._rebase(problem, result)
+
+    # -- set-up at a base linearization ------------------------------------------------------
+    def _rebase(self, problem, result):
+        self.problem = problem
+        self.base = result
+        self.lin = lin = result.linearization
+        self.structure = st = result.structure
+        nm = result.normals
+        n, m = len(problem.photos.ids), len(problem.points.ids)
+        self.n, self.m = n, m
+        rays = problem.rays
+        self.ray_w = 1.0 / rays.sigma ** 2
+        self.W = nm.W.copy()
+        self.U = nm.U.copy()
+        self.g_photo = nm.g_photo.copy()
+        self.g_point = nm.g_point.copy()
+        self.V = nm.V.copy()
+        self.v_inv, self.vc_inv = result.inverses[0].copy(), result.inverses[1]
+        self.fixed = result.fixed.copy()
+        self.left = np.zeros(m, dtype=bool)          # points whose parameters left
+        self.in_cluster = (result.clusters.of_point >= 0 if result.clusters is not None
+                           else np.zeros(m, dtype=bool))
+        order = np.argsort(rays.point, kind="stable")
+        cnt = np.bincount(rays.point, minlength=m)
+        self._ray_start = np.r_[0, np.cumsum(cnt)].astype(np.int64)
+        self._rays_by_point = order
+        corder = np.argsort(problem.control.point, kind="stable")
+        ccnt = np.bincount(problem.control.point, minlength=m)
+        self._ctrl_start = np.r_[0, np.cumsum(ccnt)].astype(np.int64)
+        self._ctrl_by_point = corder
+        self.factor = result.factor
+        self.chain = []
+        self.chain_rank = 0
+        self.r = self._reduced_rhs()
+        self.dx_photo = st.from_ordered(self._solve(self.r))
+        self.Y = np.matmul(self.W, self.v_inv[rays.point])
+        self.Y[self.in_cluster[rays.point]] = 0.0      # those points go with their clusters
+        self._build_y_operator()
+        self._point_constants()
+        scale = result.variance_factor if result.variance_factor else 1.0
+        self.q_photo = result.photo_cov / scale
+        self.q_point = result.point_cov / scale
+        self.q_sets = (result.orient_sd ** 2 / scale) if result.orient_sd is not None else np.zeros(0)
+        self.lpl = nm.cost                          # l'Pl of the active observations at the base
+        self.n_obs, self.n_unk = result.n_observations, result.n_unknowns
+        self._update_points()
+
+    def _build_y_operator(self):
+        """Sparse Y' (3m x 6n, columns in ordering positions): T = Y' K sums Y_a' K_j(a) over
+        the rays of every point in one sparse product. Its data follow the rays, so that the
+        blocks of changed rays are written in place."""
+        rays = self.problem.rays
+        k = len(rays.photo)
+        order = self._rays_by_point
+        cnt = np.diff(self._ray_start)
+        # entries of row (p, i): for each ray a of p (in order), c = 0..5
+        ray_rank = np.empty(k, dtype=np.int64)
+        ray_rank[order] = np.arange(k) - np.repeat(self._ray_start[:-1], cnt)
+        row_len = 6 * cnt                                             # per row of point p
+        row_start = np.r_[0, np.cumsum(np.repeat(row_len, 3))].astype(np.int64)
+        a = np.arange(k)[:, None, None]
+        c = np.arange(6)[None, :, None]
+        i = np.arange(3)[None, None, :]
+        p = rays.point[a]
+        pos = row_start[3 * p + i] + 6 * ray_rank[a] + c               # (k, 6, 3)
+        self._y_pos = pos
+        indices = np.empty(18 * k, dtype=np.int64)
+        indices[pos.ravel()] = np.broadcast_to(6 * self.structure.pos[rays.photo][:, None, None] + c,
+                                               pos.shape).ravel()
+        data = np.empty(18 * k)
+        data[pos.ravel()] = self.Y.ravel()
+        import scipy.sparse as sp
+        self._yt = sp.csr_matrix((data, indices, row_start), shape=(3 * self.m, 6 * self.n))
+
+    def _reduced_rhs(self):
+        """r = g_photo - sum W V^-1 g_p (and the clusters' part), ordered."""
+        st = self.structure
+        nm = replace(self.base.normals, U=self.U, W=self.W, g_photo=self.g_photo, g_point=self.g_point,
+                     V=self.V)
+        single = st.singles & ~self.left
+        q = np.matmul(self.v_inv, self.g_point[:, :, None])[:, :, 0]
+        q[~single] = 0.0
+        per_ray = np.matmul(self.W, q[self.problem.rays.point][:, :, None])[:, :, 0]
+        r = self.g_photo - st.sum_per_photo(per_ray)
+        for k, g in enumerate(st.cluster_groups):
+            if g.n:
+                qc = np.matmul(self.vc_inv[k], nm.gC[k][:, :, None])[:, :, 0]
+                terms = np.einsum("pasu,pu->pas", nm.WC[k], qc)
+                np.add.at(r, g.photos.ravel(), -terms.reshape(-1, 6))
+        return st.to_ordered(r)
+
+    def _solve(self, b):
+        """S_current^-1 b for ordered b (6n,) or (6n, q): base factor, then the chain."""
+        x = self.factor.solve(b)
+        for K, minv in self.chain:
+            x = x - K @ (minv @ (K.T @ b))
+        return x
+
+    # -- observations of a point ---------------------------------------------------------------
+    def _rays_of(self, p):
+        return self._rays_by_point[self._ray_start[p]:self._ray_start[p + 1]]
+
+    def _point_part(self, p):
+        """Normal-equation blocks of point p with its current active observations."""
+        lin, rays, ctrl = self.lin, self.problem.rays, self.problem.control
+        all_rays = self._rays_of(p)
+        act = all_rays[rays.active[all_rays]]
+        sw = np.sqrt(self.ray_w[act])
+        rb = lin.jac_photo[act] * sw[:, :, None]
+        rc = lin.jac_point[act] * sw[:, :, None]
+        wr = sw * lin.residual[act]
+        U = np.matmul(np.swapaxes(rb, 1, 2), rb)
+        Wa = np.matmul(np.swapaxes(rb, 1, 2), rc)
+        gph = np.einsum("kri,kr->ki", rb, wr)
+        V = np.einsum("kri,krj->ij", rc, rc)
+        g = np.einsum("kri,kr->i", rc, wr)
+        lpl = float(np.sum(wr ** 2))
+        n_obs = 2 * len(act)
+        fixed = np.zeros(3, dtype=bool)
+        rows = self._ctrl_by_point[self._ctrl_start[p]:self._ctrl_start[p + 1]]
+        for c in rows:
+            if not ctrl.active[c] or ctrl.kind[c] not in KIND_COMPONENTS:
+                continue
+            comp = np.array(KIND_COMPONENTS[ctrl.kind[c]])
+            fix = comp & (ctrl.sigma[c] <= 0)
+            wgt = comp & (ctrl.sigma[c] > 0)
+            w = np.where(wgt, 1.0 / np.where(wgt, ctrl.sigma[c], 1.0) ** 2, 0.0)
+            V[np.arange(3), np.arange(3)] += w
+            g += w * lin.control_residual[c]
+            lpl += float(np.sum(w * lin.control_residual[c] ** 2))
+            n_obs += int(wgt.sum())
+            fixed |= fix
+        if fixed.any():
+            Wa[:, :, fixed] = 0.0
+            V[fixed, :] = 0.0
+            V[:, fixed] = 0.0
+            V[fixed, fixed] = 1.0
+            g[fixed] = 0.0
+        empty = n_obs == 0 and not fixed.any()
+        ev = np.linalg.eigvalsh(V)
+        determined = not empty and ev[0] > 1e-9 * max(ev[-1], 1e-300)
+        return dict(rays=act, photos=rays.photo[act], U=U, W=Wa, gph=gph, V=V, g=g, lpl=lpl,
+                    n_obs=n_obs, fixed=fixed, empty=empty, determined=determined)
+
+    def _contribution(self, part):
+        """(photos (k,), D (6k, 6k), r (6k,)) of a point to the reduced system."""
+        photos, inv = np.unique(part["photos"], return_inverse=True)
+        k = len(photos)
+        D = np.zeros((k, 6, k, 6))
+        r = np.zeros((k, 6))
+        if part["empty"] or not part["determined"]:
+            return photos, D.reshape(6 * k, 6 * k), r.ravel()
+        vinv = np.linalg.inv(part["V"])
+        Wp = np.zeros((k, 6, 3))
+        np.add.at(Wp, inv, part["W"])
+        np.add.at(D, (inv, slice(None), inv), part["U"])
+        D = D.reshape(6 * k, 6 * k)
+        np.add.at(r, inv, part["gph"])
+        Wf = Wp.reshape(6 * k, 3)
+        D -= Wf @ vinv @ Wf.T
+        return photos, D, r.ravel() - Wf @ (vinv @ part["g"])
+
+    # -- the update ------------------------------------------------------------------------------
+    def update(self, rays_on=(), rays_off=(), control_on=(), control_off=(), geodetic_on=(),
+               geodetic_off=(), relinearize=0, drop_undetermined=False):
+        """Switch observations on/off (indices into problem.rays / control / geodetic) and
+        update the solution and cofactors; returns an :class:`UpdateReport`."""
+        t0 = time.perf_counter()
+        prob = self.problem
+        rays_on, rays_off = _idx(rays_on), _idx(rays_off)
+        control_on, control_off = _idx(control_on), _idx(control_off)
+        geodetic_on, geodetic_off = _idx(geodetic_on), _idx(geodetic_off)
+        rays_on = rays_on[~prob.rays.active[rays_on]]
+        rays_off = rays_off[prob.rays.active[rays_off]]
+        control_on = control_on[~prob.control.active[control_on]]
+        control_off = control_off[prob.control.active[control_off]]
+        report = UpdateReport(len(rays_on), len(rays_off), len(control_on), len(control_off))
+        if prob.geodetic is not None:
+            geodetic_on = geodetic_on[~prob.geodetic.active[geodetic_on]]
+            geodetic_off = geodetic_off[prob.geodetic.active[geodetic_off]]
+            report.geodetic_changed = len(geodetic_on) + len(geodetic_off)
+        elif len(geodetic_on) or len(geodetic_off):
+            raise InputError("GEODETIC", "the adjustment has no geodetic observations")
+        points = np.unique(np.r_[prob.rays.point[np.r_[rays_on, rays_off].astype(int)],
+                                 prob.control.point[np.r_[control_on, control_off].astype(int)]]
+                           ).astype(int)
+        if report.geodetic_changed or self.in_cluster[points].any():
+            reason = ("geodetic observations changed" if report.geodetic_changed else
+                      "image measurements of points tied by geodetic observations changed")
+            self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
+            self._readjust(reason, report, max(relinearize, 1), converge=True)
+            report.seconds = time.perf_counter() - t0
+            return report
+        old = {p: self._point_part(p) for p in points}
+        self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
+        new = {p: self._point_part(p) for p in points}
+        try:
+            for p in points:
+                if not new[p]["empty"] and not new[p]["determined"]:
+                    if not drop_undetermined:
+                        raise UndeterminedError(
+                            f"switching these observations off would leave point "
+                            f"{prob.points.ids[p]} undetermined (its remaining observations do not "
+                            "fix it); switch its other observations off too, or let it go with "
+                            "them (drop undetermined points)")
+                    report.dropped_points.append(str(prob.points.ids[p]))
+                elif new[p]["empty"] and not old[p]["empty"]:
+                    report.left_points.append(str(prob.points.ids[p]))
+            self._woodbury(points, old, new, report)
+        except Exception:
+            self._set_flags(rays_off, rays_on, control_off, control_on, geodetic_off, geodetic_on)
+            raise
+        self._commit_points(points, old, new)
+        if self.chain_rank > MAX_CHAIN_RANK:
+            self._refactor(report, f"{self.chain_rank} accumulated correction ranks")
+        if relinearize:
+            self._readjust(f"RELINEARIZE = {relinearize}", report, relinearize, converge=False)
+        report.seconds = time.perf_counter() - t0
+        return report
+
+    def _set_flags(self, rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off):
+        prob = self.problem
+        prob.rays.active[rays_on] = True
+        prob.rays.active[rays_off] = False
+        prob.control.active[control_on] = True
+        prob.control.active[control_off] = False
+        if prob.geodetic is not None:
+            prob.geodetic.active[geodetic_on] = True
+            prob.geodetic.active[geodetic_off] = False
+
+    def _woodbury(self, points, old, new, report):
+        """One Woodbury correction for the change of all points' contributions."""
+        st = self.structure
+        cols, lams = [], []
+        dr = np.zeros((self.n, 6))
+        for p in points:
+            ph0, d0, r0 = self._contribution(old[p])
+            ph1, d1, r1 = self._contribution(new[p])
+            photos = np.union1d(ph0, ph1)
+            k = len(photos)
+            D = np.zeros((6 * k, 6 * k))
+            i0 = (np.searchsorted(photos, ph0)[:, None] * 6 + np.arange(6)).ravel()
+            i1 = (np.searchsorted(photos, ph1)[:, None] * 6 + np.arange(6)).ravel()
+            D[np.ix_(i1, i1)] += d1
+            D[np.ix_(i0, i0)] -= d0
+            dr[ph1] += r1.reshape(-1, 6)
+            dr[ph0] -= r0.reshape(-1, 6)
+            lam, F = np.linalg.eigh(0.5 * (D + D.T))
+            keep = np.abs(lam) > EIG_TOL * max(np.abs(lam).max(initial=0.0), 1e-300)
+            if not keep.any():
+                continue
+            Ufull = np.zeros((self.n, 6, int(keep.sum())))
+            Ufull[photos] = F[:, keep].reshape(k, 6, -1)
+            cols.append(st.to_ordered(Ufull))
+            lams.append(lam[keep])
+        self.r = self.r + st.to_ordered(dr)
+        if not cols:
+            return
+        Uo = np.concatenate(cols, axis=1)
+        lam = np.concatenate(lams)
+        K = self._solve(Uo)
+        M = np.diag(1.0 / lam) + Uo.T @ K
+        M = 0.5 * (M + M.T)
+        mev = np.linalg.eigvalsh(M)
+        scale = np.abs(mev).max(initial=1.0)
+        if np.count_nonzero(mev < 0) != np.count_nonzero(lam < 0) or np.abs(mev).min() < 1e-12 * scale:
+            self.r = self.r - st.to_ordered(dr)
+            raise UndeterminedError(
+                "switching these observations off would leave the block undetermined (photos "
+                "without enough rays, or the datum lost); the update was not applied")
+        minv = np.linalg.inv(M)
+        self.chain.append((K, minv))
+        self.chain_rank += len(lam)
+        report.rank = len(lam)
+        # photo cofactors: Q_j -= K_j M^-1 K_j'
+        lam_m, F = np.linalg.eigh(0.5 * (minv + minv.T))
+        Kp = st.from_ordered(K @ F)                                # (n, 6, q)
+        self.q_photo -= np.matmul(Kp * lam_m, np.swapaxes(Kp, 1, 2))
+        self._k_minv = (K, minv)
+
+    def _commit_points(self, points, old, new):
+        """Point blocks of the changed points, then solution and cofactors of all points."""
+        rays = self.problem.rays
+        for p in points:
+            part = new[p]
+            mine = self._rays_of(p)
+            self.W[mine] = 0.0
+            for prt, sign in ((old[p], -1.0), (part, 1.0)):
+                if prt["determined"] and len(prt["rays"]):   # the photo blocks, for refactorizing
+                    np.add.at(self.U, rays.photo[prt["rays"]], sign * prt["U"])
+                    np.add.at(self.g_photo, rays.photo[prt["rays"]], sign * prt["gph"])
+            # a point that is not determined takes no part: neither its observations nor its
+            # unknowns count
+            self.lpl += _counted(part, "lpl") - _counted(old[p], "lpl")
+            self.n_obs += _counted(part, "n_obs") - _counted(old[p], "n_obs")
+            self.n_unk += _unknowns(part) - _unknowns(old[p])
+            self.fixed[p] = part["fixed"]
+            self.gvg -= float(self.g_point[p] @ self.vg[p])
+            self.vg[p] = 0.0
+            if part["empty"] or not part["determined"]:
+                self.left[p] = True
+                self.V[p] = np.eye(3)
+                self.v_inv[p] = np.eye(3)
+                self.g_point[p] = 0.0
+                continue
+            self.left[p] = False
+            self.W[part["rays"]] = part["W"]
+            self.V[p] = part["V"]
+            self.g_point[p] = part["g"]
+            self.v_inv[p] = np.linalg.inv(part["V"])
+            self.vg[p] = self.v_inv[p] @ self.g_point[p]
+            self.gvg += float(self.g_point[p] @ self.vg[p])
+        changed = self._all_rays(points)
+        self.Y[changed] = np.matmul(self.W[changed], self.v_inv[rays.point[changed]])
+        self._yt.data[self._y_pos[changed].ravel()] = self.Y[changed].ravel()
+        self.dx_photo = self.structure.from_ordered(self._solve(self.r))
+        if hasattr(self, "_k_minv"):
+            K, minv = self._k_minv
+            del self._k_minv
+            self._downdate_untouched(K, minv)
+        self._update_points()
+        self._recompute_touched(points)
+
+    def _all_rays(self, points):
+        return np.concatenate([self._rays_of(p) for p in points]) if len(points) else np.zeros(0, int)
+
+    def _downdate_untouched(self, K, minv):
+        """Q_p -= T_p M^-1 T_p' for every point (the changed ones are recomputed after)."""
+        st = self.structure
+        lam, F = np.linalg.eigh(0.5 * (minv + minv.T))
+        G = (self._yt @ (K @ F)).reshape(self.m, 3, -1)                  # T_p F
+        self.q_point -= np.matmul(G * lam, np.swapaxes(G, 1, 2))
+        if not st.cluster_groups:
+            return
+        m = self.m
+        nm = self.base.normals
+        Kp = st.from_ordered(K @ F)
+        for k, g in enumerate(st.cluster_groups):
+            if not g.n:
+                continue
+            y = np.matmul(nm.WC[k], self.vc_inv[k][:, None])                # (P, n, 6, u)
+            tc = np.einsum("pasu,pasq->puq", y, Kp[g.photos])              # (P, u, q)
+            unk = g.unknowns
+            n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
+            for lp in range(0, 3 * n_pts, 3):
+                t = tc[:, lp:lp + 3]
+                self.q_point[unk[:, lp] // 3] -= np.einsum("piq,q,pjq->pij", t, lam, t)
+            for ls in range(3 * n_pts, g.u):
+                t = tc[:, ls]
+                self.q_sets[unk[:, ls] - 3 * m] -= np.einsum("pq,q,pq->p", t, lam, t)
+
+    def _recompute_touched(self, points):
+        """Q_p = V_p^-1 + Y_p' S^-1 Y_p for the points whose own blocks changed (one solve
+        with three right-hand sides per point)."""
+        rays = self.problem.rays
+        st = self.structure
+        live = [p for p in points if not self.left[p]]
+        self.q_point[[p for p in points if self.left[p]]] = np.nan
+        if not live:
+            return
+        E = np.zeros((self.n, 6, 3 * len(live)))
+        for i, p in enumerate(live):
+            mine = self._rays_of(p)
+            mine = mine[rays.active[mine]]
+            np.add.at(E[:, :, 3 * i:3 * i + 3], rays.photo[mine], self.Y[mine])
+        X = st.from_ordered(self._solve(st.to_ordered(E)))               # (n, 6, 3t)
+        for i, p in enumerate(live):
+            e, x = E[:, :, 3 * i:3 * i + 3], X[:, :, 3 * i:3 * i + 3]
+            self.q_point[p] = self.v_inv[p] + np.einsum("nia,nib->ab", e, x)
+            if self.fixed[p].any():
+                f = self.fixed[p]
+                self.q_point[p][f[:, None] | f[None, :]] = 0.0
+
+    def _point_constants(self):
+        """V_p^-1 g_p of the single points and the terms of v'Pv that do not depend on the
+        photos: sum g_p' V_p^-1 g_p (+ the clusters')."""
+        st = self.structure
+        single = st.singles & ~self.left
+        self.vg = np.matmul(self.v_inv, self.g_point[:, :, None])[:, :, 0]
+        self.vg[~single] = 0.0
+        self.gvg = float(np.sum(self.g_point * self.vg))
+        nm = self.base.normals
+        for k, g in enumerate(st.cluster_groups):
+            self.gvg += float(np.einsum("pi,pij,pj->", nm.gC[k], self.vc_inv[k], nm.gC[k]))
+
+    def _update_points(self):
+        """Point (and set) corrections from the photo corrections, and v'Pv."""
+        st = self.structure
+        rays = self.problem.rays
+        x = st.to_ordered(self.dx_photo)
+        if st.cluster_groups:
+            nm = replace(self.base.normals, W=self.W, g_point=self.g_point)
+            self.dx_point, self.dx_sets = back_substitute(nm, (self.v_inv, self.vc_inv), self.dx_photo,
+                                                          rays.photo, st, self.problem.n_sets)
+        else:
+            # dx_p = V_p^-1 g_p - sum_a Y_a' dx_j(a): one sparse product
+            self.dx_point = self.vg - (self._yt @ x).reshape(self.m, 3)
+            self.dx_sets = np.zeros(self.problem.n_sets)
+        self.dx_point[self.left] = 0.0
+        self.vpv = float(self.lpl - self.r @ x - self.gvg)
+
+    def _refactor(self, report, reason):
+        """Reduced system formed and factored anew from the current blocks (same linearization)."""
+        st = self.structure
+        V = self.V.copy()
+        V[self.left] = np.eye(3)
+        nm = replace(self.base.normals, U=self.U, W=self.W, g_photo=self.g_photo,
+                     g_point=self.g_point, V=V)
+        mat, rhs, inverses = reduce_points(st, nm, self.problem.rays.point)
+        self.factor = mat.cholesky()
+        self.chain, self.chain_rank = [], 0
+        z = self.factor.selected_inverse()
+        self.q_photo = photo_cofactors(st, z)
+        from .covariance import point_cofactors
+        q, q_sets = point_cofactors(st, z, inverses, nm, self.fixed, self.problem.n_sets)
+        q[self.left] = np.nan
+        self.q_point, self.q_sets = q, q_sets
+        report.method = "refactorized"
+        report.reason = reason
+
+    def _readjust(self, reason, report, iterations, converge):
+        """Gauss-Newton from the current state with the current active observations."""
+        opts = replace(self.options, max_iterations=max(int(iterations), 1) if not converge
+                       else self.options.max_iterations, require_convergence=converge)
+        result = adjust(self.problem, opts, start=self.state())
+        self._rebase(self.problem, result)
+        report.method = "re-adjusted" if converge else report.method
+        report.reason = (report.reason + "; " if report.reason else "") + reason
+        report.relinearized = len(result.iterations)
+
+    # -- results -----------------------------------------------------------------------------------
+    def state(self):
+        lin = self.lin
+        s = _apply_step(self.base.state, lin.photo_level, lin.point_level, self.dx_photo,
+                        self.dx_point, self.dx_sets)
+        s.points[self.left] = np.nan
+        return s
+
+    @property
+    def dof(self):
+        return self.n_obs - self.n_unk
+
+    @property
+    def sigma0(self):
+        return float(np.sqrt(max(self.vpv, 0.0) / self.dof)) if self.dof > 0 else float("nan")
+
+    def result(self):
+        """A :class:`BlockResult` of the current adjustment (for engine.output)."""
+        lin = self.lin
+        rays = self.problem.rays
+        dxp = self.dx_photo[rays.photo]
+        dxq = self.dx_point[rays.point]
+        ray_res = (lin.residual - np.einsum("kij,kj->ki", lin.jac_photo, dxp)
+                   - np.einsum("kij,kj->ki", lin.jac_point, dxq))
+        ctrl_res = lin.control_residual - self.dx_point[self.problem.control.point]
+        if self.options.variance_factor == "a-priori" or self.dof <= 0:
+            factor, source = 1.0, "a-priori"
+        else:
+            factor, source = self.sigma0 ** 2, "a-posteriori"
+        orient_sd = np.sqrt(np.maximum(factor * self.q_sets, 0.0)) if len(self.q_sets) else self.base.orient_sd
+        return replace(
+            self.base, state=self.state(), photo_cov=factor * self.q_photo,
+            point_cov=factor * self.q_point, ray_residual=ray_res, control_residual=ctrl_res,
+            sigma0=self.sigma0, dof=self.dof, n_observations=self.n_obs, n_unknowns=self.n_unk,
+            variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd)
+
+
+def _counted(part, key):
+    return part[key] if part["determined"] else 0
+
+
+def _unknowns(part):
+    return 3 - int(part["fixed"].sum()) if part["determined"] else 0
+
+
+def _idx(values):
+    return np.asarray(list(values) if not isinstance(values, np.ndarray) else values, dtype=np.int64).ravel()
