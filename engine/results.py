@@ -47,4 +47,5 @@ class BlockResult:
     geodetic_residual: Optional[np.ndarray] = None   # (k_g,) observed - adjusted (rad, m)
     orient_sd: Optional[np.ndarray] = None           # (n_sets,) rad
     clusters: Any = None
+    absent: Optional[np.ndarray] = None   # (m,) points without active observations
     inverses: Any = None            # (V_p^-1 (m, 3, 3), [V_C^-1 per cluster group]) of the factorization

@@ -88,7 +88,8 @@ class SequentialBlock:
         self.V = nm.V.copy()
         self.v_inv, self.vc_inv = result.inverses[0].copy(), result.inverses[1]
         self.fixed = result.fixed.copy()
-        self.left = np.zeros(m, dtype=bool)          # points whose parameters left
+        # points whose parameters left (or never took part)
+        self.left = (result.absent.copy() if result.absent is not None else np.zeros(m, dtype=bool))
         self.in_cluster = (result.clusters.of_point >= 0 if result.clusters is not None
                            else np.zeros(m, dtype=bool))
         order = np.argsort(rays.point, kind="stable")

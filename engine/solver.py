@@ -55,6 +55,22 @@ def weights(problem):
     return ray_w, ctrl_w, fixed
 
 
+def absent_points(problem, ray_w, ctrl_w, fixed):
+    """(m,) bool: points without any active observation (rays, control, geodetic): they take
+    no part in the adjustment (no unknowns; NaN covariance)."""
+    m = len(problem.points.ids)
+    has = np.bincount(problem.rays.point, weights=(ray_w > 0).any(axis=1), minlength=m) > 0
+    has |= np.bincount(problem.control.point, weights=(ctrl_w > 0).any(axis=1),
+                       minlength=m)[:m] > 0
+    has |= fixed.any(axis=1)
+    g = problem.geodetic
+    if g is not None and g.active.any():
+        has[np.r_[g.station[g.active], g.target[g.active]]] = True
+        b = g.active & (g.backsight >= 0)
+        has[g.backsight[b]] = True
+    return ~has
+
+
 def initial_state(problem):
     """Photo approximations as given; points from control where given, otherwise by forward
     intersection; fixed components put exactly on their control values."""
@@ -62,6 +78,12 @@ def initial_state(problem):
     centres = problem.photos.centre.copy()
     angles = problem.photos.angles.copy()
     points = intersect_points(problem, centres, angles, problem.rays.active, frame)
+    # points whose rays are all switched off stay where all their rays put them (they take no
+    # part in the adjustment, see absent_points)
+    lost = np.isnan(points).any(axis=1)
+    if lost.any():
+        every = intersect_points(problem, centres, angles, np.ones(len(problem.rays.photo), bool), frame)
+        points[lost] = every[lost]
     if problem.points.approx is not None:
         given = ~np.isnan(problem.points.approx).any(axis=1)
         points[given] = problem.points.approx[given]
@@ -225,6 +247,8 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     timings = {}
     t0 = time.perf_counter()
     ray_w, ctrl_w, fixed = weights(problem)
+    absent = absent_points(problem, ray_w, ctrl_w, fixed)
+    fixed = fixed | absent[:, None]     # no unknowns: held where they are
     ctrl = problem.control
     comp = ctrl.components()
     used = comp.any(axis=1)
@@ -325,6 +349,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         photo_cov = factor_used * photo_cofactors(structure, z)
         q_pts, q_sets = point_cofactors(structure, z, v_inv, normals, fixed, problem.n_sets)
         point_cov = factor_used * q_pts
+        point_cov[absent] = np.nan
         orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
     timings["covariance"] = time.perf_counter() - t_cov
     timings["total"] = time.perf_counter() - t0
@@ -337,4 +362,4 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         timings=timings, converged=converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=normals, factor=factor,
         selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
-        orient_sd=orient_sd, clusters=clusters, inverses=v_inv)
+        orient_sd=orient_sd, clusters=clusters, inverses=v_inv, absent=absent)

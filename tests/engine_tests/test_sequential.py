@@ -1,0 +1,157 @@
+"""Sequential updates (engine.sequential) against fresh adjustments with the same active
+observations: coordinates to 0.1 mm, standard deviations to 0.1 %, sigma0 to 1e-6 relative
+(the issue's bounds), for random sequences of toggles (hypothesis) and the special cases."""
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+import engine.sequential as sequential
+from engine.build import build_problem, tables_from_simulation
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solver import adjust
+from engine.sequential import SequentialBlock, UndeterminedError
+
+SPEC = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, approx_position_error=2.0,
+                      approx_angle_error=0.5, seed=3, crs="EPSG:32632", centre=(500000.0, 5000000.0))
+GEO_SPEC = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=40, approx_position_error=2.0,
+                          approx_angle_error=0.5, seed=5, crs="EPSG:32632", centre=(600000.0, 5100000.0),
+                          geodetic={"slope_distance": 10, "zenith": 10, "height_difference": 6},
+                          geodetic_points=0.15)
+
+
+@pytest.fixture(scope="module")
+def tables():
+    return tables_from_simulation(simulate_block(SPEC))
+
+
+def fresh_problem(t, geodetic=False):
+    return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
+                         frame="geodetic", crs="EPSG:32632", geodetic=t["geodetic"] if geodetic else None)
+
+
+def assert_equal_to_fresh(seq, t, geodetic=False):
+    """The sequential result against a new adjustment of the same active observations."""
+    p = fresh_problem(t, geodetic)
+    p.rays.active[:] = seq.problem.rays.active
+    p.control.active[:] = seq.problem.control.active
+    if geodetic:
+        p.geodetic.active[:] = seq.problem.geodetic.active
+    ref = adjust(p)
+    res = seq.result()
+    assert res.dof == ref.dof
+    assert abs(res.sigma0 / ref.sigma0 - 1) < 1e-6
+    live = ~ref.absent
+    assert np.array_equal(np.isnan(res.point_cov[:, 0, 0]), ~live)
+    assert np.abs(res.state.points[live] - ref.state.points[live]).max() < 1e-4
+    assert np.abs(res.state.centres - ref.state.centres).max() < 1e-4
+    sd, sd_ref = (np.sqrt(np.einsum("mii->mi", c[live])) for c in (res.point_cov, ref.point_cov))
+    ok = sd_ref > 0
+    assert np.abs(sd[ok] / sd_ref[ok] - 1).max() < 1e-3
+    ps, ps_ref = (np.sqrt(np.einsum("nii->ni", c)) for c in (res.photo_cov, ref.photo_cov))
+    assert np.abs(ps / ps_ref - 1).max() < 1e-3
+    return ref
+
+
+@pytest.fixture(scope="module")
+def base(tables):
+    p = fresh_problem(tables)
+    return p, adjust(p)
+
+
+def new_block(tables, base):
+    p0, r0 = base
+    p = fresh_problem(tables)
+    return SequentialBlock(p, adjust(p))
+
+
+def well_observed_rays(p, min_rays=4):
+    cnt = np.bincount(p.rays.point)
+    return np.flatnonzero(cnt[p.rays.point] >= min_rays)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_random_toggle_sequences_equal_fresh_adjustments(tables, base, data):
+    seq = new_block(tables, base)
+    p = seq.problem
+    rays = well_observed_rays(p)
+    weighted = np.flatnonzero((p.control.sigma > 0).all(axis=1))
+    for _ in range(data.draw(st.integers(1, 4), label="steps")):
+        off = data.draw(st.lists(st.sampled_from(list(rays)), max_size=6, unique=True), label="rays off")
+        # a ray of a point with 4 rays is safe to remove while at most one other of its rays is off
+        safe = [r for r in off if np.count_nonzero(~p.rays.active[p.rays.point == p.rays.point[r]]) < 1]
+        on = data.draw(st.lists(st.sampled_from(list(np.flatnonzero(~p.rays.active)) or [0]), max_size=3,
+                                unique=True), label="rays on")
+        ctrl = data.draw(st.lists(st.sampled_from(list(weighted)), max_size=2, unique=True), label="control")
+        c_off = [c for c in ctrl if p.control.active[c]]
+        c_on = [c for c in ctrl if not p.control.active[c]]
+        relin = data.draw(st.sampled_from([0, 0, 1]), label="relinearize")
+        seq.update(rays_off=safe, rays_on=on, control_off=c_off, control_on=c_on, relinearize=relin)
+    assert_equal_to_fresh(seq, tables)
+
+
+def test_removing_all_rays_of_a_point_and_adding_them_back(tables, base):
+    seq = new_block(tables, base)
+    p = seq.problem
+    point = p.rays.point[well_observed_rays(p)[0]]
+    mine = np.flatnonzero(p.rays.point == point)
+    rep = seq.update(rays_off=mine)
+    assert rep.left_points == [str(p.points.ids[point])] and rep.method == "sequential"
+    assert_equal_to_fresh(seq, tables)
+    seq.update(rays_on=mine)
+    assert_equal_to_fresh(seq, tables)
+
+
+def test_a_point_left_with_one_ray_is_refused_or_dropped(tables, base):
+    seq = new_block(tables, base)
+    p = seq.problem
+    cnt = np.bincount(p.rays.point)
+    ctrl_points = set(p.control.point)
+    point = next(q for q in np.flatnonzero(cnt == 2) if q not in ctrl_points)
+    ray = np.flatnonzero(p.rays.point == point)[0]
+    before = seq.result()
+    with pytest.raises(UndeterminedError, match=str(p.points.ids[point])):
+        seq.update(rays_off=[ray])
+    assert p.rays.active[ray]                      # nothing applied
+    after = seq.result()
+    assert np.array_equal(after.state.points, before.state.points) and after.dof == before.dof
+    rep = seq.update(rays_off=[ray], drop_undetermined=True)
+    assert rep.dropped_points == [str(p.points.ids[point])]
+    # the same as switching both of its rays off
+    assert np.isnan(seq.result().point_cov[point]).all()
+    seq.update(rays_off=np.flatnonzero(p.rays.point == point))
+    assert_equal_to_fresh(seq, tables)
+
+
+def test_removing_a_photo_is_refused(tables, base):
+    seq = new_block(tables, base)
+    p = seq.problem
+    photo_rays = np.flatnonzero(p.rays.photo == 4)
+    # other rays of those points keep them determined where they can; the photo itself cannot be
+    with pytest.raises(UndeterminedError):
+        seq.update(rays_off=photo_rays, drop_undetermined=True)
+    assert p.rays.active[photo_rays].all()
+
+
+def test_refactorization_after_many_corrections(tables, base, monkeypatch):
+    monkeypatch.setattr(sequential, "MAX_CHAIN_RANK", 10)
+    seq = new_block(tables, base)
+    rays = well_observed_rays(seq.problem, 5)[::7][:8]
+    rep = seq.update(rays_off=rays[:4])
+    rep2 = seq.update(rays_off=rays[4:])
+    assert "refactorized" in (rep.method, rep2.method)
+    assert_equal_to_fresh(seq, tables)
+
+
+def test_geodetic_toggles_are_readjusted_and_equal_fresh():
+    t = tables_from_simulation(simulate_block(GEO_SPEC))
+    p = fresh_problem(t, geodetic=True)
+    seq = SequentialBlock(p, adjust(p))
+    rep = seq.update(geodetic_off=[0, 3])
+    assert rep.method == "re-adjusted" and "geodetic" in rep.reason
+    assert_equal_to_fresh(seq, t, geodetic=True)
+    # image measurements of other points still take the sequential path
+    free = np.flatnonzero(~seq.in_cluster[p.rays.point] & (np.bincount(p.rays.point)[p.rays.point] >= 4))
+    rep = seq.update(rays_off=free[:3])
+    assert rep.method == "sequential"
+    assert_equal_to_fresh(seq, t, geodetic=True)
