@@ -1,0 +1,107 @@
+"""Speed of sequential updates (engine.sequential) against a full adjustment of the same block.
+
+usage: /usr/bin/python3 benchmarks/bench_sequential.py [--cases 10x20,15x20,20x50] [--repeat 3]
+Each block runs in a fresh process: the full adjustment (from the approximations, with every
+covariance, as in bench_engine), then toggles on the converged block, each timed with the
+updated solution and the cofactors of every point and photo (the ellipses) and the result
+object the outputs are written from: one image measurement off and on again, one weighted
+control point off and on, and q = 1, 10, 100 image measurements off and on. Best of --repeat.
+Results: benchmarks/results/sequential.json, printed as a markdown table.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+
+def worker(case, repeat):
+    import numpy as np
+    from cases import spec
+    from engine.build import build_problem, tables_from_simulation
+    from engine.sequential import SequentialBlock
+    from engine.simulate import simulate_block
+    from engine.solver import adjust
+    t = tables_from_simulation(simulate_block(spec(case)))
+    problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
+                            frame="geodetic", crs="EPSG:32632")
+    t0 = time.perf_counter()
+    result = adjust(problem)
+    full = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    seq = SequentialBlock(problem, result)
+    setup = time.perf_counter() - t0
+    rng = np.random.default_rng(1)
+    cnt = np.bincount(problem.rays.point)
+    candidates = np.flatnonzero(cnt[problem.rays.point] >= 4)
+    weighted = np.flatnonzero((problem.control.sigma > 0).all(axis=1))
+
+    def timed(**kw):
+        t0 = time.perf_counter()
+        rep = seq.update(**kw)
+        seq.result()
+        return time.perf_counter() - t0, rep
+
+    out = {"photos": len(problem.photos.ids), "points": len(problem.points.ids),
+           "measurements": len(problem.rays.photo), "full_adjustment_s": full, "setup_s": setup}
+    for q in (1, 10, 100):
+        best_off = best_on = np.inf
+        for _ in range(repeat):
+            rays = rng.choice(candidates, q, replace=False)
+            a, rep = timed(rays_off=rays)
+            b, rep_on = timed(rays_on=rays)
+            best_off, best_on = min(best_off, a), min(best_on, b)
+        out[f"rays_{q}"] = {"off_s": best_off, "on_s": best_on, "rank": rep.rank,
+                            "method": rep.method if rep.method == rep_on.method else
+                            f"{rep.method}/{rep_on.method}"}
+    best_off = best_on = np.inf
+    for _ in range(repeat):
+        c = rng.choice(weighted, 1)
+        a, _ = timed(control_off=c)
+        b, _ = timed(control_on=c)
+        best_off, best_on = min(best_off, a), min(best_on, b)
+    out["control_1"] = {"off_s": best_off, "on_s": best_on}
+    # after all the round trips the block must be where it started
+    res = seq.result()
+    out["round_trip_max_point_m"] = float(np.nanmax(np.abs(res.state.points - result.state.points)))
+    out["round_trip_sigma0_rel"] = abs(res.sigma0 / result.sigma0 - 1)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cases", default="10x20,15x20,20x50")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--worker")
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.worker, args.repeat)))
+        return
+    results = {}
+    for case in args.cases.split(","):
+        p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", case,
+                            "--repeat", str(args.repeat)], capture_output=True, text=True, check=True)
+        results[case] = json.loads(p.stdout.strip().splitlines()[-1])
+        print(case, "done", file=sys.stderr)
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "sequential.json"), "w") as fh:
+        json.dump(results, fh, indent=2)
+    print("| block | photos | full adjustment (s) | 1 ray off / on (s) | speed-up | 1 control point off / on (s) | 10 rays off / on (s) | 100 rays off / on (s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for case, r in results.items():
+        one = max(r["rays_1"]["off_s"], r["rays_1"]["on_s"])
+        print(f"| {case} | {r['photos']} | {r['full_adjustment_s']:.2f} | "
+              f"{r['rays_1']['off_s']:.3f} / {r['rays_1']['on_s']:.3f} | {r['full_adjustment_s'] / one:.0f} | "
+              f"{r['control_1']['off_s']:.3f} / {r['control_1']['on_s']:.3f} | "
+              f"{r['rays_10']['off_s']:.3f} / {r['rays_10']['on_s']:.3f} | "
+              f"{r['rays_100']['off_s']:.3f} / {r['rays_100']['on_s']:.3f} ({r['rays_100']['method']}) |")
+
+
+if __name__ == "__main__":
+    main()
