@@ -155,3 +155,34 @@ def test_geodetic_toggles_are_readjusted_and_equal_fresh():
     rep = seq.update(rays_off=free[:3])
     assert rep.method == "sequential"
     assert_equal_to_fresh(seq, t, geodetic=True)
+
+
+def test_state_file_round_trip_and_mismatch(tables, base, tmp_path):
+    from engine.errors import InputError
+    from engine.state_file import load_state, restore, save_state
+    seq = new_block(tables, base)
+    rays = well_observed_rays(seq.problem)[:3]
+    seq.update(rays_off=rays)
+    path = str(tmp_path / "block.seqstate")
+    save_state(path, seq.problem, seq.state())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["block.seqstate"]     # no temporary left
+    data = load_state(path)
+    again = restore(fresh_problem(tables), data)
+    assert not again.problem.rays.active[rays].any()
+    assert len(again.base.iterations) <= 2          # a confirmation, not a new adjustment
+    assert_equal_to_fresh(again, tables)
+    # it continues sequentially
+    again.update(rays_on=rays)
+    assert_equal_to_fresh(again, tables)
+    # other inputs are refused by name
+    t2 = dict(tables)
+    meas = t2["measurements"]
+    cols = dict(meas.columns)
+    cols["x"] = cols["x"].copy()
+    cols["x"][0] += 0.001
+    t2["measurements"] = type(meas)(meas.name, cols, meas.rows, meas.fields)
+    with pytest.raises(InputError, match="STATE.*does not belong"):
+        restore(fresh_problem(t2), data)
+    (tmp_path / "bad.seqstate").write_bytes(b"not a state")
+    with pytest.raises(InputError, match="not a SeqAdjust state file"):
+        load_state(str(tmp_path / "bad.seqstate"))

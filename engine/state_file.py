@@ -1,0 +1,100 @@
+"""The adjustment state file: what the engine needs to continue sequentially.
+
+A NumPy ``.npz`` archive of plain arrays, read with ``allow_pickle=False`` (no pickled
+objects, ever): format name and version, a fingerprint of the observations it belongs to (ids,
+values and sigmas of every image measurement, control point and geodetic observation, the
+cameras and the frame, not the active flags), the active flags and the estimates. The
+factorization is not stored: :func:`restore` rebuilds it from the estimates by a Gauss-Newton
+confirmation step (one formation and factorization of the normal equations instead of the
+iterations from the approximations). Written atomically: a temporary file in the same folder,
+then ``os.replace``.
+"""
+import hashlib
+import os
+
+import numpy as np
+
+from .errors import InputError
+from .sequential import SequentialBlock
+from .solver import adjust, initial_state
+from .state import BlockState
+
+FORMAT = "seqadjust-state"
+VERSION = 1
+
+
+def fingerprint(problem):
+    """SHA-256 of everything that defines the observations except their active flags."""
+    h = hashlib.sha256()
+
+    def add(*arrays):
+        for a in arrays:
+            a = np.asarray(a)
+            h.update(str(a.dtype.kind).encode() + str(a.shape).encode())
+            h.update(a.astype(str).tobytes() if a.dtype.kind in "OUS" else np.ascontiguousarray(a).tobytes())
+
+    c, ph, pt, r, g = problem.cameras, problem.photos, problem.points, problem.rays, problem.control
+    add(c.ids, c.focal, c.x0, c.y0, ph.ids, ph.camera, pt.ids, r.photo, r.point, r.xy, r.sigma,
+        g.point, g.kind, g.xyz, g.sigma)
+    geo = problem.geodetic
+    if geo is not None:
+        add(geo.ids, geo.kind, geo.station, geo.target, geo.backsight, geo.value, geo.sigma,
+            geo.set_index, geo.hi, geo.ht)
+    h.update(str(problem.frame.name).encode())
+    return h.hexdigest()
+
+
+def save_state(path, problem, state):
+    """Write the state of ``problem`` (its active flags) at ``state`` (BlockState) to ``path``."""
+    geo = problem.geodetic
+    arrays = {
+        "format": np.array(FORMAT), "version": np.array(VERSION),
+        "fingerprint": np.array(fingerprint(problem)),
+        "rays_active": problem.rays.active, "control_active": problem.control.active,
+        "geodetic_active": geo.active if geo is not None else np.zeros(0, dtype=bool),
+        "centres": state.centres, "angles": state.angles, "points": state.points,
+        "orient": state.orient,
+    }
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def load_state(path):
+    """The arrays of a state file, checked for format and version (InputError 'STATE')."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as exc:
+        raise InputError("STATE", f"{path} is not a SeqAdjust state file ({exc})") from None
+    if str(data.get("format", "")) != FORMAT:
+        raise InputError("STATE", f"{path} is not a SeqAdjust state file")
+    if int(data.get("version", -1)) != VERSION:
+        raise InputError("STATE", f"{path} has state format version {int(data.get('version', -1))}; "
+                         f"this SeqAdjust reads version {VERSION}")
+    return data
+
+
+def restore(problem, data, options=None):
+    """A :class:`SequentialBlock` at the saved state, for a problem built from the same inputs
+    (the saved active flags are applied to it)."""
+    if str(data["fingerprint"]) != fingerprint(problem):
+        raise InputError("STATE", "the state file does not belong to these inputs (photos, "
+                         "points, measurements, control or geodetic observations differ from "
+                         "those it was written for; only the active flags may change)")
+    problem.rays.active[:] = data["rays_active"]
+    problem.control.active[:] = data["control_active"]
+    if problem.geodetic is not None:
+        problem.geodetic.active[:] = data["geodetic_active"]
+    start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
+                       data["orient"].copy())
+    missing = np.isnan(start.points).any(axis=1)
+    if missing.any():   # points that had left: a placeholder where their rays meet
+        start.points[missing] = initial_state(problem).points[missing]
+    return SequentialBlock(problem, adjust(problem, options, start=start), options)
