@@ -20,10 +20,7 @@ class BlockTridiagonal:
         self.sizes = sizes = np.asarray(sizes, dtype=np.int64)
         self.nb = len(sizes)
         self.n = int(sizes.sum())
-        d_len = sizes ** 2
-        s_len = sizes[1:] * sizes[:-1]
-        self.diag_offset = np.r_[0, np.cumsum(d_len)].astype(np.int64)
-        self.sub_offset = self.diag_offset[-1] + np.r_[0, np.cumsum(s_len)].astype(np.int64)
+        self.diag_offset, self.sub_offset = block_offsets(sizes)
         self.data = np.zeros(int(self.sub_offset[-1]))
         self.diag = _Blocks([self.data[a:b].reshape(m, m) for a, b, m in
                              zip(self.diag_offset[:-1], self.diag_offset[1:], sizes)])
@@ -52,6 +49,15 @@ class BlockTridiagonal:
                 sub.append(solve_triangular(li, self.sub[i].T, lower=True, check_finite=False).T)
                 carry = sub[i] @ sub[i].T
         return BlockCholesky(diag, sub)
+
+
+def block_offsets(sizes):
+    """Where the diagonal blocks (m_i x m_i) and the subdiagonal blocks (m_{i+1} x m_i) of a
+    BlockTridiagonal with block sizes ``sizes`` start in its buffer: (nb + 1,) and (nb,)."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    diag = np.r_[0, np.cumsum(sizes ** 2)].astype(np.int64)
+    sub = diag[-1] + np.r_[0, np.cumsum(sizes[1:] * sizes[:-1])].astype(np.int64)
+    return diag, sub
 
 
 class _Blocks:

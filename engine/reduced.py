@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-from .blocktridiag import BlockTridiagonal
+from .blocktridiag import BlockTridiagonal, block_offsets
 
 NODE = 6               # unknowns per photo
 GROUP_BUDGET = 4e6     # doubles per batched (6n x 6n) product, bounds memory for long tracks
@@ -96,7 +96,7 @@ class ReducedStructure:
         self.block_of = np.repeat(np.arange(self.nb), np.diff(bounds))
         self.block_sizes = np.diff(bounds) * NODE
         self.size = n_photos * NODE
-        self._layout = BlockTridiagonal(self.block_sizes)
+        self._diag_offset, self._sub_offset = block_offsets(self.block_sizes)
 
         # rays per photo, padded with index k (a zero row appended by the users)
         by_photo = np.argsort(ray_photo, kind="stable")
@@ -231,9 +231,7 @@ class ReducedStructure:
         ri = (prow - self.bounds[bi]) * NODE
         rj = (pcol - self.bounds[bj]) * NODE
         stride = self.block_sizes[bj]     # columns of the diagonal (bi == bj) or sub block
-        lay = self._layout
-        base = np.where(bi == bj, lay.diag_offset[bi], lay.sub_offset[np.maximum(bj, 0)]
-                        if lay.nb > 1 else 0) + ri * stride + rj
+        base = np.where(bi == bj, self._diag_offset[bi], self._sub_offset[bj]) + ri * stride + rj
         local = np.arange(NODE)[None, :, None] * stride[:, None, None] + np.arange(NODE)[None, None, :]
         return base[:, None] + local.reshape(len(base), -1)
 

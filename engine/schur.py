@@ -56,10 +56,6 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         zg = z[g.rays].reshape(P, 6 * n, 3)
         r = np.matmul(zg, np.swapaxes(zg, 1, 2)).reshape(P, n, 6, n, 6)
         sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
-    q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
-    per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
-    per_ray[~single[ray_point]] = 0.0
-    photo_terms = []
     vc_inv = []
     pair_blocks = []
     for k, g in enumerate(structure.cluster_groups):
@@ -76,19 +72,33 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
             zc = np.matmul(wc.reshape(P, 6 * n, u), ln)
             r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
             pair_blocks.append(r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36))
-            qc = np.matmul(inv, normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
-            photo_terms.append((g.photos.ravel(), np.einsum("pasu,pu->pas", wc, qc).reshape(-1, 6)))
     if pair_blocks:
         sums -= structure.cluster_to_slots @ np.concatenate(pair_blocks)
     mat = structure.new_matrix()
     mat.data[structure.slot_index.ravel()] = sums.ravel()
+    rhs = reduced_rhs(structure, normals, (v_inv, vc_inv), ray_point, single)
+    return mat, rhs, (v_inv, vc_inv)
+
+
+def reduced_rhs(structure, normals, inverses, ray_point, single):
+    """r = g_photo - sum_p W_p V_p^-1 g_p - sum_C W_C V_C^-1 g_C (ordered), over the points
+    marked ``single`` (eliminated on their own) and all clusters."""
+    v_inv, vc_inv = inverses
+    q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
+    q[~single] = 0.0
+    per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
     reduced_g = normals.g_photo - structure.sum_per_photo(per_ray)
-    if photo_terms:
-        photos = np.concatenate([t[0] for t in photo_terms])
-        terms = np.concatenate([t[1] for t in photo_terms])
+    photos, terms = [], []
+    for k, g in enumerate(structure.cluster_groups):
+        if g.n:
+            qc = np.matmul(vc_inv[k], normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
+            photos.append(g.photos.ravel())
+            terms.append(np.einsum("pasu,pu->pas", normals.WC[k], qc).reshape(-1, 6))
+    if photos:
+        photos, terms = np.concatenate(photos), np.concatenate(terms)
         flat = (photos[:, None] * 6 + np.arange(6)[None, :]).ravel()
         reduced_g -= np.bincount(flat, weights=terms.ravel(), minlength=reduced_g.size).reshape(-1, 6)
-    return mat, structure.to_ordered(reduced_g), (v_inv, vc_inv)
+    return structure.to_ordered(reduced_g)
 
 
 def _cluster_inverses(vc, g):

@@ -27,11 +27,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .covariance import photo_cofactors
+from .covariance import photo_cofactors, point_cofactors
 from .errors import AdjustmentError, InputError
 from .problem import KIND_COMPONENTS
 from .results import BlockResult
-from .schur import back_substitute, reduce_points
+from .schur import back_substitute, reduce_points, reduced_rhs
 from .solver import SolverOptions, _apply_step, adjust
 
 MAX_CHAIN_RANK = 120      # corrections kept before the reduced system is refactorized
@@ -146,20 +146,9 @@ class SequentialBlock:
 
     def _reduced_rhs(self):
         """r = g_photo - sum W V^-1 g_p (and the clusters' part), ordered."""
-        st = self.structure
-        nm = replace(self.base.normals, U=self.U, W=self.W, g_photo=self.g_photo, g_point=self.g_point,
-                     V=self.V)
-        single = st.singles & ~self.left
-        q = np.matmul(self.v_inv, self.g_point[:, :, None])[:, :, 0]
-        q[~single] = 0.0
-        per_ray = np.matmul(self.W, q[self.problem.rays.point][:, :, None])[:, :, 0]
-        r = self.g_photo - st.sum_per_photo(per_ray)
-        for k, g in enumerate(st.cluster_groups):
-            if g.n:
-                qc = np.matmul(self.vc_inv[k], nm.gC[k][:, :, None])[:, :, 0]
-                terms = np.einsum("pasu,pu->pas", nm.WC[k], qc)
-                np.add.at(r, g.photos.ravel(), -terms.reshape(-1, 6))
-        return st.to_ordered(r)
+        nm = replace(self.base.normals, W=self.W, g_photo=self.g_photo, g_point=self.g_point)
+        return reduced_rhs(self.structure, nm, (self.v_inv, self.vc_inv), self.problem.rays.point,
+                           self.structure.singles & ~self.left)
 
     def _solve(self, b):
         """S_current^-1 b for ordered b (6n,) or (6n, q): base factor, then the chain."""
@@ -483,7 +472,6 @@ class SequentialBlock:
         self.chain, self.chain_rank = [], 0
         z = self.factor.selected_inverse()
         self.q_photo = photo_cofactors(st, z)
-        from .covariance import point_cofactors
         q, q_sets = point_cofactors(st, z, inverses, nm, self.fixed, self.problem.n_sets)
         q[self.left] = np.nan
         self.q_point, self.q_sets = q, q_sets
