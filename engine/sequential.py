@@ -26,11 +26,11 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from .covariance import photo_cofactors, point_cofactors
 from .errors import AdjustmentError, InputError
 from .problem import KIND_COMPONENTS
-from .results import BlockResult
 from .schur import back_substitute, reduce_points, reduced_rhs
 from .solver import SolverOptions, _apply_step, adjust
 
@@ -141,7 +141,6 @@ class SequentialBlock:
                                                pos.shape).ravel()
         data = np.empty(18 * k)
         data[pos.ravel()] = self.Y.ravel()
-        import scipy.sparse as sp
         self._yt = sp.csr_matrix((data, indices, row_start), shape=(3 * self.m, 6 * self.n))
 
     def _reduced_rhs(self):
@@ -249,7 +248,11 @@ class SequentialBlock:
             reason = ("geodetic observations changed" if report.geodetic_changed else
                       "image measurements of points tied by geodetic observations changed")
             self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
-            self._readjust(reason, report, max(relinearize, 1), converge=True)
+            try:
+                self._readjust(reason, report, max(relinearize, 1), converge=True)
+            except Exception:     # nothing applied: the flags as they were
+                self._set_flags(rays_off, rays_on, control_off, control_on, geodetic_off, geodetic_on)
+                raise
             report.seconds = time.perf_counter() - t0
             return report
         old = {p: self._point_part(p) for p in points}
