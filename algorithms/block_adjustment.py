@@ -2,22 +2,15 @@
 import time
 
 import numpy as np
-from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
-                       QgsProcessingOutputNumber, QgsProcessingParameterCrs,
-                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
-                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination,
+from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
+                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterNumber)
 
 from ..engine.build import build_problem
-from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
-                             photo_rows, point_rows, residual_rows)
-from ..engine.report import block_report
 from ..engine.solver import SolverOptions, adjust
-from .base import (VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, StylePostProcessor,
-                   engine_errors, make_fields, points_z, polygons_from_rings, write_rows)
-from .compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_POLYGON,
-                     SOURCE_VECTOR, WKB_NOGEOMETRY,
-                     WKB_POINTZ, WKB_POLYGON)
+from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors
+from .block_outputs import add_block_outputs, write_block_outputs, write_state
+from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
 UNITS = ["mm", "px"]
@@ -41,21 +34,6 @@ GEODETIC_FIELDS = [("obs_id", "Observation id field"), ("kind", "Kind field"), (
                    ("sigma", "Sigma field"), ("unit", "Unit field"), ("sigma_ppm", "Sigma ppm field"),
                    ("set_id", "Direction set field"), ("instrument_height", "Instrument height field"),
                    ("target_height", "Target height field"), ("active", "Active field")]
-
-POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
-              ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
-              ("ellipse_b", "float"), ("ellipse_azimuth", "float"), ("n_rays", "int"),
-              ("dX", "float"), ("dY", "float"), ("dZ", "float")]
-ELLIPSE_SPEC = [("point_id", "str"), ("kind", "str"), ("confidence", "float"), ("scale", "float"),
-                ("a", "float"), ("b", "float"), ("azimuth", "float")]
-PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
-              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float"),
-              ("sX", "float"), ("sY", "float"), ("sZ", "float"), ("s_omega", "float"),
-              ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int")]
-RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
-                 ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
-                 ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
-                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool")]
 
 HELP = """<p>Simultaneous least-squares adjustment of an aerial or close-range photogrammetric block:
 image measurements, cameras, approximate photo orientations and ground control in, adjusted
@@ -150,19 +128,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.add_fields("MEASUREMENTS", MEASUREMENT_FIELDS)
         self.add_fields("CONTROL", CONTROL_FIELDS)
         self.add_fields("GEODETIC", GEODETIC_FIELDS)
-        self.addParameter(QgsProcessingParameterFeatureSink(
-            "OUTPUT_POINTS", self.tr("Adjusted points"), SOURCE_POINT))
-        self.addParameter(QgsProcessingParameterFeatureSink(
-            "OUTPUT_ELLIPSES", self.tr("Error ellipses"), SOURCE_POLYGON))
-        self.addParameter(QgsProcessingParameterFeatureSink(
-            "OUTPUT_PHOTOS", self.tr("Adjusted photos"), SOURCE_POINT))
-        self.addParameter(QgsProcessingParameterFeatureSink(
-            "OUTPUT_RESIDUALS", self.tr("Residuals"), SOURCE_VECTOR))
-        self.addParameter(QgsProcessingParameterFileDestination(
-            "OUTPUT_REPORT", self.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
-        for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
-                           ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used")):
-            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+        add_block_outputs(self)
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
         t0 = time.perf_counter()
@@ -212,86 +178,26 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         result = engine_errors(lambda: adjust(problem, options, fb.progress, fb.is_cancelled))
         t_adj = time.perf_counter()
 
-        points = point_rows(problem, result)
-        photos = photo_rows(problem, result)
-        residuals = residual_rows(problem, result)
-        controls = control_rows(problem, result)
         confidence = self.parameterAsDouble(parameters, "CONFIDENCE", context)
         scale = self.parameterAsDouble(parameters, "ELLIPSE_SCALE", context)
-        if scale <= 0:
-            scale = automatic_ellipse_scale(result.state.points, points)
-        rings = ellipse_rings(problem.frame, result.state.points, points, confidence, scale)
         if feedback.isCanceled():
             raise QgsProcessingException(self.tr("Cancelled"))
-
         feedback.pushInfo(self.tr("Writing outputs"))
-        results = {}
-        sink, results["OUTPUT_POINTS"] = self.parameterAsSink(
-            parameters, "OUTPUT_POINTS", context, make_fields(POINT_SPEC), WKB_POINTZ, crs)
-        write_rows(sink, make_fields(POINT_SPEC), [
-            points.ids, points.kind, *points.xyz.T, *points.sigma.T, *points.ellipse.T,
-            points.n_rays, *points.check_diff.T], points_z(points.xyz), feedback, "points")
-        feedback.setProgress(85)
-        sink, results["OUTPUT_ELLIPSES"] = self.parameterAsSink(
-            parameters, "OUTPUT_ELLIPSES", context, make_fields(ELLIPSE_SPEC), WKB_POLYGON, crs)
-        m = len(points.ids)
-        write_rows(sink, make_fields(ELLIPSE_SPEC), [
-            points.ids, points.kind, np.full(m, confidence), np.full(m, scale), *points.ellipse.T],
-            polygons_from_rings(rings), feedback, "ellipses")
-        feedback.setProgress(90)
-        sink, results["OUTPUT_PHOTOS"] = self.parameterAsSink(
-            parameters, "OUTPUT_PHOTOS", context, make_fields(PHOTO_SPEC), WKB_POINTZ, crs)
-        write_rows(sink, make_fields(PHOTO_SPEC), [
-            photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
-            photos.n_points], points_z(photos.xyz), feedback, "photos")
-        sink, results["OUTPUT_RESIDUALS"] = self.parameterAsSink(
-            parameters, "OUTPUT_RESIDUALS", context, make_fields(RESIDUAL_SPEC), WKB_NOGEOMETRY,
-            QgsCoordinateReferenceSystem())
-        geo = geodetic_rows(problem, result)
-        k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
-        nan = np.full(k + g + q, np.nan)
-        none = np.full(k + g + q, None, dtype=object)
-
-        def col(image=None, control=None, geodetic=None, fill=nan):
-            out = fill.copy()
-            for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, None), geodetic)):
-                if v is not None:
-                    out[sl] = v
-            return out
-        write_rows(sink, make_fields(RESIDUAL_SPEC), [
-            col(residuals.key, np.char.add("GCP:", controls.ids.astype(str)), geo["obs_id"], none),
-            col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
-                np.full(q, "geodetic"), none),
-            col(residuals.photo_id, None, None, none),
-            col(residuals.point_id, controls.ids, None, none),
-            col(residuals.v[:, 0]), col(residuals.v[:, 1]),
-            col(None, controls.v[:, 0]), col(None, controls.v[:, 1]), col(None, controls.v[:, 2]),
-            col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
-            col(None, None, geo["station"], none), col(None, None, geo["target"], none),
-            col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
-            col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))],
-            None, feedback, "residuals")
-        feedback.setProgress(97)
-        t_write = time.perf_counter()
-        report_path = self.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
-        if report_path:
-            settings = [("Frame", frame), ("CRS", crs.authid() or crs.description() or "none"),
-                        ("Measurement units", units), ("Variance factor", options.variance_factor),
-                        ("Confidence of ellipse polygons", confidence), ("Ellipse enlargement", scale),
-                        ("Maximum iterations", options.max_iterations)]
-            html = block_report(problem, result, points, photos, controls, settings, {
-                "reading tables (QGIS)": t_read - t0, "adjustment (engine)": t_adj - t_read,
-                "writing layers (QGIS)": t_write - t_adj})
-            with open(report_path, "w", encoding="utf-8") as fh:
-                fh.write(html)
-            results["OUTPUT_REPORT"] = report_path
-        for key, style in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
-                           ("OUTPUT_PHOTOS", "photos")):
-            StylePostProcessor.attach(context, results[key], style)
+        report_settings = [
+            ("Frame", frame), ("CRS", crs.authid() or crs.description() or "none"),
+            ("Measurement units", units), ("Variance factor", options.variance_factor),
+            ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
+        results = write_block_outputs(self, parameters, context, feedback, problem, result, crs,
+                                      confidence, scale, report_settings, {
+                                          "reading tables (QGIS)": t_read - t0,
+                                          "adjustment (engine)": t_adj - t_read})
+        results.update(write_state(self, parameters, context, feedback, problem, result.state, {
+            "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
+            "crs_label": crs.authid() or crs.description() or "none", "units": units,
+            "variance_factor": options.variance_factor, "max_iterations": options.max_iterations,
+            "confidence": confidence, "ellipse_scale": results["ELLIPSE_SCALE_USED"]}))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
-        results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
-                        "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
         return results
 
 

@@ -13,7 +13,8 @@ from ..engine.output import automatic_ellipse_scale, ellipse_rings, precision_ro
 from ..engine.report import network_report
 from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, StylePostProcessor, engine_errors,
                    make_fields, points_z, polygons_from_rings, write_rows)
-from .block_adjustment import ELLIPSE_SPEC, GEODETIC_FIELDS, POINT_SPEC, _crs_for_engine
+from .block_adjustment import GEODETIC_FIELDS, _crs_for_engine
+from .block_outputs import ELLIPSE_SPEC, POINT_SPEC
 from .compat import (NUMBER_DOUBLE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
                      WKB_POINTZ, WKB_POLYGON)
 

@@ -75,6 +75,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     m_point_ids = measurements.ids("point_id")
     xs = measurements.numbers("x")
     ys = measurements.numbers("y")
+    given_xy = np.stack([xs, ys], axis=-1)
     sig = measurements.numbers("sigma", default=np.nan)   # in the measurement units
     bad = np.flatnonzero(sig <= 0)
     if len(bad):
@@ -129,7 +130,10 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         c_active = np.zeros(0, dtype=bool)
         c_rows = np.zeros(0, dtype=int)
 
-    # points: every id measured; rays that do not determine a point are dropped with a warning
+    # points: every id measured; points with fewer than 2 rays (1 for control) are dropped with
+    # a warning. The choice ignores the active flags, so that the problem (and the state file's
+    # fingerprint) is the same whichever observations are switched on; points that the active
+    # observations do not determine take no part in the adjustment (engine.solver.absent_points).
     kind_of = {pid: k for pid, k in zip(c_ids, c_kind)}
     geo_ids = set()
     if geodetic is not None and geodetic.n:
@@ -138,12 +142,10 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                 geo_ids |= {str(v).strip() for v in geodetic.columns[key] if v is not None and str(v).strip()}
     uniq = np.unique(np.r_[m_point_ids.astype(str), np.array(sorted(geo_ids), dtype=str)])
     m_point = np.searchsorted(uniq, m_point_ids.astype(str))
-    n_rays = np.bincount(m_point[active], minlength=len(uniq))
+    n_rays = np.bincount(m_point, minlength=len(uniq))
     has_geodetic = np.isin(uniq, np.array(sorted(geo_ids), dtype=str))
     is_control = np.array([kind_of.get(pid, KIND_TIE) not in (KIND_TIE, KIND_CHECK)
                            for pid in uniq], dtype=bool)
-    control_active = {pid: a for pid, a in zip(c_ids, c_active)}
-    is_control &= np.array([bool(control_active.get(pid, False)) for pid in uniq], dtype=bool)
     keep = (n_rays >= 2) | (is_control & (n_rays >= 1)) | has_geodetic
     excluded = [str(p) for p in uniq[~keep]]
     if excluded:
@@ -187,7 +189,8 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     rays = ImageObservations(photo=m_photo[r_idx], point=renum[m_point[r_idx]],
                              xy=np.stack([xs[r_idx], ys[r_idx]], axis=-1),
                              sigma=np.stack([sig[r_idx], sig[r_idx]], axis=-1),
-                             active=active[r_idx], row=measurements.rows[r_idx])
+                             active=active[r_idx], row=measurements.rows[r_idx],
+                             input_xy=given_xy[r_idx])
     ctrl = ControlObservations(point=c_point[use], kind=c_kind[use],
                                xyz=fr.to_frame(c_xyz[use]) if use.any() else np.zeros((0, 3)),
                                input_xyz=c_xyz[use],

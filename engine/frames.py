@@ -65,6 +65,10 @@ class LocalFrame:
         parallel verticals)."""
         return np.zeros((len(local), 2, 3))
 
+    def description(self):
+        """What rebuilds this frame: ``frame_from_description(frame.description())``."""
+        return {"name": self.name, "origin": [float(v) for v in self.origin]}
+
     def cartesian(self):
         """(R, o): the frame's Cartesian coordinates are x = R x_block + o (here the input system)."""
         return np.eye(3), self.origin.copy()
@@ -86,6 +90,8 @@ class GeodeticFrame:
     def __init__(self, crs, centre_xyz):
         """``crs``: anything pyproj.CRS accepts (WKT, 'EPSG:xxxx'); ``centre_xyz``: one position
         in that CRS near the block, whose local level frame becomes the block frame."""
+        self.crs_input = crs if isinstance(crs, str) else CRS.from_user_input(crs).to_wkt()
+        self.centre_input = [float(v) for v in np.ravel(centre_xyz)]
         self.crs = CRS.from_user_input(crs)
         geodetic = self.crs.geodetic_crs
         if geodetic is None:
@@ -103,6 +109,10 @@ class GeodeticFrame:
         lon0, lat0, _ = self._lonlat(centre)
         self.origin_ecef = self._ecef(centre)[0]
         self.rotation = enu_rotation(np.radians(lon0), np.radians(lat0))[0]
+
+    def description(self):
+        """What rebuilds this frame: ``frame_from_description(frame.description())``."""
+        return {"name": self.name, "crs": self.crs_input, "centre": self.centre_input}
 
     def _lonlat(self, xyz):
         xyz = np.asarray(xyz, dtype=float)
@@ -204,3 +214,12 @@ class GeodeticFrame:
         la, lb = self.to_frame(xyz_a), self.to_frame(xyz_b)
         rot = self.level_rotations(lb)
         return np.einsum("nij,nj->ni", rot, la - lb)
+
+
+def frame_from_description(desc):
+    """The frame a :meth:`description` describes (LocalFrame or GeodeticFrame)."""
+    if desc.get("name") == "local":
+        return LocalFrame(np.asarray(desc["origin"], dtype=float))
+    if desc.get("name") == "geodetic":
+        return GeodeticFrame(desc["crs"], desc["centre"])
+    raise ValueError(f"unknown frame description {desc!r}")

@@ -53,9 +53,11 @@ class PointRows:
 
 
 def precision_rows(frame, ids, kind, points, cov_level, n_obs):
-    """Rows of adjusted points from block-frame positions and level-axes covariances."""
-    xyz = frame.from_frame(points)
-    gamma = frame.grid_convergence(points)
+    """Rows of adjusted points from block-frame positions and level-axes covariances (NaN
+    rows, for points that took no part, stay NaN)."""
+    with np.errstate(invalid="ignore"):
+        xyz = frame.from_frame(points)
+        gamma = frame.grid_convergence(points)
     rot = np.zeros((len(points), 3, 3))
     rot[:, :2, :2] = grid_rotation(gamma)
     rot[:, 2, 2] = 1.0

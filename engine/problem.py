@@ -54,6 +54,7 @@ class ImageObservations:
     sigma: np.ndarray        # (k, 2) mm
     active: np.ndarray       # (k,) bool
     row: np.ndarray = None   # (k,) int, the input row each ray came from (for messages)
+    input_xy: np.ndarray = None   # (k, 2) as given, in the input units (mm or px)
 
     def __post_init__(self):
         if self.row is None:

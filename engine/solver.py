@@ -56,10 +56,13 @@ def weights(problem):
 
 
 def absent_points(problem, ray_w, ctrl_w, fixed):
-    """(m,) bool: points without any active observation (rays, control, geodetic): they take
-    no part in the adjustment (no unknowns; NaN covariance)."""
+    """(m,) bool: points that the active observations do not determine: none at all (rays,
+    control, geodetic), or a single active ray without control or geodetic observations. They
+    take no part in the adjustment (no unknowns, their observations not counted; NaN
+    covariance), as if they had not been measured."""
     m = len(problem.points.ids)
-    has = np.bincount(problem.rays.point, weights=(ray_w > 0).any(axis=1), minlength=m) > 0
+    n_rays = np.bincount(problem.rays.point, weights=(ray_w > 0).any(axis=1), minlength=m)
+    has = n_rays >= 2
     has |= np.bincount(problem.control.point, weights=(ctrl_w > 0).any(axis=1),
                        minlength=m)[:m] > 0
     has |= fixed.any(axis=1)
@@ -249,10 +252,14 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     ray_w, ctrl_w, fixed = weights(problem)
     absent = absent_points(problem, ray_w, ctrl_w, fixed)
     fixed = fixed | absent[:, None]     # no unknowns: held where they are
+    ray_w[absent[rays.point]] = 0.0     # and their observations do not count
     ctrl = problem.control
     comp = ctrl.components()
     used = comp.any(axis=1)
     state = initial_state(problem) if start is None else start.copy()
+    missing = np.isnan(state.points).any(axis=1)
+    if start is not None and missing.any():   # points that had left: where their rays meet
+        state.points[missing] = initial_state(problem).points[missing]
     geo = _Geodetic(problem)
     if problem.geodetic is None or not problem.geodetic.active.any():
         # with geodetic observations (distances give scale, azimuths orientation) the datum can

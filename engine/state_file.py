@@ -1,26 +1,30 @@
 """The adjustment state file: what the engine needs to continue sequentially.
 
 A NumPy ``.npz`` archive of plain arrays, read with ``allow_pickle=False`` (no pickled
-objects, ever): format name and version, a fingerprint of the observations it belongs to (ids,
-values and sigmas of every image measurement, control point and geodetic observation, the
-cameras and the frame, not the active flags), the active flags and the estimates. The
+objects, ever): format name and version, the problem itself (:mod:`engine.problem_file`: every
+observation, switched on or off, so that an update needs nothing else), a fingerprint of the
+observations (ids, values and sigmas of every image measurement, control point and geodetic
+observation, the cameras and the frame, not the active flags) against which edited input
+layers are checked, the active flags, the estimates and the settings of the run (JSON). The
 factorization is not stored: :func:`restore` rebuilds it from the estimates by a Gauss-Newton
 confirmation step (one formation and factorization of the normal equations instead of the
 iterations from the approximations). Written atomically: a temporary file in the same folder,
 then ``os.replace``.
 """
 import hashlib
+import json
 import os
 
 import numpy as np
 
 from .errors import InputError
+from .problem_file import problem_from_arrays, problem_to_arrays
 from .sequential import SequentialBlock
-from .solver import adjust, initial_state
+from .solver import adjust
 from .state import BlockState
 
 FORMAT = "seqadjust-state"
-VERSION = 1
+VERSION = 2
 
 
 def fingerprint(problem):
@@ -30,6 +34,8 @@ def fingerprint(problem):
     def add(*arrays):
         for a in arrays:
             a = np.asarray(a)
+            if a.dtype.kind == "O":
+                a = a.astype(str)
             h.update(str(a.dtype.kind).encode() + str(a.shape).encode())
             h.update(a.astype(str).tobytes() if a.dtype.kind in "OUS" else np.ascontiguousarray(a).tobytes())
 
@@ -44,12 +50,16 @@ def fingerprint(problem):
     return h.hexdigest()
 
 
-def save_state(path, problem, state):
-    """Write the state of ``problem`` (its active flags) at ``state`` (BlockState) to ``path``."""
+def save_state(path, problem, state, settings=None):
+    """Write ``problem`` (with its active flags) at ``state`` (BlockState) to ``path``;
+    ``settings``: a JSON-serializable dict of the run's options, given back by
+    :func:`state_settings`."""
     geo = problem.geodetic
     arrays = {
         "format": np.array(FORMAT), "version": np.array(VERSION),
         "fingerprint": np.array(fingerprint(problem)),
+        "settings": np.array(json.dumps(settings or {})),
+        **problem_to_arrays(problem),
         "rays_active": problem.rays.active, "control_active": problem.control.active,
         "geodetic_active": geo.active if geo is not None else np.zeros(0, dtype=bool),
         "centres": state.centres, "angles": state.angles, "points": state.points,
@@ -81,6 +91,19 @@ def load_state(path):
     return data
 
 
+def state_settings(data):
+    """The settings dict saved with the state."""
+    return json.loads(str(data["settings"]))
+
+
+def state_problem(data):
+    """The problem saved in the state file, with its saved active flags."""
+    try:
+        return problem_from_arrays(data)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise InputError("STATE", f"the state file is incomplete or damaged ({exc})") from None
+
+
 def restore(problem, data, options=None):
     """A :class:`SequentialBlock` at the saved state, for a problem built from the same inputs
     (the saved active flags are applied to it)."""
@@ -94,7 +117,4 @@ def restore(problem, data, options=None):
         problem.geodetic.active[:] = data["geodetic_active"]
     start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
                        data["orient"].copy())
-    missing = np.isnan(start.points).any(axis=1)
-    if missing.any():   # points that had left: a placeholder where their rays meet
-        start.points[missing] = initial_state(problem).points[missing]
     return SequentialBlock(problem, adjust(problem, options, start=start), options)

@@ -28,6 +28,7 @@ class SeqAdjustProvider(QgsProcessingProvider):
         from ..algorithms.import_gama import ImportGamaAlgorithm
         from ..algorithms.network_adjustment import NetworkAdjustmentAlgorithm
         from ..algorithms.simulate_block import SimulateBlockAlgorithm
-        for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm(), ImportGamaAlgorithm(),
-                    NetworkAdjustmentAlgorithm()):
+        from ..algorithms.update_adjustment import UpdateAdjustmentAlgorithm
+        for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm(), UpdateAdjustmentAlgorithm(),
+                    ImportGamaAlgorithm(), NetworkAdjustmentAlgorithm()):
             self.addAlgorithm(alg)

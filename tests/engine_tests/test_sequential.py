@@ -183,6 +183,13 @@ def test_state_file_round_trip_and_mismatch(tables, base, tmp_path):
     t2["measurements"] = type(meas)(meas.name, cols, meas.rows, meas.fields)
     with pytest.raises(InputError, match="STATE.*does not belong"):
         restore(fresh_problem(t2), data)
+    # the problem travels in the file: an update needs nothing else
+    from engine.state_file import state_problem, state_settings
+    alone = state_problem(data)
+    assert not alone.rays.active[rays].any() and alone.rays.active.sum() == len(alone.rays.active) - 3
+    again = restore(alone, data)
+    assert_equal_to_fresh(again, tables)
+    assert state_settings(data) == {}
     (tmp_path / "bad.seqstate").write_bytes(b"not a state")
     with pytest.raises(InputError, match="not a SeqAdjust state file"):
         load_state(str(tmp_path / "bad.seqstate"))

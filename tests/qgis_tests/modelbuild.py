@@ -39,3 +39,32 @@ def _defaults_for_the_rest(child):
         if p.isDestination() or p.name() in child.parameterSources():
             continue
         child.addParameterSources(p.name(), [Src.fromStaticValue(p.defaultValue())])
+
+
+def adjust_and_update_model(sim):
+    """Adjust a simulated block (files of ``sim``), then switch the observations named by the
+    model parameter "off" off sequentially: the state chained from one child to the next."""
+    from qgis.core import (QgsProcessingModelAlgorithm, QgsProcessingModelChildAlgorithm,
+                           QgsProcessingModelChildParameterSource as Src, QgsProcessingModelOutput,
+                           QgsProcessingModelParameter, QgsProcessingParameterString)
+    model = QgsProcessingModelAlgorithm("adjust_and_update", "SeqAdjust tests")
+    model.addModelParameter(QgsProcessingParameterString("off", "Switch off"),
+                            QgsProcessingModelParameter("off"))
+    adj = QgsProcessingModelChildAlgorithm("seqadjust:blockadjustment")
+    adj.setChildId("adj")
+    for param, output in (("CAMERAS", "OUTPUT_CAMERAS"), ("PHOTOS", "OUTPUT_PHOTOS"),
+                          ("MEASUREMENTS", "OUTPUT_MEASUREMENTS"), ("CONTROL", "OUTPUT_CONTROL")):
+        adj.addParameterSources(param, [Src.fromStaticValue(sim[output])])
+    upd = QgsProcessingModelChildAlgorithm("seqadjust:updateadjustment")
+    upd.setChildId("upd")
+    upd.addParameterSources("STATE", [Src.fromChildOutput("adj", "OUTPUT_STATE")])
+    upd.addParameterSources("DEACTIVATE", [Src.fromModelParameter("off")])
+    out = QgsProcessingModelOutput("points", "Updated points")
+    out.setChildId("upd")
+    out.setChildOutputName("OUTPUT_POINTS")
+    upd.setModelOutputs({"points": out})
+    for child in (adj, upd):
+        _defaults_for_the_rest(child)
+    model.addChildAlgorithm(adj)
+    model.addChildAlgorithm(upd)
+    return model

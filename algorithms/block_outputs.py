@@ -1,0 +1,155 @@
+"""The outputs of a block adjustment, shared by blockadjustment and updateadjustment: declaring
+them, and writing points, ellipses, photos, residuals, the report and the state file."""
+import time
+
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
+                       QgsProcessingOutputString, QgsProcessingParameterFeatureSink,
+                       QgsProcessingParameterFileDestination)
+
+from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
+                             photo_rows, point_rows, residual_rows)
+from ..engine.report import block_report
+from ..engine.state_file import save_state
+from .base import StylePostProcessor, make_fields, points_z, polygons_from_rings, write_rows
+from .compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
+
+POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
+              ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
+              ("ellipse_b", "float"), ("ellipse_azimuth", "float"), ("n_rays", "int"),
+              ("dX", "float"), ("dY", "float"), ("dZ", "float")]
+ELLIPSE_SPEC = [("point_id", "str"), ("kind", "str"), ("confidence", "float"), ("scale", "float"),
+                ("a", "float"), ("b", "float"), ("azimuth", "float")]
+PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
+              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float"),
+              ("sX", "float"), ("sY", "float"), ("sZ", "float"), ("s_omega", "float"),
+              ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int")]
+RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
+                 ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
+                 ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
+                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool")]
+STATE_FILTER = "SeqAdjust state (*.seqstate)"
+
+
+def add_block_outputs(alg):
+    """Declare the sinks, the report, the state file and the numeric outputs on ``alg``."""
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_POINTS", alg.tr("Adjusted points"), SOURCE_POINT))
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_ELLIPSES", alg.tr("Error ellipses"), SOURCE_POLYGON))
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_PHOTOS", alg.tr("Adjusted photos"), SOURCE_POINT))
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_RESIDUALS", alg.tr("Residuals"), SOURCE_VECTOR))
+    alg.addParameter(QgsProcessingParameterFileDestination(
+        "OUTPUT_REPORT", alg.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
+    alg.addParameter(QgsProcessingParameterFileDestination(
+        "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates)"), fileFilter=STATE_FILTER,
+        optional=True, createByDefault=False))
+    for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
+                       ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used")):
+        alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
+
+
+def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
+                        scale, report_settings, timings, title="SeqAdjust bundle block adjustment"):
+    """Write every output of a block adjustment; returns the results dict (without the state).
+
+    ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s}.
+    Points that take no part in the adjustment (too few active observations) are left out of
+    the point and ellipse layers; their measurements stay in the residual layer."""
+    t0 = time.perf_counter()
+    points = point_rows(problem, result)
+    photos = photo_rows(problem, result)
+    residuals = residual_rows(problem, result)
+    controls = control_rows(problem, result)
+    if scale <= 0:
+        scale = automatic_ellipse_scale(result.state.points, points)
+    live = np.isfinite(result.point_cov).all(axis=(1, 2)) & np.isfinite(result.state.points).all(axis=1)
+    if not live.all():
+        feedback.pushInfo(alg.tr("{} point(s) take no part (too few active observations): {}").format(
+            int((~live).sum()), ", ".join(str(p) for p in problem.points.ids[~live][:30])))
+    pts = np.flatnonzero(live)
+    rings = ellipse_rings(problem.frame, result.state.points[pts], _take(points, pts), confidence, scale)
+    results = {}
+    sink, results["OUTPUT_POINTS"] = alg.parameterAsSink(
+        parameters, "OUTPUT_POINTS", context, make_fields(POINT_SPEC), WKB_POINTZ, crs)
+    write_rows(sink, make_fields(POINT_SPEC), [c[pts] for c in (
+        points.ids, points.kind, *points.xyz.T, *points.sigma.T, *points.ellipse.T,
+        points.n_rays, *points.check_diff.T)], points_z(points.xyz[pts]), feedback, "points")
+    feedback.setProgress(85)
+    sink, results["OUTPUT_ELLIPSES"] = alg.parameterAsSink(
+        parameters, "OUTPUT_ELLIPSES", context, make_fields(ELLIPSE_SPEC), WKB_POLYGON, crs)
+    m = len(pts)
+    write_rows(sink, make_fields(ELLIPSE_SPEC), [
+        points.ids[pts], points.kind[pts], np.full(m, confidence), np.full(m, scale),
+        *points.ellipse[pts].T], polygons_from_rings(rings), feedback, "ellipses")
+    feedback.setProgress(90)
+    sink, results["OUTPUT_PHOTOS"] = alg.parameterAsSink(
+        parameters, "OUTPUT_PHOTOS", context, make_fields(PHOTO_SPEC), WKB_POINTZ, crs)
+    write_rows(sink, make_fields(PHOTO_SPEC), [
+        photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
+        photos.n_points], points_z(photos.xyz), feedback, "photos")
+    sink, results["OUTPUT_RESIDUALS"] = alg.parameterAsSink(
+        parameters, "OUTPUT_RESIDUALS", context, make_fields(RESIDUAL_SPEC), WKB_NOGEOMETRY,
+        QgsCoordinateReferenceSystem())
+    write_rows(sink, make_fields(RESIDUAL_SPEC), residual_columns(problem, result, residuals, controls),
+               None, feedback, "residuals")
+    feedback.setProgress(97)
+    report_path = alg.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
+    if report_path:
+        settings = list(report_settings) + [("Ellipse enlargement", scale)]
+        html = block_report(problem, result, points, photos, controls, settings,
+                            {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title)
+        with open(report_path, "w", encoding="utf-8") as fh:
+            fh.write(html)
+        results["OUTPUT_REPORT"] = report_path
+    for key, style in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
+                       ("OUTPUT_PHOTOS", "photos")):
+        StylePostProcessor.attach(context, results[key], style)
+    results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
+                    "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
+    return results
+
+
+def residual_columns(problem, result, residuals, controls):
+    """The RESIDUAL_SPEC columns: image measurements, then control, then geodetic rows."""
+    geo = geodetic_rows(problem, result)
+    k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
+    nan = np.full(k + g + q, np.nan)
+    none = np.full(k + g + q, None, dtype=object)
+
+    def col(image=None, control=None, geodetic=None, fill=nan):
+        out = fill.copy()
+        for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, None), geodetic)):
+            if v is not None:
+                out[sl] = v
+        return out
+    return [
+        col(residuals.key, np.char.add("GCP:", controls.ids.astype(str)), geo["obs_id"], none),
+        col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
+            np.full(q, "geodetic"), none),
+        col(residuals.photo_id, None, None, none),
+        col(residuals.point_id, controls.ids, None, none),
+        col(residuals.v[:, 0]), col(residuals.v[:, 1]),
+        col(None, controls.v[:, 0]), col(None, controls.v[:, 1]), col(None, controls.v[:, 2]),
+        col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
+        col(None, None, geo["station"], none), col(None, None, geo["target"], none),
+        col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
+        col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))]
+
+
+def write_state(alg, parameters, context, feedback, problem, state, settings):
+    """OUTPUT_STATE when asked for: {"OUTPUT_STATE": path} or {}."""
+    path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
+    if not path:
+        return {}
+    save_state(path, problem, state, settings)
+    feedback.pushInfo(alg.tr("State written to {}").format(path))
+    return {"OUTPUT_STATE": path}
+
+
+def _take(rows, index):
+    """PointRows restricted to ``index``."""
+    from dataclasses import fields, replace
+    return replace(rows, **{f.name: getattr(rows, f.name)[index] for f in fields(rows)})

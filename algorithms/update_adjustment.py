@@ -1,0 +1,163 @@
+"""seqadjust:updateadjustment - switch observations of an adjusted block on or off sequentially."""
+import time
+
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
+                       QgsProcessingOutputNumber, QgsProcessingOutputString,
+                       QgsProcessingParameterBoolean, QgsProcessingParameterFeatureSource,
+                       QgsProcessingParameterFile, QgsProcessingParameterNumber,
+                       QgsProcessingParameterString)
+
+from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
+from ..engine.solver import SolverOptions
+from ..engine.state_file import load_state, restore, state_problem, state_settings
+from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
+from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS
+from .block_outputs import add_block_outputs, write_block_outputs, write_state
+from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
+
+# what an update reads from the edited layers: the ids, the values (checked), the active flags
+EDITED_FIELDS = {
+    "MEASUREMENTS": [f for f in MEASUREMENT_FIELDS if f[0] in ("photo_id", "point_id", "x", "y", "active")],
+    "CONTROL": [f for f in CONTROL_FIELDS if f[0] in ("point_id", "X", "Y", "Z", "active")],
+    "GEODETIC": [f for f in GEODETIC_FIELDS if f[0] in ("obs_id", "value", "active")]}
+
+HELP = """<p>Switches observations of an adjusted block off or on and updates the solution and its
+precision sequentially (a low-rank update of the factorized normal equations), without a new
+adjustment from the approximations.</p>
+<h3>Inputs</h3>
+<ul><li><b>Adjustment state</b>: the state file written by <i>Bundle block adjustment</i> (or by
+an earlier update). It holds every observation, so nothing else is needed.</li>
+<li><b>Image measurements / Ground control / Geodetic observations</b> (optional): the input
+layers as you edited them; their <i>active</i> fields decide what is switched (rows are matched by
+photo_id/point_id, point_id and obs_id; values must be those of the adjustment).</li>
+<li><b>Switch off / Switch on</b>: observation keys, separated by commas or line breaks, as in
+the <i>key</i> field of the residual layer: <code>photo_id/point_id</code> for an image
+measurement, <code>GCP:point_id</code> for a control point, the <code>obs_id</code> of a
+geodetic observation. They apply after the layers.</li>
+<li><b>Relinearize</b>: Gauss-Newton iterations after the linear update (default 1), so that the
+result equals a new adjustment; 0 gives the pure sequential linear update.</li>
+<li><b>Drop undetermined points</b>: a removal that leaves a point undetermined is refused unless
+this is set; then the point leaves the adjustment with its last observations.</li></ul>
+<p>Outputs are those of the bundle block adjustment, with the frame, CRS, ellipse confidence and
+enlargement of the state, and a new state for the next update. Changes of geodetic observations
+(and of image measurements of points tied by them) are computed by a re-adjustment from the
+current solution; the log says which way each update went.</p>"""
+
+
+class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "updateadjustment"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Update adjustment sequentially")
+
+    def group(self):
+        return self.tr("Photogrammetry")
+
+    def groupId(self):  # noqa: N802
+        return "photogrammetry"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Switches observations on or off and updates the adjusted block and its "
+                       "precision without a new adjustment.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        self.addParameter(QgsProcessingParameterFile(
+            "STATE", self.tr("Adjustment state"), extension="seqstate"))
+        for name, desc in (("MEASUREMENTS", "Image measurements (edited active field)"),
+                           ("CONTROL", "Ground control (edited active field)"),
+                           ("GEODETIC", "Geodetic observations (edited active field)")):
+            self.addParameter(QgsProcessingParameterFeatureSource(
+                name, self.tr(desc), [SOURCE_VECTOR], optional=True))
+        self.addParameter(QgsProcessingParameterString(
+            "DEACTIVATE", self.tr("Switch off (keys: photo_id/point_id, GCP:point_id, obs_id)"),
+            multiLine=True, optional=True))
+        self.addParameter(QgsProcessingParameterString(
+            "ACTIVATE", self.tr("Switch on (keys)"), multiLine=True, optional=True))
+        self.addParameter(QgsProcessingParameterNumber(
+            "RELINEARIZE", self.tr("Relinearize: Gauss-Newton iterations after the update"),
+            NUMBER_INTEGER, defaultValue=1, minValue=0, maxValue=50))
+        p = QgsProcessingParameterBoolean(
+            "DROP_UNDETERMINED", self.tr("Drop points left undetermined by a removal"), defaultValue=False)
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        self.addParameter(p)
+        for key, fields in EDITED_FIELDS.items():
+            self.add_fields(key, fields)
+        add_block_outputs(self)
+        self.addOutput(QgsProcessingOutputString("UPDATE_METHOD", self.tr("How the update was computed")))
+        for name, desc in (("SWITCHED_OFF", "Observations switched off"),
+                           ("SWITCHED_ON", "Observations switched on")):
+            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+        t0 = time.perf_counter()
+        path = self.parameterAsFile(parameters, "STATE", context)
+        if not path:
+            raise QgsProcessingException(self.tr("STATE: no state file given"))
+        data = engine_errors(lambda: load_state(path))
+        settings = state_settings(data)
+        problem = engine_errors(lambda: state_problem(data))
+        flags = ActiveFlags.of(problem)
+        tables = {key.lower(): self.read_table(parameters, context, feedback, key, [k for k, _ in fields],
+                                               geometry_xyz=key == "CONTROL")
+                  for key, fields in EDITED_FIELDS.items()}
+        engine_errors(lambda: flags_from_tables(problem, flags, tables["measurements"], tables["control"],
+                                                tables["geodetic"]))
+        off = parse_keys(self.parameterAsString(parameters, "DEACTIVATE", context))
+        on = parse_keys(self.parameterAsString(parameters, "ACTIVATE", context))
+        both = sorted(set(off) & set(on))
+        if both:
+            raise QgsProcessingException(self.tr("Keys both to switch off and on: {}").format(", ".join(both[:10])))
+        engine_errors(lambda: apply_keys(problem, flags, off, False, "DEACTIVATE"))
+        engine_errors(lambda: apply_keys(problem, flags, on, True, "ACTIVATE"))
+        todo = changes(problem, flags)
+        n_off = sum(len(v) for k, v in todo.items() if k.endswith("_off"))
+        n_on = sum(len(v) for k, v in todo.items() if k.endswith("_on"))
+        feedback.pushInfo(self.tr("{} observation(s) to switch off, {} to switch on").format(n_off, n_on))
+        feedback.setProgress(5)
+
+        options = SolverOptions(max_iterations=int(settings.get("max_iterations", 20)),
+                                variance_factor=settings.get("variance_factor", "a-posteriori"))
+        fb = EngineFeedback(feedback, 5, 40)
+        feedback.pushInfo(self.tr("Restoring the factorized adjustment from the state"))
+        seq = engine_errors(lambda: restore(problem, data, options))
+        if feedback.isCanceled():
+            raise QgsProcessingException(self.tr("Cancelled"))
+        fb.progress(1.0, self.tr("Restored: sigma0 = {:.4f}").format(seq.sigma0))
+        t_restore = time.perf_counter()
+        report = engine_errors(lambda: seq.update(
+            **todo, relinearize=self.parameterAsInt(parameters, "RELINEARIZE", context),
+            drop_undetermined=self.parameterAsBool(parameters, "DROP_UNDETERMINED", context)))
+        t_update = time.perf_counter()
+        feedback.setProgress(80)
+        method = report.method + (f" ({report.reason})" if report.reason else "")
+        feedback.pushInfo(self.tr("Update: {}, rank {}, {:.3f} s; {} relinearization iteration(s)").format(
+            method, report.rank, report.seconds, report.relinearized))
+        for label, pts in (("left the adjustment", report.left_points),
+                           ("dropped as undetermined", report.dropped_points)):
+            if pts:
+                feedback.pushInfo(self.tr("Points {}: {}").format(label, ", ".join(pts[:30])))
+        result = seq.result()
+        crs = QgsCoordinateReferenceSystem()
+        if settings.get("crs_wkt"):
+            crs = QgsCoordinateReferenceSystem.fromWkt(settings["crs_wkt"])
+        confidence = float(settings.get("confidence", 0.95))
+        scale = float(settings.get("ellipse_scale", 0.0))
+        report_settings = [
+            ("State", path), ("Frame", problem.frame.name), ("CRS", settings.get("crs_label", "")),
+            ("Measurement units", settings.get("units", "")),
+            ("Variance factor", options.variance_factor), ("Confidence of ellipse polygons", confidence),
+            ("Switched off / on", f"{n_off} / {n_on}"), ("Update", method),
+            ("Rank of the update", report.rank), ("Relinearization iterations", report.relinearized)]
+        results = write_block_outputs(
+            self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
+            report_settings, {"restoring the state (engine)": t_restore - t0,
+                              "sequential update (engine)": t_update - t_restore},
+            title="SeqAdjust sequential update")
+        results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
+        feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
+        results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on})
+        return results

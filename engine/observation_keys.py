@@ -1,0 +1,155 @@
+"""Which observations to switch: keys, edited tables, and the changes against a problem.
+
+Keys name observations the way the residual layer does: ``photo_id/point_id`` for an image
+measurement, ``GCP:point_id`` for a control point, the ``obs_id`` for a geodetic observation.
+The edited MEASUREMENTS / CONTROL / GEODETIC tables are matched to the problem's observations by
+those ids; their ``active`` field gives the wanted flags. The values must be those of the
+problem: a sequential update switches observations, it does not take new values.
+"""
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+CONTROL_PREFIX = "GCP:"
+
+
+@dataclass
+class ActiveFlags:
+    """Wanted active flags of a problem's rays, control rows and geodetic observations."""
+    rays: np.ndarray
+    control: np.ndarray
+    geodetic: np.ndarray
+
+    @classmethod
+    def of(cls, problem):
+        g = problem.geodetic
+        return cls(problem.rays.active.copy(), problem.control.active.copy(),
+                   g.active.copy() if g is not None else np.zeros(0, dtype=bool))
+
+
+def ray_keys(problem):
+    """(k,) 'photo_id/point_id' of every image measurement."""
+    r = problem.rays
+    return np.char.add(np.char.add(problem.photos.ids[r.photo].astype(str), "/"),
+                       problem.points.ids[r.point].astype(str))
+
+
+def control_keys(problem):
+    return np.char.add(CONTROL_PREFIX, problem.points.ids[problem.control.point].astype(str))
+
+
+def parse_keys(text):
+    """Keys from a parameter string: separated by commas, semicolons or line breaks."""
+    if text is None:
+        return []
+    return [k.strip() for k in re.split(r"[,;\n\r]+", str(text)) if k.strip()]
+
+
+def apply_keys(problem, flags, keys, active, parameter):
+    """Set ``flags`` of the observations named by ``keys`` to ``active``; an unknown key is an
+    InputError of ``parameter`` naming it."""
+    index = {}
+    for kind, names in (("rays", ray_keys(problem)), ("control", control_keys(problem)),
+                        ("geodetic", problem.geodetic.ids if problem.geodetic is not None else [])):
+        for i, k in enumerate(np.asarray(names, dtype=str)):
+            index[k] = (kind, i)
+    for k in keys:
+        hit = index.get(k)
+        if hit is None:
+            raise InputError(parameter, f"no observation with key {k!r} in the adjustment (image "
+                             "measurements: photo_id/point_id, control: GCP:point_id, geodetic: "
+                             "obs_id)")
+        getattr(flags, hit[0])[hit[1]] = active
+
+
+def _lookup(names, wanted):
+    """Positions of the ``wanted`` ids in ``names`` (-1 where absent)."""
+    names = np.asarray(names, dtype=str)
+    wanted = np.asarray(wanted, dtype=str)
+    if not len(names):
+        return np.full(len(wanted), -1)
+    order = np.argsort(names, kind="stable")
+    pos = np.minimum(np.searchsorted(names[order], wanted), len(names) - 1)
+    return np.where(names[order][pos] == wanted, order[pos], -1)
+
+
+def _check_values(table, rows, given, stored, field, what):
+    bad = ~np.isclose(given, stored, rtol=1e-12, atol=1e-9)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise table.error(f"{what}: {field} is {given[i]!r}, the adjustment has {stored[i]!r}; a "
+                          "sequential update only switches observations on and off (run the bundle "
+                          "block adjustment again for new values)", rows[i], field)
+
+
+def flags_from_tables(problem, flags, measurements=None, control=None, geodetic=None):
+    """Take the wanted flags from edited tables (engine.tables.Table) into ``flags``.
+
+    A table without an ``active`` field changes nothing. Rows of points that the adjustment
+    left out (fewer than 2 rays, unmeasured control) are skipped; any other row the problem
+    does not have is an error naming table, row and field."""
+    if measurements is not None and measurements.n and measurements.has("active"):
+        keys = np.char.add(np.char.add(measurements.ids("photo_id"), "/"), measurements.ids("point_id"))
+        pos = _lookup(ray_keys(problem), keys)
+        excluded = np.isin(measurements.ids("point_id"), np.asarray(problem.excluded_points, dtype=str))
+        missing = np.flatnonzero((pos < 0) & ~excluded)
+        if len(missing):
+            i = int(missing[0])
+            raise measurements.error(f"image measurement {keys[i]} is not in the adjustment state (a "
+                                     "new observation needs a new bundle block adjustment)", i, "point_id")
+        use = np.flatnonzero(pos >= 0)
+        if problem.rays.input_xy is not None:
+            for c, key in enumerate(("x", "y")):
+                _check_values(measurements, use, measurements.numbers(key)[use],
+                              problem.rays.input_xy[pos[use], c], key, "image measurement")
+        flags.rays[pos[use]] = measurements.booleans("active")[use]
+    if control is not None and control.n and control.has("active"):
+        ids = control.ids("point_id")
+        pos = _lookup(problem.points.ids[problem.control.point], ids)
+        measured = np.isin(ids, problem.points.ids.astype(str))
+        missing = np.flatnonzero((pos < 0) & measured)
+        if len(missing):
+            i = int(missing[0])
+            raise control.error(f"control point {ids[i]} is not in the adjustment state", i, "point_id")
+        use = np.flatnonzero(pos >= 0)
+        for c, key in enumerate(("X", "Y", "Z")):
+            if control.has(key):
+                _check_values(control, use, control.numbers(key)[use],
+                              problem.control.input_xyz[pos[use], c], key, "control point")
+        flags.control[pos[use]] = control.booleans("active")[use]
+    if geodetic is not None and geodetic.n and geodetic.has("active"):
+        if problem.geodetic is None:
+            raise InputError(geodetic.name, "the adjustment has no geodetic observations")
+        ids = geodetic.ids("obs_id")
+        pos = _lookup(problem.geodetic.ids, ids)
+        missing = np.flatnonzero(pos < 0)
+        if len(missing):
+            i = int(missing[0])
+            raise geodetic.error(f"observation {ids[i]} is not in the adjustment state (a new "
+                                 "observation needs a new adjustment)", i, "obs_id")
+        from .geodetic import ANGULAR
+        from .geodetic_tables import to_radians
+        g = problem.geodetic
+        units = problem.geodetic_units[pos]
+        value = geodetic.numbers("value")
+        si = np.where(np.isin(g.kind[pos], ANGULAR), to_radians(value, units), value)
+        _check_values(geodetic, np.arange(geodetic.n), si, g.value[pos], "value", "geodetic observation")
+        flags.geodetic[pos] = geodetic.booleans("active")
+    return flags
+
+
+def changes(problem, flags):
+    """Keyword arguments of SequentialBlock.update that bring ``problem`` to ``flags``."""
+    g = problem.geodetic
+    cur = ActiveFlags.of(problem)
+    out = {}
+    for name, a, b in (("rays", cur.rays, flags.rays), ("control", cur.control, flags.control),
+                       ("geodetic", cur.geodetic, flags.geodetic)):
+        out[f"{name}_on"] = np.flatnonzero(b & ~a)
+        out[f"{name}_off"] = np.flatnonzero(a & ~b)
+    if g is None:
+        out.pop("geodetic_on"), out.pop("geodetic_off")
+    return out
