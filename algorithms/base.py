@@ -166,7 +166,7 @@ def make_fields(spec):
     return fields
 
 
-def _python_column(col):
+def python_column(col):
     """A column as a list of plain Python values (numpy scalars reach the QVariant as opaque
     Python objects, which file writers cannot convert); NaN becomes NULL."""
     arr = np.asarray(col)
@@ -187,7 +187,7 @@ def write_rows(sink, fields, columns, geometries=None, feedback=None, what="feat
     n = len(columns[0]) if columns else 0
     for a in range(0, n, chunk):
         batch = []
-        rows = zip(*[_python_column(np.asarray(c)[a:a + chunk]) for c in columns])
+        rows = zip(*[python_column(np.asarray(c)[a:a + chunk]) for c in columns])
         for i, row in enumerate(rows, start=a):
             f = QgsFeature(fields)
             f.setAttributes(list(row))
@@ -229,21 +229,30 @@ def polygons_from_rings(rings):
 
 
 class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
-    """Applies a QML style from resources/styles to an output loaded into the project."""
+    """Applies a QML style from resources/styles to an output loaded into the project, and
+    tags it with custom properties (the Observations panel finds an adjustment's layers by
+    them)."""
     _keep = []   # post-processors must outlive processAlgorithm
 
-    def __init__(self, qml):
+    def __init__(self, qml, properties=None):
         super().__init__()
         self.qml = qml
+        self.properties = properties or {}
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802
-        if isinstance(layer, QgsVectorLayer) and os.path.exists(self.qml):
+        if not isinstance(layer, QgsVectorLayer):
+            return
+        if self.qml and os.path.exists(self.qml):
             layer.loadNamedStyle(self.qml)
             layer.triggerRepaint()
+        for key, value in self.properties.items():   # after the style: a QML replaces them
+            layer.setCustomProperty(key, value)
 
     @classmethod
-    def attach(cls, context, dest_id, style_name):
+    def attach(cls, context, dest_id, style_name, properties=None):
+        """Style ``style_name`` (None: no style) and ``properties`` for output ``dest_id``."""
         if dest_id and context.willLoadLayerOnCompletion(dest_id):
-            proc = cls(os.path.join(STYLES, style_name + ".qml"))
+            qml = os.path.join(STYLES, style_name + ".qml") if style_name else None
+            proc = cls(qml, properties)
             cls._keep.append(proc)
             context.layerToLoadOnCompletionDetails(dest_id).setPostProcessor(proc)

@@ -4,8 +4,7 @@ import time
 
 import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
-                       QgsProcessingOutputString, QgsProcessingParameterFeatureSink,
-                       QgsProcessingParameterFileDestination)
+                       QgsProcessingParameterFeatureSink, QgsProcessingParameterFileDestination)
 
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows)
@@ -28,6 +27,7 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
                  ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
                  ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool")]
+SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
 
@@ -51,51 +51,57 @@ def add_block_outputs(alg):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
 
 
+def block_output_columns(problem, result, confidence, scale):
+    """{role: (columns in the role's field order, geometries or None)} for "points",
+    "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows the report
+    uses. Points that take no part in the adjustment (too few active observations) have no
+    point and no ellipse; their measurements stay among the residuals."""
+    points = point_rows(problem, result)
+    photos = photo_rows(problem, result)
+    controls = control_rows(problem, result)
+    live = np.flatnonzero(np.isfinite(result.point_cov).all(axis=(1, 2))
+                          & np.isfinite(result.state.points).all(axis=1))
+    sub = points.subset(live)
+    rings = ellipse_rings(problem.frame, result.state.points[live], sub, confidence, scale)
+    m = len(live)
+    content = {
+        "points": ([sub.ids, sub.kind, *sub.xyz.T, *sub.sigma.T, *sub.ellipse.T, sub.n_rays,
+                    *sub.check_diff.T], points_z(sub.xyz)),
+        "ellipses": ([sub.ids, sub.kind, np.full(m, confidence), np.full(m, scale), *sub.ellipse.T],
+                     polygons_from_rings(rings)),
+        "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
+                    photos.n_points], points_z(photos.xyz)),
+        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls), None),
+    }
+    return content, (points, photos, controls)
+
+
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
                         scale, report_settings, timings, title="SeqAdjust bundle block adjustment"):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
-    ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s}.
-    Points that take no part in the adjustment (too few active observations) are left out of
-    the point and ellipse layers; their measurements stay in the residual layer."""
+    ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s}."""
     t0 = time.perf_counter()
-    points = point_rows(problem, result)
-    photos = photo_rows(problem, result)
-    residuals = residual_rows(problem, result)
-    controls = control_rows(problem, result)
     if scale <= 0:
-        scale = automatic_ellipse_scale(result.state.points, points)
-    live = np.isfinite(result.point_cov).all(axis=(1, 2)) & np.isfinite(result.state.points).all(axis=1)
-    if not live.all():
+        scale = automatic_ellipse_scale(result.state.points, point_rows(problem, result))
+    absent = ~(np.isfinite(result.point_cov).all(axis=(1, 2)) & np.isfinite(result.state.points).all(axis=1))
+    if absent.any():
         feedback.pushInfo(alg.tr("{} point(s) take no part (too few active observations): {}").format(
-            int((~live).sum()), ", ".join(str(p) for p in problem.points.ids[~live][:30])))
-    pts = np.flatnonzero(live)
-    rings = ellipse_rings(problem.frame, result.state.points[pts], _take(points, pts), confidence, scale)
+            int(absent.sum()), ", ".join(str(p) for p in problem.points.ids[absent][:30])))
+    content, (points, photos, controls) = block_output_columns(problem, result, confidence, scale)
+    state_path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
     results = {}
-    sink, results["OUTPUT_POINTS"] = alg.parameterAsSink(
-        parameters, "OUTPUT_POINTS", context, make_fields(POINT_SPEC), WKB_POINTZ, crs)
-    write_rows(sink, make_fields(POINT_SPEC), [c[pts] for c in (
-        points.ids, points.kind, *points.xyz.T, *points.sigma.T, *points.ellipse.T,
-        points.n_rays, *points.check_diff.T)], points_z(points.xyz[pts]), feedback, "points")
-    feedback.setProgress(85)
-    sink, results["OUTPUT_ELLIPSES"] = alg.parameterAsSink(
-        parameters, "OUTPUT_ELLIPSES", context, make_fields(ELLIPSE_SPEC), WKB_POLYGON, crs)
-    m = len(pts)
-    write_rows(sink, make_fields(ELLIPSE_SPEC), [
-        points.ids[pts], points.kind[pts], np.full(m, confidence), np.full(m, scale),
-        *points.ellipse[pts].T], polygons_from_rings(rings), feedback, "ellipses")
-    feedback.setProgress(90)
-    sink, results["OUTPUT_PHOTOS"] = alg.parameterAsSink(
-        parameters, "OUTPUT_PHOTOS", context, make_fields(PHOTO_SPEC), WKB_POINTZ, crs)
-    write_rows(sink, make_fields(PHOTO_SPEC), [
-        photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
-        photos.n_points], points_z(photos.xyz), feedback, "photos")
-    sink, results["OUTPUT_RESIDUALS"] = alg.parameterAsSink(
-        parameters, "OUTPUT_RESIDUALS", context, make_fields(RESIDUAL_SPEC), WKB_NOGEOMETRY,
-        QgsCoordinateReferenceSystem())
-    write_rows(sink, make_fields(RESIDUAL_SPEC), residual_columns(problem, result, residuals, controls),
-               None, feedback, "residuals")
-    feedback.setProgress(97)
+    for n, (key, role, wkb, sink_crs) in enumerate((
+            ("OUTPUT_POINTS", "points", WKB_POINTZ, crs), ("OUTPUT_ELLIPSES", "ellipses", WKB_POLYGON, crs),
+            ("OUTPUT_PHOTOS", "photos", WKB_POINTZ, crs),
+            ("OUTPUT_RESIDUALS", "residuals", WKB_NOGEOMETRY, QgsCoordinateReferenceSystem()))):
+        fields = make_fields(SPECS[role])
+        sink, results[key] = alg.parameterAsSink(parameters, key, context, fields, wkb, sink_crs)
+        columns, geometries = content[role]
+        write_rows(sink, fields, columns, geometries, feedback, role)
+        feedback.setProgress(82 + 4 * n)
+        StylePostProcessor.attach(context, results[key], role if role != "residuals" else None,
+                                  {"seqadjust/role": role, "seqadjust/state": state_path or ""})
     report_path = alg.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
@@ -104,9 +110,6 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         with open(report_path, "w", encoding="utf-8") as fh:
             fh.write(html)
         results["OUTPUT_REPORT"] = report_path
-    for key, style in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
-                       ("OUTPUT_PHOTOS", "photos")):
-        StylePostProcessor.attach(context, results[key], style)
     results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
                     "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
     return results
@@ -147,9 +150,3 @@ def write_state(alg, parameters, context, feedback, problem, state, settings):
     save_state(path, problem, state, settings)
     feedback.pushInfo(alg.tr("State written to {}").format(path))
     return {"OUTPUT_STATE": path}
-
-
-def _take(rows, index):
-    """PointRows restricted to ``index``."""
-    from dataclasses import fields, replace
-    return replace(rows, **{f.name: getattr(rows, f.name)[index] for f in fields(rows)})

@@ -2,7 +2,7 @@
 raise TypeError on them, 3.22 accepts them silently)."""
 from qgis.core import (Qgis, QgsFeatureRequest, QgsFeatureSink, QgsProcessing,
                        QgsProcessingParameterDefinition, QgsProcessingParameterField,
-                       QgsProcessingParameterNumber, QgsWkbTypes)
+                       QgsProcessingParameterNumber, QgsVectorDataProvider, QgsWkbTypes)
 
 
 def _pick(new, old):
@@ -30,3 +30,8 @@ WKB_NOGEOMETRY = _pick("WkbType.NoGeometry", QgsWkbTypes.Type.NoGeometry)
 FAST_INSERT = QgsFeatureSink.Flag.FastInsert
 REQUEST_NO_GEOMETRY = _pick("FeatureRequestFlag.NoGeometry", QgsFeatureRequest.Flag.NoGeometry)
 GEOMETRY_POINT = _pick("GeometryType.Point", QgsWkbTypes.GeometryType.PointGeometry)
+CAP_CHANGE_ATTRIBUTES = _pick("VectorProviderCapability.ChangeAttributeValues",
+                              QgsVectorDataProvider.Capability.ChangeAttributeValues)
+CAP_CHANGE_GEOMETRIES = _pick("VectorProviderCapability.ChangeGeometries",
+                              QgsVectorDataProvider.Capability.ChangeGeometries)
+CAP_ADD_FEATURES = _pick("VectorProviderCapability.AddFeatures", QgsVectorDataProvider.Capability.AddFeatures)

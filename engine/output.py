@@ -5,7 +5,7 @@ Conventions: residuals v = adjusted - observed (the correction added to an obser
 check-point differences d = adjusted - given; sigmas along grid east, north and up;
 ellipse azimuths in degrees clockwise from grid north, major axis, in [0, 180).
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.stats import chi2
@@ -50,6 +50,10 @@ class PointRows:
     n_rays: np.ndarray
     check_diff: np.ndarray  # (m, 3), NaN where not a check point
     cov_grid: np.ndarray    # (m, 3, 3) in grid east, north, up
+
+    def subset(self, index):
+        """The rows ``index`` (indices or mask)."""
+        return PointRows(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
 def precision_rows(frame, ids, kind, points, cov_level, n_obs):

@@ -1,0 +1,85 @@
+"""An adjustment restored from its state file, switched observation by observation (the
+interactive use behind the Observations panel): keys, the list of observations with their
+residuals, updates, saving the state again."""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geodetic import KINDS as GEODETIC_KINDS
+from .observation_keys import ActiveFlags, apply_keys, changes, control_keys, ray_keys
+from .problem import KIND_NAMES
+from .solver import SolverOptions
+from .state_file import load_state, restore, save_state, state_problem, state_settings
+
+
+@dataclass
+class ObservationList:
+    """One row per observation: key, kind, residual size and its unit, active flag."""
+    key: np.ndarray
+    kind: np.ndarray
+    residual: np.ndarray      # image: |v| (mm); control: |v| (m); geodetic: v in its unit
+    unit: np.ndarray
+    active: np.ndarray
+
+
+class AdjustmentSession:
+    """A :class:`engine.sequential.SequentialBlock` restored from ``path``."""
+
+    def __init__(self, path):
+        data = load_state(path)
+        self.path = path
+        self.settings = state_settings(data)
+        problem = state_problem(data)
+        self.options = SolverOptions(max_iterations=int(self.settings.get("max_iterations", 20)),
+                                     variance_factor=self.settings.get("variance_factor", "a-posteriori"))
+        self.block = restore(problem, data, self.options)
+        self._result = self.block.result()
+
+    @property
+    def problem(self):
+        return self.block.problem
+
+    @property
+    def result(self):
+        """The BlockResult of the current adjustment (after the last update)."""
+        return self._result
+
+    def observations(self):
+        """The :class:`ObservationList` of the current adjustment."""
+        p, res = self.problem, self._result
+        k, g = len(p.rays.photo), len(p.control.point)
+        image = np.linalg.norm(res.ray_residual, axis=1)
+        control = np.linalg.norm(res.control_residual, axis=1)
+        control[p.control.kind == KIND_NAMES.index("check")] = np.nan
+        keys = [ray_keys(p), control_keys(p)]
+        kinds = [np.full(k, "image"), np.array(["control " + KIND_NAMES[c] for c in p.control.kind], dtype=str)]
+        resid = [image, control]
+        units = [np.full(k, "mm"), np.full(g, "m")]
+        active = [p.rays.active, p.control.active]
+        geo = p.geodetic
+        if geo is not None:
+            from .output import geodetic_rows
+            rows = geodetic_rows(p, res)
+            keys.append(np.asarray(geo.ids, dtype=str))
+            kinds.append(np.array([GEODETIC_KINDS[c] for c in geo.kind], dtype=str))
+            resid.append(np.asarray(rows["residual"], dtype=float))
+            units.append(np.asarray(rows["unit"], dtype=str))
+            active.append(geo.active)
+        return ObservationList(*(np.concatenate([np.asarray(a) for a in part]).astype(t) for part, t in (
+            (keys, str), (kinds, str), (resid, float), (units, str), (active, bool))))
+
+    def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
+        """Switch the observations with keys ``off`` off and ``on`` on; an
+        :class:`engine.sequential.UpdateReport`. Unknown keys: InputError; refused removals:
+        UndeterminedError, nothing changed."""
+        flags = ActiveFlags.of(self.problem)
+        apply_keys(self.problem, flags, off, False, "DEACTIVATE")
+        apply_keys(self.problem, flags, on, True, "ACTIVATE")
+        report = self.block.update(**changes(self.problem, flags), relinearize=relinearize,
+                                   drop_undetermined=drop_undetermined)
+        self._result = self.block.result()
+        return report
+
+    def save(self, path):
+        """Write the current state (for updateadjustment or a later session)."""
+        save_state(path, self.problem, self.block.state(), self.settings)

@@ -1,0 +1,62 @@
+"""The output layers of an adjustment rewritten in place after a sequential update: features
+matched by their id field, attributes and geometries changed through the data provider (the
+file itself, so that the map shows the new ellipses at once), features of returning points
+added, those of points that left emptied."""
+from qgis.core import QgsFeature, QgsFeatureRequest, QgsGeometry
+
+from ..algorithms.base import python_column
+from ..algorithms.block_outputs import ELLIPSE_SPEC, PHOTO_SPEC, POINT_SPEC, RESIDUAL_SPEC
+from ..algorithms.compat import (CAP_ADD_FEATURES, CAP_CHANGE_ATTRIBUTES, CAP_CHANGE_GEOMETRIES,
+                                  REQUEST_NO_GEOMETRY)
+
+# role -> (field spec, id field, whether a feature of an id no longer in the adjustment keeps its
+# geometry)
+ROLES = {"points": (POINT_SPEC, "point_id", True), "ellipses": (ELLIPSE_SPEC, "point_id", False),
+         "photos": (PHOTO_SPEC, "photo_id", True), "residuals": (RESIDUAL_SPEC, "key", True)}
+
+
+def sync_layer(layer, role, columns, geometries):
+    """Rewrite ``layer`` (an output of ``role``) to hold ``columns``; returns an error text or ''."""
+    spec, id_field, keep_geometry = ROLES[role]
+    provider = layer.dataProvider()
+    caps = provider.capabilities()
+    if not caps & CAP_CHANGE_ATTRIBUTES:
+        return f"layer {layer.name()} cannot be changed in place ({provider.name()})"
+    if layer.isEditable():
+        return f"layer {layer.name()} is being edited: not updated"
+    names = [n for n, _ in spec]
+    index = {n: layer.fields().indexOf(n) for n in names}
+    if index[id_field] < 0:
+        return f"layer {layer.name()} has no field {id_field}"
+    request = QgsFeatureRequest().setFlags(REQUEST_NO_GEOMETRY)
+    fid_of = {str(f[id_field]): f.id() for f in layer.getFeatures(request)}
+    values = [python_column(c) for c in columns]
+    ids = values[names.index(id_field)]
+    attrs, geoms, new = {}, {}, []
+    for i, key in enumerate(ids):
+        row = {index[n]: values[j][i] for j, n in enumerate(names) if index[n] >= 0}
+        fid = fid_of.pop(key, None)
+        if fid is None:
+            f = QgsFeature(layer.fields())
+            for k, v in row.items():
+                f.setAttribute(k, v)
+            if geometries is not None:
+                f.setGeometry(geometries[i])
+            new.append(f)
+            continue
+        attrs[fid] = row
+        if geometries is not None:
+            geoms[fid] = geometries[i]
+    # ids that are no longer in the adjustment (points that left): values emptied
+    keep = {index[n] for n in (id_field, "kind", "point_id", "photo_id", "key", "type") if n in index}
+    for fid in fid_of.values():
+        attrs[fid] = {i: None for i in index.values() if i >= 0 and i not in keep}
+        if not keep_geometry and geometries is not None:
+            geoms[fid] = QgsGeometry()
+    ok = provider.changeAttributeValues(attrs)
+    if geoms and caps & CAP_CHANGE_GEOMETRIES:
+        ok = provider.changeGeometryValues(geoms) and ok
+    if new and caps & CAP_ADD_FEATURES:
+        ok = provider.addFeatures(new)[0] and ok
+    layer.triggerRepaint()
+    return "" if ok else f"layer {layer.name()}: the provider refused some changes"

@@ -1,0 +1,320 @@
+"""The Observations dock: the observations of the last adjustment with their residuals, a
+checkbox each; switching them (one checkbox, or the selected features of a residual or
+measurement layer) runs the sequential update in a background task and rewrites the output
+layers in place."""
+import os
+
+from qgis.core import QgsApplication, QgsMessageLog, QgsProject, QgsTask, QgsVectorLayer
+from qgis.gui import QgsDockWidget
+from qgis.PyQt.QtCore import (QAbstractTableModel, QModelIndex, QSortFilterProxyModel, Qt, QTimer,
+                              pyqtSignal)
+from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
+                                 QPushButton, QSpinBox, QTableView, QVBoxLayout, QWidget)
+
+from ..algorithms.block_outputs import STATE_FILTER, block_output_columns
+from ..engine.errors import AdjustmentError
+from .layer_sync import ROLES, sync_layer
+
+SORT_ROLE = Qt.UserRole + 1
+ROLE_PROPERTY = "seqadjust/role"
+STATE_PROPERTY = "seqadjust/state"
+
+
+class ObservationModel(QAbstractTableModel):
+    """Rows of an engine.session.ObservationList; the checkbox asks for a switch (signal
+    ``toggled``) instead of changing the row: the row changes when the update is done."""
+    COLUMNS = ("Active", "Key", "Kind", "Residual", "Unit")
+    toggled = pyqtSignal(str, bool)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.obs = None
+        self.enabled = True
+
+    def set_observations(self, obs):
+        self.beginResetModel()
+        self.obs = obs
+        self.endResetModel()
+
+    def rowCount(self, parent=QModelIndex()):  # noqa: N802
+        return 0 if self.obs is None or parent.isValid() else len(self.obs.key)
+
+    def columnCount(self, parent=QModelIndex()):  # noqa: N802
+        return len(self.COLUMNS)
+
+    def headerData(self, section, orientation, role=Qt.DisplayRole):  # noqa: N802
+        if orientation == Qt.Horizontal and role == Qt.DisplayRole:
+            return self.COLUMNS[section]
+        return None
+
+    def data(self, index, role=Qt.DisplayRole):
+        if not index.isValid() or self.obs is None:
+            return None
+        i, c = index.row(), index.column()
+        o = self.obs
+        if c == 0 and role == Qt.CheckStateRole:
+            return Qt.Checked if o.active[i] else Qt.Unchecked
+        if c == 0 and role == SORT_ROLE:
+            return int(o.active[i])
+        if c == 3 and role in (Qt.DisplayRole, SORT_ROLE):
+            v = float(o.residual[i])
+            if role == SORT_ROLE:
+                return abs(v) if v == v else -1.0
+            return "" if v != v else f"{v:.4g}"
+        if role in (Qt.DisplayRole, SORT_ROLE) and c in (1, 2, 4):
+            return str((o.key, o.kind, None, o.unit)[c - 1][i])
+        return None
+
+    def flags(self, index):
+        f = Qt.ItemIsEnabled | Qt.ItemIsSelectable
+        if index.column() == 0 and self.enabled:
+            f |= Qt.ItemIsUserCheckable
+        return f
+
+    def setData(self, index, value, role=Qt.EditRole):  # noqa: N802
+        if index.column() != 0 or role != Qt.CheckStateRole or not self.enabled:
+            return False
+        self.toggled.emit(str(self.obs.key[index.row()]), int(value) == int(Qt.Checked))
+        return False
+
+
+class ObservationsDock(QgsDockWidget):
+    """The panel. Works with and without an iface (tests drive it through its methods)."""
+    updated = pyqtSignal(object)      # the UpdateReport of a finished update (None after loading)
+    failed = pyqtSignal(str)
+
+    def __init__(self, iface=None, parent=None):
+        super().__init__(parent)
+        self.iface = iface
+        self.session = None
+        self.layers = {}
+        self._task = None
+        self._pending_state = None
+        self.setObjectName("SeqAdjustObservations")
+        self.setWindowTitle(self.tr("SeqAdjust observations"))
+        body = QWidget(self)
+        lay = QVBoxLayout(body)
+        self.status = QLabel(self.tr("No adjustment: run the bundle block adjustment with an "
+                                     "adjustment state output, or load a state file."))
+        self.status.setWordWrap(True)
+        lay.addWidget(self.status)
+        row = QHBoxLayout()
+        self.load_button = QPushButton(self.tr("Load state..."))
+        self.save_button = QPushButton(self.tr("Save state..."))
+        self.off_button = QPushButton(self.tr("Switch selected features off"))
+        self.on_button = QPushButton(self.tr("Switch selected features on"))
+        for b in (self.load_button, self.save_button, self.off_button, self.on_button):
+            row.addWidget(b)
+        lay.addLayout(row)
+        row = QHBoxLayout()
+        row.addWidget(QLabel(self.tr("Relinearize")))
+        self.relinearize = QSpinBox()
+        self.relinearize.setRange(0, 20)
+        self.relinearize.setValue(1)
+        self.relinearize.setToolTip(self.tr("Gauss-Newton iterations after each update (0: the "
+                                            "linear sequential update only)"))
+        row.addWidget(self.relinearize)
+        self.drop = QCheckBox(self.tr("Drop undetermined points"))
+        row.addWidget(self.drop)
+        self.filter = QLineEdit()
+        self.filter.setPlaceholderText(self.tr("Filter keys"))
+        row.addWidget(self.filter)
+        lay.addLayout(row)
+        self.model = ObservationModel(self)
+        self.proxy = QSortFilterProxyModel(self)
+        self.proxy.setSourceModel(self.model)
+        self.proxy.setSortRole(SORT_ROLE)
+        self.proxy.setFilterKeyColumn(1)
+        self.proxy.setFilterCaseSensitivity(Qt.CaseInsensitive)
+        self.table = QTableView()
+        self.table.setModel(self.proxy)
+        self.table.setSortingEnabled(True)
+        self.table.sortByColumn(3, Qt.DescendingOrder)
+        self.table.setSelectionBehavior(QTableView.SelectRows)
+        lay.addWidget(self.table)
+        self.setWidget(body)
+        self.filter.textChanged.connect(self.proxy.setFilterFixedString)
+        self.model.toggled.connect(lambda key, on: self.switch([], [key]) if on else self.switch([key], []))
+        self.load_button.clicked.connect(self._choose_state)
+        self.save_button.clicked.connect(self._save_state)
+        self.off_button.clicked.connect(lambda: self.switch_selected(False))
+        self.on_button.clicked.connect(lambda: self.switch_selected(True))
+        QgsProject.instance().layersAdded.connect(self._watch_layers)
+        self._set_busy(False)
+
+    # -- state -----------------------------------------------------------------------------------
+    @property
+    def busy(self):
+        return self._task is not None
+
+    def load_state(self, path):
+        """Restore the adjustment of state file ``path`` (background task) and link the layers
+        of the project that are its outputs."""
+        from ..engine.session import AdjustmentSession
+        self._run(self.tr("SeqAdjust: restoring {}").format(os.path.basename(path)),
+                  lambda task: self._with_content(AdjustmentSession(path)), self._loaded)
+
+    def _loaded(self, payload):
+        self.session, content, _ = payload
+        self.layers = self._find_layers(self.session.path)
+        self._show(content, None)
+
+    def switch(self, off=(), on=()):
+        """Switch observations (keys) off / on: a sequential update in a background task."""
+        if self.session is None:
+            self._fail(self.tr("No adjustment loaded"))
+            return
+        if self.busy:
+            self._fail(self.tr("An update is still running"))
+            return
+        off, on = list(off), list(on)
+        relin, drop = self.relinearize.value(), self.drop.isChecked()
+        session = self.session
+
+        def work(task):
+            report = session.switch(off, on, relinearize=relin, drop_undetermined=drop)
+            return self._with_content(session, report)
+        self._run(self.tr("SeqAdjust: switching {} off, {} on").format(len(off), len(on)), work,
+                  lambda payload: self._show(payload[1], payload[2]))
+
+    def switch_selected(self, active, layer=None):
+        """Switch the observations of the selected features of ``layer`` (default: the active
+        layer): a residual layer (field key), image measurements (photo_id, point_id), control
+        (point_id) or geodetic observations (obs_id)."""
+        if layer is None and self.iface is not None:
+            layer = self.iface.activeLayer()
+        if not isinstance(layer, QgsVectorLayer) or not layer.selectedFeatureCount():
+            self._fail(self.tr("Select features of a residual, measurement, control or geodetic layer first"))
+            return
+        keys = feature_keys(layer, layer.selectedFeatures())
+        if not keys:
+            self._fail(self.tr("Layer {} has no key, photo_id/point_id, point_id or obs_id field").format(layer.name()))
+            return
+        self.switch([] if active else keys, keys if active else [])
+
+    # -- background work ------------------------------------------------------------------------------
+    def _with_content(self, session, report=None):
+        """(session, layer content, report): computed in the task, so the map only waits for the
+        provider writes."""
+        s = session.settings
+        content, _ = block_output_columns(session.problem, session.result, float(s.get("confidence", 0.95)),
+                                          float(s.get("ellipse_scale", 1.0)) or 1.0)
+        return session, content, report
+
+    def _run(self, description, work, done):
+        def finished(exception, result=None):
+            self._task = None
+            self._set_busy(False)
+            if exception is not None:
+                self._fail(str(exception) if isinstance(exception, AdjustmentError)
+                           else self.tr("Update failed: {}").format(exception))
+                return
+            done(result)
+        self._task = QgsTask.fromFunction(description, work, on_finished=finished)
+        self._set_busy(True)
+        QgsApplication.taskManager().addTask(self._task)
+
+    def _set_busy(self, busy):
+        self.model.enabled = not busy
+        for b in (self.load_button, self.save_button, self.off_button, self.on_button):
+            b.setEnabled(not busy)
+        if busy:
+            self.status.setText(self.tr("Updating..."))
+
+    def _show(self, content, report):
+        problems = []
+        for role, layers in self.layers.items():
+            columns, geometries = content[role]
+            for layer in layers:
+                msg = sync_layer(layer, role, columns, geometries)
+                if msg:
+                    problems.append(msg)
+        self.model.set_observations(self.session.observations())
+        res = self.session.result
+        text = self.tr("{}: sigma0 {:.4f}, {} degrees of freedom").format(
+            os.path.basename(self.session.path), res.sigma0, res.dof)
+        if report is not None:
+            text += self.tr("; last update: {} ({:.3f} s)").format(report.method, report.seconds)
+            for label, pts in (("left", report.left_points), ("dropped", report.dropped_points)):
+                if pts:
+                    text += self.tr("; points {}: {}").format(label, ", ".join(pts[:10]))
+        if not any(self.layers.values()):
+            text += self.tr(" (no output layers of this state in the project)")
+        self.status.setText(text + ("\n" + "\n".join(problems) if problems else ""))
+        self.updated.emit(report)
+
+    def _fail(self, message):
+        self.status.setText(message)
+        QgsMessageLog.logMessage(message, "SeqAdjust")
+        if self.iface is not None:
+            self.iface.messageBar().pushWarning("SeqAdjust", message)
+        self.failed.emit(message)
+
+    # -- layers of the project -------------------------------------------------------------------------
+    def _find_layers(self, path):
+        found = {role: [] for role in ROLES}
+        target = os.path.abspath(path)
+        for layer in QgsProject.instance().mapLayers().values():
+            role = layer.customProperty(ROLE_PROPERTY)
+            state = layer.customProperty(STATE_PROPERTY)
+            if role in found and state and os.path.abspath(str(state)) == target:
+                found[role].append(layer)
+        return found
+
+    def _watch_layers(self, layers):
+        """Outputs are tagged after they join the project: watch their properties; the newest
+        state tagged on a loaded output becomes the panel's adjustment."""
+        for layer in layers:
+            if isinstance(layer, QgsVectorLayer):
+                layer.customPropertyChanged.connect(lambda key, lyr=layer: self._tagged(lyr, key))
+
+    def _tagged(self, layer, key):
+        if key != STATE_PROPERTY:
+            return
+        state = layer.customProperty(STATE_PROPERTY)
+        if state and os.path.exists(str(state)) and (self.session is None or
+                                                      os.path.abspath(str(state)) != os.path.abspath(self.session.path)):
+            if self._pending_state is None:   # the other outputs of the run are tagged next
+                QTimer.singleShot(0, self._load_pending)
+            self._pending_state = str(state)
+
+    def _load_pending(self):
+        path, self._pending_state = self._pending_state, None
+        if path and not self.busy:
+            if self.iface is not None:
+                self.show()
+            self.load_state(path)
+
+    def _choose_state(self):
+        path, _ = QFileDialog.getOpenFileName(self, self.tr("Adjustment state"), "", STATE_FILTER)
+        if path:
+            self.load_state(path)
+
+    def _save_state(self):
+        if self.session is None:
+            return
+        path, _ = QFileDialog.getSaveFileName(self, self.tr("Save adjustment state"), "", STATE_FILTER)
+        if path:
+            self.session.save(path if path.endswith(".seqstate") else path + ".seqstate")
+
+    def unload(self):
+        try:
+            QgsProject.instance().layersAdded.disconnect(self._watch_layers)
+        except TypeError:
+            pass
+
+
+def feature_keys(layer, features):
+    """Observation keys of ``features`` of ``layer``, from whichever id fields it has."""
+    names = layer.fields().names()
+    keys = []
+    for f in features:
+        if "key" in names and f["key"]:
+            keys.append(str(f["key"]))
+        elif "photo_id" in names and "point_id" in names and f["photo_id"] and f["point_id"]:
+            keys.append(f"{f['photo_id']}/{f['point_id']}")
+        elif "obs_id" in names and f["obs_id"]:
+            keys.append(str(f["obs_id"]))
+        elif "point_id" in names and f["point_id"]:
+            keys.append(f"GCP:{f['point_id']}")
+    return keys

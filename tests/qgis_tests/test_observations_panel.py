@@ -1,0 +1,176 @@
+"""The Observations panel in a real QGIS (offscreen): it picks up the adjustment whose outputs are
+loaded into the project, lists the observations, and a checkbox or the selected features switch
+them in a background task; the loaded output layers then hold what updateadjustment computes for
+the same switches (coordinates 0.1 mm, sigmas 0.1 %)."""
+import time
+
+import pytest
+
+from conftest import layer_rows
+from test_algorithms import simulate
+from test_update_algorithm import _switchable
+
+
+def _wait(dock, what, timeout=120):
+    from qgis.core import QgsApplication
+    t0 = time.time()
+    while not what():
+        QgsApplication.processEvents()
+        time.sleep(0.01)
+        assert time.time() - t0 < timeout, "the panel's task did not finish"
+    while dock.busy:
+        QgsApplication.processEvents()
+
+
+def _features(layer, key):
+    names = layer.fields().names()
+    return {str(f[key]): {**{n: f[n] for n in names}, "_geom": f.geometry()} for f in layer.getFeatures()}
+
+
+def _assert_layers_equal(layers, out):
+    """The project's (panel-updated) layers against updateadjustment outputs."""
+    pts = _features(layers["points"][0], "point_id")
+    ref = {r["point_id"]: r for r in layer_rows(out["OUTPUT_POINTS"])[0]}
+    live = {k: v for k, v in pts.items() if v["sx"] is not None}
+    assert live.keys() == ref.keys()
+    for pid, r in ref.items():
+        for k in ("X", "Y", "Z"):
+            assert abs(live[pid][k] - r[k]) < 1e-4, (pid, k)
+        for k in ("sx", "sy", "sz", "ellipse_a"):
+            assert abs(live[pid][k] / r[k] - 1) < 1e-3, (pid, k)
+        assert abs(live[pid]["_geom"].constGet().z() - r["Z"]) < 1e-4
+    ell = _features(layers["ellipses"][0], "point_id")
+    for r in layer_rows(out["OUTPUT_ELLIPSES"])[0]:
+        assert abs(ell[r["point_id"]]["_geom"].area() / r["_geom"].area() - 1) < 2e-3
+    res = _features(layers["residuals"][0], "key")
+    for r in layer_rows(out["OUTPUT_RESIDUALS"])[0]:
+        assert bool(res[r["key"]]["active"]) == bool(r["active"]), r["key"]
+
+
+@pytest.fixture
+def loaded(qgis_app, tmp_path):
+    """A simulated block adjusted with its outputs loaded into the project (as the Processing
+    dialog does), and a panel that has picked it up."""
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+    from seqadjust.plugin.observations_panel import ObservationsDock
+    sim = simulate(lambda a, p: processing.run(a, p), tmp_path / "sim", STRIPS=2, PHOTOS_PER_STRIP=5,
+                   POINTS_PER_PHOTO=25, SEED=6, CHECK_POINTS=3, CRS="EPSG:32632",
+                   CENTRE="480000,5100000 [EPSG:32632]")
+    project = QgsProject.instance()
+    project.clear()
+    dock = ObservationsDock(None)
+    g = tmp_path / "adj.gpkg"
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"],
+              "OUTPUT_STATE": str(tmp_path / "adj.seqstate")}
+    for key, table in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
+                       ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals")):
+        params[key] = f"ogr:dbname='{g}' table=\"{table}\" (geom)"
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    base = processing.runAndLoadResults("seqadjust:blockadjustment", params,
+                                        feedback=QgsProcessingFeedback(), context=ctx)
+    _wait(dock, lambda: dock.session is not None)
+    yield sim, dock, base, tmp_path
+    dock.unload()
+    project.clear()
+
+
+def _update(tmp_path, state, name, off=(), on=()):
+    import processing
+    folder = tmp_path / name
+    folder.mkdir()
+    out = {k: str(folder / f"{k.lower()}.gpkg") for k in ("OUTPUT_POINTS", "OUTPUT_ELLIPSES",
+                                                          "OUTPUT_PHOTOS", "OUTPUT_RESIDUALS")}
+    return processing.run("seqadjust:updateadjustment", {"STATE": state, "DEACTIVATE": ",".join(off),
+                                                          "ACTIVATE": ",".join(on), **out})
+
+
+def test_panel_picks_up_the_adjustment_and_lists_its_observations(loaded):
+    from qgis.PyQt.QtCore import Qt
+    from seqadjust.plugin.observations_panel import SORT_ROLE
+    sim, dock, base, _ = loaded
+    assert {role: len(v) for role, v in dock.layers.items()} == {
+        "points": 1, "ellipses": 1, "photos": 1, "residuals": 1}
+    n_meas = len(layer_rows(sim["OUTPUT_MEASUREMENTS"])[0])
+    n_ctrl = len(layer_rows(sim["OUTPUT_CONTROL"])[0])
+    assert dock.model.rowCount() == n_meas + n_ctrl
+    assert f"{base['SIGMA0']:.4f}" in dock.status.text()
+    # sorted by residual, largest first; the largest is the largest of the residual layer
+    top = [dock.proxy.index(i, 3).data(SORT_ROLE) for i in range(5)]
+    assert top == sorted(top, reverse=True)
+    rows = layer_rows(base["OUTPUT_RESIDUALS"])[0]
+    vmax = max((r["vx"] ** 2 + r["vy"] ** 2) ** 0.5 for r in rows if r["type"] == "image")
+    assert top[0] >= vmax - 1e-12
+    assert dock.proxy.index(0, 0).data(Qt.CheckStateRole) == Qt.Checked
+
+
+def test_checkbox_and_selected_features_update_the_layers_in_place(loaded):
+    from qgis.PyQt.QtCore import Qt
+    sim, dock, base, tmp_path = loaded
+    keys = _switchable(sim, 3)
+    # one checkbox
+    dock.filter.setText(keys[0])
+    assert dock.proxy.rowCount() == 1
+    reports = []
+    dock.updated.connect(reports.append)
+    dock.proxy.setData(dock.proxy.index(0, 0), Qt.Unchecked, Qt.CheckStateRole)
+    assert dock.busy                       # in the background
+    _wait(dock, lambda: reports)
+    assert reports[0].method == "sequential"
+    assert dock.proxy.index(0, 0).data(Qt.CheckStateRole) == Qt.Unchecked
+    _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "one", off=keys[:1]))
+    # selected features of the residual layer
+    res = dock.layers["residuals"][0]
+    res.selectByExpression(" OR ".join(f"\"key\" = '{k}'" for k in keys[1:]))
+    assert res.selectedFeatureCount() == 2
+    dock.switch_selected(False, res)
+    _wait(dock, lambda: len(reports) == 2)
+    _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "three", off=keys))
+    # all back on: the first adjustment again
+    res.selectByExpression(" OR ".join(f"\"key\" = '{k}'" for k in keys))
+    dock.switch_selected(True, res)
+    _wait(dock, lambda: len(reports) == 3)
+    _assert_layers_equal(dock.layers, base)
+
+
+def test_refused_switch_leaves_the_layers_as_they_were(loaded):
+    sim, dock, base, tmp_path = loaded
+    rows = layer_rows(sim["OUTPUT_MEASUREMENTS"])[0]
+    control = {r["point_id"] for r in layer_rows(sim["OUTPUT_CONTROL"])[0]}
+    count = {}
+    for r in rows:
+        count[r["point_id"]] = count.get(r["point_id"], 0) + 1
+    pid = next(r["point_id"] for r in rows if r["point_id"] not in control and count[r["point_id"]] >= 3)
+    mine = [f"{r['photo_id']}/{r['point_id']}" for r in rows if r["point_id"] == pid]
+    errors = []
+    dock.failed.connect(errors.append)
+    dock.switch(off=mine[1:])
+    _wait(dock, lambda: errors)
+    assert f"point {pid} undetermined" in errors[0]
+    _assert_layers_equal(dock.layers, base)
+    # the panel still works afterwards
+    reports = []
+    dock.updated.connect(reports.append)
+    dock.switch(off=mine[1:2])
+    _wait(dock, lambda: reports)
+    assert len(errors) == 1
+
+
+def test_plugin_adds_the_panel_and_removes_it(qgis_app):
+    from unittest.mock import MagicMock
+    from qgis.PyQt.QtWidgets import QMainWindow
+    from seqadjust.plugin.observations_panel import ObservationsDock
+    from seqadjust.plugin.plugin import SeqAdjustPlugin
+    window = QMainWindow()
+    iface = MagicMock()                       # the QGIS window's interface (not in a test app)
+    iface.mainWindow.return_value = window
+    plugin = SeqAdjustPlugin(iface)
+    plugin.initGui()
+    assert isinstance(plugin.dock, ObservationsDock)
+    iface.addDockWidget.assert_called_once()
+    assert plugin.action.isCheckable()
+    plugin.unload()
+    assert plugin.dock is None
+    iface.removeDockWidget.assert_called_once()
