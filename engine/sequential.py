@@ -30,7 +30,7 @@ import scipy.sparse as sp
 
 from .covariance import photo_cofactors, point_cofactors
 from .errors import AdjustmentError, InputError
-from .problem import KIND_COMPONENTS
+from .problem import KIND_COMPONENTS, KIND_FULL
 from .schur import back_substitute, reduce_points, reduced_rhs
 from .solver import SolverOptions, _apply_step, adjust
 
@@ -92,14 +92,8 @@ class SequentialBlock:
         self.left = (result.absent.copy() if result.absent is not None else np.zeros(m, dtype=bool))
         self.in_cluster = (result.clusters.of_point >= 0 if result.clusters is not None
                            else np.zeros(m, dtype=bool))
-        order = np.argsort(rays.point, kind="stable")
-        cnt = np.bincount(rays.point, minlength=m)
-        self._ray_start = np.r_[0, np.cumsum(cnt)].astype(np.int64)
-        self._rays_by_point = order
-        corder = np.argsort(problem.control.point, kind="stable")
-        ccnt = np.bincount(problem.control.point, minlength=m)
-        self._ctrl_start = np.r_[0, np.cumsum(ccnt)].astype(np.int64)
-        self._ctrl_by_point = corder
+        self._index_observations()
+        self.grown = False          # observations appended since the base (structure is stale)
         self.factor = result.factor
         self.chain = []
         self.chain_rank = 0
@@ -116,6 +110,16 @@ class SequentialBlock:
         self.lpl = nm.cost                          # l'Pl of the active observations at the base
         self.n_obs, self.n_unk = result.n_observations, result.n_unknowns
         self._update_points()
+
+    def _index_observations(self):
+        """The rays and control rows of every point, as slices of sorted index arrays."""
+        prob, m = self.problem, self.m
+        cnt = np.bincount(prob.rays.point, minlength=m)
+        self._ray_start = np.r_[0, np.cumsum(cnt)].astype(np.int64)
+        self._rays_by_point = np.argsort(prob.rays.point, kind="stable")
+        ccnt = np.bincount(prob.control.point, minlength=m)
+        self._ctrl_start = np.r_[0, np.cumsum(ccnt)].astype(np.int64)
+        self._ctrl_by_point = np.argsort(prob.control.point, kind="stable")
 
     def _build_y_operator(self):
         """Sparse Y' (3m x 6n, columns in ordering positions): T = Y' K sums Y_a' K_j(a) over
@@ -244,9 +248,11 @@ class SequentialBlock:
         points = np.unique(np.r_[prob.rays.point[np.r_[rays_on, rays_off].astype(int)],
                                  prob.control.point[np.r_[control_on, control_off].astype(int)]]
                            ).astype(int)
-        if report.geodetic_changed or self.in_cluster[points].any():
+        if report.geodetic_changed or self.in_cluster[points].any() or self._moves_fixed(control_on):
             reason = ("geodetic observations changed" if report.geodetic_changed else
-                      "image measurements of points tied by geodetic observations changed")
+                      "image measurements of points tied by geodetic observations changed"
+                      if self.in_cluster[points].any() else
+                      "a fixed control point was switched on away from its given coordinates")
             self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
             try:
                 self._readjust(reason, report, max(relinearize, 1), converge=True)
@@ -276,11 +282,100 @@ class SequentialBlock:
             raise
         self._commit_points(points, old, new)
         if self.chain_rank > MAX_CHAIN_RANK:
-            self._refactor(report, f"{self.chain_rank} accumulated correction ranks")
+            if self.grown:     # the reduced structure does not know the new observations
+                self._readjust(f"{self.chain_rank} accumulated correction ranks after additions",
+                               report, max(relinearize, 1), converge=True)
+                relinearize = 0
+            else:
+                self._refactor(report, f"{self.chain_rank} accumulated correction ranks")
         if relinearize:
             self._readjust(f"RELINEARIZE = {relinearize}", report, relinearize, converge=False)
         report.seconds = time.perf_counter() - t0
         return report
+
+    def add(self, rays=None, control=None, relinearize=0):
+        """Observations that are not in the problem yet (engine.extend.NewRays / NewControl):
+        appended, linearized at the base, then switched on by :meth:`update`, new points joining
+        the system with their rays (a point that they do not determine yet, e.g. seen in one
+        photo, waits switched on but outside the adjustment: report.dropped_points). Returns
+        the :class:`UpdateReport`."""
+        from .extend import extend_problem
+        prob = self.problem
+        m_old = self.m
+        ray_idx, ctrl_idx, n_new = extend_problem(prob, rays, control)
+        self._grow(m_old, ray_idx, ctrl_idx)
+        return self.update(rays_on=ray_idx, control_on=ctrl_idx, relinearize=relinearize,
+                           drop_undetermined=True)
+
+    def _grow(self, m_old, ray_idx, ctrl_idx):
+        """Arrays of the block extended by appended rays, control rows and points."""
+        from .intersection import intersect_points, intersect_with_height
+        from .normals import linearize
+        from .problem import ControlObservations, ImageObservations
+        prob, lin = self.problem, self.lin
+        self.m = m = len(prob.points.ids)
+        n_new = m - m_old
+        base = self.base.state.copy()
+        if n_new:
+            cur = self.state()
+            mask = np.zeros(len(prob.rays.photo), dtype=bool)
+            mask[ray_idx] = True
+            approx = intersect_points(prob, cur.centres, cur.angles, mask, prob.frame)[m_old:]
+            lost = np.flatnonzero(np.isnan(approx).any(axis=1))
+            if len(lost):    # seen once: on its ray at the block's median height
+                first = np.full(m, -1)
+                first[prob.rays.point[ray_idx][::-1]] = ray_idx[::-1]
+                up = float(np.nanmedian(base.points[:, 2]))
+                approx[lost] = intersect_with_height(prob, cur.centres, cur.angles,
+                                                     first[m_old + lost], up, prob.frame)
+            ctrl = prob.control
+            on_new = ctrl_idx[(ctrl.point[ctrl_idx] >= m_old) & (ctrl.kind[ctrl_idx] == KIND_FULL)]
+            approx[ctrl.point[on_new] - m_old] = ctrl.xyz[on_new]
+            base.points = np.r_[base.points, approx]
+        r = prob.rays
+        sub = replace(prob, rays=ImageObservations(r.photo[ray_idx], r.point[ray_idx], r.xy[ray_idx],
+                                                   r.sigma[ray_idx], np.ones(len(ray_idx), bool)),
+                      control=ControlObservations(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)),
+                                                  np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)))
+        new = linearize(sub, base, np.ones((len(ray_idx), 2)), np.zeros((0, 3)), prob.frame)
+        point_level = np.r_[lin.point_level, new.point_level[m_old:]]
+        c = prob.control
+        ctrl_res = np.einsum("gij,gj->gi", point_level[c.point[ctrl_idx]],
+                             c.xyz[ctrl_idx] - base.points[c.point[ctrl_idx]])
+        self.lin = lin = replace(
+            lin, point_level=point_level, predicted=np.r_[lin.predicted, new.predicted],
+            residual=np.r_[lin.residual, new.residual], jac_photo=np.r_[lin.jac_photo, new.jac_photo],
+            jac_point=np.r_[lin.jac_point, new.jac_point],
+            weight=np.r_[lin.weight, np.zeros((len(ray_idx), 2))],
+            control_residual=np.r_[lin.control_residual, ctrl_res],
+            control_weight=np.r_[lin.control_weight, np.zeros((len(ctrl_idx), 3))])
+        self.base = replace(self.base, state=base, linearization=lin)
+        k_new = len(ray_idx)
+        self.ray_w = 1.0 / r.sigma ** 2
+        self.W = np.r_[self.W, np.zeros((k_new, 6, 3))]
+        self.Y = np.r_[self.Y, np.zeros((k_new, 6, 3))]
+        eye = np.broadcast_to(np.eye(3), (n_new, 3, 3))
+        self.V, self.v_inv = np.r_[self.V, eye], np.r_[self.v_inv, eye]
+        self.g_point = np.r_[self.g_point, np.zeros((n_new, 3))]
+        self.vg = np.r_[self.vg, np.zeros((n_new, 3))]
+        self.left = np.r_[self.left, np.ones(n_new, dtype=bool)]
+        self.fixed = np.r_[self.fixed, np.zeros((n_new, 3), dtype=bool)]
+        self.in_cluster = np.r_[self.in_cluster, np.zeros(n_new, dtype=bool)]
+        self.q_point = np.r_[self.q_point, np.full((n_new, 3, 3), np.nan)]
+        self.dx_point = np.r_[self.dx_point, np.zeros((n_new, 3))]
+        self._index_observations()
+        self._build_y_operator()
+        self.grown = True
+
+    def _moves_fixed(self, control_on):
+        """Whether switching on ``control_on`` imposes fixed components (sigma 0) the base
+        linearization does not satisfy: a fixed component is a jump, not a linear update."""
+        ctrl = self.problem.control
+        if not len(control_on):
+            return False
+        comp = np.array([KIND_COMPONENTS.get(k, (False,) * 3) for k in ctrl.kind[control_on]], dtype=bool)
+        fix = comp & (ctrl.sigma[control_on] <= 0)
+        return bool(np.any(np.abs(self.lin.control_residual[control_on][fix]) > 1e-9))
 
     def _set_flags(self, rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off):
         prob = self.problem
@@ -525,6 +620,7 @@ class SequentialBlock:
             self.base, state=self.state(), photo_cov=factor * self.q_photo,
             point_cov=factor * self.q_point, ray_residual=ray_res, control_residual=ctrl_res,
             sigma0=self.sigma0, dof=self.dof, n_observations=self.n_obs, n_unknowns=self.n_unk,
+            fixed=self.fixed.copy(), absent=self.left.copy(),
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd)
 
 

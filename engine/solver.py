@@ -74,6 +74,21 @@ def absent_points(problem, ray_w, ctrl_w, fixed):
     return ~has
 
 
+def snap_fixed_components(problem, points):
+    """Put the fixed components of active control points (sigma 0) exactly on their given
+    values, in each point's level frame (their unknowns are removed, so the iterations never
+    move them): x += R' (c * R (X_control - x)) with c the fixed components."""
+    ctrl = problem.control
+    fix = ctrl.components() & (ctrl.sigma <= 0)
+    rows = np.flatnonzero(fix.any(axis=1))
+    if not len(rows):
+        return
+    p = ctrl.point[rows]
+    level = problem.frame.level_rotations(points[p])
+    diff = np.einsum("gij,gj->gi", level, ctrl.xyz[rows] - points[p])
+    points[p] += np.einsum("gji,gj->gi", level, diff * fix[rows])
+
+
 def initial_state(problem):
     """Photo approximations as given; points from control where given, otherwise by forward
     intersection; fixed components put exactly on their control values."""
@@ -260,6 +275,8 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     missing = np.isnan(state.points).any(axis=1)
     if start is not None and missing.any():   # points that had left: where their rays meet
         state.points[missing] = initial_state(problem).points[missing]
+    if start is not None:
+        snap_fixed_components(problem, state.points)
     geo = _Geodetic(problem)
     if problem.geodetic is None or not problem.geodetic.active.any():
         # with geodetic observations (distances give scale, azimuths orientation) the datum can

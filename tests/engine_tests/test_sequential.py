@@ -193,3 +193,112 @@ def test_state_file_round_trip_and_mismatch(tables, base, tmp_path):
     (tmp_path / "bad.seqstate").write_bytes(b"not a state")
     with pytest.raises(InputError, match="not a SeqAdjust state file"):
         load_state(str(tmp_path / "bad.seqstate"))
+
+
+def _by_id(problem, result):
+    """Points in CRS coordinates (the block frames of two problems differ: the frame's origin
+    height is the median control height) and their level-axes sigmas, by id."""
+    live = np.isfinite(result.point_cov[:, 0, 0])
+    ids = problem.points.ids.astype(str)
+    xyz = problem.frame.from_frame(np.where(live[:, None], result.state.points, 0.0))
+    return ({i: x for i, x, ok in zip(ids, xyz, live) if ok},
+            {i: np.sqrt(np.diag(c)) for i, c, ok in zip(ids, result.point_cov, live) if ok})
+
+
+def assert_same_by_id(res_a, prob_a, res_b, prob_b):
+    """Two adjustments whose problems number points differently: compared by point id."""
+    assert res_a.dof == res_b.dof
+    assert abs(res_a.sigma0 / res_b.sigma0 - 1) < 1e-6
+    xa, sa = _by_id(prob_a, res_a)
+    xb, sb = _by_id(prob_b, res_b)
+    assert xa.keys() == xb.keys()
+    for k in xa:
+        assert np.abs(xa[k] - xb[k]).max() < 1e-4, k
+        assert np.allclose(sa[k], sb[k], rtol=1e-3, atol=1e-12), k      # fixed points: 0
+    assert np.allclose(prob_a.frame.from_frame(res_a.state.centres),
+                       prob_b.frame.from_frame(res_b.state.centres), atol=1e-4)
+
+
+def _without(t, pid=None, photo_point=None, control=None):
+    """The tables with point ``pid``'s measurements (or one measurement, or a control row) left out."""
+    from engine.tables import Table
+    out = dict(t)
+    meas = t["measurements"]
+    keep = np.ones(meas.n, dtype=bool)
+    if pid is not None:
+        keep &= meas.ids("point_id") != pid
+    if photo_point is not None:
+        keep &= ~((meas.ids("photo_id") == photo_point[0]) & (meas.ids("point_id") == photo_point[1]))
+    out["measurements"] = Table(meas.name, {k: np.asarray(v)[keep] for k, v in meas.columns.items()},
+                                meas.rows[keep], meas.fields)
+    if control is not None:
+        c = t["control"]
+        keep = c.ids("point_id") != control
+        out["control"] = Table(c.name, {k: np.asarray(v)[keep] for k, v in c.columns.items()},
+                               c.rows[keep], c.fields)
+    return out
+
+
+@pytest.mark.parametrize("relinearize", [0, 1])
+def test_new_point_new_measurement_and_new_control_join_and_round_trip(tables, relinearize):
+    from engine.extend import NewControl, NewRays
+    from engine.problem import KIND_CODES
+    full = fresh_problem(tables)
+    ref = adjust(full)
+    cnt = np.bincount(full.rays.point)
+    ctrl_pts = set(full.control.point)
+    new_pt = next(q for q in np.flatnonzero(cnt >= 4) if q not in ctrl_pts)
+    pid = str(full.points.ids[new_pt])
+    other = next(a for a in range(len(full.rays.photo))
+                 if full.rays.point[a] != new_pt and cnt[full.rays.point[a]] >= 4
+                 and full.rays.point[a] not in ctrl_pts)
+    pp = (str(full.photos.ids[full.rays.photo[other]]), str(full.points.ids[full.rays.point[other]]))
+    c_row = next(i for i in range(len(full.control.point)) if full.control.kind[i] == KIND_CODES["full"])
+    cid = str(full.points.ids[full.control.point[c_row]])
+    smaller = _without(tables, pid=pid, photo_point=pp, control=cid)
+    p = fresh_problem(smaller)
+    seq = SequentialBlock(p, adjust(p))
+    mine = np.r_[np.flatnonzero(full.rays.point == new_pt), other]
+    rays = NewRays(full.photos.ids[full.rays.photo[mine]], full.points.ids[full.rays.point[mine]],
+                   full.rays.xy[mine], full.rays.sigma[mine])
+    ctrl = NewControl(np.array([cid]), full.control.kind[[c_row]], full.control.input_xyz[[c_row]],
+                      full.control.sigma[[c_row]])
+    rep = seq.add(rays=rays, control=ctrl, relinearize=relinearize)
+    assert rep.rays_on == len(mine) and rep.control_on == 1
+    assert rep.method == "sequential" and rep.rank > 0
+    assert pid in seq.problem.points.ids
+    assert_same_by_id(seq.result(), seq.problem, ref, full)
+    # and out again: the smaller block
+    new_rays = np.arange(len(seq.problem.rays.photo))[-len(mine):]
+    seq.update(rays_off=new_rays, control_off=[len(seq.problem.control.point) - 1], relinearize=relinearize)
+    q = fresh_problem(smaller)
+    assert_same_by_id(seq.result(), seq.problem, adjust(q), q)
+    # existing observations are refused by name
+    from engine.errors import InputError
+    with pytest.raises(InputError, match="exists already"):
+        seq.add(rays=rays)
+    with pytest.raises(InputError, match="new photo"):
+        seq.add(rays=NewRays(np.array(["nowhere"]), np.array([pid]), np.zeros((1, 2)), np.ones((1, 2))))
+
+
+def test_new_fixed_control_is_imposed_by_a_readjustment(tables):
+    """A control point with sigma 0 switched on away from where the block has it is a jump the
+    linear update cannot make: the engine re-adjusts, and equals a fresh adjustment with it."""
+    from engine.extend import NewControl
+    from engine.tables import Table
+    p = fresh_problem(tables)
+    seq = SequentialBlock(p, adjust(p))
+    cnt = np.bincount(p.rays.point)
+    tie = next(q for q in np.flatnonzero(cnt >= 4) if q not in set(p.control.point))
+    given = p.frame.from_frame(seq.result().state.points[[tie]]) + [0.01, -0.02, 0.03]
+    rep = seq.add(control=NewControl(p.points.ids[[tie]], np.array([1]), given, np.zeros((1, 3))))
+    assert rep.method == "re-adjusted" and "fixed control" in rep.reason
+    c = tables["control"]
+    cols = {k: np.r_[np.asarray(v, dtype=object), [val]] for k, v in c.columns.items()
+            for val in [{"point_id": p.points.ids[tie], "kind": "full", "X": given[0, 0], "Y": given[0, 1],
+                         "Z": given[0, 2], "sigma_xy": 0.0, "sigma_z": 0.0}.get(k)]}
+    t2 = dict(tables, control=Table(c.name, cols, np.r_[c.rows, c.rows.max() + 1], c.fields))
+    q = fresh_problem(t2)
+    assert_same_by_id(seq.result(), seq.problem, adjust(q), q)
+    x = seq.problem.frame.from_frame(seq.result().state.points[[tie]])
+    assert np.abs(x - given).max() < 1e-6
