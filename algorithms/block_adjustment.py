@@ -56,6 +56,9 @@ sigma (unit of the value), unit (m; deg, gon, rad, dms = d.mmss), sigma_ppm (dis
 (directions: one orientation unknown per set), instrument_height, target_height, active. They enter
 the same simultaneous adjustment; every observation refers to its station's own ellipsoid normal.
 Points with geodetic observations but no image ray are survey points.</li></ul>
+<p><b>Adjustment state</b> (optional output, .seqstate): everything needed to continue with
+<i>Update adjustment sequentially</i> or the SeqAdjust observations panel (switching observations
+off and on, adding new ones) without adjusting again.</p>
 <p>Field names are the defaults of the advanced field parameters: map your own columns there.
 Tie point approximations are computed by forward intersection.</p>
 <h3>Frame</h3>
@@ -195,7 +198,11 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,
             "variance_factor": options.variance_factor, "max_iterations": options.max_iterations,
-            "confidence": confidence, "ellipse_scale": results["ELLIPSE_SCALE_USED"]}))
+            "confidence": confidence, "ellipse_scale": results["ELLIPSE_SCALE_USED"],
+            "image_sigma": self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
+            "default_sigma_xy": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
+            "default_sigma_z": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
+            "cameras_px": _pixel_geometry(tables["cameras"]) if units == "px" else {}}))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
         return results
@@ -207,3 +214,9 @@ def _crs_for_engine(crs):
     if auth and ":" in auth and not auth.upper().startswith("USER"):
         return auth
     return crs.toWkt()
+
+
+def _pixel_geometry(cameras):
+    """{camera_id: [width_px, height_px, pixel_size_mm]} for new pixel measurements in updates."""
+    geom = np.stack([cameras.numbers(k) for k in ("width_px", "height_px", "pixel_size_mm")], -1)
+    return {str(c): [float(v) for v in g] for c, g in zip(cameras.ids("camera_id"), geom)}

@@ -7,6 +7,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingParameterFile, QgsProcessingParameterNumber,
                        QgsProcessingParameterString)
 
+from ..engine.extend import additions_from_tables
 from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
 from ..engine.solver import SolverOptions
 from ..engine.state_file import load_state, restore, state_problem, state_settings
@@ -15,10 +16,11 @@ from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELD
 from .block_outputs import add_block_outputs, write_block_outputs, write_state
 from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
-# what an update reads from the edited layers: the ids, the values (checked), the active flags
+# what an update reads from the edited layers: ids, values (checked; those of new rows taken),
+# sigmas and kinds of new rows, the active flags
 EDITED_FIELDS = {
-    "MEASUREMENTS": [f for f in MEASUREMENT_FIELDS if f[0] in ("photo_id", "point_id", "x", "y", "active")],
-    "CONTROL": [f for f in CONTROL_FIELDS if f[0] in ("point_id", "X", "Y", "Z", "active")],
+    "MEASUREMENTS": MEASUREMENT_FIELDS,
+    "CONTROL": [f for f in CONTROL_FIELDS],
     "GEODETIC": [f for f in GEODETIC_FIELDS if f[0] in ("obs_id", "value", "active")]}
 
 HELP = """<p>Switches observations of an adjusted block off or on and updates the solution and its
@@ -29,7 +31,10 @@ adjustment from the approximations.</p>
 an earlier update). It holds every observation, so nothing else is needed.</li>
 <li><b>Image measurements / Ground control / Geodetic observations</b> (optional): the input
 layers as you edited them; their <i>active</i> fields decide what is switched (rows are matched by
-photo_id/point_id, point_id and obs_id; values must be those of the adjustment).</li>
+photo_id/point_id, point_id and obs_id; values must be those of the adjustment). New rows of
+image measurements (existing photos; existing or new points) and of control on measured points
+join the adjustment by the same sequential update, in the units and with the default sigmas of
+the adjustment. New photos and new geodetic observations need a new adjustment.</li>
 <li><b>Switch off / Switch on</b>: observation keys, separated by commas or line breaks, as in
 the <i>key</i> field of the residual layer: <code>photo_id/point_id</code> for an image
 measurement, <code>GCP:point_id</code> for a control point, the <code>obs_id</code> of a
@@ -89,7 +94,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         add_block_outputs(self)
         self.addOutput(QgsProcessingOutputString("UPDATE_METHOD", self.tr("How the update was computed")))
         for name, desc in (("SWITCHED_OFF", "Observations switched off"),
-                           ("SWITCHED_ON", "Observations switched on")):
+                           ("SWITCHED_ON", "Observations switched on"),
+                           ("ADDED", "New observations added")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
@@ -104,8 +110,14 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         tables = {key.lower(): self.read_table(parameters, context, feedback, key, [k for k, _ in fields],
                                                geometry_xyz=key == "CONTROL")
                   for key, fields in EDITED_FIELDS.items()}
-        engine_errors(lambda: flags_from_tables(problem, flags, tables["measurements"], tables["control"],
-                                                tables["geodetic"]))
+        new_meas, new_ctrl = engine_errors(lambda: flags_from_tables(
+            problem, flags, tables["measurements"], tables["control"], tables["geodetic"]))
+        new_rays, new_control = engine_errors(lambda: additions_from_tables(
+            problem, settings, tables["measurements"], new_meas, tables["control"], new_ctrl))
+        n_added = len(new_meas) + len(new_ctrl)
+        if n_added:
+            feedback.pushInfo(self.tr("{} new image measurement(s) and {} new control point(s) in the "
+                                      "layers: they join the adjustment").format(len(new_meas), len(new_ctrl)))
         off = parse_keys(self.parameterAsString(parameters, "DEACTIVATE", context))
         on = parse_keys(self.parameterAsString(parameters, "ACTIVATE", context))
         both = sorted(set(off) & set(on))
@@ -128,6 +140,11 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             raise QgsProcessingException(self.tr("Cancelled"))
         fb.progress(1.0, self.tr("Restored: sigma0 = {:.4f}").format(seq.sigma0))
         t_restore = time.perf_counter()
+        if n_added:
+            added = engine_errors(lambda: seq.add(rays=new_rays, control=new_control))
+            if added.dropped_points:
+                feedback.pushInfo(self.tr("New points not determined yet (seen in one photo), waiting "
+                                          "outside the adjustment: {}").format(", ".join(added.dropped_points[:30])))
         report = engine_errors(lambda: seq.update(
             **todo, relinearize=self.parameterAsInt(parameters, "RELINEARIZE", context),
             drop_undetermined=self.parameterAsBool(parameters, "DROP_UNDETERMINED", context)))
@@ -150,7 +167,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("State", path), ("Frame", problem.frame.name), ("CRS", settings.get("crs_label", "")),
             ("Measurement units", settings.get("units", "")),
             ("Variance factor", options.variance_factor), ("Confidence of ellipse polygons", confidence),
-            ("Switched off / on", f"{n_off} / {n_on}"), ("Update", method),
+            ("Switched off / on / added", f"{n_off} / {n_on} / {n_added}"), ("Update", method),
             ("Rank of the update", report.rank), ("Relinearization iterations", report.relinearized)]
         results = write_block_outputs(
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
@@ -159,5 +176,6 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             title="SeqAdjust sequential update")
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
-        results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on})
+        results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,
+                        "ADDED": n_added})
         return results

@@ -43,13 +43,13 @@ def extend_problem(problem, rays=None, control=None):
     """Append ``rays`` (NewRays) and ``control`` (NewControl) to ``problem`` in place, switched
     off. Returns (new ray indices, new control indices, number of new points); new points get
     the next indices. A photo that is not in the problem, a measurement or control point that
-    exists already, or control on a point without rays is an InputError naming table and row."""
+    exists already, or control on a point without rays is an InputError naming table and row;
+    then nothing is appended."""
     ph_index = {str(p): i for i, p in enumerate(problem.photos.ids)}
     pt_index = {str(p): i for i, p in enumerate(problem.points.ids)}
     new_ids = []
-    ray_idx = np.zeros(0, dtype=np.int64)
-    if rays is not None and len(rays.photo_ids):
-        k = len(rays.photo_ids)
+    k = 0 if rays is None else len(rays.photo_ids)
+    if k:
         rows = _rows(rays, k)
         photo = np.empty(k, dtype=np.int64)
         for i, p in enumerate(rays.photo_ids):
@@ -66,11 +66,34 @@ def extend_problem(problem, rays=None, control=None):
                 new_ids.append(p)
             point[i] = pt_index[p]
         existing = set(ray_keys(problem).tolist())
-        keys = [f"{problem.photos.ids[j]}/{p}" for j, p in zip(photo, rays.point_ids)]
-        for i, key in enumerate(keys):
-            if key in existing or key in keys[:i]:
+        seen = set()
+        for i, (j, p) in enumerate(zip(photo, rays.point_ids)):
+            key = f"{problem.photos.ids[j]}/{p}"
+            if key in existing or key in seen:
                 raise InputError(rays.table, f"image measurement {key} exists already", row=rows[i],
                                  field="point_id")
+            seen.add(key)
+    g = 0 if control is None else len(control.point_ids)
+    if g:
+        c_rows = _rows(control, g)
+        c_point = np.empty(g, dtype=np.int64)
+        have = set(problem.control.point.tolist())
+        for i, p in enumerate(control.point_ids):
+            j = pt_index.get(str(p))
+            if j is None:
+                raise InputError(control.table, f"control point {p!r} is not measured in any photo",
+                                 row=c_rows[i], field="point_id")
+            if j in have:
+                raise InputError(control.table, f"control point {p!r} exists already", row=c_rows[i],
+                                 field="point_id")
+            c_point[i] = j
+        kind = np.asarray(control.kind, dtype=int)
+        bad = np.flatnonzero(~np.isin(kind, (KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL, KIND_CHECK)))
+        if len(bad):
+            raise InputError(control.table, "unknown control kind", row=c_rows[bad[0]], field="kind")
+    # validated: append
+    ray_idx = np.zeros(0, dtype=np.int64)
+    if k:
         r = problem.rays
         start = len(r.photo)
         r.photo = np.r_[r.photo, photo]
@@ -90,39 +113,69 @@ def extend_problem(problem, rays=None, control=None):
         if pts.approx is not None:
             pts.approx = np.r_[pts.approx, np.full((len(new_ids), 3), np.nan)]
     ctrl_idx = np.zeros(0, dtype=np.int64)
-    if control is not None and len(control.point_ids):
-        g = len(control.point_ids)
-        rows = _rows(control, g)
-        point = np.empty(g, dtype=np.int64)
-        have = set(problem.control.point.tolist())
-        for i, p in enumerate(control.point_ids):
-            j = pt_index.get(str(p))
-            if j is None:
-                raise InputError(control.table, f"control point {p!r} is not measured in any photo",
-                                 row=rows[i], field="point_id")
-            if j in have:
-                raise InputError(control.table, f"control point {p!r} exists already", row=rows[i],
-                                 field="point_id")
-            point[i] = j
-        kind = np.asarray(control.kind, dtype=int)
-        bad = np.flatnonzero(~np.isin(kind, (KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL, KIND_CHECK)))
-        if len(bad):
-            raise InputError(control.table, "unknown control kind", row=rows[bad[0]], field="kind")
+    if g:
         c = problem.control
         start = len(c.point)
         xyz = np.asarray(control.input_xyz, dtype=float)
-        c.point = np.r_[c.point, point]
+        c.point = np.r_[c.point, c_point]
         c.kind = np.r_[c.kind, kind]
         c.xyz = np.r_[c.xyz, problem.frame.to_frame(xyz)]
         c.input_xyz = np.r_[c.input_xyz, xyz]
         c.sigma = np.r_[c.sigma, np.asarray(control.sigma, dtype=float)]
         c.active = np.r_[c.active, np.zeros(g, dtype=bool)]
-        c.row = np.r_[c.row, rows]
+        c.row = np.r_[c.row, c_rows]
         ctrl_idx = np.arange(start, start + g)
-        promoted = point[kind != KIND_CHECK]
-        problem.points.kind[promoted] = np.where(problem.points.kind[promoted] == KIND_TIE,
-                                                 kind[kind != KIND_CHECK], problem.points.kind[promoted])
-        checks = point[kind == KIND_CHECK]
-        problem.points.kind[checks] = np.where(problem.points.kind[checks] == KIND_TIE, KIND_CHECK,
-                                               problem.points.kind[checks])
+        # the point's kind follows its control, as build_problem gives it
+        tie = problem.points.kind[c_point] == KIND_TIE
+        problem.points.kind[c_point[tie]] = kind[tie]
     return ray_idx, ctrl_idx, len(new_ids)
+
+
+def additions_from_tables(problem, settings, measurements=None, meas_rows=(), control=None,
+                          ctrl_rows=()):
+    """NewRays and NewControl (or None) from rows of edited MEASUREMENTS / CONTROL tables, in
+    the units and with the defaults of the adjustment (``settings`` of its state: units,
+    image_sigma, cameras_px, default_sigma_xy/z)."""
+    from .build import pixels_to_mm
+    rays = ctrl = None
+    meas_rows = np.asarray(meas_rows, dtype=np.int64)
+    if measurements is not None and len(meas_rows):
+        photo_ids = measurements.ids("photo_id")[meas_rows]
+        x = measurements.numbers("x")[meas_rows]
+        y = measurements.numbers("y")[meas_rows]
+        sig = measurements.numbers("sigma", default=np.nan)[meas_rows]
+        bad = np.flatnonzero(sig <= 0)
+        if len(bad):
+            raise measurements.error("sigma must be positive", meas_rows[bad[0]], "sigma")
+        xy, s_mm = np.stack([x, y], -1), sig
+        if settings.get("units") == "px":
+            ph = {str(p): i for i, p in enumerate(problem.photos.ids)}
+            cams = settings.get("cameras_px", {})
+            geom = np.full((len(meas_rows), 3), np.nan)
+            for i, p in enumerate(photo_ids):
+                j = ph.get(str(p))
+                if j is not None:
+                    geom[i] = cams.get(str(problem.cameras.ids[problem.photos.camera[j]]), [np.nan] * 3)
+            xs, ys = pixels_to_mm(x, y, geom[:, 0], geom[:, 1], geom[:, 2])
+            xy, s_mm = np.stack([xs, ys], -1), sig * geom[:, 2]
+        s_mm = np.where(np.isnan(s_mm), float(settings.get("image_sigma", 0.005)), s_mm)
+        rays = NewRays(photo_ids, measurements.ids("point_id")[meas_rows], xy, np.stack([s_mm, s_mm], -1),
+                       input_xy=np.stack([x, y], -1), row=measurements.rows[meas_rows],
+                       table=measurements.name)
+    ctrl_rows = np.asarray(ctrl_rows, dtype=np.int64)
+    if control is not None and len(ctrl_rows):
+        from .problem import KIND_CODES
+        names = ([str(k).strip().lower() for k in np.asarray(control.columns["kind"], dtype=object)[ctrl_rows]]
+                 if control.has("kind") else ["full"] * len(ctrl_rows))
+        kind = np.empty(len(ctrl_rows), dtype=int)
+        for i, k in enumerate(names):
+            if k not in ("full", "horizontal", "vertical", "check"):
+                raise control.error(f"unknown kind {k!r}: use full, horizontal, vertical or check",
+                                    ctrl_rows[i], "kind")
+            kind[i] = KIND_CODES[k]
+        xyz = np.stack([control.numbers(k)[ctrl_rows] for k in ("X", "Y", "Z")], -1)
+        sxy = control.numbers("sigma_xy", default=float(settings.get("default_sigma_xy", 0.0)))[ctrl_rows]
+        sz = control.numbers("sigma_z", default=float(settings.get("default_sigma_z", 0.0)))[ctrl_rows]
+        ctrl = NewControl(control.ids("point_id")[ctrl_rows], kind, xyz, np.stack([sxy, sxy, sz], -1),
+                          row=control.rows[ctrl_rows], table=control.name)
+    return rays, ctrl

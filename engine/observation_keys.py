@@ -86,35 +86,33 @@ def _check_values(table, rows, given, stored, field, what):
 
 
 def flags_from_tables(problem, flags, measurements=None, control=None, geodetic=None):
-    """Take the wanted flags from edited tables (engine.tables.Table) into ``flags``.
+    """Take the wanted flags from edited tables (engine.tables.Table) into ``flags``; returns
+    the rows that are new (image measurements and control the problem does not have: indices
+    into the tables, for engine.extend.additions_from_tables).
 
-    A table without an ``active`` field changes nothing. Rows of points that the adjustment
-    left out (fewer than 2 rays, unmeasured control) are skipped; any other row the problem
-    does not have is an error naming table, row and field."""
-    if measurements is not None and measurements.n and measurements.has("active"):
+    A table without an ``active`` field changes no flag. Rows of points that the adjustment
+    left out (fewer than 2 rays) and control of unmeasured points are skipped; a geodetic
+    observation the problem does not have is an error naming table, row and field."""
+    new_meas = new_ctrl = np.zeros(0, dtype=np.int64)
+    new_points = set()
+    if measurements is not None and measurements.n:
         keys = np.char.add(np.char.add(measurements.ids("photo_id"), "/"), measurements.ids("point_id"))
         pos = _lookup(ray_keys(problem), keys)
         excluded = np.isin(measurements.ids("point_id"), np.asarray(problem.excluded_points, dtype=str))
-        missing = np.flatnonzero((pos < 0) & ~excluded)
-        if len(missing):
-            i = int(missing[0])
-            raise measurements.error(f"image measurement {keys[i]} is not in the adjustment state (a "
-                                     "new observation needs a new bundle block adjustment)", i, "point_id")
-        use = np.flatnonzero(pos >= 0)
+        new_meas = np.flatnonzero((pos < 0) & ~excluded & measurements.booleans("active"))
+        new_points = set(measurements.ids("point_id")[new_meas].tolist())
+        use = np.flatnonzero(pos >= 0) if measurements.has("active") else np.zeros(0, dtype=np.int64)
         if problem.rays.input_xy is not None:
             for c, key in enumerate(("x", "y")):
                 _check_values(measurements, use, measurements.numbers(key)[use],
                               problem.rays.input_xy[pos[use], c], key, "image measurement")
         flags.rays[pos[use]] = measurements.booleans("active")[use]
-    if control is not None and control.n and control.has("active"):
+    if control is not None and control.n:
         ids = control.ids("point_id")
         pos = _lookup(problem.points.ids[problem.control.point], ids)
-        measured = np.isin(ids, problem.points.ids.astype(str))
-        missing = np.flatnonzero((pos < 0) & measured)
-        if len(missing):
-            i = int(missing[0])
-            raise control.error(f"control point {ids[i]} is not in the adjustment state", i, "point_id")
-        use = np.flatnonzero(pos >= 0)
+        measured = np.isin(ids, problem.points.ids.astype(str)) | np.isin(ids, list(new_points))
+        new_ctrl = np.flatnonzero((pos < 0) & measured & control.booleans("active"))
+        use = np.flatnonzero(pos >= 0) if control.has("active") else np.zeros(0, dtype=np.int64)
         for c, key in enumerate(("X", "Y", "Z")):
             if control.has(key):
                 _check_values(control, use, control.numbers(key)[use],
@@ -138,7 +136,7 @@ def flags_from_tables(problem, flags, measurements=None, control=None, geodetic=
         si = np.where(np.isin(g.kind[pos], ANGULAR), to_radians(value, units), value)
         _check_values(geodetic, np.arange(geodetic.n), si, g.value[pos], "value", "geodetic observation")
         flags.geodetic[pos] = geodetic.booleans("active")
-    return flags
+    return new_meas, new_ctrl
 
 
 def changes(problem, flags):

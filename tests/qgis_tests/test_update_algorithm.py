@@ -189,3 +189,33 @@ def test_qgis_process_update(qgis_profile, block, tmp_path):
     res = json.loads(p.stdout)["results"]
     assert res["SWITCHED_OFF"] == 2 and os.path.exists(tmp_path / "next.seqstate")
     assert abs(res["SIGMA0"] - base["SIGMA0"]) < 0.05 * base["SIGMA0"] and res["DOF"] == base["DOF"] - 4
+
+
+def test_new_rows_in_the_layers_join_the_adjustment(run, block, tmp_path):
+    """A block adjusted without one point, one measurement and one control point; the full layers
+    given to the update add them: the result equals a fresh adjustment of the full layers."""
+    root, sim, base = block
+    rows = _read_csv(sim["OUTPUT_MEASUREMENTS"])
+    keys = _switchable(sim, 2)
+    new_point = keys[0].split("/")[1]
+    ctrl_rows = layer_rows(sim["OUTPUT_CONTROL"])[0]
+    gcp = next(r["point_id"] for r in ctrl_rows if r["kind"] == "full")
+    fewer = [r for r in rows if r["point_id"] != new_point and f"{r['photo_id']}/{r['point_id']}" != keys[1]]
+    meas = _write_csv(tmp_path / "fewer.csv", fewer)
+    ctrl = tmp_path / "control_fewer.csv"
+    names = [k for k in ctrl_rows[0] if k != "_geom"]
+    _write_csv(ctrl, [{**{k: r[k] for k in names}, "X": r["_geom"].constGet().x(),
+                       "Y": r["_geom"].constGet().y(), "Z": r["_geom"].constGet().z()}
+                      for r in ctrl_rows if r["point_id"] != gcp])
+    small = adjust(run, sim, tmp_path / "small", MEASUREMENTS=meas, CONTROL=str(ctrl), CRS="EPSG:32632",
+                   OUTPUT_STATE=str(tmp_path / "small.seqstate"))
+    assert small["DOF"] < base["DOF"]
+    upd = run("seqadjust:updateadjustment", {"STATE": small["OUTPUT_STATE"], "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"],
+                                              "CONTROL": sim["OUTPUT_CONTROL"], **_outputs(tmp_path / "upd")})
+    n_new = sum(r["point_id"] == new_point for r in rows) + 1
+    assert upd["ADDED"] == n_new + 1
+    assert_same_block(upd, base)
+    # and the new state continues: the added measurement off again
+    again = run("seqadjust:updateadjustment", {"STATE": upd["OUTPUT_STATE"], "DEACTIVATE": keys[1],
+                                                "RELINEARIZE": 0, **_outputs(tmp_path / "again", state=False)})
+    assert again["DOF"] == base["DOF"] - 2
