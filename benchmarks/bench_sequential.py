@@ -1,11 +1,12 @@
 """Speed of sequential updates (engine.sequential) against a full adjustment of the same block.
 
-usage: /usr/bin/python3 benchmarks/bench_sequential.py [--cases 10x20,15x20,20x50] [--repeat 3]
+usage: /usr/bin/python3 benchmarks/bench_sequential.py [--cases 10x10,15x20,20x50] [--repeat 3]
 Each block runs in a fresh process: the full adjustment (from the approximations, with every
 covariance, as in bench_engine), then toggles on the converged block, each timed with the
 updated solution and the cofactors of every point and photo (the ellipses) and the result
 object the outputs are written from: one image measurement off and on again, one weighted
-control point off and on, and q = 1, 10, 100 image measurements off and on. Best of --repeat.
+control point off and on, and q = 1, 10, 100 image measurements off and on (best of --repeat);
+then a new point with its rays added to the block (once: the block is built without it).
 Results: benchmarks/results/sequential.json, printed as a markdown table.
 """
 import argparse
@@ -28,7 +29,19 @@ def worker(case, repeat):
     from engine.sequential import SequentialBlock
     from engine.simulate import simulate_block
     from engine.solver import adjust
+    from engine.extend import NewRays
+    from engine.tables import Table
     t = tables_from_simulation(simulate_block(spec(case)))
+    # one tie point left out of the block, to be added at the end
+    meas = t["measurements"]
+    pids = meas.ids("point_id")
+    control = set(t["control"].ids("point_id"))
+    ids, counts = np.unique(pids, return_counts=True)
+    new_pid = next(i for i, c in zip(ids, counts) if c >= 6 and i not in control)
+    out_rows = pids == new_pid
+    new_rows = {k: np.asarray(v)[out_rows] for k, v in meas.columns.items()}
+    t["measurements"] = Table(meas.name, {k: np.asarray(v)[~out_rows] for k, v in meas.columns.items()},
+                              meas.rows[~out_rows], meas.fields)
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
                             frame="geodetic", crs="EPSG:32632")
     t0 = time.perf_counter()
@@ -71,12 +84,20 @@ def worker(case, repeat):
     res = seq.result()
     out["round_trip_max_point_m"] = float(np.nanmax(np.abs(res.state.points - result.state.points)))
     out["round_trip_sigma0_rel"] = abs(res.sigma0 / result.sigma0 - 1)
+    xy = np.stack([np.asarray(new_rows["x"], float), np.asarray(new_rows["y"], float)], -1)
+    sig = np.full_like(xy, 0.005)
+    t0 = time.perf_counter()
+    rep = seq.add(rays=NewRays(np.asarray(new_rows["photo_id"]).astype(str),
+                               np.asarray(new_rows["point_id"]).astype(str), xy, sig))
+    seq.result()
+    out["add_point"] = {"s": time.perf_counter() - t0, "rays": int(out_rows.sum()), "rank": rep.rank,
+                        "method": rep.method}
     return out
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cases", default="10x20,15x20,20x50")
+    ap.add_argument("--cases", default="10x10,15x20,20x50")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--worker")
     args = ap.parse_args()
@@ -92,15 +113,16 @@ def main():
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "sequential.json"), "w") as fh:
         json.dump(results, fh, indent=2)
-    print("| block | photos | full adjustment (s) | 1 ray off / on (s) | speed-up | 1 control point off / on (s) | 10 rays off / on (s) | 100 rays off / on (s) |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| block | photos | full adjustment (s) | 1 ray off / on (s) | speed-up | 1 control point off / on (s) | 10 rays off / on (s) | 100 rays off / on (s) | new point with its rays (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for case, r in results.items():
         one = max(r["rays_1"]["off_s"], r["rays_1"]["on_s"])
         print(f"| {case} | {r['photos']} | {r['full_adjustment_s']:.2f} | "
               f"{r['rays_1']['off_s']:.3f} / {r['rays_1']['on_s']:.3f} | {r['full_adjustment_s'] / one:.0f} | "
               f"{r['control_1']['off_s']:.3f} / {r['control_1']['on_s']:.3f} | "
               f"{r['rays_10']['off_s']:.3f} / {r['rays_10']['on_s']:.3f} | "
-              f"{r['rays_100']['off_s']:.3f} / {r['rays_100']['on_s']:.3f} ({r['rays_100']['method']}) |")
+              f"{r['rays_100']['off_s']:.3f} / {r['rays_100']['on_s']:.3f} ({r['rays_100']['method']}) | "
+              f"{r['add_point']['s']:.3f} ({r['add_point']['rays']} rays) |")
 
 
 if __name__ == "__main__":

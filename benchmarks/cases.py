@@ -9,6 +9,7 @@ from engine.simulate import SimulationSpec  # noqa: E402
 
 CASES = {
     # name: (strips, photos per strip); 290 points per photo, 5 m / 1 degree approximation errors
+    "10x10": (10, 10),
     "10x20": (10, 20),
     "15x20": (15, 20),
     "20x50": (20, 50),
