@@ -8,6 +8,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
 
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows)
+from ..engine.observation_keys import CONTROL_PREFIX
 from ..engine.report import block_report
 from ..engine.state_file import save_state
 from .base import StylePostProcessor, make_fields, points_z, polygons_from_rings, write_rows
@@ -129,7 +130,7 @@ def residual_columns(problem, result, residuals, controls):
                 out[sl] = v
         return out
     return [
-        col(residuals.key, np.char.add("GCP:", controls.ids.astype(str)), geo["obs_id"], none),
+        col(residuals.key, np.char.add(CONTROL_PREFIX, controls.ids.astype(str)), geo["obs_id"], none),
         col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
             np.full(q, "geodetic"), none),
         col(residuals.photo_id, None, None, none),

@@ -20,7 +20,7 @@ from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 # sigmas and kinds of new rows, the active flags
 EDITED_FIELDS = {
     "MEASUREMENTS": MEASUREMENT_FIELDS,
-    "CONTROL": [f for f in CONTROL_FIELDS],
+    "CONTROL": CONTROL_FIELDS,
     "GEODETIC": [f for f in GEODETIC_FIELDS if f[0] in ("obs_id", "value", "active")]}
 
 HELP = """<p>Switches observations of an adjusted block off or on and updates the solution and its
@@ -135,9 +135,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                 variance_factor=settings.get("variance_factor", "a-posteriori"))
         fb = EngineFeedback(feedback, 5, 40)
         feedback.pushInfo(self.tr("Restoring the factorized adjustment from the state"))
-        seq = engine_errors(lambda: restore(problem, data, options))
-        if feedback.isCanceled():
-            raise QgsProcessingException(self.tr("Cancelled"))
+        seq = engine_errors(lambda: restore(problem, data, options, fb.progress, fb.is_cancelled))
         fb.progress(1.0, self.tr("Restored: sigma0 = {:.4f}").format(seq.sigma0))
         t_restore = time.perf_counter()
         if n_added:
@@ -145,6 +143,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             if added.dropped_points:
                 feedback.pushInfo(self.tr("New points not determined yet (seen in one photo), waiting "
                                           "outside the adjustment: {}").format(", ".join(added.dropped_points[:30])))
+        if feedback.isCanceled():
+            raise QgsProcessingException(self.tr("Cancelled"))
         report = engine_errors(lambda: seq.update(
             **todo, relinearize=self.parameterAsInt(parameters, "RELINEARIZE", context),
             drop_undetermined=self.parameterAsBool(parameters, "DROP_UNDETERMINED", context)))

@@ -3,8 +3,9 @@
 Keys name observations the way the residual layer does: ``photo_id/point_id`` for an image
 measurement, ``GCP:point_id`` for a control point, the ``obs_id`` for a geodetic observation.
 The edited MEASUREMENTS / CONTROL / GEODETIC tables are matched to the problem's observations by
-those ids; their ``active`` field gives the wanted flags. The values must be those of the
-problem: a sequential update switches observations, it does not take new values.
+those ids; their ``active`` field gives the wanted flags. The values of rows the problem has
+must be its values: a sequential update switches observations, it does not change them; rows
+it does not have are new observations (engine.extend).
 """
 import re
 from dataclasses import dataclass

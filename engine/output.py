@@ -155,11 +155,11 @@ class ResidualRows:
 
 
 def residual_rows(problem, result):
+    from .observation_keys import ray_keys
     rays = problem.rays
     photo = problem.photos.ids[rays.photo]
     point = problem.points.ids[rays.point]
-    key = np.char.add(np.char.add(photo.astype(str), "/"), point.astype(str))
-    return ResidualRows(key, photo, point, -result.ray_residual, rays.active, rays.row)
+    return ResidualRows(ray_keys(problem), photo, point, -result.ray_residual, rays.active, rays.row)
 
 
 @dataclass

@@ -7,7 +7,7 @@ import numpy as np
 
 from .geodetic import KINDS as GEODETIC_KINDS
 from .observation_keys import ActiveFlags, apply_keys, changes, control_keys, ray_keys
-from .problem import KIND_NAMES
+from .problem import KIND_CHECK, KIND_NAMES
 from .solver import SolverOptions
 from .state_file import load_state, restore, save_state, state_problem, state_settings
 
@@ -50,7 +50,7 @@ class AdjustmentSession:
         k, g = len(p.rays.photo), len(p.control.point)
         image = np.linalg.norm(res.ray_residual, axis=1)
         control = np.linalg.norm(res.control_residual, axis=1)
-        control[p.control.kind == KIND_NAMES.index("check")] = np.nan
+        control[p.control.kind == KIND_CHECK] = np.nan   # not an observation
         keys = [ray_keys(p), control_keys(p)]
         kinds = [np.full(k, "image"), np.array(["control " + KIND_NAMES[c] for c in p.control.kind], dtype=str)]
         resid = [image, control]

@@ -104,9 +104,10 @@ def state_problem(data):
         raise InputError("STATE", f"the state file is incomplete or damaged ({exc})") from None
 
 
-def restore(problem, data, options=None):
+def restore(problem, data, options=None, progress=None, is_cancelled=None):
     """A :class:`SequentialBlock` at the saved state, for a problem built from the same inputs
-    (the saved active flags are applied to it)."""
+    (the saved active flags are applied to it); ``progress`` and ``is_cancelled`` as for
+    :func:`engine.solver.adjust`."""
     if str(data["fingerprint"]) != fingerprint(problem):
         raise InputError("STATE", "the state file does not belong to these inputs (photos, "
                          "points, measurements, control or geodetic observations differ from "
@@ -117,4 +118,4 @@ def restore(problem, data, options=None):
         problem.geodetic.active[:] = data["geodetic_active"]
     start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
                        data["orient"].copy())
-    return SequentialBlock(problem, adjust(problem, options, start=start), options)
+    return SequentialBlock(problem, adjust(problem, options, progress, is_cancelled, start=start), options)

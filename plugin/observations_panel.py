@@ -15,7 +15,7 @@ from ..algorithms.block_outputs import STATE_FILTER, block_output_columns
 from ..engine.errors import AdjustmentError
 from .layer_sync import ROLES, sync_layer
 
-SORT_ROLE = Qt.UserRole + 1
+SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 ROLE_PROPERTY = "seqadjust/role"
 STATE_PROPERTY = "seqadjust/state"
 
@@ -42,40 +42,47 @@ class ObservationModel(QAbstractTableModel):
     def columnCount(self, parent=QModelIndex()):  # noqa: N802
         return len(self.COLUMNS)
 
-    def headerData(self, section, orientation, role=Qt.DisplayRole):  # noqa: N802
-        if orientation == Qt.Horizontal and role == Qt.DisplayRole:
+    def headerData(self, section, orientation, role=Qt.ItemDataRole.DisplayRole):  # noqa: N802
+        if orientation == Qt.Orientation.Horizontal and role == Qt.ItemDataRole.DisplayRole:
             return self.COLUMNS[section]
         return None
 
-    def data(self, index, role=Qt.DisplayRole):
+    def data(self, index, role=Qt.ItemDataRole.DisplayRole):
         if not index.isValid() or self.obs is None:
             return None
         i, c = index.row(), index.column()
         o = self.obs
-        if c == 0 and role == Qt.CheckStateRole:
-            return Qt.Checked if o.active[i] else Qt.Unchecked
+        if c == 0 and role == Qt.ItemDataRole.CheckStateRole:
+            return Qt.CheckState.Checked if o.active[i] else Qt.CheckState.Unchecked
         if c == 0 and role == SORT_ROLE:
             return int(o.active[i])
-        if c == 3 and role in (Qt.DisplayRole, SORT_ROLE):
+        if c == 3 and role in (Qt.ItemDataRole.DisplayRole, SORT_ROLE):
             v = float(o.residual[i])
             if role == SORT_ROLE:
                 return abs(v) if v == v else -1.0
             return "" if v != v else f"{v:.4g}"
-        if role in (Qt.DisplayRole, SORT_ROLE) and c in (1, 2, 4):
+        if role in (Qt.ItemDataRole.DisplayRole, SORT_ROLE) and c in (1, 2, 4):
             return str((o.key, o.kind, None, o.unit)[c - 1][i])
         return None
 
     def flags(self, index):
-        f = Qt.ItemIsEnabled | Qt.ItemIsSelectable
+        f = Qt.ItemFlag.ItemIsEnabled | Qt.ItemFlag.ItemIsSelectable
         if index.column() == 0 and self.enabled:
-            f |= Qt.ItemIsUserCheckable
+            f |= Qt.ItemFlag.ItemIsUserCheckable
         return f
 
-    def setData(self, index, value, role=Qt.EditRole):  # noqa: N802
-        if index.column() != 0 or role != Qt.CheckStateRole or not self.enabled:
+    def setData(self, index, value, role=Qt.ItemDataRole.EditRole):  # noqa: N802
+        if index.column() != 0 or role != Qt.ItemDataRole.CheckStateRole or not self.enabled:
             return False
-        self.toggled.emit(str(self.obs.key[index.row()]), int(value) == int(Qt.Checked))
+        self.toggled.emit(str(self.obs.key[index.row()]), _checked(value))
         return False
+
+
+def _checked(value):
+    """A check state from a view (an enum member, or an int from older bindings)."""
+    if isinstance(value, int) and not isinstance(value, Qt.CheckState):
+        return value == 2
+    return value == Qt.CheckState.Checked
 
 
 class ObservationsDock(QgsDockWidget):
@@ -125,12 +132,12 @@ class ObservationsDock(QgsDockWidget):
         self.proxy.setSourceModel(self.model)
         self.proxy.setSortRole(SORT_ROLE)
         self.proxy.setFilterKeyColumn(1)
-        self.proxy.setFilterCaseSensitivity(Qt.CaseInsensitive)
+        self.proxy.setFilterCaseSensitivity(Qt.CaseSensitivity.CaseInsensitive)
         self.table = QTableView()
         self.table.setModel(self.proxy)
         self.table.setSortingEnabled(True)
-        self.table.sortByColumn(3, Qt.DescendingOrder)
-        self.table.setSelectionBehavior(QTableView.SelectRows)
+        self.table.sortByColumn(3, Qt.SortOrder.DescendingOrder)
+        self.table.setSelectionBehavior(QTableView.SelectionBehavior.SelectRows)
         lay.addWidget(self.table)
         self.setWidget(body)
         self.filter.textChanged.connect(self.proxy.setFilterFixedString)

@@ -30,7 +30,7 @@ class SeqAdjustPlugin:
         from ..algorithms.base import ICON
         from .observations_panel import ObservationsDock
         self.dock = ObservationsDock(self.iface, self.iface.mainWindow())
-        self.iface.addDockWidget(Qt.RightDockWidgetArea, self.dock)
+        self.iface.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
         self.dock.hide()
         self.action = QAction(QIcon(ICON), "SeqAdjust observations", self.iface.mainWindow())
         self.action.setCheckable(True)

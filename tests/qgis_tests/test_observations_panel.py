@@ -103,7 +103,7 @@ def test_panel_picks_up_the_adjustment_and_lists_its_observations(loaded):
     rows = layer_rows(base["OUTPUT_RESIDUALS"])[0]
     vmax = max((r["vx"] ** 2 + r["vy"] ** 2) ** 0.5 for r in rows if r["type"] == "image")
     assert top[0] >= vmax - 1e-12
-    assert dock.proxy.index(0, 0).data(Qt.CheckStateRole) == Qt.Checked
+    assert dock.proxy.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Checked
 
 
 def test_checkbox_and_selected_features_update_the_layers_in_place(loaded):
@@ -115,11 +115,11 @@ def test_checkbox_and_selected_features_update_the_layers_in_place(loaded):
     assert dock.proxy.rowCount() == 1
     reports = []
     dock.updated.connect(reports.append)
-    dock.proxy.setData(dock.proxy.index(0, 0), Qt.Unchecked, Qt.CheckStateRole)
+    dock.proxy.setData(dock.proxy.index(0, 0), Qt.CheckState.Unchecked, Qt.ItemDataRole.CheckStateRole)
     assert dock.busy                       # in the background
     _wait(dock, lambda: reports)
     assert reports[0].method == "sequential"
-    assert dock.proxy.index(0, 0).data(Qt.CheckStateRole) == Qt.Unchecked
+    assert dock.proxy.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Unchecked
     _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "one", off=keys[:1]))
     # selected features of the residual layer
     res = dock.layers["residuals"][0]
