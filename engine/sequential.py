@@ -86,7 +86,11 @@ class SequentialBlock:
         self.g_photo = nm.g_photo.copy()
         self.g_point = nm.g_point.copy()
         self.V = nm.V.copy()
-        self.v_inv, self.vc_inv = result.inverses[0].copy(), result.inverses[1]
+        self.v_inv = result.inverses[0].copy()
+        self.vc_inv = [a.copy() for a in result.inverses[1]]
+        self.VC = [a.copy() for a in nm.VC] if nm.VC is not None else []
+        self.gC = [a.copy() for a in nm.gC] if nm.gC is not None else []
+        self._geodetic_lin = None      # (A, residual) of the geodetic observations at the base
         self.fixed = result.fixed.copy()
         # points whose parameters left (or never took part)
         self.left = (result.absent.copy() if result.absent is not None else np.zeros(m, dtype=bool))
@@ -248,11 +252,14 @@ class SequentialBlock:
         points = np.unique(np.r_[prob.rays.point[np.r_[rays_on, rays_off].astype(int)],
                                  prob.control.point[np.r_[control_on, control_off].astype(int)]]
                            ).astype(int)
-        if report.geodetic_changed or self.in_cluster[points].any() or self._moves_fixed(control_on):
-            reason = ("geodetic observations changed" if report.geodetic_changed else
-                      "image measurements of points tied by geodetic observations changed"
-                      if self.in_cluster[points].any() else
-                      "a fixed control point was switched on away from its given coordinates")
+        changes = self._cluster_changes(geodetic_on, geodetic_off) if report.geodetic_changed else ([], 0.0)
+        reason = ("geodetic observations that connect points of different networks (or new points "
+                  "to one) changed" if changes is None else
+                  "image measurements of points tied by geodetic observations changed"
+                  if self.in_cluster[points].any() else
+                  "a fixed control point was switched on away from its given coordinates"
+                  if self._moves_fixed(control_on) else "")
+        if reason:
             self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
             try:
                 self._readjust(reason, report, max(relinearize, 1), converge=True)
@@ -261,10 +268,12 @@ class SequentialBlock:
                 raise
             report.seconds = time.perf_counter() - t0
             return report
+        cluster_changes, geo_lpl = changes
         old = {p: self._point_part(p) for p in points}
         self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
         new = {p: self._point_part(p) for p in points}
         try:
+            clusters = [self._cluster_part(ch) for ch in cluster_changes]
             for p in points:
                 if not new[p]["empty"] and not new[p]["determined"]:
                     if not drop_undetermined:
@@ -276,11 +285,13 @@ class SequentialBlock:
                     report.dropped_points.append(str(prob.points.ids[p]))
                 elif new[p]["empty"] and not old[p]["empty"]:
                     report.left_points.append(str(prob.points.ids[p]))
-            self._woodbury(points, old, new, report)
+            items = self._point_items(points, old, new) + [c["item"] for c in clusters if c["item"]]
+            self._woodbury(items, report)
         except Exception:
             self._set_flags(rays_off, rays_on, control_off, control_on, geodetic_off, geodetic_on)
             raise
-        self._commit_points(points, old, new)
+        self._commit_clusters(clusters, geo_lpl, len(geodetic_on) - len(geodetic_off))
+        self._commit_points(points, old, new, clusters)
         if self.chain_rank > MAX_CHAIN_RANK:
             if self.grown:     # the reduced structure does not know the new observations
                 self._readjust(f"{self.chain_rank} accumulated correction ranks after additions",
@@ -365,6 +376,7 @@ class SequentialBlock:
         self.dx_point = np.r_[self.dx_point, np.zeros((n_new, 3))]
         self._index_observations()
         self._build_y_operator()
+        self._geodetic_lin = None
         self.grown = True
 
     def _moves_fixed(self, control_on):
@@ -387,23 +399,34 @@ class SequentialBlock:
             prob.geodetic.active[geodetic_on] = True
             prob.geodetic.active[geodetic_off] = False
 
-    def _woodbury(self, points, old, new, report):
-        """One Woodbury correction for the change of all points' contributions."""
-        st = self.structure
-        cols, lams = [], []
-        dr = np.zeros((self.n, 6))
+    def _point_items(self, points, old, new):
+        """(photos, D, dr) of the change of every point's contribution to the reduced system."""
+        items = []
         for p in points:
             ph0, d0, r0 = self._contribution(old[p])
             ph1, d1, r1 = self._contribution(new[p])
             photos = np.union1d(ph0, ph1)
             k = len(photos)
             D = np.zeros((6 * k, 6 * k))
-            i0 = (np.searchsorted(photos, ph0)[:, None] * 6 + np.arange(6)).ravel()
-            i1 = (np.searchsorted(photos, ph1)[:, None] * 6 + np.arange(6)).ravel()
-            D[np.ix_(i1, i1)] += d1
-            D[np.ix_(i0, i0)] -= d0
-            dr[ph1] += r1.reshape(-1, 6)
-            dr[ph0] -= r0.reshape(-1, 6)
+            dr = np.zeros((k, 6))
+            i0, i1 = np.searchsorted(photos, ph0), np.searchsorted(photos, ph1)
+            j0 = (i0[:, None] * 6 + np.arange(6)).ravel()
+            j1 = (i1[:, None] * 6 + np.arange(6)).ravel()
+            D[np.ix_(j1, j1)] += d1
+            D[np.ix_(j0, j0)] -= d0
+            dr[i1] += r1.reshape(-1, 6)
+            dr[i0] -= r0.reshape(-1, 6)
+            items.append((photos, D, dr))
+        return items
+
+    def _woodbury(self, items, report):
+        """One Woodbury correction for the changes (photos, D, dr) of points and clusters."""
+        st = self.structure
+        cols, lams = [], []
+        dr = np.zeros((self.n, 6))
+        for photos, D, d in items:
+            k = len(photos)
+            np.add.at(dr, photos, d)
             lam, F = np.linalg.eigh(0.5 * (D + D.T))
             keep = np.abs(lam) > EIG_TOL * max(np.abs(lam).max(initial=0.0), 1e-300)
             if not keep.any():
@@ -418,16 +441,19 @@ class SequentialBlock:
         Uo = np.concatenate(cols, axis=1)
         lam = np.concatenate(lams)
         K = self._solve(Uo)
-        M = np.diag(1.0 / lam) + Uo.T @ K
-        M = 0.5 * (M + M.T)
-        mev = np.linalg.eigvalsh(M)
-        scale = np.abs(mev).max(initial=1.0)
-        if np.count_nonzero(mev < 0) != np.count_nonzero(lam < 0) or np.abs(mev).min() < 1e-12 * scale:
+        # M = L^-1 + U'K in the congruent, well-scaled form Ms = |L|^1/2 M |L|^1/2 =
+        # sign(L) + |L|^1/2 U'K |L|^1/2 (same inertia; eigenvalues of order 1 whatever the
+        # spread of L): S+ is positive definite iff Ms has as many negative eigenvalues as L
+        sq = np.sqrt(np.abs(lam))
+        Ms = np.diag(np.sign(lam)) + sq[:, None] * (Uo.T @ K) * sq[None, :]
+        Ms = 0.5 * (Ms + Ms.T)
+        mev = np.linalg.eigvalsh(Ms)
+        if np.count_nonzero(mev < 0) != np.count_nonzero(lam < 0) or np.abs(mev).min() < 1e-9:
             self.r = self.r - st.to_ordered(dr)
             raise UndeterminedError(
                 "switching these observations off would leave the block undetermined (photos "
                 "without enough rays, or the datum lost); the update was not applied")
-        minv = np.linalg.inv(M)
+        minv = sq[:, None] * np.linalg.inv(Ms) * sq[None, :]
         self.chain.append((K, minv))
         self.chain_rank += len(lam)
         report.rank = len(lam)
@@ -437,8 +463,9 @@ class SequentialBlock:
         self.q_photo -= np.matmul(Kp * lam_m, np.swapaxes(Kp, 1, 2))
         self._k_minv = (K, minv)
 
-    def _commit_points(self, points, old, new):
-        """Point blocks of the changed points, then solution and cofactors of all points."""
+    def _commit_points(self, points, old, new, clusters=()):
+        """Point blocks of the changed points, then solution and cofactors of all points (and
+        of the changed clusters, whose blocks :meth:`_commit_clusters` has set)."""
         rays = self.problem.rays
         for p in points:
             part = new[p]
@@ -479,6 +506,84 @@ class SequentialBlock:
             self._downdate_untouched(K, minv)
         self._update_points()
         self._recompute_touched(points)
+        self._recompute_clusters(clusters)
+
+    # -- geodetic clusters ---------------------------------------------------------------------
+    def _geodetic_base(self):
+        """(A, residual) of the geodetic observations at the base linearization (raw)."""
+        if self._geodetic_lin is None:
+            from .geodetic_block import linearize_geodetic
+            s = self.base.state
+            resid, A = linearize_geodetic(self.problem.geodetic, s.points, s.orient, self.problem.frame,
+                                          self.lin.point_level)
+            self._geodetic_lin = (A.tocsr(), resid)
+        return self._geodetic_lin
+
+    def _cluster_changes(self, on, off):
+        """engine.sequential_geodetic.cluster_changes for this block, or None (re-adjust)."""
+        from .sequential_geodetic import cluster_changes
+        st = self.structure
+        if st.clusters is None or self.grown:
+            return None
+        A, resid = self._geodetic_base()
+        fixed_unknown = np.zeros(len(st.clusters.unknown_cluster), dtype=bool)
+        fixed_unknown[:3 * self.m] = self.fixed.ravel()
+        return cluster_changes(self.problem.geodetic, on, off, A, resid, st, fixed_unknown)
+
+    def _cluster_part(self, ch):
+        """New block of a changed cluster and the change of its contribution (photos, D, dr)
+        S_c = -WC' VC^-1 WC, r_c = -WC' VC^-1 gC to the reduced system."""
+        g = self.structure.cluster_groups[ch.group]
+        vc_old, g_old = self.VC[ch.group][ch.pos], self.gC[ch.group][ch.pos]
+        vc_new, g_new = vc_old + ch.dN, g_old + ch.dg
+        ev = np.linalg.eigvalsh(0.5 * (vc_new + vc_new.T))
+        if ev[0] <= 1e-9 * max(ev[-1], 1e-300):
+            cl = self.structure.clusters
+            ids = self.problem.points.ids[np.flatnonzero(cl.of_point == g.clusters[ch.pos])]
+            raise UndeterminedError(
+                "switching these geodetic observations off would leave points "
+                + ", ".join(str(i) for i in ids[:8]) + " undetermined; the update was not applied")
+        inv_old, inv_new = self.vc_inv[ch.group][ch.pos], np.linalg.inv(vc_new)
+        item = None
+        if g.n:
+            wf = self.base.normals.WC[ch.group][ch.pos].reshape(6 * g.n, g.u)
+            D = -wf @ (inv_new - inv_old) @ wf.T
+            dr = -(wf @ (inv_new @ g_new - inv_old @ g_old)).reshape(g.n, 6)
+            item = (g.photos[ch.pos], D, dr)
+        return dict(change=ch, VC=vc_new, inv=inv_new, gC=g_new, item=item)
+
+    def _commit_clusters(self, clusters, dlpl, dn_obs):
+        for c in clusters:
+            k, pos = c["change"].group, c["change"].pos
+            g_old, inv_old = self.gC[k][pos], self.vc_inv[k][pos]
+            self.gvg += float(c["gC"] @ c["inv"] @ c["gC"] - g_old @ inv_old @ g_old)
+            self.VC[k][pos], self.vc_inv[k][pos], self.gC[k][pos] = c["VC"], c["inv"], c["gC"]
+        self.lpl += dlpl
+        self.n_obs += dn_obs
+
+    def _recompute_clusters(self, clusters):
+        """Q_c = VC^-1 + Y' S^-1 Y, Y = WC VC^-1 (per photo), for the changed clusters."""
+        st, m = self.structure, self.m
+        for c in clusters:
+            k, pos = c["change"].group, c["change"].pos
+            g = st.cluster_groups[k]
+            q = c["inv"].copy()
+            if g.n:
+                y = self.base.normals.WC[k][pos] @ c["inv"]                 # (n, 6, u)
+                E = np.zeros((self.n, 6, g.u))
+                E[g.photos[pos]] = y
+                X = st.from_ordered(self._solve(st.to_ordered(E)))
+                q += np.einsum("nia,nib->ab", E, X)
+            unk = g.unknowns[pos]
+            pt = np.flatnonzero(unk < 3 * m)
+            for a in range(0, len(pt), 3):
+                p = unk[pt[a]] // 3
+                self.q_point[p] = q[np.ix_(pt[a:a + 3], pt[a:a + 3])]
+                if self.fixed[p].any():
+                    f = self.fixed[p]
+                    self.q_point[p][f[:, None] | f[None, :]] = 0.0
+            sets = np.flatnonzero(unk >= 3 * m)
+            self.q_sets[unk[sets] - 3 * m] = q[sets, sets]
 
     def _all_rays(self, points):
         return np.concatenate([self._rays_of(p) for p in points]) if len(points) else np.zeros(0, int)
@@ -538,9 +643,8 @@ class SequentialBlock:
         self.vg = np.matmul(self.v_inv, self.g_point[:, :, None])[:, :, 0]
         self.vg[~single] = 0.0
         self.gvg = float(np.sum(self.g_point * self.vg))
-        nm = self.base.normals
         for k, g in enumerate(st.cluster_groups):
-            self.gvg += float(np.einsum("pi,pij,pj->", nm.gC[k], self.vc_inv[k], nm.gC[k]))
+            self.gvg += float(np.einsum("pi,pij,pj->", self.gC[k], self.vc_inv[k], self.gC[k]))
 
     def _update_points(self):
         """Point (and set) corrections from the photo corrections, and v'Pv."""
@@ -548,7 +652,7 @@ class SequentialBlock:
         rays = self.problem.rays
         x = st.to_ordered(self.dx_photo)
         if st.cluster_groups:
-            nm = replace(self.base.normals, W=self.W, g_point=self.g_point)
+            nm = replace(self.base.normals, W=self.W, g_point=self.g_point, gC=self.gC)
             self.dx_point, self.dx_sets = back_substitute(nm, (self.v_inv, self.vc_inv), self.dx_photo,
                                                           rays.photo, st, self.problem.n_sets)
         else:
@@ -564,7 +668,7 @@ class SequentialBlock:
         V = self.V.copy()
         V[self.left] = np.eye(3)
         nm = replace(self.base.normals, U=self.U, W=self.W, g_photo=self.g_photo,
-                     g_point=self.g_point, V=V)
+                     g_point=self.g_point, V=V, VC=self.VC or None, gC=self.gC or None)
         mat, rhs, inverses = reduce_points(st, nm, self.problem.rays.point)
         self.factor = mat.cholesky()
         self.chain, self.chain_rank = [], 0
@@ -616,12 +720,17 @@ class SequentialBlock:
         else:
             factor, source = self.sigma0 ** 2, "a-posteriori"
         orient_sd = np.sqrt(np.maximum(factor * self.q_sets, 0.0)) if len(self.q_sets) else self.base.orient_sd
+        geo_res = None
+        if self.problem.geodetic is not None:
+            A, resid = self._geodetic_base()
+            geo_res = resid - A @ np.r_[self.dx_point.ravel(), self.dx_sets]
         return replace(
             self.base, state=self.state(), photo_cov=factor * self.q_photo,
             point_cov=factor * self.q_point, ray_residual=ray_res, control_residual=ctrl_res,
             sigma0=self.sigma0, dof=self.dof, n_observations=self.n_obs, n_unknowns=self.n_unk,
             fixed=self.fixed.copy(), absent=self.left.copy(),
-            variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd)
+            variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
+            geodetic_residual=geo_res)
 
 
 def _counted(part, key):

@@ -143,17 +143,91 @@ def test_refactorization_after_many_corrections(tables, base, monkeypatch):
     assert_equal_to_fresh(seq, tables)
 
 
-def test_geodetic_toggles_are_readjusted_and_equal_fresh():
+def _assert_geodetic_residuals(seq, ref):
+    assert np.abs(seq.result().geodetic_residual - ref.geodetic_residual).max() < 1e-6
+
+
+@pytest.mark.parametrize("relinearize", [0, 1])
+def test_geodetic_toggles_inside_networks_are_sequential_and_equal_fresh(relinearize):
     t = tables_from_simulation(simulate_block(GEO_SPEC))
     p = fresh_problem(t, geodetic=True)
     seq = SequentialBlock(p, adjust(p))
-    rep = seq.update(geodetic_off=[0, 3])
-    assert rep.method == "re-adjusted" and "geodetic" in rep.reason
-    assert_equal_to_fresh(seq, t, geodetic=True)
-    # image measurements of other points still take the sequential path
+    kinds = p.geodetic.kind
+    off = [int(np.flatnonzero(kinds == k)[0]) for k in np.unique(kinds)]    # one of every kind
+    rep = seq.update(geodetic_off=off, relinearize=relinearize)
+    assert rep.method == "sequential" and rep.rank > 0
+    _assert_geodetic_residuals(seq, assert_equal_to_fresh(seq, t, geodetic=True))
+    # image measurements of points outside the networks, with more geodetic ones
     free = np.flatnonzero(~seq.in_cluster[p.rays.point] & (np.bincount(p.rays.point)[p.rays.point] >= 4))
-    rep = seq.update(rays_off=free[:3])
+    rep = seq.update(rays_off=free[:3], geodetic_off=[off[0] + 1], relinearize=relinearize)
     assert rep.method == "sequential"
+    assert_equal_to_fresh(seq, t, geodetic=True)
+    rep = seq.update(geodetic_on=off + [off[0] + 1], rays_on=free[:3], relinearize=relinearize)
+    assert rep.method == "sequential"
+    _assert_geodetic_residuals(seq, assert_equal_to_fresh(seq, t, geodetic=True))
+
+
+def test_geodetic_directions_and_correlations_sequentially():
+    """Direction sets (orientation unknowns) and a correlated pair: the weights of the whole
+    group change; all directions of a set off is refused (its orientation undetermined)."""
+    from engine.tables import Table
+    spec = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=40, seed=8, crs="EPSG:32632",
+                          centre=(600000.0, 5100000.0),
+                          geodetic={"slope_distance": 10, "direction": 12, "zenith": 6},
+                          geodetic_points=0.15)
+    t = tables_from_simulation(simulate_block(spec))
+    g = t["geodetic"]
+    ids, kinds = np.asarray(g.columns["obs_id"]), list(g.columns["kind"])
+    sig = np.asarray(g.columns["sigma"], dtype=float)
+    dist = [i for i, k in enumerate(kinds) if k == "slope_distance"][:2]
+    t["covariance"] = Table("COVARIANCE", {"obs_id_a": [ids[dist[0]]], "obs_id_b": [ids[dist[1]]],
+                                           "value": [0.4 * sig[dist[0]] * sig[dist[1]]]})
+
+    def problem():
+        return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                             crs="EPSG:32632", geodetic=t["geodetic"], covariance=t["covariance"])
+
+    def fresh(seq):
+        q = problem()
+        q.rays.active[:] = seq.problem.rays.active
+        q.control.active[:] = seq.problem.control.active
+        q.geodetic.active[:] = seq.problem.geodetic.active
+        ref = adjust(q)
+        res = seq.result()
+        assert res.dof == ref.dof and abs(res.sigma0 / ref.sigma0 - 1) < 1e-6
+        assert np.abs(res.state.points - ref.state.points).max() < 1e-4
+        assert np.abs(res.orient_sd / ref.orient_sd - 1).max() < 1e-3
+        sd, sd_ref = (np.sqrt(np.einsum("mii->mi", c)) for c in (res.point_cov, ref.point_cov))
+        assert np.abs(sd / sd_ref - 1).max() < 1e-3
+        _assert_geodetic_residuals(seq, ref)
+
+    p = problem()
+    seq = SequentialBlock(p, adjust(p))
+    geo = p.geodetic
+    sets = geo.set_index
+    big = np.bincount(sets[sets >= 0]).argmax()
+    members = np.flatnonzero(sets == big)
+    rep = seq.update(geodetic_off=[dist[0], members[0]])
+    assert rep.method == "sequential"
+    fresh(seq)
+    before = seq.result().sigma0
+    with pytest.raises(UndeterminedError, match="undetermined"):
+        seq.update(geodetic_off=members)
+    assert geo.active[members[1:]].all() and seq.result().sigma0 == before
+    seq.update(geodetic_on=[dist[0], members[0]])
+    fresh(seq)
+
+
+def test_geodetic_observation_joining_a_new_point_to_a_network_is_readjusted():
+    t = tables_from_simulation(simulate_block(GEO_SPEC))
+    p = fresh_problem(t, geodetic=True)
+    g = p.geodetic
+    x = g.station[0]
+    touching = np.flatnonzero((g.station == x) | (g.target == x) | (g.backsight == x))
+    g.active[touching] = False
+    seq = SequentialBlock(p, adjust(p))
+    rep = seq.update(geodetic_on=touching[:1])
+    assert rep.method == "re-adjusted" and "networks" in rep.reason
     assert_equal_to_fresh(seq, t, geodetic=True)
 
 
