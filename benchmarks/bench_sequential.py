@@ -6,7 +6,8 @@ covariance, as in bench_engine), then toggles on the converged block, each timed
 updated solution and the cofactors of every point and photo (the ellipses) and the result
 object the outputs are written from: one image measurement off and on again, one weighted
 control point off and on, and q = 1, 10, 100 image measurements off and on (best of --repeat);
-then a new point with its rays added to the block (once: the block is built without it).
+then a new point with its rays added to the block (once: the block is built without it); on
+blocks with geodetic observations (20x50+geodetic) also 1 and 10 of those off and on.
 Results: benchmarks/results/sequential.json, printed as a markdown table.
 """
 import argparse
@@ -43,7 +44,7 @@ def worker(case, repeat):
     t["measurements"] = Table(meas.name, {k: np.asarray(v)[~out_rows] for k, v in meas.columns.items()},
                               meas.rows[~out_rows], meas.fields)
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
-                            frame="geodetic", crs="EPSG:32632")
+                            frame="geodetic", crs="EPSG:32632", geodetic=t.get("geodetic"))
     t0 = time.perf_counter()
     result = adjust(problem)
     full = time.perf_counter() - t0
@@ -80,6 +81,17 @@ def worker(case, repeat):
         b, _ = timed(control_on=c)
         best_off, best_on = min(best_off, a), min(best_on, b)
     out["control_1"] = {"off_s": best_off, "on_s": best_on}
+    if problem.geodetic is not None:
+        for q in (1, 10):
+            best_off = best_on = np.inf
+            for _ in range(repeat):
+                obs = rng.choice(len(problem.geodetic.ids), q, replace=False)
+                a, rep = timed(geodetic_off=obs)
+                b, rep_on = timed(geodetic_on=obs)
+                best_off, best_on = min(best_off, a), min(best_on, b)
+            out[f"geodetic_{q}"] = {"off_s": best_off, "on_s": best_on, "rank": rep.rank,
+                                    "method": rep.method if rep.method == rep_on.method else
+                                    f"{rep.method}/{rep_on.method}"}
     # after all the round trips the block must be where it started
     res = seq.result()
     out["round_trip_max_point_m"] = float(np.nanmax(np.abs(res.state.points - result.state.points)))
@@ -111,8 +123,14 @@ def main():
         results[case] = json.loads(p.stdout.strip().splitlines()[-1])
         print(case, "done", file=sys.stderr)
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "sequential.json"), "w") as fh:
-        json.dump(results, fh, indent=2)
+    path = os.path.join(HERE, "results", "sequential.json")
+    recorded = {}
+    if os.path.exists(path):          # other blocks' figures stay
+        with open(path) as fh:
+            recorded = json.load(fh)
+    recorded.update(results)
+    with open(path, "w") as fh:
+        json.dump(recorded, fh, indent=2)
     print("| block | photos | full adjustment (s) | 1 ray off / on (s) | speed-up | 1 control point off / on (s) | 10 rays off / on (s) | 100 rays off / on (s) | new point with its rays (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for case, r in results.items():
@@ -123,6 +141,17 @@ def main():
               f"{r['rays_10']['off_s']:.3f} / {r['rays_10']['on_s']:.3f} | "
               f"{r['rays_100']['off_s']:.3f} / {r['rays_100']['on_s']:.3f} ({r['rays_100']['method']}) | "
               f"{r['add_point']['s']:.3f} ({r['add_point']['rays']} rays) |")
+    geo = {c: r for c, r in results.items() if "geodetic_1" in r}
+    if geo:
+        print()
+        print("| block | full adjustment (s) | 1 geodetic observation off / on (s) | speed-up | 10 off / on (s) |")
+        print("|---|---|---|---|---|")
+        for case, r in geo.items():
+            g1, g10 = r["geodetic_1"], r["geodetic_10"]
+            one = max(g1["off_s"], g1["on_s"])
+            print(f"| {case} | {r['full_adjustment_s']:.2f} | {g1['off_s']:.3f} / {g1['on_s']:.3f} "
+                  f"({g1['method']}) | {r['full_adjustment_s'] / one:.0f} | "
+                  f"{g10['off_s']:.3f} / {g10['on_s']:.3f} ({g10['method']}) |")
 
 
 if __name__ == "__main__":

@@ -90,6 +90,7 @@ class SequentialBlock:
         self.vc_inv = [a.copy() for a in result.inverses[1]]
         self.VC = [a.copy() for a in nm.VC] if nm.VC is not None else []
         self.gC = [a.copy() for a in nm.gC] if nm.gC is not None else []
+        self.WC = [a.copy() for a in nm.WC] if nm.WC is not None else []
         self._geodetic_lin = None      # (A, residual) of the geodetic observations at the base
         self.fixed = result.fixed.copy()
         # points whose parameters left (or never took part)
@@ -253,10 +254,16 @@ class SequentialBlock:
                                  prob.control.point[np.r_[control_on, control_off].astype(int)]]
                            ).astype(int)
         changes = self._cluster_changes(geodetic_on, geodetic_off) if report.geodetic_changed else ([], 0.0)
+        net = points[self.in_cluster[points]]        # points of geodetic networks
+        points = points[~self.in_cluster[points]]
+        net_rays = np.r_[rays_on, rays_off].astype(int)
+        net_rays = net_rays[self.in_cluster[prob.rays.point[net_rays]]]
         reason = ("geodetic observations that connect points of different networks (or new points "
                   "to one) changed" if changes is None else
-                  "image measurements of points tied by geodetic observations changed"
-                  if self.in_cluster[points].any() else
+                  "control of points tied by geodetic observations changed"
+                  if self.in_cluster[prob.control.point[np.r_[control_on, control_off].astype(int)]].any() else
+                  "image measurements of network points in photos that did not see their network"
+                  if not self._rays_in_network_photos(net_rays) else
                   "a fixed control point was switched on away from its given coordinates"
                   if self._moves_fixed(control_on) else "")
         if reason:
@@ -269,11 +276,12 @@ class SequentialBlock:
             report.seconds = time.perf_counter() - t0
             return report
         cluster_changes, geo_lpl = changes
-        old = {p: self._point_part(p) for p in points}
+        old = {p: self._point_part(p) for p in np.r_[points, net]}
         self._set_flags(rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
-        new = {p: self._point_part(p) for p in points}
+        new = {p: self._point_part(p) for p in np.r_[points, net]}
         try:
-            clusters = [self._cluster_part(ch) for ch in cluster_changes]
+            clusters = [self._cluster_part(acc) for acc in
+                        self._network_changes(cluster_changes, net, old, new)]
             for p in points:
                 if not new[p]["empty"] and not new[p]["determined"]:
                     if not drop_undetermined:
@@ -290,7 +298,7 @@ class SequentialBlock:
         except Exception:
             self._set_flags(rays_off, rays_on, control_off, control_on, geodetic_off, geodetic_on)
             raise
-        self._commit_clusters(clusters, geo_lpl, len(geodetic_on) - len(geodetic_off))
+        self._commit_clusters(clusters, geo_lpl, len(geodetic_on) - len(geodetic_off), net, old, new)
         self._commit_points(points, old, new, clusters)
         if self.chain_rank > MAX_CHAIN_RANK:
             if self.grown:     # the reduced structure does not know the new observations
@@ -314,6 +322,22 @@ class SequentialBlock:
         prob = self.problem
         m_old = self.m
         ray_idx, ctrl_idx, n_new = extend_problem(prob, rays, control)
+        if self.structure.cluster_groups:
+            # the eliminations of the geodetic networks follow the block's structure, which does
+            # not know the new observations: a warm re-adjustment with them
+            t0 = time.perf_counter()
+            report = UpdateReport(rays_on=len(ray_idx), control_on=len(ctrl_idx))
+            start = self.state()
+            start.points = np.r_[start.points, np.full((n_new, 3), np.nan)]
+            self._set_flags(ray_idx, [], ctrl_idx, [], [], [])
+            try:
+                self._readjust("new observations in a block with geodetic networks", report,
+                               max(relinearize, 1), converge=True, start=start)
+            except Exception:
+                self._set_flags([], ray_idx, [], ctrl_idx, [], [])
+                raise
+            report.seconds = time.perf_counter() - t0
+            return report
         self._grow(m_old, ray_idx, ctrl_idx)
         return self.update(rays_on=ray_idx, control_on=ctrl_idx, relinearize=relinearize,
                            drop_undetermined=True)
@@ -530,34 +554,103 @@ class SequentialBlock:
         fixed_unknown[:3 * self.m] = self.fixed.ravel()
         return cluster_changes(self.problem.geodetic, on, off, A, resid, st, fixed_unknown)
 
-    def _cluster_part(self, ch):
-        """New block of a changed cluster and the change of its contribution (photos, D, dr)
-        S_c = -WC' VC^-1 WC, r_c = -WC' VC^-1 gC to the reduced system."""
-        g = self.structure.cluster_groups[ch.group]
-        vc_old, g_old = self.VC[ch.group][ch.pos], self.gC[ch.group][ch.pos]
-        vc_new, g_new = vc_old + ch.dN, g_old + ch.dg
+    def _rays_in_network_photos(self, rays):
+        """Whether every ray (of network points) is in a photo its network's block couples to."""
+        st = self.structure
+        cl = st.clusters
+        for a in rays:
+            c = cl.of_point[self.problem.rays.point[a]]
+            g = st.cluster_groups[st.cluster_group_of[c]]
+            if not g.n or self.problem.rays.photo[a] not in g.photos[st.cluster_pos_in[c]]:
+                return False
+        return True
+
+    def _network_changes(self, geodetic, net, old, new):
+        """Per changed network: the change of its block (dVC, dgC), of its photo couplings
+        (dWC) and of the photos' own blocks (dU, dgph), from geodetic changes (ClusterChange)
+        and from the image measurements of its points (old/new parts of ``net``)."""
+        st = self.structure
+        cl, m = st.clusters, self.m
+        rays = self.problem.rays
+        acc = {}
+
+        def entry(c):
+            if c not in acc:
+                k, pos = int(st.cluster_group_of[c]), int(st.cluster_pos_in[c])
+                g = st.cluster_groups[k]
+                acc[c] = dict(k=k, pos=pos, dVC=np.zeros((g.u, g.u)), dgC=np.zeros(g.u),
+                              dWC=np.zeros((g.n, 6, g.u)), dU=np.zeros((g.n, 6, 6)),
+                              dgph=np.zeros((g.n, 6)), lpl=0.0, n_obs=0)
+            return acc[c]
+        for ch in geodetic:
+            e = entry(int(st.cluster_groups[ch.group].clusters[ch.pos]))
+            e["dVC"] += ch.dN
+            e["dgC"] += ch.dg
+        for p in net:
+            e = entry(int(cl.of_point[p]))
+            loc = cl.point_local[p] + np.arange(3)
+            photos = st.cluster_groups[e["k"]].photos[e["pos"]]
+            order = np.argsort(photos)
+            for part, sign in ((old[p], -1.0), (new[p], 1.0)):
+                e["dVC"][np.ix_(loc, loc)] += sign * part["V"]
+                e["dgC"][loc] += sign * part["g"]
+                e["lpl"] += sign * part["lpl"]
+                e["n_obs"] += int(sign) * part["n_obs"]
+                slot = order[np.searchsorted(photos[order], rays.photo[part["rays"]])] if len(photos) else []
+                if len(part["rays"]):
+                    np.add.at(e["dWC"], (slot, slice(None), slice(loc[0], loc[0] + 3)), sign * part["W"])
+                    np.add.at(e["dU"], slot, sign * part["U"])
+                    np.add.at(e["dgph"], slot, sign * part["gph"])
+        return list(acc.values())
+
+    def _cluster_part(self, e):
+        """New blocks of a changed network and the change of its contribution to the reduced
+        system, (photos, D, dr): the photos' own blocks dU, and
+        -WC' VC^-1 WC, -WC' VC^-1 gC (old -> new)."""
+        k, pos = e["k"], e["pos"]
+        g = self.structure.cluster_groups[k]
+        vc_old, g_old = self.VC[k][pos], self.gC[k][pos]
+        vc_new, g_new = vc_old + e["dVC"], g_old + e["dgC"]
         ev = np.linalg.eigvalsh(0.5 * (vc_new + vc_new.T))
         if ev[0] <= 1e-9 * max(ev[-1], 1e-300):
             cl = self.structure.clusters
-            ids = self.problem.points.ids[np.flatnonzero(cl.of_point == g.clusters[ch.pos])]
+            ids = self.problem.points.ids[np.flatnonzero(cl.of_point == g.clusters[pos])]
             raise UndeterminedError(
-                "switching these geodetic observations off would leave points "
-                + ", ".join(str(i) for i in ids[:8]) + " undetermined; the update was not applied")
-        inv_old, inv_new = self.vc_inv[ch.group][ch.pos], np.linalg.inv(vc_new)
-        item = None
+                "switching these observations off would leave points "
+                + ", ".join(str(i) for i in ids[:8]) + " (tied by geodetic observations) "
+                "undetermined; the update was not applied")
+        inv_old, inv_new = self.vc_inv[k][pos], np.linalg.inv(vc_new)
+        item, wc_new = None, None
         if g.n:
-            wf = self.base.normals.WC[ch.group][ch.pos].reshape(6 * g.n, g.u)
-            D = -wf @ (inv_new - inv_old) @ wf.T
-            dr = -(wf @ (inv_new @ g_new - inv_old @ g_old)).reshape(g.n, 6)
-            item = (g.photos[ch.pos], D, dr)
-        return dict(change=ch, VC=vc_new, inv=inv_new, gC=g_new, item=item)
+            wc_old = self.WC[k][pos]
+            wc_new = wc_old + e["dWC"]
+            wo, wn = wc_old.reshape(6 * g.n, g.u), wc_new.reshape(6 * g.n, g.u)
+            D = wo @ inv_old @ wo.T - wn @ inv_new @ wn.T
+            D4 = D.reshape(g.n, 6, g.n, 6)
+            D4[np.arange(g.n), :, np.arange(g.n), :] += e["dU"]
+            dr = (e["dgph"].ravel() + wo @ (inv_old @ g_old) - wn @ (inv_new @ g_new)).reshape(g.n, 6)
+            item = (g.photos[pos], D, dr)
+        return dict(e=e, VC=vc_new, inv=inv_new, gC=g_new, WC=wc_new, item=item)
 
-    def _commit_clusters(self, clusters, dlpl, dn_obs):
+    def _commit_clusters(self, clusters, dlpl, dn_obs, net=(), old=None, new=None):
+        rays = self.problem.rays
         for c in clusters:
-            k, pos = c["change"].group, c["change"].pos
+            k, pos = c["e"]["k"], c["e"]["pos"]
             g_old, inv_old = self.gC[k][pos], self.vc_inv[k][pos]
             self.gvg += float(c["gC"] @ c["inv"] @ c["gC"] - g_old @ inv_old @ g_old)
             self.VC[k][pos], self.vc_inv[k][pos], self.gC[k][pos] = c["VC"], c["inv"], c["gC"]
+            if c["WC"] is not None:
+                self.WC[k][pos] = c["WC"]
+            self.lpl += c["e"]["lpl"]
+            self.n_obs += c["e"]["n_obs"]
+        for p in net:          # the photos' own blocks and the rays' couplings, for refactorizing
+            mine = self._rays_of(p)
+            self.W[mine] = 0.0
+            self.W[new[p]["rays"]] = new[p]["W"]
+            for part, sign in ((old[p], -1.0), (new[p], 1.0)):
+                if len(part["rays"]):
+                    np.add.at(self.U, rays.photo[part["rays"]], sign * part["U"])
+                    np.add.at(self.g_photo, rays.photo[part["rays"]], sign * part["gph"])
         self.lpl += dlpl
         self.n_obs += dn_obs
 
@@ -565,11 +658,11 @@ class SequentialBlock:
         """Q_c = VC^-1 + Y' S^-1 Y, Y = WC VC^-1 (per photo), for the changed clusters."""
         st, m = self.structure, self.m
         for c in clusters:
-            k, pos = c["change"].group, c["change"].pos
+            k, pos = c["e"]["k"], c["e"]["pos"]
             g = st.cluster_groups[k]
             q = c["inv"].copy()
             if g.n:
-                y = self.base.normals.WC[k][pos] @ c["inv"]                 # (n, 6, u)
+                y = self.WC[k][pos] @ c["inv"]                               # (n, 6, u)
                 E = np.zeros((self.n, 6, g.u))
                 E[g.photos[pos]] = y
                 X = st.from_ordered(self._solve(st.to_ordered(E)))
@@ -597,12 +690,11 @@ class SequentialBlock:
         if not st.cluster_groups:
             return
         m = self.m
-        nm = self.base.normals
         Kp = st.from_ordered(K @ F)
         for k, g in enumerate(st.cluster_groups):
             if not g.n:
                 continue
-            y = np.matmul(nm.WC[k], self.vc_inv[k][:, None])                # (P, n, 6, u)
+            y = np.matmul(self.WC[k], self.vc_inv[k][:, None])              # (P, n, 6, u)
             tc = np.einsum("pasu,pasq->puq", y, Kp[g.photos])              # (P, u, q)
             unk = g.unknowns
             n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
@@ -652,7 +744,7 @@ class SequentialBlock:
         rays = self.problem.rays
         x = st.to_ordered(self.dx_photo)
         if st.cluster_groups:
-            nm = replace(self.base.normals, W=self.W, g_point=self.g_point, gC=self.gC)
+            nm = replace(self.base.normals, W=self.W, g_point=self.g_point, gC=self.gC, WC=self.WC)
             self.dx_point, self.dx_sets = back_substitute(nm, (self.v_inv, self.vc_inv), self.dx_photo,
                                                           rays.photo, st, self.problem.n_sets)
         else:
@@ -668,7 +760,8 @@ class SequentialBlock:
         V = self.V.copy()
         V[self.left] = np.eye(3)
         nm = replace(self.base.normals, U=self.U, W=self.W, g_photo=self.g_photo,
-                     g_point=self.g_point, V=V, VC=self.VC or None, gC=self.gC or None)
+                     g_point=self.g_point, V=V, VC=self.VC or None, gC=self.gC or None,
+                     WC=self.WC or None)
         mat, rhs, inverses = reduce_points(st, nm, self.problem.rays.point)
         self.factor = mat.cholesky()
         self.chain, self.chain_rank = [], 0
@@ -680,11 +773,12 @@ class SequentialBlock:
         report.method = "refactorized"
         report.reason = reason
 
-    def _readjust(self, reason, report, iterations, converge):
-        """Gauss-Newton from the current state with the current active observations."""
+    def _readjust(self, reason, report, iterations, converge, start=None):
+        """Gauss-Newton from the current state (or ``start``) with the current active
+        observations."""
         opts = replace(self.options, max_iterations=max(int(iterations), 1) if not converge
                        else self.options.max_iterations, require_convergence=converge)
-        result = adjust(self.problem, opts, start=self.state())
+        result = adjust(self.problem, opts, start=self.state() if start is None else start)
         self._rebase(self.problem, result)
         report.method = "re-adjusted" if converge else report.method
         report.reason = (report.reason + "; " if report.reason else "") + reason

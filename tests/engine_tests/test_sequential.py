@@ -165,6 +165,16 @@ def test_geodetic_toggles_inside_networks_are_sequential_and_equal_fresh(relinea
     rep = seq.update(geodetic_on=off + [off[0] + 1], rays_on=free[:3], relinearize=relinearize)
     assert rep.method == "sequential"
     _assert_geodetic_residuals(seq, assert_equal_to_fresh(seq, t, geodetic=True))
+    # image measurements of network points: their networks' blocks change
+    cnt = np.bincount(p.rays.point)
+    net = np.flatnonzero(seq.in_cluster[p.rays.point] & (cnt[p.rays.point] >= 3))
+    rays = net[np.unique(p.rays.point[net], return_index=True)[1]][:4]      # one per point
+    rep = seq.update(rays_off=rays, geodetic_off=off[:1], relinearize=relinearize)
+    assert rep.method == "sequential"
+    _assert_geodetic_residuals(seq, assert_equal_to_fresh(seq, t, geodetic=True))
+    rep = seq.update(rays_on=rays, relinearize=relinearize)
+    assert rep.method == "sequential"
+    assert_equal_to_fresh(seq, t, geodetic=True)
 
 
 def test_geodetic_directions_and_correlations_sequentially():
@@ -376,3 +386,21 @@ def test_new_fixed_control_is_imposed_by_a_readjustment(tables):
     assert_same_by_id(seq.result(), seq.problem, adjust(q), q)
     x = seq.problem.frame.from_frame(seq.result().state.points[[tie]])
     assert np.abs(x - given).max() < 1e-6
+
+
+def test_new_point_in_a_block_with_geodetic_networks_is_readjusted():
+    from engine.extend import NewRays
+    t = tables_from_simulation(simulate_block(GEO_SPEC))
+    full = fresh_problem(t, geodetic=True)
+    ref = adjust(full)
+    cnt = np.bincount(full.rays.point)
+    in_net = ref.clusters.of_point >= 0
+    q = next(i for i in np.flatnonzero(cnt >= 4) if not in_net[i] and i not in set(full.control.point))
+    smaller = _without(t, pid=str(full.points.ids[q]))
+    p = fresh_problem(smaller, geodetic=True)
+    seq = SequentialBlock(p, adjust(p))
+    mine = np.flatnonzero(full.rays.point == q)
+    rep = seq.add(rays=NewRays(full.photos.ids[full.rays.photo[mine]], full.points.ids[full.rays.point[mine]],
+                               full.rays.xy[mine], full.rays.sigma[mine]))
+    assert rep.method == "re-adjusted" and "geodetic networks" in rep.reason
+    assert_same_by_id(seq.result(), seq.problem, ref, full)

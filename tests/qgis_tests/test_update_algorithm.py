@@ -219,3 +219,30 @@ def test_new_rows_in_the_layers_join_the_adjustment(run, block, tmp_path):
     again = run("seqadjust:updateadjustment", {"STATE": upd["OUTPUT_STATE"], "DEACTIVATE": keys[1],
                                                 "RELINEARIZE": 0, **_outputs(tmp_path / "again", state=False)})
     assert again["DOF"] == base["DOF"] - 2
+
+
+def test_geodetic_observations_by_key_and_by_layer(run, tmp_path):
+    """Geodetic observations switched by obs_id and through the GEODETIC layer's active field
+    equal blockadjustment with the same active set, geodetic residuals included."""
+    sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
+                   N_SLOPE_DISTANCE=10, N_ZENITH=10, N_HEIGHT_DIFFERENCE=8, N_DIRECTION=4,
+                   GEODETIC_POINTS=20, OUTPUT_GEODETIC=str(tmp_path / "sim" / "geodetic.csv"))
+    base = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"],
+                  OUTPUT_STATE=str(tmp_path / "adj.seqstate"))
+    geo = _read_csv(sim["OUTPUT_GEODETIC"])
+    off = [g["obs_id"] for g in geo if g["kind"] in ("slope_distance", "height_difference")][:3]
+    upd = run("seqadjust:updateadjustment", {"STATE": base["OUTPUT_STATE"], "DEACTIVATE": ",".join(off),
+                                              **_outputs(tmp_path / "upd")})
+    assert upd["SWITCHED_OFF"] == 3 and upd["UPDATE_METHOD"] == "sequential"
+    for g in geo:
+        g["active"] = "false" if g["obs_id"] in off else "true"
+    edited = _write_csv(tmp_path / "geodetic_edited.csv", geo)
+    fresh = adjust(run, sim, tmp_path / "fresh", GEODETIC=edited)
+    assert_same_block(upd, fresh)
+    by_layer = run("seqadjust:updateadjustment", {"STATE": base["OUTPUT_STATE"], "GEODETIC": edited,
+                                                   **_outputs(tmp_path / "layer")})
+    assert_same_block(by_layer, fresh)
+    res = {r["key"]: r for r in _read_csv(upd["OUTPUT_RESIDUALS"])}
+    ref = {r["key"]: r for r in _read_csv(fresh["OUTPUT_RESIDUALS"])}
+    for g in geo:
+        assert abs(float(res[g["obs_id"]]["residual"]) - float(ref[g["obs_id"]]["residual"])) < 1e-5
