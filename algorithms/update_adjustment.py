@@ -44,9 +44,11 @@ result equals a new adjustment; 0 gives the pure sequential linear update.</li>
 <li><b>Drop undetermined points</b>: a removal that leaves a point undetermined is refused unless
 this is set; then the point leaves the adjustment with its last observations.</li></ul>
 <p>Outputs are those of the bundle block adjustment, with the frame, CRS, ellipse confidence and
-enlargement of the state, and a new state for the next update. Changes of geodetic observations
-(and of image measurements of points tied by them) are computed by a re-adjustment from the
-current solution; the log says which way each update went.</p>"""
+enlargement of the state, and a new state for the next update. Geodetic observations are
+switched sequentially too; changes that alter the geodetic networks themselves (an observation
+joining two of them), control of network points, and additions to blocks with networks are
+computed by a re-adjustment from the current solution; the log says which way each update
+went.</p>"""
 
 
 class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):

@@ -19,8 +19,14 @@ dx_p = V_p^-1 (g_p - W_p' dx) for all points. Cofactors:
     Q_p+ = Q_p - T_p M^-1 T_p',  T_p = sum_a Y_a' K_j(a),  Y_a = W_a V_p^-1   (untouched points)
     Q_p+ = V_p^-1 + Y_p' S+^-1 Y_p                                      (points whose observations changed)
 and v'Pv = l'Pl - r' S^-1 r - sum_p g_p' V_p^-1 g_p (the minimum of the linearized problem).
-Geodetic observations, and image measurements of points tied into geodetic clusters, are
-updated by a warm-started re-adjustment instead (said in the report).
+A geodetic network (cluster of points eliminated together, engine.geodetic_block) is one
+"point" here: geodetic observations switched inside it change its block VC by A' dP A
+(engine.sequential_geodetic), image measurements of its points change VC, its photo couplings
+WC and the photos' own blocks; its contribution -WC' VC^-1 WC changes accordingly and goes into
+the same Woodbury correction. Changes that alter the networks themselves (an observation
+joining two networks or a new point to one), control of network points, and new observations
+in a block with networks are computed by a warm-started re-adjustment (said in the report).
+New observations (engine.extend) join elsewhere by the same correction (:meth:`add`).
 """
 import time
 from dataclasses import dataclass, field, replace
