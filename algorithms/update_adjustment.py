@@ -12,13 +12,14 @@ from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_fr
 from ..engine.solver import SolverOptions
 from ..engine.state_file import load_state, restore, state_problem, state_settings
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
-from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS
+from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import add_block_outputs, write_block_outputs, write_state
 from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
 # what an update reads from the edited layers: ids, values (checked; those of new rows taken),
 # sigmas and kinds of new rows, the active flags
 EDITED_FIELDS = {
+    "PHOTOS": PHOTO_FIELDS,
     "MEASUREMENTS": MEASUREMENT_FIELDS,
     "CONTROL": CONTROL_FIELDS,
     "GEODETIC": [f for f in GEODETIC_FIELDS if f[0] in ("obs_id", "value", "active")]}
@@ -34,7 +35,10 @@ layers as you edited them; their <i>active</i> fields decide what is switched (r
 photo_id/point_id, point_id and obs_id; values must be those of the adjustment). New rows of
 image measurements (existing photos; existing or new points) and of control on measured points
 join the adjustment by the same sequential update, in the units and with the default sigmas of
-the adjustment. New photos and new geodetic observations need a new adjustment.</li>
+the adjustment. New geodetic observations need a new adjustment.</li>
+<li><b>Photos</b> (optional): photos that the adjustment does not have join with their
+measurements: oriented first by resection on the adjusted points (from the approximate
+orientation given), then added to the factorized system (at least 3 adjusted points in each).</li>
 <li><b>Switch off / Switch on</b>: observation keys, separated by commas or line breaks, as in
 the <i>key</i> field of the residual layer: <code>photo_id/point_id</code> for an image
 measurement, <code>GCP:point_id</code> for a control point, the <code>obs_id</code> of a
@@ -74,7 +78,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile(
             "STATE", self.tr("Adjustment state"), extension="seqstate"))
-        for name, desc in (("MEASUREMENTS", "Image measurements (edited active field)"),
+        for name, desc in (("PHOTOS", "Photos (new photos join with their approximate orientation)"),
+                           ("MEASUREMENTS", "Image measurements (edited active field)"),
                            ("CONTROL", "Ground control (edited active field)"),
                            ("GEODETIC", "Geodetic observations (edited active field)")):
             self.addParameter(QgsProcessingParameterFeatureSource(
@@ -97,7 +102,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addOutput(QgsProcessingOutputString("UPDATE_METHOD", self.tr("How the update was computed")))
         for name, desc in (("SWITCHED_OFF", "Observations switched off"),
                            ("SWITCHED_ON", "Observations switched on"),
-                           ("ADDED", "New observations added")):
+                           ("ADDED", "New observations added"),
+                           ("ADDED_PHOTOS", "New photos added")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
@@ -110,16 +116,19 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         problem = engine_errors(lambda: state_problem(data))
         flags = ActiveFlags.of(problem)
         tables = {key.lower(): self.read_table(parameters, context, feedback, key, [k for k, _ in fields],
-                                               geometry_xyz=key == "CONTROL")
+                                               geometry_xyz=key in ("CONTROL", "PHOTOS"))
                   for key, fields in EDITED_FIELDS.items()}
         new_meas, new_ctrl = engine_errors(lambda: flags_from_tables(
             problem, flags, tables["measurements"], tables["control"], tables["geodetic"]))
-        new_rays, new_control = engine_errors(lambda: additions_from_tables(
-            problem, settings, tables["measurements"], new_meas, tables["control"], new_ctrl))
+        new_rays, new_control, new_photos = engine_errors(lambda: additions_from_tables(
+            problem, settings, tables["measurements"], new_meas, tables["control"], new_ctrl,
+            tables["photos"]))
+        n_photos = 0 if new_photos is None else len(new_photos.ids)
         n_added = len(new_meas) + len(new_ctrl)
-        if n_added:
-            feedback.pushInfo(self.tr("{} new image measurement(s) and {} new control point(s) in the "
-                                      "layers: they join the adjustment").format(len(new_meas), len(new_ctrl)))
+        if n_added or n_photos:
+            feedback.pushInfo(self.tr("{} new photo(s), {} new image measurement(s) and {} new control "
+                                      "point(s) in the layers: they join the adjustment").format(
+                                          n_photos, len(new_meas), len(new_ctrl)))
         off = parse_keys(self.parameterAsString(parameters, "DEACTIVATE", context))
         on = parse_keys(self.parameterAsString(parameters, "ACTIVATE", context))
         both = sorted(set(off) & set(on))
@@ -140,8 +149,10 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         seq = engine_errors(lambda: restore(problem, data, options, fb.progress, fb.is_cancelled))
         fb.progress(1.0, self.tr("Restored: sigma0 = {:.4f}").format(seq.sigma0))
         t_restore = time.perf_counter()
-        if n_added:
-            added = engine_errors(lambda: seq.add(rays=new_rays, control=new_control))
+        if n_added or n_photos:
+            added = engine_errors(lambda: seq.add(rays=new_rays, control=new_control, photos=new_photos))
+            feedback.pushInfo(self.tr("Additions: {}").format(added.method + (f" ({added.reason})"
+                                                                             if added.reason else "")))
             if added.dropped_points:
                 feedback.pushInfo(self.tr("New points not determined yet (seen in one photo), waiting "
                                           "outside the adjustment: {}").format(", ".join(added.dropped_points[:30])))
@@ -169,7 +180,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("State", path), ("Frame", problem.frame.name), ("CRS", settings.get("crs_label", "")),
             ("Measurement units", settings.get("units", "")),
             ("Variance factor", options.variance_factor), ("Confidence of ellipse polygons", confidence),
-            ("Switched off / on / added", f"{n_off} / {n_on} / {n_added}"), ("Update", method),
+            ("Switched off / on / added (photos)", f"{n_off} / {n_on} / {n_added} ({n_photos})"), ("Update", method),
             ("Rank of the update", report.rank), ("Relinearization iterations", report.relinearized)]
         results = write_block_outputs(
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
@@ -179,5 +190,5 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
         results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,
-                        "ADDED": n_added})
+                        "ADDED": n_added, "ADDED_PHOTOS": n_photos})
         return results

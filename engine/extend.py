@@ -1,6 +1,7 @@
-"""New observations appended to a problem (for sequential additions): image measurements of
-existing photos, of existing or new points, and control on measured points. They are appended
-switched off, so that the adjustment is unchanged until the sequential engine switches them on.
+"""New observations appended to a problem (for sequential additions): photos, image
+measurements of existing or new photos and points, and control on measured points. They are
+appended switched off, so that the adjustment is unchanged until the sequential engine switches
+them on.
 """
 from dataclasses import dataclass
 from typing import Optional
@@ -25,6 +26,27 @@ class NewRays:
 
 
 @dataclass
+class NewPhotos:
+    """Photos to add: ids, camera ids, approximate projection centres (input CRS) and angles
+    (omega, phi, kappa in rad, local level frame), as the PHOTOS table gives them."""
+    ids: np.ndarray
+    camera_ids: np.ndarray
+    input_xyz: np.ndarray                 # (t, 3)
+    angles: np.ndarray                    # (t, 3) rad
+    row: Optional[np.ndarray] = None
+    table: str = "PHOTOS"
+
+
+@dataclass
+class Appended:
+    """Indices of what :func:`extend_problem` appended."""
+    photos: np.ndarray
+    rays: np.ndarray
+    control: np.ndarray
+    n_points: int
+
+
+@dataclass
 class NewControl:
     """Control to add on points of the block (existing or new): CRS coordinates as given."""
     point_ids: np.ndarray
@@ -39,13 +61,33 @@ def _rows(new, n):
     return np.arange(n) if new.row is None else np.asarray(new.row)
 
 
-def extend_problem(problem, rays=None, control=None):
-    """Append ``rays`` (NewRays) and ``control`` (NewControl) to ``problem`` in place, switched
-    off. Returns (new ray indices, new control indices, number of new points); new points get
-    the next indices. A photo that is not in the problem, a measurement or control point that
-    exists already, or control on a point without rays is an InputError naming table and row;
-    then nothing is appended."""
+def extend_problem(problem, rays=None, control=None, photos=None):
+    """Append ``photos`` (NewPhotos), ``rays`` (NewRays) and ``control`` (NewControl) to
+    ``problem`` in place, the observations switched off; returns :class:`Appended` (new points
+    and photos get the next indices). A photo that exists already or whose camera is unknown,
+    a measurement in a photo that is in neither, a measurement or control point that exists
+    already, or control on a point without rays is an InputError naming table and row; then
+    nothing is appended."""
     ph_index = {str(p): i for i, p in enumerate(problem.photos.ids)}
+    t = 0 if photos is None else len(photos.ids)
+    if t:
+        p_rows = _rows(photos, t)
+        cam_index = {str(c): i for i, c in enumerate(problem.cameras.ids)}
+        p_cam = np.empty(t, dtype=np.int64)
+        for i, (pid, cid) in enumerate(zip(photos.ids, photos.camera_ids)):
+            if str(pid) in ph_index:
+                raise InputError(photos.table, f"photo {pid!r} exists already", row=p_rows[i],
+                                 field="photo_id")
+            if str(cid) not in cam_index:
+                raise InputError(photos.table, f"unknown camera id {cid!r}", row=p_rows[i],
+                                 field="camera_id")
+            p_cam[i] = cam_index[str(cid)]
+            ph_index[str(pid)] = len(problem.photos.ids) + i
+        centres = problem.frame.to_frame(np.asarray(photos.input_xyz, dtype=float))
+        if not np.isfinite(centres).all() or not np.isfinite(photos.angles).all():
+            raise InputError(photos.table, "approximate orientations of new photos must be given",
+                             row=p_rows[0])
+    all_ids = np.r_[problem.photos.ids.astype(str), np.asarray(photos.ids if t else [], dtype=str)]
     pt_index = {str(p): i for i, p in enumerate(problem.points.ids)}
     new_ids = []
     k = 0 if rays is None else len(rays.photo_ids)
@@ -55,8 +97,8 @@ def extend_problem(problem, rays=None, control=None):
         for i, p in enumerate(rays.photo_ids):
             j = ph_index.get(str(p))
             if j is None:
-                raise InputError(rays.table, f"photo {p!r} is not in the adjustment: a new photo needs "
-                                 "a new bundle block adjustment", row=rows[i], field="photo_id")
+                raise InputError(rays.table, f"photo {p!r} is neither in the adjustment nor among "
+                                 "the new photos (PHOTOS)", row=rows[i], field="photo_id")
             photo[i] = j
         point = np.empty(k, dtype=np.int64)
         for i, p in enumerate(rays.point_ids):
@@ -68,7 +110,7 @@ def extend_problem(problem, rays=None, control=None):
         existing = set(ray_keys(problem).tolist())
         seen = set()
         for i, (j, p) in enumerate(zip(photo, rays.point_ids)):
-            key = f"{problem.photos.ids[j]}/{p}"
+            key = f"{all_ids[j]}/{p}"
             if key in existing or key in seen:
                 raise InputError(rays.table, f"image measurement {key} exists already", row=rows[i],
                                  field="point_id")
@@ -92,6 +134,14 @@ def extend_problem(problem, rays=None, control=None):
         if len(bad):
             raise InputError(control.table, "unknown control kind", row=c_rows[bad[0]], field="kind")
     # validated: append
+    photo_idx = np.zeros(0, dtype=np.int64)
+    if t:
+        ph = problem.photos
+        photo_idx = np.arange(len(ph.ids), len(ph.ids) + t)
+        ph.ids = all_ids
+        ph.camera = np.r_[ph.camera, p_cam]
+        ph.centre = np.r_[ph.centre, centres]
+        ph.angles = np.r_[ph.angles, np.asarray(photos.angles, dtype=float)]
     ray_idx = np.zeros(0, dtype=np.int64)
     if k:
         r = problem.rays
@@ -108,6 +158,7 @@ def extend_problem(problem, rays=None, control=None):
         ray_idx = np.arange(start, start + k)
     if new_ids:
         pts = problem.points
+        problem.excluded_points = [p for p in problem.excluded_points if p not in set(new_ids)]
         pts.ids = np.r_[pts.ids.astype(str), np.array(new_ids, dtype=str)]
         pts.kind = np.r_[pts.kind, np.full(len(new_ids), KIND_TIE)]
         if pts.approx is not None:
@@ -128,16 +179,27 @@ def extend_problem(problem, rays=None, control=None):
         # the point's kind follows its control, as build_problem gives it
         tie = problem.points.kind[c_point] == KIND_TIE
         problem.points.kind[c_point[tie]] = kind[tie]
-    return ray_idx, ctrl_idx, len(new_ids)
+    return Appended(photo_idx, ray_idx, ctrl_idx, len(new_ids))
 
 
 def additions_from_tables(problem, settings, measurements=None, meas_rows=(), control=None,
-                          ctrl_rows=()):
-    """NewRays and NewControl (or None) from rows of edited MEASUREMENTS / CONTROL tables, in
-    the units and with the defaults of the adjustment (``settings`` of its state: units,
-    image_sigma, cameras_px, default_sigma_xy/z)."""
+                          ctrl_rows=(), photos=None):
+    """NewRays, NewControl and NewPhotos (or None) from rows of edited MEASUREMENTS / CONTROL
+    tables and the photos of a PHOTOS table that the problem does not have, in the units and
+    with the defaults of the adjustment (``settings`` of its state: units, image_sigma,
+    cameras_px, default_sigma_xy/z)."""
     from .build import pixels_to_mm
-    rays = ctrl = None
+    rays = ctrl = new_photos = None
+    camera_of = {str(p): str(problem.cameras.ids[c]) for p, c in zip(problem.photos.ids, problem.photos.camera)}
+    if photos is not None and photos.n:
+        ids = photos.ids("photo_id")
+        rows = np.flatnonzero(~np.isin(ids, problem.photos.ids.astype(str)))
+        if len(rows):
+            cams = photos.ids("camera_id")[rows]
+            xyz = np.stack([photos.numbers(k)[rows] for k in ("X", "Y", "Z")], -1)
+            ang = np.radians(np.stack([photos.numbers(k)[rows] for k in ("omega", "phi", "kappa")], -1))
+            new_photos = NewPhotos(ids[rows], cams, xyz, ang, row=photos.rows[rows], table=photos.name)
+            camera_of.update({str(p): str(c) for p, c in zip(ids[rows], cams)})
     meas_rows = np.asarray(meas_rows, dtype=np.int64)
     if measurements is not None and len(meas_rows):
         photo_ids = measurements.ids("photo_id")[meas_rows]
@@ -149,13 +211,12 @@ def additions_from_tables(problem, settings, measurements=None, meas_rows=(), co
             raise measurements.error("sigma must be positive", meas_rows[bad[0]], "sigma")
         xy, s_mm = np.stack([x, y], -1), sig
         if settings.get("units") == "px":
-            ph = {str(p): i for i, p in enumerate(problem.photos.ids)}
             cams = settings.get("cameras_px", {})
             geom = np.full((len(meas_rows), 3), np.nan)
             for i, p in enumerate(photo_ids):
-                j = ph.get(str(p))
-                if j is not None:
-                    geom[i] = cams.get(str(problem.cameras.ids[problem.photos.camera[j]]), [np.nan] * 3)
+                c = camera_of.get(str(p))
+                if c is not None:
+                    geom[i] = cams.get(c, [np.nan] * 3)
             xs, ys = pixels_to_mm(x, y, geom[:, 0], geom[:, 1], geom[:, 2])
             xy, s_mm = np.stack([xs, ys], -1), sig * geom[:, 2]
         s_mm = np.where(np.isnan(s_mm), float(settings.get("image_sigma", 0.005)), s_mm)
@@ -178,4 +239,4 @@ def additions_from_tables(problem, settings, measurements=None, meas_rows=(), co
         sz = control.numbers("sigma_z", default=float(settings.get("default_sigma_z", 0.0)))[ctrl_rows]
         ctrl = NewControl(control.ids("point_id")[ctrl_rows], kind, xyz, np.stack([sxy, sxy, sz], -1),
                           row=control.rows[ctrl_rows], table=control.name)
-    return rays, ctrl
+    return rays, ctrl, new_photos

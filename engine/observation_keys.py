@@ -92,14 +92,20 @@ def flags_from_tables(problem, flags, measurements=None, control=None, geodetic=
     into the tables, for engine.extend.additions_from_tables).
 
     A table without an ``active`` field changes no flag. Rows of points that the adjustment
-    left out (fewer than 2 rays) and control of unmeasured points are skipped; a geodetic
+    left out (fewer than 2 rays) are skipped while there are still fewer than 2, control of
+    unmeasured points is skipped; a geodetic
     observation the problem does not have is an error naming table, row and field."""
     new_meas = new_ctrl = np.zeros(0, dtype=np.int64)
     new_points = set()
     if measurements is not None and measurements.n:
         keys = np.char.add(np.char.add(measurements.ids("photo_id"), "/"), measurements.ids("point_id"))
         pos = _lookup(ray_keys(problem), keys)
-        excluded = np.isin(measurements.ids("point_id"), np.asarray(problem.excluded_points, dtype=str))
+        # rows of points the adjustment left out (seen once) stay out unless they are seen
+        # twice now (build_problem's rule)
+        pids = measurements.ids("point_id")
+        excluded = np.isin(pids, np.asarray(problem.excluded_points, dtype=str))
+        _, inv, counts = np.unique(pids, return_inverse=True, return_counts=True)
+        excluded &= counts[inv] < 2
         new_meas = np.flatnonzero((pos < 0) & ~excluded & measurements.booleans("active"))
         new_points = set(measurements.ids("point_id")[new_meas].tolist())
         use = np.flatnonzero(pos >= 0) if measurements.has("active") else np.zeros(0, dtype=np.int64)

@@ -28,6 +28,7 @@ joining two networks or a new point to one), control of network points, and new 
 in a block with networks are computed by a warm-started re-adjustment (said in the report).
 New observations (engine.extend) join elsewhere by the same correction (:meth:`add`).
 """
+import copy
 import time
 from dataclasses import dataclass, field, replace
 
@@ -106,6 +107,7 @@ class SequentialBlock:
         self._index_observations()
         self.grown = False          # observations appended since the base (structure is stale)
         self.factor = result.factor
+        self.factor_size = st.size
         self.chain = []
         self.chain_rank = 0
         self.r = self._reduced_rhs()
@@ -165,10 +167,18 @@ class SequentialBlock:
                            self.structure.singles & ~self.left)
 
     def _solve(self, b):
-        """S_current^-1 b for ordered b (6n,) or (6n, q): base factor, then the chain."""
-        x = self.factor.solve(b)
-        for K, minv in self.chain:
-            x = x - K @ (minv @ (K.T @ b))
+        """S_current^-1 b for ordered b (6n,) or (6n, q): the base factor, then the chain of
+        corrections in the order they came: Woodbury (K, M^-1), x -= K M^-1 K' b; and borders
+        (photos that joined, appended in the ordering with a diagonal placeholder block C that
+        their first Woodbury correction removes), x = [x; C^-1 b_new]."""
+        x = self.factor.solve(b[:self.factor_size])
+        for layer in self.chain:
+            if len(layer) == 2:
+                K, minv = layer
+                x = x - K @ (minv @ (K.T @ b[:len(K)]))
+            else:
+                (c_inv,) = layer
+                x = np.concatenate([x, c_inv @ b[len(x):len(x) + len(c_inv)]])
         return x
 
     # -- observations of a point ---------------------------------------------------------------
@@ -237,7 +247,7 @@ class SequentialBlock:
 
     # -- the update ------------------------------------------------------------------------------
     def update(self, rays_on=(), rays_off=(), control_on=(), control_off=(), geodetic_on=(),
-               geodetic_off=(), relinearize=0, drop_undetermined=False):
+               geodetic_off=(), relinearize=0, drop_undetermined=False, _extra_items=()):
         """Switch observations on/off (indices into problem.rays / control / geodetic) and
         update the solution and cofactors; returns an :class:`UpdateReport`."""
         t0 = time.perf_counter()
@@ -299,7 +309,8 @@ class SequentialBlock:
                     report.dropped_points.append(str(prob.points.ids[p]))
                 elif new[p]["empty"] and not old[p]["empty"]:
                     report.left_points.append(str(prob.points.ids[p]))
-            items = self._point_items(points, old, new) + [c["item"] for c in clusters if c["item"]]
+            items = (self._point_items(points, old, new) + [c["item"] for c in clusters if c["item"]]
+                     + list(_extra_items))
             self._woodbury(items, report)
         except Exception:
             self._set_flags(rays_off, rays_on, control_off, control_on, geodetic_off, geodetic_on)
@@ -318,35 +329,93 @@ class SequentialBlock:
         report.seconds = time.perf_counter() - t0
         return report
 
-    def add(self, rays=None, control=None, relinearize=0):
-        """Observations that are not in the problem yet (engine.extend.NewRays / NewControl):
-        appended, linearized at the base, then switched on by :meth:`update`, new points joining
-        the system with their rays (a point that they do not determine yet, e.g. seen in one
-        photo, waits switched on but outside the adjustment: report.dropped_points). Returns
-        the :class:`UpdateReport`."""
+    def add(self, rays=None, control=None, photos=None, relinearize=0):
+        """Observations that are not in the problem yet (engine.extend.NewRays, NewControl,
+        NewPhotos): appended, linearized at the base, then switched on by :meth:`update`.
+        New points join with their rays (a point they do not determine yet, e.g. seen in one
+        photo, waits switched on but outside the adjustment: report.dropped_points); a new photo
+        is first oriented by resection on the block's points, then joins the reduced system as
+        a border whose placeholder its rays replace in the same Woodbury correction (refused,
+        nothing added, if its rays do not determine it). Returns the :class:`UpdateReport`."""
         from .extend import extend_problem
         prob = self.problem
+        saved = dict(self.__dict__, chain=list(self.chain))
+        saved_problem = {name: dict(vars(getattr(prob, name)))
+                         for name in ("photos", "points", "rays", "control")}
+        saved_kind = prob.points.kind.copy()
+        saved_excluded = list(prob.excluded_points)
         m_old = self.m
-        ray_idx, ctrl_idx, n_new = extend_problem(prob, rays, control)
-        if self.structure.cluster_groups:
-            # the eliminations of the geodetic networks follow the block's structure, which does
-            # not know the new observations: a warm re-adjustment with them
-            t0 = time.perf_counter()
-            report = UpdateReport(rays_on=len(ray_idx), control_on=len(ctrl_idx))
-            start = self.state()
-            start.points = np.r_[start.points, np.full((n_new, 3), np.nan)]
-            self._set_flags(ray_idx, [], ctrl_idx, [], [], [])
-            try:
-                self._readjust("new observations in a block with geodetic networks", report,
-                               max(relinearize, 1), converge=True, start=start)
-            except Exception:
-                self._set_flags([], ray_idx, [], ctrl_idx, [], [])
-                raise
-            report.seconds = time.perf_counter() - t0
-            return report
-        self._grow(m_old, ray_idx, ctrl_idx)
-        return self.update(rays_on=ray_idx, control_on=ctrl_idx, relinearize=relinearize,
-                           drop_undetermined=True)
+        new = extend_problem(prob, rays, control, photos)
+        try:
+            if self.structure.cluster_groups:
+                return self._add_by_readjusting(new, relinearize)
+            extra = self._grow_photos(new.photos, new.rays) if len(new.photos) else []
+            self._grow(m_old, new.rays, new.control)
+            return self.update(rays_on=new.rays, control_on=new.control, relinearize=relinearize,
+                               drop_undetermined=True, _extra_items=extra)
+        except Exception:      # nothing added: the block and the problem as they were
+            self.__dict__.clear()
+            self.__dict__.update(saved)
+            for name, fields_ in saved_problem.items():
+                vars(getattr(prob, name)).update(fields_)
+            prob.points.kind = saved_kind
+            prob.excluded_points = saved_excluded
+            raise
+
+    def _add_by_readjusting(self, new, relinearize):
+        """Additions in a block with geodetic networks: the networks' eliminations follow the
+        block's structure, which does not know the new observations: a warm re-adjustment."""
+        t0 = time.perf_counter()
+        prob = self.problem
+        report = UpdateReport(rays_on=len(new.rays), control_on=len(new.control))
+        start = self.state()
+        start.points = np.r_[start.points, np.full((new.n_points, 3), np.nan)]
+        start.centres = np.r_[start.centres, prob.photos.centre[new.photos]]
+        start.angles = np.r_[start.angles, prob.photos.angles[new.photos]]
+        self._set_flags(new.rays, [], new.control, [], [], [])
+        self._readjust("new observations in a block with geodetic networks", report,
+                       max(relinearize, 1), converge=True, start=start)
+        report.seconds = time.perf_counter() - t0
+        return report
+
+    def _grow_photos(self, photos, ray_idx):
+        """New photos: oriented by resection on the block's current points, appended to the
+        ordering as a border with the placeholder block C (the median of the photos' diagonal
+        normal blocks: the same scale); returns the Woodbury items that remove C again."""
+        from .resection import resect_photos
+        prob = self.problem
+        t = len(photos)
+        cur = self.state()
+        n_old = self.n
+        # resection on points with a position now (not new, not left)
+        known = ray_idx[(prob.rays.point[ray_idx] < self.m) & np.isin(prob.rays.photo[ray_idx], photos)]
+        known = known[~self.left[prob.rays.point[known]]]
+        cur.centres = np.r_[cur.centres, prob.photos.centre[photos]]
+        cur.angles = np.r_[cur.angles, prob.photos.angles[photos]]
+        cur.points = np.where(np.isnan(cur.points), 0.0, cur.points)
+        centres, angles = resect_photos(prob, cur, photos, known)
+        base = self.base.state.copy()
+        base.centres = np.r_[base.centres, centres]
+        base.angles = np.r_[base.angles, angles]
+        level = prob.frame.level_rotations(centres)
+        self.lin = replace(self.lin, photo_level=np.r_[self.lin.photo_level, level])
+        self.base = replace(self.base, state=base, linearization=self.lin)
+        diag = np.median(np.einsum("nii->ni", self.U[:n_old]), axis=0)
+        c_block = np.diag(diag)
+        self.n = n = n_old + t
+        st = copy.copy(self.structure)
+        st.n_photos, st.size = n, 6 * n
+        st.pos = np.r_[st.pos, len(st.pos) + np.arange(t)]
+        self.structure = st
+        self.chain = self.chain + [(np.kron(np.eye(t), np.linalg.inv(c_block)),)]
+        self.r = np.r_[self.r, np.zeros(6 * t)]
+        self.dx_photo = np.r_[self.dx_photo, np.zeros((t, 6))]
+        self.U = np.r_[self.U, np.zeros((t, 6, 6))]
+        self.g_photo = np.r_[self.g_photo, np.zeros((t, 6))]
+        self.q_photo = np.r_[self.q_photo, np.broadcast_to(np.linalg.inv(c_block), (t, 6, 6))]
+        self.n_unk += 6 * t
+        self.grown = True
+        return [(np.array([j]), -c_block, np.zeros((1, 6))) for j in photos]
 
     def _grow(self, m_old, ray_idx, ctrl_idx):
         """Arrays of the block extended by appended rays, control rows and points."""
@@ -770,6 +839,7 @@ class SequentialBlock:
                      WC=self.WC or None)
         mat, rhs, inverses = reduce_points(st, nm, self.problem.rays.point)
         self.factor = mat.cholesky()
+        self.factor_size = st.size
         self.chain, self.chain_rank = [], 0
         z = self.factor.selected_inverse()
         self.q_photo = photo_cofactors(st, z)

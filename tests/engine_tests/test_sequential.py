@@ -299,8 +299,13 @@ def assert_same_by_id(res_a, prob_a, res_b, prob_b):
     for k in xa:
         assert np.abs(xa[k] - xb[k]).max() < 1e-4, k
         assert np.allclose(sa[k], sb[k], rtol=1e-3, atol=1e-12), k      # fixed points: 0
-    assert np.allclose(prob_a.frame.from_frame(res_a.state.centres),
-                       prob_b.frame.from_frame(res_b.state.centres), atol=1e-4)
+    ca = dict(zip(prob_a.photos.ids.astype(str), prob_a.frame.from_frame(res_a.state.centres)))
+    cb = dict(zip(prob_b.photos.ids.astype(str), prob_b.frame.from_frame(res_b.state.centres)))
+    assert ca.keys() == cb.keys()
+    assert max(np.abs(ca[k] - cb[k]).max() for k in ca) < 1e-4
+    qa = dict(zip(prob_a.photos.ids.astype(str), np.sqrt(np.einsum("nii->ni", res_a.photo_cov))))
+    qb = dict(zip(prob_b.photos.ids.astype(str), np.sqrt(np.einsum("nii->ni", res_b.photo_cov))))
+    assert max(np.abs(qa[k] / qb[k] - 1).max() for k in qa) < 1e-3
 
 
 def _without(t, pid=None, photo_point=None, control=None):
@@ -404,3 +409,47 @@ def test_new_point_in_a_block_with_geodetic_networks_is_readjusted():
                                full.rays.xy[mine], full.rays.sigma[mine]))
     assert rep.method == "re-adjusted" and "geodetic networks" in rep.reason
     assert_same_by_id(seq.result(), seq.problem, ref, full)
+
+
+@pytest.mark.parametrize("relinearize", [0, 1])
+def test_new_photo_joins_by_resection_and_a_bordered_update(tables, relinearize):
+    """A block adjusted without one photo (its row and its measurements); the photo added with
+    its approximate orientation and measurements equals the adjustment of the full tables, then
+    its rays off again would leave it undetermined: refused, and a photo with two rays is refused
+    with nothing added."""
+    from engine.extend import NewPhotos, NewRays
+    from engine.tables import Table
+    full = fresh_problem(tables)
+    ref = adjust(full)
+    j = 8                                     # a photo inside a strip
+    pid = str(full.photos.ids[j])
+    t = dict(tables)
+    ph = tables["photos"]
+    keep = ph.ids("photo_id") != pid
+    t["photos"] = Table(ph.name, {k: np.asarray(v)[keep] for k, v in ph.columns.items()}, ph.rows[keep], ph.fields)
+    meas = tables["measurements"]
+    keep_m = meas.ids("photo_id") != pid
+    t["measurements"] = Table(meas.name, {k: np.asarray(v)[keep_m] for k, v in meas.columns.items()},
+                              meas.rows[keep_m], meas.fields)
+    p = fresh_problem(t)
+    seq = SequentialBlock(p, adjust(p))
+    given = full.frame.from_frame(full.photos.centre[[j]])
+    # its measurements, and those of points that the smaller block left out (seen once there)
+    out = np.isin(full.points.ids[full.rays.point], np.asarray(p.excluded_points, dtype=str))
+    mine = np.flatnonzero((full.rays.photo == j) | out)
+    assert out.any()
+    rays = NewRays(full.photos.ids[full.rays.photo[mine]], full.points.ids[full.rays.point[mine]],
+                   full.rays.xy[mine], full.rays.sigma[mine])
+    photos = NewPhotos(np.array([pid]), np.array([str(full.cameras.ids[full.photos.camera[j]])]), given,
+                       full.photos.angles[[j]])
+    n0, k0 = len(p.photos.ids), len(p.rays.photo)
+    with pytest.raises(Exception):          # two rays cannot orient a photo: nothing added
+        two = np.flatnonzero(rays.photo_ids == pid)[:2]
+        seq.add(rays=NewRays(rays.photo_ids[two], rays.point_ids[two], rays.xy[two], rays.sigma[two]),
+                photos=photos)
+    assert len(p.photos.ids) == n0 and len(p.rays.photo) == k0 and seq.n == n0
+    rep = seq.add(rays=rays, photos=photos, relinearize=relinearize)
+    assert rep.method == "sequential" and rep.rays_on == len(mine)
+    assert_same_by_id(seq.result(), seq.problem, ref, full)
+    with pytest.raises(UndeterminedError):
+        seq.update(rays_off=np.arange(k0, len(seq.problem.rays.photo)))

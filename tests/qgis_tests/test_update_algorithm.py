@@ -246,3 +246,25 @@ def test_geodetic_observations_by_key_and_by_layer(run, tmp_path):
     ref = {r["key"]: r for r in _read_csv(fresh["OUTPUT_RESIDUALS"])}
     for g in geo:
         assert abs(float(res[g["obs_id"]]["residual"]) - float(ref[g["obs_id"]]["residual"])) < 1e-5
+
+
+def test_new_photo_from_the_photos_layer_joins(run, block, tmp_path):
+    """A block adjusted without one photo; the full PHOTOS and MEASUREMENTS layers given to the
+    update add it (resection, then the bordered sequential update): equal to the full block."""
+    root, sim, base = block
+    photos = layer_rows(sim["OUTPUT_PHOTOS"])[0]
+    gone = photos[4]["photo_id"]
+    names = [k for k in photos[0] if k != "_geom"]
+    ph_csv = _write_csv(tmp_path / "photos_fewer.csv", [
+        {**{k: r[k] for k in names}, "X": r["_geom"].constGet().x(), "Y": r["_geom"].constGet().y(),
+         "Z": r["_geom"].constGet().z()} for r in photos if r["photo_id"] != gone])
+    rows = _read_csv(sim["OUTPUT_MEASUREMENTS"])
+    meas = _write_csv(tmp_path / "meas_fewer.csv", [r for r in rows if r["photo_id"] != gone])
+    small = adjust(run, sim, tmp_path / "small", PHOTOS=ph_csv, MEASUREMENTS=meas, CRS="EPSG:32632",
+                   OUTPUT_STATE=str(tmp_path / "small.seqstate"))
+    upd = run("seqadjust:updateadjustment", {"STATE": small["OUTPUT_STATE"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+                                              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"],
+                                              **_outputs(tmp_path / "upd")})
+    assert upd["ADDED_PHOTOS"] == 1 and upd["ADDED"] >= sum(r["photo_id"] == gone for r in rows)
+    assert_same_block(upd, base)
+    assert gone in {r["photo_id"] for r in layer_rows(upd["OUTPUT_PHOTOS"])[0]}
