@@ -117,6 +117,19 @@ class BlockCholesky:
             x[i] = solve_triangular(self.diag[i], r, lower=True, trans="T", check_finite=False)
         return np.concatenate(x).reshape(np.shape(rhs))
 
+    def multiply(self, x):
+        """S x = L (L^T x) for x (n,) or (n, q): the factored matrix times x (for checking a
+        solution against it)."""
+        b = np.asarray(x, dtype=float).reshape(self.bounds[-1], -1)
+        xs = [b[self.bounds[i]:self.bounds[i + 1]] for i in range(self.nb)]
+        # y = L^T x: y_i = L_ii^T x_i + L_{i+1,i}^T x_{i+1}
+        y = [np.tril(self.diag[i]).T @ xs[i] + (self.sub[i].T @ xs[i + 1] if i < self.nb - 1 else 0.0)
+             for i in range(self.nb)]
+        # L y: (L y)_i = L_ii y_i + L_{i,i-1} y_{i-1}
+        out = [np.tril(self.diag[i]) @ y[i] + (self.sub[i - 1] @ y[i - 1] if i > 0 else 0.0)
+               for i in range(self.nb)]
+        return np.concatenate(out).reshape(np.shape(x))
+
     def selected_inverse(self):
         """Blocks of S^-1 on the block tridiagonal band (Takahashi, Fagan & Chen 1973):
         Z_{i+1,i} = -Z_{i+1,i+1} L_{i+1,i} L_ii^-1,

@@ -42,6 +42,7 @@ from .schur import back_substitute, reduce_points, reduced_rhs
 from .solver import SolverOptions, _apply_step, adjust
 
 MAX_CHAIN_RANK = 120      # corrections kept before the reduced system is refactorized
+DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 EIG_TOL = 1e-10           # eigenvalues of D below this (relative) are rounding
 
 
@@ -64,6 +65,7 @@ class UpdateReport:
     left_points: list = field(default_factory=list)
     seconds: float = 0.0
     relinearized: int = 0
+    drift: float = 0.0               # |S dx - r| / |r| after the update (before refactorizing)
 
 
 class SequentialBlock:
@@ -173,13 +175,26 @@ class SequentialBlock:
         their first Woodbury correction removes), x = [x; C^-1 b_new]."""
         x = self.factor.solve(b[:self.factor_size])
         for layer in self.chain:
-            if len(layer) == 2:
-                K, minv = layer
+            if layer[0] == "woodbury":
+                _, K, minv, _, _ = layer
                 x = x - K @ (minv @ (K.T @ b[:len(K)]))
             else:
-                (c_inv,) = layer
+                _, c_inv, _ = layer
                 x = np.concatenate([x, c_inv @ b[len(x):len(x) + len(c_inv)]])
         return x
+
+    def _multiply(self, x):
+        """S_current x: the base factor's matrix, plus U L U' x of every correction, plus the
+        placeholder blocks of the borders."""
+        y = self.factor.multiply(x[:self.factor_size])
+        for layer in self.chain:
+            if layer[0] == "woodbury":
+                _, _, _, U, lam = layer
+                y = y + U @ (lam * (U.T @ x[:len(U)]))
+            else:
+                _, _, c = layer
+                y = np.concatenate([y, c @ x[len(y):len(y) + len(c)]])
+        return y
 
     # -- observations of a point ---------------------------------------------------------------
     def _rays_of(self, p):
@@ -317,13 +332,16 @@ class SequentialBlock:
             raise
         self._commit_clusters(clusters, geo_lpl, len(geodetic_on) - len(geodetic_off), net, old, new)
         self._commit_points(points, old, new, clusters)
-        if self.chain_rank > MAX_CHAIN_RANK:
+        report.drift = self._drift()
+        why = (f"{self.chain_rank} accumulated correction ranks" if self.chain_rank > MAX_CHAIN_RANK else
+               f"accuracy: relative residual {report.drift:.1e} of the reduced normal equations"
+               if report.drift > DRIFT_TOL else "")
+        if why:
             if self.grown:     # the reduced structure does not know the new observations
-                self._readjust(f"{self.chain_rank} accumulated correction ranks after additions",
-                               report, max(relinearize, 1), converge=True)
+                self._readjust(why + " after additions", report, max(relinearize, 1), converge=True)
                 relinearize = 0
             else:
-                self._refactor(report, f"{self.chain_rank} accumulated correction ranks")
+                self._refactor(report, why)
         if relinearize:
             self._readjust(f"RELINEARIZE = {relinearize}", report, relinearize, converge=False)
         report.seconds = time.perf_counter() - t0
@@ -407,7 +425,8 @@ class SequentialBlock:
         st.n_photos, st.size = n, 6 * n
         st.pos = np.r_[st.pos, len(st.pos) + np.arange(t)]
         self.structure = st
-        self.chain = self.chain + [(np.kron(np.eye(t), np.linalg.inv(c_block)),)]
+        self.chain = self.chain + [("border", np.kron(np.eye(t), np.linalg.inv(c_block)),
+                                    np.kron(np.eye(t), c_block))]
         self.r = np.r_[self.r, np.zeros(6 * t)]
         self.dx_photo = np.r_[self.dx_photo, np.zeros((t, 6))]
         self.U = np.r_[self.U, np.zeros((t, 6, 6))]
@@ -498,6 +517,13 @@ class SequentialBlock:
             prob.geodetic.active[geodetic_on] = True
             prob.geodetic.active[geodetic_off] = False
 
+    def _drift(self):
+        """|S dx - r| / |r| of the photo corrections against the current reduced system: how
+        far the chain of corrections has drifted from the system it stands for."""
+        x = self.structure.to_ordered(self.dx_photo)
+        scale = max(float(np.linalg.norm(self.r)), 1e-300)
+        return float(np.linalg.norm(self._multiply(x) - self.r)) / scale
+
     def _point_items(self, points, old, new):
         """(photos, D, dr) of the change of every point's contribution to the reduced system."""
         items = []
@@ -553,7 +579,7 @@ class SequentialBlock:
                 "switching these observations off would leave the block undetermined (photos "
                 "without enough rays, or the datum lost); the update was not applied")
         minv = sq[:, None] * np.linalg.inv(Ms) * sq[None, :]
-        self.chain.append((K, minv))
+        self.chain.append(("woodbury", K, minv, Uo, lam))
         self.chain_rank += len(lam)
         report.rank = len(lam)
         # photo cofactors: Q_j -= K_j M^-1 K_j'

@@ -29,6 +29,7 @@ def test_factor_solve_selected_inverse(nb, m):
     f = bt.cholesky()
     rhs = np.random.default_rng(1).normal(size=(nb * m, 3))
     assert np.allclose(f.solve(rhs), np.linalg.solve(a, rhs), rtol=1e-11, atol=1e-13)
+    assert np.allclose(f.multiply(rhs), a @ rhs, rtol=1e-12, atol=1e-9)
     z = f.selected_inverse()
     inv = np.linalg.inv(a)
     for b in range(nb):

@@ -147,6 +147,20 @@ def _assert_geodetic_residuals(seq, ref):
     assert np.abs(seq.result().geodetic_residual - ref.geodetic_residual).max() < 1e-6
 
 
+def test_drift_is_measured_and_refactorizes(tables, base, monkeypatch):
+    """The relative residual of the reduced normal equations after an update is at rounding
+    level; above DRIFT_TOL the engine refactorizes and says why."""
+    seq = new_block(tables, base)
+    rays = well_observed_rays(seq.problem, 5)[::9][:6]
+    rep = seq.update(rays_off=rays[:3])
+    assert rep.method == "sequential" and 0 < rep.drift < 1e-11
+    monkeypatch.setattr(sequential, "DRIFT_TOL", 0.0)
+    rep = seq.update(rays_off=rays[3:])
+    assert rep.method == "refactorized" and "accuracy" in rep.reason
+    assert seq.chain == [] and seq._drift() < 1e-11
+    assert_equal_to_fresh(seq, tables)
+
+
 @pytest.mark.parametrize("relinearize", [0, 1])
 def test_geodetic_toggles_inside_networks_are_sequential_and_equal_fresh(relinearize):
     t = tables_from_simulation(simulate_block(GEO_SPEC))
