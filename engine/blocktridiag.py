@@ -123,10 +123,10 @@ class BlockCholesky:
         b = np.asarray(x, dtype=float).reshape(self.bounds[-1], -1)
         xs = [b[self.bounds[i]:self.bounds[i + 1]] for i in range(self.nb)]
         # y = L^T x: y_i = L_ii^T x_i + L_{i+1,i}^T x_{i+1}
-        y = [np.tril(self.diag[i]).T @ xs[i] + (self.sub[i].T @ xs[i + 1] if i < self.nb - 1 else 0.0)
+        y = [self.diag[i].T @ xs[i] + (self.sub[i].T @ xs[i + 1] if i < self.nb - 1 else 0.0)
              for i in range(self.nb)]
         # L y: (L y)_i = L_ii y_i + L_{i,i-1} y_{i-1}
-        out = [np.tril(self.diag[i]) @ y[i] + (self.sub[i - 1] @ y[i - 1] if i > 0 else 0.0)
+        out = [self.diag[i] @ y[i] + (self.sub[i - 1] @ y[i - 1] if i > 0 else 0.0)
                for i in range(self.nb)]
         return np.concatenate(out).reshape(np.shape(x))
 
