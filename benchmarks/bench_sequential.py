@@ -62,36 +62,25 @@ def worker(case, repeat):
         seq.result()
         return time.perf_counter() - t0, rep
 
+    def round_trips(kind, pool, q):
+        """Best of ``repeat`` off/on round trips of q random observations of ``kind``."""
+        best_off = best_on = np.inf
+        for _ in range(repeat):
+            chosen = rng.choice(pool, q, replace=False)
+            a, rep = timed(**{f"{kind}_off": chosen})
+            b, rep_on = timed(**{f"{kind}_on": chosen})
+            best_off, best_on = min(best_off, a), min(best_on, b)
+        return {"off_s": best_off, "on_s": best_on, "rank": rep.rank,
+                "method": rep.method if rep.method == rep_on.method else f"{rep.method}/{rep_on.method}"}
+
     out = {"photos": len(problem.photos.ids), "points": len(problem.points.ids),
            "measurements": len(problem.rays.photo), "full_adjustment_s": full, "setup_s": setup}
     for q in (1, 10, 100):
-        best_off = best_on = np.inf
-        for _ in range(repeat):
-            rays = rng.choice(candidates, q, replace=False)
-            a, rep = timed(rays_off=rays)
-            b, rep_on = timed(rays_on=rays)
-            best_off, best_on = min(best_off, a), min(best_on, b)
-        out[f"rays_{q}"] = {"off_s": best_off, "on_s": best_on, "rank": rep.rank,
-                            "method": rep.method if rep.method == rep_on.method else
-                            f"{rep.method}/{rep_on.method}"}
-    best_off = best_on = np.inf
-    for _ in range(repeat):
-        c = rng.choice(weighted, 1)
-        a, _ = timed(control_off=c)
-        b, _ = timed(control_on=c)
-        best_off, best_on = min(best_off, a), min(best_on, b)
-    out["control_1"] = {"off_s": best_off, "on_s": best_on}
+        out[f"rays_{q}"] = round_trips("rays", candidates, q)
+    out["control_1"] = round_trips("control", weighted, 1)
     if problem.geodetic is not None:
         for q in (1, 10):
-            best_off = best_on = np.inf
-            for _ in range(repeat):
-                obs = rng.choice(len(problem.geodetic.ids), q, replace=False)
-                a, rep = timed(geodetic_off=obs)
-                b, rep_on = timed(geodetic_on=obs)
-                best_off, best_on = min(best_off, a), min(best_on, b)
-            out[f"geodetic_{q}"] = {"off_s": best_off, "on_s": best_on, "rank": rep.rank,
-                                    "method": rep.method if rep.method == rep_on.method else
-                                    f"{rep.method}/{rep_on.method}"}
+            out[f"geodetic_{q}"] = round_trips("geodetic", np.arange(len(problem.geodetic.ids)), q)
     # after all the round trips the block must be where it started
     res = seq.result()
     out["round_trip_max_point_m"] = float(np.nanmax(np.abs(res.state.points - result.state.points)))
