@@ -1,0 +1,93 @@
+"""Observation statistics (engine.statistics) against a dense textbook computation at the same
+linearization: Q_vv = Q_ll -/+ A N^-1 A', redundancy numbers, w, the 2D ray test, MDB; the
+redundancy numbers sum to the degrees of freedom; the global test."""
+import numpy as np
+import pytest
+from scipy.stats import chi2, norm
+
+from engine.build import build_problem, tables_from_simulation
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solver import adjust
+from engine.statistics import global_test, mdb_factor, observation_statistics
+from dense import dense_system
+
+CASES = {
+    "local, weighted control": dict(strips=2, photos_per_strip=4, points_per_photo=12),
+    "geodetic UTM, fixed control": dict(strips=2, photos_per_strip=6, points_per_photo=10,
+                                        crs="EPSG:32632", centre=(690000.0, 5300000.0),
+                                        control_sigma_xy=0.0, control_sigma_z=0.0),
+}
+
+
+def _case(name, off=()):
+    spec = SimulationSpec(**CASES[name])
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
+                      frame="geodetic" if spec.crs else "local", crs=spec.crs)
+    p.rays.active[list(off)] = False
+    return p, adjust(p)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_statistics_equal_dense(name):
+    p, res = _case(name, off=[5, 40])
+    st = observation_statistics(p, res)
+    A, w, l, N, g, keep = dense_system(p, res.linearization, res.fixed)   # absent points fixed
+    Q = np.linalg.inv(N)
+    k = len(p.rays.photo)
+    aqa = np.einsum("ri,ij,sj->rs", A[:2 * k], Q, A[:2 * k], optimize=True)
+    used = p.rays.active & ~res.absent[p.rays.point]
+    for a in np.flatnonzero(~res.absent[p.rays.point]):
+        blk = aqa[2 * a:2 * a + 2, 2 * a:2 * a + 2]
+        qll = np.diag(p.rays.sigma[a] ** 2)
+        ref = qll - blk if used[a] else qll + blk
+        assert np.allclose(st.ray_qvv[a], ref, rtol=1e-7, atol=1e-9 * qll.max()), a
+    v = -res.ray_residual
+    ref_w = v / np.sqrt(np.einsum("kii->ki", st.ray_qvv))
+    assert np.allclose(st.ray_w, ref_w, equal_nan=True)
+    assert np.all(np.isnan(st.ray_r[~used])) and np.all(st.ray_r[used] > 0) and np.all(st.ray_r[used] < 1)
+    # redundancy numbers sum to the degrees of freedom
+    total = np.nansum(st.ray_r) + np.nansum(st.control_r)
+    assert abs(total - res.dof) < 1e-6 * res.dof
+    # the 2D test of a ray and the MDB by their textbook formulas
+    a = int(np.flatnonzero(used)[3])
+    assert st.ray_t[a] == pytest.approx(v[a] @ np.linalg.solve(st.ray_qvv[a], v[a]), rel=1e-9)
+    d0 = norm.ppf(1 - 0.001 / 2) + norm.ppf(0.8)
+    assert st.ray_mdb[a, 0] == pytest.approx(d0 * p.rays.sigma[a, 0] / np.sqrt(st.ray_r[a, 0]), rel=1e-12)
+    free = used & ~res.fixed[p.rays.point].all(axis=1)
+    assert np.all(st.ray_external[free] > 0)
+    assert np.all(st.ray_external[used & ~free] < 1e-12)        # fixed control does not move
+
+
+def test_global_test_and_mdb_factor():
+    assert mdb_factor(0.001, 0.80) == pytest.approx(4.13, abs=0.005)     # Baarda's delta0
+    t = global_test(105.0, 100, 0.05)
+    assert t["passed"] and t["lower"] == pytest.approx(chi2.ppf(0.025, 100))
+    assert not global_test(160.0, 100, 0.05)["passed"]
+    # a block simulated with its stated noise passes
+    p, res = _case("local, weighted control")
+    assert observation_statistics(p, res).global_test["passed"]
+
+
+def test_w_of_a_simulated_block_and_a_planted_blunder():
+    """The w of a block simulated with its stated noise have mean square 1; an image blunder of
+    30 micrometres planted into one measurement has the largest |w|, above z(1 - 0.001/2)."""
+    from engine.tables import Table
+    spec = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, seed=12)
+    t = tables_from_simulation(simulate_block(spec))
+    meas = t["measurements"]
+    cols = {k: np.asarray(v).copy() for k, v in meas.columns.items()}
+    counts = np.unique(cols["point_id"], return_counts=True)
+    well = set(counts[0][counts[1] >= 5])
+    row = next(i for i, pid in enumerate(cols["point_id"]) if pid in well)
+    clean = build_problem(t["cameras"], t["photos"], meas, t["control"])
+    st = observation_statistics(clean, adjust(clean))
+    w2 = st.ray_w[np.isfinite(st.ray_w)] ** 2
+    assert 0.85 < w2.mean() < 1.15
+    cols["x"] = cols["x"].astype(float)
+    cols["x"][row] += 0.030
+    bad = build_problem(t["cameras"], t["photos"], Table(meas.name, cols, meas.rows, meas.fields), t["control"])
+    st = observation_statistics(bad, adjust(bad))
+    worst = np.nanargmax(np.abs(st.ray_w[:, 0]))
+    assert bad.rays.row[worst] == meas.rows[row]
+    assert abs(st.ray_w[worst, 0]) > norm.ppf(1 - 0.001 / 2)
