@@ -32,14 +32,8 @@ def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
         q[g.points] += np.matmul(np.swapaxes(y.reshape(P, 6 * n, 3), 1, 2),
                                  zy.reshape(P, 6 * n, 3))
     m = len(q)
-    for k, g in enumerate(structure.cluster_groups):
-        P, n, u = len(g.clusters), g.n, g.u
-        qc = vc_inv[k].copy()
-        if n:
-            y = np.matmul(WC[k], vc_inv[k][:, None])                                # (P,n,6,u)
-            blocks = both[g.full_slot + structure.n_slots * g.full_trans]           # (P,n,n,6,6)
-            zy = np.matmul(blocks, y[:, None]).sum(axis=2)                          # (P,n,6,u)
-            qc += np.matmul(np.swapaxes(y.reshape(P, 6 * n, u), 1, 2), zy.reshape(P, 6 * n, u))
+    for g, qc in zip(structure.cluster_groups, cluster_cofactors(structure, z, vc_inv, WC)):
+        u = g.u
         # points first (3 unknowns each), then the sets: the same layout for the whole group
         unk = g.unknowns
         n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
@@ -50,3 +44,21 @@ def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
     if fixed.any():
         q[fixed[:, :, None] | fixed[:, None, :]] = 0.0
     return 0.5 * (q + np.swapaxes(q, 1, 2)), q_sets
+
+
+def cluster_cofactors(structure, z, vc_inv, WC):
+    """Full (u x u) cofactor blocks of every geodetic network (cluster), per cluster group:
+    Q_c = VC^-1 + Y_c' [S^-1]_c Y_c, Y_c = WC VC^-1 (list of (P, u, u))."""
+    zs = z.data[structure.slot_index].reshape(-1, 6, 6)
+    both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
+    out = []
+    for k, g in enumerate(structure.cluster_groups):
+        P, n, u = len(g.clusters), g.n, g.u
+        qc = vc_inv[k].copy()
+        if n:
+            y = np.matmul(WC[k], vc_inv[k][:, None])                                # (P,n,6,u)
+            blocks = both[g.full_slot + structure.n_slots * g.full_trans]           # (P,n,n,6,6)
+            zy = np.matmul(blocks, y[:, None]).sum(axis=2)                          # (P,n,6,u)
+            qc += np.matmul(np.swapaxes(y.reshape(P, 6 * n, u), 1, 2), zy.reshape(P, 6 * n, u))
+        out.append(qc)
+    return out

@@ -37,6 +37,10 @@ class ObservationStatistics:
     control_w: np.ndarray
     control_tau: np.ndarray
     control_mdb: np.ndarray    # (g, 3) m
+    geodetic_r: np.ndarray     # (k_g,), NaN where not computed (observations between networks)
+    geodetic_w: np.ndarray
+    geodetic_tau: np.ndarray
+    geodetic_mdb: np.ndarray   # (k_g,) rad or m
     dof: int
     vpv: float
     sigma0: float
@@ -55,10 +59,10 @@ def global_test(vpv, dof, alpha):
             "passed": bool(lower <= vpv <= upper)}
 
 
-def photo_point_cross(structure, z, normals, inverses):
-    """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1 (single points;
-    rays of points in geodetic networks get NaN)."""
-    v_inv = inverses[0]
+def photo_point_cross(structure, z, normals, inverses, ray_photo):
+    """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1; for a point
+    of a geodetic network the network's columns of -sum_j' Z_jj' WC_j' VC^-1."""
+    v_inv, vc_inv = inverses
     W = normals.W
     out = np.full(W.shape, np.nan)
     zs = z.data[structure.slot_index].reshape(-1, 6, 6)
@@ -67,6 +71,25 @@ def photo_point_cross(structure, z, normals, inverses):
         y = np.matmul(W[g.rays], v_inv[g.points][:, None])              # (P, n, 6, 3)
         blocks = both[g.full_slot + structure.n_slots * g.full_trans]    # (P, n, n, 6, 6)
         out[g.rays] = -np.matmul(blocks, y[:, None]).sum(axis=2)
+    cl = structure.clusters
+    if cl is None:
+        return out
+    ray_point = structure.ray_point
+    net = cl.of_point[ray_point]
+    n_photos = structure.n_photos
+    for k, g in enumerate(structure.cluster_groups):
+        mine = np.flatnonzero((net >= 0) & (structure.cluster_group_of[np.maximum(net, 0)] == k))
+        if not len(mine) or not g.n:
+            continue
+        y = np.matmul(normals.WC[k], vc_inv[k][:, None])                 # (P, n, 6, u)
+        blocks = both[g.full_slot + structure.n_slots * g.full_trans]
+        zy = np.matmul(blocks, y[:, None]).sum(axis=2)                   # (P, n, 6, u)
+        pos = structure.cluster_pos_in[net[mine]]
+        keys = (np.arange(len(g.clusters))[:, None] * n_photos + g.photos).ravel()
+        order = np.argsort(keys)
+        slot = order[np.searchsorted(keys[order], pos * n_photos + ray_photo[mine])] % g.n
+        loc = cl.point_local[ray_point[mine]][:, None] + np.arange(3)
+        out[mine] = -zy[pos[:, None], slot[:, None], :, loc].transpose(0, 2, 1)
     return out
 
 
@@ -77,7 +100,7 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
     scale = result.variance_factor or 1.0
     q_photo = result.photo_cov / scale
     q_point = result.point_cov / scale
-    q_jp = photo_point_cross(st, result.selected_inverse, result.normals, result.inverses)
+    q_jp = photo_point_cross(st, result.selected_inverse, result.normals, result.inverses, rays.photo)
     B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
     bq = np.matmul(B, q_jp)                                              # (k, 2, 3)
     cross = np.matmul(bq, np.swapaxes(C, 1, 2))
@@ -120,8 +143,75 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         c_r = np.where(c_used, c_qvv / np.where(sig2 > 0, sig2, np.nan), np.nan)
         c_w = np.where(comp, cv / np.sqrt(c_qvv), np.nan)
         c_mdb = np.where(c_used, d0 * ctrl.sigma / np.sqrt(c_r), np.nan)
+    g_r, g_w, g_mdb = _geodetic(problem, result, d0)
     vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
     return ObservationStatistics(
+        geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb,
         ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_mdb=mdb, ray_external=external,
         control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb, dof=result.dof,
         vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global))
+
+
+def _geodetic(problem, result, d0):
+    """(r, w, MDB) of the geodetic observations, network by network: Q_vv = Q_ll -/+ A Q_c A'
+    with Q_c the network's full cofactor block and Q_ll its observations' covariance
+    (correlated groups included; r_i = (Q_vv P)_ii with P the inverse of the active ones')."""
+    from .covariance import cluster_cofactors
+    from .geodetic_block import linearize_geodetic
+    obs = problem.geodetic
+    k = 0 if obs is None else len(obs.ids)
+    r, w, mdb = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
+    st = result.structure
+    if not k or st.clusters is None:
+        return r, w, mdb
+    cl, m = st.clusters, len(problem.points.ids)
+    s = result.state
+    _, A = linearize_geodetic(obs, s.points, s.orient, problem.frame, result.linearization.point_level)
+    fixed_unknown = np.zeros(A.shape[1], dtype=bool)
+    fixed_unknown[:3 * m] = result.fixed.ravel()
+    A = A.tocoo()
+    keep = ~fixed_unknown[A.col] & (A.data != 0)
+    row, col, val = A.row[keep], A.col[keep], A.data[keep]
+    cc = cl.unknown_cluster[col]
+    lo, hi = np.full(k, np.iinfo(np.int64).max), np.full(k, -1)
+    np.minimum.at(lo, row, cc)
+    np.maximum.at(hi, row, cc)
+    of_obs = np.where((lo == hi) & (hi >= 0), hi, -1)          # all its unknowns in one network
+    # covariance pairs (i, j, c_ij) of the correlated groups
+    groups = getattr(obs, "cov_groups", None) or []
+    pi = np.concatenate([np.repeat(idx, len(idx)) for idx, _ in groups] + [np.zeros(0, np.int64)])
+    pj = np.concatenate([np.tile(idx, len(idx)) for idx, _ in groups] + [np.zeros(0, np.int64)])
+    pv = np.concatenate([cov.ravel() for _, cov in groups] + [np.zeros(0)])
+    qcs = cluster_cofactors(st, result.selected_inverse, result.inverses[1], result.normals.WC)
+    v = -result.geodetic_residual
+    # observations by network, their positions inside it, and the design entries by network
+    order = np.argsort(of_obs, kind="stable")
+    bounds = np.searchsorted(of_obs[order], np.arange(-1, len(cl.size) + 1))
+    slot = np.empty(k, dtype=np.int64)
+    slot[order] = np.arange(k) - np.repeat(bounds[:-1], np.diff(bounds))
+    e_order = np.argsort(of_obs[row], kind="stable")
+    e_bounds = np.searchsorted(of_obs[row][e_order], np.arange(-1, len(cl.size) + 1))
+    for c in range(len(cl.size)):
+        rows = order[bounds[c + 1]:bounds[c + 2]]
+        if not len(rows):
+            continue
+        kk, pos = int(st.cluster_group_of[c]), int(st.cluster_pos_in[c])
+        u = int(st.group_u[kk])
+        e = e_order[e_bounds[c + 1]:e_bounds[c + 2]]
+        a = np.zeros((len(rows), u))
+        np.add.at(a, (slot[row[e]], cl.unknown_local[col[e]]), val[e])
+        aqa = a @ qcs[kk][pos] @ a.T
+        q = np.diag(obs.sigma[rows] ** 2)
+        mine = (of_obs[pi] == c) & (of_obs[pj] == c)
+        q[slot[pi[mine]], slot[pj[mine]]] = pv[mine]
+        act = obs.active[rows]
+        qvv = np.where(act[:, None] & act[None, :], q - aqa, 0.0)
+        qvv[np.diag_indices(len(rows))] = np.where(act, np.diag(q - aqa), np.diag(q + aqa))
+        p_act = np.linalg.inv(q[np.ix_(act, act)]) if act.any() else np.zeros((0, 0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rr = np.full(len(rows), np.nan)
+            rr[act] = np.einsum("ij,ji->i", qvv[np.ix_(act, act)], p_act)
+            r[rows] = rr
+            w[rows] = v[rows] / np.sqrt(np.diag(qvv))
+            mdb[rows] = d0 * obs.sigma[rows] / np.sqrt(rr)
+    return r, w, mdb

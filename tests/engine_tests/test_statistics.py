@@ -91,3 +91,56 @@ def test_w_of_a_simulated_block_and_a_planted_blunder():
     worst = np.nanargmax(np.abs(st.ray_w[:, 0]))
     assert bad.rays.row[worst] == meas.rows[row]
     assert abs(st.ray_w[worst, 0]) > norm.ppf(1 - 0.001 / 2)
+
+
+def test_geodetic_statistics_equal_dense_and_redundancy_sums_to_dof():
+    """A block with geodetic observations of every kind (networks, direction sets) and a
+    correlated pair: Q_vv of the geodetic observations against the dense N^-1, and all
+    redundancy numbers sum to the degrees of freedom."""
+    from engine.geodetic_block import linearize_geodetic
+    from engine.tables import Table
+    spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=20, crs="EPSG:32633",
+                          centre=(820000.0, 5500000.0), geodetic_points=0.3,
+                          geodetic={"slope_distance": 6, "horizontal_distance": 4, "zenith": 6, "azimuth": 3,
+                                    "direction": 3, "angle": 3, "height_difference": 5})
+    t = tables_from_simulation(simulate_block(spec))
+    g = t["geodetic"]
+    ids, kinds = np.asarray(g.columns["obs_id"]), list(g.columns["kind"])
+    sig = np.asarray(g.columns["sigma"], dtype=float)
+    dist = [i for i, kd in enumerate(kinds) if kd == "slope_distance"][:2]
+    cov = Table("COVARIANCE", {"obs_id_a": [ids[dist[0]]], "obs_id_b": [ids[dist[1]]],
+                               "value": [0.3 * sig[dist[0]] * sig[dist[1]]]})
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32633", geodetic=g, covariance=cov)
+    res = adjust(p)
+    st = observation_statistics(p, res)
+    total = np.nansum(st.ray_r) + np.nansum(st.control_r) + np.nansum(st.geodetic_r)
+    assert abs(total - res.dof) < 1e-6 * res.dof
+    assert np.isfinite(st.geodetic_w).all()
+    # dense: Q_vv = C - A N^-1 A' for the geodetic rows (the whitened system's N)
+    geo = p.geodetic
+    s = res.state
+    resid, Ag = linearize_geodetic(geo, s.points, s.orient, p.frame, res.linearization.point_level)
+    from engine.geodetic_block import whitening
+    W = whitening(geo)
+    A, wts, l, N, gvec, keep = dense_system(p, res.linearization, res.fixed,
+                                            (W @ resid, (W @ Ag).tocsr(), geo.active.astype(float)))
+    Q = np.linalg.inv(N)
+    rows = A[-len(geo.ids):]
+    # un-whiten: A_raw = W^-1 A_white
+    Winv = np.linalg.inv(W.toarray())
+    a_raw = Winv @ rows
+    C = Winv @ Winv.T
+    qvv = C - a_raw @ Q @ a_raw.T
+    ref_w = -res.geodetic_residual / np.sqrt(np.diag(qvv))
+    assert np.allclose(st.geodetic_w, ref_w, rtol=1e-6)
+    ref_r = np.diag(qvv @ np.linalg.inv(C))
+    assert np.allclose(st.geodetic_r, ref_r, rtol=1e-6, atol=1e-9)
+    # and the rays of network points against the dense Q as well
+    k = len(p.rays.photo)
+    net = np.flatnonzero(res.clusters.of_point[p.rays.point] >= 0)
+    assert len(net) > 20
+    for a in net:
+        blk = A[2 * a:2 * a + 2] @ Q @ A[2 * a:2 * a + 2].T
+        ref = np.diag(p.rays.sigma[a] ** 2) - blk
+        assert np.allclose(st.ray_qvv[a], ref, rtol=1e-7, atol=1e-9 * p.rays.sigma[a].max() ** 2), a
