@@ -8,8 +8,9 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
 
 from ..engine.build import build_problem
 from ..engine.solver import SolverOptions, adjust
+from ..engine.statistics import observation_statistics
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors
-from .block_outputs import add_block_outputs, write_block_outputs, write_state
+from .block_outputs import add_block_outputs, add_test_parameters, write_block_outputs, write_state
 from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
@@ -131,6 +132,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.add_fields("MEASUREMENTS", MEASUREMENT_FIELDS)
         self.add_fields("CONTROL", CONTROL_FIELDS)
         self.add_fields("GEODETIC", GEODETIC_FIELDS)
+        add_test_parameters(self)
         add_block_outputs(self)
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
@@ -190,10 +192,19 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Frame", frame), ("CRS", crs.authid() or crs.description() or "none"),
             ("Measurement units", units), ("Variance factor", options.variance_factor),
             ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
+        alpha = self.parameterAsDouble(parameters, "ALPHA", context)
+        power = self.parameterAsDouble(parameters, "POWER", context)
+        alpha_global = self.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
+        stats = engine_errors(lambda: observation_statistics(problem, result, alpha, power, alpha_global))
+        t_stats = time.perf_counter()
+        report_settings += [("Alpha (observation tests)", alpha), ("Power", power),
+                            ("Alpha (global test)", alpha_global)]
         results = write_block_outputs(self, parameters, context, feedback, problem, result, crs,
                                       confidence, scale, report_settings, {
                                           "reading tables (QGIS)": t_read - t0,
-                                          "adjustment (engine)": t_adj - t_read})
+                                          "adjustment (engine)": t_adj - t_read,
+                                          "statistics (engine)": t_stats - t_adj},
+                                      stats=stats, alpha=alpha)
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,
@@ -202,7 +213,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "image_sigma": self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             "default_sigma_xy": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             "default_sigma_z": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
-            "cameras_px": _pixel_geometry(tables["cameras"]) if units == "px" else {}}))
+            "cameras_px": _pixel_geometry(tables["cameras"]) if units == "px" else {},
+            "alpha": alpha, "power": power, "alpha_global": alpha_global}))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
         return results

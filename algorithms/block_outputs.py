@@ -9,7 +9,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows)
 from ..engine.observation_keys import CONTROL_PREFIX
-from ..engine.report import block_report
+from ..engine.report import block_report, statistics_sections
+from ..engine.statistics import observation_rows
 from ..engine.state_file import save_state
 from .base import StylePostProcessor, make_fields, points_z, polygons_from_rings, write_rows
 from .compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
@@ -27,7 +28,10 @@ PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "
 RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
                  ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
                  ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
-                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool")]
+                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool"),
+                 ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
+                 ("test_2d", "float"), ("flag", "str")]
+STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag")
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
@@ -48,11 +52,27 @@ def add_block_outputs(alg):
         "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates)"), fileFilter=STATE_FILTER,
         optional=True, createByDefault=False))
     for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
-                       ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used")):
+                       ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used"),
+                       ("SUSPECTS", "Observations flagged suspect"),
+                       ("GLOBAL_TEST_PASSED", "Global test passed (1) or failed (0)")):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
 
 
-def block_output_columns(problem, result, confidence, scale):
+def add_test_parameters(alg):
+    """ALPHA, POWER and ALPHA_GLOBAL of the statistical tests (advanced)."""
+    from qgis.core import QgsProcessingParameterNumber
+    from .compat import FLAG_ADVANCED, NUMBER_DOUBLE
+    for name, desc, default in (
+            ("ALPHA", "Significance level of the observation tests (w, 2D)", 0.001),
+            ("POWER", "Power of the tests, for the minimal detectable biases", 0.80),
+            ("ALPHA_GLOBAL", "Significance level of the global test", 0.05)):
+        p = QgsProcessingParameterNumber(name, alg.tr(desc), NUMBER_DOUBLE, defaultValue=default,
+                                         minValue=1e-9, maxValue=0.999999)
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        alg.addParameter(p)
+
+
+def block_output_columns(problem, result, confidence, scale, stats=None):
     """{role: (columns in the role's field order, geometries or None)} for "points",
     "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows the report
     uses. Points that take no part in the adjustment (too few active observations) have no
@@ -72,16 +92,18 @@ def block_output_columns(problem, result, confidence, scale):
                      polygons_from_rings(rings)),
         "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
                     photos.n_points], points_z(photos.xyz)),
-        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls), None),
+        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats), None),
     }
     return content, (points, photos, controls)
 
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
-                        scale, report_settings, timings, title="SeqAdjust bundle block adjustment"):
+                        scale, report_settings, timings, title="SeqAdjust bundle block adjustment",
+                        stats=None, alpha=0.001):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
-    ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s}."""
+    ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
+    ``stats``: engine.statistics.ObservationStatistics (None: quality fields NULL)."""
     t0 = time.perf_counter()
     if scale <= 0:
         scale = automatic_ellipse_scale(result.state.points, point_rows(problem, result))
@@ -89,7 +111,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     if absent.any():
         feedback.pushInfo(alg.tr("{} point(s) take no part (too few active observations): {}").format(
             int(absent.sum()), ", ".join(str(p) for p in problem.points.ids[absent][:30])))
-    content, (points, photos, controls) = block_output_columns(problem, result, confidence, scale)
+    rows = observation_rows(problem, stats, alpha) if stats is not None else None
+    content, (points, photos, controls) = block_output_columns(problem, result, confidence, scale, rows)
     state_path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
     results = {}
     for n, (key, role, wkb, sink_crs) in enumerate((
@@ -106,18 +129,29 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     report_path = alg.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
+        extra = [] if stats is None else statistics_sections(problem, stats, rows, alpha)
         html = block_report(problem, result, points, photos, controls, settings,
-                            {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title)
+                            {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title,
+                            extra=extra)
         with open(report_path, "w", encoding="utf-8") as fh:
             fh.write(html)
         results["OUTPUT_REPORT"] = report_path
     results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
                     "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
+    if rows is not None:
+        results["SUSPECTS"] = int(np.count_nonzero(rows["flag"] == "suspect"))
+        results["GLOBAL_TEST_PASSED"] = int(stats.global_test["passed"])
+        feedback.pushInfo(alg.tr("Global test: v'Pv = {:.1f}, {} dof, accepted range {:.1f} - {:.1f}: {}; "
+                                 "{} suspect observation(s) at alpha {}").format(
+            stats.global_test["statistic"], stats.dof, stats.global_test["lower"],
+            stats.global_test["upper"], "passed" if stats.global_test["passed"] else "FAILED",
+            results["SUSPECTS"], alpha))
     return results
 
 
-def residual_columns(problem, result, residuals, controls):
-    """The RESIDUAL_SPEC columns: image measurements, then control, then geodetic rows."""
+def residual_columns(problem, result, residuals, controls, stats=None):
+    """The RESIDUAL_SPEC columns: image measurements, then control, then geodetic rows;
+    ``stats``: engine.statistics.observation_rows for the quality fields (None: NULL)."""
     geo = geodetic_rows(problem, result)
     k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
     nan = np.full(k + g + q, np.nan)
@@ -140,7 +174,8 @@ def residual_columns(problem, result, residuals, controls):
         col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
         col(None, None, geo["station"], none), col(None, None, geo["target"], none),
         col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
-        col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))]
+        col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))] + [
+        stats[f] if stats is not None else (none if f == "flag" else nan) for f in STAT_FIELDS]
 
 
 def write_state(alg, parameters, context, feedback, problem, state, settings):

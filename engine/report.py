@@ -3,6 +3,7 @@ import html
 import time
 
 import numpy as np
+from scipy.stats import norm
 
 from .output import check_statistics
 
@@ -30,8 +31,9 @@ def _f(x, d=4):
 
 
 def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
-                 title="SeqAdjust bundle block adjustment"):
-    """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options."""
+                 title="SeqAdjust bundle block adjustment", extra=()):
+    """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options;
+    ``extra``: (title, html) sections after the convergence table."""
     rays = problem.rays
     n_act = int(rays.active.sum())
     stats = check_statistics(points)
@@ -63,6 +65,8 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
         ["Iteration", "v'Pv", "Damping", "Max position step (m)", "Max angle step (rad)", "Accepted"],
         [(r.iteration, f"{r.cost:.6g}", f"{r.damping:.3g}", f"{r.max_position_step:.3g}",
           f"{r.max_angle_step:.3g}", "yes" if r.accepted else "no") for r in result.iterations]))
+    for heading, body in extra:
+        parts.append(f"<h2>{html.escape(heading)}</h2>" + body)
     parts.append("<h2>Check points</h2>")
     if stats:
         parts.append(_table(["Statistic", "dX (m)", "dY (m)", "dZ (m)"], [
@@ -165,3 +169,32 @@ def network_report(problem, result, rows, residual_rows, settings, title="SeqAdj
           f"{abs(result.residual[i]) / o.sigma[i]:.2f}") for i in worst], left=4))
     parts.append("<p>v = adjusted - observed, in the unit of the observation.</p></body></html>")
     return "\n".join(parts)
+
+
+def statistics_sections(problem, stats, rows, alpha, worst=20):
+    """(title, html) sections of the quality statistics: the global test and the observations
+    with the largest |w| (``rows``: engine.statistics.observation_rows)."""
+    from .observation_keys import control_keys, ray_keys
+    gt = stats.global_test
+    test = _table(["Item", "Value"], [
+        ("v'Pv (a-priori sigma0 = 1)", _f(gt["statistic"], 2)), ("Degrees of freedom", stats.dof),
+        (f"Accepted range (chi-square, alpha {gt['alpha']})", f"{_f(gt['lower'], 2)} - {_f(gt['upper'], 2)}"),
+        ("A-posteriori sigma0", _f(stats.sigma0, 4)), ("Result", "passed" if gt["passed"] else "FAILED"),
+        ("Sum of redundancy numbers", _f(float(np.nansum(rows["redundancy"][rows["flag"] != "off"])), 2))])
+    geo = problem.geodetic
+    keys = np.r_[ray_keys(problem), control_keys(problem),
+                 np.asarray(geo.ids, dtype=str) if geo is not None else np.zeros(0, str)]
+    with np.errstate(invalid="ignore"):
+        a = np.where(np.isfinite(rows["w"]), np.abs(rows["w"]), -1.0)
+    order = np.argsort(-a)[:worst]
+    order = order[a[order] >= 0]
+    n_sus = int(np.count_nonzero(rows["flag"] == "suspect"))
+    body = (f"<p>{n_sus} observation(s) flagged suspect at alpha {alpha} (|w| above "
+            f"{_f(float(norm.ppf(1 - alpha / 2)), 3)}, or the 2D test of a ray above its critical "
+            "value). w: standardized residual with the a-priori sigma0; tau: with the "
+            "a-posteriori one; r: redundancy number; MDB: minimal detectable bias (image "
+            "measurements in mm, control in m, geodetic observations in their unit).</p>")
+    body += _table(["Observation", "w", "tau", "r", "MDB", "Flag"], [
+        (keys[i], _f(rows["w"][i], 2), _f(rows["tau"][i], 2), _f(rows["redundancy"][i], 3),
+         _f(rows["mdb"][i], 4), rows["flag"][i]) for i in order], left=1)
+    return [("Global test", test), ("Largest standardized residuals", body)]

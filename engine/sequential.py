@@ -872,6 +872,9 @@ class SequentialBlock:
         q, q_sets = point_cofactors(st, z, inverses, nm, self.fixed, self.problem.n_sets)
         q[self.left] = np.nan
         self.q_point, self.q_sets = q, q_sets
+        # the current system's factorization: what statistics of the result need
+        self.base = replace(self.base, normals=nm, selected_inverse=z, inverses=inverses,
+                            factor=self.factor)
         report.method = "refactorized"
         report.reason = reason
 
@@ -893,6 +896,12 @@ class SequentialBlock:
                         self.dx_point, self.dx_sets)
         s.points[self.left] = np.nan
         return s
+
+    @property
+    def statistics_current(self):
+        """Whether :meth:`result` carries the factorization (selected inverse, normals) of the
+        current system: no corrections pending since the last (re)adjustment."""
+        return not self.chain and not self.grown
 
     @property
     def dof(self):

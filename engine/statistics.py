@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2, norm
 
+from .problem import KIND_CHECK
+
 
 @dataclass
 class ObservationStatistics:
@@ -215,3 +217,47 @@ def _geodetic(problem, result, d0):
             w[rows] = v[rows] / np.sqrt(np.diag(qvv))
             mdb[rows] = d0 * obs.sigma[rows] / np.sqrt(rr)
     return r, w, mdb
+
+
+def observation_rows(problem, stats, alpha=0.001):
+    """Per residual row (image measurements, then control, then geodetic observations, as the
+    residual layer lists them): redundancy (of a ray or control point: the sum over its
+    components, so that the rows sum to the degrees of freedom), w, tau and MDB (mm for image
+    measurements, m for control, the observation's unit for geodetic ones) of its component
+    with the largest |w|, the 2D test of rays, and the flag "ok", "suspect" (|w| or the 2D test
+    above its critical value at ``alpha``), "off" or "check"."""
+    from .geodetic import ANGULAR
+    from .geodetic_tables import from_radians
+    crit_w = float(norm.ppf(1 - alpha / 2))
+    crit_2d = float(chi2.ppf(1 - alpha, 2))
+
+    def worst(w, *others):
+        with np.errstate(invalid="ignore"):
+            a = np.abs(np.where(np.isfinite(w), w, -1.0))
+        i = np.argmax(a, axis=1)[:, None]
+        return [np.take_along_axis(x, i, axis=1)[:, 0] for x in (w,) + others]
+
+    rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
+    rw, rtau, r_mdb = worst(stats.ray_w, stats.ray_tau, stats.ray_mdb)
+    r_red = stats.ray_r.sum(axis=1)                 # trace(Q_vv P) of the ray: NaN if not used
+    cw, ctau, cm = worst(stats.control_w, stats.control_tau, stats.control_mdb)
+    observed = np.isfinite(stats.control_r)
+    cr = np.where(observed.any(axis=1), np.where(observed, stats.control_r, 0.0).sum(axis=1), np.nan)
+    k_g = 0 if geo is None else len(geo.ids)
+    g_mdb = stats.geodetic_mdb.copy()
+    if k_g:
+        ang = np.isin(geo.kind, ANGULAR)
+        g_mdb[ang] = from_radians(g_mdb[ang], problem.geodetic_units[ang])
+    out = {
+        "redundancy": np.r_[r_red, cr, stats.geodetic_r],
+        "w": np.r_[rw, cw, stats.geodetic_w],
+        "tau": np.r_[rtau, ctau, stats.geodetic_tau],
+        "mdb": np.r_[r_mdb, cm, g_mdb],
+        "test_2d": np.r_[stats.ray_t, np.full(len(ctrl.point) + k_g, np.nan)],
+    }
+    active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool)]
+    with np.errstate(invalid="ignore"):
+        suspect = (np.abs(out["w"]) > crit_w) | (out["test_2d"] > crit_2d)
+    check = np.r_[np.zeros(len(rays.photo), bool), ctrl.kind == KIND_CHECK, np.zeros(k_g, bool)]
+    out["flag"] = np.where(check, "check", np.where(~active, "off", np.where(suspect, "suspect", "ok")))
+    return out
