@@ -46,10 +46,19 @@ def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
     return 0.5 * (q + np.swapaxes(q, 1, 2)), q_sets
 
 
+def slot_blocks(structure, z):
+    """(n_slots, 6, 6) blocks of S^-1 at the structure's photo-pair slots, from the selected
+    inverse ``z`` (or ``z`` itself when it already is that array)."""
+    if isinstance(z, np.ndarray):
+        return z
+    return z.data[structure.slot_index].reshape(-1, 6, 6)
+
+
 def cluster_cofactors(structure, z, vc_inv, WC):
     """Full (u x u) cofactor blocks of every geodetic network (cluster), per cluster group:
-    Q_c = VC^-1 + Y_c' [S^-1]_c Y_c, Y_c = WC VC^-1 (list of (P, u, u))."""
-    zs = z.data[structure.slot_index].reshape(-1, 6, 6)
+    Q_c = VC^-1 + Y_c' [S^-1]_c Y_c, Y_c = WC VC^-1 (list of (P, u, u)); ``z``: the selected
+    inverse or its slot blocks."""
+    zs = slot_blocks(structure, z)
     both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
     out = []
     for k, g in enumerate(structure.cluster_groups):

@@ -48,4 +48,7 @@ class BlockResult:
     orient_sd: Optional[np.ndarray] = None           # (n_sets,) rad
     clusters: Any = None
     absent: Optional[np.ndarray] = None   # (m,) points without active observations
+    slot_inverse: Optional[np.ndarray] = None   # (n_slots, 6, 6) blocks of S^-1 at the
+    #                                             structure's photo-pair slots (else from
+    #                                             selected_inverse)
     inverses: Any = None            # (V_p^-1 (m, 3, 3), [V_C^-1 per cluster group]) of the factorization

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 
-from .covariance import photo_cofactors, point_cofactors
+from .covariance import photo_cofactors, point_cofactors, slot_blocks
 from .errors import AdjustmentError, InputError
 from .problem import KIND_COMPONENTS, KIND_FULL
 from .schur import back_substitute, reduce_points, reduced_rhs
@@ -112,6 +112,8 @@ class SequentialBlock:
         self.factor_size = st.size
         self.chain = []
         self.chain_rank = 0
+        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+        self.z_slots = None if z is None else slot_blocks(st, z).copy()
         self.r = self._reduced_rhs()
         self.dx_photo = st.from_ordered(self._solve(self.r))
         self.Y = np.matmul(self.W, self.v_inv[rays.point])
@@ -582,10 +584,14 @@ class SequentialBlock:
         self.chain.append(("woodbury", K, minv, Uo, lam))
         self.chain_rank += len(lam)
         report.rank = len(lam)
-        # photo cofactors: Q_j -= K_j M^-1 K_j'
+        # photo cofactors: Q_j -= K_j M^-1 K_j', and the blocks of S^-1 at the photo-pair
+        # slots (what the observation statistics need) the same way
         lam_m, F = np.linalg.eigh(0.5 * (minv + minv.T))
         Kp = st.from_ordered(K @ F)                                # (n, 6, q)
         self.q_photo -= np.matmul(Kp * lam_m, np.swapaxes(Kp, 1, 2))
+        if self.z_slots is not None and not self.grown:
+            kpos = (K @ F).reshape(self.n, 6, -1)                  # rows in ordering positions
+            self.z_slots -= np.matmul(kpos[st.slot_rows] * lam_m, np.swapaxes(kpos[st.slot_cols], 1, 2))
         self._k_minv = (K, minv)
 
     def _commit_points(self, points, old, new, clusters=()):
@@ -874,7 +880,8 @@ class SequentialBlock:
         self.q_point, self.q_sets = q, q_sets
         # the current system's factorization: what statistics of the result need
         self.base = replace(self.base, normals=nm, selected_inverse=z, inverses=inverses,
-                            factor=self.factor)
+                            factor=self.factor, slot_inverse=None)
+        self.z_slots = slot_blocks(st, z).copy()
         report.method = "refactorized"
         report.reason = reason
 
@@ -899,9 +906,10 @@ class SequentialBlock:
 
     @property
     def statistics_current(self):
-        """Whether :meth:`result` carries the factorization (selected inverse, normals) of the
-        current system: no corrections pending since the last (re)adjustment."""
-        return not self.chain and not self.grown
+        """Whether :meth:`result` carries what the observation statistics need of the current
+        system: the blocks of S^-1 at the photo-pair slots (downdated with every correction),
+        the current normal blocks; not after additions (the structure does not know them)."""
+        return self.z_slots is not None and not self.grown
 
     @property
     def dof(self):
@@ -934,6 +942,11 @@ class SequentialBlock:
             point_cov=factor * self.q_point, ray_residual=ray_res, control_residual=ctrl_res,
             sigma0=self.sigma0, dof=self.dof, n_observations=self.n_obs, n_unknowns=self.n_unk,
             fixed=self.fixed.copy(), absent=self.left.copy(),
+            normals=replace(self.base.normals, U=self.U, W=self.W, g_photo=self.g_photo,
+                            g_point=self.g_point, V=self.V, VC=self.VC or None, gC=self.gC or None,
+                            WC=self.WC or None),
+            inverses=(self.v_inv, self.vc_inv),
+            slot_inverse=self.z_slots if self.statistics_current else None,
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
             geodetic_residual=geo_res)
 

@@ -64,10 +64,11 @@ def global_test(vpv, dof, alpha):
 def photo_point_cross(structure, z, normals, inverses, ray_photo):
     """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1; for a point
     of a geodetic network the network's columns of -sum_j' Z_jj' WC_j' VC^-1."""
+    from .covariance import slot_blocks
     v_inv, vc_inv = inverses
     W = normals.W
     out = np.full(W.shape, np.nan)
-    zs = z.data[structure.slot_index].reshape(-1, 6, 6)
+    zs = slot_blocks(structure, z)
     both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
     for g in structure.groups:
         y = np.matmul(W[g.rays], v_inv[g.points][:, None])              # (P, n, 6, 3)
@@ -102,7 +103,8 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
     scale = result.variance_factor or 1.0
     q_photo = result.photo_cov / scale
     q_point = result.point_cov / scale
-    q_jp = photo_point_cross(st, result.selected_inverse, result.normals, result.inverses, rays.photo)
+    z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+    q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
     B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
     bq = np.matmul(B, q_jp)                                              # (k, 2, 3)
     cross = np.matmul(bq, np.swapaxes(C, 1, 2))
@@ -184,7 +186,8 @@ def _geodetic(problem, result, d0):
     pi = np.concatenate([np.repeat(idx, len(idx)) for idx, _ in groups] + [np.zeros(0, np.int64)])
     pj = np.concatenate([np.tile(idx, len(idx)) for idx, _ in groups] + [np.zeros(0, np.int64)])
     pv = np.concatenate([cov.ravel() for _, cov in groups] + [np.zeros(0)])
-    qcs = cluster_cofactors(st, result.selected_inverse, result.inverses[1], result.normals.WC)
+    z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+    qcs = cluster_cofactors(st, z, result.inverses[1], result.normals.WC)
     v = -result.geodetic_residual
     # observations by network, their positions inside it, and the design entries by network
     order = np.argsort(of_obs, kind="stable")

@@ -144,3 +144,48 @@ def test_geodetic_statistics_equal_dense_and_redundancy_sums_to_dof():
         blk = A[2 * a:2 * a + 2] @ Q @ A[2 * a:2 * a + 2].T
         ref = np.diag(p.rays.sigma[a] ** 2) - blk
         assert np.allclose(st.ray_qvv[a], ref, rtol=1e-7, atol=1e-9 * p.rays.sigma[a].max() ** 2), a
+
+
+def test_statistics_after_sequential_updates_equal_fresh():
+    """The blocks of S^-1 the statistics need are downdated with every sequential correction:
+    after switching measurements and a control point off (no relinearization) the statistics
+    equal those of a fresh adjustment of the same active observations."""
+    from engine.sequential import SequentialBlock
+    spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=30, seed=4, crs="EPSG:32632",
+                          centre=(600000.0, 5100000.0))
+    t = tables_from_simulation(simulate_block(spec))
+
+    def problem():
+        return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],
+                             frame="geodetic", crs="EPSG:32632")
+    p = problem()
+    seq = SequentialBlock(p, adjust(p))
+    cnt = np.bincount(p.rays.point)
+    rays = np.flatnonzero(cnt[p.rays.point] >= 4)[::11][:6]
+    seq.update(rays_off=rays[:3])
+    seq.update(rays_off=rays[3:], control_off=[1])
+    assert seq.statistics_current
+    a = observation_statistics(p, seq.result())
+    q = problem()
+    q.rays.active[:] = p.rays.active
+    q.control.active[:] = p.control.active
+    b = observation_statistics(q, adjust(q))
+    # exactly the dense Q_vv of the linearized system the sequential block stands for
+    from dataclasses import replace
+    from engine.solver import weights
+    ray_w, ctrl_w, fixed = weights(p)
+    res = seq.result()
+    ray_w[res.absent[p.rays.point]] = 0.0
+    lin = replace(seq.lin, weight=ray_w, control_weight=ctrl_w)
+    A, _, _, N, _, _ = dense_system(p, lin, fixed | res.absent[:, None])
+    Q = np.linalg.inv(N)
+    for i in np.r_[rays, np.flatnonzero(p.rays.active)[::7]]:
+        blk = A[2 * i:2 * i + 2] @ Q @ A[2 * i:2 * i + 2].T
+        qll = np.diag(p.rays.sigma[i] ** 2)
+        ref = qll - blk if p.rays.active[i] else qll + blk
+        assert np.allclose(a.ray_qvv[i], ref, rtol=1e-7, atol=1e-9 * qll.max()), i
+    # and close to a fresh adjustment (which linearizes at its own solution: r to 1e-3)
+    assert a.dof == b.dof
+    assert np.allclose(a.ray_r, b.ray_r, atol=2e-3, equal_nan=True)
+    assert np.allclose(a.ray_w, b.ray_w, atol=2e-2, equal_nan=True)
+    assert np.allclose(a.control_r, b.control_r, atol=2e-3, equal_nan=True)

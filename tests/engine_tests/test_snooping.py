@@ -1,0 +1,125 @@
+"""Data snooping by sequential elimination (engine.snooping) on simulated blocks with gross
+errors put into known observations: all found and eliminated, no good observation rejected at
+alpha 0.001, the final result equal to a clean adjustment without them, and the same rejections
+as repeated full adjustments."""
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from engine.build import build_problem, tables_from_simulation
+from engine.observation_keys import control_keys, ray_keys
+from engine.sequential import SequentialBlock
+from engine.simulate import SimulationSpec, simulate_block
+from engine.snooping import data_snooping
+from engine.solver import adjust
+from engine.statistics import observation_statistics
+from engine.tables import Table
+
+# image noise 3 micrometres: the smallest MDB of this block is then about 14 micrometres, so
+# that blunders of 20 to 50 micrometres are detectable (at 5 micrometres it is 24: a 20
+# micrometre blunder would be below it). The seed is one whose clean block has no |w| above
+# the critical value (checked below): with some 3,600 tests at alpha 0.001 a false alarm is
+# otherwise expected about every third block.
+SPEC = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, seed=22, crs="EPSG:32632",
+                      centre=(500000.0, 5000000.0), image_noise=0.003)
+
+
+def _planted(t, image=(0.020, 0.035, 0.050), control_m=1.0):
+    """Tables with image blunders (mm, added to x of measurements of points seen 5+ times) and
+    one control point moved by ``control_m`` in X; returns (tables, planted keys)."""
+    t = dict(t)
+    meas = t["measurements"]
+    cols = {k: np.asarray(v).copy() for k, v in meas.columns.items()}
+    cols["x"] = cols["x"].astype(float)
+    ids, counts = np.unique(cols["point_id"], return_counts=True)
+    well = set(ids[counts >= 5])
+    ctrl_ids = set(t["control"].ids("point_id"))
+    keys, used_points = [], set()
+    for i, pid in enumerate(cols["point_id"]):
+        if len(keys) == len(image):
+            break
+        if pid in well and pid not in ctrl_ids and pid not in used_points:
+            cols["x"][i] += image[len(keys)]
+            keys.append(f"{cols['photo_id'][i]}/{pid}")
+            used_points.add(pid)
+    t["measurements"] = Table(meas.name, cols, meas.rows, meas.fields)
+    c = t["control"]
+    ccols = {k: np.asarray(v, dtype=object).copy() for k, v in c.columns.items()}
+    j = next(i for i, k in enumerate(ccols["kind"]) if k == "full")
+    ccols["X"][j] = float(ccols["X"][j]) + control_m
+    keys.append(f"GCP:{ccols['point_id'][j]}")
+    t["control"] = Table(c.name, ccols, c.rows, c.fields)
+    return t, keys
+
+
+def _problem(t):
+    return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                         crs="EPSG:32632")
+
+
+def _keys(p):
+    return np.r_[ray_keys(p), control_keys(p)]
+
+
+def test_planted_blunders_are_found_and_the_result_equals_the_clean_block():
+    clean = tables_from_simulation(simulate_block(SPEC))
+    c = _problem(clean)
+    st = observation_statistics(c, adjust(c))
+    crit = norm.ppf(1 - 0.001 / 2)
+    assert np.nanmax(np.abs(st.ray_w)) < crit and np.nanmax(np.abs(st.control_w)) < crit   # precondition
+    assert np.nanmin(st.ray_mdb) < 0.020
+    t, planted = _planted(clean)
+    p = _problem(t)
+    seq = SequentialBlock(p, adjust(p))
+    rep = data_snooping(seq, alpha=0.001)
+    assert sorted(r.key for r in rep.rejections) == sorted(planted)
+    assert "no test value" in rep.stopped
+    # the clean tables without the planted observations, adjusted from scratch
+    q = _problem(clean)
+    keys = _keys(q)
+    off = np.isin(keys, planted)
+    q.rays.active[off[:len(q.rays.photo)]] = False
+    q.control.active[off[len(q.rays.photo):]] = False
+    ref = adjust(q)
+    res = seq.result()
+    # every observation but the planted ones is the same in both: same solution
+    assert res.dof == ref.dof
+    good = ~np.isin(p.points.ids, [k.split("/")[-1].replace("GCP:", "") for k in planted])
+    assert np.abs(res.state.points[good] - ref.state.points[good]).max() < 1e-4
+    sd = np.sqrt(np.einsum("mii->mi", res.point_cov[good]))
+    sd_ref = np.sqrt(np.einsum("mii->mi", ref.point_cov[good]))
+    assert np.abs(sd / sd_ref - 1).max() < 1e-3
+    # and no remaining test above the critical value
+    st = observation_statistics(p, res)
+    assert np.nanmax(np.abs(st.ray_w[p.rays.active])) < norm.ppf(1 - 0.0005)
+
+
+def test_rejections_equal_repeated_full_adjustments():
+    t, planted = _planted(tables_from_simulation(simulate_block(SPEC)), image=(0.025, 0.045), control_m=0.3)
+    p = _problem(t)
+    seq = SequentialBlock(p, adjust(p))
+    rep = data_snooping(seq, alpha=0.001)
+    # the textbook way: adjust, test, remove the largest, adjust again ...
+    q = _problem(t)
+    keys = _keys(q)
+    crit = norm.ppf(1 - 0.001 / 2)
+    seen = []
+    for _ in range(10):
+        res = adjust(q)
+        st = observation_statistics(q, res)
+        both = np.r_[np.where(q.rays.active[:, None] & np.isfinite(st.ray_w), np.abs(st.ray_w), -1.0),
+                     np.where(q.control.active[:, None] & np.isfinite(st.control_w[:, :2]),
+                              np.abs(st.control_w[:, :2]), -1.0)]
+        w = np.r_[both[:len(q.rays.photo)].max(axis=1), np.maximum(
+            both[len(q.rays.photo):].max(axis=1),
+            np.where(q.control.active & np.isfinite(st.control_w[:, 2]), np.abs(st.control_w[:, 2]), -1.0))]
+        i = int(np.argmax(w))
+        if w[i] <= crit:
+            break
+        seen.append(str(keys[i]))
+        if i < len(q.rays.photo):
+            q.rays.active[i] = False
+        else:
+            q.control.active[i - len(q.rays.photo)] = False
+    assert [r.key for r in rep.rejections] == seen
+    assert sorted(seen) == sorted(planted)
