@@ -8,9 +8,10 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
 
 from ..engine.build import build_problem
 from ..engine.solver import SolverOptions, adjust
-from ..engine.statistics import observation_statistics
+from ..engine.sequential import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors
-from .block_outputs import add_block_outputs, add_test_parameters, write_block_outputs, write_state
+from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
+                            write_state)
 from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
@@ -193,18 +194,17 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Measurement units", units), ("Variance factor", options.variance_factor),
             ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
         alpha = self.parameterAsDouble(parameters, "ALPHA", context)
-        power = self.parameterAsDouble(parameters, "POWER", context)
-        alpha_global = self.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
-        stats = engine_errors(lambda: observation_statistics(problem, result, alpha, power, alpha_global))
+        result, stats, snooping, test_settings = quality(
+            self, parameters, context, feedback, lambda: SequentialBlock(problem, result, options),
+            result, problem)
         t_stats = time.perf_counter()
-        report_settings += [("Alpha (observation tests)", alpha), ("Power", power),
-                            ("Alpha (global test)", alpha_global)]
+        report_settings += test_settings
         results = write_block_outputs(self, parameters, context, feedback, problem, result, crs,
                                       confidence, scale, report_settings, {
                                           "reading tables (QGIS)": t_read - t0,
                                           "adjustment (engine)": t_adj - t_read,
-                                          "statistics (engine)": t_stats - t_adj},
-                                      stats=stats, alpha=alpha)
+                                          "statistics and blunder detection (engine)": t_stats - t_adj},
+                                      stats=stats, alpha=alpha, snooping=snooping)
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,
@@ -214,7 +214,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "default_sigma_xy": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             "default_sigma_z": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
             "cameras_px": _pixel_geometry(tables["cameras"]) if units == "px" else {},
-            "alpha": alpha, "power": power, "alpha_global": alpha_global}))
+            "alpha": alpha}))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
         return results

@@ -10,6 +10,7 @@ from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_ring
                              photo_rows, point_rows, residual_rows)
 from ..engine.observation_keys import CONTROL_PREFIX
 from ..engine.report import block_report, statistics_sections
+from ..engine.snooping import rejected_rows
 from ..engine.statistics import observation_rows
 from ..engine.state_file import save_state
 from .base import StylePostProcessor, make_fields, points_z, polygons_from_rings, write_rows
@@ -30,8 +31,8 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
                  ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool"),
                  ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
-                 ("test_2d", "float"), ("flag", "str")]
-STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag")
+                 ("test_2d", "float"), ("flag", "str"), ("reason", "str")]
+STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag", "reason")
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
@@ -54,14 +55,25 @@ def add_block_outputs(alg):
     for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
                        ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used"),
                        ("SUSPECTS", "Observations flagged suspect"),
+                       ("REJECTED", "Observations rejected by data snooping"),
                        ("GLOBAL_TEST_PASSED", "Global test passed (1) or failed (0)")):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
 
 
+BLUNDERS = ["off", "report", "eliminate"]
+
+
 def add_test_parameters(alg):
-    """ALPHA, POWER and ALPHA_GLOBAL of the statistical tests (advanced)."""
-    from qgis.core import QgsProcessingParameterNumber
-    from .compat import FLAG_ADVANCED, NUMBER_DOUBLE
+    """BLUNDERS, MAX_REJECTIONS, ALPHA, POWER and ALPHA_GLOBAL of the statistical tests."""
+    from qgis.core import QgsProcessingParameterEnum, QgsProcessingParameterNumber
+    from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
+    alg.addParameter(QgsProcessingParameterEnum(
+        "BLUNDERS", alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
+                           "eliminate: data snooping)"), options=BLUNDERS, defaultValue=1))
+    p = QgsProcessingParameterNumber("MAX_REJECTIONS", alg.tr("Maximum rejections of data snooping"),
+                                     NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
+    p.setFlags(p.flags() | FLAG_ADVANCED)
+    alg.addParameter(p)
     for name, desc, default in (
             ("ALPHA", "Significance level of the observation tests (w, 2D)", 0.001),
             ("POWER", "Power of the tests, for the minimal detectable biases", 0.80),
@@ -99,11 +111,12 @@ def block_output_columns(problem, result, confidence, scale, stats=None):
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
                         scale, report_settings, timings, title="SeqAdjust bundle block adjustment",
-                        stats=None, alpha=0.001):
+                        stats=None, alpha=0.001, snooping=None):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
     ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
-    ``stats``: engine.statistics.ObservationStatistics (None: quality fields NULL)."""
+    ``stats``: engine.statistics.ObservationStatistics (None: quality fields NULL);
+    ``snooping``: engine.snooping.SnoopingReport of a blunder elimination."""
     t0 = time.perf_counter()
     if scale <= 0:
         scale = automatic_ellipse_scale(result.state.points, point_rows(problem, result))
@@ -111,7 +124,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     if absent.any():
         feedback.pushInfo(alg.tr("{} point(s) take no part (too few active observations): {}").format(
             int(absent.sum()), ", ".join(str(p) for p in problem.points.ids[absent][:30])))
-    rows = observation_rows(problem, stats, alpha) if stats is not None else None
+    rejected = rejected_rows(problem, snooping) if snooping is not None else None
+    rows = observation_rows(problem, stats, alpha, rejected) if stats is not None else None
     content, (points, photos, controls) = block_output_columns(problem, result, confidence, scale, rows)
     state_path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
     results = {}
@@ -129,7 +143,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     report_path = alg.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
-        extra = [] if stats is None else statistics_sections(problem, stats, rows, alpha)
+        extra = [] if stats is None else statistics_sections(problem, stats, rows, alpha, snooping)
         html = block_report(problem, result, points, photos, controls, settings,
                             {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title,
                             extra=extra)
@@ -138,6 +152,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         results["OUTPUT_REPORT"] = report_path
     results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
                     "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
+    results["REJECTED"] = len(snooping.rejections) if snooping is not None else 0
     if rows is not None:
         results["SUSPECTS"] = int(np.count_nonzero(rows["flag"] == "suspect"))
         results["GLOBAL_TEST_PASSED"] = int(stats.global_test["passed"])
@@ -175,7 +190,7 @@ def residual_columns(problem, result, residuals, controls, stats=None):
         col(None, None, geo["station"], none), col(None, None, geo["target"], none),
         col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
         col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))] + [
-        stats[f] if stats is not None else (none if f == "flag" else nan) for f in STAT_FIELDS]
+        stats[f] if stats is not None else (none if f in ("flag", "reason") else nan) for f in STAT_FIELDS]
 
 
 def write_state(alg, parameters, context, feedback, problem, state, settings):
@@ -186,3 +201,38 @@ def write_state(alg, parameters, context, feedback, problem, state, settings):
     save_state(path, problem, state, settings)
     feedback.pushInfo(alg.tr("State written to {}").format(path))
     return {"OUTPUT_STATE": path}
+
+
+def quality(alg, parameters, context, feedback, seq_factory, result, problem):
+    """Statistics and blunder detection as BLUNDERS asks: (result, stats, snooping report,
+    settings pairs for the report). ``seq_factory()`` gives the SequentialBlock to eliminate
+    in (eliminate only); ``result``: the adjustment's BlockResult."""
+    from ..engine.snooping import data_snooping
+    from ..engine.statistics import observation_statistics
+    from .base import EngineFeedback, engine_errors
+    mode = BLUNDERS[alg.parameterAsEnum(parameters, "BLUNDERS", context)]
+    alpha = alg.parameterAsDouble(parameters, "ALPHA", context)
+    power = alg.parameterAsDouble(parameters, "POWER", context)
+    alpha_global = alg.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
+    settings = [("Blunder detection", mode), ("Alpha (observation tests)", alpha), ("Power", power),
+                ("Alpha (global test)", alpha_global)]
+    if mode == "off":
+        return result, None, None, settings
+    snooping = None
+    if mode == "eliminate":
+        seq = seq_factory()
+        fb = EngineFeedback(feedback, 80, 88)
+        limit = alg.parameterAsInt(parameters, "MAX_REJECTIONS", context)
+        feedback.pushInfo(alg.tr("Data snooping at alpha {} (at most {} rejections)").format(alpha, limit))
+        snooping = engine_errors(lambda: data_snooping(seq, alpha, power, limit, True, fb.progress,
+                                                       fb.is_cancelled))
+        for r in snooping.rejections:
+            feedback.pushInfo(alg.tr("Rejected {}: {}").format(r.key, r.reason))
+        for key, why in snooping.skipped:
+            feedback.reportError(alg.tr("Not rejected {}: {}").format(key, why), fatalError=False)
+        feedback.pushInfo(alg.tr("Data snooping: {} rejected in {:.2f} s; {}").format(
+            len(snooping.rejections), snooping.seconds, snooping.stopped))
+        result = seq.result()
+        settings.append(("Maximum rejections", limit))
+    stats = engine_errors(lambda: observation_statistics(problem, result, alpha, power, alpha_global))
+    return result, stats, snooping, settings

@@ -11,10 +11,11 @@ from ..engine.extend import additions_from_tables
 from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
 from ..engine.solver import SolverOptions
 from ..engine.state_file import load_state, restore, state_problem, state_settings
-from ..engine.statistics import observation_statistics
+from ..engine.sequential import UpdateReport
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
-from .block_outputs import add_block_outputs, add_test_parameters, write_block_outputs, write_state
+from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
+                            write_state)
 from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
 # what an update reads from the edited layers: ids, values (checked; those of new rows taken),
@@ -185,20 +186,18 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Switched off / on / added (photos)", f"{n_off} / {n_on} / {n_added} ({n_photos})"), ("Update", method),
             ("Rank of the update", report.rank), ("Relinearization iterations", report.relinearized)]
         alpha = self.parameterAsDouble(parameters, "ALPHA", context)
-        stats = None
-        if seq.statistics_current:
-            stats = engine_errors(lambda: observation_statistics(
-                seq.problem, result, alpha, self.parameterAsDouble(parameters, "POWER", context),
-                self.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)))
-        else:
-            feedback.pushInfo(self.tr("Observation statistics need the factorization of the current "
-                                      "system: with RELINEARIZE 0 after these changes they are left "
-                                      "empty (NULL)"))
+        if not seq.statistics_current and self.parameterAsEnum(parameters, "BLUNDERS", context):
+            # additions without relinearization: the statistics need the new system factorized
+            feedback.pushInfo(self.tr("Factorizing the system with the new observations for the statistics"))
+            engine_errors(lambda: seq._readjust("statistics", UpdateReport(), 1, converge=True))
+            result = seq.result()
+        result, stats, snooping, test_settings = quality(
+            self, parameters, context, feedback, lambda: seq, result, seq.problem)
         results = write_block_outputs(
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
-            report_settings, {"restoring the state (engine)": t_restore - t0,
-                              "sequential update (engine)": t_update - t_restore},
-            title="SeqAdjust sequential update", stats=stats, alpha=alpha)
+            report_settings + test_settings, {"restoring the state (engine)": t_restore - t0,
+                                              "sequential update (engine)": t_update - t_restore},
+            title="SeqAdjust sequential update", stats=stats, alpha=alpha, snooping=snooping)
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
         results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,

@@ -171,9 +171,10 @@ def network_report(problem, result, rows, residual_rows, settings, title="SeqAdj
     return "\n".join(parts)
 
 
-def statistics_sections(problem, stats, rows, alpha, worst=20):
-    """(title, html) sections of the quality statistics: the global test and the observations
-    with the largest |w| (``rows``: engine.statistics.observation_rows)."""
+def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
+    """(title, html) sections of the quality statistics: the global test, the observations
+    with the largest |w| (``rows``: engine.statistics.observation_rows) and the observations
+    rejected by data snooping (engine.snooping.SnoopingReport)."""
     from .observation_keys import control_keys, ray_keys
     gt = stats.global_test
     test = _table(["Item", "Value"], [
@@ -197,4 +198,15 @@ def statistics_sections(problem, stats, rows, alpha, worst=20):
     body += _table(["Observation", "w", "tau", "r", "MDB", "Flag"], [
         (keys[i], _f(rows["w"][i], 2), _f(rows["tau"][i], 2), _f(rows["redundancy"][i], 3),
          _f(rows["mdb"][i], 4), rows["flag"][i]) for i in order], left=1)
-    return [("Global test", test), ("Largest standardized residuals", body)]
+    sections = [("Global test", test), ("Largest standardized residuals", body)]
+    if snooping is not None:
+        rej = (f"<p>Data snooping at alpha {alpha} (critical |w| {_f(snooping.critical_value, 3)}): "
+               f"{len(snooping.rejections)} observation(s) rejected, one at a time by sequential "
+               f"updates, then relinearized; stopped: {html.escape(snooping.stopped)}.</p>")
+        rej += _table(["Step", "Observation", "Kind", "|w| when rejected"], [
+            (r.step, r.key, r.kind, _f(abs(r.w), 2)) for r in snooping.rejections], left=0)
+        if snooping.skipped:
+            rej += "<p>Not removable (they would leave parameters undetermined):</p><ul>" + "".join(
+                f"<li>{html.escape(k)}: {html.escape(w)}</li>" for k, w in snooping.skipped) + "</ul>"
+        sections.append(("Rejected observations", rej))
+    return sections

@@ -20,6 +20,8 @@ class ObservationList:
     residual: np.ndarray      # image: |v| (mm); control: |v| (m); geodetic: v in its unit
     unit: np.ndarray
     active: np.ndarray
+    w: np.ndarray = None      # standardized residual (largest |w| of a ray / control point)
+    flag: np.ndarray = None
 
 
 class AdjustmentSession:
@@ -34,6 +36,7 @@ class AdjustmentSession:
                                      variance_factor=self.settings.get("variance_factor", "a-posteriori"))
         self.block = restore(problem, data, self.options)
         self._result = self.block.result()
+        self._rows = None
 
     @property
     def problem(self):
@@ -65,8 +68,25 @@ class AdjustmentSession:
             resid.append(np.asarray(rows["residual"], dtype=float))
             units.append(np.asarray(rows["unit"], dtype=str))
             active.append(geo.active)
-        return ObservationList(*(np.concatenate([np.asarray(a) for a in part]).astype(t) for part, t in (
+        out = ObservationList(*(np.concatenate([np.asarray(a) for a in part]).astype(t) for part, t in (
             (keys, str), (kinds, str), (resid, float), (units, str), (active, bool))))
+        rows = self.quality_rows()
+        n = len(out.key)
+        out.w = rows["w"] if rows is not None else np.full(n, np.nan)
+        out.flag = rows["flag"] if rows is not None else np.full(n, "", dtype=object)
+        return out
+
+    def quality_rows(self):
+        """engine.statistics.observation_rows of the current adjustment (None when the
+        statistics cannot be had without a new factorization: after additions)."""
+        if not self.block.statistics_current:
+            return None
+        if self._rows is None:
+            from .statistics import observation_rows, observation_statistics
+            alpha = float(self.settings.get("alpha", 0.001))
+            stats = observation_statistics(self.problem, self._result, alpha)
+            self._rows = observation_rows(self.problem, stats, alpha)
+        return self._rows
 
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
         """Switch the observations with keys ``off`` off and ``on`` on; an
@@ -78,6 +98,7 @@ class AdjustmentSession:
         report = self.block.update(**changes(self.problem, flags), relinearize=relinearize,
                                    drop_undetermined=drop_undetermined)
         self._result = self.block.result()
+        self._rows = None
         return report
 
     def save(self, path):

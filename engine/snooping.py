@@ -100,3 +100,11 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
         seq._readjust("after data snooping", UpdateReport(), 1, converge=True)
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def rejected_rows(problem, report):
+    """{residual row index: reason} of the rejections, rows in the residual layer's order
+    (image measurements, control, geodetic observations)."""
+    k, g = len(problem.rays.photo), len(problem.control.point)
+    offset = {"image": 0, "control": k, "geodetic": k + g}
+    return {offset[r.kind] + r.index: r.reason for r in report.rejections}

@@ -222,21 +222,25 @@ def _geodetic(problem, result, d0):
     return r, w, mdb
 
 
-def observation_rows(problem, stats, alpha=0.001):
+def observation_rows(problem, stats, alpha=0.001, rejected=None):
     """Per residual row (image measurements, then control, then geodetic observations, as the
     residual layer lists them): redundancy (of a ray or control point: the sum over its
     components, so that the rows sum to the degrees of freedom), w, tau and MDB (mm for image
     measurements, m for control, the observation's unit for geodetic ones) of its component
     with the largest |w|, the 2D test of rays, and the flag "ok", "suspect" (|w| or the 2D test
-    above its critical value at ``alpha``), "off" or "check"."""
+    above its critical value at ``alpha``), "off", "check" or "rejected" (``rejected``: {row:
+    reason} from engine.snooping.rejected_rows, the reason in "reason")."""
     from .geodetic import ANGULAR
     from .geodetic_tables import from_radians
     crit_w = float(norm.ppf(1 - alpha / 2))
     crit_2d = float(chi2.ppf(1 - alpha, 2))
 
     def worst(w, *others):
+        # |w| equal to 1e-6 relative (a point on two rays has w_x = -w_y exactly) pick the
+        # first component, whatever the rounding of the last digits
         with np.errstate(invalid="ignore"):
             a = np.abs(np.where(np.isfinite(w), w, -1.0))
+            a = np.round(a / np.maximum(a.max(axis=1, keepdims=True), 1e-300), 6)
         i = np.argmax(a, axis=1)[:, None]
         return [np.take_along_axis(x, i, axis=1)[:, 0] for x in (w,) + others]
 
@@ -262,5 +266,10 @@ def observation_rows(problem, stats, alpha=0.001):
     with np.errstate(invalid="ignore"):
         suspect = (np.abs(out["w"]) > crit_w) | (out["test_2d"] > crit_2d)
     check = np.r_[np.zeros(len(rays.photo), bool), ctrl.kind == KIND_CHECK, np.zeros(k_g, bool)]
-    out["flag"] = np.where(check, "check", np.where(~active, "off", np.where(suspect, "suspect", "ok")))
+    out["flag"] = np.where(check, "check", np.where(~active, "off", np.where(suspect, "suspect", "ok"))
+                           ).astype(object)
+    out["reason"] = np.full(len(active), None, dtype=object)
+    for i, why in (rejected or {}).items():
+        out["flag"][i] = "rejected"
+        out["reason"][i] = why
     return out

@@ -23,7 +23,7 @@ STATE_PROPERTY = "seqadjust/state"
 class ObservationModel(QAbstractTableModel):
     """Rows of an engine.session.ObservationList; the checkbox asks for a switch (signal
     ``toggled``) instead of changing the row: the row changes when the update is done."""
-    COLUMNS = ("Active", "Key", "Kind", "Residual", "Unit")
+    COLUMNS = ("Active", "Key", "Kind", "Residual", "Unit", "w", "Flag")
     toggled = pyqtSignal(str, bool)
 
     def __init__(self, parent=None):
@@ -61,8 +61,13 @@ class ObservationModel(QAbstractTableModel):
             if role == SORT_ROLE:
                 return abs(v) if v == v else -1.0
             return "" if v != v else f"{v:.4g}"
-        if role in (Qt.ItemDataRole.DisplayRole, SORT_ROLE) and c in (1, 2, 4):
-            return str((o.key, o.kind, None, o.unit)[c - 1][i])
+        if c == 5 and role in (Qt.ItemDataRole.DisplayRole, SORT_ROLE):
+            v = float(o.w[i])
+            if role == SORT_ROLE:
+                return abs(v) if v == v else -1.0
+            return "" if v != v else f"{v:.2f}"
+        if role in (Qt.ItemDataRole.DisplayRole, SORT_ROLE) and c in (1, 2, 4, 6):
+            return str({1: o.key, 2: o.kind, 4: o.unit, 6: o.flag}[c][i] or "")
         return None
 
     def flags(self, index):
@@ -136,7 +141,7 @@ class ObservationsDock(QgsDockWidget):
         self.table = QTableView()
         self.table.setModel(self.proxy)
         self.table.setSortingEnabled(True)
-        self.table.sortByColumn(3, Qt.SortOrder.DescendingOrder)
+        self.table.sortByColumn(5, Qt.SortOrder.DescendingOrder)      # largest |w| first
         self.table.setSelectionBehavior(QTableView.SelectionBehavior.SelectRows)
         lay.addWidget(self.table)
         self.setWidget(body)
@@ -201,11 +206,11 @@ class ObservationsDock(QgsDockWidget):
 
     # -- background work ------------------------------------------------------------------------------
     def _with_content(self, session, report=None):
-        """(session, layer content, report): computed in the task, so the map only waits for the
-        provider writes."""
+        """(session, layer content, report): computed in the task (statistics included), so the
+        map only waits for the provider writes."""
         s = session.settings
         content, _ = block_output_columns(session.problem, session.result, float(s.get("confidence", 0.95)),
-                                          float(s.get("ellipse_scale", 1.0)) or 1.0)
+                                          float(s.get("ellipse_scale", 1.0)) or 1.0, session.quality_rows())
         return session, content, report
 
     def _run(self, description, work, done):

@@ -331,3 +331,11 @@ def test_residual_layer_quality_fields_and_a_planted_blunder(run, block, tmp_pat
     assert abs(float(worst["w"])) > 3.29
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert "Global test" in report and key in report
+    # eliminated by data snooping: rejected with its reason, inactive, the rest clean
+    res2 = adjust(run, sim, tmp_path / "snoop", MEASUREMENTS=str(path), BLUNDERS=2)
+    out2, _ = layer_rows(res2["OUTPUT_RESIDUALS"])
+    row = next(r for r in out2 if r["key"] == key)
+    assert row["flag"] == "rejected" and "data snooping" in row["reason"] and not row["active"] in (True, "1", "true")
+    assert res2["REJECTED"] >= 1 and res2["DOF"] == res["DOF"] - 2 * res2["REJECTED"]
+    report2 = Path(res2["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "Rejected observations" in report2

@@ -22,6 +22,12 @@ def _wait(dock, what, timeout=120):
         QgsApplication.processEvents()
 
 
+def _val(v):
+    """A feature value, None for NULL (which may come as a null QVariant)."""
+    from qgis.PyQt.QtCore import QVariant
+    return None if v is None or (isinstance(v, QVariant) and v.isNull()) else v
+
+
 def _features(layer, key):
     names = layer.fields().names()
     return {str(f[key]): {**{n: f[n] for n in names}, "_geom": f.geometry()} for f in layer.getFeatures()}
@@ -45,6 +51,9 @@ def _assert_layers_equal(layers, out):
     res = _features(layers["residuals"][0], "key")
     for r in layer_rows(out["OUTPUT_RESIDUALS"])[0]:
         assert bool(res[r["key"]]["active"]) == bool(r["active"]), r["key"]
+        if _val(r["w"]) is not None:                 # the quality fields follow too
+            assert abs(_val(res[r["key"]]["w"]) - r["w"]) < 1e-3, r["key"]
+            assert res[r["key"]]["flag"] == r["flag"], r["key"]
 
 
 @pytest.fixture
@@ -97,7 +106,13 @@ def test_panel_picks_up_the_adjustment_and_lists_its_observations(loaded):
     n_ctrl = len(layer_rows(sim["OUTPUT_CONTROL"])[0])
     assert dock.model.rowCount() == n_meas + n_ctrl
     assert f"{base['SIGMA0']:.4f}" in dock.status.text()
+    # sorted by |w| at first, as the residual layer's w
+    ws = [dock.proxy.index(i, 5).data(SORT_ROLE) for i in range(5)]
+    assert ws == sorted(ws, reverse=True)
+    rows = layer_rows(base["OUTPUT_RESIDUALS"])[0]
+    assert ws[0] == pytest.approx(max(abs(r["w"]) for r in rows if _val(r["w"]) is not None), rel=1e-9)
     # sorted by residual, largest first; the largest is the largest of the residual layer
+    dock.table.sortByColumn(3, Qt.SortOrder.DescendingOrder)
     top = [dock.proxy.index(i, 3).data(SORT_ROLE) for i in range(5)]
     assert top == sorted(top, reverse=True)
     rows = layer_rows(base["OUTPUT_RESIDUALS"])[0]
