@@ -1,0 +1,75 @@
+"""Data snooping with elimination on the 1000-photo block with 10 planted blunders, against one
+adjustment of the same block in the same run (issue 5: at most 3 times).
+
+usage: /usr/bin/python3 benchmarks/bench_snooping.py [--case 20x50] [--max-rejections 20]
+Blunders of 30 to 50 micrometres (image noise 5 micrometres; the block's smallest MDB is about
+24) are added to x of measurements of 10 tie points seen 5 times or more. Timed: the adjustment
+(from the approximations, with every covariance), the observation statistics once, and the data
+snooping (sequential set-up, one statistics computation per step, the rejections as sequential
+updates, the final relinearization to convergence). Results: benchmarks/results/snooping.json.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--case", default="20x50")
+    ap.add_argument("--max-rejections", type=int, default=20)
+    args = ap.parse_args()
+    import numpy as np
+    from cases import spec
+    from engine.build import build_problem, tables_from_simulation
+    from engine.sequential import SequentialBlock
+    from engine.simulate import simulate_block
+    from engine.snooping import data_snooping
+    from engine.solver import adjust
+    from engine.statistics import observation_statistics
+    from engine.tables import Table
+    t = tables_from_simulation(simulate_block(spec(args.case)))
+    meas = t["measurements"]
+    cols = {k: np.asarray(v).copy() for k, v in meas.columns.items()}
+    cols["x"] = cols["x"].astype(float)
+    ids, counts = np.unique(cols["point_id"], return_counts=True)
+    well = set(ids[counts >= 5]) - set(t["control"].ids("point_id"))
+    rng = np.random.default_rng(7)
+    rows = rng.choice(np.flatnonzero(np.isin(cols["point_id"], list(well))), 10, replace=False)
+    sizes = np.linspace(0.030, 0.050, 10)
+    cols["x"][rows] += sizes
+    planted = {f"{cols['photo_id'][i]}/{cols['point_id'][i]}" for i in rows}
+    t["measurements"] = Table(meas.name, cols, meas.rows, meas.fields)
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632")
+    t0 = time.perf_counter()
+    result = adjust(p)
+    t_adjust = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    observation_statistics(p, result)
+    t_stats = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    seq = SequentialBlock(p, result)
+    rep = data_snooping(seq, max_rejections=args.max_rejections)
+    t_snoop = time.perf_counter() - t0
+    keys = [r.key for r in rep.rejections]
+    out = {"case": args.case, "photos": len(p.photos.ids), "measurements": len(p.rays.photo),
+           "adjustment_s": t_adjust, "statistics_s": t_stats, "snooping_s": t_snoop,
+           "ratio": t_snoop / t_adjust, "rejected": len(keys),
+           "planted_found": len(planted & set(keys)), "planted": len(planted),
+           "other_rejected": len(set(keys) - planted), "stopped": rep.stopped,
+           "first_10_are_planted": set(keys[:10]) == planted,
+           "w_of_others": [round(abs(r.w), 2) for r in rep.rejections if r.key not in planted]}
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "snooping.json"), "w") as fh:
+        json.dump(out, fh, indent=2)
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
