@@ -194,8 +194,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Measurement units", units), ("Variance factor", options.variance_factor),
             ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
         alpha = self.parameterAsDouble(parameters, "ALPHA", context)
-        result, stats, snooping, test_settings = quality(
-            self, parameters, context, feedback, lambda: SequentialBlock(problem, result, options),
+        result, stats, snooping, test_settings, vce = quality(
+            self, parameters, context, feedback, lambda r: SequentialBlock(problem, r, options),
             result, problem)
         t_stats = time.perf_counter()
         report_settings += test_settings
@@ -204,7 +204,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                           "reading tables (QGIS)": t_read - t0,
                                           "adjustment (engine)": t_adj - t_read,
                                           "statistics and blunder detection (engine)": t_stats - t_adj},
-                                      stats=stats, alpha=alpha, snooping=snooping)
+                                      stats=stats, alpha=alpha, snooping=snooping, vce=vce)
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,

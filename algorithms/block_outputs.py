@@ -9,7 +9,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows)
 from ..engine.observation_keys import CONTROL_PREFIX
-from ..engine.report import block_report, statistics_sections
+from ..engine.report import block_report, statistics_sections, variance_components_section
 from ..engine.snooping import rejected_rows
 from ..engine.statistics import observation_rows
 from ..engine.state_file import save_state
@@ -67,9 +67,13 @@ def add_test_parameters(alg):
     """BLUNDERS, MAX_REJECTIONS, ALPHA, POWER and ALPHA_GLOBAL of the statistical tests."""
     from qgis.core import QgsProcessingParameterEnum, QgsProcessingParameterNumber
     from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
+    from qgis.core import QgsProcessingParameterBoolean
     alg.addParameter(QgsProcessingParameterEnum(
         "BLUNDERS", alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
                            "eliminate: data snooping)"), options=BLUNDERS, defaultValue=1))
+    alg.addParameter(QgsProcessingParameterBoolean(
+        "VARIANCE_COMPONENTS", alg.tr("Estimate variance components per observation group and apply "
+                                      "them"), defaultValue=False))
     p = QgsProcessingParameterNumber("MAX_REJECTIONS", alg.tr("Maximum rejections of data snooping"),
                                      NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
     p.setFlags(p.flags() | FLAG_ADVANCED)
@@ -111,7 +115,7 @@ def block_output_columns(problem, result, confidence, scale, stats=None):
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
                         scale, report_settings, timings, title="SeqAdjust bundle block adjustment",
-                        stats=None, alpha=0.001, snooping=None):
+                        stats=None, alpha=0.001, snooping=None, vce=None):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
     ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
@@ -144,6 +148,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
         extra = [] if stats is None else statistics_sections(problem, stats, rows, alpha, snooping)
+        if vce is not None:
+            extra.append(variance_components_section(vce))
         html = block_report(problem, result, points, photos, controls, settings,
                             {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title,
                             extra=extra)
@@ -204,23 +210,36 @@ def write_state(alg, parameters, context, feedback, problem, state, settings):
 
 
 def quality(alg, parameters, context, feedback, seq_factory, result, problem):
-    """Statistics and blunder detection as BLUNDERS asks: (result, stats, snooping report,
-    settings pairs for the report). ``seq_factory()`` gives the SequentialBlock to eliminate
-    in (eliminate only); ``result``: the adjustment's BlockResult."""
+    """Variance components (VARIANCE_COMPONENTS), then statistics and blunder detection as
+    BLUNDERS asks: (result, stats, snooping report, settings pairs for the report, variance
+    components or None). ``seq_factory(result)`` gives the SequentialBlock to eliminate in
+    (eliminate only); ``result``: the adjustment's BlockResult."""
     from ..engine.snooping import data_snooping
     from ..engine.statistics import observation_statistics
     from .base import EngineFeedback, engine_errors
     mode = BLUNDERS[alg.parameterAsEnum(parameters, "BLUNDERS", context)]
+    vce = None
+    if alg.parameterAsBool(parameters, "VARIANCE_COMPONENTS", context):
+        from ..engine.vce import estimate_variance_components
+        fb = EngineFeedback(feedback, 76, 80)
+        result, vce = engine_errors(lambda: estimate_variance_components(
+            problem, result, None, 10, fb.progress, fb.is_cancelled))
+        for name, f, r in zip(vce.groups, vce.factors, vce.redundancy):
+            feedback.pushInfo(alg.tr("Variance component {}: sigma factor {:.3f} (redundancy {:.1f})").format(
+                name, f, r))
+        if not vce.converged:
+            feedback.reportError(alg.tr("Variance components did not settle in {} iterations").format(
+                vce.iterations), fatalError=False)
     alpha = alg.parameterAsDouble(parameters, "ALPHA", context)
     power = alg.parameterAsDouble(parameters, "POWER", context)
     alpha_global = alg.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
     settings = [("Blunder detection", mode), ("Alpha (observation tests)", alpha), ("Power", power),
                 ("Alpha (global test)", alpha_global)]
     if mode == "off":
-        return result, None, None, settings
+        return result, None, None, settings, vce
     snooping = None
     if mode == "eliminate":
-        seq = seq_factory()
+        seq = seq_factory(result)
         fb = EngineFeedback(feedback, 80, 88)
         limit = alg.parameterAsInt(parameters, "MAX_REJECTIONS", context)
         feedback.pushInfo(alg.tr("Data snooping at alpha {} (at most {} rejections)").format(alpha, limit))
@@ -235,4 +254,4 @@ def quality(alg, parameters, context, feedback, seq_factory, result, problem):
         result = seq.result()
         settings.append(("Maximum rejections", limit))
     stats = engine_errors(lambda: observation_statistics(problem, result, alpha, power, alpha_global))
-    return result, stats, snooping, settings
+    return result, stats, snooping, settings, vce

@@ -11,7 +11,7 @@ from ..engine.extend import additions_from_tables
 from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
 from ..engine.solver import SolverOptions
 from ..engine.state_file import load_state, restore, state_problem, state_settings
-from ..engine.sequential import UpdateReport
+from ..engine.sequential import SequentialBlock, UpdateReport
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
@@ -191,13 +191,25 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             feedback.pushInfo(self.tr("Factorizing the system with the new observations for the statistics"))
             engine_errors(lambda: seq._readjust("statistics", UpdateReport(), 1, converge=True))
             result = seq.result()
-        result, stats, snooping, test_settings = quality(
-            self, parameters, context, feedback, lambda: seq, result, seq.problem)
+        # the block to eliminate in: this one, or after variance components a new one at
+        # their result; whichever it is, its state is the new state
+        updated = result
+        holder = {"seq": seq}
+
+        def factory(r):
+            if r is not updated:
+                holder["seq"] = SequentialBlock(seq.problem, r, options)
+            return holder["seq"]
+        result, stats, snooping, test_settings, vce = quality(
+            self, parameters, context, feedback, factory, result, seq.problem)
+        if vce is not None and snooping is None:
+            holder["seq"] = SequentialBlock(seq.problem, result, options)
+        seq = holder["seq"]
         results = write_block_outputs(
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
             report_settings + test_settings, {"restoring the state (engine)": t_restore - t0,
                                               "sequential update (engine)": t_update - t_restore},
-            title="SeqAdjust sequential update", stats=stats, alpha=alpha, snooping=snooping)
+            title="SeqAdjust sequential update", stats=stats, alpha=alpha, snooping=snooping, vce=vce)
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
         results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,

@@ -210,3 +210,14 @@ def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
                 f"<li>{html.escape(k)}: {html.escape(w)}</li>" for k, w in snooping.skipped) + "</ul>"
         sections.append(("Rejected observations", rej))
     return sections
+
+
+def variance_components_section(vce):
+    """(title, html) of the estimated variance components (engine.vce.VarianceComponents)."""
+    body = ("<p>Factors of the stated sigmas estimated per group (Förstner: s^2 = v'Pv / r of "
+            f"the group), iterated {vce.iterations} time(s), "
+            f"{'converged' if vce.converged else 'not converged'}; the adjustment uses the "
+            "rescaled sigmas.</p>")
+    body += _table(["Group", "Sigma factor", "Redundancy"], [
+        (name, _f(float(f), 3), _f(float(r), 1)) for name, f, r in zip(vce.groups, vce.factors, vce.redundancy)])
+    return ("Variance components", body)

@@ -339,3 +339,27 @@ def test_residual_layer_quality_fields_and_a_planted_blunder(run, block, tmp_pat
     assert res2["REJECTED"] >= 1 and res2["DOF"] == res["DOF"] - 2 * res2["REJECTED"]
     report2 = Path(res2["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert "Rejected observations" in report2
+
+
+def test_variance_components_through_the_algorithm(run, tmp_path):
+    """VARIANCE_COMPONENTS: a block whose image noise is twice its stated sigma gets an image
+    factor of about 2 in the log and the report, and sigma0 about 1."""
+    import csv
+    sim = simulate(run, tmp_path / "sim", CRS="EPSG:32632", CENTRE="500000,5000000 [EPSG:32632]",
+                   IMAGE_NOISE=0.010)
+    with open(sim["OUTPUT_MEASUREMENTS"], newline="", encoding="utf-8") as fh:
+        meas = list(csv.DictReader(fh))
+    for m in meas:
+        m["sigma"] = "0.005"
+    path = tmp_path / "stated.csv"
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(meas[0]))
+        w.writeheader()
+        w.writerows(meas)
+    res = adjust(run, sim, tmp_path / "adj", MEASUREMENTS=str(path), VARIANCE_COMPONENTS=True)
+    assert abs(res["SIGMA0"] - 1) < 0.05
+    report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "Variance components" in report
+    import re
+    f = float(re.search(r"camera CAM1</td><td>([0-9.]+)</td>", report).group(1))
+    assert abs(f / 2 - 1) < 0.1
