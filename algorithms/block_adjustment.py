@@ -193,18 +193,17 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Frame", frame), ("CRS", crs.authid() or crs.description() or "none"),
             ("Measurement units", units), ("Variance factor", options.variance_factor),
             ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
-        alpha = self.parameterAsDouble(parameters, "ALPHA", context)
-        result, stats, snooping, test_settings, vce = quality(
-            self, parameters, context, feedback, lambda r: SequentialBlock(problem, r, options),
-            result, problem)
+        q = quality(self, parameters, context, feedback, lambda r: SequentialBlock(problem, r, options),
+                    result, problem)
+        result = q.result
         t_stats = time.perf_counter()
-        report_settings += test_settings
+        report_settings += q.settings
         results = write_block_outputs(self, parameters, context, feedback, problem, result, crs,
                                       confidence, scale, report_settings, {
                                           "reading tables (QGIS)": t_read - t0,
                                           "adjustment (engine)": t_adj - t_read,
                                           "statistics and blunder detection (engine)": t_stats - t_adj},
-                                      stats=stats, alpha=alpha, snooping=snooping, vce=vce)
+                                      quality_=q)
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,
@@ -214,7 +213,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "default_sigma_xy": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             "default_sigma_z": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
             "cameras_px": _pixel_geometry(tables["cameras"]) if units == "px" else {},
-            "alpha": alpha}))
+            "alpha": q.alpha}))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
         return results

@@ -1,6 +1,8 @@
 """The outputs of a block adjustment, shared by blockadjustment and updateadjustment: declaring
-them, and writing points, ellipses, photos, residuals, the report and the state file."""
+them, the quality computations they ask for, and writing points, ellipses, photos, residuals,
+cross-validation, the report and the state file."""
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
@@ -9,7 +11,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows)
 from ..engine.observation_keys import CONTROL_PREFIX
-from ..engine.report import block_report, statistics_sections, variance_components_section
+from ..engine.report import (block_report, cross_validation_section, statistics_sections,
+                             variance_components_section)
 from ..engine.snooping import rejected_rows
 from ..engine.statistics import observation_rows
 from ..engine.state_file import save_state
@@ -33,6 +36,8 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
                  ("test_2d", "float"), ("flag", "str"), ("reason", "str")]
 STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag", "reason")
+CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
+              ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
@@ -52,6 +57,9 @@ def add_block_outputs(alg):
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates)"), fileFilter=STATE_FILTER,
         optional=True, createByDefault=False))
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (with CROSS_VALIDATION)"),
+        SOURCE_VECTOR, optional=True, createByDefault=False))
     for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
                        ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used"),
                        ("SUSPECTS", "Observations flagged suspect"),
@@ -74,6 +82,9 @@ def add_test_parameters(alg):
     alg.addParameter(QgsProcessingParameterBoolean(
         "VARIANCE_COMPONENTS", alg.tr("Estimate variance components per observation group and apply "
                                       "them"), defaultValue=False))
+    alg.addParameter(QgsProcessingParameterBoolean(
+        "CROSS_VALIDATION", alg.tr("Cross-validate the control (leave one out, by sequential updates)"),
+        defaultValue=False))
     p = QgsProcessingParameterNumber("MAX_REJECTIONS", alg.tr("Maximum rejections of data snooping"),
                                      NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
     p.setFlags(p.flags() | FLAG_ADVANCED)
@@ -115,13 +126,14 @@ def block_output_columns(problem, result, confidence, scale, stats=None):
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
                         scale, report_settings, timings, title="SeqAdjust bundle block adjustment",
-                        stats=None, alpha=0.001, snooping=None, vce=None):
+                        quality_=None):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
     ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
-    ``stats``: engine.statistics.ObservationStatistics (None: quality fields NULL);
-    ``snooping``: engine.snooping.SnoopingReport of a blunder elimination."""
+    ``quality_``: the :class:`Quality` (None: quality fields NULL)."""
     t0 = time.perf_counter()
+    q = quality_ or Quality(result)
+    stats, snooping, alpha = q.stats, q.snooping, q.alpha
     if scale <= 0:
         scale = automatic_ellipse_scale(result.state.points, point_rows(problem, result))
     absent = ~(np.isfinite(result.point_cov).all(axis=(1, 2)) & np.isfinite(result.state.points).all(axis=1))
@@ -148,14 +160,26 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
         extra = [] if stats is None else statistics_sections(problem, stats, rows, alpha, snooping)
-        if vce is not None:
-            extra.append(variance_components_section(vce))
+        if q.vce is not None:
+            extra.append(variance_components_section(q.vce))
+        if q.cross is not None:
+            extra.append(cross_validation_section(q.cross))
         html = block_report(problem, result, points, photos, controls, settings,
                             {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title,
                             extra=extra)
         with open(report_path, "w", encoding="utf-8") as fh:
             fh.write(html)
         results["OUTPUT_REPORT"] = report_path
+    if q.cross is not None:
+        c = q.cross
+        sink, results["OUTPUT_CROSS_VALIDATION"] = alg.parameterAsSink(
+            parameters, "OUTPUT_CROSS_VALIDATION", context, make_fields(CROSS_SPEC), WKB_NOGEOMETRY,
+            QgsCoordinateReferenceSystem())
+        if sink is not None:
+            with np.errstate(invalid="ignore"):
+                z = np.nanmax(np.abs(c.d / c.sigma), axis=1)
+            write_rows(sink, make_fields(CROSS_SPEC), [c.ids, c.kind, *c.d.T, *c.sigma.T, z, c.status],
+                       None, feedback, "cross-validation")
     results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
                     "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
     results["REJECTED"] = len(snooping.rejections) if snooping is not None else 0
@@ -209,49 +233,66 @@ def write_state(alg, parameters, context, feedback, problem, state, settings):
     return {"OUTPUT_STATE": path}
 
 
+@dataclass
+class Quality:
+    """What quality() computed for the outputs."""
+    result: object
+    stats: object = None          # engine.statistics.ObservationStatistics
+    snooping: object = None       # engine.snooping.SnoopingReport
+    vce: object = None            # engine.vce.VarianceComponents
+    cross: object = None          # engine.cross_validation.CrossValidation
+    settings: list = field(default_factory=list)
+    alpha: float = 0.001
+    block: object = None          # the SequentialBlock eliminated or cross-validated in
+
+
 def quality(alg, parameters, context, feedback, seq_factory, result, problem):
-    """Variance components (VARIANCE_COMPONENTS), then statistics and blunder detection as
-    BLUNDERS asks: (result, stats, snooping report, settings pairs for the report, variance
-    components or None). ``seq_factory(result)`` gives the SequentialBlock to eliminate in
-    (eliminate only); ``result``: the adjustment's BlockResult."""
+    """Variance components (VARIANCE_COMPONENTS), then blunder detection as BLUNDERS asks,
+    then control cross-validation (CROSS_VALIDATION): a :class:`Quality`. ``seq_factory(result)``
+    gives a SequentialBlock at ``result`` (for eliminating and cross-validating)."""
+    from ..engine.cross_validation import cross_validate_control
     from ..engine.snooping import data_snooping
     from ..engine.statistics import observation_statistics
     from .base import EngineFeedback, engine_errors
     mode = BLUNDERS[alg.parameterAsEnum(parameters, "BLUNDERS", context)]
-    vce = None
+    q = Quality(result)
     if alg.parameterAsBool(parameters, "VARIANCE_COMPONENTS", context):
         from ..engine.vce import estimate_variance_components
         fb = EngineFeedback(feedback, 76, 80)
-        result, vce = engine_errors(lambda: estimate_variance_components(
+        q.result, q.vce = engine_errors(lambda: estimate_variance_components(
             problem, result, None, 10, fb.progress, fb.is_cancelled))
-        for name, f, r in zip(vce.groups, vce.factors, vce.redundancy):
+        for name, f, r in zip(q.vce.groups, q.vce.factors, q.vce.redundancy):
             feedback.pushInfo(alg.tr("Variance component {}: sigma factor {:.3f} (redundancy {:.1f})").format(
                 name, f, r))
-        if not vce.converged:
+        if not q.vce.converged:
             feedback.reportError(alg.tr("Variance components did not settle in {} iterations").format(
-                vce.iterations), fatalError=False)
-    alpha = alg.parameterAsDouble(parameters, "ALPHA", context)
+                q.vce.iterations), fatalError=False)
+    q.alpha = alpha = alg.parameterAsDouble(parameters, "ALPHA", context)
     power = alg.parameterAsDouble(parameters, "POWER", context)
     alpha_global = alg.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
-    settings = [("Blunder detection", mode), ("Alpha (observation tests)", alpha), ("Power", power),
-                ("Alpha (global test)", alpha_global)]
-    if mode == "off":
-        return result, None, None, settings, vce
-    snooping = None
+    q.settings = [("Blunder detection", mode), ("Alpha (observation tests)", alpha), ("Power", power),
+                  ("Alpha (global test)", alpha_global)]
     if mode == "eliminate":
-        seq = seq_factory(result)
-        fb = EngineFeedback(feedback, 80, 88)
+        q.block = seq_factory(q.result)
+        fb = EngineFeedback(feedback, 80, 86)
         limit = alg.parameterAsInt(parameters, "MAX_REJECTIONS", context)
         feedback.pushInfo(alg.tr("Data snooping at alpha {} (at most {} rejections)").format(alpha, limit))
-        snooping = engine_errors(lambda: data_snooping(seq, alpha, power, limit, True, fb.progress,
-                                                       fb.is_cancelled))
-        for r in snooping.rejections:
+        q.snooping = engine_errors(lambda: data_snooping(q.block, alpha, power, limit, True, fb.progress,
+                                                         fb.is_cancelled))
+        for r in q.snooping.rejections:
             feedback.pushInfo(alg.tr("Rejected {}: {}").format(r.key, r.reason))
-        for key, why in snooping.skipped:
+        for key, why in q.snooping.skipped:
             feedback.reportError(alg.tr("Not rejected {}: {}").format(key, why), fatalError=False)
         feedback.pushInfo(alg.tr("Data snooping: {} rejected in {:.2f} s; {}").format(
-            len(snooping.rejections), snooping.seconds, snooping.stopped))
-        result = seq.result()
-        settings.append(("Maximum rejections", limit))
-    stats = engine_errors(lambda: observation_statistics(problem, result, alpha, power, alpha_global))
-    return result, stats, snooping, settings, vce
+            len(q.snooping.rejections), q.snooping.seconds, q.snooping.stopped))
+        q.result = q.block.result()
+        q.settings.append(("Maximum rejections", limit))
+    if alg.parameterAsBool(parameters, "CROSS_VALIDATION", context):
+        if q.block is None:
+            q.block = seq_factory(q.result)
+        fb = EngineFeedback(feedback, 86, 88)
+        q.cross = engine_errors(lambda: cross_validate_control(q.block, fb.progress, fb.is_cancelled))
+        feedback.pushInfo(alg.tr("Cross-validation of {} control point(s)").format(len(q.cross.rows)))
+    if mode != "off":
+        q.stats = engine_errors(lambda: observation_statistics(problem, q.result, alpha, power, alpha_global))
+    return q

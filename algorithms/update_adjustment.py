@@ -185,31 +185,28 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Variance factor", options.variance_factor), ("Confidence of ellipse polygons", confidence),
             ("Switched off / on / added (photos)", f"{n_off} / {n_on} / {n_added} ({n_photos})"), ("Update", method),
             ("Rank of the update", report.rank), ("Relinearization iterations", report.relinearized)]
-        alpha = self.parameterAsDouble(parameters, "ALPHA", context)
-        if not seq.statistics_current and self.parameterAsEnum(parameters, "BLUNDERS", context):
+        if not seq.statistics_current and (self.parameterAsEnum(parameters, "BLUNDERS", context)
+                                           or self.parameterAsBool(parameters, "CROSS_VALIDATION", context)):
             # additions without relinearization: the statistics need the new system factorized
             feedback.pushInfo(self.tr("Factorizing the system with the new observations for the statistics"))
             engine_errors(lambda: seq._readjust("statistics", UpdateReport(), 1, converge=True))
             result = seq.result()
-        # the block to eliminate in: this one, or after variance components a new one at
-        # their result; whichever it is, its state is the new state
+        # the block to eliminate or cross-validate in: this one, or after variance components a
+        # new one at their result; whichever it is, its state is the new state
         updated = result
-        holder = {"seq": seq}
-
-        def factory(r):
-            if r is not updated:
-                holder["seq"] = SequentialBlock(seq.problem, r, options)
-            return holder["seq"]
-        result, stats, snooping, test_settings, vce = quality(
-            self, parameters, context, feedback, factory, result, seq.problem)
-        if vce is not None and snooping is None:
-            holder["seq"] = SequentialBlock(seq.problem, result, options)
-        seq = holder["seq"]
+        q = quality(self, parameters, context, feedback,
+                    lambda r: seq if r is updated else SequentialBlock(seq.problem, r, options),
+                    result, seq.problem)
+        result = q.result
+        if q.block is not None:
+            seq = q.block
+        elif q.vce is not None:
+            seq = SequentialBlock(seq.problem, result, options)
         results = write_block_outputs(
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
-            report_settings + test_settings, {"restoring the state (engine)": t_restore - t0,
-                                              "sequential update (engine)": t_update - t_restore},
-            title="SeqAdjust sequential update", stats=stats, alpha=alpha, snooping=snooping, vce=vce)
+            report_settings + q.settings, {"restoring the state (engine)": t_restore - t0,
+                                           "sequential update (engine)": t_update - t_restore},
+            title="SeqAdjust sequential update", quality_=q)
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
         results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,

@@ -221,3 +221,16 @@ def variance_components_section(vce):
     body += _table(["Group", "Sigma factor", "Redundancy"], [
         (name, _f(float(f), 3), _f(float(r), 1)) for name, f, r in zip(vce.groups, vce.factors, vce.redundancy)])
     return ("Variance components", body)
+
+
+def cross_validation_section(cv):
+    """(title, html) of the control cross-validation (engine.cross_validation)."""
+    with np.errstate(invalid="ignore"):
+        ratio = np.nanmax(np.abs(cv.d / cv.sigma), axis=1)
+    body = ("<p>Each control point left out in turn by a sequential update: d = given - the "
+            "block's position without it, along east, north and up (m), and its predicted "
+            "standard deviation (the block's without the point, and the control's own).</p>")
+    body += _table(["Point", "Kind", "dE", "dN", "dU", "sE", "sN", "sU", "max |d|/s", "Status"], [
+        (cv.ids[i], cv.kind[i], *[_f(v) for v in cv.d[i]], *[_f(v) for v in cv.sigma[i]],
+         _f(float(ratio[i]), 2), cv.status[i]) for i in range(len(cv.ids))], left=2)
+    return ("Control cross-validation", body)

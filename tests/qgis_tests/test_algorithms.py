@@ -363,3 +363,16 @@ def test_variance_components_through_the_algorithm(run, tmp_path):
     import re
     f = float(re.search(r"camera CAM1</td><td>([0-9.]+)</td>", report).group(1))
     assert abs(f / 2 - 1) < 0.1
+
+
+def test_control_cross_validation_output(run, block, tmp_path):
+    """CROSS_VALIDATION: one row per active control point with discrepancies within a few of
+    their predicted sigmas (simulated control), and a report section."""
+    sim, _ = block
+    out = str(tmp_path / "cv.csv")
+    res = adjust(run, sim, tmp_path / "adj", CROSS_VALIDATION=True, OUTPUT_CROSS_VALIDATION=out)
+    rows, _ = layer_rows(res["OUTPUT_CROSS_VALIDATION"])
+    ctrl = [c for c in layer_rows(sim["OUTPUT_CONTROL"])[0] if c["kind"] != "check"]
+    assert len(rows) == len(ctrl) and all(r["status"] == "ok" for r in rows)
+    assert max(float(r["max_ratio"]) for r in rows) < 4.5
+    assert "Control cross-validation" in Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
