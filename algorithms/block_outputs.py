@@ -11,10 +11,10 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows)
 from ..engine.observation_keys import CONTROL_PREFIX
-from ..engine.report import (block_report, cross_validation_section, statistics_sections,
-                             variance_components_section)
+from ..engine.report import (block_report, cross_validation_section, figures_section,
+                             statistics_sections, variance_components_section)
 from ..engine.snooping import rejected_rows
-from ..engine.statistics import observation_rows
+from ..engine.statistics import all_w, observation_rows
 from ..engine.state_file import save_state
 from .base import StylePostProcessor, make_fields, points_z, polygons_from_rings, write_rows
 from .compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
@@ -164,6 +164,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             extra.append(variance_components_section(q.vce))
         if q.cross is not None:
             extra.append(cross_validation_section(q.cross))
+        extra.append(figures_section(problem, points, photos, controls,
+                                     all_w(problem, stats) if stats is not None else [], scale))
         html = block_report(problem, result, points, photos, controls, settings,
                             {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title,
                             extra=extra)

@@ -234,3 +234,24 @@ def cross_validation_section(cv):
         (cv.ids[i], cv.kind[i], *[_f(v) for v in cv.d[i]], *[_f(v) for v in cv.sigma[i]],
          _f(float(ratio[i]), 2), cv.status[i]) for i in range(len(cv.ids))], left=2)
     return ("Control cross-validation", body)
+
+
+def figures_section(problem, points, photos, controls, w, scale):
+    """(title, html) of the pictures (engine.report_figures): w histogram, block map, precision
+    against position. ``points``/``photos``/``controls``: engine.output rows; ``w``: the
+    standardized residuals of the active observations; ``scale``: the ellipse enlargement."""
+    from .report_figures import block_map, precision_against_position, w_histogram
+    geographic = getattr(problem.frame, "is_geographic", False)
+    per_metre = 1.0 / 111320.0 if geographic else 1.0          # map units per metre, roughly
+    live = np.isfinite(points.ellipse[:, 0])
+    ell = points.ellipse.copy()
+    ell[:, :2] *= per_metre
+    c_xy = problem.control.input_xyz[:, :2]
+    v = controls.v[:, :2] * per_metre
+    extent = float(np.ptp(points.xyz[live, :2], axis=0).max()) if live.sum() > 1 else 1.0
+    vmax = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
+    v_scale = 10 ** np.floor(np.log10(extent / 30 / vmax)) if vmax > 0 else None
+    parts = [w_histogram(w),
+             block_map(photos.xyz[:, :2], points.xyz[:, :2], points.kind, ell, scale, c_xy, v, v_scale),
+             precision_against_position(points.xyz[:, :2], points.ellipse[:, 0], points.sigma[:, 2])]
+    return ("Figures", "".join(f"<div>{p}</div>" for p in parts if p))

@@ -273,3 +273,14 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
         out["flag"][i] = "rejected"
         out["reason"][i] = why
     return out
+
+
+def all_w(problem, stats):
+    """Every active component's w (both coordinates of the rays, the control components, the
+    geodetic observations): what the histogram of the report shows."""
+    geo = problem.geodetic
+    parts = [stats.ray_w[problem.rays.active].ravel(), stats.control_w[problem.control.active].ravel()]
+    if geo is not None:
+        parts.append(stats.geodetic_w[geo.active])
+    w = np.concatenate(parts)
+    return w[np.isfinite(w)]

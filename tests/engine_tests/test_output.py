@@ -51,3 +51,19 @@ def test_grid_sigmas_are_the_level_covariance_rotated_by_the_convergence(geodeti
     # the trace (and so the ellipse size) does not depend on the axes
     assert np.allclose(rows.ellipse[:, 0] ** 2 + rows.ellipse[:, 1] ** 2,
                        np.trace(result.point_cov[:, :2, :2], axis1=1, axis2=2))
+
+
+def test_report_figures_are_inline_svg_with_their_data():
+    """The report's figures: inline SVG (no external files), the histogram's bars sum to the
+    number of w values, the block map has one ellipse per drawn point."""
+    import re
+    from engine.report_figures import block_map, w_histogram
+    rng = np.random.default_rng(0)
+    w = rng.normal(size=500)
+    svg = w_histogram(w)
+    assert svg.startswith("<svg") and "n = 500" in svg and "href" not in svg
+    assert len(re.findall(r"<rect x=", svg)) == 40 + 1                 # 40 bins and the frame
+    pts = rng.uniform(0, 1000, size=(50, 2))
+    ell = np.c_[np.full(50, 0.01), np.full(50, 0.005), np.full(50, 30.0)]
+    svg = block_map(rng.uniform(0, 1000, size=(4, 2)), pts, np.array(["tie"] * 50), ell, 500.0)
+    assert svg.count("<ellipse") == 50 and svg.count("<circle") == 50

@@ -123,3 +123,23 @@ def test_rejections_equal_repeated_full_adjustments():
             q.control.active[i - len(q.rays.photo)] = False
     assert [r.key for r in rep.rejections] == seen
     assert sorted(seen) == sorted(planted)
+
+
+def test_a_distance_off_by_5_cm_is_found_in_a_block_with_geodetic_observations():
+    spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=30, seed=5, crs="EPSG:32632",
+                          centre=(600000.0, 5100000.0), image_noise=0.003,
+                          geodetic={"slope_distance": 12, "zenith": 10, "height_difference": 8},
+                          geodetic_points=0.15)
+    t = tables_from_simulation(simulate_block(spec))
+    g = t["geodetic"]
+    cols = {k: np.asarray(v, dtype=object).copy() for k, v in g.columns.items()}
+    i = next(n for n, k in enumerate(cols["kind"]) if k == "slope_distance")
+    cols["value"][i] = float(cols["value"][i]) + 0.05
+    t["geodetic"] = Table(g.name, cols, g.rows, g.fields)
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632", geodetic=t["geodetic"])
+    seq = SequentialBlock(p, adjust(p))
+    rep = data_snooping(seq)
+    assert [r.key for r in rep.rejections][:1] == [str(cols["obs_id"][i])]
+    assert rep.rejections[0].kind == "geodetic"
+    assert not p.geodetic.active[i]
