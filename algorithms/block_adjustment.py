@@ -11,7 +11,7 @@ from ..engine.solver import SolverOptions, adjust
 from ..engine.sequential import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
-                            write_state)
+                            write_covariance, write_state)
 from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
@@ -204,6 +204,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                           "adjustment (engine)": t_adj - t_read,
                                           "statistics and blunder detection (engine)": t_stats - t_adj},
                                       quality_=q)
+        results.update(write_covariance(self, parameters, context, feedback, problem, result,
+                                        q.block._solve if q.block is not None else result.factor.solve))
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,

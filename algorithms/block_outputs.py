@@ -1,6 +1,7 @@
 """The outputs of a block adjustment, shared by blockadjustment and updateadjustment: declaring
 them, the quality computations they ask for, and writing points, ellipses, photos, residuals,
 cross-validation, the report and the state file."""
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -60,6 +61,13 @@ def add_block_outputs(alg):
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (with CROSS_VALIDATION)"),
         SOURCE_VECTOR, optional=True, createByDefault=False))
+    from qgis.core import QgsProcessingParameterString
+    alg.addParameter(QgsProcessingParameterString(
+        "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids, comma separated)"),
+        optional=True))
+    alg.addParameter(QgsProcessingParameterFileDestination(
+        "OUTPUT_COVARIANCE", alg.tr("Covariance and correlation matrix (CSV)"), fileFilter="CSV files (*.csv)",
+        optional=True, createByDefault=False))
     for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
                        ("ITERATIONS", "Iterations"), ("ELLIPSE_SCALE_USED", "Ellipse enlargement used"),
                        ("SUSPECTS", "Observations flagged suspect"),
@@ -298,3 +306,56 @@ def quality(alg, parameters, context, feedback, seq_factory, result, problem):
     if mode != "off":
         q.stats = engine_errors(lambda: observation_statistics(problem, q.result, alpha, power, alpha_global))
     return q
+
+
+def write_covariance(alg, parameters, context, feedback, problem, result, solve):
+    """OUTPUT_COVARIANCE for COVARIANCE_OF: {"OUTPUT_COVARIANCE": path} or {}. One row per pair
+    of unknowns: row, column, covariance, correlation; photos X, Y, Z (m, level axes at the
+    centre), omega, phi, kappa (deg); points E, N, U (m); scaled by the variance factor."""
+    import csv
+    from qgis.core import QgsProcessingException
+    from ..engine.covariance import full_covariance
+    from ..engine.observation_keys import parse_keys
+    path = alg.parameterAsFileOutput(parameters, "OUTPUT_COVARIANCE", context)
+    ids = parse_keys(alg.parameterAsString(parameters, "COVARIANCE_OF", context))
+    if not path or not ids:
+        if path and not ids:
+            feedback.reportError(alg.tr("OUTPUT_COVARIANCE needs COVARIANCE_OF (point and photo ids)"),
+                                 fatalError=False)
+        return {}
+    ph = {str(p): i for i, p in enumerate(problem.photos.ids)}
+    pt = {str(p): i for i, p in enumerate(problem.points.ids)}
+    unknown = [i for i in ids if i not in ph and i not in pt]
+    if unknown:
+        raise QgsProcessingException(alg.tr("COVARIANCE_OF: no photo or point {}").format(", ".join(unknown[:10])))
+    photos = [ph[i] for i in ids if i in ph]
+    points = [pt[i] for i in ids if i in pt and i not in ph]
+    if result.absent is not None and np.any(result.absent[points]):
+        raise QgsProcessingException(alg.tr("COVARIANCE_OF: points that take no part in the adjustment"))
+    try:
+        q = full_covariance(result.structure, solve, result.normals, result.inverses, result.fixed,
+                            photos, points, problem.rays.photo)
+    except ValueError as exc:
+        raise QgsProcessingException(f"COVARIANCE_OF: {exc}") from None
+    factor = result.variance_factor or 1.0
+    labels, unit = [], []
+    for j in photos:
+        labels += [f"{problem.photos.ids[j]}:{c}" for c in ("X", "Y", "Z", "omega", "phi", "kappa")]
+        unit += [1.0, 1.0, 1.0] + [180.0 / np.pi] * 3
+    for p in points:
+        labels += [f"{problem.points.ids[p]}:{c}" for c in ("E", "N", "U")]
+        unit += [1.0] * 3
+    u = np.array(unit)
+    cov = factor * q * u[:, None] * u[None, :]
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.where(np.outer(sd, sd) > 0, cov / np.outer(sd, sd), 0.0)
+    tmp = path + ".part"
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["row", "column", "covariance", "correlation"])
+        for a, la in enumerate(labels):
+            for b, lb in enumerate(labels):
+                w.writerow([la, lb, repr(float(cov[a, b])), repr(float(corr[a, b]))])
+    os.replace(tmp, path)
+    return {"OUTPUT_COVARIANCE": path}

@@ -15,7 +15,7 @@ from ..engine.sequential import SequentialBlock, UpdateReport
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
-                            write_state)
+                            write_covariance, write_state)
 from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
 # what an update reads from the edited layers: ids, values (checked; those of new rows taken),
@@ -207,6 +207,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             report_settings + q.settings, {"restoring the state (engine)": t_restore - t0,
                                            "sequential update (engine)": t_update - t_restore},
             title="SeqAdjust sequential update", quality_=q)
+        results.update(write_covariance(self, parameters, context, feedback, seq.problem, result, seq._solve))
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
         results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,

@@ -71,3 +71,42 @@ def cluster_cofactors(structure, z, vc_inv, WC):
             qc += np.matmul(np.swapaxes(y.reshape(P, 6 * n, u), 1, 2), zy.reshape(P, 6 * n, u))
         out.append(qc)
     return out
+
+
+def full_covariance(structure, solve, normals, inverses, fixed, photos, points, ray_photo):
+    """The full cofactor matrix of the unknowns of the chosen ``photos`` (6 each: X, Y, Z in the
+    centre's level axes, omega, phi, kappa) and ``points`` (3 each: east, north, up), in that
+    order. From one multiple-right-hand-side solve with the factorized reduced system
+    (``solve(b)`` = S^-1 b for ordered b: a factor's solve, or a sequential block's):
+        Q_JJ = E_J' S^-1 E_J,   Q_JP = -E_J' S^-1 Y_P,   Q_PP = diag(V_p^-1) + Y_P' S^-1 Y_P,
+    Y_p = W_p V_p^-1 (the point's rays' couplings). Points of geodetic networks are not
+    supported here (ValueError); fixed components have zero rows and columns."""
+    photos = np.asarray(photos, dtype=np.int64)
+    points = np.asarray(points, dtype=np.int64)
+    v_inv = inverses[0]
+    n = structure.n_photos
+    if structure.clusters is not None and np.any(structure.clusters.of_point[points] >= 0):
+        raise ValueError("points tied by geodetic observations are not supported in the covariance export")
+    cols = 6 * len(photos) + 3 * len(points)
+    E = np.zeros((n, 6, cols))
+    for a, j in enumerate(photos):
+        E[j, :, 6 * a:6 * a + 6] = np.eye(6)
+    ray_point = structure.ray_point
+    for b, p in enumerate(points):
+        mine = np.flatnonzero(ray_point == p)
+        y = np.matmul(normals.W[mine], v_inv[p])                     # (r, 6, 3)
+        np.add.at(E[:, :, 6 * len(photos) + 3 * b:6 * len(photos) + 3 * b + 3], ray_photo[mine], y)
+    Eo = structure.to_ordered(E)
+    Z = solve(Eo)
+    q = Eo.T @ Z
+    k = 6 * len(photos)
+    q[:k, k:] *= -1.0
+    q[k:, :k] *= -1.0
+    for b, p in enumerate(points):
+        sl = slice(k + 3 * b, k + 3 * b + 3)
+        q[sl, sl] += v_inv[p]
+    # fixed components: no unknowns
+    f = np.r_[np.zeros(k, dtype=bool), fixed[points].ravel()]
+    q[f, :] = 0.0
+    q[:, f] = 0.0
+    return 0.5 * (q + q.T)

@@ -104,3 +104,23 @@ def test_converged_sigma0_equals_dense_residuals():
     n_obs = int(np.count_nonzero(p))
     assert result.dof == n_obs - A.shape[1]
     assert abs(result.sigma0 ** 2 - np.sum(p * l ** 2) / result.dof) < 1e-9 * result.sigma0 ** 2
+
+
+def test_full_covariance_of_chosen_unknowns_equals_dense():
+    from engine.covariance import full_covariance
+    problem = _problem(CASES["local, fixed control, several band blocks"]["spec"])
+    res = adjust(problem)
+    A, p, l, N, g, keep = dense_system(problem, res.linearization, res.fixed)
+    Q = np.zeros((len(keep), len(keep)))
+    Q[np.ix_(keep, keep)] = np.linalg.inv(N)
+    n = len(problem.photos.ids)
+    photos = [0, 7, n - 1]
+    pts = [3, 40, int(problem.control.point[0])]           # the last one has fixed components
+    idx = np.r_[[6 * j + i for j in photos for i in range(6)], [6 * n + 3 * q + i for q in pts for i in range(3)]]
+    ref = Q[np.ix_(idx, idx)]
+    ours = full_covariance(res.structure, res.factor.solve, res.normals, res.inverses, res.fixed, photos, pts,
+                           problem.rays.photo)
+    scale = np.sqrt(np.outer(np.diag(ref), np.diag(ref)))
+    ok = scale > 0
+    assert np.abs((ours - ref)[ok] / scale[ok]).max() < 1e-9
+    assert np.all(ours[~ok] == 0)

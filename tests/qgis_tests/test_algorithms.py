@@ -376,3 +376,27 @@ def test_control_cross_validation_output(run, block, tmp_path):
     assert len(rows) == len(ctrl) and all(r["status"] == "ok" for r in rows)
     assert max(float(r["max_ratio"]) for r in rows) < 4.5
     assert "Control cross-validation" in Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+
+
+def test_covariance_export_agrees_with_the_layers(run, block, tmp_path):
+    """OUTPUT_COVARIANCE of a photo and two points: its diagonal gives the photo layer's sX and
+    s_omega and the point layer's sz; correlations are 1 on the diagonal and within [-1, 1]."""
+    import csv
+    sim, base = block
+    pts = {r["point_id"]: r for r in layer_rows(base["OUTPUT_POINTS"])[0]}
+    photos = {r["photo_id"]: r for r in layer_rows(base["OUTPUT_PHOTOS"])[0]}
+    pid = sorted(pts)[:2]
+    phid = sorted(photos)[3]
+    out = str(tmp_path / "cov.csv")
+    res = adjust(run, sim, tmp_path / "adj", COVARIANCE_OF=",".join([phid] + pid), OUTPUT_COVARIANCE=out)
+    with open(res["OUTPUT_COVARIANCE"], newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == (6 + 3 * 2) ** 2
+    diag = {r["row"]: float(r["covariance"]) for r in rows if r["row"] == r["column"]}
+    assert abs(diag[f"{phid}:X"] ** 0.5 / photos[phid]["sX"] - 1) < 1e-6
+    assert abs(diag[f"{phid}:omega"] ** 0.5 / photos[phid]["s_omega"] - 1) < 1e-6
+    for p in pid:
+        assert abs(diag[f"{p}:U"] ** 0.5 / pts[p]["sz"] - 1) < 1e-6
+    corr = [float(r["correlation"]) for r in rows]
+    assert all(-1 - 1e-9 <= c <= 1 + 1e-9 for c in corr)
+    assert all(abs(float(r["correlation"]) - 1) < 1e-9 for r in rows if r["row"] == r["column"])
