@@ -228,6 +228,23 @@ def polygons_from_rings(rings):
     return out
 
 
+def lines_from_segments(segments):
+    """QgsGeometry two-point lines from (rows, 2, 2) coordinates through WKB (an empty geometry
+    where a coordinate is not finite)."""
+    seg = np.ascontiguousarray(segments, dtype="<f8")
+    ok = np.isfinite(seg).all(axis=(1, 2))
+    header = np.zeros(1, dtype=[("order", "u1"), ("type", "<u4"), ("npts", "<u4")])
+    header["order"], header["type"], header["npts"] = 1, 2, 2
+    hb = header.tobytes()
+    out = []
+    for i in range(len(seg)):
+        g = QgsGeometry()
+        if ok[i]:
+            g.fromWkb(hb + seg[i].tobytes())
+        out.append(g)
+    return out
+
+
 class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
     """Applies a QML style from resources/styles to an output loaded into the project, and
     tags it with custom properties (the Observations panel finds an adjustment's layers by

@@ -10,15 +10,17 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFileDestination)
 
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
-                             photo_rows, point_rows, residual_rows)
+                             photo_rows, point_rows, residual_rows, residual_vectors)
 from ..engine.observation_keys import CONTROL_PREFIX
 from ..engine.report import (block_report, cross_validation_section, figures_section,
                              statistics_sections, variance_components_section)
 from ..engine.snooping import rejected_rows
 from ..engine.statistics import all_w, observation_rows
 from ..engine.state_file import save_state
-from .base import StylePostProcessor, make_fields, points_z, polygons_from_rings, write_rows
-from .compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
+from .base import (StylePostProcessor, lines_from_segments, make_fields, points_z, polygons_from_rings,
+                   write_rows)
+from .compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
+                     WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
 
 POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
               ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
@@ -52,7 +54,8 @@ def add_block_outputs(alg):
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_PHOTOS", alg.tr("Adjusted photos"), SOURCE_POINT))
     alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_RESIDUALS", alg.tr("Residuals"), SOURCE_VECTOR))
+        "OUTPUT_RESIDUALS", alg.tr("Residuals (lines: enlarged residual vectors; geodetic: station to target)"),
+        SOURCE_LINE))
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_REPORT", alg.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
     alg.addParameter(QgsProcessingParameterFileDestination(
@@ -107,7 +110,7 @@ def add_test_parameters(alg):
         alg.addParameter(p)
 
 
-def block_output_columns(problem, result, confidence, scale, stats=None):
+def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
     """{role: (columns in the role's field order, geometries or None)} for "points",
     "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows the report
     uses. Points that take no part in the adjustment (too few active observations) have no
@@ -127,7 +130,8 @@ def block_output_columns(problem, result, confidence, scale, stats=None):
                      polygons_from_rings(rings)),
         "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
                     photos.n_points], points_z(photos.xyz)),
-        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats), None),
+        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats),
+                      lines_from_segments(residual_vectors(problem, result, residual_scale)[0])),
     }
     return content, (points, photos, controls)
 
@@ -156,7 +160,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     for n, (key, role, wkb, sink_crs) in enumerate((
             ("OUTPUT_POINTS", "points", WKB_POINTZ, crs), ("OUTPUT_ELLIPSES", "ellipses", WKB_POLYGON, crs),
             ("OUTPUT_PHOTOS", "photos", WKB_POINTZ, crs),
-            ("OUTPUT_RESIDUALS", "residuals", WKB_NOGEOMETRY, QgsCoordinateReferenceSystem()))):
+            ("OUTPUT_RESIDUALS", "residuals", WKB_LINESTRING, crs))):
         fields = make_fields(SPECS[role])
         sink, results[key] = alg.parameterAsSink(parameters, key, context, fields, wkb, sink_crs)
         columns, geometries = content[role]

@@ -203,3 +203,50 @@ def geodetic_rows(problem, result):
     return {"obs_id": g.ids, "kind": np.array([KINDS[k] for k in g.kind]), "station": ids[g.station],
             "target": ids[g.target], "residual": np.where(angular, from_radians(v, problem.geodetic_units), v),
             "unit": problem.geodetic_units, "active": g.active}
+
+
+def residual_vectors(problem, result, scale=0.0):
+    """Start and end (rows, 2, 2) in CRS coordinates of a line per residual row, and the
+    enlargement used: image measurements from the adjusted point along the ground image of the
+    residual, v_ground = M' (vx, vy, 0) |depth| / c (M the photo's rotation, depth the point's
+    distance along the camera axis), enlarged ``scale`` times; control from the given point
+    along (vE, vN); geodetic observations from station to target (not enlarged). ``scale`` 0:
+    the median image vector becomes 1/200 of the block's extent (rounded to 1, 2, 5 x 10^k)."""
+    from .rotation import rotation_matrix
+    fr = problem.frame
+    rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
+    st = result.state
+    m_tot = rotation_matrix(st.angles) @ fr.level_rotations(st.centres)        # object -> image
+    j, p = rays.photo, rays.point
+    d = np.einsum("kij,kj->ki", m_tot[j], st.points[p] - st.centres[j])
+    focal = problem.cameras.focal[problem.photos.camera[j]]
+    v_img = np.zeros((len(j), 3))
+    v_img[:, :2] = -result.ray_residual                                        # adjusted - observed
+    # mm in the image x (depth in m / principal distance in mm) = metres on the ground
+    ground = np.einsum("kji,kj->ki", m_tot[j], v_img) * (np.abs(d[:, 2]) / focal)[:, None]
+    with np.errstate(invalid="ignore"):
+        start = fr.from_frame(st.points[p])
+        extent = float(np.nanmax(np.ptp(fr.from_frame(st.points[np.isfinite(st.points).all(axis=1)])[:, :2],
+                                        axis=0))) if len(st.points) > 1 else 1.0
+    with np.errstate(invalid="ignore"):
+        level = fr.level_rotations(st.points[p])
+    en = np.einsum("kij,kj->ki", level, ground)[:, :2]                          # east, north (m)
+    if scale <= 0:
+        med = float(np.nanmedian(np.linalg.norm(en, axis=1))) if len(en) else 0.0
+        raw = extent / 200.0 / med if med > 0 else 1.0
+        e = np.floor(np.log10(raw))
+        scale = float(next((m * 10 ** e for m in (1, 2, 5, 10) if m * 10 ** e >= raw), raw))
+    with np.errstate(invalid="ignore"):     # points that took no part: NaN lines
+        gamma = fr.grid_convergence(st.points[p])
+        to_crs = fr.grid_jacobian(st.points[p]) @ np.swapaxes(grid_rotation(gamma), 1, 2)
+    image = np.stack([start[:, :2], start[:, :2] + np.einsum("kij,kj->ki", to_crs, en * scale)], axis=1)
+    c_start = ctrl.input_xyz[:, :2]
+    cv = -result.control_residual[:, :2] * ctrl.components()[:, :2]    # constrained components only
+    cg = fr.grid_convergence(ctrl.xyz)
+    c_crs = fr.grid_jacobian(ctrl.xyz) @ np.swapaxes(grid_rotation(cg), 1, 2)
+    control = np.stack([c_start, c_start + np.einsum("kij,kj->ki", c_crs, cv * scale)], axis=1)
+    parts = [image, control]
+    if geo is not None:
+        xy = fr.from_frame(st.points)[:, :2]
+        parts.append(np.stack([xy[geo.station], xy[geo.target]], axis=1))
+    return np.concatenate(parts), scale

@@ -67,3 +67,33 @@ def test_report_figures_are_inline_svg_with_their_data():
     ell = np.c_[np.full(50, 0.01), np.full(50, 0.005), np.full(50, 30.0)]
     svg = block_map(rng.uniform(0, 1000, size=(4, 2)), pts, np.array(["tie"] * 50), ell, 500.0)
     assert svg.count("<ellipse") == 50 and svg.count("<circle") == 50
+
+
+def test_residual_vectors_on_the_ground():
+    """An image residual becomes a ground vector of length |v| x depth / c (near-vertical
+    photos: depth about the flying height), pointing along the image's axes turned by kappa;
+    control vectors are (vE, vN) enlarged by the same factor."""
+    from engine.build import build_problem, tables_from_simulation
+    from engine.output import residual_vectors
+    from engine.simulate import SimulationSpec, simulate_block
+    from engine.solver import adjust
+    spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=20, seed=3)
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"])
+    res = adjust(p)
+    seg, scale = residual_vectors(p, res)
+    k = len(p.rays.photo)
+    v = -res.ray_residual
+    ground = np.linalg.norm(seg[:k, 1] - seg[:k, 0], axis=1) / scale
+    expected = np.linalg.norm(v, axis=1) * spec.flying_height / spec.focal_length
+    ok = expected > 1e-4
+    assert np.median(np.abs(ground[ok] / expected[ok] - 1)) < 0.1
+    # the strips fly east-west with kappa near 0 or 180 degrees: image x along grid east
+    d = seg[:k, 1] - seg[:k, 0]
+    kappa = np.cos(res.state.angles[p.rays.photo, 2])
+    big = np.abs(v[:, 0]) > 3 * np.abs(v[:, 1])
+    assert np.mean(np.sign(d[big, 0]) == np.sign(v[big, 0] * kappa[big])) > 0.9
+    c = p.control
+    comp = c.components()
+    cv = np.linalg.norm(seg[k:k + len(c.point), 1] - seg[k:k + len(c.point), 0], axis=1) / scale
+    assert np.allclose(cv, np.linalg.norm(-res.control_residual[:, :2] * comp[:, :2], axis=1))
