@@ -39,6 +39,9 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
                  ("test_2d", "float"), ("flag", "str"), ("reason", "str")]
 STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag", "reason")
+RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("distance", "float"), ("a", "float"),
+                 ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("confidence", "float"),
+                 ("scale", "float")]
 CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
               ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
@@ -64,6 +67,10 @@ def add_block_outputs(alg):
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (with CROSS_VALIDATION)"),
         SOURCE_VECTOR, optional=True, createByDefault=False))
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of points connected by geodetic "
+                                           "observations"), SOURCE_POLYGON, optional=True,
+        createByDefault=False))
     from qgis.core import QgsProcessingParameterString
     alg.addParameter(QgsProcessingParameterString(
         "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids, comma separated)"),
@@ -184,6 +191,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         with open(report_path, "w", encoding="utf-8") as fh:
             fh.write(html)
         results["OUTPUT_REPORT"] = report_path
+    results.update(write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs,
+                                           confidence, scale))
     if q.cross is not None:
         c = q.cross
         sink, results["OUTPUT_CROSS_VALIDATION"] = alg.parameterAsSink(
@@ -363,3 +372,32 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
                 w.writerow([la, lb, repr(float(cov[a, b])), repr(float(corr[a, b]))])
     os.replace(tmp, path)
     return {"OUTPUT_COVARIANCE": path}
+
+
+def write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs, confidence, scale):
+    """OUTPUT_RELATIVE_ELLIPSES: one ellipse per pair of points connected by geodetic
+    observations, at the pair's midpoint, with the standard deviation of their distance."""
+    from ..engine.relative import relative_covariances
+    from ..engine.output import precision_rows
+    sink, dest = alg.parameterAsSink(parameters, "OUTPUT_RELATIVE_ELLIPSES", context,
+                                     make_fields(RELATIVE_SPEC), WKB_POLYGON, crs)
+    if sink is None:
+        return {}
+    pairs, cov = relative_covariances(problem, result)
+    pts = result.state.points
+    mid = 0.5 * (pts[pairs[:, 0]] + pts[pairs[:, 1]])
+    rows = precision_rows(problem.frame, [f"{problem.points.ids[a]}-{problem.points.ids[b]}" for a, b in pairs],
+                          np.full(len(pairs), "relative"), mid, cov, np.zeros(len(pairs), int))
+    d = pts[pairs[:, 1]] - pts[pairs[:, 0]]
+    dist = np.linalg.norm(d, axis=1)
+    u = d / np.maximum(dist, 1e-300)[:, None]
+    level = problem.frame.level_rotations(pts[pairs[:, 0]])
+    ul = np.einsum("kij,kj->ki", level, u)
+    s_dist = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", ul, cov, ul), 0.0))
+    rings = ellipse_rings(problem.frame, mid, rows, confidence, scale)
+    n = len(pairs)
+    write_rows(sink, make_fields(RELATIVE_SPEC), [
+        problem.points.ids[pairs[:, 0]], problem.points.ids[pairs[:, 1]], dist, *rows.ellipse.T, s_dist,
+        np.full(n, confidence), np.full(n, scale)], polygons_from_rings(rings), feedback, "relative ellipses")
+    feedback.pushInfo(alg.tr("{} relative error ellipses").format(n))
+    return {"OUTPUT_RELATIVE_ELLIPSES": dest}

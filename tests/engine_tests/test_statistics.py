@@ -189,3 +189,31 @@ def test_statistics_after_sequential_updates_equal_fresh():
     assert np.allclose(a.ray_r, b.ray_r, atol=2e-3, equal_nan=True)
     assert np.allclose(a.ray_w, b.ray_w, atol=2e-2, equal_nan=True)
     assert np.allclose(a.control_r, b.control_r, atol=2e-3, equal_nan=True)
+
+
+def test_relative_covariances_equal_dense():
+    from engine.relative import relative_covariances
+    spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=20, crs="EPSG:32633",
+                          centre=(820000.0, 5500000.0), geodetic_points=0.3,
+                          geodetic={"slope_distance": 8, "zenith": 6, "height_difference": 5})
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32633", geodetic=t["geodetic"])
+    res = adjust(p)
+    pairs, cov = relative_covariances(p, res)
+    assert len(pairs) >= 5
+    from engine.geodetic_block import linearize_geodetic, whitening
+    s = res.state
+    resid, Ag = linearize_geodetic(p.geodetic, s.points, s.orient, p.frame, res.linearization.point_level)
+    W = whitening(p.geodetic)
+    A, _, _, N, _, keep = dense_system(p, res.linearization, res.fixed,
+                                       (W @ resid, (W @ Ag).tocsr(), p.geodetic.active.astype(float)))
+    Q = np.zeros((len(keep), len(keep)))
+    Q[np.ix_(keep, keep)] = np.linalg.inv(N)
+    n = len(p.photos.ids)
+    for (a, b), c in zip(pairs, cov):
+        ia, ib = 6 * n + 3 * a + np.arange(3), 6 * n + 3 * b + np.arange(3)
+        d = np.r_[-np.eye(3), np.eye(3)]
+        idx = np.r_[ia, ib]
+        ref = d.T @ Q[np.ix_(idx, idx)] @ d * res.variance_factor
+        assert np.allclose(c, ref, rtol=1e-7, atol=1e-12)

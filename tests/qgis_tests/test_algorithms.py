@@ -272,8 +272,18 @@ def test_block_with_geodetic_observations(run, tmp_path):
                    N_SLOPE_DISTANCE=10, N_ZENITH=10, N_HEIGHT_DIFFERENCE=8, N_DIRECTION=4,
                    N_AZIMUTH=4, N_ANGLE=4, N_HORIZONTAL_DISTANCE=6, GEODETIC_POINTS=20,
                    OUTPUT_GEODETIC=str(tmp_path / "sim" / "geodetic.csv"))
-    res = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"])
+    res = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"],
+                 OUTPUT_RELATIVE_ELLIPSES=str(tmp_path / "adj" / "relative.gpkg"))
     geo, _ = layer_rows(sim["OUTPUT_GEODETIC"])
+    # relative ellipses: the adjusted distance is at least as precise as its observation
+    rel = {(r["point_a"], r["point_b"]): r for r in layer_rows(res["OUTPUT_RELATIVE_ELLIPSES"])[0]}
+    assert len(rel) >= 10
+    for g in geo:
+        if g["kind"] == "slope_distance":
+            r = rel.get(tuple(sorted((g["station"], g["target"]))))
+            sigma = float(g["sigma"]) + float(g["sigma_ppm"] or 0) * 1e-6 * abs(float(g["value"]))
+            assert r is not None and r["s_distance"] <= sigma * res["SIGMA0"] * 1.0001   # scaled by sigma0
+            assert abs(r["distance"] - float(g["value"])) < 0.5       # slope distance vs chord
     rows, _ = layer_rows(res["OUTPUT_RESIDUALS"])
     grows = [r for r in rows if r["type"] == "geodetic"]
     assert len(grows) == len(geo) >= 46
