@@ -183,8 +183,11 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             extra.append(variance_components_section(q.vce))
         if q.cross is not None:
             extra.append(cross_validation_section(q.cross))
+        segments, r_scale = residual_vectors(problem, result)
+        vectors = segments[:len(problem.rays.photo)][problem.rays.active]
         extra.append(figures_section(problem, points, photos, controls,
-                                     all_w(problem, stats) if stats is not None else [], scale))
+                                     all_w(problem, stats) if stats is not None else [], scale, vectors,
+                                     r_scale))
         html = block_report(problem, result, points, photos, controls, settings,
                             {**timings, "writing layers (QGIS)": time.perf_counter() - t0}, title=title,
                             extra=extra)

@@ -236,10 +236,11 @@ def cross_validation_section(cv):
     return ("Control cross-validation", body)
 
 
-def figures_section(problem, points, photos, controls, w, scale):
+def figures_section(problem, points, photos, controls, w, scale, vectors=None, vector_scale=None):
     """(title, html) of the pictures (engine.report_figures): w histogram, block map, precision
     against position. ``points``/``photos``/``controls``: engine.output rows; ``w``: the
-    standardized residuals of the active observations; ``scale``: the ellipse enlargement."""
+    standardized residuals of the active observations; ``scale``: the ellipse enlargement;
+    ``vectors``: (k, 2, 2) image residual vectors on the ground (engine.output.residual_vectors)."""
     from .report_figures import block_map, precision_against_position, w_histogram
     geographic = getattr(problem.frame, "is_geographic", False)
     per_metre = 1.0 / 111320.0 if geographic else 1.0          # map units per metre, roughly
@@ -252,6 +253,7 @@ def figures_section(problem, points, photos, controls, w, scale):
     vmax = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
     v_scale = 10 ** np.floor(np.log10(extent / 30 / vmax)) if vmax > 0 else None
     parts = [w_histogram(w),
-             block_map(photos.xyz[:, :2], points.xyz[:, :2], points.kind, ell, scale, c_xy, v, v_scale),
+             block_map(photos.xyz[:, :2], points.xyz[:, :2], points.kind, ell, scale, c_xy, v, v_scale,
+                       vectors=vectors, vector_scale=vector_scale),
              precision_against_position(points.xyz[:, :2], points.ellipse[:, 0], points.sigma[:, 2])]
     return ("Figures", "".join(f"<div>{p}</div>" for p in parts if p))

@@ -65,10 +65,12 @@ def w_histogram(w, title="Standardized residuals w with the standard normal dens
 
 
 def block_map(photo_xy, point_xy, point_kind, ellipses, scale, control_xy=None, control_v=None,
-              v_scale=None, title="Block map"):
+              v_scale=None, title="Block map", vectors=None, vector_scale=None):
     """Photos (squares), points (dots; control red, check blue), error ellipses enlarged
-    ``scale`` times (a, b, azimuth in degrees from grid north, in map units) and control
-    residual vectors (east, north) enlarged ``v_scale`` times; axes in the CRS's units."""
+    ``scale`` times (a, b, azimuth in degrees from grid north, in map units), control residual
+    vectors (east, north) enlarged ``v_scale`` times and ``vectors`` ((k, 2, 2) start and end
+    of image residual vectors on the ground, already enlarged; thinned like the points); axes
+    in the CRS's units."""
     pts = np.asarray(point_xy, dtype=float)
     ok = np.isfinite(pts).all(axis=1)
     allxy = np.r_[np.asarray(photo_xy, dtype=float), pts[ok]]
@@ -95,12 +97,19 @@ def block_map(photo_xy, point_xy, point_kind, ellipses, scale, control_xy=None, 
             parts.append(f"<ellipse cx='{to_x(pts[i, 0]):.1f}' cy='{to_y(pts[i, 1]):.1f}' rx='{ry:.2f}' "
                          f"ry='{rx:.2f}' transform='rotate({az:.1f} {to_x(pts[i, 0]):.1f} {to_y(pts[i, 1]):.1f})' "
                          "fill='none' stroke='#27ae60' stroke-width='0.6'/>")
+    if vectors is not None and len(vectors):
+        vec = np.asarray(vectors, dtype=float)
+        vec = vec[np.isfinite(vec).all(axis=(1, 2))]
+        for (xa, ya), (xb, yb) in vec[::max(1, len(vec) // MAX_MARKS)]:
+            parts.append(f"<line x1='{to_x(xa):.1f}' y1='{to_y(ya):.1f}' x2='{to_x(xb):.1f}' "
+                         f"y2='{to_y(yb):.1f}' stroke='#8e44ad' stroke-width='0.6'/>")
     if control_xy is not None and len(control_xy) and v_scale:
         for (x, y), (ve, vn) in zip(np.asarray(control_xy, float), np.asarray(control_v, float)):
             if np.isfinite([x, y, ve, vn]).all():
                 parts.append(f"<line x1='{to_x(x):.1f}' y1='{to_y(y):.1f}' x2='{to_x(x + ve * v_scale):.1f}' "
                              f"y2='{to_y(y + vn * v_scale):.1f}' stroke='#c0392b' stroke-width='1.2'/>")
     note = (f"ellipses x{scale:g}" + (f", control residuals x{v_scale:g}" if v_scale else "")
+            + (f", image residuals on the ground x{vector_scale:g}" if vector_scale else "")
             + (f", every {step}th point" if step > 1 else ""))
     parts.append(f"<text x='{W - PAD - 4}' y='{PAD + 14}' font-size='11' text-anchor='end'>{html.escape(note)}</text>")
     return _svg("".join(parts), title)
