@@ -203,7 +203,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                           "reading tables (QGIS)": t_read - t0,
                                           "adjustment (engine)": t_adj - t_read,
                                           "statistics and blunder detection (engine)": t_stats - t_adj},
-                                      quality_=q)
+                                      quality_=q,
+                                      solve=q.block._solve if q.block is not None else None)
         results.update(write_covariance(self, parameters, context, feedback, problem, result,
                                         q.block._solve if q.block is not None else result.factor.solve))
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {

@@ -39,7 +39,7 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
                  ("test_2d", "float"), ("flag", "str"), ("reason", "str")]
 STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag", "reason")
-RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("distance", "float"), ("a", "float"),
+RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("relation", "str"), ("distance", "float"), ("a", "float"),
                  ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("confidence", "float"),
                  ("scale", "float")]
 CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
@@ -68,8 +68,8 @@ def add_block_outputs(alg):
         "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (with CROSS_VALIDATION)"),
         SOURCE_VECTOR, optional=True, createByDefault=False))
     alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of points connected by geodetic "
-                                           "observations"), SOURCE_POLYGON, optional=True,
+        "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of connected points (geodetic "
+                                           "observations, neighbours in photos)"), SOURCE_POLYGON, optional=True,
         createByDefault=False))
     from qgis.core import QgsProcessingParameterString
     alg.addParameter(QgsProcessingParameterString(
@@ -145,11 +145,12 @@ def block_output_columns(problem, result, confidence, scale, stats=None, residua
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
                         scale, report_settings, timings, title="SeqAdjust bundle block adjustment",
-                        quality_=None):
+                        quality_=None, solve=None):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
     ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
-    ``quality_``: the :class:`Quality` (None: quality fields NULL)."""
+    ``quality_``: the :class:`Quality` (None: quality fields NULL); ``solve``: S^-1 b of the
+    current system (default the result's factor)."""
     t0 = time.perf_counter()
     q = quality_ or Quality(result)
     stats, snooping, alpha = q.stats, q.snooping, q.alpha
@@ -195,7 +196,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             fh.write(html)
         results["OUTPUT_REPORT"] = report_path
     results.update(write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs,
-                                           confidence, scale))
+                                           confidence, scale, solve))
     if q.cross is not None:
         c = q.cross
         sink, results["OUTPUT_CROSS_VALIDATION"] = alg.parameterAsSink(
@@ -377,16 +378,27 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
     return {"OUTPUT_COVARIANCE": path}
 
 
-def write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs, confidence, scale):
-    """OUTPUT_RELATIVE_ELLIPSES: one ellipse per pair of points connected by geodetic
-    observations, at the pair's midpoint, with the standard deviation of their distance."""
-    from ..engine.relative import relative_covariances
+def write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs, confidence, scale,
+                            solve=None):
+    """OUTPUT_RELATIVE_ELLIPSES: one ellipse per pair of connected points, at the pair's
+    midpoint, with the standard deviation of their distance: pairs connected by geodetic
+    observations, and every other point with its nearest neighbour among the points of its
+    photos (at most engine.relative.MAX_PHOTO_PAIRS, the shortest)."""
+    from ..engine.relative import neighbour_pairs, photo_pair_covariances, relative_covariances
     from ..engine.output import precision_rows
     sink, dest = alg.parameterAsSink(parameters, "OUTPUT_RELATIVE_ELLIPSES", context,
                                      make_fields(RELATIVE_SPEC), WKB_POLYGON, crs)
     if sink is None:
         return {}
-    pairs, cov = relative_covariances(problem, result)
+    g_pairs, g_cov = relative_covariances(problem, result)
+    p_pairs, found = neighbour_pairs(problem, result)
+    if found > len(p_pairs):
+        feedback.pushInfo(alg.tr("{} neighbour pairs sharing photos; the {} shortest are given").format(
+            found, len(p_pairs)))
+    p_cov = photo_pair_covariances(problem, result, p_pairs, solve or result.factor.solve)
+    pairs = np.r_[g_pairs, p_pairs].astype(np.int64)
+    cov = np.r_[g_cov, p_cov]
+    relation = np.r_[np.full(len(g_pairs), "geodetic"), np.full(len(p_pairs), "photos")].astype(object)
     pts = result.state.points
     mid = 0.5 * (pts[pairs[:, 0]] + pts[pairs[:, 1]])
     rows = precision_rows(problem.frame, [f"{problem.points.ids[a]}-{problem.points.ids[b]}" for a, b in pairs],
@@ -400,7 +412,7 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     rings = ellipse_rings(problem.frame, mid, rows, confidence, scale)
     n = len(pairs)
     write_rows(sink, make_fields(RELATIVE_SPEC), [
-        problem.points.ids[pairs[:, 0]], problem.points.ids[pairs[:, 1]], dist, *rows.ellipse.T, s_dist,
+        problem.points.ids[pairs[:, 0]], problem.points.ids[pairs[:, 1]], relation, dist, *rows.ellipse.T, s_dist,
         np.full(n, confidence), np.full(n, scale)], polygons_from_rings(rings), feedback, "relative ellipses")
     feedback.pushInfo(alg.tr("{} relative error ellipses").format(n))
     return {"OUTPUT_RELATIVE_ELLIPSES": dest}

@@ -206,7 +206,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
             report_settings + q.settings, {"restoring the state (engine)": t_restore - t0,
                                            "sequential update (engine)": t_update - t_restore},
-            title="SeqAdjust sequential update", quality_=q)
+            title="SeqAdjust sequential update", quality_=q, solve=seq._solve)
         results.update(write_covariance(self, parameters, context, feedback, seq.problem, result, seq._solve))
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))

@@ -217,3 +217,20 @@ def test_relative_covariances_equal_dense():
         idx = np.r_[ia, ib]
         ref = d.T @ Q[np.ix_(idx, idx)] @ d * res.variance_factor
         assert np.allclose(c, ref, rtol=1e-7, atol=1e-12)
+
+
+def test_relative_covariances_of_points_sharing_photos_equal_dense():
+    from engine.relative import neighbour_pairs, photo_pair_covariances
+    p, res = _case("local, weighted control")
+    pairs, found = neighbour_pairs(p, res)
+    assert len(pairs) >= 10 and found == len(pairs)
+    cov = photo_pair_covariances(p, res, pairs, res.factor.solve)
+    A, _, _, N, _, keep = dense_system(p, res.linearization, res.fixed)
+    Q = np.zeros((len(keep), len(keep)))
+    Q[np.ix_(keep, keep)] = np.linalg.inv(N)
+    n = len(p.photos.ids)
+    d = np.r_[-np.eye(3), np.eye(3)]
+    for (a, b), c in zip(pairs, cov):
+        idx = np.r_[6 * n + 3 * a + np.arange(3), 6 * n + 3 * b + np.arange(3)]
+        ref = d.T @ Q[np.ix_(idx, idx)] @ d * res.variance_factor
+        assert np.allclose(c, ref, rtol=1e-7, atol=1e-14), (a, b)

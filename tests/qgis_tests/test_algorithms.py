@@ -410,3 +410,31 @@ def test_covariance_export_agrees_with_the_layers(run, block, tmp_path):
     corr = [float(r["correlation"]) for r in rows]
     assert all(-1 - 1e-9 <= c <= 1 + 1e-9 for c in corr)
     assert all(abs(float(r["correlation"]) - 1) < 1e-9 for r in rows if r["row"] == r["column"])
+
+
+def test_relative_ellipses_of_neighbours_agree_with_the_covariance_export(run, block, tmp_path):
+    """Relative ellipses of neighbours sharing photos; for one pair the standard deviation of
+    the distance equals that from the exported full covariance of the two points."""
+    import csv
+    sim, base = block
+    rel_path = str(tmp_path / "rel.gpkg")
+    res = adjust(run, sim, tmp_path / "a", OUTPUT_RELATIVE_ELLIPSES=rel_path)
+    rel = [r for r in layer_rows(res["OUTPUT_RELATIVE_ELLIPSES"])[0] if r["relation"] == "photos"]
+    assert len(rel) > 50
+    r = rel[len(rel) // 2]
+    a, b = r["point_a"], r["point_b"]
+    res2 = adjust(run, sim, tmp_path / "b", COVARIANCE_OF=f"{a},{b}", OUTPUT_COVARIANCE=str(tmp_path / "c.csv"))
+    with open(res2["OUTPUT_COVARIANCE"], newline="", encoding="utf-8") as fh:
+        cov = {(row["row"], row["column"]): float(row["covariance"]) for row in csv.DictReader(fh)}
+    pts = {p["point_id"]: p for p in layer_rows(res["OUTPUT_POINTS"])[0]}
+    d = np.array([pts[b]["X"] - pts[a]["X"], pts[b]["Y"] - pts[a]["Y"], pts[b]["Z"] - pts[a]["Z"]])
+    u = d / np.linalg.norm(d)
+    q = np.zeros((3, 3))
+    for i, ci in enumerate("ENU"):
+        for j, cj in enumerate("ENU"):
+            q[i, j] = (cov[(f"{a}:{ci}", f"{a}:{cj}")] + cov[(f"{b}:{ci}", f"{b}:{cj}")]
+                       - cov[(f"{a}:{ci}", f"{b}:{cj}")] - cov[(f"{b}:{ci}", f"{a}:{cj}")])
+    # the horizontal trace a^2 + b^2 does not depend on the axes (grid or level: they differ
+    # by the meridian convergence, 1.8 degrees here)
+    assert abs(np.sqrt(q[0, 0] + q[1, 1]) / np.hypot(r["a"], r["b"]) - 1) < 1e-6
+    assert 0.9 < np.sqrt(u @ q @ u) / r["s_distance"] < 1.1
