@@ -37,8 +37,8 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
                  ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool"),
                  ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
-                 ("test_2d", "float"), ("flag", "str"), ("reason", "str")]
-STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "flag", "reason")
+                 ("test_2d", "float"), ("external", "float"), ("flag", "str"), ("reason", "str")]
+STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "external", "flag", "reason")
 RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("relation", "str"), ("distance", "float"), ("a", "float"),
                  ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("confidence", "float"),
                  ("scale", "float")]

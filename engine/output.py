@@ -79,7 +79,8 @@ def point_rows(problem, result):
                           np.array([KIND_NAMES[k] for k in problem.points.kind]),
                           result.state.points, result.point_cov, n_rays)
     ctrl = problem.control
-    is_check = ctrl.kind == KIND_CHECK
+    # check points, and control points switched off (they then act as check points)
+    is_check = (ctrl.kind == KIND_CHECK) | ~ctrl.active
     if is_check.any():
         p = ctrl.point[is_check]
         rows.check_diff[p] = problem.frame.ground_differences(rows.xyz[p], ctrl.input_xyz[is_check])

@@ -39,6 +39,7 @@ class ObservationStatistics:
     control_w: np.ndarray
     control_tau: np.ndarray
     control_mdb: np.ndarray    # (g, 3) m
+    control_external: np.ndarray   # (g,) m: shift of the point by the largest component's MDB
     geodetic_r: np.ndarray     # (k_g,), NaN where not computed (observations between networks)
     geodetic_w: np.ndarray
     geodetic_tau: np.ndarray
@@ -147,12 +148,17 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         c_r = np.where(c_used, c_qvv / np.where(sig2 > 0, sig2, np.nan), np.nan)
         c_w = np.where(comp, cv / np.sqrt(c_qvv), np.nan)
         c_mdb = np.where(c_used, d0 * ctrl.sigma / np.sqrt(c_r), np.nan)
+        # the point moves by Q_pp P e_c nabla_c for a bias nabla_c in component c
+        c_shift = np.linalg.norm(q_point[ctrl.point] * (c_mdb / sig2)[:, None, :], axis=1)
+        c_ext = np.nanmax(np.where(np.isfinite(c_shift), c_shift, -np.inf), axis=1)
+        c_ext[~np.isfinite(c_ext)] = np.nan
     g_r, g_w, g_mdb = _geodetic(problem, result, d0)
     vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
     return ObservationStatistics(
         geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb,
         ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_mdb=mdb, ray_external=external,
-        control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb, dof=result.dof,
+        control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb,
+        control_external=c_ext, dof=result.dof,
         vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global))
 
 
@@ -227,9 +233,11 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
     residual layer lists them): redundancy (of a ray or control point: the sum over its
     components, so that the rows sum to the degrees of freedom), w, tau and MDB (mm for image
     measurements, m for control, the observation's unit for geodetic ones) of its component
-    with the largest |w|, the 2D test of rays, and the flag "ok", "suspect" (|w| or the 2D test
-    above its critical value at ``alpha``), "off", "check" or "rejected" (``rejected``: {row:
-    reason} from engine.snooping.rejected_rows, the reason in "reason")."""
+    with the largest |w|, the 2D test of rays, the external reliability (m: how far the
+    observation's MDB would move its point; not for geodetic observations), and the flag "ok",
+    "suspect" (|w| or the 2D test above its critical value at ``alpha``), "off", "check" or
+    "rejected" (``rejected``: {row: reason} from engine.snooping.rejected_rows, the reason in
+    "reason")."""
     from .geodetic import ANGULAR
     from .geodetic_tables import from_radians
     crit_w = float(norm.ppf(1 - alpha / 2))
@@ -261,6 +269,7 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
         "tau": np.r_[rtau, ctau, stats.geodetic_tau],
         "mdb": np.r_[r_mdb, cm, g_mdb],
         "test_2d": np.r_[stats.ray_t, np.full(len(ctrl.point) + k_g, np.nan)],
+        "external": np.r_[stats.ray_external, stats.control_external, np.full(k_g, np.nan)],
     }
     active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool)]
     with np.errstate(invalid="ignore"):

@@ -234,3 +234,21 @@ def test_relative_covariances_of_points_sharing_photos_equal_dense():
         idx = np.r_[6 * n + 3 * a + np.arange(3), 6 * n + 3 * b + np.arange(3)]
         ref = d.T @ Q[np.ix_(idx, idx)] @ d * res.variance_factor
         assert np.allclose(c, ref, rtol=1e-7, atol=1e-14), (a, b)
+
+
+def test_external_reliability_of_a_ray_is_the_shift_of_its_point_by_its_mdb():
+    """Put the MDB of one coordinate into the observation and adjust again: the point moves
+    by the external reliability (linear: to 1 %)."""
+    p, res = _case("local, weighted control")
+    st = observation_statistics(p, res)
+    cnt = np.bincount(p.rays.point)
+    a = next(i for i in range(len(p.rays.photo)) if cnt[p.rays.point[i]] >= 4
+             and not res.fixed[p.rays.point[i]].any())
+    shifts = []
+    for c in (0, 1):
+        q, _ = _case("local, weighted control")
+        q.rays.xy[a, c] += st.ray_mdb[a, c]
+        moved = adjust(q).state.points[p.rays.point[a]] - res.state.points[p.rays.point[a]]
+        shifts.append(np.linalg.norm(moved))
+    # the statistics report the larger of the two coordinates' shifts
+    assert abs(max(shifts) / st.ray_external[a] - 1) < 0.01

@@ -111,6 +111,9 @@ def test_keys_off_equal_a_fresh_adjustment_and_back_on_return(run, block, tmp_pa
     assert_same_block(upd, fresh)
     res = {r["key"]: r for r in _read_csv(upd["OUTPUT_RESIDUALS"])}
     assert all(res[k]["active"].lower() in ("0", "false") for k in keys + [gcp])
+    # the control point switched off acts as a check point: its discrepancy in the points layer
+    pt = next(r for r in layer_rows(upd["OUTPUT_POINTS"])[0] if r["point_id"] == gcp[4:])
+    assert pt["dX"] is not None and abs(pt["dX"]) < 0.5
     # back on from the new state: the first adjustment again
     back = run("seqadjust:updateadjustment", {
         "STATE": upd["OUTPUT_STATE"], "ACTIVATE": ";".join(keys + [gcp]), **_outputs(tmp_path / "back")})
