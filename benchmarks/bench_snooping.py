@@ -6,7 +6,9 @@ Blunders of 30 to 50 micrometres (image noise 5 micrometres; the block's smalles
 24) are added to x of measurements of 10 tie points seen 5 times or more. Timed: the adjustment
 (from the approximations, with every covariance), the observation statistics once, and the data
 snooping (sequential set-up, one statistics computation per step, the rejections as sequential
-updates, the final relinearization to convergence). Results: benchmarks/results/snooping.json.
+updates, the final relinearization to convergence); then the cross-validation of all control
+points by sequential downdates, and the variance component estimation (iterated, each iteration
+one statistics computation and one warm re-adjustment). Results: benchmarks/results/snooping.json.
 """
 import argparse
 import json
@@ -58,13 +60,24 @@ def main():
     rep = data_snooping(seq, max_rejections=args.max_rejections)
     t_snoop = time.perf_counter() - t0
     keys = [r.key for r in rep.rejections]
+    from engine.cross_validation import cross_validate_control
+    from engine.vce import estimate_variance_components
+    t0 = time.perf_counter()
+    cv = cross_validate_control(seq)
+    t_cv = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _, vce = estimate_variance_components(p, seq.result())
+    t_vce = time.perf_counter() - t0
     out = {"case": args.case, "photos": len(p.photos.ids), "measurements": len(p.rays.photo),
            "adjustment_s": t_adjust, "statistics_s": t_stats, "snooping_s": t_snoop,
            "ratio": t_snoop / t_adjust, "rejected": len(keys),
            "planted_found": len(planted & set(keys)), "planted": len(planted),
            "other_rejected": len(set(keys) - planted), "stopped": rep.stopped,
            "first_10_are_planted": set(keys[:10]) == planted,
-           "w_of_others": [round(abs(r.w), 2) for r in rep.rejections if r.key not in planted]}
+           "w_of_others": [round(abs(r.w), 2) for r in rep.rejections if r.key not in planted],
+           "cross_validation_s": t_cv, "control_points": len(cv.rows),
+           "variance_components_s": t_vce, "vce_iterations": vce.iterations,
+           "vce_factors": {g: round(float(f), 4) for g, f in zip(vce.groups, vce.factors)}}
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "snooping.json"), "w") as fh:
         json.dump(out, fh, indent=2)

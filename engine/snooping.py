@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import norm
 
-from .observation_keys import control_keys, ray_keys
 from .sequential import UndeterminedError, UpdateReport
 from .statistics import observation_statistics
 
@@ -40,6 +39,16 @@ class SnoopingReport:
     stopped: str = ""
     critical_value: float = 0.0
     seconds: float = 0.0
+
+
+def _key(problem, kind, i):
+    """The observation's key (as the residual layer's), for one observation."""
+    if kind == "image":
+        r = problem.rays
+        return f"{problem.photos.ids[r.photo[i]]}/{problem.points.ids[r.point[i]]}"
+    if kind == "control":
+        return f"GCP:{problem.points.ids[problem.control.point[i]]}"
+    return str(problem.geodetic.ids[i])
 
 
 def test_values(problem, stats):
@@ -71,7 +80,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
         if len(report.rejections) >= max_rejections:
             report.stopped = f"MAX_REJECTIONS ({max_rejections}) reached"
             break
-        stats = observation_statistics(prob, seq.result(), alpha, power)
+        stats = observation_statistics(prob, seq.result(), alpha, power, tests_only=True)
         candidates = []
         for kind, idx, w in test_values(prob, stats):
             ok = np.isfinite(w) & (w > report.critical_value)
@@ -80,8 +89,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
             report.stopped = "no test value above the critical value"
             break
         for v, kind, i in sorted(candidates, reverse=True):
-            key = (str(ray_keys(prob)[i]) if kind == "image" else str(control_keys(prob)[i])
-                   if kind == "control" else str(prob.geodetic.ids[i]))
+            key = _key(prob, kind, i)
             try:
                 seq.update(**{f"{SWITCH[kind]}_off": [i]})
             except UndeterminedError as exc:
@@ -97,7 +105,9 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
             report.stopped = "the remaining suspects cannot be removed"
             break
     if relinearize and report.rejections:
-        seq._readjust("after data snooping", UpdateReport(), 1, converge=True)
+        # one Gauss-Newton iteration from the sequentially updated solution (which is within the
+        # second order of the removals of the optimum): the final linearization and covariances
+        seq._readjust("after data snooping", UpdateReport(), 1, converge=False)
     report.seconds = time.perf_counter() - t0
     return report
 

@@ -15,7 +15,9 @@ For a ray a = (photo j, point p) with rows [B C]: A Q_xx A' = B Q_jj B' + C Q_pp
 + (B Q_jp C')', and Q_jp = -[S^-1 W V^-1]_jp = -sum_j' Z_jj' W_j'p V_p^-1, whose blocks Z of
 S^-1 are all on the band of the selected inverse (the photos that see a point are coupled).
 External reliability: the shift of the ray's point caused by its MDB,
-    nabla x_p = (Q_pj B' + Q_pp C') P_a e_c nabla_c   (metres, the larger of x and y).
+    nabla x_p = (Q_pj B' + Q_pp C') P_a e_c nabla_c   (metres, the larger of x and y);
+for control Q_pp P e_c nabla_c; for a geodetic observation Q_c a' nabla / sigma^2 of its
+network's points (the largest).
 Global test: v'Pv against chi-square(dof) at ALPHA_GLOBAL, two-sided.
 """
 from dataclasses import dataclass
@@ -44,6 +46,7 @@ class ObservationStatistics:
     geodetic_w: np.ndarray
     geodetic_tau: np.ndarray
     geodetic_mdb: np.ndarray   # (k_g,) rad or m
+    geodetic_external: np.ndarray   # (k_g,) m: the largest shift of a network point by the MDB
     dof: int
     vpv: float
     sigma0: float
@@ -97,8 +100,11 @@ def photo_point_cross(structure, z, normals, inverses, ray_photo):
     return out
 
 
-def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05):
-    """:class:`ObservationStatistics` of a converged :class:`BlockResult` (with covariances)."""
+def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,
+                           tests_only=False):
+    """:class:`ObservationStatistics` of a converged :class:`BlockResult` (with covariances).
+    ``tests_only``: w and tau only (what data snooping needs at each step); the other fields
+    are NaN."""
     lin, st = result.linearization, result.structure
     rays, ctrl = problem.rays, problem.control
     scale = result.variance_factor or 1.0
@@ -127,11 +133,13 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         t = (qvv[:, 1, 1] * v[:, 0] ** 2 - 2 * qvv[:, 0, 1] * v[:, 0] * v[:, 1]
              + qvv[:, 0, 0] * v[:, 1] ** 2) / det
         mdb = d0 * rays.sigma / np.sqrt(r)
-        # shift of the point by the MDB of each coordinate: (Q_pj B' + Q_pp C') P e_c nabla_c
-        g = (np.matmul(np.swapaxes(q_jp, 1, 2), np.swapaxes(B, 1, 2))
-             + np.matmul(q_point[rays.point], np.swapaxes(C, 1, 2)))     # (k, 3, 2)
-        shift = g * (mdb / rays.sigma ** 2)[:, None, :]
-        external = np.linalg.norm(shift, axis=1).max(axis=1)
+        external = np.full(len(rays.photo), np.nan)
+        if not tests_only:
+            # shift of the point by the MDB of each coordinate: (Q_pj B' + Q_pp C') P e_c nabla_c
+            g = (np.matmul(np.swapaxes(q_jp, 1, 2), np.swapaxes(B, 1, 2))
+                 + np.matmul(q_point[rays.point], np.swapaxes(C, 1, 2)))     # (k, 3, 2)
+            shift = g * (mdb / rays.sigma ** 2)[:, None, :]
+            external = np.linalg.norm(shift, axis=1).max(axis=1)
     ok = np.isfinite(q_jp).all(axis=(1, 2))
     for a in (r, w, mdb):
         a[~ok] = np.nan
@@ -152,10 +160,10 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         c_shift = np.linalg.norm(q_point[ctrl.point] * (c_mdb / sig2)[:, None, :], axis=1)
         c_ext = np.nanmax(np.where(np.isfinite(c_shift), c_shift, -np.inf), axis=1)
         c_ext[~np.isfinite(c_ext)] = np.nan
-    g_r, g_w, g_mdb = _geodetic(problem, result, d0)
+    g_r, g_w, g_mdb, g_ext = _geodetic(problem, result, d0)
     vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
     return ObservationStatistics(
-        geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb,
+        geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb, geodetic_external=g_ext,
         ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_mdb=mdb, ray_external=external,
         control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb,
         control_external=c_ext, dof=result.dof,
@@ -170,10 +178,10 @@ def _geodetic(problem, result, d0):
     from .geodetic_block import linearize_geodetic
     obs = problem.geodetic
     k = 0 if obs is None else len(obs.ids)
-    r, w, mdb = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
+    r, w, mdb, ext = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
     st = result.structure
     if not k or st.clusters is None:
-        return r, w, mdb
+        return r, w, mdb, ext
     cl, m = st.clusters, len(problem.points.ids)
     s = result.state
     _, A = linearize_geodetic(obs, s.points, s.orient, problem.frame, result.linearization.point_level)
@@ -225,7 +233,13 @@ def _geodetic(problem, result, d0):
             r[rows] = rr
             w[rows] = v[rows] / np.sqrt(np.diag(qvv))
             mdb[rows] = d0 * obs.sigma[rows] / np.sqrt(rr)
-    return r, w, mdb
+            # the network's points move by Q_c a_i' nabla_i / sigma_i^2 (its points' unknowns
+            # come first in the local numbering, three each)
+            shift = (a @ qcs[kk][pos]) * (mdb[rows] / obs.sigma[rows] ** 2)[:, None]
+            n_pts = int(np.count_nonzero(st.cluster_groups[kk].unknowns[pos] < 3 * m)) // 3
+            tri = shift[:, :3 * n_pts].reshape(len(rows), n_pts, 3)
+            ext[rows] = np.linalg.norm(tri, axis=2).max(axis=1) if n_pts else np.nan
+    return r, w, mdb, ext
 
 
 def observation_rows(problem, stats, alpha=0.001, rejected=None):
@@ -234,7 +248,8 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
     components, so that the rows sum to the degrees of freedom), w, tau and MDB (mm for image
     measurements, m for control, the observation's unit for geodetic ones) of its component
     with the largest |w|, the 2D test of rays, the external reliability (m: how far the
-    observation's MDB would move its point; not for geodetic observations), and the flag "ok",
+    observation's MDB would move its point, the farthest moved point of a network for a
+    geodetic observation), and the flag "ok",
     "suspect" (|w| or the 2D test above its critical value at ``alpha``), "off", "check" or
     "rejected" (``rejected``: {row: reason} from engine.snooping.rejected_rows, the reason in
     "reason")."""
@@ -269,7 +284,7 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
         "tau": np.r_[rtau, ctau, stats.geodetic_tau],
         "mdb": np.r_[r_mdb, cm, g_mdb],
         "test_2d": np.r_[stats.ray_t, np.full(len(ctrl.point) + k_g, np.nan)],
-        "external": np.r_[stats.ray_external, stats.control_external, np.full(k_g, np.nan)],
+        "external": np.r_[stats.ray_external, stats.control_external, stats.geodetic_external],
     }
     active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool)]
     with np.errstate(invalid="ignore"):

@@ -117,6 +117,7 @@ def test_geodetic_statistics_equal_dense_and_redundancy_sums_to_dof():
     total = np.nansum(st.ray_r) + np.nansum(st.control_r) + np.nansum(st.geodetic_r)
     assert abs(total - res.dof) < 1e-6 * res.dof
     assert np.isfinite(st.geodetic_w).all()
+    assert np.all(st.geodetic_external[p.geodetic.active] > 0)
     # dense: Q_vv = C - A N^-1 A' for the geodetic rows (the whitened system's N)
     geo = p.geodetic
     s = res.state
