@@ -130,16 +130,25 @@ def test_a_distance_off_by_5_cm_is_found_in_a_block_with_geodetic_observations()
                           centre=(600000.0, 5100000.0), image_noise=0.003,
                           geodetic={"slope_distance": 12, "zenith": 10, "height_difference": 8},
                           geodetic_points=0.15)
-    t = tables_from_simulation(simulate_block(spec))
+    clean = tables_from_simulation(simulate_block(spec))
+    t = dict(clean)
     g = t["geodetic"]
     cols = {k: np.asarray(v, dtype=object).copy() for k, v in g.columns.items()}
     i = next(n for n, k in enumerate(cols["kind"]) if k == "slope_distance")
     cols["value"][i] = float(cols["value"][i]) + 0.05
     t["geodetic"] = Table(g.name, cols, g.rows, g.fields)
-    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
-                      crs="EPSG:32632", geodetic=t["geodetic"])
+
+    def problem(tables):
+        return build_problem(tables["cameras"], tables["photos"], tables["measurements"], tables["control"],
+                             frame="geodetic", crs="EPSG:32632", geodetic=tables["geodetic"])
+    p = problem(t)
     seq = SequentialBlock(p, adjust(p))
     rep = data_snooping(seq)
-    assert [r.key for r in rep.rejections][:1] == [str(cols["obs_id"][i])]
-    assert rep.rejections[0].kind == "geodetic"
-    assert not p.geodetic.active[i]
+    assert [r.key for r in rep.rejections] == [str(cols["obs_id"][i])]      # it, and nothing else
+    assert rep.rejections[0].kind == "geodetic" and not p.geodetic.active[i]
+    q = problem(clean)
+    q.geodetic.active[i] = False
+    ref = adjust(q)
+    res = seq.result()
+    assert res.dof == ref.dof
+    assert np.abs(res.state.points - ref.state.points).max() < 1e-4
