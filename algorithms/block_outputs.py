@@ -174,7 +174,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         columns, geometries = content[role]
         write_rows(sink, fields, columns, geometries, feedback, role)
         feedback.setProgress(82 + 4 * n)
-        StylePostProcessor.attach(context, results[key], role if role != "residuals" else None,
+        StylePostProcessor.attach(context, results[key], role,
                                   {"seqadjust/role": role, "seqadjust/state": state_path or ""})
     report_path = alg.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
     if report_path:

@@ -7,7 +7,7 @@ import sys
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 from qgis.core import (QgsApplication, QgsCategorizedSymbolRenderer, QgsFillSymbol,  # noqa: E402
-                       QgsMarkerSymbol, QgsRendererCategory, QgsSingleSymbolRenderer,
+                       QgsLineSymbol, QgsMarkerSymbol, QgsRendererCategory, QgsSingleSymbolRenderer,
                        QgsVectorLayer)
 
 OUT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "resources", "styles")
@@ -41,11 +41,27 @@ def photos_style():
     return layer
 
 
+FLAGS = [("ok", "#7b3294", "0.3"), ("suspect", "#e66101", "0.8"), ("rejected", "#d7191c", "0.8"),
+         ("off", "#9e9e9e", "0.3"), ("check", "#1a9641", "0.5")]
+
+
+def residuals_style():
+    """Residual lines by flag: the suspect and rejected ones stand out."""
+    layer = QgsVectorLayer("LineString?field=flag:string", "residuals", "memory")
+    cats = [QgsRendererCategory(f, QgsLineSymbol.createSimple({"line_color": color, "line_width": width}), f)
+            for f, color, width in FLAGS]
+    cats.append(QgsRendererCategory(None, QgsLineSymbol.createSimple({"line_color": "#7b3294",
+                                                                      "line_width": "0.3"}), "no tests"))
+    layer.setRenderer(QgsCategorizedSymbolRenderer("flag", cats))
+    return layer
+
+
 def main():
     app = QgsApplication([], False)
     app.initQgis()
     os.makedirs(OUT, exist_ok=True)
-    for name, make in (("points", points_style), ("ellipses", ellipses_style), ("photos", photos_style)):
+    for name, make in (("points", points_style), ("ellipses", ellipses_style), ("photos", photos_style),
+                       ("residuals", residuals_style)):
         layer = make()
         msg, ok = layer.saveNamedStyle(os.path.join(OUT, name + ".qml"))
         if not ok:

@@ -254,6 +254,7 @@ def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
     params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
               "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"]}
     params.update({k: str(tmp_path / v) for k, v in ADJ_OUT.items()})
+    params["OUTPUT_RESIDUALS"] = str(tmp_path / "residuals.gpkg")       # lines (a CSV drops them)
     processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(),
                                  context=ctx)
     layers = {lyr.source().split("|")[0]: lyr for lyr in project.mapLayers().values()}
@@ -262,6 +263,8 @@ def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
     assert pts.renderer().classAttribute() == "kind"
     ell = layers[str(tmp_path / "ellipses.gpkg")]
     assert ell.renderer().symbol().symbolLayer(0).brushStyle() == 0   # Qt.NoBrush: outline only
+    res = next(lyr for src, lyr in layers.items() if src.startswith(str(tmp_path / "residuals")))
+    assert res.renderer().type() == "categorizedSymbol" and res.renderer().classAttribute() == "flag"
     project.clear()
 
 
