@@ -3,8 +3,7 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingOutputNumber, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
-                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination,
-                       QgsProcessingParameterNumber)
+                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination)
 
 from ..engine.geodetic import ANGULAR, KINDS
 from ..engine.geodetic_tables import build_network, from_radians
@@ -15,8 +14,7 @@ from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, StylePostProcessor, eng
                    make_fields, points_z, polygons_from_rings, write_rows)
 from .block_adjustment import GEODETIC_FIELDS, _crs_for_engine
 from .block_outputs import ELLIPSE_SPEC, POINT_SPEC
-from .compat import (NUMBER_DOUBLE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
-                     WKB_POINTZ, WKB_POLYGON)
+from .compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
 
 FRAMES = ["geodetic", "local"]
 POINT_FIELDS = [("point_id", "Point id field"), ("X", "X field"), ("Y", "Y field"), ("Z", "Z field"),
