@@ -194,7 +194,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Measurement units", units), ("Variance factor", options.variance_factor),
             ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
         q = quality(self, parameters, context, feedback, lambda r: SequentialBlock(problem, r, options),
-                    result, problem)
+                    result, problem, options)
         result = q.result
         t_stats = time.perf_counter()
         report_settings += q.settings

@@ -273,10 +273,11 @@ class Quality:
     block: object = None          # the SequentialBlock eliminated or cross-validated in
 
 
-def quality(alg, parameters, context, feedback, seq_factory, result, problem):
+def quality(alg, parameters, context, feedback, seq_factory, result, problem, options=None):
     """Variance components (VARIANCE_COMPONENTS), then blunder detection as BLUNDERS asks,
     then control cross-validation (CROSS_VALIDATION): a :class:`Quality`. ``seq_factory(result)``
-    gives a SequentialBlock at ``result`` (for eliminating and cross-validating)."""
+    gives a SequentialBlock at ``result`` (for eliminating and cross-validating); ``options``:
+    the engine.solver.SolverOptions of the re-adjustments."""
     from ..engine.cross_validation import cross_validate_control
     from ..engine.snooping import data_snooping
     from ..engine.statistics import observation_statistics
@@ -287,7 +288,7 @@ def quality(alg, parameters, context, feedback, seq_factory, result, problem):
         from ..engine.vce import estimate_variance_components
         fb = EngineFeedback(feedback, 76, 80)
         q.result, q.vce = engine_errors(lambda: estimate_variance_components(
-            problem, result, None, 10, fb.progress, fb.is_cancelled))
+            problem, result, options, 10, fb.progress, fb.is_cancelled))
         for name, f, r in zip(q.vce.groups, q.vce.factors, q.vce.redundancy):
             feedback.pushInfo(alg.tr("Variance component {}: sigma factor {:.3f} (redundancy {:.1f})").format(
                 name, f, r))

@@ -196,7 +196,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         updated = result
         q = quality(self, parameters, context, feedback,
                     lambda r: seq if r is updated else SequentialBlock(seq.problem, r, options),
-                    result, seq.problem)
+                    result, seq.problem, options)
         result = q.result
         if q.block is not None:
             seq = q.block

@@ -51,7 +51,7 @@ def _key(problem, kind, i):
     return str(problem.geodetic.ids[i])
 
 
-def test_values(problem, stats):
+def tested_values(problem, stats):
     """[(kind, index array, |w| array)] of the active observations (NaN where not testable)."""
     rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
     with np.errstate(invalid="ignore"):
@@ -82,7 +82,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
             break
         stats = observation_statistics(prob, seq.result(), alpha, power, tests_only=True)
         candidates = []
-        for kind, idx, w in test_values(prob, stats):
+        for kind, idx, w in tested_values(prob, stats):
             ok = np.isfinite(w) & (w > report.critical_value)
             candidates += [(float(v), kind, int(i)) for v, i in zip(w[ok], idx[ok]) if (kind, int(i)) not in refused]
         if not candidates:

@@ -103,8 +103,8 @@ def photo_point_cross(structure, z, normals, inverses, ray_photo):
 def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,
                            tests_only=False):
     """:class:`ObservationStatistics` of a converged :class:`BlockResult` (with covariances).
-    ``tests_only``: w and tau only (what data snooping needs at each step); the other fields
-    are NaN."""
+    ``tests_only``: without the external reliability of the rays (NaN), the costliest part
+    that data snooping does not need at each step."""
     lin, st = result.linearization, result.structure
     rays, ctrl = problem.rays, problem.control
     scale = result.variance_factor or 1.0
@@ -171,9 +171,10 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
 
 
 def _geodetic(problem, result, d0):
-    """(r, w, MDB) of the geodetic observations, network by network: Q_vv = Q_ll -/+ A Q_c A'
-    with Q_c the network's full cofactor block and Q_ll its observations' covariance
-    (correlated groups included; r_i = (Q_vv P)_ii with P the inverse of the active ones')."""
+    """(r, w, MDB, external reliability) of the geodetic observations, network by network:
+    Q_vv = Q_ll -/+ A Q_c A' with Q_c the network's full cofactor block and Q_ll its
+    observations' covariance (correlated groups included; r_i = (Q_vv P)_ii with P the inverse
+    of the active ones'; the external reliability with the observation's own weight)."""
     from .covariance import cluster_cofactors
     from .geodetic_block import linearize_geodetic
     obs = problem.geodetic
