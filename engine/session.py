@@ -37,6 +37,16 @@ class AdjustmentSession:
         self.block = restore(problem, data, self.options)
         self._result = self.block.result()
         self._rows = None
+        self.rejected = {}          # residual row -> reason, of data snooping in this session
+
+    def _active_row(self, i):
+        p = self.problem
+        k, g = len(p.rays.photo), len(p.control.point)
+        if i < k:
+            return bool(p.rays.active[i])
+        if i < k + g:
+            return bool(p.control.active[i - k])
+        return bool(p.geodetic.active[i - k - g])
 
     @property
     def problem(self):
@@ -85,7 +95,9 @@ class AdjustmentSession:
             from .statistics import observation_rows, observation_statistics
             alpha = float(self.settings.get("alpha", 0.001))
             stats = observation_statistics(self.problem, self._result, alpha)
-            self._rows = observation_rows(self.problem, stats, alpha)
+            # rejected by data snooping and not switched on again since
+            rejected = {i: why for i, why in self.rejected.items() if not self._active_row(i)}
+            self._rows = observation_rows(self.problem, stats, alpha, rejected)
         return self._rows
 
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
@@ -97,6 +109,18 @@ class AdjustmentSession:
         apply_keys(self.problem, flags, on, True, "ACTIVATE")
         report = self.block.update(**changes(self.problem, flags), relinearize=relinearize,
                                    drop_undetermined=drop_undetermined)
+        self._result = self.block.result()
+        self._rows = None
+        return report
+
+    def snoop(self, max_rejections=20):
+        """Data snooping on the current adjustment (engine.snooping), at the state's ALPHA; the
+        :class:`engine.snooping.SnoopingReport`."""
+        from .snooping import data_snooping
+        from .snooping import rejected_rows
+        report = data_snooping(self.block, float(self.settings.get("alpha", 0.001)),
+                               max_rejections=max_rejections)
+        self.rejected.update(rejected_rows(self.problem, report))
         self._result = self.block.result()
         self._rows = None
         return report

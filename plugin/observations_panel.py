@@ -102,6 +102,7 @@ class ObservationsDock(QgsDockWidget):
         self.layers = {}
         self._task = None
         self._pending_state = None
+        self.last_snooping = None
         self.setObjectName("SeqAdjustObservations")
         self.setWindowTitle(self.tr("SeqAdjust observations"))
         body = QWidget(self)
@@ -115,7 +116,10 @@ class ObservationsDock(QgsDockWidget):
         self.save_button = QPushButton(self.tr("Save state..."))
         self.off_button = QPushButton(self.tr("Switch selected features off"))
         self.on_button = QPushButton(self.tr("Switch selected features on"))
-        for b in (self.load_button, self.save_button, self.off_button, self.on_button):
+        self.snoop_button = QPushButton(self.tr("Eliminate blunders"))
+        self.snoop_button.setToolTip(self.tr("Data snooping: switch off the observation with the largest "
+                                             "|w| above the critical value, update, and again"))
+        for b in (self.load_button, self.save_button, self.off_button, self.on_button, self.snoop_button):
             row.addWidget(b)
         lay.addLayout(row)
         row = QHBoxLayout()
@@ -151,6 +155,7 @@ class ObservationsDock(QgsDockWidget):
         self.save_button.clicked.connect(self._save_state)
         self.off_button.clicked.connect(lambda: self.switch_selected(False))
         self.on_button.clicked.connect(lambda: self.switch_selected(True))
+        self.snoop_button.clicked.connect(self.eliminate_blunders)
         QgsProject.instance().layersAdded.connect(self._watch_layers)
         self._set_busy(False)
 
@@ -188,6 +193,25 @@ class ObservationsDock(QgsDockWidget):
             return self._with_content(session, report)
         self._run(self.tr("SeqAdjust: switching {} off, {} on").format(len(off), len(on)), work,
                   lambda payload: self._show(payload[1], payload[2]))
+
+    def eliminate_blunders(self):
+        """Data snooping on the panel's adjustment in a background task; the layers follow."""
+        if self.session is None or self.busy:
+            self._fail(self.tr("No adjustment loaded") if self.session is None
+                       else self.tr("An update is still running"))
+            return
+        session = self.session
+
+        def work(task):
+            report = session.snoop()
+            self.last_snooping = report
+            return self._with_content(session, None)
+        def done(payload):
+            rep = self.last_snooping
+            self._show(payload[1], None)
+            self.status.setText(self.status.text() + self.tr("; data snooping: {} rejected ({})").format(
+                len(rep.rejections), rep.stopped))
+        self._run(self.tr("SeqAdjust: data snooping"), work, done)
 
     def switch_selected(self, active, layer=None):
         """Switch the observations of the selected features of ``layer`` (default: the active
@@ -228,7 +252,7 @@ class ObservationsDock(QgsDockWidget):
 
     def _set_busy(self, busy):
         self.model.enabled = not busy
-        for b in (self.load_button, self.save_button, self.off_button, self.on_button):
+        for b in (self.load_button, self.save_button, self.off_button, self.on_button, self.snoop_button):
             b.setEnabled(not busy)
         if busy:
             self.status.setText(self.tr("Updating..."))

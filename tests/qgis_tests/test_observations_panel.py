@@ -189,3 +189,53 @@ def test_plugin_adds_the_panel_and_removes_it(qgis_app):
     plugin.unload()
     assert plugin.dock is None
     iface.removeDockWidget.assert_called_once()
+
+
+def test_eliminate_blunders_from_the_panel(qgis_app, tmp_path):
+    """A 40 micrometre blunder planted in one measurement: the panel's data snooping rejects
+    it in the background and the residual layer shows it rejected with its reason."""
+    import csv
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+    from seqadjust.plugin.observations_panel import ObservationsDock
+    sim = simulate(lambda a, p: processing.run(a, p), tmp_path / "sim", STRIPS=2, PHOTOS_PER_STRIP=5,
+                   POINTS_PER_PHOTO=25, SEED=6, CHECK_POINTS=3, CRS="EPSG:32632",
+                   CENTRE="480000,5100000 [EPSG:32632]", IMAGE_NOISE=0.003)
+    with open(sim["OUTPUT_MEASUREMENTS"], newline="", encoding="utf-8") as fh:
+        meas = list(csv.DictReader(fh))
+    count = {}
+    for m in meas:
+        count[m["point_id"]] = count.get(m["point_id"], 0) + 1
+    i = next(n for n, m in enumerate(meas) if count[m["point_id"]] >= 4)
+    meas[i]["x"] = str(float(meas[i]["x"]) + 0.040)
+    key = f"{meas[i]['photo_id']}/{meas[i]['point_id']}"
+    path = tmp_path / "blunder.csv"
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(meas[0]))
+        w.writeheader()
+        w.writerows(meas)
+    project = QgsProject.instance()
+    project.clear()
+    dock = ObservationsDock(None)
+    g = tmp_path / "adj.gpkg"
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"], "MEASUREMENTS": str(path),
+              "CONTROL": sim["OUTPUT_CONTROL"], "OUTPUT_STATE": str(tmp_path / "adj.seqstate")}
+    for k, table in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
+                     ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals")):
+        params[k] = f"ogr:dbname='{g}' table=\"{table}\" (geom)"
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(), context=ctx)
+    _wait(dock, lambda: dock.session is not None)
+    reports = []
+    dock.updated.connect(reports.append)
+    dock.eliminate_blunders()
+    assert dock.busy
+    _wait(dock, lambda: reports)
+    assert key in [r.key for r in dock.last_snooping.rejections]
+    res = _features(dock.layers["residuals"][0], "key")
+    assert res[key]["flag"] == "rejected" and "data snooping" in res[key]["reason"]
+    assert not res[key]["active"]
+    assert "data snooping" in dock.status.text()
+    dock.unload()
+    project.clear()
