@@ -75,7 +75,22 @@ x = x0 - c (M dX)_1/(M dX)_3, y = y0 - c (M dX)_2/(M dX)_3 with dX = point - pro
 Residuals v = adjusted - observed: vx, vy (mm) for image measurements, vE, vN, vU (m, along east,
 north, up at the point) for control. Point sigmas along grid east, north, up (m); ellipse axes are
 1-sigma semi-axes, azimuth in degrees clockwise from grid north; the ellipse polygons are drawn at
-the Confidence level and enlarged Ellipse scale times (0 = automatic).</p>"""
+the Confidence level and enlarged Ellipse scale times (0 = automatic). The residual layer draws
+image residuals enlarged on the ground from the adjusted point, control residual vectors and
+geodetic observations from station to target (a CSV output keeps the attributes only).</p>
+<h3>Quality control</h3>
+<p><b>Blunder detection</b>: <i>report</i> (default) gives every observation's redundancy number,
+w (standardized residual, a-priori sigma0), tau (a-posteriori), MDB at ALPHA and POWER and its
+effect on the points (external reliability), the 2D test of each image measurement, and the
+global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
+<i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
+value is switched off by a sequential update, the tests are computed again, up to
+MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
+<b>Variance components</b> estimates the factor of the stated sigmas per group (image
+measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
+leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
+relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
+covariance and correlation of chosen points and photos (CSV).</p>"""
 
 
 class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
