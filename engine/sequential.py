@@ -101,6 +101,7 @@ class SequentialBlock:
         self.gC = [a.copy() for a in nm.gC] if nm.gC is not None else []
         self.WC = [a.copy() for a in nm.WC] if nm.WC is not None else []
         self._geodetic_lin = None      # (A, residual) of the geodetic observations at the base
+        self.ray_aqa = None            # (k, 2, 2) A Q A' of the rays, kept current when set
         self.fixed = result.fixed.copy()
         # points whose parameters left (or never took part)
         self.left = (result.absent.copy() if result.absent is not None else np.zeros(m, dtype=bool))
@@ -794,6 +795,14 @@ class SequentialBlock:
         lam, F = np.linalg.eigh(0.5 * (minv + minv.T))
         G = (self._yt @ (K @ F)).reshape(self.m, 3, -1)                  # T_p F
         self.q_point -= np.matmul(G * lam, np.swapaxes(G, 1, 2))
+        if self.ray_aqa is not None:
+            # A Q A' of a ray (j, p) changes by -(B K_j - C T_p) M^-1 (B K_j - C T_p)' (the
+            # rays of changed points are recomputed after)
+            rays, lin = self.problem.rays, self.lin
+            kp = st.from_ordered(K @ F)                                  # (n, 6, q)
+            g = (np.einsum("kij,kjq->kiq", lin.jac_photo, kp[rays.photo])
+                 - np.einsum("kij,kjq->kiq", lin.jac_point, G[rays.point]))
+            self.ray_aqa -= np.einsum("kiq,q,kjq->kij", g, lam, g)
         if not st.cluster_groups:
             return
         m = self.m
@@ -819,6 +828,10 @@ class SequentialBlock:
         st = self.structure
         live = [p for p in points if not self.left[p]]
         self.q_point[[p for p in points if self.left[p]]] = np.nan
+        if self.ray_aqa is not None:
+            for p in points:
+                if self.left[p]:
+                    self.ray_aqa[self._rays_of(p)] = np.nan
         if not live:
             return
         E = np.zeros((self.n, 6, 3 * len(live)))
@@ -833,6 +846,16 @@ class SequentialBlock:
             if self.fixed[p].any():
                 f = self.fixed[p]
                 self.q_point[p][f[:, None] | f[None, :]] = 0.0
+            if self.ray_aqa is not None:
+                # Q_jp = -[S^-1 Y]_jp for the point's rays, then A Q A' from scratch
+                mine = self._rays_of(p)
+                lin = self.lin
+                qjp = -x[rays.photo[mine]]                               # (r, 6, 3)
+                B, C = lin.jac_photo[mine], lin.jac_point[mine]
+                cross = B @ qjp @ np.swapaxes(C, 1, 2)
+                self.ray_aqa[mine] = (B @ self.q_photo[rays.photo[mine]] @ np.swapaxes(B, 1, 2)
+                                      + C @ self.q_point[p] @ np.swapaxes(C, 1, 2)
+                                      + cross + np.swapaxes(cross, 1, 2))
 
     def _point_constants(self):
         """V_p^-1 g_p of the single points and the terms of v'Pv that do not depend on the

@@ -100,24 +100,40 @@ def photo_point_cross(structure, z, normals, inverses, ray_photo):
     return out
 
 
+def ray_cofactors(problem, result, q_jp=None):
+    """(k, 2, 2) A_a Q_xx A_a' of every ray: B Q_jj B' + C Q_pp C' + B Q_jp C' + (B Q_jp C')'
+    (NaN for rays whose Q_jp is not available); ``q_jp`` from :func:`photo_point_cross`."""
+    lin, st = result.linearization, result.structure
+    rays = problem.rays
+    scale = result.variance_factor or 1.0
+    if q_jp is None:
+        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+        q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
+    B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
+    cross = np.matmul(np.matmul(B, q_jp), np.swapaxes(C, 1, 2))
+    return (np.matmul(np.matmul(B, result.photo_cov[rays.photo] / scale), np.swapaxes(B, 1, 2))
+            + np.matmul(np.matmul(C, result.point_cov[rays.point] / scale), np.swapaxes(C, 1, 2))
+            + cross + np.swapaxes(cross, 1, 2))
+
+
 def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,
-                           tests_only=False):
+                           tests_only=False, aqa=None):
     """:class:`ObservationStatistics` of a converged :class:`BlockResult` (with covariances).
     ``tests_only``: without the external reliability of the rays (NaN), the costliest part
-    that data snooping does not need at each step."""
+    that data snooping does not need at each step; ``aqa``: the rays' A Q_xx A' when known
+    (:func:`ray_cofactors`, or kept current by a SequentialBlock), with ``tests_only``."""
     lin, st = result.linearization, result.structure
     rays, ctrl = problem.rays, problem.control
     scale = result.variance_factor or 1.0
-    q_photo = result.photo_cov / scale
     q_point = result.point_cov / scale
-    z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
-    q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
     B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
-    bq = np.matmul(B, q_jp)                                              # (k, 2, 3)
-    cross = np.matmul(bq, np.swapaxes(C, 1, 2))
-    aqa = (np.matmul(np.matmul(B, q_photo[rays.photo]), np.swapaxes(B, 1, 2))
-           + np.matmul(np.matmul(C, q_point[rays.point]), np.swapaxes(C, 1, 2))
-           + cross + np.swapaxes(cross, 1, 2))
+    if aqa is None or not tests_only:
+        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+        q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
+        aqa = ray_cofactors(problem, result, q_jp)
+        ok = np.isfinite(q_jp).all(axis=(1, 2))
+    else:
+        ok = np.isfinite(aqa).all(axis=(1, 2))
     qll = np.zeros((len(rays.photo), 2, 2))
     qll[:, 0, 0], qll[:, 1, 1] = rays.sigma[:, 0] ** 2, rays.sigma[:, 1] ** 2
     used = rays.active & ~result.absent[rays.point] if result.absent is not None else rays.active.copy()
@@ -140,7 +156,6 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
                  + np.matmul(q_point[rays.point], np.swapaxes(C, 1, 2)))     # (k, 3, 2)
             shift = g * (mdb / rays.sigma ** 2)[:, None, :]
             external = np.linalg.norm(shift, axis=1).max(axis=1)
-    ok = np.isfinite(q_jp).all(axis=(1, 2))
     for a in (r, w, mdb):
         a[~ok] = np.nan
     t[~ok], external[~ok] = np.nan, np.nan

@@ -253,3 +253,23 @@ def test_external_reliability_of_a_ray_is_the_shift_of_its_point_by_its_mdb():
         shifts.append(np.linalg.norm(moved))
     # the statistics report the larger of the two coordinates' shifts
     assert abs(max(shifts) / st.ray_external[a] - 1) < 0.01
+
+
+def test_ray_cofactors_kept_current_by_sequential_updates():
+    """The rays' A Q A' downdated with every correction (and recomputed for changed points)
+    equals a full computation from the updated S^-1 blocks."""
+    from engine.sequential import SequentialBlock
+    from engine.statistics import ray_cofactors
+    p, res = _case("geodetic UTM, fixed control")
+    seq = SequentialBlock(p, res)
+    seq.ray_aqa = ray_cofactors(p, seq.result())
+    cnt = np.bincount(p.rays.point)
+    rays = np.flatnonzero(cnt[p.rays.point] >= 4)[::13][:5]
+    for i in rays[:3]:
+        seq.update(rays_off=[i])
+    seq.update(rays_off=rays[3:], rays_on=rays[:1])
+    ref = ray_cofactors(p, seq.result())
+    ok = np.isfinite(ref).all(axis=(1, 2))
+    assert np.array_equal(ok, np.isfinite(seq.ray_aqa).all(axis=(1, 2)))
+    scale = np.einsum("kii->ki", np.abs(ref[ok])).max(axis=1)[:, None, None]
+    assert np.abs((seq.ray_aqa[ok] - ref[ok]) / scale).max() < 1e-9
