@@ -119,9 +119,10 @@ def add_test_parameters(alg):
 
 def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
     """{role: (columns in the role's field order, geometries or None)} for "points",
-    "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows the report
-    uses. Points that take no part in the adjustment (too few active observations) have no
-    point and no ellipse; their measurements stay among the residuals."""
+    "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows, residual line
+    segments and their enlargement the report uses. Points that take no part in the
+    adjustment (too few active observations) have no point and no ellipse; their measurements
+    stay among the residuals."""
     points = point_rows(problem, result)
     photos = photo_rows(problem, result)
     controls = control_rows(problem, result)
@@ -130,6 +131,7 @@ def block_output_columns(problem, result, confidence, scale, stats=None, residua
     sub = points.subset(live)
     rings = ellipse_rings(problem.frame, result.state.points[live], sub, confidence, scale)
     m = len(live)
+    segments, r_scale = residual_vectors(problem, result, residual_scale)
     content = {
         "points": ([sub.ids, sub.kind, *sub.xyz.T, *sub.sigma.T, *sub.ellipse.T, sub.n_rays,
                     *sub.check_diff.T], points_z(sub.xyz)),
@@ -138,9 +140,9 @@ def block_output_columns(problem, result, confidence, scale, stats=None, residua
         "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
                     photos.n_points], points_z(photos.xyz)),
         "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats),
-                      lines_from_segments(residual_vectors(problem, result, residual_scale)[0])),
+                      lines_from_segments(segments)),
     }
-    return content, (points, photos, controls)
+    return content, (points, photos, controls, segments, r_scale)
 
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
@@ -162,7 +164,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             int(absent.sum()), ", ".join(str(p) for p in problem.points.ids[absent][:30])))
     rejected = rejected_rows(problem, snooping) if snooping is not None else None
     rows = observation_rows(problem, stats, alpha, rejected) if stats is not None else None
-    content, (points, photos, controls) = block_output_columns(problem, result, confidence, scale, rows)
+    content, (points, photos, controls, segments, r_scale) = block_output_columns(
+        problem, result, confidence, scale, rows)
     state_path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
     results = {}
     for n, (key, role, wkb, sink_crs) in enumerate((
@@ -184,7 +187,6 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             extra.append(variance_components_section(q.vce))
         if q.cross is not None:
             extra.append(cross_validation_section(q.cross))
-        segments, r_scale = residual_vectors(problem, result)
         vectors = segments[:len(problem.rays.photo)][problem.rays.active]
         extra.append(figures_section(problem, points, photos, controls,
                                      all_w(problem, stats) if stats is not None else [], scale, vectors,
