@@ -10,8 +10,8 @@ from ..engine.build import build_problem
 from ..engine.solver import SolverOptions, adjust
 from ..engine.sequential import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors
-from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
-                            write_covariance, write_state)
+from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
+                            write_block_outputs, write_covariance, write_state)
 from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
@@ -77,20 +77,7 @@ north, up at the point) for control. Point sigmas along grid east, north, up (m)
 1-sigma semi-axes, azimuth in degrees clockwise from grid north; the ellipse polygons are drawn at
 the Confidence level and enlarged Ellipse scale times (0 = automatic). The residual layer draws
 image residuals enlarged on the ground from the adjusted point, control residual vectors and
-geodetic observations from station to target (a CSV output keeps the attributes only).</p>
-<h3>Quality control</h3>
-<p><b>Blunder detection</b>: <i>report</i> (default) gives every observation's redundancy number,
-w (standardized residual, a-priori sigma0), tau (a-posteriori), MDB at ALPHA and POWER and its
-effect on the points (external reliability), the 2D test of each image measurement, and the
-global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
-<i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
-value is switched off by a sequential update, the tests are computed again, up to
-MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
-<b>Variance components</b> estimates the factor of the stated sigmas per group (image
-measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
-leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
-relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
-covariance and correlation of chosen points and photos (CSV).</p>"""
+geodetic observations from station to target (a CSV output keeps the attributes only).</p>"""
 
 
 class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
@@ -111,7 +98,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                        "with error ellipses, photos, residuals and a report.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.tr(HELP + QUALITY_HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         for name, desc, types, optional in (

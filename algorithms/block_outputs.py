@@ -46,6 +46,21 @@ CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "flo
               ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
+# the help of the parameters add_test_parameters declares (blockadjustment, updateadjustment)
+QUALITY_HELP = """
+<h3>Quality control</h3>
+<p><b>Blunder detection</b>: <i>report</i> (default) gives every observation's redundancy number,
+w (standardized residual, a-priori sigma0), tau (a-posteriori), MDB at ALPHA and POWER and its
+effect on the points (external reliability), the 2D test of each image measurement, and the
+global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
+<i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
+value is switched off by a sequential update, the tests are computed again, up to
+MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
+<b>Variance components</b> estimates the factor of the stated sigmas per group (image
+measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
+leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
+relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
+covariance and correlation of chosen points and photos (CSV).</p>"""
 
 
 def add_block_outputs(alg):

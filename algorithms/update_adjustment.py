@@ -14,8 +14,8 @@ from ..engine.state_file import load_state, restore, state_problem, state_settin
 from ..engine.sequential import SequentialBlock, UpdateReport
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
-from .block_outputs import (add_block_outputs, add_test_parameters, quality, write_block_outputs,
-                            write_covariance, write_state)
+from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
+                            write_block_outputs, write_covariance, write_state)
 from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
 # what an update reads from the edited layers: ids, values (checked; those of new rows taken),
@@ -54,20 +54,7 @@ enlargement of the state, and a new state for the next update. Geodetic observat
 switched sequentially too; changes that alter the geodetic networks themselves (an observation
 joining two of them), control of network points, and additions to blocks with networks are
 computed by a re-adjustment from the current solution; the log says which way each update
-went.</p>
-<h3>Quality control</h3>
-<p><b>Blunder detection</b>: <i>report</i> (default) gives every observation's redundancy number,
-w (standardized residual, a-priori sigma0), tau (a-posteriori), MDB at ALPHA and POWER and its
-effect on the points (external reliability), the 2D test of each image measurement, and the
-global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
-<i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
-value is switched off by a sequential update, the tests are computed again, up to
-MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
-<b>Variance components</b> estimates the factor of the stated sigmas per group (image
-measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
-leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
-relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
-covariance and correlation of chosen points and photos (CSV).</p>"""
+went.</p>"""
 
 
 class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
@@ -88,7 +75,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                        "precision without a new adjustment.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.tr(HELP + QUALITY_HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile(

@@ -97,3 +97,21 @@ def memory_layer(uri, rows, geometries=None):
     ok, _ = layer.dataProvider().addFeatures(feats)
     assert ok, "memory layer rejected the features (numpy values?)"
     return layer
+
+
+def planted_blunder(measurements_csv, out_path, dx_mm=0.040, min_rays=5):
+    """A copy of a measurements CSV with ``dx_mm`` added to x of the first measurement of a
+    point seen ``min_rays`` times or more; returns (path, key photo_id/point_id)."""
+    import csv
+    with open(measurements_csv, newline="", encoding="utf-8") as fh:
+        meas = list(csv.DictReader(fh))
+    count = {}
+    for m in meas:
+        count[m["point_id"]] = count.get(m["point_id"], 0) + 1
+    i = next(n for n, m in enumerate(meas) if count[m["point_id"]] >= min_rays)
+    meas[i]["x"] = str(float(meas[i]["x"]) + dx_mm)
+    with open(out_path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(meas[0]))
+        w.writeheader()
+        w.writerows(meas)
+    return str(out_path), f"{meas[i]['photo_id']}/{meas[i]['point_id']}"

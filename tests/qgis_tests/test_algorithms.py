@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from conftest import layer_rows, memory_layer
+from conftest import layer_rows, memory_layer, planted_blunder
 
 SIM_OUT = ("OUTPUT_CAMERAS", "OUTPUT_PHOTOS", "OUTPUT_MEASUREMENTS", "OUTPUT_CONTROL",
            "OUTPUT_TRUE_POINTS", "OUTPUT_TRUE_PHOTOS")
@@ -317,35 +317,22 @@ def test_residual_layer_quality_fields_and_a_planted_blunder(run, block, tmp_pat
     """The residual layer's redundancy, w, tau, mdb, flag: a measurement made 40 micrometres
     wrong is flagged suspect with the largest |w|; the redundancy numbers sum to the degrees of
     freedom; the report has the global test."""
-    import csv
     sim, base = block
     rows, _ = layer_rows(base["OUTPUT_RESIDUALS"])
     assert {"redundancy", "w", "tau", "mdb", "test_2d", "flag"} <= set(rows[0])
     red = sum(float(r["redundancy"]) for r in rows if r["redundancy"] not in (None, "") and r["flag"] != "off")
     assert red == pytest.approx(base["DOF"], rel=1e-6)
     assert base["GLOBAL_TEST_PASSED"] == 1
-    with open(sim["OUTPUT_MEASUREMENTS"], newline="", encoding="utf-8") as fh:
-        meas = list(csv.DictReader(fh))
-    count = {}
-    for m in meas:
-        count[m["point_id"]] = count.get(m["point_id"], 0) + 1
-    i = next(n for n, m in enumerate(meas) if count[m["point_id"]] >= 5)
-    meas[i]["x"] = str(float(meas[i]["x"]) + 0.040)
-    path = tmp_path / "blunder.csv"
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(meas[0]))
-        w.writeheader()
-        w.writerows(meas)
-    res = adjust(run, sim, tmp_path / "adj", MEASUREMENTS=str(path))
+    path, key = planted_blunder(sim["OUTPUT_MEASUREMENTS"], tmp_path / "blunder.csv", 0.040, min_rays=5)
+    res = adjust(run, sim, tmp_path / "adj", MEASUREMENTS=path)
     out, _ = layer_rows(res["OUTPUT_RESIDUALS"])
-    key = f"{meas[i]['photo_id']}/{meas[i]['point_id']}"
     worst = max((r for r in out if r["w"] not in (None, "")), key=lambda r: abs(float(r["w"])))
     assert worst["key"] == key and worst["flag"] == "suspect" and res["SUSPECTS"] >= 1
     assert abs(float(worst["w"])) > 3.29
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert "Global test" in report and key in report
     # eliminated by data snooping: rejected with its reason, inactive, the rest clean
-    res2 = adjust(run, sim, tmp_path / "snoop", MEASUREMENTS=str(path), BLUNDERS=2)
+    res2 = adjust(run, sim, tmp_path / "snoop", MEASUREMENTS=path, BLUNDERS=2)
     out2, _ = layer_rows(res2["OUTPUT_RESIDUALS"])
     row = next(r for r in out2 if r["key"] == key)
     assert row["flag"] == "rejected" and "data snooping" in row["reason"] and not row["active"] in (True, "1", "true")

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from conftest import layer_rows
+from conftest import layer_rows, planted_blunder
 from test_algorithms import simulate
 from test_update_algorithm import _switchable
 
@@ -194,31 +194,18 @@ def test_plugin_adds_the_panel_and_removes_it(qgis_app):
 def test_eliminate_blunders_from_the_panel(qgis_app, tmp_path):
     """A 40 micrometre blunder planted in one measurement: the panel's data snooping rejects
     it in the background and the residual layer shows it rejected with its reason."""
-    import csv
     import processing
     from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
     from seqadjust.plugin.observations_panel import ObservationsDock
     sim = simulate(lambda a, p: processing.run(a, p), tmp_path / "sim", STRIPS=2, PHOTOS_PER_STRIP=5,
                    POINTS_PER_PHOTO=25, SEED=6, CHECK_POINTS=3, CRS="EPSG:32632",
                    CENTRE="480000,5100000 [EPSG:32632]", IMAGE_NOISE=0.003)
-    with open(sim["OUTPUT_MEASUREMENTS"], newline="", encoding="utf-8") as fh:
-        meas = list(csv.DictReader(fh))
-    count = {}
-    for m in meas:
-        count[m["point_id"]] = count.get(m["point_id"], 0) + 1
-    i = next(n for n, m in enumerate(meas) if count[m["point_id"]] >= 4)
-    meas[i]["x"] = str(float(meas[i]["x"]) + 0.040)
-    key = f"{meas[i]['photo_id']}/{meas[i]['point_id']}"
-    path = tmp_path / "blunder.csv"
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(meas[0]))
-        w.writeheader()
-        w.writerows(meas)
+    path, key = planted_blunder(sim["OUTPUT_MEASUREMENTS"], tmp_path / "blunder.csv", 0.040, min_rays=4)
     project = QgsProject.instance()
     project.clear()
     dock = ObservationsDock(None)
     g = tmp_path / "adj.gpkg"
-    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"], "MEASUREMENTS": str(path),
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"], "MEASUREMENTS": path,
               "CONTROL": sim["OUTPUT_CONTROL"], "OUTPUT_STATE": str(tmp_path / "adj.seqstate")}
     for k, table in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
                      ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals")):
