@@ -11,7 +11,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
 
 from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows, residual_vectors)
-from ..engine.observation_keys import CONTROL_PREFIX
+from ..engine.observation_keys import control_keys_of, geodetic_keys_of
 from ..engine.report import (block_report, cross_validation_section, figures_section,
                              statistics_sections, variance_components_section)
 from ..engine.snooping import rejected_rows
@@ -253,7 +253,7 @@ def residual_columns(problem, result, residuals, controls, stats=None):
                 out[sl] = v
         return out
     return [
-        col(residuals.key, np.char.add(CONTROL_PREFIX, controls.ids.astype(str)), geo["obs_id"], none),
+        col(residuals.key, control_keys_of(controls.ids), geodetic_keys_of(geo["obs_id"]), none),
         col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
             np.full(q, "geodetic"), none),
         col(residuals.photo_id, None, None, none),

@@ -137,8 +137,11 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         both = sorted(set(off) & set(on))
         if both:
             raise QgsProcessingException(self.tr("Keys both to switch off and on: {}").format(", ".join(both[:10])))
-        engine_errors(lambda: apply_keys(problem, flags, off, False, "DEACTIVATE"))
-        engine_errors(lambda: apply_keys(problem, flags, on, True, "ACTIVATE"))
+        for keys, active, name, state in ((off, False, "DEACTIVATE", "off"), (on, True, "ACTIVATE", "on")):
+            unchanged = engine_errors(lambda: apply_keys(problem, flags, keys, active, name))
+            if unchanged:
+                feedback.pushInfo(self.tr("{}: already {}, nothing to do: {}").format(
+                    name, state, ", ".join(unchanged[:20]) + (" ..." if len(unchanged) > 20 else "")))
         todo = changes(problem, flags)
         n_off = sum(len(v) for k, v in todo.items() if k.endswith("_off"))
         n_on = sum(len(v) for k, v in todo.items() if k.endswith("_on"))

@@ -9,7 +9,7 @@ from typing import Optional
 import numpy as np
 
 from .errors import InputError
-from .observation_keys import ray_keys
+from .observation_keys import measurement_keys, ray_keys
 from .problem import KIND_CHECK, KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL
 
 
@@ -109,8 +109,9 @@ def extend_problem(problem, rays=None, control=None, photos=None):
             point[i] = pt_index[p]
         existing = set(ray_keys(problem).tolist())
         seen = set()
-        for i, (j, p) in enumerate(zip(photo, rays.point_ids)):
-            key = f"{all_ids[j]}/{p}"
+        new_keys = measurement_keys(np.asarray(all_ids, dtype=object)[photo].astype(str),
+                                    np.asarray(rays.point_ids).astype(str))
+        for i, key in enumerate(new_keys.tolist()):
             if key in existing or key in seen:
                 raise InputError(rays.table, f"image measurement {key} exists already", row=rows[i],
                                  field="point_id")

@@ -2,6 +2,10 @@
 
 Keys name observations the way the residual layer does: ``photo_id/point_id`` for an image
 measurement, ``GCP:point_id`` for a control point, the ``obs_id`` for a geodetic observation.
+Inside a key every id is percent-escaped (:func:`escape_id`: ``%`` ``/`` ``:`` ``,`` ``;`` and line
+breaks), so that a key names exactly one observation whatever the ids hold (photo ``S1/001``
+with point ``P13`` is ``S1%2F001/P13``, photo ``S1`` with point ``001/P13`` is ``S1/001%2FP13``)
+and a list of keys can always be split on commas.
 The edited MEASUREMENTS / CONTROL / GEODETIC tables are matched to the problem's observations by
 those ids; their ``active`` field gives the wanted flags. The values of rows the problem has
 must be its values: a sequential update switches observations, it does not change them; rows
@@ -15,6 +19,8 @@ import numpy as np
 from .errors import InputError
 
 CONTROL_PREFIX = "GCP:"
+# the characters that separate keys (parse_keys) or their parts; '%' first: it escapes the rest
+ESCAPED = ("%", "/", ":", ",", ";", "\n", "\r")
 
 
 @dataclass
@@ -31,15 +37,69 @@ class ActiveFlags:
                    g.active.copy() if g is not None else np.zeros(0, dtype=bool))
 
 
+def escape_id(text):
+    """An id as it appears inside a key: percent-encoding (RFC 3986) of ESCAPED only."""
+    text = str(text)
+    for c in ESCAPED:
+        text = text.replace(c, f"%{ord(c):02X}")
+    return text
+
+
+def unescape_id(text):
+    """The id that :func:`escape_id` escaped (the inverse for every string)."""
+    return re.sub("%([0-9A-Fa-f]{2})", lambda m: chr(int(m.group(1), 16)), str(text))
+
+
+def _escape_all(ids):
+    ids = np.asarray(ids).astype(str)
+    if not len(ids):
+        return ids
+    # most ids need nothing: escape only those that hold one of the characters
+    need = np.zeros(len(ids), dtype=bool)
+    for c in ESCAPED:
+        need |= np.char.find(ids, c) >= 0
+    if not need.any():
+        return ids
+    out = ids.astype(object)
+    out[need] = [escape_id(v) for v in ids[need]]
+    return out.astype(str)
+
+
+def measurement_keys(photo_ids, point_ids):
+    """(k,) 'photo_id/point_id' keys of image measurements given by their ids."""
+    return np.char.add(np.char.add(_escape_all(photo_ids), "/"), _escape_all(point_ids))
+
+
+def control_keys_of(point_ids):
+    """(g,) 'GCP:point_id' keys of control points given by their point ids."""
+    return np.char.add(CONTROL_PREFIX, _escape_all(point_ids))
+
+
+def geodetic_keys_of(obs_ids):
+    """(q,) keys of geodetic observations given by their obs_ids."""
+    return _escape_all(obs_ids)
+
+
 def ray_keys(problem):
-    """(k,) 'photo_id/point_id' of every image measurement."""
+    """(k,) keys of every image measurement of ``problem``."""
     r = problem.rays
-    return np.char.add(np.char.add(problem.photos.ids[r.photo].astype(str), "/"),
-                       problem.points.ids[r.point].astype(str))
+    return measurement_keys(problem.photos.ids[r.photo], problem.points.ids[r.point])
 
 
 def control_keys(problem):
-    return np.char.add(CONTROL_PREFIX, problem.points.ids[problem.control.point].astype(str))
+    """(g,) keys of every control row of ``problem``."""
+    return control_keys_of(problem.points.ids[problem.control.point])
+
+
+def geodetic_keys(problem):
+    """(q,) keys of every geodetic observation of ``problem`` (empty without any)."""
+    g = problem.geodetic
+    return geodetic_keys_of(g.ids) if g is not None else np.zeros(0, dtype=str)
+
+
+def all_keys(problem):
+    """Keys of every observation in the residual layer's order: rays, control, geodetic."""
+    return np.r_[ray_keys(problem), control_keys(problem), geodetic_keys(problem)]
 
 
 def parse_keys(text):
@@ -49,21 +109,48 @@ def parse_keys(text):
     return [k.strip() for k in re.split(r"[,;\n\r]+", str(text)) if k.strip()]
 
 
-def apply_keys(problem, flags, keys, active, parameter):
-    """Set ``flags`` of the observations named by ``keys`` to ``active``; an unknown key is an
-    InputError of ``parameter`` naming it."""
+def key_index(problem):
+    """{key: (kind, index)} of every observation (kind 'rays', 'control' or 'geodetic'). Two
+    observations with one key (a repeated measurement or control row) are an InputError
+    naming the key and both."""
     index = {}
     for kind, names in (("rays", ray_keys(problem)), ("control", control_keys(problem)),
-                        ("geodetic", problem.geodetic.ids if problem.geodetic is not None else [])):
-        for i, k in enumerate(np.asarray(names, dtype=str)):
-            index[k] = (kind, i)
+                        ("geodetic", geodetic_keys(problem))):
+        for i, k in enumerate(names.tolist()):
+            other = index.setdefault(k, (kind, i))
+            if other != (kind, i):
+                raise InputError("STATE", f"key {k!r} names two observations ({other[0]} {other[1]} and "
+                                 f"{kind} {i}); the adjustment must not hold repeated observations")
+    return index
+
+
+def apply_keys(problem, flags, keys, active, parameter):
+    """Set ``flags`` of the observations named by ``keys`` to ``active``; an unknown key is an
+    InputError of ``parameter`` naming it (and the existing keys it may have meant). Returns
+    the keys whose observation already had that flag."""
+    index = key_index(problem)
+    unchanged = []
     for k in keys:
         hit = index.get(k)
         if hit is None:
             raise InputError(parameter, f"no observation with key {k!r} in the adjustment (image "
                              "measurements: photo_id/point_id, control: GCP:point_id, geodetic: "
-                             "obs_id)")
+                             "obs_id; ids holding % / : , ; are escaped as in the residual "
+                             f"layer's key field{_near(k, index)})")
+        if getattr(flags, hit[0])[hit[1]] == active:
+            unchanged.append(k)
         getattr(flags, hit[0])[hit[1]] = active
+    return unchanged
+
+
+def _near(key, index):
+    """', did you mean ...' when the key is an unescaped form of existing keys."""
+    cands = []
+    if "/" in key:
+        cands = [k for k in index if index[k][0] == "rays" and unescape_id(k.replace("/", "%2F")) == key]
+    else:
+        cands = [k for k in index if unescape_id(k) == key and k != key]
+    return f"; did you mean {', '.join(repr(c) for c in cands[:5])}" if cands else ""
 
 
 def _lookup(names, wanted):
@@ -98,7 +185,7 @@ def flags_from_tables(problem, flags, measurements=None, control=None, geodetic=
     new_meas = new_ctrl = np.zeros(0, dtype=np.int64)
     new_points = set()
     if measurements is not None and measurements.n:
-        keys = np.char.add(np.char.add(measurements.ids("photo_id"), "/"), measurements.ids("point_id"))
+        keys = measurement_keys(measurements.ids("photo_id"), measurements.ids("point_id"))
         pos = _lookup(ray_keys(problem), keys)
         # rows of points the adjustment left out (seen once) stay out unless they are seen
         # twice now (build_problem's rule)

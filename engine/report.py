@@ -175,16 +175,14 @@ def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
     """(title, html) sections of the quality statistics: the global test, the observations
     with the largest |w| (``rows``: engine.statistics.observation_rows) and the observations
     rejected by data snooping (engine.snooping.SnoopingReport)."""
-    from .observation_keys import control_keys, ray_keys
+    from .observation_keys import all_keys
     gt = stats.global_test
     test = _table(["Item", "Value"], [
         ("v'Pv (a-priori sigma0 = 1)", _f(gt["statistic"], 2)), ("Degrees of freedom", stats.dof),
         (f"Accepted range (chi-square, alpha {gt['alpha']})", f"{_f(gt['lower'], 2)} - {_f(gt['upper'], 2)}"),
         ("A-posteriori sigma0", _f(stats.sigma0, 4)), ("Result", "passed" if gt["passed"] else "FAILED"),
         ("Sum of redundancy numbers", _f(float(np.nansum(rows["redundancy"][rows["flag"] != "off"])), 2))])
-    geo = problem.geodetic
-    keys = np.r_[ray_keys(problem), control_keys(problem),
-                 np.asarray(geo.ids, dtype=str) if geo is not None else np.zeros(0, str)]
+    keys = all_keys(problem)
     with np.errstate(invalid="ignore"):
         a = np.where(np.isfinite(rows["w"]), np.abs(rows["w"]), -1.0)
     order = np.argsort(-a)[:worst]

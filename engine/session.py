@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geodetic import KINDS as GEODETIC_KINDS
-from .observation_keys import ActiveFlags, apply_keys, changes, control_keys, ray_keys
+from .observation_keys import ActiveFlags, apply_keys, changes, control_keys, geodetic_keys, ray_keys
 from .problem import KIND_CHECK, KIND_NAMES
 from .solver import SolverOptions
 from .state_file import load_state, restore, save_state, state_problem, state_settings
@@ -73,7 +73,7 @@ class AdjustmentSession:
         if geo is not None:
             from .output import geodetic_rows
             rows = geodetic_rows(p, res)
-            keys.append(np.asarray(geo.ids, dtype=str))
+            keys.append(geodetic_keys(p))
             kinds.append(np.array([GEODETIC_KINDS[c] for c in geo.kind], dtype=str))
             resid.append(np.asarray(rows["residual"], dtype=float))
             units.append(np.asarray(rows["unit"], dtype=str))

@@ -43,12 +43,13 @@ class SnoopingReport:
 
 def _key(problem, kind, i):
     """The observation's key (as the residual layer's), for one observation."""
+    from .observation_keys import control_keys_of, geodetic_keys_of, measurement_keys
     if kind == "image":
         r = problem.rays
-        return f"{problem.photos.ids[r.photo[i]]}/{problem.points.ids[r.point[i]]}"
+        return str(measurement_keys(problem.photos.ids[r.photo[i:i + 1]], problem.points.ids[r.point[i:i + 1]])[0])
     if kind == "control":
-        return f"GCP:{problem.points.ids[problem.control.point[i]]}"
-    return str(problem.geodetic.ids[i])
+        return str(control_keys_of(problem.points.ids[problem.control.point[i:i + 1]])[0])
+    return str(geodetic_keys_of(problem.geodetic.ids[i:i + 1])[0])
 
 
 def tested_values(problem, stats):

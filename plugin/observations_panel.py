@@ -13,6 +13,7 @@ from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QL
 
 from ..algorithms.block_outputs import STATE_FILTER, block_output_columns
 from ..engine.errors import AdjustmentError
+from ..engine.observation_keys import control_keys_of, geodetic_keys_of, measurement_keys
 from .layer_sync import ROLES, sync_layer
 
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
@@ -348,9 +349,9 @@ def feature_keys(layer, features):
         if "key" in names and f["key"]:
             keys.append(str(f["key"]))
         elif "photo_id" in names and "point_id" in names and f["photo_id"] and f["point_id"]:
-            keys.append(f"{f['photo_id']}/{f['point_id']}")
+            keys.append(str(measurement_keys([str(f["photo_id"]).strip()], [str(f["point_id"]).strip()])[0]))
         elif "obs_id" in names and f["obs_id"]:
-            keys.append(str(f["obs_id"]))
+            keys.append(str(geodetic_keys_of([str(f["obs_id"]).strip()])[0]))
         elif "point_id" in names and f["point_id"]:
-            keys.append(f"GCP:{f['point_id']}")
+            keys.append(str(control_keys_of([str(f["point_id"]).strip()])[0]))
     return keys
