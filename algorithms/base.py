@@ -11,6 +11,7 @@ from qgis.PyQt.QtCore import QCoreApplication, QVariant
 
 from ..engine.errors import AdjustmentError, CancelledError
 from ..engine.tables import Table
+from .destinations import OutputPlan
 from .compat import FAST_INSERT, FIELD_ANY, FLAG_ADVANCED, GEOMETRY_POINT, REQUEST_NO_GEOMETRY
 
 PLUGIN_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -20,7 +21,35 @@ VARIANCE_FACTORS = ["a-posteriori", "a-priori"]
 
 
 class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
-    """Base class: translation, instances, icon, shared helpers."""
+    """Base class: translation, instances, icon, shared helpers, and the safety of every run.
+
+    Subclasses implement :meth:`process` (not processAlgorithm) and write their outputs through
+    ``self.outputs`` (an :class:`algorithms.destinations.OutputPlan`): every destination is
+    checked against the inputs and each other before anything is read, and nothing is moved into
+    place until the whole run has succeeded."""
+    outputs = None
+
+    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+        plan = OutputPlan(self, parameters, context, feedback)
+        self.outputs = plan
+        try:
+            plan.check()
+            results = self.process(parameters, context, feedback)
+            if feedback.isCanceled():
+                raise QgsProcessingException(self.tr("Cancelled: nothing was written"))
+            return plan.commit(results)
+        except QgsProcessingException:
+            raise
+        except Exception as exc:  # noqa: BLE001 - whatever it is, the user gets a message, not a traceback
+            raise QgsProcessingException(self.tr("{} failed, nothing was written: {}: {}").format(
+                self.displayName(), type(exc).__name__, exc)) from exc
+        finally:
+            plan.discard()
+            self.outputs = None
+
+    def process(self, parameters, context, feedback):
+        """The algorithm's work; returns the results dict (as processAlgorithm would)."""
+        raise NotImplementedError
 
     def tr(self, text):
         return QCoreApplication.translate("SeqAdjust", text)

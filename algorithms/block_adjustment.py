@@ -138,7 +138,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         add_test_parameters(self)
         add_block_outputs(self)
 
-    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+    def process(self, parameters, context, feedback):
         t0 = time.perf_counter()
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
         units = UNITS[self.parameterAsEnum(parameters, "MEASUREMENT_UNITS", context)]

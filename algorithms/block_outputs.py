@@ -17,7 +17,7 @@ from ..engine.report import (block_report, cross_validation_section, figures_sec
 from ..engine.snooping import rejected_rows
 from ..engine.statistics import all_w, observation_rows
 from ..engine.state_file import save_state
-from .base import (StylePostProcessor, lines_from_segments, make_fields, points_z, polygons_from_rings,
+from .base import (lines_from_segments, make_fields, points_z, polygons_from_rings,
                    write_rows)
 from .compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
                      WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
@@ -181,20 +181,19 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     rows = observation_rows(problem, stats, alpha, rejected) if stats is not None else None
     content, (points, photos, controls, segments, r_scale) = block_output_columns(
         problem, result, confidence, scale, rows)
-    state_path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
+    state_path = alg.outputs.final("OUTPUT_STATE")
     results = {}
     for n, (key, role, wkb, sink_crs) in enumerate((
             ("OUTPUT_POINTS", "points", WKB_POINTZ, crs), ("OUTPUT_ELLIPSES", "ellipses", WKB_POLYGON, crs),
             ("OUTPUT_PHOTOS", "photos", WKB_POINTZ, crs),
             ("OUTPUT_RESIDUALS", "residuals", WKB_LINESTRING, crs))):
         fields = make_fields(SPECS[role])
-        sink, results[key] = alg.parameterAsSink(parameters, key, context, fields, wkb, sink_crs)
+        sink, results[key] = alg.outputs.sink(key, fields, wkb, sink_crs)
         columns, geometries = content[role]
         write_rows(sink, fields, columns, geometries, feedback, role)
         feedback.setProgress(82 + 4 * n)
-        StylePostProcessor.attach(context, results[key], role,
-                                  {"seqadjust/role": role, "seqadjust/state": state_path or ""})
-    report_path = alg.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
+        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""})
+    report_path = alg.outputs.file("OUTPUT_REPORT")
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
         extra = [] if stats is None else statistics_sections(problem, stats, rows, alpha, snooping)
@@ -216,9 +215,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
                                            confidence, scale, solve))
     if q.cross is not None:
         c = q.cross
-        sink, results["OUTPUT_CROSS_VALIDATION"] = alg.parameterAsSink(
-            parameters, "OUTPUT_CROSS_VALIDATION", context, make_fields(CROSS_SPEC), WKB_NOGEOMETRY,
-            QgsCoordinateReferenceSystem())
+        sink, results["OUTPUT_CROSS_VALIDATION"] = alg.outputs.sink(
+            "OUTPUT_CROSS_VALIDATION", make_fields(CROSS_SPEC), WKB_NOGEOMETRY, QgsCoordinateReferenceSystem())
         if sink is not None:
             with np.errstate(invalid="ignore"):
                 z = np.nanmax(np.abs(c.d / c.sigma), axis=1)
@@ -269,11 +267,11 @@ def residual_columns(problem, result, residuals, controls, stats=None):
 
 def write_state(alg, parameters, context, feedback, problem, state, settings):
     """OUTPUT_STATE when asked for: {"OUTPUT_STATE": path} or {}."""
-    path = alg.parameterAsFileOutput(parameters, "OUTPUT_STATE", context)
+    path = alg.outputs.file("OUTPUT_STATE")
     if not path:
         return {}
     save_state(path, problem, state, settings)
-    feedback.pushInfo(alg.tr("State written to {}").format(path))
+    feedback.pushInfo(alg.tr("State written to {}").format(alg.outputs.final("OUTPUT_STATE")))
     return {"OUTPUT_STATE": path}
 
 
@@ -351,7 +349,7 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
     from qgis.core import QgsProcessingException
     from ..engine.covariance import full_covariance
     from ..engine.observation_keys import parse_keys
-    path = alg.parameterAsFileOutput(parameters, "OUTPUT_COVARIANCE", context)
+    path = alg.outputs.file("OUTPUT_COVARIANCE")
     ids = parse_keys(alg.parameterAsString(parameters, "COVARIANCE_OF", context))
     if not path or not ids:
         if path and not ids:
@@ -404,8 +402,7 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     photos (at most engine.relative.MAX_PHOTO_PAIRS, the shortest)."""
     from ..engine.relative import neighbour_pairs, photo_pair_covariances, relative_covariances
     from ..engine.output import precision_rows
-    sink, dest = alg.parameterAsSink(parameters, "OUTPUT_RELATIVE_ELLIPSES", context,
-                                     make_fields(RELATIVE_SPEC), WKB_POLYGON, crs)
+    sink, dest = alg.outputs.sink("OUTPUT_RELATIVE_ELLIPSES", make_fields(RELATIVE_SPEC), WKB_POLYGON, crs)
     if sink is None:
         return {}
     g_pairs, g_cov = relative_covariances(problem, result)

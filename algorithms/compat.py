@@ -19,6 +19,7 @@ def _pick(new, old):
 FIELD_ANY = _pick("ProcessingFieldParameterDataType.Any", QgsProcessingParameterField.DataType.Any)
 NUMBER_DOUBLE = _pick("ProcessingNumberParameterType.Double", QgsProcessingParameterNumber.Type.Double)
 NUMBER_INTEGER = _pick("ProcessingNumberParameterType.Integer", QgsProcessingParameterNumber.Type.Integer)
+FLAG_OPTIONAL = _pick("ProcessingParameterFlag.Optional", QgsProcessingParameterDefinition.Flag.FlagOptional)
 FLAG_ADVANCED = _pick("ProcessingParameterFlag.Advanced", QgsProcessingParameterDefinition.Flag.FlagAdvanced)
 SOURCE_VECTOR = _pick("ProcessingSourceType.Vector", QgsProcessing.SourceType.TypeVector)
 SOURCE_ANY_GEOMETRY = _pick("ProcessingSourceType.VectorAnyGeometry", QgsProcessing.SourceType.TypeVectorAnyGeometry)

@@ -59,7 +59,7 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
         self.addOutput(QgsProcessingOutputNumber("N_OBSERVATIONS", self.tr("Observations")))
         self.addOutput(QgsProcessingOutputString("UNSUPPORTED", self.tr("Elements not imported")))
 
-    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+    def process(self, parameters, context, feedback):
         path = self.parameterAsFile(parameters, "INPUT", context)
         net = engine_errors(lambda: read_gama(path))
         points, geodetic, covariance = gama_tables(net)
@@ -74,7 +74,7 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
                                   ("OUTPUT_GEODETIC", GEODETIC_SPEC, geodetic),
                                   ("OUTPUT_COVARIANCE", COVARIANCE_SPEC, covariance)):
             fields = make_fields(spec)
-            sink, dest = self.parameterAsSink(parameters, name, context, fields, WKB_NOGEOMETRY, none)
+            sink, dest = self.outputs.sink(name, fields, WKB_NOGEOMETRY, none)
             if sink is None:
                 if name == "OUTPUT_COVARIANCE" and len(covariance["value"]):
                     feedback.reportError(self.tr("The network has correlated observations: give "

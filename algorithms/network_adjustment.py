@@ -10,7 +10,7 @@ from ..engine.geodetic_tables import build_network, from_radians
 from ..engine.network import adjust_network
 from ..engine.output import automatic_ellipse_scale, ellipse_rings, precision_rows
 from ..engine.report import network_report
-from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, StylePostProcessor, engine_errors,
+from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors,
                    make_fields, points_z, polygons_from_rings, write_rows)
 from .block_adjustment import GEODETIC_FIELDS, _crs_for_engine
 from .block_outputs import ELLIPSE_SPEC, POINT_SPEC
@@ -93,7 +93,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                            ("DEFECT", "Datum defect")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
 
-    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+    def process(self, parameters, context, feedback):
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
         crs = self.parameterAsCrs(parameters, "CRS", context)
         if not crs.isValid():
@@ -135,8 +135,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
 
         def sink(name, spec, wkb, columns, geoms=None, sink_crs=None):
             fields = make_fields(spec)
-            s, results[name] = self.parameterAsSink(parameters, name, context, fields, wkb,
-                                                    sink_crs or QgsCoordinateReferenceSystem())
+            s, results[name] = self.outputs.sink(name, fields, wkb, sink_crs or QgsCoordinateReferenceSystem())
             write_rows(s, fields, columns, geoms, feedback, name)
 
         m = len(ids)
@@ -160,7 +159,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         sink("OUTPUT_RESIDUALS", RESIDUAL_SPEC, WKB_NOGEOMETRY, [
             o.ids, kinds, ids[o.station], ids[o.target], v, problem.units,
             np.abs(result.residual) / o.sigma, o.active])
-        report_path = self.parameterAsFileOutput(parameters, "OUTPUT_REPORT", context)
+        report_path = self.outputs.file("OUTPUT_REPORT")
         if report_path:
             html = network_report(problem, result, rows, (o.ids, kinds, ids[o.station], ids[o.target],
                                                           v, problem.units),
@@ -171,6 +170,6 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                 fh.write(html)
             results["OUTPUT_REPORT"] = report_path
         for key, style in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses")):
-            StylePostProcessor.attach(context, results[key], style)
+            self.outputs.style(key, style)
         results.update({"SIGMA0": result.sigma0, "DOF": result.dof, "DEFECT": result.defect})
         return results

@@ -126,7 +126,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                            ("N_MEASUREMENTS", "Image measurements")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
 
-    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+    def process(self, parameters, context, feedback):
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
         crs = self.parameterAsCrs(parameters, "CRS", context)
         if not crs.isValid():
@@ -165,8 +165,8 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
 
         def sink(name, spec_, wkb, columns, xyz=None):
             fields = make_fields(spec_)
-            s, dest = self.parameterAsSink(parameters, name, context, fields, wkb,
-                                           out_crs if xyz is not None else QgsCoordinateReferenceSystem())
+            s, dest = self.outputs.sink(name, fields, wkb,
+                                        out_crs if xyz is not None else QgsCoordinateReferenceSystem())
             if s is None:       # an optional output that was not asked for
                 return
             results[name] = dest

@@ -109,7 +109,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                            ("ADDED_PHOTOS", "New photos added")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
 
-    def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
+    def process(self, parameters, context, feedback):
         t0 = time.perf_counter()
         path = self.parameterAsFile(parameters, "STATE", context)
         if not path:

@@ -1,0 +1,405 @@
+"""Every output of one run made safe: checked before anything is computed, written under
+temporary names, and moved into place only when the whole run succeeded.
+
+What it promises (README, "Data safety"):
+
+* No output may be an input: an output file (or GeoPackage file and layer) that is also an
+  input of the run is refused naming both parameters, before anything is read or computed. A
+  GeoPackage output over a whole file is refused when any input layer lives in that file.
+* No output is lost to another: two outputs into one GeoPackage without layer names are
+  written as layers named after their role (points, ellipses, ...); two outputs onto one file of
+  a single-layer format, or onto one GeoPackage layer, are refused naming both.
+* Every destination is checked first: its folder exists, the path is not a folder, and a file
+  can be created there (tried, not guessed: root passes permission checks).
+* All or nothing: files are written under ``seqadjust-part-*`` names in their own folder and
+  renamed into place (``os.replace``, atomic per file) only after the algorithm returned; a
+  layer into an existing GeoPackage is copied in under a temporary name and renamed inside one
+  SQLite transaction, so the file's other layers are never touched. A run that fails leaves no
+  new file and no changed file. Destinations that are not files (memory layers, databases) are
+  written directly, after everything was computed.
+"""
+import os
+import secrets
+import tempfile
+from dataclasses import dataclass
+
+from .compat import FLAG_OPTIONAL
+from qgis.core import (QgsDataSourceUri, QgsProcessingException, QgsProcessingOutputLayerDefinition,
+                       QgsProcessingParameterFeatureSink, QgsProcessingParameterFeatureSource,
+                       QgsProcessingParameterFile, QgsProcessingParameterFileDestination,
+                       QgsProcessingParameters, QgsProcessingParameterVectorLayer, QgsProperty,
+                       QgsProviderRegistry)
+
+# temporary names: no leading dot and no dot but the extension's (QGIS picks the driver from the
+# "complete suffix", everything after the first dot)
+PART_PREFIX = "seqadjust-part-"
+# formats that hold several layers: an output there is a layer, not the whole file
+CONTAINERS = (".gpkg", ".sqlite")
+
+
+@dataclass
+class _Output:
+    key: str              # parameter name
+    kind: str             # "sink" or "file"
+    path: str = ""        # final file (real path), "" for a destination that is not a file
+    layer: str = None     # layer inside a container file; None: the whole file
+    dest: str = ""        # the destination as QGIS resolved it (direct destinations)
+    temp: str = ""        # temporary file written instead of ``path``
+    written: str = ""     # destination id QGIS gave the temporary output
+
+
+def _role(key):
+    """A layer name for an output parameter: OUTPUT_POINTS -> points."""
+    name = key[len("OUTPUT_"):] if key.startswith("OUTPUT_") else key
+    return name.lower()
+
+
+def _real(path):
+    return os.path.realpath(os.path.abspath(os.path.expanduser(path)))
+
+
+def _is_container(path):
+    return os.path.splitext(path)[1].lower() in CONTAINERS
+
+
+def _first_layer(path):
+    """Name of the first layer of an existing container (what a source without layer name
+    opens), or None."""
+    try:
+        from osgeo import ogr
+        ds = ogr.Open(path)
+        return ds.GetLayer(0).GetName() if ds is not None and ds.GetLayerCount() else None
+    except Exception:   # noqa: BLE001 - any unreadable file simply has no known layer
+        return None
+
+
+def _same_layer(a, b):
+    return (a or "").lower() == (b or "").lower()
+
+
+class OutputPlan:
+    """The outputs of one run of ``alg`` (see the module docstring). Use: ``check()`` before
+    anything else, ``sink()`` / ``file()`` in place of parameterAsSink / parameterAsFileOutput,
+    then ``commit(results)``; ``discard()`` in a finally clause removes what is left over."""
+
+    def __init__(self, alg, parameters, context, feedback):
+        self.alg, self.parameters, self.context, self.feedback = alg, parameters, context, feedback
+        self.token = f"{os.getpid()}{secrets.token_hex(3)}"
+        self.outputs = {}
+        self.inputs = []           # (parameter, real path, layer or None)
+        self._sinks = []
+        self._temps = {}           # final container path -> its shared temporary file
+        self._styles = {}
+
+    # ---- checking ----------------------------------------------------------------------
+    def check(self):
+        """Resolve inputs and outputs and refuse every conflict or unusable destination."""
+        for d in self.alg.parameterDefinitions():
+            if isinstance(d, (QgsProcessingParameterFeatureSource, QgsProcessingParameterVectorLayer)):
+                self._add_layer_input(d)
+            elif isinstance(d, QgsProcessingParameterFile):
+                path = self.alg.parameterAsFile(self.parameters, d.name(), self.context)
+                if path:
+                    self.inputs.append((d.name(), _real(path), None))
+            elif isinstance(d, QgsProcessingParameterFeatureSink):
+                self._add_sink(d)
+            elif isinstance(d, QgsProcessingParameterFileDestination):
+                path = self.alg.parameterAsFileOutput(self.parameters, d.name(), self.context)
+                if path:
+                    self.outputs[d.name()] = _Output(d.name(), "file", _real(path), dest=path)
+        for out in self.outputs.values():
+            if out.path:
+                self._check_destination(out)
+        self._check_conflicts()
+        for out in self.outputs.values():
+            if out.path:
+                self._plan_temp(out)
+
+    def _add_layer_input(self, d):
+        if self.parameters.get(d.name()) is None:
+            return
+        try:
+            layer = self.alg.parameterAsVectorLayer(self.parameters, d.name(), self.context)
+        except Exception:   # noqa: BLE001 - the algorithm reports unreadable inputs itself
+            layer = None
+        if layer is None:
+            return
+        try:
+            parts = QgsProviderRegistry.instance().decodeUri(layer.providerType(), layer.source())
+        except Exception:   # noqa: BLE001
+            parts = {}
+        path = parts.get("path") or ""
+        if not path:
+            return
+        name = parts.get("layerName") or None
+        if _is_container(path) and name is None:
+            name = _first_layer(path)
+        self.inputs.append((d.name(), _real(path), name))
+
+    def _add_sink(self, d):
+        value = self.parameters.get(d.name())
+        if value is None:
+            return
+        dest = QgsProcessingParameters.parameterAsOutputLayer(d, value, self.context)
+        if not dest:
+            return
+        if dest.startswith("ogr:"):
+            uri = QgsDataSourceUri(dest[4:])
+            path, layer = uri.database(), uri.table() or None
+        elif dest.startswith("memory:") or (":" in dest.split("/")[0] and len(dest.split(":")[0]) > 2):
+            # memory layers and database providers (postgres:, spatialite:): not files
+            self.outputs[d.name()] = _Output(d.name(), "sink", dest=dest)
+            return
+        else:
+            path, layer = dest, None
+            if not os.path.splitext(path)[1]:
+                path += ".gpkg"   # what QGIS writes for a path without extension
+        self.outputs[d.name()] = _Output(d.name(), "sink", _real(path), layer, dest=dest)
+
+    def _refuse(self, message):
+        raise QgsProcessingException(self.alg.tr(message))
+
+    def _check_destination(self, out):
+        folder = os.path.dirname(out.path)
+        if os.path.isdir(out.path):
+            self._refuse(f"{out.key}: {out.dest} is a folder; give a file name")
+        if not os.path.isdir(folder):
+            self._refuse(f"{out.key}: the folder {folder} does not exist (nothing was written)")
+        try:
+            fd, probe = tempfile.mkstemp(prefix=PART_PREFIX + "probe-", dir=folder)
+            os.close(fd)
+            os.remove(probe)
+        except OSError as exc:
+            self._refuse(f"{out.key}: cannot write into the folder {folder} ({exc.strerror or exc}); "
+                         "nothing was written")
+        if out.layer is not None and os.path.exists(out.path) and _first_layer(out.path) is None:
+            from osgeo import ogr
+            if ogr.Open(out.path) is None:
+                self._refuse(f"{out.key}: {out.path} exists and is not a GeoPackage; a layer cannot "
+                             "be added to it")
+
+    def _check_conflicts(self):
+        for out in self.outputs.values():
+            if not out.path:
+                continue
+            for name, path, layer in self.inputs:
+                if path != out.path:
+                    continue
+                if out.layer is None or not _is_container(path) or layer is None or _same_layer(layer, out.layer):
+                    what = f"layer '{out.layer}' of {path}" if out.layer and _is_container(path) else path
+                    self._refuse(f"{out.key} would overwrite the input {name} ({what}): choose another "
+                                 "output file or layer (inputs are never written)")
+        by_file = {}
+        for out in self.outputs.values():
+            if out.path:
+                by_file.setdefault(out.path, []).append(out)
+        for path, group in by_file.items():
+            if len(group) < 2:
+                continue
+            if not _is_container(path) or any(o.kind == "file" for o in group):
+                self._refuse(f"{group[0].key} and {group[1].key} are both {path}: one would overwrite the "
+                             "other; give each its own file (or layers of one GeoPackage)")
+            renamed = []
+            for o in group:
+                if o.layer is None:
+                    o.layer = _role(o.key)
+                    renamed.append(f"{o.key} as layer '{o.layer}'")
+            if renamed:
+                self.feedback.pushInfo(self.alg.tr("Several outputs go to {}: written {}").format(
+                    path, ", ".join(renamed)))
+            for i, a in enumerate(group):
+                for b in group[i + 1:]:
+                    if _same_layer(a.layer, b.layer):
+                        self._refuse(f"{a.key} and {b.key} are both layer '{a.layer}' of {path}: one "
+                                     "would overwrite the other")
+
+    def _plan_temp(self, out):
+        folder = os.path.dirname(out.path)
+        shared = out.kind == "sink" and _is_container(out.path) and out.layer is not None
+        if shared and out.path in self._temps:
+            out.temp = self._temps[out.path]      # layers of one GeoPackage: one temporary file
+            return
+        ext = os.path.splitext(out.path)[1].lower() if out.kind == "sink" else ".part"
+        self._count = getattr(self, "_count", 0) + 1
+        out.temp = os.path.join(folder, f"{PART_PREFIX}{self.token}-{self._count}{ext}")
+        if shared:
+            self._temps[out.path] = out.temp
+
+    # ---- writing -----------------------------------------------------------------------
+    def sink(self, key, fields, wkb, crs):
+        """(sink, destination id) for sink parameter ``key``, as parameterAsSink gives them
+        (None, None when the output was not asked for), writing to the temporary file."""
+        out = self.outputs.get(key)
+        if out is None:
+            if not self.alg.parameterDefinition(key).flags() & FLAG_OPTIONAL:
+                raise QgsProcessingException(self.alg.tr("{}: no destination given").format(key))
+            return None, None
+        params = self.parameters
+        if out.path:
+            params = dict(self.parameters)
+            layer = out.layer or os.path.splitext(os.path.basename(out.path))[0]
+            if _is_container(out.path):
+                uri = QgsDataSourceUri()
+                uri.setDatabase(out.temp)
+                uri.setDataSource("", layer, "geom")
+                target = "ogr:" + uri.uri()
+            else:
+                target = out.temp
+            original = self.parameters.get(key)
+            if isinstance(original, QgsProcessingOutputLayerDefinition):
+                definition = QgsProcessingOutputLayerDefinition(QgsProperty.fromValue(target),
+                                                                original.destinationProject)
+                definition.destinationName = original.destinationName
+                definition.createOptions = original.createOptions
+                params[key] = definition
+            else:
+                params[key] = target
+        sink, dest = self.alg.parameterAsSink(params, key, self.context, fields, wkb, crs)
+        if sink is None:
+            raise QgsProcessingException(self.alg.tr("{}: could not create the output {}").format(
+                key, out.dest))
+        self._sinks.append(sink)
+        out.written = dest
+        return sink, dest
+
+    def file(self, key):
+        """The path to write file output ``key`` to ('' when not asked for)."""
+        out = self.outputs.get(key)
+        return out.temp if out is not None else ""
+
+    def final(self, key):
+        """Where output ``key`` will be once committed (for messages and layer tags)."""
+        out = self.outputs.get(key)
+        if out is None:
+            return ""
+        if out.kind == "file":
+            return out.dest
+        return self._final_dest(out)
+
+    def _final_dest(self, out):
+        if not out.path:
+            return out.written or out.dest
+        if _is_container(out.path):
+            layer = out.layer or os.path.splitext(os.path.basename(out.path))[0]
+            return out.path if out.layer is None else f"{out.path}|layername={layer}"
+        return out.path
+
+    # ---- committing --------------------------------------------------------------------
+    def commit(self, results):
+        """Move every temporary output into place; ``results`` with the final destinations."""
+        import gc
+        self._sinks.clear()      # the writers close (and flush) when their last reference goes
+        gc.collect()
+        moves = {}
+        for out in self.outputs.values():
+            if out.path and (out.written or out.kind == "file"):
+                moves.setdefault((out.path, out.temp), []).append(out)
+        # layers into existing GeoPackages first: the only step that can still fail on content
+        merges = [(k, v) for k, v in moves.items() if v[0].kind == "sink" and v[0].layer is not None
+                  and os.path.exists(k[0])]
+        for (path, temp), outs in merges:
+            _merge_layers(temp, path, [o.layer for o in outs])
+        for (path, temp), outs in moves.items():
+            if (path, temp) in dict(merges):
+                continue
+            if not os.path.exists(temp):
+                if outs[0].kind == "file":
+                    continue    # asked for, but the algorithm had nothing to write
+                raise QgsProcessingException(self.alg.tr("{}: the output was not written").format(outs[0].key))
+            _move_with_sidecars(temp, path)
+        loads = self.context.layersToLoadOnCompletion()
+        changed = False
+        out_results = dict(results)
+        for out in self.outputs.values():
+            final = self._final_dest(out) if out.kind == "sink" else out.dest
+            if out.written and out.written in loads and out.written != final:
+                loads[final] = loads.pop(out.written)
+                changed = True
+            if out.key in out_results and out_results[out.key]:
+                out_results[out.key] = final
+        if changed:
+            self.context.setLayersToLoadOnCompletion(loads)
+        from .base import StylePostProcessor
+        for key, (style, properties) in self._styles.items():
+            out = self.outputs.get(key)
+            if out is not None and out_results.get(key):
+                StylePostProcessor.attach(self.context, out_results[key], style, properties)
+        self.outputs = {}
+        return out_results
+
+    def style(self, key, style_name, properties=None):
+        """Style output ``key`` with resources/styles/``style_name``.qml (and tag it with
+        ``properties``) when it is loaded into a project: attached after the commit, under the
+        final destination (a post-processor belongs to the layer details it is attached to)."""
+        self._styles[key] = (style_name, properties)
+
+    def discard(self):
+        """Remove every temporary file of this run that is still there."""
+        self._sinks.clear()
+        folders = {os.path.dirname(o.temp) for o in self.outputs.values() if o.temp}
+        for folder in folders:
+            try:
+                names = os.listdir(folder)
+            except OSError:
+                continue
+            for name in names:
+                if name.startswith(f"{PART_PREFIX}{self.token}-"):
+                    try:
+                        os.remove(os.path.join(folder, name))
+                    except OSError:
+                        pass
+
+
+def _move_with_sidecars(temp, path):
+    """os.replace ``temp`` onto ``path``, and the files that share its name stem (a shapefile's
+    .dbf, .shx, .prj, .cpg) onto ``path``'s stem."""
+    folder = os.path.dirname(temp)
+    t_stem, t_ext = os.path.splitext(os.path.basename(temp))
+    p_stem = os.path.splitext(path)[0]
+    for name in os.listdir(folder):
+        stem, ext = os.path.splitext(name)
+        if stem == t_stem and ext != t_ext:
+            os.replace(os.path.join(folder, name), p_stem + ext)
+    os.replace(temp, path)
+
+
+def _merge_layers(temp, path, layers):
+    """Copy ``layers`` of GeoPackage ``temp`` into the existing GeoPackage ``path``: each is
+    copied under a temporary name first, then the old layers are dropped and the new ones renamed
+    in one transaction, so that ``path`` has either all old or all new layers."""
+    from osgeo import gdal
+    gdal.UseExceptions()
+    try:
+        src = gdal.OpenEx(temp, gdal.OF_VECTOR)
+        dst = gdal.OpenEx(path, gdal.OF_VECTOR | gdal.OF_UPDATE)
+    except RuntimeError as exc:
+        raise QgsProcessingException(f"Could not open {path} to add layers: {exc}") from None
+    suffix = f"__seqadjust_{os.getpid()}"
+    staged = []
+    try:
+        for name in layers:
+            dst.CopyLayer(src.GetLayerByName(name), name + suffix)
+            staged.append(name)
+        dst.StartTransaction()
+        for name in layers:
+            for i in range(dst.GetLayerCount()):
+                if dst.GetLayer(i).GetName().lower() == name.lower():
+                    dst.DeleteLayer(i)
+                    break
+            dst.GetLayerByName(name + suffix).Rename(name)
+        dst.CommitTransaction()
+    except RuntimeError as exc:
+        try:
+            dst.RollbackTransaction()
+        except RuntimeError:
+            pass
+        for name in staged:
+            for i in range(dst.GetLayerCount()):
+                if dst.GetLayer(i).GetName() == name + suffix:
+                    dst.DeleteLayer(i)
+                    break
+        raise QgsProcessingException(f"Could not write layers {', '.join(layers)} into {path}: {exc}; "
+                                     "the file is unchanged") from None
+    finally:
+        src = dst = None
+    os.remove(temp)
