@@ -267,6 +267,9 @@ def _simulate_geodetic(spec, rng, frame, point_ids, truth, kinds, n_rays):
         raise ValueError(f"unknown geodetic kinds {sorted(unknown)}")
     pool = np.flatnonzero((kinds == "tie") & (n_rays >= 3))
     n_sub = max(4, int(round(spec.geodetic_points * len(truth))))
+    if len(pool) < 2:
+        raise ValueError("too few tie points seen in three or more photos to place geodetic "
+                         "observations between them: more points per photo or more overlap")
     sub = rng.choice(pool, size=min(n_sub, len(pool)), replace=False)
     local = frame.to_frame(truth)
     level = frame.level_rotations(local)

@@ -65,6 +65,8 @@ def save_state(path, problem, state, settings=None):
         "centres": state.centres, "angles": state.angles, "points": state.points,
         "orient": state.orient,
     }
+    from .state_check import checksum
+    arrays["checksum"] = np.array(checksum({k: np.asarray(v) for k, v in arrays.items()}))
     folder = os.path.dirname(os.path.abspath(path))
     tmp = os.path.join(folder, f".{os.path.basename(path)}.{os.getpid()}.tmp")
     try:
@@ -77,12 +79,15 @@ def save_state(path, problem, state, settings=None):
 
 
 def load_state(path):
-    """The arrays of a state file, checked for format and version (InputError 'STATE')."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except (OSError, ValueError) as exc:
-        raise InputError("STATE", f"{path} is not a SeqAdjust state file ({exc})") from None
+    """The arrays of a state file, validated as untrusted input (engine.state_check) and checked
+    for format and version; every refusal is an InputError of 'STATE'."""
+    import zipfile
+    from .state_check import read_state_arrays
+    if not os.path.isfile(path):
+        raise InputError("STATE", f"{path} does not exist or is not a file")
+    if not zipfile.is_zipfile(path):
+        raise InputError("STATE", f"{path} is not a SeqAdjust state file")
+    data = read_state_arrays(path)
     if str(data.get("format", "")) != FORMAT:
         raise InputError("STATE", f"{path} is not a SeqAdjust state file")
     if int(data.get("version", -1)) != VERSION:
@@ -97,11 +102,19 @@ def state_settings(data):
 
 
 def state_problem(data):
-    """The problem saved in the state file, with its saved active flags."""
+    """The problem saved in the state file, with its saved active flags; its observations must
+    match the file's fingerprint (a swapped or altered array does not)."""
     try:
-        return problem_from_arrays(data)
-    except (KeyError, ValueError, TypeError) as exc:
+        problem = problem_from_arrays(data)
+    except (KeyError, ValueError, TypeError, IndexError, AttributeError) as exc:
         raise InputError("STATE", f"the state file is incomplete or damaged ({exc})") from None
+    except Exception as exc:   # noqa: BLE001 - pyproj's CRSError and kin: the frame cannot be rebuilt
+        raise InputError("STATE", f"the frame of the state cannot be rebuilt (its CRS is not valid "
+                         f"here: {exc})") from None
+    if str(data["fingerprint"]) != fingerprint(problem):
+        raise InputError("STATE", "the state file is damaged: its observations do not match its "
+                         "fingerprint")
+    return problem
 
 
 def restore(problem, data, options=None, progress=None, is_cancelled=None):
