@@ -140,6 +140,24 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         return Table(parent, {k: np.array(v, dtype=object) for k, v in cols.items()},
                      rows=np.array(rows), fields=fields)
 
+    def crs_parameter(self, parameters, context, name="CRS", fallback=None):
+        """The CRS parameter ``name``; empty: that of source ``fallback`` (invalid if none). A
+        value that was given but is not a CRS is refused, not silently dropped."""
+        crs = self.parameterAsCrs(parameters, name, context)
+        value = parameters.get(name)
+        if isinstance(value, QgsCoordinateReferenceSystem):
+            given = value.isValid()
+            value = value.authid() or value.toWkt()
+        else:
+            given = value is not None and str(value).strip() != ""
+        if given and not crs.isValid():
+            raise QgsProcessingException(self.tr(
+                "{}: {!r} is not a valid CRS (give an authority id such as EPSG:32632, or a WKT "
+                "definition)").format(name, str(value)))
+        if not crs.isValid() and fallback:
+            crs = self.source_crs(parameters, context, fallback)
+        return crs
+
     def source_crs(self, parameters, context, parent):
         source = self.parameterAsSource(parameters, parent, context)
         return source.sourceCrs() if source is not None else QgsCoordinateReferenceSystem()

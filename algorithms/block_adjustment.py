@@ -142,9 +142,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         t0 = time.perf_counter()
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
         units = UNITS[self.parameterAsEnum(parameters, "MEASUREMENT_UNITS", context)]
-        crs = self.parameterAsCrs(parameters, "CRS", context)
-        if not crs.isValid():
-            crs = self.source_crs(parameters, context, "PHOTOS")
+        crs = self.crs_parameter(parameters, context, "CRS", "PHOTOS")
         if frame == "geodetic" and not crs.isValid():
             raise QgsProcessingException(self.tr(
                 "The geodetic frame needs the CRS of the coordinates: set CRS, or give the photos "

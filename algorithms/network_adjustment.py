@@ -95,9 +95,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
 
     def process(self, parameters, context, feedback):
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
-        crs = self.parameterAsCrs(parameters, "CRS", context)
-        if not crs.isValid():
-            crs = self.source_crs(parameters, context, "POINTS")
+        crs = self.crs_parameter(parameters, context, "CRS", "POINTS")
         if frame == "geodetic" and not crs.isValid():
             raise QgsProcessingException(self.tr(
                 "The geodetic frame needs the CRS of the coordinates: set CRS, give the points layer "

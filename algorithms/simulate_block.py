@@ -128,7 +128,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
 
     def process(self, parameters, context, feedback):
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
-        crs = self.parameterAsCrs(parameters, "CRS", context)
+        crs = self.crs_parameter(parameters, context, "CRS")
         if not crs.isValid():
             crs = QgsCoordinateReferenceSystem(DEFAULT_CRS)
         if frame == "geodetic" and (not crs.isValid() or crs.isGeographic()):

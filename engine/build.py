@@ -167,15 +167,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                          f"{MIN_POINTS_PER_PHOTO} measured points cannot be oriented: {listing}")
 
     # frame
-    if frame == "geodetic":
-        if crs is None:
-            raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
-        centre = np.r_[ph_xyz[:, :2].mean(axis=0), np.median(c_xyz[:, 2]) if len(c_xyz) else 0.0]
-        fr = GeodeticFrame(crs, centre)
-    elif frame == "local":
-        fr = LocalFrame(origin=np.round(ph_xyz.mean(axis=0) * [1, 1, 0]))
-    else:
-        raise ValueError(f"unknown frame {frame!r}")
+    fr = block_frame(frame, crs, ph_xyz, c_xyz, photos, control if len(c_xyz) else None)
 
     # control rows of measured points; unmeasured control is reported, not used
     c_point = np.array([pt_index.get(pid, -1) for pid in c_ids], dtype=int)
@@ -206,6 +198,32 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units)
+
+
+def block_frame(frame, crs, ph_xyz, c_xyz, photos, control=None):
+    """The block frame ("geodetic": the level frame at the photos' centre and the control's
+    median height; "local": the input system shifted near the photos), after checking that the
+    CRS can hold the tables' coordinates and that the photos and control fit it."""
+    from .plausibility import check_positions, crs_problem
+    if frame == "geodetic":
+        if crs is None:
+            raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
+        why = crs_problem(crs)
+        if why:
+            raise InputError("CRS", why)
+        from pyproj import CRS
+        parsed = CRS.from_user_input(crs)
+        check_positions(parsed, ph_xyz, photos, parsed.name)
+        if control is not None:
+            check_positions(parsed, c_xyz, control, parsed.name)
+        centre = np.r_[ph_xyz[:, :2].mean(axis=0), np.median(c_xyz[:, 2]) if len(c_xyz) else 0.0]
+        return GeodeticFrame(crs, centre)
+    if frame == "local":
+        check_positions(None, ph_xyz, photos)
+        if control is not None:
+            check_positions(None, c_xyz, control)
+        return LocalFrame(origin=np.round(ph_xyz.mean(axis=0) * [1, 1, 0]))
+    raise ValueError(f"unknown frame {frame!r}")
 
 
 def tables_from_simulation(sim):

@@ -236,6 +236,16 @@ def _singular_message(problem, structure, exc):
             "their approximate orientations are plausible.")
 
 
+def _hints(problem, start, state, lin):
+    """engine.diagnostics.divergence_hints, capitalized for the end of a message."""
+    from .diagnostics import divergence_hints
+    try:
+        text = divergence_hints(problem, start, state, getattr(lin, "residual", None))
+    except Exception:   # noqa: BLE001 - a hint must never hide the error it explains
+        return ""
+    return (text[:1].upper() + text[1:] + ".") if text else ""
+
+
 def datum_description(problem):
     ctrl = problem.control
     comp = ctrl.components()
@@ -281,8 +291,10 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     if problem.geodetic is None or not problem.geodetic.active.any():
         # with geodetic observations (distances give scale, azimuths orientation) the datum can
         # come from them too: then the factorization tells
+        extent = float(np.ptp(np.r_[state.centres, state.points[~np.isnan(state.points).any(axis=1)]],
+                              axis=0)[:2].max()) if len(state.centres) else None
         check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
-                    [str(problem.points.ids[p]) for p in ctrl.point[used]])
+                    [str(problem.points.ids[p]) for p in ctrl.point[used]], extent)
     clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
                 if problem.geodetic is not None else None)
     structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
@@ -298,62 +310,68 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     cost = normals.cost
     if not np.isfinite(cost):
         raise DivergenceError("The residuals of the approximate orientations are not finite: "
-                              "check for points behind a camera or approximations far off.")
-    converged = False
-    t_iter = time.perf_counter()
-    for it in range(1, options.max_iterations + 1):
-        if is_cancelled():
-            raise CancelledError("Adjustment cancelled by the user.")
-        mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
-        dx_photo = structure.from_ordered(factor.solve(rhs))
-        dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, rays.photo, structure,
-                                            problem.n_sets)
-        trial = _apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets)
-        trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
-        trial_glin = geo.linearize(trial, trial_lin.point_level)
-        trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
-                           + np.sum(ctrl_w * trial_lin.control_residual ** 2)) + geo.cost(trial_glin)
-        pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
-                       float(np.abs(dx_point).max(initial=0))) / scale
-        ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
-                       float(np.abs(dx_sets).max(initial=0)))
-        accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
-        small = pos_step < options.tolerance and ang_step < options.tolerance
-        # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
-        # length, 1e-6 rad, far below any standard deviation) that does not lower v'Pv but
-        # changes it only at the level at which v'Pv itself is computed (heights through PROJ:
-        # about 1e-10 relative): the current state is the minimum
-        settled = (damping == 0.0 and pos_step < 1e3 * options.tolerance
-                   and ang_step < 1e3 * options.tolerance)
-        if (small or settled) and np.isfinite(trial_cost) and not accepted and trial_cost <= cost * (1 + ROUNDING):
-            # converged at the current state (repeating the step with more damping would not
-            # change anything)
-            history.append(IterationRecord(it, cost, damping, pos_step * scale, ang_step, False))
-            converged = True
-            break
-        history.append(IterationRecord(it, trial_cost if accepted else cost, damping,
-                                       pos_step * scale, ang_step, bool(accepted)))
-        progress(min(0.9, it / options.max_iterations),
-                 f"Iteration {it}: v'Pv = {trial_cost:.6g}" + ("" if accepted else " (rejected, damping)"))
-        if accepted:
-            stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
-            state, lin, glin, cost = trial, trial_lin, trial_glin, trial_cost
-            normals = form_normals(problem, lin, fixed, structure, glin)
-            damping = 0.0 if damping <= 1e-6 else damping / 10.0
-            if small or stalled:
+                              "check for points behind a camera or approximations far off. "
+                              + _hints(problem, state, state, None))
+    start_state = state
+    try:
+        converged = False
+        t_iter = time.perf_counter()
+        for it in range(1, options.max_iterations + 1):
+            if is_cancelled():
+                raise CancelledError("Adjustment cancelled by the user.")
+            mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
+            dx_photo = structure.from_ordered(factor.solve(rhs))
+            dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, rays.photo, structure,
+                                                problem.n_sets)
+            trial = _apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets)
+            trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
+            trial_glin = geo.linearize(trial, trial_lin.point_level)
+            trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
+                               + np.sum(ctrl_w * trial_lin.control_residual ** 2)) + geo.cost(trial_glin)
+            pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
+                           float(np.abs(dx_point).max(initial=0))) / scale
+            ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
+                           float(np.abs(dx_sets).max(initial=0)))
+            accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
+            small = pos_step < options.tolerance and ang_step < options.tolerance
+            # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
+            # length, 1e-6 rad, far below any standard deviation) that does not lower v'Pv but
+            # changes it only at the level at which v'Pv itself is computed (heights through PROJ:
+            # about 1e-10 relative): the current state is the minimum
+            settled = (damping == 0.0 and pos_step < 1e3 * options.tolerance
+                       and ang_step < 1e3 * options.tolerance)
+            if (small or settled) and np.isfinite(trial_cost) and not accepted and trial_cost <= cost * (1 + ROUNDING):
+                # converged at the current state (repeating the step with more damping would not
+                # change anything)
+                history.append(IterationRecord(it, cost, damping, pos_step * scale, ang_step, False))
                 converged = True
                 break
-        else:
-            damping = 1e-4 if damping == 0.0 else damping * 10.0
-            if damping > 1e8:
-                break
+            history.append(IterationRecord(it, trial_cost if accepted else cost, damping,
+                                           pos_step * scale, ang_step, bool(accepted)))
+            progress(min(0.9, it / options.max_iterations),
+                     f"Iteration {it}: v'Pv = {trial_cost:.6g}" + ("" if accepted else " (rejected, damping)"))
+            if accepted:
+                stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
+                state, lin, glin, cost = trial, trial_lin, trial_glin, trial_cost
+                normals = form_normals(problem, lin, fixed, structure, glin)
+                damping = 0.0 if damping <= 1e-6 else damping / 10.0
+                if small or stalled:
+                    converged = True
+                    break
+            else:
+                damping = 1e-4 if damping == 0.0 else damping * 10.0
+                if damping > 1e8:
+                    break
+    except SingularSystemError as exc:
+        raise SingularSystemError(f"{exc} {_hints(problem, start_state, state, lin)}") from exc
     timings["iterations"] = time.perf_counter() - t_iter
     if not converged and options.require_convergence:
         raise DivergenceError(
             f"The adjustment did not converge in {len(history)} iterations (last v'Pv "
             f"{cost:.6g}, last step {history[-1].max_position_step:.3g} m / "
             f"{history[-1].max_angle_step:.3g} rad): check the approximate orientations, "
-            "gross errors in the measurements, or raise the iteration limit.")
+            "gross errors in the measurements, or raise the iteration limit. "
+            + _hints(problem, start_state, state, lin))
     t_cov = time.perf_counter()
     mat, rhs, v_inv, factor = _factor(problem, structure, normals)
     n_obs, n_unk = observation_counts(problem, ray_w, ctrl_w, fixed)
