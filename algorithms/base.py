@@ -176,6 +176,15 @@ def _python_value(v):
     return v
 
 
+def warn(feedback, text):
+    """A warning of a run that goes on: pushWarning where QGIS has it (3.28+), else an info line
+    marked "Warning:"; never reportError, which qgis_process prints as ERROR."""
+    if hasattr(feedback, "pushWarning"):
+        feedback.pushWarning(text)
+    else:
+        feedback.pushInfo("Warning: " + text)
+
+
 def engine_errors(func):
     """Run engine code, turning its typed errors into QgsProcessingException."""
     try:

@@ -9,7 +9,7 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
 from ..engine.build import build_problem
 from ..engine.solver import SolverOptions, adjust
 from ..engine.sequential import SequentialBlock
-from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors
+from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
 from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
                             write_block_outputs, write_covariance, write_state)
 from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
@@ -35,7 +35,8 @@ GEODETIC_FIELDS = [("obs_id", "Observation id field"), ("kind", "Kind field"), (
                    ("target", "Target field"), ("backsight", "Backsight field"), ("value", "Value field"),
                    ("sigma", "Sigma field"), ("unit", "Unit field"), ("sigma_ppm", "Sigma ppm field"),
                    ("set_id", "Direction set field"), ("instrument_height", "Instrument height field"),
-                   ("target_height", "Target height field"), ("active", "Active field")]
+                   ("target_height", "Target height field"), ("active", "Active field"),
+                   ("correlated", "Correlated flag field (observations with covariances)")]
 
 HELP = """<p>Simultaneous least-squares adjustment of an aerial or close-range photogrammetric block:
 image measurements, cameras, approximate photo orientations and ground control in, adjusted
@@ -174,7 +175,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
             geodetic=tables["geodetic"], covariance=tables["covariance"]))
         for w in problem.warnings:
-            feedback.reportError(w, fatalError=False)
+            warn(feedback, w)
         feedback.pushInfo(self.tr("{} photos, {} points, {} image measurements").format(
             len(problem.photos.ids), len(problem.points.ids), len(problem.rays.photo)))
         options = SolverOptions(

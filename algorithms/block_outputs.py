@@ -18,7 +18,7 @@ from ..engine.snooping import rejected_rows
 from ..engine.statistics import all_w, observation_rows
 from ..engine.state_file import save_state
 from .base import (lines_from_segments, make_fields, points_z, polygons_from_rings,
-                   write_rows)
+                   warn, write_rows)
 from .compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
                      WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
 
@@ -67,13 +67,14 @@ def add_block_outputs(alg):
     """Declare the sinks, the report, the state file and the numeric outputs on ``alg``."""
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_POINTS", alg.tr("Adjusted points"), SOURCE_POINT))
+    # secondary outputs: created by default in the dialog, left out when a script does not name them
     alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_ELLIPSES", alg.tr("Error ellipses"), SOURCE_POLYGON))
+        "OUTPUT_ELLIPSES", alg.tr("Error ellipses"), SOURCE_POLYGON, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_PHOTOS", alg.tr("Adjusted photos"), SOURCE_POINT))
+        "OUTPUT_PHOTOS", alg.tr("Adjusted photos"), SOURCE_POINT, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_RESIDUALS", alg.tr("Residuals (lines: enlarged residual vectors; geodetic: station to target)"),
-        SOURCE_LINE))
+        SOURCE_LINE, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_REPORT", alg.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
     alg.addParameter(QgsProcessingParameterFileDestination(
@@ -188,7 +189,10 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             ("OUTPUT_PHOTOS", "photos", WKB_POINTZ, crs),
             ("OUTPUT_RESIDUALS", "residuals", WKB_LINESTRING, crs))):
         fields = make_fields(SPECS[role])
-        sink, results[key] = alg.outputs.sink(key, fields, wkb, sink_crs)
+        sink, dest = alg.outputs.sink(key, fields, wkb, sink_crs)
+        if sink is None:
+            continue
+        results[key] = dest
         columns, geometries = content[role]
         write_rows(sink, fields, columns, geometries, feedback, role)
         feedback.setProgress(82 + 4 * n)
@@ -308,8 +312,8 @@ def quality(alg, parameters, context, feedback, seq_factory, result, problem, op
             feedback.pushInfo(alg.tr("Variance component {}: sigma factor {:.3f} (redundancy {:.1f})").format(
                 name, f, r))
         if not q.vce.converged:
-            feedback.reportError(alg.tr("Variance components did not settle in {} iterations").format(
-                q.vce.iterations), fatalError=False)
+            warn(feedback, alg.tr("Variance components did not settle in {} iterations").format(
+                q.vce.iterations))
     q.alpha = alpha = alg.parameterAsDouble(parameters, "ALPHA", context)
     power = alg.parameterAsDouble(parameters, "POWER", context)
     alpha_global = alg.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
@@ -325,7 +329,7 @@ def quality(alg, parameters, context, feedback, seq_factory, result, problem, op
         for r in q.snooping.rejections:
             feedback.pushInfo(alg.tr("Rejected {}: {}").format(r.key, r.reason))
         for key, why in q.snooping.skipped:
-            feedback.reportError(alg.tr("Not rejected {}: {}").format(key, why), fatalError=False)
+            warn(feedback, alg.tr("Not rejected {}: {}").format(key, why))
         feedback.pushInfo(alg.tr("Data snooping: {} rejected in {:.2f} s; {}").format(
             len(q.snooping.rejections), q.snooping.seconds, q.snooping.stopped))
         q.result = q.block.result()
@@ -353,8 +357,7 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
     ids = parse_keys(alg.parameterAsString(parameters, "COVARIANCE_OF", context))
     if not path or not ids:
         if path and not ids:
-            feedback.reportError(alg.tr("OUTPUT_COVARIANCE needs COVARIANCE_OF (point and photo ids)"),
-                                 fatalError=False)
+            warn(feedback, alg.tr("OUTPUT_COVARIANCE needs COVARIANCE_OF (point and photo ids)"))
         return {}
     ph = {str(p): i for i, p in enumerate(problem.photos.ids)}
     pt = {str(p): i for i, p in enumerate(problem.points.ids)}

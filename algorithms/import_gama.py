@@ -1,10 +1,10 @@
 """seqadjust:importgama - GNU Gama gama-local XML input to POINTS and GEODETIC tables."""
-from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException, QgsProcessingOutputNumber,
                        QgsProcessingOutputString, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterFile)
 
 from ..engine.gama import gama_tables, read_gama
-from .base import SeqAdjustAlgorithm, engine_errors, make_fields, write_rows
+from .base import SeqAdjustAlgorithm, engine_errors, make_fields, warn, write_rows
 from .compat import SOURCE_VECTOR, WKB_NOGEOMETRY
 
 POINT_SPEC = [("point_id", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"), ("fix", "str"),
@@ -12,7 +12,8 @@ POINT_SPEC = [("point_id", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"
 COVARIANCE_SPEC = [("obs_id_a", "str"), ("obs_id_b", "str"), ("value", "float")]
 GEODETIC_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
                  ("backsight", "str"), ("value", "float"), ("sigma", "float"), ("unit", "str"),
-                 ("set_id", "str"), ("instrument_height", "float"), ("target_height", "float")]
+                 ("set_id", "str"), ("instrument_height", "float"), ("target_height", "float"),
+                 ("correlated", "bool")]
 
 HELP = """<p>Reads a GNU Gama gama-local input file (.gkf) into the POINTS and GEODETIC tables that
 <i>Geodetic network adjustment</i> reads, so that Gama networks move over and results can be
@@ -54,7 +55,7 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
                                                             self.tr("Geodetic observations"), SOURCE_VECTOR))
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_COVARIANCE", self.tr("Covariances of correlated observations"), SOURCE_VECTOR,
-            optional=True, createByDefault=False))
+            optional=True, createByDefault=True))
         self.addOutput(QgsProcessingOutputNumber("N_POINTS", self.tr("Points")))
         self.addOutput(QgsProcessingOutputNumber("N_OBSERVATIONS", self.tr("Observations")))
         self.addOutput(QgsProcessingOutputString("UNSUPPORTED", self.tr("Elements not imported")))
@@ -67,7 +68,12 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
                                   "angles in gon").format(net.axes, net.angles))
         unsupported = sorted(set(net.unsupported))
         for item in unsupported:
-            feedback.reportError(self.tr("Not imported: {}").format(item), fatalError=False)
+            warn(feedback, self.tr("Not imported: {}").format(item))
+        if len(covariance["value"]) and not self.outputs.final("OUTPUT_COVARIANCE"):
+            raise QgsProcessingException(self.tr(
+                "OUTPUT_COVARIANCE: the network has {} covariances between its observations; give "
+                "OUTPUT_COVARIANCE to keep them (without them the adjustment is a different one)").format(
+                    len(covariance["value"])))
         results = {}
         none = QgsCoordinateReferenceSystem()
         for name, spec, table in (("OUTPUT_POINTS", POINT_SPEC, points),
@@ -76,10 +82,6 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
             fields = make_fields(spec)
             sink, dest = self.outputs.sink(name, fields, WKB_NOGEOMETRY, none)
             if sink is None:
-                if name == "OUTPUT_COVARIANCE" and len(covariance["value"]):
-                    feedback.reportError(self.tr("The network has correlated observations: give "
-                                                 "OUTPUT_COVARIANCE to keep their covariances"),
-                                         fatalError=False)
                 continue
             results[name] = dest
             write_rows(sink, fields, [table[k] for k, _ in spec], None, feedback, name)

@@ -86,7 +86,9 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                  ("OUTPUT_ELLIPSES", "Error ellipses", SOURCE_POLYGON),
                                  ("OUTPUT_ORIENTATIONS", "Direction set orientations", SOURCE_VECTOR),
                                  ("OUTPUT_RESIDUALS", "Residuals", SOURCE_VECTOR)):
-            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+            optional = name != "OUTPUT_POINTS"
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind, optional=optional,
+                                                                createByDefault=True))
         self.addParameter(QgsProcessingParameterFileDestination(
             "OUTPUT_REPORT", self.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
         for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
@@ -133,7 +135,10 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
 
         def sink(name, spec, wkb, columns, geoms=None, sink_crs=None):
             fields = make_fields(spec)
-            s, results[name] = self.outputs.sink(name, fields, wkb, sink_crs or QgsCoordinateReferenceSystem())
+            s, dest = self.outputs.sink(name, fields, wkb, sink_crs or QgsCoordinateReferenceSystem())
+            if s is None:
+                return
+            results[name] = dest
             write_rows(s, fields, columns, geoms, feedback, name)
 
         m = len(ids)
@@ -168,6 +173,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                 fh.write(html)
             results["OUTPUT_REPORT"] = report_path
         for key, style in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses")):
-            self.outputs.style(key, style)
+            if key in results:
+                self.outputs.style(key, style)
         results.update({"SIGMA0": result.sigma0, "DOF": result.dof, "DEFECT": result.defect})
         return results

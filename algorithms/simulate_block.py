@@ -117,7 +117,9 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                                  ("OUTPUT_CONTROL", "Ground control and check points", SOURCE_POINT),
                                  ("OUTPUT_TRUE_POINTS", "True points", SOURCE_POINT),
                                  ("OUTPUT_TRUE_PHOTOS", "True photos", SOURCE_POINT)):
-            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+            truth = name.startswith("OUTPUT_TRUE")
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind, optional=truth,
+                                                                createByDefault=True))
         # optional: only blocks simulated with geodetic observations need it
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_GEODETIC", self.tr("Geodetic observations"), SOURCE_VECTOR, optional=True,

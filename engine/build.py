@@ -190,8 +190,9 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                                active=c_active[use], row=c_rows[use])
     geo = geo_units = None
     if geodetic is not None and geodetic.n:
-        from .geodetic_tables import parse_covariance, parse_geodetic
+        from .geodetic_tables import check_correlations_used, parse_covariance, parse_geodetic
         geo, geo_units = parse_geodetic(geodetic, pt_index, pt_ids)
+        check_correlations_used(geodetic, covariance)
         geo.cov_groups = parse_covariance(covariance, geo, geo_units)
     return BlockProblem(
         cameras=Cameras(cam_ids, focal, x0, y0),

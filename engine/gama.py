@@ -29,17 +29,21 @@ def _local(tag):
 
 def _angle(text):
     """An angle value in radians: gon, or d-m-s when written with '-' (e.g. 12-30-15.5)."""
+    if text is None:
+        raise ValueError("attribute 'val' is missing")
     text = text.strip()
     if re.match(r"^-?\d+-\d+-[\d.]+$", text):
         neg = text.startswith("-")
-        d, m, s = (float(v) for v in text.lstrip("-").split("-"))
+        d, m, s = (_float(v) for v in text.lstrip("-").split("-"))
+        if m >= 60 or s > 60:   # Gama's own files write 60.00 seconds (a rounding that carries)
+            raise ValueError(f"{text!r} is not a d-m-s angle (minutes below 60, seconds at most 60)")
         deg = d + m / 60.0 + s / 3600.0
         return np.radians(-deg if neg else deg), True
-    return float(text) * np.pi / 200.0, False
+    return _float(text) * np.pi / 200.0, False
 
 
 def _stdev_list(text):
-    return [float(v) for v in text.split()] if text else None
+    return [_float(v) for v in text.split()] if text else None
 
 
 class GamaNetwork:
@@ -55,20 +59,88 @@ class GamaNetwork:
         self.description = description
 
 
-def read_gama(path):
+def _float(text):
+    """A number of the input: finite, or a ValueError that says what the text was."""
+    if text is None:
+        raise ValueError("a number is missing")
     try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise InputError("GAMA", f"not a readable XML file: {exc}") from exc
+        v = float(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"not a number: {text!r}") from None
+    if not np.isfinite(v):
+        raise ValueError(f"not a finite number: {text!r}")
+    return v
+
+
+def _required(el, name):
+    """Attribute ``name`` of ``el``, stripped; missing or empty is a ValueError."""
+    v = (el.get(name) or "").strip()
+    if not v:
+        raise ValueError(f"attribute {name!r} is missing")
+    return v
+
+
+class _Lines:
+    """Parse an XML file keeping each element's line (ElementTree forgets them), and turn the
+    errors met while reading an element into InputError('INPUT', 'line N: <tag>: ...')."""
+
+    def __init__(self, path):
+        from xml.parsers import expat
+        self.line = {}
+        builder = ET.TreeBuilder()
+        parser = expat.ParserCreate()
+
+        def start(tag, attrs):
+            self.line[id(builder.start(tag, attrs))] = parser.CurrentLineNumber
+
+        parser.StartElementHandler = start
+        parser.EndElementHandler = builder.end
+        parser.CharacterDataHandler = builder.data
+        try:
+            with open(path, "rb") as fh:
+                parser.ParseFile(fh)
+            self.root = builder.close()
+        except OSError as exc:
+            raise InputError("INPUT", f"cannot read {path}: {exc.strerror or exc}") from None
+        except expat.ExpatError as exc:
+            raise InputError("INPUT", f"line {exc.lineno}: not well-formed XML "
+                             f"({expat.ErrorString(exc.code)})") from None
+        except (AssertionError, IndexError):
+            raise InputError("INPUT", "not a complete XML document") from None
+
+    def at(self, el):
+        return _At(self, el)
+
+
+class _At:
+    def __init__(self, lines, el):
+        self.lines, self.el = lines, el
+
+    def __enter__(self):
+        return self.el
+
+    def __exit__(self, kind, exc, tb):
+        if kind is not None and issubclass(kind, (ValueError, TypeError, AttributeError, KeyError,
+                                                  IndexError, StopIteration)):
+            line = self.lines.line.get(id(self.el), "?")
+            raise InputError("INPUT", f"line {line}: <{_local(self.el.tag)}>: {exc}") from None
+        return False
+
+
+def read_gama(path):
+    """The network of a gama-local file; bad content is an InputError of 'INPUT' naming the
+    line and element."""
+    lines = _Lines(path)
+    root = lines.root
     if _local(root.tag) != "gama-local":
-        raise InputError("GAMA", f"not a gama-local document (root element {_local(root.tag)})")
+        raise InputError("INPUT", f"not a gama-local document (root element {_local(root.tag)})")
     network = next((e for e in root if _local(e.tag) == "network"), None)
     if network is None:
-        raise InputError("GAMA", "no <network> element")
+        raise InputError("INPUT", "no <network> element")
     axes = network.get("axes-xy", "ne").strip()
     angles = network.get("angles", "left-handed").strip()
     if axes not in AXES:
-        raise InputError("GAMA", f"axes-xy={axes!r} is not known")
+        raise InputError("INPUT", f"line {lines.line.get(id(network))}: axes-xy={axes!r} is not known")
     m = np.array(AXES[axes], dtype=float)
     sense = 1.0 if angles == "left-handed" else -1.0
     sigma_apr = 10.0
@@ -96,55 +168,59 @@ def read_gama(path):
         obs["target_height"].append(ht)
 
     for el in network:
-        tag = _local(el.tag)
-        if tag == "description":
-            description = (el.text or "").strip()
-        elif tag == "parameters":
-            if el.get("sigma-apr"):
-                sigma_apr = float(el.get("sigma-apr"))
-        elif tag == "points-observations":
-            defaults = {k: _stdev_list(el.get(k)) for k in (
-                "distance-stdev", "direction-stdev", "angle-stdev", "zenith-angle-stdev",
-                "azimuth-stdev")}
-            for item in el:
-                t = _local(item.tag)
-                if t == "point":
-                    pid = item.get("id").strip()
-                    if pid not in pts:
-                        order.append(pid)
-                        pts[pid] = {"x": None, "y": None, "z": None, "fix": "", "adj": ""}
-                    p = pts[pid]
-                    for c in "xyz":
-                        if item.get(c) is not None:
-                            p[c] = float(item.get(c))
-                    p["fix"] += (item.get("fix") or "")
-                    p["adj"] += (item.get("adj") or "")
-                elif t == "obs":
-                    station = (item.get("from") or "").strip()   # else on each observation
-                    set_counter[0] += 1
-                    set_id = f"{station or 'set'}#{set_counter[0]}"
-                    hi0 = float(item.get("from_dh", 0) or 0)
-                    for o in item:
-                        ot = _local(o.tag)
-                        if ot not in SUPPORTED_OBS:
-                            unsupported.append(f"<{ot}> in <obs from={station}>")
-                            continue
-                        _observation(add, ot, o, station, set_id, hi0, defaults, sigma_apr,
-                                     sense, unsupported)
-                elif t == "height-differences":
-                    for o in item:
-                        if _local(o.tag) != "dh":
-                            unsupported.append(f"<{_local(o.tag)}> in <height-differences>")
-                            continue
-                        _observation(add, "dh", o, o.get("from").strip(), None, 0.0, defaults,
-                                     sigma_apr, sense, unsupported)
-                elif t in ("vectors", "coordinates"):
-                    _cluster_with_covariance(t, item, add, pts, order, m, covariances, n_obs,
-                                             unsupported)
-                else:
-                    unsupported.append(f"<{t}>")
-        else:
-            unsupported.append(f"<{tag}>")
+        with lines.at(el):
+            tag = _local(el.tag)
+            if tag == "description":
+                description = (el.text or "").strip()
+            elif tag == "parameters":
+                if el.get("sigma-apr"):
+                    sigma_apr = _float(el.get("sigma-apr"))
+            elif tag == "points-observations":
+                defaults = {k: _stdev_list(el.get(k)) for k in (
+                    "distance-stdev", "direction-stdev", "angle-stdev", "zenith-angle-stdev",
+                    "azimuth-stdev")}
+                for item in el:
+                    with lines.at(item):
+                        t = _local(item.tag)
+                        if t == "point":
+                            pid = _required(item, "id")
+                            if pid not in pts:
+                                order.append(pid)
+                                pts[pid] = {"x": None, "y": None, "z": None, "fix": "", "adj": ""}
+                            p = pts[pid]
+                            for c in "xyz":
+                                if item.get(c) is not None:
+                                    p[c] = _float(item.get(c))
+                            p["fix"] += (item.get("fix") or "")
+                            p["adj"] += (item.get("adj") or "")
+                        elif t == "obs":
+                            station = (item.get("from") or "").strip()   # else on each observation
+                            set_counter[0] += 1
+                            set_id = f"{station or 'set'}#{set_counter[0]}"
+                            hi0 = _float(item.get("from_dh", 0) or 0)
+                            for o in item:
+                                with lines.at(o):
+                                    ot = _local(o.tag)
+                                    if ot not in SUPPORTED_OBS:
+                                        unsupported.append(f"<{ot}> in <obs from={station}>")
+                                        continue
+                                    _observation(add, ot, o, station, set_id, hi0, defaults, sigma_apr,
+                                                 sense, unsupported)
+                        elif t == "height-differences":
+                            for o in item:
+                                with lines.at(o):
+                                    if _local(o.tag) != "dh":
+                                        unsupported.append(f"<{_local(o.tag)}> in <height-differences>")
+                                        continue
+                                    _observation(add, "dh", o, _required(o, "from"), None, 0.0, defaults,
+                                                 sigma_apr, sense, unsupported)
+                        elif t in ("vectors", "coordinates"):
+                            _cluster_with_covariance(t, item, add, pts, order, m, covariances, n_obs,
+                                                     unsupported, lines)
+                        else:
+                            unsupported.append(f"<{t}>")
+            else:
+                unsupported.append(f"<{tag}>")
     # points: map coordinates, flags per component (E, N, U)
     ids, xyz, fix, adj, constrained = [], [], [], [], []
     for pid in order:
@@ -178,25 +254,29 @@ def _axis_map(m):
     out = {}
     for j, name in enumerate("xy"):
         comp = int(np.flatnonzero(m[:, j])[0])
-        out[name] = (comp, float(m[comp, j]))
+        out[name] = (comp, _float(m[comp, j]))
     out["z"] = (2, 1.0)
     return out
 
 
 def _cov_values(el):
     """Upper band of a Gama cov-mat (text or <flt> children), as a full symmetric matrix."""
-    dim, band = int(el.get("dim")), int(el.get("band"))
-    vals = [float(v) for v in (el.text or "").split()] + [float(c.text) for c in el if _local(c.tag) == "flt"]
+    dim, band = int(_required(el, "dim")), int(_required(el, "band"))
+    if not (0 < dim <= 10000 and 0 <= band < dim):
+        raise ValueError(f"cov-mat dim {dim} and band {band} do not fit")
+    vals = [_float(v) for v in (el.text or "").split()] + [_float(c.text) for c in el if _local(c.tag) == "flt"]
     cov = np.zeros((dim, dim))
     pos = 0
     for i in range(dim):
         for j in range(i, min(dim, i + band + 1)):
+            if pos >= len(vals):
+                raise ValueError(f"cov-mat has {len(vals)} values, dim {dim} and band {band} need more")
             cov[i, j] = cov[j, i] = vals[pos]
             pos += 1
     return cov
 
 
-def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, unsupported):
+def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, unsupported, lines):
     """<vectors> (vec from to dx dy dz) and <coordinates> (point x y z): one observation per
     component, mapped to our axes, with the cluster's covariance matrix (mm^2 -> m^2)."""
     amap = _axis_map(m)
@@ -204,38 +284,40 @@ def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, 
     ids = []
     cov_el = None
     for el in item:
-        t = _local(el.tag)
-        if t == "cov-mat":
-            cov_el = el
-        elif t == "vec" and tag == "vectors":
-            s, to = el.get("from").strip(), el.get("to").strip()
-            for name in "xyz":
-                comp, sign = amap[name]
-                val = float(el.get("d" + name))
-                add(kinds + "xyz"[comp], s, to, sign * val, 1.0)
-                ids.append((n_obs[0] - 1, sign))
-        elif t == "point" and tag == "coordinates":
-            pid = el.get("id").strip()
-            if pid not in pts:
-                order.append(pid)
-                pts[pid] = {"x": None, "y": None, "z": None, "fix": "", "adj": ""}
-            p = pts[pid]
-            p["adj"] += el.get("adj") or ""
-            p["fix"] += el.get("fix") or ""
-            for name in "xyz":
-                if el.get(name) is not None:
+        with lines.at(el):
+            t = _local(el.tag)
+            if t == "cov-mat":
+                cov_el = el
+            elif t == "vec" and tag == "vectors":
+                s, to = _required(el, "from"), _required(el, "to")
+                for name in "xyz":
                     comp, sign = amap[name]
-                    val = float(el.get(name))
-                    if p[name] is None:
-                        p[name] = val
-                    add(kinds + "xyz"[comp], pid, pid, sign * val, 1.0)
+                    val = _float(el.get("d" + name))
+                    add(kinds + "xyz"[comp], s, to, sign * val, 1.0)
                     ids.append((n_obs[0] - 1, sign))
-        else:
-            unsupported.append(f"<{t}> in <{tag}>")
+            elif t == "point" and tag == "coordinates":
+                pid = _required(el, "id")
+                if pid not in pts:
+                    order.append(pid)
+                    pts[pid] = {"x": None, "y": None, "z": None, "fix": "", "adj": ""}
+                p = pts[pid]
+                p["adj"] += el.get("adj") or ""
+                p["fix"] += el.get("fix") or ""
+                for name in "xyz":
+                    if el.get(name) is not None:
+                        comp, sign = amap[name]
+                        val = _float(el.get(name))
+                        if p[name] is None:
+                            p[name] = val
+                        add(kinds + "xyz"[comp], pid, pid, sign * val, 1.0)
+                        ids.append((n_obs[0] - 1, sign))
+            else:
+                unsupported.append(f"<{t}> in <{tag}>")
     if cov_el is None:
         unsupported.append(f"<{tag}> without cov-mat")
         return
-    cov = _cov_values(cov_el) * 1e-6
+    with lines.at(cov_el):
+        cov = _cov_values(cov_el) * 1e-6
     if cov.shape[0] != len(ids):
         unsupported.append(f"<{tag}> whose cov-mat dimension {cov.shape[0]} is not {len(ids)}")
         return
@@ -250,15 +332,17 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
     if not station or not target:
         unsupported.append(f"<{tag}> without from/to")
         return
-    hi = float(o.get("from_dh", hi0) or 0.0)
-    ht = float(o.get("to_dh", 0.0) or 0.0)
+    hi = _float(o.get("from_dh", hi0) or 0.0)
+    ht = _float(o.get("to_dh", 0.0) or 0.0)
     stdev = o.get("stdev")
     val = o.get("val")
+    if val is None:
+        raise ValueError("attribute 'val' is missing")
     if tag in ("direction", "angle", "z-angle", "azimuth"):
         value, dms = _angle(val)
         key = {"direction": "direction-stdev", "angle": "angle-stdev", "z-angle": "zenith-angle-stdev",
                "azimuth": "azimuth-stdev"}[tag]
-        sd = float(stdev) if stdev else (defaults[key][0] if defaults[key] else None)
+        sd = _float(stdev) if stdev else (defaults[key][0] if defaults[key] else None)
         if sd is None and tag == "angle" and defaults["direction-stdev"]:
             # Gama: an angle is the difference of two directions
             sd = defaults["direction-stdev"][0] * np.sqrt(2.0)
@@ -271,7 +355,7 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
                 set_id=set_id, hi=hi, ht=ht)
         elif tag == "angle":
             add("angle", (o.get("from") or station).strip(), target, np.mod(sense * value, 2 * np.pi),
-                sigma, backsight=o.get("bs").strip(), hi=hi, ht=ht)
+                sigma, backsight=_required(o, "bs"), hi=hi, ht=ht)
         elif tag == "z-angle":
             add("zenith", station, target, value, sigma, hi=hi, ht=ht)
         else:
@@ -279,12 +363,12 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
             # Ghilani 16.2 network, axes "en", and on the "sw" azimuth networks)
             add("azimuth", station, target, np.mod(sense * value, 2 * np.pi), sigma, hi=hi, ht=ht)
         return
-    value = float(val)
+    value = _float(val)
     if tag == "dh":
         if stdev:
-            sigma = float(stdev) * 1e-3
+            sigma = _float(stdev) * 1e-3
         elif o.get("dist"):
-            sigma = sigma_apr * np.sqrt(float(o.get("dist"))) * 1e-3
+            sigma = sigma_apr * np.sqrt(_float(o.get("dist"))) * 1e-3
         else:
             unsupported.append(f"<dh> from {station} to {target} without stdev or dist")
             return
@@ -292,7 +376,7 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
         return
     kind = "horizontal_distance" if tag == "distance" else "slope_distance"
     if stdev:
-        sigma = float(stdev) * 1e-3
+        sigma = _float(stdev) * 1e-3
     elif defaults["distance-stdev"]:
         a = defaults["distance-stdev"]
         # Gama: a [mm] + b [mm/km^c] * D^c
@@ -373,6 +457,10 @@ def gama_tables(net):
         "set_id": np.array(["" if s is None else s for s in o["set_id"]], dtype=str),
         "instrument_height": o["instrument_height"].astype(float),
         "target_height": o["target_height"].astype(float)}
+    correlated = np.zeros(len(o["obs_id"]), dtype=bool)
+    for idx, _ in getattr(net, "covariances", []):
+        correlated[idx] = True
+    geodetic["correlated"] = correlated
     covariance = {"obs_id_a": np.array(cov_rows["obs_id_a"], dtype=str),
                   "obs_id_b": np.array(cov_rows["obs_id_b"], dtype=str),
                   "value": np.array(cov_rows["value"], dtype=float)}

@@ -31,6 +31,17 @@ def dms_to_degrees(v):
     return np.sign(v) * (d + m / 60.0 + s / 3600.0)
 
 
+def valid_dms(v):
+    """Whether each d.mmss value has minutes and seconds below 60 (rounded as
+    :func:`dms_to_degrees` reads them)."""
+    x = np.abs(np.asarray(v, dtype=float))
+    d = np.floor(x + 1e-12)
+    rest = (x - d) * 100.0
+    m = np.floor(rest + 1e-9)
+    s = (rest - m) * 100.0
+    return (m < 60) & (s < 60 - 1e-7)
+
+
 def degrees_to_dms(v):
     """Inverse of :func:`dms_to_degrees`."""
     v = np.asarray(v, dtype=float)
@@ -132,9 +143,24 @@ def parse_geodetic(geodetic, index, ids):
             if units[i] != "m":
                 raise g.error(f"length unit {units[i]!r}: use m", i, "unit")
     units = units.astype(str)
+    for key, col in (("value", value), ("sigma", sigma)):
+        bad = np.flatnonzero((units == "dms") & ~valid_dms(col))
+        if len(bad):
+            raise g.error(f"{col[bad[0]]!r} is not a d.mmss angle (minutes and seconds must be below "
+                          "60)", bad[0], key)
     value_si = np.where(angular, to_radians(value, units), value)
     sigma_si = np.where(angular, to_radians(sigma, units), sigma)
+    bad = np.flatnonzero(np.isin(kinds, (SLOPE, HDIST)) & (value <= 0))
+    if len(bad):
+        raise g.error(f"a distance must be positive (it is {value[bad[0]]!r} m)", bad[0], "value")
+    bad = np.flatnonzero((kinds == ZENITH) & ((value_si < 0) | (value_si > np.pi)))
+    if len(bad):
+        raise g.error(f"zenith angle {value[bad[0]]!r} {units[bad[0]]} is outside 0..200 gon (0..180 "
+                      "deg): reduce face II readings (400 gon - z)", bad[0], "value")
     ppm = g.numbers("sigma_ppm", default=0.0)
+    bad = np.flatnonzero(ppm < 0)
+    if len(bad):
+        raise g.error("sigma_ppm must not be negative", bad[0], "sigma_ppm")
     distance = np.isin(kinds, (SLOPE, HDIST))
     sigma_si = np.where(distance, sigma_si + ppm * 1e-6 * np.abs(value), sigma_si)
     set_col = g.columns.get("set_id")
@@ -155,6 +181,29 @@ def parse_geodetic(geodetic, index, ids):
                       value=value_si, sigma=sigma_si, set_index=set_index.astype(int), hi=hi, ht=ht,
                       active=active, set_ids=set_ids[valid])
     return obs, units
+
+
+def check_correlations_used(geodetic, covariance):
+    """GEODETIC rows marked ``correlated`` (as importgama writes them) need the COVARIANCE table
+    that holds their covariances: adjusting them as uncorrelated would move the result by as
+    much as the correlations matter (10 mm in a Gama network), silently. An InputError names the
+    first such row."""
+    if geodetic is None or not geodetic.n or not geodetic.has("correlated"):
+        return
+    marked = np.flatnonzero(geodetic.booleans("correlated", default=False))
+    if not len(marked):
+        return
+    if covariance is None or not covariance.n:
+        raise geodetic.error(
+            f"{len(marked)} observation(s) are marked correlated but no COVARIANCE table was given: give "
+            "the covariance table (importgama's OUTPUT_COVARIANCE), or set 'correlated' to false to "
+            "adjust them as uncorrelated", marked[0], "correlated")
+    listed = set(covariance.ids("obs_id_a").tolist()) | set(covariance.ids("obs_id_b").tolist())
+    ids = geodetic.ids("obs_id")
+    lost = [i for i in marked if ids[i] not in listed]
+    if lost:
+        raise geodetic.error(f"observation {ids[lost[0]]!r} is marked correlated but the COVARIANCE table "
+                             "has no entry for it (another network's covariance table?)", lost[0], "correlated")
 
 
 def parse_covariance(table, obs, units):
@@ -213,6 +262,7 @@ def build_network(points, geodetic, frame="local", crs=None, covariance=None):
     index = {p: i for i, p in enumerate(ids)}
 
     obs, units = parse_geodetic(geodetic, index, ids)
+    check_correlations_used(geodetic, covariance)
     obs.cov_groups = parse_covariance(covariance, obs, units)
     kinds, station, target, backsight = obs.kind, obs.station, obs.target, obs.backsight
     # which coordinates are unknown: as given, else what the observations determine

@@ -54,12 +54,27 @@ def test_import_then_adjust_reproduces_gama(run, tmp_path, name):
 
 
 def test_vectors_with_covariance_are_imported(run, tmp_path):
-    imp = run("seqadjust:importgama", {"INPUT": os.path.join(GAMA, "bug", "tst-tetrahedron-1.gkf"),
-                                        "OUTPUT_POINTS": str(tmp_path / "p.csv"),
-                                        "OUTPUT_GEODETIC": str(tmp_path / "g.csv")})
+    from qgis.core import QgsProcessingException
+    args = {"INPUT": os.path.join(GAMA, "bug", "tst-tetrahedron-1.gkf"),
+            "OUTPUT_POINTS": str(tmp_path / "p.csv"), "OUTPUT_GEODETIC": str(tmp_path / "g.csv")}
+    # without OUTPUT_COVARIANCE the covariances would be lost: refused, nothing written
+    with pytest.raises(QgsProcessingException, match="OUTPUT_COVARIANCE"):
+        run("seqadjust:importgama", args)
+    assert sorted(os.listdir(tmp_path)) == []
+    imp = run("seqadjust:importgama", {**args, "OUTPUT_COVARIANCE": str(tmp_path / "c.csv")})
     # vectors with their covariance are imported now; what remains unsupported is reported
     assert imp["UNSUPPORTED"] == ""
     assert imp["N_OBSERVATIONS"] > 0
+    # the correlated rows are marked, and adjusting them without the covariances is refused
+    from seqadjust.engine.errors import InputError  # noqa: F401 - the engine's message reaches QGIS
+    with pytest.raises(QgsProcessingException, match="GEODETIC, row .*field 'correlated'.*COVARIANCE"):
+        run("seqadjust:networkadjustment", {"POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"],
+                                            "FRAME": 1, "OUTPUT_POINTS": str(tmp_path / "adj.csv")})
+    assert not os.path.exists(tmp_path / "adj.csv")
+    net = run("seqadjust:networkadjustment", {"POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"],
+                                              "COVARIANCE": imp["OUTPUT_COVARIANCE"], "FRAME": 1,
+                                              "OUTPUT_POINTS": str(tmp_path / "adj.csv")})
+    assert os.path.exists(tmp_path / "adj.csv") and net["DOF"] >= 0
 
 
 def test_geodetic_frame_network_in_a_crs(run, tmp_path):
