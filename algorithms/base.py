@@ -87,12 +87,14 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
             defaultValue=0.0, minValue=0.0))
 
     # ---- reading ------------------------------------------------------------------------
-    def read_table(self, parameters, context, feedback, parent, keys, geometry_xyz=False):
+    def read_table(self, parameters, context, feedback, parent, keys, geometry_xyz=False, check=None):
         """Read source ``parent`` into an engine :class:`Table` of the canonical ``keys``.
 
         A key whose field is not in the source is left out (the engine then applies its
         default or reports the missing field). With ``geometry_xyz``, X/Y/Z come from point
-        geometries where those fields are absent."""
+        geometries where those fields are absent. Rows are read in slices of READ_CHUNK;
+        ``check(table)`` (an engine check of rows on their own) sees each slice as it comes,
+        so a bad row is refused without reading, or holding, the rest of a large source."""
         source = self.parameterAsSource(parameters, parent, context)
         if source is None:
             return None
@@ -110,35 +112,50 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
                 if key in keys and key not in mapping:
                     use_geom[key] = i
         index = {key: names.index(f) for key, f in mapping.items()}
-        cols = {key: [] for key in list(index) + list(use_geom)}
-        rows = []
-        request = QgsFeatureRequest()
-        if not use_geom:
-            request.setFlags(REQUEST_NO_GEOMETRY)
-        total = max(source.featureCount(), 1)
-        for n, f in enumerate(source.getFeatures(request)):
-            if n % 20000 == 0 and feedback.isCanceled():
-                raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
-            attrs = f.attributes()
-            for key, i in index.items():
-                cols[key].append(_python_value(attrs[i]))
-            if use_geom:
-                g = f.geometry()
-                p = g.constGet() if not g.isNull() else None
-                if p is not None and not g.isMultipart():
-                    vals = (p.x(), p.y(), p.z() if p.is3D() else None)
-                else:
-                    vals = (None, None, None)
-                for key, i in use_geom.items():
-                    cols[key].append(vals[i])
-            rows.append(f.id())
-        feedback.pushDebugInfo(f"{parent}: {len(rows)} rows of {total} read")
         fields = dict(mapping)
         fields.update({k: f"geometry {k.lower()}" for k in use_geom})
         for key, field in missing:
             fields.setdefault(key, field)
-        return Table(parent, {k: np.array(v, dtype=object) for k, v in cols.items()},
-                     rows=np.array(rows), fields=fields)
+        request = QgsFeatureRequest()
+        if not use_geom:
+            request.setFlags(REQUEST_NO_GEOMETRY)
+        request.setSubsetOfAttributes(sorted(set(index.values())))
+        parts = {key: [] for key in list(index) + list(use_geom)}
+        row_parts, attrs, fids, geoms = [], [], [], []
+
+        def flush():
+            if not fids:
+                return
+            by_field = list(zip(*attrs)) if attrs and attrs[0] else []
+            part = {key: _object_column(by_field[i]) for key, i in index.items()}
+            for key, i in use_geom.items():
+                part[key] = _object_column([g[i] for g in geoms])
+            rows = np.array(fids, dtype=np.int64)
+            if check is not None:
+                engine_errors(lambda: check(Table(parent, part, rows=rows, fields=fields)))
+            for key, col in part.items():
+                parts[key].append(col)
+            row_parts.append(rows)
+            attrs.clear()
+            fids.clear()
+            geoms.clear()
+
+        f = QgsFeature()
+        it = source.getFeatures(request)
+        while it.nextFeature(f):       # one feature object reused: no wrapper per row
+            attrs.append(f.attributes())
+            fids.append(f.id())
+            if use_geom:
+                geoms.append(_point_xyz(f.geometry()))
+            if len(fids) >= READ_CHUNK:
+                flush()
+                if feedback.isCanceled():
+                    raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
+        flush()
+        rows = np.concatenate(row_parts) if row_parts else np.zeros(0, dtype=np.int64)
+        feedback.pushDebugInfo(f"{parent}: {len(rows)} rows read")
+        return Table(parent, {k: (_concatenate(v) if v else np.zeros(0, dtype=object))
+                              for k, v in parts.items()}, rows=rows, fields=fields)
 
     def crs_parameter(self, parameters, context, name="CRS", fallback=None):
         """The CRS parameter ``name``; empty: that of source ``fallback`` (invalid if none). A
@@ -166,6 +183,42 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
 def field_param(parent, key):
     """Name of the field parameter of ``key`` in source ``parent``, e.g. PHOTOS_FIELD_photo_id."""
     return f"{parent}_FIELD_{key}"
+
+
+READ_CHUNK = 50000
+
+
+def _point_xyz(g):
+    """(x, y, z or None) of a single point geometry, (None, None, None) otherwise."""
+    p = g.constGet() if not g.isNull() else None
+    if p is None or g.isMultipart():
+        return (None, None, None)
+    return (p.x(), p.y(), p.z() if p.is3D() else None)
+
+
+def _object_column(values):
+    """An array of plain Python values (QGIS NULL QVariants become None); a slice of real
+    numbers only (type float) becomes a float64 array, a slice of short texts only a fixed-width
+    string array: a fraction of the memory of Python objects."""
+    if values:
+        kinds = {type(v) for v in values}
+        if kinds == {float}:
+            return np.array(values, dtype=np.float64)
+        if kinds == {str} and max(map(len, values)) <= 64:
+            return np.array(values, dtype=str)
+    out = np.empty(len(values), dtype=object)
+    out[:] = values
+    special = np.fromiter((type(v) is QVariant for v in values), dtype=bool, count=len(values))
+    if special.any():
+        out[special] = [_python_value(v) for v in out[special]]
+    return out
+
+
+def _concatenate(parts):
+    """The slices of one column as one array (object if the slices differ in type)."""
+    if all(p.dtype == parts[0].dtype for p in parts) or all(p.dtype.kind == "U" for p in parts):
+        return np.concatenate(parts)
+    return np.concatenate([p.astype(object) for p in parts])
 
 
 def _python_value(v):

@@ -6,7 +6,7 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterNumber)
 
-from ..engine.build import build_problem
+from ..engine.build import MeasurementCheck, build_problem
 from ..engine.solver import SolverOptions, adjust
 from ..engine.sequential import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
@@ -152,16 +152,21 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         tables = {
             "cameras": self.read_table(parameters, context, feedback, "CAMERAS", [k for k, _ in CAMERA_FIELDS]),
             "photos": self.read_table(parameters, context, feedback, "PHOTOS", [k for k, _ in PHOTO_FIELDS],
-                                      geometry_xyz=True),
+                                      geometry_xyz=True)}
+        photo_ids = engine_errors(lambda: tables["photos"].ids("photo_id")) if tables["photos"] else []
+        tables.update({
+            # each slice of measurements is checked as it is read: a bad row of a large table is
+            # refused at once, not after reading (and holding) all of it
             "measurements": self.read_table(parameters, context, feedback, "MEASUREMENTS",
-                                            [k for k, _ in MEASUREMENT_FIELDS]),
+                                            [k for k, _ in MEASUREMENT_FIELDS],
+                                            check=MeasurementCheck(photo_ids)),
             "control": self.read_table(parameters, context, feedback, "CONTROL", [k for k, _ in CONTROL_FIELDS],
                                        geometry_xyz=True),
             "geodetic": self.read_table(parameters, context, feedback, "GEODETIC",
                                         [k for k, _ in GEODETIC_FIELDS]),
             "covariance": self.read_table(parameters, context, feedback, "COVARIANCE",
                                           ["obs_id_a", "obs_id_b", "value"]),
-        }
+        })
         for key in ("cameras", "photos", "measurements"):
             if tables[key] is None:
                 raise QgsProcessingException(self.tr("Input {} is missing").format(key.upper()))

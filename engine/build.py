@@ -20,6 +20,58 @@ def pixels_to_mm(col, row, width_px, height_px, pixel_size):
     return (col - 0.5 * width_px) * pixel_size, (0.5 * height_px - row) * pixel_size
 
 
+def measurement_columns(measurements, photo_ids):
+    """The checks of each image measurement row on its own, and its columns: (photo ids, point
+    ids, x, y, sigma (NaN: none given), active, photo index into ``photo_ids``). An unknown photo,
+    a missing number, a sigma <= 0 is an InputError naming the row and field."""
+    m_photo_ids = measurements.ids("photo_id")
+    m_point_ids = measurements.ids("point_id")
+    xs = measurements.numbers("x")
+    ys = measurements.numbers("y")
+    sig = measurements.numbers("sigma", default=np.nan)   # in the measurement units
+    bad = np.flatnonzero(sig <= 0)
+    if len(bad):
+        raise measurements.error("sigma must be positive", bad[0], "sigma")
+    active = measurements.booleans("active", default=True)
+    photo_ids = np.asarray(photo_ids, dtype=str)
+    order = np.argsort(photo_ids, kind="stable")
+    pos = np.minimum(np.searchsorted(photo_ids[order], m_photo_ids), max(len(photo_ids) - 1, 0))
+    found = (photo_ids[order][pos] == m_photo_ids) if len(photo_ids) else np.zeros(len(m_photo_ids), bool)
+    bad = np.flatnonzero(~found)
+    if len(bad):
+        raise measurements.error(f"unknown photo id {m_photo_ids[bad[0]]!r} (not in PHOTOS)", bad[0],
+                                 "photo_id")
+    return m_photo_ids, m_point_ids, xs, ys, sig, active, order[pos]
+
+
+class MeasurementCheck:
+    """The checks of image measurement rows while a large table is read, slice by slice: each
+    row on its own (:func:`measurement_columns`), and a point measured twice in a photo against
+    every slice before, so that the first bad row is refused when it is read. Keys of earlier
+    slices are kept as 64-bit hashes (8 bytes a row); a hash hit is confirmed on the ids."""
+
+    def __init__(self, photo_ids):
+        self.photo_ids = photo_ids
+        self.hashes = np.zeros(0, dtype=np.int64)
+        self.slices = []       # (photo ids, point ids, rows) of earlier slices, for confirmation
+
+    def __call__(self, part):
+        ph, pt = measurement_columns(part, self.photo_ids)[:2]
+        h = np.fromiter((hash(k) for k in zip(ph.tolist(), pt.tolist())), dtype=np.int64, count=len(ph))
+        dup = first_duplicate(h)
+        if dup is not None:
+            first = int(np.flatnonzero(h == h[dup])[0])
+            if ph[first] == ph[dup] and pt[first] == pt[dup]:
+                raise part.error(f"point {pt[dup]!r} is measured twice in photo {ph[dup]!r}", dup, "point_id")
+        hit = np.flatnonzero(np.isin(h, self.hashes))
+        for i in hit:
+            for a, b, _ in self.slices:
+                if np.any((a == ph[i]) & (b == pt[i])):
+                    raise part.error(f"point {pt[i]!r} is measured twice in photo {ph[i]!r}", i, "point_id")
+        self.hashes = np.union1d(self.hashes, h)
+        self.slices.append((ph, pt, part.rows))
+
+
 def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
                   units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0,
                   geodetic=None, covariance=None):
@@ -71,29 +123,15 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     ph_index = {p: i for i, p in enumerate(ph_ids)}
 
     # measurements
-    m_photo_ids = measurements.ids("photo_id")
-    m_point_ids = measurements.ids("point_id")
-    xs = measurements.numbers("x")
-    ys = measurements.numbers("y")
+    m_photo_ids, m_point_ids, xs, ys, sig, active, m_photo = measurement_columns(measurements, ph_ids)
     given_xy = np.stack([xs, ys], axis=-1)
-    sig = measurements.numbers("sigma", default=np.nan)   # in the measurement units
-    bad = np.flatnonzero(sig <= 0)
-    if len(bad):
-        raise measurements.error("sigma must be positive", bad[0], "sigma")
-    active = measurements.booleans("active", default=True)
-    m_photo = np.empty(measurements.n, dtype=int)
-    for i, p in enumerate(m_photo_ids):
-        j = ph_index.get(p)
-        if j is None:
-            raise measurements.error(f"unknown photo id {p!r} (not in PHOTOS)", i, "photo_id")
-        m_photo[i] = j
     if units == "px":
         c = ph_cam[m_photo]
         xs, ys = pixels_to_mm(xs, ys, w[c], h[c], ps[c])
         sig = sig * ps[c]
     sig = np.where(np.isnan(sig), image_sigma, sig)
-    key = np.char.add(np.char.add(m_photo_ids.astype(str), "\x00"), m_point_ids.astype(str))
-    dup = first_duplicate(key)
+    _, point_code = np.unique(m_point_ids, return_inverse=True)
+    dup = first_duplicate(m_photo.astype(np.int64) * (int(point_code.max(initial=0)) + 1) + point_code)
     if dup is not None:
         raise measurements.error(
             f"point {m_point_ids[dup]!r} is measured twice in photo {m_photo_ids[dup]!r}", dup,

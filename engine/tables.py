@@ -10,6 +10,10 @@ import numpy as np
 from .errors import InputError
 
 
+TRUE_WORDS = ("true", "t", "yes", "y", "1", "on")
+FALSE_WORDS = ("false", "f", "no", "n", "0", "off")
+
+
 @dataclass
 class Table:
     name: str                       # e.g. "MEASUREMENTS"
@@ -41,11 +45,18 @@ class Table:
         """A column of identifiers as stripped strings; empty or missing ids are errors."""
         if not self.has(key):
             raise InputError(self.name, "required field is missing", field=self.field_name(key))
-        col = np.array([("" if v is None else str(v)).strip() for v in self.columns[key]], dtype=object)
+        raw = np.asarray(self.columns[key])
+        if raw.dtype.kind == "U":
+            col = np.char.strip(raw)
+        else:
+            raw = raw.astype(object)
+            none = np.equal(raw, None)
+            text = np.where(none, "", raw).astype(str) if len(raw) else np.zeros(0, dtype=str)
+            col = np.char.strip(text)
         bad = np.flatnonzero(col == "")
         if len(bad):
             raise self.error("empty identifier", bad[0], key)
-        return col.astype(str)
+        return col
 
     def numbers(self, key, default=None, required=True):
         """A numeric column as float; NULL cells take ``default`` (or are errors)."""
@@ -86,8 +97,22 @@ class Table:
         """A boolean column ('true', '1', 'yes', ... ); missing field or NULL: ``default``."""
         if not self.has(key):
             return np.full(self.n, bool(default))
+        col = np.asarray(self.columns[key], dtype=object)
+        kinds = {type(v) for v in col.tolist()}
+        if kinds <= {bool, np.bool_, int, np.int64}:     # the common case in one pass
+            return col.astype(bool)
+        if kinds <= {str, type(None)}:
+            none = np.equal(col, None)
+            low = np.char.lower(np.char.strip(np.where(none, "", col).astype(str)))
+            true = np.isin(low, TRUE_WORDS)
+            false = np.isin(low, FALSE_WORDS)
+            empty = low == ""
+            bad = np.flatnonzero(~(true | false | empty))
+            if len(bad):
+                raise self.error(f"not a boolean: {col[bad[0]]!r}", bad[0], key)
+            return np.where(empty, bool(default), true)
         out = np.empty(self.n, dtype=bool)
-        for i, v in enumerate(self.columns[key]):
+        for i, v in enumerate(col):
             if v is None or (isinstance(v, str) and v.strip() == ""):
                 out[i] = default
             elif isinstance(v, (bool, np.bool_)):
@@ -96,9 +121,9 @@ class Table:
                 out[i] = bool(v)
             else:
                 s = str(v).strip().lower()
-                if s in ("true", "t", "yes", "y", "1", "on"):
+                if s in TRUE_WORDS:
                     out[i] = True
-                elif s in ("false", "f", "no", "n", "0", "off"):
+                elif s in FALSE_WORDS:
                     out[i] = False
                 else:
                     raise self.error(f"not a boolean: {v!r}", i, key)
@@ -106,11 +131,17 @@ class Table:
 
 
 def first_duplicate(ids):
-    """Index of the first repeated id, or None."""
-    _, first, counts = np.unique(ids, return_index=True, return_counts=True)
-    if np.all(counts == 1):
+    """Index of the second occurrence of the repeated id that occurs first, or None."""
+    ids = np.asarray(ids)
+    if len(ids) < 2:
         return None
-    dup = first[counts > 1]
-    ids_list = list(ids)
-    value = ids[dup.min()]
-    return [i for i, v in enumerate(ids_list) if v == value][1]
+    order = np.argsort(ids, kind="stable")
+    srt = ids[order]
+    same = np.flatnonzero(srt[1:] == srt[:-1])     # order[same + 1] repeats order[same]
+    if not len(same):
+        return None
+    # the start of each run of equal ids that repeats: its first and second occurrence
+    starts = same[np.r_[True, srt[same[1:]] != srt[same[:-1]]]] if len(same) > 1 else same
+    firsts = order[starts]
+    k = int(np.argmin(firsts))
+    return int(order[starts[k] + 1])
