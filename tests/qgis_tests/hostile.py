@@ -52,8 +52,9 @@ def assert_refused(outcome, *words):
     """Exit status 1, every one of ``words`` in the error, no traceback, nothing written."""
     assert outcome.returncode != 0, outcome.text[-3000:]
     assert "Traceback" not in outcome.text, outcome.text[-3000:]
-    errors = [line for line in outcome.stderr.splitlines() if "ERROR" in line or "rror" in line]
-    message = "\n".join(errors) or outcome.stderr
+    at = outcome.stderr.find("ERROR")
+    assert at >= 0, outcome.stderr[-3000:]
+    message = outcome.stderr[at:]           # the error and the lines QGIS adds below it
     for w in words:
         assert w in message, f"{w!r} not in the error:\n{outcome.stderr[-3000:]}"
     assert outcome.new == [], f"new files after a refused run: {outcome.new}"
