@@ -35,6 +35,7 @@ from qgis.core import (QgsDataSourceUri, QgsProcessingException, QgsProcessingOu
 PART_PREFIX = "seqadjust-part-"
 # formats that hold several layers: an output there is a layer, not the whole file
 CONTAINERS = (".gpkg", ".sqlite")
+FILE_IS_LAYER = (".shp", ".dbf", ".csv", ".tab", ".mif", ".xlsx", ".ods")
 
 
 @dataclass
@@ -238,7 +239,9 @@ class OutputPlan:
         if out.path:
             params = dict(self.parameters)
             layer = out.layer or os.path.splitext(os.path.basename(out.path))[0]
-            if _is_container(out.path):
+            # the layer name the file would have had (GeoJSON and GML keep it inside); formats
+            # whose layer is the file itself take the temporary file name
+            if os.path.splitext(out.path)[1].lower() not in FILE_IS_LAYER:
                 uri = QgsDataSourceUri()
                 uri.setDatabase(out.temp)
                 uri.setDataSource("", layer, "geom")
