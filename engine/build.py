@@ -243,15 +243,9 @@ def block_frame(frame, crs, ph_xyz, c_xyz, photos, control=None):
     """The block frame ("geodetic": the level frame at the photos' centre and the control's
     median height; "local": the input system shifted near the photos), after checking that the
     CRS can hold the tables' coordinates and that the photos and control fit it."""
-    from .plausibility import check_positions, crs_problem
+    from .plausibility import check_positions, checked_crs
     if frame == "geodetic":
-        if crs is None:
-            raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
-        why = crs_problem(crs)
-        if why:
-            raise InputError("CRS", why)
-        from pyproj import CRS
-        parsed = CRS.from_user_input(crs)
+        parsed = checked_crs(crs)
         check_positions(parsed, ph_xyz, photos, parsed.name)
         if control is not None:
             check_positions(parsed, c_xyz, control, parsed.name)

@@ -73,19 +73,15 @@ def check_datum(control_xyz, components, level, ids, extent=None):
         _, _, vt = np.linalg.svd(rows if len(rows) else np.zeros((1, 7)), full_matrices=True)
     if rank >= 7:
         return
+    # name the datum parameters the control leaves free (largest share of the null space)
+    share = np.sqrt((vt[rank:] ** 2).sum(axis=0))
+    free = [DATUM_NAMES[i] for i in np.argsort(-share) if share[i] > 0.3][: 7 - rank]
     if weak:
-        null = vt[rank:]
-        share = np.sqrt((null ** 2).sum(axis=0))
-        free = [DATUM_NAMES[i] for i in np.argsort(-share) if share[i] > 0.3][: 7 - rank]
         raise DatumDefectError(
             f"Datum nearly singular: the active ground control {weak}, so it fixes "
             f"{', '.join(free)} only weakly (by a lever of less than {WEAK:.0%} of the block's extent); the "
             f"adjustment would not converge. Control: {', '.join(ids[:20])}. Add control points "
             "away from that line or spot, or switch the unsuited ones off.")
-    null = vt[rank:]
-    # name the datum parameters the control leaves free (largest share of the null space)
-    share = np.sqrt((null ** 2).sum(axis=0))
-    free = [DATUM_NAMES[i] for i in np.argsort(-share) if share[i] > 0.3][: 7 - rank]
     raise DatumDefectError(
         f"Datum defect: the ground control fixes only {rank} of the 7 datum parameters of the "
         f"block; left undetermined: {', '.join(free)}. Active control: {n_h} point(s) with "

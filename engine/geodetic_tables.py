@@ -302,17 +302,11 @@ def build_network(points, geodetic, frame="local", crs=None, covariance=None):
 
     # frame
     known = ~np.isnan(xyz[:, :2]).any(axis=1)
-    from .plausibility import check_positions, crs_problem
+    from .plausibility import check_positions, checked_crs
     if frame == "geodetic":
-        if crs is None:
-            raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
-        why = crs_problem(crs)
-        if why:
-            raise InputError("CRS", why)
+        parsed = checked_crs(crs)
         if not known.any():
             raise InputError("POINTS", "no point has coordinates to place the network")
-        from pyproj import CRS
-        parsed = CRS.from_user_input(crs)
         check_positions(parsed, xyz, points, parsed.name)
         centre = np.r_[np.nanmean(xyz[known, :2], axis=0), 0.0]
         fr = GeodeticFrame(crs, centre)

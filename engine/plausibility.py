@@ -32,6 +32,18 @@ def crs_problem(crs):
     return None
 
 
+def checked_crs(crs):
+    """The pyproj CRS of ``crs`` for the geodetic frame, or an InputError of CRS saying why it
+    cannot hold the tables' coordinates."""
+    from .errors import InputError
+    if crs is None:
+        raise InputError("CRS", "the geodetic frame needs the CRS of the coordinates")
+    why = crs_problem(crs)
+    if why:
+        raise InputError("CRS", why)
+    return CRS.from_user_input(crs)
+
+
 def check_positions(crs, xyz, table, crs_label=""):
     """Raise an InputError naming table, row and field for the first implausible position of
     ``xyz`` (n, 3), the X, Y, Z of each row of ``table`` (engine.tables.Table) in ``crs`` (a
