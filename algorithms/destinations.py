@@ -24,7 +24,9 @@ import tempfile
 from dataclasses import dataclass
 
 from .compat import FLAG_OPTIONAL
-from qgis.core import (QgsDataSourceUri, QgsProcessingException, QgsProcessingOutputLayerDefinition,
+from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingException,
+                       QgsProcessingFeatureSourceDefinition, QgsProcessingOutputLayerDefinition,
+                       QgsProcessingUtils,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterFile, QgsProcessingParameterFileDestination,
                        QgsProcessingParameters, QgsProcessingParameterVectorLayer, QgsProperty,
@@ -63,6 +65,21 @@ def _is_container(path):
     return os.path.splitext(path)[1].lower() in CONTAINERS
 
 
+def _layer_source(value, context):
+    """(provider key, source) of an input value: a layer object, a layer already loaded (by id
+    or name), or else the string itself as a file source (not loaded here: a large CSV would
+    be read twice)."""
+    if isinstance(value, QgsMapLayer):
+        return value.providerType(), value.source()
+    text = str(value)
+    layer = QgsProcessingUtils.mapLayerFromString(text, context, False)
+    if layer is not None:
+        return layer.providerType(), layer.source()
+    if text.startswith("file:") or "?delimiter" in text:
+        return "delimitedtext", text
+    return "ogr", text
+
+
 def _first_layer(path):
     """Name of the first layer of an existing container (what a source without layer name
     opens), or None."""
@@ -88,7 +105,6 @@ class OutputPlan:
         self.token = f"{os.getpid()}{secrets.token_hex(3)}"
         self.outputs = {}
         self.inputs = []           # (parameter, real path, layer or None)
-        self._sinks = []
         self._temps = {}           # final container path -> its shared temporary file
         self._styles = {}
 
@@ -117,16 +133,16 @@ class OutputPlan:
                 self._plan_temp(out)
 
     def _add_layer_input(self, d):
-        if self.parameters.get(d.name()) is None:
+        value = self.parameters.get(d.name())
+        if isinstance(value, QgsProcessingFeatureSourceDefinition):
+            value = value.source.staticValue()
+        if value is None or value == "":
+            return
+        provider, source = _layer_source(value, self.context)
+        if not source:
             return
         try:
-            layer = self.alg.parameterAsVectorLayer(self.parameters, d.name(), self.context)
-        except Exception:   # noqa: BLE001 - the algorithm reports unreadable inputs itself
-            layer = None
-        if layer is None:
-            return
-        try:
-            parts = QgsProviderRegistry.instance().decodeUri(layer.providerType(), layer.source())
+            parts = QgsProviderRegistry.instance().decodeUri(provider, source)
         except Exception:   # noqa: BLE001
             parts = {}
         path = parts.get("path") or ""
@@ -261,7 +277,8 @@ class OutputPlan:
         if sink is None:
             raise QgsProcessingException(self.alg.tr("{}: could not create the output {}").format(
                 key, out.dest))
-        self._sinks.append(sink)
+        # no reference kept: the caller's sink closes (flushes, builds its spatial index) as soon
+        # as the caller drops it, before the next output opens the same GeoPackage
         out.written = dest
         return sink, dest
 
@@ -291,8 +308,7 @@ class OutputPlan:
     def commit(self, results):
         """Move every temporary output into place; ``results`` with the final destinations."""
         import gc
-        self._sinks.clear()      # the writers close (and flush) when their last reference goes
-        gc.collect()
+        gc.collect()     # a writer still held in a reference cycle closes now, before its file moves
         moves = {}
         for out in self.outputs.values():
             if out.path and (out.written or out.kind == "file"):
@@ -338,7 +354,8 @@ class OutputPlan:
 
     def discard(self):
         """Remove every temporary file of this run that is still there."""
-        self._sinks.clear()
+        import gc
+        gc.collect()
         folders = {os.path.dirname(o.temp) for o in self.outputs.values() if o.temp}
         for folder in folders:
             try:
