@@ -54,15 +54,12 @@ def _escape_all(ids):
     ids = np.asarray(ids).astype(str)
     if not len(ids):
         return ids
-    # most ids need nothing: escape only those that hold one of the characters
-    need = np.zeros(len(ids), dtype=bool)
-    for c in ESCAPED:
-        need |= np.char.find(ids, c) >= 0
-    if not need.any():
+    # most id columns need nothing: one scan of all their text says so
+    text = "".join(ids.tolist())
+    if not any(c in text for c in ESCAPED):
         return ids
-    out = ids.astype(object)
-    out[need] = [escape_id(v) for v in ids[need]]
-    return out.astype(str)
+    uniq, inverse = np.unique(ids, return_inverse=True)
+    return np.array([escape_id(v) for v in uniq.tolist()], dtype=str)[inverse]
 
 
 def measurement_keys(photo_ids, point_ids):
