@@ -23,6 +23,7 @@ import secrets
 import tempfile
 from dataclasses import dataclass
 
+from .atomic_files import merge_geopackage_layers, move_with_sidecars
 from .compat import FLAG_OPTIONAL
 from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingException,
                        QgsProcessingFeatureSourceDefinition, QgsProcessingOutputLayerDefinition,
@@ -106,7 +107,8 @@ class OutputPlan:
         self.outputs = {}
         self.inputs = []           # (parameter, real path, layer or None)
         self._temps = {}           # final container path -> its shared temporary file
-        self._styles = {}
+        self._styles = {}          # output -> (style name, layer properties), attached at the commit
+        self._count = 0            # temporary files named so far
 
     # ---- checking ----------------------------------------------------------------------
     def check(self):
@@ -237,7 +239,7 @@ class OutputPlan:
             out.temp = self._temps[out.path]      # layers of one GeoPackage: one temporary file
             return
         ext = os.path.splitext(out.path)[1].lower() if out.kind == "sink" else ".part"
-        self._count = getattr(self, "_count", 0) + 1
+        self._count += 1
         out.temp = os.path.join(folder, f"{PART_PREFIX}{self.token}-{self._count}{ext}")
         if shared:
             self._temps[out.path] = out.temp
@@ -317,7 +319,7 @@ class OutputPlan:
         merges = [(k, v) for k, v in moves.items() if v[0].kind == "sink" and v[0].layer is not None
                   and os.path.exists(k[0])]
         for (path, temp), outs in merges:
-            _merge_layers(temp, path, [o.layer for o in outs])
+            merge_geopackage_layers(temp, path, [o.layer for o in outs])
         for (path, temp), outs in moves.items():
             if (path, temp) in dict(merges):
                 continue
@@ -325,7 +327,7 @@ class OutputPlan:
                 if outs[0].kind == "file":
                     continue    # asked for, but the algorithm had nothing to write
                 raise QgsProcessingException(self.alg.tr("{}: the output was not written").format(outs[0].key))
-            _move_with_sidecars(temp, path)
+            move_with_sidecars(temp, path)
         loads = self.context.layersToLoadOnCompletion()
         changed = False
         out_results = dict(results)
@@ -368,58 +370,3 @@ class OutputPlan:
                         os.remove(os.path.join(folder, name))
                     except OSError:
                         pass
-
-
-def _move_with_sidecars(temp, path):
-    """os.replace ``temp`` onto ``path``, and the files that share its name stem (a shapefile's
-    .dbf, .shx, .prj, .cpg) onto ``path``'s stem."""
-    folder = os.path.dirname(temp)
-    t_stem, t_ext = os.path.splitext(os.path.basename(temp))
-    p_stem = os.path.splitext(path)[0]
-    for name in os.listdir(folder):
-        stem, ext = os.path.splitext(name)
-        if stem == t_stem and ext != t_ext:
-            os.replace(os.path.join(folder, name), p_stem + ext)
-    os.replace(temp, path)
-
-
-def _merge_layers(temp, path, layers):
-    """Copy ``layers`` of GeoPackage ``temp`` into the existing GeoPackage ``path``: each is
-    copied under a temporary name first, then the old layers are dropped and the new ones renamed
-    in one transaction, so that ``path`` has either all old or all new layers."""
-    from osgeo import gdal
-    gdal.UseExceptions()
-    try:
-        src = gdal.OpenEx(temp, gdal.OF_VECTOR)
-        dst = gdal.OpenEx(path, gdal.OF_VECTOR | gdal.OF_UPDATE)
-    except RuntimeError as exc:
-        raise QgsProcessingException(f"Could not open {path} to add layers: {exc}") from None
-    suffix = f"__seqadjust_{os.getpid()}"
-    staged = []
-    try:
-        for name in layers:
-            dst.CopyLayer(src.GetLayerByName(name), name + suffix)
-            staged.append(name)
-        dst.StartTransaction()
-        for name in layers:
-            for i in range(dst.GetLayerCount()):
-                if dst.GetLayer(i).GetName().lower() == name.lower():
-                    dst.DeleteLayer(i)
-                    break
-            dst.GetLayerByName(name + suffix).Rename(name)
-        dst.CommitTransaction()
-    except RuntimeError as exc:
-        try:
-            dst.RollbackTransaction()
-        except RuntimeError:
-            pass
-        for name in staged:
-            for i in range(dst.GetLayerCount()):
-                if dst.GetLayer(i).GetName() == name + suffix:
-                    dst.DeleteLayer(i)
-                    break
-        raise QgsProcessingException(f"Could not write layers {', '.join(layers)} into {path}: {exc}; "
-                                     "the file is unchanged") from None
-    finally:
-        src = dst = None
-    os.remove(temp)
