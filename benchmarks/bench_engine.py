@@ -36,20 +36,22 @@ def worker_engine(case):
                             frame="geodetic", crs="EPSG:32632",
                             geodetic=t["geodetic"] if case.endswith("+geodetic") else None)
     t1 = time.perf_counter()
-    tracemalloc.start()
     t2 = time.perf_counter()
-    result = adjust(problem)
+    result = adjust(problem)          # timed alone: tracemalloc would slow every allocation
     t3 = time.perf_counter()
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
     assert result.point_cov is not None and np.all(np.isfinite(result.point_cov))
-    image_vtpv = float(np.sum(result.linearization.weight * result.ray_residual ** 2))
-    return {"photos": len(problem.photos.ids), "points": len(problem.points.ids), "image_vtpv": image_vtpv,
-            "measurements": len(problem.rays.photo), "build_s": t1 - t0, "adjust_s": t3 - t2,
-            "iterations": len(result.iterations), "sigma0": result.sigma0,
-            "timings": result.timings, "band_photos": result.structure.band,
-            "adjust_peak_mib": peak / 2 ** 20,
-            "process_peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    out = {"photos": len(problem.photos.ids), "points": len(problem.points.ids),
+           "image_vtpv": float(np.sum(result.linearization.weight * result.ray_residual ** 2)),
+           "measurements": len(problem.rays.photo), "build_s": t1 - t0, "adjust_s": t3 - t2,
+           "iterations": len(result.iterations), "sigma0": result.sigma0,
+           "timings": result.timings, "band_photos": result.structure.band,
+           "process_peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    result = None
+    tracemalloc.start()               # the memory of a second, identical adjustment
+    adjust(problem)
+    out["adjust_peak_mib"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+    tracemalloc.stop()
+    return out
 
 
 def write_csv_tables(sim, folder):
@@ -172,15 +174,21 @@ def main():
 
 
 def table(results):
-    lines = ["| block | photos | points | measurements | SeqAdjust engine (s) | iterations | adjust peak (MiB) | process peak RSS (MiB) | Ceres solve (s) | ratio | qgis_process wall (s) | qgis_process peak RSS (MiB) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| block | photos | points | measurements | SeqAdjust engine (s) | iterations | adjust peak (MiB) | process peak RSS (MiB) | Ceres solve (s) | Ceres iterations | image v'Pv SeqAdjust / Ceres | ratio | qgis_process wall (s) | qgis_process peak RSS (MiB) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for case, e in results["cases"].items():
         en, ce, qp = e["engine"], e.get("ceres", {}), e.get("qgis_process", {})
         f = lambda d, k, fmt="{:.2f}": fmt.format(d[k]) if k in d else "-"  # noqa: E731
         lines.append(f"| {case} | {f(en, 'photos', '{}')} | {f(en, 'points', '{}')} | {f(en, 'measurements', '{}')} | "
                      f"{f(en, 'adjust_s')} | {f(en, 'iterations', '{}')} | {f(en, 'adjust_peak_mib', '{:.0f}')} | "
-                     f"{f(en, 'process_peak_rss_mib', '{:.0f}')} | {f(ce, 'solve_s')} | {f(e, 'ratio_to_ceres')} | "
+                     f"{f(en, 'process_peak_rss_mib', '{:.0f}')} | {f(ce, 'solve_s')} | {f(ce, 'iterations', '{}')} | "
+                     f"{f(en, 'image_vtpv', '{:.0f}')} / {f(ce, 'image_vtpv', '{:.0f}')} | {f(e, 'ratio_to_ceres')} | "
                      f"{f(qp, 'wall_s')} | {f(qp, 'peak_rss_mib', '{:.0f}')} |")
+    tol = next((e["ceres"]["tolerances"] for e in results["cases"].values()
+                if "tolerances" in e.get("ceres", {})), None)
+    if tol:
+        lines.append(f"\nStopping rules: SeqAdjust relative step 1e-9 (positions / ray length, angles in rad); "
+                     f"Ceres {', '.join(f'{k} {v:g}' for k, v in tol.items())}.")
     for case, e in results["cases"].items():
         if "ratio_to_photogrammetric_only" in e:
             lines.append(f"\n{case}: {e['engine']['adjust_s']:.2f} s, {e['engine']['iterations']} iterations, "

@@ -20,6 +20,14 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
+# Ceres' stopping rules (CERES_TOLERANCES). "fair": stops where the minimum is reached (the same
+# image v'Pv as SeqAdjust's to 1e-4 relative, in 9 iterations on 20x50); "colmap": COLMAP's
+# bundle adjustment defaults (function tolerance 0: it iterates on, 38 iterations, for nothing)
+TOLERANCES = {
+    "fair": {"function_tolerance": 1e-6, "gradient_tolerance": 1e-10, "parameter_tolerance": 1e-8},
+    "colmap": {"function_tolerance": 0.0, "gradient_tolerance": 1e-4, "parameter_tolerance": 0.0},
+}
+
 # colmap's camera looks along +z with y down; ours along -z with y up
 FLIP = np.diag([1.0, -1.0, -1.0])
 
@@ -91,6 +99,9 @@ def worker_ceres(case):
     ceres.solver_options.linear_solver_type = solver_enum.SPARSE_SCHUR
     ceres.solver_options.num_threads = os.cpu_count()
     ceres.solver_options.max_num_iterations = 100
+    tolerances = TOLERANCES[os.environ.get("CERES_TOLERANCES", "fair")]
+    for name, value in tolerances.items():
+        setattr(ceres.solver_options, name, value)
     adjuster = pycolmap.create_default_bundle_adjuster(options, config, rec)
     t1 = time.perf_counter()
     summary = adjuster.solve()
@@ -105,5 +116,14 @@ def worker_ceres(case):
     res = np.asarray(res)
     sigma_px = float(sim["measurements"]["sigma"][0]) / ps
     return {"solve_s": solve, "build_s": t_build, "pycolmap": pycolmap.__version__,
+            "tolerances": tolerances, "iterations": _iterations(summary),
             "termination": str(summary.termination_type), "brief_report": summary.brief_report(),
             "image_vtpv": float(np.sum(res ** 2) / sigma_px ** 2)}
+
+
+def _iterations(summary):
+    """Ceres' iteration count (successful and unsuccessful steps), None if not exposed."""
+    inner = getattr(summary, "ceres_summary", None)
+    if inner is not None and hasattr(inner, "num_successful_steps"):
+        return int(inner.num_successful_steps + inner.num_unsuccessful_steps)
+    return None
