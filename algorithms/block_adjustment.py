@@ -210,9 +210,9 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                           "adjustment (engine)": t_adj - t_read,
                                           "statistics and blunder detection (engine)": t_stats - t_adj},
                                       quality_=q,
-                                      solve=q.block._solve if q.block is not None else None)
+                                      solve=q.block.solve if q.block is not None else None)
         results.update(write_covariance(self, parameters, context, feedback, problem, result,
-                                        q.block._solve if q.block is not None else result.factor.solve))
+                                        q.block.solve if q.block is not None else result.factor.solve))
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,

@@ -11,7 +11,7 @@ from ..engine.extend import additions_from_tables
 from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
 from ..engine.solver import SolverOptions
 from ..engine.state_file import load_state, restore, state_problem, state_settings
-from ..engine.sequential import SequentialBlock, UpdateReport
+from ..engine.sequential import SequentialBlock
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
@@ -192,7 +192,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                            or self.parameterAsBool(parameters, "CROSS_VALIDATION", context)):
             # additions without relinearization: the statistics need the new system factorized
             feedback.pushInfo(self.tr("Factorizing the system with the new observations for the statistics"))
-            engine_errors(lambda: seq._readjust("statistics", UpdateReport(), 1, converge=True))
+            engine_errors(lambda: seq.relinearize("statistics", converge=True))
             result = seq.result()
         # the block to eliminate or cross-validate in: this one, or after variance components a
         # new one at their result; whichever it is, its state is the new state
@@ -209,8 +209,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
             report_settings + q.settings, {"restoring the state (engine)": t_restore - t0,
                                            "sequential update (engine)": t_update - t_restore},
-            title="SeqAdjust sequential update", quality_=q, solve=seq._solve)
-        results.update(write_covariance(self, parameters, context, feedback, seq.problem, result, seq._solve))
+            title="SeqAdjust sequential update", quality_=q, solve=seq.solve)
+        results.update(write_covariance(self, parameters, context, feedback, seq.problem, result, seq.solve))
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))
         results.update({"UPDATE_METHOD": report.method, "SWITCHED_OFF": n_off, "SWITCHED_ON": n_on,

@@ -908,6 +908,19 @@ class SequentialBlock:
         report.method = "refactorized"
         report.reason = reason
 
+    def relinearize(self, reason, iterations=1, converge=False):
+        """Gauss-Newton from the current state with the current active observations: one
+        iteration (or ``iterations``), or to convergence with ``converge``; the system is
+        factorized anew, so the statistics are current afterwards. An UpdateReport."""
+        report = UpdateReport()
+        self._readjust(reason, report, iterations, converge)
+        return report
+
+    def solve(self, b):
+        """S^-1 b for the current reduced camera system (the factor and its chain of
+        sequential corrections), b ordered as the reduced system, (6n,) or (6n, q)."""
+        return self._solve(b)
+
     def _readjust(self, reason, report, iterations, converge, start=None):
         """Gauss-Newton from the current state (or ``start``) with the current active
         observations."""

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import norm
 
-from .sequential import UndeterminedError, UpdateReport
+from .sequential import UndeterminedError
 from .statistics import observation_statistics, ray_cofactors
 
 
@@ -115,7 +115,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
     if relinearize and report.rejections:
         # one Gauss-Newton iteration from the sequentially updated solution (which is within the
         # second order of the removals of the optimum): the final linearization and covariances
-        seq._readjust("after data snooping", UpdateReport(), 1, converge=False)
+        seq.relinearize("after data snooping", 1)
     report.seconds = time.perf_counter() - t0
     return report
 

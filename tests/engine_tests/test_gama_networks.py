@@ -99,5 +99,8 @@ def test_gama_network(name):
         assert status == "pass", detail
     elif status == "pass":
         pytest.fail(f"{name} passes now: add it to MUST_PASS ({detail})")
+    elif status == "no-result":
+        pytest.skip(f"{status}: {detail}")       # nothing to compare with
     else:
-        pytest.skip(f"{status}: {detail}")
+        # a known disagreement (fail) or a network we cannot take yet (unsupported)
+        pytest.xfail(f"{status}: {detail}")
