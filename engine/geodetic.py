@@ -11,9 +11,10 @@ from instrument to target and (de, dn, du) = R_S d:
     direction            atan2(de, dn) - o_set    (o_set: the orientation unknown of the set)
     angle                az(S -> T) - az(S -> B)  (clockwise from backsight to target)
     height_difference    h_T - h_S                (ellipsoidal heights; up components here)
-No deflection of the vertical, no refraction. The Jacobians treat the level frames and the
-instrument/target height vectors as constant (their change with position is of the order of
-1/R, 1e-7 per metre); Gauss-Newton still converges to the exact solution of the equations.
+No deflection of the vertical, no refraction. The Jacobians here are those of the equations at
+fixed level frames; how a station's level frame turns as the station moves (of the order of
+1/R, 1e-7 rad per metre) is added where the observations are linearized for the adjustment
+(engine.geodetic_block, from GeodeticFrame.frame_turn_rates).
 """
 import numpy as np
 

@@ -1,6 +1,7 @@
 """Linearization of all observations and the normal equations by blocks.
 
-Notation of engine-notes.md: per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3);
+Notation of the project's engine notes (shared/docs/engine-notes.md beside the repository, not
+shipped): per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3);
 U_j = sum_p B' P B (6x6), V_p = sum_j C' P C (3x3), W_jp = B' P C (6x3), g = A' P l.
 Nothing of size (all unknowns)^2 is formed.
 """

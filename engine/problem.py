@@ -64,7 +64,7 @@ class ImageObservations:
 @dataclass
 class ControlObservations:
     """Ground control: observed coordinates of points, per component in the point's local level
-    frame (east, north, up). ``sigma`` 0 with ``weighted`` False marks a fixed component."""
+    frame (east, north, up). ``sigma`` 0 marks a fixed component."""
     point: np.ndarray        # (g,) int
     kind: np.ndarray         # (g,) int KIND_FULL/HORIZONTAL/VERTICAL/CHECK
     xyz: np.ndarray          # (g, 3) block frame
