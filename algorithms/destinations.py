@@ -6,6 +6,8 @@ What it promises (README, "Data safety"):
 * No output may be an input: an output file (or GeoPackage file and layer) that is also an
   input of the run is refused naming both parameters, before anything is read or computed. A
   GeoPackage output over a whole file is refused when any input layer lives in that file.
+* No file is lost to an output: a whole-file output onto an existing GeoPackage that holds
+  other layers is written as its layer beside them, where QGIS would replace the file.
 * No output is lost to another: two outputs into one GeoPackage without layer names are
   written as layers named after their role (points, ellipses, ...); two outputs onto one file of
   a single-layer format, or onto one GeoPackage layer, are refused naming both.
@@ -84,12 +86,18 @@ def _layer_source(value, context):
 def _first_layer(path):
     """Name of the first layer of an existing container (what a source without layer name
     opens), or None."""
+    names = _layer_names(path)
+    return names[0] if names else None
+
+
+def _layer_names(path):
+    """The layer names of an existing container ([] if it cannot be read)."""
     try:
         from osgeo import ogr
         ds = ogr.Open(path)
-        return ds.GetLayer(0).GetName() if ds is not None and ds.GetLayerCount() else None
-    except Exception:   # noqa: BLE001 - any unreadable file simply has no known layer
-        return None
+        return [ds.GetLayer(i).GetName() for i in range(ds.GetLayerCount())] if ds is not None else []
+    except Exception:   # noqa: BLE001
+        return []
 
 
 def _same_layer(a, b):
@@ -129,6 +137,7 @@ class OutputPlan:
         for out in self.outputs.values():
             if out.path:
                 self._check_destination(out)
+                self._keep_other_layers(out)
         self._check_conflicts()
         for out in self.outputs.values():
             if out.path:
@@ -196,6 +205,20 @@ class OutputPlan:
             if ogr.Open(out.path) is None:
                 self._refuse(f"{out.key}: {out.path} exists and is not a GeoPackage; a layer cannot "
                              "be added to it")
+
+    def _keep_other_layers(self, out):
+        """A whole-file output onto an existing GeoPackage that holds other layers would delete
+        them (QGIS replaces the file): write it as the layer it would have been, beside them."""
+        if out.kind != "sink" or out.layer is not None or not _is_container(out.path) \
+                or not os.path.exists(out.path):
+            return
+        stem = os.path.splitext(os.path.basename(out.path))[0]
+        others = [n for n in _layer_names(out.path) if n.lower() != stem.lower()]
+        if others:
+            out.layer = stem
+            self.feedback.pushInfo(self.alg.tr(
+                "{}: {} holds other layers ({}); the output is written as its layer '{}' and they "
+                "are kept").format(out.key, out.path, ", ".join(others[:10]), stem))
 
     def _check_conflicts(self):
         for out in self.outputs.values():

@@ -125,6 +125,22 @@ def test_layers_of_an_input_geopackage(qgis_profile, project):
     assert not [n for n in os.listdir(project) if "seqadjust-part" in n]
 
 
+def test_a_geopackage_with_other_layers_is_not_replaced(qgis_profile, project):
+    """QGIS replaces the whole file of a plain GeoPackage path; its other layers are kept."""
+    from osgeo import gdal, ogr
+    gpkg = project / "keep.gpkg"
+    gdal.VectorTranslate(str(gpkg), str(project / "control.csv"), layerName="survey")
+    ds = ogr.Open(str(gpkg))
+    before = [f.items() for f in ds.GetLayerByName("survey")]
+    ds = None
+    out = run(qgis_profile, project, BLOCK, *with_args(ARGS, OUTPUT_POINTS="keep.gpkg"))
+    assert out.returncode == 0 and "Traceback" not in out.text, out.text[-2000:]
+    assert "they are kept" in out.text
+    ds = ogr.Open(str(gpkg))
+    assert [f.items() for f in ds.GetLayerByName("survey")] == before
+    assert ds.GetLayerByName("keep").GetFeatureCount() > 100
+
+
 def test_the_state_is_never_overwritten_by_a_report(qgis_profile, state_project):
     out = run(qgis_profile, state_project, UPDATE, "STATE=block.seqstate", "OUTPUT_POINTS=u.gpkg",
               "OUTPUT_REPORT=block.seqstate")
