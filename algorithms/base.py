@@ -10,7 +10,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsFeature, QgsFeatureReque
 from qgis.PyQt.QtCore import QCoreApplication, QVariant
 
 from ..engine.errors import AdjustmentError, CancelledError
-from ..engine.tables import Table
+from ..engine.problem.tables import Table
 from .destinations import OutputPlan
 from .compat import FAST_INSERT, FIELD_ANY, FLAG_ADVANCED, GEOMETRY_POINT, REQUEST_NO_GEOMETRY
 

@@ -6,9 +6,9 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterNumber)
 
-from ..engine.build import MeasurementCheck, build_problem
-from ..engine.solver import SolverOptions, adjust
-from ..engine.sequential import SequentialBlock
+from ..engine.problem.build import MeasurementCheck, build_problem
+from ..engine.solve.solver import SolverOptions, adjust
+from ..engine.sequential.block import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
 from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
                             write_block_outputs, write_covariance, write_state)

@@ -9,14 +9,14 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFileDestination)
 
-from ..engine.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
+from ..engine.files.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
                              photo_rows, point_rows, residual_rows, residual_vectors)
-from ..engine.observation_keys import control_keys_of, geodetic_keys_of
-from ..engine.report import (block_report, cross_validation_section, figures_section,
+from ..engine.problem.keys import control_keys_of, geodetic_keys_of
+from ..engine.files.report import (block_report, cross_validation_section, figures_section,
                              statistics_sections, variance_components_section)
-from ..engine.snooping import rejected_rows
-from ..engine.statistics import all_w, observation_rows
-from ..engine.state_file import save_state
+from ..engine.quality.snooping import rejected_rows
+from ..engine.quality.statistics import all_w, observation_rows
+from ..engine.files.state_file import save_state
 from .base import (lines_from_segments, make_fields, points_z, polygons_from_rings,
                    warn, write_rows)
 from .compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
@@ -242,7 +242,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
 
 def residual_columns(problem, result, residuals, controls, stats=None):
     """The RESIDUAL_SPEC columns: image measurements, then control, then geodetic rows;
-    ``stats``: engine.statistics.observation_rows for the quality fields (None: NULL)."""
+    ``stats``: engine.quality.statistics.observation_rows for the quality fields (None: NULL)."""
     geo = geodetic_rows(problem, result)
     k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
     nan = np.full(k + g + q, np.nan)
@@ -283,10 +283,10 @@ def write_state(alg, parameters, context, feedback, problem, state, settings):
 class Quality:
     """What quality() computed for the outputs."""
     result: object
-    stats: object = None          # engine.statistics.ObservationStatistics
-    snooping: object = None       # engine.snooping.SnoopingReport
-    vce: object = None            # engine.vce.VarianceComponents
-    cross: object = None          # engine.cross_validation.CrossValidation
+    stats: object = None          # engine.quality.statistics.ObservationStatistics
+    snooping: object = None       # engine.quality.snooping.SnoopingReport
+    vce: object = None            # engine.quality.vce.VarianceComponents
+    cross: object = None          # engine.quality.cross_validation.CrossValidation
     settings: list = field(default_factory=list)
     alpha: float = 0.001
     block: object = None          # the SequentialBlock eliminated or cross-validated in
@@ -296,15 +296,15 @@ def quality(alg, parameters, context, feedback, seq_factory, result, problem, op
     """Variance components (VARIANCE_COMPONENTS), then blunder detection as BLUNDERS asks,
     then control cross-validation (CROSS_VALIDATION): a :class:`Quality`. ``seq_factory(result)``
     gives a SequentialBlock at ``result`` (for eliminating and cross-validating); ``options``:
-    the engine.solver.SolverOptions of the re-adjustments."""
-    from ..engine.cross_validation import cross_validate_control
-    from ..engine.snooping import data_snooping
-    from ..engine.statistics import observation_statistics
+    the engine.solve.solver.SolverOptions of the re-adjustments."""
+    from ..engine.quality.cross_validation import cross_validate_control
+    from ..engine.quality.snooping import data_snooping
+    from ..engine.quality.statistics import observation_statistics
     from .base import EngineFeedback, engine_errors
     mode = BLUNDERS[alg.parameterAsEnum(parameters, "BLUNDERS", context)]
     q = Quality(result)
     if alg.parameterAsBool(parameters, "VARIANCE_COMPONENTS", context):
-        from ..engine.vce import estimate_variance_components
+        from ..engine.quality.vce import estimate_variance_components
         fb = EngineFeedback(feedback, 76, 80)
         q.result, q.vce = engine_errors(lambda: estimate_variance_components(
             problem, result, options, 10, fb.progress, fb.is_cancelled))
@@ -351,8 +351,8 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
     centre), omega, phi, kappa (deg); points E, N, U (m); scaled by the variance factor."""
     import csv
     from qgis.core import QgsProcessingException
-    from ..engine.covariance import full_covariance
-    from ..engine.observation_keys import parse_keys
+    from ..engine.marginals.covariance import full_covariance
+    from ..engine.problem.keys import parse_keys
     path = alg.outputs.file("OUTPUT_COVARIANCE")
     ids = parse_keys(alg.parameterAsString(parameters, "COVARIANCE_OF", context))
     if not path or not ids:
@@ -402,9 +402,9 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     """OUTPUT_RELATIVE_ELLIPSES: one ellipse per pair of connected points, at the pair's
     midpoint, with the standard deviation of their distance: pairs connected by geodetic
     observations, and every other point with its nearest neighbour among the points of its
-    photos (at most engine.relative.MAX_PHOTO_PAIRS, the shortest)."""
-    from ..engine.relative import neighbour_pairs, photo_pair_covariances, relative_covariances
-    from ..engine.output import precision_rows
+    photos (at most engine.marginals.relative.MAX_PHOTO_PAIRS, the shortest)."""
+    from ..engine.marginals.relative import neighbour_pairs, photo_pair_covariances, relative_covariances
+    from ..engine.files.output import precision_rows
     sink, dest = alg.outputs.sink("OUTPUT_RELATIVE_ELLIPSES", make_fields(RELATIVE_SPEC), WKB_POLYGON, crs)
     if sink is None:
         return {}

@@ -3,7 +3,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException, Qgs
                        QgsProcessingOutputString, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterFile)
 
-from ..engine.gama import gama_tables, read_gama
+from ..engine.files.gama import gama_tables, read_gama
 from .base import SeqAdjustAlgorithm, engine_errors, make_fields, warn, write_rows
 from .compat import SOURCE_VECTOR, WKB_NOGEOMETRY
 

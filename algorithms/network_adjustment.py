@@ -5,11 +5,11 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination)
 
-from ..engine.geodetic import ANGULAR, KINDS
-from ..engine.geodetic_tables import build_network, from_radians
-from ..engine.network import adjust_network
-from ..engine.output import automatic_ellipse_scale, ellipse_rings, precision_rows
-from ..engine.report import network_report
+from ..engine.geometry.geodetic import ANGULAR, KINDS
+from ..engine.problem.geodetic_tables import build_network, from_radians
+from ..engine.network.adjust import adjust_network
+from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, precision_rows
+from ..engine.files.report import network_report
 from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors,
                    make_fields, points_z, polygons_from_rings, write_rows)
 from .block_adjustment import GEODETIC_FIELDS, _crs_for_engine

@@ -7,11 +7,11 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingParameterFile, QgsProcessingParameterNumber,
                        QgsProcessingParameterString)
 
-from ..engine.extend import additions_from_tables
-from ..engine.observation_keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
-from ..engine.solver import SolverOptions
-from ..engine.state_file import load_state, restore, state_problem, state_settings
-from ..engine.sequential import SequentialBlock
+from ..engine.sequential.extend import additions_from_tables
+from ..engine.problem.keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
+from ..engine.solve.solver import SolverOptions
+from ..engine.files.state_file import load_state, restore, state_problem, state_settings
+from ..engine.sequential.block import SequentialBlock
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,

@@ -26,9 +26,9 @@ def worker_engine(case):
     import tracemalloc
     import numpy as np
     from cases import spec
-    from engine.build import build_problem, tables_from_simulation
+    from engine.problem.build import build_problem, tables_from_simulation
     from engine.simulate import simulate_block
-    from engine.solver import adjust
+    from engine.solve.solver import adjust
     sim = simulate_block(spec(case))
     t = tables_from_simulation(sim)
     t0 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Speed of sequential updates (engine.sequential) against a full adjustment of the same block.
+"""Speed of sequential updates (engine.sequential.block) against a full adjustment of the same block.
 
 usage: /usr/bin/python3 benchmarks/bench_sequential.py [--cases 10x10,15x20,20x50] [--repeat 3]
 Each block runs in a fresh process: the full adjustment (from the approximations, with every
@@ -26,12 +26,12 @@ sys.path.insert(0, HERE)
 def worker(case, repeat):
     import numpy as np
     from cases import spec
-    from engine.build import build_problem, tables_from_simulation
-    from engine.sequential import SequentialBlock
+    from engine.problem.build import build_problem, tables_from_simulation
+    from engine.sequential.block import SequentialBlock
     from engine.simulate import simulate_block
-    from engine.solver import adjust
-    from engine.extend import NewRays
-    from engine.tables import Table
+    from engine.solve.solver import adjust
+    from engine.sequential.extend import NewRays
+    from engine.problem.tables import Table
     t = tables_from_simulation(simulate_block(spec(case)))
     # one tie point left out of the block, to be added at the end
     meas = t["measurements"]

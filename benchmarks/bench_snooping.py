@@ -28,13 +28,13 @@ def main():
     args = ap.parse_args()
     import numpy as np
     from cases import spec
-    from engine.build import build_problem, tables_from_simulation
-    from engine.sequential import SequentialBlock
+    from engine.problem.build import build_problem, tables_from_simulation
+    from engine.sequential.block import SequentialBlock
     from engine.simulate import simulate_block
-    from engine.snooping import data_snooping
-    from engine.solver import adjust
-    from engine.statistics import observation_statistics
-    from engine.tables import Table
+    from engine.quality.snooping import data_snooping
+    from engine.solve.solver import adjust
+    from engine.quality.statistics import observation_statistics
+    from engine.problem.tables import Table
     t = tables_from_simulation(simulate_block(spec(args.case)))
     meas = t["measurements"]
     cols = {k: np.asarray(v).copy() for k, v in meas.columns.items()}
@@ -60,8 +60,8 @@ def main():
     rep = data_snooping(seq, max_rejections=args.max_rejections)
     t_snoop = time.perf_counter() - t0
     keys = [r.key for r in rep.rejections]
-    from engine.cross_validation import cross_validate_control
-    from engine.vce import estimate_variance_components
+    from engine.quality.cross_validation import cross_validate_control
+    from engine.quality.vce import estimate_variance_components
     t0 = time.perf_counter()
     cv = cross_validate_control(seq)
     t_cv = time.perf_counter() - t0

@@ -35,10 +35,10 @@ FLIP = np.diag([1.0, -1.0, -1.0])
 def worker_ceres(case):
     import pycolmap
     from cases import spec
-    from engine.build import build_problem, tables_from_simulation
-    from engine.rotation import rotation_matrix
+    from engine.problem.build import build_problem, tables_from_simulation
+    from engine.geometry.rotation import rotation_matrix
     from engine.simulate import simulate_block
-    from engine.solver import initial_state
+    from engine.solve.solver import initial_state
     sim = simulate_block(spec(case))
     t = tables_from_simulation(sim)
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"],

@@ -10,9 +10,9 @@ from typing import Optional
 
 import numpy as np
 
-from .collinearity import project
-from .frames import GeodeticFrame, LocalFrame
-from .rotation import rotation_matrix
+from .geometry.collinearity import project
+from .geometry.frames import GeodeticFrame, LocalFrame
+from .geometry.rotation import rotation_matrix
 
 CONTROL_LAYOUTS = ("corners-and-sides", "perimeter-every-2-bases", "none", "corners")
 
@@ -254,7 +254,7 @@ def _simulate_geodetic(spec, rng, frame, point_ids, truth, kinds, n_rays):
     """Geodetic observations from the truth plus noise, between each station and its nearest
     neighbour among a random subset of the tie points (so that they form small clusters).
     Values in gon and metres, sigmas as stated (levelling 1 mm per sqrt(km))."""
-    from .geodetic import KIND_CODES, predict
+    from .geometry.geodetic import KIND_CODES, predict
     cols = {k: [] for k in ("obs_id", "kind", "station", "target", "backsight", "value", "sigma",
                             "unit", "set_id", "instrument_height", "target_height", "sigma_ppm")}
     wanted = {k: int(v) for k, v in (spec.geodetic or {}).items() if v}

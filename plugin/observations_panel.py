@@ -13,7 +13,7 @@ from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QL
 
 from ..algorithms.block_outputs import STATE_FILTER, block_output_columns
 from ..engine.errors import AdjustmentError
-from ..engine.observation_keys import control_keys_of, geodetic_keys_of, measurement_keys
+from ..engine.problem.keys import control_keys_of, geodetic_keys_of, measurement_keys
 from .layer_sync import ROLES, sync_layer
 
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
@@ -22,7 +22,7 @@ STATE_PROPERTY = "seqadjust/state"
 
 
 class ObservationModel(QAbstractTableModel):
-    """Rows of an engine.session.ObservationList; the checkbox asks for a switch (signal
+    """Rows of an engine.sequential.session.ObservationList; the checkbox asks for a switch (signal
     ``toggled``) instead of changing the row: the row changes when the update is done."""
     COLUMNS = ("Active", "Key", "Kind", "Residual", "Unit", "w", "Flag")
     toggled = pyqtSignal(str, bool)
@@ -168,7 +168,7 @@ class ObservationsDock(QgsDockWidget):
     def load_state(self, path):
         """Restore the adjustment of state file ``path`` (background task) and link the layers
         of the project that are its outputs."""
-        from ..engine.session import AdjustmentSession
+        from ..engine.sequential.session import AdjustmentSession
         self._run(self.tr("SeqAdjust: restoring {}").format(os.path.basename(path)),
                   lambda task: self._with_content(AdjustmentSession(path)), self._loaded)
 

@@ -11,9 +11,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 sys.path.insert(0, HERE)
 
 from engine.errors import AdjustmentError  # noqa: E402
-from engine.frames import LocalFrame  # noqa: E402
-from engine.gama import AXES, read_gama, read_gama_result  # noqa: E402
-from engine.network import adjust_network, problem_from_gama  # noqa: E402
+from engine.geometry.frames import LocalFrame  # noqa: E402
+from engine.files.gama import AXES, read_gama, read_gama_result  # noqa: E402
+from engine.network.adjust import adjust_network, problem_from_gama  # noqa: E402
 from refdata import ref_path  # noqa: E402
 
 GAMA = ref_path("gnu-gama", "gama-local")
@@ -91,7 +91,7 @@ def compare(name):
 
 def _leave_out(problem, items):
     """Switch off the listed observations; returns their descriptions."""
-    from engine.geodetic import KINDS
+    from engine.geometry.geodetic import KINDS
     obs = problem.observations
     ids = np.asarray(problem.point_ids).astype(str)
     done = []

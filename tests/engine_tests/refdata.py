@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.tables import Table
+from engine.problem.tables import Table
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))

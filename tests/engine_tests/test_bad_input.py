@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from engine.build import build_problem, tables_from_simulation
+from engine.problem.build import build_problem, tables_from_simulation
 from engine.errors import DatumDefectError, DivergenceError, InputError
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import SolverOptions, adjust
-from engine.tables import Table
+from engine.solve.solver import SolverOptions, adjust
+from engine.problem.tables import Table
 
 
 @pytest.fixture

@@ -1,14 +1,14 @@
-"""Control cross-validation by sequential downdates (engine.cross_validation) against one full
+"""Control cross-validation by sequential downdates (engine.quality.cross_validation) against one full
 adjustment per left-out control point, and against the simulation's truth: the discrepancies
 given - predicted are within their predicted sigmas (chi-square over all points)."""
 import numpy as np
 from scipy.stats import chi2
 
-from engine.build import build_problem, tables_from_simulation
-from engine.cross_validation import cross_validate_control
-from engine.sequential import SequentialBlock
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.quality.cross_validation import cross_validate_control
+from engine.sequential.block import SequentialBlock
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
+from engine.solve.solver import adjust
 
 SPEC = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=30, seed=5, crs="EPSG:32632",
                       centre=(500000.0, 5000000.0))

@@ -3,14 +3,14 @@ equals a dense textbook solution of the same normal equations: x = N^-1 A'Pl, Q 
 import numpy as np
 import pytest
 
-from engine import normals as nrm
-from engine.build import build_problem, tables_from_simulation
-from engine.covariance import photo_cofactors, point_cofactors
-from engine.reduced import ReducedStructure
-from engine.schur import back_substitute, reduce_points
+from engine.linearize import normals as nrm
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.marginals.covariance import photo_cofactors, point_cofactors
+from engine.reduced.structure import ReducedStructure
+from engine.reduced.schur import back_substitute, reduce_points
 from engine.simulate import SimulationSpec, simulate_block
-from engine.geodetic_block import find_clusters, linearize_geodetic
-from engine.solver import adjust, initial_state, weights
+from engine.linearize.geodetic_block import find_clusters, linearize_geodetic
+from engine.solve.solver import adjust, initial_state, weights
 from dense import dense_system
 
 CASES = {
@@ -107,7 +107,7 @@ def test_converged_sigma0_equals_dense_residuals():
 
 
 def test_full_covariance_of_chosen_unknowns_equals_dense():
-    from engine.covariance import full_covariance
+    from engine.marginals.covariance import full_covariance
     problem = _problem(CASES["local, fixed control, several band blocks"]["spec"])
     res = adjust(problem)
     A, p, l, N, g, keep = dense_system(problem, res.linearization, res.fixed)

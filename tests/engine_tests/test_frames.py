@@ -2,7 +2,7 @@
 import numpy as np
 from pyproj import Proj, Transformer
 
-from engine.frames import GeodeticFrame, LocalFrame
+from engine.geometry.frames import GeodeticFrame, LocalFrame
 
 
 def test_block_frame_is_a_rigid_transform_of_wgs84_ecef():

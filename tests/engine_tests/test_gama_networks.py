@@ -1,4 +1,4 @@
-"""GNU Gama's test networks, read with engine.gama and adjusted in the local frame, against
+"""GNU Gama's test networks, read with engine.files.gama and adjusted in the local frame, against
 Gama's stored results: coordinates to 0.1 mm, standard deviations to 1 %, dof equal, m0 to
 1e-4. The networks listed in MUST_PASS pass today and must keep passing; for the others the
 test reports what is missing (tests/README.md has the table)."""

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from engine.build import build_problem, tables_from_simulation
-from engine.geodetic import KIND_CODES
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.geometry.geodetic import KIND_CODES
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import SolverOptions, adjust
+from engine.solve.solver import SolverOptions, adjust
 
 GEODETIC = {"slope_distance": 40, "horizontal_distance": 20, "zenith": 40, "azimuth": 15,
             "direction": 10, "angle": 10, "height_difference": 30}
@@ -79,16 +79,16 @@ def test_map_grid_taken_as_cartesian_misses_by_decimetres(block):
 
 
 def test_pure_survey_point_without_rays():
-    from engine.geodetic import predict
-    from engine.problem import KIND_SURVEY
-    from engine.tables import Table
+    from engine.geometry.geodetic import predict
+    from engine.problem.model import KIND_SURVEY
+    from engine.problem.tables import Table
     spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=30, crs="EPSG:32633",
                           centre=(700000.0, 5400000.0), seed=4)
     sim = simulate_block(spec)
     t = tables_from_simulation(sim)
     tp = sim["true_points"]
     tie = np.flatnonzero((tp["kind"] == "tie") & (tp["n_rays"] >= 4))[:2]
-    from engine.frames import GeodeticFrame
+    from engine.geometry.frames import GeodeticFrame
     frame = GeodeticFrame(spec.crs, (700000.0, 5400000.0, 0.0))
     sv = np.array([tp["X"][tie[0]] + 120.0, tp["Y"][tie[0]] - 80.0, tp["Z"][tie[0]] + 3.0])
     pts = np.vstack([np.stack([tp["X"][tie], tp["Y"][tie], tp["Z"][tie]], -1), sv])

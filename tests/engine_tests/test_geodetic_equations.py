@@ -3,8 +3,8 @@ differences, with tilted station frames as in the geodetic frame."""
 import numpy as np
 import pytest
 
-from engine.frames import enu_rotation
-from engine.geodetic import (ANGLE, AZIMUTH, DIRECTION, HDIST, SLOPE, ZENITH, predict, wrap)
+from engine.geometry.frames import enu_rotation
+from engine.geometry.geodetic import (ANGLE, AZIMUTH, DIRECTION, HDIST, SLOPE, ZENITH, predict, wrap)
 
 RNG = np.random.default_rng(8)
 K = 20
@@ -57,7 +57,7 @@ def test_azimuth_in_the_geodetic_frame_agrees_with_the_geodesic_azimuth():
     """Independent: pyproj's geodesic forward azimuth on the ellipsoid. Over a few kilometres
     the normal-section azimuth at the station and the geodesic one agree to ~1e-8 rad."""
     from pyproj import Geod, Transformer
-    from engine.frames import GeodeticFrame
+    from engine.geometry.frames import GeodeticFrame
     frame = GeodeticFrame("EPSG:32633", (840000.0, 5500000.0, 0.0))
     pts = np.array([[840000.0, 5500000.0, 0.0], [843500.0, 5502200.0, 0.0], [838000.0, 5496500.0, 0.0]])
     loc = frame.to_frame(pts)

@@ -1,8 +1,8 @@
 """Rotation matrices and collinearity Jacobians against independent computations."""
 import numpy as np
 
-from engine.collinearity import linearize_rays, project
-from engine.rotation import angles_from_matrix, rotation_and_derivatives, rotation_matrix
+from engine.geometry.collinearity import linearize_rays, project
+from engine.geometry.rotation import angles_from_matrix, rotation_and_derivatives, rotation_matrix
 
 
 def test_rotation_is_the_wolf_dewitt_product():

@@ -4,12 +4,12 @@ residuals with the level frames recomputed at the perturbed state (the exact der
 import numpy as np
 import pytest
 
-from engine.build import build_problem, tables_from_simulation
-from engine.geodetic import KINDS
-from engine.geodetic_block import linearize_geodetic
-from engine.normals import linearize
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.geometry.geodetic import KINDS
+from engine.linearize.geodetic_block import linearize_geodetic
+from engine.linearize.normals import linearize
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust, weights
+from engine.solve.solver import adjust, weights
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from engine.errors import InputError
-from engine.gama import AXES, gama_tables, read_gama, read_gama_result
-from engine.geodetic_tables import build_network, degrees_to_dms, dms_to_degrees, to_radians
-from engine.network import adjust_network
-from engine.tables import Table
+from engine.files.gama import AXES, gama_tables, read_gama, read_gama_result
+from engine.problem.geodetic_tables import build_network, degrees_to_dms, dms_to_degrees, to_radians
+from engine.network.adjust import adjust_network
+from engine.problem.tables import Table
 from refdata import ref_path
 
 GAMA = ref_path("gnu-gama", "gama-local")

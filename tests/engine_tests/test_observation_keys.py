@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from engine.errors import InputError
-from engine.observation_keys import (ActiveFlags, all_keys, apply_keys, escape_id, key_index,
+from engine.problem.keys import (ActiveFlags, all_keys, apply_keys, escape_id, key_index,
                                      parse_keys, unescape_id)
 
 HOSTILE = ["S1/001", "S1", "001/P13", "P13", "a,b", "semi;colon", "GCP:P13", "100%", "%2F",

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from engine.build import build_problem, tables_from_simulation
-from engine.output import ellipse_rings, grid_rotation, point_rows
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.files.output import ellipse_rings, grid_rotation, point_rows
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
+from engine.solve.solver import adjust
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +57,7 @@ def test_report_figures_are_inline_svg_with_their_data():
     """The report's figures: inline SVG (no external files), the histogram's bars sum to the
     number of w values, the block map has one ellipse per drawn point."""
     import re
-    from engine.report_figures import block_map, w_histogram
+    from engine.files.report_figures import block_map, w_histogram
     rng = np.random.default_rng(0)
     w = rng.normal(size=500)
     svg = w_histogram(w)
@@ -73,10 +73,10 @@ def test_residual_vectors_on_the_ground():
     """An image residual becomes a ground vector of length |v| x depth / c (near-vertical
     photos: depth about the flying height), pointing along the image's axes turned by kappa;
     control vectors are (vE, vN) enlarged by the same factor."""
-    from engine.build import build_problem, tables_from_simulation
-    from engine.output import residual_vectors
+    from engine.problem.build import build_problem, tables_from_simulation
+    from engine.files.output import residual_vectors
     from engine.simulate import SimulationSpec, simulate_block
-    from engine.solver import adjust
+    from engine.solve.solver import adjust
     spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=20, seed=3)
     t = tables_from_simulation(simulate_block(spec))
     p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"])

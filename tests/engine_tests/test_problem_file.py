@@ -1,14 +1,14 @@
-"""The problem saved as plain arrays (engine.problem_file) is the same problem: same fingerprint,
+"""The problem saved as plain arrays (engine.files.problem_file) is the same problem: same fingerprint,
 and its adjustment gives the same numbers as the original's, in both frames, with geodetic
 observations and correlated groups."""
 import numpy as np
 
-from engine.build import build_problem, tables_from_simulation
-from engine.problem_file import problem_from_arrays, problem_to_arrays
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.files.problem_file import problem_from_arrays, problem_to_arrays
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
-from engine.state_file import fingerprint
-from engine.tables import Table
+from engine.solve.solver import adjust
+from engine.files.state_file import fingerprint
+from engine.problem.tables import Table
 
 GEO_SPEC = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=30, seed=8, crs="EPSG:32632",
                           centre=(600000.0, 5100000.0),

@@ -7,8 +7,8 @@ fit of the control in each photo), not from the published results.
 import numpy as np
 import pytest
 
-from engine.build import build_problem
-from engine.solver import adjust
+from engine.problem.build import build_problem
+from engine.solve.solver import adjust
 from refdata import dbat_report, rc30_published, rc30_tables, ref_path, sxb_tables, SXB
 
 pytestmark = pytest.mark.skipif(

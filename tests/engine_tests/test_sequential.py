@@ -1,15 +1,15 @@
-"""Sequential updates (engine.sequential) against fresh adjustments with the same active
+"""Sequential updates (engine.sequential.block) against fresh adjustments with the same active
 observations: coordinates to 0.1 mm, standard deviations to 0.1 %, sigma0 to 1e-6 relative
 (the issue's bounds), for random sequences of toggles (hypothesis) and the special cases."""
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-import engine.sequential as sequential
-from engine.build import build_problem, tables_from_simulation
+import engine.sequential.block as sequential
+from engine.problem.build import build_problem, tables_from_simulation
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
-from engine.sequential import SequentialBlock, UndeterminedError
+from engine.solve.solver import adjust
+from engine.sequential.block import SequentialBlock, UndeterminedError
 
 SPEC = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, approx_position_error=2.0,
                       approx_angle_error=0.5, seed=3, crs="EPSG:32632", centre=(500000.0, 5000000.0))
@@ -194,7 +194,7 @@ def test_geodetic_toggles_inside_networks_are_sequential_and_equal_fresh(relinea
 def test_geodetic_directions_and_correlations_sequentially():
     """Direction sets (orientation unknowns) and a correlated pair: the weights of the whole
     group change; all directions of a set off is refused (its orientation undetermined)."""
-    from engine.tables import Table
+    from engine.problem.tables import Table
     spec = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=40, seed=8, crs="EPSG:32632",
                           centre=(600000.0, 5100000.0),
                           geodetic={"slope_distance": 10, "direction": 12, "zenith": 6},
@@ -257,7 +257,7 @@ def test_geodetic_observation_joining_a_new_point_to_a_network_is_readjusted():
 
 def test_state_file_round_trip_and_mismatch(tables, base, tmp_path):
     from engine.errors import InputError
-    from engine.state_file import load_state, restore, save_state
+    from engine.files.state_file import load_state, restore, save_state
     seq = new_block(tables, base)
     rays = well_observed_rays(seq.problem)[:3]
     seq.update(rays_off=rays)
@@ -282,7 +282,7 @@ def test_state_file_round_trip_and_mismatch(tables, base, tmp_path):
     with pytest.raises(InputError, match="STATE.*does not belong"):
         restore(fresh_problem(t2), data)
     # the problem travels in the file: an update needs nothing else
-    from engine.state_file import state_problem, state_settings
+    from engine.files.state_file import state_problem, state_settings
     alone = state_problem(data)
     assert not alone.rays.active[rays].any() and alone.rays.active.sum() == len(alone.rays.active) - 3
     again = restore(alone, data)
@@ -324,7 +324,7 @@ def assert_same_by_id(res_a, prob_a, res_b, prob_b):
 
 def _without(t, pid=None, photo_point=None, control=None):
     """The tables with point ``pid``'s measurements (or one measurement, or a control row) left out."""
-    from engine.tables import Table
+    from engine.problem.tables import Table
     out = dict(t)
     meas = t["measurements"]
     keep = np.ones(meas.n, dtype=bool)
@@ -344,8 +344,8 @@ def _without(t, pid=None, photo_point=None, control=None):
 
 @pytest.mark.parametrize("relinearize", [0, 1])
 def test_new_point_new_measurement_and_new_control_join_and_round_trip(tables, relinearize):
-    from engine.extend import NewControl, NewRays
-    from engine.problem import KIND_CODES
+    from engine.sequential.extend import NewControl, NewRays
+    from engine.problem.model import KIND_CODES
     full = fresh_problem(tables)
     ref = adjust(full)
     cnt = np.bincount(full.rays.point)
@@ -387,8 +387,8 @@ def test_new_point_new_measurement_and_new_control_join_and_round_trip(tables, r
 def test_new_fixed_control_is_imposed_by_a_readjustment(tables):
     """A control point with sigma 0 switched on away from where the block has it is a jump the
     linear update cannot make: the engine re-adjusts, and equals a fresh adjustment with it."""
-    from engine.extend import NewControl
-    from engine.tables import Table
+    from engine.sequential.extend import NewControl
+    from engine.problem.tables import Table
     p = fresh_problem(tables)
     seq = SequentialBlock(p, adjust(p))
     cnt = np.bincount(p.rays.point)
@@ -408,7 +408,7 @@ def test_new_fixed_control_is_imposed_by_a_readjustment(tables):
 
 
 def test_new_point_in_a_block_with_geodetic_networks_is_readjusted():
-    from engine.extend import NewRays
+    from engine.sequential.extend import NewRays
     t = tables_from_simulation(simulate_block(GEO_SPEC))
     full = fresh_problem(t, geodetic=True)
     ref = adjust(full)
@@ -431,8 +431,8 @@ def test_new_photo_joins_by_resection_and_a_bordered_update(tables, relinearize)
     its approximate orientation and measurements equals the adjustment of the full tables, then
     its rays off again would leave it undetermined: refused, and a photo with two rays is refused
     with nothing added."""
-    from engine.extend import NewPhotos, NewRays
-    from engine.tables import Table
+    from engine.sequential.extend import NewPhotos, NewRays
+    from engine.problem.tables import Table
     full = fresh_problem(tables)
     ref = adjust(full)
     j = 8                                     # a photo inside a strip

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from engine.build import build_problem, tables_from_simulation
+from engine.problem.build import build_problem, tables_from_simulation
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import SolverOptions, adjust
+from engine.solve.solver import SolverOptions, adjust
 
 ALPHA = 0.001
 

@@ -1,4 +1,4 @@
-"""Data snooping by sequential elimination (engine.snooping) on simulated blocks with gross
+"""Data snooping by sequential elimination (engine.quality.snooping) on simulated blocks with gross
 errors put into known observations: all found and eliminated, no good observation rejected at
 alpha 0.001, the final result equal to a clean adjustment without them, and the same rejections
 as repeated full adjustments."""
@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from engine.build import build_problem, tables_from_simulation
-from engine.observation_keys import control_keys, ray_keys
-from engine.sequential import SequentialBlock
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.problem.keys import control_keys, ray_keys
+from engine.sequential.block import SequentialBlock
 from engine.simulate import SimulationSpec, simulate_block
-from engine.snooping import data_snooping
-from engine.solver import adjust
-from engine.statistics import observation_statistics
-from engine.tables import Table
+from engine.quality.snooping import data_snooping
+from engine.solve.solver import adjust
+from engine.quality.statistics import observation_statistics
+from engine.problem.tables import Table
 
 # image noise 3 micrometres: the smallest MDB of this block is then about 14 micrometres, so
 # that blunders of 20 to 50 micrometres are detectable (at 5 micrometres it is 24: a 20

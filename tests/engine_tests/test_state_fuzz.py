@@ -9,11 +9,11 @@ import zipfile
 import numpy as np
 import pytest
 
-from engine.build import build_problem, tables_from_simulation
+from engine.problem.build import build_problem, tables_from_simulation
 from engine.errors import InputError
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
-from engine.state_file import load_state, restore, save_state, state_problem, state_settings
+from engine.solve.solver import adjust
+from engine.files.state_file import load_state, restore, save_state, state_problem, state_settings
 
 SPEC = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=40, approx_position_error=2.0,
                       approx_angle_error=0.5, seed=5, crs="EPSG:32632", centre=(600000.0, 5100000.0),
@@ -69,7 +69,7 @@ def _npy(array):
 
 def _with_checksum(members):
     """``members`` with the checksum recomputed, as a deliberate forger would."""
-    from engine.state_check import checksum
+    from engine.files.state_check import checksum
     arrays = {n[:-4]: np.load(io.BytesIO(d), allow_pickle=False) for n, d in members}
     return [(n, d) if n != "checksum.npy" else (n, _npy(np.array(checksum(arrays)))) for n, d in members]
 

@@ -1,14 +1,14 @@
-"""Observation statistics (engine.statistics) against a dense textbook computation at the same
+"""Observation statistics (engine.quality.statistics) against a dense textbook computation at the same
 linearization: Q_vv = Q_ll -/+ A N^-1 A', redundancy numbers, w, the 2D ray test, MDB; the
 redundancy numbers sum to the degrees of freedom; the global test."""
 import numpy as np
 import pytest
 from scipy.stats import chi2, norm
 
-from engine.build import build_problem, tables_from_simulation
+from engine.problem.build import build_problem, tables_from_simulation
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
-from engine.statistics import global_test, mdb_factor, observation_statistics
+from engine.solve.solver import adjust
+from engine.quality.statistics import global_test, mdb_factor, observation_statistics
 from dense import dense_system
 
 CASES = {
@@ -72,7 +72,7 @@ def test_global_test_and_mdb_factor():
 def test_w_of_a_simulated_block_and_a_planted_blunder():
     """The w of a block simulated with its stated noise have mean square 1; an image blunder of
     30 micrometres planted into one measurement has the largest |w|, above z(1 - 0.001/2)."""
-    from engine.tables import Table
+    from engine.problem.tables import Table
     spec = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, seed=12)
     t = tables_from_simulation(simulate_block(spec))
     meas = t["measurements"]
@@ -97,8 +97,8 @@ def test_geodetic_statistics_equal_dense_and_redundancy_sums_to_dof():
     """A block with geodetic observations of every kind (networks, direction sets) and a
     correlated pair: Q_vv of the geodetic observations against the dense N^-1, and all
     redundancy numbers sum to the degrees of freedom."""
-    from engine.geodetic_block import linearize_geodetic
-    from engine.tables import Table
+    from engine.linearize.geodetic_block import linearize_geodetic
+    from engine.problem.tables import Table
     spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=20, crs="EPSG:32633",
                           centre=(820000.0, 5500000.0), geodetic_points=0.3,
                           geodetic={"slope_distance": 6, "horizontal_distance": 4, "zenith": 6, "azimuth": 3,
@@ -122,7 +122,7 @@ def test_geodetic_statistics_equal_dense_and_redundancy_sums_to_dof():
     geo = p.geodetic
     s = res.state
     resid, Ag = linearize_geodetic(geo, s.points, s.orient, p.frame, res.linearization.point_level)
-    from engine.geodetic_block import whitening
+    from engine.linearize.geodetic_block import whitening
     W = whitening(geo)
     A, wts, l, N, gvec, keep = dense_system(p, res.linearization, res.fixed,
                                             (W @ resid, (W @ Ag).tocsr(), geo.active.astype(float)))
@@ -151,7 +151,7 @@ def test_statistics_after_sequential_updates_equal_fresh():
     """The blocks of S^-1 the statistics need are downdated with every sequential correction:
     after switching measurements and a control point off (no relinearization) the statistics
     equal those of a fresh adjustment of the same active observations."""
-    from engine.sequential import SequentialBlock
+    from engine.sequential.block import SequentialBlock
     spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=30, seed=4, crs="EPSG:32632",
                           centre=(600000.0, 5100000.0))
     t = tables_from_simulation(simulate_block(spec))
@@ -173,7 +173,7 @@ def test_statistics_after_sequential_updates_equal_fresh():
     b = observation_statistics(q, adjust(q))
     # exactly the dense Q_vv of the linearized system the sequential block stands for
     from dataclasses import replace
-    from engine.solver import weights
+    from engine.solve.solver import weights
     ray_w, ctrl_w, fixed = weights(p)
     res = seq.result()
     ray_w[res.absent[p.rays.point]] = 0.0
@@ -193,7 +193,7 @@ def test_statistics_after_sequential_updates_equal_fresh():
 
 
 def test_relative_covariances_equal_dense():
-    from engine.relative import relative_covariances
+    from engine.marginals.relative import relative_covariances
     spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=20, crs="EPSG:32633",
                           centre=(820000.0, 5500000.0), geodetic_points=0.3,
                           geodetic={"slope_distance": 8, "zenith": 6, "height_difference": 5})
@@ -203,7 +203,7 @@ def test_relative_covariances_equal_dense():
     res = adjust(p)
     pairs, cov = relative_covariances(p, res)
     assert len(pairs) >= 5
-    from engine.geodetic_block import linearize_geodetic, whitening
+    from engine.linearize.geodetic_block import linearize_geodetic, whitening
     s = res.state
     resid, Ag = linearize_geodetic(p.geodetic, s.points, s.orient, p.frame, res.linearization.point_level)
     W = whitening(p.geodetic)
@@ -221,7 +221,7 @@ def test_relative_covariances_equal_dense():
 
 
 def test_relative_covariances_of_points_sharing_photos_equal_dense():
-    from engine.relative import neighbour_pairs, photo_pair_covariances
+    from engine.marginals.relative import neighbour_pairs, photo_pair_covariances
     p, res = _case("local, weighted control")
     pairs, found = neighbour_pairs(p, res)
     assert len(pairs) >= 10 and found == len(pairs)
@@ -258,8 +258,8 @@ def test_external_reliability_of_a_ray_is_the_shift_of_its_point_by_its_mdb():
 def test_ray_cofactors_kept_current_by_sequential_updates():
     """The rays' A Q A' downdated with every correction (and recomputed for changed points)
     equals a full computation from the updated S^-1 blocks."""
-    from engine.sequential import SequentialBlock
-    from engine.statistics import ray_cofactors
+    from engine.sequential.block import SequentialBlock
+    from engine.quality.statistics import ray_cofactors
     p, res = _case("geodetic UTM, fixed control")
     seq = SequentialBlock(p, res)
     seq.ray_aqa = ray_cofactors(p, seq.result())

@@ -1,12 +1,12 @@
-"""Variance component estimation (engine.vce): image noise simulated at twice its stated sigma
+"""Variance component estimation (engine.quality.vce): image noise simulated at twice its stated sigma
 is recovered within 10 percent, the control's factor stays near 1, and after estimation the
 block's sigma0 is 1 (the redundancy numbers of the groups sum to the dof)."""
 import numpy as np
 
-from engine.build import build_problem, tables_from_simulation
+from engine.problem.build import build_problem, tables_from_simulation
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solver import adjust
-from engine.vce import estimate_variance_components
+from engine.solve.solver import adjust
+from engine.quality.vce import estimate_variance_components
 
 
 def test_image_noise_at_twice_its_stated_sigma_is_recovered():

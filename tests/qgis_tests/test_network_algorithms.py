@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(not os.path.isdir(GAMA), reason="reference data 
 
 
 def _expected(name):
-    from seqadjust.engine.gama import AXES, read_gama, read_gama_result
+    from seqadjust.engine.files.gama import AXES, read_gama, read_gama_result
     net = read_gama(os.path.join(GAMA, name + ".gkf"))
     return np.array(AXES[net.axes], dtype=float), read_gama_result(os.path.join(GAMA, name + ".xml"))
 
@@ -80,8 +80,8 @@ def test_vectors_with_covariance_are_imported(run, tmp_path):
 def test_geodetic_frame_network_in_a_crs(run, tmp_path):
     """A small traverse in UTM far from the central meridian, adjusted rigorously: with
     error-free observations computed from known coordinates the adjustment returns them."""
-    from seqadjust.engine.frames import GeodeticFrame
-    from seqadjust.engine.geodetic import predict, HDIST, AZIMUTH, ZENITH, SLOPE
+    from seqadjust.engine.geometry.frames import GeodeticFrame
+    from seqadjust.engine.geometry.geodetic import predict, HDIST, AZIMUTH, ZENITH, SLOPE
     frame = GeodeticFrame("EPSG:32633", (840000.0, 5500000.0, 300.0))
     truth = np.array([[840000.0, 5500000.0, 300.0], [841500.0, 5500800.0, 320.0],
                       [843100.0, 5499900.0, 290.0], [842000.0, 5498500.0, 350.0]])

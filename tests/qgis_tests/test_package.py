@@ -16,7 +16,7 @@ def test_package_contents(tmp_path):
     names = zipfile.ZipFile(out).namelist()
     assert all(n.startswith("seqadjust/") for n in names)
     for needed in ("seqadjust/metadata.txt", "seqadjust/__init__.py", "seqadjust/LICENSE",
-                   "seqadjust/engine/solver.py", "seqadjust/resources/styles/points.qml",
+                   "seqadjust/engine/solve/solver.py", "seqadjust/resources/styles/points.qml",
                    "seqadjust/resources/icons/seqadjust.svg"):
         assert needed in names
     for banned in ("/tests/", "/benchmarks/", "__pycache__", ".pyc", "/.ci/", "/scripts/", "/.git"):

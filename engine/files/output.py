@@ -1,0 +1,253 @@
+"""Results in user terms: input CRS coordinates, degrees, grid axes, error ellipses.
+
+Pure numpy; the QGIS algorithms only copy these arrays into features.
+Conventions: residuals v = adjusted - observed (the correction added to an observation);
+check-point differences d = adjusted - given; sigmas along grid east, north and up;
+ellipse azimuths in degrees clockwise from grid north, major axis, in [0, 180).
+"""
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy.stats import chi2
+
+from ..problem.model import KIND_CHECK, KIND_NAMES
+
+
+def grid_rotation(gamma):
+    """(n, 2, 2) level (east, north) -> grid (E, N) rotation for convergence gamma (rad):
+    a vector at geodetic azimuth a has grid azimuth a - gamma."""
+    c, s = np.cos(gamma), np.sin(gamma)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def ellipse_axes(cov2):
+    """1-sigma semi-axes a >= b and the major axis azimuth (rad, from north, in [0, pi)) of
+    (n, 2, 2) covariances in (east, north): eigen-decomposition of the symmetric 2x2."""
+    e = cov2[:, 0, 0]
+    n = cov2[:, 1, 1]
+    en = cov2[:, 0, 1]
+    mean = 0.5 * (e + n)
+    rad = np.sqrt(np.maximum(0.25 * (e - n) ** 2 + en ** 2, 0.0))
+    a = np.sqrt(np.maximum(mean + rad, 0.0))
+    b = np.sqrt(np.maximum(mean - rad, 0.0))
+    # major axis direction (east, north) = eigenvector of the largest eigenvalue
+    azimuth = 0.5 * np.arctan2(2 * en, n - e)   # angle from north towards east
+    return a, b, np.mod(azimuth, np.pi)
+
+
+def confidence_scale(confidence):
+    """Factor from the 1-sigma ellipse to the ellipse at ``confidence`` (2 dof chi-square)."""
+    return float(np.sqrt(chi2.ppf(confidence, 2)))
+
+
+@dataclass
+class PointRows:
+    ids: np.ndarray
+    kind: np.ndarray        # str
+    xyz: np.ndarray         # (m, 3) input CRS
+    sigma: np.ndarray       # (m, 3) grid east, north, up (m)
+    ellipse: np.ndarray     # (m, 3) a, b (m), azimuth (deg)
+    n_rays: np.ndarray
+    check_diff: np.ndarray  # (m, 3), NaN where not a check point
+    cov_grid: np.ndarray    # (m, 3, 3) in grid east, north, up
+
+    def subset(self, index):
+        """The rows ``index`` (indices or mask)."""
+        return PointRows(*(getattr(self, f.name)[index] for f in fields(self)))
+
+
+def precision_rows(frame, ids, kind, points, cov_level, n_obs):
+    """Rows of adjusted points from block-frame positions and level-axes covariances (NaN
+    rows, for points that took no part, stay NaN)."""
+    with np.errstate(invalid="ignore"):
+        xyz = frame.from_frame(points)
+        gamma = frame.grid_convergence(points)
+    rot = np.zeros((len(points), 3, 3))
+    rot[:, :2, :2] = grid_rotation(gamma)
+    rot[:, 2, 2] = 1.0
+    cov = rot @ cov_level @ np.swapaxes(rot, 1, 2)
+    sigma = np.sqrt(np.maximum(np.einsum("mii->mi", cov), 0.0))
+    a, b, az = ellipse_axes(cov[:, :2, :2])
+    return PointRows(np.asarray(ids), np.asarray(kind), xyz, sigma,
+                     np.stack([a, b, np.degrees(az)], -1), np.asarray(n_obs),
+                     np.full((len(points), 3), np.nan), cov)
+
+
+def point_rows(problem, result):
+    n_rays = np.bincount(problem.rays.point[problem.rays.active], minlength=len(problem.points.ids))
+    rows = precision_rows(problem.frame, problem.points.ids,
+                          np.array([KIND_NAMES[k] for k in problem.points.kind]),
+                          result.state.points, result.point_cov, n_rays)
+    ctrl = problem.control
+    # check points, and control points switched off (they then act as check points)
+    is_check = (ctrl.kind == KIND_CHECK) | ~ctrl.active
+    if is_check.any():
+        p = ctrl.point[is_check]
+        rows.check_diff[p] = problem.frame.ground_differences(rows.xyz[p], ctrl.input_xyz[is_check])
+    return rows
+
+
+def ellipse_rings(frame, points, rows, confidence, scale, vertices=48):
+    """Closed rings (m, vertices + 1, 2) in CRS coordinates: the confidence ellipse of every
+    point, enlarged ``scale`` times, drawn in the point's level frame and mapped to the CRS
+    through the projection's Jacobian at the point (exact to the second-order term d^2 / R,
+    under a millimetre for ellipses drawn tens of metres wide)."""
+    k = confidence_scale(confidence) * scale
+    t = np.linspace(0, 2 * np.pi, vertices + 1)
+    a, b, az = rows.ellipse[:, 0], rows.ellipse[:, 1], np.radians(rows.ellipse[:, 2])
+    # axes directions in grid (E, N): major at azimuth az, minor at az + 90 deg
+    major = np.stack([np.sin(az), np.cos(az)], -1)
+    minor = np.stack([np.cos(az), -np.sin(az)], -1)
+    off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
+               + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
+    gamma = frame.grid_convergence(points)
+    # grid-axis metres -> level metres -> CRS units
+    to_crs = frame.grid_jacobian(points) @ np.swapaxes(grid_rotation(gamma), 1, 2)
+    return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(to_crs, 1, 2))
+
+
+def automatic_ellipse_scale(points, rows):
+    """An enlargement that makes the median 1-sigma ellipse about 1/300 of the block's extent, rounded
+    to 1, 2 or 5 times a power of ten."""
+    pts = points
+    extent = float(np.max(np.ptp(pts[:, :2], axis=0))) if len(pts) > 1 else 1.0
+    a = np.median(rows.ellipse[:, 0][np.isfinite(rows.ellipse[:, 0]) & (rows.ellipse[:, 0] > 0)]) \
+        if np.any(rows.ellipse[:, 0] > 0) else 0.0
+    if not a > 0:
+        return 1.0
+    raw = extent / 300.0 / a
+    exp = np.floor(np.log10(raw))
+    for m in (1, 2, 5, 10):
+        if m * 10 ** exp >= raw:
+            return float(m * 10 ** exp)
+    return float(raw)
+
+
+@dataclass
+class PhotoRows:
+    ids: np.ndarray
+    camera: np.ndarray
+    xyz: np.ndarray        # (n, 3) input CRS
+    angles: np.ndarray     # (n, 3) deg
+    sigma: np.ndarray      # (n, 6): sX, sY, sZ (m, level axes), s_omega, s_phi, s_kappa (deg)
+    n_points: np.ndarray
+
+
+def photo_rows(problem, result):
+    xyz = problem.frame.from_frame(result.state.centres)
+    sd = np.sqrt(np.maximum(np.einsum("nii->ni", result.photo_cov), 0.0))
+    sd[:, 3:] = np.degrees(sd[:, 3:])
+    kappa = np.degrees((result.state.angles + np.pi) % (2 * np.pi) - np.pi)
+    ang = np.degrees(result.state.angles)
+    ang[:, 2] = kappa[:, 2]
+    n_points = np.bincount(problem.rays.photo[problem.rays.active], minlength=len(xyz))
+    return PhotoRows(problem.photos.ids, problem.cameras.ids[problem.photos.camera], xyz, ang, sd,
+                     n_points)
+
+
+@dataclass
+class ResidualRows:
+    key: np.ndarray
+    photo_id: np.ndarray
+    point_id: np.ndarray
+    v: np.ndarray          # (k, 2) mm, adjusted - observed
+    active: np.ndarray
+    row: np.ndarray
+
+
+def residual_rows(problem, result):
+    from ..problem.keys import ray_keys
+    rays = problem.rays
+    photo = problem.photos.ids[rays.photo]
+    point = problem.points.ids[rays.point]
+    return ResidualRows(ray_keys(problem), photo, point, -result.ray_residual, rays.active, rays.row)
+
+
+@dataclass
+class ControlRows:
+    ids: np.ndarray
+    kind: np.ndarray
+    v: np.ndarray          # (g, 3) adjusted - given, level east/north/up (m); NaN for check
+    active: np.ndarray
+
+
+def control_rows(problem, result):
+    ctrl = problem.control
+    v = -result.control_residual.copy()
+    v[ctrl.kind == KIND_CHECK] = np.nan
+    return ControlRows(problem.points.ids[ctrl.point], np.array([KIND_NAMES[k] for k in ctrl.kind]),
+                       v, ctrl.active)
+
+
+def check_statistics(rows):
+    """RMSE and mean of check point differences per coordinate, and their count."""
+    d = rows.check_diff[~np.isnan(rows.check_diff).any(axis=1)]
+    if not len(d):
+        return None
+    return {"n": len(d), "rmse": np.sqrt((d ** 2).mean(axis=0)), "mean": d.mean(axis=0),
+            "max": np.abs(d).max(axis=0)}
+
+
+def geodetic_rows(problem, result):
+    """Residuals v = adjusted - observed of the geodetic observations, in their own units."""
+    g = problem.geodetic
+    if g is None:
+        empty = np.zeros(0)
+        return {"obs_id": empty.astype(str), "kind": empty.astype(str), "station": empty.astype(str),
+                "target": empty.astype(str), "residual": empty, "unit": empty.astype(str),
+                "active": empty.astype(bool)}
+    from ..geometry.geodetic import ANGULAR, KINDS
+    from ..problem.geodetic_tables import from_radians
+    v = -result.geodetic_residual
+    angular = np.isin(g.kind, ANGULAR)
+    ids = problem.points.ids
+    return {"obs_id": g.ids, "kind": np.array([KINDS[k] for k in g.kind]), "station": ids[g.station],
+            "target": ids[g.target], "residual": np.where(angular, from_radians(v, problem.geodetic_units), v),
+            "unit": problem.geodetic_units, "active": g.active}
+
+
+def residual_vectors(problem, result, scale=0.0):
+    """Start and end (rows, 2, 2) in CRS coordinates of a line per residual row, and the
+    enlargement used: image measurements from the adjusted point along the ground image of the
+    residual, v_ground = M' (vx, vy, 0) |depth| / c (M the photo's rotation, depth the point's
+    distance along the camera axis), enlarged ``scale`` times; control from the given point
+    along (vE, vN); geodetic observations from station to target (not enlarged). ``scale`` 0:
+    the median image vector becomes 1/200 of the block's extent (rounded to 1, 2, 5 x 10^k)."""
+    from ..geometry.rotation import rotation_matrix
+    fr = problem.frame
+    rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
+    st = result.state
+    m_tot = rotation_matrix(st.angles) @ fr.level_rotations(st.centres)        # object -> image
+    j, p = rays.photo, rays.point
+    d = np.einsum("kij,kj->ki", m_tot[j], st.points[p] - st.centres[j])
+    focal = problem.cameras.focal[problem.photos.camera[j]]
+    v_img = np.zeros((len(j), 3))
+    v_img[:, :2] = -result.ray_residual                                        # adjusted - observed
+    # mm in the image x (depth in m / principal distance in mm) = metres on the ground
+    ground = np.einsum("kji,kj->ki", m_tot[j], v_img) * (np.abs(d[:, 2]) / focal)[:, None]
+    with np.errstate(invalid="ignore"):
+        start = fr.from_frame(st.points[p])
+        extent = float(np.nanmax(np.ptp(fr.from_frame(st.points[np.isfinite(st.points).all(axis=1)])[:, :2],
+                                        axis=0))) if len(st.points) > 1 else 1.0
+    with np.errstate(invalid="ignore"):
+        level = fr.level_rotations(st.points[p])
+    en = np.einsum("kij,kj->ki", level, ground)[:, :2]                          # east, north (m)
+    if scale <= 0:
+        med = float(np.nanmedian(np.linalg.norm(en, axis=1))) if len(en) else 0.0
+        raw = extent / 200.0 / med if med > 0 else 1.0
+        e = np.floor(np.log10(raw))
+        scale = float(next((m * 10 ** e for m in (1, 2, 5, 10) if m * 10 ** e >= raw), raw))
+    with np.errstate(invalid="ignore"):     # points that took no part: NaN lines
+        gamma = fr.grid_convergence(st.points[p])
+        to_crs = fr.grid_jacobian(st.points[p]) @ np.swapaxes(grid_rotation(gamma), 1, 2)
+    image = np.stack([start[:, :2], start[:, :2] + np.einsum("kij,kj->ki", to_crs, en * scale)], axis=1)
+    c_start = ctrl.input_xyz[:, :2]
+    cv = -result.control_residual[:, :2] * ctrl.components()[:, :2]    # constrained components only
+    cg = fr.grid_convergence(ctrl.xyz)
+    c_crs = fr.grid_jacobian(ctrl.xyz) @ np.swapaxes(grid_rotation(cg), 1, 2)
+    control = np.stack([c_start, c_start + np.einsum("kij,kj->ki", c_crs, cv * scale)], axis=1)
+    parts = [image, control]
+    if geo is not None:
+        xy = fr.from_frame(st.points)[:, :2]
+        parts.append(np.stack([xy[geo.station], xy[geo.target]], axis=1))
+    return np.concatenate(parts), scale

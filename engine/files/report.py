@@ -1,0 +1,257 @@
+"""The HTML report of a block adjustment: self-contained, no external resources."""
+import html
+import time
+
+import numpy as np
+from scipy.stats import norm
+
+from ..files.output import check_statistics
+
+CSS = """body{font-family:sans-serif;margin:1.5em;color:#222}h1{font-size:1.4em}
+h2{font-size:1.15em;border-bottom:1px solid #bbb;margin-top:1.6em}
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;
+text-align:right}th{background:#eee}td.l,th.l{text-align:left}.warn{color:#a40}"""
+
+
+def _table(header, rows, left=1):
+    out = ["<table><tr>"]
+    out += [f"<th class='l'>{html.escape(h)}</th>" if i < left else f"<th>{html.escape(h)}</th>"
+            for i, h in enumerate(header)]
+    out.append("</tr>")
+    for r in rows:
+        out.append("<tr>" + "".join(
+            f"<td class='l'>{html.escape(str(v))}</td>" if i < left else f"<td>{html.escape(str(v))}</td>"
+            for i, v in enumerate(r)) + "</tr>")
+    out.append("</table>")
+    return "".join(out)
+
+
+def _f(x, d=4):
+    return "" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{d}f}"
+
+
+def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
+                 title="SeqAdjust bundle block adjustment", extra=()):
+    """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options;
+    ``extra``: (title, html) sections after the convergence table."""
+    rays = problem.rays
+    n_act = int(rays.active.sum())
+    stats = check_statistics(points)
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+             f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>",
+             f"<p>{html.escape(time.strftime('%Y-%m-%d %H:%M:%S'))}</p>"]
+    parts.append("<h2>Summary</h2>")
+    summary = [
+        ("Photos", len(problem.photos.ids)), ("Cameras", len(problem.cameras.ids)),
+        ("Object points", len(problem.points.ids)),
+        ("Image measurements (active / total)", f"{n_act} / {len(rays.photo)}"),
+        ("Control points used", int(problem.control.components().any(axis=1).sum())),
+        ("Check points", int((problem.control.kind == 4).sum())),
+        ("Observations", result.n_observations), ("Unknowns", result.n_unknowns),
+        ("Degrees of freedom", result.dof),
+        ("A-posteriori sigma0", _f(result.sigma0, 4)),
+        ("Covariances scaled by", f"{result.variance_factor_source} variance factor "
+                                  f"({_f(result.variance_factor, 4)})"),
+        ("Iterations", len(result.iterations)),
+        ("Frame", problem.frame.name),
+    ]
+    parts.append(_table(["Item", "Value"], summary))
+    parts.append(f"<p>{html.escape(result.datum)} Precisions refer to this datum.</p>")
+    if problem.warnings:
+        parts.append("<h2>Warnings</h2><ul>" + "".join(
+            f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
+    parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
+    parts.append("<h2>Convergence</h2>" + _table(
+        ["Iteration", "v'Pv", "Damping", "Max position step (m)", "Max angle step (rad)", "Accepted"],
+        [(r.iteration, f"{r.cost:.6g}", f"{r.damping:.3g}", f"{r.max_position_step:.3g}",
+          f"{r.max_angle_step:.3g}", "yes" if r.accepted else "no") for r in result.iterations]))
+    for heading, body in extra:
+        parts.append(f"<h2>{html.escape(heading)}</h2>" + body)
+    parts.append("<h2>Check points</h2>")
+    if stats:
+        parts.append(_table(["Statistic", "dX (m)", "dY (m)", "dZ (m)"], [
+            ("RMSE", *[_f(v) for v in stats["rmse"]]), ("Mean", *[_f(v) for v in stats["mean"]]),
+            ("Max |d|", *[_f(v) for v in stats["max"]])]))
+        sel = np.flatnonzero(~np.isnan(points.check_diff).any(axis=1))
+        parts.append(_table(["Point", "dX (m)", "dY (m)", "dZ (m)", "sx", "sy", "sz"],
+                            [(points.ids[i], *[_f(v) for v in points.check_diff[i]],
+                              *[_f(v) for v in points.sigma[i]]) for i in sel]))
+        parts.append("<p>d = adjusted - given coordinates; check points do not enter the "
+                     "adjustment.</p>")
+    else:
+        parts.append("<p>No check points.</p>")
+    parts.append("<h2>Control point residuals</h2>")
+    used = ~np.isnan(controls.v).any(axis=1)
+    if used.any():
+        rows = [(controls.ids[i], controls.kind[i], *[_f(v) for v in controls.v[i]],
+                 "yes" if controls.active[i] else "no") for i in np.flatnonzero(used)]
+        parts.append(_table(["Point", "Kind", "vE (m)", "vN (m)", "vU (m)", "Active"], rows, left=2))
+        parts.append("<p>v = adjusted - given, along east, north and up at the point "
+                     "(components that a kind does not constrain are shown but not used).</p>")
+    else:
+        parts.append("<p>No control.</p>")
+    parts.append("<h2>Precision of object points</h2>")
+    s = points.sigma
+    ok = ~np.isnan(s).any(axis=1)
+    parts.append(_table(["", "sx (m)", "sy (m)", "sz (m)", "ellipse a (m)"], [
+        ("mean", *[_f(v) for v in s[ok].mean(axis=0)], _f(points.ellipse[ok, 0].mean())),
+        ("max", *[_f(v) for v in s[ok].max(axis=0)], _f(points.ellipse[ok, 0].max()))]))
+    ps = photos.sigma
+    parts.append("<h2>Precision of photos</h2>" + _table(
+        ["", "sX (m)", "sY (m)", "sZ (m)", "s_omega (deg)", "s_phi (deg)", "s_kappa (deg)"], [
+            ("mean", *[_f(v, 5) for v in ps.mean(axis=0)]), ("max", *[_f(v, 5) for v in ps.max(axis=0)])]))
+    v = -result.ray_residual[rays.active]
+    if len(v):
+        rms = np.sqrt((v ** 2).mean(axis=0))
+        parts.append("<h2>Image residuals</h2>" + _table(
+            ["", "vx (mm)", "vy (mm)"], [("RMS", _f(rms[0], 5), _f(rms[1], 5)),
+                                         ("max |v|", _f(np.abs(v[:, 0]).max(), 5), _f(np.abs(v[:, 1]).max(), 5))]))
+    g = problem.geodetic
+    if g is not None and len(g.kind):
+        from ..geometry.geodetic import ANGULAR, KINDS
+        from ..problem.geodetic_tables import from_radians
+        z = result.geodetic_residual / g.sigma
+        rows = []
+        for k in np.unique(g.kind):
+            sel = (g.kind == k) & g.active
+            if not sel.any():
+                continue
+            unit = problem.geodetic_units[sel][0]
+            v = -result.geodetic_residual[sel]
+            v = from_radians(v, problem.geodetic_units[sel]) if k in ANGULAR else v
+            rows.append((KINDS[k], int(sel.sum()), unit, f"{np.sqrt(np.mean(v ** 2)):.5g}",
+                         f"{np.sqrt(np.mean(z[sel] ** 2)):.2f}", f"{np.abs(z[sel]).max():.2f}"))
+        n_survey = int(np.count_nonzero(problem.points.kind == 5))
+        parts.append("<h2>Geodetic observations</h2>" + _table(
+            ["Kind", "Active", "Unit", "RMS residual", "RMS v/sigma", "max |v|/sigma"], rows, left=1))
+        parts.append(f"<p>{problem.n_sets} direction set(s); {n_survey} survey point(s) determined by "
+                     "geodetic observations only. v = adjusted - observed.</p>")
+    timings = dict(result.timings)
+    timings.update(extra_timings or {})
+    parts.append("<h2>Timings</h2>" + _table(["Step", "Seconds"],
+                                             [(k, f"{t:.3f}") for k, t in timings.items()]))
+    parts.append("<h2>Conventions</h2><p>Rotation M = R_kappa R_phi R_omega (object to image, "
+                 "Wolf/Dewitt), angles relative to the local level frame (east, north, up) at the "
+                 "projection centre; x = x0 - c (M dX)_1/(M dX)_3, y = y0 - c (M dX)_2/(M dX)_3. "
+                 "Point sigmas along grid east, north and up; ellipse azimuths clockwise from "
+                 "grid north; photo position sigmas along the local east, north, up axes.</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def network_report(problem, result, rows, residual_rows, settings, title="SeqAdjust network adjustment"):
+    """HTML report of a geodetic network adjustment."""
+    o = problem.observations
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+             f"<style>{CSS}</style></head><body><h1>{html.escape(title)}</h1>",
+             f"<p>{html.escape(time.strftime('%Y-%m-%d %H:%M:%S'))}</p><h2>Summary</h2>"]
+    from ..geometry.geodetic import KINDS
+    counts = ", ".join(f"{KINDS[k]} {int((o.kind == k).sum())}" for k in np.unique(o.kind))
+    parts.append(_table(["Item", "Value"], [
+        ("Points", len(problem.point_ids)), ("Observations", counts),
+        ("Direction sets", 0 if o.set_ids is None else len(o.set_ids)),
+        ("Unknowns", result.n_unknowns), ("Datum defect", result.defect),
+        ("Degrees of freedom", result.dof), ("A-posteriori sigma0", _f(result.sigma0, 4)),
+        ("Variance factor applied", _f(result.variance_factor, 4)), ("Iterations", result.iterations),
+        ("Frame", problem.frame.name)]))
+    parts.append(f"<p>Datum: {html.escape(result.datum)}. Precisions refer to this datum.</p>")
+    parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
+    parts.append("<h2>Adjusted points</h2>" + _table(
+        ["Point", "Kind", "X", "Y", "Z", "sx (m)", "sy (m)", "sz (m)", "a (m)", "b (m)", "azimuth (deg)"],
+        [(rows.ids[i], rows.kind[i], _f(rows.xyz[i, 0]), _f(rows.xyz[i, 1]), _f(rows.xyz[i, 2]),
+          *[_f(v, 4) for v in rows.sigma[i]], _f(rows.ellipse[i, 0], 4), _f(rows.ellipse[i, 1], 4),
+          _f(rows.ellipse[i, 2], 1)) for i in range(len(rows.ids))], left=2))
+    ids, kinds, stations, targets, v, units = residual_rows
+    worst = np.argsort(-np.abs(result.residual / np.where(o.sigma > 0, o.sigma, 1.0)))[:20]
+    parts.append("<h2>Largest normalized residuals</h2>" + _table(
+        ["Observation", "Kind", "Station", "Target", "v", "unit", "|v|/sigma"],
+        [(ids[i], kinds[i], stations[i], targets[i], f"{v[i]:.6g}", units[i],
+          f"{abs(result.residual[i]) / o.sigma[i]:.2f}") for i in worst], left=4))
+    parts.append("<p>v = adjusted - observed, in the unit of the observation.</p></body></html>")
+    return "\n".join(parts)
+
+
+def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
+    """(title, html) sections of the quality statistics: the global test, the observations
+    with the largest |w| (``rows``: engine.quality.statistics.observation_rows) and the observations
+    rejected by data snooping (engine.quality.snooping.SnoopingReport)."""
+    from ..problem.keys import all_keys
+    gt = stats.global_test
+    test = _table(["Item", "Value"], [
+        ("v'Pv (a-priori sigma0 = 1)", _f(gt["statistic"], 2)), ("Degrees of freedom", stats.dof),
+        (f"Accepted range (chi-square, alpha {gt['alpha']})", f"{_f(gt['lower'], 2)} - {_f(gt['upper'], 2)}"),
+        ("A-posteriori sigma0", _f(stats.sigma0, 4)), ("Result", "passed" if gt["passed"] else "FAILED"),
+        ("Sum of redundancy numbers", _f(float(np.nansum(rows["redundancy"][rows["flag"] != "off"])), 2))])
+    keys = all_keys(problem)
+    with np.errstate(invalid="ignore"):
+        a = np.where(np.isfinite(rows["w"]), np.abs(rows["w"]), -1.0)
+    order = np.argsort(-a)[:worst]
+    order = order[a[order] >= 0]
+    n_sus = int(np.count_nonzero(rows["flag"] == "suspect"))
+    body = (f"<p>{n_sus} observation(s) flagged suspect at alpha {alpha} (|w| above "
+            f"{_f(float(norm.ppf(1 - alpha / 2)), 3)}, or the 2D test of a ray above its critical "
+            "value). w: standardized residual with the a-priori sigma0; tau: with the "
+            "a-posteriori one; r: redundancy number; MDB: minimal detectable bias (image "
+            "measurements in mm, control in m, geodetic observations in their unit).</p>")
+    body += _table(["Observation", "w", "tau", "r", "MDB", "Flag"], [
+        (keys[i], _f(rows["w"][i], 2), _f(rows["tau"][i], 2), _f(rows["redundancy"][i], 3),
+         _f(rows["mdb"][i], 4), rows["flag"][i]) for i in order], left=1)
+    sections = [("Global test", test), ("Largest standardized residuals", body)]
+    if snooping is not None:
+        rej = (f"<p>Data snooping at alpha {alpha} (critical |w| {_f(snooping.critical_value, 3)}): "
+               f"{len(snooping.rejections)} observation(s) rejected, one at a time by sequential "
+               f"updates, then relinearized; stopped: {html.escape(snooping.stopped)}.</p>")
+        rej += _table(["Step", "Observation", "Kind", "|w| when rejected"], [
+            (r.step, r.key, r.kind, _f(abs(r.w), 2)) for r in snooping.rejections], left=0)
+        if snooping.skipped:
+            rej += "<p>Not removable (they would leave parameters undetermined):</p><ul>" + "".join(
+                f"<li>{html.escape(k)}: {html.escape(w)}</li>" for k, w in snooping.skipped) + "</ul>"
+        sections.append(("Rejected observations", rej))
+    return sections
+
+
+def variance_components_section(vce):
+    """(title, html) of the estimated variance components (engine.quality.vce.VarianceComponents)."""
+    body = ("<p>Factors of the stated sigmas estimated per group (Förstner: s^2 = v'Pv / r of "
+            f"the group), iterated {vce.iterations} time(s), "
+            f"{'converged' if vce.converged else 'not converged'}; the adjustment uses the "
+            "rescaled sigmas.</p>")
+    body += _table(["Group", "Sigma factor", "Redundancy"], [
+        (name, _f(float(f), 3), _f(float(r), 1)) for name, f, r in zip(vce.groups, vce.factors, vce.redundancy)])
+    return ("Variance components", body)
+
+
+def cross_validation_section(cv):
+    """(title, html) of the control cross-validation (engine.quality.cross_validation)."""
+    with np.errstate(invalid="ignore"):
+        ratio = np.nanmax(np.abs(cv.d / cv.sigma), axis=1)
+    body = ("<p>Each control point left out in turn by a sequential update: d = given - the "
+            "block's position without it, along east, north and up (m), and its predicted "
+            "standard deviation (the block's without the point, and the control's own).</p>")
+    body += _table(["Point", "Kind", "dE", "dN", "dU", "sE", "sN", "sU", "max |d|/s", "Status"], [
+        (cv.ids[i], cv.kind[i], *[_f(v) for v in cv.d[i]], *[_f(v) for v in cv.sigma[i]],
+         _f(float(ratio[i]), 2), cv.status[i]) for i in range(len(cv.ids))], left=2)
+    return ("Control cross-validation", body)
+
+
+def figures_section(problem, points, photos, controls, w, scale, vectors=None, vector_scale=None):
+    """(title, html) of the pictures (engine.files.report_figures): w histogram, block map, precision
+    against position. ``points``/``photos``/``controls``: engine.files.output rows; ``w``: the
+    standardized residuals of the active observations; ``scale``: the ellipse enlargement;
+    ``vectors``: (k, 2, 2) image residual vectors on the ground (engine.files.output.residual_vectors)."""
+    from ..files.report_figures import block_map, precision_against_position, w_histogram
+    geographic = getattr(problem.frame, "is_geographic", False)
+    per_metre = 1.0 / 111320.0 if geographic else 1.0          # map units per metre, roughly
+    live = np.isfinite(points.ellipse[:, 0])
+    ell = points.ellipse.copy()
+    ell[:, :2] *= per_metre
+    c_xy = problem.control.input_xyz[:, :2]
+    v = controls.v[:, :2] * per_metre
+    extent = float(np.ptp(points.xyz[live, :2], axis=0).max()) if live.sum() > 1 else 1.0
+    vmax = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else 0.0
+    v_scale = 10 ** np.floor(np.log10(extent / 30 / vmax)) if vmax > 0 else None
+    parts = [w_histogram(w),
+             block_map(photos.xyz[:, :2], points.xyz[:, :2], points.kind, ell, scale, c_xy, v, v_scale,
+                       vectors=vectors, vector_scale=vector_scale),
+             precision_against_position(points.xyz[:, :2], points.ellipse[:, 0], points.sigma[:, 2])]
+    return ("Figures", "".join(f"<div>{p}</div>" for p in parts if p))

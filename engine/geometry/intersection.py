@@ -1,0 +1,48 @@
+"""Approximate object points by forward intersection of image rays."""
+import numpy as np
+
+from ..geometry.collinearity import ray_directions
+from ..linearize.normals import sum_by
+from ..geometry.rotation import rotation_matrix
+
+
+def intersect_points(problem, centres, angles, ray_mask, frame):
+    """Least-squares intersection of the rays of every point (the point nearest to all its
+    rays): sum_a (I - d_a d_a') X = sum_a (I - d_a d_a') C_a over the point's rays a.
+
+    Returns (m, 3) block-frame points, NaN where fewer than two rays intersect well.
+    """
+    rays = problem.rays
+    cams = problem.cameras
+    m_tot = rotation_matrix(angles) @ frame.level_rotations(centres)
+    sel = np.flatnonzero(ray_mask)
+    j, p = rays.photo[sel], rays.point[sel]
+    cam = problem.photos.camera[j]
+    d = ray_directions(m_tot[j], rays.xy[sel], cams.focal[cam], cams.x0[cam], cams.y0[cam])
+    proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+    n_pts = len(problem.points.ids)
+    a = sum_by(p, proj, n_pts)
+    b = sum_by(p, np.einsum("kij,kj->ki", proj, centres[j]), n_pts)
+    count = np.bincount(p, minlength=n_pts)
+    out = np.full((n_pts, 3), np.nan)
+    # a well-conditioned A means rays that are not parallel
+    ok = count >= 2
+    if ok.any():
+        ev = np.linalg.eigvalsh(a[ok])
+        good = ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300)
+        idx = np.flatnonzero(ok)[good]
+        out[idx] = np.linalg.solve(a[idx], b[idx][:, :, None])[:, :, 0]
+    return out
+
+
+def intersect_with_height(problem, centres, angles, ray_index, up_value, frame):
+    """Point on a single ray whose block-frame up coordinate equals ``up_value``: the
+    approximation of a control point seen in one photo only (ray_index: one ray per point)."""
+    rays = problem.rays
+    cams = problem.cameras
+    j = rays.photo[ray_index]
+    m_tot = rotation_matrix(angles[j]) @ frame.level_rotations(centres[j])
+    cam = problem.photos.camera[j]
+    d = ray_directions(m_tot, rays.xy[ray_index], cams.focal[cam], cams.x0[cam], cams.y0[cam])
+    t = (up_value - centres[j, 2]) / d[:, 2]
+    return centres[j] + t[:, None] * d

@@ -1,0 +1,1 @@
+"""Linearization of all observations and the normal equations by blocks."""

@@ -1,0 +1,217 @@
+"""Geodetic observations inside the bundle block adjustment.
+
+Points connected by geodetic observations (and the orientation unknowns of their direction
+sets) form *clusters*. A cluster is eliminated exactly like a tie point, but as one dense block
+of u = 3 c + s unknowns (c points, s sets): the Schur complement is exact, so the solution is
+that of the full system, while the reduced camera system keeps its band (the photos seeing a
+cluster are neighbours). Clusters larger than MAX_CLUSTER_UNKNOWNS would make dense blocks and
+widen the band; they are refused with a clear message (numbering them apart in the reduced
+system is the way for big networks).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import InputError
+from ..geometry.geodetic import (ANGLE, ANGULAR, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST,
+                       VECTOR_KINDS, ZENITH, predict, wrap)
+
+MAX_CLUSTER_UNKNOWNS = 300
+# observations that depend on the station's level frame (not slope distances or heights)
+FRAME_KINDS = (HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)
+
+
+@dataclass
+class Clusters:
+    """Which points and sets form each cluster, and the cluster-local unknown numbering."""
+    of_point: np.ndarray       # (m,) cluster id, -1 for points without geodetic observations
+    size: np.ndarray           # (n_clusters,) unknowns u of each cluster
+    # for every block unknown index (3 p + c for points, 3 m + s for sets) in a cluster:
+    unknown_cluster: np.ndarray   # (3m + n_sets,) cluster id or -1
+    unknown_local: np.ndarray     # (3m + n_sets,) position inside the cluster
+    point_local: np.ndarray    # (m,) position of the point's first unknown in its cluster
+    n_points: np.ndarray       # (n_clusters,) points of each cluster
+    n_sets: np.ndarray         # (n_clusters,) direction sets of each cluster
+
+
+def find_clusters(n_points, obs, n_sets):
+    """Connected components of the points linked by active geodetic observations; each set's
+    orientation joins the cluster of its station."""
+    act = obs.active
+    pairs = [np.stack([obs.station[act], obs.target[act]], -1)]
+    b = act & (obs.backsight >= 0)
+    pairs.append(np.stack([obs.station[b], obs.backsight[b]], -1))
+    for idx, _ in (getattr(obs, "cov_groups", None) or []):
+        # correlated observations are one unit: all their points in one cluster
+        pts = np.unique(np.r_[obs.station[idx], obs.target[idx]])
+        pairs.append(np.stack([np.full(len(pts), pts[0]), pts], -1))
+    pairs = np.concatenate(pairs)
+    involved = np.zeros(n_points, dtype=bool)
+    involved[pairs.ravel()] = True
+    g = sp.csr_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n_points, n_points))
+    _, label = connected_components(g, directed=False)
+    ids, of_point = np.unique(np.where(involved, label, -1), return_inverse=True)
+    of_point = of_point - (1 if ids[0] == -1 else 0)
+    of_point[~involved] = -1
+    n_clusters = int(of_point.max()) + 1 if involved.any() else 0
+    set_station = np.full(n_sets, -1)
+    d = obs.set_index >= 0
+    set_station[obs.set_index[d]] = obs.station[d]
+    set_cluster = of_point[set_station] if n_sets else np.zeros(0, dtype=int)
+    n_pts = np.bincount(of_point[involved], minlength=n_clusters)
+    n_st = np.bincount(set_cluster[set_cluster >= 0], minlength=n_clusters) if n_sets else np.zeros(n_clusters, dtype=int)
+    size = 3 * n_pts + n_st
+    big = np.flatnonzero(size > MAX_CLUSTER_UNKNOWNS)
+    if len(big):
+        raise InputError("GEODETIC", f"the geodetic observations connect {int(n_pts[big[0]])} points "
+                         f"into one network ({int(size[big[0]])} unknowns); inside a photo block "
+                         f"networks of up to {MAX_CLUSTER_UNKNOWNS // 3} points are supported: adjust "
+                         "a larger network with seqadjust:networkadjustment, or split it")
+    unknown_cluster = np.full(3 * n_points + n_sets, -1)
+    unknown_local = np.full(3 * n_points + n_sets, -1)
+    point_local = np.full(n_points, -1)
+    # points first (3 each, in point order), then the cluster's sets
+    order = np.argsort(of_point, kind="stable")
+    order = order[of_point[order] >= 0]
+    rank = np.zeros(n_points, dtype=int)
+    start = np.searchsorted(of_point[order], np.arange(n_clusters))
+    rank[order] = np.arange(len(order)) - start[of_point[order]]
+    point_local[order] = 3 * rank[order]
+    for c in range(3):
+        unknown_cluster[3 * order + c] = of_point[order]
+        unknown_local[3 * order + c] = 3 * rank[order] + c
+    if n_sets:
+        s_order = np.argsort(set_cluster, kind="stable")
+        s_order = s_order[set_cluster[s_order] >= 0]
+        s_start = np.searchsorted(set_cluster[s_order], np.arange(n_clusters))
+        s_rank = np.arange(len(s_order)) - s_start[set_cluster[s_order]]
+        unknown_cluster[3 * n_points + s_order] = set_cluster[s_order]
+        unknown_local[3 * n_points + s_order] = 3 * n_pts[set_cluster[s_order]] + s_rank
+    return Clusters(of_point, size, unknown_cluster, unknown_local, point_local, n_pts, n_st)
+
+
+def linearize_geodetic(obs, points, orient, frame, point_level):
+    """Residuals (k,) observed - predicted and the sparse design matrix (k x (3m + n_sets)) of
+    the geodetic observations at the block state: columns 3 p + c are corrections of point p
+    in its level axes, 3 m + s the orientation of set s."""
+    m = len(points)
+    n_sets = len(orient)
+    k = len(obs.kind)
+    resid = np.zeros(k)
+    rows, cols, vals = [], [], []
+    up = point_level[:, 2]
+    heights = None
+    rc, oc = frame.cartesian()
+    rates = None
+    for kind in np.unique(obs.kind):
+        sel = np.flatnonzero(obs.kind == kind)
+        s, t = obs.station[sel], obs.target[sel]
+        if kind in COORDINATE_KINDS or kind in VECTOR_KINDS:
+            # x_c = R x_block + o: a coordinate, or a difference target - station, component c
+            c = (kind - COORDINATE_KINDS[0]) % 3
+            row = rc[c]
+            if kind in COORDINATE_KINDS:
+                pred = points[s] @ row + oc[c]
+                parts = ((row, s),)
+            else:
+                pred = (points[t] - points[s]) @ row
+                parts = ((row, t), (-row, s))
+            resid[sel] = obs.value[sel] - pred
+            for jac, pts in parts:
+                jl = np.einsum("j,kij->ki", jac, point_level[pts])
+                for cc in range(3):
+                    rows.append(sel)
+                    cols.append(3 * pts + cc)
+                    vals.append(jl[:, cc])
+            continue
+        b = np.where(obs.backsight[sel] >= 0, obs.backsight[sel], s)
+        pred, js, jt, jb, jo = predict(kind, points[s], points[t], points[b], point_level[s], up[s],
+                                       up[t], obs.hi[sel], obs.ht[sel])
+        if kind == HDIFF:
+            if heights is None:
+                heights = frame.heights(points)
+            pred = heights[t] - heights[s]
+        if kind == DIRECTION:
+            pred = pred - orient[obs.set_index[sel]]
+        r = obs.value[sel] - pred
+        resid[sel] = wrap(r) if kind in ANGULAR else r
+        turn = None
+        if kind in FRAME_KINDS:
+            if rates is None:
+                # turn rates of the stations only (one pyproj call for all of them)
+                stations = np.unique(obs.station[np.isin(obs.kind, FRAME_KINDS)])
+                rates = np.zeros((len(points), 2, 3))
+                rates[stations] = frame.frame_turn_rates(points[stations])
+            turn = _frame_turn_terms(kind, points, point_level, up, obs, sel, s, t, b, jt, jb, rates)
+        for which, (jac, pts) in enumerate(((js, s), (jt, t)) + (((jb, b),) if kind == ANGLE else ())):
+            jl = np.einsum("kj,kij->ki", jac, point_level[pts])
+            if which == 0 and turn is not None:
+                jl[:, :2] += turn
+            for c in range(3):
+                rows.append(sel)
+                cols.append(3 * pts + c)
+                vals.append(jl[:, c])
+        if kind == DIRECTION:
+            rows.append(sel)
+            cols.append(3 * m + obs.set_index[sel])
+            vals.append(jo)
+    if not rows:
+        return resid, sp.csr_matrix((k, 3 * m + n_sets))
+    A = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(k, 3 * m + n_sets))
+    return resid, A
+
+
+def whitening(obs):
+    """Sparse W (k x k) with W C W' = I for the observations' covariance C: 1/sigma for
+    independent observations, L^-1 (C = L L') for each correlated group (obs.cov_groups).
+    Whitened rows W A, W l then carry unit weights."""
+    k = len(obs.kind)
+    diag = np.where(obs.active, 1.0 / obs.sigma, 0.0)
+    groups = getattr(obs, "cov_groups", None) or []
+    if not groups:
+        return sp.diags(diag).tocsr()
+    rows, cols, vals = [np.arange(k)], [np.arange(k)], [diag]
+    in_group = np.zeros(k, dtype=bool)
+    for idx, cov in groups:
+        act = obs.active[idx]
+        idx, cov = idx[act], cov[np.ix_(act, act)]
+        if not len(idx):
+            continue
+        in_group[idx] = True
+        try:
+            linv = np.linalg.inv(np.linalg.cholesky(cov))
+        except np.linalg.LinAlgError:
+            raise InputError("COVARIANCE", "the covariance matrix of observations "
+                             + ", ".join(str(obs.ids[i]) for i in idx[:6])
+                             + " is not positive definite") from None
+        r, c = np.meshgrid(idx, idx, indexing="ij")
+        rows.append(r.ravel())
+        cols.append(c.ravel())
+        vals.append(linv.ravel())
+    vals[0] = np.where(in_group, 0.0, diag)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(k, k))
+
+
+def _frame_turn_terms(kind, points, point_level, up, obs, sel, s, t, b, jt, jb, rates):
+    """(k, 2): the part of the derivative by the station's east and north corrections that
+    comes from its level frame turning as it moves. An observation f(loc), loc = R_S d, changes
+    by df/dloc . (-(w x loc)) for the frame's rotation vector w (rates, in the station's axes);
+    df/dloc = (df/dd) R_S' is the target derivative, and for angles the backsight's too."""
+    level = point_level[s]
+    w = rates[s]                                                   # (k, 2, 3)
+    hi, ht = obs.hi[sel], obs.ht[sel]
+    st = points[s] + hi[:, None] * up[s]
+    vectors = [(jt, points[t] + ht[:, None] * up[t] - st)]
+    if kind == ANGLE:
+        vectors.append((jb, points[b] - st))
+    out = np.zeros((len(s), 2))
+    for jac, d in vectors:
+        loc = np.einsum("kij,kj->ki", level, d)
+        grad = np.einsum("kj,kij->ki", jac, level)                 # df/dloc
+        dloc = -np.cross(w, loc[:, None, :])                       # (k, 2, 3)
+        out += np.einsum("ki,kci->kc", grad, dloc)
+    return out

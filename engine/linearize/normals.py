@@ -1,0 +1,176 @@
+"""Linearization of all observations and the normal equations by blocks.
+
+Notation of the project's engine notes (shared/docs/engine-notes.md beside the repository, not
+shipped): per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3);
+U_j = sum_p B' P B (6x6), V_p = sum_j C' P C (3x3), W_jp = B' P C (6x3), g = A' P l.
+Nothing of size (all unknowns)^2 is formed.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..geometry.collinearity import linearize_rays
+from ..geometry.rotation import rotation_and_derivatives
+
+
+@dataclass
+class Linearization:
+    """Everything observation-level at one linearization point (kept for sequential updates
+    and statistics)."""
+    photo_level: np.ndarray     # (n, 3, 3) block -> level frame at each centre
+    point_level: np.ndarray     # (m, 3, 3) block -> level frame at each point
+    predicted: np.ndarray       # (k, 2) mm
+    residual: np.ndarray        # (k, 2) observed - predicted, mm
+    jac_photo: np.ndarray       # (k, 2, 6)
+    jac_point: np.ndarray       # (k, 2, 3)
+    weight: np.ndarray          # (k, 2) 1/sigma^2, 0 for inactive rays
+    control_residual: np.ndarray  # (g, 3) observed - current, level axes at the point, m
+    control_weight: np.ndarray    # (g, 3) 1/sigma^2 of weighted active components, else 0
+
+
+@dataclass
+class Normals:
+    U: np.ndarray       # (n, 6, 6)
+    V: np.ndarray       # (m, 3, 3)
+    W: np.ndarray       # (k, 6, 3)
+    g_photo: np.ndarray  # (n, 6)
+    g_point: np.ndarray  # (m, 3)
+    cost: float          # v' P v at the linearization point
+    VC: list = None      # per cluster group: (P, u, u) normal blocks of the clusters
+    gC: list = None      # per cluster group: (P, u)
+    WC: list = None      # per cluster group: (P, n, 6, u) photo-cluster coupling blocks
+
+
+def sum_by(index, values, n):  # used where no layout is at hand (intersection)
+    """Sum of rows of ``values`` (k, ...) grouped by ``index`` (k,) into (n, ...)."""
+    flat = values.reshape(len(values), -1)
+    out = np.empty((n, flat.shape[1]))
+    for c in range(flat.shape[1]):
+        out[:, c] = np.bincount(index, weights=flat[:, c], minlength=n)
+    return out.reshape((n,) + values.shape[1:])
+
+
+def linearize(problem, state, ray_weight, control_weight, frame):
+    """Linearize the collinearity and control observations at ``state``.
+
+    ray_weight (k, 2) and control_weight (g, 3) already carry the active flags (0 = off)."""
+    cams = problem.cameras
+    rays = problem.rays
+    photo_level = frame.level_rotations(state.centres)
+    point_level = frame.level_rotations(state.points)
+    m, dm = rotation_and_derivatives(state.angles)
+    m_tot = m @ photo_level
+    dm_tot = [d @ photo_level for d in dm]
+    j, p = rays.photo, rays.point
+    cam = problem.photos.camera[j]
+    rates = frame.frame_turn_rates(state.centres)                  # (n, 2, 3), level axes
+    # in the block frame: W_c = R_j' w_c
+    turn = np.einsum("nji,ncj->nci", photo_level, rates)[j] if rates.any() else None
+    predicted, jac_photo, jac_point = linearize_rays(
+        m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
+        cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
+    residual = rays.xy - predicted
+    ctrl = problem.control
+    diff = ctrl.xyz - state.points[ctrl.point]
+    control_residual = np.einsum("gij,gj->gi", point_level[ctrl.point], diff)
+    return Linearization(photo_level, point_level, predicted, residual, jac_photo, jac_point,
+                         ray_weight, control_residual, control_weight)
+
+
+def form_normals(problem, lin, fixed, structure, geodetic=None):
+    """Normal equation blocks from a :class:`Linearization`; ``fixed`` (m, 3) marks point
+    components held fixed (their unknowns are removed: unit diagonal, zero coupling).
+
+    U and V are Gram matrices of the weighted Jacobian rows of each photo / point, formed as
+    batched products over the layouts of ``structure``. ``geodetic``: (residual, A, weight) of
+    the geodetic observations (engine.linearize.geodetic_block), which go into the cluster blocks."""
+    sw = np.sqrt(lin.weight)
+    rb = lin.jac_photo * sw[:, :, None]
+    rc = lin.jac_point * sw[:, :, None]
+    wr = sw * lin.residual
+    U = structure.gram_per_photo(rb)
+    g_photo = structure.sum_per_photo(np.matmul(np.swapaxes(rb, 1, 2), wr[:, :, None])[:, :, 0])
+    V, g_point = structure.gram_per_point(rc, wr)
+    W = np.matmul(np.swapaxes(rb, 1, 2), rc)
+    cost = float(np.sum(wr ** 2))
+    # control priors act on the point's own level-frame components: diagonal in those axes
+    cp = problem.control.point
+    cw = lin.control_weight
+    i3 = np.arange(3)
+    np.add.at(V, (cp[:, None], i3[None, :], i3[None, :]), cw)
+    np.add.at(g_point, cp, cw * lin.control_residual)
+    cost += float(np.sum(cw * lin.control_residual ** 2))
+    if fixed.any():
+        W *= ~fixed[problem.rays.point][:, None, :]
+        V[fixed[:, :, None] | fixed[:, None, :]] = 0.0
+        idx = np.nonzero(fixed)
+        V[idx[0], idx[1], idx[1]] = 1.0
+        g_point[fixed] = 0.0
+    VC = gC = WC = None
+    if structure.cluster_groups:
+        VC, gC, gcost = _cluster_normals(structure, V, g_point, fixed, geodetic, len(V))
+        WC = structure.cluster_couplings(W)
+        cost += gcost
+    return Normals(U, V, W, g_photo, g_point, cost, VC, gC, WC)
+
+
+def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
+    """Dense normal blocks of every cluster: the points' own 3x3 blocks (rays and control)
+    plus the geodetic normal equations A' P A, in the clusters' local numbering."""
+    cl = structure.clusters
+    gcost = 0.0
+    if geodetic is not None:
+        resid, A, w = geodetic[:3]
+        Ng = (A.T @ sp.diags(w) @ A).tocoo()
+        gg = A.T @ (w * resid)
+        gcost = float(np.sum(w * resid ** 2))
+    group_of, pos_in = structure.cluster_group_of, structure.cluster_pos_in
+    vc_flat = np.zeros(structure.vc_offset[-1])
+    gc_flat = np.zeros(structure.gc_offset[-1])
+    VC, gC = [], []
+    for k, g in enumerate(structure.cluster_groups):
+        P, u = len(g.clusters), g.u
+        unk = g.unknowns
+        is_pt = unk < 3 * m
+        p = np.where(is_pt, unk // 3, 0)
+        c = np.where(is_pt, unk % 3, 0)
+        same = is_pt[:, :, None] & is_pt[:, None, :] & (p[:, :, None] == p[:, None, :])
+        blk = vc_flat[structure.vc_offset[k]:structure.vc_offset[k + 1]].reshape(P, u, u)
+        blk[...] = V[p[:, :, None], c[:, :, None], c[:, None, :]] * same
+        vec = gc_flat[structure.gc_offset[k]:structure.gc_offset[k + 1]].reshape(P, u)
+        vec[...] = np.where(is_pt, g_point[p, c], 0.0)
+        VC.append(blk)
+        gC.append(vec)
+    if geodetic is not None and Ng.nnz:
+        rc = cl.unknown_cluster[Ng.row]
+        ok = rc >= 0
+        k = group_of[rc[ok]]
+        u = structure.group_u[k]
+        flat = (structure.vc_offset[k] + pos_in[rc[ok]] * u * u
+                + cl.unknown_local[Ng.row[ok]] * u + cl.unknown_local[Ng.col[ok]])
+        vc_flat += np.bincount(flat, weights=Ng.data[ok], minlength=len(vc_flat))
+        nz = np.flatnonzero(gg)
+        uc = cl.unknown_cluster[nz]
+        ok = uc >= 0
+        k = group_of[uc[ok]]
+        flat = structure.gc_offset[k] + pos_in[uc[ok]] * structure.group_u[k] + cl.unknown_local[nz[ok]]
+        gc_flat += np.bincount(flat, weights=gg[nz[ok]], minlength=len(gc_flat))
+    # fixed components of cluster points: unit diagonal, no coupling
+    fixed_unknown = np.zeros(len(cl.unknown_cluster), dtype=bool)
+    fixed_unknown[:3 * m] = fixed.ravel()
+    for k, g in enumerate(structure.cluster_groups):
+        f = fixed_unknown[g.unknowns]
+        if f.any():
+            VC[k][f[:, :, None] | f[:, None, :]] = 0.0
+            pi, li = np.nonzero(f)
+            VC[k][pi, li, li] = 1.0
+            gC[k][f] = 0.0
+    return VC, gC, gcost
+
+
+def observation_counts(problem, ray_weight, control_weight, fixed):
+    """(observations, unknowns) of the active problem, for the degrees of freedom."""
+    n_obs = int(np.count_nonzero(ray_weight)) + int(np.count_nonzero(control_weight))
+    n_unk = 6 * len(problem.photos.ids) + 3 * len(problem.points.ids) - int(fixed.sum())
+    return n_obs, n_unk

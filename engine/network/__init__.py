@@ -1,0 +1,1 @@
+"""Adjustment of geodetic networks without photos."""

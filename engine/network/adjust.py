@@ -1,0 +1,468 @@
+"""Adjustment of geodetic networks (no photos): distances, directions, angles, zenith angles,
+azimuths and height differences between points, with direction-set orientation unknowns.
+
+The normal equations are sparse (a point couples only to the points it observes); they are
+factored by a sparse LU with a fill-reducing ordering, and the marginal covariance blocks of the
+points come from solves on blocks of unit columns, never from a dense inverse. Point unknowns
+are corrections in each point's level axes (east, north, up), as in the block adjustment.
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from ..errors import DatumDefectError, DivergenceError, InputError
+from ..geometry.geodetic import ANGLE, AZIMUTH, DIRECTION, HDIFF, HDIST, KINDS, SLOPE, ZENITH
+from ..linearize.geodetic_block import linearize_geodetic, whitening
+
+
+@dataclass
+class GeodeticSet:
+    """Geodetic observations, values in radians and metres, one row each."""
+    ids: np.ndarray
+    kind: np.ndarray        # int, geodetic.KINDS
+    station: np.ndarray     # int point index
+    target: np.ndarray
+    backsight: np.ndarray   # int, -1 when not an angle
+    value: np.ndarray
+    sigma: np.ndarray
+    set_index: np.ndarray   # int, -1 when not a direction
+    hi: np.ndarray
+    ht: np.ndarray
+    active: np.ndarray
+    set_ids: np.ndarray = None
+    cov_groups: list = None   # [(indices (d,), covariance (d, d) in radians / metres)]
+
+
+@dataclass
+class NetworkProblem:
+    point_ids: np.ndarray
+    approx: np.ndarray      # (m, 3) block frame, NaN where unknown
+    unknown: np.ndarray     # (m, 3) bool: component adjusted
+    prior_sigma: np.ndarray  # (m, 3) weighted coordinate priors (m), 0 = none
+    observations: GeodeticSet
+    frame: object
+    datum_points: np.ndarray = None   # (m,) bool: points of the minimum-trace datum (free network)
+    warnings: list = field(default_factory=list)
+
+
+@dataclass
+class NetworkResult:
+    points: np.ndarray      # (m, 3) block frame
+    point_cov: np.ndarray   # (m, 3, 3) level axes (zero for constant components)
+    orientations: np.ndarray  # (sets,) rad
+    orientation_sd: np.ndarray
+    residual: np.ndarray    # (k,) observed - adjusted (rad or m)
+    sigma0: float
+    dof: int
+    n_observations: int
+    n_unknowns: int
+    iterations: int
+    variance_factor: float
+    datum: str = ""
+    defect: int = 0
+
+
+def approximate(problem):
+    """Approximate coordinates where missing, repeated until nothing new can be computed:
+    oriented rays (direction sets oriented on their known targets, azimuths, angles from a
+    known backsight) with a horizontal or slope distance give polar points; two or more rays
+    from known stations intersect; heights follow from slope distances with zenith angles,
+    horizontal distances with zenith angles, or levelled height differences.
+    Raises naming the points that stay unknown."""
+    x = problem.approx.copy()
+    o = problem.observations
+    act = o.active
+    _from_coordinate_observations(problem, x)
+    for _ in range(len(x) + 2):
+        known_h = ~np.isnan(x[:, :2]).any(axis=1)
+        known_z = ~np.isnan(x[:, 2])
+        before = (known_h.sum(), known_z.sum())
+        rays = _oriented_rays(o, x, known_h)
+        dist = {}
+        for i in np.flatnonzero(act & np.isin(o.kind, (HDIST, SLOPE))):
+            for key in ((o.station[i], o.target[i]), (o.target[i], o.station[i])):
+                if o.kind[i] == HDIST or key not in dist:
+                    dist[key] = (o.kind[i], o.value[i])
+        zen = {(o.station[i], o.target[i]): (o.value[i], i)
+               for i in np.flatnonzero(act & (o.kind == ZENITH))}
+        by_target = {}
+        for s_, t, az in rays:
+            by_target.setdefault(t, []).append((s_, az))
+        for t, lst in by_target.items():
+            if known_h[t]:
+                continue
+            polar = [(s_, az, dist[(s_, t)]) for s_, az in lst if (s_, t) in dist]
+            if polar:
+                s_, az, (kind, val) = polar[0]
+                z = zen.get((s_, t))
+                h = val if kind == HDIST else val * (np.sin(z[0]) if z is not None else 1.0)
+                x[t, :2] = x[s_, :2] + h * np.array([np.sin(az), np.cos(az)])
+            elif len({s_ for s_, _ in lst}) >= 2:
+                x[t, :2] = _intersect(x, lst)
+            else:
+                continue
+            known_h[t] = True
+        # heights
+        for (s_, t), (z, i) in zen.items():
+            for a, b, sign in ((s_, t, 1.0), (t, s_, -1.0)):
+                if known_z[a] and not known_z[b] and known_h[a] and known_h[b]:
+                    kind_val = dist.get((s_, t))
+                    if kind_val is None:
+                        continue
+                    kind, val = kind_val
+                    dz = val * np.cos(z) if kind == SLOPE else np.hypot(*(x[t, :2] - x[s_, :2])) / np.tan(z)
+                    x[b, 2] = x[a, 2] + sign * (dz + o.hi[i] - o.ht[i])
+                    known_z[b] = True
+        for i in np.flatnonzero(act & (o.kind == HDIFF)):
+            s_, t = o.station[i], o.target[i]
+            if known_z[s_] and not known_z[t]:
+                x[t, 2] = x[s_, 2] + o.value[i]
+                known_z[t] = True
+            elif known_z[t] and not known_z[s_]:
+                x[s_, 2] = x[t, 2] - o.value[i]
+                known_z[s_] = True
+        if (known_h.sum(), known_z.sum()) == before:
+            break
+    horizontal_obs = np.isin(o.kind, (SLOPE, HDIST, AZIMUTH, DIRECTION, ANGLE, ZENITH))
+    used = np.zeros(len(x), dtype=bool)
+    used[o.station[horizontal_obs]] = True
+    used[o.target[horizontal_obs]] = True
+    missing = [str(problem.point_ids[i]) for i in np.flatnonzero(
+        (np.isnan(x[:, :2]).any(axis=1) & (problem.unknown[:, :2].any(axis=1) | used))
+        | (np.isnan(x[:, 2]) & problem.unknown[:, 2]))]
+    if missing:
+        raise InputError("POINTS", "no approximate coordinates could be computed for: "
+                         + ", ".join(missing[:30]) + "; give approximations in the POINTS table")
+    x[np.isnan(x)] = 0.0
+    return x
+
+
+def _from_coordinate_observations(problem, x):
+    """Observed coordinates (and vectors from known points) as approximations."""
+    from ..geometry.geodetic import COORDINATE_KINDS, VECTOR_KINDS
+    o = problem.observations
+    rc, oc = problem.frame.cartesian()
+    for _ in range(3):
+        for i in np.flatnonzero(o.active & np.isin(o.kind, COORDINATE_KINDS + VECTOR_KINDS)):
+            c = (o.kind[i] - COORDINATE_KINDS[0]) % 3
+            if abs(rc[c, c]) < 1 - 1e-9:
+                continue    # Earth-centred axes: not one block axis; left to the other methods
+            sign = rc[c, c]
+            p = o.station[i] if o.kind[i] in COORDINATE_KINDS else o.target[i]
+            if not np.isnan(x[p, c]):
+                continue
+            if o.kind[i] in COORDINATE_KINDS:
+                x[p, c] = sign * (o.value[i] - oc[c])
+            elif not np.isnan(x[o.station[i], c]):
+                x[p, c] = x[o.station[i], c] + sign * o.value[i]
+
+
+def _oriented_rays(o, x, known_h):
+    """(station, target, azimuth) of every ray whose azimuth is known now."""
+    act = o.active
+    rays = []
+    for s in np.unique(o.set_index[(o.set_index >= 0) & act]):
+        members = np.flatnonzero((o.set_index == s) & act)
+        ok = members[known_h[o.target[members]] & known_h[o.station[members]]]
+        if not len(ok):
+            continue
+        d = x[o.target[ok], :2] - x[o.station[ok], :2]
+        diff = np.arctan2(d[:, 0], d[:, 1]) - o.value[ok]
+        orient = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+        rays += [(o.station[i], o.target[i], o.value[i] + orient) for i in members
+                 if known_h[o.station[i]]]
+    rays += [(o.station[i], o.target[i], o.value[i])
+             for i in np.flatnonzero(act & (o.kind == AZIMUTH)) if known_h[o.station[i]]]
+    for i in np.flatnonzero(act & (o.kind == ANGLE)):
+        s, b = o.station[i], o.backsight[i]
+        if known_h[s] and known_h[b]:
+            d = x[b, :2] - x[s, :2]
+            rays.append((s, o.target[i], np.arctan2(d[0], d[1]) + o.value[i]))
+    return rays
+
+
+def _intersect(x, rays):
+    """Least-squares intersection of horizontal rays (station, azimuth)."""
+    a = np.zeros((2, 2))
+    b = np.zeros(2)
+    for s, az in rays:
+        d = np.array([np.sin(az), np.cos(az)])
+        p = np.eye(2) - np.outer(d, d)
+        a += p
+        b += p @ x[s, :2]
+    return np.linalg.solve(a, b)
+
+
+def linearize(problem, x, orient):
+    """Residuals (k,) and the sparse design matrix (k x u) at (x, orient); u unknowns are the
+    adjusted point components in level axes, then one orientation per direction set (the
+    columns of the block's geodetic design matrix that are unknowns here)."""
+    level = problem.frame.level_rotations(x)
+    resid, A = linearize_geodetic(problem.observations, x, orient, problem.frame, level)
+    index = np.full(problem.unknown.shape, -1)
+    index[problem.unknown] = np.arange(int(problem.unknown.sum()))
+    cols = np.r_[np.flatnonzero(problem.unknown.ravel()), 3 * len(x) + np.arange(len(orient))]
+    return resid, A[:, cols].tocsr(), index
+
+
+def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor="a-posteriori"):
+    """Gauss-Newton adjustment of a network with a fixed or weighted datum."""
+    o = problem.observations
+    if not len(o.kind):
+        raise InputError("GEODETIC", "no observations to adjust")
+    x = approximate(problem)
+    n_sets = 0 if o.set_ids is None else len(o.set_ids)
+    orient = np.zeros(n_sets)
+    for s in range(n_sets):
+        sel = np.flatnonzero(o.set_index == s)
+        d = x[o.target[sel], :2] - x[o.station[sel], :2]
+        diff = np.arctan2(d[:, 0], d[:, 1]) - o.value[sel]
+        orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+    white = whitening(o)
+    w = o.active.astype(float)       # unit weights of the whitened rows
+    prior = problem.prior_sigma
+    scale = max(float(np.ptp(x[:, :2], axis=0).max()), 1.0)
+    converged = False
+    for it in range(1, max_iterations + 1):
+        _, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+        dx = system.solve(g)
+        level = problem.frame.level_rotations(x)
+        d_level = np.zeros(x.shape)
+        d_level[problem.unknown] = dx[:int(problem.unknown.sum())]
+        x = x + np.einsum("mji,mj->mi", level, d_level)
+        orient = orient + dx[int(problem.unknown.sum()):]
+        step = max(float(np.abs(d_level).max(initial=0)) / scale,
+                   float(np.abs(dx[int(problem.unknown.sum()):]).max(initial=0)))
+        if step < tolerance:
+            converged = True
+            break
+    if not converged:
+        raise DivergenceError(f"The network adjustment did not converge in {max_iterations} "
+                              "iterations: check the approximations and gross errors.")
+    raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+    vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x)
+    n_obs = int(np.count_nonzero(w)) + int(np.count_nonzero(prior[problem.unknown]))
+    n_unk = N.shape[0]
+    dof = n_obs - n_unk + system.defect
+    sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
+    factor = sigma0 ** 2 if variance_factor == "a-posteriori" and dof > 0 else 1.0
+    q_pts, q_orient = _marginals(system.lu, index, system.size, n_sets, n_unk)
+    return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), raw, sigma0,
+                         dof, n_obs, n_unk, it, factor, system.description, system.defect)
+
+
+def _normal_system(problem, x, orient, white, w):
+    """Linearize at (x, orient), whiten, form N = A'A and g = A'l with the coordinate priors,
+    and set up the datum: (raw residuals, whitened residuals, index, N, g, DatumSystem)."""
+    raw, A, index = linearize(problem, x, orient)
+    resid, A = white @ raw, (white @ A).tocsr()
+    N = (A.T @ sp.diags(w) @ A).tocsc()
+    g = A.T @ (w * resid)
+    N, g = _add_priors(N, g, problem, x, index)
+    return raw, resid, index, N, g, DatumSystem(problem, x, A, w, N, index)
+
+
+def _add_priors(N, g, problem, x, index):
+    prior = problem.prior_sigma
+    sel = problem.unknown & (prior > 0)
+    if not sel.any():
+        return N, g
+    p = np.zeros(N.shape[0])
+    p[index[sel]] = 1.0 / prior[sel] ** 2
+    # the prior observes the given approximation (the point's input coordinates)
+    given = problem.approx
+    level = problem.frame.level_rotations(x)
+    diff = np.einsum("mij,mj->mi", level, np.nan_to_num(given - x))
+    g = g.copy()
+    g[index[sel]] += p[index[sel]] * diff[sel]
+    return (N + sp.diags(p)).tocsc(), g
+
+
+def _prior_vtpv(problem, x):
+    prior = problem.prior_sigma
+    sel = problem.unknown & (prior > 0)
+    if not sel.any():
+        return 0.0
+    level = problem.frame.level_rotations(x)
+    diff = np.einsum("mij,mj->mi", level, np.nan_to_num(problem.approx - x))
+    return float(np.sum((diff[sel] / prior[sel]) ** 2))
+
+
+class DatumSystem:
+    """The normal equations with their datum: plain when the control fixes the network, the
+    bordered system [[N, H], [H', 0]] with the inner constraints H' x = 0 over the datum points
+    when it does not (a free network: minimum trace over those points, Koch 1999, 3.4).
+
+    The datum defect is found, not assumed: the columns of a spatial similarity transform (3
+    shifts, 3 rotations, scale, with their effect on set orientations) that the weighted design
+    matrix annihilates span the null space of N."""
+
+    def __init__(self, problem, x, A, w, N, index):
+        self.n = N.shape[0]
+        null = _null_space(problem, x, A, w, index)
+        self.defect = null.shape[1]
+        if self.defect == 0:
+            self.lu = _factor(N, problem, index)
+            self.size = self.n
+            self.description = "fixed or weighted points"
+            return
+        pts = problem.datum_points
+        if pts is None or not pts.any():
+            pts = problem.unknown.any(axis=1)
+        sel = np.zeros(self.n, dtype=bool)
+        cols = index[pts][problem.unknown[pts]]
+        sel[cols] = True
+        H = null * sel[:, None]
+        if np.linalg.matrix_rank(H) < self.defect:
+            raise DatumDefectError("The datum points of the free network do not fix its "
+                                   f"{self.defect} datum parameters: choose more datum points.")
+        K = sp.bmat([[N, sp.csc_matrix(H)], [sp.csc_matrix(H.T), None]], format="csc")
+        try:
+            self.lu = splu(K, permc_spec="MMD_AT_PLUS_A")
+        except RuntimeError as exc:
+            raise DatumDefectError("The free network has a further defect (a point without "
+                                   "enough observations).") from exc
+        self.size = K.shape[0]
+        self.description = (f"free network, defect {self.defect}, minimum trace over "
+                            f"{int(pts.sum())} point(s)")
+
+    def solve(self, g):
+        if self.size == self.n:
+            return self.lu.solve(g)
+        return self.lu.solve(np.r_[g, np.zeros(self.size - self.n)])[:self.n]
+
+
+def _null_space(problem, x, A, w, index):
+    """Orthonormal (u, d) basis of the datum directions that the observations leave free."""
+    u = A.shape[1]
+    n_sets = u - int(problem.unknown.sum())
+    unk = problem.unknown
+    c = x[unk.any(axis=1)].mean(axis=0) if unk.any() else np.zeros(3)
+    spread = max(float(np.abs(x[unk.any(axis=1)] - c).max()), 1.0) if unk.any() else 1.0
+    r = (x - c) / spread
+    level = problem.frame.level_rotations(x)
+    # block-frame displacements of each similarity parameter, then in level axes
+    disp = np.zeros((len(x), 3, 7))
+    disp[:, :, :3] = np.eye(3)
+    zero = np.zeros(len(x))
+    rx, ry, rz = r.T
+    disp[:, :, 3] = np.stack([zero, -rz, ry], -1)      # rotation about east
+    disp[:, :, 4] = np.stack([rz, zero, -rx], -1)      # about north
+    disp[:, :, 5] = np.stack([-ry, rx, zero], -1)      # about up (counterclockwise)
+    disp[:, :, 6] = r
+    disp = np.einsum("mij,mjk->mik", level, disp)
+    G = np.zeros((u, 7))
+    G[index[unk]] = disp[unk]
+    # a counterclockwise turn decreases every azimuth: the orientations follow it
+    G[u - n_sets:, 5] = -1.0 / spread
+    # an orthonormal basis of the similarity directions that move some unknown (columns that
+    # move nothing, or depend on others, are not datum directions)
+    q, r, _ = _qr_pivoted(G)
+    keep = np.abs(np.diag(r)) > 1e-9 * max(np.abs(np.diag(r)).max(initial=0), 1e-300)
+    q = q[:, :int(keep.sum())]
+    if not q.shape[1]:
+        return np.zeros((u, 0))
+    AQ = (A @ q) * np.sqrt(w)[:, None]
+    _, sv, vt = np.linalg.svd(AQ, full_matrices=True)
+    sv = np.r_[sv, np.zeros(q.shape[1] - len(sv))]
+    scale = np.sqrt(max(float((A.multiply(A) @ np.ones(u) * w).max()), 1e-300))
+    free = vt[sv <= 1e-9 * scale]
+    if not len(free):
+        return np.zeros((u, 0))
+    return q @ free.T
+
+
+def _qr_pivoted(a):
+    from scipy.linalg import qr
+    return qr(a, mode="economic", pivoting=True)
+
+
+def _factor(N, problem, index):
+    try:
+        lu = splu(N, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+    except RuntimeError as exc:
+        raise DatumDefectError(
+            "The network is not determined (datum defect): fix or weight enough points "
+            "(2D: 2 points, or 1 point and an azimuth; heights: 1 point; 3D: both). Free "
+            "networks (inner constraints) are not supported yet.") from exc
+    diag = np.abs(lu.U.diagonal())
+    if diag.min() <= 1e-10 * diag.max():
+        raise DatumDefectError(
+            "The network is not determined (datum defect or a point without enough "
+            "observations): fix or weight enough points. Free networks are not supported yet.")
+    return lu
+
+
+def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256):
+    """3x3 blocks of the cofactor matrix for every point and the orientation variances, by
+    solves on chunks of unit columns (memory O(n x chunk)); ``n_unk`` is the size of the
+    factored system (the bordered one for a free network), ``n_params`` that of the unknowns."""
+    m = len(index)
+    q = np.zeros((m, 3, 3))
+    qo = np.zeros(n_sets)
+    n_pt = (n_params if n_params is not None else n_unk) - n_sets
+    pts = np.flatnonzero((index >= 0).any(axis=1))
+    for a in range(0, len(pts), chunk // 3):
+        group = pts[a:a + chunk // 3]
+        cols = index[group]
+        flat = cols[cols >= 0]
+        e = np.zeros((n_unk, len(flat)))
+        e[flat, np.arange(len(flat))] = 1.0
+        x = lu.solve(e)
+        # column of the solution that belongs to each unknown of the chunk
+        colpos = np.full(n_unk, -1)
+        colpos[flat] = np.arange(len(flat))
+        ci, cj = cols[:, :, None], cols[:, None, :]                  # (P, 3, 1), (P, 1, 3)
+        ok = (ci >= 0) & (cj >= 0)
+        blocks = np.where(ok, x[np.maximum(ci, 0), colpos[np.maximum(cj, 0)]], 0.0)
+        q[group] = blocks
+    for a in range(0, n_sets, chunk):
+        cols = np.arange(n_pt + a, min(n_pt + a + chunk, n_pt + n_sets))
+        e = np.zeros((n_unk, len(cols)))
+        e[cols, np.arange(len(cols))] = 1.0
+        qo[a:a + len(cols)] = lu.solve(e)[cols, np.arange(len(cols))]
+    return 0.5 * (q + np.swapaxes(q, 1, 2)), qo
+
+
+def problem_from_gama(net, frame):
+    """A NetworkProblem from engine.files.gama.GamaNetwork (values already in radians and metres)."""
+    p = net.points
+    ids = p["point_id"]
+    index = {pid: i for i, pid in enumerate(ids)}
+    o = net.observations
+    for col in ("station", "target"):
+        for i, pid in enumerate(o[col]):
+            if pid not in index:
+                raise InputError("GEODETIC", f"unknown point {pid!r}", row=i + 1, field=col)
+    approx = np.stack([p["X"], p["Y"], p["Z"]], -1).astype(float)
+    unknown = np.zeros((len(ids), 3), dtype=bool)
+    unknown[:, :2] = (p["adj_xy"] & ~p["fix_xy"])[:, None]
+    unknown[:, 2] = p["adj_z"] & ~p["fix_z"]
+    kinds = np.array([KINDS.index(k) for k in o["kind"]], dtype=int)
+    set_ids, set_index = np.unique(np.array([s if s is not None else "" for s in o["set_id"]],
+                                            dtype=str), return_inverse=True)
+    has = np.array([s is not None for s in o["set_id"]])
+    valid = set_ids != ""
+    remap = np.cumsum(valid) - 1
+    set_index = np.where(has, remap[set_index], -1)
+    obs = GeodeticSet(
+        ids=o["obs_id"].astype(str), kind=kinds.astype(int),
+        station=np.array([index[s] for s in o["station"]], dtype=int),
+        target=np.array([index[t] for t in o["target"]], dtype=int),
+        backsight=np.array([index[b] if b is not None else -1 for b in o["backsight"]], dtype=int),
+        value=o["value"].astype(float), sigma=o["sigma"].astype(float),
+        set_index=set_index.astype(int), hi=o["instrument_height"].astype(float),
+        ht=o["target_height"].astype(float), active=np.ones(len(kinds), dtype=bool),
+        set_ids=set_ids[valid])
+    if getattr(net, "covariances", None):
+        obs.cov_groups = []
+        for idx, cov in net.covariances:
+            obs.sigma[idx] = np.sqrt(np.diag(cov))
+            obs.cov_groups.append((idx, cov))
+    # Gama marks the points of a free network's datum by upper case adj flags ("XY", "Z")
+    datum = p["constrained"] if p["constrained"].any() else None
+    return NetworkProblem(ids, approx, unknown, np.zeros(approx.shape), obs, frame,
+                          datum_points=datum)

@@ -1,0 +1,265 @@
+"""From input tables (user units) to a validated :class:`BlockProblem` in the block frame.
+
+This is the engine's edge for units: degrees become radians, pixels become millimetres in the
+principal-point frame (x right, y up), CRS coordinates become block-frame Cartesian ones.
+"""
+import numpy as np
+
+from ..errors import InputError
+from ..geometry.frames import GeodeticFrame, LocalFrame
+from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
+                      ControlObservations, ImageObservations, Photos, Points)
+from ..problem.tables import first_duplicate
+
+MIN_POINTS_PER_PHOTO = 3
+
+
+def pixels_to_mm(col, row, width_px, height_px, pixel_size):
+    """Pixel coordinates (origin at the top-left corner of the image, rows down) to mm
+    about the image centre with y up: x = (col - w/2) s, y = (h/2 - row) s."""
+    return (col - 0.5 * width_px) * pixel_size, (0.5 * height_px - row) * pixel_size
+
+
+def measurement_columns(measurements, photo_ids):
+    """The checks of each image measurement row on its own, and its columns: (photo ids, point
+    ids, x, y, sigma (NaN: none given), active, photo index into ``photo_ids``). An unknown photo,
+    a missing number, a sigma <= 0 is an InputError naming the row and field."""
+    m_photo_ids = measurements.ids("photo_id")
+    m_point_ids = measurements.ids("point_id")
+    xs = measurements.numbers("x")
+    ys = measurements.numbers("y")
+    sig = measurements.numbers("sigma", default=np.nan)   # in the measurement units
+    bad = np.flatnonzero(sig <= 0)
+    if len(bad):
+        raise measurements.error("sigma must be positive", bad[0], "sigma")
+    active = measurements.booleans("active", default=True)
+    photo_ids = np.asarray(photo_ids, dtype=str)
+    order = np.argsort(photo_ids, kind="stable")
+    pos = np.minimum(np.searchsorted(photo_ids[order], m_photo_ids), max(len(photo_ids) - 1, 0))
+    found = (photo_ids[order][pos] == m_photo_ids) if len(photo_ids) else np.zeros(len(m_photo_ids), bool)
+    bad = np.flatnonzero(~found)
+    if len(bad):
+        raise measurements.error(f"unknown photo id {m_photo_ids[bad[0]]!r} (not in PHOTOS)", bad[0],
+                                 "photo_id")
+    return m_photo_ids, m_point_ids, xs, ys, sig, active, order[pos]
+
+
+class MeasurementCheck:
+    """The checks of image measurement rows while a large table is read, slice by slice: each
+    row on its own (:func:`measurement_columns`), and a point measured twice in a photo against
+    every slice before, so that the first bad row is refused when it is read. Keys of earlier
+    slices are kept as 64-bit hashes (8 bytes a row); a hash hit is confirmed on the ids."""
+
+    def __init__(self, photo_ids):
+        self.photo_ids = photo_ids
+        self.hashes = np.zeros(0, dtype=np.int64)
+        self.slices = []       # (photo ids, point ids, rows) of earlier slices, for confirmation
+
+    def __call__(self, part):
+        ph, pt = measurement_columns(part, self.photo_ids)[:2]
+        h = np.fromiter((hash(k) for k in zip(ph.tolist(), pt.tolist())), dtype=np.int64, count=len(ph))
+        dup = first_duplicate(h)
+        if dup is not None:
+            first = int(np.flatnonzero(h == h[dup])[0])
+            if ph[first] == ph[dup] and pt[first] == pt[dup]:
+                raise part.error(f"point {pt[dup]!r} is measured twice in photo {ph[dup]!r}", dup, "point_id")
+        hit = np.flatnonzero(np.isin(h, self.hashes))
+        for i in hit:
+            for a, b, _ in self.slices:
+                if np.any((a == ph[i]) & (b == pt[i])):
+                    raise part.error(f"point {pt[i]!r} is measured twice in photo {ph[i]!r}", i, "point_id")
+        self.hashes = np.union1d(self.hashes, h)
+        self.slices.append((ph, pt, part.rows))
+
+
+def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
+                  units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0,
+                  geodetic=None, covariance=None):
+    """Validate the tables and build the problem.
+
+    cameras/photos/measurements/control are :class:`engine.problem.tables.Table`; ``frame`` is
+    "local" or "geodetic" (then ``crs`` is required); ``units`` "mm" or "px" for the
+    measurements (the sigma field is in those units too); ``image_sigma`` (mm) is used where a
+    measurement has no sigma. ``geodetic``: optional GEODETIC table (engine.problem.geodetic_tables):
+    its points join the block, those without rays as survey points.
+    """
+    warnings = []
+    # cameras
+    cam_ids = cameras.ids("camera_id")
+    dup = first_duplicate(cam_ids)
+    if dup is not None:
+        raise cameras.error(f"duplicate camera id {cam_ids[dup]!r}", dup, "camera_id")
+    focal = cameras.numbers("focal_mm")
+    bad = np.flatnonzero(focal <= 0)
+    if len(bad):
+        raise cameras.error("the focal length must be positive", bad[0], "focal_mm")
+    x0 = cameras.numbers("x0_mm", default=0.0)
+    y0 = cameras.numbers("y0_mm", default=0.0)
+    if units == "px":
+        w = cameras.numbers("width_px")
+        h = cameras.numbers("height_px")
+        ps = cameras.numbers("pixel_size_mm")
+        for key, col in (("width_px", w), ("height_px", h), ("pixel_size_mm", ps)):
+            bad = np.flatnonzero(col <= 0)
+            if len(bad):
+                raise cameras.error("must be positive for measurements in pixels", bad[0], key)
+    elif units != "mm":
+        raise ValueError(f"unknown measurement units {units!r}")
+    cam_index = {c: i for i, c in enumerate(cam_ids)}
+
+    # photos
+    ph_ids = photos.ids("photo_id")
+    dup = first_duplicate(ph_ids)
+    if dup is not None:
+        raise photos.error(f"duplicate photo id {ph_ids[dup]!r}", dup, "photo_id")
+    ph_cam_ids = photos.ids("camera_id")
+    ph_cam = np.empty(len(ph_ids), dtype=int)
+    for i, c in enumerate(ph_cam_ids):
+        if c not in cam_index:
+            raise photos.error(f"unknown camera id {c!r} (not in CAMERAS)", i, "camera_id")
+        ph_cam[i] = cam_index[c]
+    ph_xyz = np.stack([photos.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
+    ph_ang = np.radians(np.stack([photos.numbers(k) for k in ("omega", "phi", "kappa")], axis=-1))
+    ph_index = {p: i for i, p in enumerate(ph_ids)}
+
+    # measurements
+    m_photo_ids, m_point_ids, xs, ys, sig, active, m_photo = measurement_columns(measurements, ph_ids)
+    given_xy = np.stack([xs, ys], axis=-1)
+    if units == "px":
+        c = ph_cam[m_photo]
+        xs, ys = pixels_to_mm(xs, ys, w[c], h[c], ps[c])
+        sig = sig * ps[c]
+    sig = np.where(np.isnan(sig), image_sigma, sig)
+    _, point_code = np.unique(m_point_ids, return_inverse=True)
+    dup = first_duplicate(m_photo.astype(np.int64) * (int(point_code.max(initial=0)) + 1) + point_code)
+    if dup is not None:
+        raise measurements.error(
+            f"point {m_point_ids[dup]!r} is measured twice in photo {m_photo_ids[dup]!r}", dup,
+            "point_id")
+
+    # control
+    if control is not None and control.n:
+        c_ids = control.ids("point_id")
+        dup = first_duplicate(c_ids)
+        if dup is not None:
+            raise control.error(f"duplicate control point {c_ids[dup]!r}", dup, "point_id")
+        kind_names = ([str(k).strip().lower() for k in control.columns["kind"]]
+                      if control.has("kind") else ["full"] * control.n)
+        c_kind = np.empty(control.n, dtype=int)
+        for i, k in enumerate(kind_names):
+            if k not in KIND_CODES or KIND_CODES[k] in (KIND_TIE, KIND_SURVEY):
+                raise control.error(f"unknown kind {k!r}: use full, horizontal, vertical or check",
+                                    i, "kind")
+            c_kind[i] = KIND_CODES[k]
+        c_xyz = np.stack([control.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
+        sxy = control.numbers("sigma_xy", default=default_sigma_xy)
+        sz = control.numbers("sigma_z", default=default_sigma_z)
+        for key_, col in (("sigma_xy", sxy), ("sigma_z", sz)):
+            bad = np.flatnonzero(col < 0)
+            if len(bad):
+                raise control.error("sigma must not be negative (0 means fixed)", bad[0], key_)
+        c_active = control.booleans("active", default=True)
+        c_rows = control.rows
+    else:
+        c_ids = np.zeros(0, dtype=str)
+        c_kind = np.zeros(0, dtype=int)
+        c_xyz = np.zeros((0, 3))
+        sxy = sz = np.zeros(0)
+        c_active = np.zeros(0, dtype=bool)
+        c_rows = np.zeros(0, dtype=int)
+
+    # points: every id measured; points with fewer than 2 rays (1 for control) are dropped with
+    # a warning. The choice ignores the active flags, so that the problem (and the state file's
+    # fingerprint) is the same whichever observations are switched on; points that the active
+    # observations do not determine take no part in the adjustment (engine.solve.solver.absent_points).
+    kind_of = {pid: k for pid, k in zip(c_ids, c_kind)}
+    geo_ids = set()
+    if geodetic is not None and geodetic.n:
+        for key in ("station", "target", "backsight"):
+            if geodetic.has(key):
+                geo_ids |= {str(v).strip() for v in geodetic.columns[key] if v is not None and str(v).strip()}
+    uniq = np.unique(np.r_[m_point_ids.astype(str), np.array(sorted(geo_ids), dtype=str)])
+    m_point = np.searchsorted(uniq, m_point_ids.astype(str))
+    n_rays = np.bincount(m_point, minlength=len(uniq))
+    has_geodetic = np.isin(uniq, np.array(sorted(geo_ids), dtype=str))
+    is_control = np.array([kind_of.get(pid, KIND_TIE) not in (KIND_TIE, KIND_CHECK)
+                           for pid in uniq], dtype=bool)
+    keep = (n_rays >= 2) | (is_control & (n_rays >= 1)) | has_geodetic
+    excluded = [str(p) for p in uniq[~keep]]
+    if excluded:
+        warnings.append(f"{len(excluded)} point(s) seen in fewer than 2 photos were excluded: "
+                        + ", ".join(excluded[:50]) + (" ..." if len(excluded) > 50 else ""))
+    renum = np.cumsum(keep) - 1
+    sel = keep[m_point]
+    pt_ids = uniq[keep]
+    pt_kind = np.array([kind_of.get(pid, KIND_TIE) for pid in pt_ids], dtype=int)
+    pt_kind[(pt_kind == KIND_TIE) & (n_rays[keep] == 0)] = KIND_SURVEY
+    pt_index = {p: i for i, p in enumerate(pt_ids)}
+
+    # photos with too few points
+    counts = np.bincount(m_photo[sel & active], minlength=len(ph_ids))
+    few = np.flatnonzero(counts < MIN_POINTS_PER_PHOTO)
+    if len(few):
+        listing = ", ".join(f"{ph_ids[j]} ({counts[j]})" for j in few[:20])
+        raise InputError("MEASUREMENTS", "photo(s) with fewer than "
+                         f"{MIN_POINTS_PER_PHOTO} measured points cannot be oriented: {listing}")
+
+    # frame
+    fr = block_frame(frame, crs, ph_xyz, c_xyz, photos, control if len(c_xyz) else None)
+
+    # control rows of measured points; unmeasured control is reported, not used
+    c_point = np.array([pt_index.get(pid, -1) for pid in c_ids], dtype=int)
+    unmeasured = [str(p) for p, i in zip(c_ids, c_point) if i < 0]
+    if unmeasured:
+        warnings.append(f"{len(unmeasured)} control/check point(s) are not measured in any photo "
+                        "and were ignored: " + ", ".join(unmeasured[:50]))
+    use = c_point >= 0
+    order = np.argsort(m_photo[sel], kind="stable")
+    r_idx = np.flatnonzero(sel)[order]
+    rays = ImageObservations(photo=m_photo[r_idx], point=renum[m_point[r_idx]],
+                             xy=np.stack([xs[r_idx], ys[r_idx]], axis=-1),
+                             sigma=np.stack([sig[r_idx], sig[r_idx]], axis=-1),
+                             active=active[r_idx], row=measurements.rows[r_idx],
+                             input_xy=given_xy[r_idx])
+    ctrl = ControlObservations(point=c_point[use], kind=c_kind[use],
+                               xyz=fr.to_frame(c_xyz[use]) if use.any() else np.zeros((0, 3)),
+                               input_xyz=c_xyz[use],
+                               sigma=np.stack([sxy[use], sxy[use], sz[use]], axis=-1),
+                               active=c_active[use], row=c_rows[use])
+    geo = geo_units = None
+    if geodetic is not None and geodetic.n:
+        from ..problem.geodetic_tables import check_correlations_used, parse_covariance, parse_geodetic
+        geo, geo_units = parse_geodetic(geodetic, pt_index, pt_ids)
+        check_correlations_used(geodetic, covariance)
+        geo.cov_groups = parse_covariance(covariance, geo, geo_units)
+    return BlockProblem(
+        cameras=Cameras(cam_ids, focal, x0, y0),
+        photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
+        points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
+        warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units)
+
+
+def block_frame(frame, crs, ph_xyz, c_xyz, photos, control=None):
+    """The block frame ("geodetic": the level frame at the photos' centre and the control's
+    median height; "local": the input system shifted near the photos), after checking that the
+    CRS can hold the tables' coordinates and that the photos and control fit it."""
+    from ..problem.plausibility import check_positions, checked_crs
+    if frame == "geodetic":
+        parsed = checked_crs(crs)
+        check_positions(parsed, ph_xyz, photos, parsed.name)
+        if control is not None:
+            check_positions(parsed, c_xyz, control, parsed.name)
+        centre = np.r_[ph_xyz[:, :2].mean(axis=0), np.median(c_xyz[:, 2]) if len(c_xyz) else 0.0]
+        return GeodeticFrame(crs, centre)
+    if frame == "local":
+        check_positions(None, ph_xyz, photos)
+        if control is not None:
+            check_positions(None, c_xyz, control)
+        return LocalFrame(origin=np.round(ph_xyz.mean(axis=0) * [1, 1, 0]))
+    raise ValueError(f"unknown frame {frame!r}")
+
+
+def tables_from_simulation(sim):
+    """The simulator's dicts as :class:`Table` objects (for tests and benchmarks)."""
+    from ..problem.tables import Table
+    return {name: Table(name.upper(), dict(cols)) for name, cols in sim.items()}

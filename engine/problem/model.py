@@ -1,0 +1,104 @@
+"""The adjustment problem: typed arrays, indices resolved, everything in the block frame.
+
+A :class:`BlockProblem` is built once from tables (see :mod:`engine.problem.build`) and never holds
+user units: lengths in frame units (metres), image coordinates in mm, angles in radians.
+Observation sets keep an ``active`` flag so that the sequential engine can toggle them.
+"""
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+# control kinds: which components of a control point enter the adjustment
+KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL, KIND_CHECK, KIND_SURVEY = range(6)
+# survey: a point determined by geodetic observations only (no image ray, no control)
+KIND_NAMES = ("tie", "full", "horizontal", "vertical", "check", "survey")
+KIND_CODES = {name: code for code, name in enumerate(KIND_NAMES)}
+# control components (east, north, up) that each kind constrains
+KIND_COMPONENTS = {
+    KIND_FULL: (True, True, True),
+    KIND_HORIZONTAL: (True, True, False),
+    KIND_VERTICAL: (False, False, True),
+}
+
+
+@dataclass
+class Cameras:
+    ids: np.ndarray          # (c,) str
+    focal: np.ndarray        # (c,) mm, principal distance
+    x0: np.ndarray           # (c,) mm, principal point
+    y0: np.ndarray           # (c,) mm
+
+
+@dataclass
+class Photos:
+    ids: np.ndarray          # (n,) str
+    camera: np.ndarray       # (n,) int index into Cameras
+    centre: np.ndarray       # (n, 3) approximate projection centres, block frame
+    angles: np.ndarray       # (n, 3) approximate omega, phi, kappa (rad), local level frame
+
+
+@dataclass
+class Points:
+    ids: np.ndarray          # (m,) str
+    kind: np.ndarray         # (m,) int, KIND_*
+    approx: Optional[np.ndarray] = None  # (m, 3) block frame, NaN where unknown
+
+
+@dataclass
+class ImageObservations:
+    """Image coordinates of points in photos: one ray (2 observations) per row."""
+    photo: np.ndarray        # (k,) int
+    point: np.ndarray        # (k,) int
+    xy: np.ndarray           # (k, 2) mm, principal-point frame (x right, y up)
+    sigma: np.ndarray        # (k, 2) mm
+    active: np.ndarray       # (k,) bool
+    row: np.ndarray = None   # (k,) int, the input row each ray came from (for messages)
+    input_xy: np.ndarray = None   # (k, 2) as given, in the input units (mm or px)
+
+    def __post_init__(self):
+        if self.row is None:
+            self.row = np.arange(len(self.photo))
+
+
+@dataclass
+class ControlObservations:
+    """Ground control: observed coordinates of points, per component in the point's local level
+    frame (east, north, up). ``sigma`` 0 marks a fixed component."""
+    point: np.ndarray        # (g,) int
+    kind: np.ndarray         # (g,) int KIND_FULL/HORIZONTAL/VERTICAL/CHECK
+    xyz: np.ndarray          # (g, 3) block frame
+    input_xyz: np.ndarray    # (g, 3) as given, input CRS
+    sigma: np.ndarray        # (g, 3) metres, east/north/up; 0 = fixed
+    active: np.ndarray       # (g,) bool
+    row: np.ndarray = None
+
+    def __post_init__(self):
+        if self.row is None:
+            self.row = np.arange(len(self.point))
+
+    def components(self):
+        """(g, 3) bool: which components each control point constrains (check points none)."""
+        comp = np.zeros((len(self.kind), 3), dtype=bool)
+        for code, mask in KIND_COMPONENTS.items():
+            comp[self.kind == code] = mask
+        return comp & self.active[:, None]
+
+
+@dataclass
+class BlockProblem:
+    cameras: Cameras
+    photos: Photos
+    points: Points
+    rays: ImageObservations
+    control: ControlObservations
+    frame: object
+    warnings: list = field(default_factory=list)
+    excluded_points: list = field(default_factory=list)
+    geodetic: Optional[object] = None      # engine.network.adjust.GeodeticSet, or None
+    geodetic_units: Optional[np.ndarray] = None
+
+    @property
+    def n_sets(self):
+        g = self.geodetic
+        return 0 if g is None or g.set_ids is None else len(g.set_ids)

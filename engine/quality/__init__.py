@@ -1,0 +1,1 @@
+"""Quality control: observation statistics, data snooping, variance components, cross-validation."""

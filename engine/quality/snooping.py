@@ -1,0 +1,128 @@
+"""Data snooping (Baarda) by sequential elimination: the observation with the largest |w| above
+the critical value z(1 - alpha/2) is switched off by a sequential update (no new adjustment),
+the tests are computed again from the updated system, and so on until no test exceeds the
+critical value or MAX_REJECTIONS; then the block is relinearized. An image measurement is
+removed as a whole ray (its larger |w| of x and y is its test value), a control point with all
+its components. A removal that would leave a point or photo undetermined is skipped (the next
+largest is taken) and reported.
+"""
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import norm
+
+from ..sequential.block import UndeterminedError
+from ..quality.statistics import observation_statistics, ray_cofactors
+
+
+SWITCH = {"image": "rays", "control": "control", "geodetic": "geodetic"}   # update() keywords
+
+
+@dataclass
+class Rejection:
+    step: int
+    kind: str            # "image", "control" or "geodetic"
+    index: int           # into problem.rays / control / geodetic
+    key: str
+    w: float             # its test value when it was rejected
+
+    @property
+    def reason(self):
+        return f"data snooping, step {self.step}: |w| = {abs(self.w):.2f}"
+
+
+@dataclass
+class SnoopingReport:
+    rejections: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)      # (key, why) removals refused
+    stopped: str = ""
+    critical_value: float = 0.0
+    seconds: float = 0.0
+
+
+def _key(problem, kind, i):
+    """The observation's key (as the residual layer's), for one observation."""
+    from ..problem.keys import control_keys_of, geodetic_keys_of, measurement_keys
+    if kind == "image":
+        r = problem.rays
+        return str(measurement_keys(problem.photos.ids[r.photo[i:i + 1]], problem.points.ids[r.point[i:i + 1]])[0])
+    if kind == "control":
+        return str(control_keys_of(problem.points.ids[problem.control.point[i:i + 1]])[0])
+    return str(geodetic_keys_of(problem.geodetic.ids[i:i + 1])[0])
+
+
+def tested_values(problem, stats):
+    """[(kind, index array, |w| array)] of the active observations (NaN where not testable)."""
+    rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
+    with np.errstate(invalid="ignore"):
+        rw = np.nanmax(np.where(np.isfinite(stats.ray_w), np.abs(stats.ray_w), -np.inf), axis=1)
+        cw = np.nanmax(np.where(np.isfinite(stats.control_w), np.abs(stats.control_w), -np.inf), axis=1)
+    out = [("image", np.flatnonzero(rays.active), rw[rays.active]),
+           ("control", np.flatnonzero(ctrl.active), cw[ctrl.active])]
+    if geo is not None:
+        act = np.flatnonzero(geo.active)
+        out.append(("geodetic", act, np.abs(stats.geodetic_w[act])))
+    return out
+
+
+def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=True,
+                  progress=None, is_cancelled=None):
+    """Eliminate blunders from a :class:`engine.sequential.block.SequentialBlock` in place; returns
+    the :class:`SnoopingReport`. ``progress(fraction, message)``, ``is_cancelled()``."""
+    from ..errors import CancelledError
+    t0 = time.perf_counter()
+    report = SnoopingReport(critical_value=float(norm.ppf(1 - alpha / 2)))
+    prob = seq.problem
+    refused = set()
+    # the rays' A Q A' kept current by the block's low-rank corrections instead of recomputed
+    # from the S^-1 blocks at every step (not with geodetic networks: their couplings differ)
+    track = not seq.structure.cluster_groups and seq.statistics_current
+    if track:
+        seq.ray_aqa = ray_cofactors(prob, seq.result())
+    while True:
+        if is_cancelled is not None and is_cancelled():
+            raise CancelledError("Data snooping cancelled by the user.")
+        if len(report.rejections) >= max_rejections:
+            report.stopped = f"MAX_REJECTIONS ({max_rejections}) reached"
+            break
+        stats = observation_statistics(prob, seq.result(), alpha, power, tests_only=True,
+                                       aqa=seq.ray_aqa if track else None)
+        candidates = []
+        for kind, idx, w in tested_values(prob, stats):
+            ok = np.isfinite(w) & (w > report.critical_value)
+            candidates += [(float(v), kind, int(i)) for v, i in zip(w[ok], idx[ok]) if (kind, int(i)) not in refused]
+        if not candidates:
+            report.stopped = "no test value above the critical value"
+            break
+        for v, kind, i in sorted(candidates, reverse=True):
+            key = _key(prob, kind, i)
+            try:
+                seq.update(**{f"{SWITCH[kind]}_off": [i]})
+            except UndeterminedError as exc:
+                refused.add((kind, i))
+                report.skipped.append((key, str(exc)))
+                continue
+            report.rejections.append(Rejection(len(report.rejections) + 1, kind, i, key, v))
+            if progress is not None:
+                progress(min(0.9, len(report.rejections) / max_rejections),
+                         f"Rejected {key} (|w| = {v:.2f})")
+            break
+        else:
+            report.stopped = "the remaining suspects cannot be removed"
+            break
+    seq.ray_aqa = None
+    if relinearize and report.rejections:
+        # one Gauss-Newton iteration from the sequentially updated solution (which is within the
+        # second order of the removals of the optimum): the final linearization and covariances
+        seq.relinearize("after data snooping", 1)
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def rejected_rows(problem, report):
+    """{residual row index: reason} of the rejections, rows in the residual layer's order
+    (image measurements, control, geodetic observations)."""
+    k, g = len(problem.rays.photo), len(problem.control.point)
+    offset = {"image": 0, "control": k, "geodetic": k + g}
+    return {offset[r.kind] + r.index: r.reason for r in report.rejections}

@@ -1,0 +1,326 @@
+"""Quality statistics of an adjustment, from the factorized system (no dense inverse).
+
+For an observation group i (a ray: 2 image coordinates; a control point: its weighted
+components; weights P_i = Q_ll,i^-1) with design rows A_i, the cofactor of its residuals is
+    Q_vv,i = Q_ll,i - A_i Q_xx A_i'          (active: it took part)
+    Q_vv,i = Q_ll,i + A_i Q_xx A_i'          (inactive: the predicted residual of an
+                                               observation left out, for testing it back in)
+and per component (Baarda, Pope; Förstner's reliability):
+    redundancy number   r = (Q_vv P)_ii
+    standardized w      w = v / sqrt(Q_vv,ii)        (a-priori sigma0 = 1)
+    Pope's tau          tau = w / s0                (a-posteriori)
+    MDB                 nabla = delta0 sqrt(Q_ll,ii) / sqrt(r),   delta0 = z(1 - alpha/2) + z(power)
+    2D test of a ray    T = v' Q_vv^-1 v            (chi-square with 2 dof)
+For a ray a = (photo j, point p) with rows [B C]: A Q_xx A' = B Q_jj B' + C Q_pp C' + B Q_jp C'
++ (B Q_jp C')', and Q_jp = -[S^-1 W V^-1]_jp = -sum_j' Z_jj' W_j'p V_p^-1, whose blocks Z of
+S^-1 are all on the band of the selected inverse (the photos that see a point are coupled).
+External reliability: the shift of the ray's point caused by its MDB,
+    nabla x_p = (Q_pj B' + Q_pp C') P_a e_c nabla_c   (metres, the larger of x and y);
+for control Q_pp P e_c nabla_c; for a geodetic observation Q_c a' nabla / sigma^2 of its
+network's points (the largest).
+Global test: v'Pv against chi-square(dof) at ALPHA_GLOBAL, two-sided.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2, norm
+
+from ..problem.model import KIND_CHECK
+
+
+@dataclass
+class ObservationStatistics:
+    ray_qvv: np.ndarray        # (k, 2, 2) mm^2
+    ray_r: np.ndarray          # (k, 2)
+    ray_w: np.ndarray          # (k, 2)
+    ray_tau: np.ndarray        # (k, 2)
+    ray_t: np.ndarray          # (k,) 2D test value
+    ray_mdb: np.ndarray        # (k, 2) mm
+    ray_external: np.ndarray   # (k,) m
+    control_r: np.ndarray      # (g, 3), NaN for components that are not observations
+    control_w: np.ndarray
+    control_tau: np.ndarray
+    control_mdb: np.ndarray    # (g, 3) m
+    control_external: np.ndarray   # (g,) m: shift of the point by the largest component's MDB
+    geodetic_r: np.ndarray     # (k_g,), NaN where not computed (observations between networks)
+    geodetic_w: np.ndarray
+    geodetic_tau: np.ndarray
+    geodetic_mdb: np.ndarray   # (k_g,) rad or m
+    geodetic_external: np.ndarray   # (k_g,) m: the largest shift of a network point by the MDB
+    dof: int
+    vpv: float
+    sigma0: float
+    global_test: dict          # statistic, lower, upper, alpha, passed
+
+
+def mdb_factor(alpha, power):
+    """delta0 = z(1 - alpha/2) + z(power): the non-centrality of a one-dimensional w-test."""
+    return float(norm.ppf(1 - alpha / 2) + norm.ppf(power))
+
+
+def global_test(vpv, dof, alpha):
+    """Two-sided chi-square test of v'Pv (a-priori sigma0 = 1) with dof degrees of freedom."""
+    lower, upper = float(chi2.ppf(alpha / 2, dof)), float(chi2.ppf(1 - alpha / 2, dof))
+    return {"statistic": float(vpv), "lower": lower, "upper": upper, "alpha": alpha,
+            "passed": bool(lower <= vpv <= upper)}
+
+
+def photo_point_cross(structure, z, normals, inverses, ray_photo):
+    """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1; for a point
+    of a geodetic network the network's columns of -sum_j' Z_jj' WC_j' VC^-1."""
+    from ..marginals.covariance import slot_blocks
+    v_inv, vc_inv = inverses
+    W = normals.W
+    out = np.full(W.shape, np.nan)
+    zs = slot_blocks(structure, z)
+    both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
+    for g in structure.groups:
+        y = np.matmul(W[g.rays], v_inv[g.points][:, None])              # (P, n, 6, 3)
+        blocks = both[g.full_slot + structure.n_slots * g.full_trans]    # (P, n, n, 6, 6)
+        out[g.rays] = -np.matmul(blocks, y[:, None]).sum(axis=2)
+    cl = structure.clusters
+    if cl is None:
+        return out
+    ray_point = structure.ray_point
+    net = cl.of_point[ray_point]
+    n_photos = structure.n_photos
+    for k, g in enumerate(structure.cluster_groups):
+        mine = np.flatnonzero((net >= 0) & (structure.cluster_group_of[np.maximum(net, 0)] == k))
+        if not len(mine) or not g.n:
+            continue
+        y = np.matmul(normals.WC[k], vc_inv[k][:, None])                 # (P, n, 6, u)
+        blocks = both[g.full_slot + structure.n_slots * g.full_trans]
+        zy = np.matmul(blocks, y[:, None]).sum(axis=2)                   # (P, n, 6, u)
+        pos = structure.cluster_pos_in[net[mine]]
+        keys = (np.arange(len(g.clusters))[:, None] * n_photos + g.photos).ravel()
+        order = np.argsort(keys)
+        slot = order[np.searchsorted(keys[order], pos * n_photos + ray_photo[mine])] % g.n
+        loc = cl.point_local[ray_point[mine]][:, None] + np.arange(3)
+        out[mine] = -zy[pos[:, None], slot[:, None], :, loc].transpose(0, 2, 1)
+    return out
+
+
+def ray_cofactors(problem, result, q_jp=None):
+    """(k, 2, 2) A_a Q_xx A_a' of every ray: B Q_jj B' + C Q_pp C' + B Q_jp C' + (B Q_jp C')'
+    (NaN for rays whose Q_jp is not available); ``q_jp`` from :func:`photo_point_cross`."""
+    lin, st = result.linearization, result.structure
+    rays = problem.rays
+    scale = result.variance_factor or 1.0
+    if q_jp is None:
+        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+        q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
+    B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
+    cross = np.matmul(np.matmul(B, q_jp), np.swapaxes(C, 1, 2))
+    return (np.matmul(np.matmul(B, result.photo_cov[rays.photo] / scale), np.swapaxes(B, 1, 2))
+            + np.matmul(np.matmul(C, result.point_cov[rays.point] / scale), np.swapaxes(C, 1, 2))
+            + cross + np.swapaxes(cross, 1, 2))
+
+
+def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,
+                           tests_only=False, aqa=None):
+    """:class:`ObservationStatistics` of a converged :class:`BlockResult` (with covariances).
+    ``tests_only``: without the external reliability of the rays (NaN), the costliest part
+    that data snooping does not need at each step; ``aqa``: the rays' A Q_xx A' when known
+    (:func:`ray_cofactors`, or kept current by a SequentialBlock), with ``tests_only``."""
+    lin, st = result.linearization, result.structure
+    rays, ctrl = problem.rays, problem.control
+    scale = result.variance_factor or 1.0
+    q_point = result.point_cov / scale
+    B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
+    if aqa is None or not tests_only:
+        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+        q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
+        aqa = ray_cofactors(problem, result, q_jp)
+        ok = np.isfinite(q_jp).all(axis=(1, 2))
+    else:
+        ok = np.isfinite(aqa).all(axis=(1, 2))
+    qll = np.zeros((len(rays.photo), 2, 2))
+    qll[:, 0, 0], qll[:, 1, 1] = rays.sigma[:, 0] ** 2, rays.sigma[:, 1] ** 2
+    used = rays.active & ~result.absent[rays.point] if result.absent is not None else rays.active.copy()
+    qvv = np.where(used[:, None, None], qll - aqa, qll + aqa)
+    v = -result.ray_residual                                             # adjusted - observed
+    s0 = result.sigma0 if result.dof > 0 else np.nan
+    d0 = mdb_factor(alpha, power)
+    qvv_d = np.einsum("kii->ki", qvv)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(used[:, None], qvv_d / rays.sigma ** 2, np.nan)
+        w = v / np.sqrt(qvv_d)
+        det = qvv[:, 0, 0] * qvv[:, 1, 1] - qvv[:, 0, 1] * qvv[:, 1, 0]     # 2x2, explicitly
+        t = (qvv[:, 1, 1] * v[:, 0] ** 2 - 2 * qvv[:, 0, 1] * v[:, 0] * v[:, 1]
+             + qvv[:, 0, 0] * v[:, 1] ** 2) / det
+        mdb = d0 * rays.sigma / np.sqrt(r)
+        external = np.full(len(rays.photo), np.nan)
+        if not tests_only:
+            # shift of the point by the MDB of each coordinate: (Q_pj B' + Q_pp C') P e_c nabla_c
+            g = (np.matmul(np.swapaxes(q_jp, 1, 2), np.swapaxes(B, 1, 2))
+                 + np.matmul(q_point[rays.point], np.swapaxes(C, 1, 2)))     # (k, 3, 2)
+            shift = g * (mdb / rays.sigma ** 2)[:, None, :]
+            external = np.linalg.norm(shift, axis=1).max(axis=1)
+    for a in (r, w, mdb):
+        a[~ok] = np.nan
+    t[~ok], external[~ok] = np.nan, np.nan
+
+    # control: the point's components in its level frame, weighted ones only
+    comp = ctrl.components() & (ctrl.sigma > 0)
+    qpp = np.einsum("gii->gi", q_point[ctrl.point])
+    sig2 = ctrl.sigma ** 2
+    c_used = comp & ctrl.active[:, None]
+    c_qvv = np.where(c_used, sig2 - qpp, sig2 + qpp)
+    cv = -result.control_residual
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c_r = np.where(c_used, c_qvv / np.where(sig2 > 0, sig2, np.nan), np.nan)
+        c_w = np.where(comp, cv / np.sqrt(c_qvv), np.nan)
+        c_mdb = np.where(c_used, d0 * ctrl.sigma / np.sqrt(c_r), np.nan)
+        # the point moves by Q_pp P e_c nabla_c for a bias nabla_c in component c
+        c_shift = np.linalg.norm(q_point[ctrl.point] * (c_mdb / sig2)[:, None, :], axis=1)
+        c_ext = np.nanmax(np.where(np.isfinite(c_shift), c_shift, -np.inf), axis=1)
+        c_ext[~np.isfinite(c_ext)] = np.nan
+    g_r, g_w, g_mdb, g_ext = _geodetic(problem, result, d0)
+    vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
+    return ObservationStatistics(
+        geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb, geodetic_external=g_ext,
+        ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_mdb=mdb, ray_external=external,
+        control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb,
+        control_external=c_ext, dof=result.dof,
+        vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global))
+
+
+def _geodetic(problem, result, d0):
+    """(r, w, MDB, external reliability) of the geodetic observations, network by network:
+    Q_vv = Q_ll -/+ A Q_c A' with Q_c the network's full cofactor block and Q_ll its
+    observations' covariance (correlated groups included; r_i = (Q_vv P)_ii with P the inverse
+    of the active ones'; the external reliability with the observation's own weight)."""
+    from ..marginals.covariance import cluster_cofactors
+    from ..linearize.geodetic_block import linearize_geodetic
+    obs = problem.geodetic
+    k = 0 if obs is None else len(obs.ids)
+    r, w, mdb, ext = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
+    st = result.structure
+    if not k or st.clusters is None:
+        return r, w, mdb, ext
+    cl, m = st.clusters, len(problem.points.ids)
+    s = result.state
+    _, A = linearize_geodetic(obs, s.points, s.orient, problem.frame, result.linearization.point_level)
+    fixed_unknown = np.zeros(A.shape[1], dtype=bool)
+    fixed_unknown[:3 * m] = result.fixed.ravel()
+    A = A.tocoo()
+    keep = ~fixed_unknown[A.col] & (A.data != 0)
+    row, col, val = A.row[keep], A.col[keep], A.data[keep]
+    cc = cl.unknown_cluster[col]
+    lo, hi = np.full(k, np.iinfo(np.int64).max), np.full(k, -1)
+    np.minimum.at(lo, row, cc)
+    np.maximum.at(hi, row, cc)
+    of_obs = np.where((lo == hi) & (hi >= 0), hi, -1)          # all its unknowns in one network
+    # covariance pairs (i, j, c_ij) of the correlated groups
+    groups = getattr(obs, "cov_groups", None) or []
+    pi = np.concatenate([np.repeat(idx, len(idx)) for idx, _ in groups] + [np.zeros(0, np.int64)])
+    pj = np.concatenate([np.tile(idx, len(idx)) for idx, _ in groups] + [np.zeros(0, np.int64)])
+    pv = np.concatenate([cov.ravel() for _, cov in groups] + [np.zeros(0)])
+    z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
+    qcs = cluster_cofactors(st, z, result.inverses[1], result.normals.WC)
+    v = -result.geodetic_residual
+    # observations by network, their positions inside it, and the design entries by network
+    order = np.argsort(of_obs, kind="stable")
+    bounds = np.searchsorted(of_obs[order], np.arange(-1, len(cl.size) + 1))
+    slot = np.empty(k, dtype=np.int64)
+    slot[order] = np.arange(k) - np.repeat(bounds[:-1], np.diff(bounds))
+    e_order = np.argsort(of_obs[row], kind="stable")
+    e_bounds = np.searchsorted(of_obs[row][e_order], np.arange(-1, len(cl.size) + 1))
+    for c in range(len(cl.size)):
+        rows = order[bounds[c + 1]:bounds[c + 2]]
+        if not len(rows):
+            continue
+        kk, pos = int(st.cluster_group_of[c]), int(st.cluster_pos_in[c])
+        u = int(st.group_u[kk])
+        e = e_order[e_bounds[c + 1]:e_bounds[c + 2]]
+        a = np.zeros((len(rows), u))
+        np.add.at(a, (slot[row[e]], cl.unknown_local[col[e]]), val[e])
+        aqa = a @ qcs[kk][pos] @ a.T
+        q = np.diag(obs.sigma[rows] ** 2)
+        mine = (of_obs[pi] == c) & (of_obs[pj] == c)
+        q[slot[pi[mine]], slot[pj[mine]]] = pv[mine]
+        act = obs.active[rows]
+        qvv = np.where(act[:, None] & act[None, :], q - aqa, 0.0)
+        qvv[np.diag_indices(len(rows))] = np.where(act, np.diag(q - aqa), np.diag(q + aqa))
+        p_act = np.linalg.inv(q[np.ix_(act, act)]) if act.any() else np.zeros((0, 0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rr = np.full(len(rows), np.nan)
+            rr[act] = np.einsum("ij,ji->i", qvv[np.ix_(act, act)], p_act)
+            r[rows] = rr
+            w[rows] = v[rows] / np.sqrt(np.diag(qvv))
+            mdb[rows] = d0 * obs.sigma[rows] / np.sqrt(rr)
+            # the network's points move by Q_c a_i' nabla_i / sigma_i^2 (its points' unknowns
+            # come first in the local numbering, three each)
+            shift = (a @ qcs[kk][pos]) * (mdb[rows] / obs.sigma[rows] ** 2)[:, None]
+            n_pts = int(np.count_nonzero(st.cluster_groups[kk].unknowns[pos] < 3 * m)) // 3
+            tri = shift[:, :3 * n_pts].reshape(len(rows), n_pts, 3)
+            ext[rows] = np.linalg.norm(tri, axis=2).max(axis=1) if n_pts else np.nan
+    return r, w, mdb, ext
+
+
+def observation_rows(problem, stats, alpha=0.001, rejected=None):
+    """Per residual row (image measurements, then control, then geodetic observations, as the
+    residual layer lists them): redundancy (of a ray or control point: the sum over its
+    components, so that the rows sum to the degrees of freedom), w, tau and MDB (mm for image
+    measurements, m for control, the observation's unit for geodetic ones) of its component
+    with the largest |w|, the 2D test of rays, the external reliability (m: how far the
+    observation's MDB would move its point, the farthest moved point of a network for a
+    geodetic observation), and the flag "ok",
+    "suspect" (|w| or the 2D test above its critical value at ``alpha``), "off", "check" or
+    "rejected" (``rejected``: {row: reason} from engine.quality.snooping.rejected_rows, the reason in
+    "reason")."""
+    from ..geometry.geodetic import ANGULAR
+    from ..problem.geodetic_tables import from_radians
+    crit_w = float(norm.ppf(1 - alpha / 2))
+    crit_2d = float(chi2.ppf(1 - alpha, 2))
+
+    def worst(w, *others):
+        # |w| equal to 1e-6 relative (a point on two rays has w_x = -w_y exactly) pick the
+        # first component, whatever the rounding of the last digits
+        with np.errstate(invalid="ignore"):
+            a = np.abs(np.where(np.isfinite(w), w, -1.0))
+            a = np.round(a / np.maximum(a.max(axis=1, keepdims=True), 1e-300), 6)
+        i = np.argmax(a, axis=1)[:, None]
+        return [np.take_along_axis(x, i, axis=1)[:, 0] for x in (w,) + others]
+
+    rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
+    rw, rtau, r_mdb = worst(stats.ray_w, stats.ray_tau, stats.ray_mdb)
+    r_red = stats.ray_r.sum(axis=1)                 # trace(Q_vv P) of the ray: NaN if not used
+    cw, ctau, cm = worst(stats.control_w, stats.control_tau, stats.control_mdb)
+    observed = np.isfinite(stats.control_r)
+    cr = np.where(observed.any(axis=1), np.where(observed, stats.control_r, 0.0).sum(axis=1), np.nan)
+    k_g = 0 if geo is None else len(geo.ids)
+    g_mdb = stats.geodetic_mdb.copy()
+    if k_g:
+        ang = np.isin(geo.kind, ANGULAR)
+        g_mdb[ang] = from_radians(g_mdb[ang], problem.geodetic_units[ang])
+    out = {
+        "redundancy": np.r_[r_red, cr, stats.geodetic_r],
+        "w": np.r_[rw, cw, stats.geodetic_w],
+        "tau": np.r_[rtau, ctau, stats.geodetic_tau],
+        "mdb": np.r_[r_mdb, cm, g_mdb],
+        "test_2d": np.r_[stats.ray_t, np.full(len(ctrl.point) + k_g, np.nan)],
+        "external": np.r_[stats.ray_external, stats.control_external, stats.geodetic_external],
+    }
+    active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool)]
+    with np.errstate(invalid="ignore"):
+        suspect = (np.abs(out["w"]) > crit_w) | (out["test_2d"] > crit_2d)
+    check = np.r_[np.zeros(len(rays.photo), bool), ctrl.kind == KIND_CHECK, np.zeros(k_g, bool)]
+    out["flag"] = np.where(check, "check", np.where(~active, "off", np.where(suspect, "suspect", "ok"))
+                           ).astype(object)
+    out["reason"] = np.full(len(active), None, dtype=object)
+    for i, why in (rejected or {}).items():
+        out["flag"][i] = "rejected"
+        out["reason"][i] = why
+    return out
+
+
+def all_w(problem, stats):
+    """Every active component's w (both coordinates of the rays, the control components, the
+    geodetic observations): what the histogram of the report shows."""
+    geo = problem.geodetic
+    parts = [stats.ray_w[problem.rays.active].ravel(), stats.control_w[problem.control.active].ravel()]
+    if geo is not None:
+        parts.append(stats.geodetic_w[geo.active])
+    w = np.concatenate(parts)
+    return w[np.isfinite(w)]

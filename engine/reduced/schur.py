@@ -1,0 +1,146 @@
+"""Elimination of the points: the reduced camera system, its solution and back-substitution.
+
+S = U - W V^-1 W' with S_jk = delta_jk U_j - sum_{p seen by j and k} W_jp V_p^-1 W_kp';
+r = g_photo - W V^-1 g_point;  S dx_photo = r;  dx_p = V_p^-1 (g_p - sum_j W_jp' dx_j)
+(Brown 1958; Triggs et al., Bundle adjustment - a modern synthesis, section 6.1).
+With V_p^-1 = L_p L_p' and Z_jp = W_jp L_p, the point p contributes Z_p Z_p' where Z_p stacks
+the Z_jp of its rays: one batched product per group of points with the same number of rays.
+"""
+import numpy as np
+
+from ..errors import SingularSystemError
+from ..geometry.small import cholesky3, inverse3
+
+
+def point_inverses(V, damping=0.0):
+    """V_p^-1 of all points (optionally of V + lambda diag V); raises for singular points."""
+    if damping:
+        V = V.copy()
+        i = np.arange(3)
+        V[:, i, i] *= 1.0 + damping
+    v_inv, det = inverse3(V)
+    bad = np.flatnonzero(~(det > 0) | ~np.isfinite(v_inv).all(axis=(1, 2)))
+    if len(bad):
+        raise SingularPointsError(bad)
+    return v_inv
+
+
+class SingularPointsError(SingularSystemError):
+    def __init__(self, points):
+        self.points = points
+        super().__init__(f"{len(points)} point(s) are not determined by their observations")
+
+
+def reduce_points(structure, normals, ray_point, damping=0.0):
+    """Reduced camera matrix S (BlockTridiagonal), its right-hand side (ordered, padded) and
+    the inverses (V^-1 (m, 3, 3) of the single points, [V_C^-1 per cluster group]).
+    ``damping`` multiplies the diagonals of U, V and V_C by (1 + lambda) (Levenberg-Marquardt)
+    before the elimination."""
+    U = normals.U
+    if damping:
+        U = U.copy()
+        i = np.arange(6)
+        U[:, i, i] *= 1.0 + damping
+    V = normals.V
+    single = structure.singles
+    if not single.all():
+        # points of clusters are eliminated with their cluster, not on their own
+        V = V.copy()
+        V[~single] = np.eye(3)
+    v_inv = point_inverses(V, damping)
+    z = np.matmul(normals.W, cholesky3(v_inv)[ray_point])
+    sums = np.zeros((structure.n_slots, 36))
+    sums[structure.diag_slot] += U.reshape(-1, 36)
+    for g in structure.groups:
+        P, n = len(g.points), g.n
+        zg = z[g.rays].reshape(P, 6 * n, 3)
+        r = np.matmul(zg, np.swapaxes(zg, 1, 2)).reshape(P, n, 6, n, 6)
+        sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
+    vc_inv = []
+    pair_blocks = []
+    for k, g in enumerate(structure.cluster_groups):
+        P, n, u = len(g.clusters), g.n, g.u
+        vc = normals.VC[k]
+        if damping:
+            vc = vc.copy()
+            i = np.arange(u)
+            vc[:, i, i] *= 1.0 + damping
+        inv, ln = _cluster_inverses(vc, g)
+        vc_inv.append(inv)
+        if n:
+            wc = normals.WC[k]                                            # (P, n, 6, u)
+            zc = np.matmul(wc.reshape(P, 6 * n, u), ln)
+            r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
+            pair_blocks.append(r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36))
+    if pair_blocks:
+        sums -= structure.cluster_to_slots @ np.concatenate(pair_blocks)
+    mat = structure.new_matrix()
+    mat.data[structure.slot_index.ravel()] = sums.ravel()
+    rhs = reduced_rhs(structure, normals, (v_inv, vc_inv), ray_point, single)
+    return mat, rhs, (v_inv, vc_inv)
+
+
+def reduced_rhs(structure, normals, inverses, ray_point, single):
+    """r = g_photo - sum_p W_p V_p^-1 g_p - sum_C W_C V_C^-1 g_C (ordered), over the points
+    marked ``single`` (eliminated on their own) and all clusters."""
+    v_inv, vc_inv = inverses
+    q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
+    q[~single] = 0.0
+    per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
+    reduced_g = normals.g_photo - structure.sum_per_photo(per_ray)
+    photos, terms = [], []
+    for k, g in enumerate(structure.cluster_groups):
+        if g.n:
+            qc = np.matmul(vc_inv[k], normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
+            photos.append(g.photos.ravel())
+            terms.append(np.einsum("pasu,pu->pas", normals.WC[k], qc).reshape(-1, 6))
+    if photos:
+        photos, terms = np.concatenate(photos), np.concatenate(terms)
+        flat = (photos[:, None] * 6 + np.arange(6)[None, :]).ravel()
+        reduced_g -= np.bincount(flat, weights=terms.ravel(), minlength=reduced_g.size).reshape(-1, 6)
+    return structure.to_ordered(reduced_g)
+
+
+def _cluster_inverses(vc, g):
+    """V_C^-1 of every cluster of a group and its Cholesky factor (V_C^-1 = L L')."""
+    try:
+        inv = np.linalg.inv(vc)
+        inv = 0.5 * (inv + np.swapaxes(inv, 1, 2))
+        return inv, np.linalg.cholesky(inv)
+    except np.linalg.LinAlgError:
+        bad = [int(c) for c in g.clusters[~np.all(np.linalg.eigvalsh(vc) > 0, axis=1)]]
+        raise SingularClustersError(bad) from None
+
+
+class SingularClustersError(SingularSystemError):
+    def __init__(self, clusters):
+        self.clusters = clusters
+        super().__init__(f"{len(clusters)} geodetically connected point group(s) are not determined")
+
+
+def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0):
+    """dx_p = V_p^-1 (g_p - sum_j W_jp' dx_j) for all points; for a cluster the same with its
+    block. Returns (dx_points (m, 3), dx_sets (n_sets,))."""
+    v_inv, vc_inv = inverses
+    w_dx = np.matmul(np.swapaxes(normals.W, 1, 2), dx_photo[ray_photo][:, :, None])[:, :, 0]
+    rhs = normals.g_point - _sum_per_point(structure, w_dx)
+    dx = np.matmul(v_inv, rhs[:, :, None])[:, :, 0]
+    d_sets = np.zeros(n_sets)
+    m = len(dx)
+    for k, g in enumerate(structure.cluster_groups):
+        rc = normals.gC[k]
+        if g.n:
+            rc = rc - np.einsum("pasu,pas->pu", normals.WC[k], dx_photo[g.photos])
+        d = np.matmul(vc_inv[k], rc[:, :, None])[:, :, 0]
+        unk = g.unknowns
+        pt = unk < 3 * m
+        dx.reshape(-1)[unk[pt]] = d[pt]
+        d_sets[unk[~pt] - 3 * m] = d[~pt]
+    return dx, d_sets
+
+
+def _sum_per_point(structure, values):
+    out = np.zeros((structure.n_points,) + values.shape[1:])
+    for g in structure.groups:
+        out[g.points] = values[g.rays].sum(axis=1)
+    return out

@@ -1,0 +1,1 @@
+"""The sequential engine: observations switched and added by low-rank updates of the factorized system."""

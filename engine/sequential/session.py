@@ -1,0 +1,130 @@
+"""An adjustment restored from its state file, switched observation by observation (the
+interactive use behind the Observations panel): keys, the list of observations with their
+residuals, updates, saving the state again."""
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.geodetic import KINDS as GEODETIC_KINDS
+from ..problem.keys import ActiveFlags, apply_keys, changes, control_keys, geodetic_keys, ray_keys
+from ..problem.model import KIND_CHECK, KIND_NAMES
+from ..solve.solver import SolverOptions
+from ..files.state_file import load_state, restore, save_state, state_problem, state_settings
+
+
+@dataclass
+class ObservationList:
+    """One row per observation: key, kind, residual size and its unit, active flag."""
+    key: np.ndarray
+    kind: np.ndarray
+    residual: np.ndarray      # image: |v| (mm); control: |v| (m); geodetic: v in its unit
+    unit: np.ndarray
+    active: np.ndarray
+    w: np.ndarray = None      # standardized residual (largest |w| of a ray / control point)
+    flag: np.ndarray = None
+
+
+class AdjustmentSession:
+    """A :class:`engine.sequential.block.SequentialBlock` restored from ``path``."""
+
+    def __init__(self, path):
+        data = load_state(path)
+        self.path = path
+        self.settings = state_settings(data)
+        problem = state_problem(data)
+        self.options = SolverOptions(max_iterations=int(self.settings.get("max_iterations", 20)),
+                                     variance_factor=self.settings.get("variance_factor", "a-posteriori"))
+        self.block = restore(problem, data, self.options)
+        self._result = self.block.result()
+        self._rows = None
+        self.rejected = {}          # residual row -> reason, of data snooping in this session
+
+    def _active_row(self, i):
+        p = self.problem
+        k, g = len(p.rays.photo), len(p.control.point)
+        if i < k:
+            return bool(p.rays.active[i])
+        if i < k + g:
+            return bool(p.control.active[i - k])
+        return bool(p.geodetic.active[i - k - g])
+
+    @property
+    def problem(self):
+        return self.block.problem
+
+    @property
+    def result(self):
+        """The BlockResult of the current adjustment (after the last update)."""
+        return self._result
+
+    def observations(self):
+        """The :class:`ObservationList` of the current adjustment."""
+        p, res = self.problem, self._result
+        k, g = len(p.rays.photo), len(p.control.point)
+        image = np.linalg.norm(res.ray_residual, axis=1)
+        control = np.linalg.norm(res.control_residual, axis=1)
+        control[p.control.kind == KIND_CHECK] = np.nan   # not an observation
+        keys = [ray_keys(p), control_keys(p)]
+        kinds = [np.full(k, "image"), np.array(["control " + KIND_NAMES[c] for c in p.control.kind], dtype=str)]
+        resid = [image, control]
+        units = [np.full(k, "mm"), np.full(g, "m")]
+        active = [p.rays.active, p.control.active]
+        geo = p.geodetic
+        if geo is not None:
+            from ..files.output import geodetic_rows
+            rows = geodetic_rows(p, res)
+            keys.append(geodetic_keys(p))
+            kinds.append(np.array([GEODETIC_KINDS[c] for c in geo.kind], dtype=str))
+            resid.append(np.asarray(rows["residual"], dtype=float))
+            units.append(np.asarray(rows["unit"], dtype=str))
+            active.append(geo.active)
+        out = ObservationList(*(np.concatenate([np.asarray(a) for a in part]).astype(t) for part, t in (
+            (keys, str), (kinds, str), (resid, float), (units, str), (active, bool))))
+        rows = self.quality_rows()
+        n = len(out.key)
+        out.w = rows["w"] if rows is not None else np.full(n, np.nan)
+        out.flag = rows["flag"] if rows is not None else np.full(n, "", dtype=object)
+        return out
+
+    def quality_rows(self):
+        """engine.quality.statistics.observation_rows of the current adjustment (None when the
+        statistics cannot be had without a new factorization: after additions)."""
+        if not self.block.statistics_current:
+            return None
+        if self._rows is None:
+            from ..quality.statistics import observation_rows, observation_statistics
+            alpha = float(self.settings.get("alpha", 0.001))
+            stats = observation_statistics(self.problem, self._result, alpha)
+            # rejected by data snooping and not switched on again since
+            rejected = {i: why for i, why in self.rejected.items() if not self._active_row(i)}
+            self._rows = observation_rows(self.problem, stats, alpha, rejected)
+        return self._rows
+
+    def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
+        """Switch the observations with keys ``off`` off and ``on`` on; an
+        :class:`engine.sequential.block.UpdateReport`. Unknown keys: InputError; refused removals:
+        UndeterminedError, nothing changed."""
+        flags = ActiveFlags.of(self.problem)
+        apply_keys(self.problem, flags, off, False, "DEACTIVATE")
+        apply_keys(self.problem, flags, on, True, "ACTIVATE")
+        report = self.block.update(**changes(self.problem, flags), relinearize=relinearize,
+                                   drop_undetermined=drop_undetermined)
+        self._result = self.block.result()
+        self._rows = None
+        return report
+
+    def snoop(self, max_rejections=20):
+        """Data snooping on the current adjustment (engine.quality.snooping), at the state's ALPHA; the
+        :class:`engine.quality.snooping.SnoopingReport`."""
+        from ..quality.snooping import data_snooping
+        from ..quality.snooping import rejected_rows
+        report = data_snooping(self.block, float(self.settings.get("alpha", 0.001)),
+                               max_rejections=max_rejections)
+        self.rejected.update(rejected_rows(self.problem, report))
+        self._result = self.block.result()
+        self._rows = None
+        return report
+
+    def save(self, path):
+        """Write the current state (for updateadjustment or a later session)."""
+        save_state(path, self.problem, self.block.state(), self.settings)

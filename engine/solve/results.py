@@ -1,0 +1,54 @@
+"""What an adjustment returns: estimates, precisions, residuals and the statistics around them.
+
+Everything here is in engine units (block frame, radians, mm); :mod:`engine.files.output` turns it
+into the input CRS and user units. The linearization, the normals and the factorization of the
+final solution are kept so that sequential updates and statistics can reuse them.
+"""
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+
+@dataclass
+class IterationRecord:
+    iteration: int
+    cost: float
+    damping: float
+    max_position_step: float
+    max_angle_step: float
+    accepted: bool
+
+
+@dataclass
+class BlockResult:
+    state: Any                       # BlockState at the solution
+    photo_cov: np.ndarray            # (n, 6, 6) scaled covariance, level axes, rad for angles
+    point_cov: np.ndarray            # (m, 3, 3) scaled covariance, level (E, N, U) axes
+    ray_residual: np.ndarray         # (k, 2) observed - adjusted, mm
+    control_residual: np.ndarray     # (g, 3) observed - adjusted, level axes, m
+    sigma0: float                    # a-posteriori standard deviation of unit weight
+    dof: int
+    n_observations: int
+    n_unknowns: int
+    variance_factor: float           # what the cofactors were multiplied by
+    variance_factor_source: str      # "a-posteriori" or "a-priori"
+    iterations: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+    converged: bool = True
+    datum: str = ""
+    # kept for sequential updates and statistics
+    structure: Any = None
+    linearization: Any = None
+    normals: Any = None
+    factor: Any = None
+    selected_inverse: Any = None
+    fixed: Optional[np.ndarray] = None
+    geodetic_residual: Optional[np.ndarray] = None   # (k_g,) observed - adjusted (rad, m)
+    orient_sd: Optional[np.ndarray] = None           # (n_sets,) rad
+    clusters: Any = None
+    absent: Optional[np.ndarray] = None   # (m,) points without active observations
+    slot_inverse: Optional[np.ndarray] = None   # (n_slots, 6, 6) blocks of S^-1 at the
+    #                                             structure's photo-pair slots (else from
+    #                                             selected_inverse)
+    inverses: Any = None            # (V_p^-1 (m, 3, 3), [V_C^-1 per cluster group]) of the factorization

@@ -1,0 +1,407 @@
+"""Gauss-Newton (Levenberg-Marquardt damped when a step fails) bundle block adjustment.
+
+Each iteration linearizes all observations, forms the normal equations by blocks, eliminates
+the points (3x3 blocks) to the reduced camera system, factors that banded system (photos in
+reverse Cuthill-McKee or block-axis order, whichever is cheaper cut into block tridiagonal form;
+block Cholesky), and back-substitutes the points.
+After convergence the marginal covariances of every photo and point come from the selected
+inverse of the same factorization.
+"""
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..reduced.blocktridiag import SingularBlockError
+from ..marginals.covariance import photo_cofactors, point_cofactors
+from ..solve.datum import check_datum
+from ..errors import CancelledError, DivergenceError, SingularSystemError
+from ..geometry.intersection import intersect_points, intersect_with_height
+from ..linearize.normals import form_normals, linearize, observation_counts
+from ..problem.model import KIND_NAMES
+from ..reduced.structure import ReducedStructure
+from ..solve.results import BlockResult, IterationRecord
+from ..linearize.geodetic_block import find_clusters, linearize_geodetic, whitening
+from ..reduced.schur import SingularClustersError, SingularPointsError, back_substitute, reduce_points
+from ..problem.estimates import BlockState
+
+
+@dataclass
+class SolverOptions:
+    max_iterations: int = 20
+    tolerance: float = 1e-9          # relative step (positions / mean ray length) and rad
+    variance_factor: str = "a-posteriori"   # or "a-priori"
+    covariances: bool = True
+    require_convergence: bool = True   # False: stop after max_iterations without an error
+
+
+# relative rise of v'Pv taken as rounding when a step near the tolerance is rejected (adjust)
+ROUNDING = 1e-9
+
+
+def weights(problem):
+    """Ray weights (k, 2), control weights (g, 3) and the fixed components (m, 3) per point."""
+    rays = problem.rays
+    ray_w = np.where(rays.active[:, None], 1.0 / rays.sigma ** 2, 0.0)
+    ctrl = problem.control
+    comp = ctrl.components()
+    weighted = comp & (ctrl.sigma > 0)
+    ctrl_w = np.zeros(comp.shape)
+    ctrl_w[weighted] = 1.0 / ctrl.sigma[weighted] ** 2
+    fixed = np.zeros((len(problem.points.ids), 3), dtype=bool)
+    fix_rows = comp & (ctrl.sigma <= 0)
+    fixed[ctrl.point[fix_rows.any(axis=1)]] |= fix_rows[fix_rows.any(axis=1)]
+    return ray_w, ctrl_w, fixed
+
+
+def absent_points(problem, ray_w, ctrl_w, fixed):
+    """(m,) bool: points that the active observations do not determine: none at all (rays,
+    control, geodetic), or a single active ray without control or geodetic observations. They
+    take no part in the adjustment (no unknowns, their observations not counted; NaN
+    covariance), as if they had not been measured."""
+    m = len(problem.points.ids)
+    n_rays = np.bincount(problem.rays.point, weights=(ray_w > 0).any(axis=1), minlength=m)
+    has = n_rays >= 2
+    has |= np.bincount(problem.control.point, weights=(ctrl_w > 0).any(axis=1),
+                       minlength=m)[:m] > 0
+    has |= fixed.any(axis=1)
+    g = problem.geodetic
+    if g is not None and g.active.any():
+        has[np.r_[g.station[g.active], g.target[g.active]]] = True
+        b = g.active & (g.backsight >= 0)
+        has[g.backsight[b]] = True
+    return ~has
+
+
+def snap_fixed_components(problem, points):
+    """Put the fixed components of active control points (sigma 0) exactly on their given
+    values, in each point's level frame (their unknowns are removed, so the iterations never
+    move them): x += R' (c * R (X_control - x)) with c the fixed components."""
+    ctrl = problem.control
+    fix = ctrl.components() & (ctrl.sigma <= 0)
+    rows = np.flatnonzero(fix.any(axis=1))
+    if not len(rows):
+        return
+    p = ctrl.point[rows]
+    level = problem.frame.level_rotations(points[p])
+    diff = np.einsum("gij,gj->gi", level, ctrl.xyz[rows] - points[p])
+    points[p] += np.einsum("gji,gj->gi", level, diff * fix[rows])
+
+
+def initial_state(problem):
+    """Photo approximations as given; points from control where given, otherwise by forward
+    intersection; fixed components put exactly on their control values."""
+    frame = problem.frame
+    centres = problem.photos.centre.copy()
+    angles = problem.photos.angles.copy()
+    points = intersect_points(problem, centres, angles, problem.rays.active, frame)
+    # points whose rays are all switched off stay where all their rays put them (they take no
+    # part in the adjustment, see absent_points)
+    lost = np.isnan(points).any(axis=1)
+    if lost.any():
+        every = intersect_points(problem, centres, angles, np.ones(len(problem.rays.photo), bool), frame)
+        points[lost] = every[lost]
+    if problem.points.approx is not None:
+        given = ~np.isnan(problem.points.approx).any(axis=1)
+        points[given] = problem.points.approx[given]
+    ctrl = problem.control
+    comp = ctrl.components()
+    full = comp.all(axis=1)
+    points[ctrl.point[full]] = ctrl.xyz[full]
+    # partial control (or a control point on one ray only): combine what is known
+    missing = np.isnan(points).any(axis=1)
+    if missing.any():
+        _complete_single_rays(problem, centres, angles, points, missing)
+    partial = comp.any(axis=1) & ~full
+    if partial.any():
+        p = ctrl.point[partial]
+        level = frame.level_rotations(points[p])
+        diff = np.einsum("gij,gj->gi", level, ctrl.xyz[partial] - points[p])
+        points[p] += np.einsum("gji,gj->gi", level, diff * comp[partial])
+    orient = np.zeros(problem.n_sets)
+    if problem.geodetic is not None:
+        points = _complete_from_geodetic(problem, points)
+        orient = _set_orientations(problem.geodetic, points, frame, problem.n_sets)
+    return BlockState(centres, angles, points, orient)
+
+
+def _complete_from_geodetic(problem, points):
+    """Survey points without rays: approximations from the geodetic observations (polar
+    points, intersections, levelling) relative to the points known so far."""
+    missing = np.isnan(points).any(axis=1)
+    if not missing.any():
+        return points
+    from ..network.adjust import NetworkProblem, approximate
+    unknown = np.zeros(points.shape, dtype=bool)
+    unknown[missing] = True
+    net = NetworkProblem(problem.points.ids, points, unknown, np.zeros(points.shape),
+                         problem.geodetic, problem.frame)
+    return approximate(net)
+
+
+def _set_orientations(obs, points, frame, n_sets):
+    """Orientation of every direction set: circular mean of azimuth - direction."""
+    orient = np.zeros(n_sets)
+    level = frame.level_rotations(points)
+    for s in range(n_sets):
+        sel = np.flatnonzero(obs.set_index == s)
+        d = np.einsum("kij,kj->ki", level[obs.station[sel]], points[obs.target[sel]] - points[obs.station[sel]])
+        diff = np.arctan2(d[:, 0], d[:, 1]) - obs.value[sel]
+        orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+    return orient
+
+
+def _complete_single_rays(problem, centres, angles, points, missing):
+    """Approximations of control points on a single ray: intersect the ray with the control
+    height (vertical or full control), or with the mean height of the other points."""
+    ctrl = problem.control
+    rays = problem.rays
+    up_known = ~np.isnan(points[:, 2]) & ~missing
+    mean_up = float(np.nanmean(points[up_known, 2])) if up_known.any() else 0.0
+    target = np.full(len(points), mean_up)
+    has_up = ctrl.components()[:, 2]
+    target[ctrl.point[has_up]] = ctrl.xyz[has_up, 2]
+    idx = np.flatnonzero(missing)
+    first_ray = np.full(len(points), -1)
+    act = np.flatnonzero(rays.active)
+    first_ray[rays.point[act][::-1]] = act[::-1]
+    idx = idx[first_ray[idx] >= 0]
+    if len(idx):
+        points[idx] = intersect_with_height(problem, centres, angles, first_ray[idx],
+                                            target[idx], problem.frame)
+
+
+def _apply_step(state, photo_level, point_level, dx_photo, dx_point, dx_sets):
+    """New state from corrections in level axes: X += R^T d for centres and points."""
+    new = state.copy()
+    new.centres += np.einsum("nji,nj->ni", photo_level, dx_photo[:, :3])
+    new.angles += dx_photo[:, 3:]
+    new.points += np.einsum("mji,mj->mi", point_level, dx_point)
+    new.orient = new.orient + dx_sets
+    return new
+
+
+class _Geodetic:
+    """The geodetic part of the block: weights and its linearization at a state."""
+
+    def __init__(self, problem):
+        self.obs = problem.geodetic
+        self.frame = problem.frame
+        if self.obs is not None:
+            # whitened rows (correlated groups too) with unit weights
+            self.white = whitening(self.obs)
+            self.w = self.obs.active.astype(float)
+
+    def linearize(self, state, point_level):
+        """(whitened residual, whitened design matrix, unit weights, raw residual)."""
+        if self.obs is None:
+            return None
+        resid, A = linearize_geodetic(self.obs, state.points, state.orient, self.frame, point_level)
+        return self.white @ resid, (self.white @ A).tocsr(), self.w, resid
+
+    def cost(self, lin):
+        return 0.0 if lin is None else float(np.sum(lin[2] * lin[0] ** 2))
+
+
+def _factor(problem, structure, normals, damping=0.0):
+    """Reduce, factor, and turn numerical failures into messages that name photos or points."""
+    try:
+        mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point, damping)
+        return mat, rhs, v_inv, mat.cholesky()
+    except SingularClustersError as exc:
+        cl = structure.clusters
+        names = [", ".join(str(problem.points.ids[p]) for p in np.flatnonzero(cl.of_point == c)[:8])
+                 for c in exc.clusters[:5]]
+        raise SingularSystemError(
+            "Points connected by geodetic observations are not determined by their active "
+            "observations (add rays, control or observations): " + "; ".join(names)) from exc
+    except SingularPointsError as exc:
+        ids = ", ".join(str(problem.points.ids[p]) for p in exc.points[:20])
+        raise SingularSystemError(
+            f"{len(exc.points)} point(s) are not determined by their active observations "
+            f"(rays nearly parallel or missing): {ids}") from exc
+    except SingularBlockError as exc:
+        raise SingularSystemError(_singular_message(problem, structure, exc)) from exc
+
+
+def _singular_message(problem, structure, exc):
+    first, last = structure.bounds[exc.block], structure.bounds[exc.block + 1]
+    photos = structure.order[first:last]
+    if exc.column is not None:
+        photos = structure.order[first + exc.column // 6: first + exc.column // 6 + 1]
+    ids = ", ".join(str(problem.photos.ids[j]) for j in photos[:10])
+    return ("The normal equations are singular (the block is not determined) at photo(s) "
+            f"{ids}: check that they share enough points with the rest of the block and that "
+            "their approximate orientations are plausible.")
+
+
+def _hints(problem, start, state, lin):
+    """engine.solve.diagnostics.divergence_hints, capitalized for the end of a message."""
+    from ..solve.diagnostics import divergence_hints
+    try:
+        text = divergence_hints(problem, start, state, getattr(lin, "residual", None))
+    except Exception:   # noqa: BLE001 - a hint must never hide the error it explains
+        return ""
+    return (text[:1].upper() + text[1:] + ".") if text else ""
+
+
+def datum_description(problem):
+    ctrl = problem.control
+    comp = ctrl.components()
+    kinds = {}
+    for code in np.unique(ctrl.kind[comp.any(axis=1)]):
+        sel = (ctrl.kind == code) & comp.any(axis=1)
+        fixed = np.all((ctrl.sigma[sel] <= 0) | ~comp[sel], axis=1)
+        kinds[KIND_NAMES[code]] = (int(sel.sum()), int(fixed.sum()))
+    parts = [f"{n} {k} ({f} fixed, {n - f} weighted)" for k, (n, f) in kinds.items()]
+    return ("Datum: the ground control, " + (", ".join(parts) or "none")
+            + f"; frame: {problem.frame.name}.")
+
+
+def adjust(problem, options=None, progress: Optional[Callable] = None,
+           is_cancelled: Optional[Callable] = None, start: Optional[BlockState] = None):
+    """Adjust a :class:`BlockProblem`; returns a :class:`BlockResult`.
+
+    ``progress(fraction, message)`` and ``is_cancelled()`` connect to the caller's feedback;
+    cancellation is honoured between iterations. ``start``: a state to start from instead of
+    the approximations (a warm start, e.g. after sequential updates).
+    """
+    options = options or SolverOptions()
+    progress = progress or (lambda f, m: None)
+    is_cancelled = is_cancelled or (lambda: False)
+    frame = problem.frame
+    rays = problem.rays
+    timings = {}
+    t0 = time.perf_counter()
+    ray_w, ctrl_w, fixed = weights(problem)
+    absent = absent_points(problem, ray_w, ctrl_w, fixed)
+    fixed = fixed | absent[:, None]     # no unknowns: held where they are
+    ray_w[absent[rays.point]] = 0.0     # and their observations do not count
+    ctrl = problem.control
+    comp = ctrl.components()
+    used = comp.any(axis=1)
+    state = initial_state(problem) if start is None else start.copy()
+    missing = np.isnan(state.points).any(axis=1)
+    if start is not None and missing.any():   # points that had left: where their rays meet
+        state.points[missing] = initial_state(problem).points[missing]
+    if start is not None:
+        snap_fixed_components(problem, state.points)
+    geo = _Geodetic(problem)
+    if problem.geodetic is None or not problem.geodetic.active.any():
+        # with geodetic observations (distances give scale, azimuths orientation) the datum can
+        # come from them too: then the factorization tells
+        extent = float(np.ptp(np.r_[state.centres, state.points[~np.isnan(state.points).any(axis=1)]],
+                              axis=0)[:2].max()) if len(state.centres) else None
+        check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
+                    [str(problem.points.ids[p]) for p in ctrl.point[used]], extent)
+    clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
+                if problem.geodetic is not None else None)
+    structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
+                                 len(problem.points.ids), centres=state.centres, clusters=clusters)
+    scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],
+                                           axis=1)))
+    timings["setup"] = time.perf_counter() - t0
+    history = []
+    damping = 0.0
+    lin = linearize(problem, state, ray_w, ctrl_w, frame)
+    glin = geo.linearize(state, lin.point_level)
+    normals = form_normals(problem, lin, fixed, structure, glin)
+    cost = normals.cost
+    if not np.isfinite(cost):
+        raise DivergenceError("The residuals of the approximate orientations are not finite: "
+                              "check for points behind a camera or approximations far off. "
+                              + _hints(problem, state, state, None))
+    start_state = state
+    try:
+        converged = False
+        t_iter = time.perf_counter()
+        for it in range(1, options.max_iterations + 1):
+            if is_cancelled():
+                raise CancelledError("Adjustment cancelled by the user.")
+            mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
+            dx_photo = structure.from_ordered(factor.solve(rhs))
+            dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, rays.photo, structure,
+                                                problem.n_sets)
+            trial = _apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets)
+            trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
+            trial_glin = geo.linearize(trial, trial_lin.point_level)
+            trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
+                               + np.sum(ctrl_w * trial_lin.control_residual ** 2)) + geo.cost(trial_glin)
+            pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
+                           float(np.abs(dx_point).max(initial=0))) / scale
+            ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
+                           float(np.abs(dx_sets).max(initial=0)))
+            accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
+            small = pos_step < options.tolerance and ang_step < options.tolerance
+            # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
+            # length, 1e-6 rad, far below any standard deviation) that does not lower v'Pv but
+            # changes it only at the level at which v'Pv itself is computed (heights through PROJ:
+            # about 1e-10 relative): the current state is the minimum
+            settled = (damping == 0.0 and pos_step < 1e3 * options.tolerance
+                       and ang_step < 1e3 * options.tolerance)
+            if (small or settled) and np.isfinite(trial_cost) and not accepted and trial_cost <= cost * (1 + ROUNDING):
+                # converged at the current state (repeating the step with more damping would not
+                # change anything)
+                history.append(IterationRecord(it, cost, damping, pos_step * scale, ang_step, False))
+                converged = True
+                break
+            history.append(IterationRecord(it, trial_cost if accepted else cost, damping,
+                                           pos_step * scale, ang_step, bool(accepted)))
+            progress(min(0.9, it / options.max_iterations),
+                     f"Iteration {it}: v'Pv = {trial_cost:.6g}" + ("" if accepted else " (rejected, damping)"))
+            if accepted:
+                stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
+                state, lin, glin, cost = trial, trial_lin, trial_glin, trial_cost
+                normals = form_normals(problem, lin, fixed, structure, glin)
+                damping = 0.0 if damping <= 1e-6 else damping / 10.0
+                if small or stalled:
+                    converged = True
+                    break
+            else:
+                damping = 1e-4 if damping == 0.0 else damping * 10.0
+                if damping > 1e8:
+                    break
+    except SingularSystemError as exc:
+        raise SingularSystemError(f"{exc} {_hints(problem, start_state, state, lin)}") from exc
+    timings["iterations"] = time.perf_counter() - t_iter
+    if not converged and options.require_convergence:
+        raise DivergenceError(
+            f"The adjustment did not converge in {len(history)} iterations (last v'Pv "
+            f"{cost:.6g}, last step {history[-1].max_position_step:.3g} m / "
+            f"{history[-1].max_angle_step:.3g} rad): check the approximate orientations, "
+            "gross errors in the measurements, or raise the iteration limit. "
+            + _hints(problem, start_state, state, lin))
+    t_cov = time.perf_counter()
+    mat, rhs, v_inv, factor = _factor(problem, structure, normals)
+    n_obs, n_unk = observation_counts(problem, ray_w, ctrl_w, fixed)
+    if glin is not None:
+        n_obs += int(np.count_nonzero(glin[2]))
+        n_unk += problem.n_sets
+    dof = n_obs - n_unk
+    sigma0 = float(np.sqrt(cost / dof)) if dof > 0 else float("nan")
+    if options.variance_factor == "a-priori" or dof <= 0:
+        factor_used, source = 1.0, "a-priori"
+    else:
+        factor_used, source = sigma0 ** 2, "a-posteriori"
+    photo_cov = point_cov = orient_sd = None
+    z = None
+    if options.covariances:
+        z = factor.selected_inverse()
+        photo_cov = factor_used * photo_cofactors(structure, z)
+        q_pts, q_sets = point_cofactors(structure, z, v_inv, normals, fixed, problem.n_sets)
+        point_cov = factor_used * q_pts
+        point_cov[absent] = np.nan
+        orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
+    timings["covariance"] = time.perf_counter() - t_cov
+    timings["total"] = time.perf_counter() - t0
+    progress(1.0, f"Converged after {len(history)} iterations, sigma0 = {sigma0:.4g}")
+    return BlockResult(
+        state=state, photo_cov=photo_cov, point_cov=point_cov,
+        ray_residual=lin.residual, control_residual=lin.control_residual,
+        sigma0=sigma0, dof=dof, n_observations=n_obs, n_unknowns=n_unk,
+        variance_factor=factor_used, variance_factor_source=source, iterations=history,
+        timings=timings, converged=converged, datum=datum_description(problem),
+        structure=structure, linearization=lin, normals=normals, factor=factor,
+        selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
+        orient_sd=orient_sd, clusters=clusters, inverses=v_inv, absent=absent)
