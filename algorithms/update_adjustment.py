@@ -10,7 +10,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
 from ..engine.sequential.extend import additions_from_tables
 from ..engine.problem.keys import ActiveFlags, apply_keys, changes, flags_from_tables, parse_keys
 from ..engine.solve.solver import SolverOptions
-from ..engine.files.state_file import load_state, restore, state_problem, state_settings
+from ..engine.files.state_file import load_state, state_problem, state_settings
+from ..engine.sequential.restore import restore
 from ..engine.sequential.block import SequentialBlock
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS

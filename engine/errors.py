@@ -32,5 +32,9 @@ class DivergenceError(AdjustmentError):
     """Gauss-Newton did not converge within the allowed iterations."""
 
 
+class UndeterminedError(AdjustmentError):
+    """A sequential removal would leave photos or points undetermined."""
+
+
 class CancelledError(AdjustmentError):
     """The user cancelled the adjustment."""

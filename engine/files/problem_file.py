@@ -9,7 +9,7 @@ from dataclasses import fields
 import numpy as np
 
 from ..geometry.frames import frame_from_description
-from ..network.adjust import GeodeticSet
+from ..problem.model import GeodeticSet
 from ..problem.model import BlockProblem, Cameras, ControlObservations, ImageObservations, Photos, Points
 
 SECTIONS = {"cameras": Cameras, "photos": Photos, "points": Points, "rays": ImageObservations,

@@ -6,7 +6,7 @@ observation, switched on or off, so that an update needs nothing else), a finger
 observations (ids, values and sigmas of every image measurement, control point and geodetic
 observation, the cameras and the frame, not the active flags) against which edited input
 layers are checked, the active flags, the estimates and the settings of the run (JSON). The
-factorization is not stored: :func:`restore` rebuilds it from the estimates by a Gauss-Newton
+factorization is not stored: :func:`engine.sequential.restore.restore` rebuilds it from the estimates by a Gauss-Newton
 confirmation step (one formation and factorization of the normal equations instead of the
 iterations from the approximations). Written atomically: a temporary file in the same folder,
 then ``os.replace``.
@@ -19,9 +19,6 @@ import numpy as np
 
 from ..errors import InputError
 from ..files.problem_file import problem_from_arrays, problem_to_arrays
-from ..sequential.block import SequentialBlock
-from ..solve.solver import adjust
-from ..problem.estimates import BlockState
 
 FORMAT = "seqadjust-state"
 VERSION = 2
@@ -115,20 +112,3 @@ def state_problem(data):
         raise InputError("STATE", "the state file is damaged: its observations do not match its "
                          "fingerprint")
     return problem
-
-
-def restore(problem, data, options=None, progress=None, is_cancelled=None):
-    """A :class:`SequentialBlock` at the saved state, for a problem built from the same inputs
-    (the saved active flags are applied to it); ``progress`` and ``is_cancelled`` as for
-    :func:`engine.solve.solver.adjust`."""
-    if str(data["fingerprint"]) != fingerprint(problem):
-        raise InputError("STATE", "the state file does not belong to these inputs (photos, "
-                         "points, measurements, control or geodetic observations differ from "
-                         "those it was written for; only the active flags may change)")
-    problem.rays.active[:] = data["rays_active"]
-    problem.control.active[:] = data["control_active"]
-    if problem.geodetic is not None:
-        problem.geodetic.active[:] = data["geodetic_active"]
-    start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
-                       data["orient"].copy())
-    return SequentialBlock(problem, adjust(problem, options, progress, is_cancelled, start=start), options)

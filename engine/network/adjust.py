@@ -6,45 +6,16 @@ factored by a sparse LU with a fill-reducing ordering, and the marginal covarian
 points come from solves on blocks of unit columns, never from a dense inverse. Point unknowns
 are corrections in each point's level axes (east, north, up), as in the block adjustment.
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from ..errors import DatumDefectError, DivergenceError, InputError
+from ..problem.model import GeodeticSet, NetworkProblem  # noqa: F401 - the network's problem
 from ..geometry.geodetic import ANGLE, AZIMUTH, DIRECTION, HDIFF, HDIST, KINDS, SLOPE, ZENITH
 from ..linearize.geodetic_block import linearize_geodetic, whitening
-
-
-@dataclass
-class GeodeticSet:
-    """Geodetic observations, values in radians and metres, one row each."""
-    ids: np.ndarray
-    kind: np.ndarray        # int, geodetic.KINDS
-    station: np.ndarray     # int point index
-    target: np.ndarray
-    backsight: np.ndarray   # int, -1 when not an angle
-    value: np.ndarray
-    sigma: np.ndarray
-    set_index: np.ndarray   # int, -1 when not a direction
-    hi: np.ndarray
-    ht: np.ndarray
-    active: np.ndarray
-    set_ids: np.ndarray = None
-    cov_groups: list = None   # [(indices (d,), covariance (d, d) in radians / metres)]
-
-
-@dataclass
-class NetworkProblem:
-    point_ids: np.ndarray
-    approx: np.ndarray      # (m, 3) block frame, NaN where unknown
-    unknown: np.ndarray     # (m, 3) bool: component adjusted
-    prior_sigma: np.ndarray  # (m, 3) weighted coordinate priors (m), 0 = none
-    observations: GeodeticSet
-    frame: object
-    datum_points: np.ndarray = None   # (m,) bool: points of the minimum-trace datum (free network)
-    warnings: list = field(default_factory=list)
 
 
 @dataclass

@@ -10,7 +10,7 @@ from ..errors import InputError
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..geometry.geodetic import (ANGLE, ANGULAR, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, KIND_CODES, SLOPE,
                        ZENITH)
-from ..network.adjust import GeodeticSet, NetworkProblem
+from ..problem.model import GeodeticSet, NetworkProblem
 from ..problem.tables import first_duplicate
 
 ANGLE_UNITS = ("deg", "gon", "rad", "dms")

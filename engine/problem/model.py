@@ -86,6 +86,36 @@ class ControlObservations:
 
 
 @dataclass
+class GeodeticSet:
+    """Geodetic observations, values in radians and metres, one row each."""
+    ids: np.ndarray
+    kind: np.ndarray        # int, geodetic.KINDS
+    station: np.ndarray     # int point index
+    target: np.ndarray
+    backsight: np.ndarray   # int, -1 when not an angle
+    value: np.ndarray
+    sigma: np.ndarray
+    set_index: np.ndarray   # int, -1 when not a direction
+    hi: np.ndarray
+    ht: np.ndarray
+    active: np.ndarray
+    set_ids: np.ndarray = None
+    cov_groups: list = None   # [(indices (d,), covariance (d, d) in radians / metres)]
+
+
+@dataclass
+class NetworkProblem:
+    point_ids: np.ndarray
+    approx: np.ndarray      # (m, 3) block frame, NaN where unknown
+    unknown: np.ndarray     # (m, 3) bool: component adjusted
+    prior_sigma: np.ndarray  # (m, 3) weighted coordinate priors (m), 0 = none
+    observations: GeodeticSet
+    frame: object
+    datum_points: np.ndarray = None   # (m,) bool: points of the minimum-trace datum (free network)
+    warnings: list = field(default_factory=list)
+
+
+@dataclass
 class BlockProblem:
     cameras: Cameras
     photos: Photos
@@ -95,7 +125,7 @@ class BlockProblem:
     frame: object
     warnings: list = field(default_factory=list)
     excluded_points: list = field(default_factory=list)
-    geodetic: Optional[object] = None      # engine.network.adjust.GeodeticSet, or None
+    geodetic: Optional[GeodeticSet] = None
     geodetic_units: Optional[np.ndarray] = None
 
     @property

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..problem.model import KIND_COMPONENTS, KIND_NAMES
-from ..sequential.block import UndeterminedError
+from ..errors import UndeterminedError
 
 
 @dataclass

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import norm
 
-from ..sequential.block import UndeterminedError
+from ..errors import UndeterminedError
 from ..quality.statistics import observation_statistics, ray_cofactors
 
 

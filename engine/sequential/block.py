@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..marginals.covariance import photo_cofactors, point_cofactors, slot_blocks
-from ..errors import AdjustmentError, InputError
+from ..errors import InputError, UndeterminedError
 from ..problem.model import KIND_COMPONENTS, KIND_FULL
 from ..reduced.schur import back_substitute, reduce_points, reduced_rhs
 from ..solve.solver import SolverOptions, _apply_step, adjust
@@ -44,10 +44,6 @@ from ..solve.solver import SolverOptions, _apply_step, adjust
 MAX_CHAIN_RANK = 120      # corrections kept before the reduced system is refactorized
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 EIG_TOL = 1e-10           # eigenvalues of D below this (relative) are rounding
-
-
-class UndeterminedError(AdjustmentError):
-    """A removal would leave photos or points undetermined."""
 
 
 @dataclass
@@ -403,7 +399,7 @@ class SequentialBlock:
         """New photos: oriented by resection on the block's current points, appended to the
         ordering as a border with the placeholder block C (the median of the photos' diagonal
         normal blocks: the same scale); returns the Woodbury items that remove C again."""
-        from ..geometry.resection import resect_photos
+        from ..solve.resection import resect_photos
         prob = self.problem
         t = len(photos)
         cur = self.state()
@@ -441,7 +437,7 @@ class SequentialBlock:
 
     def _grow(self, m_old, ray_idx, ctrl_idx):
         """Arrays of the block extended by appended rays, control rows and points."""
-        from ..geometry.intersection import intersect_points, intersect_with_height
+        from ..solve.intersection import intersect_points, intersect_with_height
         from ..linearize.normals import linearize
         from ..problem.model import ControlObservations, ImageObservations
         prob, lin = self.problem, self.lin

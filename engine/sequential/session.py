@@ -9,7 +9,8 @@ from ..geometry.geodetic import KINDS as GEODETIC_KINDS
 from ..problem.keys import ActiveFlags, apply_keys, changes, control_keys, geodetic_keys, ray_keys
 from ..problem.model import KIND_CHECK, KIND_NAMES
 from ..solve.solver import SolverOptions
-from ..files.state_file import load_state, restore, save_state, state_problem, state_settings
+from ..files.state_file import load_state, save_state, state_problem, state_settings
+from .restore import restore
 
 
 @dataclass

@@ -17,7 +17,7 @@ from ..reduced.blocktridiag import SingularBlockError
 from ..marginals.covariance import photo_cofactors, point_cofactors
 from ..solve.datum import check_datum
 from ..errors import CancelledError, DivergenceError, SingularSystemError
-from ..geometry.intersection import intersect_points, intersect_with_height
+from ..solve.intersection import intersect_points, intersect_with_height
 from ..linearize.normals import form_normals, linearize, observation_counts
 from ..problem.model import KIND_NAMES
 from ..reduced.structure import ReducedStructure
@@ -132,7 +132,8 @@ def _complete_from_geodetic(problem, points):
     missing = np.isnan(points).any(axis=1)
     if not missing.any():
         return points
-    from ..network.adjust import NetworkProblem, approximate
+    from ..network.adjust import approximate
+    from ..problem.model import NetworkProblem
     unknown = np.zeros(points.shape, dtype=bool)
     unknown[missing] = True
     net = NetworkProblem(problem.points.ids, points, unknown, np.zeros(points.shape),

@@ -257,7 +257,8 @@ def test_geodetic_observation_joining_a_new_point_to_a_network_is_readjusted():
 
 def test_state_file_round_trip_and_mismatch(tables, base, tmp_path):
     from engine.errors import InputError
-    from engine.files.state_file import load_state, restore, save_state
+    from engine.files.state_file import load_state, save_state
+    from engine.sequential.restore import restore
     seq = new_block(tables, base)
     rays = well_observed_rays(seq.problem)[:3]
     seq.update(rays_off=rays)

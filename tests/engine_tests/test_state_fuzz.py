@@ -13,7 +13,8 @@ from engine.problem.build import build_problem, tables_from_simulation
 from engine.errors import InputError
 from engine.simulate import SimulationSpec, simulate_block
 from engine.solve.solver import adjust
-from engine.files.state_file import load_state, restore, save_state, state_problem, state_settings
+from engine.files.state_file import load_state, save_state, state_problem, state_settings
+from engine.sequential.restore import restore
 
 SPEC = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=40, approx_position_error=2.0,
                       approx_angle_error=0.5, seed=5, crs="EPSG:32632", centre=(600000.0, 5100000.0),

@@ -1,0 +1,24 @@
+"""A sequential block at a saved state: the factorization rebuilt by one Gauss-Newton
+confirmation step from the state file's estimates (engine.files.state_file reads the file)."""
+from ..errors import InputError
+from ..files.state_file import fingerprint
+from ..problem.estimates import BlockState
+from ..solve.solver import adjust
+from .block import SequentialBlock
+
+
+def restore(problem, data, options=None, progress=None, is_cancelled=None):
+    """A :class:`SequentialBlock` at the saved state, for a problem built from the same inputs
+    (the saved active flags are applied to it); ``progress`` and ``is_cancelled`` as for
+    :func:`engine.solve.solver.adjust`."""
+    if str(data["fingerprint"]) != fingerprint(problem):
+        raise InputError("STATE", "the state file does not belong to these inputs (photos, "
+                         "points, measurements, control or geodetic observations differ from "
+                         "those it was written for; only the active flags may change)")
+    problem.rays.active[:] = data["rays_active"]
+    problem.control.active[:] = data["control_active"]
+    if problem.geodetic is not None:
+        problem.geodetic.active[:] = data["geodetic_active"]
+    start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
+                       data["orient"].copy())
+    return SequentialBlock(problem, adjust(problem, options, progress, is_cancelled, start=start), options)
