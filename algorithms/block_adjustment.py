@@ -154,12 +154,13 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "photos": self.read_table(parameters, context, feedback, "PHOTOS", [k for k, _ in PHOTO_FIELDS],
                                       geometry_xyz=True)}
         photo_ids = engine_errors(lambda: tables["photos"].ids("photo_id")) if tables["photos"] else []
+        checked = MeasurementCheck(photo_ids)
         tables.update({
             # each slice of measurements is checked as it is read: a bad row of a large table is
             # refused at once, not after reading (and holding) all of it
             "measurements": self.read_table(parameters, context, feedback, "MEASUREMENTS",
                                             [k for k, _ in MEASUREMENT_FIELDS],
-                                            check=MeasurementCheck(photo_ids)),
+                                            check=checked),
             "control": self.read_table(parameters, context, feedback, "CONTROL", [k for k, _ in CONTROL_FIELDS],
                                        geometry_xyz=True),
             "geodetic": self.read_table(parameters, context, feedback, "GEODETIC",
@@ -178,7 +179,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             image_sigma=self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             default_sigma_xy=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
-            geodetic=tables["geodetic"], covariance=tables["covariance"]))
+            geodetic=tables["geodetic"], covariance=tables["covariance"], measured=checked.columns()))
         for w in problem.warnings:
             warn(feedback, w)
         feedback.pushInfo(self.tr("{} photos, {} points, {} image measurements").format(

@@ -53,10 +53,11 @@ class MeasurementCheck:
     def __init__(self, photo_ids):
         self.photo_ids = photo_ids
         self.hashes = np.zeros(0, dtype=np.int64)
-        self.slices = []       # (photo ids, point ids, rows) of earlier slices, for confirmation
+        self.slices = []       # measurement_columns of each slice, for confirmation and columns()
 
     def __call__(self, part):
-        ph, pt = measurement_columns(part, self.photo_ids)[:2]
+        cols = measurement_columns(part, self.photo_ids)
+        ph, pt = cols[:2]
         h = np.fromiter((hash(k) for k in zip(ph.tolist(), pt.tolist())), dtype=np.int64, count=len(ph))
         dup = first_duplicate(h)
         if dup is not None:
@@ -65,23 +66,32 @@ class MeasurementCheck:
                 raise part.error(f"point {pt[dup]!r} is measured twice in photo {ph[dup]!r}", dup, "point_id")
         hit = np.flatnonzero(np.isin(h, self.hashes))
         for i in hit:
-            for a, b, _ in self.slices:
-                if np.any((a == ph[i]) & (b == pt[i])):
+            for earlier in self.slices:
+                if np.any((earlier[0] == ph[i]) & (earlier[1] == pt[i])):
                     raise part.error(f"point {pt[i]!r} is measured twice in photo {ph[i]!r}", i, "point_id")
         self.hashes = np.union1d(self.hashes, h)
-        self.slices.append((ph, pt, part.rows))
+        self.slices.append(cols)
+
+    def columns(self):
+        """What :func:`measurement_columns` gives for the whole table read so far (the slices
+        checked, joined: build_problem need not check them again)."""
+        if not self.slices:
+            return None
+        return tuple(np.concatenate([s[k] for s in self.slices]) for k in range(len(self.slices[0])))
 
 
 def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
                   units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0,
-                  geodetic=None, covariance=None):
+                  geodetic=None, covariance=None, measured=None):
     """Validate the tables and build the problem.
 
     cameras/photos/measurements/control are :class:`engine.problem.tables.Table`; ``frame`` is
     "local" or "geodetic" (then ``crs`` is required); ``units`` "mm" or "px" for the
     measurements (the sigma field is in those units too); ``image_sigma`` (mm) is used where a
     measurement has no sigma. ``geodetic``: optional GEODETIC table (engine.problem.geodetic_tables):
-    its points join the block, those without rays as survey points.
+    its points join the block, those without rays as survey points. ``measured``: the
+    :func:`measurement_columns` of ``measurements`` already checked while reading
+    (MeasurementCheck.columns), for the photo ids of ``photos``.
     """
     warnings = []
     # cameras
@@ -120,10 +130,11 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         ph_cam[i] = cam_index[c]
     ph_xyz = np.stack([photos.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
     ph_ang = np.radians(np.stack([photos.numbers(k) for k in ("omega", "phi", "kappa")], axis=-1))
-    ph_index = {p: i for i, p in enumerate(ph_ids)}
 
     # measurements
-    m_photo_ids, m_point_ids, xs, ys, sig, active, m_photo = measurement_columns(measurements, ph_ids)
+    if measured is None or len(measured[0]) != measurements.n:
+        measured = measurement_columns(measurements, ph_ids)
+    m_photo_ids, m_point_ids, xs, ys, sig, active, m_photo = measured
     given_xy = np.stack([xs, ys], axis=-1)
     if units == "px":
         c = ph_cam[m_photo]
