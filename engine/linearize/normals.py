@@ -1,9 +1,13 @@
 """Linearization of all observations and the normal equations by blocks.
 
-Notation of the project's engine notes (shared/docs/engine-notes.md beside the repository, not
-shipped): per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3);
-U_j = sum_p B' P B (6x6), V_p = sum_j C' P C (3x3), W_jp = B' P C (6x3), g = A' P l.
-Nothing of size (all unknowns)^2 is formed.
+Per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3) (Triggs et al., Bundle adjustment
+- a modern synthesis, section 6.1); U_j = sum_p B' P B (6x6), V_p = sum_j C' P C (3x3),
+W_jp = B' P C (6x3), g = A' P l; control priors add diag(1/sigma^2) to V_p in the point's level
+axes; fixed components lose their unknowns. Nothing of size (all unknowns)^2 is formed.
+
+The pieces every normal-equation assembly uses (the adjustment here, the sequential engine for
+one point at a time) are written once: :func:`whitened_rays`, :func:`control_weights`,
+:func:`add_control`, :func:`hold_fixed`.
 """
 from dataclasses import dataclass
 
@@ -40,6 +44,48 @@ class Normals:
     VC: list = None      # per cluster group: (P, u, u) normal blocks of the clusters
     gC: list = None      # per cluster group: (P, u)
     WC: list = None      # per cluster group: (P, n, 6, u) photo-cluster coupling blocks
+
+
+def whitened_rays(jac_photo, jac_point, residual, weight):
+    """The rays' rows whitened by their weights P = diag(weight): (P^1/2 B, P^1/2 C, P^1/2 l), so
+    that the normal blocks are plain Gram products of them."""
+    sw = np.sqrt(weight)
+    return jac_photo * sw[:, :, None], jac_point * sw[:, :, None], sw * residual
+
+
+def control_weights(control, rows=None):
+    """(weight (g, 3), fixed (g, 3)) of the control rows (all, or ``rows``): 1/sigma^2 on the
+    components an active row constrains with sigma > 0, and the components it holds fixed
+    (sigma <= 0); zero and False elsewhere."""
+    comp = control.components()
+    sigma = control.sigma
+    if rows is not None:
+        comp, sigma = comp[rows], sigma[rows]
+    weighted = comp & (sigma > 0)
+    weight = np.zeros(comp.shape)
+    weight[weighted] = 1.0 / sigma[weighted] ** 2
+    return weight, comp & (sigma <= 0)
+
+
+def add_control(V, g_point, point, weight, residual):
+    """Control priors on the points' own level-frame components: V_p += diag(w), g_p += w l;
+    returns their share w l^2 of v'Pv. ``point`` (g,) indexes V (m, 3, 3) and g_point (m, 3)."""
+    i3 = np.arange(3)
+    np.add.at(V, (point[:, None], i3[None, :], i3[None, :]), weight)
+    np.add.at(g_point, point, weight * residual)
+    return float(np.sum(weight * residual ** 2))
+
+
+def hold_fixed(W, V, g_point, fixed, ray_point):
+    """Fixed point components (m, 3) lose their unknowns, in place: no coupling to the photos
+    (W of their rays, ``ray_point`` (k,)), unit diagonal and no other entry in V, zero g."""
+    if not fixed.any():
+        return
+    W *= ~fixed[ray_point][:, None, :]
+    V[fixed[:, :, None] | fixed[:, None, :]] = 0.0
+    idx = np.nonzero(fixed)
+    V[idx[0], idx[1], idx[1]] = 1.0
+    g_point[fixed] = 0.0
 
 
 def sum_by(index, values, n):  # used where no layout is at hand (intersection)
@@ -85,28 +131,14 @@ def form_normals(problem, lin, fixed, structure, geodetic=None):
     U and V are Gram matrices of the weighted Jacobian rows of each photo / point, formed as
     batched products over the layouts of ``structure``. ``geodetic``: (residual, A, weight) of
     the geodetic observations (engine.linearize.geodetic_block), which go into the cluster blocks."""
-    sw = np.sqrt(lin.weight)
-    rb = lin.jac_photo * sw[:, :, None]
-    rc = lin.jac_point * sw[:, :, None]
-    wr = sw * lin.residual
+    rb, rc, wr = whitened_rays(lin.jac_photo, lin.jac_point, lin.residual, lin.weight)
     U = structure.gram_per_photo(rb)
     g_photo = structure.sum_per_photo(np.matmul(np.swapaxes(rb, 1, 2), wr[:, :, None])[:, :, 0])
     V, g_point = structure.gram_per_point(rc, wr)
     W = np.matmul(np.swapaxes(rb, 1, 2), rc)
     cost = float(np.sum(wr ** 2))
-    # control priors act on the point's own level-frame components: diagonal in those axes
-    cp = problem.control.point
-    cw = lin.control_weight
-    i3 = np.arange(3)
-    np.add.at(V, (cp[:, None], i3[None, :], i3[None, :]), cw)
-    np.add.at(g_point, cp, cw * lin.control_residual)
-    cost += float(np.sum(cw * lin.control_residual ** 2))
-    if fixed.any():
-        W *= ~fixed[problem.rays.point][:, None, :]
-        V[fixed[:, :, None] | fixed[:, None, :]] = 0.0
-        idx = np.nonzero(fixed)
-        V[idx[0], idx[1], idx[1]] = 1.0
-        g_point[fixed] = 0.0
+    cost += add_control(V, g_point, problem.control.point, lin.control_weight, lin.control_residual)
+    hold_fixed(W, V, g_point, fixed, problem.rays.point)
     VC = gC = WC = None
     if structure.cluster_groups:
         VC, gC, gcost = _cluster_normals(structure, V, g_point, fixed, geodetic, len(V))

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.stats import chi2, norm
 
 from ..problem.model import KIND_CHECK
+from ..marginals.covariance import ray_cofactor
 
 
 @dataclass
@@ -68,16 +69,14 @@ def global_test(vpv, dof, alpha):
 def photo_point_cross(structure, z, normals, inverses, ray_photo):
     """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1; for a point
     of a geodetic network the network's columns of -sum_j' Z_jj' WC_j' VC^-1."""
-    from ..marginals.covariance import slot_blocks
+    from ..marginals.covariance import both_orientations, inverse_times_couplings
     v_inv, vc_inv = inverses
     W = normals.W
     out = np.full(W.shape, np.nan)
-    zs = slot_blocks(structure, z)
-    both = np.concatenate([zs, np.swapaxes(zs, 1, 2)])
+    both = both_orientations(structure, z)
     for g in structure.groups:
         y = np.matmul(W[g.rays], v_inv[g.points][:, None])              # (P, n, 6, 3)
-        blocks = both[g.full_slot + structure.n_slots * g.full_trans]    # (P, n, n, 6, 6)
-        out[g.rays] = -np.matmul(blocks, y[:, None]).sum(axis=2)
+        out[g.rays] = -inverse_times_couplings(structure, both, g, y)
     cl = structure.clusters
     if cl is None:
         return out
@@ -89,8 +88,7 @@ def photo_point_cross(structure, z, normals, inverses, ray_photo):
         if not len(mine) or not g.n:
             continue
         y = np.matmul(normals.WC[k], vc_inv[k][:, None])                 # (P, n, 6, u)
-        blocks = both[g.full_slot + structure.n_slots * g.full_trans]
-        zy = np.matmul(blocks, y[:, None]).sum(axis=2)                   # (P, n, 6, u)
+        zy = inverse_times_couplings(structure, both, g, y)              # (P, n, 6, u)
         pos = structure.cluster_pos_in[net[mine]]
         keys = (np.arange(len(g.clusters))[:, None] * n_photos + g.photos).ravel()
         order = np.argsort(keys)
@@ -109,11 +107,8 @@ def ray_cofactors(problem, result, q_jp=None):
     if q_jp is None:
         z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
         q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
-    B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
-    cross = np.matmul(np.matmul(B, q_jp), np.swapaxes(C, 1, 2))
-    return (np.matmul(np.matmul(B, result.photo_cov[rays.photo] / scale), np.swapaxes(B, 1, 2))
-            + np.matmul(np.matmul(C, result.point_cov[rays.point] / scale), np.swapaxes(C, 1, 2))
-            + cross + np.swapaxes(cross, 1, 2))
+    return ray_cofactor(lin.jac_photo, lin.jac_point, result.photo_cov[rays.photo] / scale,
+                        result.point_cov[rays.point] / scale, q_jp)
 
 
 def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,

@@ -5,11 +5,26 @@ r = g_photo - W V^-1 g_point;  S dx_photo = r;  dx_p = V_p^-1 (g_p - sum_j W_jp'
 (Brown 1958; Triggs et al., Bundle adjustment - a modern synthesis, section 6.1).
 With V_p^-1 = L_p L_p' and Z_jp = W_jp L_p, the point p contributes Z_p Z_p' where Z_p stacks
 the Z_jp of its rays: one batched product per group of points with the same number of rays.
+:func:`elimination` is that term for any unknowns eliminated with their normal block (a point,
+a geodetic network): the batched system here and the sequential engine's changes of single
+points and networks (engine.sequential) call it.
 """
 import numpy as np
 
 from ..errors import SingularSystemError
 from ..geometry.small import cholesky3, inverse3
+
+
+def elimination(W, L, g=None):
+    """The Schur complement terms of unknowns eliminated with their normal block V, coupled to
+    the photos by W (..., 6n, u), V^-1 = L L' given by L (..., u, u):
+        W V^-1 W' = Z Z'  (Z = W L),   and with ``g`` (..., u)   W V^-1 g = Z (L' g).
+    Batched over the leading axes; returns Z Z' (..., 6n, 6n), or (Z Z', W V^-1 g)."""
+    Z = np.matmul(W, L)
+    zz = np.matmul(Z, np.swapaxes(Z, -1, -2))
+    if g is None:
+        return zz
+    return zz, np.matmul(Z, np.matmul(np.swapaxes(L, -1, -2), g[..., None]))[..., 0]
 
 
 def point_inverses(V, damping=0.0):
@@ -48,13 +63,12 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         V = V.copy()
         V[~single] = np.eye(3)
     v_inv = point_inverses(V, damping)
-    z = np.matmul(normals.W, cholesky3(v_inv)[ray_point])
+    chol = cholesky3(v_inv)
     sums = np.zeros((structure.n_slots, 36))
     sums[structure.diag_slot] += U.reshape(-1, 36)
     for g in structure.groups:
         P, n = len(g.points), g.n
-        zg = z[g.rays].reshape(P, 6 * n, 3)
-        r = np.matmul(zg, np.swapaxes(zg, 1, 2)).reshape(P, n, 6, n, 6)
+        r = elimination(normals.W[g.rays].reshape(P, 6 * n, 3), chol[g.points]).reshape(P, n, 6, n, 6)
         sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
     vc_inv = []
     pair_blocks = []
@@ -68,9 +82,7 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         inv, ln = _cluster_inverses(vc, g)
         vc_inv.append(inv)
         if n:
-            wc = normals.WC[k]                                            # (P, n, 6, u)
-            zc = np.matmul(wc.reshape(P, 6 * n, u), ln)
-            r = np.matmul(zc, np.swapaxes(zc, 1, 2)).reshape(P, n, 6, n, 6)
+            r = elimination(normals.WC[k].reshape(P, 6 * n, u), ln).reshape(P, n, 6, n, 6)
             pair_blocks.append(r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36))
     if pair_blocks:
         sums -= structure.cluster_to_slots @ np.concatenate(pair_blocks)

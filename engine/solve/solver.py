@@ -18,7 +18,7 @@ from ..marginals.covariance import photo_cofactors, point_cofactors
 from ..solve.datum import check_datum
 from ..errors import CancelledError, DivergenceError, SingularSystemError
 from ..solve.intersection import intersect_points, intersect_with_height
-from ..linearize.normals import form_normals, linearize, observation_counts
+from ..linearize.normals import control_weights, form_normals, linearize, observation_counts
 from ..problem.model import KIND_NAMES
 from ..reduced.structure import ReducedStructure
 from ..solve.results import BlockResult, IterationRecord
@@ -45,12 +45,8 @@ def weights(problem):
     rays = problem.rays
     ray_w = np.where(rays.active[:, None], 1.0 / rays.sigma ** 2, 0.0)
     ctrl = problem.control
-    comp = ctrl.components()
-    weighted = comp & (ctrl.sigma > 0)
-    ctrl_w = np.zeros(comp.shape)
-    ctrl_w[weighted] = 1.0 / ctrl.sigma[weighted] ** 2
+    ctrl_w, fix_rows = control_weights(ctrl)
     fixed = np.zeros((len(problem.points.ids), 3), dtype=bool)
-    fix_rows = comp & (ctrl.sigma <= 0)
     fixed[ctrl.point[fix_rows.any(axis=1)]] |= fix_rows[fix_rows.any(axis=1)]
     return ray_w, ctrl_w, fixed
 
