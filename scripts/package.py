@@ -1,7 +1,6 @@
 """Builds dist/seqadjust.zip for QGIS "Install from ZIP": the plugin folder as seqadjust/, without
 tests, benchmarks, scripts, CI files or caches (run: make package)."""
 import os
-import subprocess
 import sys
 import zipfile
 

@@ -35,6 +35,18 @@ def wrap(a):
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
+def set_orientation(station, target, direction, level=None):
+    """Orientation unknown of a direction set from its directions (k,) to known points: the
+    circular mean o = atan2(mean sin(a - r), mean cos(a - r)) of azimuth a = atan2(de, dn) minus
+    direction r. station, target (k, 3); ``level`` (k, 3, 3) block -> level frame at the
+    station (None: the first two axes are east and north)."""
+    d = target - station
+    if level is not None:
+        d = np.einsum("kij,kj->ki", level, d)
+    diff = np.arctan2(d[:, 0], d[:, 1]) - direction
+    return float(np.arctan2(np.sin(diff).mean(), np.cos(diff).mean()))
+
+
 def _horizontal(level, d):
     """(de, dn, du) and the derivatives of the horizontal distance and azimuth by d."""
     loc = np.einsum("kij,kj->ki", level, d)

@@ -13,8 +13,8 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from ..errors import DatumDefectError, DivergenceError, InputError
-from ..problem.model import GeodeticSet, NetworkProblem  # noqa: F401 - the network's problem
-from ..geometry.geodetic import ANGLE, AZIMUTH, DIRECTION, HDIFF, HDIST, KINDS, SLOPE, ZENITH
+from .approximate import approximate
+from ..geometry.geodetic import set_orientation
 from ..linearize.geodetic_block import linearize_geodetic, whitening
 
 
@@ -33,137 +33,6 @@ class NetworkResult:
     variance_factor: float
     datum: str = ""
     defect: int = 0
-
-
-def approximate(problem):
-    """Approximate coordinates where missing, repeated until nothing new can be computed:
-    oriented rays (direction sets oriented on their known targets, azimuths, angles from a
-    known backsight) with a horizontal or slope distance give polar points; two or more rays
-    from known stations intersect; heights follow from slope distances with zenith angles,
-    horizontal distances with zenith angles, or levelled height differences.
-    Raises naming the points that stay unknown."""
-    x = problem.approx.copy()
-    o = problem.observations
-    act = o.active
-    _from_coordinate_observations(problem, x)
-    for _ in range(len(x) + 2):
-        known_h = ~np.isnan(x[:, :2]).any(axis=1)
-        known_z = ~np.isnan(x[:, 2])
-        before = (known_h.sum(), known_z.sum())
-        rays = _oriented_rays(o, x, known_h)
-        dist = {}
-        for i in np.flatnonzero(act & np.isin(o.kind, (HDIST, SLOPE))):
-            for key in ((o.station[i], o.target[i]), (o.target[i], o.station[i])):
-                if o.kind[i] == HDIST or key not in dist:
-                    dist[key] = (o.kind[i], o.value[i])
-        zen = {(o.station[i], o.target[i]): (o.value[i], i)
-               for i in np.flatnonzero(act & (o.kind == ZENITH))}
-        by_target = {}
-        for s_, t, az in rays:
-            by_target.setdefault(t, []).append((s_, az))
-        for t, lst in by_target.items():
-            if known_h[t]:
-                continue
-            polar = [(s_, az, dist[(s_, t)]) for s_, az in lst if (s_, t) in dist]
-            if polar:
-                s_, az, (kind, val) = polar[0]
-                z = zen.get((s_, t))
-                h = val if kind == HDIST else val * (np.sin(z[0]) if z is not None else 1.0)
-                x[t, :2] = x[s_, :2] + h * np.array([np.sin(az), np.cos(az)])
-            elif len({s_ for s_, _ in lst}) >= 2:
-                x[t, :2] = _intersect(x, lst)
-            else:
-                continue
-            known_h[t] = True
-        # heights
-        for (s_, t), (z, i) in zen.items():
-            for a, b, sign in ((s_, t, 1.0), (t, s_, -1.0)):
-                if known_z[a] and not known_z[b] and known_h[a] and known_h[b]:
-                    kind_val = dist.get((s_, t))
-                    if kind_val is None:
-                        continue
-                    kind, val = kind_val
-                    dz = val * np.cos(z) if kind == SLOPE else np.hypot(*(x[t, :2] - x[s_, :2])) / np.tan(z)
-                    x[b, 2] = x[a, 2] + sign * (dz + o.hi[i] - o.ht[i])
-                    known_z[b] = True
-        for i in np.flatnonzero(act & (o.kind == HDIFF)):
-            s_, t = o.station[i], o.target[i]
-            if known_z[s_] and not known_z[t]:
-                x[t, 2] = x[s_, 2] + o.value[i]
-                known_z[t] = True
-            elif known_z[t] and not known_z[s_]:
-                x[s_, 2] = x[t, 2] - o.value[i]
-                known_z[s_] = True
-        if (known_h.sum(), known_z.sum()) == before:
-            break
-    horizontal_obs = np.isin(o.kind, (SLOPE, HDIST, AZIMUTH, DIRECTION, ANGLE, ZENITH))
-    used = np.zeros(len(x), dtype=bool)
-    used[o.station[horizontal_obs]] = True
-    used[o.target[horizontal_obs]] = True
-    missing = [str(problem.point_ids[i]) for i in np.flatnonzero(
-        (np.isnan(x[:, :2]).any(axis=1) & (problem.unknown[:, :2].any(axis=1) | used))
-        | (np.isnan(x[:, 2]) & problem.unknown[:, 2]))]
-    if missing:
-        raise InputError("POINTS", "no approximate coordinates could be computed for: "
-                         + ", ".join(missing[:30]) + "; give approximations in the POINTS table")
-    x[np.isnan(x)] = 0.0
-    return x
-
-
-def _from_coordinate_observations(problem, x):
-    """Observed coordinates (and vectors from known points) as approximations."""
-    from ..geometry.geodetic import COORDINATE_KINDS, VECTOR_KINDS
-    o = problem.observations
-    rc, oc = problem.frame.cartesian()
-    for _ in range(3):
-        for i in np.flatnonzero(o.active & np.isin(o.kind, COORDINATE_KINDS + VECTOR_KINDS)):
-            c = (o.kind[i] - COORDINATE_KINDS[0]) % 3
-            if abs(rc[c, c]) < 1 - 1e-9:
-                continue    # Earth-centred axes: not one block axis; left to the other methods
-            sign = rc[c, c]
-            p = o.station[i] if o.kind[i] in COORDINATE_KINDS else o.target[i]
-            if not np.isnan(x[p, c]):
-                continue
-            if o.kind[i] in COORDINATE_KINDS:
-                x[p, c] = sign * (o.value[i] - oc[c])
-            elif not np.isnan(x[o.station[i], c]):
-                x[p, c] = x[o.station[i], c] + sign * o.value[i]
-
-
-def _oriented_rays(o, x, known_h):
-    """(station, target, azimuth) of every ray whose azimuth is known now."""
-    act = o.active
-    rays = []
-    for s in np.unique(o.set_index[(o.set_index >= 0) & act]):
-        members = np.flatnonzero((o.set_index == s) & act)
-        ok = members[known_h[o.target[members]] & known_h[o.station[members]]]
-        if not len(ok):
-            continue
-        d = x[o.target[ok], :2] - x[o.station[ok], :2]
-        diff = np.arctan2(d[:, 0], d[:, 1]) - o.value[ok]
-        orient = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
-        rays += [(o.station[i], o.target[i], o.value[i] + orient) for i in members
-                 if known_h[o.station[i]]]
-    rays += [(o.station[i], o.target[i], o.value[i])
-             for i in np.flatnonzero(act & (o.kind == AZIMUTH)) if known_h[o.station[i]]]
-    for i in np.flatnonzero(act & (o.kind == ANGLE)):
-        s, b = o.station[i], o.backsight[i]
-        if known_h[s] and known_h[b]:
-            d = x[b, :2] - x[s, :2]
-            rays.append((s, o.target[i], np.arctan2(d[0], d[1]) + o.value[i]))
-    return rays
-
-
-def _intersect(x, rays):
-    """Least-squares intersection of horizontal rays (station, azimuth)."""
-    a = np.zeros((2, 2))
-    b = np.zeros(2)
-    for s, az in rays:
-        d = np.array([np.sin(az), np.cos(az)])
-        p = np.eye(2) - np.outer(d, d)
-        a += p
-        b += p @ x[s, :2]
-    return np.linalg.solve(a, b)
 
 
 def linearize(problem, x, orient):
@@ -188,9 +57,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     orient = np.zeros(n_sets)
     for s in range(n_sets):
         sel = np.flatnonzero(o.set_index == s)
-        d = x[o.target[sel], :2] - x[o.station[sel], :2]
-        diff = np.arctan2(d[:, 0], d[:, 1]) - o.value[sel]
-        orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+        orient[s] = set_orientation(x[o.station[sel]], x[o.target[sel]], o.value[sel])
     white = whitening(o)
     w = o.active.astype(float)       # unit weights of the whitened rows
     prior = problem.prior_sigma
@@ -396,44 +263,3 @@ def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256):
         e[cols, np.arange(len(cols))] = 1.0
         qo[a:a + len(cols)] = lu.solve(e)[cols, np.arange(len(cols))]
     return 0.5 * (q + np.swapaxes(q, 1, 2)), qo
-
-
-def problem_from_gama(net, frame):
-    """A NetworkProblem from engine.files.gama.GamaNetwork (values already in radians and metres)."""
-    p = net.points
-    ids = p["point_id"]
-    index = {pid: i for i, pid in enumerate(ids)}
-    o = net.observations
-    for col in ("station", "target"):
-        for i, pid in enumerate(o[col]):
-            if pid not in index:
-                raise InputError("GEODETIC", f"unknown point {pid!r}", row=i + 1, field=col)
-    approx = np.stack([p["X"], p["Y"], p["Z"]], -1).astype(float)
-    unknown = np.zeros((len(ids), 3), dtype=bool)
-    unknown[:, :2] = (p["adj_xy"] & ~p["fix_xy"])[:, None]
-    unknown[:, 2] = p["adj_z"] & ~p["fix_z"]
-    kinds = np.array([KINDS.index(k) for k in o["kind"]], dtype=int)
-    set_ids, set_index = np.unique(np.array([s if s is not None else "" for s in o["set_id"]],
-                                            dtype=str), return_inverse=True)
-    has = np.array([s is not None for s in o["set_id"]])
-    valid = set_ids != ""
-    remap = np.cumsum(valid) - 1
-    set_index = np.where(has, remap[set_index], -1)
-    obs = GeodeticSet(
-        ids=o["obs_id"].astype(str), kind=kinds.astype(int),
-        station=np.array([index[s] for s in o["station"]], dtype=int),
-        target=np.array([index[t] for t in o["target"]], dtype=int),
-        backsight=np.array([index[b] if b is not None else -1 for b in o["backsight"]], dtype=int),
-        value=o["value"].astype(float), sigma=o["sigma"].astype(float),
-        set_index=set_index.astype(int), hi=o["instrument_height"].astype(float),
-        ht=o["target_height"].astype(float), active=np.ones(len(kinds), dtype=bool),
-        set_ids=set_ids[valid])
-    if getattr(net, "covariances", None):
-        obs.cov_groups = []
-        for idx, cov in net.covariances:
-            obs.sigma[idx] = np.sqrt(np.diag(cov))
-            obs.cov_groups.append((idx, cov))
-    # Gama marks the points of a free network's datum by upper case adj flags ("XY", "Z")
-    datum = p["constrained"] if p["constrained"].any() else None
-    return NetworkProblem(ids, approx, unknown, np.zeros(approx.shape), obs, frame,
-                          datum_points=datum)

@@ -13,6 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ..geometry.geodetic import set_orientation
 from ..reduced.blocktridiag import SingularBlockError
 from ..marginals.covariance import photo_cofactors, point_cofactors
 from ..solve.datum import check_datum
@@ -128,7 +129,7 @@ def _complete_from_geodetic(problem, points):
     missing = np.isnan(points).any(axis=1)
     if not missing.any():
         return points
-    from ..network.adjust import approximate
+    from ..network.approximate import approximate
     from ..problem.model import NetworkProblem
     unknown = np.zeros(points.shape, dtype=bool)
     unknown[missing] = True
@@ -143,9 +144,8 @@ def _set_orientations(obs, points, frame, n_sets):
     level = frame.level_rotations(points)
     for s in range(n_sets):
         sel = np.flatnonzero(obs.set_index == s)
-        d = np.einsum("kij,kj->ki", level[obs.station[sel]], points[obs.target[sel]] - points[obs.station[sel]])
-        diff = np.arctan2(d[:, 0], d[:, 1]) - obs.value[sel]
-        orient[s] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
+        orient[s] = set_orientation(points[obs.station[sel]], points[obs.target[sel]], obs.value[sel],
+                                    level[obs.station[sel]])
     return orient
 
 
