@@ -79,7 +79,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
     # from the S^-1 blocks at every step (not with geodetic networks: their couplings differ)
     track = not seq.structure.cluster_groups and seq.statistics_current
     if track:
-        seq.ray_aqa = ray_cofactors(prob, seq.result())
+        seq.track_ray_cofactors(ray_cofactors(prob, seq.result()))
     while True:
         if is_cancelled is not None and is_cancelled():
             raise CancelledError("Data snooping cancelled by the user.")
@@ -87,7 +87,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
             report.stopped = f"MAX_REJECTIONS ({max_rejections}) reached"
             break
         stats = observation_statistics(prob, seq.result(), alpha, power, tests_only=True,
-                                       aqa=seq.ray_aqa if track else None)
+                                       aqa=seq.ray_cofactors if track else None)
         candidates = []
         for kind, idx, w in tested_values(prob, stats):
             ok = np.isfinite(w) & (w > report.critical_value)
@@ -111,7 +111,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
         else:
             report.stopped = "the remaining suspects cannot be removed"
             break
-    seq.ray_aqa = None
+    seq.track_ray_cofactors(None)
     if relinearize and report.rejections:
         # one Gauss-Newton iteration from the sequentially updated solution (which is within the
         # second order of the removals of the optimum): the final linearization and covariances

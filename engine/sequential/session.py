@@ -1,13 +1,14 @@
 """An adjustment restored from its state file, switched observation by observation (the
 interactive use behind the Observations panel): keys, the list of observations with their
 residuals, updates, saving the state again."""
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..geometry.geodetic import KINDS as GEODETIC_KINDS
-from ..problem.keys import ActiveFlags, apply_keys, changes, control_keys, geodetic_keys, ray_keys
+from ..problem.keys import control_keys, geodetic_keys, ray_keys
 from ..problem.model import KIND_CHECK, KIND_NAMES
+from ..quality.workflow import QualityOptions
 from ..solve.solver import SolverOptions
 from ..files.state_file import load_state, save_state, state_problem, state_settings
 from .restore import restore
@@ -37,7 +38,9 @@ class AdjustmentSession:
                                      variance_factor=self.settings.get("variance_factor", "a-posteriori"))
         self.block = restore(problem, data, self.options)
         self._result = self.block.result()
-        self._rows = None
+        self._rows = self._stats = None
+        # the levels of the tests: the state's ALPHA, the defaults otherwise
+        self.quality = QualityOptions(alpha=float(self.settings.get("alpha", 0.001)))
         self.rejected = {}          # residual row -> reason, of data snooping in this session
 
     def _active_row(self, i):
@@ -94,37 +97,34 @@ class AdjustmentSession:
             return None
         if self._rows is None:
             from ..quality.statistics import observation_rows, observation_statistics
-            alpha = float(self.settings.get("alpha", 0.001))
-            stats = observation_statistics(self.problem, self._result, alpha)
+            if self._stats is None:
+                self._stats = observation_statistics(self.problem, self._result, self.quality.alpha,
+                                                     self.quality.power, self.quality.alpha_global)
             # rejected by data snooping and not switched on again since
             rejected = {i: why for i, why in self.rejected.items() if not self._active_row(i)}
-            self._rows = observation_rows(self.problem, stats, alpha, rejected)
+            self._rows = observation_rows(self.problem, self._stats, self.quality.alpha, rejected)
         return self._rows
 
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
         """Switch the observations with keys ``off`` off and ``on`` on; an
         :class:`engine.sequential.block.UpdateReport`. Unknown keys: InputError; refused removals:
         UndeterminedError, nothing changed."""
-        flags = ActiveFlags.of(self.problem)
-        apply_keys(self.problem, flags, off, False, "DEACTIVATE")
-        apply_keys(self.problem, flags, on, True, "ACTIVATE")
-        report = self.block.update(**changes(self.problem, flags), relinearize=relinearize,
-                                   drop_undetermined=drop_undetermined)
+        report = self.block.switch(off, on, relinearize=relinearize, drop_undetermined=drop_undetermined)
         self._result = self.block.result()
-        self._rows = None
+        self._rows = self._stats = None
         return report
 
     def snoop(self, max_rejections=20):
-        """Data snooping on the current adjustment (engine.quality.snooping), at the state's ALPHA; the
+        """Data snooping on the current adjustment (the engine's quality workflow,
+        engine.quality.workflow), at the state's ALPHA; the
         :class:`engine.quality.snooping.SnoopingReport`."""
-        from ..quality.snooping import data_snooping
         from ..quality.snooping import rejected_rows
-        report = data_snooping(self.block, float(self.settings.get("alpha", 0.001)),
-                               max_rejections=max_rejections)
-        self.rejected.update(rejected_rows(self.problem, report))
-        self._result = self.block.result()
-        self._rows = None
-        return report
+        from ..quality.workflow import assess_quality
+        opts = replace(self.quality, blunders="eliminate", max_rejections=max_rejections)
+        out = assess_quality(self.problem, self._result, opts, lambda result: self.block)
+        self.rejected.update(rejected_rows(self.problem, out.snooping))
+        self._result, self._stats, self._rows = out.result, out.stats, None
+        return out.snooping
 
     def save(self, path):
         """Write the current state (for updateadjustment or a later session)."""

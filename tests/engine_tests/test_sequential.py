@@ -9,7 +9,8 @@ import engine.sequential.block as sequential
 from engine.problem.build import build_problem, tables_from_simulation
 from engine.simulate import SimulationSpec, simulate_block
 from engine.solve.solver import adjust
-from engine.sequential.block import SequentialBlock, UndeterminedError
+from engine.errors import UndeterminedError
+from engine.sequential.block import SequentialBlock
 
 SPEC = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, approx_position_error=2.0,
                       approx_angle_error=0.5, seed=3, crs="EPSG:32632", centre=(500000.0, 5000000.0))
@@ -157,7 +158,7 @@ def test_drift_is_measured_and_refactorizes(tables, base, monkeypatch):
     monkeypatch.setattr(sequential, "DRIFT_TOL", 0.0)
     rep = seq.update(rays_off=rays[3:])
     assert rep.method == "refactorized" and "accuracy" in rep.reason
-    assert seq.chain == [] and seq._drift() < 1e-11
+    assert seq.factor.chain == [] and seq.drift() < 1e-11
     assert_equal_to_fresh(seq, tables)
 
 

@@ -262,7 +262,7 @@ def test_ray_cofactors_kept_current_by_sequential_updates():
     from engine.quality.statistics import ray_cofactors
     p, res = _case("geodetic UTM, fixed control")
     seq = SequentialBlock(p, res)
-    seq.ray_aqa = ray_cofactors(p, seq.result())
+    seq.track_ray_cofactors(ray_cofactors(p, seq.result()))
     cnt = np.bincount(p.rays.point)
     rays = np.flatnonzero(cnt[p.rays.point] >= 4)[::13][:5]
     for i in rays[:3]:
@@ -270,6 +270,6 @@ def test_ray_cofactors_kept_current_by_sequential_updates():
     seq.update(rays_off=rays[3:], rays_on=rays[:1])
     ref = ray_cofactors(p, seq.result())
     ok = np.isfinite(ref).all(axis=(1, 2))
-    assert np.array_equal(ok, np.isfinite(seq.ray_aqa).all(axis=(1, 2)))
+    assert np.array_equal(ok, np.isfinite(seq.ray_cofactors).all(axis=(1, 2)))
     scale = np.einsum("kii->ki", np.abs(ref[ok])).max(axis=1)[:, None, None]
-    assert np.abs((seq.ray_aqa[ok] - ref[ok]) / scale).max() < 1e-9
+    assert np.abs((seq.ray_cofactors[ok] - ref[ok]) / scale).max() < 1e-9
