@@ -10,8 +10,8 @@ from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
-from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
-                            write_block_outputs, write_covariance, write_state)
+from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
+from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality
 from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
@@ -136,7 +136,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.add_fields("MEASUREMENTS", MEASUREMENT_FIELDS)
         self.add_fields("CONTROL", CONTROL_FIELDS)
         self.add_fields("GEODETIC", GEODETIC_FIELDS)
-        add_test_parameters(self)
+        add_quality_parameters(self)
         add_block_outputs(self)
 
     def process(self, parameters, context, feedback):

@@ -3,7 +3,6 @@ them, the quality computations they ask for, and writing points, ellipses, photo
 cross-validation, the report and the state file."""
 import os
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
@@ -15,6 +14,7 @@ from ..engine.problem.keys import control_keys_of, geodetic_keys_of
 from ..engine.files.report import (block_report, cross_validation_section, figures_section,
                              statistics_sections, variance_components_section)
 from ..engine.quality.snooping import rejected_rows
+from ..engine.quality.workflow import QualityOptions, QualityOutcome
 from ..engine.quality.statistics import all_w, observation_rows
 from ..engine.files.state_file import save_state
 from .base import (lines_from_segments, make_fields, points_z, polygons_from_rings,
@@ -46,23 +46,6 @@ CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "flo
               ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
-# the help of the parameters add_test_parameters declares (blockadjustment, updateadjustment)
-QUALITY_HELP = """
-<h3>Quality control</h3>
-<p><b>Blunder detection</b>: <i>report</i> (default) gives every observation's redundancy number,
-w (standardized residual, a-priori sigma0), tau (a-posteriori), MDB at ALPHA and POWER and its
-effect on the points (external reliability), the 2D test of each image measurement, and the
-global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
-<i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
-value is switched off by a sequential update, the tests are computed again, up to
-MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
-<b>Variance components</b> estimates the factor of the stated sigmas per group (image
-measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
-leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
-relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
-covariance and correlation of chosen points and photos (CSV).</p>"""
-
-
 def add_block_outputs(alg):
     """Declare the sinks, the report, the state file and the numeric outputs on ``alg``."""
     alg.addParameter(QgsProcessingParameterFeatureSink(
@@ -102,37 +85,6 @@ def add_block_outputs(alg):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
 
 
-BLUNDERS = ["off", "report", "eliminate"]
-
-
-def add_test_parameters(alg):
-    """BLUNDERS, MAX_REJECTIONS, ALPHA, POWER and ALPHA_GLOBAL of the statistical tests."""
-    from qgis.core import QgsProcessingParameterEnum, QgsProcessingParameterNumber
-    from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
-    from qgis.core import QgsProcessingParameterBoolean
-    alg.addParameter(QgsProcessingParameterEnum(
-        "BLUNDERS", alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
-                           "eliminate: data snooping)"), options=BLUNDERS, defaultValue=1))
-    alg.addParameter(QgsProcessingParameterBoolean(
-        "VARIANCE_COMPONENTS", alg.tr("Estimate variance components per observation group and apply "
-                                      "them"), defaultValue=False))
-    alg.addParameter(QgsProcessingParameterBoolean(
-        "CROSS_VALIDATION", alg.tr("Cross-validate the control (leave one out, by sequential updates)"),
-        defaultValue=False))
-    p = QgsProcessingParameterNumber("MAX_REJECTIONS", alg.tr("Maximum rejections of data snooping"),
-                                     NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
-    p.setFlags(p.flags() | FLAG_ADVANCED)
-    alg.addParameter(p)
-    for name, desc, default in (
-            ("ALPHA", "Significance level of the observation tests (w, 2D)", 0.001),
-            ("POWER", "Power of the tests, for the minimal detectable biases", 0.80),
-            ("ALPHA_GLOBAL", "Significance level of the global test", 0.05)):
-        p = QgsProcessingParameterNumber(name, alg.tr(desc), NUMBER_DOUBLE, defaultValue=default,
-                                         minValue=1e-9, maxValue=0.999999)
-        p.setFlags(p.flags() | FLAG_ADVANCED)
-        alg.addParameter(p)
-
-
 def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
     """{role: (columns in the role's field order, geometries or None)} for "points",
     "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows, residual line
@@ -167,10 +119,10 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     """Write every output of a block adjustment; returns the results dict (without the state).
 
     ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
-    ``quality_``: the :class:`Quality` (None: quality fields NULL); ``solve``: S^-1 b of the
-    current system (default the result's factor)."""
+    ``quality_``: the engine.quality.workflow.QualityOutcome (None: quality fields NULL);
+    ``solve``: S^-1 b of the current system (default the result's factor)."""
     t0 = time.perf_counter()
-    q = quality_ or Quality(result)
+    q = quality_ or QualityOutcome(result, QualityOptions(blunders="off"))
     stats, snooping, alpha = q.stats, q.snooping, q.alpha
     if scale <= 0:
         scale = automatic_ellipse_scale(result.state.points, point_rows(problem, result))
@@ -277,72 +229,6 @@ def write_state(alg, parameters, context, feedback, problem, state, settings):
     save_state(path, problem, state, settings)
     feedback.pushInfo(alg.tr("State written to {}").format(alg.outputs.final("OUTPUT_STATE")))
     return {"OUTPUT_STATE": path}
-
-
-@dataclass
-class Quality:
-    """What quality() computed for the outputs."""
-    result: object
-    stats: object = None          # engine.quality.statistics.ObservationStatistics
-    snooping: object = None       # engine.quality.snooping.SnoopingReport
-    vce: object = None            # engine.quality.vce.VarianceComponents
-    cross: object = None          # engine.quality.cross_validation.CrossValidation
-    settings: list = field(default_factory=list)
-    alpha: float = 0.001
-    block: object = None          # the SequentialBlock eliminated or cross-validated in
-
-
-def quality(alg, parameters, context, feedback, seq_factory, result, problem, options=None):
-    """Variance components (VARIANCE_COMPONENTS), then blunder detection as BLUNDERS asks,
-    then control cross-validation (CROSS_VALIDATION): a :class:`Quality`. ``seq_factory(result)``
-    gives a SequentialBlock at ``result`` (for eliminating and cross-validating); ``options``:
-    the engine.solve.solver.SolverOptions of the re-adjustments."""
-    from ..engine.quality.cross_validation import cross_validate_control
-    from ..engine.quality.snooping import data_snooping
-    from ..engine.quality.statistics import observation_statistics
-    from .base import EngineFeedback, engine_errors
-    mode = BLUNDERS[alg.parameterAsEnum(parameters, "BLUNDERS", context)]
-    q = Quality(result)
-    if alg.parameterAsBool(parameters, "VARIANCE_COMPONENTS", context):
-        from ..engine.quality.vce import estimate_variance_components
-        fb = EngineFeedback(feedback, 76, 80)
-        q.result, q.vce = engine_errors(lambda: estimate_variance_components(
-            problem, result, options, 10, fb.progress, fb.is_cancelled))
-        for name, f, r in zip(q.vce.groups, q.vce.factors, q.vce.redundancy):
-            feedback.pushInfo(alg.tr("Variance component {}: sigma factor {:.3f} (redundancy {:.1f})").format(
-                name, f, r))
-        if not q.vce.converged:
-            warn(feedback, alg.tr("Variance components did not settle in {} iterations").format(
-                q.vce.iterations))
-    q.alpha = alpha = alg.parameterAsDouble(parameters, "ALPHA", context)
-    power = alg.parameterAsDouble(parameters, "POWER", context)
-    alpha_global = alg.parameterAsDouble(parameters, "ALPHA_GLOBAL", context)
-    q.settings = [("Blunder detection", mode), ("Alpha (observation tests)", alpha), ("Power", power),
-                  ("Alpha (global test)", alpha_global)]
-    if mode == "eliminate":
-        q.block = seq_factory(q.result)
-        fb = EngineFeedback(feedback, 80, 86)
-        limit = alg.parameterAsInt(parameters, "MAX_REJECTIONS", context)
-        feedback.pushInfo(alg.tr("Data snooping at alpha {} (at most {} rejections)").format(alpha, limit))
-        q.snooping = engine_errors(lambda: data_snooping(q.block, alpha, power, limit, True, fb.progress,
-                                                         fb.is_cancelled))
-        for r in q.snooping.rejections:
-            feedback.pushInfo(alg.tr("Rejected {}: {}").format(r.key, r.reason))
-        for key, why in q.snooping.skipped:
-            warn(feedback, alg.tr("Not rejected {}: {}").format(key, why))
-        feedback.pushInfo(alg.tr("Data snooping: {} rejected in {:.2f} s; {}").format(
-            len(q.snooping.rejections), q.snooping.seconds, q.snooping.stopped))
-        q.result = q.block.result()
-        q.settings.append(("Maximum rejections", limit))
-    if alg.parameterAsBool(parameters, "CROSS_VALIDATION", context):
-        if q.block is None:
-            q.block = seq_factory(q.result)
-        fb = EngineFeedback(feedback, 86, 88)
-        q.cross = engine_errors(lambda: cross_validate_control(q.block, fb.progress, fb.is_cancelled))
-        feedback.pushInfo(alg.tr("Cross-validation of {} control point(s)").format(len(q.cross.rows)))
-    if mode != "off":
-        q.stats = engine_errors(lambda: observation_statistics(problem, q.result, alpha, power, alpha_global))
-    return q
 
 
 def write_covariance(alg, parameters, context, feedback, problem, result, solve):

@@ -3,7 +3,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException, Qgs
                        QgsProcessingOutputString, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterFile)
 
-from ..engine.files.gama import gama_tables, read_gama
+from ..engine.files.gama import read_gama
+from ..engine.files.gama_tables import gama_tables
 from .base import SeqAdjustAlgorithm, engine_errors, make_fields, warn, write_rows
 from .compat import SOURCE_VECTOR, WKB_NOGEOMETRY
 

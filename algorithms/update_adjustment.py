@@ -15,8 +15,8 @@ from ..engine.sequential.restore import restore
 from ..engine.sequential.block import SequentialBlock
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
-from .block_outputs import (QUALITY_HELP, add_block_outputs, add_test_parameters, quality,
-                            write_block_outputs, write_covariance, write_state)
+from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
+from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality, quality_options
 from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
 # what an update reads from the edited layers: ids, values (checked; those of new rows taken),
@@ -101,7 +101,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(p)
         for key, fields in EDITED_FIELDS.items():
             self.add_fields(key, fields)
-        add_test_parameters(self)
+        add_quality_parameters(self)
         add_block_outputs(self)
         self.addOutput(QgsProcessingOutputString("UPDATE_METHOD", self.tr("How the update was computed")))
         for name, desc in (("SWITCHED_OFF", "Observations switched off"),
@@ -189,8 +189,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             ("Variance factor", options.variance_factor), ("Confidence of ellipse polygons", confidence),
             ("Switched off / on / added (photos)", f"{n_off} / {n_on} / {n_added} ({n_photos})"), ("Update", method),
             ("Rank of the update", report.rank), ("Relinearization iterations", report.relinearized)]
-        if not seq.statistics_current and (self.parameterAsEnum(parameters, "BLUNDERS", context)
-                                           or self.parameterAsBool(parameters, "CROSS_VALIDATION", context)):
+        wanted = quality_options(self, parameters, context)
+        if not seq.statistics_current and (wanted.blunders != "off" or wanted.cross_validation):
             # additions without relinearization: the statistics need the new system factorized
             feedback.pushInfo(self.tr("Factorizing the system with the new observations for the statistics"))
             engine_errors(lambda: seq.relinearize("statistics", converge=True))

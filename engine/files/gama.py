@@ -23,7 +23,7 @@ AXES = {  # (x, y) -> (E, N) as a 2x2 matrix [[dE/dx, dE/dy], [dN/dx, dN/dy]]
 SUPPORTED_OBS = {"direction", "distance", "angle", "s-distance", "z-angle", "azimuth", "dh"}
 
 
-def _local(tag):
+def local_name(tag):
     return tag.rsplit("}", 1)[-1]
 
 
@@ -123,7 +123,7 @@ class _At:
         if kind is not None and issubclass(kind, (ValueError, TypeError, AttributeError, KeyError,
                                                   IndexError, StopIteration)):
             line = self.lines.line.get(id(self.el), "?")
-            raise InputError("INPUT", f"line {line}: <{_local(self.el.tag)}>: {exc}") from None
+            raise InputError("INPUT", f"line {line}: <{local_name(self.el.tag)}>: {exc}") from None
         return False
 
 
@@ -132,9 +132,9 @@ def read_gama(path):
     line and element."""
     lines = _Lines(path)
     root = lines.root
-    if _local(root.tag) != "gama-local":
-        raise InputError("INPUT", f"not a gama-local document (root element {_local(root.tag)})")
-    network = next((e for e in root if _local(e.tag) == "network"), None)
+    if local_name(root.tag) != "gama-local":
+        raise InputError("INPUT", f"not a gama-local document (root element {local_name(root.tag)})")
+    network = next((e for e in root if local_name(e.tag) == "network"), None)
     if network is None:
         raise InputError("INPUT", "no <network> element")
     axes = network.get("axes-xy", "ne").strip()
@@ -169,7 +169,7 @@ def read_gama(path):
 
     for el in network:
         with lines.at(el):
-            tag = _local(el.tag)
+            tag = local_name(el.tag)
             if tag == "description":
                 description = (el.text or "").strip()
             elif tag == "parameters":
@@ -181,7 +181,7 @@ def read_gama(path):
                     "azimuth-stdev")}
                 for item in el:
                     with lines.at(item):
-                        t = _local(item.tag)
+                        t = local_name(item.tag)
                         if t == "point":
                             pid = _required(item, "id")
                             if pid not in pts:
@@ -200,7 +200,7 @@ def read_gama(path):
                             hi0 = _float(item.get("from_dh", 0) or 0)
                             for o in item:
                                 with lines.at(o):
-                                    ot = _local(o.tag)
+                                    ot = local_name(o.tag)
                                     if ot not in SUPPORTED_OBS:
                                         unsupported.append(f"<{ot}> in <obs from={station}>")
                                         continue
@@ -209,8 +209,8 @@ def read_gama(path):
                         elif t == "height-differences":
                             for o in item:
                                 with lines.at(o):
-                                    if _local(o.tag) != "dh":
-                                        unsupported.append(f"<{_local(o.tag)}> in <height-differences>")
+                                    if local_name(o.tag) != "dh":
+                                        unsupported.append(f"<{local_name(o.tag)}> in <height-differences>")
                                         continue
                                     _observation(add, "dh", o, _required(o, "from"), None, 0.0, defaults,
                                                  sigma_apr, sense, unsupported)
@@ -264,7 +264,7 @@ def _cov_values(el):
     dim, band = int(_required(el, "dim")), int(_required(el, "band"))
     if not (0 < dim <= 10000 and 0 <= band < dim):
         raise ValueError(f"cov-mat dim {dim} and band {band} do not fit")
-    vals = [_float(v) for v in (el.text or "").split()] + [_float(c.text) for c in el if _local(c.tag) == "flt"]
+    vals = [_float(v) for v in (el.text or "").split()] + [_float(c.text) for c in el if local_name(c.tag) == "flt"]
     cov = np.zeros((dim, dim))
     pos = 0
     for i in range(dim):
@@ -285,7 +285,7 @@ def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, 
     cov_el = None
     for el in item:
         with lines.at(el):
-            t = _local(el.tag)
+            t = local_name(el.tag)
             if t == "cov-mat":
                 cov_el = el
             elif t == "vec" and tag == "vectors":
@@ -387,81 +387,3 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
         unsupported.append(f"<{tag}> from {station} to {target} without stdev")
         return
     add(kind, station, target, value, sigma, hi=hi, ht=ht)
-
-
-def read_gama_result(path):
-    """Adjusted coordinates (x, y, z as Gama writes them), their standard deviations from the
-    diagonal of cov-mat (mm), dof and m0 a posteriori of a gama-local-adjustment XML file."""
-    root = ET.parse(path).getroot()
-    out = {"points": {}, "order": []}
-    for el in root.iter():
-        tag = _local(el.tag)
-        if tag in ("degrees-of-freedom", "apriori", "aposteriori", "sum-of-squares", "defect"):
-            out[tag] = float(el.text)
-        elif tag == "used":
-            out["used"] = el.text.strip()
-        elif tag == "adjusted":
-            for p in el:
-                pid = next(c.text.strip() for c in p if _local(c.tag) == "id")
-                vals = {}
-                for c in p:
-                    t = _local(c.tag)
-                    if t in ("x", "y", "z", "X", "Y", "Z"):
-                        vals[t.lower()] = float(c.text)
-                        out["order"].append((pid, t.lower()))
-                out["points"][pid] = vals
-        elif tag == "cov-mat":
-            dim = int(next(c.text for c in el if _local(c.tag) == "dim"))
-            band = int(next(c.text for c in el if _local(c.tag) == "band"))
-            flt = [float(c.text) for c in el if _local(c.tag) == "flt"]
-            diag = []
-            pos = 0
-            for i in range(dim):
-                diag.append(flt[pos])
-                pos += min(band, dim - 1 - i) + 1
-            out["cov_diag"] = np.array(diag)
-    return out
-
-
-GON = 200.0 / np.pi
-
-
-def gama_tables(net):
-    """POINTS, GEODETIC and COVARIANCE tables (user units: angles and their sigmas in gon,
-    metres, covariances in m^2) of a parsed network, as importgama writes them and
-    networkadjustment reads them."""
-    p = net.points
-    fix = np.where(p["fix_xy"], "xy", "").astype(object) + np.where(p["fix_z"], "z", "")
-    adj = np.where(p["adj_xy"], "xy", "").astype(object) + np.where(p["adj_z"], "z", "")
-    points = {"point_id": p["point_id"], "X": p["X"], "Y": p["Y"], "Z": p["Z"],
-              "fix": fix.astype(str), "adjust": adj.astype(str), "datum": p["constrained"]}
-    o = net.observations
-    angular = np.isin(o["kind"], ("direction", "angle", "zenith", "azimuth"))
-    value = o["value"].astype(float)
-    sigma = o["sigma"].astype(float)
-    cov_rows = {"obs_id_a": [], "obs_id_b": [], "value": []}
-    for idx, cov in getattr(net, "covariances", []):
-        sigma[idx] = np.sqrt(np.diag(cov))
-        for a in range(len(idx)):
-            for b in range(a + 1, len(idx)):
-                if cov[a, b] != 0.0:
-                    cov_rows["obs_id_a"].append(str(o["obs_id"][idx[a]]))
-                    cov_rows["obs_id_b"].append(str(o["obs_id"][idx[b]]))
-                    cov_rows["value"].append(float(cov[a, b]))
-    geodetic = {
-        "obs_id": o["obs_id"].astype(str), "kind": o["kind"].astype(str),
-        "station": o["station"].astype(str), "target": o["target"].astype(str),
-        "backsight": np.array(["" if b is None else b for b in o["backsight"]], dtype=str),
-        "value": np.where(angular, value * GON, value), "sigma": np.where(angular, sigma * GON, sigma),
-        "unit": np.where(angular, "gon", "m"),
-        "set_id": np.array(["" if s is None else s for s in o["set_id"]], dtype=str),
-        "instrument_height": o["instrument_height"].astype(float),
-        "target_height": o["target_height"].astype(float)}
-    correlated = np.zeros(len(o["obs_id"]), dtype=bool)
-    for idx, _ in getattr(net, "covariances", []):
-        correlated[idx] = True
-    geodetic["correlated"] = correlated
-    covariance = {"obs_id_a": np.array(cov_rows["obs_id_a"], dtype=str),
-                  "obs_id_b": np.array(cov_rows["obs_id_b"], dtype=str),
-                  "value": np.array(cov_rows["value"], dtype=float)}
-    return points, geodetic, covariance

@@ -12,7 +12,8 @@ sys.path.insert(0, HERE)
 
 from engine.errors import AdjustmentError  # noqa: E402
 from engine.geometry.frames import LocalFrame  # noqa: E402
-from engine.files.gama import AXES, read_gama, read_gama_result  # noqa: E402
+from engine.files.gama import AXES, read_gama  # noqa: E402
+from engine.files.gama_result import read_gama_result  # noqa: E402
 from engine.network.adjust import adjust_network  # noqa: E402
 from engine.network.from_gama import problem_from_gama  # noqa: E402
 from refdata import ref_path  # noqa: E402

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from engine.errors import InputError
-from engine.files.gama import AXES, gama_tables, read_gama, read_gama_result
+from engine.files.gama import AXES, read_gama
+from engine.files.gama_result import read_gama_result
+from engine.files.gama_tables import gama_tables
 from engine.problem.geodetic_tables import build_network, degrees_to_dms, dms_to_degrees, to_radians
 from engine.network.adjust import adjust_network
 from engine.problem.tables import Table

@@ -16,7 +16,8 @@ pytestmark = pytest.mark.skipif(not os.path.isdir(GAMA), reason="reference data 
 
 
 def _expected(name):
-    from seqadjust.engine.files.gama import AXES, read_gama, read_gama_result
+    from seqadjust.engine.files.gama import AXES, read_gama
+    from seqadjust.engine.files.gama_result import read_gama_result
     net = read_gama(os.path.join(GAMA, name + ".gkf"))
     return np.array(AXES[net.axes], dtype=float), read_gama_result(os.path.join(GAMA, name + ".xml"))
 

@@ -1,0 +1,108 @@
+"""The quality parameters of blockadjustment and updateadjustment, declared and read in one
+place: Processing parameters -> engine.quality.workflow.QualityOptions -> the engine's
+workflow (variance components, blunder detection, cross-validation); the messages it leaves in
+the log."""
+from ..engine.quality.workflow import BLUNDER_MODES, QualityOptions, assess_quality
+from .base import warn
+
+
+class QualityParameters:
+    """Names of the quality parameters."""
+    BLUNDERS = "BLUNDERS"
+    VARIANCE_COMPONENTS = "VARIANCE_COMPONENTS"
+    CROSS_VALIDATION = "CROSS_VALIDATION"
+    MAX_REJECTIONS = "MAX_REJECTIONS"
+    ALPHA = "ALPHA"
+    POWER = "POWER"
+    ALPHA_GLOBAL = "ALPHA_GLOBAL"
+
+
+P = QualityParameters
+
+# the help of the parameters add_quality_parameters declares (blockadjustment, updateadjustment)
+QUALITY_HELP = """
+<h3>Quality control</h3>
+<p><b>Blunder detection</b>: <i>report</i> (default) gives every observation's redundancy number,
+w (standardized residual, a-priori sigma0), tau (a-posteriori), MDB at ALPHA and POWER and its
+effect on the points (external reliability), the 2D test of each image measurement, and the
+global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
+<i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
+value is switched off by a sequential update, the tests are computed again, up to
+MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
+<b>Variance components</b> estimates the factor of the stated sigmas per group (image
+measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
+leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
+relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
+covariance and correlation of chosen points and photos (CSV).</p>"""
+
+
+def add_quality_parameters(alg):
+    """BLUNDERS, VARIANCE_COMPONENTS, CROSS_VALIDATION, MAX_REJECTIONS, ALPHA, POWER and
+    ALPHA_GLOBAL."""
+    from qgis.core import QgsProcessingParameterBoolean, QgsProcessingParameterEnum, QgsProcessingParameterNumber
+    from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
+    alg.addParameter(QgsProcessingParameterEnum(
+        P.BLUNDERS, alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
+                           "eliminate: data snooping)"), options=list(BLUNDER_MODES), defaultValue=1))
+    alg.addParameter(QgsProcessingParameterBoolean(
+        P.VARIANCE_COMPONENTS, alg.tr("Estimate variance components per observation group and apply "
+                                      "them"), defaultValue=False))
+    alg.addParameter(QgsProcessingParameterBoolean(
+        P.CROSS_VALIDATION, alg.tr("Cross-validate the control (leave one out, by sequential updates)"),
+        defaultValue=False))
+    p = QgsProcessingParameterNumber(P.MAX_REJECTIONS, alg.tr("Maximum rejections of data snooping"),
+                                     NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
+    p.setFlags(p.flags() | FLAG_ADVANCED)
+    alg.addParameter(p)
+    for name, desc, default in (
+            (P.ALPHA, "Significance level of the observation tests (w, 2D)", 0.001),
+            (P.POWER, "Power of the tests, for the minimal detectable biases", 0.80),
+            (P.ALPHA_GLOBAL, "Significance level of the global test", 0.05)):
+        p = QgsProcessingParameterNumber(name, alg.tr(desc), NUMBER_DOUBLE, defaultValue=default,
+                                         minValue=1e-9, maxValue=0.999999)
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        alg.addParameter(p)
+
+
+def quality_options(alg, parameters, context):
+    """The :class:`QualityOptions` the parameters ask for."""
+    return QualityOptions(
+        blunders=BLUNDER_MODES[alg.parameterAsEnum(parameters, P.BLUNDERS, context)],
+        alpha=alg.parameterAsDouble(parameters, P.ALPHA, context),
+        power=alg.parameterAsDouble(parameters, P.POWER, context),
+        alpha_global=alg.parameterAsDouble(parameters, P.ALPHA_GLOBAL, context),
+        max_rejections=alg.parameterAsInt(parameters, P.MAX_REJECTIONS, context),
+        variance_components=alg.parameterAsBool(parameters, P.VARIANCE_COMPONENTS, context),
+        cross_validation=alg.parameterAsBool(parameters, P.CROSS_VALIDATION, context))
+
+
+def quality(alg, parameters, context, feedback, block_of, result, problem, options=None):
+    """The engine's quality workflow as the parameters ask (engine.quality.workflow), between 76
+    and 88 % of the progress, with its messages; the
+    :class:`engine.quality.workflow.QualityOutcome`. ``block_of(result)`` gives a
+    SequentialBlock at ``result``; ``options``: the SolverOptions of the re-adjustments."""
+    from .base import EngineFeedback, engine_errors
+    opts = quality_options(alg, parameters, context)
+    if opts.blunders == "eliminate":
+        feedback.pushInfo(alg.tr("Data snooping at alpha {} (at most {} rejections)").format(
+            opts.alpha, opts.max_rejections))
+    fb = EngineFeedback(feedback, 76, 88)
+    q = engine_errors(lambda: assess_quality(problem, result, opts, block_of, options, fb.progress,
+                                             fb.is_cancelled))
+    if q.vce is not None:
+        for name, f, r in zip(q.vce.groups, q.vce.factors, q.vce.redundancy):
+            feedback.pushInfo(alg.tr("Variance component {}: sigma factor {:.3f} (redundancy {:.1f})").format(
+                name, f, r))
+        if not q.vce.converged:
+            warn(feedback, alg.tr("Variance components did not settle in {} iterations").format(
+                q.vce.iterations))
+    if q.snooping is not None:
+        for r in q.snooping.rejections:
+            feedback.pushInfo(alg.tr("Rejected {}: {}").format(r.key, r.reason))
+        for key, why in q.snooping.skipped:
+            warn(feedback, alg.tr("Not rejected {}: {}").format(key, why))
+        feedback.pushInfo(alg.tr("Data snooping: {} rejected in {:.2f} s; {}").format(
+            len(q.snooping.rejections), q.snooping.seconds, q.snooping.stopped))
+    if q.cross is not None:
+        feedback.pushInfo(alg.tr("Cross-validation of {} control point(s)").format(len(q.cross.rows)))
+    return q
