@@ -1,6 +1,6 @@
 """The outputs of a block adjustment, shared by blockadjustment and updateadjustment: declaring
-them, the quality computations they ask for, and writing points, ellipses, photos, residuals,
-cross-validation, the report and the state file."""
+them and writing points, ellipses, photos, residuals (their columns: layers.block_layers),
+cross-validation, relative ellipses, the covariance matrix, the report and the state file."""
 import os
 import time
 
@@ -8,44 +8,20 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFileDestination)
 
-from ..engine.files.output import (automatic_ellipse_scale, control_rows, ellipse_rings, geodetic_rows,
-                             photo_rows, point_rows, residual_rows, residual_vectors)
-from ..engine.problem.keys import control_keys_of, geodetic_keys_of
+from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, point_rows
 from ..engine.files.report import (block_report, cross_validation_section, figures_section,
-                             statistics_sections, variance_components_section)
-from ..engine.quality.snooping import rejected_rows
-from ..engine.quality.workflow import QualityOptions, QualityOutcome
-from ..engine.quality.statistics import all_w, observation_rows
+                                   statistics_sections, variance_components_section)
 from ..engine.files.state_file import save_state
-from .base import (lines_from_segments, make_fields, points_z, polygons_from_rings,
-                   warn, write_rows)
-from .compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
-                     WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
+from ..engine.quality.snooping import rejected_rows
+from ..engine.quality.statistics import all_w, observation_rows
+from ..engine.quality.workflow import QualityOptions, QualityOutcome
+from ..layers.block_layers import CROSS_SPEC, RELATIVE_SPEC, SPECS, STATE_FILTER, block_output_columns
+from ..layers.compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
+                             WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
+from ..layers.features import make_fields, polygons_from_rings, write_rows
+from .base import warn
 
-POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
-              ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
-              ("ellipse_b", "float"), ("ellipse_azimuth", "float"), ("n_rays", "int"),
-              ("dX", "float"), ("dY", "float"), ("dZ", "float")]
-ELLIPSE_SPEC = [("point_id", "str"), ("kind", "str"), ("confidence", "float"), ("scale", "float"),
-                ("a", "float"), ("b", "float"), ("azimuth", "float")]
-PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
-              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float"),
-              ("sX", "float"), ("sY", "float"), ("sZ", "float"), ("s_omega", "float"),
-              ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int")]
-RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
-                 ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
-                 ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
-                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool"),
-                 ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
-                 ("test_2d", "float"), ("external", "float"), ("flag", "str"), ("reason", "str")]
-STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "external", "flag", "reason")
-RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("relation", "str"), ("distance", "float"), ("a", "float"),
-                 ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("confidence", "float"),
-                 ("scale", "float")]
-CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
-              ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
-SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
-STATE_FILTER = "SeqAdjust state (*.seqstate)"
+
 def add_block_outputs(alg):
     """Declare the sinks, the report, the state file and the numeric outputs on ``alg``."""
     alg.addParameter(QgsProcessingParameterFeatureSink(
@@ -83,34 +59,6 @@ def add_block_outputs(alg):
                        ("REJECTED", "Observations rejected by data snooping"),
                        ("GLOBAL_TEST_PASSED", "Global test passed (1) or failed (0)")):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
-
-
-def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
-    """{role: (columns in the role's field order, geometries or None)} for "points",
-    "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows, residual line
-    segments and their enlargement the report uses. Points that take no part in the
-    adjustment (too few active observations) have no point and no ellipse; their measurements
-    stay among the residuals."""
-    points = point_rows(problem, result)
-    photos = photo_rows(problem, result)
-    controls = control_rows(problem, result)
-    live = np.flatnonzero(np.isfinite(result.point_cov).all(axis=(1, 2))
-                          & np.isfinite(result.state.points).all(axis=1))
-    sub = points.subset(live)
-    rings = ellipse_rings(problem.frame, result.state.points[live], sub, confidence, scale)
-    m = len(live)
-    segments, r_scale = residual_vectors(problem, result, residual_scale)
-    content = {
-        "points": ([sub.ids, sub.kind, *sub.xyz.T, *sub.sigma.T, *sub.ellipse.T, sub.n_rays,
-                    *sub.check_diff.T], points_z(sub.xyz)),
-        "ellipses": ([sub.ids, sub.kind, np.full(m, confidence), np.full(m, scale), *sub.ellipse.T],
-                     polygons_from_rings(rings)),
-        "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
-                    photos.n_points], points_z(photos.xyz)),
-        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats),
-                      lines_from_segments(segments)),
-    }
-    return content, (points, photos, controls, segments, r_scale)
 
 
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
@@ -192,35 +140,6 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     return results
 
 
-def residual_columns(problem, result, residuals, controls, stats=None):
-    """The RESIDUAL_SPEC columns: image measurements, then control, then geodetic rows;
-    ``stats``: engine.quality.statistics.observation_rows for the quality fields (None: NULL)."""
-    geo = geodetic_rows(problem, result)
-    k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
-    nan = np.full(k + g + q, np.nan)
-    none = np.full(k + g + q, None, dtype=object)
-
-    def col(image=None, control=None, geodetic=None, fill=nan):
-        out = fill.copy()
-        for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, None), geodetic)):
-            if v is not None:
-                out[sl] = v
-        return out
-    return [
-        col(residuals.key, control_keys_of(controls.ids), geodetic_keys_of(geo["obs_id"]), none),
-        col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
-            np.full(q, "geodetic"), none),
-        col(residuals.photo_id, None, None, none),
-        col(residuals.point_id, controls.ids, None, none),
-        col(residuals.v[:, 0]), col(residuals.v[:, 1]),
-        col(None, controls.v[:, 0]), col(None, controls.v[:, 1]), col(None, controls.v[:, 2]),
-        col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
-        col(None, None, geo["station"], none), col(None, None, geo["target"], none),
-        col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
-        col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))] + [
-        stats[f] if stats is not None else (none if f in ("flag", "reason") else nan) for f in STAT_FIELDS]
-
-
 def write_state(alg, parameters, context, feedback, problem, state, settings):
     """OUTPUT_STATE when asked for: {"OUTPUT_STATE": path} or {}."""
     path = alg.outputs.file("OUTPUT_STATE")
@@ -237,7 +156,7 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
     centre), omega, phi, kappa (deg); points E, N, U (m); scaled by the variance factor."""
     import csv
     from qgis.core import QgsProcessingException
-    from ..engine.marginals.covariance import full_covariance
+    from ..engine.marginals.marginals import Marginals
     from ..engine.problem.keys import parse_keys
     path = alg.outputs.file("OUTPUT_COVARIANCE")
     ids = parse_keys(alg.parameterAsString(parameters, "COVARIANCE_OF", context))
@@ -255,8 +174,7 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
     if result.absent is not None and np.any(result.absent[points]):
         raise QgsProcessingException(alg.tr("COVARIANCE_OF: points that take no part in the adjustment"))
     try:
-        q = full_covariance(result.structure, solve, result.normals, result.inverses, result.fixed,
-                            photos, points, problem.rays.photo)
+        q = Marginals.of_result(result, problem.n_sets, solve).joint(photos, points, problem.rays.photo)
     except ValueError as exc:
         raise QgsProcessingException(f"COVARIANCE_OF: {exc}") from None
     factor = result.variance_factor or 1.0

@@ -35,6 +35,37 @@ def cofactors_from_inverse(v_inv, y, zy):
     return v_inv + np.matmul(np.swapaxes(y.reshape(P, 6 * n, u), 1, 2), zy.reshape(P, 6 * n, u))
 
 
+def photo_point_cross(structure, z, normals, inverses, ray_photo):
+    """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1; for a point
+    of a geodetic network the network's columns of -sum_j' Z_jj' WC_j' VC^-1."""
+    v_inv, vc_inv = inverses
+    W = normals.W
+    out = np.full(W.shape, np.nan)
+    both = both_orientations(structure, z)
+    for g in structure.groups:
+        y = np.matmul(W[g.rays], v_inv[g.points][:, None])              # (P, n, 6, 3)
+        out[g.rays] = -inverse_times_couplings(structure, both, g, y)
+    cl = structure.clusters
+    if cl is None:
+        return out
+    ray_point = structure.ray_point
+    net = cl.of_point[ray_point]
+    n_photos = structure.n_photos
+    for k, g in enumerate(structure.cluster_groups):
+        mine = np.flatnonzero((net >= 0) & (structure.cluster_group_of[np.maximum(net, 0)] == k))
+        if not len(mine) or not g.n:
+            continue
+        y = np.matmul(normals.WC[k], vc_inv[k][:, None])                 # (P, n, 6, u)
+        zy = inverse_times_couplings(structure, both, g, y)              # (P, n, 6, u)
+        pos = structure.cluster_pos_in[net[mine]]
+        keys = (np.arange(len(g.clusters))[:, None] * n_photos + g.photos).ravel()
+        order = np.argsort(keys)
+        slot = order[np.searchsorted(keys[order], pos * n_photos + ray_photo[mine])] % g.n
+        loc = cl.point_local[ray_point[mine]][:, None] + np.arange(3)
+        out[mine] = -zy[pos[:, None], slot[:, None], :, loc].transpose(0, 2, 1)
+    return out
+
+
 def cofactors_by_solve(structure, solve, E, v_inv, width):
     """Q = V^-1 + E' S^-1 E for consecutive groups of ``width`` columns of E (n, 6, t * width),
     each the couplings Y = W V^-1 of one eliminated unit summed per photo, with v_inv

@@ -27,6 +27,7 @@ from scipy.stats import chi2, norm
 
 from ..problem.model import KIND_CHECK
 from ..marginals.covariance import ray_cofactor
+from ..marginals.marginals import Marginals
 
 
 @dataclass
@@ -66,47 +67,15 @@ def global_test(vpv, dof, alpha):
             "passed": bool(lower <= vpv <= upper)}
 
 
-def photo_point_cross(structure, z, normals, inverses, ray_photo):
-    """(k, 6, 3) Q_jp of every ray's photo and point: -sum_j' Z_jj' W_j'p V_p^-1; for a point
-    of a geodetic network the network's columns of -sum_j' Z_jj' WC_j' VC^-1."""
-    from ..marginals.covariance import both_orientations, inverse_times_couplings
-    v_inv, vc_inv = inverses
-    W = normals.W
-    out = np.full(W.shape, np.nan)
-    both = both_orientations(structure, z)
-    for g in structure.groups:
-        y = np.matmul(W[g.rays], v_inv[g.points][:, None])              # (P, n, 6, 3)
-        out[g.rays] = -inverse_times_couplings(structure, both, g, y)
-    cl = structure.clusters
-    if cl is None:
-        return out
-    ray_point = structure.ray_point
-    net = cl.of_point[ray_point]
-    n_photos = structure.n_photos
-    for k, g in enumerate(structure.cluster_groups):
-        mine = np.flatnonzero((net >= 0) & (structure.cluster_group_of[np.maximum(net, 0)] == k))
-        if not len(mine) or not g.n:
-            continue
-        y = np.matmul(normals.WC[k], vc_inv[k][:, None])                 # (P, n, 6, u)
-        zy = inverse_times_couplings(structure, both, g, y)              # (P, n, 6, u)
-        pos = structure.cluster_pos_in[net[mine]]
-        keys = (np.arange(len(g.clusters))[:, None] * n_photos + g.photos).ravel()
-        order = np.argsort(keys)
-        slot = order[np.searchsorted(keys[order], pos * n_photos + ray_photo[mine])] % g.n
-        loc = cl.point_local[ray_point[mine]][:, None] + np.arange(3)
-        out[mine] = -zy[pos[:, None], slot[:, None], :, loc].transpose(0, 2, 1)
-    return out
-
-
 def ray_cofactors(problem, result, q_jp=None):
     """(k, 2, 2) A_a Q_xx A_a' of every ray: B Q_jj B' + C Q_pp C' + B Q_jp C' + (B Q_jp C')'
-    (NaN for rays whose Q_jp is not available); ``q_jp`` from :func:`photo_point_cross`."""
-    lin, st = result.linearization, result.structure
+    (NaN for rays whose Q_jp is not available); ``q_jp`` from
+    engine.marginals.marginals.Marginals.photo_point."""
+    lin = result.linearization
     rays = problem.rays
     scale = result.variance_factor or 1.0
     if q_jp is None:
-        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
-        q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
+        q_jp = Marginals.of_result(result).photo_point(rays.photo)
     return ray_cofactor(lin.jac_photo, lin.jac_point, result.photo_cov[rays.photo] / scale,
                         result.point_cov[rays.point] / scale, q_jp)
 
@@ -117,14 +86,13 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
     ``tests_only``: without the external reliability of the rays (NaN), the costliest part
     that data snooping does not need at each step; ``aqa``: the rays' A Q_xx A' when known
     (:func:`ray_cofactors`, or kept current by a SequentialBlock), with ``tests_only``."""
-    lin, st = result.linearization, result.structure
+    lin = result.linearization
     rays, ctrl = problem.rays, problem.control
     scale = result.variance_factor or 1.0
     q_point = result.point_cov / scale
     B, C = lin.jac_photo, lin.jac_point                                  # (k, 2, 6), (k, 2, 3)
     if aqa is None or not tests_only:
-        z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
-        q_jp = photo_point_cross(st, z, result.normals, result.inverses, rays.photo)
+        q_jp = Marginals.of_result(result).photo_point(rays.photo)
         aqa = ray_cofactors(problem, result, q_jp)
         ok = np.isfinite(q_jp).all(axis=(1, 2))
     else:
@@ -186,7 +154,7 @@ def _geodetic(problem, result, d0):
     observations' covariance (correlated groups included; r_i = (Q_vv P)_ii with P the inverse
     of the active ones'; the external reliability with the observation's own weight)."""
     from ..marginals.covariance import cluster_cofactors
-    from ..linearize.geodetic_block import linearize_geodetic
+    from ..linearize.kinds import GeodeticObservations
     obs = problem.geodetic
     k = 0 if obs is None else len(obs.ids)
     r, w, mdb, ext = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
@@ -194,8 +162,7 @@ def _geodetic(problem, result, d0):
     if not k or st.clusters is None:
         return r, w, mdb, ext
     cl, m = st.clusters, len(problem.points.ids)
-    s = result.state
-    _, A = linearize_geodetic(obs, s.points, s.orient, problem.frame, result.linearization.point_level)
+    _, A = GeodeticObservations.linearize(problem, result.state, result.linearization.point_level)
     fixed_unknown = np.zeros(A.shape[1], dtype=bool)
     fixed_unknown[:3 * m] = result.fixed.ravel()
     A = A.tocoo()

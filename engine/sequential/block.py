@@ -25,7 +25,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..marginals.covariance import photo_cofactors, point_cofactors, slot_blocks
+from ..marginals.covariance import slot_blocks
+from ..marginals.marginals import Marginals
 from ..problem.model import KIND_COMPONENTS
 from ..reduced.schur import reduce_points, reduced_rhs
 from ..solve.solver import SolverOptions, adjust, apply_step
@@ -257,9 +258,10 @@ class SequentialBlock:
         factor = mat.cholesky()
         self.factor = UpdatedFactor(factor, st.size)
         z = factor.selected_inverse()
-        q, q_sets = point_cofactors(st, z, inverses, nm, self.fixed, self.problem.n_sets)
+        marginals = Marginals(st, nm, inverses, self.fixed, self.problem.n_sets, z)
+        q, q_sets = marginals.points()
         q[self.left] = np.nan
-        self.cofactors = SequentialCofactors(photo_cofactors(st, z), q, q_sets, slot_blocks(st, z).copy(),
+        self.cofactors = SequentialCofactors(marginals.photos(), q, q_sets, marginals.slots().copy(),
                                              self.cofactors.rays)
         # the current system's factorization: what statistics of the result need
         self.base = replace(self.base, normals=nm, selected_inverse=z, inverses=inverses, factor=factor,
@@ -299,10 +301,8 @@ class SequentialBlock:
     def geodetic_base(self):
         """(A, residual) of the geodetic observations at the base linearization (raw)."""
         if self._geodetic_lin is None:
-            from ..linearize.geodetic_block import linearize_geodetic
-            s = self.base.state
-            resid, A = linearize_geodetic(self.problem.geodetic, s.points, s.orient, self.problem.frame,
-                                          self.lin.point_level)
+            from ..linearize.kinds import GeodeticObservations
+            resid, A = GeodeticObservations.linearize(self.problem, self.base.state, self.lin.point_level)
             self._geodetic_lin = (A.tocsr(), resid)
         return self._geodetic_lin
 

@@ -14,14 +14,15 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..reduced.blocktridiag import SingularBlockError
-from ..marginals.covariance import photo_cofactors, point_cofactors
+from ..marginals.marginals import Marginals
 from ..solve.datum import check_datum
 from ..errors import CancelledError, DivergenceError, SingularSystemError
-from ..linearize.normals import control_weights, form_normals, linearize, observation_counts
+from ..linearize.kinds import GeodeticObservations, weights
+from ..linearize.normals import form_normals, linearize, observation_counts
 from ..problem.model import KIND_NAMES
 from ..reduced.structure import ReducedStructure
 from ..solve.results import BlockResult, IterationRecord
-from ..linearize.geodetic_block import find_clusters, linearize_geodetic, whitening
+from ..linearize.geodetic_block import find_clusters
 from ..reduced.schur import SingularClustersError, SingularPointsError, back_substitute, reduce_points
 from ..problem.estimates import BlockState
 from .initial import initial_state, snap_fixed_components
@@ -38,17 +39,6 @@ class SolverOptions:
 
 # relative rise of v'Pv taken as rounding when a step near the tolerance is rejected (adjust)
 ROUNDING = 1e-9
-
-
-def weights(problem):
-    """Ray weights (k, 2), control weights (g, 3) and the fixed components (m, 3) per point."""
-    rays = problem.rays
-    ray_w = np.where(rays.active[:, None], 1.0 / rays.sigma ** 2, 0.0)
-    ctrl = problem.control
-    ctrl_w, fix_rows = control_weights(ctrl)
-    fixed = np.zeros((len(problem.points.ids), 3), dtype=bool)
-    fixed[ctrl.point[fix_rows.any(axis=1)]] |= fix_rows[fix_rows.any(axis=1)]
-    return ray_w, ctrl_w, fixed
 
 
 def absent_points(problem, ray_w, ctrl_w, fixed):
@@ -84,18 +74,17 @@ class _Geodetic:
     """The geodetic part of the block: weights and its linearization at a state."""
 
     def __init__(self, problem):
-        self.obs = problem.geodetic
-        self.frame = problem.frame
-        if self.obs is not None:
+        self.problem = problem
+        if problem.geodetic is not None:
             # whitened rows (correlated groups too) with unit weights
-            self.white = whitening(self.obs)
-            self.w = self.obs.active.astype(float)
+            self.white = GeodeticObservations.weights(problem)
+            self.w = problem.geodetic.active.astype(float)
 
     def linearize(self, state, point_level):
         """(whitened residual, whitened design matrix, unit weights, raw residual)."""
-        if self.obs is None:
+        if self.problem.geodetic is None:
             return None
-        resid, A = linearize_geodetic(self.obs, state.points, state.orient, self.frame, point_level)
+        resid, A = GeodeticObservations.linearize(self.problem, state, point_level)
         return self.white @ resid, (self.white @ A).tocsr(), self.w, resid
 
     def cost(self, lin):
@@ -286,8 +275,9 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     z = None
     if options.covariances:
         z = factor.selected_inverse()
-        photo_cov = factor_used * photo_cofactors(structure, z)
-        q_pts, q_sets = point_cofactors(structure, z, v_inv, normals, fixed, problem.n_sets)
+        marginals = Marginals(structure, normals, v_inv, fixed, problem.n_sets, z)
+        photo_cov = factor_used * marginals.photos()
+        q_pts, q_sets = marginals.points()
         point_cov = factor_used * q_pts
         point_cov[absent] = np.nan
         orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
