@@ -5,17 +5,16 @@ Per ray (j, p) the Jacobian blocks B_jp (2x6) and C_jp (2x3) (Triggs et al., Bun
 W_jp = B' P C (6x3), g = A' P l; control priors add diag(1/sigma^2) to V_p in the point's level
 axes; fixed components lose their unknowns. Nothing of size (all unknowns)^2 is formed.
 
-The pieces every normal-equation assembly uses (the adjustment here, the sequential engine for
-one point at a time) are written once: :func:`whitened_rays`, :func:`control_weights`,
-:func:`add_control`, :func:`hold_fixed`.
+Residuals, Jacobians and weights come from the observation kinds (engine.linearize.kinds). The
+pieces every normal-equation assembly uses (the adjustment here, the sequential engine for one
+point at a time) are written once: :func:`whitened_rays`, :func:`add_control`, :func:`hold_fixed`.
 """
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..geometry.collinearity import linearize_rays
-from ..geometry.rotation import rotation_and_derivatives
+from .kinds import ControlPoints, ImageMeasurements
 
 
 @dataclass
@@ -53,20 +52,6 @@ def whitened_rays(jac_photo, jac_point, residual, weight):
     return jac_photo * sw[:, :, None], jac_point * sw[:, :, None], sw * residual
 
 
-def control_weights(control, rows=None):
-    """(weight (g, 3), fixed (g, 3)) of the control rows (all, or ``rows``): 1/sigma^2 on the
-    components an active row constrains with sigma > 0, and the components it holds fixed
-    (sigma <= 0); zero and False elsewhere."""
-    comp = control.components()
-    sigma = control.sigma
-    if rows is not None:
-        comp, sigma = comp[rows], sigma[rows]
-    weighted = comp & (sigma > 0)
-    weight = np.zeros(comp.shape)
-    weight[weighted] = 1.0 / sigma[weighted] ** 2
-    return weight, comp & (sigma <= 0)
-
-
 def add_control(V, g_point, point, weight, residual):
     """Control priors on the points' own level-frame components: V_p += diag(w), g_p += w l;
     returns their share w l^2 of v'Pv. ``point`` (g,) indexes V (m, 3, 3) and g_point (m, 3)."""
@@ -98,28 +83,14 @@ def sum_by(index, values, n):  # used where no layout is at hand (intersection)
 
 
 def linearize(problem, state, ray_weight, control_weight, frame):
-    """Linearize the collinearity and control observations at ``state``.
+    """Linearize the image and control observations at ``state`` (engine.linearize.kinds).
 
     ray_weight (k, 2) and control_weight (g, 3) already carry the active flags (0 = off)."""
-    cams = problem.cameras
-    rays = problem.rays
     photo_level = frame.level_rotations(state.centres)
     point_level = frame.level_rotations(state.points)
-    m, dm = rotation_and_derivatives(state.angles)
-    m_tot = m @ photo_level
-    dm_tot = [d @ photo_level for d in dm]
-    j, p = rays.photo, rays.point
-    cam = problem.photos.camera[j]
-    rates = frame.frame_turn_rates(state.centres)                  # (n, 2, 3), level axes
-    # in the block frame: W_c = R_j' w_c
-    turn = np.einsum("nji,ncj->nci", photo_level, rates)[j] if rates.any() else None
-    predicted, jac_photo, jac_point = linearize_rays(
-        m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
-        cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
-    residual = rays.xy - predicted
-    ctrl = problem.control
-    diff = ctrl.xyz - state.points[ctrl.point]
-    control_residual = np.einsum("gij,gj->gi", point_level[ctrl.point], diff)
+    predicted, residual, jac_photo, jac_point = ImageMeasurements.linearize(problem, state, photo_level,
+                                                                            point_level, frame)
+    control_residual = ControlPoints.linearize(problem, state, point_level)
     return Linearization(photo_level, point_level, predicted, residual, jac_photo, jac_point,
                          ray_weight, control_residual, control_weight)
 

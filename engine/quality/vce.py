@@ -59,8 +59,8 @@ def _components(problem, result, stats, groups):
     r_ray = np.nansum(stats.ray_r, axis=1)
     r_ctrl = np.nansum(stats.control_r, axis=1)
     if geo is not None:
-        from ..linearize.geodetic_block import whitening
-        white = whitening(geo) @ result.geodetic_residual       # correlated groups whitened
+        from ..linearize.kinds import GeodeticObservations
+        white = GeodeticObservations.weights(problem) @ result.geodetic_residual       # correlated groups whitened
         vpv_geo = np.where(geo.active, white ** 2, 0.0)
         r_geo = np.where(np.isfinite(stats.geodetic_r), stats.geodetic_r, 0.0)
     out = []

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..linearize.normals import add_control, control_weights, hold_fixed, whitened_rays
+from ..linearize.kinds import ControlPoints
+from ..linearize.normals import add_control, hold_fixed, whitened_rays
 from ..reduced.schur import elimination
 from .factor import Change
 
@@ -78,7 +79,7 @@ def point_part(problem, lin, ray_weight, index, p):
     g = np.einsum("kri,kr->i", rc, wr)[None]
     lpl = float(np.sum(wr ** 2))
     rows = index.control_of(p)
-    weight, fix_rows = control_weights(ctrl, rows)
+    weight, fix_rows = ControlPoints.weights(problem, rows)
     lpl += add_control(V, g, np.zeros(len(rows), dtype=np.int64), weight, lin.control_residual[rows])
     fixed = fix_rows.any(axis=0) if len(rows) else np.zeros(3, dtype=bool)
     hold_fixed(W, V, g, fixed[None], np.zeros(len(act), dtype=np.int64))

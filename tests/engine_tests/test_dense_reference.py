@@ -11,7 +11,8 @@ from engine.reduced.schur import back_substitute, reduce_points
 from engine.simulate import SimulationSpec, simulate_block
 from engine.linearize.geodetic_block import find_clusters, linearize_geodetic
 from engine.solve.initial import initial_state
-from engine.solve.solver import adjust, weights
+from engine.linearize.kinds import weights
+from engine.solve.solver import adjust
 from dense import dense_system
 
 CASES = {

@@ -9,7 +9,8 @@ from engine.geometry.geodetic import KINDS
 from engine.linearize.geodetic_block import linearize_geodetic
 from engine.linearize.normals import linearize
 from engine.simulate import SimulationSpec, simulate_block
-from engine.solve.solver import adjust, weights
+from engine.linearize.kinds import weights
+from engine.solve.solver import adjust
 
 
 @pytest.fixture(scope="module")

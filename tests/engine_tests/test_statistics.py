@@ -173,7 +173,7 @@ def test_statistics_after_sequential_updates_equal_fresh():
     b = observation_statistics(q, adjust(q))
     # exactly the dense Q_vv of the linearized system the sequential block stands for
     from dataclasses import replace
-    from engine.solve.solver import weights
+    from engine.linearize.kinds import weights
     ray_w, ctrl_w, fixed = weights(p)
     res = seq.result()
     ray_w[res.absent[p.rays.point]] = 0.0

@@ -1,0 +1,98 @@
+"""The observation kinds of a block adjustment, each with its weighting and its linearization
+(residual and Jacobians at a state) apart, as a factor and its noise model are in GTSAM:
+
+    kind            residual l = observed - predicted      Jacobians                       weighting
+    image           xy - collinearity(photo, point) (k, 2)  B (k, 2, 6), C (k, 2, 3)        1/sigma^2 per coordinate
+    control         R_p (X_control - X_p)          (g, 3)   identity (the point's level     1/sigma^2 per component;
+                                                            axes)                            sigma 0: held fixed
+    geodetic        value - predict(kind)          (k_g,)   sparse A (points, set           whitening W (1/sigma;
+                                                            orientations)                    L^-1 of correlated groups)
+
+The equations themselves are in engine.geometry (collinearity.py, geodetic.py); the normal
+equations (engine.linearize.normals) and the sequential engine take residuals, Jacobians and
+weights only from here. A new kind (camera parameters, GNSS/IMU per photo) is one more class
+with the same two methods.
+"""
+import numpy as np
+
+from ..geometry.collinearity import linearize_rays
+from ..geometry.rotation import rotation_and_derivatives
+from .geodetic_block import linearize_geodetic, whitening
+
+
+class ImageMeasurements:
+    """Image coordinates of points in photos (the rays)."""
+
+    @staticmethod
+    def weights(problem):
+        """(k, 2) 1/sigma^2 of the active rays, 0 for those switched off."""
+        rays = problem.rays
+        return np.where(rays.active[:, None], 1.0 / rays.sigma ** 2, 0.0)
+
+    @staticmethod
+    def linearize(problem, state, photo_level, point_level, frame):
+        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3)) at ``state``, the
+        corrections in the level axes at each centre and point."""
+        cams, rays = problem.cameras, problem.rays
+        m, dm = rotation_and_derivatives(state.angles)
+        m_tot = m @ photo_level
+        dm_tot = [d @ photo_level for d in dm]
+        j, p = rays.photo, rays.point
+        cam = problem.photos.camera[j]
+        rates = frame.frame_turn_rates(state.centres)                  # (n, 2, 3), level axes
+        # in the block frame: W_c = R_j' w_c
+        turn = np.einsum("nji,ncj->nci", photo_level, rates)[j] if rates.any() else None
+        predicted, jac_photo, jac_point = linearize_rays(
+            m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
+            cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
+        return predicted, rays.xy - predicted, jac_photo, jac_point
+
+
+class ControlPoints:
+    """Given coordinates of points, as priors on the points' own level-frame components."""
+
+    @staticmethod
+    def weights(problem, rows=None):
+        """(weight (g, 3), fixed (g, 3)) of the control rows (all, or ``rows``): 1/sigma^2 on the
+        components an active row constrains with sigma > 0, and the components it holds fixed
+        (sigma <= 0); zero and False elsewhere."""
+        control = problem.control
+        comp = control.components()
+        sigma = control.sigma
+        if rows is not None:
+            comp, sigma = comp[rows], sigma[rows]
+        weighted = comp & (sigma > 0)
+        weight = np.zeros(comp.shape)
+        weight[weighted] = 1.0 / sigma[weighted] ** 2
+        return weight, comp & (sigma <= 0)
+
+    @staticmethod
+    def linearize(problem, state, point_level):
+        """Residuals (g, 3) in the level axes at each point; the Jacobian is the identity."""
+        ctrl = problem.control
+        return np.einsum("gij,gj->gi", point_level[ctrl.point], ctrl.xyz - state.points[ctrl.point])
+
+
+class GeodeticObservations:
+    """Distances, directions, angles, zenith angles, azimuths, height differences, coordinates
+    and vectors between points (engine.geometry.geodetic, engine.linearize.geodetic_block)."""
+
+    @staticmethod
+    def weights(problem):
+        """Sparse W (k x k) with W C W' = I over the active observations: whitened rows carry
+        unit weights."""
+        return whitening(problem.geodetic)
+
+    @staticmethod
+    def linearize(problem, state, point_level):
+        """(residual (k,), A (k x (3m + sets)) sparse) at ``state``."""
+        return linearize_geodetic(problem.geodetic, state.points, state.orient, problem.frame, point_level)
+
+
+def weights(problem):
+    """Ray weights (k, 2), control weights (g, 3) and the fixed components (m, 3) per point."""
+    ctrl = problem.control
+    ctrl_w, fix_rows = ControlPoints.weights(problem)
+    fixed = np.zeros((len(problem.points.ids), 3), dtype=bool)
+    fixed[ctrl.point[fix_rows.any(axis=1)]] |= fix_rows[fix_rows.any(axis=1)]
+    return ImageMeasurements.weights(problem), ctrl_w, fixed
