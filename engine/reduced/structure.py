@@ -15,8 +15,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from ..reduced.blocktridiag import BlockTridiagonal, block_offsets
+from .ordering import NODE, axis_orders, partition_blocks
 
-NODE = 6               # unknowns per photo
 GROUP_BUDGET = 4e6     # doubles per batched (6n x 6n) product, bounds memory for long tracks
 
 
@@ -54,6 +54,12 @@ class ClusterGroup:
 
 
 class ReducedStructure:
+    """The layout of the reduced camera system of one problem: the photo ordering and its
+    partition into diagonal blocks (block tridiagonal), the photo-pair slots the Schur products
+    fill, the groups of points with the same number of rays (one batched product each), and
+    the geodetic networks' groups with their couplings to photos. Built once per adjustment;
+    every iteration, the covariances and the sequential engine use it."""
+
     def __init__(self, n_photos, ray_photo, ray_point, n_points, centres=None, clusters=None):
         """``centres`` (n, 3), optional: photo positions, to try orderings along the block's
         axes besides reverse Cuthill-McKee (a regular block across its strips is banded best).
@@ -61,10 +67,19 @@ class ReducedStructure:
         self.n_photos, self.n_points = n_photos, n_points
         ray_photo = np.asarray(ray_photo, dtype=np.int64)
         ray_point = np.asarray(ray_point, dtype=np.int64)
-        self.n_rays = k = len(ray_photo)
+        self.n_rays = len(ray_photo)
         self.clusters = clusters
         self.ray_point = ray_point
         in_cluster = np.zeros(n_points, dtype=bool) if clusters is None else clusters.of_point >= 0
+        self._choose_ordering(ray_photo, ray_point, in_cluster, centres)
+        self._index_rays_by_photo(ray_photo)
+        self._build_groups(ray_photo, ray_point, in_cluster)
+        self._lay_out_clusters()
+
+    def _choose_ordering(self, ray_photo, ray_point, in_cluster, centres):
+        """The photo ordering (reverse Cuthill-McKee or along the block's axes) whose partition
+        into diagonal blocks costs least, and that partition."""
+        n_photos, n_points, clusters, k = self.n_photos, self.n_points, self.clusters, self.n_rays
         # a cluster couples every photo that sees one of its points: it is one "point" here
         owner = ray_point.copy()
         if clusters is not None:
@@ -77,7 +92,7 @@ class ReducedStructure:
         coo = graph.tocoo()
         candidates = [np.asarray(reverse_cuthill_mckee(graph, symmetric_mode=True), dtype=np.int64)]
         if centres is not None and n_photos > 2:
-            candidates += _axis_orders(np.asarray(centres, dtype=float))
+            candidates += axis_orders(np.asarray(centres, dtype=float))
         best = None
         for order in candidates:
             pos = np.empty(n_photos, dtype=np.int64)
@@ -98,16 +113,21 @@ class ReducedStructure:
         self.size = n_photos * NODE
         self._diag_offset, self._sub_offset = block_offsets(self.block_sizes)
 
-        # rays per photo, padded with index k (a zero row appended by the users)
+    def _index_rays_by_photo(self, ray_photo):
+        """Rays per photo, padded with index k (a zero row appended by the users)."""
+        k = self.n_rays
         by_photo = np.argsort(ray_photo, kind="stable")
-        cnt = np.bincount(ray_photo, minlength=n_photos)
+        cnt = np.bincount(ray_photo, minlength=self.n_photos)
         start = np.r_[0, np.cumsum(cnt)[:-1]]
         kmax = int(cnt.max()) if k else 0
         slot = np.arange(kmax)[None, :]
         self.photo_rays = np.where(slot < cnt[:, None],
                                    by_photo[np.minimum(start[:, None] + slot, max(k - 1, 0))], k)
 
-        # rays per point, grouped by count (points of clusters are left to the clusters)
+    def _build_groups(self, ray_photo, ray_point, in_cluster):
+        """Points grouped by their number of rays (points of clusters are left to the
+        clusters), the clusters' groups, and the photo-pair slots they all fill."""
+        n_photos, n_points, clusters, pos = self.n_photos, self.n_points, self.clusters, self.pos
         by_point = np.argsort(ray_point, kind="stable")
         pcnt = np.bincount(ray_point, minlength=n_points)
         pstart = np.r_[0, np.cumsum(pcnt)[:-1]]
@@ -145,6 +165,11 @@ class ReducedStructure:
                                                         extra, pi, ai, bi, to_slots,
                                                         full_slot, full_trans))
         self.singles = single
+
+    def _lay_out_clusters(self):
+        """Where each cluster lives (its group, its position), the product that sums all
+        cluster pairs into slots, and the flat buffers of the cluster blocks."""
+        clusters = self.clusters
         # all cluster pairs summed into slots by one product (one per group would fill a full
         # n_slots x 36 array each time)
         if self.cluster_groups:
@@ -286,83 +311,6 @@ class ReducedStructure:
                 flat = pts[:, None] * c + np.arange(c)[None, :]
                 vec += np.bincount(flat.ravel(), weights=g_r.ravel(), minlength=m * c).reshape(m, c)
         return out if rhs is None else (out, vec)
-
-
-# Cost model of the block tridiagonal factorization and selected inverse in flops, per block of
-# m unknowns after one of m_prev: Cholesky m^3/3, the subdiagonal solve m m_prev^2 and its
-# product m^2 m_prev, about as much again for the selected inverse; plus the per-block overhead
-# of the LAPACK calls (about 60 microseconds, some 6e5 flops here).
-BLOCK_OVERHEAD = 6e5
-
-
-def _block_cost(m, m_prev):
-    return 2.0 * (m ** 3 / 3.0 + m * m_prev ** 2 + m ** 2 * m_prev) + BLOCK_OVERHEAD
-
-
-def partition_blocks(reach_to, max_sizes=32):
-    """Diagonal blocks of the cheapest block tridiagonal form of a matrix whose row i (ordering
-    position of a photo) couples down to column reach_to[i]: the rows of block k+1 may only
-    reach into blocks k and k+1. Dynamic programming over (end of a block, its size), sizes
-    up to the band (at most ``max_sizes`` distinct ones, so that the cost stays
-    O(n max_sizes^2)); the last block takes whatever size remains. Returns (bounds (nb+1,) in
-    photo positions, cost in flops)."""
-    n = len(reach_to)
-    reach_to = np.asarray(reach_to, dtype=np.int64)
-    band = int((np.arange(n) - reach_to).max(initial=0)) + 1
-    if n <= band:
-        return np.array([0, n], dtype=np.int64), float(_block_cost(NODE * n, 0.0))
-    sizes = np.unique(np.linspace(1, band, min(band, max_sizes)).round().astype(np.int64))
-    w = sizes.astype(float) * NODE
-    cost = _block_cost(w[:, None], w[None, :])        # (new size, previous size)
-    f = np.full((n + 1, len(sizes)), np.inf)   # f[e, j]: cheapest partition of [0, e) whose
-    back = np.full((n + 1, len(sizes)), -1)    # last block has size sizes[j]
-    first = sizes < n
-    f[sizes[first], np.flatnonzero(first)] = _block_cost(w[first], 0.0)
-    tail = (np.inf, None)
-    for e in range(1, n):
-        fe = f[e]
-        if not np.isfinite(fe).any():
-            continue
-        window = np.minimum.accumulate(reach_to[e:e + band])   # min reach of rows e .. e+s-1
-        # the last block: [e, n), if it is not wider than the band
-        if n - e <= band:
-            allowed = sizes >= e - window[n - e - 1]
-            c = np.where(allowed, fe + _block_cost(NODE * (n - e), w), np.inf)
-            j = int(c.argmin())
-            if c[j] < tail[0]:
-                tail = (float(c[j]), (e, j))
-        j_new = np.flatnonzero(sizes < n - e)
-        if not len(j_new):
-            continue
-        lowest = window[sizes[j_new] - 1]
-        # the previous block [e - s_prev, e) must contain that reach: s_prev >= e - lowest
-        allowed = sizes[None, :] >= (e - lowest)[:, None]
-        total = np.where(allowed, fe[None, :] + cost[j_new], np.inf)
-        best = total.argmin(axis=1)
-        val = total[np.arange(len(j_new)), best]
-        ends = e + sizes[j_new]
-        better = val < f[ends, j_new]
-        f[ends[better], j_new[better]] = val[better]
-        back[ends[better], j_new[better]] = best[better]
-    total_cost, (e, j) = tail
-    bounds = [n]
-    while j >= 0:
-        bounds.append(e)
-        e, j = e - sizes[j], back[e, j]
-    bounds.append(0)
-    return np.array(bounds[::-1], dtype=np.int64), total_cost
-
-
-def _axis_orders(centres):
-    """Photo orders along the principal axes of the projection centres (both directions of
-    sorting: major axis first, then minor axis first)."""
-    xy = centres[:, :2] - centres[:, :2].mean(axis=0)
-    _, _, vt = np.linalg.svd(xy, full_matrices=False)
-    major, minor = xy @ vt[0], xy @ vt[1]
-    # quantize the secondary key so that photos of one strip line up
-    spread = max(np.ptp(major), np.ptp(minor), 1e-9)
-    q = spread / max(np.sqrt(len(centres)), 1.0) / 4.0
-    return [np.lexsort((minor, np.round(major / q))), np.lexsort((major, np.round(minor / q)))]
 
 
 def _pairs(pr, n_photos):

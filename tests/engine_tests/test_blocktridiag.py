@@ -75,7 +75,7 @@ def test_blocks_of_different_sizes():
 
 
 def test_partition_keeps_every_coupling_within_neighbouring_blocks():
-    from engine.reduced.structure import _block_cost, partition_blocks
+    from engine.reduced.ordering import _block_cost, partition_blocks
     rng = np.random.default_rng(3)
     for _ in range(100):
         n = int(rng.integers(1, 120))
