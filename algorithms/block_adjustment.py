@@ -12,7 +12,7 @@ from ..engine.sequential.block import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
 from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality
-from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
+from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 
 FRAMES = ["geodetic", "local"]
 UNITS = ["mm", "px"]
@@ -172,7 +172,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             if tables[key] is None:
                 raise QgsProcessingException(self.tr("Input {} is missing").format(key.upper()))
         t_read = time.perf_counter()
-        crs_text = _crs_for_engine(crs) if frame == "geodetic" else None
+        crs_text = crs_for_engine(crs) if frame == "geodetic" else None
         problem = engine_errors(lambda: build_problem(
             tables["cameras"], tables["photos"], tables["measurements"], tables["control"],
             frame=frame, crs=crs_text, units=units,
@@ -229,7 +229,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         return results
 
 
-def _crs_for_engine(crs):
+def crs_for_engine(crs):
     """What pyproj gets: the authority id when there is one, else the WKT."""
     auth = crs.authid()
     if auth and ":" in auth and not auth.upper().startswith("USER"):

@@ -26,7 +26,7 @@ import tempfile
 from dataclasses import dataclass
 
 from .atomic_files import merge_geopackage_layers, move_with_sidecars
-from .compat import FLAG_OPTIONAL
+from ..layers.compat import FLAG_OPTIONAL
 from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingException,
                        QgsProcessingFeatureSourceDefinition, QgsProcessingOutputLayerDefinition,
                        QgsProcessingUtils,

@@ -5,8 +5,9 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException, Qgs
 
 from ..engine.files.gama import read_gama
 from ..engine.files.gama_tables import gama_tables
-from .base import SeqAdjustAlgorithm, engine_errors, make_fields, warn, write_rows
-from .compat import SOURCE_VECTOR, WKB_NOGEOMETRY
+from ..layers.features import make_fields, write_rows
+from .base import SeqAdjustAlgorithm, engine_errors, warn
+from ..layers.compat import SOURCE_VECTOR, WKB_NOGEOMETRY
 
 POINT_SPEC = [("point_id", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"), ("fix", "str"),
               ("adjust", "str"), ("datum", "bool")]

@@ -10,11 +10,11 @@ from ..engine.problem.geodetic_tables import build_network, from_radians
 from ..engine.network.adjust import adjust_network
 from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, precision_rows
 from ..engine.files.report import network_report
-from .base import (VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors,
-                   make_fields, points_z, polygons_from_rings, write_rows)
-from .block_adjustment import GEODETIC_FIELDS, _crs_for_engine
-from .block_outputs import ELLIPSE_SPEC, POINT_SPEC
-from .compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
+from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC
+from ..layers.features import make_fields, points_z, polygons_from_rings, write_rows
+from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors
+from .block_adjustment import GEODETIC_FIELDS, crs_for_engine
+from ..layers.compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
 
 FRAMES = ["geodetic", "local"]
 POINT_FIELDS = [("point_id", "Point id field"), ("X", "X field"), ("Y", "Y field"), ("Z", "Z field"),
@@ -108,7 +108,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         covariance = self.read_table(parameters, context, feedback, "COVARIANCE",
                                      ["obs_id_a", "obs_id_b", "value"])
         problem = engine_errors(lambda: build_network(
-            points, geodetic, frame=frame, crs=_crs_for_engine(crs) if frame == "geodetic" else None,
+            points, geodetic, frame=frame, crs=crs_for_engine(crs) if frame == "geodetic" else None,
             covariance=covariance))
         feedback.setProgress(20)
         variance = VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]

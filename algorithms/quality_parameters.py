@@ -40,7 +40,7 @@ def add_quality_parameters(alg):
     """BLUNDERS, VARIANCE_COMPONENTS, CROSS_VALIDATION, MAX_REJECTIONS, ALPHA, POWER and
     ALPHA_GLOBAL."""
     from qgis.core import QgsProcessingParameterBoolean, QgsProcessingParameterEnum, QgsProcessingParameterNumber
-    from .compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
+    from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
     alg.addParameter(QgsProcessingParameterEnum(
         P.BLUNDERS, alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
                            "eliminate: data snooping)"), options=list(BLUNDER_MODES), defaultValue=1))

@@ -6,8 +6,9 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
                        QgsProcessingParameterNumber, QgsProcessingParameterPoint)
 
 from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
-from .base import SeqAdjustAlgorithm, make_fields, points_z, write_rows
-from .compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
+from ..layers.features import make_fields, points_z, write_rows
+from .base import SeqAdjustAlgorithm
+from ..layers.compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
                      WKB_NOGEOMETRY, WKB_POINTZ)
 
 FRAMES = ["geodetic", "local"]

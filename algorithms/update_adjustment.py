@@ -17,7 +17,7 @@ from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality, quality_options
-from .compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
+from ..layers.compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
 # what an update reads from the edited layers: ids, values (checked; those of new rows taken),
 # sigmas and kinds of new rows, the active flags

@@ -4,9 +4,9 @@ file itself, so that the map shows the new ellipses at once), features of return
 added, those of points that left emptied."""
 from qgis.core import QgsFeature, QgsFeatureRequest, QgsGeometry
 
-from ..algorithms.base import python_column
-from ..algorithms.block_outputs import ELLIPSE_SPEC, PHOTO_SPEC, POINT_SPEC, RESIDUAL_SPEC
-from ..algorithms.compat import (CAP_ADD_FEATURES, CAP_CHANGE_ATTRIBUTES, CAP_CHANGE_GEOMETRIES,
+from ..layers.block_layers import ELLIPSE_SPEC, PHOTO_SPEC, POINT_SPEC, RESIDUAL_SPEC
+from ..layers.features import python_column
+from ..layers.compat import (CAP_ADD_FEATURES, CAP_CHANGE_ATTRIBUTES, CAP_CHANGE_GEOMETRIES,
                                   REQUEST_NO_GEOMETRY)
 
 # role -> (field spec, id field, whether a feature of an id no longer in the adjustment keeps its

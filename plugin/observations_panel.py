@@ -11,7 +11,7 @@ from qgis.PyQt.QtCore import (QAbstractTableModel, QModelIndex, QSortFilterProxy
 from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
                                  QPushButton, QSpinBox, QTableView, QVBoxLayout, QWidget)
 
-from ..algorithms.block_outputs import STATE_FILTER, block_output_columns
+from ..layers.block_layers import STATE_FILTER, block_output_columns
 from ..engine.errors import AdjustmentError
 from ..engine.problem.keys import control_keys_of, geodetic_keys_of, measurement_keys
 from .layer_sync import ROLES, sync_layer

@@ -27,7 +27,7 @@ class SeqAdjustPlugin:
         from qgis.PyQt.QtCore import Qt
         from qgis.PyQt.QtGui import QIcon
         from qgis.PyQt.QtWidgets import QAction
-        from ..algorithms.base import ICON
+        from ..layers.resources import ICON
         from .observations_panel import ObservationsDock
         self.dock = ObservationsDock(self.iface, self.iface.mainWindow())
         self.iface.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)

@@ -5,7 +5,7 @@ def simulate_and_adjust_model():
     from qgis.core import (QgsProcessingModelAlgorithm, QgsProcessingModelChildAlgorithm,
                            QgsProcessingModelChildParameterSource as Src, QgsProcessingModelOutput,
                            QgsProcessingModelParameter, QgsProcessingParameterNumber)
-    from seqadjust.algorithms.compat import NUMBER_INTEGER
+    from seqadjust.layers.compat import NUMBER_INTEGER
     model = QgsProcessingModelAlgorithm("simulate_and_adjust", "SeqAdjust tests")
     model.addModelParameter(QgsProcessingParameterNumber("strips", "Strips", NUMBER_INTEGER, 2),
                             QgsProcessingModelParameter("strips"))

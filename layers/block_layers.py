@@ -1,0 +1,91 @@
+"""The layers of a block adjustment (points, ellipses, photos, residuals): their fields and
+their columns and geometries from an engine result, written by blockadjustment and
+updateadjustment and kept in step by the Observations panel."""
+import numpy as np
+
+from ..engine.files.output import (control_rows, ellipse_rings, geodetic_rows, photo_rows, point_rows,
+                                   residual_rows, residual_vectors)
+from ..engine.problem.keys import control_keys_of, geodetic_keys_of
+from .features import lines_from_segments, points_z, polygons_from_rings
+
+POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
+              ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
+              ("ellipse_b", "float"), ("ellipse_azimuth", "float"), ("n_rays", "int"),
+              ("dX", "float"), ("dY", "float"), ("dZ", "float")]
+ELLIPSE_SPEC = [("point_id", "str"), ("kind", "str"), ("confidence", "float"), ("scale", "float"),
+                ("a", "float"), ("b", "float"), ("azimuth", "float")]
+PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
+              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float"),
+              ("sX", "float"), ("sY", "float"), ("sZ", "float"), ("s_omega", "float"),
+              ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int")]
+RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
+                 ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
+                 ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
+                 ("target", "str"), ("residual", "float"), ("unit", "str"), ("active", "bool"),
+                 ("redundancy", "float"), ("w", "float"), ("tau", "float"), ("mdb", "float"),
+                 ("test_2d", "float"), ("external", "float"), ("flag", "str"), ("reason", "str")]
+STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "external", "flag", "reason")
+RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("relation", "str"), ("distance", "float"), ("a", "float"),
+                 ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("confidence", "float"),
+                 ("scale", "float")]
+CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
+              ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
+SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
+STATE_FILTER = "SeqAdjust state (*.seqstate)"
+
+
+def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
+    """{role: (columns in the role's field order, geometries or None)} for "points",
+    "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows, residual line
+    segments and their enlargement the report uses. Points that take no part in the
+    adjustment (too few active observations) have no point and no ellipse; their measurements
+    stay among the residuals."""
+    points = point_rows(problem, result)
+    photos = photo_rows(problem, result)
+    controls = control_rows(problem, result)
+    live = np.flatnonzero(np.isfinite(result.point_cov).all(axis=(1, 2))
+                          & np.isfinite(result.state.points).all(axis=1))
+    sub = points.subset(live)
+    rings = ellipse_rings(problem.frame, result.state.points[live], sub, confidence, scale)
+    m = len(live)
+    segments, r_scale = residual_vectors(problem, result, residual_scale)
+    content = {
+        "points": ([sub.ids, sub.kind, *sub.xyz.T, *sub.sigma.T, *sub.ellipse.T, sub.n_rays,
+                    *sub.check_diff.T], points_z(sub.xyz)),
+        "ellipses": ([sub.ids, sub.kind, np.full(m, confidence), np.full(m, scale), *sub.ellipse.T],
+                     polygons_from_rings(rings)),
+        "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
+                    photos.n_points], points_z(photos.xyz)),
+        "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats),
+                      lines_from_segments(segments)),
+    }
+    return content, (points, photos, controls, segments, r_scale)
+
+
+def residual_columns(problem, result, residuals, controls, stats=None):
+    """The RESIDUAL_SPEC columns: image measurements, then control, then geodetic rows;
+    ``stats``: engine.quality.statistics.observation_rows for the quality fields (None: NULL)."""
+    geo = geodetic_rows(problem, result)
+    k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
+    nan = np.full(k + g + q, np.nan)
+    none = np.full(k + g + q, None, dtype=object)
+
+    def col(image=None, control=None, geodetic=None, fill=nan):
+        out = fill.copy()
+        for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, None), geodetic)):
+            if v is not None:
+                out[sl] = v
+        return out
+    return [
+        col(residuals.key, control_keys_of(controls.ids), geodetic_keys_of(geo["obs_id"]), none),
+        col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
+            np.full(q, "geodetic"), none),
+        col(residuals.photo_id, None, None, none),
+        col(residuals.point_id, controls.ids, None, none),
+        col(residuals.v[:, 0]), col(residuals.v[:, 1]),
+        col(None, controls.v[:, 0]), col(None, controls.v[:, 1]), col(None, controls.v[:, 2]),
+        col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
+        col(None, None, geo["station"], none), col(None, None, geo["target"], none),
+        col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
+        col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))] + [
+        stats[f] if stats is not None else (none if f in ("flag", "reason") else nan) for f in STAT_FIELDS]
