@@ -146,6 +146,32 @@ def datum_description(problem):
             + f"; frame: {problem.frame.name}.")
 
 
+@dataclass
+class _Setup:
+    """What the iterations need of a problem, computed once."""
+    ray_w: np.ndarray
+    ctrl_w: np.ndarray
+    fixed: np.ndarray
+    absent: np.ndarray
+    state: BlockState
+    geo: _Geodetic
+    clusters: object
+    structure: ReducedStructure
+    scale: float              # median ray length: positions' steps relative to it
+
+
+@dataclass
+class _Iterated:
+    """Where the Gauss-Newton iterations stopped."""
+    state: BlockState
+    lin: object
+    glin: object
+    normals: object
+    cost: float
+    history: list
+    converged: bool
+
+
 def adjust(problem, options=None, progress: Optional[Callable] = None,
            is_cancelled: Optional[Callable] = None, start: Optional[BlockState] = None):
     """Adjust a :class:`BlockProblem`; returns a :class:`BlockResult`.
@@ -157,10 +183,29 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     options = options or SolverOptions()
     progress = progress or (lambda f, m: None)
     is_cancelled = is_cancelled or (lambda: False)
-    frame = problem.frame
-    rays = problem.rays
     timings = {}
     t0 = time.perf_counter()
+    setup = _set_up(problem, start)
+    timings["setup"] = time.perf_counter() - t0
+    t_iter = time.perf_counter()
+    done = _iterate(problem, options, setup, progress, is_cancelled)
+    timings["iterations"] = time.perf_counter() - t_iter
+    if not done.converged and options.require_convergence:
+        last = done.history[-1]
+        raise DivergenceError(
+            f"The adjustment did not converge in {len(done.history)} iterations (last v'Pv "
+            f"{done.cost:.6g}, last step {last.max_position_step:.3g} m / "
+            f"{last.max_angle_step:.3g} rad): check the approximate orientations, "
+            "gross errors in the measurements, or raise the iteration limit. "
+            + _hints(problem, setup.state, done.state, done.lin))
+    return _finish(problem, options, setup, done, timings, t0, progress)
+
+
+def _set_up(problem, start):
+    """Weights, the points that take no part, the start state, the datum check, the geodetic
+    clusters and the reduced system's structure."""
+    frame = problem.frame
+    rays = problem.rays
     ray_w, ctrl_w, fixed = weights(problem)
     absent = absent_points(problem, ray_w, ctrl_w, fixed)
     fixed = fixed | absent[:, None]     # no unknowns: held where they are
@@ -174,7 +219,6 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         state.points[missing] = initial_state(problem).points[missing]
     if start is not None:
         snap_fixed_components(problem, state.points)
-    geo = _Geodetic(problem)
     if problem.geodetic is None or not problem.geodetic.active.any():
         # with geodetic observations (distances give scale, azimuths orientation) the datum can
         # come from them too: then the factorization tells
@@ -188,7 +232,16 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
                                  len(problem.points.ids), centres=state.centres, clusters=clusters)
     scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],
                                            axis=1)))
-    timings["setup"] = time.perf_counter() - t0
+    return _Setup(ray_w, ctrl_w, fixed, absent, state, _Geodetic(problem), clusters, structure, scale)
+
+
+def _iterate(problem, options, setup, progress, is_cancelled):
+    """Gauss-Newton from the setup's state, Levenberg-Marquardt damped when a step does not
+    lower v'Pv, to convergence or ``options.max_iterations``."""
+    frame, rays = problem.frame, problem.rays
+    ray_w, ctrl_w, fixed, structure, geo, scale = (setup.ray_w, setup.ctrl_w, setup.fixed, setup.structure,
+                                                   setup.geo, setup.scale)
+    state = setup.state
     history = []
     damping = 0.0
     lin = linearize(problem, state, ray_w, ctrl_w, frame)
@@ -199,10 +252,8 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
         raise DivergenceError("The residuals of the approximate orientations are not finite: "
                               "check for points behind a camera or approximations far off. "
                               + _hints(problem, state, state, None))
-    start_state = state
+    converged = False
     try:
-        converged = False
-        t_iter = time.perf_counter()
         for it in range(1, options.max_iterations + 1):
             if is_cancelled():
                 raise CancelledError("Adjustment cancelled by the user.")
@@ -250,23 +301,22 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
                 if damping > 1e8:
                     break
     except SingularSystemError as exc:
-        raise SingularSystemError(f"{exc} {_hints(problem, start_state, state, lin)}") from exc
-    timings["iterations"] = time.perf_counter() - t_iter
-    if not converged and options.require_convergence:
-        raise DivergenceError(
-            f"The adjustment did not converge in {len(history)} iterations (last v'Pv "
-            f"{cost:.6g}, last step {history[-1].max_position_step:.3g} m / "
-            f"{history[-1].max_angle_step:.3g} rad): check the approximate orientations, "
-            "gross errors in the measurements, or raise the iteration limit. "
-            + _hints(problem, start_state, state, lin))
+        raise SingularSystemError(f"{exc} {_hints(problem, setup.state, state, lin)}") from exc
+    return _Iterated(state, lin, glin, normals, cost, history, converged)
+
+
+def _finish(problem, options, setup, done, timings, t0, progress):
+    """The factorization at the solution, the degrees of freedom, sigma0, the marginal
+    covariances (engine.marginals.marginals) and the :class:`BlockResult`."""
     t_cov = time.perf_counter()
-    mat, rhs, v_inv, factor = _factor(problem, structure, normals)
-    n_obs, n_unk = observation_counts(problem, ray_w, ctrl_w, fixed)
-    if glin is not None:
-        n_obs += int(np.count_nonzero(glin[2]))
+    structure, fixed = setup.structure, setup.fixed
+    mat, rhs, v_inv, factor = _factor(problem, structure, done.normals)
+    n_obs, n_unk = observation_counts(problem, setup.ray_w, setup.ctrl_w, fixed)
+    if done.glin is not None:
+        n_obs += int(np.count_nonzero(done.glin[2]))
         n_unk += problem.n_sets
     dof = n_obs - n_unk
-    sigma0 = float(np.sqrt(cost / dof)) if dof > 0 else float("nan")
+    sigma0 = float(np.sqrt(done.cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:
         factor_used, source = 1.0, "a-priori"
     else:
@@ -275,21 +325,22 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     z = None
     if options.covariances:
         z = factor.selected_inverse()
-        marginals = Marginals(structure, normals, v_inv, fixed, problem.n_sets, z)
+        marginals = Marginals(structure, done.normals, v_inv, fixed, problem.n_sets, z)
         photo_cov = factor_used * marginals.photos()
         q_pts, q_sets = marginals.points()
         point_cov = factor_used * q_pts
-        point_cov[absent] = np.nan
+        point_cov[setup.absent] = np.nan
         orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
     timings["covariance"] = time.perf_counter() - t_cov
     timings["total"] = time.perf_counter() - t0
-    progress(1.0, f"Converged after {len(history)} iterations, sigma0 = {sigma0:.4g}")
+    progress(1.0, f"Converged after {len(done.history)} iterations, sigma0 = {sigma0:.4g}")
+    lin, glin = done.lin, done.glin
     return BlockResult(
-        state=state, photo_cov=photo_cov, point_cov=point_cov,
+        state=done.state, photo_cov=photo_cov, point_cov=point_cov,
         ray_residual=lin.residual, control_residual=lin.control_residual,
         sigma0=sigma0, dof=dof, n_observations=n_obs, n_unknowns=n_unk,
-        variance_factor=factor_used, variance_factor_source=source, iterations=history,
-        timings=timings, converged=converged, datum=datum_description(problem),
-        structure=structure, linearization=lin, normals=normals, factor=factor,
+        variance_factor=factor_used, variance_factor_source=source, iterations=done.history,
+        timings=timings, converged=done.converged, datum=datum_description(problem),
+        structure=structure, linearization=lin, normals=done.normals, factor=factor,
         selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
-        orient_sd=orient_sd, clusters=clusters, inverses=v_inv, absent=absent)
+        orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent)
