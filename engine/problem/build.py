@@ -94,49 +94,14 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     (MeasurementCheck.columns), for the photo ids of ``photos``.
     """
     warnings = []
-    # cameras
-    cam_ids = cameras.ids("camera_id")
-    dup = first_duplicate(cam_ids)
-    if dup is not None:
-        raise cameras.error(f"duplicate camera id {cam_ids[dup]!r}", dup, "camera_id")
-    focal = cameras.numbers("focal_mm")
-    bad = np.flatnonzero(focal <= 0)
-    if len(bad):
-        raise cameras.error("the focal length must be positive", bad[0], "focal_mm")
-    x0 = cameras.numbers("x0_mm", default=0.0)
-    y0 = cameras.numbers("y0_mm", default=0.0)
-    if units == "px":
-        w = cameras.numbers("width_px")
-        h = cameras.numbers("height_px")
-        ps = cameras.numbers("pixel_size_mm")
-        for key, col in (("width_px", w), ("height_px", h), ("pixel_size_mm", ps)):
-            bad = np.flatnonzero(col <= 0)
-            if len(bad):
-                raise cameras.error("must be positive for measurements in pixels", bad[0], key)
-    elif units != "mm":
-        raise ValueError(f"unknown measurement units {units!r}")
-    cam_index = {c: i for i, c in enumerate(cam_ids)}
-
-    # photos
-    ph_ids = photos.ids("photo_id")
-    dup = first_duplicate(ph_ids)
-    if dup is not None:
-        raise photos.error(f"duplicate photo id {ph_ids[dup]!r}", dup, "photo_id")
-    ph_cam_ids = photos.ids("camera_id")
-    ph_cam = np.empty(len(ph_ids), dtype=int)
-    for i, c in enumerate(ph_cam_ids):
-        if c not in cam_index:
-            raise photos.error(f"unknown camera id {c!r} (not in CAMERAS)", i, "camera_id")
-        ph_cam[i] = cam_index[c]
-    ph_xyz = np.stack([photos.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
-    ph_ang = np.radians(np.stack([photos.numbers(k) for k in ("omega", "phi", "kappa")], axis=-1))
-
-    # measurements
+    cam_ids, focal, x0, y0, pixels = _camera_columns(cameras, units)
+    ph_ids, ph_cam, ph_xyz, ph_ang = _photo_columns(photos, {c: i for i, c in enumerate(cam_ids)})
     if measured is None or len(measured[0]) != measurements.n:
         measured = measurement_columns(measurements, ph_ids)
     m_photo_ids, m_point_ids, xs, ys, sig, active, m_photo = measured
     given_xy = np.stack([xs, ys], axis=-1)
     if units == "px":
+        w, h, ps = pixels
         c = ph_cam[m_photo]
         xs, ys = pixels_to_mm(xs, ys, w[c], h[c], ps[c])
         sig = sig * ps[c]
@@ -147,64 +112,14 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         raise measurements.error(
             f"point {m_point_ids[dup]!r} is measured twice in photo {m_photo_ids[dup]!r}", dup,
             "point_id")
-
-    # control
-    if control is not None and control.n:
-        c_ids = control.ids("point_id")
-        dup = first_duplicate(c_ids)
-        if dup is not None:
-            raise control.error(f"duplicate control point {c_ids[dup]!r}", dup, "point_id")
-        kind_names = ([str(k).strip().lower() for k in control.columns["kind"]]
-                      if control.has("kind") else ["full"] * control.n)
-        c_kind = np.empty(control.n, dtype=int)
-        for i, k in enumerate(kind_names):
-            if k not in KIND_CODES or KIND_CODES[k] in (KIND_TIE, KIND_SURVEY):
-                raise control.error(f"unknown kind {k!r}: use full, horizontal, vertical or check",
-                                    i, "kind")
-            c_kind[i] = KIND_CODES[k]
-        c_xyz = np.stack([control.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
-        sxy = control.numbers("sigma_xy", default=default_sigma_xy)
-        sz = control.numbers("sigma_z", default=default_sigma_z)
-        for key_, col in (("sigma_xy", sxy), ("sigma_z", sz)):
-            bad = np.flatnonzero(col < 0)
-            if len(bad):
-                raise control.error("sigma must not be negative (0 means fixed)", bad[0], key_)
-        c_active = control.booleans("active", default=True)
-        c_rows = control.rows
-    else:
-        c_ids = np.zeros(0, dtype=str)
-        c_kind = np.zeros(0, dtype=int)
-        c_xyz = np.zeros((0, 3))
-        sxy = sz = np.zeros(0)
-        c_active = np.zeros(0, dtype=bool)
-        c_rows = np.zeros(0, dtype=int)
-
-    # points: every id measured; points with fewer than 2 rays (1 for control) are dropped with
-    # a warning. The choice ignores the active flags, so that the problem (and the state file's
-    # fingerprint) is the same whichever observations are switched on; points that the active
-    # observations do not determine take no part in the adjustment (engine.solve.solver.absent_points).
-    kind_of = {pid: k for pid, k in zip(c_ids, c_kind)}
-    geo_ids = set()
-    if geodetic is not None and geodetic.n:
-        for key in ("station", "target", "backsight"):
-            if geodetic.has(key):
-                geo_ids |= {str(v).strip() for v in geodetic.columns[key] if v is not None and str(v).strip()}
-    uniq = np.unique(np.r_[m_point_ids.astype(str), np.array(sorted(geo_ids), dtype=str)])
-    m_point = np.searchsorted(uniq, m_point_ids.astype(str))
-    n_rays = np.bincount(m_point, minlength=len(uniq))
-    has_geodetic = np.isin(uniq, np.array(sorted(geo_ids), dtype=str))
-    is_control = np.array([kind_of.get(pid, KIND_TIE) not in (KIND_TIE, KIND_CHECK)
-                           for pid in uniq], dtype=bool)
-    keep = (n_rays >= 2) | (is_control & (n_rays >= 1)) | has_geodetic
-    excluded = [str(p) for p in uniq[~keep]]
+    c_ids, c_kind, c_xyz, sxy, sz, c_active, c_rows = _control_columns(control, default_sigma_xy,
+                                                                       default_sigma_z)
+    pt_ids, pt_kind, keep, m_point, excluded = _select_points(m_point_ids, c_ids, c_kind, geodetic)
     if excluded:
         warnings.append(f"{len(excluded)} point(s) seen in fewer than 2 photos were excluded: "
                         + ", ".join(excluded[:50]) + (" ..." if len(excluded) > 50 else ""))
     renum = np.cumsum(keep) - 1
     sel = keep[m_point]
-    pt_ids = uniq[keep]
-    pt_kind = np.array([kind_of.get(pid, KIND_TIE) for pid in pt_ids], dtype=int)
-    pt_kind[(pt_kind == KIND_TIE) & (n_rays[keep] == 0)] = KIND_SURVEY
     pt_index = {p: i for i, p in enumerate(pt_ids)}
 
     # photos with too few points
@@ -215,7 +130,6 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         raise InputError("MEASUREMENTS", "photo(s) with fewer than "
                          f"{MIN_POINTS_PER_PHOTO} measured points cannot be oriented: {listing}")
 
-    # frame
     fr = block_frame(frame, crs, ph_xyz, c_xyz, photos, control if len(c_xyz) else None)
 
     # control rows of measured points; unmeasured control is reported, not used
@@ -248,6 +162,103 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units)
+
+
+def _camera_columns(cameras, units):
+    """(ids, focal, x0, y0, (width, height, pixel size) for pixel measurements or None) of
+    the CAMERAS table, checked."""
+    cam_ids = cameras.ids("camera_id")
+    dup = first_duplicate(cam_ids)
+    if dup is not None:
+        raise cameras.error(f"duplicate camera id {cam_ids[dup]!r}", dup, "camera_id")
+    focal = cameras.numbers("focal_mm")
+    bad = np.flatnonzero(focal <= 0)
+    if len(bad):
+        raise cameras.error("the focal length must be positive", bad[0], "focal_mm")
+    x0 = cameras.numbers("x0_mm", default=0.0)
+    y0 = cameras.numbers("y0_mm", default=0.0)
+    pixels = None
+    if units == "px":
+        pixels = (cameras.numbers("width_px"), cameras.numbers("height_px"), cameras.numbers("pixel_size_mm"))
+        for key, col in zip(("width_px", "height_px", "pixel_size_mm"), pixels):
+            bad = np.flatnonzero(col <= 0)
+            if len(bad):
+                raise cameras.error("must be positive for measurements in pixels", bad[0], key)
+    elif units != "mm":
+        raise ValueError(f"unknown measurement units {units!r}")
+    return cam_ids, focal, x0, y0, pixels
+
+
+def _photo_columns(photos, cam_index):
+    """(ids, camera index, centres (n, 3) in the input CRS, angles (n, 3) rad) of the PHOTOS
+    table, checked."""
+    ph_ids = photos.ids("photo_id")
+    dup = first_duplicate(ph_ids)
+    if dup is not None:
+        raise photos.error(f"duplicate photo id {ph_ids[dup]!r}", dup, "photo_id")
+    ph_cam = np.empty(len(ph_ids), dtype=int)
+    for i, c in enumerate(photos.ids("camera_id")):
+        if c not in cam_index:
+            raise photos.error(f"unknown camera id {c!r} (not in CAMERAS)", i, "camera_id")
+        ph_cam[i] = cam_index[c]
+    ph_xyz = np.stack([photos.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
+    ph_ang = np.radians(np.stack([photos.numbers(k) for k in ("omega", "phi", "kappa")], axis=-1))
+    return ph_ids, ph_cam, ph_xyz, ph_ang
+
+
+def _control_columns(control, default_sigma_xy, default_sigma_z):
+    """(ids, kinds, coordinates in the input CRS, sigma_xy, sigma_z, active, rows) of the
+    CONTROL table (empty without one), checked."""
+    if control is None or not control.n:
+        return (np.zeros(0, dtype=str), np.zeros(0, dtype=int), np.zeros((0, 3)), np.zeros(0), np.zeros(0),
+                np.zeros(0, dtype=bool), np.zeros(0, dtype=int))
+    c_ids = control.ids("point_id")
+    dup = first_duplicate(c_ids)
+    if dup is not None:
+        raise control.error(f"duplicate control point {c_ids[dup]!r}", dup, "point_id")
+    kind_names = ([str(k).strip().lower() for k in control.columns["kind"]]
+                  if control.has("kind") else ["full"] * control.n)
+    c_kind = np.empty(control.n, dtype=int)
+    for i, k in enumerate(kind_names):
+        if k not in KIND_CODES or KIND_CODES[k] in (KIND_TIE, KIND_SURVEY):
+            raise control.error(f"unknown kind {k!r}: use full, horizontal, vertical or check",
+                                i, "kind")
+        c_kind[i] = KIND_CODES[k]
+    c_xyz = np.stack([control.numbers(k) for k in ("X", "Y", "Z")], axis=-1)
+    sxy = control.numbers("sigma_xy", default=default_sigma_xy)
+    sz = control.numbers("sigma_z", default=default_sigma_z)
+    for key_, col in (("sigma_xy", sxy), ("sigma_z", sz)):
+        bad = np.flatnonzero(col < 0)
+        if len(bad):
+            raise control.error("sigma must not be negative (0 means fixed)", bad[0], key_)
+    return c_ids, c_kind, c_xyz, sxy, sz, control.booleans("active", default=True), control.rows
+
+
+def _select_points(m_point_ids, c_ids, c_kind, geodetic):
+    """(ids, kinds, keep (over all ids), index of every measurement's id, excluded ids): every
+    id measured or in the GEODETIC table; points with fewer than 2 rays (1 for control) and no
+    geodetic observation are excluded. The choice ignores the active flags, so that the problem
+    (and the state file's fingerprint) is the same whichever observations are switched on;
+    points that the active observations do not determine take no part in the adjustment
+    (engine.solve.solver.absent_points)."""
+    kind_of = {pid: k for pid, k in zip(c_ids, c_kind)}
+    geo_ids = set()
+    if geodetic is not None and geodetic.n:
+        for key in ("station", "target", "backsight"):
+            if geodetic.has(key):
+                geo_ids |= {str(v).strip() for v in geodetic.columns[key] if v is not None and str(v).strip()}
+    uniq = np.unique(np.r_[m_point_ids.astype(str), np.array(sorted(geo_ids), dtype=str)])
+    m_point = np.searchsorted(uniq, m_point_ids.astype(str))
+    n_rays = np.bincount(m_point, minlength=len(uniq))
+    has_geodetic = np.isin(uniq, np.array(sorted(geo_ids), dtype=str))
+    is_control = np.array([kind_of.get(pid, KIND_TIE) not in (KIND_TIE, KIND_CHECK)
+                           for pid in uniq], dtype=bool)
+    keep = (n_rays >= 2) | (is_control & (n_rays >= 1)) | has_geodetic
+    excluded = [str(p) for p in uniq[~keep]]
+    pt_ids = uniq[keep]
+    pt_kind = np.array([kind_of.get(pid, KIND_TIE) for pid in pt_ids], dtype=int)
+    pt_kind[(pt_kind == KIND_TIE) & (n_rays[keep] == 0)] = KIND_SURVEY
+    return pt_ids, pt_kind, keep, m_point, excluded
 
 
 def block_frame(frame, crs, ph_xyz, c_xyz, photos, control=None):
