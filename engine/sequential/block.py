@@ -281,8 +281,8 @@ class SequentialBlock:
         report.relinearized = len(result.iterations)
 
     def _add_by_readjusting(self, new, relinearize):
-        """Additions in a self with geodetic networks: the networks' eliminations follow the
-        self's structure, which does not know the new observations: a warm re-adjustment."""
+        """Additions in a block with geodetic networks: the networks' eliminations follow the
+        block's structure, which does not know the new observations: a warm re-adjustment."""
         t0 = time.perf_counter()
         prob = self.problem
         report = UpdateReport(rays_on=len(new.rays), control_on=len(new.control))
@@ -292,7 +292,7 @@ class SequentialBlock:
         start.angles = np.r_[start.angles, prob.photos.angles[new.photos]]
         prob.rays.active[new.rays] = True
         prob.control.active[new.control] = True
-        self._readjust("new observations in a self with geodetic networks", report,
+        self._readjust("new observations in a block with geodetic networks", report,
                        max(relinearize, 1), converge=True, start=start)
         report.seconds = time.perf_counter() - t0
         return report
