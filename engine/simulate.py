@@ -44,6 +44,10 @@ class SimulationSpec:
     # geodetic observations between neighbouring points: how many of each kind
     geodetic: dict = None              # {"slope_distance": 20, "zenith": 20, ...}
     geodetic_points: float = 0.05      # fraction of the points that stations and targets come from
+    # the lens: principal point (mm about the image centre) and distortion (engine.geometry.distortion)
+    principal_point: tuple = (0.0, 0.0)
+    distortion_model: str = "brown"
+    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2); None: none
 
 
 def _terrain(e, n, spec, phases, length):
@@ -108,8 +112,10 @@ def simulate_block(spec: SimulationSpec):
     points = frame.to_frame(true_pts_user)
     m_tot = rotation_matrix(true_angles) @ frame.level_rotations(centres)
     zeros = np.zeros(len(cand_p))
+    x0, y0 = spec.principal_point
     xy, u = project(m_tot[cand_j], centres[cand_j], points[cand_p], spec.focal_length + zeros,
-                    zeros, zeros)
+                    x0 + zeros, y0 + zeros)
+
     half = 0.49 * spec.image_format
     vis = (np.abs(xy[:, 0]) < half) & (np.abs(xy[:, 1]) < half) & (u[:, 2] < 0)
     ray_p, ray_j, ray_xy = cand_p[vis], cand_j[vis], xy[vis]
@@ -122,6 +128,12 @@ def simulate_block(spec: SimulationSpec):
     n_pts = len(true_pts_user)
     order = np.lexsort((ray_p, ray_j))
     ray_p, ray_j, ray_xy = ray_p[order], ray_j[order], ray_xy[order]
+    if spec.distortion is not None:     # what the lens makes of the projection
+        from .geometry.distortion import MODELS, distorted
+        k = len(ray_xy)
+        ray_xy = distorted(ray_xy, np.full(k, MODELS[spec.distortion_model]), np.full(k, spec.focal_length),
+                           np.full(k, x0), np.full(k, y0),
+                           np.broadcast_to(np.asarray(spec.distortion, dtype=float), (k, 7)))
     obs_xy = ray_xy + rng.normal(0, spec.image_noise, ray_xy.shape)
 
     point_ids = np.array([f"P{i + 1}" for i in range(n_pts)])
@@ -161,10 +173,15 @@ def simulate_block(spec: SimulationSpec):
     geo_table = _simulate_geodetic(spec, rng, frame, point_ids, true_pts_user, kinds, n_rays)
     tables = {
         "cameras": {"camera_id": np.array(["CAM1"]), "focal_mm": np.array([spec.focal_length]),
-                    "x0_mm": np.zeros(1), "y0_mm": np.zeros(1),
+                    "x0_mm": np.array([float(spec.principal_point[0])]),
+                    "y0_mm": np.array([float(spec.principal_point[1])]),
                     "width_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
                     "height_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
-                    "pixel_size_mm": np.array([spec.pixel_size])},
+                    "pixel_size_mm": np.array([spec.pixel_size]),
+                    **({} if spec.distortion is None else dict(
+                        {"distortion_model": np.array([spec.distortion_model])},
+                        **{name: np.array([float(v)]) for name, v in zip(
+                            ("k1", "k2", "k3", "p1", "p2", "b1", "b2"), spec.distortion)}))},
         "photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
                    "X": approx_centre[:, 0], "Y": approx_centre[:, 1], "Z": approx_centre[:, 2],
                    "omega": deg(approx_angles[:, 0]), "phi": deg(approx_angles[:, 1]),

@@ -30,6 +30,7 @@ SCHEMA = {
     _P + "meta": ("U", ()),
     _P + "cameras/ids": ("U", ("c",)), _P + "cameras/focal": ("f", ("c",)),
     _P + "cameras/x0": ("f", ("c",)), _P + "cameras/y0": ("f", ("c",)),
+    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 7)),
     _P + "photos/ids": ("U", ("n",)), _P + "photos/camera": ("iu", ("n",)),
     _P + "photos/centre": ("f", ("n", 3)), _P + "photos/angles": ("f", ("n", 3)),
     _P + "points/ids": ("U", ("m",)), _P + "points/kind": ("iu", ("m",)),
@@ -54,7 +55,7 @@ SCHEMA = {
     "centres": ("f", ("n", 3)), "angles": ("f", ("n", 3)), "points": ("f", ("m", 3)),
     "orient": ("f", ("s",)),
 }
-OPTIONAL = {"checksum", _P + "points/approx", _P + "rays/input_xy", _P + "geodetic_units", _P + "geodetic/set_ids",
+OPTIONAL = {"checksum", _P + "cameras/model", _P + "cameras/distortion", _P + "points/approx", _P + "rays/input_xy", _P + "geodetic_units", _P + "geodetic/set_ids",
             _P + "geodetic/cov_sizes", _P + "geodetic/cov_index", _P + "geodetic/cov_values"}
 GEODETIC = {name for name in SCHEMA if name.startswith(_P + "geodetic")} - OPTIONAL
 # which member's length defines each count
@@ -201,6 +202,7 @@ def _unique(data, name):
 
 def check_values(data):
     """Index ranges, finiteness, signs, unique ids and JSON parts of the state's arrays."""
+    from ..geometry.distortion import MODELS
     from ..geometry.geodetic import KINDS
     from ..problem.model import KIND_CHECK, KIND_FULL, KIND_NAMES
     P = _P
@@ -220,6 +222,9 @@ def check_values(data):
     _range(data, P + "geodetic/backsight", -1, m, "point")
     _range(data, P + "geodetic/set_index", -1, s, "direction set")
     _range(data, P + "geodetic/kind", 0, len(KINDS), "kind")
+    _range(data, P + "cameras/model", 0, len(MODELS), "distortion model")
+    if (P + "cameras/model" in data) != (P + "cameras/distortion" in data):
+        raise _refuse("the cameras' distortion model and coefficients come together")
     if P + "geodetic/cov_sizes" in data:
         sizes = data[P + "geodetic/cov_sizes"].astype(np.int64)
         if (sizes < 1).any() or sizes.sum() != len(data[P + "geodetic/cov_index"]) or \
@@ -227,7 +232,7 @@ def check_values(data):
             raise _refuse("the covariance groups of the geodetic observations do not fit together")
         _range(data, P + "geodetic/cov_index", 0, q, "observation")
     _finite(data, P + "cameras/focal", positive=True)
-    for name in ("cameras/x0", "cameras/y0", "photos/centre", "photos/angles", "rays/xy", "rays/input_xy",
+    for name in ("cameras/x0", "cameras/y0", "cameras/distortion", "photos/centre", "photos/angles", "rays/xy", "rays/input_xy",
                  "control/xyz", "control/input_xyz", "geodetic/value", "geodetic/hi", "geodetic/ht",
                  "geodetic/cov_values"):
         _finite(data, P + name)

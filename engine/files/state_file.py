@@ -39,6 +39,8 @@ def fingerprint(problem):
     c, ph, pt, r, g = problem.cameras, problem.photos, problem.points, problem.rays, problem.control
     add(c.ids, c.focal, c.x0, c.y0, ph.ids, ph.camera, pt.ids, r.photo, r.point, r.xy, r.sigma,
         g.point, g.kind, g.xyz, g.sigma)
+    if c.distortion is not None:      # only then: files written before lenses keep their fingerprint
+        add(c.model, c.distortion)
     geo = problem.geodetic
     if geo is not None:
         add(geo.ids, geo.kind, geo.station, geo.target, geo.backsight, geo.value, geo.sigma,

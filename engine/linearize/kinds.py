@@ -3,6 +3,8 @@
 
     kind            residual l = observed - predicted      Jacobians                       weighting
     image           xy - collinearity(photo, point) (k, 2)  B (k, 2, 6), C (k, 2, 3)        1/sigma^2 per coordinate
+                    with lens distortion (geometry/distortion.py): Brown corrects xy, OpenCV
+                    distorts the projection (B, C times its 2x2 Jacobian)
     control         R_p (X_control - X_p)          (g, 3)   identity (the point's level     1/sigma^2 per component;
                                                             axes)                            sigma 0: held fixed
     geodetic        value - predict(kind)          (k_g,)   sparse A (points, set           whitening W (1/sigma;
@@ -16,6 +18,7 @@ with the same two methods.
 import numpy as np
 
 from ..geometry.collinearity import linearize_rays
+from ..geometry.distortion import BROWN, OPENCV, brown_delta, opencv_distort
 from ..geometry.rotation import rotation_and_derivatives
 from .geodetic_block import linearize_geodetic, whitening
 
@@ -45,7 +48,30 @@ class ImageMeasurements:
         predicted, jac_photo, jac_point = linearize_rays(
             m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
             cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
-        return predicted, rays.xy - predicted, jac_photo, jac_point
+        if not cams.distorts():
+            return predicted, rays.xy - predicted, jac_photo, jac_point
+        return ImageMeasurements._with_distortion(cams, cam, rays.xy, predicted, jac_photo, jac_point)
+
+    @staticmethod
+    def _with_distortion(cams, cam, xy, predicted, jac_photo, jac_point):
+        """Brown (a correction of the measurement): residual = corrected measurement - pinhole
+        projection, Jacobians unchanged. OpenCV (forward): predicted = distort(projection),
+        the Jacobians multiplied by the distortion's 2x2 Jacobian (engine.geometry.distortion)."""
+        model, coeff = cams.model[cam], cams.distortion[cam]
+        focal, x0, y0 = cams.focal[cam], cams.x0[cam], cams.y0[cam]
+        compared = xy.copy()
+        b = model == BROWN
+        if b.any():
+            dx, dy = brown_delta(xy[b, 0] - x0[b], xy[b, 1] - y0[b], coeff[b])
+            compared[b] = xy[b] - np.stack([dx, dy], axis=-1)
+        o = model == OPENCV
+        if o.any():
+            predicted, jac_photo, jac_point = predicted.copy(), jac_photo.copy(), jac_point.copy()
+            xd, yd, jac = opencv_distort(predicted[o, 0] - x0[o], predicted[o, 1] - y0[o], focal[o], coeff[o])
+            predicted[o] = np.stack([xd + x0[o], yd + y0[o]], axis=-1)
+            jac_photo[o] = jac @ jac_photo[o]
+            jac_point[o] = jac @ jac_point[o]
+        return predicted, compared - predicted, jac_photo, jac_point
 
 
 class ControlPoints:

@@ -6,6 +6,7 @@ principal-point frame (x right, y up), CRS coordinates become block-frame Cartes
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.distortion import BROWN, COEFFICIENTS, MODELS
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
                       ControlObservations, ImageObservations, Photos, Points)
@@ -94,7 +95,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     (MeasurementCheck.columns), for the photo ids of ``photos``.
     """
     warnings = []
-    cam_ids, focal, x0, y0, pixels = _camera_columns(cameras, units)
+    cam_ids, focal, x0, y0, pixels, (lens_model, lens) = _camera_columns(cameras, units)
     ph_ids, ph_cam, ph_xyz, ph_ang = _photo_columns(photos, {c: i for i, c in enumerate(cam_ids)})
     if measured is None or len(measured[0]) != measurements.n:
         measured = measurement_columns(measurements, ph_ids)
@@ -158,15 +159,15 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         check_correlations_used(geodetic, covariance)
         geo.cov_groups = parse_covariance(covariance, geo, geo_units)
     return BlockProblem(
-        cameras=Cameras(cam_ids, focal, x0, y0),
+        cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens),
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units)
 
 
 def _camera_columns(cameras, units):
-    """(ids, focal, x0, y0, (width, height, pixel size) for pixel measurements or None) of
-    the CAMERAS table, checked."""
+    """(ids, focal, x0, y0, (width, height, pixel size) for pixel measurements or None, the
+    lens: :func:`_lens_columns`) of the CAMERAS table, checked."""
     cam_ids = cameras.ids("camera_id")
     dup = first_duplicate(cam_ids)
     if dup is not None:
@@ -186,7 +187,25 @@ def _camera_columns(cameras, units):
                 raise cameras.error("must be positive for measurements in pixels", bad[0], key)
     elif units != "mm":
         raise ValueError(f"unknown measurement units {units!r}")
-    return cam_ids, focal, x0, y0, pixels
+    return cam_ids, focal, x0, y0, pixels, _lens_columns(cameras)
+
+
+def _lens_columns(cameras):
+    """(model (c,), coefficients (c, 7)) of the CAMERAS table's distortion_model and
+    k1 k2 k3 p1 p2 b1 b2 (engine.geometry.distortion; empty cells 0), or (None, None) when the
+    table has none of those fields."""
+    if not any(cameras.has(k) for k in ("distortion_model",) + COEFFICIENTS):
+        return None, None
+    model = np.full(cameras.n, BROWN)
+    if cameras.has("distortion_model"):
+        for i, name in enumerate(cameras.columns["distortion_model"]):
+            key = "brown" if name is None or not str(name).strip() else str(name).strip().lower()
+            if key not in MODELS:
+                raise cameras.error(f"unknown distortion model {name!r}: use brown or opencv", i,
+                                    "distortion_model")
+            model[i] = MODELS[key]
+    coeff = np.stack([cameras.numbers(k, default=0.0) for k in COEFFICIENTS], axis=-1)
+    return model, coeff
 
 
 def _photo_columns(photos, cam_index):

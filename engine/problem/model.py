@@ -28,6 +28,12 @@ class Cameras:
     focal: np.ndarray        # (c,) mm, principal distance
     x0: np.ndarray           # (c,) mm, principal point
     y0: np.ndarray           # (c,) mm
+    model: np.ndarray = None       # (c,) int: engine.geometry.distortion.BROWN or OPENCV
+    distortion: np.ndarray = None  # (c, 7) k1 k2 k3 p1 p2 b1 b2 in the model's units; None: none
+
+    def distorts(self):
+        """Whether any camera has a non-zero distortion coefficient."""
+        return self.distortion is not None and bool(np.any(self.distortion != 0))
 
 
 @dataclass

@@ -2,8 +2,20 @@
 import numpy as np
 
 from ..geometry.collinearity import ray_directions
+from ..geometry.distortion import distortion_free
 from ..linearize.normals import sum_by
 from ..geometry.rotation import rotation_matrix
+
+
+def image_xy(problem, index):
+    """Distortion-free image coordinates (k, 2) of the rays ``index``
+    (engine.geometry.distortion.distortion_free; the measurements when no camera distorts)."""
+    rays, cams = problem.rays, problem.cameras
+    if not cams.distorts():
+        return rays.xy[index]
+    cam = problem.photos.camera[rays.photo[index]]
+    return distortion_free(rays.xy[index], cams.model[cam], cams.focal[cam], cams.x0[cam], cams.y0[cam],
+                           cams.distortion[cam])
 
 
 def intersect_points(problem, centres, angles, ray_mask, frame):
@@ -18,7 +30,7 @@ def intersect_points(problem, centres, angles, ray_mask, frame):
     sel = np.flatnonzero(ray_mask)
     j, p = rays.photo[sel], rays.point[sel]
     cam = problem.photos.camera[j]
-    d = ray_directions(m_tot[j], rays.xy[sel], cams.focal[cam], cams.x0[cam], cams.y0[cam])
+    d = ray_directions(m_tot[j], image_xy(problem, sel), cams.focal[cam], cams.x0[cam], cams.y0[cam])
     proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
     n_pts = len(problem.points.ids)
     a = sum_by(p, proj, n_pts)
@@ -43,6 +55,6 @@ def intersect_with_height(problem, centres, angles, ray_index, up_value, frame):
     j = rays.photo[ray_index]
     m_tot = rotation_matrix(angles[j]) @ frame.level_rotations(centres[j])
     cam = problem.photos.camera[j]
-    d = ray_directions(m_tot, rays.xy[ray_index], cams.focal[cam], cams.x0[cam], cams.y0[cam])
+    d = ray_directions(m_tot, image_xy(problem, ray_index), cams.focal[cam], cams.x0[cam], cams.y0[cam])
     t = (up_value - centres[j, 2]) / d[:, 2]
     return centres[j] + t[:, None] * d

@@ -1,0 +1,106 @@
+"""Lens distortion: the photogrammetric correction model (Brown, as Australis, PhotoModeler and
+DBAT use it) and the computer-vision forward model (OpenCV, as COLMAP's OPENCV camera and
+Metashape use it). Image coordinates in mm, x right, y up, about the image centre; (x0, y0)
+the principal point, c the principal distance.
+
+brown (a correction: measured -> distortion-free), with x̄ = x - x0, ȳ = y - y0, r² = x̄² + ȳ²:
+    Δx = x̄ (k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2 x̄²) + 2 p2 x̄ ȳ + b1 x̄ + b2 ȳ
+    Δy = ȳ (k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x̄ ȳ + p2 (r² + 2 ȳ²)
+    distortion-free = (x̄ - Δx, ȳ - Δy)       k in mm^-2, mm^-4, mm^-6; p in mm^-1; b unitless
+opencv (forward: distortion-free -> distorted), on normalized coordinates in OpenCV's camera
+frame (x right, y down): (u, v) = (x̄, -ȳ) / c of the distortion-free point, r² = u² + v²:
+    u' = u (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 u v + p2 (r² + 2 u²)
+    v' = v (1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2 v²) + 2 p2 u v
+    distorted x̄ = (c + b1) u' + b2 v',  ȳ = -c v'      k, p unitless; b1, b2 in mm (Metashape's
+    affinity and skew B1, B2, given in pixels there, times the pixel size)
+Each model is used in its own direction; the other direction (for approximations and for
+simulating measurements) is iterated.
+"""
+import numpy as np
+
+BROWN, OPENCV = 0, 1
+MODELS = {"brown": BROWN, "opencv": OPENCV}
+COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2")
+
+
+def brown_delta(xb, yb, c):
+    """(Δx, Δy) of the Brown correction model at centred coordinates (xb, yb) (k,), with the
+    coefficients c (k, 7) = k1 k2 k3 p1 p2 b1 b2."""
+    k1, k2, k3, p1, p2, b1, b2 = c.T
+    r2 = xb ** 2 + yb ** 2
+    radial = k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    dx = xb * radial + p1 * (r2 + 2 * xb ** 2) + 2 * p2 * xb * yb + b1 * xb + b2 * yb
+    dy = yb * radial + 2 * p1 * xb * yb + p2 * (r2 + 2 * yb ** 2)
+    return dx, dy
+
+
+def opencv_distort(xb, yb, focal, c):
+    """Distorted centred coordinates (k,) x2 of distortion-free (xb, yb) by the OpenCV forward
+    model, and its Jacobian (k, 2, 2) d(distorted)/d(distortion-free)."""
+    k1, k2, k3, p1, p2, b1, b2 = c.T
+    u, v = xb / focal, -yb / focal
+    r2 = u ** 2 + v ** 2
+    radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    d_radial = k1 + 2 * k2 * r2 + 3 * k3 * r2 ** 2          # d radial / d r²
+    ud = u * radial + 2 * p1 * u * v + p2 * (r2 + 2 * u ** 2)
+    vd = v * radial + p1 * (r2 + 2 * v ** 2) + 2 * p2 * u * v
+    # d(u', v') / d(u, v)
+    duu = radial + 2 * u ** 2 * d_radial + 2 * p1 * v + 6 * p2 * u
+    duv = 2 * u * v * d_radial + 2 * p1 * u + 2 * p2 * v
+    dvu = 2 * u * v * d_radial + 2 * p1 * u + 2 * p2 * v
+    dvv = radial + 2 * v ** 2 * d_radial + 6 * p1 * v + 2 * p2 * u
+    x_d = (focal + b1) * ud + b2 * vd
+    y_d = -focal * vd
+    # chain: (u, v) = (x̄, -ȳ)/c; distorted = [[c + b1, b2], [0, -c]] (u', v')
+    jac = np.empty((len(u), 2, 2))
+    jac[:, 0, 0] = ((focal + b1) * duu + b2 * dvu) / focal
+    jac[:, 0, 1] = -((focal + b1) * duv + b2 * dvv) / focal
+    jac[:, 1, 0] = -dvu
+    jac[:, 1, 1] = dvv
+    return x_d, y_d, jac
+
+
+def distortion_free(xy, model, focal, x0, y0, c, iterations=20):
+    """Distortion-free image coordinates (k, 2) of measured ones (per ray: model (k,),
+    focal, x0, y0 (k,), coefficients (k, 7)): the Brown correction, or the OpenCV forward model
+    inverted by Newton's method (for approximations: intersection and resection)."""
+    xb, yb = xy[:, 0] - x0, xy[:, 1] - y0
+    out = np.stack([xb, yb], axis=-1)
+    b = model == BROWN
+    if b.any():
+        dx, dy = brown_delta(xb[b], yb[b], c[b])
+        out[b] = np.stack([xb[b] - dx, yb[b] - dy], axis=-1)
+    o = model == OPENCV
+    if o.any():
+        target = out[o].copy()
+        est = target.copy()
+        for _ in range(iterations):     # Newton: est += J^-1 (target - f(est))
+            xd, yd, jac = opencv_distort(est[:, 0], est[:, 1], focal[o], c[o])
+            est += np.linalg.solve(jac, (target - np.stack([xd, yd], axis=-1))[:, :, None])[:, :, 0]
+        out[o] = est
+    out[:, 0] += x0
+    out[:, 1] += y0
+    return out
+
+
+def distorted(xy, model, focal, x0, y0, c, iterations=20):
+    """Measured (distorted) image coordinates (k, 2) of distortion-free ones: the OpenCV
+    forward model, or the Brown correction inverted by fixed-point iteration (for simulating
+    measurements)."""
+    xb, yb = xy[:, 0] - x0, xy[:, 1] - y0
+    out = np.stack([xb, yb], axis=-1)
+    o = model == OPENCV
+    if o.any():
+        xd, yd, _ = opencv_distort(xb[o], yb[o], focal[o], c[o])
+        out[o] = np.stack([xd, yd], axis=-1)
+    b = model == BROWN
+    if b.any():
+        target = out[b].copy()
+        est = target.copy()
+        for _ in range(iterations):
+            dx, dy = brown_delta(est[:, 0], est[:, 1], c[b])
+            est = target + np.stack([dx, dy], axis=-1)
+        out[b] = est
+    out[:, 0] += x0
+    out[:, 1] += y0
+    return out
