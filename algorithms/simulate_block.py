@@ -5,11 +5,12 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterNumber, QgsProcessingParameterPoint)
 
+from ..engine.geometry.distortion import COEFFICIENTS
 from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
+from ..layers.compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
+                             WKB_NOGEOMETRY, WKB_POINTZ)
 from ..layers.features import make_fields, points_z, write_rows
 from .base import SeqAdjustAlgorithm
-from ..layers.compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
-                     WKB_NOGEOMETRY, WKB_POINTZ)
 
 FRAMES = ["geodetic", "local"]
 DEFAULT_CRS = "EPSG:32632"
@@ -29,10 +30,16 @@ lies in CRS (a projected CRS) around CENTRE and is computed rigorously on the el
 <p>Geodetic observations (counts per kind, default none) are simulated between neighbouring points of
 a random subset of the tie points (GEODETIC_POINTS percent), from the truth with realistic noise:
 3 mm + 2 ppm distances, 1 mgon angles and directions, 1 mm per sqrt(km) levelling; each direction set
-gets two directions.</p>"""
+gets two directions.</p>
+<p>The lens (advanced): a principal point offset (PRINCIPAL_POINT_X/Y) and, with DISTORTION_MODEL
+brown or opencv, the distortion K1 K2 K3 P1 P2 B1 B2 that the measurements carry (in the
+units of that model, see <i>Bundle block adjustment</i>); the cameras table gives them, so that the
+adjustment uses them as a calibrated lens.</p>"""
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
-               ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float")]
+               ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
+               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS]
+LENS_MODELS = ["none", "brown", "opencv"]
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
 MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),
@@ -101,6 +108,16 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         number("TERRAIN_HEIGHT", "Mean terrain height (m)", d.terrain_height, advanced=True)
         number("RELIEF", "Terrain relief amplitude (m)", d.relief, minimum=0, advanced=True)
         number("SEED", "Random seed", d.seed, NUMBER_INTEGER, 0)
+        number("PRINCIPAL_POINT_X", "Principal point x0 (mm about the image centre)", 0.0, advanced=True)
+        number("PRINCIPAL_POINT_Y", "Principal point y0 (mm about the image centre)", 0.0, advanced=True)
+        p = QgsProcessingParameterEnum("DISTORTION_MODEL", self.tr("Lens distortion model"),
+                                       options=LENS_MODELS, defaultValue=0)
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        self.addParameter(p)
+        for name, unit in zip(COEFFICIENTS, ("mm^-2", "mm^-4", "mm^-6", "mm^-1", "mm^-1", "", "")):
+            brown = f"brown: {unit}" if unit else "brown: unitless"
+            other = "opencv: mm" if name.startswith("b") else "opencv: unitless"
+            number(name.upper(), f"Lens {name} ({brown}; {other})", 0.0, advanced=True)
         for kind in GEODETIC_KINDS:
             number(f"N_{kind.upper()}", f"Geodetic observations: {kind.replace('_', ' ')}s", 0,
                    NUMBER_INTEGER, 0, 100000)
@@ -141,6 +158,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         centre = (self.parameterAsPoint(parameters, "CENTRE", context, crs)
                   if parameters.get("CENTRE") not in (None, "") else QgsPointXY(500000.0, 5000000.0))
         p = lambda n: self.parameterAsDouble(parameters, n, context)  # noqa: E731
+        lens = LENS_MODELS[self.parameterAsEnum(parameters, "DISTORTION_MODEL", context)]
         i = lambda n: self.parameterAsInt(parameters, n, context)  # noqa: E731
         spec = SimulationSpec(
             strips=i("STRIPS"), photos_per_strip=i("PHOTOS_PER_STRIP"),
@@ -156,7 +174,10 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             crs=(crs.authid() or crs.toWkt()) if frame == "geodetic" else None,
             centre=(centre.x(), centre.y()),
             geodetic={k: i(f"N_{k.upper()}") for k in GEODETIC_KINDS},
-            geodetic_points=p("GEODETIC_POINTS") / 100.0)
+            geodetic_points=p("GEODETIC_POINTS") / 100.0,
+            principal_point=(p("PRINCIPAL_POINT_X"), p("PRINCIPAL_POINT_Y")),
+            distortion_model=lens if lens != "none" else "brown",
+            distortion=None if lens == "none" else tuple(p(k.upper()) for k in COEFFICIENTS))
         feedback.pushInfo(self.tr("Simulating {} x {} photos").format(spec.strips, spec.photos_per_strip))
         try:
             sim = simulate_block(spec)
@@ -177,7 +198,8 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
 
         c, ph, m, g = sim["cameras"], sim["photos"], sim["measurements"], sim["control"]
         tp, tph = sim["true_points"], sim["true_photos"]
-        sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c[k] for k, _ in CAMERA_SPEC])
+        lens_default = {"distortion_model": np.array([""], dtype=object), **{k: np.zeros(1) for k in COEFFICIENTS}}
+        sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c.get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
         xyz = lambda t: np.stack([t["X"], t["Y"], t["Z"]], -1)  # noqa: E731
         sink("OUTPUT_PHOTOS", PHOTO_SPEC, WKB_POINTZ, [ph[k] for k, _ in PHOTO_SPEC], xyz(ph))
         feedback.setProgress(50)

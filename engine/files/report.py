@@ -30,6 +30,19 @@ def _f(x, d=4):
     return "" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{d}f}"
 
 
+def _cameras_table(cams):
+    """Interior orientation and lens of every camera as the adjustment used them."""
+    from ..geometry.distortion import COEFFICIENTS, MODELS
+    names = {code: name for name, code in MODELS.items()}
+    rows = []
+    for i, cid in enumerate(cams.ids):
+        lens = ("none" if cams.distortion is None or not np.any(cams.distortion[i])
+                else names[int(cams.model[i])] + ": " + ", ".join(
+                    f"{k} {v:.6g}" for k, v in zip(COEFFICIENTS, cams.distortion[i]) if v))
+        rows.append((str(cid), f"{cams.focal[i]:.4f}", f"{cams.x0[i]:.4f}", f"{cams.y0[i]:.4f}", lens))
+    return _table(["Camera", "Focal length (mm)", "x0 (mm)", "y0 (mm)", "Lens distortion"], rows)
+
+
 def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
                  title="SeqAdjust bundle block adjustment", extra=()):
     """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options;
@@ -61,6 +74,7 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
         parts.append("<h2>Warnings</h2><ul>" + "".join(
             f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
     parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
+    parts.append("<h2>Cameras (held fixed)</h2>" + _cameras_table(problem.cameras))
     parts.append("<h2>Convergence</h2>" + _table(
         ["Iteration", "v'Pv", "Damping", "Max position step (m)", "Max angle step (rad)", "Accepted"],
         [(r.iteration, f"{r.cost:.6g}", f"{r.damping:.3g}", f"{r.max_position_step:.3g}",

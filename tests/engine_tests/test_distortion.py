@@ -177,3 +177,24 @@ def test_unknown_distortion_model_is_named():
     with pytest.raises(InputError, match="distortion_model.*|fisheye"):
         build_problem(Table("CAMERAS", cams), t["photos"], t["measurements"], t["control"],
                       frame="geodetic", crs="EPSG:32632")
+
+
+@pytest.mark.parametrize("name", ["brown", "opencv"])
+def test_sequential_updates_with_a_lens_equal_a_fresh_adjustment(name):
+    """Image measurements switched off and on again with a distorted lens: the sequential
+    result equals a fresh adjustment of the same active observations (0.1 mm, 0.1 % in sigmas)."""
+    from engine.sequential.block import SequentialBlock
+    _, t, p = _problem(name)
+    seq = SequentialBlock(p, adjust(p))
+    cnt = np.bincount(p.rays.point)
+    rays = np.flatnonzero(cnt[p.rays.point] >= 5)[::37][:6]
+    for change in (dict(rays_off=rays), dict(rays_on=rays[:3])):
+        report = seq.update(**change)
+        assert report.method == "sequential"
+        _, _, fresh = _problem(name)
+        fresh.rays.active[:] = p.rays.active
+        ref, res = adjust(fresh), seq.result()
+        assert res.dof == ref.dof and abs(res.sigma0 / ref.sigma0 - 1) < 1e-6
+        assert np.abs(res.state.points - ref.state.points).max() < 1e-4
+        sd, sd_ref = (np.sqrt(np.einsum("mii->mi", c)) for c in (res.point_cov, ref.point_cov))
+        assert np.abs(sd / sd_ref - 1).max() < 1e-3

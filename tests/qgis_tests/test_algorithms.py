@@ -428,3 +428,28 @@ def test_relative_ellipses_of_neighbours_agree_with_the_covariance_export(run, b
     # by the meridian convergence, 1.8 degrees here)
     assert abs(np.sqrt(q[0, 0] + q[1, 1]) / np.hypot(r["a"], r["b"]) - 1) < 1e-6
     assert 0.9 < np.sqrt(u @ q @ u) / r["s_distance"] < 1.1
+
+
+@pytest.mark.parametrize("model,lens", [
+    (1, {"K1": 5e-7, "K2": -1e-11, "P1": 1e-6, "P2": -1e-6, "B1": 1e-4}),
+    (2, {"K1": -0.1, "K2": 0.03, "K3": -0.005, "P1": 1e-3, "P2": -2e-3, "B1": 0.02, "B2": 0.01})])
+def test_calibrated_lens_from_simulation_to_adjustment(run, tmp_path, model, lens):
+    """simulateblock with a distorted lens and an offset principal point writes the lens into
+    the cameras table; blockadjustment reads it: sigma0 within the chi-square bounds of its
+    degrees of freedom, check points within those of their ellipses, the lens in the report."""
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
+                   DISTORTION_MODEL=model, PRINCIPAL_POINT_X=0.012, PRINCIPAL_POINT_Y=-0.021, **lens)
+    cams, _ = layer_rows(sim["OUTPUT_CAMERAS"])
+    assert str(cams[0]["distortion_model"]) == ("brown", "opencv")[model - 1]
+    assert abs(float(cams[0]["k1"]) - lens["K1"]) < 1e-15 and abs(float(cams[0]["x0_mm"]) - 0.012) < 1e-12
+    res = adjust(run, sim, tmp_path / "adj")
+    lo, hi = chi2.ppf([0.0005, 0.9995], res["DOF"])
+    assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
+    pts, _ = layer_rows(res["OUTPUT_POINTS"])
+    truth = _by_id(layer_rows(sim["OUTPUT_TRUE_POINTS"])[0], "point_id")
+    z2 = [((float(r[c]) - float(truth[str(r["point_id"])][c])) / float(r[s])) ** 2
+          for r in pts if r["kind"] == "check" for c, s in (("X", "sx"), ("Y", "sy"), ("Z", "sz"))]
+    lo, hi = chi2.ppf([0.0005, 0.9995], len(z2))
+    assert len(z2) == 36 and lo < sum(z2) < hi
+    report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert ("brown: k1 5e-07" if model == 1 else "opencv: k1 -0.1") in report
