@@ -48,6 +48,11 @@ class SimulationSpec:
     principal_point: tuple = (0.0, 0.0)
     distortion_model: str = "brown"
     distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2); None: none
+    # GNSS antenna per photo (sigma east/north, up in m; None: none) with the camera's lever
+    # arm (m, image-space axes), and IMU attitudes (sigma in deg; None: none)
+    gnss_sigma: tuple = None
+    lever_arm: tuple = (0.0, 0.0, 0.0)
+    imu_sigma: float = None
 
 
 def _terrain(e, n, spec, phases, length):
@@ -171,6 +176,7 @@ def simulate_block(spec: SimulationSpec):
         return np.degrees(a)
 
     geo_table = _simulate_geodetic(spec, rng, frame, point_ids, true_pts_user, kinds, n_rays)
+    photo_obs = _simulate_photo_observations(spec, rng, frame, centres, true_angles)
     tables = {
         "cameras": {"camera_id": np.array(["CAM1"]), "focal_mm": np.array([spec.focal_length]),
                     "x0_mm": np.array([float(spec.principal_point[0])]),
@@ -178,6 +184,10 @@ def simulate_block(spec: SimulationSpec):
                     "width_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
                     "height_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
                     "pixel_size_mm": np.array([spec.pixel_size]),
+                    **({} if spec.gnss_sigma is None else {
+                        "lever_x": np.array([float(spec.lever_arm[0])]),
+                        "lever_y": np.array([float(spec.lever_arm[1])]),
+                        "lever_z": np.array([float(spec.lever_arm[2])])}),
                     **({} if spec.distortion is None else dict(
                         {"distortion_model": np.array([spec.distortion_model])},
                         **{name: np.array([float(v)]) for name, v in zip(
@@ -185,7 +195,7 @@ def simulate_block(spec: SimulationSpec):
         "photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
                    "X": approx_centre[:, 0], "Y": approx_centre[:, 1], "Z": approx_centre[:, 2],
                    "omega": deg(approx_angles[:, 0]), "phi": deg(approx_angles[:, 1]),
-                   "kappa": deg(_wrap(approx_angles[:, 2]))},
+                   "kappa": deg(_wrap(approx_angles[:, 2])), **photo_obs},
         "measurements": {"photo_id": photo_ids[ray_j], "point_id": point_ids[ray_p],
                          "x": obs_xy[:, 0], "y": obs_xy[:, 1],
                          "sigma": np.full(len(ray_p), spec.image_noise if spec.image_noise > 0 else 0.001),
@@ -208,6 +218,29 @@ def simulate_block(spec: SimulationSpec):
 
 def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _simulate_photo_observations(spec, rng, frame, centres, angles):
+    """PHOTOS columns of GNSS antenna positions (antenna = X0 + M' e, noise along the level
+    axes at the centre) and IMU attitudes (true angles plus noise), as the spec asks."""
+    from .geometry.rotation import rotation_matrix
+    out = {}
+    n = len(centres)
+    if spec.gnss_sigma is not None:
+        sxy, sz = spec.gnss_sigma
+        level = frame.level_rotations(centres)
+        m_tot = rotation_matrix(angles) @ level
+        antenna = centres + np.einsum("nji,j->ni", m_tot, np.asarray(spec.lever_arm, dtype=float))
+        noise = np.stack([rng.normal(0, sxy, n), rng.normal(0, sxy, n), rng.normal(0, sz, n)], -1)
+        gnss = frame.from_frame(antenna + np.einsum("nji,nj->ni", level, noise))
+        out.update({"gnss_X": gnss[:, 0], "gnss_Y": gnss[:, 1], "gnss_Z": gnss[:, 2],
+                    "sigma_gnss_xy": np.full(n, float(sxy)), "sigma_gnss_z": np.full(n, float(sz))})
+    if spec.imu_sigma is not None:
+        imu = np.degrees(angles) + rng.normal(0, spec.imu_sigma, angles.shape)
+        imu[:, 2] = np.degrees(_wrap(np.radians(imu[:, 2])))
+        out.update({"imu_omega": imu[:, 0], "imu_phi": imu[:, 1], "imu_kappa": imu[:, 2],
+                    "sigma_imu": np.full(n, float(spec.imu_sigma))})
+    return out
 
 
 def _control_layout(spec, pts, n_rays, photo_e, strip_n, base, spacing, ground):

@@ -10,10 +10,12 @@ import numpy as np
 
 from ..geometry.frames import frame_from_description
 from ..problem.model import GeodeticSet
-from ..problem.model import BlockProblem, Cameras, ControlObservations, ImageObservations, Photos, Points
+from ..problem.model import (BlockProblem, Cameras, ControlObservations, ImageObservations, PhotoObservations,
+                             Photos, Points)
 
 SECTIONS = {"cameras": Cameras, "photos": Photos, "points": Points, "rays": ImageObservations,
-            "control": ControlObservations, "geodetic": GeodeticSet}
+            "control": ControlObservations, "geodetic": GeodeticSet, "gnss": PhotoObservations,
+            "imu": PhotoObservations}
 PREFIX = "problem/"
 
 
@@ -76,4 +78,4 @@ def problem_from_arrays(data):
         rays=parts["rays"], control=parts["control"],
         frame=frame_from_description(meta["frame"]), warnings=meta["warnings"],
         excluded_points=meta["excluded_points"], geodetic=parts["geodetic"],
-        geodetic_units=None if units is None else units.copy())
+        geodetic_units=None if units is None else units.copy(), gnss=parts["gnss"], imu=parts["imu"])

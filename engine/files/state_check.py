@@ -31,6 +31,7 @@ SCHEMA = {
     _P + "cameras/ids": ("U", ("c",)), _P + "cameras/focal": ("f", ("c",)),
     _P + "cameras/x0": ("f", ("c",)), _P + "cameras/y0": ("f", ("c",)),
     _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 7)),
+    _P + "cameras/lever": ("f", ("c", 3)),
     _P + "photos/ids": ("U", ("n",)), _P + "photos/camera": ("iu", ("n",)),
     _P + "photos/centre": ("f", ("n", 3)), _P + "photos/angles": ("f", ("n", 3)),
     _P + "points/ids": ("U", ("m",)), _P + "points/kind": ("iu", ("m",)),
@@ -55,13 +56,23 @@ SCHEMA = {
     "centres": ("f", ("n", 3)), "angles": ("f", ("n", 3)), "points": ("f", ("m", 3)),
     "orient": ("f", ("s",)),
 }
+# observations of the photos (GNSS antennas: count "a", IMU attitudes: count "u"), all optional
+PHOTO_OBSERVATIONS = {"gnss": "a", "imu": "u"}
+for _kind, _count in PHOTO_OBSERVATIONS.items():
+    SCHEMA.update({
+        _P + f"{_kind}/photo": ("iu", (_count,)), _P + f"{_kind}/value": ("f", (_count, 3)),
+        _P + f"{_kind}/sigma": ("f", (_count, 3)), _P + f"{_kind}/active": ("b", (_count,)),
+        _P + f"{_kind}/input_value": ("f", (_count, 3)), f"{_kind}_active": ("b", (_count,))})
 OPTIONAL = {"checksum", _P + "cameras/model", _P + "cameras/distortion", _P + "points/approx", _P + "rays/input_xy", _P + "geodetic_units", _P + "geodetic/set_ids",
             _P + "geodetic/cov_sizes", _P + "geodetic/cov_index", _P + "geodetic/cov_values"}
+OPTIONAL |= {_P + "cameras/lever"} | {name for name in SCHEMA if any(
+    name.startswith(_P + k + "/") or name == k + "_active" for k in PHOTO_OBSERVATIONS)}
 GEODETIC = {name for name in SCHEMA if name.startswith(_P + "geodetic")} - OPTIONAL
 # which member's length defines each count
 COUNTS = {"c": _P + "cameras/ids", "n": _P + "photos/ids", "m": _P + "points/ids", "k": _P + "rays/photo",
           "g": _P + "control/point", "q": _P + "geodetic/ids", "s": _P + "geodetic/set_ids",
-          "G": _P + "geodetic/cov_sizes", "I": _P + "geodetic/cov_index", "V": _P + "geodetic/cov_values"}
+          "G": _P + "geodetic/cov_sizes", "I": _P + "geodetic/cov_index", "V": _P + "geodetic/cov_values",
+          "a": _P + "gnss/photo", "u": _P + "imu/photo"}
 MAX_ID_CHARS = 4096               # an id longer than this is no id
 MAX_TEXT_CHARS = 64 * 1024 * 1024   # settings and meta JSON
 # np.savez stores members uncompressed: a file whose members inflate to much more than its own
@@ -223,6 +234,15 @@ def check_values(data):
     _range(data, P + "geodetic/set_index", -1, s, "direction set")
     _range(data, P + "geodetic/kind", 0, len(KINDS), "kind")
     _range(data, P + "cameras/model", 0, len(MODELS), "distortion model")
+    for kind in PHOTO_OBSERVATIONS:
+        members = [name for name in SCHEMA if name.startswith(P + kind + "/") and name != P + kind + "/input_value"]
+        if any(name in data for name in members) and not all(name in data for name in members):
+            raise _refuse(f"the {kind} observations of the state file are incomplete")
+        _range(data, P + f"{kind}/photo", 0, n, "photo")
+        _finite(data, P + f"{kind}/value")
+        _finite(data, P + f"{kind}/input_value")
+        _finite(data, P + f"{kind}/sigma", positive=True)
+    _finite(data, P + "cameras/lever")
     if (P + "cameras/model" in data) != (P + "cameras/distortion" in data):
         raise _refuse("the cameras' distortion model and coefficients come together")
     if P + "geodetic/cov_sizes" in data:

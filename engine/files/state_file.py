@@ -41,6 +41,11 @@ def fingerprint(problem):
         g.point, g.kind, g.xyz, g.sigma)
     if c.distortion is not None:      # only then: files written before lenses keep their fingerprint
         add(c.model, c.distortion)
+    if c.lever is not None:
+        add(c.lever)
+    for obs in (problem.gnss, problem.imu):
+        if obs is not None:
+            add(obs.photo, obs.value, obs.sigma)
     geo = problem.geodetic
     if geo is not None:
         add(geo.ids, geo.kind, geo.station, geo.target, geo.backsight, geo.value, geo.sigma,
@@ -61,6 +66,8 @@ def save_state(path, problem, state, settings=None):
         **problem_to_arrays(problem),
         "rays_active": problem.rays.active, "control_active": problem.control.active,
         "geodetic_active": geo.active if geo is not None else np.zeros(0, dtype=bool),
+        **{f"{kind}_active": getattr(problem, kind).active for kind in ("gnss", "imu")
+           if getattr(problem, kind) is not None},
         "centres": state.centres, "angles": state.angles, "points": state.points,
         "orient": state.orient,
     }

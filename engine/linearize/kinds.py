@@ -9,6 +9,8 @@
                                                             axes)                            sigma 0: held fixed
     geodetic        value - predict(kind)          (k_g,)   sparse A (points, set           whitening W (1/sigma;
                                                             orientations)                    L^-1 of correlated groups)
+    gnss            R (G - X0) - m' e              (q, 3)   (q, 3, 6) by the photo          1/sigma^2 east, north, up
+    imu             wrap(imu - angles)             (q, 3)   identity on the angles          1/sigma^2 per angle
 
 The equations themselves are in engine.geometry (collinearity.py, geodetic.py); the normal
 equations (engine.linearize.normals) and the sequential engine take residuals, Jacobians and
@@ -113,6 +115,62 @@ class GeodeticObservations:
     def linearize(problem, state, point_level):
         """(residual (k,), A (k x (3m + sets)) sparse) at ``state``."""
         return linearize_geodetic(problem.geodetic, state.points, state.orient, problem.frame, point_level)
+
+
+class GnssAntennas:
+    """GNSS antenna positions per photo: antenna = X0 + M' e, with M = m(omega, phi, kappa) R the
+    object-to-image rotation (R: block -> level frame at the centre) and e the camera's lever
+    arm in the image-space axes. Residual in the level axes at the centre:
+        l = R (G - X0) - m' e,   d(predicted)/d(centre correction) = I,
+        d(predicted)/d(angle a) = (dm/da)' e;
+    the level frame's turn over the lever arm (about 1.6e-7 rad per metre moved) is left out of
+    the Jacobian (a relative error of that size in it, none in the residual)."""
+
+    @staticmethod
+    def weights(problem):
+        """(q, 3) 1/sigma^2 of the active rows (east, north, up), 0 for those switched off."""
+        g = problem.gnss
+        return np.where(g.active[:, None], 1.0 / g.sigma ** 2, 0.0)
+
+    @staticmethod
+    def linearize(problem, state, photo_level):
+        """(residual (q, 3), Jacobian (q, 3, 6) by the photo's corrections dE dN dU d omega
+        d phi d kappa) at ``state``."""
+        g = problem.gnss
+        j = g.photo
+        m, dm = rotation_and_derivatives(state.angles[j])
+        lever = (problem.cameras.lever[problem.photos.camera[j]] if problem.cameras.lever is not None
+                 else np.zeros((len(j), 3)))
+        offset = np.einsum("kji,kj->ki", m, lever)                            # m' e
+        residual = np.einsum("kij,kj->ki", photo_level[j], g.value - state.centres[j]) - offset
+        jac = np.zeros((len(j), 3, 6))
+        jac[:, :, :3] = np.eye(3)
+        for a in range(3):
+            jac[:, :, 3 + a] = np.einsum("kji,kj->ki", dm[a], lever)
+        return residual, jac
+
+
+class ImuAttitudes:
+    """IMU attitudes per photo as direct observations of omega, phi, kappa (boresight
+    misalignment zero): l = wrap(imu - angles), d(predicted)/d(angles) = I."""
+
+    @staticmethod
+    def weights(problem):
+        """(q, 3) 1/sigma^2 of the active rows, 0 for those switched off."""
+        g = problem.imu
+        return np.where(g.active[:, None], 1.0 / g.sigma ** 2, 0.0)
+
+    @staticmethod
+    def linearize(problem, state, photo_level):
+        """(residual (q, 3) rad, Jacobian (q, 3, 6)) at ``state``."""
+        g = problem.imu
+        residual = np.pi - np.mod(np.pi - (g.value - state.angles[g.photo]), 2 * np.pi)
+        jac = np.zeros((len(g.photo), 3, 6))
+        jac[:, :, 3:] = np.eye(3)
+        return residual, jac
+
+
+PHOTO_KINDS = {"gnss": GnssAntennas, "imu": ImuAttitudes}
 
 
 def weights(problem):

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .kinds import ControlPoints, ImageMeasurements
+from .kinds import PHOTO_KINDS, ControlPoints, ImageMeasurements
 
 
 @dataclass
@@ -30,6 +30,25 @@ class Linearization:
     weight: np.ndarray          # (k, 2) 1/sigma^2, 0 for inactive rays
     control_residual: np.ndarray  # (g, 3) observed - current, level axes at the point, m
     control_weight: np.ndarray    # (g, 3) 1/sigma^2 of weighted active components, else 0
+    photo_obs: dict = None        # {"gnss" | "imu": PhotoLinearization} of the problem's photo observations
+
+    def cost(self):
+        """v'Pv of the image, control and photo observations at this linearization (the
+        geodetic part is the caller's)."""
+        total = float(np.sum(self.weight * self.residual ** 2)
+                      + np.sum(self.control_weight * self.control_residual ** 2))
+        for obs in (self.photo_obs or {}).values():
+            total += float(np.sum(obs.weight * obs.residual ** 2))
+        return total
+
+
+@dataclass
+class PhotoLinearization:
+    """Observations of photos (GNSS, IMU) at one linearization point."""
+    photo: np.ndarray        # (q,) photo index
+    residual: np.ndarray     # (q, 3)
+    jacobian: np.ndarray     # (q, 3, 6) by the photo's corrections
+    weight: np.ndarray       # (q, 3) 1/sigma^2, 0 for rows switched off
 
 
 @dataclass
@@ -91,8 +110,22 @@ def linearize(problem, state, ray_weight, control_weight, frame):
     predicted, residual, jac_photo, jac_point = ImageMeasurements.linearize(problem, state, photo_level,
                                                                             point_level, frame)
     control_residual = ControlPoints.linearize(problem, state, point_level)
+    photo_obs = {}
+    for name, kind in PHOTO_KINDS.items():
+        if getattr(problem, name, None) is not None:
+            r, jac = kind.linearize(problem, state, photo_level)
+            photo_obs[name] = PhotoLinearization(getattr(problem, name).photo, r, jac, kind.weights(problem))
     return Linearization(photo_level, point_level, predicted, residual, jac_photo, jac_point,
-                         ray_weight, control_residual, control_weight)
+                         ray_weight, control_residual, control_weight, photo_obs or None)
+
+
+def add_photo_observations(U, g_photo, obs):
+    """Observations of photos into their own blocks: U_j += J' P J, g_j += J' P l (J by the
+    photo's six corrections); returns their share of v'Pv."""
+    jw = obs.jacobian * obs.weight[:, :, None]
+    np.add.at(U, obs.photo, np.matmul(np.swapaxes(jw, 1, 2), obs.jacobian))
+    np.add.at(g_photo, obs.photo, np.einsum("kri,kr->ki", jw, obs.residual))
+    return float(np.sum(obs.weight * obs.residual ** 2))
 
 
 def form_normals(problem, lin, fixed, structure, geodetic=None):
@@ -108,6 +141,8 @@ def form_normals(problem, lin, fixed, structure, geodetic=None):
     V, g_point = structure.gram_per_point(rc, wr)
     W = np.matmul(np.swapaxes(rb, 1, 2), rc)
     cost = float(np.sum(wr ** 2))
+    for obs in (lin.photo_obs or {}).values():
+        cost += add_photo_observations(U, g_photo, obs)
     cost += add_control(V, g_point, problem.control.point, lin.control_weight, lin.control_residual)
     hold_fixed(W, V, g_point, fixed, problem.rays.point)
     VC = gC = WC = None
@@ -175,5 +210,8 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
 def observation_counts(problem, ray_weight, control_weight, fixed):
     """(observations, unknowns) of the active problem, for the degrees of freedom."""
     n_obs = int(np.count_nonzero(ray_weight)) + int(np.count_nonzero(control_weight))
+    for name, kind in PHOTO_KINDS.items():
+        if getattr(problem, name, None) is not None:
+            n_obs += int(np.count_nonzero(kind.weights(problem)))
     n_unk = 6 * len(problem.photos.ids) + 3 * len(problem.points.ids) - int(fixed.sum())
     return n_obs, n_unk

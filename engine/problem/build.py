@@ -9,8 +9,12 @@ from ..errors import InputError
 from ..geometry.distortion import BROWN, COEFFICIENTS, MODELS
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
-                      ControlObservations, ImageObservations, Photos, Points)
+                             ControlObservations, ImageObservations, PhotoObservations, Photos, Points)
 from ..problem.tables import first_duplicate
+
+GNSS_FIELDS = ("gnss_X", "gnss_Y", "gnss_Z")
+IMU_FIELDS = ("imu_omega", "imu_phi", "imu_kappa")
+LEVER_FIELDS = ("lever_x", "lever_y", "lever_z")
 
 MIN_POINTS_PER_PHOTO = 3
 
@@ -132,6 +136,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                          f"{MIN_POINTS_PER_PHOTO} measured points cannot be oriented: {listing}")
 
     fr = block_frame(frame, crs, ph_xyz, c_xyz, photos, control if len(c_xyz) else None)
+    gnss, imu = photo_observations(photos, fr)
 
     # control rows of measured points; unmeasured control is reported, not used
     c_point = np.array([pt_index.get(pid, -1) for pid in c_ids], dtype=int)
@@ -159,10 +164,51 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         check_correlations_used(geodetic, covariance)
         geo.cov_groups = parse_covariance(covariance, geo, geo_units)
     return BlockProblem(
-        cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens),
+        cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens, _lever_arms(cameras)),
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
-        warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units)
+        warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units,
+        gnss=gnss, imu=imu)
+
+
+def _lever_arms(cameras):
+    """(c, 3) lever_x, lever_y, lever_z (m, image-space axes) of the CAMERAS table, or None."""
+    if not any(cameras.has(k) for k in LEVER_FIELDS):
+        return None
+    return np.stack([cameras.numbers(k, default=0.0) for k in LEVER_FIELDS], axis=-1)
+
+
+def photo_observations(photos, frame):
+    """(GNSS, IMU) PhotoObservations of the PHOTOS table's gnss_X/Y/Z with sigma_gnss_xy,
+    sigma_gnss_z (m) and imu_omega/phi/kappa with sigma_imu (deg), for the rows that give them
+    (a row gives all three coordinates or none); None where the table has no such fields."""
+    out = []
+    for fields, sig_fields, unit in ((GNSS_FIELDS, ("sigma_gnss_xy", "sigma_gnss_xy", "sigma_gnss_z"), "m"),
+                                     (IMU_FIELDS, ("sigma_imu",) * 3, "deg")):
+        if not any(photos.has(k) for k in fields):
+            out.append(None)
+            continue
+        value = np.stack([photos.numbers(k, default=np.nan) for k in fields], axis=-1)
+        given = ~np.isnan(value)
+        partial = np.flatnonzero(given.any(axis=1) & ~given.all(axis=1))
+        if len(partial):
+            i = partial[0]
+            raise photos.error("give all three values or none", i, fields[int(np.flatnonzero(~given[i])[0])])
+        rows = np.flatnonzero(given.all(axis=1))
+        sigma = np.stack([photos.numbers(k, default=np.nan) for k in sig_fields], axis=-1)
+        bad = rows[~(sigma[rows] > 0).all(axis=1)]
+        if len(bad):
+            i = bad[0]
+            raise photos.error(f"a sigma > 0 ({unit}) is needed with {fields[0]}", i,
+                               sig_fields[int(np.flatnonzero(~(sigma[i] > 0))[0])])
+        active = photos.booleans("gnss_active" if unit == "m" else "imu_active", default=True)[rows]
+        if unit == "m":
+            obs = PhotoObservations(rows, frame.to_frame(value[rows]) if len(rows) else np.zeros((0, 3)),
+                                    sigma[rows], active, value[rows])
+        else:
+            obs = PhotoObservations(rows, np.radians(value[rows]), np.radians(sigma[rows]), active, value[rows])
+        out.append(obs)
+    return tuple(out)
 
 
 def _camera_columns(cameras, units):

@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import InputError
 
 CONTROL_PREFIX = "GCP:"
+PHOTO_PREFIXES = {"gnss": "GNSS:", "imu": "IMU:"}      # observations of photos: GNSS:photo_id
 # the characters that separate keys (parse_keys) or their parts; '%' first: it escapes the rest
 ESCAPED = ("%", "/", ":", ",", ";", "\n", "\r")
 
@@ -29,12 +30,15 @@ class ActiveFlags:
     rays: np.ndarray
     control: np.ndarray
     geodetic: np.ndarray
+    gnss: np.ndarray = None
+    imu: np.ndarray = None
 
     @classmethod
     def of(cls, problem):
-        g = problem.geodetic
-        return cls(problem.rays.active.copy(), problem.control.active.copy(),
-                   g.active.copy() if g is not None else np.zeros(0, dtype=bool))
+        def flags(obs):
+            return obs.active.copy() if obs is not None else np.zeros(0, dtype=bool)
+        return cls(problem.rays.active.copy(), problem.control.active.copy(), flags(problem.geodetic),
+                   flags(getattr(problem, "gnss", None)), flags(getattr(problem, "imu", None)))
 
 
 def escape_id(text):
@@ -94,9 +98,20 @@ def geodetic_keys(problem):
     return geodetic_keys_of(g.ids) if g is not None else np.zeros(0, dtype=str)
 
 
+def photo_keys(problem, kind):
+    """(q,) 'GNSS:photo_id' or 'IMU:photo_id' keys of the photos' observations of ``kind``
+    ('gnss' or 'imu'; empty without any)."""
+    obs = getattr(problem, kind, None)
+    if obs is None:
+        return np.zeros(0, dtype=str)
+    return np.char.add(PHOTO_PREFIXES[kind], _escape_all(problem.photos.ids[obs.photo]))
+
+
 def all_keys(problem):
-    """Keys of every observation in the residual layer's order: rays, control, geodetic."""
-    return np.r_[ray_keys(problem), control_keys(problem), geodetic_keys(problem)]
+    """Keys of every observation in the residual layer's order: rays, control, geodetic, GNSS,
+    IMU."""
+    return np.r_[ray_keys(problem), control_keys(problem), geodetic_keys(problem),
+                 photo_keys(problem, "gnss"), photo_keys(problem, "imu")]
 
 
 def parse_keys(text):
@@ -112,7 +127,8 @@ def key_index(problem):
     naming the key and both."""
     index = {}
     for kind, names in (("rays", ray_keys(problem)), ("control", control_keys(problem)),
-                        ("geodetic", geodetic_keys(problem))):
+                        ("geodetic", geodetic_keys(problem)), ("gnss", photo_keys(problem, "gnss")),
+                        ("imu", photo_keys(problem, "imu"))):
         for i, k in enumerate(names.tolist()):
             other = index.setdefault(k, (kind, i))
             if other != (kind, i):
@@ -132,7 +148,8 @@ def apply_keys(problem, flags, keys, active, parameter):
         if hit is None:
             raise InputError(parameter, f"no observation with key {k!r} in the adjustment (image "
                              "measurements: photo_id/point_id, control: GCP:point_id, geodetic: "
-                             "obs_id; ids holding % / : , ; are escaped as in the residual "
+                             "obs_id, GNSS: GNSS:photo_id, IMU: IMU:photo_id; ids holding % / : , ; "
+                             "are escaped as in the residual "
                              f"layer's key field{_near(k, index)})")
         if getattr(flags, hit[0])[hit[1]] == active:
             unchanged.append(k)
@@ -236,9 +253,15 @@ def changes(problem, flags):
     cur = ActiveFlags.of(problem)
     out = {}
     for name, a, b in (("rays", cur.rays, flags.rays), ("control", cur.control, flags.control),
-                       ("geodetic", cur.geodetic, flags.geodetic)):
+                       ("geodetic", cur.geodetic, flags.geodetic), ("gnss", cur.gnss, flags.gnss),
+                       ("imu", cur.imu, flags.imu)):
+        if b is None:
+            continue
         out[f"{name}_on"] = np.flatnonzero(b & ~a)
         out[f"{name}_off"] = np.flatnonzero(a & ~b)
     if g is None:
         out.pop("geodetic_on"), out.pop("geodetic_off")
+    for kind in ("gnss", "imu"):
+        if getattr(problem, kind, None) is None:
+            out.pop(f"{kind}_on", None), out.pop(f"{kind}_off", None)
     return out

@@ -30,6 +30,7 @@ class Cameras:
     y0: np.ndarray           # (c,) mm
     model: np.ndarray = None       # (c,) int: engine.geometry.distortion.BROWN or OPENCV
     distortion: np.ndarray = None  # (c, 7) k1 k2 k3 p1 p2 b1 b2 in the model's units; None: none
+    lever: np.ndarray = None       # (c, 3) m: projection centre -> GNSS antenna, image-space axes
 
     def distorts(self):
         """Whether any camera has a non-zero distortion coefficient."""
@@ -110,6 +111,18 @@ class GeodeticSet:
 
 
 @dataclass
+class PhotoObservations:
+    """Observations of the photos themselves, one row per photo that has one: GNSS antenna
+    positions (value: block frame, m; sigma along the level axes at the centre: east, north, up)
+    or IMU attitudes (value: omega, phi, kappa in rad, in the photos' own convention; sigma in rad)."""
+    photo: np.ndarray        # (q,) int index into Photos
+    value: np.ndarray        # (q, 3)
+    sigma: np.ndarray        # (q, 3) > 0
+    active: np.ndarray       # (q,) bool
+    input_value: np.ndarray = None   # (q, 3) as given: CRS coordinates, or degrees
+
+
+@dataclass
 class NetworkProblem:
     point_ids: np.ndarray
     approx: np.ndarray      # (m, 3) block frame, NaN where unknown
@@ -133,6 +146,8 @@ class BlockProblem:
     excluded_points: list = field(default_factory=list)
     geodetic: Optional[GeodeticSet] = None
     geodetic_units: Optional[np.ndarray] = None
+    gnss: Optional[PhotoObservations] = None
+    imu: Optional[PhotoObservations] = None
 
     @property
     def n_sets(self):

@@ -16,7 +16,8 @@ from ..errors import UndeterminedError
 from ..quality.statistics import observation_statistics, ray_cofactors
 
 
-SWITCH = {"image": "rays", "control": "control", "geodetic": "geodetic"}   # update() keywords
+SWITCH = {"image": "rays", "control": "control", "geodetic": "geodetic", "gnss": "gnss",
+          "imu": "imu"}   # update() keywords
 
 
 @dataclass
@@ -43,12 +44,14 @@ class SnoopingReport:
 
 def _key(problem, kind, i):
     """The observation's key (as the residual layer's), for one observation."""
-    from ..problem.keys import control_keys_of, geodetic_keys_of, measurement_keys
+    from ..problem.keys import control_keys_of, geodetic_keys_of, measurement_keys, photo_keys
     if kind == "image":
         r = problem.rays
         return str(measurement_keys(problem.photos.ids[r.photo[i:i + 1]], problem.points.ids[r.point[i:i + 1]])[0])
     if kind == "control":
         return str(control_keys_of(problem.points.ids[problem.control.point[i:i + 1]])[0])
+    if kind in ("gnss", "imu"):
+        return str(photo_keys(problem, kind)[i])
     return str(geodetic_keys_of(problem.geodetic.ids[i:i + 1])[0])
 
 
@@ -63,6 +66,11 @@ def tested_values(problem, stats):
     if geo is not None:
         act = np.flatnonzero(geo.active)
         out.append(("geodetic", act, np.abs(stats.geodetic_w[act])))
+    for kind, st in (stats.photo or {}).items():     # a GNSS / IMU row as a whole
+        act = np.flatnonzero(getattr(problem, kind).active)
+        with np.errstate(invalid="ignore"):
+            w = np.nanmax(np.where(np.isfinite(st["w"]), np.abs(st["w"]), -np.inf), axis=1)
+        out.append((kind, act, w[act]))
     return out
 
 
@@ -122,7 +130,9 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
 
 def rejected_rows(problem, report):
     """{residual row index: reason} of the rejections, rows in the residual layer's order
-    (image measurements, control, geodetic observations)."""
+    (image measurements, control, geodetic observations, GNSS, IMU)."""
     k, g = len(problem.rays.photo), len(problem.control.point)
-    offset = {"image": 0, "control": k, "geodetic": k + g}
+    q = 0 if problem.geodetic is None else len(problem.geodetic.ids)
+    a = 0 if problem.gnss is None else len(problem.gnss.photo)
+    offset = {"image": 0, "control": k, "geodetic": k + g, "gnss": k + g + q, "imu": k + g + q + a}
     return {offset[r.kind] + r.index: r.reason for r in report.rejections}

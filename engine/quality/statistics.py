@@ -53,6 +53,7 @@ class ObservationStatistics:
     vpv: float
     sigma0: float
     global_test: dict          # statistic, lower, upper, alpha, passed
+    photo: dict = None         # {"gnss" | "imu": {"r", "w", "tau", "mdb": (q, 3)}} (m; rad)
 
 
 def mdb_factor(alpha, power):
@@ -139,13 +140,37 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         c_ext = np.nanmax(np.where(np.isfinite(c_shift), c_shift, -np.inf), axis=1)
         c_ext[~np.isfinite(c_ext)] = np.nan
     g_r, g_w, g_mdb, g_ext = _geodetic(problem, result, d0)
+    photo = _photo_observations(problem, result, d0, s0)
     vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
     return ObservationStatistics(
         geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb, geodetic_external=g_ext,
         ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_mdb=mdb, ray_external=external,
         control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb,
         control_external=c_ext, dof=result.dof,
-        vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global))
+        vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global),
+        photo=photo)
+
+
+def _photo_observations(problem, result, d0, s0):
+    """r, w, tau and MDB of every component of the photos' observations (GNSS, IMU): they
+    depend on their photo only, so Q_vv = Q_ll -/+ J Q_jj J' (active / switched off) with Q_jj
+    the photo's cofactor block and J the observation's Jacobian by the photo."""
+    lin = result.linearization
+    if not lin.photo_obs:
+        return None
+    scale = result.variance_factor or 1.0
+    out = {}
+    for kind, obs in lin.photo_obs.items():
+        rows = getattr(problem, kind)
+        q = np.einsum("kij,kjl,kml->kim", obs.jacobian, result.photo_cov[rows.photo] / scale, obs.jacobian)
+        qll = rows.sigma ** 2
+        qvv = np.where(rows.active[:, None], qll - np.einsum("kii->ki", q), qll + np.einsum("kii->ki", q))
+        v = -result.photo_residual[kind]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            r = np.where(rows.active[:, None], qvv / qll, np.nan)
+            w = v / np.sqrt(qvv)
+            out[kind] = {"r": r, "w": w, "tau": w / s0, "mdb": d0 * rows.sigma / np.sqrt(r)}
+    return out
 
 
 def _geodetic(problem, result, d0):
@@ -256,18 +281,28 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
     if k_g:
         ang = np.isin(geo.kind, ANGULAR)
         g_mdb[ang] = from_radians(g_mdb[ang], problem.geodetic_units[ang])
+    ph_red, ph_w, ph_tau, ph_mdb, ph_active = [], [], [], [], []
+    for kind, st in (stats.photo or {}).items():      # GNSS (m), IMU (deg in the layer)
+        pw, ptau, pm = worst(st["w"], st["tau"], st["mdb"])
+        ph_red.append(np.where(np.isfinite(st["r"]).any(axis=1), np.nansum(st["r"], axis=1), np.nan))
+        ph_w.append(pw)
+        ph_tau.append(ptau)
+        ph_mdb.append(np.degrees(pm) if kind == "imu" else pm)
+        ph_active.append(getattr(problem, kind).active)
+    n_ph = sum(len(a) for a in ph_active)
     out = {
-        "redundancy": np.r_[r_red, cr, stats.geodetic_r],
-        "w": np.r_[rw, cw, stats.geodetic_w],
-        "tau": np.r_[rtau, ctau, stats.geodetic_tau],
-        "mdb": np.r_[r_mdb, cm, g_mdb],
-        "test_2d": np.r_[stats.ray_t, np.full(len(ctrl.point) + k_g, np.nan)],
-        "external": np.r_[stats.ray_external, stats.control_external, stats.geodetic_external],
+        "redundancy": np.r_[r_red, cr, stats.geodetic_r, *ph_red],
+        "w": np.r_[rw, cw, stats.geodetic_w, *ph_w],
+        "tau": np.r_[rtau, ctau, stats.geodetic_tau, *ph_tau],
+        "mdb": np.r_[r_mdb, cm, g_mdb, *ph_mdb],
+        "test_2d": np.r_[stats.ray_t, np.full(len(ctrl.point) + k_g + n_ph, np.nan)],
+        "external": np.r_[stats.ray_external, stats.control_external, stats.geodetic_external,
+                          np.full(n_ph, np.nan)],
     }
-    active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool)]
+    active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool), *ph_active]
     with np.errstate(invalid="ignore"):
         suspect = (np.abs(out["w"]) > crit_w) | (out["test_2d"] > crit_2d)
-    check = np.r_[np.zeros(len(rays.photo), bool), ctrl.kind == KIND_CHECK, np.zeros(k_g, bool)]
+    check = np.r_[np.zeros(len(rays.photo), bool), ctrl.kind == KIND_CHECK, np.zeros(k_g + n_ph, bool)]
     out["flag"] = np.where(check, "check", np.where(~active, "off", np.where(suspect, "suspect", "ok"))
                            ).astype(object)
     out["reason"] = np.full(len(active), None, dtype=object)
@@ -284,5 +319,7 @@ def all_w(problem, stats):
     parts = [stats.ray_w[problem.rays.active].ravel(), stats.control_w[problem.control.active].ravel()]
     if geo is not None:
         parts.append(stats.geodetic_w[geo.active])
+    for kind, st in (stats.photo or {}).items():
+        parts.append(st["w"][getattr(problem, kind).active].ravel())
     w = np.concatenate(parts)
     return w[np.isfinite(w)]

@@ -112,13 +112,15 @@ class SequentialBlock:
         return self.factor.solve(b)
 
     def update(self, rays_on=(), rays_off=(), control_on=(), control_off=(), geodetic_on=(),
-               geodetic_off=(), relinearize=0, drop_undetermined=False, extra_changes=()):
-        """Switch observations on/off (indices into problem.rays / control / geodetic) and
+               geodetic_off=(), relinearize=0, drop_undetermined=False, extra_changes=(), gnss_on=(),
+               gnss_off=(), imu_on=(), imu_off=()):
+        """Switch observations on/off (indices into problem.rays / control / geodetic / gnss / imu) and
         update the solution and cofactors; returns an :class:`UpdateReport`. Removals that
         would leave the block or a point undetermined raise UndeterminedError with nothing
         changed (``drop_undetermined``: such points leave the adjustment instead)."""
         t0 = time.perf_counter()
-        sw = Switch.of(self.problem, rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off)
+        sw = Switch.of(self.problem, rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off,
+                       gnss_on, gnss_off, imu_on, imu_off)
         report = UpdateReport(len(sw.rays_on), len(sw.rays_off), len(sw.control_on), len(sw.control_off),
                               len(sw.geodetic_on) + len(sw.geodetic_off))
         points = sw.points(self.problem)
@@ -349,8 +351,13 @@ class SequentialBlock:
         if self.problem.geodetic is not None:
             A, resid = self.geodetic_base()
             geo_res = resid - A @ np.r_[self.dx_point.ravel(), self.dx_sets]
+        photo_res = None
+        if self.lin.photo_obs:     # l - J dx of the photos' observations
+            photo_res = {kind: obs.residual - np.einsum("kij,kj->ki", obs.jacobian, self.dx_photo[obs.photo])
+                         for kind, obs in self.lin.photo_obs.items()}
         return replace(
             self.base, state=self.state(), photo_cov=factor * cof.photo, point_cov=factor * cof.point,
+            photo_residual=photo_res,
             ray_residual=ray_res, control_residual=ctrl_res, sigma0=self.sigma0, dof=self.dof,
             n_observations=self.n_obs, n_unknowns=self.n_unk, fixed=self.fixed.copy(),
             absent=self.left.copy(), normals=replace(self.normals), inverses=(self.v_inv, self.vc_inv),

@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import InputError, UndeterminedError
 from ..reduced.schur import back_substitute
 from . import networks
-from .factor import correction_columns
+from .factor import Change, correction_columns
 from .points import point_change, point_part
 
 
@@ -49,6 +49,15 @@ class Switch:
     control_off: np.ndarray
     geodetic_on: np.ndarray
     geodetic_off: np.ndarray
+    gnss_on: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    gnss_off: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    imu_on: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    imu_off: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def photo_switches(self):
+        """{kind: (on, off)} of the photos' observations that change."""
+        return {k: (getattr(self, f"{k}_on"), getattr(self, f"{k}_off")) for k in ("gnss", "imu")
+                if len(getattr(self, f"{k}_on")) or len(getattr(self, f"{k}_off"))}
 
     def apply(self, problem, undo=False):
         """Set the flags (or, with ``undo``, put them back as they were)."""
@@ -60,6 +69,9 @@ class Switch:
         if problem.geodetic is not None:
             problem.geodetic.active[self.geodetic_on] = on
             problem.geodetic.active[self.geodetic_off] = off
+        for kind, (turn_on, turn_off) in self.photo_switches().items():
+            getattr(problem, kind).active[turn_on] = on
+            getattr(problem, kind).active[turn_off] = off
 
     def points(self, problem):
         """Points whose rays or control rows change."""
@@ -68,8 +80,18 @@ class Switch:
                          ).astype(int)
 
     @classmethod
-    def of(cls, prob, rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off):
+    def of(cls, prob, rays_on, rays_off, control_on, control_off, geodetic_on, geodetic_off,
+           gnss_on=(), gnss_off=(), imu_on=(), imu_off=()):
         """The switch of the given indices, less those whose flag is as asked already."""
+        photo = {}
+        for kind, on, off in (("gnss", gnss_on, gnss_off), ("imu", imu_on, imu_off)):
+            on, off = _idx(on), _idx(off)
+            obs = getattr(prob, kind)
+            if obs is None:
+                if len(on) or len(off):
+                    raise InputError("PHOTOS", f"the adjustment has no {kind.upper()} observations")
+                continue
+            photo[f"{kind}_on"], photo[f"{kind}_off"] = on[~obs.active[on]], off[obs.active[off]]
         rays_on, rays_off = _idx(rays_on), _idx(rays_off)
         control_on, control_off = _idx(control_on), _idx(control_off)
         geodetic_on, geodetic_off = _idx(geodetic_on), _idx(geodetic_off)
@@ -80,7 +102,7 @@ class Switch:
             raise InputError("GEODETIC", "the adjustment has no geodetic observations")
         return cls(rays_on[~prob.rays.active[rays_on]], rays_off[prob.rays.active[rays_off]],
                    control_on[~prob.control.active[control_on]], control_off[prob.control.active[control_off]],
-                   geodetic_on, geodetic_off)
+                   geodetic_on, geodetic_off, **photo)
 
 
 def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_changes):
@@ -90,8 +112,10 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     net = points[block.in_cluster[points]]        # points of geodetic networks
     points = points[~block.in_cluster[points]]
     old = {p: _part(block, p) for p in np.r_[points, net]}
+    photo_old = {kind: photo_parts(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()}
     sw.apply(prob)
     new = {p: _part(block, p) for p in np.r_[points, net]}
+    photo_new = {kind: photo_parts(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()}
     try:
         updates = [networks.network_update(block, d)
                    for d in networks.network_deltas(block, geodetic_changes, net, old, new)]
@@ -106,8 +130,12 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
                 report.dropped_points.append(str(prob.points.ids[p]))
             elif new[p].empty and not old[p].empty:
                 report.left_points.append(str(prob.points.ids[p]))
+        photo_changes = [Change(np.array([j]), u1 - u0, (g1 - g0)[None])
+                         for kind in photo_old
+                         for j, (u0, g0, _, _), (u1, g1, _, _) in zip(photo_old[kind][0], photo_old[kind][1],
+                                                                      photo_new[kind][1])]
         changes = ([point_change(old[p], new[p]) for p in points]
-                   + [u.change for u in updates if u.change is not None] + list(extra_changes))
+                   + [u.change for u in updates if u.change is not None] + photo_changes + list(extra_changes))
         correction = _correct(block, changes, report)
     except Exception:
         sw.apply(prob, undo=True)
@@ -115,12 +143,34 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     networks.commit_networks(block, updates, geodetic_lpl, len(sw.geodetic_on) - len(sw.geodetic_off),
                              net, old, new)
     commit_points(block, points, old, new)
+    for kind in photo_old:
+        for j, (u0, g0, l0, n0), (u1, g1, l1, n1) in zip(photo_old[kind][0], photo_old[kind][1], photo_new[kind][1]):
+            block.normals.U[j] += u1 - u0
+            block.normals.g_photo[j] += g1 - g0
+            block.lpl += l1 - l0
+            block.n_obs += n1 - n0
     block.dx_photo = block.structure.from_ordered(block.solve(block.rhs))
     if correction is not None:
         block.cofactors.downdate_untouched(block, correction)
     update_points(block)
     block.cofactors.recompute_points(block, points)
     networks.recompute_network_cofactors(block, updates)
+
+
+def photo_parts(block, kind, rows):
+    """(photos, [(U (6, 6), g (6,), l'Pl, observations)]) of the photos that the rows of the
+    photos' observations ``kind`` (GNSS, IMU) belong to, with their current active flags, at the
+    base linearization: the photos' own normal blocks from these observations."""
+    obs, lin = getattr(block.problem, kind), block.lin.photo_obs[kind]
+    photos = np.unique(obs.photo[rows])
+    out = []
+    for j in photos:
+        mine = np.flatnonzero((obs.photo == j) & obs.active)
+        w = 1.0 / obs.sigma[mine] ** 2
+        jw = lin.jacobian[mine] * w[:, :, None]
+        out.append((np.einsum("kri,krj->ij", jw, lin.jacobian[mine]), np.einsum("kri,kr->i", jw, lin.residual[mine]),
+                    float(np.sum(w * lin.residual[mine] ** 2)), 3 * len(mine)))
+    return photos, out
 
 
 def _part(block, p):

@@ -19,6 +19,9 @@ def restore(problem, data, options=None, progress=None, is_cancelled=None):
     problem.control.active[:] = data["control_active"]
     if problem.geodetic is not None:
         problem.geodetic.active[:] = data["geodetic_active"]
+    for kind in ("gnss", "imu"):
+        if getattr(problem, kind) is not None and f"{kind}_active" in data:
+            getattr(problem, kind).active[:] = data[f"{kind}_active"]
     start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
                        data["orient"].copy())
     return SequentialBlock(problem, adjust(problem, options, progress, is_cancelled, start=start), options)

@@ -52,3 +52,4 @@ class BlockResult:
     #                                             structure's photo-pair slots (else from
     #                                             selected_inverse)
     inverses: Any = None            # (V_p^-1 (m, 3, 3), [V_C^-1 per cluster group]) of the factorization
+    photo_residual: Optional[dict] = None   # {"gnss": (q, 3) m east/north/up, "imu": (q, 3) rad}: observed - adjusted

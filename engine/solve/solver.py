@@ -219,9 +219,10 @@ def _set_up(problem, start):
         state.points[missing] = initial_state(problem).points[missing]
     if start is not None:
         snap_fixed_components(problem, state.points)
-    if problem.geodetic is None or not problem.geodetic.active.any():
-        # with geodetic observations (distances give scale, azimuths orientation) the datum can
-        # come from them too: then the factorization tells
+    gnss = problem.gnss is not None and problem.gnss.active.any()
+    if (problem.geodetic is None or not problem.geodetic.active.any()) and not gnss:
+        # with geodetic observations (distances give scale, azimuths orientation) or GNSS per
+        # photo the datum can come from them too: then the factorization tells
         extent = float(np.ptp(np.r_[state.centres, state.points[~np.isnan(state.points).any(axis=1)]],
                               axis=0)[:2].max()) if len(state.centres) else None
         check_datum(ctrl.xyz[used], comp[used], frame.level_rotations(ctrl.xyz[used]),
@@ -264,8 +265,7 @@ def _iterate(problem, options, setup, progress, is_cancelled):
             trial = apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets)
             trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
             trial_glin = geo.linearize(trial, trial_lin.point_level)
-            trial_cost = float(np.sum(ray_w * trial_lin.residual ** 2)
-                               + np.sum(ctrl_w * trial_lin.control_residual ** 2)) + geo.cost(trial_glin)
+            trial_cost = trial_lin.cost() + geo.cost(trial_glin)
             pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
                            float(np.abs(dx_point).max(initial=0))) / scale
             ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
@@ -343,4 +343,5 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         timings=timings, converged=done.converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=done.normals, factor=factor,
         selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
-        orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent)
+        orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
+        photo_residual={name: obs.residual for name, obs in (lin.photo_obs or {}).items()} or None)
