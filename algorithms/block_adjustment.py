@@ -23,11 +23,18 @@ CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (m
                  ("width_px", "Image width (px) field"), ("height_px", "Image height (px) field"),
                  ("pixel_size_mm", "Pixel size (mm) field"),
                  ("distortion_model", "Lens distortion model field (brown or opencv)")] + [
-                     (k, f"Lens distortion {k} field") for k in COEFFICIENTS]
+                     (k, f"Lens distortion {k} field") for k in COEFFICIENTS] + [
+                     (f"lever_{c}", f"GNSS lever arm {c} (m, image axes) field") for c in "xyz"]
 PHOTO_FIELDS = [("photo_id", "Photo id field"), ("camera_id", "Camera id field"),
                 ("X", "Projection centre X field"), ("Y", "Projection centre Y field"),
                 ("Z", "Projection centre Z field"), ("omega", "Omega (deg) field"),
-                ("phi", "Phi (deg) field"), ("kappa", "Kappa (deg) field")]
+                ("phi", "Phi (deg) field"), ("kappa", "Kappa (deg) field"),
+                ("gnss_X", "GNSS antenna X field"), ("gnss_Y", "GNSS antenna Y field"),
+                ("gnss_Z", "GNSS antenna Z (ellipsoidal height) field"),
+                ("sigma_gnss_xy", "GNSS sigma horizontal (m) field"), ("sigma_gnss_z", "GNSS sigma up (m) field"),
+                ("gnss_active", "GNSS active field"), ("imu_omega", "IMU omega (deg) field"),
+                ("imu_phi", "IMU phi (deg) field"), ("imu_kappa", "IMU kappa (deg) field"),
+                ("sigma_imu", "IMU sigma (deg) field"), ("imu_active", "IMU active field")]
 MEASUREMENT_FIELDS = [("photo_id", "Photo id field"), ("point_id", "Point id field"),
                       ("x", "Image x field"), ("y", "Image y field"), ("sigma", "Sigma field"),
                       ("active", "Active field")]
@@ -56,7 +63,13 @@ coordinates, y down: k1 k2 k3 p1 p2 unitless, b1 b2 Metashape's affinity and ske
 k1, k2, k3, p1, p2, b1, b2 (empty: 0).</li>
 <li><b>Photos</b> (table or PointZ layer): photo_id, camera_id, X, Y, Z (approximate projection
 centre; taken from the point geometry when the fields are absent), omega, phi, kappa in degrees
-(approximate).</li>
+(approximate). GNSS and IMU per photo (optional; empty cells: none for that photo): gnss_X,
+gnss_Y, gnss_Z (antenna in the CRS, ellipsoidal height) with sigma_gnss_xy, sigma_gnss_z (m);
+imu_omega, imu_phi, imu_kappa (deg) with sigma_imu (deg); gnss_active, imu_active. The camera's
+lever arm (CAMERAS lever_x, lever_y, lever_z, m) is the vector from the projection centre to the
+antenna in the image axes (x, y along the image, z towards the projection side): antenna = X0 +
+M' e. With GNSS on the photos the datum may come from them (four corner control points, or none).
+Their keys are GNSS:photo_id and IMU:photo_id.</li>
 <li><b>Image measurements</b>: photo_id, point_id, x, y (mm about the principal point frame, or
 pixels with the origin at the top-left image corner and rows down), sigma (in the same units;
 empty: Image sigma), active (optional, default true).</li>

@@ -34,14 +34,20 @@ gets two directions.</p>
 <p>The lens (advanced): a principal point offset (PRINCIPAL_POINT_X/Y) and, with DISTORTION_MODEL
 brown or opencv, the distortion K1 K2 K3 P1 P2 B1 B2 that the measurements carry (in the
 units of that model, see <i>Bundle block adjustment</i>); the cameras table gives them, so that the
-adjustment uses them as a calibrated lens.</p>"""
+adjustment uses them as a calibrated lens. GNSS_SIGMA_XY (and _Z) > 0 puts a GNSS antenna position
+on every photo (with the lever arm LEVER_X/Y/Z, m in the image axes), IMU_SIGMA > 0 an IMU
+attitude: the photos table gets gnss_X/Y/Z, sigma_gnss_xy/z, imu_omega/phi/kappa, sigma_imu.</p>"""
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
                ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
-               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS]
+               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS] + [
+                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float")]
 LENS_MODELS = ["none", "brown", "opencv"]
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
+PHOTO_OBS_SPEC = [("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
+                  ("sigma_gnss_z", "float"), ("imu_omega", "float"), ("imu_phi", "float"),
+                  ("imu_kappa", "float"), ("sigma_imu", "float")]
 MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),
              ("sigma", "float"), ("active", "bool")]
 CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
@@ -118,6 +124,11 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             brown = f"brown: {unit}" if unit else "brown: unitless"
             other = "opencv: mm" if name.startswith("b") else "opencv: unitless"
             number(name.upper(), f"Lens {name} ({brown}; {other})", 0.0, advanced=True)
+        number("GNSS_SIGMA_XY", "GNSS per photo: sigma horizontal (m; 0: no GNSS)", 0.0, minimum=0, advanced=True)
+        number("GNSS_SIGMA_Z", "GNSS per photo: sigma up (m)", 0.0, minimum=0, advanced=True)
+        for c in "XYZ":
+            number(f"LEVER_{c}", f"GNSS lever arm {c.lower()} (m, image axes)", 0.0, advanced=True)
+        number("IMU_SIGMA", "IMU per photo: sigma of the angles (deg; 0: no IMU)", 0.0, minimum=0, advanced=True)
         for kind in GEODETIC_KINDS:
             number(f"N_{kind.upper()}", f"Geodetic observations: {kind.replace('_', ' ')}s", 0,
                    NUMBER_INTEGER, 0, 100000)
@@ -177,7 +188,10 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             geodetic_points=p("GEODETIC_POINTS") / 100.0,
             principal_point=(p("PRINCIPAL_POINT_X"), p("PRINCIPAL_POINT_Y")),
             distortion_model=lens if lens != "none" else "brown",
-            distortion=None if lens == "none" else tuple(p(k.upper()) for k in COEFFICIENTS))
+            distortion=None if lens == "none" else tuple(p(k.upper()) for k in COEFFICIENTS),
+            gnss_sigma=(p("GNSS_SIGMA_XY"), p("GNSS_SIGMA_Z") or p("GNSS_SIGMA_XY")) if p("GNSS_SIGMA_XY") > 0 else None,
+            lever_arm=(p("LEVER_X"), p("LEVER_Y"), p("LEVER_Z")),
+            imu_sigma=p("IMU_SIGMA") if p("IMU_SIGMA") > 0 else None)
         feedback.pushInfo(self.tr("Simulating {} x {} photos").format(spec.strips, spec.photos_per_strip))
         try:
             sim = simulate_block(spec)
@@ -198,10 +212,13 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
 
         c, ph, m, g = sim["cameras"], sim["photos"], sim["measurements"], sim["control"]
         tp, tph = sim["true_points"], sim["true_photos"]
-        lens_default = {"distortion_model": np.array([""], dtype=object), **{k: np.zeros(1) for k in COEFFICIENTS}}
+        lens_default = {"distortion_model": np.array([""], dtype=object), **{k: np.zeros(1) for k in COEFFICIENTS},
+                        "lever_x": np.zeros(1), "lever_y": np.zeros(1), "lever_z": np.zeros(1)}
         sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c.get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
         xyz = lambda t: np.stack([t["X"], t["Y"], t["Z"]], -1)  # noqa: E731
-        sink("OUTPUT_PHOTOS", PHOTO_SPEC, WKB_POINTZ, [ph[k] for k, _ in PHOTO_SPEC], xyz(ph))
+        n_ph = len(ph["photo_id"])
+        sink("OUTPUT_PHOTOS", PHOTO_SPEC + PHOTO_OBS_SPEC, WKB_POINTZ,
+             [ph[k] for k, _ in PHOTO_SPEC] + [ph.get(k, np.full(n_ph, np.nan)) for k, _ in PHOTO_OBS_SPEC], xyz(ph))
         feedback.setProgress(50)
         sink("OUTPUT_MEASUREMENTS", MEAS_SPEC, WKB_NOGEOMETRY, [m[k] for k, _ in MEAS_SPEC])
         feedback.setProgress(85)

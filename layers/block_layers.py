@@ -17,7 +17,9 @@ ELLIPSE_SPEC = [("point_id", "str"), ("kind", "str"), ("confidence", "float"), (
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float"),
               ("sX", "float"), ("sY", "float"), ("sZ", "float"), ("s_omega", "float"),
-              ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int")]
+              ("s_phi", "float"), ("s_kappa", "float"), ("n_points", "int"),
+              ("gnss_vE", "float"), ("gnss_vN", "float"), ("gnss_vU", "float"),
+              ("imu_v_omega", "float"), ("imu_v_phi", "float"), ("imu_v_kappa", "float")]
 RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_id", "str"),
                  ("vx", "float"), ("vy", "float"), ("vE", "float"), ("vN", "float"),
                  ("vU", "float"), ("obs_id", "str"), ("kind", "str"), ("station", "str"),
@@ -55,11 +57,37 @@ def block_output_columns(problem, result, confidence, scale, stats=None, residua
         "ellipses": ([sub.ids, sub.kind, np.full(m, confidence), np.full(m, scale), *sub.ellipse.T],
                      polygons_from_rings(rings)),
         "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
-                    photos.n_points], points_z(photos.xyz)),
+                    photos.n_points, *photos.gnss_v.T, *photos.imu_v.T], points_z(photos.xyz)),
         "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats),
                       lines_from_segments(segments)),
     }
     return content, (points, photos, controls, segments, r_scale)
+
+
+def photo_observation_rows(problem, result):
+    """The residual layer's rows of the photos' observations, GNSS then IMU: key, type, photo
+    id, v (GNSS: vE, vN, vU in m; IMU: NaN, its components being angles), residual (GNSS: the
+    largest |v| in m; IMU: the largest |v| in deg, signed), unit, active."""
+    from ..engine.problem.keys import photo_keys
+    parts = {"key": [], "type": [], "photo_id": [], "v": [], "residual": [], "unit": [], "active": []}
+    for kind, unit, to_unit in (("gnss", "m", 1.0), ("imu", "deg", 180.0 / np.pi)):
+        obs = getattr(problem, kind)
+        if obs is None:
+            continue
+        q = len(obs.photo)
+        v = (-to_unit * result.photo_residual[kind] if result.photo_residual is not None
+             else np.full((q, 3), np.nan))
+        worst = np.take_along_axis(v, np.argmax(np.abs(np.nan_to_num(v)), axis=1)[:, None], axis=1)[:, 0]
+        parts["key"].append(photo_keys(problem, kind))
+        parts["type"].append(np.full(q, kind))
+        parts["photo_id"].append(problem.photos.ids[obs.photo])
+        parts["v"].append(v if kind == "gnss" else np.full((q, 3), np.nan))
+        parts["residual"].append(worst)
+        parts["unit"].append(np.full(q, unit))
+        parts["active"].append(obs.active)
+    empty = {"v": np.zeros((0, 3)), "residual": np.zeros(0), "active": np.zeros(0, dtype=bool)}
+    return {name: np.concatenate(vals) if vals else empty.get(name, np.zeros(0, dtype=object))
+            for name, vals in parts.items()}
 
 
 def residual_columns(problem, result, residuals, controls, stats=None):
@@ -67,25 +95,29 @@ def residual_columns(problem, result, residuals, controls, stats=None):
     ``stats``: engine.quality.statistics.observation_rows for the quality fields (None: NULL)."""
     geo = geodetic_rows(problem, result)
     k, g, q = len(residuals.key), len(controls.ids), len(geo["obs_id"])
-    nan = np.full(k + g + q, np.nan)
-    none = np.full(k + g + q, None, dtype=object)
+    ph = photo_observation_rows(problem, result)
+    n = k + g + q + len(ph["key"])
+    nan = np.full(n, np.nan)
+    none = np.full(n, None, dtype=object)
 
-    def col(image=None, control=None, geodetic=None, fill=nan):
+    def col(image=None, control=None, geodetic=None, photo=None, fill=nan):
         out = fill.copy()
-        for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, None), geodetic)):
+        for sl, v in ((slice(0, k), image), (slice(k, k + g), control), (slice(k + g, k + g + q), geodetic),
+                      (slice(k + g + q, None), photo)):
             if v is not None:
                 out[sl] = v
         return out
     return [
-        col(residuals.key, control_keys_of(controls.ids), geodetic_keys_of(geo["obs_id"]), none),
+        col(residuals.key, control_keys_of(controls.ids), geodetic_keys_of(geo["obs_id"]), ph["key"], none),
         col(np.full(k, "image"), np.char.add("control ", controls.kind.astype(str)),
-            np.full(q, "geodetic"), none),
-        col(residuals.photo_id, None, None, none),
-        col(residuals.point_id, controls.ids, None, none),
+            np.full(q, "geodetic"), ph["type"], none),
+        col(residuals.photo_id, None, None, ph["photo_id"], none),
+        col(residuals.point_id, controls.ids, None, None, none),
         col(residuals.v[:, 0]), col(residuals.v[:, 1]),
-        col(None, controls.v[:, 0]), col(None, controls.v[:, 1]), col(None, controls.v[:, 2]),
-        col(None, None, geo["obs_id"], none), col(None, None, geo["kind"], none),
-        col(None, None, geo["station"], none), col(None, None, geo["target"], none),
-        col(None, None, geo["residual"]), col(None, None, geo["unit"], none),
-        col(residuals.active, controls.active, geo["active"], np.zeros(k + g + q, dtype=bool))] + [
+        col(None, controls.v[:, 0], None, ph["v"][:, 0]), col(None, controls.v[:, 1], None, ph["v"][:, 1]),
+        col(None, controls.v[:, 2], None, ph["v"][:, 2]),
+        col(None, None, geo["obs_id"], None, none), col(None, None, geo["kind"], ph["type"], none),
+        col(None, None, geo["station"], None, none), col(None, None, geo["target"], None, none),
+        col(None, None, geo["residual"], ph["residual"]), col(None, None, geo["unit"], ph["unit"], none),
+        col(residuals.active, controls.active, geo["active"], ph["active"], np.zeros(n, dtype=bool))] + [
         stats[f] if stats is not None else (none if f in ("flag", "reason") else nan) for f in STAT_FIELDS]

@@ -131,6 +131,8 @@ class PhotoRows:
     angles: np.ndarray     # (n, 3) deg
     sigma: np.ndarray      # (n, 6): sX, sY, sZ (m, level axes), s_omega, s_phi, s_kappa (deg)
     n_points: np.ndarray
+    gnss_v: np.ndarray = None   # (n, 3) m east, north, up: adjusted - observed antenna (NaN: none)
+    imu_v: np.ndarray = None    # (n, 3) deg omega, phi, kappa: adjusted - observed attitude (NaN: none)
 
 
 def photo_rows(problem, result):
@@ -141,8 +143,14 @@ def photo_rows(problem, result):
     ang = np.degrees(result.state.angles)
     ang[:, 2] = kappa[:, 2]
     n_points = np.bincount(problem.rays.photo[problem.rays.active], minlength=len(xyz))
+    v = {}
+    for kind, unit in (("gnss", 1.0), ("imu", 180.0 / np.pi)):
+        v[kind] = np.full((len(xyz), 3), np.nan)
+        obs = getattr(problem, kind)
+        if obs is not None and result.photo_residual is not None:
+            v[kind][obs.photo] = -unit * result.photo_residual[kind]
     return PhotoRows(problem.photos.ids, problem.cameras.ids[problem.photos.camera], xyz, ang, sd,
-                     n_points)
+                     n_points, v["gnss"], v["imu"])
 
 
 @dataclass
@@ -211,7 +219,8 @@ def residual_vectors(problem, result, scale=0.0):
     enlargement used: image measurements from the adjusted point along the ground image of the
     residual, v_ground = M' (vx, vy, 0) |depth| / c (M the photo's rotation, depth the point's
     distance along the camera axis), enlarged ``scale`` times; control from the given point
-    along (vE, vN); geodetic observations from station to target (not enlarged). ``scale`` 0:
+    along (vE, vN); geodetic observations from station to target (not enlarged); GNSS from the
+    observed antenna along (vE, vN), enlarged; IMU none (NaN). ``scale`` 0:
     the median image vector becomes 1/200 of the block's extent (rounded to 1, 2, 5 x 10^k)."""
     from ..geometry.rotation import rotation_matrix
     fr = problem.frame
@@ -250,4 +259,13 @@ def residual_vectors(problem, result, scale=0.0):
     if geo is not None:
         xy = fr.from_frame(st.points)[:, :2]
         parts.append(np.stack([xy[geo.station], xy[geo.target]], axis=1))
+    if problem.gnss is not None:     # from the observed antenna along (vE, vN), enlarged as control
+        g = problem.gnss
+        gv = (-result.photo_residual["gnss"][:, :2] if result.photo_residual is not None
+              else np.zeros((len(g.photo), 2)))
+        g_crs = fr.grid_jacobian(g.value) @ np.swapaxes(grid_rotation(fr.grid_convergence(g.value)), 1, 2)
+        start_g = g.input_value[:, :2]
+        parts.append(np.stack([start_g, start_g + np.einsum("kij,kj->ki", g_crs, gv * scale)], axis=1))
+    if problem.imu is not None:      # attitudes have no line on the map
+        parts.append(np.full((len(problem.imu.photo), 2, 2), np.nan))
     return np.concatenate(parts), scale

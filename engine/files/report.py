@@ -43,6 +43,25 @@ def _cameras_table(cams):
     return _table(["Camera", "Focal length (mm)", "x0 (mm)", "y0 (mm)", "Lens distortion"], rows)
 
 
+def _photo_observations_table(problem, result):
+    """RMS of the active GNSS residuals (m, east north up) and IMU residuals (deg), and the
+    largest, per kind."""
+    rows = []
+    for kind, unit, names in (("gnss", 1.0, ("E", "N", "U")), ("imu", 180.0 / np.pi, ("omega", "phi", "kappa"))):
+        obs = getattr(problem, kind)
+        if obs is None or kind not in result.photo_residual:
+            continue
+        v = unit * result.photo_residual[kind][obs.active]
+        rms = np.sqrt(np.mean(v ** 2, axis=0)) if len(v) else np.full(3, np.nan)
+        big = np.abs(v).max(axis=0) if len(v) else np.full(3, np.nan)
+        lever = "" if kind != "gnss" or problem.cameras.lever is None else "; lever arms " + ", ".join(
+            f"{c}: {tuple(round(float(x), 4) for x in e)}" for c, e in zip(problem.cameras.ids, problem.cameras.lever))
+        rows.append((kind.upper(), int(obs.active.sum()), len(obs.active),
+                     " / ".join(f"{n} {r:.4g}" for n, r in zip(names, rms)),
+                     " / ".join(f"{n} {b:.4g}" for n, b in zip(names, big)) + lever))
+    return _table(["Observations", "Active", "Rows", "RMS (m; deg)", "Largest |v|"], rows)
+
+
 def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
                  title="SeqAdjust bundle block adjustment", extra=()):
     """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options;
@@ -75,6 +94,8 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
             f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
     parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
     parts.append("<h2>Cameras (held fixed)</h2>" + _cameras_table(problem.cameras))
+    if result.photo_residual:
+        parts.append("<h2>GNSS and IMU</h2>" + _photo_observations_table(problem, result))
     parts.append("<h2>Convergence</h2>" + _table(
         ["Iteration", "v'Pv", "Damping", "Max position step (m)", "Max angle step (rad)", "Accepted"],
         [(r.iteration, f"{r.cost:.6g}", f"{r.damping:.3g}", f"{r.max_position_step:.3g}",

@@ -195,6 +195,9 @@ def photo_observations(photos, frame):
             i = partial[0]
             raise photos.error("give all three values or none", i, fields[int(np.flatnonzero(~given[i])[0])])
         rows = np.flatnonzero(given.all(axis=1))
+        if not len(rows):       # the fields are there, empty: no such observations
+            out.append(None)
+            continue
         sigma = np.stack([photos.numbers(k, default=np.nan) for k in sig_fields], axis=-1)
         bad = rows[~(sigma[rows] > 0).all(axis=1)]
         if len(bad):

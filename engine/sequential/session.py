@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..geometry.geodetic import KINDS as GEODETIC_KINDS
-from ..problem.keys import control_keys, geodetic_keys, ray_keys
+from ..problem.keys import control_keys, geodetic_keys, photo_keys, ray_keys
 from ..problem.model import KIND_CHECK, KIND_NAMES
 from ..quality.workflow import QualityOptions
 from ..solve.solver import SolverOptions
@@ -44,13 +44,14 @@ class AdjustmentSession:
         self.rejected = {}          # residual row -> reason, of data snooping in this session
 
     def _active_row(self, i):
+        """The active flag of residual row i (rays, control, geodetic, GNSS, IMU)."""
         p = self.problem
-        k, g = len(p.rays.photo), len(p.control.point)
-        if i < k:
-            return bool(p.rays.active[i])
-        if i < k + g:
-            return bool(p.control.active[i - k])
-        return bool(p.geodetic.active[i - k - g])
+        for obs in (p.rays, p.control, p.geodetic, p.gnss, p.imu):
+            n = 0 if obs is None else len(obs.active)
+            if i < n:
+                return bool(obs.active[i])
+            i -= n
+        raise IndexError("no such residual row")
 
     @property
     def problem(self):
@@ -82,6 +83,15 @@ class AdjustmentSession:
             resid.append(np.asarray(rows["residual"], dtype=float))
             units.append(np.asarray(rows["unit"], dtype=str))
             active.append(geo.active)
+        for kind, unit, to_unit in (("gnss", "m", 1.0), ("imu", "deg", 180.0 / np.pi)):
+            obs = getattr(p, kind)
+            if obs is None:
+                continue
+            keys.append(photo_keys(p, kind))
+            kinds.append(np.full(len(obs.photo), kind))
+            resid.append(to_unit * np.linalg.norm(res.photo_residual[kind], axis=1))
+            units.append(np.full(len(obs.photo), unit))
+            active.append(obs.active)
         out = ObservationList(*(np.concatenate([np.asarray(a) for a in part]).astype(t) for part, t in (
             (keys, str), (kinds, str), (resid, float), (units, str), (active, bool))))
         rows = self.quality_rows()

@@ -453,3 +453,37 @@ def test_calibrated_lens_from_simulation_to_adjustment(run, tmp_path, model, len
     assert len(z2) == 36 and lo < sum(z2) < hi
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert ("brown: k1 5e-07" if model == 1 else "opencv: k1 -0.1") in report
+
+
+def test_gnss_and_imu_from_simulation_to_adjustment(run, tmp_path):
+    """simulateblock with GNSS (lever arm) and IMU on every photo and control in the corners only;
+    blockadjustment: sigma0 within its chi-square bounds, check points within theirs, the photos
+    layer with GNSS/IMU residuals, one residual row per GNSS and IMU observation with its key,
+    redundancy and w, the GNSS section in the report."""
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
+                   CONTROL_LAYOUT=3, GNSS_SIGMA_XY=0.05, GNSS_SIGMA_Z=0.08, LEVER_X=0.1, LEVER_Y=-0.2,
+                   LEVER_Z=1.4, IMU_SIGMA=0.005)
+    res = adjust(run, sim, tmp_path / "adj")
+    lo, hi = chi2.ppf([0.0005, 0.9995], res["DOF"])
+    assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
+    pts, _ = layer_rows(res["OUTPUT_POINTS"])
+    truth = _by_id(layer_rows(sim["OUTPUT_TRUE_POINTS"])[0], "point_id")
+    z2 = [((float(r[c]) - float(truth[str(r["point_id"])][c])) / float(r[s])) ** 2
+          for r in pts if r["kind"] == "check" for c, s in (("X", "sx"), ("Y", "sy"), ("Z", "sz"))]
+    # one block's check points share its GNSS-borne shift and tilt: their errors are correlated,
+    # so each component on its own (the chi-square of many blocks is the engine test's)
+    assert len(z2) == 36 and max(z2) < 4.0 ** 2
+    assert sum(1 for r in pts if r["kind"] == "full") == 4
+    photos, _ = layer_rows(res["OUTPUT_PHOTOS"])
+    assert len(photos) == 18 and all(abs(float(r["gnss_vU"])) < 0.5 and abs(float(r["imu_v_kappa"])) < 0.05
+                                     for r in photos)
+    rows, _ = layer_rows(res["OUTPUT_RESIDUALS"])
+    gnss = [r for r in rows if r["type"] == "gnss"]
+    imu = [r for r in rows if r["type"] == "imu"]
+    assert len(gnss) == len(imu) == 18
+    assert all(str(r["key"]).startswith("GNSS:") and 0 < float(r["redundancy"]) < 3 for r in gnss)
+    assert all(str(r["key"]).startswith("IMU:") and str(r["unit"]) == "deg" for r in imu)
+    assert abs(sum(float(r["redundancy"]) for r in rows if r["redundancy"] not in (None, "")
+                   and r["redundancy"] == r["redundancy"]) - res["DOF"]) < 1e-3 * res["DOF"]
+    report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "GNSS and IMU" in report

@@ -36,10 +36,13 @@ def _read_csv(path):
 
 
 def _write_csv(path, rows):
+    """Rows as a CSV file, NULL values as empty cells (as QGIS writes them)."""
+    def cell(v):
+        return "" if v is None or (hasattr(v, "isNull") and v.isNull()) else v
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
-        w.writerows(rows)
+        w.writerows([{k: cell(v) for k, v in r.items()} for r in rows])
     return str(path)
 
 
