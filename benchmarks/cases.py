@@ -14,6 +14,7 @@ CASES = {
     "15x20": (15, 20),
     "20x50": (20, 50),
     "20x50+geodetic": (20, 50),
+    "20x50+gnss": (20, 50),
 }
 # issue 3: geodetic observations on 5 % of the points of the 1000-photo block, between
 # neighbouring points of that subset (10,400 observations of all kinds)
@@ -27,4 +28,7 @@ def spec(name, seed=1):
                           approx_position_error=5.0, approx_angle_error=1.0, seed=seed,
                           crs="EPSG:32632", centre=(500000.0, 5000000.0),
                           geodetic=GEODETIC if name.endswith("+geodetic") else None,
-                          geodetic_points=0.05)
+                          geodetic_points=0.05,
+                          # issue 12: GNSS on every photo (5 / 8 cm, a 1.5 m lever arm), IMU (0.005 deg)
+                          gnss_sigma=(0.05, 0.08) if name.endswith("+gnss") else None,
+                          lever_arm=(0.1, -0.2, 1.5), imu_sigma=0.005 if name.endswith("+gnss") else None)

@@ -137,11 +137,14 @@ def key_index(problem):
     return index
 
 
-def apply_keys(problem, flags, keys, active, parameter):
+def apply_keys(problem, flags, keys, active, parameter, index=None):
     """Set ``flags`` of the observations named by ``keys`` to ``active``; an unknown key is an
     InputError of ``parameter`` naming it (and the existing keys it may have meant). Returns
-    the keys whose observation already had that flag."""
-    index = key_index(problem)
+    the keys whose observation already had that flag. ``index``: :func:`key_index` of the
+    problem when the caller has it (it costs a pass over every observation's ids)."""
+    if not keys:
+        return []
+    index = key_index(problem) if index is None else index
     unchanged = []
     for k in keys:
         hit = index.get(k)

@@ -51,6 +51,7 @@ class SequentialBlock:
 
     def __init__(self, problem, result, options=None):
         self.options = options or SolverOptions()
+        self._keys = None              # engine.problem.keys.key_index of the problem, when asked
         self._rebase(problem, result)
 
     # -- set-up at a base linearization ------------------------------------------------------
@@ -144,10 +145,12 @@ class SequentialBlock:
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
         """:meth:`update` by observation keys (engine.problem.keys): ``off`` switched off, ``on``
         on. Unknown keys: InputError, nothing changed."""
-        from ..problem.keys import ActiveFlags, apply_keys, changes
+        from ..problem.keys import ActiveFlags, apply_keys, changes, key_index
+        if self._keys is None:       # the keys change only when observations are added
+            self._keys = key_index(self.problem)
         flags = ActiveFlags.of(self.problem)
-        apply_keys(self.problem, flags, off, False, "DEACTIVATE")
-        apply_keys(self.problem, flags, on, True, "ACTIVATE")
+        apply_keys(self.problem, flags, off, False, "DEACTIVATE", self._keys)
+        apply_keys(self.problem, flags, on, True, "ACTIVATE", self._keys)
         return self.update(**changes(self.problem, flags), relinearize=relinearize,
                            drop_undetermined=drop_undetermined)
 
@@ -165,6 +168,7 @@ class SequentialBlock:
         saved = snapshot(self)
         m_old = self.m
         new = extend_problem(self.problem, rays, control, photos)
+        self._keys = None
         try:
             if self.structure.cluster_groups:
                 return self._add_by_readjusting(new, relinearize)
