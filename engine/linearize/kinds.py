@@ -129,8 +129,7 @@ class GnssAntennas:
     @staticmethod
     def weights(problem):
         """(q, 3) 1/sigma^2 of the active rows (east, north, up), 0 for those switched off."""
-        g = problem.gnss
-        return np.where(g.active[:, None], 1.0 / g.sigma ** 2, 0.0)
+        return _row_weights(problem.gnss)
 
     @staticmethod
     def linearize(problem, state, photo_level):
@@ -157,8 +156,7 @@ class ImuAttitudes:
     @staticmethod
     def weights(problem):
         """(q, 3) 1/sigma^2 of the active rows, 0 for those switched off."""
-        g = problem.imu
-        return np.where(g.active[:, None], 1.0 / g.sigma ** 2, 0.0)
+        return _row_weights(problem.imu)
 
     @staticmethod
     def linearize(problem, state, photo_level):
@@ -171,6 +169,11 @@ class ImuAttitudes:
 
 
 PHOTO_KINDS = {"gnss": GnssAntennas, "imu": ImuAttitudes}
+
+
+def _row_weights(obs):
+    """(q, 3) 1/sigma^2 of the active rows of PhotoObservations, 0 for those switched off."""
+    return np.where(obs.active[:, None], 1.0 / obs.sigma ** 2, 0.0)
 
 
 def weights(problem):

@@ -430,6 +430,15 @@ def test_relative_ellipses_of_neighbours_agree_with_the_covariance_export(run, b
     assert 0.9 < np.sqrt(u @ q @ u) / r["s_distance"] < 1.1
 
 
+def _check_point_z2(sim, res):
+    """(the adjusted points' rows, the squared normalized errors of the check points' X, Y, Z
+    against the truth)."""
+    pts, _ = layer_rows(res["OUTPUT_POINTS"])
+    truth = _by_id(layer_rows(sim["OUTPUT_TRUE_POINTS"])[0], "point_id")
+    return pts, [((float(r[c]) - float(truth[str(r["point_id"])][c])) / float(r[s])) ** 2
+                 for r in pts if r["kind"] == "check" for c, s in (("X", "sx"), ("Y", "sy"), ("Z", "sz"))]
+
+
 @pytest.mark.parametrize("model,lens", [
     (1, {"K1": 5e-7, "K2": -1e-11, "P1": 1e-6, "P2": -1e-6, "B1": 1e-4}),
     (2, {"K1": -0.1, "K2": 0.03, "K3": -0.005, "P1": 1e-3, "P2": -2e-3, "B1": 0.02, "B2": 0.01})])
@@ -445,10 +454,7 @@ def test_calibrated_lens_from_simulation_to_adjustment(run, tmp_path, model, len
     res = adjust(run, sim, tmp_path / "adj")
     lo, hi = chi2.ppf([0.0005, 0.9995], res["DOF"])
     assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
-    pts, _ = layer_rows(res["OUTPUT_POINTS"])
-    truth = _by_id(layer_rows(sim["OUTPUT_TRUE_POINTS"])[0], "point_id")
-    z2 = [((float(r[c]) - float(truth[str(r["point_id"])][c])) / float(r[s])) ** 2
-          for r in pts if r["kind"] == "check" for c, s in (("X", "sx"), ("Y", "sy"), ("Z", "sz"))]
+    pts, z2 = _check_point_z2(sim, res)
     lo, hi = chi2.ppf([0.0005, 0.9995], len(z2))
     assert len(z2) == 36 and lo < sum(z2) < hi
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
@@ -466,10 +472,7 @@ def test_gnss_and_imu_from_simulation_to_adjustment(run, tmp_path):
     res = adjust(run, sim, tmp_path / "adj")
     lo, hi = chi2.ppf([0.0005, 0.9995], res["DOF"])
     assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
-    pts, _ = layer_rows(res["OUTPUT_POINTS"])
-    truth = _by_id(layer_rows(sim["OUTPUT_TRUE_POINTS"])[0], "point_id")
-    z2 = [((float(r[c]) - float(truth[str(r["point_id"])][c])) / float(r[s])) ** 2
-          for r in pts if r["kind"] == "check" for c, s in (("X", "sx"), ("Y", "sy"), ("Z", "sz"))]
+    pts, z2 = _check_point_z2(sim, res)
     # one block's check points share its GNSS-borne shift and tilt: their errors are correlated,
     # so each component on its own (the chi-square of many blocks is the engine test's)
     assert len(z2) == 36 and max(z2) < 4.0 ** 2
