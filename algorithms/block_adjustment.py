@@ -29,7 +29,7 @@ PHOTO_FIELDS = [("photo_id", "Photo id field"), ("camera_id", "Camera id field")
                 ("X", "Projection centre X field"), ("Y", "Projection centre Y field"),
                 ("Z", "Projection centre Z field"), ("omega", "Omega (deg) field"),
                 ("phi", "Phi (deg) field"), ("kappa", "Kappa (deg) field"),
-                ("gnss_X", "GNSS antenna X field"), ("gnss_Y", "GNSS antenna Y field"),
+                ("strip", "Strip (flight line) field"), ("gnss_X", "GNSS antenna X field"), ("gnss_Y", "GNSS antenna Y field"),
                 ("gnss_Z", "GNSS antenna Z (ellipsoidal height) field"),
                 ("sigma_gnss_xy", "GNSS sigma horizontal (m) field"), ("sigma_gnss_z", "GNSS sigma up (m) field"),
                 ("gnss_active", "GNSS active field"), ("imu_omega", "IMU omega (deg) field"),

@@ -45,7 +45,7 @@ CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), 
 LENS_MODELS = ["none", "brown", "opencv"]
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
-PHOTO_OBS_SPEC = [("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
+PHOTO_OBS_SPEC = [("strip", "str"), ("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
                   ("sigma_gnss_z", "float"), ("imu_omega", "float"), ("imu_phi", "float"),
                   ("imu_kappa", "float"), ("sigma_imu", "float")]
 MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),

@@ -193,6 +193,7 @@ def simulate_block(spec: SimulationSpec):
                         **{name: np.array([float(v)]) for name, v in zip(
                             ("k1", "k2", "k3", "p1", "p2", "b1", "b2"), spec.distortion)}))},
         "photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
+                   "strip": np.array([f"S{s + 1}" for s in range(S) for _ in range(P)]),
                    "X": approx_centre[:, 0], "Y": approx_centre[:, 1], "Z": approx_centre[:, 2],
                    "omega": deg(approx_angles[:, 0]), "phi": deg(approx_angles[:, 1]),
                    "kappa": deg(_wrap(approx_angles[:, 2])), **photo_obs},

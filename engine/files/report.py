@@ -59,7 +59,20 @@ def _photo_observations_table(problem, result):
         rows.append((kind.upper(), int(obs.active.sum()), len(obs.active),
                      " / ".join(f"{n} {r:.4g}" for n, r in zip(names, rms)),
                      " / ".join(f"{n} {b:.4g}" for n, b in zip(names, big)) + lever))
-    return _table(["Observations", "Active", "Rows", "RMS (m; deg)", "Largest |v|"], rows)
+    table = _table(["Observations", "Active", "Rows", "RMS (m; deg)", "Largest |v|"], rows)
+    g, strips = problem.gnss, problem.photos.strip
+    if g is None or strips is None or "gnss" not in result.photo_residual:
+        return table
+    per_strip = []
+    for name in np.unique(strips[g.photo]):
+        mine = g.active & (strips[g.photo] == name)
+        if mine.any():
+            v = result.photo_residual["gnss"][mine]
+            rms = np.sqrt(np.mean(v ** 2, axis=0))
+            per_strip.append((str(name), int(mine.sum()), *(f"{x:.4f}" for x in rms),
+                              *(f"{x:+.4f}" for x in -v.mean(axis=0))))
+    return table + "<h3>GNSS residuals per strip (m)</h3>" + _table(
+        ["Strip", "Photos", "RMS E", "RMS N", "RMS U", "Mean vE", "Mean vN", "Mean vU"], per_strip)
 
 
 def block_report(problem, result, points, photos, controls, settings, extra_timings=None,

@@ -34,6 +34,7 @@ SCHEMA = {
     _P + "cameras/lever": ("f", ("c", 3)),
     _P + "photos/ids": ("U", ("n",)), _P + "photos/camera": ("iu", ("n",)),
     _P + "photos/centre": ("f", ("n", 3)), _P + "photos/angles": ("f", ("n", 3)),
+    _P + "photos/strip": ("U", ("n",)),
     _P + "points/ids": ("U", ("m",)), _P + "points/kind": ("iu", ("m",)),
     _P + "points/approx": ("f", ("m", 3)),
     _P + "rays/photo": ("iu", ("k",)), _P + "rays/point": ("iu", ("k",)),
@@ -65,7 +66,7 @@ for _kind, _count in PHOTO_OBSERVATIONS.items():
         _P + f"{_kind}/input_value": ("f", (_count, 3)), f"{_kind}_active": ("b", (_count,))})
 OPTIONAL = {"checksum", _P + "cameras/model", _P + "cameras/distortion", _P + "points/approx", _P + "rays/input_xy", _P + "geodetic_units", _P + "geodetic/set_ids",
             _P + "geodetic/cov_sizes", _P + "geodetic/cov_index", _P + "geodetic/cov_values"}
-OPTIONAL |= {_P + "cameras/lever"} | {name for name in SCHEMA if any(
+OPTIONAL |= {_P + "cameras/lever", _P + "photos/strip"} | {name for name in SCHEMA if any(
     name.startswith(_P + k + "/") or name == k + "_active" for k in PHOTO_OBSERVATIONS)}
 GEODETIC = {name for name in SCHEMA if name.startswith(_P + "geodetic")} - OPTIONAL
 # which member's length defines each count

@@ -165,10 +165,18 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         geo.cov_groups = parse_covariance(covariance, geo, geo_units)
     return BlockProblem(
         cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens, _lever_arms(cameras)),
-        photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang),
+        photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang, _strips(photos)),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units,
         gnss=gnss, imu=imu)
+
+
+def _strips(photos):
+    """(n,) the PHOTOS table's strip names ("" where a cell is empty), or None without the field."""
+    if not photos.has("strip"):
+        return None
+    raw = np.asarray(photos.columns["strip"], dtype=object)
+    return np.char.strip(np.where(np.equal(raw, None), "", raw).astype(str)) if len(raw) else np.zeros(0, str)
 
 
 def _lever_arms(cameras):

@@ -43,6 +43,7 @@ class Photos:
     camera: np.ndarray       # (n,) int index into Cameras
     centre: np.ndarray       # (n, 3) approximate projection centres, block frame
     angles: np.ndarray       # (n, 3) approximate omega, phi, kappa (rad), local level frame
+    strip: np.ndarray = None  # (n,) str: the flight line (for the GNSS statistics per strip)
 
 
 @dataclass

@@ -143,6 +143,7 @@ def test_gnss_and_imu_travel_in_the_state_file(tmp_path):
         a, b = getattr(back, kind), getattr(p, kind)
         assert np.array_equal(a.photo, b.photo) and np.allclose(a.value, b.value) and np.array_equal(a.active, b.active)
     assert np.allclose(back.cameras.lever, p.cameras.lever) and fingerprint(back) == fingerprint(p)
+    assert np.array_equal(back.photos.strip, p.photos.strip) and set(p.photos.strip) == {"S1", "S2", "S3"}
     _, _, q = _problem()
     block = restore(q, data)
     assert not q.gnss.active[3] and abs(block.sigma0 / r.sigma0 - 1) < 1e-6

@@ -489,4 +489,5 @@ def test_gnss_and_imu_from_simulation_to_adjustment(run, tmp_path):
     assert abs(sum(float(r["redundancy"]) for r in rows if r["redundancy"] not in (None, "")
                    and r["redundancy"] == r["redundancy"]) - res["DOF"]) < 1e-3 * res["DOF"]
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
-    assert "GNSS and IMU" in report
+    assert "GNSS and IMU" in report and "GNSS residuals per strip" in report
+    assert all(f"<td class='l'>S{s}</td><td>6</td>" in report for s in (1, 2, 3))
