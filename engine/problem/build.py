@@ -15,6 +15,7 @@ from ..problem.tables import first_duplicate
 GNSS_FIELDS = ("gnss_X", "gnss_Y", "gnss_Z")
 IMU_FIELDS = ("imu_omega", "imu_phi", "imu_kappa")
 LEVER_FIELDS = ("lever_x", "lever_y", "lever_z")
+FAR_ANTENNA = 500.0      # m: an antenna this far from its photo's approximation is worth a warning
 
 MIN_POINTS_PER_PHOTO = 3
 
@@ -136,7 +137,14 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
                          f"{MIN_POINTS_PER_PHOTO} measured points cannot be oriented: {listing}")
 
     fr = block_frame(frame, crs, ph_xyz, c_xyz, photos, control if len(c_xyz) else None)
-    gnss, imu = photo_observations(photos, fr)
+    gnss, imu = photo_observations(photos, fr, crs)
+    if gnss is not None:
+        far = np.linalg.norm(gnss.value - fr.to_frame(ph_xyz[gnss.photo]), axis=1) > FAR_ANTENNA
+        if far.any():
+            warnings.append(f"{int(far.sum())} GNSS antenna position(s) more than {FAR_ANTENNA:.0f} m from "
+                            "the approximate projection centre (photos "
+                            + ", ".join(str(i) for i in ph_ids[gnss.photo[far]][:10]) + "): check the "
+                            "GNSS columns and their CRS")
 
     # control rows of measured points; unmeasured control is reported, not used
     c_point = np.array([pt_index.get(pid, -1) for pid in c_ids], dtype=int)
@@ -171,6 +179,16 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         gnss=gnss, imu=imu)
 
 
+class _Rows:
+    """A table seen through a subset of its rows: errors name the table's own row."""
+
+    def __init__(self, table, rows):
+        self.table, self.rows = table, rows
+
+    def error(self, message, i, field):
+        return self.table.error(message, self.rows[i], field)
+
+
 def _strips(photos):
     """(n,) the PHOTOS table's strip names ("" where a cell is empty), or None without the field."""
     if not photos.has("strip"):
@@ -186,7 +204,7 @@ def _lever_arms(cameras):
     return np.stack([cameras.numbers(k, default=0.0) for k in LEVER_FIELDS], axis=-1)
 
 
-def photo_observations(photos, frame):
+def photo_observations(photos, frame, crs=None):
     """(GNSS, IMU) PhotoObservations of the PHOTOS table's gnss_X/Y/Z with sigma_gnss_xy,
     sigma_gnss_z (m) and imu_omega/phi/kappa with sigma_imu (deg), for the rows that give them
     (a row gives all three coordinates or none); None where the table has no such fields."""
@@ -214,6 +232,10 @@ def photo_observations(photos, frame):
                                sig_fields[int(np.flatnonzero(~(sigma[i] > 0))[0])])
         active = photos.booleans("gnss_active" if unit == "m" else "imu_active", default=True)[rows]
         if unit == "m":
+            from ..problem.plausibility import check_positions, checked_crs
+            parsed = checked_crs(crs) if isinstance(frame, GeodeticFrame) else None
+            check_positions(parsed, value[rows], _Rows(photos, rows), "" if parsed is None else parsed.name,
+                            fields=GNSS_FIELDS)
             obs = PhotoObservations(rows, frame.to_frame(value[rows]) if len(rows) else np.zeros((0, 3)),
                                     sigma[rows], active, value[rows])
         else:

@@ -44,10 +44,11 @@ def checked_crs(crs):
     return CRS.from_user_input(crs)
 
 
-def check_positions(crs, xyz, table, crs_label=""):
+def check_positions(crs, xyz, table, crs_label="", fields=("X", "Y", "Z")):
     """Raise an InputError naming table, row and field for the first implausible position of
     ``xyz`` (n, 3), the X, Y, Z of each row of ``table`` (engine.problem.tables.Table) in ``crs`` (a
-    pyproj CRS; None: a local engineering system); NaN entries (unknown) pass."""
+    pyproj CRS; None: a local engineering system); NaN entries (unknown) pass. ``fields``: the
+    table's names of the three columns."""
     xyz = np.asarray(xyz, dtype=float)
     if not len(xyz):
         return
@@ -57,7 +58,7 @@ def check_positions(crs, xyz, table, crs_label=""):
         if len(bad):
             i, c = bad[0]
             raise table.error(f"{xyz[i, c]!r} m is not a coordinate of a local engineering "
-                              f"system (more than {MAX_LOCAL:.0e} m)", i, "XYZ"[c])
+                              f"system (more than {MAX_LOCAL:.0e} m)", i, fields[c])
         return
     where = f" for CRS {crs_label or crs.name}"
     h = xyz[:, 2]
@@ -65,7 +66,7 @@ def check_positions(crs, xyz, table, crs_label=""):
     if len(bad):
         i = bad[0]
         raise table.error(f"height {h[i]!r} m is implausible{where} (heights are ellipsoidal "
-                          f"metres, between {MIN_HEIGHT:.0f} and {MAX_HEIGHT:.0f})", i, "Z")
+                          f"metres, between {MIN_HEIGHT:.0f} and {MAX_HEIGHT:.0f})", i, fields[2])
     horiz = known[:, :2].all(axis=1)
     if not horiz.any():
         return
@@ -96,5 +97,5 @@ def check_positions(crs, xyz, table, crs_label=""):
             use = "it has no area of use"
         got = ("outside any longitude and latitude" if not (np.isfinite(lon[bad[0]]) and np.isfinite(lat[bad[0]]))
                else f"longitude {lon[bad[0]]:.4g}, latitude {lat[bad[0]]:.4g}")
-        raise table.error(f"X, Y = {xyz[i, 0]!r}, {xyz[i, 1]!r} do not fit{where}: they are {got} "
-                          f"and {use} (are the coordinates in another CRS?)", i, "X")
+        raise table.error(f"{fields[0]}, {fields[1]} = {xyz[i, 0]!r}, {xyz[i, 1]!r} do not fit{where}: they "
+                          f"are {got} and {use} (are the coordinates in another CRS?)", i, fields[0])

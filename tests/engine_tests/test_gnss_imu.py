@@ -189,3 +189,20 @@ def test_redundancy_with_gnss_and_imu_sums_to_the_dof_and_a_gnss_blunder_is_reje
     fresh.gnss.active[j] = False
     ref = adjust(fresh)
     assert np.abs(seq.result().state.centres - ref.state.centres).max() < 1e-4
+
+
+def test_gnss_in_another_crs_is_refused_and_a_far_antenna_is_a_warning():
+    from engine.errors import InputError
+    from engine.problem.tables import Table
+    _, t, _ = _problem()
+    cols = dict(t["photos"].columns)
+    lon = np.asarray(cols["gnss_X"], dtype=float).copy()
+    lon[5] = 9.01                                     # degrees where UTM metres belong
+    with pytest.raises(InputError, match=r"row 6.*gnss_X|gnss_X.*row 6"):
+        build_problem(t["cameras"], Table("PHOTOS", dict(cols, gnss_X=lon)), t["measurements"], t["control"],
+                      frame="geodetic", crs="EPSG:32632")
+    east = np.asarray(cols["gnss_X"], dtype=float).copy()
+    east[5] += 800.0
+    p = build_problem(t["cameras"], Table("PHOTOS", dict(cols, gnss_X=east)), t["measurements"], t["control"],
+                      frame="geodetic", crs="EPSG:32632")
+    assert any("GNSS antenna" in w and "S1_006" in w for w in p.warnings)
