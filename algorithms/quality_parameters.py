@@ -30,7 +30,7 @@ global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect,
 value is switched off by a sequential update, the tests are computed again, up to
 MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
 <b>Variance components</b> estimates the factor of the stated sigmas per group (image
-measurements per camera, control, each geodetic kind) and applies it. <b>Cross-validation</b>
+measurements per camera, control, each geodetic kind, GNSS, IMU) and applies it. <b>Cross-validation</b>
 leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
 relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full
 covariance and correlation of chosen points and photos (CSV).</p>"""

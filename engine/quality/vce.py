@@ -1,6 +1,6 @@
 """Variance component estimation per observation group (Förstner's iterative estimator).
 
-For every group g (image measurements of one camera, control, each geodetic kind) the
+For every group g (image measurements of one camera, control, each geodetic kind, GNSS, IMU) the
 variance factor of its stated sigmas is estimated from its residuals and redundancy numbers,
     s_g^2 = v_g' P_g v_g / r_g,     r_g = sum of the group's redundancy numbers,
 the group's sigmas are multiplied by s_g, the block is adjusted again (warm start), and so on
@@ -31,20 +31,24 @@ class VarianceComponents:
 
 
 def _groups(problem):
-    """[(name, rays mask, control mask, geodetic mask)] of the observation groups present."""
+    """[(name, rays mask, control mask, geodetic mask, photo observation kind)] of the
+    observation groups present (one of the four set)."""
     out = []
     cams = problem.photos.camera[problem.rays.photo]
     for c, cid in enumerate(problem.cameras.ids):
         m = cams == c
         if m.any():
-            out.append((f"image measurements, camera {cid}", m, None, None))
+            out.append((f"image measurements, camera {cid}", m, None, None, None))
     comp = problem.control.components() & (problem.control.sigma > 0)
     if comp.any():
-        out.append(("control", None, comp.any(axis=1), None))
+        out.append(("control", None, comp.any(axis=1), None, None))
     g = problem.geodetic
     if g is not None:
         for k in np.unique(g.kind):
-            out.append((f"geodetic {GEODETIC_KINDS[k]}", None, None, g.kind == k))
+            out.append((f"geodetic {GEODETIC_KINDS[k]}", None, None, g.kind == k, None))
+    for kind in ("gnss", "imu"):
+        if getattr(problem, kind) is not None:
+            out.append((kind.upper(), None, None, None, kind))
     return out
 
 
@@ -64,22 +68,28 @@ def _components(problem, result, stats, groups):
         vpv_geo = np.where(geo.active, white ** 2, 0.0)
         r_geo = np.where(np.isfinite(stats.geodetic_r), stats.geodetic_r, 0.0)
     out = []
-    for _, rm, cm, gm in groups:
+    for _, rm, cm, gm, pk in groups:
         if rm is not None:
             out.append((float(vpv_ray[rm].sum()), float(r_ray[rm].sum())))
         elif cm is not None:
             out.append((float(vpv_ctrl[cm].sum()), float(r_ctrl[cm].sum())))
+        elif pk is not None:
+            obs = getattr(problem, pk)
+            vpv = np.sum(obs.active[:, None] * (result.photo_residual[pk] / obs.sigma) ** 2)
+            out.append((float(vpv), float(np.nansum(stats.photo[pk]["r"]))))
         else:
             out.append((float(vpv_geo[gm].sum()), float(r_geo[gm].sum())))
     return out
 
 
 def _rescale(problem, groups, s):
-    for (_, rm, cm, gm), f in zip(groups, s):
+    for (_, rm, cm, gm, pk), f in zip(groups, s):
         if rm is not None:
             problem.rays.sigma[rm] *= f
         elif cm is not None:
             problem.control.sigma[cm] *= f
+        elif pk is not None:
+            getattr(problem, pk).sigma *= f
         else:
             g = problem.geodetic
             g.sigma[gm] *= f

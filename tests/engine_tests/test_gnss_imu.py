@@ -206,3 +206,17 @@ def test_gnss_in_another_crs_is_refused_and_a_far_antenna_is_a_warning():
     p = build_problem(t["cameras"], Table("PHOTOS", dict(cols, gnss_X=east)), t["measurements"], t["control"],
                       frame="geodetic", crs="EPSG:32632")
     assert any("GNSS antenna" in w and "S1_006" in w for w in p.warnings)
+
+
+def test_variance_components_of_gnss_and_imu():
+    """GNSS noise three times its stated sigma: the GNSS group's factor is 3 within the
+    chi-square bounds of its redundancy; the IMU and image groups stay near 1."""
+    from engine.quality.vce import estimate_variance_components
+    _, _, p = _problem(gnss_sigma=(0.15, 0.24), strips=4, photos_per_strip=10)
+    p.gnss.sigma[:] = p.gnss.sigma / 3.0
+    _, vc = estimate_variance_components(p, adjust(p))
+    assert vc.converged and vc.groups[-2:] == ["GNSS", "IMU"]
+    for name, truth in (("GNSS", 3.0), ("IMU", 1.0), ("image measurements, camera CAM1", 1.0)):
+        i = vc.groups.index(name)
+        lo, hi = chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], vc.redundancy[i])
+        assert lo < (vc.factors[i] / truth) ** 2 * vc.redundancy[i] < hi, (name, vc.factors[i])
