@@ -11,6 +11,7 @@ from typing import Optional
 import numpy as np
 
 from .geometry.collinearity import project
+from .geometry.distortion import COEFFICIENTS
 from .geometry.frames import GeodeticFrame, LocalFrame
 from .geometry.rotation import rotation_matrix
 
@@ -190,8 +191,7 @@ def simulate_block(spec: SimulationSpec):
                         "lever_z": np.array([float(spec.lever_arm[2])])}),
                     **({} if spec.distortion is None else dict(
                         {"distortion_model": np.array([spec.distortion_model])},
-                        **{name: np.array([float(v)]) for name, v in zip(
-                            ("k1", "k2", "k3", "p1", "p2", "b1", "b2"), spec.distortion)}))},
+                        **{name: np.array([float(v)]) for name, v in zip(COEFFICIENTS, spec.distortion)}))},
         "photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
                    "strip": np.array([f"S{s + 1}" for s in range(S) for _ in range(P)]),
                    "X": approx_centre[:, 0], "Y": approx_centre[:, 1], "Z": approx_centre[:, 2],
