@@ -20,7 +20,8 @@ with the same two methods.
 import numpy as np
 
 from ..geometry.collinearity import linearize_rays
-from ..geometry.distortion import BROWN, OPENCV, brown_delta, opencv_distort
+from ..geometry.distortion import BROWN, OPENCV, distortion_free, opencv_distort
+from ..geometry.geodetic import wrap
 from ..geometry.rotation import rotation_and_derivatives
 from .geodetic_block import linearize_geodetic, whitening
 
@@ -64,8 +65,7 @@ class ImageMeasurements:
         compared = xy.copy()
         b = model == BROWN
         if b.any():
-            dx, dy = brown_delta(xy[b, 0] - x0[b], xy[b, 1] - y0[b], coeff[b])
-            compared[b] = xy[b] - np.stack([dx, dy], axis=-1)
+            compared[b] = distortion_free(xy[b], model[b], focal[b], x0[b], y0[b], coeff[b])
         o = model == OPENCV
         if o.any():
             predicted, jac_photo, jac_point = predicted.copy(), jac_photo.copy(), jac_point.copy()
@@ -85,10 +85,8 @@ class ControlPoints:
         components an active row constrains with sigma > 0, and the components it holds fixed
         (sigma <= 0); zero and False elsewhere."""
         control = problem.control
-        comp = control.components()
-        sigma = control.sigma
-        if rows is not None:
-            comp, sigma = comp[rows], sigma[rows]
+        comp = control.components(rows)
+        sigma = control.sigma if rows is None else control.sigma[rows]
         weighted = comp & (sigma > 0)
         weight = np.zeros(comp.shape)
         weight[weighted] = 1.0 / sigma[weighted] ** 2
@@ -162,7 +160,7 @@ class ImuAttitudes:
     def linearize(problem, state, photo_level):
         """(residual (q, 3) rad, Jacobian (q, 3, 6)) at ``state``."""
         g = problem.imu
-        residual = np.pi - np.mod(np.pi - (g.value - state.angles[g.photo]), 2 * np.pi)
+        residual = wrap(g.value - state.angles[g.photo])
         jac = np.zeros((len(g.photo), 3, 6))
         jac[:, :, 3:] = np.eye(3)
         return residual, jac

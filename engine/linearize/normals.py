@@ -121,11 +121,10 @@ def linearize(problem, state, ray_weight, control_weight, frame):
 
 def add_photo_observations(U, g_photo, obs):
     """Observations of photos into their own blocks: U_j += J' P J, g_j += J' P l (J by the
-    photo's six corrections); returns their share of v'Pv."""
+    photo's six corrections)."""
     jw = obs.jacobian * obs.weight[:, :, None]
     np.add.at(U, obs.photo, np.matmul(np.swapaxes(jw, 1, 2), obs.jacobian))
     np.add.at(g_photo, obs.photo, np.einsum("kri,kr->ki", jw, obs.residual))
-    return float(np.sum(obs.weight * obs.residual ** 2))
 
 
 def form_normals(problem, lin, fixed, structure, geodetic=None):
@@ -140,11 +139,11 @@ def form_normals(problem, lin, fixed, structure, geodetic=None):
     g_photo = structure.sum_per_photo(np.matmul(np.swapaxes(rb, 1, 2), wr[:, :, None])[:, :, 0])
     V, g_point = structure.gram_per_point(rc, wr)
     W = np.matmul(np.swapaxes(rb, 1, 2), rc)
-    cost = float(np.sum(wr ** 2))
     for obs in (lin.photo_obs or {}).values():
-        cost += add_photo_observations(U, g_photo, obs)
-    cost += add_control(V, g_point, problem.control.point, lin.control_weight, lin.control_residual)
+        add_photo_observations(U, g_photo, obs)
+    add_control(V, g_point, problem.control.point, lin.control_weight, lin.control_residual)
     hold_fixed(W, V, g_point, fixed, problem.rays.point)
+    cost = lin.cost()        # v'Pv as every trial step of the solver measures it
     VC = gC = WC = None
     if structure.cluster_groups:
         VC, gC, gcost = _cluster_normals(structure, V, g_point, fixed, geodetic, len(V))

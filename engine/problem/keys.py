@@ -68,7 +68,12 @@ def _escape_all(ids):
 
 def measurement_keys(photo_ids, point_ids):
     """(k,) 'photo_id/point_id' keys of image measurements given by their ids."""
-    return np.char.add(np.char.add(_escape_all(photo_ids), "/"), _escape_all(point_ids))
+    return _joined(_escape_all(photo_ids), _escape_all(point_ids))
+
+
+def _joined(a, b):
+    """a + '/' + b elementwise (np.char.add is several times slower on long columns)."""
+    return np.array(list(map("/".join, zip(a.tolist(), b.tolist()))), dtype=str) if len(a) else np.zeros(0, str)
 
 
 def control_keys_of(point_ids):
@@ -83,8 +88,8 @@ def geodetic_keys_of(obs_ids):
 
 def ray_keys(problem):
     """(k,) keys of every image measurement of ``problem``."""
-    r = problem.rays
-    return measurement_keys(problem.photos.ids[r.photo], problem.points.ids[r.point])
+    r = problem.rays     # the ids escaped once each, not once per measurement
+    return _joined(_escape_all(problem.photos.ids)[r.photo], _escape_all(problem.points.ids)[r.point])
 
 
 def control_keys(problem):
@@ -122,18 +127,22 @@ def parse_keys(text):
 
 
 def key_index(problem):
-    """{key: (kind, index)} of every observation (kind 'rays', 'control' or 'geodetic'). Two
-    observations with one key (a repeated measurement or control row) are an InputError
-    naming the key and both."""
-    index = {}
-    for kind, names in (("rays", ray_keys(problem)), ("control", control_keys(problem)),
-                        ("geodetic", geodetic_keys(problem)), ("gnss", photo_keys(problem, "gnss")),
-                        ("imu", photo_keys(problem, "imu"))):
-        for i, k in enumerate(names.tolist()):
-            other = index.setdefault(k, (kind, i))
-            if other != (kind, i):
-                raise InputError("STATE", f"key {k!r} names two observations ({other[0]} {other[1]} and "
-                                 f"{kind} {i}); the adjustment must not hold repeated observations")
+    """{key: (kind, index)} of every observation (kind 'rays', 'control', 'geodetic', 'gnss' or
+    'imu'). Two observations with one key (a repeated measurement or control row) are an
+    InputError naming the key and both."""
+    parts = (("rays", ray_keys(problem)), ("control", control_keys(problem)),
+             ("geodetic", geodetic_keys(problem)), ("gnss", photo_keys(problem, "gnss")),
+             ("imu", photo_keys(problem, "imu")))
+    keys = np.concatenate([names.astype(str) for _, names in parts])
+    kinds = [kind for kind, names in parts for _ in range(len(names))]
+    rows = np.concatenate([np.arange(len(names)) for _, names in parts]).tolist()
+    index = dict(zip(keys.tolist(), zip(kinds, rows)))
+    if len(index) < len(keys):      # a key twice: name both (the first repeat in key order)
+        uniq, first, counts = np.unique(keys, return_index=True, return_counts=True)
+        k = uniq[np.flatnonzero(counts > 1)[0]]
+        two = np.flatnonzero(keys == k)[:2]
+        raise InputError("STATE", f"key {str(k)!r} names two observations ({kinds[two[0]]} {rows[two[0]]} and "
+                         f"{kinds[two[1]]} {rows[two[1]]}); the adjustment must not hold repeated observations")
     return index
 
 

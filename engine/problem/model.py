@@ -85,12 +85,14 @@ class ControlObservations:
         if self.row is None:
             self.row = np.arange(len(self.point))
 
-    def components(self):
-        """(g, 3) bool: which components each control point constrains (check points none)."""
-        comp = np.zeros((len(self.kind), 3), dtype=bool)
+    def components(self, rows=None):
+        """(g, 3) bool: which components each control point constrains (check points none);
+        of the rows ``rows`` only when given."""
+        kind, active = (self.kind, self.active) if rows is None else (self.kind[rows], self.active[rows])
+        comp = np.zeros((len(kind), 3), dtype=bool)
         for code, mask in KIND_COMPONENTS.items():
-            comp[self.kind == code] = mask
-        return comp & self.active[:, None]
+            comp[kind == code] = mask
+        return comp & active[:, None]
 
 
 @dataclass

@@ -162,9 +162,11 @@ def _photo_observations(problem, result, d0, s0):
     out = {}
     for kind, obs in lin.photo_obs.items():
         rows = getattr(problem, kind)
-        q = np.einsum("kij,kjl,kml->kim", obs.jacobian, result.photo_cov[rows.photo] / scale, obs.jacobian)
+        # the diagonal of J Q_jj J' only
+        jq = np.matmul(obs.jacobian, result.photo_cov[rows.photo] / scale)
+        q = np.einsum("kil,kil->ki", jq, obs.jacobian)
         qll = rows.sigma ** 2
-        qvv = np.where(rows.active[:, None], qll - np.einsum("kii->ki", q), qll + np.einsum("kii->ki", q))
+        qvv = np.where(rows.active[:, None], qll - q, qll + q)
         v = -result.photo_residual[kind]
         with np.errstate(invalid="ignore", divide="ignore"):
             r = np.where(rows.active[:, None], qvv / qll, np.nan)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, UndeterminedError
+from ..linearize.normals import PhotoLinearization, add_photo_observations
 from ..reduced.schur import back_substitute
 from . import networks
 from .factor import Change, correction_columns
@@ -112,10 +113,10 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     net = points[block.in_cluster[points]]        # points of geodetic networks
     points = points[~block.in_cluster[points]]
     old = {p: _part(block, p) for p in np.r_[points, net]}
-    photo_old = {kind: photo_parts(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()}
+    photo_old = [photo_part(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()]
     sw.apply(prob)
     new = {p: _part(block, p) for p in np.r_[points, net]}
-    photo_new = {kind: photo_parts(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()}
+    photo_new = [photo_part(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()]
     try:
         updates = [networks.network_update(block, d)
                    for d in networks.network_deltas(block, geodetic_changes, net, old, new)]
@@ -131,9 +132,8 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
             elif new[p].empty and not old[p].empty:
                 report.left_points.append(str(prob.points.ids[p]))
         photo_changes = [Change(np.array([j]), u1 - u0, (g1 - g0)[None])
-                         for kind in photo_old
-                         for j, (u0, g0, _, _), (u1, g1, _, _) in zip(photo_old[kind][0], photo_old[kind][1],
-                                                                      photo_new[kind][1])]
+                         for a, b in zip(photo_old, photo_new)
+                         for j, u0, u1, g0, g1 in zip(a.photos, a.U, b.U, a.g_photo, b.g_photo)]
         changes = ([point_change(old[p], new[p]) for p in points]
                    + [u.change for u in updates if u.change is not None] + photo_changes + list(extra_changes))
         correction = _correct(block, changes, report)
@@ -143,12 +143,11 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     networks.commit_networks(block, updates, geodetic_lpl, len(sw.geodetic_on) - len(sw.geodetic_off),
                              net, old, new)
     commit_points(block, points, old, new)
-    for kind in photo_old:
-        for j, (u0, g0, l0, n0), (u1, g1, l1, n1) in zip(photo_old[kind][0], photo_old[kind][1], photo_new[kind][1]):
-            block.normals.U[j] += u1 - u0
-            block.normals.g_photo[j] += g1 - g0
-            block.lpl += l1 - l0
-            block.n_obs += n1 - n0
+    for a, b in zip(photo_old, photo_new):
+        block.normals.U[a.photos] += b.U - a.U
+        block.normals.g_photo[a.photos] += b.g_photo - a.g_photo
+        block.lpl += b.lpl - a.lpl
+        block.n_obs += b.n_obs - a.n_obs
     block.dx_photo = block.structure.from_ordered(block.solve(block.rhs))
     if correction is not None:
         block.cofactors.downdate_untouched(block, correction)
@@ -157,20 +156,29 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     networks.recompute_network_cofactors(block, updates)
 
 
-def photo_parts(block, kind, rows):
-    """(photos, [(U (6, 6), g (6,), l'Pl, observations)]) of the photos that the rows of the
-    photos' observations ``kind`` (GNSS, IMU) belong to, with their current active flags, at the
-    base linearization: the photos' own normal blocks from these observations."""
+@dataclass(frozen=True)
+class PhotoPart:
+    """The blocks that the observations of one kind (GNSS, IMU) give some photos, with their
+    current active flags at the base linearization."""
+    photos: np.ndarray       # (t,) photo indices
+    U: np.ndarray            # (t, 6, 6) J' P J
+    g_photo: np.ndarray      # (t, 6) J' P l
+    lpl: float
+    n_obs: int
+
+
+def photo_part(block, kind, rows):
+    """The :class:`PhotoPart` of the photos that the rows ``rows`` of the photos' observations
+    ``kind`` belong to (engine.linearize.normals.add_photo_observations on those photos' rows)."""
     obs, lin = getattr(block.problem, kind), block.lin.photo_obs[kind]
     photos = np.unique(obs.photo[rows])
-    out = []
-    for j in photos:
-        mine = np.flatnonzero((obs.photo == j) & obs.active)
-        w = 1.0 / obs.sigma[mine] ** 2
-        jw = lin.jacobian[mine] * w[:, :, None]
-        out.append((np.einsum("kri,krj->ij", jw, lin.jacobian[mine]), np.einsum("kri,kr->i", jw, lin.residual[mine]),
-                    float(np.sum(w * lin.residual[mine] ** 2)), 3 * len(mine)))
-    return photos, out
+    mine = np.flatnonzero(np.isin(obs.photo, photos))
+    weight = np.where(obs.active[mine, None], 1.0 / obs.sigma[mine] ** 2, 0.0)
+    part = PhotoLinearization(np.searchsorted(photos, obs.photo[mine]), lin.residual[mine], lin.jacobian[mine],
+                              weight)
+    U, g = np.zeros((len(photos), 6, 6)), np.zeros((len(photos), 6))
+    add_photo_observations(U, g, part)
+    return PhotoPart(photos, U, g, float(np.sum(weight * part.residual ** 2)), int(np.count_nonzero(weight)))
 
 
 def _part(block, p):

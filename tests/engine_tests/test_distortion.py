@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from differences import predicted_derivative
 from engine.geometry.distortion import BROWN, OPENCV, distorted, distortion_free, opencv_distort
 from engine.linearize.kinds import ImageMeasurements
 from engine.problem.build import build_problem, tables_from_simulation
@@ -98,26 +99,10 @@ def test_ray_jacobians_with_distortion_by_central_differences(name):
                                            p.frame.level_rotations(st.points), p.frame)[1][rays]
     j, q = p.rays.photo[rays], p.rays.point[rays]
     for c in range(6):
-        h = 1e-3 if c < 3 else 1e-7
-        diff = []
-        for sign in (1.0, -1.0):
-            st = state.copy()
-            if c < 3:
-                st.centres = st.centres + sign * h * lin.photo_level[:, c, :]
-            else:
-                st.angles = st.angles.copy()
-                st.angles[:, c - 3] += sign * h
-            diff.append(residual(st))
-        num = -(diff[0] - diff[1]) / (2 * h)            # d predicted = -d residual
+        num = predicted_derivative(residual, state, lin.photo_level, c, 1e-3 if c < 3 else 1e-7)
         assert np.allclose(num, jac_photo[rays, :, c], rtol=1e-5, atol=1e-7 * np.abs(jac_photo[rays]).max())
     for c in range(3):
-        h = 1e-3
-        diff = []
-        for sign in (1.0, -1.0):
-            st = state.copy()
-            st.points = st.points + sign * h * lin.point_level[:, c, :]
-            diff.append(residual(st))
-        num = -(diff[0] - diff[1]) / (2 * h)
+        num = predicted_derivative(residual, state, lin.point_level, c, 1e-3, of="point")
         assert np.allclose(num, jac_point[rays, :, c], rtol=1e-5, atol=1e-7 * np.abs(jac_point[rays]).max())
     assert len(np.unique(j)) > 5 and len(np.unique(q)) > 5
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from differences import predicted_derivative
 from engine.linearize.kinds import GnssAntennas, ImuAttitudes
 from engine.problem.build import build_problem, tables_from_simulation
 from engine.problem.model import KIND_CHECK
@@ -37,17 +38,8 @@ def test_photo_observation_jacobians_by_central_differences(kind):
     level = result.linearization.photo_level
     _, jac = kind.linearize(p, state, level)
     for c in range(6):
-        h = 1e-3 if c < 3 else 1e-6
-        res = []
-        for sign in (1.0, -1.0):
-            st = state.copy()
-            if c < 3:
-                st.centres = st.centres + sign * h * level[:, c, :]
-            else:
-                st.angles = st.angles.copy()
-                st.angles[:, c - 3] += sign * h
-            res.append(kind.linearize(p, st, p.frame.level_rotations(st.centres))[0])
-        num = -(res[0] - res[1]) / (2 * h)
+        num = predicted_derivative(lambda st: kind.linearize(p, st, p.frame.level_rotations(st.centres))[0],
+                                   state, level, c, 1e-3 if c < 3 else 1e-6)
         assert np.abs(num - jac[:, :, c]).max() < 1e-6 * max(1.0, np.abs(jac[:, :, c]).max()), c
 
 
