@@ -11,7 +11,7 @@ from typing import Optional
 import numpy as np
 
 from .geometry.collinearity import project
-from .geometry.distortion import COEFFICIENTS
+from .geometry.distortion import COEFFICIENTS, lens_coefficients
 from .geometry.frames import GeodeticFrame, LocalFrame
 from .geometry.rotation import rotation_matrix
 
@@ -48,7 +48,7 @@ class SimulationSpec:
     # the lens: principal point (mm about the image centre) and distortion (engine.geometry.distortion)
     principal_point: tuple = (0.0, 0.0)
     distortion_model: str = "brown"
-    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2); None: none
+    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2[, as]); None: none
     # GNSS antenna per photo (sigma east/north, up in m; None: none) with the camera's lever
     # arm (m, image-space axes), and IMU attitudes (sigma in deg; None: none)
     gnss_sigma: tuple = None
@@ -139,7 +139,7 @@ def simulate_block(spec: SimulationSpec):
         k = len(ray_xy)
         ray_xy = distorted(ray_xy, np.full(k, MODELS[spec.distortion_model]), np.full(k, spec.focal_length),
                            np.full(k, x0), np.full(k, y0),
-                           np.broadcast_to(np.asarray(spec.distortion, dtype=float), (k, 7)))
+                           np.broadcast_to(lens_coefficients(spec.distortion), (k, len(COEFFICIENTS))))
     obs_xy = ray_xy + rng.normal(0, spec.image_noise, ray_xy.shape)
 
     point_ids = np.array([f"P{i + 1}" for i in range(n_pts)])

@@ -30,8 +30,9 @@ SCHEMA = {
     _P + "meta": ("U", ()),
     _P + "cameras/ids": ("U", ("c",)), _P + "cameras/focal": ("f", ("c",)),
     _P + "cameras/x0": ("f", ("c",)), _P + "cameras/y0": ("f", ("c",)),
-    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 7)),
+    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 8)),
     _P + "cameras/lever": ("f", ("c", 3)),
+    _P + "cameras/calibrate": ("b", ("c", 11)), _P + "cameras/prior_sigma": ("f", ("c", 11)),
     _P + "photos/ids": ("U", ("n",)), _P + "photos/camera": ("iu", ("n",)),
     _P + "photos/centre": ("f", ("n", 3)), _P + "photos/angles": ("f", ("n", 3)),
     _P + "photos/strip": ("U", ("n",)),
@@ -55,7 +56,7 @@ SCHEMA = {
     _P + "geodetic/cov_values": ("f", ("V",)), _P + "geodetic_units": ("U", ("q",)),
     "rays_active": ("b", ("k",)), "control_active": ("b", ("g",)), "geodetic_active": ("b", ("q",)),
     "centres": ("f", ("n", 3)), "angles": ("f", ("n", 3)), "points": ("f", ("m", 3)),
-    "orient": ("f", ("s",)),
+    "orient": ("f", ("s",)), "theta": ("f", ("t",)),
 }
 # observations of the photos (GNSS antennas: count "a", IMU attitudes: count "u"), all optional
 PHOTO_OBSERVATIONS = {"gnss": "a", "imu": "u"}
@@ -66,14 +67,15 @@ for _kind, _count in PHOTO_OBSERVATIONS.items():
         _P + f"{_kind}/input_value": ("f", (_count, 3)), f"{_kind}_active": ("b", (_count,))})
 OPTIONAL = {"checksum", _P + "cameras/model", _P + "cameras/distortion", _P + "points/approx", _P + "rays/input_xy", _P + "geodetic_units", _P + "geodetic/set_ids",
             _P + "geodetic/cov_sizes", _P + "geodetic/cov_index", _P + "geodetic/cov_values"}
-OPTIONAL |= {_P + "cameras/lever", _P + "photos/strip"} | {name for name in SCHEMA if any(
+OPTIONAL |= {_P + "cameras/lever", _P + "photos/strip", _P + "cameras/calibrate", _P + "cameras/prior_sigma",
+             "theta"} | {name for name in SCHEMA if any(
     name.startswith(_P + k + "/") or name == k + "_active" for k in PHOTO_OBSERVATIONS)}
 GEODETIC = {name for name in SCHEMA if name.startswith(_P + "geodetic")} - OPTIONAL
 # which member's length defines each count
 COUNTS = {"c": _P + "cameras/ids", "n": _P + "photos/ids", "m": _P + "points/ids", "k": _P + "rays/photo",
           "g": _P + "control/point", "q": _P + "geodetic/ids", "s": _P + "geodetic/set_ids",
           "G": _P + "geodetic/cov_sizes", "I": _P + "geodetic/cov_index", "V": _P + "geodetic/cov_values",
-          "a": _P + "gnss/photo", "u": _P + "imu/photo"}
+          "a": _P + "gnss/photo", "u": _P + "imu/photo", "t": "theta"}
 MAX_ID_CHARS = 4096               # an id longer than this is no id
 MAX_TEXT_CHARS = 64 * 1024 * 1024   # settings and meta JSON
 # np.savez stores members uncompressed: a file whose members inflate to much more than its own
@@ -244,6 +246,12 @@ def check_values(data):
         _finite(data, P + f"{kind}/input_value")
         _finite(data, P + f"{kind}/sigma", positive=True)
     _finite(data, P + "cameras/lever")
+    _finite(data, P + "cameras/prior_sigma", nonnegative=True)
+    n_theta = int(data[P + "cameras/calibrate"].sum()) if P + "cameras/calibrate" in data else 0
+    if len(data.get("theta", np.zeros(0))) != n_theta:
+        raise _refuse(f"the state holds {len(data.get('theta', np.zeros(0)))} camera parameter values "
+                      f"for {n_theta} calibrated")
+    _finite(data, "theta")
     if (P + "cameras/model" in data) != (P + "cameras/distortion" in data):
         raise _refuse("the cameras' distortion model and coefficients come together")
     if P + "geodetic/cov_sizes" in data:

@@ -21,7 +21,7 @@ from ..errors import InputError
 from ..files.problem_file import problem_from_arrays, problem_to_arrays
 
 FORMAT = "seqadjust-state"
-VERSION = 2
+VERSION = 3     # 3: lens coefficients with DBAT's aspect (8), calibrated camera parameters
 
 
 def fingerprint(problem):
@@ -43,6 +43,8 @@ def fingerprint(problem):
         add(c.model, c.distortion)
     if c.lever is not None:
         add(c.lever)
+    if c.calibrate is not None:
+        add(c.calibrate, c.prior_sigma)
     for obs in (problem.gnss, problem.imu):
         if obs is not None:
             add(obs.photo, obs.value, obs.sigma)
@@ -69,7 +71,7 @@ def save_state(path, problem, state, settings=None):
         **{f"{kind}_active": getattr(problem, kind).active for kind in ("gnss", "imu")
            if getattr(problem, kind) is not None},
         "centres": state.centres, "angles": state.angles, "points": state.points,
-        "orient": state.orient,
+        "orient": state.orient, "theta": state.theta,
     }
     from ..files.state_check import checksum
     arrays["checksum"] = np.array(checksum({k: np.asarray(v) for k, v in arrays.items()}))

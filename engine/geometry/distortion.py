@@ -3,10 +3,16 @@ DBAT use it) and the computer-vision forward model (OpenCV, as COLMAP's OPENCV c
 Metashape use it). Image coordinates in mm, x right, y up, about the image centre; (x0, y0)
 the principal point, c the principal distance.
 
-brown (a correction: measured -> distortion-free), with x̄ = x - x0, ȳ = y - y0, r² = x̄² + ȳ²:
+brown (a correction: measured -> distortion-free), with x̄ = (1 + as)(x - x0), ȳ = y - y0,
+r² = x̄² + ȳ²:
     Δx = x̄ (k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2 x̄²) + 2 p2 x̄ ȳ + b1 x̄ + b2 ȳ
     Δy = ȳ (k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x̄ ȳ + p2 (r² + 2 ȳ²)
-    distortion-free = (x̄ - Δx, ȳ - Δy)       k in mm^-2, mm^-4, mm^-6; p in mm^-1; b unitless
+    distortion-free = (x̄ + Δx, ȳ + Δy)       k in mm^-2, mm^-4, mm^-6; p in mm^-1; b, as unitless
+  The sign is PhotoModeler's and DBAT's (DBAT code/bundle/cameramodel/res_euler_brown_3.m: the
+  pinhole projection equals the measurement plus Δ), so that their published coefficients
+  reproduce their published results (DBAT's prague2016 calibrations, to its printed sigma0).
+  ``as`` is DBAT's off-unit aspect: x scaled by (1 + as) about the principal point, before the
+  distortion (b1 is the affinity of Fraser's form, added with it).
 opencv (forward: distortion-free -> distorted), on normalized coordinates in OpenCV's camera
 frame (x right, y down): (u, v) = (x̄, -ȳ) / c of the distortion-free point, r² = u² + v²:
     u' = u (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 u v + p2 (r² + 2 u²)
@@ -20,13 +26,22 @@ import numpy as np
 
 BROWN, OPENCV = 0, 1
 MODELS = {"brown": BROWN, "opencv": OPENCV}
-COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2")
+COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2", "as")
+# every parameter of a camera, in the order of Cameras.values() and of the calibration Jacobian
+CAMERA_PARAMETERS = ("focal", "x0", "y0") + COEFFICIENTS
+
+
+def lens_coefficients(values):
+    """(8,) coefficients in COEFFICIENTS order from the first few given (the rest 0)."""
+    out = np.zeros(len(COEFFICIENTS))
+    out[:len(values)] = values
+    return out
 
 
 def brown_delta(xb, yb, c):
     """(Δx, Δy) of the Brown correction model at centred coordinates (xb, yb) (k,), with the
-    coefficients c (k, 7) = k1 k2 k3 p1 p2 b1 b2."""
-    k1, k2, k3, p1, p2, b1, b2 = c.T
+    coefficients c (k, 8) = k1 k2 k3 p1 p2 b1 b2 as (as enters the centring, not Δ)."""
+    k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
     r2 = xb ** 2 + yb ** 2
     radial = k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
     dx = xb * radial + p1 * (r2 + 2 * xb ** 2) + 2 * p2 * xb * yb + b1 * xb + b2 * yb
@@ -37,7 +52,7 @@ def brown_delta(xb, yb, c):
 def opencv_distort(xb, yb, focal, c):
     """Distorted centred coordinates (k,) x2 of distortion-free (xb, yb) by the OpenCV forward
     model, and its Jacobian (k, 2, 2) d(distorted)/d(distortion-free)."""
-    k1, k2, k3, p1, p2, b1, b2 = c.T
+    k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
     u, v = xb / focal, -yb / focal
     r2 = u ** 2 + v ** 2
     radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
@@ -62,14 +77,14 @@ def opencv_distort(xb, yb, focal, c):
 
 def distortion_free(xy, model, focal, x0, y0, c, iterations=20):
     """Distortion-free image coordinates (k, 2) of measured ones (per ray: model (k,),
-    focal, x0, y0 (k,), coefficients (k, 7)): the Brown correction, or the OpenCV forward model
+    focal, x0, y0 (k,), coefficients (k, 8)): the Brown correction, or the OpenCV forward model
     inverted by Newton's method (for approximations: intersection and resection)."""
-    xb, yb = xy[:, 0] - x0, xy[:, 1] - y0
+    xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
     out = np.stack([xb, yb], axis=-1)
     b = model == BROWN
     if b.any():
         dx, dy = brown_delta(xb[b], yb[b], c[b])
-        out[b] = np.stack([xb[b] - dx, yb[b] - dy], axis=-1)
+        out[b] = np.stack([xb[b] + dx, yb[b] + dy], axis=-1)
     o = model == OPENCV
     if o.any():
         target = out[o].copy()
@@ -99,8 +114,79 @@ def distorted(xy, model, focal, x0, y0, c, iterations=20):
         est = target.copy()
         for _ in range(iterations):
             dx, dy = brown_delta(est[:, 0], est[:, 1], c[b])
-            est = target + np.stack([dx, dy], axis=-1)
+            est = target - np.stack([dx, dy], axis=-1)
         out[b] = est
-    out[:, 0] += x0
+    out[:, 0] = out[:, 0] / (1.0 + c[:, 7]) + x0
     out[:, 1] += y0
     return out
+
+
+def brown_jacobian(xb, yb, c):
+    """d(x̄ + Δx, ȳ + Δy) / d(x̄, ȳ) (k, 2, 2) of the Brown correction at centred (xb, yb)."""
+    k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
+    r2 = xb ** 2 + yb ** 2
+    radial = k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    d = k1 + 2 * k2 * r2 + 3 * k3 * r2 ** 2                  # d radial / d r²
+    jac = np.empty((len(xb), 2, 2))
+    jac[:, 0, 0] = 1 + radial + 2 * xb ** 2 * d + 6 * p1 * xb + 2 * p2 * yb + b1
+    jac[:, 0, 1] = 2 * xb * yb * d + 2 * p1 * yb + 2 * p2 * xb + b2
+    jac[:, 1, 0] = 2 * xb * yb * d + 2 * p1 * yb + 2 * p2 * xb
+    jac[:, 1, 1] = 1 + radial + 2 * yb ** 2 * d + 2 * p1 * xb + 6 * p2 * yb
+    return jac
+
+
+def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole):
+    """E (k, 2, 11): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
+    model, where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
+    d corrected/d theta, with corrected = (x0, y0) + (x̄ + Δx, ȳ + Δy), x̄ = (1 + as)(x - x0):
+        focal: (pinhole - (x0, y0)) / c;   x0: (1 + as) J[:, 0], y0: J[:, 1], with
+        J = d(x̄ + Δx, ȳ + Δy)/d(x̄, ȳ);   k1, k2, k3: -(x̄, ȳ) r², r⁴, r⁶;
+        p1: -(r² + 2 x̄², 2 x̄ ȳ);   p2: -(2 x̄ ȳ, r² + 2 ȳ²);   b1: -(x̄, 0);   b2: -(ȳ, 0);
+        as: -J[:, 0] (x - x0)."""
+    xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
+    r2 = xb ** 2 + yb ** 2
+    jac = brown_jacobian(xb, yb, c)
+    E = np.zeros((len(xb), 2, 11))
+    E[:, 0, 0] = (pinhole[:, 0] - x0) / focal
+    E[:, 1, 0] = (pinhole[:, 1] - y0) / focal
+    E[:, :, 1] = jac[:, :, 0] * (1.0 + c[:, 7:8])
+    E[:, :, 2] = jac[:, :, 1]
+    for i, power in enumerate((r2, r2 ** 2, r2 ** 3)):
+        E[:, 0, 3 + i] = -xb * power
+        E[:, 1, 3 + i] = -yb * power
+    E[:, 0, 6] = -(r2 + 2 * xb ** 2)
+    E[:, 1, 6] = -2 * xb * yb
+    E[:, 0, 7] = -2 * xb * yb
+    E[:, 1, 7] = -(r2 + 2 * yb ** 2)
+    E[:, 0, 8] = -xb
+    E[:, 0, 9] = -yb
+    E[:, :, 10] = -jac[:, :, 0] * (xy[:, 0:1] - x0[:, None])
+    return E
+
+
+def opencv_parameter_jacobian(xb, yb, focal, c):
+    """E (k, 2, 11): d(predicted)/d(camera parameters) of the OpenCV forward model at the
+    distortion-free centred projection (xb, yb) = -c (U, V)/W, whose normalized coordinates
+    (u, v) = (x̄, -ȳ)/c do not depend on c:
+        focal: (u', -v');   x0, y0: unit;   k_i: ((c + b1) u, -c v) r^2i + (b2 v, 0) r^2i;
+        p1: ((c + b1) 2uv + b2 (r² + 2v²), -c (r² + 2v²));
+        p2: ((c + b1) (r² + 2u²) + b2 2uv, -c 2uv);   b1: (u', 0);   b2: (v', 0);   as: 0."""
+    k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
+    u, v = xb / focal, -yb / focal
+    r2 = u ** 2 + v ** 2
+    radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    ud = u * radial + 2 * p1 * u * v + p2 * (r2 + 2 * u ** 2)
+    vd = v * radial + p1 * (r2 + 2 * v ** 2) + 2 * p2 * u * v
+    E = np.zeros((len(u), 2, 11))
+    E[:, 0, 0], E[:, 1, 0] = ud, -vd
+    E[:, 0, 1] = 1.0
+    E[:, 1, 2] = 1.0
+    cx = focal + b1
+    du = [u * r2, u * r2 ** 2, u * r2 ** 3, 2 * u * v, r2 + 2 * u ** 2]     # d u' / d k1 k2 k3 p1 p2
+    dv = [v * r2, v * r2 ** 2, v * r2 ** 3, r2 + 2 * v ** 2, 2 * u * v]
+    for i, (a, b) in enumerate(zip(du, dv)):
+        E[:, 0, 3 + i] = cx * a + b2 * b
+        E[:, 1, 3 + i] = -focal * b
+    E[:, 0, 8] = ud
+    E[:, 0, 9] = vd
+    return E

@@ -4,7 +4,8 @@
     kind            residual l = observed - predicted      Jacobians                       weighting
     image           xy - collinearity(photo, point) (k, 2)  B (k, 2, 6), C (k, 2, 3)        1/sigma^2 per coordinate
                     with lens distortion (geometry/distortion.py): Brown corrects xy, OpenCV
-                    distorts the projection (B, C times its 2x2 Jacobian)
+                    distorts the projection (B, C times its 2x2 Jacobian); E (k, 2, 11) by the
+                    camera parameters when some are estimated (self-calibration)
     control         R_p (X_control - X_p)          (g, 3)   identity (the point's level     1/sigma^2 per component;
                                                             axes)                            sigma 0: held fixed
     geodetic        value - predict(kind)          (k_g,)   sparse A (points, set           whitening W (1/sigma;
@@ -20,7 +21,9 @@ with the same two methods.
 import numpy as np
 
 from ..geometry.collinearity import linearize_rays
-from ..geometry.distortion import BROWN, OPENCV, distortion_free, opencv_distort
+from ..geometry.distortion import (BROWN, OPENCV, brown_parameter_jacobian, distortion_free, opencv_distort,
+                                   opencv_parameter_jacobian)
+from ..problem.calibration import cameras_at
 from ..geometry.geodetic import wrap
 from ..geometry.rotation import rotation_and_derivatives
 from .geodetic_block import linearize_geodetic, whitening
@@ -36,10 +39,13 @@ class ImageMeasurements:
         return np.where(rays.active[:, None], 1.0 / rays.sigma ** 2, 0.0)
 
     @staticmethod
-    def linearize(problem, state, photo_level, point_level, frame):
-        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3)) at ``state``, the
-        corrections in the level axes at each centre and point."""
-        cams, rays = problem.cameras, problem.rays
+    def linearize(problem, state, photo_level, point_level, frame, params=None):
+        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3), E (k, 2, 11) or None) at
+        ``state``, the corrections in the level axes at each centre and point; E, the Jacobian
+        by the ray's camera parameters (CAMERA_PARAMETERS order), when ``params``
+        (engine.problem.calibration.GlobalParameters) estimates some."""
+        rays = problem.rays
+        cams = cameras_at(problem, state.theta, params)
         m, dm = rotation_and_derivatives(state.angles)
         m_tot = m @ photo_level
         dm_tot = [d @ photo_level for d in dm]
@@ -51,29 +57,39 @@ class ImageMeasurements:
         predicted, jac_photo, jac_point = linearize_rays(
             m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
             cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
-        if not cams.distorts():
-            return predicted, rays.xy - predicted, jac_photo, jac_point
-        return ImageMeasurements._with_distortion(cams, cam, rays.xy, predicted, jac_photo, jac_point)
+        if params is None and not cams.distorts():
+            return predicted, rays.xy - predicted, jac_photo, jac_point, None
+        return ImageMeasurements._with_distortion(cams, cam, rays.xy, predicted, jac_photo, jac_point,
+                                                  params is not None)
 
     @staticmethod
-    def _with_distortion(cams, cam, xy, predicted, jac_photo, jac_point):
+    def _with_distortion(cams, cam, xy, predicted, jac_photo, jac_point, calibrating):
         """Brown (a correction of the measurement): residual = corrected measurement - pinhole
         projection, Jacobians unchanged. OpenCV (forward): predicted = distort(projection),
-        the Jacobians multiplied by the distortion's 2x2 Jacobian (engine.geometry.distortion)."""
-        model, coeff = cams.model[cam], cams.distortion[cam]
-        focal, x0, y0 = cams.focal[cam], cams.x0[cam], cams.y0[cam]
+        the Jacobians multiplied by the distortion's 2x2 Jacobian (engine.geometry.distortion).
+        With ``calibrating`` also E by the camera parameters (brown_parameter_jacobian,
+        opencv_parameter_jacobian)."""
+        values = cams.values()[cam]
+        model = cams.model[cam] if cams.model is not None else np.full(len(cam), BROWN)
+        focal, x0, y0, coeff = values[:, 0], values[:, 1], values[:, 2], values[:, 3:]
         compared = xy.copy()
+        E = np.zeros((len(cam), 2, 11)) if calibrating else None
         b = model == BROWN
         if b.any():
             compared[b] = distortion_free(xy[b], model[b], focal[b], x0[b], y0[b], coeff[b])
+            if calibrating:
+                E[b] = brown_parameter_jacobian(xy[b], focal[b], x0[b], y0[b], coeff[b], predicted[b])
         o = model == OPENCV
         if o.any():
             predicted, jac_photo, jac_point = predicted.copy(), jac_photo.copy(), jac_point.copy()
-            xd, yd, jac = opencv_distort(predicted[o, 0] - x0[o], predicted[o, 1] - y0[o], focal[o], coeff[o])
+            xb, yb = predicted[o, 0] - x0[o], predicted[o, 1] - y0[o]
+            xd, yd, jac = opencv_distort(xb, yb, focal[o], coeff[o])
+            if calibrating:
+                E[o] = opencv_parameter_jacobian(xb, yb, focal[o], coeff[o])
             predicted[o] = np.stack([xd + x0[o], yd + y0[o]], axis=-1)
             jac_photo[o] = jac @ jac_photo[o]
             jac_point[o] = jac @ jac_point[o]
-        return predicted, compared - predicted, jac_photo, jac_point
+        return predicted, compared - predicted, jac_photo, jac_point, E
 
 
 class ControlPoints:

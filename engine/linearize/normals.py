@@ -31,6 +31,7 @@ class Linearization:
     control_residual: np.ndarray  # (g, 3) observed - current, level axes at the point, m
     control_weight: np.ndarray    # (g, 3) 1/sigma^2 of weighted active components, else 0
     photo_obs: dict = None        # {"gnss" | "imu": PhotoLinearization} of the problem's photo observations
+    jac_camera: np.ndarray = None  # (k, 2, 11) by the ray's camera parameters, when some are estimated
 
     def cost(self):
         """v'Pv of the image, control and photo observations at this linearization (the
@@ -101,14 +102,15 @@ def sum_by(index, values, n):  # used where no layout is at hand (intersection)
     return out.reshape((n,) + values.shape[1:])
 
 
-def linearize(problem, state, ray_weight, control_weight, frame):
+def linearize(problem, state, ray_weight, control_weight, frame, params=None):
     """Linearize the image and control observations at ``state`` (engine.linearize.kinds).
 
-    ray_weight (k, 2) and control_weight (g, 3) already carry the active flags (0 = off)."""
+    ray_weight (k, 2) and control_weight (g, 3) already carry the active flags (0 = off);
+    ``params``: the estimated camera parameters (engine.problem.calibration), if any."""
     photo_level = frame.level_rotations(state.centres)
     point_level = frame.level_rotations(state.points)
-    predicted, residual, jac_photo, jac_point = ImageMeasurements.linearize(problem, state, photo_level,
-                                                                            point_level, frame)
+    predicted, residual, jac_photo, jac_point, jac_camera = ImageMeasurements.linearize(
+        problem, state, photo_level, point_level, frame, params)
     control_residual = ControlPoints.linearize(problem, state, point_level)
     photo_obs = {}
     for name, kind in PHOTO_KINDS.items():
@@ -116,7 +118,7 @@ def linearize(problem, state, ray_weight, control_weight, frame):
             r, jac = kind.linearize(problem, state, photo_level)
             photo_obs[name] = PhotoLinearization(getattr(problem, name).photo, r, jac, kind.weights(problem))
     return Linearization(photo_level, point_level, predicted, residual, jac_photo, jac_point,
-                         ray_weight, control_residual, control_weight, photo_obs or None)
+                         ray_weight, control_residual, control_weight, photo_obs or None, jac_camera)
 
 
 def add_photo_observations(U, g_photo, obs):

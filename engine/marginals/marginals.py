@@ -23,6 +23,7 @@ class Marginals:
     n_sets: int = 0
     z: object = None
     solve: Optional[Callable] = None
+    border: object = None     # engine.reduced.border.Border of calibrated cameras: rank-g terms
 
     @classmethod
     def of_result(cls, result, n_sets=0, solve=None):
@@ -30,26 +31,40 @@ class Marginals:
         current, else its selected inverse); ``solve`` defaults to the result's factor."""
         z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
         return cls(result.structure, result.normals, result.inverses, result.fixed, n_sets, z,
-                   solve or (result.factor.solve if result.factor is not None else None))
+                   solve or (result.factor.solve if result.factor is not None else None),
+                   getattr(result, "border", None))
 
     def photos(self):
         """(n, 6, 6) cofactors of the photos (centre in its level axes, omega, phi, kappa)."""
-        return photo_cofactors(self.structure, self.z)
+        q = photo_cofactors(self.structure, self.z)
+        return q if self.border is None else q + self.border.photo_terms()
 
     def points(self):
         """((m, 3, 3) cofactors of the points in their level axes, (sets,) of the direction-set
         orientations)."""
-        return point_cofactors(self.structure, self.z, self.inverses, self.normals, self.fixed, self.n_sets)
+        q, q_sets = point_cofactors(self.structure, self.z, self.inverses, self.normals, self.fixed, self.n_sets)
+        if self.border is not None:
+            q = q + self.border.point_terms()
+            if self.fixed.any():
+                q[self.fixed[:, :, None] | self.fixed[:, None, :]] = 0.0
+        return q, q_sets
 
     def slots(self):
-        """(n_slots, 6, 6) blocks of S^-1 at the photo-pair slots."""
+        """(n_slots, 6, 6) blocks of S^-1 at the photo-pair slots (without the rank-g terms of
+        calibrated cameras)."""
         return slot_blocks(self.structure, self.z)
 
     def photo_point(self, ray_photo):
         """(k, 6, 3) cross cofactors Q_jp of every ray's photo and point."""
-        return photo_point_cross(self.structure, self.z, self.normals, self.inverses, ray_photo)
+        q = photo_point_cross(self.structure, self.z, self.normals, self.inverses, ray_photo)
+        if self.border is not None:
+            q = q + self.border.cross_terms(ray_photo, self.structure.ray_point)
+        return q
 
     def joint(self, photos, points, ray_photo):
-        """The full cofactor matrix of the chosen photos and points (by solves)."""
+        """The full cofactor matrix of the chosen photos and points (by solves); not with
+        calibrated cameras (ValueError)."""
+        if self.border is not None:
+            raise ValueError("the joint covariance export does not take calibrated cameras yet")
         return full_covariance(self.structure, self.solve, self.normals, self.inverses, self.fixed,
                                photos, points, ray_photo)

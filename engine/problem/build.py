@@ -6,7 +6,7 @@ principal-point frame (x right, y up), CRS coordinates become block-frame Cartes
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.distortion import BROWN, COEFFICIENTS, MODELS
+from ..geometry.distortion import BROWN, CAMERA_PARAMETERS, COEFFICIENTS, MODELS
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
                              ControlObservations, ImageObservations, PhotoObservations, Photos, Points)
@@ -172,7 +172,8 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         check_correlations_used(geodetic, covariance)
         geo.cov_groups = parse_covariance(covariance, geo, geo_units)
     return BlockProblem(
-        cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens, _lever_arms(cameras)),
+        cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens, _lever_arms(cameras),
+                        *_calibration_columns(cameras, lens_model)),
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang, _strips(photos)),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units,
@@ -195,6 +196,44 @@ def _strips(photos):
         return None
     raw = np.asarray(photos.columns["strip"], dtype=object)
     return np.char.strip(np.where(np.equal(raw, None), "", raw).astype(str)) if len(raw) else np.zeros(0, str)
+
+
+# what each CAMERAS `calibrate` word estimates (engine.geometry.distortion.CAMERA_PARAMETERS)
+CALIBRATE_WORDS = {**{name: (name,) for name in CAMERA_PARAMETERS},
+                   "pp": ("x0", "y0"), "radial": ("k1", "k2", "k3"), "tangential": ("p1", "p2"),
+                   "affinity": ("b1", "b2"), "all": CAMERA_PARAMETERS[:-3] + ("b1", "b2")}
+
+
+def _calibration_columns(cameras, lens_model):
+    """((c, 11) calibrate flags, (c, 11) prior sigmas) of the CAMERAS table's ``calibrate``
+    field (space-separated parameter names, or `all`: focal x0 y0 k1 k2 k3 p1 p2 b1 b2) and its
+    optional ``sigma_<parameter>`` fields (a-priori standard deviations in the parameter's
+    units: weighted calibration; empty or 0: free), or (None, None) without the field."""
+    if not cameras.has("calibrate"):
+        return None, None
+    flags = np.zeros((cameras.n, len(CAMERA_PARAMETERS)), dtype=bool)
+    for i, text in enumerate(cameras.columns["calibrate"]):
+        for word in ("" if text is None else str(text)).replace(",", " ").lower().split():
+            if word not in CALIBRATE_WORDS:
+                raise cameras.error(f"unknown camera parameter {word!r} to calibrate: use "
+                                    + ", ".join(CALIBRATE_WORDS), i, "calibrate")
+            for name in CALIBRATE_WORDS[word]:
+                flags[i, CAMERA_PARAMETERS.index(name)] = True
+    opencv = (lens_model if lens_model is not None else np.zeros(cameras.n, int)) == MODELS["opencv"]
+    bad = np.flatnonzero(opencv & flags[:, CAMERA_PARAMETERS.index("as")])
+    if len(bad):
+        raise cameras.error("the aspect parameter `as` belongs to the brown model; the opencv "
+                            "model has b1 for it", bad[0], "calibrate")
+    sigma = np.zeros(flags.shape)
+    for k, name in enumerate(CAMERA_PARAMETERS):
+        if cameras.has(f"sigma_{name}"):
+            col = cameras.numbers(f"sigma_{name}", default=0.0)
+            bad = np.flatnonzero(~(col >= 0))
+            if len(bad):
+                raise cameras.error("an a-priori standard deviation must be 0 (free) or positive",
+                                    bad[0], f"sigma_{name}")
+            sigma[:, k] = col
+    return flags, sigma
 
 
 def _lever_arms(cameras):
@@ -270,10 +309,10 @@ def _camera_columns(cameras, units):
 
 
 def _lens_columns(cameras):
-    """(model (c,), coefficients (c, 7)) of the CAMERAS table's distortion_model and
-    k1 k2 k3 p1 p2 b1 b2 (engine.geometry.distortion; empty cells 0), or (None, None) when the
-    table has none of those fields."""
-    if not any(cameras.has(k) for k in ("distortion_model",) + COEFFICIENTS):
+    """(model (c,), coefficients (c, 8)) of the CAMERAS table's distortion_model and
+    k1 k2 k3 p1 p2 b1 b2 as (engine.geometry.distortion; empty cells 0), or (None, None) when the
+    table has none of those fields and calibrates nothing."""
+    if not any(cameras.has(k) for k in ("distortion_model", "calibrate") + COEFFICIENTS):
         return None, None
     model = np.full(cameras.n, BROWN)
     if cameras.has("distortion_model"):

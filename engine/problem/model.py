@@ -29,12 +29,27 @@ class Cameras:
     x0: np.ndarray           # (c,) mm, principal point
     y0: np.ndarray           # (c,) mm
     model: np.ndarray = None       # (c,) int: engine.geometry.distortion.BROWN or OPENCV
-    distortion: np.ndarray = None  # (c, 7) k1 k2 k3 p1 p2 b1 b2 in the model's units; None: none
+    distortion: np.ndarray = None  # (c, 8) k1 k2 k3 p1 p2 b1 b2 as in the model's units; None: none
     lever: np.ndarray = None       # (c, 3) m: projection centre -> GNSS antenna, image-space axes
+    calibrate: np.ndarray = None   # (c, 11) bool: parameters estimated (CAMERA_PARAMETERS order)
+    prior_sigma: np.ndarray = None  # (c, 11) a-priori sd of estimated parameters, 0: free
 
     def distorts(self):
         """Whether any camera has a non-zero distortion coefficient."""
         return self.distortion is not None and bool(np.any(self.distortion != 0))
+
+    def values(self):
+        """(c, 11) every parameter of each camera in CAMERA_PARAMETERS order: focal, x0, y0
+        (mm) and the lens coefficients (engine.geometry.distortion)."""
+        lens = self.distortion if self.distortion is not None else np.zeros((len(self.ids), 8))
+        return np.column_stack([self.focal, self.x0, self.y0, lens])
+
+    def with_values(self, values):
+        """The same cameras with the parameters ``values`` (c, 11)."""
+        from dataclasses import replace
+        model = self.model if self.model is not None else np.zeros(len(self.ids), dtype=int)
+        return replace(self, focal=values[:, 0].copy(), x0=values[:, 1].copy(), y0=values[:, 2].copy(),
+                       model=model, distortion=values[:, 3:].copy())
 
 
 @dataclass

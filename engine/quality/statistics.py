@@ -28,6 +28,7 @@ from scipy.stats import chi2, norm
 from ..problem.model import KIND_CHECK
 from ..marginals.covariance import ray_cofactor
 from ..marginals.marginals import Marginals
+from ..problem.calibration import ray_columns
 
 
 @dataclass
@@ -77,8 +78,12 @@ def ray_cofactors(problem, result, q_jp=None):
     scale = result.variance_factor or 1.0
     if q_jp is None:
         q_jp = Marginals.of_result(result).photo_point(rays.photo)
-    return ray_cofactor(lin.jac_photo, lin.jac_point, result.photo_cov[rays.photo] / scale,
-                        result.point_cov[rays.point] / scale, q_jp)
+    aqa = ray_cofactor(lin.jac_photo, lin.jac_point, result.photo_cov[rays.photo] / scale,
+                       result.point_cov[rays.point] / scale, q_jp)
+    if getattr(result, "border", None) is not None:     # the camera parameters' own terms
+        E = ray_columns(lin.jac_camera, result.params, problem.photos.camera[rays.photo])
+        aqa = aqa + result.border.ray_terms(lin.jac_photo, lin.jac_point, E, rays.photo, rays.point)
+    return aqa
 
 
 def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,

@@ -1,5 +1,7 @@
 """A sequential block at a saved state: the factorization rebuilt by one Gauss-Newton
 confirmation step from the state file's estimates (engine.files.state_file reads the file)."""
+import numpy as np
+
 from ..errors import InputError
 from ..files.state_file import fingerprint
 from ..problem.estimates import BlockState
@@ -23,5 +25,5 @@ def restore(problem, data, options=None, progress=None, is_cancelled=None):
         if getattr(problem, kind) is not None and f"{kind}_active" in data:
             getattr(problem, kind).active[:] = data[f"{kind}_active"]
     start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
-                       data["orient"].copy())
+                       data["orient"].copy(), data.get("theta", np.zeros(0)).copy())
     return SequentialBlock(problem, adjust(problem, options, progress, is_cancelled, start=start), options)

@@ -5,6 +5,7 @@ control components put exactly on their values."""
 import numpy as np
 
 from ..geometry.geodetic import set_orientation
+from ..problem.calibration import global_parameters
 from ..problem.estimates import BlockState
 from .intersection import intersect_points, intersect_with_height
 
@@ -58,7 +59,9 @@ def initial_state(problem):
     if problem.geodetic is not None:
         points = _complete_from_geodetic(problem, points)
         orient = _set_orientations(problem.geodetic, points, frame, problem.n_sets)
-    return BlockState(centres, angles, points, orient)
+    params = global_parameters(problem)
+    theta = params.start.copy() if params is not None else np.zeros(0)
+    return BlockState(centres, angles, points, orient, theta)
 
 
 def _complete_from_geodetic(problem, points):

@@ -53,3 +53,6 @@ class BlockResult:
     #                                             selected_inverse)
     inverses: Any = None            # (V_p^-1 (m, 3, 3), [V_C^-1 per cluster group]) of the factorization
     photo_residual: Optional[dict] = None   # {"gnss": (q, 3) m east/north/up, "imu": (q, 3) rad}: observed - adjusted
+    params: Any = None              # engine.problem.calibration.GlobalParameters of the calibrated cameras
+    theta_cov: Optional[np.ndarray] = None   # (g, g) scaled covariance of the camera parameters
+    border: Any = None              # engine.reduced.border.Border: their rank-g covariance terms

@@ -8,7 +8,7 @@ After convergence the marginal covariances of every photo and point come from th
 inverse of the same factorization.
 """
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
@@ -26,6 +26,8 @@ from ..linearize.geodetic_block import find_clusters
 from ..reduced.schur import SingularClustersError, SingularPointsError, back_substitute, reduce_points
 from ..problem.estimates import BlockState
 from .initial import initial_state, snap_fixed_components
+from ..problem.calibration import global_parameters, prior_cost
+from ..reduced.border import Border, border_normals, factor_border, reduce_border, solve_bordered
 
 
 @dataclass
@@ -60,13 +62,16 @@ def absent_points(problem, ray_w, ctrl_w, fixed):
     return ~has
 
 
-def apply_step(state, photo_level, point_level, dx_photo, dx_point, dx_sets):
-    """New state from corrections in level axes: X += R^T d for centres and points."""
+def apply_step(state, photo_level, point_level, dx_photo, dx_point, dx_sets, d_theta=None):
+    """New state from corrections in level axes: X += R^T d for centres and points; the global
+    unknowns (camera parameters) += d_theta."""
     new = state.copy()
     new.centres += np.einsum("nji,nj->ni", photo_level, dx_photo[:, :3])
     new.angles += dx_photo[:, 3:]
     new.points += np.einsum("mji,mj->mi", point_level, dx_point)
     new.orient = new.orient + dx_sets
+    if d_theta is not None:
+        new.theta = new.theta + d_theta
     return new
 
 
@@ -158,6 +163,7 @@ class _Setup:
     clusters: object
     structure: ReducedStructure
     scale: float              # median ray length: positions' steps relative to it
+    params: object = None     # engine.problem.calibration.GlobalParameters, when cameras are calibrated
 
 
 @dataclass
@@ -229,11 +235,77 @@ def _set_up(problem, start):
                     [str(problem.points.ids[p]) for p in ctrl.point[used]], extent)
     clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
                 if problem.geodetic is not None else None)
+    params = global_parameters(problem)
+    if params is not None and clusters is not None and len(clusters.size):
+        raise SingularSystemError(
+            "Calibrating cameras together with points tied by geodetic observations is not "
+            "supported yet: adjust the network apart, or calibrate in a block without them.")
     structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
                                  len(problem.points.ids), centres=state.centres, clusters=clusters)
     scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],
                                            axis=1)))
-    return _Setup(ray_w, ctrl_w, fixed, absent, state, _Geodetic(problem), clusters, structure, scale)
+    return _Setup(ray_w, ctrl_w, fixed, absent, state, _Geodetic(problem), clusters, structure, scale,
+                  params)
+
+
+class _Normals:
+    """The normal equations at a linearization: the blocks of photos and points
+    (engine.linearize.normals.Normals) and, with calibrated cameras, the border's blocks."""
+
+    def __init__(self, problem, setup, lin, glin, theta):
+        self.blocks = form_normals(problem, lin, setup.fixed, setup.structure, glin)
+        self.border = None
+        self.cost = self.blocks.cost
+        if setup.params is not None:
+            rays = problem.rays
+            self.border = border_normals(lin, setup.params, theta, rays.photo, rays.point,
+                                         problem.photos.camera[rays.photo], setup.fixed,
+                                         len(problem.photos.ids))
+            self.cost += self.border.cost
+
+
+@dataclass
+class _Step:
+    """A Gauss-Newton (damped) step and the factorization it came from."""
+    factor: object
+    inverses: tuple
+    dx_photo: np.ndarray
+    dx_point: np.ndarray
+    dx_sets: np.ndarray
+    d_theta: Optional[np.ndarray] = None
+    reduced: object = None       # engine.reduced.border.ReducedBorder, when calibrating
+    solution: object = None      # engine.reduced.border.BorderSolution
+
+
+def _step(problem, setup, normals, damping):
+    """Reduce, factor and solve the normal equations (with the border of the calibrated cameras
+    when there is one: engine.reduced.border), then back-substitute the points."""
+    structure, rays = setup.structure, problem.rays
+    mat, rhs, v_inv, factor = _factor(problem, structure, normals.blocks, damping)
+    blocks = normals.blocks
+    d_theta = reduced = solution = None
+    if normals.border is None:
+        dx = factor.solve(rhs)
+    else:
+        reduced = reduce_border(structure, blocks, normals.border, v_inv[0], rays.photo, rays.point, damping)
+        solution = factor_border(factor.solve, reduced, setup.params.names)
+        dx, d_theta = solve_bordered(factor.solve, reduced, rhs, solution)
+        blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta))
+    dx_photo = structure.from_ordered(dx)
+    dx_point, dx_sets = back_substitute(blocks, v_inv, dx_photo, rays.photo, structure, problem.n_sets)
+    return _Step(factor, v_inv, dx_photo, dx_point, dx_sets, d_theta, reduced, solution)
+
+
+def _theta_step(problem, setup, normals, d_theta):
+    """The largest change of a camera parameter as an angle: |d theta| times its weighted RMS
+    effect on the image coordinates (mm per unit), over the focal length."""
+    if d_theta is None:
+        return 0.0
+    n = normals.border.N
+    w = float(np.sum(setup.ray_w)) or 1.0
+    effect = np.sqrt(np.maximum(np.diag(n), 0.0) / w)
+    focal = problem.cameras.focal[setup.params.camera]
+    return float(np.max(np.abs(d_theta) * effect / focal, initial=0.0))
 
 
 def _iterate(problem, options, setup, progress, is_cancelled):
@@ -243,11 +315,12 @@ def _iterate(problem, options, setup, progress, is_cancelled):
     ray_w, ctrl_w, fixed, structure, geo, scale = (setup.ray_w, setup.ctrl_w, setup.fixed, setup.structure,
                                                    setup.geo, setup.scale)
     state = setup.state
+    params = setup.params
     history = []
     damping = 0.0
-    lin = linearize(problem, state, ray_w, ctrl_w, frame)
+    lin = _linearize(problem, state, setup)
     glin = geo.linearize(state, lin.point_level)
-    normals = form_normals(problem, lin, fixed, structure, glin)
+    normals = _Normals(problem, setup, lin, glin, state.theta)
     cost = normals.cost
     if not np.isfinite(cost):
         raise DivergenceError("The residuals of the approximate orientations are not finite: "
@@ -258,18 +331,17 @@ def _iterate(problem, options, setup, progress, is_cancelled):
         for it in range(1, options.max_iterations + 1):
             if is_cancelled():
                 raise CancelledError("Adjustment cancelled by the user.")
-            mat, rhs, v_inv, factor = _factor(problem, structure, normals, damping)
-            dx_photo = structure.from_ordered(factor.solve(rhs))
-            dx_point, dx_sets = back_substitute(normals, v_inv, dx_photo, rays.photo, structure,
-                                                problem.n_sets)
-            trial = apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets)
-            trial_lin = linearize(problem, trial, ray_w, ctrl_w, frame)
+            step = _step(problem, setup, normals, damping)
+            dx_photo, dx_point, dx_sets, d_theta = step.dx_photo, step.dx_point, step.dx_sets, step.d_theta
+            trial = apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets, d_theta)
+            trial_lin = _linearize(problem, trial, setup)
             trial_glin = geo.linearize(trial, trial_lin.point_level)
-            trial_cost = trial_lin.cost() + geo.cost(trial_glin)
+            trial_cost = trial_lin.cost() + geo.cost(trial_glin) + prior_cost(params, trial.theta)
             pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
                            float(np.abs(dx_point).max(initial=0))) / scale
             ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
-                           float(np.abs(dx_sets).max(initial=0)))
+                           float(np.abs(dx_sets).max(initial=0)),
+                           _theta_step(problem, setup, normals, d_theta))
             accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
             small = pos_step < options.tolerance and ang_step < options.tolerance
             # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
@@ -291,7 +363,7 @@ def _iterate(problem, options, setup, progress, is_cancelled):
             if accepted:
                 stalled = abs(cost - trial_cost) <= 1e-14 * max(cost, 1e-300)
                 state, lin, glin, cost = trial, trial_lin, trial_glin, trial_cost
-                normals = form_normals(problem, lin, fixed, structure, glin)
+                normals = _Normals(problem, setup, lin, glin, state.theta)
                 damping = 0.0 if damping <= 1e-6 else damping / 10.0
                 if small or stalled:
                     converged = True
@@ -305,16 +377,28 @@ def _iterate(problem, options, setup, progress, is_cancelled):
     return _Iterated(state, lin, glin, normals, cost, history, converged)
 
 
+def _linearize(problem, state, setup):
+    """The observations linearized at ``state`` (with the camera Jacobians when calibrating)."""
+    return linearize(problem, state, setup.ray_w, setup.ctrl_w, problem.frame, setup.params)
+
+
 def _finish(problem, options, setup, done, timings, t0, progress):
     """The factorization at the solution, the degrees of freedom, sigma0, the marginal
     covariances (engine.marginals.marginals) and the :class:`BlockResult`."""
     t_cov = time.perf_counter()
-    structure, fixed = setup.structure, setup.fixed
-    mat, rhs, v_inv, factor = _factor(problem, structure, done.normals)
+    structure, fixed, params = setup.structure, setup.fixed, setup.params
+    step = _step(problem, setup, done.normals, 0.0)
+    factor, v_inv, blocks = step.factor, step.inverses, done.normals.blocks
     n_obs, n_unk = observation_counts(problem, setup.ray_w, setup.ctrl_w, fixed)
     if done.glin is not None:
         n_obs += int(np.count_nonzero(done.glin[2]))
         n_unk += problem.n_sets
+    border = theta_cov = None
+    if params is not None:
+        n_unk += params.size
+        n_obs += int(np.count_nonzero(params.prior_sigma > 0))
+        border = Border(structure, step.solution, step.reduced, blocks.W, problem.rays.photo,
+                        problem.rays.point, len(problem.points.ids)).set_point_inverses(v_inv[0])
     dof = n_obs - n_unk
     sigma0 = float(np.sqrt(done.cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:
@@ -325,12 +409,14 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     z = None
     if options.covariances:
         z = factor.selected_inverse()
-        marginals = Marginals(structure, done.normals, v_inv, fixed, problem.n_sets, z)
+        marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z, border=border)
         photo_cov = factor_used * marginals.photos()
         q_pts, q_sets = marginals.points()
         point_cov = factor_used * q_pts
         point_cov[setup.absent] = np.nan
         orient_sd = np.sqrt(np.maximum(factor_used * q_sets, 0.0))
+        if border is not None:
+            theta_cov = factor_used * border.Q
     timings["covariance"] = time.perf_counter() - t_cov
     timings["total"] = time.perf_counter() - t0
     progress(1.0, f"Converged after {len(done.history)} iterations, sigma0 = {sigma0:.4g}")
@@ -341,7 +427,8 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         sigma0=sigma0, dof=dof, n_observations=n_obs, n_unknowns=n_unk,
         variance_factor=factor_used, variance_factor_source=source, iterations=done.history,
         timings=timings, converged=done.converged, datum=datum_description(problem),
-        structure=structure, linearization=lin, normals=done.normals, factor=factor,
+        structure=structure, linearization=lin, normals=blocks, factor=factor,
         selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
         orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
-        photo_residual={name: obs.residual for name, obs in (lin.photo_obs or {}).items()} or None)
+        photo_residual={name: obs.residual for name, obs in (lin.photo_obs or {}).items()} or None,
+        params=params, theta_cov=theta_cov, border=border)

@@ -222,3 +222,75 @@ def rc30_published():
             r"<tr><td>(\S+)\s*</td><td>(-?[\d.]+) (m|deg)\.?\s*</td><td>\+/-([\d.]+)", text):
         out[name] = (Printed(value), Printed(prec))
     return out
+
+
+PRAGUE_CAM = ("dbat", "data", "prague2016", "cam")
+CAMCAL = ("dbat", "data", "dbat")
+
+
+def pm_export(path):
+    """DBAT's PhotoModeler export (DBAT code/file/loadpm.m): the default camera (focal, principal
+    point from the top-left corner with y down, format in mm, K1 K2 K3 P1 P2), the image size
+    in pixels, per image its name and exterior orientation (X Y Z kappa phi omega, degrees),
+    the object points and the marked points (image, point, column, row in pixels, sigmas)."""
+    lines = [ln.split() for ln in Path(path).read_text(encoding="utf-8").splitlines()]
+    head = lines[1]
+    out = {"image_size": (int(head[2]), int(head[3])),
+           "camera": [float(v) for v in lines[3]], "images": [], "points": {}, "marks": []}
+    i = 5
+    while i < len(lines) and len(lines[i]) == 2 and not lines[i][1].replace(".", "").isdigit():
+        eo = [float(v) for v in lines[i + 1][1:]]
+        out["images"].append((Path(lines[i][1]).name, eo))
+        i += 6                  # name, EO, its sigmas, blank, camera, camera sigmas
+    for tokens in lines[i:]:
+        if len(tokens) == 7:
+            out["points"][tokens[0]] = [float(v) for v in tokens[1:4]]
+        elif len(tokens) == 6:
+            out["marks"].append((int(tokens[0]), tokens[1], float(tokens[2]), float(tokens[3]),
+                                 float(tokens[4])))
+    return out
+
+
+def camcal_tables(export, control, shift=(0.5, 0.5, 0.0), calibrate=None, fixed_control=False):
+    """A PhotoModeler calibration-sheet project of DBAT as our tables. DBAT's camera model
+    (code/bundle/cameramodel/res_euler_brown_3.m): pixels times the pixel height (square
+    pixels; the aspect parameter takes up any difference), y reversed, principal point from the
+    top-left corner: so the image coordinates here are mm from that corner, y up, and
+    x0 = px, y0 = -py. Approximate orientations: PhotoModeler's own, in its frame shifted by
+    ``shift`` onto the control (the unit square). ``calibrate``: the CAMERAS calibrate field."""
+    pm = pm_export(export)
+    w, h = pm["image_size"]
+    f, px, py, fw, fh, k1, k2, k3, p1, p2 = pm["camera"]
+    ps = fh / h
+    cam = {"camera_id": np.array(["C4040Z"]), "focal_mm": np.array([f]), "x0_mm": np.array([px]),
+           "y0_mm": np.array([-py]), "distortion_model": np.array(["brown"])}
+    for name, v in zip(("k1", "k2", "k3", "p1", "p2"), (k1, k2, k3, p1, p2)):
+        cam[name] = np.array([v])
+    if calibrate:
+        cam["calibrate"] = np.array([calibrate])
+    names = [n for n, _ in pm["images"]]
+    eo = np.array([e for _, e in pm["images"]])
+    photo, point, xy, sig = [], [], [], []
+    for img, pid, col, row, s in pm["marks"]:
+        photo.append(names[img])
+        point.append(pid)
+        xy.append((col * ps, -row * ps))
+        sig.append(s * ps)                # DBAT: the marks' sigmas are in pixels
+    xy = np.array(xy)
+    ctrl = _csv_rows(ref_path(*control))
+    ids = np.array([r[0] for r in ctrl])
+    xyz = np.array([[float(v) for v in r[2:5]] for r in ctrl])
+    sigma = (np.zeros(len(ids)) if fixed_control or len(ctrl[0]) < 8
+             else np.array([float(r[5]) for r in ctrl]))
+    n = len(names)
+    return {
+        "cameras": Table("CAMERAS", cam),
+        "photos": Table("PHOTOS", {"photo_id": np.array(names), "camera_id": np.array(["C4040Z"] * n),
+                                   "X": eo[:, 0] + shift[0], "Y": eo[:, 1] + shift[1], "Z": eo[:, 2] + shift[2],
+                                   "omega": eo[:, 5], "phi": eo[:, 4], "kappa": eo[:, 3]}),
+        "measurements": Table("MEASUREMENTS", {"photo_id": np.array(photo), "point_id": np.array(point),
+                                               "x": xy[:, 0], "y": xy[:, 1], "sigma": np.array(sig)}),
+        "control": Table("CONTROL", {"point_id": ids, "kind": np.array(["full"] * len(ids)),
+                                     "X": xyz[:, 0], "Y": xyz[:, 1], "Z": xyz[:, 2],
+                                     "sigma_xy": sigma, "sigma_z": sigma}),
+    }

@@ -20,9 +20,9 @@ from engine.solve.solver import SolverOptions, adjust
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ALPHA = 0.001
-LENSES = {   # k1 k2 k3 p1 p2 b1 b2 of a strongly distorted lens of each model (153 mm, 230 mm format)
-    "brown": (5e-7, -1e-11, 2e-16, 1e-6, -1e-6, 1e-4, -5e-5),
-    "opencv": (-0.1, 0.03, -0.005, 1e-3, -2e-3, 0.02, 0.01),
+LENSES = {   # k1 k2 k3 p1 p2 b1 b2 as of a strongly distorted lens of each model (153 mm, 230 mm format)
+    "brown": (5e-7, -1e-11, 2e-16, 1e-6, -1e-6, 1e-4, -5e-5, 2e-4),
+    "opencv": (-0.1, 0.03, -0.005, 1e-3, -2e-3, 0.02, 0.01, 0.0),
 }
 
 
@@ -36,7 +36,7 @@ def test_opencv_forward_model_equals_colmap():
     for r in rows:
         c = r["fx"] * s
         x0, y0 = (r["cx"] - 2000.0) * s, -(r["cy"] - 1500.0) * s
-        coeff = np.array([[r["k1"], r["k2"], r["k3"], r["p1"], r["p2"], 0.0, 0.0]])
+        coeff = np.array([[r["k1"], r["k2"], r["k3"], r["p1"], r["p2"], 0.0, 0.0, 0.0]])
         xd, yd, _ = opencv_distort(np.array([c * r["x_n"]]), np.array([-c * r["y_n"]]), np.array([c]), coeff)
         u = (xd[0] + x0) / s + 2000.0
         v = 1500.0 - (yd[0] + y0) / s
@@ -51,7 +51,7 @@ def test_each_direction_inverts_the_other(name):
     xy = rng.uniform(-110, 110, (k, 2))
     model = np.full(k, BROWN if name == "brown" else OPENCV)
     focal, x0, y0 = np.full(k, 153.0), np.full(k, 0.01), np.full(k, -0.02)
-    coeff = np.broadcast_to(np.array(LENSES[name]), (k, 7))
+    coeff = np.broadcast_to(np.array(LENSES[name]), (k, 8))
     back = distortion_free(distorted(xy, model, focal, x0, y0, coeff), model, focal, x0, y0, coeff)
     assert np.abs(back - xy).max() < 1e-10
     # and the lens is not the identity: tens of micrometres at the format's edge
@@ -63,7 +63,7 @@ def test_opencv_jacobian_by_central_differences():
     k = 50
     xb, yb = rng.uniform(-100, 100, k), rng.uniform(-100, 100, k)
     focal = np.full(k, 153.0)
-    coeff = np.broadcast_to(np.array(LENSES["opencv"]), (k, 7))
+    coeff = np.broadcast_to(np.array(LENSES["opencv"]), (k, 8))
     _, _, jac = opencv_distort(xb, yb, focal, coeff)
     h = 1e-4
     for col, (dx, dy) in enumerate(((h, 0.0), (0.0, h))):
@@ -91,8 +91,8 @@ def test_ray_jacobians_with_distortion_by_central_differences(name):
     result = adjust(p)
     state, lin = result.state, result.linearization
     rays = np.arange(0, len(p.rays.photo), 97)
-    _, _, jac_photo, jac_point = ImageMeasurements.linearize(p, state, lin.photo_level, lin.point_level,
-                                                            p.frame)
+    _, _, jac_photo, jac_point, _ = ImageMeasurements.linearize(p, state, lin.photo_level, lin.point_level,
+                                                               p.frame)
 
     def residual(st):
         return ImageMeasurements.linearize(p, st, p.frame.level_rotations(st.centres),
@@ -132,7 +132,7 @@ def test_blocks_with_a_distorted_lens_are_adjusted_to_their_truth(name):
         d2 += err @ np.linalg.solve(result.point_cov[i], err)
         if seed == 1:
             cams = {k: v for k, v in t["cameras"].columns.items()
-                    if k not in ("distortion_model", "k1", "k2", "k3", "p1", "p2", "b1", "b2")}
+                    if k not in ("distortion_model", "k1", "k2", "k3", "p1", "p2", "b1", "b2", "as")}
             plain = build_problem(Table("CAMERAS", cams), t["photos"], t["measurements"], t["control"],
                                   frame="geodetic", crs="EPSG:32632")
             ignored = adjust(plain, SolverOptions(variance_factor="a-priori"))
