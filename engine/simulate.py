@@ -54,6 +54,36 @@ class SimulationSpec:
     gnss_sigma: tuple = None
     lever_arm: tuple = (0.0, 0.0, 0.0)
     imu_sigma: float = None
+    # self-calibration: the CAMERAS table's focal length off the truth by this (mm), and the
+    # parameters it asks to estimate (the CAMERAS calibrate field; those start at 0)
+    focal_error: float = 0.0
+    calibrate: Optional[str] = None
+
+
+def _camera_table(spec, truth=False):
+    """The CAMERAS table of the simulated camera: as the user knows it (the focal length off by
+    ``focal_error``; with ``calibrate``, the calibrated parameters at their nominal values:
+    principal point and lens coefficients 0), or its ``truth``."""
+    cal = set()
+    if spec.calibrate and not truth:
+        from .problem.build import CALIBRATE_WORDS
+        cal = {name for word in spec.calibrate.split() for name in CALIBRATE_WORDS.get(word, (word,))}
+    lens = lens_coefficients(spec.distortion if spec.distortion is not None else ())
+    table = {"camera_id": np.array(["CAM1"]),
+             "focal_mm": np.array([spec.focal_length + (0.0 if truth else spec.focal_error)]),
+             "x0_mm": np.array([0.0 if "x0" in cal else float(spec.principal_point[0])]),
+             "y0_mm": np.array([0.0 if "y0" in cal else float(spec.principal_point[1])]),
+             "width_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
+             "height_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
+             "pixel_size_mm": np.array([spec.pixel_size])}
+    if spec.gnss_sigma is not None:
+        table.update({f"lever_{a}": np.array([float(v)]) for a, v in zip("xyz", spec.lever_arm)})
+    if spec.distortion is not None or cal:
+        table["distortion_model"] = np.array([spec.distortion_model])
+        table.update({name: np.array([0.0 if name in cal else float(v)]) for name, v in zip(COEFFICIENTS, lens)})
+    if cal:
+        table["calibrate"] = np.array([spec.calibrate])
+    return table
 
 
 def _terrain(e, n, spec, phases, length):
@@ -179,19 +209,8 @@ def simulate_block(spec: SimulationSpec):
     geo_table = _simulate_geodetic(spec, rng, frame, point_ids, true_pts_user, kinds, n_rays)
     photo_obs = _simulate_photo_observations(spec, rng, frame, centres, true_angles)
     tables = {
-        "cameras": {"camera_id": np.array(["CAM1"]), "focal_mm": np.array([spec.focal_length]),
-                    "x0_mm": np.array([float(spec.principal_point[0])]),
-                    "y0_mm": np.array([float(spec.principal_point[1])]),
-                    "width_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
-                    "height_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
-                    "pixel_size_mm": np.array([spec.pixel_size]),
-                    **({} if spec.gnss_sigma is None else {
-                        "lever_x": np.array([float(spec.lever_arm[0])]),
-                        "lever_y": np.array([float(spec.lever_arm[1])]),
-                        "lever_z": np.array([float(spec.lever_arm[2])])}),
-                    **({} if spec.distortion is None else dict(
-                        {"distortion_model": np.array([spec.distortion_model])},
-                        **{name: np.array([float(v)]) for name, v in zip(COEFFICIENTS, spec.distortion)}))},
+        "cameras": _camera_table(spec),
+        "true_camera": _camera_table(spec, truth=True),
         "photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
                    "strip": np.array([f"S{s + 1}" for s in range(S) for _ in range(P)]),
                    "X": approx_centre[:, 0], "Y": approx_centre[:, 1], "Z": approx_centre[:, 2],

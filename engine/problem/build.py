@@ -224,6 +224,10 @@ def _calibration_columns(cameras, lens_model):
     if len(bad):
         raise cameras.error("the aspect parameter `as` belongs to the brown model; the opencv "
                             "model has b1 for it", bad[0], "calibrate")
+    both = np.flatnonzero(flags[:, CAMERA_PARAMETERS.index("as")] & flags[:, CAMERA_PARAMETERS.index("b1")])
+    if len(both):
+        raise cameras.error("b1 and as scale x alike (to first order they are one parameter): "
+                            "calibrate one of them", both[0], "calibrate")
     sigma = np.zeros(flags.shape)
     for k, name in enumerate(CAMERA_PARAMETERS):
         if cameras.has(f"sigma_{name}"):

@@ -1,0 +1,244 @@
+"""Self-calibration: camera parameters estimated with the block (engine.reduced.border).
+
+Published: DBAT's CAMCAL project (PhotoModeler calibration sheet, nine camera parameters) to
+the digits DBAT prints, and DBAT's prague2016 adjustments of the same sheet with PhotoModeler's
+calibrated lens held fixed (which checks the sign convention of the Brown model). Textbook: a
+small calibrated block against the dense inverse of its normal matrix. Known truth: simulated
+blocks with a distorted lens, a principal point offset and a focal length error, the
+recovered parameters within their standard deviations (chi-square over many seeds).
+"""
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from dense import dense_system
+from differences import predicted_derivative
+from engine.errors import InputError
+from engine.geometry.distortion import CAMERA_PARAMETERS
+from engine.linearize.kinds import ImageMeasurements
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.problem.calibration import global_parameters, ray_columns
+from engine.quality.statistics import observation_statistics
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solve.initial import initial_state
+from engine.solve.solver import SolverOptions, adjust
+from refdata import CAMCAL, PRAGUE_CAM, Printed, camcal_tables, dbat_report, ref_path
+
+ALPHA = 0.001
+needs_reference = pytest.mark.skipif(not __import__("os").path.isdir(ref_path()),
+                                     reason="reference data not found")
+
+
+def _assert_printed(actual, printed, what):
+    assert abs(actual - printed) <= printed.tolerance * 1.0001 + 1e-15, \
+        f"{what}: {actual!r} vs published {float(printed)!r} (to {printed.tolerance:g})"
+
+
+def _camera_report(path):
+    """{name: (value, deviation)} of the camera section of a DBAT report (Printed numbers)."""
+    out, name = {}, None
+    for line in open(path, encoding="utf-8"):
+        s = line.strip()
+        head = s.split(" - ")[0].rstrip(":")
+        if s.endswith(":"):       # a parameter's heading (or another one: Format width, ...)
+            name = head if head in ("Camera Constant", "px", "py", "K1", "K2", "K3", "P1", "P2", "as") else None
+            if name:
+                out[name] = [None, None]
+        elif name and s.startswith("Value:"):
+            out[name][0] = Printed(s.split()[1])
+        elif name and s.startswith("Deviation:"):
+            out[name][1] = Printed(s.split()[1])
+    return out
+
+
+@needs_reference
+@pytest.mark.parametrize("variant, published", [("weighted", "1.60984"), ("fixed", "1.78095")])
+def test_prague2016_fixed_lens_reproduces_dbat(variant, published):
+    """PhotoModeler's calibrated lens (K1 K2 K3 P1 P2) held fixed, control weighted (1 mm) or
+    fixed: DBAT's sigma0 (its 2016 report) to the printed digits. With the opposite sign of the
+    Brown correction the same data give sigma0 38."""
+    t = camcal_tables(ref_path(*PRAGUE_CAM, "pmexports", f"{variant}-no-orient-pmexport.txt"),
+                      PRAGUE_CAM + ("ref", f"ctrlpts-{variant}.txt"))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], units="mm")
+    r = adjust(p)
+    ref = dbat_report(ref_path(*PRAGUE_CAM, "dbatexports", f"{variant}-dbatreport.txt"))
+    assert float(ref["sigma0"]) == float(published)
+    _assert_printed(r.sigma0, ref["sigma0"], "sigma0")
+
+
+@pytest.fixture(scope="module")
+def camcal():
+    t = camcal_tables(ref_path(*CAMCAL, "pmexports", "camcal-pmexport.txt"), CAMCAL + ("ref", "camcal-fixed.txt"),
+                      calibrate="focal x0 y0 k1 k2 k3 p1 p2 as", fixed_control=True)
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], units="mm")
+    return p, adjust(p)
+
+
+@needs_reference
+def test_camcal_sigma0_redundancy_and_unknowns(camcal):
+    p, r = camcal
+    ref = dbat_report(ref_path(*CAMCAL, "dbatexports", "camcal-dbatreport.txt"))
+    assert r.dof == ref["dof"] == 3725
+    assert r.n_unknowns == 423 and r.params.size == 9         # 9 IO, 126 EO, 288 OP
+    _assert_printed(r.sigma0, ref["sigma0"], "sigma0")
+
+
+@needs_reference
+def test_camcal_camera_parameters_and_deviations_to_printed_digits(camcal):
+    """DBAT prints py with y down (ours is up) and the principal point, like us, in the image
+    coordinates before the aspect scaling."""
+    p, r = camcal
+    ref = _camera_report(ref_path(*CAMCAL, "dbatexports", "camcal-dbatreport.txt"))
+    sd = np.sqrt(np.diag(r.theta_cov))
+    names = {"focal": "Camera Constant", "x0": "px", "y0": "py", "k1": "K1", "k2": "K2", "k3": "K3",
+             "p1": "P1", "p2": "P2", "as": "as"}
+    for i, (_, name) in enumerate(r.params.labels()):
+        value, dev = ref[names[name]]
+        sign = -1.0 if name == "y0" else 1.0
+        _assert_printed(sign * r.state.theta[i], value, name)
+        _assert_printed(sd[i], dev, f"sigma {name}")
+
+
+@needs_reference
+def test_camcal_photo_orientations_to_printed_digits(camcal):
+    p, r = camcal
+    ref = dbat_report(ref_path(*CAMCAL, "dbatexports", "camcal-dbatreport.txt"))
+    centres = p.frame.from_frame(r.state.centres)
+    angles = np.degrees(r.state.angles)
+    sd = np.sqrt(np.einsum("nii->ni", r.photo_cov))
+    assert len(ref["photos"]) == 21
+    for j in range(len(p.photos.ids)):
+        pub = ref["photos"][str(j + 1)]
+        for k, name in enumerate(("Xc", "Yc", "Zc")):
+            # DBAT stops at a relative change of 1e-6: one unit of the last printed digit
+            assert abs(centres[j, k] - pub[name]) <= 2 * pub[name].tolerance, f"photo {j + 1} {name}"
+            _assert_printed(sd[j, k], pub[name + "_sd"], f"photo {j + 1} sigma {name}")
+        for k, name in enumerate(("Omega", "Phi", "Kappa")):
+            turn = (angles[j, k] - pub[name] + 180.0) % 360.0 - 180.0      # -180 and 180 are one angle
+            assert abs(turn) <= 2 * pub[name].tolerance, f"photo {j + 1} {name}"
+            _assert_printed(np.degrees(sd[j, 3 + k]), pub[name + "_sd"], f"photo {j + 1} sigma {name}")
+
+
+def _simulated(seed, model="brown", calibrate="focal x0 y0 k1 k2 p1 p2", **kw):
+    lens = {"brown": (1e-8, 0.0, 0.0, 1e-7, -1e-7), "opencv": (-0.05, 0.01, 0.0, 1e-4, -2e-4)}[model]
+    spec = SimulationSpec(**dict(dict(strips=3, photos_per_strip=7, points_per_photo=40, seed=seed,
+                                      crs="EPSG:32632", principal_point=(0.010, -0.010), relief=150.0,
+                                      distortion_model=model, distortion=lens, focal_error=0.020,
+                                      calibrate=calibrate), **kw))
+    sim = simulate_block(spec)
+    t = tables_from_simulation(sim)
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632")
+    truth = build_problem(tables_from_simulation({"cameras": sim["true_camera"]})["cameras"], t["photos"],
+                          t["measurements"], t["control"], frame="geodetic", crs="EPSG:32632").cameras.values()
+    return sim, p, truth
+
+
+@pytest.mark.parametrize("model, calibrate", [("brown", "focal x0 y0 k1 k2 k3 p1 p2 b2 as"),
+                                              ("opencv", "focal x0 y0 k1 k2 k3 p1 p2 b1 b2")])
+def test_camera_jacobians_by_central_differences(model, calibrate):
+    """E, the Jacobian of the predicted image coordinates by every camera parameter, against
+    central differences of the residuals (at a state away from the truth)."""
+    sim, p, _ = _simulated(2, model, calibrate, strips=2, photos_per_strip=4)
+    p.cameras.calibrate[:, CAMERA_PARAMETERS.index("b1")] = True    # with as: the Jacobian only
+    params = global_parameters(p)
+    state = initial_state(p)
+    state.theta = state.theta + 0.3 * np.abs(state.theta) + 1e-3 * (np.abs(state.theta) == 0) * \
+        np.array([{"focal": 1, "x0": 1, "y0": 1}.get(n, 0) for _, n in params.labels()])
+    lv = p.frame.level_rotations(state.centres), p.frame.level_rotations(state.points)
+    E = ImageMeasurements.linearize(p, state, *lv, p.frame, params)[4]
+    E = ray_columns(E, params, p.photos.camera[p.rays.photo])
+
+    def residual(st):
+        return ImageMeasurements.linearize(p, st, *lv, p.frame, params)[1]
+    for c, (_, name) in enumerate(params.labels()):
+        scale = np.abs(E[:, :, c]).max()
+        h = 1e-4 / max(scale / 0.1, 1e-12) if name not in ("focal", "x0", "y0") else 1e-4
+        num = predicted_derivative(residual, state, None, c, h, of="theta")
+        assert np.allclose(num, E[:, :, c], rtol=1e-5, atol=1e-6 * scale), name
+
+
+def test_calibrated_block_equals_the_dense_solution():
+    """A small calibrated block at its solution: the marginal covariances of photos, points and
+    camera parameters and the rays' redundancy numbers equal those of the dense inverse of the
+    full normal matrix (unknowns photos, points, camera parameters), and the dense gradient
+    vanishes there."""
+    sim, p, _ = _simulated(4, strips=2, photos_per_strip=5, points_per_photo=25)
+    r = adjust(p, SolverOptions(variance_factor="a-priori"))
+    lin, params = r.linearization, r.params
+    A, w, l, _, _, keep = dense_system(p, lin, r.fixed)
+    k = len(p.rays.photo)
+    E = ray_columns(lin.jac_camera, params, p.photos.camera[p.rays.photo]).transpose(0, 1, 2).reshape(2 * k, -1)
+    A = np.hstack([A, np.vstack([E, np.zeros((len(A) - 2 * k, params.size))])])
+    N = A.T @ (w[:, None] * A)
+    gradient = A.T @ (w * l)
+    Q = np.linalg.inv(N)
+    assert np.abs(gradient).max() < 1e-6 * np.sqrt(np.diag(N)).max()
+    n = len(p.photos.ids)
+    g = params.size
+    np.testing.assert_allclose(r.theta_cov, Q[-g:, -g:], rtol=1e-7, atol=0)
+    for j in range(n):
+        np.testing.assert_allclose(r.photo_cov[j], Q[6 * j:6 * j + 6, 6 * j:6 * j + 6], rtol=1e-6,
+                                   atol=1e-9 * np.abs(Q[6 * j:6 * j + 6, 6 * j:6 * j + 6]).max())
+    col = np.full(keep.size, -1)
+    col[np.flatnonzero(keep)] = np.arange(keep.sum())
+    for i in range(0, len(p.points.ids), 7):
+        idx = col[6 * n + 3 * i:6 * n + 3 * i + 3]
+        if (idx < 0).any():
+            continue
+        np.testing.assert_allclose(r.point_cov[i], Q[np.ix_(idx, idx)], rtol=1e-6,
+                                   atol=1e-9 * np.abs(Q[np.ix_(idx, idx)]).max())
+    stats = observation_statistics(p, r)
+    qvv = np.diag(np.diag(1.0 / np.where(w > 0, w, np.inf))) - A @ Q @ A.T
+    red = (np.diag(qvv) * w)[:2 * k].reshape(k, 2)
+    np.testing.assert_allclose(stats.ray_r, red, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("model", ["brown", "opencv"])
+def test_simulated_calibration_recovers_the_truth(model):
+    """Twelve blocks (a 20 µm focal length error, a 10 µm principal point offset, k1 1e-8 mm^-2
+    and p1, p2 1e-7 on the 230 mm format for brown; a lens of that size for opencv): the recovered camera parameters' Mahalanobis distance to the
+    truth with their covariance (a-priori variance factor) sums within the chi-square bounds of
+    12 g degrees of freedom; each block's sigma0 passes its global test."""
+    d2, total = 0.0, 0
+    for seed in range(1, 13):
+        sim, p, truth = _simulated(seed, model)
+        r = adjust(p, SolverOptions(variance_factor="a-priori"))
+        params = r.params
+        err = r.state.theta - truth[params.camera, params.parameter]
+        d2 += err @ np.linalg.solve(r.theta_cov, err)
+        total += params.size
+        vpv = r.sigma0 ** 2 * r.dof
+        assert chi2.ppf(ALPHA / 2, r.dof) < vpv < chi2.ppf(1 - ALPHA / 2, r.dof), seed
+    lo, hi = chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], total)
+    assert lo < d2 < hi, (d2, lo, hi)
+
+
+def test_calibrate_field_errors_name_row_and_field():
+    sim, p, _ = _simulated(1, strips=2, photos_per_strip=3, points_per_photo=10)
+    t = tables_from_simulation(sim)
+    for text, word in (("focal k9", "k9"), ("focal b1 as", "b1 and as")):
+        t["cameras"].columns["calibrate"] = np.array([text])
+        with pytest.raises(InputError) as exc:
+            build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                          crs="EPSG:32632")
+        message = str(exc.value)
+        assert "CAMERAS" in message and "calibrate" in message and word in message, message
+
+
+def test_parameters_the_block_cannot_determine_are_named():
+    """A border whose Schur complement is singular (two parameters with the same effect) is
+    refused with a message naming them, not a failed Cholesky."""
+    from engine.errors import SingularSystemError
+    from engine.reduced.border import ReducedBorder, factor_border
+    S_t = np.diag([4.0, 1.0, 1.0, 9.0])
+    S_t[1, 2] = S_t[2, 1] = 1.0                    # parameters b and c: the same column
+    reduced = ReducedBorder(np.zeros((12, 4)), S_t, np.zeros(4), None)
+    with pytest.raises(SingularSystemError) as exc:
+        factor_border(lambda b: b, reduced, ["C:a", "C:b", "C:c", "C:d"])
+    text = str(exc.value)
+    assert "C:b" in text and "C:c" in text and "C:a" not in text.split("involved:")[1].split(".")[0][:8]
+
+
+def test_camera_parameter_names_are_the_engine_order():
+    assert CAMERA_PARAMETERS[:3] == ("focal", "x0", "y0") and len(CAMERA_PARAMETERS) == 11
