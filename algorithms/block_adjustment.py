@@ -6,7 +6,7 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterNumber)
 
-from ..engine.geometry.distortion import COEFFICIENTS
+from ..engine.geometry.distortion import CAMERA_PARAMETERS, COEFFICIENTS
 from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
@@ -24,7 +24,9 @@ CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (m
                  ("pixel_size_mm", "Pixel size (mm) field"),
                  ("distortion_model", "Lens distortion model field (brown or opencv)")] + [
                      (k, f"Lens distortion {k} field") for k in COEFFICIENTS] + [
-                     (f"lever_{c}", f"GNSS lever arm {c} (m, image axes) field") for c in "xyz"]
+                     (f"lever_{c}", f"GNSS lever arm {c} (m, image axes) field") for c in "xyz"] + [
+                     ("calibrate", "Camera parameters to calibrate field")] + [
+                     (f"sigma_{k}", f"A-priori sigma of {k} (calibration) field") for k in CAMERA_PARAMETERS]
 PHOTO_FIELDS = [("photo_id", "Photo id field"), ("camera_id", "Camera id field"),
                 ("X", "Projection centre X field"), ("Y", "Projection centre Y field"),
                 ("Z", "Projection centre Z field"), ("omega", "Omega (deg) field"),
@@ -55,12 +57,20 @@ points with error ellipses, adjusted photos with their precision, residuals and 
 <ul><li><b>Cameras</b>: camera_id, focal_mm, x0_mm, y0_mm (principal point about the image centre,
 x right, y up); for measurements in pixels also width_px, height_px, pixel_size_mm. A calibrated
 lens (optional): distortion_model <i>brown</i> (default; the correction model of Australis,
-PhotoModeler, DBAT: with x&#772; = x - x0, y&#772; = y - y0 in mm, r&sup2; = x&#772;&sup2; + y&#772;&sup2;, the measurement
-corrected by &Delta;x = x&#772;(k1 r&sup2; + k2 r&#8308; + k3 r&#8310;) + p1(r&sup2; + 2x&#772;&sup2;) + 2 p2 x&#772;y&#772; + b1 x&#772; + b2 y&#772;,
+PhotoModeler, DBAT, with their signs: with x&#772; = (1 + as)(x - x0), y&#772; = y - y0 in mm,
+r&sup2; = x&#772;&sup2; + y&#772;&sup2;, the measurement corrected to x&#772; + &Delta;x, y&#772; + &Delta;y with
+&Delta;x = x&#772;(k1 r&sup2; + k2 r&#8308; + k3 r&#8310;) + p1(r&sup2; + 2x&#772;&sup2;) + 2 p2 x&#772;y&#772; + b1 x&#772; + b2 y&#772;,
 &Delta;y = y&#772;(k1 r&sup2; + k2 r&#8308; + k3 r&#8310;) + 2 p1 x&#772;y&#772; + p2(r&sup2; + 2y&#772;&sup2;); k in mm^-2, mm^-4, mm^-6, p in
-mm^-1) or <i>opencv</i> (the forward model of OpenCV, COLMAP, Metashape on normalized
-coordinates, y down: k1 k2 k3 p1 p2 unitless, b1 b2 Metashape's affinity and skew in mm), and
-k1, k2, k3, p1, p2, b1, b2 (empty: 0).</li>
+mm^-1, as DBAT's aspect) or <i>opencv</i> (the forward model of OpenCV, COLMAP, Metashape on
+normalized coordinates, y down: k1 k2 k3 p1 p2 unitless, b1 b2 Metashape's affinity and skew in
+mm), and k1, k2, k3, p1, p2, b1, b2, as (empty: 0).
+<b>Self-calibration</b>: calibrate lists the parameters of the camera to estimate with the block
+(focal x0 y0 k1 k2 k3 p1 p2 b1 b2 as, space separated; pp = x0 y0, radial = k1 k2 k3, tangential =
+p1 p2, affinity = b1 b2, all = focal x0 y0 k1 k2 k3 p1 p2 b1 b2); sigma_focal, sigma_x0, ... give
+a-priori standard deviations (weighted calibration; empty or 0: free). The given values are the
+start (and the priors' values). Output Cameras lists every parameter with its standard deviation,
+a t-test (lens coefficients against 0, focal length and principal point against the given
+value) and its largest correlation; the report adds the correlation matrix.</li>
 <li><b>Photos</b> (table or PointZ layer): photo_id, camera_id, X, Y, Z (approximate projection
 centre; taken from the point geometry when the fields are absent), omega, phi, kappa in degrees
 (approximate). GNSS and IMU per photo (optional; empty cells: none for that photo): gnss_X,

@@ -15,7 +15,9 @@ from ..engine.files.state_file import save_state
 from ..engine.quality.snooping import rejected_rows
 from ..engine.quality.statistics import all_w, observation_rows
 from ..engine.quality.workflow import QualityOptions, QualityOutcome
-from ..layers.block_layers import CROSS_SPEC, RELATIVE_SPEC, SPECS, STATE_FILTER, block_output_columns
+from ..engine.files.output import CAMERA_ALPHA
+from ..layers.block_layers import (CAMERA_SPEC, CROSS_SPEC, RELATIVE_SPEC, SPECS, STATE_FILTER,
+                                   block_output_columns, camera_columns)
 from ..layers.compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
                              WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
 from ..layers.features import make_fields, polygons_from_rings, write_rows
@@ -34,6 +36,9 @@ def add_block_outputs(alg):
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_RESIDUALS", alg.tr("Residuals (lines: enlarged residual vectors; geodetic: station to target)"),
         SOURCE_LINE, optional=True, createByDefault=True))
+    alg.addParameter(QgsProcessingParameterFeatureSink(
+        "OUTPUT_CAMERAS", alg.tr("Cameras (every parameter with its standard deviation and significance)"),
+        SOURCE_VECTOR, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_REPORT", alg.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
     alg.addParameter(QgsProcessingParameterFileDestination(
@@ -97,6 +102,11 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         write_rows(sink, fields, columns, geometries, feedback, role)
         feedback.setProgress(82 + 4 * n)
         alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""})
+    fields = make_fields(CAMERA_SPEC)
+    sink, dest = alg.outputs.sink("OUTPUT_CAMERAS", fields, WKB_NOGEOMETRY, QgsCoordinateReferenceSystem())
+    if sink is not None:
+        results["OUTPUT_CAMERAS"] = dest
+        write_rows(sink, fields, camera_columns(problem, result, CAMERA_ALPHA), None, feedback, "cameras")
     report_path = alg.outputs.file("OUTPUT_REPORT")
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]

@@ -3,7 +3,7 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
                        QgsProcessingException, QgsProcessingOutputNumber, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
-                       QgsProcessingParameterNumber, QgsProcessingParameterPoint)
+                       QgsProcessingParameterNumber, QgsProcessingParameterPoint, QgsProcessingParameterString)
 
 from ..engine.geometry.distortion import COEFFICIENTS
 from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
@@ -36,12 +36,16 @@ brown or opencv, the distortion K1 K2 K3 P1 P2 B1 B2 that the measurements carry
 units of that model, see <i>Bundle block adjustment</i>); the cameras table gives them, so that the
 adjustment uses them as a calibrated lens. GNSS_SIGMA_XY (and _Z) > 0 puts a GNSS antenna position
 on every photo (with the lever arm LEVER_X/Y/Z, m in the image axes), IMU_SIGMA > 0 an IMU
-attitude: the photos table gets gnss_X/Y/Z, sigma_gnss_xy/z, imu_omega/phi/kappa, sigma_imu.</p>"""
+attitude: the photos table gets gnss_X/Y/Z, sigma_gnss_xy/z, imu_omega/phi/kappa, sigma_imu.</p>
+<p>Self-calibration (advanced): FOCAL_ERROR puts the cameras table's focal length off the truth;
+CALIBRATE (e.g. <i>focal x0 y0 k1 k2 p1 p2</i>) becomes the table's calibrate field, and the
+parameters it names are written as 0 (unknown), so that <i>Bundle block adjustment</i> estimates
+them. The true camera is the output True camera.</p>"""
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
                ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
                ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS] + [
-                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float")]
+                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"), ("calibrate", "str")]
 LENS_MODELS = ["none", "brown", "opencv"]
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
@@ -120,10 +124,17 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                                        options=LENS_MODELS, defaultValue=0)
         p.setFlags(p.flags() | FLAG_ADVANCED)
         self.addParameter(p)
-        for name, unit in zip(COEFFICIENTS, ("mm^-2", "mm^-4", "mm^-6", "mm^-1", "mm^-1", "", "")):
+        for name, unit in zip(COEFFICIENTS, ("mm^-2", "mm^-4", "mm^-6", "mm^-1", "mm^-1", "", "", "")):
             brown = f"brown: {unit}" if unit else "brown: unitless"
             other = "opencv: mm" if name.startswith("b") else "opencv: unitless"
             number(name.upper(), f"Lens {name} ({brown}; {other})", 0.0, advanced=True)
+        number("FOCAL_ERROR", "Focal length error of the cameras table (mm: table = truth + error)", 0.0,
+               advanced=True)
+        p = QgsProcessingParameterString("CALIBRATE", self.tr(
+            "Camera parameters to calibrate (the cameras table's calibrate field; they start at 0)"),
+            defaultValue="", optional=True)
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        self.addParameter(p)
         number("GNSS_SIGMA_XY", "GNSS per photo: sigma horizontal (m; 0: no GNSS)", 0.0, minimum=0, advanced=True)
         number("GNSS_SIGMA_Z", "GNSS per photo: sigma up (m)", 0.0, minimum=0, advanced=True)
         for c in "XYZ":
@@ -145,7 +156,8 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                                  ("OUTPUT_MEASUREMENTS", "Image measurements", SOURCE_VECTOR),
                                  ("OUTPUT_CONTROL", "Ground control and check points", SOURCE_POINT),
                                  ("OUTPUT_TRUE_POINTS", "True points", SOURCE_POINT),
-                                 ("OUTPUT_TRUE_PHOTOS", "True photos", SOURCE_POINT)):
+                                 ("OUTPUT_TRUE_PHOTOS", "True photos", SOURCE_POINT),
+                                 ("OUTPUT_TRUE_CAMERA", "True camera", SOURCE_VECTOR)):
             truth = name.startswith("OUTPUT_TRUE")
             self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind, optional=truth,
                                                                 createByDefault=True))
@@ -191,7 +203,9 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             distortion=None if lens == "none" else tuple(p(k.upper()) for k in COEFFICIENTS),
             gnss_sigma=(p("GNSS_SIGMA_XY"), p("GNSS_SIGMA_Z") or p("GNSS_SIGMA_XY")) if p("GNSS_SIGMA_XY") > 0 else None,
             lever_arm=(p("LEVER_X"), p("LEVER_Y"), p("LEVER_Z")),
-            imu_sigma=p("IMU_SIGMA") if p("IMU_SIGMA") > 0 else None)
+            imu_sigma=p("IMU_SIGMA") if p("IMU_SIGMA") > 0 else None,
+            focal_error=p("FOCAL_ERROR"),
+            calibrate=(self.parameterAsString(parameters, "CALIBRATE", context) or "").strip() or None)
         feedback.pushInfo(self.tr("Simulating {} x {} photos").format(spec.strips, spec.photos_per_strip))
         try:
             sim = simulate_block(spec)
@@ -213,8 +227,11 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         c, ph, m, g = sim["cameras"], sim["photos"], sim["measurements"], sim["control"]
         tp, tph = sim["true_points"], sim["true_photos"]
         lens_default = {"distortion_model": np.array([""], dtype=object), **{k: np.zeros(1) for k in COEFFICIENTS},
-                        "lever_x": np.zeros(1), "lever_y": np.zeros(1), "lever_z": np.zeros(1)}
+                        "lever_x": np.zeros(1), "lever_y": np.zeros(1), "lever_z": np.zeros(1),
+                        "calibrate": np.array([""], dtype=object)}
         sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c.get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
+        sink("OUTPUT_TRUE_CAMERA", CAMERA_SPEC, WKB_NOGEOMETRY,
+             [sim["true_camera"].get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
         xyz = lambda t: np.stack([t["X"], t["Y"], t["Z"]], -1)  # noqa: E731
         n_ph = len(ph["photo_id"])
         sink("OUTPUT_PHOTOS", PHOTO_SPEC + PHOTO_OBS_SPEC, WKB_POINTZ,

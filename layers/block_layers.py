@@ -3,7 +3,7 @@ their columns and geometries from an engine result, written by blockadjustment a
 updateadjustment and kept in step by the Observations panel."""
 import numpy as np
 
-from ..engine.files.output import (control_rows, ellipse_rings, geodetic_rows, photo_rows, point_rows,
+from ..engine.files.output import (camera_rows, control_rows, ellipse_rings, geodetic_rows, photo_rows, point_rows,
                                    residual_rows, residual_vectors)
 from ..engine.problem.keys import control_keys_of, geodetic_keys_of
 from .features import lines_from_segments, points_z, polygons_from_rings
@@ -32,6 +32,10 @@ RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("relation", "str"), ("
                  ("scale", "float")]
 CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
               ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
+CAMERA_SPEC = [("camera_id", "str"), ("parameter", "str"), ("unit", "str"), ("value", "float"),
+               ("given", "float"), ("sd", "float"), ("estimated", "bool"), ("prior_sigma", "float"),
+               ("t", "float"), ("p_value", "float"), ("significant", "bool"),
+               ("max_correlation", "float"), ("correlated_with", "str")]
 SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "residuals": RESIDUAL_SPEC}
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
@@ -62,6 +66,13 @@ def block_output_columns(problem, result, confidence, scale, stats=None, residua
                       lines_from_segments(segments)),
     }
     return content, (points, photos, controls, segments, r_scale)
+
+
+def camera_columns(problem, result, alpha):
+    """The columns of the cameras table (CAMERA_SPEC order): every parameter of every camera."""
+    from dataclasses import fields
+    rows = camera_rows(problem, result, alpha)
+    return [getattr(rows, f.name) for f in fields(rows)]
 
 
 def photo_observation_rows(problem, result):

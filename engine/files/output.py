@@ -269,3 +269,81 @@ def residual_vectors(problem, result, scale=0.0):
     if problem.imu is not None:      # attitudes have no line on the map
         parts.append(np.full((len(problem.imu.photo), 2, 2), np.nan))
     return np.concatenate(parts), scale
+
+
+@dataclass
+class CameraRows:
+    """Every parameter of every camera (CAMERA_PARAMETERS order within a camera), as adjusted."""
+    camera_id: np.ndarray
+    parameter: np.ndarray
+    unit: np.ndarray
+    value: np.ndarray          # adjusted (estimated) or as given (held)
+    given: np.ndarray          # the CAMERAS table's value
+    sd: np.ndarray             # NaN where held
+    estimated: np.ndarray      # bool
+    prior_sigma: np.ndarray    # NaN: held or free
+    t: np.ndarray              # test statistic (see camera_rows)
+    p_value: np.ndarray
+    significant: np.ndarray    # bool (False where held)
+    max_correlation: np.ndarray   # largest |correlation| with another parameter of the block
+    correlated_with: np.ndarray   # that parameter ("camera:parameter")
+
+
+CAMERA_ALPHA = 0.05       # significance level of the camera parameters' t-tests
+PARAMETER_UNITS = {"focal": "mm", "x0": "mm", "y0": "mm", "k1": "mm^-2", "k2": "mm^-4", "k3": "mm^-6",
+                   "p1": "mm^-1", "p2": "mm^-1", "b1": "", "b2": "", "as": ""}
+OPENCV_UNITS = {"k1": "", "k2": "", "k3": "", "p1": "", "p2": "", "b1": "mm", "b2": "mm"}
+
+
+def camera_correlations(result):
+    """(g, g) correlation matrix of the estimated camera parameters (empty without)."""
+    if result.theta_cov is None:
+        return np.zeros((0, 0))
+    sd = np.sqrt(np.maximum(np.diag(result.theta_cov), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return result.theta_cov / np.outer(sd, sd)
+
+
+def camera_rows(problem, result, alpha=0.05):
+    """:class:`CameraRows`. The significance test of an estimated parameter is Student's t with
+    the adjustment's degrees of freedom, two-sided at ``alpha``: t = value / sd for the lens
+    coefficients (is the parameter needed at all?), t = (value - given) / sd for the focal
+    length and the principal point (did the block change them?)."""
+    from scipy.stats import t as student
+    from ..geometry.distortion import CAMERA_PARAMETERS, OPENCV
+    from ..problem.calibration import cameras_at
+    cams = problem.cameras
+    given = cams.values()
+    now = cameras_at(problem, result.state.theta, result.params).values()
+    c, q = given.shape
+    sd = np.full((c, q), np.nan)
+    prior = np.full((c, q), np.nan)
+    estimated = np.zeros((c, q), dtype=bool)
+    max_corr = np.full((c, q), np.nan)
+    with_ = np.full((c, q), "", dtype=object)
+    params = result.params
+    if params is not None and result.theta_cov is not None:
+        cam, par = params.camera, params.parameter
+        estimated[cam, par] = True
+        sd[cam, par] = np.sqrt(np.maximum(np.diag(result.theta_cov), 0.0))
+        prior[cam, par] = np.where(params.prior_sigma > 0, params.prior_sigma, np.nan)
+        corr = np.abs(camera_correlations(result))
+        np.fill_diagonal(corr, -1.0)
+        if params.size > 1:
+            best = np.argmax(corr, axis=1)
+            max_corr[cam, par] = corr[np.arange(params.size), best]
+            with_[cam, par] = np.array(params.names, dtype=object)[best]
+    reference = np.where(np.arange(q) < 3, given, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(estimated, (now - reference) / sd, np.nan)
+    dof = max(int(result.dof), 1)
+    p_value = np.where(estimated, 2.0 * student.sf(np.abs(np.nan_to_num(t)), dof), np.nan)
+    significant = estimated & (p_value < alpha)
+    opencv = cams.model == OPENCV if cams.model is not None else np.zeros(c, dtype=bool)
+    unit = np.array([[OPENCV_UNITS.get(n, PARAMETER_UNITS[n]) if opencv[i] else PARAMETER_UNITS[n]
+                      for n in CAMERA_PARAMETERS] for i in range(c)], dtype=object)
+    names = np.array([CAMERA_PARAMETERS] * c, dtype=object)
+    ids = np.repeat(np.asarray(cams.ids, dtype=object), q).reshape(c, q)
+    return CameraRows(ids.ravel(), names.ravel(), unit.ravel(), now.ravel(), given.ravel(), sd.ravel(),
+                      estimated.ravel(), prior.ravel(), t.ravel(), p_value.ravel(), significant.ravel(),
+                      max_corr.ravel(), with_.ravel())

@@ -13,6 +13,14 @@ table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding
 text-align:right}th{background:#eee}td.l,th.l{text-align:left}.warn{color:#a40}"""
 
 
+class _Html(str):
+    """A table cell that is markup already (not escaped)."""
+
+
+def _cell(v):
+    return v if isinstance(v, _Html) else html.escape(str(v))
+
+
 def _table(header, rows, left=1):
     out = ["<table><tr>"]
     out += [f"<th class='l'>{html.escape(h)}</th>" if i < left else f"<th>{html.escape(h)}</th>"
@@ -20,7 +28,7 @@ def _table(header, rows, left=1):
     out.append("</tr>")
     for r in rows:
         out.append("<tr>" + "".join(
-            f"<td class='l'>{html.escape(str(v))}</td>" if i < left else f"<td>{html.escape(str(v))}</td>"
+            f"<td class='l'>{_cell(v)}</td>" if i < left else f"<td>{_cell(v)}</td>"
             for i, v in enumerate(r)) + "</tr>")
     out.append("</table>")
     return "".join(out)
@@ -41,6 +49,38 @@ def _cameras_table(cams):
                     f"{k} {v:.6g}" for k, v in zip(COEFFICIENTS, cams.distortion[i]) if v))
         rows.append((str(cid), f"{cams.focal[i]:.4f}", f"{cams.x0[i]:.4f}", f"{cams.y0[i]:.4f}", lens))
     return _table(["Camera", "Focal length (mm)", "x0 (mm)", "y0 (mm)", "Lens distortion"], rows)
+
+
+def _calibration_section(problem, result):
+    """The cameras' parameters with their standard deviations and significance tests
+    (engine.files.output.camera_rows), and the correlation matrix of the estimated ones, those
+    above 0.9 in absolute value marked."""
+    from .output import CAMERA_ALPHA, camera_correlations, camera_rows
+    rows = camera_rows(problem, result, CAMERA_ALPHA)
+    body = []
+    for i in range(len(rows.parameter)):
+        if not rows.estimated[i] and not rows.value[i] and rows.parameter[i] not in ("focal", "x0", "y0"):
+            continue            # a lens coefficient neither given nor estimated
+        body.append((rows.camera_id[i], rows.parameter[i], rows.unit[i], f"{rows.value[i]:.8g}",
+                     f"{rows.given[i]:.8g}", f"{rows.sd[i]:.3g}" if rows.estimated[i] else "held",
+                     f"{rows.prior_sigma[i]:.3g}" if np.isfinite(rows.prior_sigma[i]) else "",
+                     _f(rows.t[i], 2), _f(rows.p_value[i], 4),
+                     ("yes" if rows.significant[i] else _Html("<b class='warn'>no</b>")) if rows.estimated[i] else "",
+                     (f"{rows.max_correlation[i]:.3f} ({rows.correlated_with[i]})"
+                      if np.isfinite(rows.max_correlation[i]) else "")))
+    out = [_table(["Camera", "Parameter", "Unit", "Value", "Given", "Sd", "Prior sd", "t", "p", "Significant",
+                   "Largest |correlation|"], body, left=3),
+           f"<p>Significance: Student's t with {result.dof} degrees of freedom, two-sided at "
+           f"{CAMERA_ALPHA}: the lens coefficients against zero, the focal length and the principal "
+           "point against their given values. A parameter that is not significant is one the block "
+           "does not support: hold it (or give it a prior).</p>"]
+    corr = camera_correlations(result)
+    names = list(result.params.names)
+    cells = [(names[a], *[(_Html(f"<b class='warn'>{corr[a, b]:.3f}</b>") if a != b and abs(corr[a, b]) > 0.9
+                           else f"{corr[a, b]:.3f}") for b in range(len(names))]) for a in range(len(names))]
+    out.append("<h3>Correlations of the camera parameters</h3>"
+               + _table(["", *names], cells) + "<p>Marked: |correlation| above 0.9.</p>")
+    return "".join(out)
 
 
 def _photo_observations_table(problem, result):
@@ -106,7 +146,10 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
         parts.append("<h2>Warnings</h2><ul>" + "".join(
             f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
     parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
-    parts.append("<h2>Cameras (held fixed)</h2>" + _cameras_table(problem.cameras))
+    if result.params is None:
+        parts.append("<h2>Cameras (held fixed)</h2>" + _cameras_table(problem.cameras))
+    else:
+        parts.append("<h2>Cameras (self-calibrated)</h2>" + _calibration_section(problem, result))
     if result.photo_residual:
         parts.append("<h2>GNSS and IMU</h2>" + _photo_observations_table(problem, result))
     parts.append("<h2>Convergence</h2>" + _table(

@@ -25,6 +25,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import InputError
 from ..marginals.covariance import slot_blocks
 from ..marginals.marginals import Marginals
 from ..problem.model import KIND_COMPONENTS
@@ -50,6 +51,10 @@ class SequentialBlock:
     cofactors ``cofactors`` (:class:`engine.sequential.cofactors.SequentialCofactors`)."""
 
     def __init__(self, problem, result, options=None):
+        if getattr(result, "params", None) is not None:
+            raise InputError("CAMERAS", "sequential updates of a block with calibrated cameras are "
+                             "not supported yet (the calibrate field): adjust it anew after a change, "
+                             "or hold the cameras at their calibrated values")
         self.options = options or SolverOptions()
         self._keys = None              # engine.problem.keys.key_index of the problem, when asked
         self._rebase(problem, result)

@@ -491,3 +491,34 @@ def test_gnss_and_imu_from_simulation_to_adjustment(run, tmp_path):
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert "GNSS and IMU" in report and "GNSS residuals per strip" in report
     assert all(f"<td class='l'>S{s}</td><td>6</td>" in report for s in (1, 2, 3))
+
+
+def test_self_calibration_from_simulation_to_adjustment(run, tmp_path):
+    """simulateblock with a distorted lens, a principal point offset and a focal length error,
+    CALIBRATE naming them; blockadjustment estimates them: every estimated parameter of the
+    cameras output within 4 of its standard deviations of the true camera, sigma0 within its
+    chi-square bounds, the report with the calibration and its correlation matrix; a
+    sequential update of that state is refused with a message, not a traceback."""
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
+                   RELIEF=150, DISTORTION_MODEL=1, K1=1e-8, P1=1e-7, P2=-1e-7, PRINCIPAL_POINT_X=0.010,
+                   PRINCIPAL_POINT_Y=-0.010, FOCAL_ERROR=0.020, CALIBRATE="focal x0 y0 k1 p1 p2",
+                   OUTPUT_TRUE_CAMERA=str(tmp_path / "sim" / "true_camera.gpkg"))
+    cams, _ = layer_rows(sim["OUTPUT_CAMERAS"])
+    assert cams[0]["calibrate"] == "focal x0 y0 k1 p1 p2" and float(cams[0]["k1"]) == 0.0
+    truth = layer_rows(sim["OUTPUT_TRUE_CAMERA"])[0][0]
+    state = str(tmp_path / "adj.seqstate")
+    res = adjust(run, sim, tmp_path / "adj", OUTPUT_CAMERAS=str(tmp_path / "cameras.csv"), OUTPUT_STATE=state)
+    lo, hi = chi2.ppf([0.0005, 0.9995], res["DOF"])
+    assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
+    rows, _ = layer_rows(res["OUTPUT_CAMERAS"])
+    est = {r["parameter"]: r for r in rows if str(r["estimated"]).lower() in ("true", "1")}
+    assert set(est) == {"focal", "x0", "y0", "k1", "p1", "p2"} and len(rows) == 11
+    column = {"focal": "focal_mm", "x0": "x0_mm", "y0": "y0_mm"}
+    for name, r in est.items():
+        assert abs(float(r["value"]) - float(truth[column.get(name, name)])) < 4 * float(r["sd"]), name
+    report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "Cameras (self-calibrated)" in report and "Correlations of the camera parameters" in report
+    from qgis.core import QgsProcessingException
+    with pytest.raises(QgsProcessingException, match="CAMERAS.*calibrated cameras are not supported yet"):
+        run("seqadjust:updateadjustment", {"STATE": state, "DEACTIVATE": "S1_001/P1",
+                                           "OUTPUT_POINTS": str(tmp_path / "u.gpkg")})
