@@ -15,6 +15,7 @@ CASES = {
     "20x50": (20, 50),
     "20x50+geodetic": (20, 50),
     "20x50+gnss": (20, 50),
+    "20x50+gnss+calibration": (20, 50),
 }
 # issue 3: geodetic observations on 5 % of the points of the 1000-photo block, between
 # neighbouring points of that subset (10,400 observations of all kinds)
@@ -30,5 +31,11 @@ def spec(name, seed=1):
                           geodetic=GEODETIC if name.endswith("+geodetic") else None,
                           geodetic_points=0.05,
                           # issue 12: GNSS on every photo (5 / 8 cm, a 1.5 m lever arm), IMU (0.005 deg)
-                          gnss_sigma=(0.05, 0.08) if name.endswith("+gnss") else None,
-                          lever_arm=(0.1, -0.2, 1.5), imu_sigma=0.005 if name.endswith("+gnss") else None)
+                          gnss_sigma=(0.05, 0.08) if "+gnss" in name else None,
+                          lever_arm=(0.1, -0.2, 1.5), imu_sigma=0.005 if "+gnss" in name else None,
+                          # the issue's aerial lens, self-calibrated with its 10 parameters
+                          **(CALIBRATION if name.endswith("+calibration") else {}))
+
+
+CALIBRATION = dict(distortion_model="brown", distortion=(1e-8, 0.0, 0.0, 1e-7, -1e-7),
+                   principal_point=(0.010, -0.010), focal_error=0.020, calibrate="all")

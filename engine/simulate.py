@@ -58,6 +58,12 @@ class SimulationSpec:
     # parameters it asks to estimate (the CAMERAS calibrate field; those start at 0)
     focal_error: float = 0.0
     calibrate: Optional[str] = None
+    # GNSS corrections per strip (true shift E, N, U and drift per km along the strip drawn with
+    # these standard deviations, m and m/km) and the IMU's boresight (deg, IMU -> camera about
+    # the image axes)
+    gnss_strip_shift: float = 0.0
+    gnss_strip_drift: float = 0.0
+    boresight: tuple = (0.0, 0.0, 0.0)
 
 
 def _camera_table(spec, truth=False):
@@ -77,7 +83,11 @@ def _camera_table(spec, truth=False):
              "height_px": np.array([int(round(spec.image_format / spec.pixel_size))]),
              "pixel_size_mm": np.array([spec.pixel_size])}
     if spec.gnss_sigma is not None:
-        table.update({f"lever_{a}": np.array([float(v)]) for a, v in zip("xyz", spec.lever_arm)})
+        table.update({f"lever_{a}": np.array([0.0 if f"lever_{a}" in cal else float(v)])
+                      for a, v in zip("xyz", spec.lever_arm)})
+    if spec.imu_sigma is not None and (any(spec.boresight) or truth):
+        table.update({f"boresight_{a}": np.array([0.0 if f"boresight_{a}" in cal else float(v)])
+                      for a, v in zip("xyz", spec.boresight)})
     if spec.distortion is not None or cal:
         table["distortion_model"] = np.array([spec.distortion_model])
         table.update({name: np.array([0.0 if name in cal else float(v)]) for name, v in zip(COEFFICIENTS, lens)})
@@ -207,7 +217,9 @@ def simulate_block(spec: SimulationSpec):
         return np.degrees(a)
 
     geo_table = _simulate_geodetic(spec, rng, frame, point_ids, true_pts_user, kinds, n_rays)
-    photo_obs = _simulate_photo_observations(spec, rng, frame, centres, true_angles)
+    strips = np.array([f"S{s + 1}" for s in range(S) for _ in range(P)])
+    photo_obs, true_strips = _simulate_photo_observations(spec, rng, frame, centres, true_angles, strips,
+                                                          frame.to_frame(approx_centre))
     tables = {
         "cameras": _camera_table(spec),
         "true_camera": _camera_table(spec, truth=True),
@@ -228,6 +240,9 @@ def simulate_block(spec: SimulationSpec):
                         "X": true_pts_user[:, 0], "Y": true_pts_user[:, 1], "Z": true_pts_user[:, 2],
                         "n_rays": n_rays},
         "geodetic": geo_table,
+        "true_gnss_corrections": {"strip": np.array(list(true_strips), dtype=object),
+                                  **{f"{w}_{c}": np.array([v[i][k] for v in true_strips.values()])
+                                     for i, w in enumerate(("shift", "drift")) for k, c in enumerate("ENU")}},
         "true_photos": {"photo_id": photo_ids, "camera_id": np.full(n_photos, "CAM1"),
                         "X": true_centre_user[:, 0], "Y": true_centre_user[:, 1],
                         "Z": true_centre_user[:, 2], "omega": deg(true_angles[:, 0]),
@@ -240,27 +255,46 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _simulate_photo_observations(spec, rng, frame, centres, angles):
-    """PHOTOS columns of GNSS antenna positions (antenna = X0 + M' e, noise along the level
-    axes at the centre) and IMU attitudes (true angles plus noise), as the spec asks."""
-    from .geometry.rotation import rotation_matrix
+def _simulate_photo_observations(spec, rng, frame, centres, angles, strip, approx_centres):
+    """PHOTOS columns of GNSS antenna positions (antenna = X0 + M' e + the strip's shift and
+    drift, noise along the level axes at the centre) and IMU attitudes (the true attitude turned
+    by the boresight, M_imu = exp(-[b]x) M, plus noise), as the spec asks; and the true strip
+    corrections {strip: (shift (3), drift (3))} (drift per km along the strip from its middle, as
+    engine.problem.calibration measures it on the approximate centres)."""
+    from .geometry.rotation import angles_from_matrix, rotation_matrix, small_rotation
     out = {}
     n = len(centres)
+    truth = {}
     if spec.gnss_sigma is not None:
         sxy, sz = spec.gnss_sigma
         level = frame.level_rotations(centres)
         m_tot = rotation_matrix(angles) @ level
         antenna = centres + np.einsum("nji,j->ni", m_tot, np.asarray(spec.lever_arm, dtype=float))
         noise = np.stack([rng.normal(0, sxy, n), rng.normal(0, sxy, n), rng.normal(0, sz, n)], -1)
+        if spec.gnss_strip_shift or spec.gnss_strip_drift:
+            for s in np.unique(strip):
+                mine = np.flatnonzero(strip == s)
+                shift = rng.normal(0, spec.gnss_strip_shift, 3)
+                drift = rng.normal(0, spec.gnss_strip_drift, 3)
+                d = approx_centres[mine] - approx_centres[mine].mean(axis=0)
+                axis = np.linalg.svd(d, full_matrices=False)[2][0]
+                if axis @ (d[-1] - d[0]) < 0:
+                    axis = -axis
+                noise[mine] += shift + np.outer(d @ axis / 1000.0, drift)
+                truth[str(s)] = (shift, drift, axis)
         gnss = frame.from_frame(antenna + np.einsum("nji,nj->ni", level, noise))
         out.update({"gnss_X": gnss[:, 0], "gnss_Y": gnss[:, 1], "gnss_Z": gnss[:, 2],
                     "sigma_gnss_xy": np.full(n, float(sxy)), "sigma_gnss_z": np.full(n, float(sz))})
     if spec.imu_sigma is not None:
-        imu = np.degrees(angles) + rng.normal(0, spec.imu_sigma, angles.shape)
+        turned = angles
+        if any(spec.boresight):
+            b = np.radians(np.asarray(spec.boresight, dtype=float))
+            turned = angles_from_matrix(small_rotation(-b[None])[0] @ rotation_matrix(angles))
+        imu = np.degrees(turned) + rng.normal(0, spec.imu_sigma, angles.shape)
         imu[:, 2] = np.degrees(_wrap(np.radians(imu[:, 2])))
         out.update({"imu_omega": imu[:, 0], "imu_phi": imu[:, 1], "imu_kappa": imu[:, 2],
                     "sigma_imu": np.full(n, float(spec.imu_sigma))})
-    return out
+    return out, truth
 
 
 def _control_layout(spec, pts, n_rays, photo_e, strip_n, base, spacing, ground):

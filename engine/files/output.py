@@ -291,7 +291,9 @@ class CameraRows:
 
 CAMERA_ALPHA = 0.05       # significance level of the camera parameters' t-tests
 PARAMETER_UNITS = {"focal": "mm", "x0": "mm", "y0": "mm", "k1": "mm^-2", "k2": "mm^-4", "k3": "mm^-6",
-                   "p1": "mm^-1", "p2": "mm^-1", "b1": "", "b2": "", "as": ""}
+                   "p1": "mm^-1", "p2": "mm^-1", "b1": "", "b2": "", "as": "",
+                   "lever_x": "m", "lever_y": "m", "lever_z": "m",
+                   "boresight_x": "deg", "boresight_y": "deg", "boresight_z": "deg"}
 OPENCV_UNITS = {"k1": "", "k2": "", "k3": "", "p1": "", "p2": "", "b1": "mm", "b2": "mm"}
 
 
@@ -305,35 +307,42 @@ def camera_correlations(result):
 
 
 def camera_rows(problem, result, alpha=0.05):
-    """:class:`CameraRows`. The significance test of an estimated parameter is Student's t with
-    the adjustment's degrees of freedom, two-sided at ``alpha``: t = value / sd for the lens
-    coefficients (is the parameter needed at all?), t = (value - given) / sd for the focal
-    length and the principal point (did the block change them?)."""
+    """:class:`CameraRows`: every parameter of every camera (CALIBRATION_PARAMETERS order:
+    the camera's, then its lever arm in m and boresight in degrees). The significance test of
+    an estimated parameter is Student's t with the adjustment's degrees of freedom, two-sided
+    at ``alpha``: t = value / sd for the lens coefficients and the boresight (is the parameter
+    needed at all?), t = (value - given) / sd for the focal length, the principal point and the
+    lever arm (did the block change them?)."""
     from scipy.stats import t as student
     from ..geometry.distortion import CAMERA_PARAMETERS, OPENCV
-    from ..problem.calibration import cameras_at
-    cams = problem.cameras
-    given = cams.values()
-    now = cameras_at(problem, result.state.theta, result.params).values()
+    from ..problem.calibration import CALIBRATION_PARAMETERS, given_mounts, cameras_at, mounts_at
+    cams, params = problem.cameras, result.params
+    theta = result.state.theta
+    given = np.column_stack([cams.values(), given_mounts(cams)])
+    now = np.column_stack([cameras_at(problem, theta, params).values(), mounts_at(problem, theta, params)])
     c, q = given.shape
+    column = np.full((c, q), -1, dtype=np.int64)
+    if params is not None:
+        column[:, :len(CAMERA_PARAMETERS)] = params.column
+        column[:, len(CAMERA_PARAMETERS):] = params.mount_column
+    estimated = (column >= 0) & (result.theta_cov is not None)
     sd = np.full((c, q), np.nan)
     prior = np.full((c, q), np.nan)
-    estimated = np.zeros((c, q), dtype=bool)
     max_corr = np.full((c, q), np.nan)
     with_ = np.full((c, q), "", dtype=object)
-    params = result.params
-    if params is not None and result.theta_cov is not None:
-        cam, par = params.camera, params.parameter
-        estimated[cam, par] = True
-        sd[cam, par] = np.sqrt(np.maximum(np.diag(result.theta_cov), 0.0))
-        prior[cam, par] = np.where(params.prior_sigma > 0, params.prior_sigma, np.nan)
+    if estimated.any():
+        cols = column[estimated]
+        sd[estimated] = np.sqrt(np.maximum(np.diag(result.theta_cov), 0.0))[cols]
+        prior[estimated] = np.where(params.prior_sigma[cols] > 0, params.prior_sigma[cols], np.nan)
         corr = np.abs(camera_correlations(result))
         np.fill_diagonal(corr, -1.0)
         if params.size > 1:
             best = np.argmax(corr, axis=1)
-            max_corr[cam, par] = corr[np.arange(params.size), best]
-            with_[cam, par] = np.array(params.names, dtype=object)[best]
-    reference = np.where(np.arange(q) < 3, given, 0.0)
+            max_corr[estimated] = corr[cols, best[cols]]
+            with_[estimated] = np.array(params.names, dtype=object)[best[cols]]
+    names = np.array([CALIBRATION_PARAMETERS] * c, dtype=object)
+    against_given = np.isin(names, ("focal", "x0", "y0", "lever_x", "lever_y", "lever_z"))
+    reference = np.where(against_given, given, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         t = np.where(estimated, (now - reference) / sd, np.nan)
     dof = max(int(result.dof), 1)
@@ -341,9 +350,24 @@ def camera_rows(problem, result, alpha=0.05):
     significant = estimated & (p_value < alpha)
     opencv = cams.model == OPENCV if cams.model is not None else np.zeros(c, dtype=bool)
     unit = np.array([[OPENCV_UNITS.get(n, PARAMETER_UNITS[n]) if opencv[i] else PARAMETER_UNITS[n]
-                      for n in CAMERA_PARAMETERS] for i in range(c)], dtype=object)
-    names = np.array([CAMERA_PARAMETERS] * c, dtype=object)
+                      for n in CALIBRATION_PARAMETERS] for i in range(c)], dtype=object)
+    deg = np.char.startswith(names.astype(str), "boresight")
+    for a in (now, given, sd, prior):        # the boresight in degrees
+        a[deg] = np.degrees(a[deg])
     ids = np.repeat(np.asarray(cams.ids, dtype=object), q).reshape(c, q)
     return CameraRows(ids.ravel(), names.ravel(), unit.ravel(), now.ravel(), given.ravel(), sd.ravel(),
                       estimated.ravel(), prior.ravel(), t.ravel(), p_value.ravel(), significant.ravel(),
                       max_corr.ravel(), with_.ravel())
+
+
+def strip_correction_rows(result):
+    """[(strip, parameter, value, sd)] of the estimated GNSS corrections per strip (m; drift in
+    m per km along the strip)."""
+    from ..problem.calibration import STRIP_PARAMETERS
+    params = result.params
+    if params is None or result.theta_cov is None:
+        return []
+    sd = np.sqrt(np.maximum(np.diag(result.theta_cov), 0.0))
+    return [(name, STRIP_PARAMETERS[k], float(result.state.theta[col]), float(sd[col]))
+            for name, cols in zip(params.strip_names, params.strip_column)
+            for k, col in enumerate(cols) if col >= 0]

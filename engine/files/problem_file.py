@@ -47,7 +47,8 @@ def problem_to_arrays(problem):
         out[f"{PREFIX}geodetic_units"] = _plain(problem.geodetic_units)
     out[f"{PREFIX}meta"] = np.array(json.dumps({
         "frame": problem.frame.description(), "warnings": list(problem.warnings),
-        "excluded_points": [str(p) for p in problem.excluded_points]}))
+        "excluded_points": [str(p) for p in problem.excluded_points],
+        "gnss_corrections": problem.gnss_corrections}))
     return out
 
 
@@ -78,4 +79,5 @@ def problem_from_arrays(data):
         rays=parts["rays"], control=parts["control"],
         frame=frame_from_description(meta["frame"]), warnings=meta["warnings"],
         excluded_points=meta["excluded_points"], geodetic=parts["geodetic"],
-        geodetic_units=None if units is None else units.copy(), gnss=parts["gnss"], imu=parts["imu"])
+        geodetic_units=None if units is None else units.copy(), gnss=parts["gnss"], imu=parts["imu"],
+        gnss_corrections=str(meta.get("gnss_corrections", "none")))

@@ -74,8 +74,10 @@ def _calibration_section(problem, result):
            f"{CAMERA_ALPHA}: the lens coefficients against zero, the focal length and the principal "
            "point against their given values. A parameter that is not significant is one the block "
            "does not support: hold it (or give it a prior).</p>"]
-    corr = camera_correlations(result)
-    names = list(result.params.names)
+    params = result.params
+    mine = np.r_[np.arange(params.n_camera), np.sort(params.mount_column[params.mount_column >= 0])]
+    corr = camera_correlations(result)[np.ix_(mine, mine)]
+    names = [params.names[i] for i in mine]
     cells = [(names[a], *[(_Html(f"<b class='warn'>{corr[a, b]:.3f}</b>") if a != b and abs(corr[a, b]) > 0.9
                            else f"{corr[a, b]:.3f}") for b in range(len(names))]) for a in range(len(names))]
     out.append("<h3>Correlations of the camera parameters</h3>"
@@ -111,8 +113,16 @@ def _photo_observations_table(problem, result):
             rms = np.sqrt(np.mean(v ** 2, axis=0))
             per_strip.append((str(name), int(mine.sum()), *(f"{x:.4f}" for x in rms),
                               *(f"{x:+.4f}" for x in -v.mean(axis=0))))
-    return table + "<h3>GNSS residuals per strip (m)</h3>" + _table(
+    table += "<h3>GNSS residuals per strip (m)</h3>" + _table(
         ["Strip", "Photos", "RMS E", "RMS N", "RMS U", "Mean vE", "Mean vN", "Mean vU"], per_strip)
+    from .output import strip_correction_rows
+    corrections = strip_correction_rows(result)
+    if corrections:
+        table += ("<h3>GNSS corrections per strip (estimated)</h3>" + _table(
+            ["Strip", "Parameter", "Value", "Sd"], [(s, k, f"{v:+.4f}", f"{d:.4f}") for s, k, v, d in corrections], left=2)
+            + "<p>Shift in m along east, north, up at each photo; drift in m per km along the strip "
+              "from its middle.</p>")
+    return table
 
 
 def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
@@ -146,7 +156,8 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
         parts.append("<h2>Warnings</h2><ul>" + "".join(
             f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
     parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
-    if result.params is None:
+    calibrated = result.params is not None and (result.params.n_camera or (result.params.mount_column >= 0).any())
+    if not calibrated:
         parts.append("<h2>Cameras (held fixed)</h2>" + _cameras_table(problem.cameras))
     else:
         parts.append("<h2>Cameras (self-calibrated)</h2>" + _calibration_section(problem, result))

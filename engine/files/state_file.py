@@ -45,6 +45,10 @@ def fingerprint(problem):
         add(c.lever)
     if c.calibrate is not None:
         add(c.calibrate, c.prior_sigma)
+    if c.boresight is not None:
+        add(c.boresight)
+    if problem.gnss_corrections != "none":
+        h.update(problem.gnss_corrections.encode())
     for obs in (problem.gnss, problem.imu):
         if obs is not None:
             add(obs.photo, obs.value, obs.sigma)

@@ -47,6 +47,31 @@ def rotation_and_derivatives(angles):
     return m, (r_k @ r_p @ d_w, r_k @ d_p @ r_w, d_k @ r_p @ r_w)
 
 
+def angle_rates(angles):
+    """T (n, 3, 3): the small rotation about the image axes that changes of (omega, phi, kappa)
+    give, dM = -[T da]x M (from dM/da M' = -[t_a]x, column a of T = t_a, the axial vector of
+    -dM/da M' : (S32, S13, S21) of S = -dM/da M')."""
+    m, dm = rotation_and_derivatives(angles)
+    t = np.empty((len(m), 3, 3))
+    for a in range(3):
+        s = -np.matmul(dm[a], np.swapaxes(m, 1, 2))
+        t[:, :, a] = np.stack([s[:, 2, 1], s[:, 0, 2], s[:, 1, 0]], axis=-1)
+    return t
+
+
+def small_rotation(b):
+    """exp([b]x) (n, 3, 3) of rotation vectors b (n, 3) (Rodrigues' formula)."""
+    b = np.atleast_2d(np.asarray(b, dtype=float))
+    theta = np.linalg.norm(b, axis=1)
+    k = np.zeros((len(b), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -b[:, 2], b[:, 1], -b[:, 0]
+    k = k - np.swapaxes(k, 1, 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(theta > 0, np.sin(theta) / theta, 1.0)
+        c = np.where(theta > 0, (1 - np.cos(theta)) / theta ** 2, 0.5)
+    return np.eye(3) + s[:, None, None] * k + c[:, None, None] * np.matmul(k, k)
+
+
 def angles_from_matrix(m):
     """Inverse of :func:`rotation_matrix`: (omega, phi, kappa) from M (n, 3, 3).
 

@@ -10,8 +10,10 @@
                                                             axes)                            sigma 0: held fixed
     geodetic        value - predict(kind)          (k_g,)   sparse A (points, set           whitening W (1/sigma;
                                                             orientations)                    L^-1 of correlated groups)
-    gnss            R (G - X0) - m' e              (q, 3)   (q, 3, 6) by the photo          1/sigma^2 east, north, up
-    imu             wrap(imu - angles)             (q, 3)   identity on the angles          1/sigma^2 per angle
+    gnss            R (G - X0) - m' e - d          (q, 3)   (q, 3, 6) by the photo;         1/sigma^2 east, north, up
+                                                            by lever arm e, strip shift d
+    imu             wrap(imu - angles - T^-1 b)    (q, 3)   identity on the angles;         1/sigma^2 per angle
+                                                            T^-1 by the boresight b
 
 The equations themselves are in engine.geometry (collinearity.py, geodetic.py); the normal
 equations (engine.linearize.normals) and the sequential engine take residuals, Jacobians and
@@ -23,7 +25,8 @@ import numpy as np
 from ..geometry.collinearity import linearize_rays
 from ..geometry.distortion import (BROWN, OPENCV, brown_parameter_jacobian, distortion_free, opencv_distort,
                                    opencv_parameter_jacobian)
-from ..problem.calibration import cameras_at
+from ..geometry.rotation import angle_rates
+from ..problem.calibration import cameras_at, mounts_at, strip_corrections
 from ..geometry.geodetic import wrap
 from ..geometry.rotation import rotation_and_derivatives
 from .geodetic_block import linearize_geodetic, whitening
@@ -132,11 +135,13 @@ class GeodeticObservations:
 
 
 class GnssAntennas:
-    """GNSS antenna positions per photo: antenna = X0 + M' e, with M = m(omega, phi, kappa) R the
-    object-to-image rotation (R: block -> level frame at the centre) and e the camera's lever
-    arm in the image-space axes. Residual in the level axes at the centre:
-        l = R (G - X0) - m' e,   d(predicted)/d(centre correction) = I,
-        d(predicted)/d(angle a) = (dm/da)' e;
+    """GNSS antenna positions per photo: antenna = X0 + M' e + d, with M = m(omega, phi, kappa) R
+    the object-to-image rotation (R: block -> level frame at the centre), e the camera's lever
+    arm in the image-space axes and d the GNSS correction of the photo's strip (shift + t drift,
+    t the photo's km along its strip; engine.problem.calibration), in the level axes at the
+    centre. Residual in those axes:
+        l = R (G - X0) - m' e - d,   d(predicted)/d(centre correction) = I,
+        d(predicted)/d(angle a) = (dm/da)' e,   d/d e = m',   d/d shift = I,   d/d drift = t I;
     the level frame's turn over the lever arm (about 1.6e-7 rad per metre moved) is left out of
     the Jacobian (a relative error of that size in it, none in the residual)."""
 
@@ -146,26 +151,45 @@ class GnssAntennas:
         return _row_weights(problem.gnss)
 
     @staticmethod
-    def linearize(problem, state, photo_level):
+    def linearize(problem, state, photo_level, params=None):
         """(residual (q, 3), Jacobian (q, 3, 6) by the photo's corrections dE dN dU d omega
-        d phi d kappa) at ``state``."""
+        d phi d kappa, Jacobian (q, 3, g) by the global unknowns or None) at ``state``."""
         g = problem.gnss
         j = g.photo
         m, dm = rotation_and_derivatives(state.angles[j])
-        lever = (problem.cameras.lever[problem.photos.camera[j]] if problem.cameras.lever is not None
-                 else np.zeros((len(j), 3)))
+        cam = problem.photos.camera[j]
+        lever = mounts_at(problem, state.theta, params)[cam, :3]
+        shift, strip_weight = strip_corrections(params, state.theta, j)
         offset = np.einsum("kji,kj->ki", m, lever)                            # m' e
-        residual = np.einsum("kij,kj->ki", photo_level[j], g.value - state.centres[j]) - offset
+        residual = np.einsum("kij,kj->ki", photo_level[j], g.value - state.centres[j]) - offset - shift
         jac = np.zeros((len(j), 3, 6))
         jac[:, :, :3] = np.eye(3)
         for a in range(3):
             jac[:, :, 3 + a] = np.einsum("kji,kj->ki", dm[a], lever)
-        return residual, jac
+        if params is None:
+            return residual, jac, None
+        jt = np.zeros((len(j), 3, params.size))
+        for i in range(3):                       # lever arm component i: column i of m'
+            col = params.mount_column[cam, i]
+            k = np.flatnonzero(col >= 0)
+            jt[k, :, col[k]] = m[k, i, :]
+        s = params.strip_of_photo[j]
+        for c in range(6):                       # shift E N U, drift E N U
+            col = np.where(s >= 0, params.strip_column[np.maximum(s, 0), c], -1)
+            k = np.flatnonzero(col >= 0)
+            jt[k, c % 3, col[k]] = strip_weight[k, c]
+        return residual, jac, jt
 
 
 class ImuAttitudes:
-    """IMU attitudes per photo as direct observations of omega, phi, kappa (boresight
-    misalignment zero): l = wrap(imu - angles), d(predicted)/d(angles) = I."""
+    """IMU attitudes per photo as direct observations of omega, phi, kappa, with the camera's
+    boresight b (IMU -> camera, small rotations about the image axes: M_camera = (I + [b]x)
+    M_imu to first order, so M_imu = (I - [b]x) M_camera) turned into angles by T^-1, T the map
+    from angle changes to rotations about the image axes (dM = -[T da]x M,
+    engine.geometry.rotation.angle_rates):
+        l = wrap(imu - angles - T^-1 b),   d(predicted)/d(angles) = I,   d/d b = T^-1
+    (first order in b: boresights are below a degree; the term of order b in d/d angles is left
+    out)."""
 
     @staticmethod
     def weights(problem):
@@ -173,13 +197,28 @@ class ImuAttitudes:
         return _row_weights(problem.imu)
 
     @staticmethod
-    def linearize(problem, state, photo_level):
-        """(residual (q, 3) rad, Jacobian (q, 3, 6)) at ``state``."""
+    def linearize(problem, state, photo_level, params=None):
+        """(residual (q, 3) rad, Jacobian (q, 3, 6), Jacobian (q, 3, g) by the global unknowns or
+        None) at ``state``."""
         g = problem.imu
-        residual = wrap(g.value - state.angles[g.photo])
-        jac = np.zeros((len(g.photo), 3, 6))
+        j = g.photo
+        cam = problem.photos.camera[j]
+        b = mounts_at(problem, state.theta, params)[cam, 3:]
+        t_inv = None
+        if np.any(b) or (params is not None and (params.mount_column[:, 3:] >= 0).any()):
+            t_inv = np.linalg.inv(angle_rates(state.angles[j]))
+        correction = np.einsum("kij,kj->ki", t_inv, b) if t_inv is not None else 0.0
+        residual = wrap(g.value - state.angles[j] - correction)
+        jac = np.zeros((len(j), 3, 6))
         jac[:, :, 3:] = np.eye(3)
-        return residual, jac
+        if params is None:
+            return residual, jac, None
+        jt = np.zeros((len(j), 3, params.size))
+        for i in range(3):
+            col = params.mount_column[cam, 3 + i]
+            k = np.flatnonzero(col >= 0)
+            jt[k, :, col[k]] = t_inv[k, :, i]
+        return residual, jac, jt
 
 
 PHOTO_KINDS = {"gnss": GnssAntennas, "imu": ImuAttitudes}

@@ -50,6 +50,7 @@ class PhotoLinearization:
     residual: np.ndarray     # (q, 3)
     jacobian: np.ndarray     # (q, 3, 6) by the photo's corrections
     weight: np.ndarray       # (q, 3) 1/sigma^2, 0 for rows switched off
+    jac_theta: np.ndarray = None  # (q, 3, g) by the global unknowns (lever arm, boresight, strips)
 
 
 @dataclass
@@ -115,8 +116,8 @@ def linearize(problem, state, ray_weight, control_weight, frame, params=None):
     photo_obs = {}
     for name, kind in PHOTO_KINDS.items():
         if getattr(problem, name, None) is not None:
-            r, jac = kind.linearize(problem, state, photo_level)
-            photo_obs[name] = PhotoLinearization(getattr(problem, name).photo, r, jac, kind.weights(problem))
+            r, jac, jt = kind.linearize(problem, state, photo_level, params)
+            photo_obs[name] = PhotoLinearization(getattr(problem, name).photo, r, jac, kind.weights(problem), jt)
     return Linearization(photo_level, point_level, predicted, residual, jac_photo, jac_point,
                          ray_weight, control_residual, control_weight, photo_obs or None, jac_camera)
 

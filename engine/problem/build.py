@@ -7,6 +7,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry.distortion import BROWN, CAMERA_PARAMETERS, COEFFICIENTS, MODELS
+from .calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTIONS, MOUNT_PARAMETERS
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
                              ControlObservations, ImageObservations, PhotoObservations, Photos, Points)
@@ -88,7 +89,7 @@ class MeasurementCheck:
 
 def build_problem(cameras, photos, measurements, control=None, frame="local", crs=None,
                   units="mm", image_sigma=0.005, default_sigma_xy=0.0, default_sigma_z=0.0,
-                  geodetic=None, covariance=None, measured=None):
+                  geodetic=None, covariance=None, measured=None, gnss_corrections="none"):
     """Validate the tables and build the problem.
 
     cameras/photos/measurements/control are :class:`engine.problem.tables.Table`; ``frame`` is
@@ -97,7 +98,8 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     measurement has no sigma. ``geodetic``: optional GEODETIC table (engine.problem.geodetic_tables):
     its points join the block, those without rays as survey points. ``measured``: the
     :func:`measurement_columns` of ``measurements`` already checked while reading
-    (MeasurementCheck.columns), for the photo ids of ``photos``.
+    (MeasurementCheck.columns), for the photo ids of ``photos``. ``gnss_corrections``: none,
+    shift or shift_drift per strip of the GNSS antenna positions (engine.problem.calibration).
     """
     warnings = []
     cam_ids, focal, x0, y0, pixels, (lens_model, lens) = _camera_columns(cameras, units)
@@ -171,13 +173,38 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
         geo, geo_units = parse_geodetic(geodetic, pt_index, pt_ids)
         check_correlations_used(geodetic, covariance)
         geo.cov_groups = parse_covariance(covariance, geo, geo_units)
+    calibrate, prior_sigma = _calibration_columns(cameras, lens_model)
+    strips = _strips(photos)
+    _check_global_unknowns(cameras, photos, calibrate, gnss, imu, strips, gnss_corrections)
     return BlockProblem(
         cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens, _lever_arms(cameras),
-                        *_calibration_columns(cameras, lens_model)),
-        photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang, _strips(photos)),
+                        calibrate, prior_sigma, _boresights(cameras)),
+        photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang, strips),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units,
-        gnss=gnss, imu=imu)
+        gnss=gnss, imu=imu, gnss_corrections=gnss_corrections)
+
+
+def _check_global_unknowns(cameras, photos, calibrate, gnss, imu, strips, corrections):
+    """The lever arm is estimated only with GNSS, the boresight only with IMU, corrections per
+    strip only with GNSS and strips."""
+    if corrections not in GNSS_CORRECTIONS:
+        raise ValueError(f"GNSS corrections {corrections!r}: one of {', '.join(GNSS_CORRECTIONS)}")
+    if corrections != "none":
+        if gnss is None:
+            raise photos.error(f"GNSS corrections per strip ({corrections}) need GNSS antenna positions",
+                               0, "gnss_X")
+        if strips is None or not any(str(s) for s in strips):
+            raise photos.error(f"GNSS corrections per strip ({corrections}) need the strip of each photo",
+                               0, "strip")
+    if calibrate is None:
+        return
+    q = len(CAMERA_PARAMETERS)
+    for block, obs, what in ((slice(q, q + 3), gnss, "the lever arm needs GNSS antenna positions"),
+                             (slice(q + 3, q + 6), imu, "the boresight needs IMU attitudes")):
+        bad = np.flatnonzero(calibrate[:, block].any(axis=1))
+        if len(bad) and obs is None:
+            raise cameras.error(f"{what} on the photos to be calibrated", bad[0], "calibrate")
 
 
 class _Rows:
@@ -198,27 +225,31 @@ def _strips(photos):
     return np.char.strip(np.where(np.equal(raw, None), "", raw).astype(str)) if len(raw) else np.zeros(0, str)
 
 
-# what each CAMERAS `calibrate` word estimates (engine.geometry.distortion.CAMERA_PARAMETERS)
-CALIBRATE_WORDS = {**{name: (name,) for name in CAMERA_PARAMETERS},
+# what each CAMERAS `calibrate` word estimates (engine.problem.calibration.CALIBRATION_PARAMETERS)
+CALIBRATE_WORDS = {**{name: (name,) for name in CALIBRATION_PARAMETERS},
                    "pp": ("x0", "y0"), "radial": ("k1", "k2", "k3"), "tangential": ("p1", "p2"),
-                   "affinity": ("b1", "b2"), "all": CAMERA_PARAMETERS[:-3] + ("b1", "b2")}
+                   "affinity": ("b1", "b2"), "all": CAMERA_PARAMETERS[:-3] + ("b1", "b2"),
+                   "lever": MOUNT_PARAMETERS[:3], "boresight": MOUNT_PARAMETERS[3:]}
+BORESIGHT_FIELDS = ("boresight_x", "boresight_y", "boresight_z")
 
 
 def _calibration_columns(cameras, lens_model):
-    """((c, 11) calibrate flags, (c, 11) prior sigmas) of the CAMERAS table's ``calibrate``
-    field (space-separated parameter names, or `all`: focal x0 y0 k1 k2 k3 p1 p2 b1 b2) and its
-    optional ``sigma_<parameter>`` fields (a-priori standard deviations in the parameter's
-    units: weighted calibration; empty or 0: free), or (None, None) without the field."""
+    """((c, 17) calibrate flags, (c, 17) prior sigmas, CALIBRATION_PARAMETERS order) of the
+    CAMERAS table's ``calibrate`` field (space-separated parameter names or CALIBRATE_WORDS:
+    `all` = focal x0 y0 k1 k2 k3 p1 p2 b1 b2, `lever`, `boresight`) and its optional
+    ``sigma_<parameter>`` fields (a-priori standard deviations in the parameter's units, the
+    boresight's in degrees: weighted calibration; empty or 0: free), or (None, None) without
+    the field."""
     if not cameras.has("calibrate"):
         return None, None
-    flags = np.zeros((cameras.n, len(CAMERA_PARAMETERS)), dtype=bool)
+    flags = np.zeros((cameras.n, len(CALIBRATION_PARAMETERS)), dtype=bool)
     for i, text in enumerate(cameras.columns["calibrate"]):
         for word in ("" if text is None else str(text)).replace(",", " ").lower().split():
             if word not in CALIBRATE_WORDS:
                 raise cameras.error(f"unknown camera parameter {word!r} to calibrate: use "
                                     + ", ".join(CALIBRATE_WORDS), i, "calibrate")
             for name in CALIBRATE_WORDS[word]:
-                flags[i, CAMERA_PARAMETERS.index(name)] = True
+                flags[i, CALIBRATION_PARAMETERS.index(name)] = True
     opencv = (lens_model if lens_model is not None else np.zeros(cameras.n, int)) == MODELS["opencv"]
     bad = np.flatnonzero(opencv & flags[:, CAMERA_PARAMETERS.index("as")])
     if len(bad):
@@ -229,15 +260,22 @@ def _calibration_columns(cameras, lens_model):
         raise cameras.error("b1 and as scale x alike (to first order they are one parameter): "
                             "calibrate one of them", both[0], "calibrate")
     sigma = np.zeros(flags.shape)
-    for k, name in enumerate(CAMERA_PARAMETERS):
+    for k, name in enumerate(CALIBRATION_PARAMETERS):
         if cameras.has(f"sigma_{name}"):
             col = cameras.numbers(f"sigma_{name}", default=0.0)
             bad = np.flatnonzero(~(col >= 0))
             if len(bad):
                 raise cameras.error("an a-priori standard deviation must be 0 (free) or positive",
                                     bad[0], f"sigma_{name}")
-            sigma[:, k] = col
+            sigma[:, k] = np.radians(col) if name.startswith("boresight") else col
     return flags, sigma
+
+
+def _boresights(cameras):
+    """(c, 3) boresight_x, boresight_y, boresight_z (CAMERAS, degrees) in rad, or None."""
+    if not any(cameras.has(k) for k in BORESIGHT_FIELDS):
+        return None
+    return np.radians(np.stack([cameras.numbers(k, default=0.0) for k in BORESIGHT_FIELDS], axis=-1))
 
 
 def _lever_arms(cameras):

@@ -31,8 +31,9 @@ class Cameras:
     model: np.ndarray = None       # (c,) int: engine.geometry.distortion.BROWN or OPENCV
     distortion: np.ndarray = None  # (c, 8) k1 k2 k3 p1 p2 b1 b2 as in the model's units; None: none
     lever: np.ndarray = None       # (c, 3) m: projection centre -> GNSS antenna, image-space axes
-    calibrate: np.ndarray = None   # (c, 11) bool: parameters estimated (CAMERA_PARAMETERS order)
-    prior_sigma: np.ndarray = None  # (c, 11) a-priori sd of estimated parameters, 0: free
+    calibrate: np.ndarray = None   # (c, 17) bool: parameters estimated (calibration.CALIBRATION_PARAMETERS)
+    prior_sigma: np.ndarray = None  # (c, 17) a-priori sd of estimated parameters, 0: free
+    boresight: np.ndarray = None   # (c, 3) rad: IMU -> camera, small rotations about the image axes
 
     def distorts(self):
         """Whether any camera has a non-zero distortion coefficient."""
@@ -166,6 +167,7 @@ class BlockProblem:
     geodetic_units: Optional[np.ndarray] = None
     gnss: Optional[PhotoObservations] = None
     imu: Optional[PhotoObservations] = None
+    gnss_corrections: str = "none"    # engine.problem.calibration.GNSS_CORRECTIONS: per strip
 
     @property
     def n_sets(self):

@@ -170,6 +170,8 @@ def _photo_observations(problem, result, d0, s0):
         # the diagonal of J Q_jj J' only
         jq = np.matmul(obs.jacobian, result.photo_cov[rows.photo] / scale)
         q = np.einsum("kil,kil->ki", jq, obs.jacobian)
+        if getattr(result, "border", None) is not None and obs.jac_theta is not None:
+            q = q + result.border.photo_observation_terms(obs.jacobian, obs.jac_theta, rows.photo)
         qll = rows.sigma ** 2
         qvv = np.where(rows.active[:, None], qll - q, qll + q)
         v = -result.photo_residual[kind]

@@ -20,6 +20,7 @@ Nothing of size (unknowns)^2 is formed: K and H are (unknowns x g).
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..errors import SingularSystemError
@@ -37,50 +38,76 @@ class BorderNormals:
     cost: float          # the priors' share of v'Pv
 
 
-def border_normals(lin, params, theta, ray_photo, ray_point, ray_camera, fixed, n_photos):
-    """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 11): the
-    rays' E, mapped to the columns of theta (params.column of the ray's camera), summed as
-    E' P E, B' P E per photo, C' P E per point and E' P l; the priors (params.prior_sigma > 0)
-    add 1/sigma^2 on the diagonal and (start - theta)/sigma^2 to the right-hand side."""
-    g = params.size
-    m = len(fixed)
-    col = params.column[ray_camera]                                   # (k, 11), -1: held
-    held = col < 0
+class BorderLayout:
+    """Where the rays' camera Jacobians go, built once per problem: per camera with estimated
+    parameters its rays, the local parameter indices (CAMERA_PARAMETERS) and their columns in
+    theta, and the sparse incidence matrices that sum per-ray products per photo and per point
+    (one sparse product each instead of scattered additions)."""
+
+    def __init__(self, params, ray_photo, ray_point, ray_camera, n_photos, n_points):
+        self.g = params.size
+        self.n, self.m, self.k = n_photos, n_points, len(ray_photo)
+        self.ray_photo, self.ray_point = ray_photo, ray_point
+        self.cameras = []
+        for c in np.unique(params.camera):
+            local = np.flatnonzero(params.column[c] >= 0)
+            rays = np.flatnonzero(ray_camera == c)
+            if len(rays) == self.k:
+                rays = slice(None)           # every ray: views, not copies
+            self.cameras.append((rays, local, params.column[c, local]))
+        ones = np.ones(self.k)
+        ks = np.arange(self.k)
+        # column-compressed: the rays of a camera or of a chunk are a column slice
+        self.photo_sum = sp.csc_matrix((ones, (ray_photo, ks)), shape=(n_photos, self.k))
+        self.point_sum = sp.csc_matrix((ones, (ray_point, ks)), shape=(n_points, self.k))
+
+    def per_photo(self, rows, rays=slice(None)):
+        """(n, ...) sums over each photo's rays of per-ray rows (k_rays, ...)."""
+        return _summed(self.photo_sum[:, rays] if not isinstance(rays, slice) else self.photo_sum, rows)
+
+    def per_point(self, rows, rays=slice(None)):
+        """(m, ...) sums over each point's rays of per-ray rows."""
+        return _summed(self.point_sum[:, rays] if not isinstance(rays, slice) else self.point_sum, rows)
+
+
+def _summed(incidence, rows):
+    flat = rows.reshape(len(rows), -1)
+    return np.asarray(incidence @ flat).reshape((incidence.shape[0],) + rows.shape[1:])
+
+
+def border_normals(lin, params, theta, layout, fixed, structure):
+    """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 11): per
+    camera, its rays' E at the estimated parameters' columns, summed as E' P E, B' P E per
+    photo, C' P E per point and E' P l; the priors (params.prior_sigma > 0) add 1/sigma^2 on
+    the diagonal and (start - theta)/sigma^2 to the right-hand side."""
+    g, n, m = layout.g, layout.n, layout.m
+    N, gt = np.zeros((g, g)), np.zeros(g)
+    U, V = np.zeros((n, 6, g)), np.zeros((m, 3, g))
     sw = np.sqrt(lin.weight)
-    E = lin.jac_camera * sw[:, :, None]
-    E[np.broadcast_to(held[:, None, :], E.shape)] = 0.0
-    B = lin.jac_photo * sw[:, :, None]
-    C = lin.jac_point * sw[:, :, None]
-    wl = lin.residual * sw
-    dest = np.where(held, g, col)                                     # column g: dropped
-    G = g + 1
-    N = np.zeros(G * G)
-    gt = np.zeros(G)
-    U = np.zeros(n_photos * 6 * G)
-    V = np.zeros(m * 3 * G)
-    for a in range(0, len(col), CHUNK):
-        s = slice(a, a + CHUNK)
-        e, d = E[s], dest[s]
-        N += np.bincount((d[:, :, None] * G + d[:, None, :]).ravel(),
-                         weights=np.matmul(np.swapaxes(e, 1, 2), e).ravel(), minlength=G * G)
-        gt += np.bincount(d.ravel(), weights=np.einsum("kri,kr->ki", e, wl[s]).ravel(), minlength=G)
-        be = np.matmul(np.swapaxes(B[s], 1, 2), e)                    # (k, 6, 11)
-        idx = (ray_photo[s][:, None, None] * 6 + np.arange(6)[None, :, None]) * G + d[:, None, :]
-        U += np.bincount(idx.ravel(), weights=be.ravel(), minlength=U.size)
-        ce = np.matmul(np.swapaxes(C[s], 1, 2), e)                    # (k, 3, 11)
-        idx = (ray_point[s][:, None, None] * 3 + np.arange(3)[None, :, None]) * G + d[:, None, :]
-        V += np.bincount(idx.ravel(), weights=ce.ravel(), minlength=V.size)
-    N = N.reshape(G, G)[:g, :g]
-    gt = gt[:g]
-    U = U.reshape(n_photos, 6, G)[:, :, :g]
-    V = V.reshape(m, 3, G)[:, :, :g]
+    b, c = lin.jac_photo * sw[:, :, None], lin.jac_point * sw[:, :, None]
+    for rays, local, cols in layout.cameras:
+        e = lin.jac_camera[:, :, local] * sw[:, :, None]                # (k, 2, q)
+        if not isinstance(rays, slice):                                 # this camera's rays only
+            mine = np.zeros(layout.k, dtype=bool)
+            mine[rays] = True
+            e[~mine] = 0.0
+        e2 = e.reshape(-1, len(local))
+        N[np.ix_(cols, cols)] += e2.T @ e2
+        gt[cols] += e2.T @ (lin.residual * sw).ravel()
+        U[:, :, cols] += structure.cross_per_photo(b, e)               # B' P E per photo
+        V[:, :, cols] += structure.cross_per_point(c, e)               # C' P E per point
+    for obs in (lin.photo_obs or {}).values():      # GNSS and IMU: lever arm, boresight, strips
+        jw = obs.jac_theta * obs.weight[:, :, None]
+        N += np.einsum("qri,qrj->ij", jw, obs.jac_theta)
+        gt += np.einsum("qri,qr->i", jw, obs.residual)
+        np.add.at(U, obs.photo, np.einsum("qra,qri->qai", obs.jacobian, jw))
     V[fixed] = 0.0
     weighted = params.prior_sigma > 0
-    w = np.where(weighted, 1.0 / np.where(weighted, params.prior_sigma, 1.0) ** 2, 0.0)
+    pw = np.where(weighted, 1.0 / np.where(weighted, params.prior_sigma, 1.0) ** 2, 0.0)
     d = params.start - theta
-    N[np.arange(g), np.arange(g)] += w
-    gt += w * d
-    return BorderNormals(N, gt, U, V, float(np.sum(w * d ** 2)))
+    N[np.arange(g), np.arange(g)] += pw
+    gt += pw * d
+    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)))
 
 
 @dataclass
@@ -93,24 +120,22 @@ class ReducedBorder:
     Y: np.ndarray
 
 
-def reduce_border(structure, normals, bn, v_inv, ray_photo, ray_point, damping=0.0):
+def reduce_border(structure, normals, bn, v_inv, layout, damping=0.0):
     """:class:`ReducedBorder`: S_xθ = U_θ - W V^-1 V_θ (per ray W_jp Y_p summed per photo),
     S_θθ = N_θθ - V_θ' V^-1 V_θ, r_θ = g_θ - V_θ' V^-1 g_p; ``damping`` multiplies the
     diagonal of N_θθ by (1 + lambda) as the solver does the photos' and points'."""
     Y = np.matmul(v_inv, bn.V)                                        # (m, 3, g)
     g = bn.N.shape[0]
-    n = structure.n_photos
-    S_x = bn.U.reshape(-1).copy()
-    for a in range(0, len(ray_photo), CHUNK):
+    S_x = bn.U.copy()
+    for a in range(0, layout.k, CHUNK):
         s = slice(a, a + CHUNK)
-        wy = np.matmul(normals.W[s], Y[ray_point[s]])                 # (k, 6, g)
-        idx = (ray_photo[s][:, None, None] * 6 + np.arange(6)[None, :, None]) * g + np.arange(g)
-        S_x -= np.bincount(idx.ravel(), weights=wy.ravel(), minlength=S_x.size)
+        wy = np.matmul(normals.W[s], Y[layout.ray_point[s]])           # (chunk, 6, g)
+        S_x -= _summed(layout.photo_sum[:, s], wy)
     S_t = bn.N - np.einsum("mia,mib->ab", bn.V, Y)
     if damping:
         S_t[np.arange(g), np.arange(g)] += damping * np.diag(bn.N)
     r_t = bn.g - np.einsum("mia,mi->a", Y, normals.g_point)
-    return ReducedBorder(structure.to_ordered(S_x.reshape(n, 6, g)), S_t, r_t, Y)
+    return ReducedBorder(structure.to_ordered(S_x), S_t, r_t, Y)
 
 
 @dataclass
@@ -164,21 +189,21 @@ def solve_bordered(solve, reduced, rhs, solution):
 
 class Border:
     """The rank-g covariance terms of the global unknowns (see the module docstring), from a
-    factorized border. ``structure`` orders the photos; ``W`` (k, 6, 3) and the rays' photo and
-    point give the points' H_p."""
+    factorized border. ``structure`` orders the photos; ``W`` (k, 6, 3) and the rays of the
+    :class:`BorderLayout` give the points' H_p."""
 
-    def __init__(self, structure, solution, reduced, W, ray_photo, ray_point, n_points):
+    def __init__(self, structure, solution, reduced, W, layout):
         self.Q = solution.inverse()                                   # C^-1
         self.H_photo = structure.from_ordered(solution.K)             # (n, 6, g)
         g = self.Q.shape[0]
-        wk = np.zeros(n_points * 3 * g)
-        for a in range(0, len(ray_photo), CHUNK):
+        ray_photo, ray_point = layout.ray_photo, layout.ray_point
+        wk = np.zeros((layout.m, 3, g))
+        for a in range(0, layout.k, CHUNK):
             s = slice(a, a + CHUNK)
-            t = np.matmul(np.swapaxes(W[s], 1, 2), self.H_photo[ray_photo[s]])    # (k, 3, g)
-            idx = (ray_point[s][:, None, None] * 3 + np.arange(3)[None, :, None]) * g + np.arange(g)
-            wk += np.bincount(idx.ravel(), weights=t.ravel(), minlength=wk.size)
+            wk += _summed(layout.point_sum[:, s],
+                          np.matmul(np.swapaxes(W[s], 1, 2), self.H_photo[ray_photo[s]]))    # (chunk, 3, g)
         # H_p = V_p^-1 (V_θp - sum_j W_jp' K_j) = Y_p - V_p^-1 (sum_j W_jp' K_j)
-        self._wk = wk.reshape(n_points, 3, g)
+        self._wk = wk
         self._Y = reduced.Y
         self.H_point = None
         try:
@@ -211,6 +236,14 @@ class Border:
             s = slice(a, a + CHUNK)
             out[s] = np.matmul(Gj[ray_photo[s]], np.swapaxes(Gp[ray_point[s]], 1, 2))
         return out
+
+    def photo_observation_terms(self, J, Jt, photo):
+        """(q, 3) the diagonal of what the global unknowns add to the A Q A' of the photos'
+        observations (GNSS, IMU) beyond J Q_jj J' (Q_jj with its rank-g term): with T = J H_j,
+            Jt C^-1 Jt' - T C^-1 Jt' - Jt C^-1 T'."""
+        t = np.matmul(J, self.H_photo[photo])                          # (q, 3, g)
+        jq = np.matmul(Jt, self.Q)
+        return np.einsum("qrg,qrg->qr", jq, Jt) - 2.0 * np.einsum("qrg,qrg->qr", jq, t)
 
     def ray_terms(self, B, C, E, ray_photo, ray_point):
         """(k, 2, 2) what the camera parameters add to a ray's A Q A' beyond the photo, point and

@@ -288,6 +288,23 @@ class ReducedStructure:
         padded = padded.reshape(self.n_photos, -1, c)
         return np.matmul(np.swapaxes(padded, 1, 2), padded)
 
+    def cross_per_photo(self, a, b):
+        """sum over the rays of each photo of a_r' b_r for per-ray rows a (k, r, i), b (k, r, q):
+        (n, i, q), one batched product of the padded per-photo matrices (as gram_per_photo)."""
+        pa = np.concatenate([a, np.zeros((1,) + a.shape[1:])])[self.photo_rays].reshape(self.n_photos, -1, a.shape[2])
+        pb = np.concatenate([b, np.zeros((1,) + b.shape[1:])])[self.photo_rays].reshape(self.n_photos, -1, b.shape[2])
+        return np.matmul(np.swapaxes(pa, 1, 2), pb)
+
+    def cross_per_point(self, a, b):
+        """The same per point (m, i, q), by the groups of points with equal numbers of rays
+        (points of geodetic networks are not summed: zero)."""
+        out = np.zeros((self.n_points, a.shape[2], b.shape[2]))
+        for g in self.groups:
+            pa = a[g.rays].reshape(len(g.points), -1, a.shape[2])
+            pb = b[g.rays].reshape(len(g.points), -1, b.shape[2])
+            out[g.points] = np.matmul(np.swapaxes(pa, 1, 2), pb)
+        return out
+
     def gram_per_point(self, rows, rhs=None):
         """The same per point: (m, c, c), and optionally sum R_a' rhs_a (m, c)."""
         k, r, c = rows.shape

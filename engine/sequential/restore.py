@@ -24,6 +24,12 @@ def restore(problem, data, options=None, progress=None, is_cancelled=None):
     for kind in ("gnss", "imu"):
         if getattr(problem, kind) is not None and f"{kind}_active" in data:
             getattr(problem, kind).active[:] = data[f"{kind}_active"]
+    from ..problem.calibration import global_parameters
+    params = global_parameters(problem)
+    theta = data.get("theta", np.zeros(0))
+    if len(theta) != (params.size if params is not None else 0):
+        raise InputError("STATE", f"the state holds {len(theta)} values of global unknowns (camera "
+                         f"parameters, GNSS corrections); its problem has {params.size if params else 0}")
     start = BlockState(data["centres"].copy(), data["angles"].copy(), data["points"].copy(),
-                       data["orient"].copy(), data.get("theta", np.zeros(0)).copy())
+                       data["orient"].copy(), theta.copy())
     return SequentialBlock(problem, adjust(problem, options, progress, is_cancelled, start=start), options)

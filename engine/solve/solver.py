@@ -27,7 +27,8 @@ from ..reduced.schur import SingularClustersError, SingularPointsError, back_sub
 from ..problem.estimates import BlockState
 from .initial import initial_state, snap_fixed_components
 from ..problem.calibration import global_parameters, prior_cost
-from ..reduced.border import Border, border_normals, factor_border, reduce_border, solve_bordered
+from ..reduced.border import (Border, BorderLayout, border_normals, factor_border, reduce_border,
+                              solve_bordered)
 
 
 @dataclass
@@ -164,6 +165,7 @@ class _Setup:
     structure: ReducedStructure
     scale: float              # median ray length: positions' steps relative to it
     params: object = None     # engine.problem.calibration.GlobalParameters, when cameras are calibrated
+    layout: object = None     # engine.reduced.border.BorderLayout of those
 
 
 @dataclass
@@ -244,8 +246,11 @@ def _set_up(problem, start):
                                  len(problem.points.ids), centres=state.centres, clusters=clusters)
     scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],
                                            axis=1)))
+    layout = None if params is None else BorderLayout(
+        params, rays.photo, rays.point, problem.photos.camera[rays.photo], len(problem.photos.ids),
+        len(problem.points.ids))
     return _Setup(ray_w, ctrl_w, fixed, absent, state, _Geodetic(problem), clusters, structure, scale,
-                  params)
+                  params, layout)
 
 
 class _Normals:
@@ -257,10 +262,7 @@ class _Normals:
         self.border = None
         self.cost = self.blocks.cost
         if setup.params is not None:
-            rays = problem.rays
-            self.border = border_normals(lin, setup.params, theta, rays.photo, rays.point,
-                                         problem.photos.camera[rays.photo], setup.fixed,
-                                         len(problem.photos.ids))
+            self.border = border_normals(lin, setup.params, theta, setup.layout, setup.fixed, setup.structure)
             self.cost += self.border.cost
 
 
@@ -287,7 +289,7 @@ def _step(problem, setup, normals, damping):
     if normals.border is None:
         dx = factor.solve(rhs)
     else:
-        reduced = reduce_border(structure, blocks, normals.border, v_inv[0], rays.photo, rays.point, damping)
+        reduced = reduce_border(structure, blocks, normals.border, v_inv[0], setup.layout, damping)
         solution = factor_border(factor.solve, reduced, setup.params.names)
         dx, d_theta = solve_bordered(factor.solve, reduced, rhs, solution)
         blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta))
@@ -297,15 +299,26 @@ def _step(problem, setup, normals, damping):
 
 
 def _theta_step(problem, setup, normals, d_theta):
-    """The largest change of a camera parameter as an angle: |d theta| times its weighted RMS
-    effect on the image coordinates (mm per unit), over the focal length."""
+    """(position-like, angle-like) largest changes of the global unknowns: a camera parameter's
+    |d theta| times its weighted RMS effect on the image coordinates (mm per unit) over the
+    focal length (an angle); a lever arm or strip shift in m (a drift times the longest strip
+    half-length), relative to the median ray length as the positions' steps; a boresight in rad."""
     if d_theta is None:
-        return 0.0
-    n = normals.border.N
+        return 0.0, 0.0
+    params = setup.params
+    nc = params.n_camera
     w = float(np.sum(setup.ray_w)) or 1.0
-    effect = np.sqrt(np.maximum(np.diag(n), 0.0) / w)
-    focal = problem.cameras.focal[setup.params.camera]
-    return float(np.max(np.abs(d_theta) * effect / focal, initial=0.0))
+    effect = np.sqrt(np.maximum(np.diag(normals.border.N)[:nc], 0.0) / w)
+    focal = problem.cameras.focal[params.camera]
+    ang = float(np.max(np.abs(d_theta[:nc]) * effect / focal, initial=0.0))
+    metres = np.r_[params.mount_column[:, :3].ravel(), params.strip_column[:, :3].ravel()]
+    drifts = params.strip_column[:, 3:].ravel()
+    rad = params.mount_column[:, 3:].ravel()
+    span = float(np.abs(params.strip_time).max(initial=0.0))
+    pos = max(float(np.abs(d_theta[metres[metres >= 0]]).max(initial=0.0)),
+              float(np.abs(d_theta[drifts[drifts >= 0]]).max(initial=0.0)) * span) / setup.scale
+    ang = max(ang, float(np.abs(d_theta[rad[rad >= 0]]).max(initial=0.0)))
+    return pos, ang
 
 
 def _iterate(problem, options, setup, progress, is_cancelled):
@@ -337,11 +350,12 @@ def _iterate(problem, options, setup, progress, is_cancelled):
             trial_lin = _linearize(problem, trial, setup)
             trial_glin = geo.linearize(trial, trial_lin.point_level)
             trial_cost = trial_lin.cost() + geo.cost(trial_glin) + prior_cost(params, trial.theta)
+            theta_pos, theta_ang = _theta_step(problem, setup, normals, d_theta)
             pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
                            float(np.abs(dx_point).max(initial=0))) / scale
+            pos_step = max(pos_step, theta_pos)
             ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
-                           float(np.abs(dx_sets).max(initial=0)),
-                           _theta_step(problem, setup, normals, d_theta))
+                           float(np.abs(dx_sets).max(initial=0)), theta_ang)
             accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
             small = pos_step < options.tolerance and ang_step < options.tolerance
             # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
@@ -397,8 +411,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     if params is not None:
         n_unk += params.size
         n_obs += int(np.count_nonzero(params.prior_sigma > 0))
-        border = Border(structure, step.solution, step.reduced, blocks.W, problem.rays.photo,
-                        problem.rays.point, len(problem.points.ids)).set_point_inverses(v_inv[0])
+        border = Border(structure, step.solution, step.reduced, blocks.W, setup.layout).set_point_inverses(v_inv[0])
     dof = n_obs - n_unk
     sigma0 = float(np.sqrt(done.cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:

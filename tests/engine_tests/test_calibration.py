@@ -242,3 +242,82 @@ def test_parameters_the_block_cannot_determine_are_named():
 
 def test_camera_parameter_names_are_the_engine_order():
     assert CAMERA_PARAMETERS[:3] == ("focal", "x0", "y0") and len(CAMERA_PARAMETERS) == 11
+
+
+def _flight(seed, calibrate="boresight", corrections="shift_drift", **kw):
+    """A GNSS/IMU-supported block with strip shifts and drifts and a boresight misalignment, four
+    corner control points; the problem to estimate what ``calibrate`` and ``corrections`` ask."""
+    spec = SimulationSpec(**dict(dict(strips=3, photos_per_strip=8, points_per_photo=30, seed=seed,
+                                      crs="EPSG:32632", control_layout="corners", gnss_sigma=(0.05, 0.08),
+                                      lever_arm=(0.12, -0.25, 1.4), imu_sigma=0.005,
+                                      gnss_strip_shift=0.3, gnss_strip_drift=0.1,
+                                      boresight=(0.05, -0.03, 0.08), calibrate=calibrate), **kw))
+    sim = simulate_block(spec)
+    t = tables_from_simulation(sim)
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632", gnss_corrections=corrections)
+    return sim, p
+
+
+def _truth_of(sim, params):
+    """The simulation's true values of the global unknowns (boresight in rad)."""
+    from engine.problem.calibration import MOUNT_PARAMETERS, STRIP_PARAMETERS
+    cam = sim["true_camera"]
+    strips = sim["true_gnss_corrections"]
+    row = {str(s): i for i, s in enumerate(strips["strip"])}
+    out = []
+    for name in params.names:
+        owner, par = name.split(":")
+        if par in MOUNT_PARAMETERS:
+            v = float(cam[par][0])
+            out.append(np.radians(v) if par.startswith("boresight") else v)
+        elif par in STRIP_PARAMETERS:
+            kind, comp = par.split("_")
+            out.append(float(strips[f"{kind}_{comp}"][row[owner]]))
+        else:
+            out.append(np.nan)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("calibrate, corrections", [("boresight", "shift_drift"), ("lever", "none")])
+def test_photo_observation_jacobians_by_the_global_unknowns(calibrate, corrections):
+    """GNSS (lever arm, strip shift and drift) and IMU (boresight) Jacobians by the global
+    unknowns against central differences of their residuals, away from the solution."""
+    from engine.linearize.kinds import GnssAntennas, ImuAttitudes
+    sim, p = _flight(1, calibrate, corrections, strips=2, photos_per_strip=4, points_per_photo=15)
+    params = global_parameters(p)
+    state = initial_state(p)
+    state.theta = state.theta + 0.01 * (1 + np.arange(params.size))
+    level = p.frame.level_rotations(state.centres)
+    for kind in (GnssAntennas, ImuAttitudes):
+        jt = kind.linearize(p, state, level, params)[2]
+        for c in range(params.size):
+            num = predicted_derivative(lambda st: kind.linearize(p, st, level, params)[0], state, None, c,
+                                       1e-6, of="theta")
+            assert np.abs(num - jt[:, :, c]).max() < 1e-6 * max(1.0, np.abs(jt[:, :, c]).max()), (kind, params.names[c])
+
+
+@pytest.mark.parametrize("calibrate, corrections", [("boresight", "shift_drift"), ("lever boresight", "none")])
+def test_strip_corrections_lever_and_boresight_recover_the_truth(calibrate, corrections):
+    """Ten simulated flights (four corner control points, GNSS with 0.3 m strip shifts and
+    0.1 m/km drifts, or none when the lever arm is estimated: a strip's shift and the lever arm
+    are one offset per flight direction; IMU with a boresight of 0.05, -0.03, 0.08 deg): the
+    estimated corrections, lever arm and boresight have Mahalanobis distances to the truth (a-priori variance factor)
+    whose sum is within the chi-square bounds; each block's global test passes. Without the
+    strip corrections the same blocks fail it."""
+    d2, total = 0.0, 0
+    strip_errors = {} if corrections != "none" else dict(gnss_strip_shift=0.0, gnss_strip_drift=0.0)
+    for seed in range(1, 11):
+        sim, p = _flight(seed, calibrate, corrections, **strip_errors)
+        r = adjust(p, SolverOptions(variance_factor="a-priori"))
+        err = r.state.theta - _truth_of(sim, r.params)
+        d2 += err @ np.linalg.solve(r.theta_cov, err)
+        total += r.params.size
+        vpv = r.sigma0 ** 2 * r.dof
+        assert chi2.ppf(ALPHA / 2, r.dof) < vpv < chi2.ppf(1 - ALPHA / 2, r.dof), seed
+        if seed == 1 and corrections != "none":
+            p.gnss_corrections = "none"
+            plain = adjust(p, SolverOptions(variance_factor="a-priori"))
+            assert plain.sigma0 ** 2 * plain.dof > chi2.ppf(1 - ALPHA / 2, plain.dof)
+    lo, hi = chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], total)
+    assert lo < d2 < hi, (d2, lo, hi)

@@ -36,7 +36,7 @@ def test_photo_observation_jacobians_by_central_differences(kind):
     result = adjust(p)
     state = result.state
     level = result.linearization.photo_level
-    _, jac = kind.linearize(p, state, level)
+    _, jac, _ = kind.linearize(p, state, level)
     for c in range(6):
         num = predicted_derivative(lambda st: kind.linearize(p, st, p.frame.level_rotations(st.centres))[0],
                                    state, level, c, 1e-3 if c < 3 else 1e-6)
