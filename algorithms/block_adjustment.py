@@ -6,7 +6,8 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterNumber)
 
-from ..engine.geometry.distortion import CAMERA_PARAMETERS, COEFFICIENTS
+from ..engine.geometry.distortion import COEFFICIENTS
+from ..engine.problem.calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTIONS
 from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
@@ -25,8 +26,9 @@ CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (m
                  ("distortion_model", "Lens distortion model field (brown or opencv)")] + [
                      (k, f"Lens distortion {k} field") for k in COEFFICIENTS] + [
                      (f"lever_{c}", f"GNSS lever arm {c} (m, image axes) field") for c in "xyz"] + [
+                     (f"boresight_{c}", f"IMU boresight {c} (deg, image axes) field") for c in "xyz"] + [
                      ("calibrate", "Camera parameters to calibrate field")] + [
-                     (f"sigma_{k}", f"A-priori sigma of {k} (calibration) field") for k in CAMERA_PARAMETERS]
+                     (f"sigma_{k}", f"A-priori sigma of {k} (calibration) field") for k in CALIBRATION_PARAMETERS]
 PHOTO_FIELDS = [("photo_id", "Photo id field"), ("camera_id", "Camera id field"),
                 ("X", "Projection centre X field"), ("Y", "Projection centre Y field"),
                 ("Z", "Projection centre Z field"), ("omega", "Omega (deg) field"),
@@ -79,7 +81,14 @@ imu_omega, imu_phi, imu_kappa (deg) with sigma_imu (deg); gnss_active, imu_activ
 lever arm (CAMERAS lever_x, lever_y, lever_z, m) is the vector from the projection centre to the
 antenna in the image axes (x, y along the image, z towards the projection side): antenna = X0 +
 M' e. With GNSS on the photos the datum may come from them (four corner control points, or none).
-Their keys are GNSS:photo_id and IMU:photo_id.</li>
+Their keys are GNSS:photo_id and IMU:photo_id. <b>GNSS corrections</b>: <i>shift</i> estimates a
+shift (east, north, up) of the antenna positions per strip (PHOTOS strip), <i>shift_drift</i> also
+a drift per km along the strip (from its middle, towards its last photo), the classic
+GNSS-supported aerotriangulation. The CAMERAS calibrate words <i>lever</i> and <i>boresight</i>
+estimate the lever arm (with GNSS) and the boresight misalignment of the IMU (boresight_x/y/z,
+degrees, the small rotations from the IMU to the camera about the image axes: M_camera =
+(I + [b]x) M_imu). A strip shift and the lever arm are one offset per flight direction: estimate
+one of them.</li>
 <li><b>Image measurements</b>: photo_id, point_id, x, y (mm about the principal point frame, or
 pixels with the origin at the top-left image corner and rows down), sigma (in the same units;
 empty: Image sigma), active (optional, default true).</li>
@@ -160,6 +169,9 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                              minValue=0.0)
             p.setFlags(p.flags() | FLAG_ADVANCED)
             self.addParameter(p)
+        self.addParameter(QgsProcessingParameterEnum(
+            "GNSS_CORRECTIONS", self.tr("GNSS corrections per strip (with GNSS on the photos)"),
+            options=GNSS_CORRECTIONS, defaultValue=0))
         p = QgsProcessingParameterNumber("MAX_ITERATIONS", self.tr("Maximum iterations"),
                                          NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=200)
         p.setFlags(p.flags() | FLAG_ADVANCED)
@@ -212,7 +224,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             image_sigma=self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             default_sigma_xy=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
-            geodetic=tables["geodetic"], covariance=tables["covariance"], measured=checked.columns()))
+            geodetic=tables["geodetic"], covariance=tables["covariance"], measured=checked.columns(),
+            gnss_corrections=GNSS_CORRECTIONS[self.parameterAsEnum(parameters, "GNSS_CORRECTIONS", context)]))
         for w in problem.warnings:
             warn(feedback, w)
         feedback.pushInfo(self.tr("{} photos, {} points, {} image measurements").format(
@@ -232,6 +245,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         report_settings = [
             ("Frame", frame), ("CRS", crs.authid() or crs.description() or "none"),
             ("Measurement units", units), ("Variance factor", options.variance_factor),
+            ("GNSS corrections per strip", problem.gnss_corrections),
             ("Confidence of ellipse polygons", confidence), ("Maximum iterations", options.max_iterations)]
         q = quality(self, parameters, context, feedback, lambda r: SequentialBlock(problem, r, options),
                     result, problem, options)

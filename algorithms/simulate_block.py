@@ -40,12 +40,15 @@ attitude: the photos table gets gnss_X/Y/Z, sigma_gnss_xy/z, imu_omega/phi/kappa
 <p>Self-calibration (advanced): FOCAL_ERROR puts the cameras table's focal length off the truth;
 CALIBRATE (e.g. <i>focal x0 y0 k1 k2 p1 p2</i>) becomes the table's calibrate field, and the
 parameters it names are written as 0 (unknown), so that <i>Bundle block adjustment</i> estimates
-them. The true camera is the output True camera.</p>"""
+them. The true camera is the output True camera. GNSS_STRIP_SHIFT and GNSS_STRIP_DRIFT give every
+strip a random GNSS shift and drift (estimate them with GNSS corrections shift_drift), BORESIGHT_X/Y/Z
+the IMU a boresight misalignment (calibrate boresight).</p>"""
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
                ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
                ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS] + [
-                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"), ("calibrate", "str")]
+                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"),
+                   ("boresight_x", "float"), ("boresight_y", "float"), ("boresight_z", "float"), ("calibrate", "str")]
 LENS_MODELS = ["none", "brown", "opencv"]
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
@@ -140,6 +143,10 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         for c in "XYZ":
             number(f"LEVER_{c}", f"GNSS lever arm {c.lower()} (m, image axes)", 0.0, advanced=True)
         number("IMU_SIGMA", "IMU per photo: sigma of the angles (deg; 0: no IMU)", 0.0, minimum=0, advanced=True)
+        number("GNSS_STRIP_SHIFT", "GNSS per strip: sd of the true shift (m)", 0.0, minimum=0, advanced=True)
+        number("GNSS_STRIP_DRIFT", "GNSS per strip: sd of the true drift (m per km)", 0.0, minimum=0, advanced=True)
+        for c in "XYZ":
+            number(f"BORESIGHT_{c}", f"IMU boresight {c.lower()} (deg, image axes)", 0.0, advanced=True)
         for kind in GEODETIC_KINDS:
             number(f"N_{kind.upper()}", f"Geodetic observations: {kind.replace('_', ' ')}s", 0,
                    NUMBER_INTEGER, 0, 100000)
@@ -205,6 +212,8 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             lever_arm=(p("LEVER_X"), p("LEVER_Y"), p("LEVER_Z")),
             imu_sigma=p("IMU_SIGMA") if p("IMU_SIGMA") > 0 else None,
             focal_error=p("FOCAL_ERROR"),
+            gnss_strip_shift=p("GNSS_STRIP_SHIFT"), gnss_strip_drift=p("GNSS_STRIP_DRIFT"),
+            boresight=(p("BORESIGHT_X"), p("BORESIGHT_Y"), p("BORESIGHT_Z")),
             calibrate=(self.parameterAsString(parameters, "CALIBRATE", context) or "").strip() or None)
         feedback.pushInfo(self.tr("Simulating {} x {} photos").format(spec.strips, spec.photos_per_strip))
         try:
@@ -228,7 +237,8 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         tp, tph = sim["true_points"], sim["true_photos"]
         lens_default = {"distortion_model": np.array([""], dtype=object), **{k: np.zeros(1) for k in COEFFICIENTS},
                         "lever_x": np.zeros(1), "lever_y": np.zeros(1), "lever_z": np.zeros(1),
-                        "calibrate": np.array([""], dtype=object)}
+                        "calibrate": np.array([""], dtype=object),
+                        **{f"boresight_{a}": np.zeros(1) for a in "xyz"}}
         sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c.get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
         sink("OUTPUT_TRUE_CAMERA", CAMERA_SPEC, WKB_NOGEOMETRY,
              [sim["true_camera"].get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])

@@ -321,3 +321,43 @@ def test_strip_corrections_lever_and_boresight_recover_the_truth(calibrate, corr
             assert plain.sigma0 ** 2 * plain.dof > chi2.ppf(1 - ALPHA / 2, plain.dof)
     lo, hi = chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], total)
     assert lo < d2 < hi, (d2, lo, hi)
+
+
+def test_flight_with_global_unknowns_equals_the_dense_solution():
+    """A GNSS/IMU flight with a calibrated focal length and principal point, strip shifts and
+    drifts and the boresight: the covariances of the global unknowns and the photos, and the
+    redundancy numbers of the rays and of the GNSS and IMU components, equal those of the dense
+    inverse of the full normal matrix."""
+    sim, p = _flight(2, "focal x0 y0 boresight", "shift_drift", strips=2, photos_per_strip=5,
+                     points_per_photo=20)
+    r = adjust(p, SolverOptions(variance_factor="a-priori"))
+    lin, params = r.linearization, r.params
+    A, w, l, _, _, keep = dense_system(p, lin, r.fixed)
+    k, n, g = len(p.rays.photo), len(p.photos.ids), params.size
+    E = ray_columns(lin.jac_camera, params, p.photos.camera[p.rays.photo]).reshape(2 * k, -1)
+    A = np.hstack([A, np.vstack([E, np.zeros((len(A) - 2 * k, g))])])
+    blocks = [A]
+    weights = [w]
+    for name in ("gnss", "imu"):
+        obs = lin.photo_obs[name]
+        rows = np.zeros((3 * len(obs.photo), A.shape[1]))
+        for i, j in enumerate(obs.photo):
+            rows[3 * i:3 * i + 3, 6 * j:6 * j + 6] = obs.jacobian[i]
+            rows[3 * i:3 * i + 3, -g:] = obs.jac_theta[i]
+        blocks.append(rows)
+        weights.append(obs.weight.ravel())
+    A, w = np.vstack(blocks), np.concatenate(weights)
+    Q = np.linalg.inv(A.T @ (w[:, None] * A))
+    np.testing.assert_allclose(r.theta_cov, Q[-g:, -g:], rtol=1e-6, atol=0)
+    for j in range(n):
+        q = Q[6 * j:6 * j + 6, 6 * j:6 * j + 6]
+        np.testing.assert_allclose(r.photo_cov[j], q, rtol=1e-6, atol=1e-9 * np.abs(q).max())
+    stats = observation_statistics(p, r)
+    qll = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 0.0)
+    red = (qll - np.einsum("ij,jk,ik->i", A, Q, A)) * w
+    np.testing.assert_allclose(stats.ray_r, red[:2 * k].reshape(k, 2), rtol=1e-6, atol=1e-9)
+    start = len(blocks[0])
+    for name in ("gnss", "imu"):
+        q = 3 * len(lin.photo_obs[name].photo)
+        np.testing.assert_allclose(stats.photo[name]["r"], red[start:start + q].reshape(-1, 3), rtol=1e-6, atol=1e-9)
+        start += q

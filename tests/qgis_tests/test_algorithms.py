@@ -512,7 +512,7 @@ def test_self_calibration_from_simulation_to_adjustment(run, tmp_path):
     assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
     rows, _ = layer_rows(res["OUTPUT_CAMERAS"])
     est = {r["parameter"]: r for r in rows if str(r["estimated"]).lower() in ("true", "1")}
-    assert set(est) == {"focal", "x0", "y0", "k1", "p1", "p2"} and len(rows) == 11
+    assert set(est) == {"focal", "x0", "y0", "k1", "p1", "p2"} and len(rows) == 17
     column = {"focal": "focal_mm", "x0": "x0_mm", "y0": "y0_mm"}
     for name, r in est.items():
         assert abs(float(r["value"]) - float(truth[column.get(name, name)])) < 4 * float(r["sd"]), name
@@ -522,3 +522,27 @@ def test_self_calibration_from_simulation_to_adjustment(run, tmp_path):
     with pytest.raises(QgsProcessingException, match="CAMERAS.*calibrated cameras are not supported yet"):
         run("seqadjust:updateadjustment", {"STATE": state, "DEACTIVATE": "S1_001/P1",
                                            "OUTPUT_POINTS": str(tmp_path / "u.gpkg")})
+
+
+def test_gnss_strip_corrections_and_boresight_from_simulation_to_adjustment(run, tmp_path):
+    """simulateblock with GNSS strip shifts and drifts and an IMU boresight; blockadjustment with
+    GNSS_CORRECTIONS shift_drift and calibrate boresight: sigma0 within its chi-square bounds, the
+    boresight of the cameras output within 4 sd of the truth, the strips' corrections in the
+    report; without the corrections the global test fails."""
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
+                   CONTROL_LAYOUT=3, GNSS_SIGMA_XY=0.05, GNSS_SIGMA_Z=0.08, LEVER_Z=1.4, IMU_SIGMA=0.005,
+                   GNSS_STRIP_SHIFT=0.3, GNSS_STRIP_DRIFT=0.1, BORESIGHT_X=0.05, BORESIGHT_Y=-0.03,
+                   BORESIGHT_Z=0.08, CALIBRATE="boresight",
+                   OUTPUT_TRUE_CAMERA=str(tmp_path / "sim" / "true_camera.gpkg"))
+    truth = layer_rows(sim["OUTPUT_TRUE_CAMERA"])[0][0]
+    res = adjust(run, sim, tmp_path / "adj", GNSS_CORRECTIONS=2, OUTPUT_CAMERAS=str(tmp_path / "cameras.csv"))
+    lo, hi = chi2.ppf([0.0005, 0.9995], res["DOF"])
+    assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
+    rows = {r["parameter"]: r for r in layer_rows(res["OUTPUT_CAMERAS"])[0]}
+    for c in "xyz":
+        r = rows[f"boresight_{c}"]
+        assert r["unit"] == "deg" and abs(float(r["value"]) - float(truth[f"boresight_{c}"])) < 4 * float(r["sd"])
+    report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "GNSS corrections per strip (estimated)" in report and report.count("drift_U") == 3
+    plain = adjust(run, sim, tmp_path / "plain", CAMERAS=sim["OUTPUT_TRUE_CAMERA"])
+    assert plain["SIGMA0"] ** 2 * plain["DOF"] > chi2.ppf(0.9995, plain["DOF"])
