@@ -38,4 +38,7 @@ def spec(name, seed=1):
 
 
 CALIBRATION = dict(distortion_model="brown", distortion=(1e-8, 0.0, 0.0, 1e-7, -1e-7),
-                   principal_point=(0.010, -0.010), focal_error=0.020, calibrate="all")
+                   principal_point=(0.010, -0.010), focal_error=0.020, calibrate="all",
+                   gnss_strip_shift=0.3)
+# what build_problem is told for a case (its GNSS corrections per strip)
+BUILD = {"20x50+gnss+calibration": {"gnss_corrections": "shift"}}

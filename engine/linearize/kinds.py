@@ -214,7 +214,7 @@ class ImuAttitudes:
         if params is None:
             return residual, jac, None
         jt = np.zeros((len(j), 3, params.size))
-        for i in range(3):
+        for i in range(3 if t_inv is not None else 0):
             col = params.mount_column[cam, 3 + i]
             k = np.flatnonzero(col >= 0)
             jt[k, :, col[k]] = t_inv[k, :, i]

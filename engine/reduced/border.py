@@ -25,7 +25,8 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..errors import SingularSystemError
 
-CHUNK = 200_000     # rays per batched product (bounds the (chunk, 6, g) temporaries)
+CHUNK = 50_000      # rays per batched product (bounds the (chunk, 6, g) temporaries)
+GROUP_ROWS = 2e7    # doubles of the gathered K per batched product of a point group
 
 
 @dataclass
@@ -34,7 +35,8 @@ class BorderNormals:
     N: np.ndarray        # (g, g) E' P E + prior weights
     g: np.ndarray        # (g,) E' P l + prior terms
     U: np.ndarray        # (n, 6, g) photo couplings B' P E
-    V: np.ndarray        # (m, 3, g) point couplings C' P E (zero rows at fixed components)
+    V: np.ndarray        # (m, 3, gc) point couplings C' P E with the camera parameters (the
+    #                      first gc columns; the others couple to photos only), zero at fixed components
     cost: float          # the priors' share of v'Pv
 
 
@@ -46,6 +48,7 @@ class BorderLayout:
 
     def __init__(self, params, ray_photo, ray_point, ray_camera, n_photos, n_points):
         self.g = params.size
+        self.gc = params.n_camera
         self.n, self.m, self.k = n_photos, n_points, len(ray_photo)
         self.ray_photo, self.ray_point = ray_photo, ray_point
         self.cameras = []
@@ -82,7 +85,7 @@ def border_normals(lin, params, theta, layout, fixed, structure):
     the diagonal and (start - theta)/sigma^2 to the right-hand side."""
     g, n, m = layout.g, layout.n, layout.m
     N, gt = np.zeros((g, g)), np.zeros(g)
-    U, V = np.zeros((n, 6, g)), np.zeros((m, 3, g))
+    U, V = np.zeros((n, 6, g)), np.zeros((m, 3, layout.gc))
     sw = np.sqrt(lin.weight)
     b, c = lin.jac_photo * sw[:, :, None], lin.jac_point * sw[:, :, None]
     for rays, local, cols in layout.cameras:
@@ -113,7 +116,7 @@ def border_normals(lin, params, theta, layout, fixed, structure):
 @dataclass
 class ReducedBorder:
     """The border after the points' elimination: S_xθ (ordered, 6n x g), S_θθ, r_θ, and the
-    points' Y_θ = V^-1 V_θ (m, 3, g) for back-substitution and covariances."""
+    points' Y_θ = V^-1 V_θ (m, 3, gc) for back-substitution and covariances."""
     S_x: np.ndarray
     S_t: np.ndarray
     r_t: np.ndarray
@@ -122,19 +125,26 @@ class ReducedBorder:
 
 def reduce_border(structure, normals, bn, v_inv, layout, damping=0.0):
     """:class:`ReducedBorder`: S_xθ = U_θ - W V^-1 V_θ (per ray W_jp Y_p summed per photo),
-    S_θθ = N_θθ - V_θ' V^-1 V_θ, r_θ = g_θ - V_θ' V^-1 g_p; ``damping`` multiplies the
-    diagonal of N_θθ by (1 + lambda) as the solver does the photos' and points'."""
-    Y = np.matmul(v_inv, bn.V)                                        # (m, 3, g)
-    g = bn.N.shape[0]
+    S_θθ = N_θθ - V_θ' V^-1 V_θ, r_θ = g_θ - V_θ' V^-1 g_p, the point terms on the camera
+    columns only; ``damping`` multiplies the diagonal of N_θθ by (1 + lambda) as the solver
+    does the photos' and points'."""
+    Y = np.matmul(v_inv, bn.V)                                        # (m, 3, gc)
+    g, gc = bn.N.shape[0], bn.V.shape[2]
     S_x = bn.U.copy()
-    for a in range(0, layout.k, CHUNK):
-        s = slice(a, a + CHUNK)
-        wy = np.matmul(normals.W[s], Y[layout.ray_point[s]])           # (chunk, 6, g)
-        S_x -= _summed(layout.photo_sum[:, s], wy)
-    S_t = bn.N - np.einsum("mia,mib->ab", bn.V, Y)
+    if gc:
+        for a in range(0, layout.k, CHUNK):
+            s = slice(a, a + CHUNK)
+            w, y = normals.W[s], Y[layout.ray_point[s]]
+            # W Y per ray as three broadcast products (a batched product of 3-column
+            # matrices is slower)
+            wy = w[:, :, 0, None] * y[:, None, 0] + w[:, :, 1, None] * y[:, None, 1] + w[:, :, 2, None] * y[:, None, 2]
+            S_x[:, :, :gc] -= _summed(layout.photo_sum[:, s], wy)
+    S_t = bn.N.copy()
+    S_t[:gc, :gc] -= np.einsum("mia,mib->ab", bn.V, Y)
     if damping:
         S_t[np.arange(g), np.arange(g)] += damping * np.diag(bn.N)
-    r_t = bn.g - np.einsum("mia,mi->a", Y, normals.g_point)
+    r_t = bn.g.copy()
+    r_t[:gc] -= np.einsum("mia,mi->a", Y, normals.g_point)
     return ReducedBorder(structure.to_ordered(S_x), S_t, r_t, Y)
 
 
@@ -195,15 +205,21 @@ class Border:
     def __init__(self, structure, solution, reduced, W, layout):
         self.Q = solution.inverse()                                   # C^-1
         self.H_photo = structure.from_ordered(solution.K)             # (n, 6, g)
+        # sum_j W_jp' K_j per point: one batched product per group of points with the same
+        # number of rays, over the (6 n_rays) stacked rows
         g = self.Q.shape[0]
-        ray_photo, ray_point = layout.ray_photo, layout.ray_point
-        wk = np.zeros((layout.m, 3, g))
-        for a in range(0, layout.k, CHUNK):
-            s = slice(a, a + CHUNK)
-            wk += _summed(layout.point_sum[:, s],
-                          np.matmul(np.swapaxes(W[s], 1, 2), self.H_photo[ray_photo[s]]))    # (chunk, 3, g)
-        # H_p = V_p^-1 (V_θp - sum_j W_jp' K_j) = Y_p - V_p^-1 (sum_j W_jp' K_j)
-        self._wk = wk
+        ray_photo = layout.ray_photo
+        self._wk = np.zeros((layout.m, 3, g))
+        for grp in structure.groups:
+            step = max(1, int(GROUP_ROWS // (6 * grp.n * max(g, 1))))
+            for a in range(0, len(grp.points), step):
+                rays = grp.rays[a:a + step]
+                P = len(rays)
+                w = W[rays].reshape(P, 6 * grp.n, 3)
+                k = self.H_photo[ray_photo[rays]].reshape(P, 6 * grp.n, g)
+                self._wk[grp.points[a:a + step]] = np.matmul(np.swapaxes(w, 1, 2), k)
+        # H_p = V_p^-1 (V_θp - sum_j W_jp' K_j) = Y_p - V_p^-1 (sum_j W_jp' K_j), Y_p on the
+        # camera columns only
         self._Y = reduced.Y
         self.H_point = None
         try:
@@ -214,7 +230,8 @@ class Border:
 
     def set_point_inverses(self, v_inv):
         """H_p of every point, with its V_p^-1 (m, 3, 3)."""
-        self.H_point = self._Y - np.matmul(v_inv, self._wk)
+        self.H_point = -np.matmul(v_inv, self._wk)
+        self.H_point[:, :, :self._Y.shape[2]] += self._Y
         return self
 
     def photo_terms(self):

@@ -292,7 +292,8 @@ def _step(problem, setup, normals, damping):
         reduced = reduce_border(structure, blocks, normals.border, v_inv[0], setup.layout, damping)
         solution = factor_border(factor.solve, reduced, setup.params.names)
         dx, d_theta = solve_bordered(factor.solve, reduced, rhs, solution)
-        blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta))
+        gc = normals.border.V.shape[2]          # the points couple to the camera columns only
+        blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta[:gc]))
     dx_photo = structure.from_ordered(dx)
     dx_point, dx_sets = back_substitute(blocks, v_inv, dx_photo, rays.photo, structure, problem.n_sets)
     return _Step(factor, v_inv, dx_photo, dx_point, dx_sets, d_theta, reduced, solution)

@@ -361,3 +361,11 @@ def test_flight_with_global_unknowns_equals_the_dense_solution():
         q = 3 * len(lin.photo_obs[name].photo)
         np.testing.assert_allclose(stats.photo[name]["r"], red[start:start + q].reshape(-1, 3), rtol=1e-6, atol=1e-9)
         start += q
+
+
+def test_camera_calibration_with_gnss_and_imu_but_no_boresight():
+    """The IMU linearized with global unknowns none of which is its boresight (a calibrated
+    camera, GNSS shifts per strip): the adjustment runs, the IMU rows have no border columns."""
+    sim, p = _flight(3, "focal", "shift", strips=2, photos_per_strip=4, points_per_photo=15, boresight=(0, 0, 0))
+    r = adjust(p)
+    assert r.params.size == 1 + 2 * 3 and np.all(r.linearization.photo_obs["imu"].jac_theta == 0)

@@ -1,0 +1,55 @@
+"""Self-calibration with GNSS and IMU on the 1000-photo block (issue 12): one camera with its
+10 parameters (focal x0 y0 k1 k2 k3 p1 p2 b1 b2) estimated, GNSS on every photo with a shift per
+strip (20 strips: 60 more global unknowns), IMU on every photo; against the same block without
+them (the plain block) and the same block with GNSS and IMU but the camera held and no strip
+shifts, in the same run, alternating, each to convergence with all covariances.
+
+    /usr/bin/python3 benchmarks/bench_calibration.py [--repeat N]
+"""
+import argparse
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+sys.path.insert(0, os.path.dirname(HERE))
+
+from cases import BUILD, spec  # noqa: E402
+from engine.problem.build import build_problem, tables_from_simulation  # noqa: E402
+from engine.simulate import simulate_block  # noqa: E402
+from engine.solve.solver import adjust  # noqa: E402
+
+CASES = ("20x50", "20x50+gnss", "20x50+gnss+calibration")
+
+
+def problem(name):
+    t = tables_from_simulation(simulate_block(spec(name)))
+    return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                         crs="EPSG:32632", **BUILD.get(name, {}))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    problems = {name: problem(name) for name in CASES}
+    best = {name: float("inf") for name in CASES}
+    for _ in range(args.repeat):
+        for name in CASES:
+            t0 = time.perf_counter()
+            r = adjust(problems[name])
+            seconds = time.perf_counter() - t0
+            best[name] = min(best[name], seconds)
+            g = r.params.size if r.params is not None else 0
+            print(f"{name}: {seconds:.2f} s, {len(r.iterations)} iterations, sigma0 {r.sigma0:.4f}, "
+                  f"{g} global unknowns, " + ", ".join(f"{k} {v:.2f}" for k, v in r.timings.items()),
+                  flush=True)
+    cal = best["20x50+gnss+calibration"]
+    print(f"best of {args.repeat}: " + ", ".join(f"{k} {v:.2f} s" for k, v in best.items()))
+    print(f"ratio to the plain block {cal / best['20x50']:.2f}, to the block with GNSS and IMU "
+          f"{cal / best['20x50+gnss']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
