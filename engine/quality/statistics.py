@@ -80,9 +80,11 @@ def ray_cofactors(problem, result, q_jp=None):
         q_jp = Marginals.of_result(result).photo_point(rays.photo)
     aqa = ray_cofactor(lin.jac_photo, lin.jac_point, result.photo_cov[rays.photo] / scale,
                        result.point_cov[rays.point] / scale, q_jp)
-    if getattr(result, "border", None) is not None:     # the camera parameters' own terms
-        E = ray_columns(lin.jac_camera, result.params, problem.photos.camera[rays.photo])
-        aqa = aqa + result.border.ray_terms(lin.jac_photo, lin.jac_point, E, rays.photo, rays.point)
+    if getattr(result, "border", None) is not None:     # the global unknowns' own terms
+        cam = problem.photos.camera[rays.photo]
+        aqa = aqa + result.border.ray_terms(
+            lin.jac_photo, lin.jac_point, lambda s: ray_columns(lin.jac_camera[s], result.params, cam[s]),
+            rays.photo, rays.point)
     return aqa
 
 

@@ -262,15 +262,17 @@ class Border:
         jq = np.matmul(Jt, self.Q)
         return np.einsum("qrg,qrg->qr", jq, Jt) - 2.0 * np.einsum("qrg,qrg->qr", jq, t)
 
-    def ray_terms(self, B, C, E, ray_photo, ray_point):
-        """(k, 2, 2) what the camera parameters add to a ray's A Q A' beyond the photo, point and
-        cross cofactors (each with its rank-g term already): with T = B H_j + C H_p,
+    def ray_terms(self, B, C, E_of, ray_photo, ray_point):
+        """(k, 2, 2) what the global unknowns add to a ray's A Q A' beyond the photo, point and
+        cross cofactors (each with its rank-g term already): with T = B H_j + C H_p and E the
+        rays' Jacobians by the global unknowns (``E_of(rays)``, (r, 2, g), asked for chunks),
             E C^-1 E' - T C^-1 E' - E C^-1 T'."""
         out = np.empty((len(ray_photo), 2, 2))
         for a in range(0, len(ray_photo), CHUNK):
             s = slice(a, a + CHUNK)
             t = np.matmul(B[s], self.H_photo[ray_photo[s]]) + np.matmul(C[s], self.H_point[ray_point[s]])
-            eq = np.matmul(E[s], self.Q)                               # (k, 2, g)
+            E = E_of(s)
+            eq = np.matmul(E, self.Q)                                  # (k, 2, g)
             te = np.matmul(eq, np.swapaxes(t, 1, 2))                   # E Q T'
-            out[s] = np.matmul(eq, np.swapaxes(E[s], 1, 2)) - te - np.swapaxes(te, 1, 2)
+            out[s] = np.matmul(eq, np.swapaxes(E, 1, 2)) - te - np.swapaxes(te, 1, 2)
         return out

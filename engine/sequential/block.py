@@ -25,13 +25,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import UndeterminedError
 from ..marginals.covariance import slot_blocks
 from ..marginals.marginals import Marginals
 from ..problem.model import KIND_COMPONENTS
 from ..reduced.schur import reduce_points, reduced_rhs
 from ..solve.solver import SolverOptions, adjust, apply_step
 from . import networks
+from .border_update import BorderLost, SequentialBorder
 from .cofactors import SequentialCofactors
 from .factor import UpdatedFactor
 from .linear_update import Switch, UpdateReport, apply_linear, update_points
@@ -51,10 +52,6 @@ class SequentialBlock:
     cofactors ``cofactors`` (:class:`engine.sequential.cofactors.SequentialCofactors`)."""
 
     def __init__(self, problem, result, options=None):
-        if getattr(result, "params", None) is not None:
-            raise InputError("CAMERAS", "sequential updates of a block with calibrated cameras are "
-                             "not supported yet (the calibrate field): adjust it anew after a change, "
-                             "or hold the cameras at their calibrated values")
         self.options = options or SolverOptions()
         self._keys = None              # engine.problem.keys.key_index of the problem, when asked
         self._rebase(problem, result)
@@ -86,18 +83,24 @@ class SequentialBlock:
         self.factor = UpdatedFactor(result.factor, st.size)
         z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
         scale = result.variance_factor if result.variance_factor else 1.0
+        q_photo, q_point = result.photo_cov / scale, result.point_cov / scale
+        if result.border is not None:      # the chain keeps the cofactors of S^-1 current: no border terms
+            q_photo, q_point = q_photo - result.border.photo_terms(), q_point - result.border.point_terms()
         self.cofactors = SequentialCofactors(
-            result.photo_cov / scale, result.point_cov / scale,
+            q_photo, q_point,
             (result.orient_sd ** 2 / scale) if result.orient_sd is not None else np.zeros(0),
             None if z is None else slot_blocks(st, z).copy())
         self.rhs = reduced_rhs(st, self.normals, (self.v_inv, self.vc_inv), rays.point, st.singles & ~self.left)
-        self.dx_photo = st.from_ordered(self.solve(self.rhs))
+        self.border = SequentialBorder(self, result) if result.params is not None else None
+        self.dx_photo = st.from_ordered(self.solve_photos())
         # Y_a = W_a V_p^-1; points of networks go with their networks
         self.couplings = np.matmul(self.normals.W, self.v_inv[rays.point])
         self.couplings[self.in_cluster[rays.point]] = 0.0
         self.coupling_operator = CouplingOperator(problem, st, self.index, self.couplings, m, n)
         self._point_constants()
         self.lpl = nm.cost                          # l'Pl of the active observations at the base
+        if self.border is not None:                 # and of the priors of the global unknowns
+            self.lpl += self.border.prior_lpl
         self.n_obs, self.n_unk = result.n_observations, result.n_unknowns
         update_points(self)
 
@@ -116,6 +119,13 @@ class SequentialBlock:
         """S^-1 b for the current reduced camera system (the factor and its chain of
         sequential corrections), b ordered as the reduced system, (6n,) or (6n, q)."""
         return self.factor.solve(b)
+
+    def solve_photos(self):
+        """The photos' corrections (ordered) of the current system: S^-1 r, or with global
+        unknowns the arrowhead's (engine.sequential.border_update)."""
+        if self.border is None:
+            return self.solve(self.rhs)
+        return self.border.solve(self)[0]
 
     def update(self, rays_on=(), rays_off=(), control_on=(), control_off=(), geodetic_on=(),
                geodetic_off=(), relinearize=0, drop_undetermined=False, extra_changes=(), gnss_on=(),
@@ -142,10 +152,22 @@ class SequentialBlock:
                 raise
             report.seconds = time.perf_counter() - t0
             return report
-        apply_linear(self, sw, points, geodetic, report, drop_undetermined, extra_changes)
+        try:
+            apply_linear(self, sw, points, geodetic, report, drop_undetermined, extra_changes)
+        except BorderLost as exc:     # the global unknowns lost: switch back
+            self._switch_back(sw, geodetic, drop_undetermined)
+            raise UndeterminedError(f"{exc} The update was not applied.") from None
         self._refactor_if_needed(report, relinearize)
         report.seconds = time.perf_counter() - t0
         return report
+
+    def _switch_back(self, sw, geodetic, drop_undetermined):
+        """Undo a switch that apply_linear committed (its inverse, as a linear update)."""
+        back = Switch(sw.rays_off, sw.rays_on, sw.control_off, sw.control_on, sw.geodetic_off, sw.geodetic_on,
+                      sw.gnss_off, sw.gnss_on, sw.imu_off, sw.imu_on)
+        geodetic_back = ([], 0.0) if not len(sw.geodetic_on) + len(sw.geodetic_off) else \
+            networks.geodetic_changes(self, back.geodetic_on, back.geodetic_off)
+        apply_linear(self, back, back.points(self.problem), geodetic_back, UpdateReport(), True, ())
 
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
         """:meth:`update` by observation keys (engine.problem.keys): ``off`` switched off, ``on``
@@ -175,7 +197,7 @@ class SequentialBlock:
         new = extend_problem(self.problem, rays, control, photos)
         self._keys = None
         try:
-            if self.structure.cluster_groups:
+            if self.structure.cluster_groups or self.border is not None:
                 return self._add_by_readjusting(new, relinearize)
             extra = grow_photos(self, new.photos, new.rays) if len(new.photos) else []
             grow(self, m_old, new.rays, new.control)
@@ -195,8 +217,10 @@ class SequentialBlock:
 
     def track_ray_cofactors(self, aqa):
         """Keep the rays' A Q A' (k, 2, 2) current through the updates from ``aqa`` (those of
-        the current adjustment, engine.quality.statistics.ray_cofactors), or stop (None)."""
-        self.cofactors.rays = aqa
+        the current adjustment, engine.quality.statistics.ray_cofactors), or stop (None). Not
+        with global unknowns (their rank-g terms change with every update): then the statistics
+        recompute them from the result."""
+        self.cofactors.rays = aqa if self.border is None else None
 
     @property
     def ray_cofactors(self):
@@ -208,14 +232,21 @@ class SequentialBlock:
         photo (6x6), by index."""
         factor = self._variance_factor()[0]
         q = self.cofactors.point[point] if point is not None else self.cofactors.photo[photo]
+        if self.border is not None:
+            terms = self.border.covariance_terms(self)
+            q = q + (terms.point_terms()[point] if point is not None else terms.photo_terms()[photo])
         return factor * q
 
     def drift(self):
-        """|S dx - r| / |r| of the photo corrections against the current reduced system: how
-        far the chain of corrections has drifted from the system it stands for."""
+        """|S dx - r| / |r| (with global unknowns |S dx + S_xθ dθ - r| / |r|) of the photo
+        corrections against the current reduced system: how far the chain of corrections has
+        drifted from the system it stands for."""
         x = self.structure.to_ordered(self.dx_photo)
         scale = max(float(np.linalg.norm(self.rhs)), 1e-300)
-        return float(np.linalg.norm(self.factor.multiply(x) - self.rhs)) / scale
+        r = self.factor.multiply(x) - self.rhs
+        if self.border is not None:       # the photos' rows of the arrowhead: S dx + S_xθ dθ = r
+            r = r + self.border.S_x @ self.border.d_theta
+        return float(np.linalg.norm(r)) / scale
 
     # -- what cannot be a linear update ---------------------------------------------------------
     def _readjust_reason(self, sw, geodetic):
@@ -324,7 +355,7 @@ class SequentialBlock:
     def state(self):
         lin = self.lin
         s = apply_step(self.base.state, lin.photo_level, lin.point_level, self.dx_photo,
-                       self.dx_point, self.dx_sets)
+                       self.dx_point, self.dx_sets, None if self.border is None else self.border.d_theta)
         s.points[self.left] = np.nan
         return s
 
@@ -364,13 +395,22 @@ class SequentialBlock:
         if self.lin.photo_obs:     # l - J dx of the photos' observations
             photo_res = {kind: obs.residual - np.einsum("kij,kj->ki", obs.jacobian, self.dx_photo[obs.photo])
                          for kind, obs in self.lin.photo_obs.items()}
+        border = dict(photo_cov=factor * cof.photo, point_cov=factor * cof.point)
+        if self.border is not None:     # the global unknowns: their corrections and rank-g terms
+            ray_e, photo_e = self.border.ray_corrections(self)
+            ray_res = ray_res - ray_e
+            for kind, e in photo_e.items():
+                photo_res[kind] = photo_res[kind] - e
+            terms = self.border.covariance_terms(self)
+            point_q = cof.point + terms.point_terms()
+            border = dict(border=terms, theta_cov=factor * terms.Q, photo_cov=factor * (cof.photo + terms.photo_terms()),
+                          point_cov=factor * point_q)
         return replace(
-            self.base, state=self.state(), photo_cov=factor * cof.photo, point_cov=factor * cof.point,
-            photo_residual=photo_res,
+            self.base, state=self.state(), photo_residual=photo_res,
             ray_residual=ray_res, control_residual=ctrl_res, sigma0=self.sigma0, dof=self.dof,
             n_observations=self.n_obs, n_unknowns=self.n_unk, fixed=self.fixed.copy(),
             absent=self.left.copy(), normals=replace(self.normals), inverses=(self.v_inv, self.vc_inv),
             slot_inverse=cof.slots if self.statistics_current else None,
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
-            geodetic_residual=geo_res)
+            geodetic_residual=geo_res, **border)
 

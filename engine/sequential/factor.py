@@ -79,7 +79,8 @@ class UpdatedFactor:
         y = self.base.multiply(x[:self.size])
         for layer in self.chain:
             if isinstance(layer, WoodburyCorrection):
-                y = y + layer.U @ (layer.lam * (layer.U.T @ x[:len(layer.U)]))
+                lam = layer.lam.reshape((-1,) + (1,) * (np.ndim(x) - 1))     # x (n,) or (n, q)
+                y = y + layer.U @ (lam * (layer.U.T @ x[:len(layer.U)]))
             else:
                 y = np.concatenate([y, layer.c @ x[len(y):len(y) + len(layer.c)]])
         return y

@@ -114,6 +114,7 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     points = points[~block.in_cluster[points]]
     old = {p: _part(block, p) for p in np.r_[points, net]}
     photo_old = [photo_part(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()]
+    flags_old = {kind: getattr(prob, kind).active.copy() for kind in sw.photo_switches()}
     sw.apply(prob)
     new = {p: _part(block, p) for p in np.r_[points, net]}
     photo_new = [photo_part(block, kind, np.r_[on, off]) for kind, (on, off) in sw.photo_switches().items()]
@@ -143,12 +144,18 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
     networks.commit_networks(block, updates, geodetic_lpl, len(sw.geodetic_on) - len(sw.geodetic_off),
                              net, old, new)
     commit_points(block, points, old, new)
+    if block.border is not None:
+        block.border.change_points(block, points, old, new)
+        for kind, (on, off) in sw.photo_switches().items():
+            rows, obs = np.r_[on, off].astype(np.int64), getattr(prob, kind)
+            change = (obs.active[rows].astype(float) - flags_old[kind][rows])[:, None] / obs.sigma[rows] ** 2
+            block.border.change_photo_observations(block, kind, rows, change)
     for a, b in zip(photo_old, photo_new):
         block.normals.U[a.photos] += b.U - a.U
         block.normals.g_photo[a.photos] += b.g_photo - a.g_photo
         block.lpl += b.lpl - a.lpl
         block.n_obs += b.n_obs - a.n_obs
-    block.dx_photo = block.structure.from_ordered(block.solve(block.rhs))
+    block.dx_photo = block.structure.from_ordered(block.solve_photos())
     if correction is not None:
         block.cofactors.downdate_untouched(block, correction)
     update_points(block)
@@ -250,8 +257,12 @@ def update_points(block):
         # dx_p = V_p^-1 g_p - sum_a Y_a' dx_j(a): one sparse product
         block.dx_point = block.v_inv_g - (block.coupling_operator @ x).reshape(block.m, 3)
         block.dx_sets = np.zeros(block.problem.n_sets)
+    vpv = block.lpl - block.rhs @ x - block.eliminated_cost
+    if block.border is not None:       # the global unknowns: - Y_p d_theta, and r_theta' d_theta
+        block.dx_point -= block.border.point_correction()
+        vpv -= block.border.r_t @ block.border.d_theta
     block.dx_point[block.left] = 0.0
-    block.vpv = float(block.lpl - block.rhs @ x - block.eliminated_cost)
+    block.vpv = float(vpv)
 
 
 def _idx(values):

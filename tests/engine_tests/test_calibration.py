@@ -369,3 +369,100 @@ def test_camera_calibration_with_gnss_and_imu_but_no_boresight():
     sim, p = _flight(3, "focal", "shift", strips=2, photos_per_strip=4, points_per_photo=15, boresight=(0, 0, 0))
     r = adjust(p)
     assert r.params.size == 1 + 2 * 3 and np.all(r.linearization.photo_obs["imu"].jac_theta == 0)
+
+
+def _same(res, ref, theta_sd=0.01):
+    """The sequential result equals a fresh adjustment: points and photos 0.1 mm, their and the
+    global unknowns' sigmas 0.1 %, the global unknowns within 1 % of their sigma, sigma0 1e-6."""
+    sd = lambda c: np.sqrt(np.einsum("mii->mi", c))      # noqa: E731
+    assert res.dof == ref.dof and abs(res.sigma0 / ref.sigma0 - 1) < 1e-6
+    assert np.abs(res.state.points - ref.state.points).max() < 1e-4
+    assert np.abs(res.state.centres - ref.state.centres).max() < 1e-4
+    s_theta = np.sqrt(np.diag(ref.theta_cov))
+    assert np.abs((res.state.theta - ref.state.theta) / s_theta).max() < theta_sd
+    assert np.abs(np.sqrt(np.diag(res.theta_cov)) / s_theta - 1).max() < 1e-3
+    for a, b in ((res.point_cov, ref.point_cov), (res.photo_cov, ref.photo_cov)):
+        assert np.nanmax(np.abs(sd(a) / sd(b) - 1)) < 1e-3
+
+
+def test_sequential_switches_with_self_calibration_equal_fresh_adjustments():
+    """A calibrated camera (focal x0 y0 k1 k2 p1 p2), the boresight and GNSS shifts and drifts
+    per strip: a GNSS observation, an IMU observation and an image measurement switched off by
+    key, then two of them on again, as the Observations panel does (a linear update and one
+    Gauss-Newton iteration): equal to fresh adjustments, and so are the statistics."""
+    from engine.sequential.block import SequentialBlock
+    sim, p = _flight(2, "focal x0 y0 k1 k2 p1 p2 boresight", "shift_drift", points_per_photo=30)
+    r = adjust(p)
+    seq = SequentialBlock(p, r)
+    ray = 100
+    keys = ["GNSS:S2_004", "IMU:S1_005", f"{p.photos.ids[p.rays.photo[ray]]}/{p.points.ids[p.rays.point[ray]]}"]
+    for change in (dict(off=keys), dict(on=keys[1:])):
+        seq.switch(relinearize=1, **change)
+        res = seq.result()
+        ref = adjust(p, start=r.state)
+        _same(res, ref)
+        s_res, s_ref = observation_statistics(p, res), observation_statistics(p, ref)
+        np.testing.assert_allclose(s_res.ray_r, s_ref.ray_r, atol=1e-3)
+        np.testing.assert_allclose(s_res.photo["gnss"]["r"], s_ref.photo["gnss"]["r"], atol=1e-3)
+    assert not p.gnss.active[3 + 8] and p.imu.active[4] and p.rays.active[ray]
+
+
+def test_linear_update_with_a_border_is_the_exact_step_at_the_base():
+    """Without relinearizing, an update of a block with global unknowns is the Gauss-Newton
+    step at the base linearization with the new observations (the batch solver's step from the
+    base state): the same corrections of the global unknowns and of the points, and sigma0 of
+    the same linearized problem; the change of the strips' GNSS corrections then is far larger
+    than the nonlinearity (0.3 mm on the centres) that one more iteration removes."""
+    from engine.sequential.block import SequentialBlock
+    from engine.solve.solver import _Normals, _linearize, _set_up, _step
+    sim, p = _flight(2, "focal x0 y0 k1 k2 p1 p2 boresight", "shift_drift", points_per_photo=30)
+    r = adjust(p)
+    seq = SequentialBlock(p, r)
+    report = seq.update(gnss_off=[11], imu_off=[4], rays_off=[100])
+    assert report.method == "sequential" and report.rank > 0
+    setup = _set_up(p, r.state)
+    lin = _linearize(p, r.state, setup)
+    step = _step(p, setup, _Normals(p, setup, lin, None, r.state.theta), 0.0)
+    scale = np.abs(step.d_theta).max()
+    assert np.abs(seq.border.d_theta - step.d_theta).max() < 1e-8 * scale
+    assert np.abs(seq.dx_point - step.dx_point).max() < 1e-8
+    assert np.abs(seq.dx_photo - step.dx_photo).max() < 1e-8
+
+
+def test_switching_off_what_determines_a_global_unknown_is_refused_unchanged():
+    """Every GNSS observation of a strip off: its shift and drift are left without observations;
+    the update is refused (UndeterminedError naming them) and the block is as it was."""
+    from engine.errors import UndeterminedError
+    from engine.sequential.block import SequentialBlock
+    sim, p = _flight(3, "focal", "shift_drift", strips=2, photos_per_strip=5, points_per_photo=20)
+    seq = SequentialBlock(p, adjust(p))
+    before = seq.result()
+    strip_one = np.flatnonzero(p.photos.strip[p.gnss.photo] == "S1")
+    with pytest.raises(UndeterminedError, match="S1:"):
+        seq.update(gnss_off=strip_one)
+    assert p.gnss.active.all()
+    after = seq.result()
+    assert np.abs(after.state.theta - before.state.theta).max() < 1e-9
+    assert abs(after.sigma0 - before.sigma0) < 1e-9
+
+
+def test_calibrated_block_travels_in_the_state_file(tmp_path):
+    """save_state / restore: the restored block's result equals the adjustment it was saved
+    from (global unknowns and their sigmas), and it updates sequentially."""
+    from engine.files.state_file import load_state, save_state, state_problem
+    from engine.sequential.restore import restore
+    sim, p = _flight(4, "focal x0 y0 boresight", "shift", strips=2, photos_per_strip=5, points_per_photo=20)
+    r = adjust(p)
+    path = str(tmp_path / "cal.seqstate")
+    save_state(path, p, r.state)
+    data = load_state(path)
+    seq = restore(state_problem(data), data)
+    res = seq.result()
+    # the restore confirms the state by one Gauss-Newton iteration: the same minimum within
+    # the stopping rule, far inside the sigmas
+    sd = np.sqrt(np.diag(r.theta_cov))
+    assert np.abs((res.state.theta - r.state.theta) / sd).max() < 1e-3
+    assert np.abs(np.sqrt(np.diag(res.theta_cov)) / sd - 1).max() < 1e-4
+    assert seq.problem.gnss_corrections == "shift" and seq.problem.cameras.calibrate.sum() == 6
+    seq.switch(off=["GNSS:S1_002"], relinearize=0)
+    assert not seq.problem.gnss.active[1]

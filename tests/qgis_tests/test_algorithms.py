@@ -497,8 +497,8 @@ def test_self_calibration_from_simulation_to_adjustment(run, tmp_path):
     """simulateblock with a distorted lens, a principal point offset and a focal length error,
     CALIBRATE naming them; blockadjustment estimates them: every estimated parameter of the
     cameras output within 4 of its standard deviations of the true camera, sigma0 within its
-    chi-square bounds, the report with the calibration and its correlation matrix; a
-    sequential update of that state is refused with a message, not a traceback."""
+    chi-square bounds, the report with the calibration and its correlation matrix; the state
+    updated sequentially (one measurement off) keeps the calibration, two fewer dof."""
     sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
                    RELIEF=150, DISTORTION_MODEL=1, K1=1e-8, P1=1e-7, P2=-1e-7, PRINCIPAL_POINT_X=0.010,
                    PRINCIPAL_POINT_Y=-0.010, FOCAL_ERROR=0.020, CALIBRATE="focal x0 y0 k1 p1 p2",
@@ -518,10 +518,16 @@ def test_self_calibration_from_simulation_to_adjustment(run, tmp_path):
         assert abs(float(r["value"]) - float(truth[column.get(name, name)])) < 4 * float(r["sd"]), name
     report = Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert "Cameras (self-calibrated)" in report and "Correlations of the camera parameters" in report
-    from qgis.core import QgsProcessingException
-    with pytest.raises(QgsProcessingException, match="CAMERAS.*calibrated cameras are not supported yet"):
-        run("seqadjust:updateadjustment", {"STATE": state, "DEACTIVATE": "S1_001/P1",
-                                           "OUTPUT_POINTS": str(tmp_path / "u.gpkg")})
+    many = {str(r["point_id"]) for r in layer_rows(res["OUTPUT_POINTS"])[0] if int(r["n_rays"]) >= 5}
+    key = next(str(r["key"]) for r in layer_rows(res["OUTPUT_RESIDUALS"])[0]
+               if r["type"] == "image" and str(r["point_id"]) in many)
+    upd = run("seqadjust:updateadjustment", {"STATE": state, "DEACTIVATE": key,
+                                             "OUTPUT_POINTS": str(tmp_path / "u.gpkg"),
+                                             "OUTPUT_CAMERAS": str(tmp_path / "u_cameras.csv")})
+    assert upd["DOF"] == res["DOF"] - 2
+    urows = {r["parameter"]: r for r in layer_rows(upd["OUTPUT_CAMERAS"])[0]}
+    for name, r in est.items():     # one measurement of 3000 moves a parameter by a fraction of its sd
+        assert abs(float(urows[name]["value"]) - float(r["value"])) < 0.2 * float(r["sd"]), name
 
 
 def test_gnss_strip_corrections_and_boresight_from_simulation_to_adjustment(run, tmp_path):

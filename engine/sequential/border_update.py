@@ -1,0 +1,139 @@
+"""The border of the global unknowns (calibrated cameras, mounts, GNSS strip corrections) in a
+sequential block (engine.reduced.border for the batch).
+
+The reduced camera system S is updated by its Woodbury chain as without a border; the border
+blocks S_xθ (ordered, 6n x g), S_θθ and r_θ are kept as sums of the contributions of the
+points and of the photos' observations, and a switch replaces the contributions of what it
+changed: for a point p with its active rays a (camera columns only; E_a its rays' Jacobians
+by the camera parameters, Y_p = V_p^-1 V_θp),
+    S_xθ,j += B_a' P E_a - W_a Y_p (per ray, photo j(a)),   S_θθ += E' P E - V_θp' Y_p,
+    r_θ += E' P l - Y_p' g_p,
+and for a GNSS or IMU row (J by its photo, J_θ by the global unknowns, weight change dP)
+    S_xθ,j += J' dP J_θ,   S_θθ += J_θ' dP J_θ,   r_θ += J_θ' dP l.
+The solution is then the arrowhead's (engine.reduced.border.solve_bordered) with K = S^-1 S_xθ
+by the chain's solves; the cofactors the chain keeps current are those of S^-1 (without the
+border), the border's rank-g terms are added when a result is asked for.
+"""
+import numpy as np
+
+from ..errors import SingularSystemError
+from ..problem.calibration import ray_columns
+from ..reduced.border import (Border, BorderLayout, ReducedBorder, border_normals, factor_border,
+                              solve_bordered)
+
+
+class BorderLost(SingularSystemError):
+    """A switch left the global unknowns undetermined (after it was committed)."""
+
+
+class SequentialBorder:
+    """The border of a sequential block at its base linearization and its current blocks."""
+
+    def __init__(self, block, result):
+        problem = block.problem
+        rays = problem.rays
+        self.params = params = result.params
+        self.layout = BorderLayout(params, rays.photo, rays.point, problem.photos.camera[rays.photo],
+                                   block.n, block.m)
+        bn = border_normals(block.lin, params, result.state.theta, self.layout, result.fixed,
+                            block.structure)
+        from ..reduced.border import reduce_border
+        red = reduce_border(block.structure, block.normals, bn, block.v_inv, self.layout)
+        self.prior_lpl = bn.cost
+        self.V = bn.V                   # (m, 3, gc) the points' couplings to the camera columns
+        self.S_x, self.S_t, self.r_t, self.Y = red.S_x, red.S_t, red.r_t, red.Y
+        self.gc = bn.V.shape[2]
+        self.d_theta = np.zeros(params.size)
+        self.solution = None
+
+    def reduced(self):
+        return ReducedBorder(self.S_x, self.S_t, self.r_t, self.Y)
+
+    # -- contributions ---------------------------------------------------------------------
+    def point_terms(self, block, part):
+        """(photos (r,), S_xθ rows per ray (r, 6, gc), S_θθ (gc, gc), r_θ (gc,), V_θp (3, gc),
+        Y_p (3, gc)) of a point's :class:`engine.sequential.points.PointPart` (nothing when it
+        takes no part)."""
+        gc = self.gc
+        if not part.takes_part or not len(part.rays) or not gc:
+            return (np.zeros(0, dtype=np.int64), np.zeros((0, 6, gc)), np.zeros((gc, gc)), np.zeros(gc),
+                    np.zeros((3, gc)), np.zeros((3, gc)))
+        lin, problem, rays = block.lin, block.problem, part.rays
+        sw = np.sqrt(block.ray_weight[rays])[:, :, None]
+        E = ray_columns(lin.jac_camera[rays], self.params, problem.photos.camera[problem.rays.photo[rays]])
+        E = E[:, :, :gc] * sw
+        b, c = lin.jac_photo[rays] * sw, lin.jac_point[rays] * sw
+        wl = lin.residual[rays] * sw[:, :, 0]
+        u = np.matmul(np.swapaxes(b, 1, 2), E)                            # (r, 6, gc)
+        v = np.einsum("rki,rkq->iq", c, E)
+        v[part.fixed] = 0.0
+        y = np.linalg.solve(part.V, v)
+        rows = u - np.matmul(part.W, y)
+        n = np.einsum("rkp,rkq->pq", E, E) - v.T @ y
+        rt = np.einsum("rkp,rk->p", E, wl) - y.T @ part.g
+        return part.photos, rows, n, rt, v, y
+
+    def change_points(self, block, points, old, new):
+        """Replace the contributions of the changed ``points`` (their old and new PointParts)."""
+        if not self.gc or not len(points):
+            return
+        delta = np.zeros((block.n, 6, self.gc))
+        for p in points:
+            for part, sign in ((old[p], -1.0), (new[p], 1.0)):
+                photos, rows, n, rt, v, y = self.point_terms(block, part)
+                np.add.at(delta, photos, sign * rows)
+                self.S_t[:self.gc, :self.gc] += sign * n
+                self.r_t[:self.gc] += sign * rt
+            _, _, _, _, v, y = self.point_terms(block, new[p])
+            self.V[p], self.Y[p] = v, y
+        self.S_x[:, :self.gc] += block.structure.to_ordered(delta)
+
+    def change_photo_observations(self, block, kind, rows, weight_change):
+        """The contributions of the rows ``rows`` of the photos' observations ``kind`` with
+        their weights changed by ``weight_change`` (q, 3)."""
+        obs = block.lin.photo_obs[kind]
+        jt = obs.jac_theta[rows] * weight_change[:, :, None]
+        delta = np.zeros((block.n, 6, self.params.size))
+        np.add.at(delta, obs.photo[rows], np.einsum("qra,qri->qai", obs.jacobian[rows], jt))
+        self.S_x += block.structure.to_ordered(delta)
+        self.S_t += np.einsum("qri,qrj->ij", jt, obs.jac_theta[rows])
+        self.r_t += np.einsum("qri,qr->i", jt, obs.residual[rows])
+
+    # -- solution and covariances ----------------------------------------------------------------
+    def solve(self, block):
+        """(dx ordered, d_theta) of the current arrowhead system; raises SingularSystemError
+        when the global unknowns are no longer determined."""
+        red = self.reduced()
+
+        def solve(b):
+            # one step of iterative refinement: C = S_θθ - S_xθ' K cancels many digits when the
+            # global unknowns are correlated with the photos, and the chain's solves are not
+            # as exact as a fresh factor's
+            x = block.solve(b)
+            return x + block.solve(b - block.factor.multiply(x))
+        try:
+            self.solution = factor_border(solve, red, self.params.names)
+        except SingularSystemError as exc:
+            raise BorderLost(str(exc)) from None
+        dx, self.d_theta = solve_bordered(solve, red, block.rhs, self.solution)
+        return dx, self.d_theta
+
+    def point_correction(self):
+        """(m, 3) Y_p d_theta: what the global unknowns take off the points' corrections."""
+        return np.matmul(self.Y, self.d_theta[:self.gc])
+
+    def covariance_terms(self, block):
+        """The :class:`engine.reduced.border.Border` of the current system (its rank-g terms)."""
+        return Border(block.structure, self.solution, self.reduced(), block.normals.W,
+                      self.layout).set_point_inverses(block.v_inv)
+
+    def ray_corrections(self, block):
+        """(k, 2) E d_theta of the rays and {kind: (q, 3) J_θ d_theta} of the photos' observations:
+        what the global unknowns add to the predicted observations."""
+        lin, problem = block.lin, block.problem
+        photo = {kind: np.einsum("qri,i->qr", obs.jac_theta, self.d_theta)
+                 for kind, obs in (lin.photo_obs or {}).items() if obs.jac_theta is not None}
+        column = self.params.column
+        local = np.where(column >= 0, self.d_theta[np.maximum(column, 0)], 0.0)     # (c, 11)
+        cam = problem.photos.camera[problem.rays.photo]
+        return np.einsum("kri,ki->kr", lin.jac_camera, local[cam]), photo
