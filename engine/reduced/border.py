@@ -166,10 +166,11 @@ class BorderSolution:
         return cho_solve(self.chol, b / self.scale) / self.scale
 
 
-def factor_border(solve, reduced, names):
+def factor_border(solve, reduced, names, K=None):
     """:class:`BorderSolution` from ``solve(b)`` = S^-1 b (ordered; a factor's solve, or a
-    sequential block's); a singular C names the parameters the block cannot determine."""
-    K = solve(reduced.S_x)
+    sequential block's), or from K = S^-1 S_xθ when known; a singular C names the parameters
+    the block cannot determine."""
+    K = solve(reduced.S_x) if K is None else K
     C = reduced.S_t - reduced.S_x.T @ K
     C = 0.5 * (C + C.T)
     d = np.sqrt(np.abs(np.diag(C)))

@@ -11,7 +11,9 @@ by the camera parameters, Y_p = V_p^-1 V_θp),
 and for a GNSS or IMU row (J by its photo, J_θ by the global unknowns, weight change dP)
     S_xθ,j += J' dP J_θ,   S_θθ += J_θ' dP J_θ,   r_θ += J_θ' dP l.
 The solution is then the arrowhead's (engine.reduced.border.solve_bordered) with K = S^-1 S_xθ
-by the chain's solves; the cofactors the chain keeps current are those of S^-1 (without the
+kept current: a correction S+^-1 = S^-1 - K_c M^-1 K_c' of the chain takes K to
+K - K_c M^-1 (K_c' S_xθ), and only the columns of S_xθ that a switch changed are solved anew
+(a point's: the camera columns; a GNSS row's: its strip's), not all g; the cofactors the chain keeps current are those of S^-1 (without the
 border), the border's rank-g terms are added when a result is asked for.
 """
 import numpy as np
@@ -45,6 +47,9 @@ class SequentialBorder:
         self.gc = bn.V.shape[2]
         self.d_theta = np.zeros(params.size)
         self.solution = None
+        self._dSx = np.zeros_like(self.S_x)    # the switches' change of S_xθ since K was current
+        self._K = None                         # S^-1 S_xθ for the factor and chain length in _K_of
+        self._K_of = (None, 0)
 
     def reduced(self):
         return ReducedBorder(self.S_x, self.S_t, self.r_t, self.Y)
@@ -86,7 +91,7 @@ class SequentialBorder:
                 self.r_t[:self.gc] += sign * rt
             _, _, _, _, v, y = self.point_terms(block, new[p])
             self.V[p], self.Y[p] = v, y
-        self.S_x[:, :self.gc] += block.structure.to_ordered(delta)
+        self._dSx[:, :self.gc] += block.structure.to_ordered(delta)
 
     def change_photo_observations(self, block, kind, rows, weight_change):
         """The contributions of the rows ``rows`` of the photos' observations ``kind`` with
@@ -95,7 +100,7 @@ class SequentialBorder:
         jt = obs.jac_theta[rows] * weight_change[:, :, None]
         delta = np.zeros((block.n, 6, self.params.size))
         np.add.at(delta, obs.photo[rows], np.einsum("qra,qri->qai", obs.jacobian[rows], jt))
-        self.S_x += block.structure.to_ordered(delta)
+        self._dSx += block.structure.to_ordered(delta)
         self.S_t += np.einsum("qri,qrj->ij", jt, obs.jac_theta[rows])
         self.r_t += np.einsum("qri,qr->i", jt, obs.residual[rows])
 
@@ -103,20 +108,33 @@ class SequentialBorder:
     def solve(self, block):
         """(dx ordered, d_theta) of the current arrowhead system; raises SingularSystemError
         when the global unknowns are no longer determined."""
+        K = self._current_K(block)
         red = self.reduced()
-
-        def solve(b):
-            # one step of iterative refinement: C = S_θθ - S_xθ' K cancels many digits when the
-            # global unknowns are correlated with the photos, and the chain's solves are not
-            # as exact as a fresh factor's
-            x = block.solve(b)
-            return x + block.solve(b - block.factor.multiply(x))
         try:
-            self.solution = factor_border(solve, red, self.params.names)
+            self.solution = factor_border(block.solve, red, self.params.names, K)
         except SingularSystemError as exc:
             raise BorderLost(str(exc)) from None
-        dx, self.d_theta = solve_bordered(solve, red, block.rhs, self.solution)
+        dx, self.d_theta = solve_bordered(block.solve, red, block.rhs, self.solution)
         return dx, self.d_theta
+
+    def _current_K(self, block):
+        """K = S^-1 S_xθ of the current chain and S_xθ (the pending changes taken in)."""
+        factor = block.factor
+        base, done = self._K_of
+        if self._K is None or base is not factor or done > len(factor.chain):
+            self.S_x += self._dSx
+            self._dSx[:] = 0.0
+            self._K = block.solve(self.S_x)                     # from scratch: all g columns
+        else:
+            for layer in factor.chain[done:]:                   # the corrections since
+                self._K = self._K - layer.K @ (layer.m_inv @ (layer.K.T @ self.S_x))
+            changed = np.flatnonzero(np.any(self._dSx != 0.0, axis=0))
+            if len(changed):
+                self._K[:, changed] += block.solve(self._dSx[:, changed])
+                self.S_x[:, changed] += self._dSx[:, changed]
+                self._dSx[:, changed] = 0.0
+        self._K_of = (factor, len(factor.chain))
+        return self._K
 
     def point_correction(self):
         """(m, 3) Y_p d_theta: what the global unknowns take off the points' corrections."""

@@ -420,13 +420,26 @@ def test_linear_update_with_a_border_is_the_exact_step_at_the_base():
     seq = SequentialBlock(p, r)
     report = seq.update(gnss_off=[11], imu_off=[4], rays_off=[100])
     assert report.method == "sequential" and report.rank > 0
-    setup = _set_up(p, r.state)
-    lin = _linearize(p, r.state, setup)
-    step = _step(p, setup, _Normals(p, setup, lin, None, r.state.theta), 0.0)
-    scale = np.abs(step.d_theta).max()
-    assert np.abs(seq.border.d_theta - step.d_theta).max() < 1e-8 * scale
-    assert np.abs(seq.dx_point - step.dx_point).max() < 1e-8
-    assert np.abs(seq.dx_photo - step.dx_photo).max() < 1e-8
+
+    def check():
+        setup = _set_up(p, r.state)
+        lin = _linearize(p, r.state, setup)
+        step = _step(p, setup, _Normals(p, setup, lin, None, r.state.theta), 0.0)
+        scale = np.abs(step.d_theta).max()
+        assert np.abs(seq.border.d_theta - step.d_theta).max() < 1e-8 * scale
+        assert np.abs(seq.dx_point - step.dx_point).max() < 1e-8
+        assert np.abs(seq.dx_photo - step.dx_photo).max() < 1e-8
+    check()
+    # ten more updates, K carried through their corrections (not solved anew): still exact
+    rng = np.random.default_rng(5)
+    many = np.flatnonzero(np.bincount(p.rays.point)[p.rays.point] >= 5)
+    for i in range(10):
+        rays = rng.choice(many, 2, replace=False)
+        report = seq.update(rays_off=rays, gnss_on=[11] if i == 3 else (), imu_on=[4] if i == 6 else (),
+                            gnss_off=[int(rng.integers(len(p.gnss.photo)))] if i in (5, 7) else ())
+        assert report.method == "sequential"
+    assert len(seq.factor.chain) == 11          # no refactorization: K went through every one
+    check()
 
 
 def test_switching_off_what_determines_a_global_unknown_is_refused_unchanged():
