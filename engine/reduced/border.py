@@ -38,6 +38,7 @@ class BorderNormals:
     V: np.ndarray        # (m, 3, gc) point couplings C' P E with the camera parameters (the
     #                      first gc columns; the others couple to photos only), zero at fixed components
     cost: float          # the priors' share of v'Pv
+    rows: tuple = None   # the rays' whitened Jacobians (P^1/2 B, P^1/2 C), for reduce_border
 
 
 class BorderLayout:
@@ -110,7 +111,7 @@ def border_normals(lin, params, theta, layout, fixed, structure):
     d = params.start - theta
     N[np.arange(g), np.arange(g)] += pw
     gt += pw * d
-    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)))
+    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)), (b, c))
 
 
 @dataclass
@@ -129,22 +130,21 @@ def reduce_border(structure, normals, bn, v_inv, layout, damping=0.0):
     columns only; ``damping`` multiplies the diagonal of N_θθ by (1 + lambda) as the solver
     does the photos' and points'."""
     Y = np.matmul(v_inv, bn.V)                                        # (m, 3, gc)
-    g, gc = bn.N.shape[0], bn.V.shape[2]
+    g, gc, m = bn.N.shape[0], bn.V.shape[2], len(Y)
     S_x = bn.U.copy()
     if gc:
-        for a in range(0, layout.k, CHUNK):
-            s = slice(a, a + CHUNK)
-            w, y = normals.W[s], Y[layout.ray_point[s]]
-            # W Y per ray as three broadcast products (a batched product of 3-column
-            # matrices is slower)
-            wy = w[:, :, 0, None] * y[:, None, 0] + w[:, :, 1, None] * y[:, None, 1] + w[:, :, 2, None] * y[:, None, 2]
-            S_x[:, :, :gc] -= _summed(layout.photo_sum[:, s], wy)
+        # sum_a W_a Y_p(a) per photo = sum_a (P^1/2 B_a)' (P^1/2 C_a Y_p(a)): the 2-row products
+        # C_a Y_p as three broadcasts, then one batched product per photo (engine.reduced.structure)
+        b, c = bn.rows
+        y = Y[layout.ray_point]
+        cy = c[:, :, 0, None] * y[:, None, 0] + c[:, :, 1, None] * y[:, None, 1] + c[:, :, 2, None] * y[:, None, 2]
+        S_x[:, :, :gc] -= structure.cross_per_photo(b, cy)
     S_t = bn.N.copy()
-    S_t[:gc, :gc] -= np.einsum("mia,mib->ab", bn.V, Y)
+    S_t[:gc, :gc] -= bn.V.reshape(3 * m, gc).T @ Y.reshape(3 * m, gc)
     if damping:
         S_t[np.arange(g), np.arange(g)] += damping * np.diag(bn.N)
     r_t = bn.g.copy()
-    r_t[:gc] -= np.einsum("mia,mi->a", Y, normals.g_point)
+    r_t[:gc] -= Y.reshape(3 * m, gc).T @ normals.g_point.reshape(3 * m)
     return ReducedBorder(structure.to_ordered(S_x), S_t, r_t, Y)
 
 
