@@ -34,11 +34,12 @@ class BorderNormals:
     """The normal-equation blocks of the global unknowns."""
     N: np.ndarray        # (g, g) E' P E + prior weights
     g: np.ndarray        # (g,) E' P l + prior terms
-    U: np.ndarray        # (n, 6, g) photo couplings B' P E
+    U: np.ndarray        # (n, 6, g) photo couplings J' P J_θ of the photos' observations (those
+    #                      of the rays, B' P E, are formed with their reduction: reduce_border)
     V: np.ndarray        # (m, 3, gc) point couplings C' P E with the camera parameters (the
     #                      first gc columns; the others couple to photos only), zero at fixed components
     cost: float          # the priors' share of v'Pv
-    rows: tuple = None   # the rays' whitened Jacobians (P^1/2 B, P^1/2 C), for reduce_border
+    rows: tuple = None   # the rays' whitened Jacobians (P^1/2 B, P^1/2 C, P^1/2 E), for reduce_border
 
 
 class BorderLayout:
@@ -89,17 +90,16 @@ def border_normals(lin, params, theta, layout, fixed, structure):
     U, V = np.zeros((n, 6, g)), np.zeros((m, 3, layout.gc))
     sw = np.sqrt(lin.weight)
     b, c = lin.jac_photo * sw[:, :, None], lin.jac_point * sw[:, :, None]
+    gc = layout.gc
+    e = np.zeros((layout.k, 2, gc))                                    # P^1/2 E, camera columns
     for rays, local, cols in layout.cameras:
-        e = lin.jac_camera[:, :, local] * sw[:, :, None]                # (k, 2, q)
-        if not isinstance(rays, slice):                                 # this camera's rays only
-            mine = np.zeros(layout.k, dtype=bool)
-            mine[rays] = True
-            e[~mine] = 0.0
-        e2 = e.reshape(-1, len(local))
-        N[np.ix_(cols, cols)] += e2.T @ e2
-        gt[cols] += e2.T @ (lin.residual * sw).ravel()
-        U[:, :, cols] += structure.cross_per_photo(b, e)               # B' P E per photo
-        V[:, :, cols] += structure.cross_per_point(c, e)               # C' P E per point
+        # a camera's columns are consecutive (engine.problem.calibration numbers them so)
+        e[rays, :, cols[0]:cols[-1] + 1] = lin.jac_camera[rays][:, :, local] * sw[rays][:, :, None]
+    if gc:
+        e2 = e.reshape(-1, gc)
+        N[:gc, :gc] += e2.T @ e2
+        gt[:gc] += e2.T @ (lin.residual * sw).ravel()
+        V[:] = structure.cross_per_point(c, e)                         # C' P E per point
     for obs in (lin.photo_obs or {}).values():      # GNSS and IMU: lever arm, boresight, strips
         jw = obs.jac_theta * obs.weight[:, :, None]
         N += np.einsum("qri,qrj->ij", jw, obs.jac_theta)
@@ -111,7 +111,7 @@ def border_normals(lin, params, theta, layout, fixed, structure):
     d = params.start - theta
     N[np.arange(g), np.arange(g)] += pw
     gt += pw * d
-    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)), (b, c))
+    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)), (b, c, e))
 
 
 @dataclass
@@ -133,12 +133,17 @@ def reduce_border(structure, normals, bn, v_inv, layout, damping=0.0):
     g, gc, m = bn.N.shape[0], bn.V.shape[2], len(Y)
     S_x = bn.U.copy()
     if gc:
-        # sum_a W_a Y_p(a) per photo = sum_a (P^1/2 B_a)' (P^1/2 C_a Y_p(a)): the 2-row products
-        # C_a Y_p as three broadcasts, then one batched product per photo (engine.reduced.structure)
-        b, c = bn.rows
-        y = Y[layout.ray_point]
-        cy = c[:, :, 0, None] * y[:, None, 0] + c[:, :, 1, None] * y[:, None, 1] + c[:, :, 2, None] * y[:, None, 2]
-        S_x[:, :, :gc] -= structure.cross_per_photo(b, cy)
+        # U_θ - sum_a W_a Y_p(a) per photo = sum_a (P^1/2 B_a)' P^1/2 (E_a - C_a Y_p(a)): the
+        # 2-row products C_a Y_p as three broadcasts, then one batched product per photo
+        # (engine.reduced.structure)
+        b, c, e = bn.rows
+        ecy = np.empty((layout.k, 2, gc))
+        for a in range(0, layout.k, CHUNK):         # chunks: the temporaries stay small
+            s = slice(a, a + CHUNK)
+            y, cs = Y[layout.ray_point[s]], c[s]
+            ecy[s] = e[s] - (cs[:, :, 0, None] * y[:, None, 0] + cs[:, :, 1, None] * y[:, None, 1]
+                             + cs[:, :, 2, None] * y[:, None, 2])
+        S_x[:, :, :gc] += structure.cross_per_photo(b, ecy)
     S_t = bn.N.copy()
     S_t[:gc, :gc] -= bn.V.reshape(3 * m, gc).T @ Y.reshape(3 * m, gc)
     if damping:
@@ -241,9 +246,14 @@ class Border:
         return np.matmul(G, np.swapaxes(G, 1, 2))
 
     def point_terms(self):
-        """(m, 3, 3) H_p C^-1 H_p' to add to the points' cofactors."""
+        """(m, 3, 3) H_p C^-1 H_p' to add to the points' cofactors (the six products of rows of
+        G = H_p L, summed over g: faster than a batched product of 3-row matrices)."""
         G = np.matmul(self.H_point, self._root)
-        return np.matmul(G, np.swapaxes(G, 1, 2))
+        out = np.empty((len(G), 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                out[:, i, j] = out[:, j, i] = np.einsum("mg,mg->m", G[:, i], G[:, j])
+        return out
 
     def cross_terms(self, ray_photo, ray_point):
         """(k, 6, 3) H_j C^-1 H_p' to add to the rays' photo-point cross cofactors."""

@@ -158,12 +158,31 @@ def test_camera_jacobians_by_central_differences(model, calibrate):
         assert np.allclose(num, E[:, :, c], rtol=1e-5, atol=1e-6 * scale), name
 
 
-def test_calibrated_block_equals_the_dense_solution():
-    """A small calibrated block at its solution: the marginal covariances of photos, points and
-    camera parameters and the rays' redundancy numbers equal those of the dense inverse of the
-    full normal matrix (unknowns photos, points, camera parameters), and the dense gradient
-    vanishes there."""
+def _two_cameras(sim):
+    """The simulated block's photos split between two cameras of the same calibration, the
+    second calibrating fewer parameters (columns of two cameras in the border)."""
+    t = tables_from_simulation(sim)
+    cams = {k: np.r_[v, v] for k, v in t["cameras"].columns.items()}
+    cams["camera_id"] = np.array(["CAM1", "CAM2"])
+    cams["calibrate"] = np.array([cams["calibrate"][0], "focal k1"])
+    t["cameras"] = type(t["cameras"])("CAMERAS", cams)
+    ph = dict(t["photos"].columns)
+    ph["camera_id"] = np.where(np.arange(len(ph["camera_id"])) % 2, "CAM2", "CAM1")
+    t["photos"] = type(t["photos"])("PHOTOS", ph)
+    return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                         crs="EPSG:32632")
+
+
+@pytest.mark.parametrize("cameras", [1, 2])
+def test_calibrated_block_equals_the_dense_solution(cameras):
+    """A small calibrated block at its solution (one camera, or two sharing the photos): the
+    marginal covariances of photos, points and camera parameters and the rays' redundancy
+    numbers equal those of the dense inverse of the full normal matrix (unknowns photos,
+    points, camera parameters), and the dense gradient vanishes there."""
     sim, p, _ = _simulated(4, strips=2, photos_per_strip=5, points_per_photo=25)
+    if cameras == 2:
+        p = _two_cameras(sim)
+        assert global_parameters(p).size == 7 + 2
     r = adjust(p, SolverOptions(variance_factor="a-priori"))
     lin, params = r.linearization, r.params
     A, w, l, _, _, keep = dense_system(p, lin, r.fixed)
