@@ -216,10 +216,15 @@ def test_calibrated_block_equals_the_dense_solution(cameras):
 @pytest.mark.parametrize("model", ["brown", "opencv"])
 def test_simulated_calibration_recovers_the_truth(model):
     """Twelve blocks (a 20 µm focal length error, a 10 µm principal point offset, k1 1e-8 mm^-2
-    and p1, p2 1e-7 on the 230 mm format for brown; a lens of that size for opencv): the recovered camera parameters' Mahalanobis distance to the
-    truth with their covariance (a-priori variance factor) sums within the chi-square bounds of
-    12 g degrees of freedom; each block's sigma0 passes its global test."""
+    and p1, p2 1e-7 on the 230 mm format for brown; a lens of that size for opencv): the
+    recovered camera parameters' Mahalanobis distance to the truth with their covariance
+    (a-priori variance factor) sums within the chi-square bounds of 12 g degrees of freedom;
+    so do the errors of one check point per block with their covariances (their ellipses,
+    with the camera's rank-g terms; one per block, as the check points of a block share its
+    errors and are not independent); each block's sigma0 passes its global test."""
+    from engine.problem.model import KIND_CHECK
     d2, total = 0.0, 0
+    c2, n_check = 0.0, 0
     for seed in range(1, 13):
         sim, p, truth = _simulated(seed, model)
         r = adjust(p, SolverOptions(variance_factor="a-priori"))
@@ -229,8 +234,18 @@ def test_simulated_calibration_recovers_the_truth(model):
         total += params.size
         vpv = r.sigma0 ** 2 * r.dof
         assert chi2.ppf(ALPHA / 2, r.dof) < vpv < chi2.ppf(1 - ALPHA / 2, r.dof), seed
+        tp = sim["true_points"]
+        index = {pid: i for i, pid in enumerate(tp["point_id"])}
+        for i in p.control.point[p.control.kind == KIND_CHECK][seed % 4:seed % 4 + 1]:
+            t = index[p.points.ids[i]]
+            true = p.frame.to_frame(np.array([[tp["X"][t], tp["Y"][t], tp["Z"][t]]]))[0]
+            e = r.linearization.point_level[i] @ (r.state.points[i] - true)
+            c2 += e @ np.linalg.solve(r.point_cov[i], e)
+            n_check += 3
     lo, hi = chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], total)
     assert lo < d2 < hi, (d2, lo, hi)
+    lo, hi = chi2.ppf([ALPHA / 2, 1 - ALPHA / 2], n_check)
+    assert n_check == 12 * 3 and lo < c2 < hi, (c2, n_check, lo, hi)
 
 
 def test_calibrate_field_errors_name_row_and_field():
