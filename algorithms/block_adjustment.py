@@ -23,7 +23,9 @@ CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (m
                  ("x0_mm", "Principal point x0 (mm) field"), ("y0_mm", "Principal point y0 (mm) field"),
                  ("width_px", "Image width (px) field"), ("height_px", "Image height (px) field"),
                  ("pixel_size_mm", "Pixel size (mm) field"),
-                 ("distortion_model", "Lens distortion model field (brown or opencv)")] + [
+                 ("distortion_model", "Lens distortion model field (brown or opencv)"),
+                ("ap_model", "Additional parameters field (none or ebner12)"),
+                ("ap_base", "Image base of the additional parameters (mm) field")] + [
                      (k, f"Lens distortion {k} field") for k in COEFFICIENTS] + [
                      (f"lever_{c}", f"GNSS lever arm {c} (m, image axes) field") for c in "xyz"] + [
                      (f"boresight_{c}", f"IMU boresight {c} (deg, image axes) field") for c in "xyz"] + [
@@ -65,10 +67,15 @@ r&sup2; = x&#772;&sup2; + y&#772;&sup2;, the measurement corrected to x&#772; + 
 &Delta;y = y&#772;(k1 r&sup2; + k2 r&#8308; + k3 r&#8310;) + 2 p1 x&#772;y&#772; + p2(r&sup2; + 2y&#772;&sup2;); k in mm^-2, mm^-4, mm^-6, p in
 mm^-1, as DBAT's aspect) or <i>opencv</i> (the forward model of OpenCV, COLMAP, Metashape on
 normalized coordinates, y down: k1 k2 k3 p1 p2 unitless, b1 b2 Metashape's affinity and skew in
-mm), and k1, k2, k3, p1, p2, b1, b2, as (empty: 0).
+mm), and k1, k2, k3, p1, p2, b1, b2, as (empty: 0). Film and large-format cameras: ap_model
+<i>ebner12</i> with the image base ap_base (mm) adds Ebner's 12 additional parameters e1..e12
+(the orthogonal set of a 3 x 3 point grid; with X2 = x&#772;&sup2; - 2b&sup2;/3, Y2 = y&#772;&sup2; - 2b&sup2;/3:
+&Delta;x += e1 x&#772; + e2 y&#772; - 2 e3 X2 + e4 x&#772;y&#772; + e5 Y2 + e7 x&#772; Y2 + e9 y&#772; X2 + e11 X2 Y2,
+&Delta;y += -e1 y&#772; + e2 x&#772; + e3 x&#772;y&#772; - 2 e4 Y2 + e6 X2 + e8 y&#772; X2 + e10 x&#772; Y2 + e12 X2 Y2).
 <b>Self-calibration</b>: calibrate lists the parameters of the camera to estimate with the block
-(focal x0 y0 k1 k2 k3 p1 p2 b1 b2 as, space separated; pp = x0 y0, radial = k1 k2 k3, tangential =
-p1 p2, affinity = b1 b2, all = focal x0 y0 k1 k2 k3 p1 p2 b1 b2); sigma_focal, sigma_x0, ... give
+(focal x0 y0 k1 k2 k3 p1 p2 b1 b2 as e1 .. e12, space separated; pp = x0 y0, radial = k1 k2 k3,
+tangential = p1 p2, affinity = b1 b2, ebner = e1 .. e12, all = focal x0 y0 k1 k2 k3 p1 p2 b1 b2);
+sigma_focal, sigma_x0, ... give
 a-priori standard deviations (weighted calibration; empty or 0: free). The given values are the
 start (and the priors' values). Output Cameras lists every parameter with its standard deviation,
 a t-test (lens coefficients against 0, focal length and principal point against the given

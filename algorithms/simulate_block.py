@@ -50,6 +50,7 @@ CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), 
                    ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"),
                    ("boresight_x", "float"), ("boresight_y", "float"), ("boresight_z", "float"), ("calibrate", "str")]
 LENS_MODELS = ["none", "brown", "opencv"]
+LENS = COEFFICIENTS[:8]          # what the simulator's parameters give (Ebner's not)
 PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
               ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
 PHOTO_OBS_SPEC = [("strip", "str"), ("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
@@ -127,7 +128,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                                        options=LENS_MODELS, defaultValue=0)
         p.setFlags(p.flags() | FLAG_ADVANCED)
         self.addParameter(p)
-        for name, unit in zip(COEFFICIENTS, ("mm^-2", "mm^-4", "mm^-6", "mm^-1", "mm^-1", "", "", "")):
+        for name, unit in zip(LENS, ("mm^-2", "mm^-4", "mm^-6", "mm^-1", "mm^-1", "", "", "")):
             brown = f"brown: {unit}" if unit else "brown: unitless"
             other = "opencv: mm" if name.startswith("b") else "opencv: unitless"
             number(name.upper(), f"Lens {name} ({brown}; {other})", 0.0, advanced=True)
@@ -207,7 +208,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             geodetic_points=p("GEODETIC_POINTS") / 100.0,
             principal_point=(p("PRINCIPAL_POINT_X"), p("PRINCIPAL_POINT_Y")),
             distortion_model=lens if lens != "none" else "brown",
-            distortion=None if lens == "none" else tuple(p(k.upper()) for k in COEFFICIENTS),
+            distortion=None if lens == "none" else tuple(p(k.upper()) for k in LENS),
             gnss_sigma=(p("GNSS_SIGMA_XY"), p("GNSS_SIGMA_Z") or p("GNSS_SIGMA_XY")) if p("GNSS_SIGMA_XY") > 0 else None,
             lever_arm=(p("LEVER_X"), p("LEVER_Y"), p("LEVER_Z")),
             imu_sigma=p("IMU_SIGMA") if p("IMU_SIGMA") > 0 else None,

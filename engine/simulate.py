@@ -48,7 +48,8 @@ class SimulationSpec:
     # the lens: principal point (mm about the image centre) and distortion (engine.geometry.distortion)
     principal_point: tuple = (0.0, 0.0)
     distortion_model: str = "brown"
-    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2[, as]); None: none
+    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2[, as[, e1..e12]]); None: none
+    ap_base: float = 0.0               # mm: the image base of Ebner's e1..e12 (ap_model ebner12)
     # GNSS antenna per photo (sigma east/north, up in m; None: none) with the camera's lever
     # arm (m, image-space axes), and IMU attitudes (sigma in deg; None: none)
     gnss_sigma: tuple = None
@@ -91,6 +92,9 @@ def _camera_table(spec, truth=False):
     if spec.distortion is not None or cal:
         table["distortion_model"] = np.array([spec.distortion_model])
         table.update({name: np.array([0.0 if name in cal else float(v)]) for name, v in zip(COEFFICIENTS, lens)})
+    if spec.ap_base > 0:
+        table["ap_model"] = np.array(["ebner12"])
+        table["ap_base"] = np.array([float(spec.ap_base)])
     if cal:
         table["calibrate"] = np.array([spec.calibrate])
     return table
@@ -179,7 +183,8 @@ def simulate_block(spec: SimulationSpec):
         k = len(ray_xy)
         ray_xy = distorted(ray_xy, np.full(k, MODELS[spec.distortion_model]), np.full(k, spec.focal_length),
                            np.full(k, x0), np.full(k, y0),
-                           np.broadcast_to(lens_coefficients(spec.distortion), (k, len(COEFFICIENTS))))
+                           np.broadcast_to(lens_coefficients(spec.distortion), (k, len(COEFFICIENTS))),
+                           base=np.full(k, spec.ap_base) if spec.ap_base > 0 else None)
     obs_xy = ray_xy + rng.normal(0, spec.image_noise, ray_xy.shape)
 
     point_ids = np.array([f"P{i + 1}" for i in range(n_pts)])

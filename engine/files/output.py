@@ -293,7 +293,9 @@ CAMERA_ALPHA = 0.05       # significance level of the camera parameters' t-tests
 PARAMETER_UNITS = {"focal": "mm", "x0": "mm", "y0": "mm", "k1": "mm^-2", "k2": "mm^-4", "k3": "mm^-6",
                    "p1": "mm^-1", "p2": "mm^-1", "b1": "", "b2": "", "as": "",
                    "lever_x": "m", "lever_y": "m", "lever_z": "m",
-                   "boresight_x": "deg", "boresight_y": "deg", "boresight_z": "deg"}
+                   "boresight_x": "deg", "boresight_y": "deg", "boresight_z": "deg",
+                   **{f"e{i}": u for i, u in zip(range(1, 13), ["", ""] + ["mm^-1"] * 4 + ["mm^-2"] * 4
+                                                                 + ["mm^-3"] * 2)}}
 OPENCV_UNITS = {"k1": "", "k2": "", "k3": "", "p1": "", "p2": "", "b1": "mm", "b2": "mm"}
 
 
@@ -314,7 +316,7 @@ def camera_rows(problem, result, alpha=0.05):
     needed at all?), t = (value - given) / sd for the focal length, the principal point and the
     lever arm (did the block change them?)."""
     from scipy.stats import t as student
-    from ..geometry.distortion import CAMERA_PARAMETERS, OPENCV
+    from ..geometry.distortion import CAMERA_PARAMETERS, EBNER, OPENCV
     from ..problem.calibration import CALIBRATION_PARAMETERS, given_mounts, cameras_at, mounts_at
     cams, params = problem.cameras, result.params
     theta = result.state.theta
@@ -355,9 +357,12 @@ def camera_rows(problem, result, alpha=0.05):
     for a in (now, given, sd, prior):        # the boresight in degrees
         a[deg] = np.degrees(a[deg])
     ids = np.repeat(np.asarray(cams.ids, dtype=object), q).reshape(c, q)
-    return CameraRows(ids.ravel(), names.ravel(), unit.ravel(), now.ravel(), given.ravel(), sd.ravel(),
-                      estimated.ravel(), prior.ravel(), t.ravel(), p_value.ravel(), significant.ravel(),
-                      max_corr.ravel(), with_.ravel())
+    # Ebner's rows only for the cameras that have them (ap_model ebner12)
+    ebner = np.isin(names, EBNER)
+    bases = cams.ap_base if cams.ap_base is not None else np.zeros(c)
+    keep = ~(ebner & (bases <= 0)[:, None])
+    return CameraRows(*(a[keep] for a in (ids, names, unit, now, given, sd, estimated, prior, t, p_value,
+                                          significant, max_corr, with_)))
 
 
 def strip_correction_rows(result):

@@ -30,10 +30,10 @@ SCHEMA = {
     _P + "meta": ("U", ()),
     _P + "cameras/ids": ("U", ("c",)), _P + "cameras/focal": ("f", ("c",)),
     _P + "cameras/x0": ("f", ("c",)), _P + "cameras/y0": ("f", ("c",)),
-    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 8)),
+    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 20)),
     _P + "cameras/lever": ("f", ("c", 3)),
-    _P + "cameras/calibrate": ("b", ("c", 17)), _P + "cameras/prior_sigma": ("f", ("c", 17)),
-    _P + "cameras/boresight": ("f", ("c", 3)),
+    _P + "cameras/calibrate": ("b", ("c", 29)), _P + "cameras/prior_sigma": ("f", ("c", 29)),
+    _P + "cameras/boresight": ("f", ("c", 3)), _P + "cameras/ap_base": ("f", ("c",)),
     _P + "photos/ids": ("U", ("n",)), _P + "photos/camera": ("iu", ("n",)),
     _P + "photos/centre": ("f", ("n", 3)), _P + "photos/angles": ("f", ("n", 3)),
     _P + "photos/strip": ("U", ("n",)),
@@ -69,7 +69,7 @@ for _kind, _count in PHOTO_OBSERVATIONS.items():
 OPTIONAL = {"checksum", _P + "cameras/model", _P + "cameras/distortion", _P + "points/approx", _P + "rays/input_xy", _P + "geodetic_units", _P + "geodetic/set_ids",
             _P + "geodetic/cov_sizes", _P + "geodetic/cov_index", _P + "geodetic/cov_values"}
 OPTIONAL |= {_P + "cameras/lever", _P + "photos/strip", _P + "cameras/calibrate", _P + "cameras/prior_sigma",
-             _P + "cameras/boresight",
+             _P + "cameras/boresight", _P + "cameras/ap_base",
              "theta"} | {name for name in SCHEMA if any(
     name.startswith(_P + k + "/") or name == k + "_active" for k in PHOTO_OBSERVATIONS)}
 GEODETIC = {name for name in SCHEMA if name.startswith(_P + "geodetic")} - OPTIONAL
@@ -250,6 +250,7 @@ def check_values(data):
     _finite(data, P + "cameras/lever")
     _finite(data, P + "cameras/prior_sigma", nonnegative=True)
     _finite(data, P + "cameras/boresight")
+    _finite(data, P + "cameras/ap_base", nonnegative=True)
     _finite(data, "theta")
     if (P + "cameras/model" in data) != (P + "cameras/distortion" in data):
         raise _refuse("the cameras' distortion model and coefficients come together")

@@ -21,7 +21,7 @@ from ..errors import InputError
 from ..files.problem_file import problem_from_arrays, problem_to_arrays
 
 FORMAT = "seqadjust-state"
-VERSION = 3     # 3: lens coefficients with DBAT's aspect (8), calibrated camera parameters
+VERSION = 3     # 3: lens coefficients with DBAT's aspect and Ebner's parameters (20), global unknowns
 
 
 def fingerprint(problem):
@@ -47,6 +47,8 @@ def fingerprint(problem):
         add(c.calibrate, c.prior_sigma)
     if c.boresight is not None:
         add(c.boresight)
+    if c.ap_base is not None:
+        add(c.ap_base)
     if problem.gnss_corrections != "none":
         h.update(problem.gnss_corrections.encode())
     for obs in (problem.gnss, problem.imu):

@@ -13,6 +13,12 @@ r² = x̄² + ȳ²:
   reproduce their published results (DBAT's prague2016 calibrations, to its printed sigma0).
   ``as`` is DBAT's off-unit aspect: x scaled by (1 + as) about the principal point, before the
   distortion (b1 is the affinity of Fraser's form, added with it).
+  With the camera's image base b (mm; ``ap_base``) Ebner's 12 additional parameters e1..e12
+  (Ebner 1976, the orthogonal set of a 3 x 3 grid of image points; the form of MicMac's
+  phgr_ebner_brown_dist.cpp), with X2 = x̄² - 2b²/3 and Y2 = ȳ² - 2b²/3, add to Δ
+    Δx += e1 x̄ + e2 ȳ - 2 e3 X2 + e4 x̄ȳ + e5 Y2 + e7 x̄ Y2 + e9 ȳ X2 + e11 X2 Y2
+    Δy += -e1 ȳ + e2 x̄ + e3 x̄ȳ - 2 e4 Y2 + e6 X2 + e8 ȳ X2 + e10 x̄ Y2 + e12 X2 Y2
+  (e1, e2 in 1, e3..e6 in mm^-1, e7..e10 in mm^-2, e11, e12 in mm^-3).
 opencv (forward: distortion-free -> distorted), on normalized coordinates in OpenCV's camera
 frame (x right, y down): (u, v) = (x̄, -ȳ) / c of the distortion-free point, r² = u² + v²:
     u' = u (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 u v + p2 (r² + 2 u²)
@@ -26,7 +32,9 @@ import numpy as np
 
 BROWN, OPENCV = 0, 1
 MODELS = {"brown": BROWN, "opencv": OPENCV}
-COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2", "as")
+EBNER = tuple(f"e{i}" for i in range(1, 13))
+COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2", "as") + EBNER
+E0 = 8                     # where Ebner's parameters start in COEFFICIENTS
 # every parameter of a camera, in the order of Cameras.values() and of the calibration Jacobian
 CAMERA_PARAMETERS = ("focal", "x0", "y0") + COEFFICIENTS
 
@@ -38,15 +46,54 @@ def lens_coefficients(values):
     return out
 
 
-def brown_delta(xb, yb, c):
+def brown_delta(xb, yb, c, base=None):
     """(Δx, Δy) of the Brown correction model at centred coordinates (xb, yb) (k,), with the
-    coefficients c (k, 8) = k1 k2 k3 p1 p2 b1 b2 as (as enters the centring, not Δ)."""
+    coefficients c (k, 20) = k1 k2 k3 p1 p2 b1 b2 as e1..e12 (as enters the centring, not Δ;
+    Ebner's e with the image base ``base`` (k,) only)."""
     k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
     r2 = xb ** 2 + yb ** 2
     radial = k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
     dx = xb * radial + p1 * (r2 + 2 * xb ** 2) + 2 * p2 * xb * yb + b1 * xb + b2 * yb
     dy = yb * radial + 2 * p1 * xb * yb + p2 * (r2 + 2 * yb ** 2)
+    if base is not None:
+        terms = ebner_terms(xb, yb, base)                               # (k, 2, 12)
+        dx = dx + np.einsum("ki,ki->k", terms[:, 0], c[:, E0:])
+        dy = dy + np.einsum("ki,ki->k", terms[:, 1], c[:, E0:])
     return dx, dy
+
+
+def ebner_terms(xb, yb, base):
+    """(k, 2, 12) d(Δx, Δy)/d(e1..e12) of Ebner's parameters at centred (xb, yb) with the image
+    base ``base`` (k,): the polynomials of the module docstring."""
+    q = 2.0 * base ** 2 / 3.0
+    x2, y2, xy = xb ** 2 - q, yb ** 2 - q, xb * yb
+    t = np.zeros((len(xb), 2, 12))
+    t[:, 0, 0], t[:, 1, 0] = xb, -yb
+    t[:, 0, 1], t[:, 1, 1] = yb, xb
+    t[:, 0, 2], t[:, 1, 2] = -2 * x2, xy
+    t[:, 0, 3], t[:, 1, 3] = xy, -2 * y2
+    t[:, 0, 4] = y2
+    t[:, 1, 5] = x2
+    t[:, 0, 6] = xb * y2
+    t[:, 1, 7] = yb * x2
+    t[:, 0, 8] = yb * x2
+    t[:, 1, 9] = xb * y2
+    t[:, 0, 10] = x2 * y2
+    t[:, 1, 11] = x2 * y2
+    return t
+
+
+def ebner_jacobian(xb, yb, c, base):
+    """(k, 2, 2) d(Δx, Δy)/d(x̄, ȳ) of Ebner's terms."""
+    e = c[:, E0:].T
+    q = 2.0 * base ** 2 / 3.0
+    x2, y2 = xb ** 2 - q, yb ** 2 - q
+    jac = np.empty((len(xb), 2, 2))
+    jac[:, 0, 0] = e[0] - 4 * e[2] * xb + e[3] * yb + e[6] * y2 + 2 * e[8] * xb * yb + 2 * e[10] * xb * y2
+    jac[:, 0, 1] = e[1] + e[3] * xb + 2 * e[4] * yb + 2 * e[6] * xb * yb + e[8] * x2 + 2 * e[10] * x2 * yb
+    jac[:, 1, 0] = e[1] + e[2] * yb + 2 * e[5] * xb + 2 * e[7] * xb * yb + e[9] * y2 + 2 * e[11] * xb * y2
+    jac[:, 1, 1] = -e[0] + e[2] * xb - 4 * e[3] * yb + e[7] * x2 + 2 * e[9] * xb * yb + 2 * e[11] * x2 * yb
+    return jac
 
 
 def opencv_distort(xb, yb, focal, c):
@@ -75,15 +122,16 @@ def opencv_distort(xb, yb, focal, c):
     return x_d, y_d, jac
 
 
-def distortion_free(xy, model, focal, x0, y0, c, iterations=20):
+def distortion_free(xy, model, focal, x0, y0, c, iterations=20, base=None):
     """Distortion-free image coordinates (k, 2) of measured ones (per ray: model (k,),
-    focal, x0, y0 (k,), coefficients (k, 8)): the Brown correction, or the OpenCV forward model
-    inverted by Newton's method (for approximations: intersection and resection)."""
+    focal, x0, y0 (k,), coefficients (k, 20), Ebner's image base ``base`` (k,) or None): the
+    Brown correction, or the OpenCV forward model inverted by Newton's method (for
+    approximations: intersection and resection)."""
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
     out = np.stack([xb, yb], axis=-1)
     b = model == BROWN
     if b.any():
-        dx, dy = brown_delta(xb[b], yb[b], c[b])
+        dx, dy = brown_delta(xb[b], yb[b], c[b], None if base is None else base[b])
         out[b] = np.stack([xb[b] + dx, yb[b] + dy], axis=-1)
     o = model == OPENCV
     if o.any():
@@ -98,7 +146,7 @@ def distortion_free(xy, model, focal, x0, y0, c, iterations=20):
     return out
 
 
-def distorted(xy, model, focal, x0, y0, c, iterations=20):
+def distorted(xy, model, focal, x0, y0, c, iterations=20, base=None):
     """Measured (distorted) image coordinates (k, 2) of distortion-free ones: the OpenCV
     forward model, or the Brown correction inverted by fixed-point iteration (for simulating
     measurements)."""
@@ -113,7 +161,7 @@ def distorted(xy, model, focal, x0, y0, c, iterations=20):
         target = out[b].copy()
         est = target.copy()
         for _ in range(iterations):
-            dx, dy = brown_delta(est[:, 0], est[:, 1], c[b])
+            dx, dy = brown_delta(est[:, 0], est[:, 1], c[b], None if base is None else base[b])
             est = target - np.stack([dx, dy], axis=-1)
         out[b] = est
     out[:, 0] = out[:, 0] / (1.0 + c[:, 7]) + x0
@@ -121,8 +169,9 @@ def distorted(xy, model, focal, x0, y0, c, iterations=20):
     return out
 
 
-def brown_jacobian(xb, yb, c):
-    """d(x̄ + Δx, ȳ + Δy) / d(x̄, ȳ) (k, 2, 2) of the Brown correction at centred (xb, yb)."""
+def brown_jacobian(xb, yb, c, base=None):
+    """d(x̄ + Δx, ȳ + Δy) / d(x̄, ȳ) (k, 2, 2) of the Brown correction at centred (xb, yb)
+    (with Ebner's terms when ``base`` is given)."""
     k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
     r2 = xb ** 2 + yb ** 2
     radial = k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
@@ -132,12 +181,14 @@ def brown_jacobian(xb, yb, c):
     jac[:, 0, 1] = 2 * xb * yb * d + 2 * p1 * yb + 2 * p2 * xb + b2
     jac[:, 1, 0] = 2 * xb * yb * d + 2 * p1 * yb + 2 * p2 * xb
     jac[:, 1, 1] = 1 + radial + 2 * yb ** 2 * d + 2 * p1 * xb + 6 * p2 * yb
+    if base is not None:
+        jac = jac + ebner_jacobian(xb, yb, c, base)
     return jac
 
 
-def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole):
-    """E (k, 2, 11): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
-    model, where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
+def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None):
+    """E (k, 2, 23): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
+    model (Ebner's columns with the image base ``base``, else 0), where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
     d corrected/d theta, with corrected = (x0, y0) + (x̄ + Δx, ȳ + Δy), x̄ = (1 + as)(x - x0):
         focal: (pinhole - (x0, y0)) / c;   x0: (1 + as) J[:, 0], y0: J[:, 1], with
         J = d(x̄ + Δx, ȳ + Δy)/d(x̄, ȳ);   k1, k2, k3: -(x̄, ȳ) r², r⁴, r⁶;
@@ -145,8 +196,8 @@ def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole):
         as: -J[:, 0] (x - x0)."""
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
     r2 = xb ** 2 + yb ** 2
-    jac = brown_jacobian(xb, yb, c)
-    E = np.zeros((len(xb), 2, 11))
+    jac = brown_jacobian(xb, yb, c, base)
+    E = np.zeros((len(xb), 2, 3 + len(COEFFICIENTS)))
     E[:, 0, 0] = (pinhole[:, 0] - x0) / focal
     E[:, 1, 0] = (pinhole[:, 1] - y0) / focal
     E[:, :, 1] = jac[:, :, 0] * (1.0 + c[:, 7:8])
@@ -161,23 +212,25 @@ def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole):
     E[:, 0, 8] = -xb
     E[:, 0, 9] = -yb
     E[:, :, 10] = -jac[:, :, 0] * (xy[:, 0:1] - x0[:, None])
+    if base is not None:                     # Ebner's e1..e12: -d(Δ)/d(e)
+        E[:, :, 3 + E0:] = -ebner_terms(xb, yb, base)
     return E
 
 
 def opencv_parameter_jacobian(xb, yb, focal, c):
-    """E (k, 2, 11): d(predicted)/d(camera parameters) of the OpenCV forward model at the
+    """E (k, 2, 23): d(predicted)/d(camera parameters) of the OpenCV forward model at the
     distortion-free centred projection (xb, yb) = -c (U, V)/W, whose normalized coordinates
     (u, v) = (x̄, -ȳ)/c do not depend on c:
         focal: (u', -v');   x0, y0: unit;   k_i: ((c + b1) u, -c v) r^2i + (b2 v, 0) r^2i;
         p1: ((c + b1) 2uv + b2 (r² + 2v²), -c (r² + 2v²));
-        p2: ((c + b1) (r² + 2u²) + b2 2uv, -c 2uv);   b1: (u', 0);   b2: (v', 0);   as: 0."""
+        p2: ((c + b1) (r² + 2u²) + b2 2uv, -c 2uv);   b1: (u', 0);   b2: (v', 0);   as, e: 0."""
     k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
     u, v = xb / focal, -yb / focal
     r2 = u ** 2 + v ** 2
     radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
     ud = u * radial + 2 * p1 * u * v + p2 * (r2 + 2 * u ** 2)
     vd = v * radial + p1 * (r2 + 2 * v ** 2) + 2 * p2 * u * v
-    E = np.zeros((len(u), 2, 11))
+    E = np.zeros((len(u), 2, 3 + len(COEFFICIENTS)))
     E[:, 0, 0], E[:, 1, 0] = ud, -vd
     E[:, 0, 1] = 1.0
     E[:, 1, 2] = 1.0

@@ -4,7 +4,7 @@
     kind            residual l = observed - predicted      Jacobians                       weighting
     image           xy - collinearity(photo, point) (k, 2)  B (k, 2, 6), C (k, 2, 3)        1/sigma^2 per coordinate
                     with lens distortion (geometry/distortion.py): Brown corrects xy, OpenCV
-                    distorts the projection (B, C times its 2x2 Jacobian); E (k, 2, 11) by the
+                    distorts the projection (B, C times its 2x2 Jacobian); E (k, 2, 23) by the
                     camera parameters when some are estimated (self-calibration)
     control         R_p (X_control - X_p)          (g, 3)   identity (the point's level     1/sigma^2 per component;
                                                             axes)                            sigma 0: held fixed
@@ -43,7 +43,7 @@ class ImageMeasurements:
 
     @staticmethod
     def linearize(problem, state, photo_level, point_level, frame, params=None):
-        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3), E (k, 2, 11) or None) at
+        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3), E (k, 2, 23) or None) at
         ``state``, the corrections in the level axes at each centre and point; E, the Jacobian
         by the ray's camera parameters (CAMERA_PARAMETERS order), when ``params``
         (engine.problem.calibration.GlobalParameters) estimates some."""
@@ -76,12 +76,14 @@ class ImageMeasurements:
         model = cams.model[cam] if cams.model is not None else np.full(len(cam), BROWN)
         focal, x0, y0, coeff = values[:, 0], values[:, 1], values[:, 2], values[:, 3:]
         compared = xy.copy()
-        E = np.zeros((len(cam), 2, 11)) if calibrating else None
+        E = np.zeros((len(cam), 2, values.shape[1])) if calibrating else None
+        base = cams.ebner_base(cam)
         b = model == BROWN
         if b.any():
-            compared[b] = distortion_free(xy[b], model[b], focal[b], x0[b], y0[b], coeff[b])
+            bb = None if base is None else base[b]
+            compared[b] = distortion_free(xy[b], model[b], focal[b], x0[b], y0[b], coeff[b], base=bb)
             if calibrating:
-                E[b] = brown_parameter_jacobian(xy[b], focal[b], x0[b], y0[b], coeff[b], predicted[b])
+                E[b] = brown_parameter_jacobian(xy[b], focal[b], x0[b], y0[b], coeff[b], predicted[b], bb)
         o = model == OPENCV
         if o.any():
             predicted, jac_photo, jac_point = predicted.copy(), jac_photo.copy(), jac_point.copy()

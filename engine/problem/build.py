@@ -6,7 +6,7 @@ principal-point frame (x right, y up), CRS coordinates become block-frame Cartes
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.distortion import BROWN, CAMERA_PARAMETERS, COEFFICIENTS, MODELS
+from ..geometry.distortion import BROWN, CAMERA_PARAMETERS, COEFFICIENTS, EBNER, MODELS
 from .calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTIONS, MOUNT_PARAMETERS
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
@@ -178,7 +178,7 @@ def build_problem(cameras, photos, measurements, control=None, frame="local", cr
     _check_global_unknowns(cameras, photos, calibrate, gnss, imu, strips, gnss_corrections)
     return BlockProblem(
         cameras=Cameras(cam_ids, focal, x0, y0, lens_model, lens, _lever_arms(cameras),
-                        calibrate, prior_sigma, _boresights(cameras)),
+                        calibrate, prior_sigma, _boresights(cameras), _ap_base(cameras, lens_model, lens, calibrate)),
         photos=Photos(ph_ids, ph_cam, fr.to_frame(ph_xyz), ph_ang, strips),
         points=Points(pt_ids, pt_kind), rays=rays, control=ctrl, frame=fr,
         warnings=warnings, excluded_points=excluded, geodetic=geo, geodetic_units=geo_units,
@@ -228,8 +228,10 @@ def _strips(photos):
 # what each CAMERAS `calibrate` word estimates (engine.problem.calibration.CALIBRATION_PARAMETERS)
 CALIBRATE_WORDS = {**{name: (name,) for name in CALIBRATION_PARAMETERS},
                    "pp": ("x0", "y0"), "radial": ("k1", "k2", "k3"), "tangential": ("p1", "p2"),
-                   "affinity": ("b1", "b2"), "all": CAMERA_PARAMETERS[:-3] + ("b1", "b2"),
-                   "lever": MOUNT_PARAMETERS[:3], "boresight": MOUNT_PARAMETERS[3:]}
+                   "affinity": ("b1", "b2"),
+                   "all": ("focal", "x0", "y0", "k1", "k2", "k3", "p1", "p2", "b1", "b2"),
+                   "lever": MOUNT_PARAMETERS[:3], "boresight": MOUNT_PARAMETERS[3:], "ebner": EBNER}
+AP_MODELS = ("none", "ebner12")
 BORESIGHT_FIELDS = ("boresight_x", "boresight_y", "boresight_z")
 
 
@@ -255,6 +257,11 @@ def _calibration_columns(cameras, lens_model):
     if len(bad):
         raise cameras.error("the aspect parameter `as` belongs to the brown model; the opencv "
                             "model has b1 for it", bad[0], "calibrate")
+    ebner = flags[:, [CAMERA_PARAMETERS.index(e) for e in EBNER]].any(axis=1)
+    with_affinity = ebner & flags[:, [CAMERA_PARAMETERS.index(k) for k in ("b1", "b2", "as")]].any(axis=1)
+    if with_affinity.any():
+        raise cameras.error("Ebner's e1 and e2 hold the affinity: calibrate b1, b2 or as without them",
+                            int(np.flatnonzero(with_affinity)[0]), "calibrate")
     both = np.flatnonzero(flags[:, CAMERA_PARAMETERS.index("as")] & flags[:, CAMERA_PARAMETERS.index("b1")])
     if len(both):
         raise cameras.error("b1 and as scale x alike (to first order they are one parameter): "
@@ -269,6 +276,39 @@ def _calibration_columns(cameras, lens_model):
                                     bad[0], f"sigma_{name}")
             sigma[:, k] = np.radians(col) if name.startswith("boresight") else col
     return flags, sigma
+
+
+def _ap_base(cameras, lens_model, lens, calibrate):
+    """(c,) the image base (mm) of the cameras whose ``ap_model`` is ebner12 (0 for the others),
+    or None without the field; Ebner's e1..e12 (given or calibrated) need it and the brown model."""
+    n = cameras.n
+    used = np.zeros(n, dtype=bool)
+    if lens is not None:
+        used |= np.any(lens[:, [COEFFICIENTS.index(e) for e in EBNER]] != 0, axis=1)
+    if calibrate is not None:
+        used |= calibrate[:, [CAMERA_PARAMETERS.index(e) for e in EBNER]].any(axis=1)
+    if not cameras.has("ap_model"):
+        if used.any():
+            raise cameras.error("Ebner's parameters e1..e12 need ap_model ebner12 and ap_base (the "
+                                "image base, mm)", int(np.flatnonzero(used)[0]), "ap_model")
+        return None
+    base = np.zeros(n)
+    given = cameras.numbers("ap_base", default=np.nan) if cameras.has("ap_base") else np.full(n, np.nan)
+    for i, name in enumerate(cameras.columns["ap_model"]):
+        key = "none" if name is None or not str(name).strip() else str(name).strip().lower()
+        if key not in AP_MODELS:
+            raise cameras.error(f"unknown ap_model {name!r}: use none or ebner12 (gruen44 is not "
+                                "available yet)", i, "ap_model")
+        if key == "none":
+            if used[i]:
+                raise cameras.error("Ebner's parameters e1..e12 need ap_model ebner12", i, "ap_model")
+            continue
+        if not given[i] > 0:
+            raise cameras.error("ebner12 needs the image base ap_base (mm, > 0)", i, "ap_base")
+        if lens_model is not None and lens_model[i] != BROWN:
+            raise cameras.error("Ebner's parameters belong to the brown model", i, "ap_model")
+        base[i] = given[i]
+    return base
 
 
 def _boresights(cameras):

@@ -15,7 +15,7 @@ def image_xy(problem, index):
         return rays.xy[index]
     cam = problem.photos.camera[rays.photo[index]]
     return distortion_free(rays.xy[index], cams.model[cam], cams.focal[cam], cams.x0[cam], cams.y0[cam],
-                           cams.distortion[cam])
+                           cams.distortion[cam], base=cams.ebner_base(cam))
 
 
 def intersect_points(problem, centres, angles, ray_mask, frame):

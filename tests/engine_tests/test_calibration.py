@@ -119,8 +119,17 @@ def test_camcal_photo_orientations_to_printed_digits(camcal):
             _assert_printed(np.degrees(sd[j, 3 + k]), pub[name + "_sd"], f"photo {j + 1} sigma {name}")
 
 
+# Ebner's 12 parameters of a film camera (image base 76 mm on the 230 mm format): a few
+# micrometres each at the format's edge
+EBNER_LENS = (1e-8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+              1e-5, -2e-5, 1e-7, -2e-7, 2e-7, -1e-7, 2e-9, -1e-9, 1e-9, -2e-9, 2e-11, -1e-11)
+
+
 def _simulated(seed, model="brown", calibrate="focal x0 y0 k1 k2 p1 p2", **kw):
-    lens = {"brown": (1e-8, 0.0, 0.0, 1e-7, -1e-7), "opencv": (-0.05, 0.01, 0.0, 1e-4, -2e-4)}[model]
+    lens = {"brown": (1e-8, 0.0, 0.0, 1e-7, -1e-7), "opencv": (-0.05, 0.01, 0.0, 1e-4, -2e-4),
+            "ebner": EBNER_LENS}[model]
+    if model == "ebner":
+        model, kw = "brown", dict(dict(ap_base=76.0), **kw)
     spec = SimulationSpec(**dict(dict(strips=3, photos_per_strip=7, points_per_photo=40, seed=seed,
                                       crs="EPSG:32632", principal_point=(0.010, -0.010), relief=150.0,
                                       distortion_model=model, distortion=lens, focal_error=0.020,
@@ -135,12 +144,14 @@ def _simulated(seed, model="brown", calibrate="focal x0 y0 k1 k2 p1 p2", **kw):
 
 
 @pytest.mark.parametrize("model, calibrate", [("brown", "focal x0 y0 k1 k2 k3 p1 p2 b2 as"),
-                                              ("opencv", "focal x0 y0 k1 k2 k3 p1 p2 b1 b2")])
+                                              ("opencv", "focal x0 y0 k1 k2 k3 p1 p2 b1 b2"),
+                                              ("ebner", "focal x0 y0 k1 ebner")])
 def test_camera_jacobians_by_central_differences(model, calibrate):
     """E, the Jacobian of the predicted image coordinates by every camera parameter, against
     central differences of the residuals (at a state away from the truth)."""
     sim, p, _ = _simulated(2, model, calibrate, strips=2, photos_per_strip=4)
-    p.cameras.calibrate[:, CAMERA_PARAMETERS.index("b1")] = True    # with as: the Jacobian only
+    if model == "brown":
+        p.cameras.calibrate[:, CAMERA_PARAMETERS.index("b1")] = True    # with as: the Jacobian only
     params = global_parameters(p)
     state = initial_state(p)
     state.theta = state.theta + 0.3 * np.abs(state.theta) + 1e-3 * (np.abs(state.theta) == 0) * \
@@ -213,7 +224,7 @@ def test_calibrated_block_equals_the_dense_solution(cameras):
     np.testing.assert_allclose(stats.ray_r, red, rtol=1e-6, atol=1e-9)
 
 
-@pytest.mark.parametrize("model", ["brown", "opencv"])
+@pytest.mark.parametrize("model", ["brown", "opencv", "ebner"])
 def test_simulated_calibration_recovers_the_truth(model):
     """Twelve blocks (a 20 µm focal length error, a 10 µm principal point offset, k1 1e-8 mm^-2
     and p1, p2 1e-7 on the 230 mm format for brown; a lens of that size for opencv): the
@@ -226,7 +237,7 @@ def test_simulated_calibration_recovers_the_truth(model):
     d2, total = 0.0, 0
     c2, n_check = 0.0, 0
     for seed in range(1, 13):
-        sim, p, truth = _simulated(seed, model)
+        sim, p, truth = _simulated(seed, model, **({} if model != "ebner" else dict(calibrate="focal x0 y0 k1 ebner")))
         r = adjust(p, SolverOptions(variance_factor="a-priori"))
         params = r.params
         err = r.state.theta - truth[params.camera, params.parameter]
@@ -251,13 +262,15 @@ def test_simulated_calibration_recovers_the_truth(model):
 def test_calibrate_field_errors_name_row_and_field():
     sim, p, _ = _simulated(1, strips=2, photos_per_strip=3, points_per_photo=10)
     t = tables_from_simulation(sim)
-    for text, word in (("focal k9", "k9"), ("focal b1 as", "b1 and as")):
+    for text, word, field in (("focal k9", "k9", "calibrate"), ("focal b1 as", "b1 and as", "calibrate"),
+                              ("ebner b1", "hold the affinity", "calibrate"),
+                              ("focal ebner", "need ap_model ebner12", "ap_model")):
         t["cameras"].columns["calibrate"] = np.array([text])
         with pytest.raises(InputError) as exc:
             build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
                           crs="EPSG:32632")
         message = str(exc.value)
-        assert "CAMERAS" in message and "calibrate" in message and word in message, message
+        assert "CAMERAS" in message and f"field '{field}'" in message and word in message, message
 
 
 def test_parameters_the_block_cannot_determine_are_named():
@@ -275,7 +288,8 @@ def test_parameters_the_block_cannot_determine_are_named():
 
 
 def test_camera_parameter_names_are_the_engine_order():
-    assert CAMERA_PARAMETERS[:3] == ("focal", "x0", "y0") and len(CAMERA_PARAMETERS) == 11
+    assert CAMERA_PARAMETERS[:3] == ("focal", "x0", "y0") and len(CAMERA_PARAMETERS) == 23
+    assert CAMERA_PARAMETERS[11:] == tuple(f"e{i}" for i in range(1, 13))
 
 
 def _flight(seed, calibrate="boresight", corrections="shift_drift", **kw):

@@ -512,7 +512,7 @@ def test_self_calibration_from_simulation_to_adjustment(run, tmp_path):
     assert lo < res["SIGMA0"] ** 2 * res["DOF"] < hi
     rows, _ = layer_rows(res["OUTPUT_CAMERAS"])
     est = {r["parameter"]: r for r in rows if str(r["estimated"]).lower() in ("true", "1")}
-    assert set(est) == {"focal", "x0", "y0", "k1", "p1", "p2"} and len(rows) == 17
+    assert set(est) == {"focal", "x0", "y0", "k1", "p1", "p2"} and len(rows) == 17   # Ebner's rows only with ap_model ebner12
     column = {"focal": "focal_mm", "x0": "x0_mm", "y0": "y0_mm"}
     for name, r in est.items():
         assert abs(float(r["value"]) - float(truth[column.get(name, name)])) < 4 * float(r["sd"]), name
