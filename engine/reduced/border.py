@@ -188,10 +188,12 @@ def factor_border(solve, reduced, names, K=None):
         w, v = np.linalg.eigh(C / np.outer(scale, scale))
         worst = np.argsort(-np.abs(v[:, 0]))[:4]
         raise SingularSystemError(
-            "The camera parameters to calibrate are not determined by the block (their normal "
-            "equations are singular); most involved: " + ", ".join(names[i] for i in worst)
-            + ". Calibrate fewer parameters, give them a-priori standard deviations, or add "
-            "convergent or rotated photos.") from None
+            "The global unknowns (calibrated camera parameters, lever arms, boresights, GNSS "
+            "corrections per strip) are not determined by the block (their normal equations are "
+            "singular); most involved: " + ", ".join(names[i] for i in worst)
+            + ". Calibrate fewer parameters or give them a-priori standard deviations (camera "
+            "parameters: add convergent or rotated photos; a strip's corrections need GNSS on its "
+            "photos; a lever arm and strip shifts are one offset per flight direction).") from None
     return BorderSolution(K, scale, chol)
 
 

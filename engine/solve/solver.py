@@ -240,8 +240,9 @@ def _set_up(problem, start):
     params = global_parameters(problem)
     if params is not None and clusters is not None and len(clusters.size):
         raise SingularSystemError(
-            "Calibrating cameras together with points tied by geodetic observations is not "
-            "supported yet: adjust the network apart, or calibrate in a block without them.")
+            "Global unknowns (calibrated cameras, lever arms, boresights, GNSS corrections per "
+            "strip) together with points tied by geodetic observations are not supported yet: "
+            "adjust the network apart, or estimate them in a block without it.")
     structure = ReducedStructure(len(problem.photos.ids), rays.photo, rays.point,
                                  len(problem.points.ids), centres=state.centres, clusters=clusters)
     scale = float(np.median(np.linalg.norm(state.points[rays.point] - state.centres[rays.photo],

@@ -527,3 +527,16 @@ def test_calibrated_block_travels_in_the_state_file(tmp_path):
     assert seq.problem.gnss_corrections == "shift" and seq.problem.cameras.calibrate.sum() == 6
     seq.switch(off=["GNSS:S1_002"], relinearize=0)
     assert not seq.problem.gnss.active[1]
+
+
+def test_global_unknowns_with_geodetic_networks_are_refused_with_a_message():
+    """Calibration in a block whose points are tied by geodetic observations is not built yet:
+    a clear refusal, not a wrong answer."""
+    from engine.errors import SingularSystemError
+    spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=20, seed=2, crs="EPSG:32632",
+                          geodetic={"slope_distance": 10}, calibrate="focal")
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632", geodetic=t["geodetic"])
+    with pytest.raises(SingularSystemError, match="geodetic observations are not supported yet"):
+        adjust(p)
