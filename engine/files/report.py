@@ -88,6 +88,7 @@ def _calibration_section(problem, result):
 def _photo_observations_table(problem, result):
     """RMS of the active GNSS residuals (m, east north up) and IMU residuals (deg), and the
     largest, per kind."""
+    from ..problem.calibration import mounts_at
     rows = []
     for kind, unit, names in (("gnss", 1.0, ("E", "N", "U")), ("imu", 180.0 / np.pi, ("omega", "phi", "kappa"))):
         obs = getattr(problem, kind)
@@ -96,8 +97,16 @@ def _photo_observations_table(problem, result):
         v = unit * result.photo_residual[kind][obs.active]
         rms = np.sqrt(np.mean(v ** 2, axis=0)) if len(v) else np.full(3, np.nan)
         big = np.abs(v).max(axis=0) if len(v) else np.full(3, np.nan)
-        lever = "" if kind != "gnss" or problem.cameras.lever is None else "; lever arms " + ", ".join(
-            f"{c}: {tuple(round(float(x), 4) for x in e)}" for c, e in zip(problem.cameras.ids, problem.cameras.lever))
+        lever = ""
+        estimated = result.params is not None and (result.params.mount_column >= 0).any()
+        if kind == "gnss" and (problem.cameras.lever is not None or estimated):
+            arms = mounts_at(problem, result.state.theta, result.params)[:, :3]
+            lever = "; lever arms " + ", ".join(f"{c}: {tuple(round(float(x), 4) for x in e)}"
+                                                for c, e in zip(problem.cameras.ids, arms))
+        elif kind == "imu" and (problem.cameras.boresight is not None or estimated):
+            b = np.degrees(mounts_at(problem, result.state.theta, result.params)[:, 3:])
+            lever = "; boresights (deg) " + ", ".join(f"{c}: {tuple(round(float(x), 5) for x in e)}"
+                                                      for c, e in zip(problem.cameras.ids, b))
         rows.append((kind.upper(), int(obs.active.sum()), len(obs.active),
                      " / ".join(f"{n} {r:.4g}" for n, r in zip(names, rms)),
                      " / ".join(f"{n} {b:.4g}" for n, b in zip(names, big)) + lever))
