@@ -20,12 +20,11 @@ Nothing of size (unknowns)^2 is formed: K and H are (unknowns x g).
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..errors import SingularSystemError
 
-CHUNK = 50_000      # rays per batched product (bounds the (chunk, 6, g) temporaries)
+CHUNK = 50_000      # rays per batched product (bounds the per-ray temporaries)
 GROUP_ROWS = 2e7    # doubles of the gathered K per batched product of a point group
 
 
@@ -45,8 +44,7 @@ class BorderNormals:
 class BorderLayout:
     """Where the rays' camera Jacobians go, built once per problem: per camera with estimated
     parameters its rays, the local parameter indices (CAMERA_PARAMETERS) and their columns in
-    theta, and the sparse incidence matrices that sum per-ray products per photo and per point
-    (one sparse product each instead of scattered additions)."""
+    theta; the sizes of the border."""
 
     def __init__(self, params, ray_photo, ray_point, ray_camera, n_photos, n_points):
         self.g = params.size
@@ -60,31 +58,15 @@ class BorderLayout:
             if len(rays) == self.k:
                 rays = slice(None)           # every ray: views, not copies
             self.cameras.append((rays, local, params.column[c, local]))
-        ones = np.ones(self.k)
-        ks = np.arange(self.k)
-        # column-compressed: the rays of a camera or of a chunk are a column slice
-        self.photo_sum = sp.csc_matrix((ones, (ray_photo, ks)), shape=(n_photos, self.k))
-        self.point_sum = sp.csc_matrix((ones, (ray_point, ks)), shape=(n_points, self.k))
-
-    def per_photo(self, rows, rays=slice(None)):
-        """(n, ...) sums over each photo's rays of per-ray rows (k_rays, ...)."""
-        return _summed(self.photo_sum[:, rays] if not isinstance(rays, slice) else self.photo_sum, rows)
-
-    def per_point(self, rows, rays=slice(None)):
-        """(m, ...) sums over each point's rays of per-ray rows."""
-        return _summed(self.point_sum[:, rays] if not isinstance(rays, slice) else self.point_sum, rows)
-
-
-def _summed(incidence, rows):
-    flat = rows.reshape(len(rows), -1)
-    return np.asarray(incidence @ flat).reshape((incidence.shape[0],) + rows.shape[1:])
 
 
 def border_normals(lin, params, theta, layout, fixed, structure):
-    """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 11): per
-    camera, its rays' E at the estimated parameters' columns, summed as E' P E, B' P E per
-    photo, C' P E per point and E' P l; the priors (params.prior_sigma > 0) add 1/sigma^2 on
-    the diagonal and (start - theta)/sigma^2 to the right-hand side."""
+    """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 23): per
+    camera, its rays' E at the estimated parameters' columns (whitened, kept for
+    :func:`reduce_border`, which forms B' P E with its reduction), summed as E' P E, C' P E per
+    point and E' P l; the photos' observations' J_θ (GNSS, IMU) as J_θ' P J_θ, J' P J_θ per photo
+    and J_θ' P l; the priors (params.prior_sigma > 0) add 1/sigma^2 on the diagonal and
+    (start - theta)/sigma^2 to the right-hand side."""
     g, n, m = layout.g, layout.n, layout.m
     N, gt = np.zeros((g, g)), np.zeros(g)
     U, V = np.zeros((n, 6, g)), np.zeros((m, 3, layout.gc))

@@ -155,13 +155,13 @@ class SequentialBlock:
         try:
             apply_linear(self, sw, points, geodetic, report, drop_undetermined, extra_changes)
         except BorderLost as exc:     # the global unknowns lost: switch back
-            self._switch_back(sw, geodetic, drop_undetermined)
+            self._switch_back(sw)
             raise UndeterminedError(f"{exc} The update was not applied.") from None
         self._refactor_if_needed(report, relinearize)
         report.seconds = time.perf_counter() - t0
         return report
 
-    def _switch_back(self, sw, geodetic, drop_undetermined):
+    def _switch_back(self, sw):
         """Undo a switch that apply_linear committed (its inverse, as a linear update)."""
         back = Switch(sw.rays_off, sw.rays_on, sw.control_off, sw.control_on, sw.geodetic_off, sw.geodetic_on,
                       sw.gnss_off, sw.gnss_on, sw.imu_off, sw.imu_on)
@@ -395,16 +395,16 @@ class SequentialBlock:
         if self.lin.photo_obs:     # l - J dx of the photos' observations
             photo_res = {kind: obs.residual - np.einsum("kij,kj->ki", obs.jacobian, self.dx_photo[obs.photo])
                          for kind, obs in self.lin.photo_obs.items()}
-        border = dict(photo_cov=factor * cof.photo, point_cov=factor * cof.point)
+        covariances = dict(photo_cov=factor * cof.photo, point_cov=factor * cof.point)
         if self.border is not None:     # the global unknowns: their corrections and rank-g terms
             ray_e, photo_e = self.border.ray_corrections(self)
             ray_res = ray_res - ray_e
             for kind, e in photo_e.items():
                 photo_res[kind] = photo_res[kind] - e
             terms = self.border.covariance_terms(self)
-            point_q = cof.point + terms.point_terms()
-            border = dict(border=terms, theta_cov=factor * terms.Q, photo_cov=factor * (cof.photo + terms.photo_terms()),
-                          point_cov=factor * point_q)
+            covariances = dict(border=terms, theta_cov=factor * terms.Q,
+                               photo_cov=factor * (cof.photo + terms.photo_terms()),
+                               point_cov=factor * (cof.point + terms.point_terms()))
         return replace(
             self.base, state=self.state(), photo_residual=photo_res,
             ray_residual=ray_res, control_residual=ctrl_res, sigma0=self.sigma0, dof=self.dof,
@@ -412,5 +412,5 @@ class SequentialBlock:
             absent=self.left.copy(), normals=replace(self.normals), inverses=(self.v_inv, self.vc_inv),
             slot_inverse=cof.slots if self.statistics_current else None,
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
-            geodetic_residual=geo_res, **border)
+            geodetic_residual=geo_res, **covariances)
 
