@@ -92,7 +92,8 @@ def photo_pair_covariances(problem, result, pairs, solve):
     """Relative covariances (P, 3, 3) of point pairs outside geodetic networks, scaled by the
     variance factor: Q_pp + Q_qq - Q_pq - Q_qp with Q_pq = Y_p' S^-1 Y_q (Y = W V^-1 of the
     points' rays), S^-1 Y_q from multiple-right-hand-side solves (``solve``: S^-1 b for
-    ordered b) in chunks of CHUNK points."""
+    ordered b) in chunks of CHUNK points; with global unknowns (engine.reduced.border) Q_pq
+    gains H_p C^-1 H_q'."""
     st = result.structure
     rays = problem.rays
     n = len(problem.photos.ids)
@@ -128,5 +129,8 @@ def photo_pair_covariances(problem, result, pairs, solve):
         qpq = np.zeros((len(sel), 3, 3))
         np.add.at(qpq, pair_of, np.einsum("rsi,rjs->rij", y, zq))
         a, b = pairs[sel, 0], pairs[sel, 1]
+        border = getattr(result, "border", None)
+        if border is not None:            # the global unknowns' rank-g term H_p C^-1 H_q'
+            qpq += np.matmul(np.matmul(border.H_point[a], border.Q), np.swapaxes(border.H_point[b], 1, 2))
         out[sel] = q_pt[a] + q_pt[b] - qpq - np.swapaxes(qpq, 1, 2)
     return scale * out

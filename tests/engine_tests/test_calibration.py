@@ -218,6 +218,15 @@ def test_calibrated_block_equals_the_dense_solution(cameras):
             continue
         np.testing.assert_allclose(r.point_cov[i], Q[np.ix_(idx, idx)], rtol=1e-6,
                                    atol=1e-9 * np.abs(Q[np.ix_(idx, idx)]).max())
+    # relative covariances of point pairs (the relative ellipses): Q_pp + Q_qq - 2 Q_pq
+    from engine.marginals.relative import photo_pair_covariances
+    live = [i for i in range(0, len(p.points.ids), 5) if (col[6 * n + 3 * i:6 * n + 3 * i + 3] >= 0).all()]
+    pairs = np.array(list(zip(live[:-1], live[1:])))
+    rel = photo_pair_covariances(p, r, pairs, r.factor.solve)
+    for (a, b), q in zip(pairs, rel):
+        ia, ib = col[6 * n + 3 * a:6 * n + 3 * a + 3], col[6 * n + 3 * b:6 * n + 3 * b + 3]
+        ref = Q[np.ix_(ia, ia)] + Q[np.ix_(ib, ib)] - Q[np.ix_(ia, ib)] - Q[np.ix_(ib, ia)]
+        np.testing.assert_allclose(q, ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max())
     stats = observation_statistics(p, r)
     qvv = np.diag(np.diag(1.0 / np.where(w > 0, w, np.inf))) - A @ Q @ A.T
     red = (np.diag(qvv) * w)[:2 * k].reshape(k, 2)
