@@ -231,6 +231,14 @@ def test_calibrated_block_equals_the_dense_solution(cameras):
     qvv = np.diag(np.diag(1.0 / np.where(w > 0, w, np.inf))) - A @ Q @ A.T
     red = (np.diag(qvv) * w)[:2 * k].reshape(k, 2)
     np.testing.assert_allclose(stats.ray_r, red, rtol=1e-6, atol=1e-9)
+    # external reliability: the point's shift by a ray's MDB, Q_p. A_a' P e_c MDB_c (the global
+    # unknowns' part of Q_p. included)
+    for a in range(0, k, 37):
+        pt = col[6 * n + 3 * p.rays.point[a]:6 * n + 3 * p.rays.point[a] + 3]
+        if (pt < 0).any():
+            continue
+        shift = [np.linalg.norm(Q[pt] @ A[2 * a + c] * w[2 * a + c] * stats.ray_mdb[a, c]) for c in range(2)]
+        assert abs(max(shift) / stats.ray_external[a] - 1) < 1e-6, a
 
 
 @pytest.mark.parametrize("model", ["brown", "opencv", "ebner"])
