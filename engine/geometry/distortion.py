@@ -39,6 +39,12 @@ E0 = 8                     # where Ebner's parameters start in COEFFICIENTS
 CAMERA_PARAMETERS = ("focal", "x0", "y0") + COEFFICIENTS
 
 
+def rows_of(mask):
+    """``mask`` as an index: every row (a slice, so that indexing gives views, not copies), or
+    the mask itself."""
+    return slice(None) if mask.all() else mask
+
+
 def lens_coefficients(values):
     """(8,) coefficients in COEFFICIENTS order from the first few given (the rest 0)."""
     out = np.zeros(len(COEFFICIENTS))
@@ -129,8 +135,8 @@ def distortion_free(xy, model, focal, x0, y0, c, iterations=20, base=None):
     approximations: intersection and resection)."""
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
     out = np.stack([xb, yb], axis=-1)
-    b = model == BROWN
-    if b.any():
+    if (model == BROWN).any():
+        b = rows_of(model == BROWN)
         dx, dy = brown_delta(xb[b], yb[b], c[b], None if base is None else base[b])
         out[b] = np.stack([xb[b] + dx, yb[b] + dy], axis=-1)
     o = model == OPENCV
@@ -186,7 +192,7 @@ def brown_jacobian(xb, yb, c, base=None):
     return jac
 
 
-def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None):
+def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None, out=None):
     """E (k, 2, 23): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
     model (Ebner's columns with the image base ``base``, else 0), where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
     d corrected/d theta, with corrected = (x0, y0) + (x̄ + Δx, ȳ + Δy), x̄ = (1 + as)(x - x0):
@@ -197,7 +203,7 @@ def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None):
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
     r2 = xb ** 2 + yb ** 2
     jac = brown_jacobian(xb, yb, c, base)
-    E = np.zeros((len(xb), 2, 3 + len(COEFFICIENTS)))
+    E = np.zeros((len(xb), 2, 3 + len(COEFFICIENTS))) if out is None else out     # out: zeros
     E[:, 0, 0] = (pinhole[:, 0] - x0) / focal
     E[:, 1, 0] = (pinhole[:, 1] - y0) / focal
     E[:, :, 1] = jac[:, :, 0] * (1.0 + c[:, 7:8])

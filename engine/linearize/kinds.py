@@ -24,7 +24,7 @@ import numpy as np
 
 from ..geometry.collinearity import linearize_rays
 from ..geometry.distortion import (BROWN, OPENCV, brown_parameter_jacobian, distortion_free, opencv_distort,
-                                   opencv_parameter_jacobian)
+                                   opencv_parameter_jacobian, rows_of)
 from ..geometry.rotation import angle_rates
 from ..problem.calibration import cameras_at, mounts_at, strip_corrections
 from ..geometry.geodetic import wrap
@@ -72,17 +72,22 @@ class ImageMeasurements:
         the Jacobians multiplied by the distortion's 2x2 Jacobian (engine.geometry.distortion).
         With ``calibrating`` also E by the camera parameters (brown_parameter_jacobian,
         opencv_parameter_jacobian)."""
-        values = cams.values()[cam]
-        model = cams.model[cam] if cams.model is not None else np.full(len(cam), BROWN)
+        k = len(cam)
+        per_camera = cams.values()
+        # one camera: its values broadcast to the rays (views), not copied per ray
+        values = np.broadcast_to(per_camera[0], (k, per_camera.shape[1])) if len(per_camera) == 1 else per_camera[cam]
+        model = cams.model[cam] if cams.model is not None else np.full(k, BROWN)
         focal, x0, y0, coeff = values[:, 0], values[:, 1], values[:, 2], values[:, 3:]
         compared = xy.copy()
-        E = np.zeros((len(cam), 2, values.shape[1])) if calibrating else None
+        E = np.zeros((k, 2, values.shape[1])) if calibrating else None
         base = cams.ebner_base(cam)
-        b = model == BROWN
-        if b.any():
+        if (model == BROWN).any():
+            b = rows_of(model == BROWN)
             bb = None if base is None else base[b]
             compared[b] = distortion_free(xy[b], model[b], focal[b], x0[b], y0[b], coeff[b], base=bb)
-            if calibrating:
+            if calibrating and isinstance(b, slice):      # every ray: written in place
+                brown_parameter_jacobian(xy, focal, x0, y0, coeff, predicted, bb, out=E)
+            elif calibrating:
                 E[b] = brown_parameter_jacobian(xy[b], focal[b], x0[b], y0[b], coeff[b], predicted[b], bb)
         o = model == OPENCV
         if o.any():

@@ -76,7 +76,11 @@ def border_normals(lin, params, theta, layout, fixed, structure):
     e = np.zeros((layout.k, 2, gc))                                    # P^1/2 E, camera columns
     for rays, local, cols in layout.cameras:
         # a camera's columns are consecutive (engine.problem.calibration numbers them so)
-        e[rays, :, cols[0]:cols[-1] + 1] = lin.jac_camera[rays][:, :, local] * sw[rays][:, :, None]
+        dest = slice(cols[0], cols[-1] + 1)
+        if isinstance(rays, slice):            # every ray: in place, without gathering copies
+            np.multiply(np.take(lin.jac_camera, local, axis=2), sw[:, :, None], out=e[:, :, dest])
+        else:
+            e[rays, :, dest] = np.take(lin.jac_camera[rays], local, axis=2) * sw[rays][:, :, None]
     if gc:
         e2 = e.reshape(-1, gc)
         N[:gc, :gc] += e2.T @ e2
@@ -116,15 +120,13 @@ def reduce_border(structure, normals, bn, v_inv, layout, damping=0.0):
     S_x = bn.U.copy()
     if gc:
         # U_θ - sum_a W_a Y_p(a) per photo = sum_a (P^1/2 B_a)' P^1/2 (E_a - C_a Y_p(a)): the
-        # 2-row products C_a Y_p as three broadcasts, then one batched product per photo
-        # (engine.reduced.structure)
+        # 2-row products C_a Y_p by einsum (faster here than broadcasts or a batched product),
+        # then one batched product per photo (engine.reduced.structure)
         b, c, e = bn.rows
         ecy = np.empty((layout.k, 2, gc))
         for a in range(0, layout.k, CHUNK):         # chunks: the temporaries stay small
             s = slice(a, a + CHUNK)
-            y, cs = Y[layout.ray_point[s]], c[s]
-            ecy[s] = e[s] - (cs[:, :, 0, None] * y[:, None, 0] + cs[:, :, 1, None] * y[:, None, 1]
-                             + cs[:, :, 2, None] * y[:, None, 2])
+            ecy[s] = e[s] - np.einsum("kri,kiq->krq", c[s], Y[layout.ray_point[s]])
         S_x[:, :, :gc] += structure.cross_per_photo(b, ecy)
     S_t = bn.N.copy()
     S_t[:gc, :gc] -= bn.V.reshape(3 * m, gc).T @ Y.reshape(3 * m, gc)
