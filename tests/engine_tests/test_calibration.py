@@ -557,3 +557,22 @@ def test_global_unknowns_with_geodetic_networks_are_refused_with_a_message():
                       crs="EPSG:32632", geodetic=t["geodetic"])
     with pytest.raises(SingularSystemError, match="geodetic observations are not supported yet"):
         adjust(p)
+
+
+def test_covariance_terms_do_not_depend_on_the_order_of_the_rays():
+    """The points' rank-g terms are summed per photo when the rays are sorted by photo (a built
+    problem) and per point group otherwise (rays appended by sequential additions): the same
+    covariances either way."""
+    from dataclasses import fields
+    sim, p, _ = _simulated(6, strips=2, photos_per_strip=4, points_per_photo=20)
+    r = adjust(p, SolverOptions(variance_factor="a-priori"))
+    order = np.random.default_rng(1).permutation(len(p.rays.photo))
+    rays = p.rays
+    for f in fields(rays):
+        value = getattr(rays, f.name)
+        if value is not None:
+            setattr(rays, f.name, value[order])
+    shuffled = adjust(p, SolverOptions(variance_factor="a-priori"))
+    assert np.any(np.diff(p.rays.photo) < 0)
+    np.testing.assert_allclose(shuffled.point_cov, r.point_cov, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(shuffled.theta_cov, r.theta_cov, rtol=1e-6, atol=0)
