@@ -199,12 +199,6 @@ class Border:
         self.H_photo = structure.from_ordered(solution.K)             # (n, 6, g)
         g = self.Q.shape[0]
         ray_photo = layout.ray_photo
-        if len(ray_photo) and np.all(np.diff(ray_photo) >= 0):
-            self._wk = self._couplings_by_photo(structure, W, layout, g)
-            self._Y = reduced.Y
-            self.H_point = None
-            self._root = self._root_of(self.Q)
-            return
         # sum_j W_jp' K_j per point: one batched product per group of points with the same
         # number of rays, over the (6 n_rays) stacked rows
         self._wk = np.zeros((layout.m, 3, g))
@@ -231,30 +225,6 @@ class Border:
         except np.linalg.LinAlgError:
             w, v = np.linalg.eigh(q)
             return v * np.sqrt(np.maximum(w, 0.0))
-
-    def _couplings_by_photo(self, structure, W, layout, g):
-        """sum_j W_jp' K_j per point when the rays are sorted by photo (as a built problem's
-        are): per photo one product of its rays' stacked W' (3 r x 6) with its K_j (6 x g), K_j
-        used in place (not gathered per ray), then the rays of a run of photos (a contiguous
-        range) summed per point by one sparse product."""
-        import scipy.sparse as sp
-        k, m, n = layout.k, layout.m, layout.n
-        start = np.r_[0, np.cumsum(np.bincount(layout.ray_photo, minlength=n))]
-        point_sum = sp.csc_matrix((np.ones(k), (layout.ray_point, np.arange(k))), shape=(m, k))
-        wk = np.zeros((m, 3 * g))
-        pr = structure.photo_rays                                     # (n, kmax), padded with k
-        kmax = pr.shape[1]
-        w_pad = np.concatenate([W, np.zeros((1, 6, 3))])
-        step = max(1, int(GROUP_ROWS // max(3 * kmax * g, 1)))
-        for a in range(0, n, step):
-            rays = pr[a:a + step]
-            c = len(rays)
-            wt = np.swapaxes(w_pad[rays], 2, 3).reshape(c, 3 * kmax, 6)
-            t = np.matmul(wt, self.H_photo[a:a + step]).reshape(c * kmax, 3 * g)
-            r0, r1 = start[a], start[min(a + step, n)]
-            valid = rays.ravel() < k                                  # in ray order: sorted rays
-            wk += point_sum[:, r0:r1] @ t[valid]
-        return wk.reshape(m, 3, g)
 
     def set_point_inverses(self, v_inv):
         """H_p of every point, with its V_p^-1 (m, 3, 3)."""

@@ -560,9 +560,8 @@ def test_global_unknowns_with_geodetic_networks_are_refused_with_a_message():
 
 
 def test_covariance_terms_do_not_depend_on_the_order_of_the_rays():
-    """The points' rank-g terms are summed per photo when the rays are sorted by photo (a built
-    problem) and per point group otherwise (rays appended by sequential additions): the same
-    covariances either way."""
+    """Rays in another order (as sequential additions append them, not sorted by photo): the
+    same covariances of the points and the global unknowns."""
     from dataclasses import fields
     sim, p, _ = _simulated(6, strips=2, photos_per_strip=4, points_per_photo=20)
     r = adjust(p, SolverOptions(variance_factor="a-priori"))
