@@ -552,3 +552,27 @@ def test_gnss_strip_corrections_and_boresight_from_simulation_to_adjustment(run,
     assert "GNSS corrections per strip (estimated)" in report and report.count("drift_U") == 3
     plain = adjust(run, sim, tmp_path / "plain", CAMERAS=sim["OUTPUT_TRUE_CAMERA"])
     assert plain["SIGMA0"] ** 2 * plain["DOF"] > chi2.ppf(0.9995, plain["DOF"])
+
+
+def test_ebner_parameters_through_blockadjustment(run, tmp_path):
+    """A cameras table with ap_model ebner12, ap_base and calibrate `focal x0 y0 ebner`, on a block
+    whose images carry no such errors: the cameras output lists e1..e12 estimated, each within 4
+    of its standard deviations of 0, and the report names them."""
+    import csv
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
+                   RELIEF=150, POINTS_PER_PHOTO=40)
+    with open(sim["OUTPUT_CAMERAS"], newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r.update({"ap_model": "ebner12", "ap_base": "76", "calibrate": "focal x0 y0 ebner"})
+    path = tmp_path / "cameras_ebner.csv"
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    res = adjust(run, sim, tmp_path / "adj", CAMERAS=str(path), OUTPUT_CAMERAS=str(tmp_path / "cameras.csv"))
+    cams = {r["parameter"]: r for r in layer_rows(res["OUTPUT_CAMERAS"])[0]}
+    ebner = [cams[f"e{i}"] for i in range(1, 13)]
+    assert all(str(r["estimated"]).lower() in ("true", "1") for r in ebner)
+    assert all(abs(float(r["value"])) < 4 * float(r["sd"]) for r in ebner)
+    assert "CAM1:e12" in Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
