@@ -189,27 +189,33 @@ def solve_bordered(solve, reduced, rhs, solution):
     return x0 - solution.K @ d_theta, d_theta
 
 
+def point_couplings(structure, W, ray_photo, M):
+    """(m, 3, q) sum over the rays a of every point of W_a' M_j(a), M (n, 6, q) per photo: one
+    batched product per group of points with the same number of rays, over the (6 n_rays)
+    stacked rows."""
+    q = M.shape[2]
+    out = np.zeros((structure.n_points, 3, q))
+    for grp in structure.groups:
+        step = max(1, int(GROUP_ROWS // (6 * grp.n * max(q, 1))))
+        for a in range(0, len(grp.points), step):
+            rays = grp.rays[a:a + step]
+            P = len(rays)
+            w = W[rays].reshape(P, 6 * grp.n, 3)
+            k = M[ray_photo[rays]].reshape(P, 6 * grp.n, q)
+            out[grp.points[a:a + step]] = np.matmul(np.swapaxes(w, 1, 2), k)
+    return out
+
+
 class Border:
     """The rank-g covariance terms of the global unknowns (see the module docstring), from a
     factorized border. ``structure`` orders the photos; ``W`` (k, 6, 3) and the rays of the
     :class:`BorderLayout` give the points' H_p."""
 
-    def __init__(self, structure, solution, reduced, W, layout):
+    def __init__(self, structure, solution, reduced, W, layout, wk=None):
         self.Q = solution.inverse()                                   # C^-1
         self.H_photo = structure.from_ordered(solution.K)             # (n, 6, g)
-        g = self.Q.shape[0]
-        ray_photo = layout.ray_photo
-        # sum_j W_jp' K_j per point: one batched product per group of points with the same
-        # number of rays, over the (6 n_rays) stacked rows
-        self._wk = np.zeros((layout.m, 3, g))
-        for grp in structure.groups:
-            step = max(1, int(GROUP_ROWS // (6 * grp.n * max(g, 1))))
-            for a in range(0, len(grp.points), step):
-                rays = grp.rays[a:a + step]
-                P = len(rays)
-                w = W[rays].reshape(P, 6 * grp.n, 3)
-                k = self.H_photo[ray_photo[rays]].reshape(P, 6 * grp.n, g)
-                self._wk[grp.points[a:a + step]] = np.matmul(np.swapaxes(w, 1, 2), k)
+        # sum_j W_jp' K_j per point (``wk`` when the sequential engine kept it current)
+        self._wk = point_couplings(structure, W, layout.ray_photo, self.H_photo) if wk is None else wk
         # H_p = V_p^-1 (V_θp - sum_j W_jp' K_j) = Y_p - V_p^-1 (sum_j W_jp' K_j), Y_p on the
         # camera columns only
         self._Y = reduced.Y

@@ -21,7 +21,10 @@ import numpy as np
 from ..errors import SingularSystemError
 from ..problem.calibration import ray_columns
 from ..reduced.border import (Border, BorderLayout, ReducedBorder, border_normals, factor_border,
-                              solve_bordered)
+                              point_couplings, solve_bordered)
+
+
+MAX_PENDING = 40      # changes of K kept for the covariance terms before they are formed anew
 
 
 class BorderLost(SingularSystemError):
@@ -50,6 +53,11 @@ class SequentialBorder:
         self._dSx = np.zeros_like(self.S_x)    # the switches' change of S_xθ since K was current
         self._K = None                         # S^-1 S_xθ for the factor and chain length in _K_of
         self._K_of = (None, 0)
+        # sum_a W_a' K_j(a) per point for the covariance terms, kept current through the changes
+        # of K (low-rank: the chain's corrections M F, the switches' solved columns) and of W
+        # (the changed points, formed anew) since it was formed
+        self._wk = None
+        self._wk_pending = ([], [], set())
 
     def reduced(self):
         return ReducedBorder(self.S_x, self.S_t, self.r_t, self.Y)
@@ -80,6 +88,7 @@ class SequentialBorder:
 
     def change_points(self, block, points, old, new):
         """Replace the contributions of the changed ``points`` (their old and new PointParts)."""
+        self._wk_pending[2].update(int(p) for p in points)     # their W changed
         if not self.gc or not len(points):
             return
         delta = np.zeros((block.n, 6, self.gc))
@@ -125,14 +134,22 @@ class SequentialBorder:
             self.S_x += self._dSx
             self._dSx[:] = 0.0
             self._K = block.solve(self.S_x)                     # from scratch: all g columns
+            self._wk = None
         else:
+            low_rank, columns, _ = self._wk_pending
             for layer in factor.chain[done:]:                   # the corrections since
-                self._K = self._K - layer.K @ (layer.m_inv @ (layer.K.T @ self.S_x))
+                F = layer.m_inv @ (layer.K.T @ self.S_x)
+                self._K = self._K - layer.K @ F
+                low_rank.append((layer.K, -F))
             changed = np.flatnonzero(np.any(self._dSx != 0.0, axis=0))
             if len(changed):
-                self._K[:, changed] += block.solve(self._dSx[:, changed])
+                X = block.solve(self._dSx[:, changed])
+                self._K[:, changed] += X
+                columns.append((changed, X))
                 self.S_x[:, changed] += self._dSx[:, changed]
                 self._dSx[:, changed] = 0.0
+            if len(low_rank) + len(columns) > MAX_PENDING:     # many updates without a result
+                self._wk, self._wk_pending = None, ([], [], set())
         self._K_of = (factor, len(factor.chain))
         return self._K
 
@@ -141,9 +158,29 @@ class SequentialBorder:
         return np.matmul(self.Y, self.d_theta[:self.gc])
 
     def covariance_terms(self, block):
-        """The :class:`engine.reduced.border.Border` of the current system (its rank-g terms)."""
-        return Border(block.structure, self.solution, self.reduced(), block.normals.W,
-                      self.layout).set_point_inverses(block.v_inv)
+        """The :class:`engine.reduced.border.Border` of the current system (its rank-g terms),
+        with sum_a W_a' K_j(a) per point brought up to date by the changes since it was formed
+        (engine.reduced.border.point_couplings of the low-rank and column changes of K; the
+        points whose W changed formed anew) instead of formed anew for all g columns."""
+        st, W, ray_photo = block.structure, block.normals.W, block.problem.rays.photo
+        low_rank, columns, points = self._wk_pending
+        if self._wk is None:
+            self._wk = point_couplings(st, W, ray_photo, st.from_ordered(self._K))
+        else:
+            for M, F in low_rank:
+                self._wk += np.matmul(point_couplings(st, W, ray_photo, st.from_ordered(M)), F)
+            for changed, X in columns:
+                self._wk[:, :, changed] += point_couplings(st, W, ray_photo, st.from_ordered(X))
+            if points:
+                pts = np.array(sorted(points), dtype=np.int64)
+                rays = block.index.rays_of_all(pts)
+                k_photo = st.from_ordered(self._K)
+                fresh = np.zeros((block.m, 3, self.params.size))
+                np.add.at(fresh, block.problem.rays.point[rays],
+                          np.matmul(np.swapaxes(W[rays], 1, 2), k_photo[ray_photo[rays]]))
+                self._wk[pts] = fresh[pts]
+        self._wk_pending = ([], [], set())
+        return Border(st, self.solution, self.reduced(), W, self.layout, self._wk).set_point_inverses(block.v_inv)
 
     def ray_corrections(self, block):
         """(k, 2) E d_theta of the rays and {kind: (q, 3) J_θ d_theta} of the photos' observations:

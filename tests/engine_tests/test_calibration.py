@@ -495,6 +495,7 @@ def test_linear_update_with_a_border_is_the_exact_step_at_the_base():
         assert np.abs(seq.dx_point - step.dx_point).max() < 1e-8
         assert np.abs(seq.dx_photo - step.dx_photo).max() < 1e-8
     check()
+    seq.result()           # forms the covariance terms, which the next updates then keep current
     # ten more updates, K carried through their corrections (not solved anew): still exact
     rng = np.random.default_rng(5)
     many = np.flatnonzero(np.bincount(p.rays.point)[p.rays.point] >= 5)
@@ -505,6 +506,17 @@ def test_linear_update_with_a_border_is_the_exact_step_at_the_base():
         assert report.method == "sequential"
     assert len(seq.factor.chain) == 11          # no refactorization: K went through every one
     check()
+    # the covariance terms kept current through those updates equal those formed anew
+    kept = seq.result()
+    seq.border._wk = None
+    anew = seq.result()
+    for a, b in ((kept.point_cov, anew.point_cov), (kept.photo_cov, anew.photo_cov), (kept.theta_cov, anew.theta_cov)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * np.nanmax(np.abs(b)))
+    seq.update(rays_on=[100], gnss_on=[11])       # and after one more update with a result between
+    kept = seq.result()
+    seq.border._wk = None
+    anew = seq.result()
+    np.testing.assert_allclose(kept.point_cov, anew.point_cov, rtol=1e-9, atol=1e-12 * np.nanmax(np.abs(anew.point_cov)))
 
 
 def test_switching_off_what_determines_a_global_unknown_is_refused_unchanged():
