@@ -13,15 +13,17 @@ and for a GNSS or IMU row (J by its photo, J_θ by the global unknowns, weight c
 The solution is then the arrowhead's (engine.reduced.border.solve_bordered) with K = S^-1 S_xθ
 kept current: a correction S+^-1 = S^-1 - K_c M^-1 K_c' of the chain takes K to
 K - K_c M^-1 (K_c' S_xθ), and only the columns of S_xθ that a switch changed are solved anew
-(a point's: the camera columns; a GNSS row's: its strip's), not all g; the cofactors the chain keeps current are those of S^-1 (without the
-border), the border's rank-g terms are added when a result is asked for.
+(a point's: the camera columns; a GNSS row's: its strip's), not all g. The cofactors the chain
+keeps current are those of S^-1 (without the border); the border's rank-g terms are added when
+a result is asked for, with the points' sums W' K kept current through the same low-rank
+changes of K.
 """
 import numpy as np
 
 from ..errors import SingularSystemError
 from ..problem.calibration import ray_columns
 from ..reduced.border import (Border, BorderLayout, ReducedBorder, border_normals, factor_border,
-                              point_couplings, solve_bordered)
+                              point_couplings, reduce_border, solve_bordered)
 
 
 MAX_PENDING = 40      # changes of K kept for the covariance terms before they are formed anew
@@ -42,7 +44,6 @@ class SequentialBorder:
                                    block.n, block.m)
         bn = border_normals(block.lin, params, result.state.theta, self.layout, result.fixed,
                             block.structure)
-        from ..reduced.border import reduce_border
         red = reduce_border(block.structure, block.normals, bn, block.v_inv, self.layout)
         self.prior_lpl = bn.cost
         self.V = bn.V                   # (m, 3, gc) the points' couplings to the camera columns
@@ -60,6 +61,7 @@ class SequentialBorder:
         self._wk_pending = ([], [], set())
 
     def reduced(self):
+        """The current border blocks as a :class:`engine.reduced.border.ReducedBorder`."""
         return ReducedBorder(self.S_x, self.S_t, self.r_t, self.Y)
 
     # -- contributions ---------------------------------------------------------------------
