@@ -9,6 +9,8 @@ from typing import Optional
 
 import numpy as np
 
+from ..geometry.distortion import COEFFICIENTS
+
 # control kinds: which components of a control point enter the adjustment
 KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL, KIND_CHECK, KIND_SURVEY = range(6)
 # survey: a point determined by geodetic observations only (no image ray, no control)
@@ -50,7 +52,6 @@ class Cameras:
     def values(self):
         """(c, 23) every parameter of each camera in CAMERA_PARAMETERS order: focal, x0, y0
         (mm) and the lens coefficients (engine.geometry.distortion)."""
-        from ..geometry.distortion import COEFFICIENTS
         lens = self.distortion if self.distortion is not None else np.zeros((len(self.ids), len(COEFFICIENTS)))
         return np.column_stack([self.focal, self.x0, self.y0, lens])
 

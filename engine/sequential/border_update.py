@@ -100,8 +100,7 @@ class SequentialBorder:
                 np.add.at(delta, photos, sign * rows)
                 self.S_t[:self.gc, :self.gc] += sign * n
                 self.r_t[:self.gc] += sign * rt
-            _, _, _, _, v, y = self.point_terms(block, new[p])
-            self.V[p], self.Y[p] = v, y
+            self.V[p], self.Y[p] = v, y          # the new part's, the last of the loop
         self._dSx[:, :self.gc] += block.structure.to_ordered(delta)
 
     def change_photo_observations(self, block, kind, rows, weight_change):

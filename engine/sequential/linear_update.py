@@ -20,8 +20,6 @@ from .points import point_change, point_part
 
 
 @dataclass
-
-
 class UpdateReport:
     """What one sequential update did."""
     rays_on: int = 0
@@ -40,8 +38,6 @@ class UpdateReport:
 
 
 @dataclass(frozen=True)
-
-
 class Switch:
     """Observations to switch (indices), only those whose flag changes."""
     rays_on: np.ndarray

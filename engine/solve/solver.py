@@ -269,35 +269,40 @@ class _Normals:
 
 @dataclass
 class _Step:
-    """A Gauss-Newton (damped) step and the factorization it came from."""
-    factor: object
-    inverses: tuple
+    """The corrections of a Gauss-Newton (damped) step."""
     dx_photo: np.ndarray
     dx_point: np.ndarray
     dx_sets: np.ndarray
-    d_theta: Optional[np.ndarray] = None
-    reduced: object = None       # engine.reduced.border.ReducedBorder, when calibrating
-    solution: object = None      # engine.reduced.border.BorderSolution
+    d_theta: Optional[np.ndarray] = None     # of the global unknowns, when there are some
+
+
+def _factorize(problem, setup, normals, damping):
+    """Reduce and factor the normal equations, with the border of the global unknowns when
+    there is one (engine.reduced.border): (factor, inverses, rhs, reduced border, its
+    factorization; the last two None without)."""
+    mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping)
+    if normals.border is None:
+        return factor, v_inv, rhs, None, None
+    reduced = reduce_border(setup.structure, normals.blocks, normals.border, v_inv[0], setup.layout, damping)
+    return factor, v_inv, rhs, reduced, factor_border(factor.solve, reduced, setup.params.names)
 
 
 def _step(problem, setup, normals, damping):
-    """Reduce, factor and solve the normal equations (with the border of the calibrated cameras
-    when there is one: engine.reduced.border), then back-substitute the points."""
+    """Reduce, factor and solve the normal equations (:func:`_factorize`), then
+    back-substitute the points."""
     structure, rays = setup.structure, problem.rays
-    mat, rhs, v_inv, factor = _factor(problem, structure, normals.blocks, damping)
+    factor, v_inv, rhs, reduced, solution = _factorize(problem, setup, normals, damping)
     blocks = normals.blocks
-    d_theta = reduced = solution = None
+    d_theta = None
     if normals.border is None:
         dx = factor.solve(rhs)
     else:
-        reduced = reduce_border(structure, blocks, normals.border, v_inv[0], setup.layout, damping)
-        solution = factor_border(factor.solve, reduced, setup.params.names)
         dx, d_theta = solve_bordered(factor.solve, reduced, rhs, solution)
         gc = normals.border.V.shape[2]          # the points couple to the camera columns only
         blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta[:gc]))
     dx_photo = structure.from_ordered(dx)
     dx_point, dx_sets = back_substitute(blocks, v_inv, dx_photo, rays.photo, structure, problem.n_sets)
-    return _Step(factor, v_inv, dx_photo, dx_point, dx_sets, d_theta, reduced, solution)
+    return _Step(dx_photo, dx_point, dx_sets, d_theta)
 
 
 def _theta_step(problem, setup, normals, d_theta):
@@ -403,8 +408,8 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     covariances (engine.marginals.marginals) and the :class:`BlockResult`."""
     t_cov = time.perf_counter()
     structure, fixed, params = setup.structure, setup.fixed, setup.params
-    step = _step(problem, setup, done.normals, 0.0)
-    factor, v_inv, blocks = step.factor, step.inverses, done.normals.blocks
+    factor, v_inv, _, reduced, solution = _factorize(problem, setup, done.normals, 0.0)
+    blocks = done.normals.blocks
     n_obs, n_unk = observation_counts(problem, setup.ray_w, setup.ctrl_w, fixed)
     if done.glin is not None:
         n_obs += int(np.count_nonzero(done.glin[2]))
@@ -413,7 +418,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     if params is not None:
         n_unk += params.size
         n_obs += int(np.count_nonzero(params.prior_sigma > 0))
-        border = Border(structure, step.solution, step.reduced, blocks.W, setup.layout).set_point_inverses(v_inv[0])
+        border = Border(structure, solution, reduced, blocks.W, setup.layout).set_point_inverses(v_inv[0])
     dof = n_obs - n_unk
     sigma0 = float(np.sqrt(done.cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:

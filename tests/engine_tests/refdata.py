@@ -173,6 +173,32 @@ class Printed(float):
         return obj
 
 
+def assert_printed(actual, printed, what):
+    """``actual`` equals the published ``printed`` (a :class:`Printed`) to half its last digit."""
+    assert abs(actual - printed) <= printed.tolerance * 1.0001 + 1e-15, \
+        f"{what}: {actual!r} vs published {float(printed)!r} (to {printed.tolerance:g})"
+
+
+def assert_photos_printed(published, keys, centres, angles, sd, angle_digits=None):
+    """Photos against a DBAT report's (``published`` from :func:`dbat_report`, ``keys`` its photo
+    numbers in our order): centres (input CRS) within one unit of their last printed digit (DBAT
+    stops at a relative change of 1e-6), their sigmas and the angles' sigmas to the printed
+    digits; angles (deg; -180 and 180 are one angle) to the printed digits, or within
+    ``angle_digits`` units of the last one."""
+    for j, key in enumerate(keys):
+        r = published[key]
+        for k, name in enumerate(("Xc", "Yc", "Zc")):
+            assert abs(centres[j, k] - r[name]) <= 2 * r[name].tolerance, f"photo {key} {name}"
+            assert_printed(sd[j, k], r[name + "_sd"], f"photo {key} sigma {name}")
+        for k, name in enumerate(("Omega", "Phi", "Kappa")):
+            turn = (angles[j, k] - r[name] + 180.0) % 360.0 - 180.0
+            if angle_digits is None:
+                assert_printed(r[name] + turn, r[name], f"photo {key} {name}")
+            else:
+                assert abs(turn) <= 2 * angle_digits * r[name].tolerance, f"photo {key} {name}"
+            assert_printed(np.degrees(sd[j, 3 + k]), r[name + "_sd"], f"photo {key} sigma {name}")
+
+
 def dbat_report(path):
     """sigma0, per-photo EO (values and deviations) and the posterior control and check points
     of a DBAT result file."""

@@ -22,16 +22,12 @@ from engine.quality.statistics import observation_statistics
 from engine.simulate import SimulationSpec, simulate_block
 from engine.solve.initial import initial_state
 from engine.solve.solver import SolverOptions, adjust
-from refdata import CAMCAL, PRAGUE_CAM, Printed, camcal_tables, dbat_report, ref_path
+from refdata import (CAMCAL, PRAGUE_CAM, Printed, assert_photos_printed, assert_printed, camcal_tables,
+                     dbat_report, ref_path)
 
 ALPHA = 0.001
 needs_reference = pytest.mark.skipif(not __import__("os").path.isdir(ref_path()),
                                      reason="reference data not found")
-
-
-def _assert_printed(actual, printed, what):
-    assert abs(actual - printed) <= printed.tolerance * 1.0001 + 1e-15, \
-        f"{what}: {actual!r} vs published {float(printed)!r} (to {printed.tolerance:g})"
 
 
 def _camera_report(path):
@@ -63,7 +59,7 @@ def test_prague2016_fixed_lens_reproduces_dbat(variant, published):
     r = adjust(p)
     ref = dbat_report(ref_path(*PRAGUE_CAM, "dbatexports", f"{variant}-dbatreport.txt"))
     assert float(ref["sigma0"]) == float(published)
-    _assert_printed(r.sigma0, ref["sigma0"], "sigma0")
+    assert_printed(r.sigma0, ref["sigma0"], "sigma0")
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +76,7 @@ def test_camcal_sigma0_redundancy_and_unknowns(camcal):
     ref = dbat_report(ref_path(*CAMCAL, "dbatexports", "camcal-dbatreport.txt"))
     assert r.dof == ref["dof"] == 3725
     assert r.n_unknowns == 423 and r.params.size == 9         # 9 IO, 126 EO, 288 OP
-    _assert_printed(r.sigma0, ref["sigma0"], "sigma0")
+    assert_printed(r.sigma0, ref["sigma0"], "sigma0")
 
 
 @needs_reference
@@ -95,8 +91,8 @@ def test_camcal_camera_parameters_and_deviations_to_printed_digits(camcal):
     for i, (_, name) in enumerate(r.params.labels()):
         value, dev = ref[names[name]]
         sign = -1.0 if name == "y0" else 1.0
-        _assert_printed(sign * r.state.theta[i], value, name)
-        _assert_printed(sd[i], dev, f"sigma {name}")
+        assert_printed(sign * r.state.theta[i], value, name)
+        assert_printed(sd[i], dev, f"sigma {name}")
 
 
 @needs_reference
@@ -107,16 +103,9 @@ def test_camcal_photo_orientations_to_printed_digits(camcal):
     angles = np.degrees(r.state.angles)
     sd = np.sqrt(np.einsum("nii->ni", r.photo_cov))
     assert len(ref["photos"]) == 21
-    for j in range(len(p.photos.ids)):
-        pub = ref["photos"][str(j + 1)]
-        for k, name in enumerate(("Xc", "Yc", "Zc")):
-            # DBAT stops at a relative change of 1e-6: one unit of the last printed digit
-            assert abs(centres[j, k] - pub[name]) <= 2 * pub[name].tolerance, f"photo {j + 1} {name}"
-            _assert_printed(sd[j, k], pub[name + "_sd"], f"photo {j + 1} sigma {name}")
-        for k, name in enumerate(("Omega", "Phi", "Kappa")):
-            turn = (angles[j, k] - pub[name] + 180.0) % 360.0 - 180.0      # -180 and 180 are one angle
-            assert abs(turn) <= 2 * pub[name].tolerance, f"photo {j + 1} {name}"
-            _assert_printed(np.degrees(sd[j, 3 + k]), pub[name + "_sd"], f"photo {j + 1} sigma {name}")
+    # the angles, like the centres, within one unit of DBAT's last digit (its stopping rule)
+    assert_photos_printed(ref["photos"], [str(j + 1) for j in range(len(p.photos.ids))], centres, angles, sd,
+                          angle_digits=1)
 
 
 # Ebner's 12 parameters of a film camera (image base 76 mm on the 230 mm format): a few

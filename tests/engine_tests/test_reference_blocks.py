@@ -9,15 +9,10 @@ import pytest
 
 from engine.problem.build import build_problem
 from engine.solve.solver import adjust
-from refdata import dbat_report, rc30_published, rc30_tables, ref_path, sxb_tables, SXB
+from refdata import assert_photos_printed, assert_printed, dbat_report, rc30_published, rc30_tables, ref_path, sxb_tables, SXB
 
 pytestmark = pytest.mark.skipif(
     not __import__("os").path.isdir(ref_path()), reason="reference data not found")
-
-
-def assert_printed(actual, printed, what):
-    assert abs(actual - printed) <= printed.tolerance * 1.0001 + 1e-12, \
-        f"{what}: {actual!r} vs published {float(printed)!r} (to {printed.tolerance:g})"
 
 
 @pytest.fixture(scope="module")
@@ -41,18 +36,9 @@ def test_sxb_photo_orientations_to_printed_digits(sxb):
     angles = np.degrees(result.state.angles)
     sd = np.sqrt(np.einsum("nii->ni", result.photo_cov))
     assert len(ref["photos"]) == 5
-    for j, pid in enumerate(problem.photos.ids):
-        r = ref["photos"][pid]
-        # DBAT and PhotoModeler use the same omega-phi-kappa convention as we do, with the
-        # image y axis pointing down the pixel rows reversed (handled by the camera table)
-        for k, name in enumerate(("Xc", "Yc", "Zc")):
-            # DBAT prints the centres to 1e-6 m but stops iterating at a relative change of
-            # 1e-6 (its report says so): allow one unit of that last digit, not half of one
-            assert abs(centres[j, k] - r[name]) <= 2 * r[name].tolerance, f"photo {pid} {name}"
-            assert_printed(sd[j, k], r[name + "_sd"], f"photo {pid} sigma {name}")
-        for k, name in enumerate(("Omega", "Phi", "Kappa")):
-            assert_printed(angles[j, k], r[name], f"photo {pid} {name}")
-            assert_printed(np.degrees(sd[j, 3 + k]), r[name + "_sd"], f"photo {pid} sigma {name}")
+    # DBAT and PhotoModeler use the same omega-phi-kappa convention as we do, with the image y
+    # axis pointing down the pixel rows reversed (handled by the camera table)
+    assert_photos_printed(ref["photos"], list(problem.photos.ids), centres, angles, sd)
 
 
 def test_sxb_control_and_check_points(sxb):
