@@ -192,35 +192,53 @@ def brown_jacobian(xb, yb, c, base=None):
     return jac
 
 
-def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None, out=None):
+def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None, columns=None):
     """E (k, 2, 23): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
     model (Ebner's columns with the image base ``base``, else 0), where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
     d corrected/d theta, with corrected = (x0, y0) + (x̄ + Δx, ȳ + Δy), x̄ = (1 + as)(x - x0):
         focal: (pinhole - (x0, y0)) / c;   x0: (1 + as) J[:, 0], y0: J[:, 1], with
         J = d(x̄ + Δx, ȳ + Δy)/d(x̄, ȳ);   k1, k2, k3: -(x̄, ȳ) r², r⁴, r⁶;
         p1: -(r² + 2 x̄², 2 x̄ ȳ);   p2: -(2 x̄ ȳ, r² + 2 ȳ²);   b1: -(x̄, 0);   b2: -(ȳ, 0);
-        as: -J[:, 0] (x - x0)."""
+        as: -J[:, 0] (x - x0).
+    Only the ``columns`` (a (23,) mask; None: all) are computed, the others are 0. E is a view
+    of a parameter-major (23, 2, k) array, so that each column is written contiguously."""
+    k, n = len(xy), 3 + len(COEFFICIENTS)
+    want = np.ones(n, dtype=bool) if columns is None else np.asarray(columns, dtype=bool)
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
     r2 = xb ** 2 + yb ** 2
-    jac = brown_jacobian(xb, yb, c, base)
-    E = np.zeros((len(xb), 2, 3 + len(COEFFICIENTS))) if out is None else out     # out: zeros
-    E[:, 0, 0] = (pinhole[:, 0] - x0) / focal
-    E[:, 1, 0] = (pinhole[:, 1] - y0) / focal
-    E[:, :, 1] = jac[:, :, 0] * (1.0 + c[:, 7:8])
-    E[:, :, 2] = jac[:, :, 1]
-    for i, power in enumerate((r2, r2 ** 2, r2 ** 3)):
-        E[:, 0, 3 + i] = -xb * power
-        E[:, 1, 3 + i] = -yb * power
-    E[:, 0, 6] = -(r2 + 2 * xb ** 2)
-    E[:, 1, 6] = -2 * xb * yb
-    E[:, 0, 7] = -2 * xb * yb
-    E[:, 1, 7] = -(r2 + 2 * yb ** 2)
-    E[:, 0, 8] = -xb
-    E[:, 0, 9] = -yb
-    E[:, :, 10] = -jac[:, :, 0] * (xy[:, 0:1] - x0[:, None])
-    if base is not None:                     # Ebner's e1..e12: -d(Δ)/d(e)
-        E[:, :, 3 + E0:] = -ebner_terms(xb, yb, base)
-    return E
+    T = np.zeros((n, 2, k))
+    if want[0]:
+        T[0, 0] = (pinhole[:, 0] - x0) / focal
+        T[0, 1] = (pinhole[:, 1] - y0) / focal
+    if want[1] or want[2] or want[10]:
+        jac = brown_jacobian(xb, yb, c, base)
+        if want[1]:
+            T[1] = (jac[:, :, 0] * (1.0 + c[:, 7:8])).T
+        if want[2]:
+            T[2] = jac[:, :, 1].T
+        if want[10]:
+            T[10] = (-jac[:, :, 0] * (xy[:, 0:1] - x0[:, None])).T
+    power = r2
+    for i in range(3):
+        if want[3 + i]:
+            T[3 + i, 0] = -xb * power
+            T[3 + i, 1] = -yb * power
+        power = power * r2
+    if want[6] or want[7]:
+        xy2 = -2 * xb * yb
+        if want[6]:
+            T[6, 0] = -(r2 + 2 * xb ** 2)
+            T[6, 1] = xy2
+        if want[7]:
+            T[7, 0] = xy2
+            T[7, 1] = -(r2 + 2 * yb ** 2)
+    if want[8]:
+        T[8, 0] = -xb
+    if want[9]:
+        T[9, 0] = -yb
+    if base is not None and want[3 + E0:].any():      # Ebner's e1..e12: -d(Δ)/d(e)
+        T[3 + E0:] = -np.transpose(ebner_terms(xb, yb, base), (2, 1, 0))
+    return np.transpose(T, (2, 1, 0))
 
 
 def opencv_parameter_jacobian(xb, yb, focal, c):

@@ -62,16 +62,19 @@ class ImageMeasurements:
             cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
         if params is None and not cams.distorts():
             return predicted, rays.xy - predicted, jac_photo, jac_point, None
+        columns = None if params is None else (params.column >= 0).any(axis=0)
         return ImageMeasurements._with_distortion(cams, cam, rays.xy, predicted, jac_photo, jac_point,
-                                                  params is not None)
+                                                  columns)
 
     @staticmethod
-    def _with_distortion(cams, cam, xy, predicted, jac_photo, jac_point, calibrating):
+    def _with_distortion(cams, cam, xy, predicted, jac_photo, jac_point, columns):
         """Brown (a correction of the measurement): residual = corrected measurement - pinhole
         projection, Jacobians unchanged. OpenCV (forward): predicted = distort(projection),
         the Jacobians multiplied by the distortion's 2x2 Jacobian (engine.geometry.distortion).
-        With ``calibrating`` also E by the camera parameters (brown_parameter_jacobian,
-        opencv_parameter_jacobian)."""
+        With ``columns`` (a (23,) mask of the camera parameters estimated in some camera) also
+        E by the camera parameters (brown_parameter_jacobian, opencv_parameter_jacobian), those
+        columns only (the others 0)."""
+        calibrating = columns is not None
         k = len(cam)
         per_camera = cams.values()
         # one camera: its values broadcast to the rays (views), not copied per ray
@@ -79,16 +82,17 @@ class ImageMeasurements:
         model = cams.model[cam] if cams.model is not None else np.full(k, BROWN)
         focal, x0, y0, coeff = values[:, 0], values[:, 1], values[:, 2], values[:, 3:]
         compared = xy.copy()
-        E = np.zeros((k, 2, values.shape[1])) if calibrating else None
+        E = np.zeros((k, 2, values.shape[1])) if calibrating and not (model == BROWN).all() else None
         base = cams.ebner_base(cam)
         if (model == BROWN).any():
             b = rows_of(model == BROWN)
             bb = None if base is None else base[b]
             compared[b] = distortion_free(xy[b], model[b], focal[b], x0[b], y0[b], coeff[b], base=bb)
-            if calibrating and isinstance(b, slice):      # every ray: written in place
-                brown_parameter_jacobian(xy, focal, x0, y0, coeff, predicted, bb, out=E)
+            if calibrating and isinstance(b, slice):      # every ray: E is its result
+                E = brown_parameter_jacobian(xy, focal, x0, y0, coeff, predicted, bb, columns)
             elif calibrating:
-                E[b] = brown_parameter_jacobian(xy[b], focal[b], x0[b], y0[b], coeff[b], predicted[b], bb)
+                E[b] = brown_parameter_jacobian(xy[b], focal[b], x0[b], y0[b], coeff[b], predicted[b], bb,
+                                                columns)
         o = model == OPENCV
         if o.any():
             predicted, jac_photo, jac_point = predicted.copy(), jac_photo.copy(), jac_point.copy()

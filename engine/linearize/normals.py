@@ -94,6 +94,16 @@ def hold_fixed(W, V, g_point, fixed, ray_point):
     g_point[fixed] = 0.0
 
 
+def add_rows(target, index, values):
+    """target[index] += values, the rows of repeated indices summed: by one fancy-indexed sum
+    when no index repeats (numpy's np.add.at, element by element, costs many times more)."""
+    index = np.asarray(index)
+    if len(index) and np.bincount(index).max() > 1:
+        np.add.at(target, index, values)
+    else:
+        target[index] += values
+
+
 def sum_by(index, values, n):  # used where no layout is at hand (intersection)
     """Sum of rows of ``values`` (k, ...) grouped by ``index`` (k,) into (n, ...)."""
     flat = values.reshape(len(values), -1)
@@ -126,8 +136,8 @@ def add_photo_observations(U, g_photo, obs):
     """Observations of photos into their own blocks: U_j += J' P J, g_j += J' P l (J by the
     photo's six corrections)."""
     jw = obs.jacobian * obs.weight[:, :, None]
-    np.add.at(U, obs.photo, np.matmul(np.swapaxes(jw, 1, 2), obs.jacobian))
-    np.add.at(g_photo, obs.photo, np.einsum("kri,kr->ki", jw, obs.residual))
+    add_rows(U, obs.photo, np.matmul(np.swapaxes(jw, 1, 2), obs.jacobian))
+    add_rows(g_photo, obs.photo, np.einsum("kri,kr->ki", jw, obs.residual))
 
 
 def form_normals(problem, lin, fixed, structure, geodetic=None):

@@ -20,12 +20,15 @@ Nothing of size (unknowns)^2 is formed: K and H are (unknowns x g).
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..errors import SingularSystemError
+from ..linearize.normals import add_rows
 
 CHUNK = 50_000      # rays per batched product (bounds the per-ray temporaries)
 GROUP_ROWS = 2e7    # doubles of the gathered K per batched product of a point group
+SPARSE_COLUMNS = 24  # from this many columns on, point_couplings by one block-sparse product
 
 
 @dataclass
@@ -38,13 +41,15 @@ class BorderNormals:
     V: np.ndarray        # (m, 3, gc) point couplings C' P E with the camera parameters (the
     #                      first gc columns; the others couple to photos only), zero at fixed components
     cost: float          # the priors' share of v'Pv
-    rows: tuple = None   # the rays' whitened Jacobians (P^1/2 B, P^1/2 C, P^1/2 E), for reduce_border
+    rows: tuple = None   # the rays' whitened Jacobians for reduce_border: P^1/2 B and P^1/2 C as
+    #                      sparse (2k x 6n), (2k x 3m) (BorderLayout), P^1/2 E (2k, gc)
 
 
 class BorderLayout:
     """Where the rays' camera Jacobians go, built once per problem: per camera with estimated
     parameters its rays, the local parameter indices (CAMERA_PARAMETERS) and their columns in
-    theta; the sizes of the border."""
+    theta; the sizes of the border; the sparsity of the rays' rows (:meth:`photo_rows`,
+    :meth:`point_rows`)."""
 
     def __init__(self, params, ray_photo, ray_point, ray_camera, n_photos, n_points):
         self.g = params.size
@@ -58,15 +63,39 @@ class BorderLayout:
             if len(rays) == self.k:
                 rays = slice(None)           # every ray: views, not copies
             self.cameras.append((rays, local, params.column[c, local]))
+        self._photo_pattern = self._pattern(ray_photo, 6, n_photos)
+        self._point_pattern = self._pattern(ray_point, 3, n_points)
+
+    def _pattern(self, owner, width, count):
+        """(indices, indptr, shape) of the (2k x width count) CSR matrix whose row (a, r) holds
+        the ray a's row r at the columns of its photo or point, in the rays' order: the data
+        are then the (k, 2, width) Jacobian rows as they are, without gathering."""
+        k = self.k
+        big = max(2 * k * width + 1, width * count) >= 2 ** 31
+        itype = np.int64 if big else np.int32
+        cols = np.broadcast_to((width * np.asarray(owner, dtype=itype))[:, None, None]
+                               + np.arange(width, dtype=itype), (k, 2, width)).ravel()
+        return cols, np.arange(0, 2 * k * width + 1, width, dtype=itype), (2 * k, width * count)
+
+    def photo_rows(self, b):
+        """Sparse (2k x 6n) of the rays' rows b (k, 2, 6) by their photos' unknowns."""
+        cols, ptr, shape = self._photo_pattern
+        return sp.csr_matrix((b.reshape(-1), cols, ptr), shape=shape)
+
+    def point_rows(self, c):
+        """Sparse (2k x 3m) of the rays' rows c (k, 2, 3) by their points' unknowns."""
+        cols, ptr, shape = self._point_pattern
+        return sp.csr_matrix((c.reshape(-1), cols, ptr), shape=shape)
 
 
 def border_normals(lin, params, theta, layout, fixed, structure):
     """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 23): per
     camera, its rays' E at the estimated parameters' columns (whitened, kept for
     :func:`reduce_border`, which forms B' P E with its reduction), summed as E' P E, C' P E per
-    point and E' P l; the photos' observations' J_θ (GNSS, IMU) as J_θ' P J_θ, J' P J_θ per photo
-    and J_θ' P l; the priors (params.prior_sigma > 0) add 1/sigma^2 on the diagonal and
-    (start - theta)/sigma^2 to the right-hand side."""
+    point (the sparse product of the rays' point rows, BorderLayout.point_rows) and E' P l;
+    the photos' observations' J_θ (GNSS, IMU) as J_θ' P J_θ, J' P J_θ per photo and J_θ' P l;
+    the priors (params.prior_sigma > 0) add 1/sigma^2 on the diagonal and (start - theta)/sigma^2
+    to the right-hand side."""
     g, n, m = layout.g, layout.n, layout.m
     N, gt = np.zeros((g, g)), np.zeros(g)
     U, V = np.zeros((n, 6, g)), np.zeros((m, 3, layout.gc))
@@ -74,30 +103,34 @@ def border_normals(lin, params, theta, layout, fixed, structure):
     b, c = lin.jac_photo * sw[:, :, None], lin.jac_point * sw[:, :, None]
     gc = layout.gc
     e = np.zeros((layout.k, 2, gc))                                    # P^1/2 E, camera columns
+    # E is parameter-major underneath (engine.geometry.distortion): its columns gathered there
+    by_column = np.transpose(lin.jac_camera, (2, 1, 0))
     for rays, local, cols in layout.cameras:
         # a camera's columns are consecutive (engine.problem.calibration numbers them so)
         dest = slice(cols[0], cols[-1] + 1)
         if isinstance(rays, slice):            # every ray: in place, without gathering copies
-            np.multiply(np.take(lin.jac_camera, local, axis=2), sw[:, :, None], out=e[:, :, dest])
+            np.multiply(by_column[local].transpose(2, 1, 0), sw[:, :, None], out=e[:, :, dest])
         else:
-            e[rays, :, dest] = np.take(lin.jac_camera[rays], local, axis=2) * sw[rays][:, :, None]
+            e[rays, :, dest] = by_column[local][:, :, rays].transpose(2, 1, 0) * sw[rays][:, :, None]
+    e2 = e.reshape(2 * layout.k, gc)
+    photo_rows, point_rows = layout.photo_rows(b), layout.point_rows(c)
     if gc:
-        e2 = e.reshape(-1, gc)
         N[:gc, :gc] += e2.T @ e2
         gt[:gc] += e2.T @ (lin.residual * sw).ravel()
-        V[:] = structure.cross_per_point(c, e)                         # C' P E per point
+        V[:] = (point_rows.T @ e2).reshape(m, 3, gc)                    # C' P E per point
+        V[~structure.singles] = 0.0        # points of geodetic networks are not eliminated alone
     for obs in (lin.photo_obs or {}).values():      # GNSS and IMU: lever arm, boresight, strips
         jw = obs.jac_theta * obs.weight[:, :, None]
         N += np.einsum("qri,qrj->ij", jw, obs.jac_theta)
         gt += np.einsum("qri,qr->i", jw, obs.residual)
-        np.add.at(U, obs.photo, np.einsum("qra,qri->qai", obs.jacobian, jw))
+        add_rows(U, obs.photo, np.einsum("qra,qri->qai", obs.jacobian, jw))
     V[fixed] = 0.0
     weighted = params.prior_sigma > 0
     pw = np.where(weighted, 1.0 / np.where(weighted, params.prior_sigma, 1.0) ** 2, 0.0)
     d = params.start - theta
     N[np.arange(g), np.arange(g)] += pw
     gt += pw * d
-    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)), (b, c, e))
+    return BorderNormals(N, gt, U, V, float(np.sum(pw * d ** 2)), (photo_rows, point_rows, e2))
 
 
 @dataclass
@@ -119,15 +152,11 @@ def reduce_border(structure, normals, bn, v_inv, layout, damping=0.0):
     g, gc, m = bn.N.shape[0], bn.V.shape[2], len(Y)
     S_x = bn.U.copy()
     if gc:
-        # U_θ - sum_a W_a Y_p(a) per photo = sum_a (P^1/2 B_a)' P^1/2 (E_a - C_a Y_p(a)): the
-        # 2-row products C_a Y_p by einsum (faster here than broadcasts or a batched product),
-        # then one batched product per photo (engine.reduced.structure)
-        b, c, e = bn.rows
-        ecy = np.empty((layout.k, 2, gc))
-        for a in range(0, layout.k, CHUNK):         # chunks: the temporaries stay small
-            s = slice(a, a + CHUNK)
-            ecy[s] = e[s] - np.einsum("kri,kiq->krq", c[s], Y[layout.ray_point[s]])
-        S_x[:, :, :gc] += structure.cross_per_photo(b, ecy)
+        # U_θ - sum_a W_a Y_p(a) per photo = sum_a (P^1/2 B_a)' P^1/2 (E_a - C_a Y_p(a)): two
+        # sparse products of the rays' rows (BorderLayout), no per-ray gathers
+        photo_rows, point_rows, e2 = bn.rows
+        ecy = e2 - point_rows @ Y.reshape(3 * m, gc)
+        S_x[:, :, :gc] += (photo_rows.T @ ecy).reshape(-1, 6, gc)
     S_t = bn.N.copy()
     S_t[:gc, :gc] -= bn.V.reshape(3 * m, gc).T @ Y.reshape(3 * m, gc)
     if damping:
@@ -190,11 +219,23 @@ def solve_bordered(solve, reduced, rhs, solution):
 
 
 def point_couplings(structure, W, ray_photo, M):
-    """(m, 3, q) sum over the rays a of every point of W_a' M_j(a), M (n, 6, q) per photo: one
-    batched product per group of points with the same number of rays, over the (6 n_rays)
-    stacked rows."""
+    """(m, 3, q) sum over the rays a of every point of W_a' M_j(a), M (n, 6, q) per photo (the
+    points of geodetic networks: zero): for many columns one block-sparse product (W' as a
+    (3m x 6n) BSR matrix of 3x6 blocks, rays ordered by point), for few one batched product
+    per group of points with the same number of rays over the (6 n_rays) stacked rows
+    (gathering M per ray costs more than the sparse product from SPARSE_COLUMNS on)."""
     q = M.shape[2]
-    out = np.zeros((structure.n_points, 3, q))
+    m, n = structure.n_points, M.shape[0]
+    if q >= SPARSE_COLUMNS:
+        ray_point = structure.ray_point
+        order = np.argsort(ray_point, kind="stable")
+        blocks = np.swapaxes(W[order], 1, 2)
+        if not structure.singles.all():
+            blocks[~structure.singles[ray_point[order]]] = 0.0
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(ray_point, minlength=m))])
+        A = sp.bsr_matrix((blocks, ray_photo[order], indptr), shape=(3 * m, 6 * n))
+        return (A @ M.reshape(6 * n, q)).reshape(m, 3, q)
+    out = np.zeros((m, 3, q))
     for grp in structure.groups:
         step = max(1, int(GROUP_ROWS // (6 * grp.n * max(q, 1))))
         for a in range(0, len(grp.points), step):
@@ -219,7 +260,7 @@ class Border:
         # H_p = V_p^-1 (V_θp - sum_j W_jp' K_j) = Y_p - V_p^-1 (sum_j W_jp' K_j), Y_p on the
         # camera columns only
         self._Y = reduced.Y
-        self.H_point = None
+        self.H_point = self._g_point = None
         self._root = self._root_of(self.Q)
 
     @staticmethod
@@ -236,17 +277,29 @@ class Border:
         """H_p of every point, with its V_p^-1 (m, 3, 3)."""
         self.H_point = -np.matmul(v_inv, self._wk)
         self.H_point[:, :, :self._Y.shape[2]] += self._Y
+        self._g_point = None
         return self
+
+    def _rooted(self, H):
+        """H L (..., r, g) as one product of the stacked rows."""
+        g = H.shape[-1]
+        return (H.reshape(-1, g) @ self._root).reshape(H.shape)
+
+    def _rooted_points(self):
+        """H_p L of every point, formed once (point and cross terms share it)."""
+        if self._g_point is None:
+            self._g_point = self._rooted(self.H_point)
+        return self._g_point
 
     def photo_terms(self):
         """(n, 6, 6) H_j C^-1 H_j' to add to the photos' cofactors."""
-        G = np.matmul(self.H_photo, self._root)
+        G = self._rooted(self.H_photo)
         return np.matmul(G, np.swapaxes(G, 1, 2))
 
     def point_terms(self):
         """(m, 3, 3) H_p C^-1 H_p' to add to the points' cofactors (the six products of rows of
         G = H_p L, summed over g: faster than a batched product of 3-row matrices)."""
-        G = np.matmul(self.H_point, self._root)
+        G = self._rooted_points()
         out = np.empty((len(G), 3, 3))
         for i in range(3):
             for j in range(i, 3):
@@ -256,8 +309,7 @@ class Border:
     def cross_terms(self, ray_photo, ray_point):
         """(k, 6, 3) H_j C^-1 H_p' to add to the rays' photo-point cross cofactors."""
         out = np.empty((len(ray_photo), 6, 3))
-        Gj = np.matmul(self.H_photo, self._root)
-        Gp = np.matmul(self.H_point, self._root)
+        Gj, Gp = self._rooted(self.H_photo), self._rooted_points()
         for a in range(0, len(ray_photo), CHUNK):
             s = slice(a, a + CHUNK)
             out[s] = np.matmul(Gj[ray_photo[s]], np.swapaxes(Gp[ray_point[s]], 1, 2))

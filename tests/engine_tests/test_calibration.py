@@ -13,6 +13,7 @@ from scipy.stats import chi2
 
 from dense import dense_system
 from differences import predicted_derivative
+import engine.reduced.border as border_module
 from engine.errors import InputError
 from engine.geometry.distortion import CAMERA_PARAMETERS
 from engine.linearize.kinds import ImageMeasurements
@@ -377,11 +378,14 @@ def test_strip_corrections_lever_and_boresight_recover_the_truth(calibrate, corr
     assert lo < d2 < hi, (d2, lo, hi)
 
 
-def test_flight_with_global_unknowns_equals_the_dense_solution():
+@pytest.mark.parametrize("couplings", [10 ** 9, 1], ids=["per-point-group", "block-sparse"])
+def test_flight_with_global_unknowns_equals_the_dense_solution(couplings, monkeypatch):
     """A GNSS/IMU flight with a calibrated focal length and principal point, strip shifts and
-    drifts and the boresight: the covariances of the global unknowns and the photos, and the
-    redundancy numbers of the rays and of the GNSS and IMU components, equal those of the dense
-    inverse of the full normal matrix."""
+    drifts and the boresight: the covariances of the global unknowns, the photos and the points,
+    and the redundancy numbers of the rays and of the GNSS and IMU components, equal those of
+    the dense inverse of the full normal matrix; the points' couplings to the border by either
+    of their two products (engine.reduced.border.point_couplings)."""
+    monkeypatch.setattr(border_module, "SPARSE_COLUMNS", couplings)
     sim, p = _flight(2, "focal x0 y0 boresight", "shift_drift", strips=2, photos_per_strip=5,
                      points_per_photo=20)
     r = adjust(p, SolverOptions(variance_factor="a-priori"))
@@ -406,6 +410,14 @@ def test_flight_with_global_unknowns_equals_the_dense_solution():
     for j in range(n):
         q = Q[6 * j:6 * j + 6, 6 * j:6 * j + 6]
         np.testing.assert_allclose(r.photo_cov[j], q, rtol=1e-6, atol=1e-9 * np.abs(q).max())
+    column = np.full(keep.size, -1)
+    column[keep] = np.arange(keep.sum())
+    free = np.flatnonzero(~r.fixed.any(axis=1))
+    assert len(free) > 0.9 * len(p.points.ids)
+    for i in free:
+        c = column[6 * n + 3 * i:6 * n + 3 * i + 3]
+        q = Q[np.ix_(c, c)]
+        np.testing.assert_allclose(r.point_cov[i], q, rtol=1e-6, atol=1e-9 * np.abs(q).max())
     stats = observation_statistics(p, r)
     qll = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 0.0)
     red = (qll - np.einsum("ij,jk,ik->i", A, Q, A)) * w
