@@ -131,6 +131,6 @@ def photo_pair_covariances(problem, result, pairs, solve):
         a, b = pairs[sel, 0], pairs[sel, 1]
         border = getattr(result, "border", None)
         if border is not None:            # the global unknowns' rank-g term H_p C^-1 H_q'
-            qpq += np.matmul(np.matmul(border.H_point[a], border.Q), np.swapaxes(border.H_point[b], 1, 2))
+            qpq += border.point_pair_terms(a, b)
         out[sel] = q_pt[a] + q_pt[b] - qpq - np.swapaxes(qpq, 1, 2)
     return scale * out

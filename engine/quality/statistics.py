@@ -128,11 +128,10 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
             border = getattr(result, "border", None)
             if border is not None:     # and through the global unknowns: Q_pθ E' = -H_p C^-1 E'
                 cam = problem.photos.camera[rays.photo]
-                hq = np.matmul(border.H_point, border.Q)                      # (m, 3, g)
                 for a in range(0, len(rays.photo), 50_000):
                     s = slice(a, a + 50_000)
                     E = ray_columns(lin.jac_camera[s], result.params, cam[s])
-                    g[s] -= np.matmul(hq[rays.point[s]], np.swapaxes(E, 1, 2))
+                    g[s] += border.point_ray_terms(E, rays.point[s])
             shift = g * (mdb / rays.sigma ** 2)[:, None, :]
             external = np.linalg.norm(shift, axis=1).max(axis=1)
     for a in (r, w, mdb):

@@ -250,18 +250,23 @@ def point_couplings(structure, W, ray_photo, M):
 class Border:
     """The rank-g covariance terms of the global unknowns (see the module docstring), from a
     factorized border. ``structure`` orders the photos; ``W`` (k, 6, 3) and the rays of the
-    :class:`BorderLayout` give the points' H_p."""
+    :class:`BorderLayout` give the points' H_p.
+
+    With C^-1 = L L' every term is a product of rooted rows: G = H L for the photos
+    (``G_photo``) and points (``G_point``), E L for the rays' Jacobians by the global unknowns
+    (:meth:`rooted`); H C^-1 H' = G G'. The points' G_p = Y_p L_c - V_p^-1 W_p'(K L), L_c the
+    camera rows of L, so that the (3m x g) rows are never multiplied by L."""
 
     def __init__(self, structure, solution, reduced, W, layout, wk=None):
         self.Q = solution.inverse()                                   # C^-1
-        self.H_photo = structure.from_ordered(solution.K)             # (n, 6, g)
-        # sum_j W_jp' K_j per point (``wk`` when the sequential engine kept it current)
-        self._wk = point_couplings(structure, W, layout.ray_photo, self.H_photo) if wk is None else wk
-        # H_p = V_p^-1 (V_θp - sum_j W_jp' K_j) = Y_p - V_p^-1 (sum_j W_jp' K_j), Y_p on the
-        # camera columns only
-        self._Y = reduced.Y
-        self.H_point = self._g_point = None
         self._root = self._root_of(self.Q)
+        self.G_photo = self.rooted(structure.from_ordered(solution.K))   # (n, 6, g)
+        # sum_j W_jp' K_j L per point (from ``wk`` = sum_j W_jp' K_j when the sequential engine
+        # kept it current)
+        self._wkl = (point_couplings(structure, W, layout.ray_photo, self.G_photo) if wk is None
+                     else self.rooted(wk))
+        self._Y = reduced.Y                                           # camera columns only
+        self.G_point = None
 
     @staticmethod
     def _root_of(q):
@@ -273,55 +278,59 @@ class Border:
             w, v = np.linalg.eigh(q)
             return v * np.sqrt(np.maximum(w, 0.0))
 
-    def set_point_inverses(self, v_inv):
-        """H_p of every point, with its V_p^-1 (m, 3, 3)."""
-        self.H_point = -np.matmul(v_inv, self._wk)
-        self.H_point[:, :, :self._Y.shape[2]] += self._Y
-        self._g_point = None
-        return self
-
-    def _rooted(self, H):
+    def rooted(self, H):
         """H L (..., r, g) as one product of the stacked rows."""
         g = H.shape[-1]
         return (H.reshape(-1, g) @ self._root).reshape(H.shape)
 
-    def _rooted_points(self):
-        """H_p L of every point, formed once (point and cross terms share it)."""
-        if self._g_point is None:
-            self._g_point = self._rooted(self.H_point)
-        return self._g_point
+    def set_point_inverses(self, v_inv):
+        """G_p = H_p L of every point, with its V_p^-1 (m, 3, 3): H_p = Y_p - V_p^-1 sum_j W_jp' K_j."""
+        gc = self._Y.shape[2]
+        self.G_point = -np.matmul(v_inv, self._wkl)
+        if gc:
+            self.G_point += (self._Y.reshape(-1, gc) @ self._root[:gc]).reshape(self.G_point.shape)
+        return self
 
     def photo_terms(self):
         """(n, 6, 6) H_j C^-1 H_j' to add to the photos' cofactors."""
-        G = self._rooted(self.H_photo)
+        G = self.G_photo
         return np.matmul(G, np.swapaxes(G, 1, 2))
 
     def point_terms(self):
         """(m, 3, 3) H_p C^-1 H_p' to add to the points' cofactors (the six products of rows of
-        G = H_p L, summed over g: faster than a batched product of 3-row matrices)."""
-        G = self._rooted_points()
+        G_p, summed over g: faster than a batched product of 3-row matrices)."""
+        G = self.G_point
         out = np.empty((len(G), 3, 3))
         for i in range(3):
             for j in range(i, 3):
                 out[:, i, j] = out[:, j, i] = np.einsum("mg,mg->m", G[:, i], G[:, j])
         return out
 
+    def point_pair_terms(self, a, b):
+        """(q, 3, 3) H_p C^-1 H_q' of the point pairs (a[i], b[i])."""
+        return np.matmul(self.G_point[a], np.swapaxes(self.G_point[b], 1, 2))
+
     def cross_terms(self, ray_photo, ray_point):
         """(k, 6, 3) H_j C^-1 H_p' to add to the rays' photo-point cross cofactors."""
         out = np.empty((len(ray_photo), 6, 3))
-        Gj, Gp = self._rooted(self.H_photo), self._rooted_points()
+        Gj, Gp = self.G_photo, self.G_point
         for a in range(0, len(ray_photo), CHUNK):
             s = slice(a, a + CHUNK)
             out[s] = np.matmul(Gj[ray_photo[s]], np.swapaxes(Gp[ray_point[s]], 1, 2))
         return out
 
+    def point_ray_terms(self, E, ray_point):
+        """(r, 3, 2) Q_pθ E' = -H_p C^-1 E' of rays with their Jacobians E (r, 2, g) by the
+        global unknowns: how a ray moves its point through the global unknowns."""
+        return -np.matmul(self.G_point[ray_point], np.swapaxes(self.rooted(E), 1, 2))
+
     def photo_observation_terms(self, J, Jt, photo):
         """(q, 3) the diagonal of what the global unknowns add to the A Q A' of the photos'
         observations (GNSS, IMU) beyond J Q_jj J' (Q_jj with its rank-g term): with T = J H_j,
             Jt C^-1 Jt' - T C^-1 Jt' - Jt C^-1 T'."""
-        t = np.matmul(J, self.H_photo[photo])                          # (q, 3, g)
-        jq = np.matmul(Jt, self.Q)
-        return np.einsum("qrg,qrg->qr", jq, Jt) - 2.0 * np.einsum("qrg,qrg->qr", jq, t)
+        t = np.matmul(J, self.G_photo[photo])                         # (q, 3, g): T L
+        jl = self.rooted(Jt)
+        return np.einsum("qrg,qrg->qr", jl, jl) - 2.0 * np.einsum("qrg,qrg->qr", jl, t)
 
     def ray_terms(self, B, C, E_of, ray_photo, ray_point):
         """(k, 2, 2) what the global unknowns add to a ray's A Q A' beyond the photo, point and
@@ -331,9 +340,8 @@ class Border:
         out = np.empty((len(ray_photo), 2, 2))
         for a in range(0, len(ray_photo), CHUNK):
             s = slice(a, a + CHUNK)
-            t = np.matmul(B[s], self.H_photo[ray_photo[s]]) + np.matmul(C[s], self.H_point[ray_point[s]])
-            E = E_of(s)
-            eq = np.matmul(E, self.Q)                                  # (k, 2, g)
-            te = np.matmul(eq, np.swapaxes(t, 1, 2))                   # E Q T'
-            out[s] = np.matmul(eq, np.swapaxes(E, 1, 2)) - te - np.swapaxes(te, 1, 2)
+            t = np.matmul(B[s], self.G_photo[ray_photo[s]]) + np.matmul(C[s], self.G_point[ray_point[s]])
+            el = self.rooted(E_of(s))                                  # (k, 2, g): E L
+            te = np.matmul(el, np.swapaxes(t, 1, 2))                   # E Q T'
+            out[s] = np.matmul(el, np.swapaxes(el, 1, 2)) - te - np.swapaxes(te, 1, 2)
         return out
