@@ -6,7 +6,7 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterNumber)
 
-from ..engine.geometry.distortion import COEFFICIENTS
+from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
 from ..engine.problem.calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTIONS
 from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
@@ -24,13 +24,17 @@ CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (m
                  ("width_px", "Image width (px) field"), ("height_px", "Image height (px) field"),
                  ("pixel_size_mm", "Pixel size (mm) field"),
                  ("distortion_model", "Lens distortion model field (brown or opencv)"),
-                ("ap_model", "Additional parameters field (none or ebner12)"),
+                ("ap_model", "Additional parameters field (none, ebner12 or gruen44)"),
                 ("ap_base", "Image base of the additional parameters (mm) field")] + [
-                     (k, f"Lens distortion {k} field") for k in COEFFICIENTS] + [
+                     (k, f"Lens distortion {k} field") for k in COEFFICIENTS if k not in GRUEN] + [
                      (f"lever_{c}", f"GNSS lever arm {c} (m, image axes) field") for c in "xyz"] + [
                      (f"boresight_{c}", f"IMU boresight {c} (deg, image axes) field") for c in "xyz"] + [
                      ("calibrate", "Camera parameters to calibrate field")] + [
-                     (f"sigma_{k}", f"A-priori sigma of {k} (calibration) field") for k in CALIBRATION_PARAMETERS]
+                     (f"sigma_{k}", f"A-priori sigma of {k} (calibration) field")
+                     for k in CALIBRATION_PARAMETERS if k not in GRUEN]
+# Grün's 44 parameters and their a-priori sigmas: read from the fields of their names (g1 ..
+# g44, sigma_g1 .. sigma_g44), without a field parameter each (88 more would bury the dialog)
+CAMERA_NAMED_FIELDS = list(GRUEN) + [f"sigma_{k}" for k in GRUEN]
 PHOTO_FIELDS = [("photo_id", "Photo id field"), ("camera_id", "Camera id field"),
                 ("X", "Projection centre X field"), ("Y", "Projection centre Y field"),
                 ("Z", "Projection centre Z field"), ("omega", "Omega (deg) field"),
@@ -72,9 +76,14 @@ mm), and k1, k2, k3, p1, p2, b1, b2, as (empty: 0). Film and large-format camera
 (the orthogonal set of a 3 x 3 point grid; with X2 = x&#772;&sup2; - 2b&sup2;/3, Y2 = y&#772;&sup2; - 2b&sup2;/3:
 &Delta;x += e1 x&#772; + e2 y&#772; - 2 e3 X2 + e4 x&#772;y&#772; + e5 Y2 + e7 x&#772; Y2 + e9 y&#772; X2 + e11 X2 Y2,
 &Delta;y += -e1 y&#772; + e2 x&#772; + e3 x&#772;y&#772; - 2 e4 Y2 + e6 X2 + e8 y&#772; X2 + e10 x&#772; Y2 + e12 X2 Y2).
+ap_model <i>gruen44</i> with ap_base adds Grün's 44 parameters g1..g44 (the same construction on
+a 5 x 5 grid: the products of the polynomials orthogonal on five points from -b to b, up to the
+fourth degree in x and in y, less the six the exterior orientation absorbs; each g in mm; the
+formulas are in the README), read from fields g1 .. g44 (and sigma_g1 .. sigma_g44).
 <b>Self-calibration</b>: calibrate lists the parameters of the camera to estimate with the block
-(focal x0 y0 k1 k2 k3 p1 p2 b1 b2 as e1 .. e12, space separated; pp = x0 y0, radial = k1 k2 k3,
-tangential = p1 p2, affinity = b1 b2, ebner = e1 .. e12, all = focal x0 y0 k1 k2 k3 p1 p2 b1 b2);
+(focal x0 y0 k1 k2 k3 p1 p2 b1 b2 as e1 .. e12 g1 .. g44, space separated; pp = x0 y0, radial = k1 k2 k3,
+tangential = p1 p2, affinity = b1 b2, ebner = e1 .. e12, gruen = g1 .. g44, all = focal x0 y0 k1 k2 k3 p1 p2 b1 b2;
+Grün's set holds k1, p1, p2 and the affinity itself: not with them);
 sigma_focal, sigma_x0, ... give
 a-priori standard deviations (weighted calibration; empty or 0: free). The given values are the
 start (and the priors' values). Output Cameras lists every parameter with its standard deviation,
@@ -202,7 +211,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                 "layer a CRS, or choose the local frame for engineering coordinates."))
         feedback.pushInfo(self.tr("Reading tables"))
         tables = {
-            "cameras": self.read_table(parameters, context, feedback, "CAMERAS", [k for k, _ in CAMERA_FIELDS]),
+            "cameras": self.read_table(parameters, context, feedback, "CAMERAS",
+                                      [k for k, _ in CAMERA_FIELDS] + CAMERA_NAMED_FIELDS),
             "photos": self.read_table(parameters, context, feedback, "PHOTOS", [k for k, _ in PHOTO_FIELDS],
                                       geometry_xyz=True)}
         photo_ids = engine_errors(lambda: tables["photos"].ids("photo_id")) if tables["photos"] else []

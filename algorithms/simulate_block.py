@@ -5,7 +5,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterNumber, QgsProcessingParameterPoint, QgsProcessingParameterString)
 
-from ..engine.geometry.distortion import COEFFICIENTS
+from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
 from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
 from ..layers.compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
                              WKB_NOGEOMETRY, WKB_POINTZ)
@@ -46,7 +46,7 @@ the IMU a boresight misalignment (calibrate boresight).</p>"""
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
                ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
-               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS] + [
+               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS if k not in GRUEN] + [
                    ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"),
                    ("boresight_x", "float"), ("boresight_y", "float"), ("boresight_z", "float"), ("calibrate", "str")]
 LENS_MODELS = ["none", "brown", "opencv"]

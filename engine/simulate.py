@@ -48,8 +48,9 @@ class SimulationSpec:
     # the lens: principal point (mm about the image centre) and distortion (engine.geometry.distortion)
     principal_point: tuple = (0.0, 0.0)
     distortion_model: str = "brown"
-    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2[, as[, e1..e12]]); None: none
-    ap_base: float = 0.0               # mm: the image base of Ebner's e1..e12 (ap_model ebner12)
+    distortion: tuple = None           # (k1, k2, k3, p1, p2, b1, b2[, as[, e1..e12[, g1..g44]]]); None: none
+    ap_base: float = 0.0               # mm: the image base of Ebner's e1..e12 or Grün's g1..g44
+    ap_model: str = "ebner12"          # which of the two (with ap_base > 0)
     # GNSS antenna per photo (sigma east/north, up in m; None: none) with the camera's lever
     # arm (m, image-space axes), and IMU attitudes (sigma in deg; None: none)
     gnss_sigma: tuple = None
@@ -93,7 +94,7 @@ def _camera_table(spec, truth=False):
         table["distortion_model"] = np.array([spec.distortion_model])
         table.update({name: np.array([0.0 if name in cal else float(v)]) for name, v in zip(COEFFICIENTS, lens)})
     if spec.ap_base > 0:
-        table["ap_model"] = np.array(["ebner12"])
+        table["ap_model"] = np.array([spec.ap_model])
         table["ap_base"] = np.array([float(spec.ap_base)])
     if cal:
         table["calibrate"] = np.array([spec.calibrate])

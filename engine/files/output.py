@@ -295,7 +295,8 @@ PARAMETER_UNITS = {"focal": "mm", "x0": "mm", "y0": "mm", "k1": "mm^-2", "k2": "
                    "lever_x": "m", "lever_y": "m", "lever_z": "m",
                    "boresight_x": "deg", "boresight_y": "deg", "boresight_z": "deg",
                    **{f"e{i}": u for i, u in zip(range(1, 13), ["", ""] + ["mm^-1"] * 4 + ["mm^-2"] * 4
-                                                                 + ["mm^-3"] * 2)}}
+                                                                 + ["mm^-3"] * 2)},
+                   **{f"g{i}": "mm" for i in range(1, 45)}}
 OPENCV_UNITS = {"k1": "", "k2": "", "k3": "", "p1": "", "p2": "", "b1": "mm", "b2": "mm"}
 
 
@@ -316,7 +317,7 @@ def camera_rows(problem, result, alpha=0.05):
     needed at all?), t = (value - given) / sd for the focal length, the principal point and the
     lever arm (did the block change them?)."""
     from scipy.stats import t as student
-    from ..geometry.distortion import CAMERA_PARAMETERS, EBNER, OPENCV
+    from ..geometry.distortion import CAMERA_PARAMETERS, EBNER, GRUEN, OPENCV
     from ..problem.calibration import CALIBRATION_PARAMETERS, given_mounts, cameras_at, mounts_at
     cams, params = problem.cameras, result.params
     theta = result.state.theta
@@ -357,10 +358,13 @@ def camera_rows(problem, result, alpha=0.05):
     for a in (now, given, sd, prior):        # the boresight in degrees
         a[deg] = np.degrees(a[deg])
     ids = np.repeat(np.asarray(cams.ids, dtype=object), q).reshape(c, q)
-    # Ebner's rows only for the cameras that have them (ap_model ebner12)
-    ebner = np.isin(names, EBNER)
-    bases = cams.ap_base if cams.ap_base is not None else np.zeros(c)
-    keep = ~(ebner & (bases <= 0)[:, None])
+    # Ebner's and Grün's rows only for the cameras that use them (ap_model ebner12, gruen44:
+    # a given or estimated parameter of the set)
+    keep = np.ones((c, q), dtype=bool)
+    for names_of_set in (EBNER, GRUEN):
+        in_set = np.isin(names, names_of_set)
+        used = ((given != 0) & in_set).any(axis=1) | (estimated & in_set).any(axis=1)
+        keep &= ~(in_set & ~used[:, None])
     return CameraRows(*(a[keep] for a in (ids, names, unit, now, given, sd, estimated, prior, t, p_value,
                                           significant, max_corr, with_)))
 

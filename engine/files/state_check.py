@@ -19,6 +19,8 @@ import zipfile
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.distortion import COEFFICIENTS, G0, GRUEN
+from ..problem.calibration import CALIBRATION_PARAMETERS
 
 # member -> (dtype kinds, shape in count symbols); counts: c cameras, n photos, m points,
 # k rays, g control rows, q geodetic observations, s direction sets, G covariance groups,
@@ -30,9 +32,10 @@ SCHEMA = {
     _P + "meta": ("U", ()),
     _P + "cameras/ids": ("U", ("c",)), _P + "cameras/focal": ("f", ("c",)),
     _P + "cameras/x0": ("f", ("c",)), _P + "cameras/y0": ("f", ("c",)),
-    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", 20)),
+    _P + "cameras/model": ("iu", ("c",)), _P + "cameras/distortion": ("f", ("c", len(COEFFICIENTS))),
     _P + "cameras/lever": ("f", ("c", 3)),
-    _P + "cameras/calibrate": ("b", ("c", 29)), _P + "cameras/prior_sigma": ("f", ("c", 29)),
+    _P + "cameras/calibrate": ("b", ("c", len(CALIBRATION_PARAMETERS))),
+    _P + "cameras/prior_sigma": ("f", ("c", len(CALIBRATION_PARAMETERS))),
     _P + "cameras/boresight": ("f", ("c", 3)), _P + "cameras/ap_base": ("f", ("c",)),
     _P + "photos/ids": ("U", ("n",)), _P + "photos/camera": ("iu", ("n",)),
     _P + "photos/centre": ("f", ("n", 3)), _P + "photos/angles": ("f", ("n", 3)),
@@ -73,6 +76,10 @@ OPTIONAL |= {_P + "cameras/lever", _P + "photos/strip", _P + "cameras/calibrate"
              "theta"} | {name for name in SCHEMA if any(
     name.startswith(_P + k + "/") or name == k + "_active" for k in PHOTO_OBSERVATIONS)}
 GEODETIC = {name for name in SCHEMA if name.startswith(_P + "geodetic")} - OPTIONAL
+# state format 3 (SeqAdjust 0.6: the lens coefficients without Grün's g1..g44) read and upgraded:
+# the members whose width grew, with their width then and where Grün's columns go
+LEGACY = {3: {_P + "cameras/distortion": (G0, G0), _P + "cameras/calibrate": (29, 3 + G0),
+              _P + "cameras/prior_sigma": (29, 3 + G0)}}
 # which member's length defines each count
 COUNTS = {"c": _P + "cameras/ids", "n": _P + "photos/ids", "m": _P + "points/ids", "k": _P + "rays/photo",
           "g": _P + "control/point", "q": _P + "geodetic/ids", "s": _P + "geodetic/set_ids",
@@ -138,6 +145,7 @@ def read_state_arrays(path):
                       f"{type(exc).__name__}: {exc})") from None
     if "checksum" in data and str(data["checksum"]) != checksum(data):
         raise _refuse(f"{path} is damaged: its content does not match its checksum")
+    data = _upgrade(data)
     check_values(data)
     return data
 
@@ -177,11 +185,33 @@ def _checked_members(zf, path, size):
         heads[name] = shape
     counts = {sym: (heads[name][0] if name in heads and len(heads[name]) == 1 else 0)
               for sym, name in COUNTS.items()}
+    legacy = {name: width for widths in LEGACY.values() for name, (width, _) in widths.items()}
     for name, shape in heads.items():
         want = tuple(counts[d] if isinstance(d, str) else d for d in SCHEMA[name][1])
-        if tuple(shape) != want:
+        was = want[:-1] + (legacy[name],) if name in legacy else None
+        if tuple(shape) != want and tuple(shape) != was:
             raise _refuse(f"member {name!r} has shape {tuple(shape)}, the problem needs {want}")
     return infos
+
+
+def _upgrade(data):
+    """The arrays of an older state format in the current one (LEGACY: Grün's columns added as
+    zeros, held); members of the older width in a current file are refused."""
+    version = int(data.get("version", -1))
+    for old, widths in LEGACY.items():
+        for name, (width, at) in widths.items():
+            if name not in data:
+                continue
+            a = data[name]
+            if version == old and a.shape[1] == width:
+                fill = np.zeros((len(a), len(GRUEN)), dtype=a.dtype)
+                data[name] = np.concatenate([a[:, :at], fill, a[:, at:]], axis=1)
+            elif a.shape[1] == width:
+                raise _refuse(f"member {name!r} has shape {a.shape}, the problem needs "
+                              f"{(len(a), SCHEMA[name][1][1])}")
+    if version in LEGACY:
+        data["version"] = np.array(max(LEGACY) + 1)
+    return data
 
 
 def _range(data, name, low, high, what):

@@ -18,10 +18,12 @@ import os
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.distortion import COEFFICIENTS, G0, GRUEN
 from ..files.problem_file import problem_from_arrays, problem_to_arrays
 
 FORMAT = "seqadjust-state"
-VERSION = 3     # 3: lens coefficients with DBAT's aspect and Ebner's parameters (20), global unknowns
+VERSION = 4     # 3: lens coefficients with DBAT's aspect and Ebner's parameters (20), global unknowns;
+#                4: Grün's 44 parameters (64 coefficients; files of format 3 are read and upgraded)
 
 
 def fingerprint(problem):
@@ -39,12 +41,17 @@ def fingerprint(problem):
     c, ph, pt, r, g = problem.cameras, problem.photos, problem.points, problem.rays, problem.control
     add(c.ids, c.focal, c.x0, c.y0, ph.ids, ph.camera, pt.ids, r.photo, r.point, r.xy, r.sigma,
         g.point, g.kind, g.xyz, g.sigma)
+    # Grün's columns only when used: files written before them (format 3) keep their fingerprint
+    gruen = c.distortion is not None and np.any(c.distortion[:, G0:])
+    gruen |= c.calibrate is not None and bool(np.any(c.calibrate[:, 3 + G0:3 + G0 + len(GRUEN)])
+                                             or np.any(c.prior_sigma[:, 3 + G0:3 + G0 + len(GRUEN)]))
+    held = np.r_[0:3 + G0, 3 + G0 + len(GRUEN):3 + len(COEFFICIENTS) + 6]
     if c.distortion is not None:      # only then: files written before lenses keep their fingerprint
-        add(c.model, c.distortion)
+        add(c.model, c.distortion if gruen else c.distortion[:, :G0])
     if c.lever is not None:
         add(c.lever)
     if c.calibrate is not None:
-        add(c.calibrate, c.prior_sigma)
+        add(*((c.calibrate, c.prior_sigma) if gruen else (c.calibrate[:, held], c.prior_sigma[:, held])))
     if c.boresight is not None:
         add(c.boresight)
     if c.ap_base is not None:

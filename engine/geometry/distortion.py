@@ -19,6 +19,20 @@ r² = x̄² + ȳ²:
     Δx += e1 x̄ + e2 ȳ - 2 e3 X2 + e4 x̄ȳ + e5 Y2 + e7 x̄ Y2 + e9 ȳ X2 + e11 X2 Y2
     Δy += -e1 ȳ + e2 x̄ + e3 x̄ȳ - 2 e4 Y2 + e6 X2 + e8 ȳ X2 + e10 x̄ Y2 + e12 X2 Y2
   (e1, e2 in 1, e3..e6 in mm^-1, e7..e10 in mm^-2, e11, e12 in mm^-3).
+  Grün's 44 parameters g1..g44 (Grün 1978: the same construction on a 5 x 5 grid of image
+  points) with the same image base b: with u = x̄/b, v = ȳ/b and the polynomials orthogonal on
+  the five points -1, -1/2, 0, 1/2, 1,
+    Q0 = 1, Q1 = u, Q2 = u² - 1/2, Q3 = u³ - 17/20 u, Q4 = u⁴ - 31/28 u² + 9/70,
+  Δx and Δy each take the 25 products Q_i(u) Q_j(v) (i, j = 0..4) less the six the exterior
+  orientation absorbs (the two shifts, scale, rotation and the two tilts' x², xy and xy, y²),
+  in the orthogonal combinations of Ebner's set:
+    g1: (u, -v)   g2: (v, u)   g3: (-10/7 Q2(u), uv)   g4: (uv, -10/7 Q2(v))
+  then g5, g7, .. g43 Δx = Q_i(u) Q_j(v) and g6, g8, .. g44 Δy = Q_j(u) Q_i(v) for (i, j) =
+  (0,2) (0,3) (1,2) (2,1) (3,0) (0,4) (1,3) (2,2) (3,1) (4,0) (1,4) (2,3) (3,2) (4,1) (2,4)
+  (3,3) (4,2) (3,4) (4,3) (4,4) (Δx: Q_i(u) Q_j(v); Δy its mirror). All 44 are orthogonal on
+  the grid and to the six absorbed terms; each g is in mm (its displacement where the
+  polynomial is 1). Grün's own numbering and scaling of the 44 could not be consulted here:
+  ours is this construction's; the adjusted block does not depend on the numbering.
 opencv (forward: distortion-free -> distorted), on normalized coordinates in OpenCV's camera
 frame (x right, y down): (u, v) = (x̄, -ȳ) / c of the distortion-free point, r² = u² + v²:
     u' = u (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 u v + p2 (r² + 2 u²)
@@ -33,8 +47,14 @@ import numpy as np
 BROWN, OPENCV = 0, 1
 MODELS = {"brown": BROWN, "opencv": OPENCV}
 EBNER = tuple(f"e{i}" for i in range(1, 13))
-COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2", "as") + EBNER
+GRUEN = tuple(f"g{i}" for i in range(1, 45))
+COEFFICIENTS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2", "as") + EBNER + GRUEN
 E0 = 8                     # where Ebner's parameters start in COEFFICIENTS
+G0 = E0 + len(EBNER)       # where Grün's start
+# Grün's products beyond the four combined ones: (i, j) of Q_i(u) Q_j(v) in Δx (Δy: Q_j(u) Q_i(v))
+GRUEN_PRODUCTS = ((0, 2), (0, 3), (1, 2), (2, 1), (3, 0), (0, 4), (1, 3), (2, 2), (3, 1), (4, 0),
+                  (1, 4), (2, 3), (3, 2), (4, 1), (2, 4), (3, 3), (4, 2), (3, 4), (4, 3), (4, 4))
+GRUEN_TILT = -10.0 / 7.0   # the tilt combinations' weight: orthogonal to (Q2(u), uv) on the grid
 # every parameter of a camera, in the order of Cameras.values() and of the calibration Jacobian
 CAMERA_PARAMETERS = ("focal", "x0", "y0") + COEFFICIENTS
 
@@ -46,7 +66,7 @@ def rows_of(mask):
 
 
 def lens_coefficients(values):
-    """(8,) coefficients in COEFFICIENTS order from the first few given (the rest 0)."""
+    """(64,) coefficients in COEFFICIENTS order from the first few given (the rest 0)."""
     out = np.zeros(len(COEFFICIENTS))
     out[:len(values)] = values
     return out
@@ -54,8 +74,8 @@ def lens_coefficients(values):
 
 def brown_delta(xb, yb, c, base=None):
     """(Δx, Δy) of the Brown correction model at centred coordinates (xb, yb) (k,), with the
-    coefficients c (k, 20) = k1 k2 k3 p1 p2 b1 b2 as e1..e12 (as enters the centring, not Δ;
-    Ebner's e with the image base ``base`` (k,) only)."""
+    coefficients c (k, 64) = k1 k2 k3 p1 p2 b1 b2 as e1..e12 g1..g44 (as enters the centring,
+    not Δ; Ebner's e and Grün's g with the image base ``base`` (k,) only)."""
     k1, k2, k3, p1, p2, b1, b2 = c.T[:7]
     r2 = xb ** 2 + yb ** 2
     radial = k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
@@ -63,9 +83,55 @@ def brown_delta(xb, yb, c, base=None):
     dy = yb * radial + 2 * p1 * xb * yb + p2 * (r2 + 2 * yb ** 2)
     if base is not None:
         terms = ebner_terms(xb, yb, base)                               # (k, 2, 12)
-        dx = dx + np.einsum("ki,ki->k", terms[:, 0], c[:, E0:])
-        dy = dy + np.einsum("ki,ki->k", terms[:, 1], c[:, E0:])
+        dx = dx + np.einsum("ki,ki->k", terms[:, 0], c[:, E0:G0])
+        dy = dy + np.einsum("ki,ki->k", terms[:, 1], c[:, E0:G0])
+        if np.any(c[:, G0:]):
+            terms = gruen_terms(xb, yb, base)                           # (k, 2, 44)
+            dx = dx + np.einsum("ki,ki->k", terms[:, 0], c[:, G0:])
+            dy = dy + np.einsum("ki,ki->k", terms[:, 1], c[:, G0:])
     return dx, dy
+
+
+def _gruen_polynomials(t):
+    """(Q (5, k), dQ/dt (5, k)) of the polynomials orthogonal on t = -1, -1/2, 0, 1/2, 1."""
+    t2 = t * t
+    q = np.stack([np.ones_like(t), t, t2 - 0.5, t * (t2 - 0.85), t2 * t2 - 31.0 / 28.0 * t2 + 9.0 / 70.0])
+    d = np.stack([np.zeros_like(t), np.ones_like(t), 2 * t, 3 * t2 - 0.85, 4 * t2 * t - 31.0 / 14.0 * t])
+    return q, d
+
+
+def _gruen_fields(qu, qv):
+    """(k, 2, 44) Grün's vector fields (Δx, Δy) per unit parameter from the polynomial values
+    qu = Q(u), qv = Q(v) (5, k) (or from their derivatives: the product rule is the caller's)."""
+    k = qu.shape[1]
+    t = np.zeros((k, 2, 44))
+    t[:, 0, 0], t[:, 1, 0] = qu[1] * qv[0], -qu[0] * qv[1]
+    t[:, 0, 1], t[:, 1, 1] = qu[0] * qv[1], qu[1] * qv[0]
+    t[:, 0, 2], t[:, 1, 2] = GRUEN_TILT * qu[2] * qv[0], qu[1] * qv[1]
+    t[:, 0, 3], t[:, 1, 3] = qu[1] * qv[1], GRUEN_TILT * qu[0] * qv[2]
+    for n, (i, j) in enumerate(GRUEN_PRODUCTS):
+        t[:, 0, 4 + 2 * n] = qu[i] * qv[j]
+        t[:, 1, 5 + 2 * n] = qu[j] * qv[i]
+    return t
+
+
+def gruen_terms(xb, yb, base):
+    """(k, 2, 44) d(Δx, Δy)/d(g1..g44) of Grün's parameters at centred (xb, yb) with the image
+    base ``base`` (k,): the fields of the module docstring at u = x̄/b, v = ȳ/b."""
+    qu, _ = _gruen_polynomials(xb / base)
+    qv, _ = _gruen_polynomials(yb / base)
+    return _gruen_fields(qu, qv)
+
+
+def gruen_jacobian(xb, yb, c, base):
+    """(k, 2, 2) d(Δx, Δy)/d(x̄, ȳ) of Grün's terms: by the product rule, the fields with Q(u)
+    replaced by dQ/du (by x̄, over b) or Q(v) by dQ/dv (by ȳ)."""
+    qu, du = _gruen_polynomials(xb / base)
+    qv, dv = _gruen_polynomials(yb / base)
+    g = c[:, G0:]
+    by_x = np.einsum("kri,ki->kr", _gruen_fields(du, qv), g) / base[:, None]
+    by_y = np.einsum("kri,ki->kr", _gruen_fields(qu, dv), g) / base[:, None]
+    return np.stack([by_x, by_y], axis=-1)
 
 
 def ebner_terms(xb, yb, base):
@@ -91,7 +157,7 @@ def ebner_terms(xb, yb, base):
 
 def ebner_jacobian(xb, yb, c, base):
     """(k, 2, 2) d(Δx, Δy)/d(x̄, ȳ) of Ebner's terms."""
-    e = c[:, E0:].T
+    e = c[:, E0:G0].T
     q = 2.0 * base ** 2 / 3.0
     x2, y2 = xb ** 2 - q, yb ** 2 - q
     jac = np.empty((len(xb), 2, 2))
@@ -130,7 +196,7 @@ def opencv_distort(xb, yb, focal, c):
 
 def distortion_free(xy, model, focal, x0, y0, c, iterations=20, base=None):
     """Distortion-free image coordinates (k, 2) of measured ones (per ray: model (k,),
-    focal, x0, y0 (k,), coefficients (k, 20), Ebner's image base ``base`` (k,) or None): the
+    focal, x0, y0 (k,), coefficients (k, 64), Ebner and Grün's image base ``base`` (k,) or None): the
     Brown correction, or the OpenCV forward model inverted by Newton's method (for
     approximations: intersection and resection)."""
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
@@ -189,19 +255,21 @@ def brown_jacobian(xb, yb, c, base=None):
     jac[:, 1, 1] = 1 + radial + 2 * yb ** 2 * d + 2 * p1 * xb + 6 * p2 * yb
     if base is not None:
         jac = jac + ebner_jacobian(xb, yb, c, base)
+        if np.any(c[:, G0:]):
+            jac = jac + gruen_jacobian(xb, yb, c, base)
     return jac
 
 
 def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None, columns=None):
-    """E (k, 2, 23): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
-    model (Ebner's columns with the image base ``base``, else 0), where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
+    """E (k, 2, 67): d(predicted)/d(camera parameters, CAMERA_PARAMETERS order) of the Brown
+    model (Ebner's and Grün's columns with the image base ``base``, else 0), where the residual is corrected(xy) - pinhole: E = d pinhole/d theta -
     d corrected/d theta, with corrected = (x0, y0) + (x̄ + Δx, ȳ + Δy), x̄ = (1 + as)(x - x0):
         focal: (pinhole - (x0, y0)) / c;   x0: (1 + as) J[:, 0], y0: J[:, 1], with
         J = d(x̄ + Δx, ȳ + Δy)/d(x̄, ȳ);   k1, k2, k3: -(x̄, ȳ) r², r⁴, r⁶;
         p1: -(r² + 2 x̄², 2 x̄ ȳ);   p2: -(2 x̄ ȳ, r² + 2 ȳ²);   b1: -(x̄, 0);   b2: -(ȳ, 0);
         as: -J[:, 0] (x - x0).
-    Only the ``columns`` (a (23,) mask; None: all) are computed, the others are 0. E is a view
-    of a parameter-major (23, 2, k) array, so that each column is written contiguously."""
+    Only the ``columns`` (a (67,) mask; None: all) are computed, the others are 0. E is a view
+    of a parameter-major (67, 2, k) array, so that each column is written contiguously."""
     k, n = len(xy), 3 + len(COEFFICIENTS)
     want = np.ones(n, dtype=bool) if columns is None else np.asarray(columns, dtype=bool)
     xb, yb = (xy[:, 0] - x0) * (1.0 + c[:, 7]), xy[:, 1] - y0
@@ -236,13 +304,15 @@ def brown_parameter_jacobian(xy, focal, x0, y0, c, pinhole, base=None, columns=N
         T[8, 0] = -xb
     if want[9]:
         T[9, 0] = -yb
-    if base is not None and want[3 + E0:].any():      # Ebner's e1..e12: -d(Δ)/d(e)
-        T[3 + E0:] = -np.transpose(ebner_terms(xb, yb, base), (2, 1, 0))
+    if base is not None and want[3 + E0:3 + G0].any():      # Ebner's e1..e12: -d(Δ)/d(e)
+        T[3 + E0:3 + G0] = -np.transpose(ebner_terms(xb, yb, base), (2, 1, 0))
+    if base is not None and want[3 + G0:].any():            # Grün's g1..g44
+        T[3 + G0:] = -np.transpose(gruen_terms(xb, yb, base), (2, 1, 0))
     return np.transpose(T, (2, 1, 0))
 
 
 def opencv_parameter_jacobian(xb, yb, focal, c):
-    """E (k, 2, 23): d(predicted)/d(camera parameters) of the OpenCV forward model at the
+    """E (k, 2, 67): d(predicted)/d(camera parameters) of the OpenCV forward model at the
     distortion-free centred projection (xb, yb) = -c (U, V)/W, whose normalized coordinates
     (u, v) = (x̄, -ȳ)/c do not depend on c:
         focal: (u', -v');   x0, y0: unit;   k_i: ((c + b1) u, -c v) r^2i + (b2 v, 0) r^2i;

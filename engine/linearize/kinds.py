@@ -4,7 +4,7 @@
     kind            residual l = observed - predicted      Jacobians                       weighting
     image           xy - collinearity(photo, point) (k, 2)  B (k, 2, 6), C (k, 2, 3)        1/sigma^2 per coordinate
                     with lens distortion (geometry/distortion.py): Brown corrects xy, OpenCV
-                    distorts the projection (B, C times its 2x2 Jacobian); E (k, 2, 23) by the
+                    distorts the projection (B, C times its 2x2 Jacobian); E (k, 2, 67) by the
                     camera parameters when some are estimated (self-calibration)
     control         R_p (X_control - X_p)          (g, 3)   identity (the point's level     1/sigma^2 per component;
                                                             axes)                            sigma 0: held fixed
@@ -43,7 +43,7 @@ class ImageMeasurements:
 
     @staticmethod
     def linearize(problem, state, photo_level, point_level, frame, params=None):
-        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3), E (k, 2, 23) or None) at
+        """(predicted (k, 2), residual (k, 2), B (k, 2, 6), C (k, 2, 3), E (k, 2, 67) or None) at
         ``state``, the corrections in the level axes at each centre and point; E, the Jacobian
         by the ray's camera parameters (CAMERA_PARAMETERS order), when ``params``
         (engine.problem.calibration.GlobalParameters) estimates some."""
@@ -71,7 +71,7 @@ class ImageMeasurements:
         """Brown (a correction of the measurement): residual = corrected measurement - pinhole
         projection, Jacobians unchanged. OpenCV (forward): predicted = distort(projection),
         the Jacobians multiplied by the distortion's 2x2 Jacobian (engine.geometry.distortion).
-        With ``columns`` (a (23,) mask of the camera parameters estimated in some camera) also
+        With ``columns`` (a (67,) mask of the camera parameters estimated in some camera) also
         E by the camera parameters (brown_parameter_jacobian, opencv_parameter_jacobian), those
         columns only (the others 0)."""
         calibrating = columns is not None

@@ -6,7 +6,7 @@ principal-point frame (x right, y up), CRS coordinates become block-frame Cartes
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.distortion import BROWN, CAMERA_PARAMETERS, COEFFICIENTS, EBNER, MODELS
+from ..geometry.distortion import BROWN, CAMERA_PARAMETERS, COEFFICIENTS, EBNER, GRUEN, MODELS
 from .calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTIONS, MOUNT_PARAMETERS
 from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..problem.model import (KIND_CHECK, KIND_CODES, KIND_SURVEY, KIND_TIE, BlockProblem, Cameras,
@@ -230,13 +230,19 @@ CALIBRATE_WORDS = {**{name: (name,) for name in CALIBRATION_PARAMETERS},
                    "pp": ("x0", "y0"), "radial": ("k1", "k2", "k3"), "tangential": ("p1", "p2"),
                    "affinity": ("b1", "b2"),
                    "all": ("focal", "x0", "y0", "k1", "k2", "k3", "p1", "p2", "b1", "b2"),
-                   "lever": MOUNT_PARAMETERS[:3], "boresight": MOUNT_PARAMETERS[3:], "ebner": EBNER}
-AP_MODELS = ("none", "ebner12")
+                   "lever": MOUNT_PARAMETERS[:3], "boresight": MOUNT_PARAMETERS[3:], "ebner": EBNER,
+                   "gruen": GRUEN}
+# the additional-parameter sets (CAMERAS ap_model) and the parameters each holds
+AP_MODELS = {"none": (), "ebner12": EBNER, "gruen44": GRUEN}
+AP_NAMES = {"ebner12": "Ebner's parameters e1..e12", "gruen44": "Grün's parameters g1..g44"}
+# what Grün's polynomials already hold (their fields lie in its span with the exterior
+# orientation's): not estimated together with it
+IN_GRUEN = ("k1", "p1", "p2", "b1", "b2", "as")
 BORESIGHT_FIELDS = ("boresight_x", "boresight_y", "boresight_z")
 
 
 def _calibration_columns(cameras, lens_model):
-    """((c, 17) calibrate flags, (c, 17) prior sigmas, CALIBRATION_PARAMETERS order) of the
+    """((c, 73) calibrate flags, (c, 73) prior sigmas, CALIBRATION_PARAMETERS order) of the
     CAMERAS table's ``calibrate`` field (space-separated parameter names or CALIBRATE_WORDS:
     `all` = focal x0 y0 k1 k2 k3 p1 p2 b1 b2, `lever`, `boresight`) and its optional
     ``sigma_<parameter>`` fields (a-priori standard deviations in the parameter's units, the
@@ -262,6 +268,12 @@ def _calibration_columns(cameras, lens_model):
     if with_affinity.any():
         raise cameras.error("Ebner's e1 and e2 hold the affinity: calibrate b1, b2 or as without them",
                             int(np.flatnonzero(with_affinity)[0]), "calibrate")
+    gruen = flags[:, [CAMERA_PARAMETERS.index(g) for g in GRUEN]].any(axis=1)
+    with_lens = gruen & flags[:, [CAMERA_PARAMETERS.index(k) for k in IN_GRUEN]].any(axis=1)
+    if with_lens.any():
+        raise cameras.error("Grün's g1..g44 already hold k1, p1, p2 and the affinity (b1, b2, as): "
+                            "calibrate them without those (k2, k3 may be added)",
+                            int(np.flatnonzero(with_lens)[0]), "calibrate")
     both = np.flatnonzero(flags[:, CAMERA_PARAMETERS.index("as")] & flags[:, CAMERA_PARAMETERS.index("b1")])
     if len(both):
         raise cameras.error("b1 and as scale x alike (to first order they are one parameter): "
@@ -279,34 +291,41 @@ def _calibration_columns(cameras, lens_model):
 
 
 def _ap_base(cameras, lens_model, lens, calibrate):
-    """(c,) the image base (mm) of the cameras whose ``ap_model`` is ebner12 (0 for the others),
-    or None without the field; Ebner's e1..e12 (given or calibrated) need it and the brown model."""
+    """(c,) the image base (mm) of the cameras whose ``ap_model`` is ebner12 or gruen44 (0 for
+    the others), or None without the field; each set's parameters (given or calibrated) need
+    their ap_model, its image base and the brown model."""
     n = cameras.n
-    used = np.zeros(n, dtype=bool)
-    if lens is not None:
-        used |= np.any(lens[:, [COEFFICIENTS.index(e) for e in EBNER]] != 0, axis=1)
-    if calibrate is not None:
-        used |= calibrate[:, [CAMERA_PARAMETERS.index(e) for e in EBNER]].any(axis=1)
+    used = {}
+    for key, names in AP_MODELS.items():
+        if not names:
+            continue
+        mask = np.zeros(n, dtype=bool)
+        if lens is not None:
+            mask |= np.any(lens[:, [COEFFICIENTS.index(e) for e in names]] != 0, axis=1)
+        if calibrate is not None:
+            mask |= calibrate[:, [CAMERA_PARAMETERS.index(e) for e in names]].any(axis=1)
+        used[key] = mask
     if not cameras.has("ap_model"):
-        if used.any():
-            raise cameras.error("Ebner's parameters e1..e12 need ap_model ebner12 and ap_base (the "
-                                "image base, mm)", int(np.flatnonzero(used)[0]), "ap_model")
+        for key, mask in used.items():
+            if mask.any():
+                raise cameras.error(f"{AP_NAMES[key]} need ap_model {key} and ap_base (the image "
+                                    "base, mm)", int(np.flatnonzero(mask)[0]), "ap_model")
         return None
     base = np.zeros(n)
     given = cameras.numbers("ap_base", default=np.nan) if cameras.has("ap_base") else np.full(n, np.nan)
     for i, name in enumerate(cameras.columns["ap_model"]):
         key = "none" if name is None or not str(name).strip() else str(name).strip().lower()
         if key not in AP_MODELS:
-            raise cameras.error(f"unknown ap_model {name!r}: use none or ebner12 (gruen44 is not "
-                                "available yet)", i, "ap_model")
+            raise cameras.error(f"unknown ap_model {name!r}: use " + ", ".join(AP_MODELS), i, "ap_model")
+        for other, mask in used.items():
+            if other != key and mask[i]:
+                raise cameras.error(f"{AP_NAMES[other]} need ap_model {other}", i, "ap_model")
         if key == "none":
-            if used[i]:
-                raise cameras.error("Ebner's parameters e1..e12 need ap_model ebner12", i, "ap_model")
             continue
         if not given[i] > 0:
-            raise cameras.error("ebner12 needs the image base ap_base (mm, > 0)", i, "ap_base")
+            raise cameras.error(f"{key} needs the image base ap_base (mm, > 0)", i, "ap_base")
         if lens_model is not None and lens_model[i] != BROWN:
-            raise cameras.error("Ebner's parameters belong to the brown model", i, "ap_model")
+            raise cameras.error(f"{AP_NAMES[key]} belong to the brown model", i, "ap_model")
         base[i] = given[i]
     return base
 

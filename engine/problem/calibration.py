@@ -33,7 +33,7 @@ class GlobalParameters:
     parameter: np.ndarray   # (n_camera,) index into CAMERA_PARAMETERS
     start: np.ndarray       # (g,) the given values (also the priors' values)
     prior_sigma: np.ndarray  # (g,) a-priori standard deviation; 0: no prior (free)
-    column: np.ndarray      # (c, 23) column of each camera parameter in theta, -1 when held
+    column: np.ndarray      # (c, 67) column of each camera parameter in theta, -1 when held
     mount_column: np.ndarray   # (c, 6) column of each lever arm / boresight component, -1 when held
     strip_column: np.ndarray   # (s, 6) column of each strip's shift / drift component, -1: none
     strip_of_photo: np.ndarray  # (n,) strip index of each photo, -1: none
@@ -166,7 +166,7 @@ def prior_cost(params, theta):
 
 
 def ray_columns(jac_camera, params, ray_camera):
-    """(k, 2, g) the rays' Jacobians by the global unknowns, from their (k, 2, 23) Jacobians by
+    """(k, 2, g) the rays' Jacobians by the global unknowns, from their (k, 2, 67) Jacobians by
     their own camera's parameters."""
     col = params.column[ray_camera]
     out = np.zeros((len(col), 2, params.size))

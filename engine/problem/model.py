@@ -31,15 +31,15 @@ class Cameras:
     x0: np.ndarray           # (c,) mm, principal point
     y0: np.ndarray           # (c,) mm
     model: np.ndarray = None       # (c,) int: engine.geometry.distortion.BROWN or OPENCV
-    distortion: np.ndarray = None  # (c, 20) k1 k2 k3 p1 p2 b1 b2 as e1..e12 in the model's units; None: none
+    distortion: np.ndarray = None  # (c, 64) k1 k2 k3 p1 p2 b1 b2 as e1..e12 g1..g44 in the model's units; None: none
     lever: np.ndarray = None       # (c, 3) m: projection centre -> GNSS antenna, image-space axes
-    calibrate: np.ndarray = None   # (c, 29) bool: parameters estimated (calibration.CALIBRATION_PARAMETERS)
-    prior_sigma: np.ndarray = None  # (c, 29) a-priori sd of estimated parameters, 0: free
+    calibrate: np.ndarray = None   # (c, 73) bool: parameters estimated (calibration.CALIBRATION_PARAMETERS)
+    prior_sigma: np.ndarray = None  # (c, 73) a-priori sd of estimated parameters, 0: free
     boresight: np.ndarray = None   # (c, 3) rad: IMU -> camera, small rotations about the image axes
-    ap_base: np.ndarray = None     # (c,) mm: the image base b of Ebner's parameters, 0: none
+    ap_base: np.ndarray = None     # (c,) mm: the image base b of Ebner's or Grün's parameters, 0: none
 
     def ebner_base(self, cam):
-        """(k,) the image base of the cameras ``cam`` for Ebner's parameters, or None when no
+        """(k,) the image base of the cameras ``cam`` for Ebner's or Grün's parameters, or None when no
         camera has them."""
         if self.ap_base is None or not np.any(self.ap_base > 0):
             return None
@@ -50,13 +50,13 @@ class Cameras:
         return self.distortion is not None and bool(np.any(self.distortion != 0))
 
     def values(self):
-        """(c, 23) every parameter of each camera in CAMERA_PARAMETERS order: focal, x0, y0
+        """(c, 67) every parameter of each camera in CAMERA_PARAMETERS order: focal, x0, y0
         (mm) and the lens coefficients (engine.geometry.distortion)."""
         lens = self.distortion if self.distortion is not None else np.zeros((len(self.ids), len(COEFFICIENTS)))
         return np.column_stack([self.focal, self.x0, self.y0, lens])
 
     def with_values(self, values):
-        """The same cameras with the parameters ``values`` (c, 23)."""
+        """The same cameras with the parameters ``values`` (c, 67)."""
         from dataclasses import replace
         model = self.model if self.model is not None else np.zeros(len(self.ids), dtype=int)
         return replace(self, focal=values[:, 0].copy(), x0=values[:, 1].copy(), y0=values[:, 2].copy(),

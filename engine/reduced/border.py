@@ -89,7 +89,7 @@ class BorderLayout:
 
 
 def border_normals(lin, params, theta, layout, fixed, structure):
-    """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 23): per
+    """:class:`BorderNormals` from a linearization with its camera Jacobian E (k, 2, 67): per
     camera, its rays' E at the estimated parameters' columns (whitened, kept for
     :func:`reduce_border`, which forms B' P E with its reduction), summed as E' P E, C' P E per
     point (the sparse product of the rays' point rows, BorderLayout.point_rows) and E' P l;

@@ -190,6 +190,11 @@ class SequentialBorder:
         photo = {kind: np.einsum("qri,i->qr", obs.jac_theta, self.d_theta)
                  for kind, obs in (lin.photo_obs or {}).items() if obs.jac_theta is not None}
         column = self.params.column
-        local = np.where(column >= 0, self.d_theta[np.maximum(column, 0)], 0.0)     # (c, 11)
+        local = np.where(column >= 0, self.d_theta[np.maximum(column, 0)], 0.0)     # (c, 67)
+        # the estimated columns only, gathered parameter-major (engine.geometry.distortion)
+        cols = np.flatnonzero((column >= 0).any(axis=0))
+        by_column = np.transpose(lin.jac_camera, (2, 1, 0))[cols]                   # (q, 2, k)
+        if len(column) == 1:
+            return np.einsum("qrk,q->kr", by_column, local[0, cols]), photo
         cam = problem.photos.camera[problem.rays.photo]
-        return np.einsum("kri,ki->kr", lin.jac_camera, local[cam]), photo
+        return np.einsum("qrk,kq->kr", by_column, local[cam][:, cols]), photo

@@ -7,6 +7,8 @@ small calibrated block against the dense inverse of its normal matrix. Known tru
 blocks with a distorted lens, a principal point offset and a focal length error, the
 recovered parameters within their standard deviations (chi-square over many seeds).
 """
+import os
+
 import numpy as np
 import pytest
 from scipy.stats import chi2
@@ -115,11 +117,18 @@ EBNER_LENS = (1e-8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
               1e-5, -2e-5, 1e-7, -2e-7, 2e-7, -1e-7, 2e-9, -1e-9, 1e-9, -2e-9, 2e-11, -1e-11)
 
 
+# Grün's 44 parameters of a film camera (image base 92 mm on the 230 mm format, 60 % overlap):
+# each a displacement of up to 2 micrometres where its polynomial is 1
+GRUEN_LENS = (0.0,) * 20 + tuple(0.002 * np.sin(np.arange(1, 45) * 1.7))
+
+
 def _simulated(seed, model="brown", calibrate="focal x0 y0 k1 k2 p1 p2", **kw):
     lens = {"brown": (1e-8, 0.0, 0.0, 1e-7, -1e-7), "opencv": (-0.05, 0.01, 0.0, 1e-4, -2e-4),
-            "ebner": EBNER_LENS}[model]
+            "ebner": EBNER_LENS, "gruen": GRUEN_LENS}[model]
     if model == "ebner":
         model, kw = "brown", dict(dict(ap_base=76.0), **kw)
+    if model == "gruen":
+        model, kw = "brown", dict(dict(ap_base=92.0, ap_model="gruen44"), **kw)
     spec = SimulationSpec(**dict(dict(strips=3, photos_per_strip=7, points_per_photo=40, seed=seed,
                                       crs="EPSG:32632", principal_point=(0.010, -0.010), relief=150.0,
                                       distortion_model=model, distortion=lens, focal_error=0.020,
@@ -135,7 +144,8 @@ def _simulated(seed, model="brown", calibrate="focal x0 y0 k1 k2 p1 p2", **kw):
 
 @pytest.mark.parametrize("model, calibrate", [("brown", "focal x0 y0 k1 k2 k3 p1 p2 b2 as"),
                                               ("opencv", "focal x0 y0 k1 k2 k3 p1 p2 b1 b2"),
-                                              ("ebner", "focal x0 y0 k1 ebner")])
+                                              ("ebner", "focal x0 y0 k1 ebner"),
+                                              ("gruen", "focal x0 y0 k2 gruen")])
 def test_camera_jacobians_by_central_differences(model, calibrate):
     """E, the Jacobian of the predicted image coordinates by every camera parameter, against
     central differences of the residuals (at a state away from the truth)."""
@@ -231,7 +241,7 @@ def test_calibrated_block_equals_the_dense_solution(cameras):
         assert abs(max(shift) / stats.ray_external[a] - 1) < 1e-6, a
 
 
-@pytest.mark.parametrize("model", ["brown", "opencv", "ebner"])
+@pytest.mark.parametrize("model", ["brown", "opencv", "ebner", "gruen"])
 def test_simulated_calibration_recovers_the_truth(model):
     """Twelve blocks (a 20 µm focal length error, a 10 µm principal point offset, k1 1e-8 mm^-2
     and p1, p2 1e-7 on the 230 mm format for brown; a lens of that size for opencv): the
@@ -244,7 +254,8 @@ def test_simulated_calibration_recovers_the_truth(model):
     d2, total = 0.0, 0
     c2, n_check = 0.0, 0
     for seed in range(1, 13):
-        sim, p, truth = _simulated(seed, model, **({} if model != "ebner" else dict(calibrate="focal x0 y0 k1 ebner")))
+        cal = {"ebner": dict(calibrate="focal x0 y0 k1 ebner"), "gruen": dict(calibrate="focal x0 y0 gruen")}
+        sim, p, truth = _simulated(seed, model, **cal.get(model, {}))
         r = adjust(p, SolverOptions(variance_factor="a-priori"))
         params = r.params
         err = r.state.theta - truth[params.camera, params.parameter]
@@ -271,7 +282,10 @@ def test_calibrate_field_errors_name_row_and_field():
     t = tables_from_simulation(sim)
     for text, word, field in (("focal k9", "k9", "calibrate"), ("focal b1 as", "b1 and as", "calibrate"),
                               ("ebner b1", "hold the affinity", "calibrate"),
-                              ("focal ebner", "need ap_model ebner12", "ap_model")):
+                              ("focal ebner", "need ap_model ebner12", "ap_model"),
+                              ("gruen k1", "already hold k1", "calibrate"),
+                              ("focal p2 gruen", "already hold k1", "calibrate"),
+                              ("focal gruen", "need ap_model gruen44", "ap_model")):
         t["cameras"].columns["calibrate"] = np.array([text])
         with pytest.raises(InputError) as exc:
             build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
@@ -294,9 +308,36 @@ def test_parameters_the_block_cannot_determine_are_named():
     assert "C:b" in text and "C:c" in text and "C:a" not in text.split("involved:")[1].split(".")[0][:8]
 
 
+@pytest.mark.parametrize("name, points", [("ebner", 3), ("gruen", 5)])
+def test_additional_parameter_sets_are_orthogonal_on_their_grid(name, points):
+    """Ebner's 12 on the 3 x 3 grid and Grün's 44 on the 5 x 5 grid of image points spaced
+    evenly from -b to b: the fields (Δx, Δy) of the set are orthogonal to each other and to the
+    six the exterior orientation absorbs (the shifts (1, 0), (0, 1), scale (x, y), rotation
+    (-y, x), the tilts (x², xy), (xy, y²)), and with those six they span every field on the grid
+    (2 n² values): the construction the module docstring states (Ebner 1976; Grün 1978)."""
+    from engine.geometry.distortion import ebner_terms, gruen_terms
+    b = 92.0
+    t = np.linspace(-b, b, points)
+    x, y = (a.ravel() for a in np.meshgrid(t, t))
+    base = np.full(x.size, b)
+    terms = (ebner_terms if name == "ebner" else gruen_terms)(x, y, base)      # (n², 2, q)
+    q = terms.shape[2]
+    assert q == {"ebner": 12, "gruen": 44}[name]
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    absorbed = np.stack([np.stack(f, axis=1) for f in ((one, zero), (zero, one), (x, y), (-y, x),
+                                               (x * x, x * y), (x * y, y * y))], axis=-1)
+    fields = np.concatenate([terms, absorbed], axis=2).reshape(-1, q + 6)
+    fields = fields / np.linalg.norm(fields, axis=0)
+    gram = fields.T @ fields
+    np.testing.assert_allclose(gram[:q, :q], np.eye(q), atol=1e-12)       # orthogonal among themselves
+    np.testing.assert_allclose(gram[:q, q:], 0.0, atol=1e-12)             # and to the absorbed six
+    assert np.linalg.matrix_rank(fields) == 2 * points ** 2 == q + 6
+
+
 def test_camera_parameter_names_are_the_engine_order():
-    assert CAMERA_PARAMETERS[:3] == ("focal", "x0", "y0") and len(CAMERA_PARAMETERS) == 23
-    assert CAMERA_PARAMETERS[11:] == tuple(f"e{i}" for i in range(1, 13))
+    assert CAMERA_PARAMETERS[:3] == ("focal", "x0", "y0") and len(CAMERA_PARAMETERS) == 67
+    assert CAMERA_PARAMETERS[11:23] == tuple(f"e{i}" for i in range(1, 13))
+    assert CAMERA_PARAMETERS[23:] == tuple(f"g{i}" for i in range(1, 45))
 
 
 def _flight(seed, calibrate="boresight", corrections="shift_drift", **kw):
@@ -557,6 +598,41 @@ def test_calibrated_block_travels_in_the_state_file(tmp_path):
     assert seq.problem.gnss_corrections == "shift" and seq.problem.cameras.calibrate.sum() == 6
     seq.switch(off=["GNSS:S1_002"], relinearize=0)
     assert not seq.problem.gnss.active[1]
+
+
+def test_state_files_of_format_3_are_read_and_upgraded(tmp_path):
+    """A calibrated block's state written by SeqAdjust 0.6.0 (format 3: 20 lens coefficients,
+    without Grün's) loads: its lens coefficients and calibrate flags in the current layout (the
+    same parameters estimated, the given k1 in place), its fingerprint still matching, and the
+    restored block at the saved solution; the same old widths in a file that says format 4 are
+    refused."""
+    import zipfile
+    from engine.files.state_check import checksum
+    from engine.files.state_file import VERSION, load_state, state_problem
+    from engine.problem.calibration import CALIBRATION_PARAMETERS
+    from engine.sequential.restore import restore
+    path = os.path.join(os.path.dirname(__file__), "data", "state_format3_calibrated.seqstate")
+    with zipfile.ZipFile(path) as zf:
+        assert int(np.load(zf.open("version.npy"))) == 3
+    data = load_state(path)
+    problem = state_problem(data)
+    cams = problem.cameras
+    assert cams.distortion.shape == (1, 64) and cams.distortion[0, 0] == 2e-9 and not cams.distortion[0, 1:].any()
+    estimated = [n for n, f in zip(CALIBRATION_PARAMETERS, cams.calibrate[0]) if f]
+    assert estimated == ["focal", "x0", "y0", "boresight_x", "boresight_y", "boresight_z"]
+    res = restore(problem, data).result()
+    sd = np.sqrt(np.diag(res.theta_cov))
+    assert np.abs((res.state.theta - data["theta"]) / sd).max() < 1e-3
+    with zipfile.ZipFile(path) as zf:
+        arrays = {n[:-4]: np.load(zf.open(n)) for n in zf.namelist()}
+    arrays["version"] = np.array(VERSION)
+    arrays["checksum"] = np.array(checksum(arrays))
+    forged = str(tmp_path / "forged.seqstate")
+    with open(forged, "wb") as fh:
+        np.savez(fh, **arrays)
+    with pytest.raises(InputError) as exc:
+        load_state(forged)
+    assert "problem/cameras/distortion" in str(exc.value) and "(1, 64)" in str(exc.value)
 
 
 def test_global_unknowns_with_geodetic_networks_are_refused_with_a_message():

@@ -554,25 +554,37 @@ def test_gnss_strip_corrections_and_boresight_from_simulation_to_adjustment(run,
     assert plain["SIGMA0"] ** 2 * plain["DOF"] > chi2.ppf(0.9995, plain["DOF"])
 
 
-def test_ebner_parameters_through_blockadjustment(run, tmp_path):
-    """A cameras table with ap_model ebner12, ap_base and calibrate `focal x0 y0 ebner`, on a block
-    whose images carry no such errors: the cameras output lists e1..e12 estimated, each within 4
-    of its standard deviations of 0, and the report names them."""
+@pytest.mark.parametrize("ap_model, base, letter, count", [("ebner12", "76", "e", 12), ("gruen44", "92", "g", 44)])
+def test_additional_parameters_through_blockadjustment(run, tmp_path, ap_model, base, letter, count):
+    """A cameras table with ap_model ebner12 or gruen44, ap_base and calibrate `focal x0 y0` and
+    the set's parameters but its last (given in its field, held; the first with an a-priori
+    sigma in sigma_<name>), on a block whose images carry no such errors: the cameras output
+    lists the others estimated, each within 4 of its standard deviations of 0, the last held
+    at its given value, the first with its prior; the report names them. (Grün's g1..g44 come
+    from fields of their names, without a field parameter each.)"""
     import csv
     sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]",
                    RELIEF=150, POINTS_PER_PHOTO=40)
     with open(sim["OUTPUT_CAMERAS"], newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
+    names = [f"{letter}{i}" for i in range(1, count + 1)]
+    given = "0.0001" if letter == "g" else "1e-12"
     for r in rows:
-        r.update({"ap_model": "ebner12", "ap_base": "76", "calibrate": "focal x0 y0 ebner"})
-    path = tmp_path / "cameras_ebner.csv"
+        r.update({"ap_model": ap_model, "ap_base": base, "calibrate": " ".join(["focal x0 y0"] + names[:-1]),
+                  names[-1]: given, f"sigma_{names[0]}": "0.05"})
+    path = tmp_path / "cameras_ap.csv"
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
     res = adjust(run, sim, tmp_path / "adj", CAMERAS=str(path), OUTPUT_CAMERAS=str(tmp_path / "cameras.csv"))
     cams = {r["parameter"]: r for r in layer_rows(res["OUTPUT_CAMERAS"])[0]}
-    ebner = [cams[f"e{i}"] for i in range(1, 13)]
-    assert all(str(r["estimated"]).lower() in ("true", "1") for r in ebner)
-    assert all(abs(float(r["value"])) < 4 * float(r["sd"]) for r in ebner)
-    assert "CAM1:e12" in Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    estimated = [cams[n] for n in names[:-1]]
+    assert all(str(r["estimated"]).lower() in ("true", "1") for r in estimated)
+    assert all(abs(float(r["value"])) < 4 * float(r["sd"]) for r in estimated)
+    held = cams[names[-1]]
+    assert str(held["estimated"]).lower() in ("false", "0") and float(held["value"]) == float(given)
+    assert float(cams[names[0]]["prior_sigma"]) == 0.05
+    other = "g" if letter == "e" else "e"
+    assert f"{other}1" not in cams      # the other set's rows are not listed
+    assert f"CAM1:{names[-2]}" in Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
