@@ -1,8 +1,9 @@
 """Self-calibration with GNSS and IMU on the 1000-photo block (issue 12): one camera with its
 10 parameters (focal x0 y0 k1 k2 k3 p1 p2 b1 b2) estimated, GNSS on every photo with a shift per
 strip (20 strips: 60 more global unknowns), IMU on every photo; against the same block without
-them (the plain block) and the same block with GNSS and IMU but the camera held and no strip
-shifts, in the same run, alternating, each to convergence with all covariances; then switching
+them (the plain block), the same block with GNSS and IMU but the camera held and no strip
+shifts, and the calibrated block without the strip shifts, in the same run, alternating, each
+to convergence with all covariances; then switching
 one GNSS observation, one IMU observation and one image measurement off and on in the
 calibrated block (linear updates with the border) and the result after each.
 
@@ -25,13 +26,18 @@ from engine.sequential.block import SequentialBlock  # noqa: E402
 from engine.simulate import simulate_block  # noqa: E402
 from engine.solve.solver import adjust  # noqa: E402
 
-CASES = ("20x50", "20x50+gnss", "20x50+gnss+calibration")
+# the calibrated block without the strip shifts (its 10 camera parameters the only global
+# unknowns; the images' 0.3 m strip shifts then unmodelled, so its sigma0 is about 1.1)
+CAMERA_ONLY = "20x50+gnss+calibration, no strip shifts"
+CASES = ("20x50", "20x50+gnss", "20x50+gnss+calibration", CAMERA_ONLY)
 
 
 def problem(name):
-    t = tables_from_simulation(simulate_block(spec(name)))
+    base = "20x50+gnss+calibration" if name == CAMERA_ONLY else name
+    build = {"gnss_corrections": "none"} if name == CAMERA_ONLY else BUILD.get(name, {})
+    t = tables_from_simulation(simulate_block(spec(base)))
     return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
-                         crs="EPSG:32632", **BUILD.get(name, {}))
+                         crs="EPSG:32632", **build)
 
 
 def main():
@@ -40,17 +46,18 @@ def main():
     args = ap.parse_args()
     problems = {name: problem(name) for name in CASES}
     best = {name: float("inf") for name in CASES}
+    results = {}
     for _ in range(args.repeat):
         for name in CASES:
             t0 = time.perf_counter()
-            r = adjust(problems[name])
+            r = results[name] = adjust(problems[name])
             seconds = time.perf_counter() - t0
             best[name] = min(best[name], seconds)
             g = r.params.size if r.params is not None else 0
             print(f"{name}: {seconds:.2f} s, {len(r.iterations)} iterations, sigma0 {r.sigma0:.4f}, "
                   f"{g} global unknowns, " + ", ".join(f"{k} {v:.2f}" for k, v in r.timings.items()),
                   flush=True)
-    seq = SequentialBlock(problems["20x50+gnss+calibration"], r)
+    seq = SequentialBlock(problems["20x50+gnss+calibration"], results["20x50+gnss+calibration"])
     p = problems["20x50+gnss+calibration"]
     ray = int(np.flatnonzero(np.bincount(p.rays.point)[p.rays.point] >= 5)[1000])
     ray_key = f"{p.photos.ids[p.rays.photo[ray]]}/{p.points.ids[p.rays.point[ray]]}"
@@ -67,7 +74,7 @@ def main():
     cal = best["20x50+gnss+calibration"]
     print(f"best of {args.repeat}: " + ", ".join(f"{k} {v:.2f} s" for k, v in best.items()))
     print(f"ratio to the plain block {cal / best['20x50']:.2f}, to the block with GNSS and IMU "
-          f"{cal / best['20x50+gnss']:.2f}")
+          f"{cal / best['20x50+gnss']:.2f}; without the strip shifts {best[CAMERA_ONLY] / best['20x50']:.2f}")
 
 
 if __name__ == "__main__":
