@@ -143,7 +143,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         results["SUSPECTS"] = int(np.count_nonzero(rows["flag"] == "suspect"))
         results["GLOBAL_TEST_PASSED"] = int(stats.global_test["passed"])
         feedback.pushInfo(alg.tr("Global test: v'Pv = {:.1f}, {} dof, accepted range {:.1f} - {:.1f}: {}; "
-                                 "{} suspect observation(s) at alpha {}").format(
+                                 "{} suspect observation(s) at alpha {:.3g} per test").format(
             stats.global_test["statistic"], stats.dof, stats.global_test["lower"],
             stats.global_test["upper"], "passed" if stats.global_test["passed"] else "FAILED",
             results["SUSPECTS"], alpha))

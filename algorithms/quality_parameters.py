@@ -2,6 +2,7 @@
 place: Processing parameters -> engine.quality.workflow.QualityOptions -> the engine's
 workflow (variance components, blunder detection, cross-validation); the messages it leaves in
 the log."""
+from ..engine.quality.critical import TEST_RULES
 from ..engine.quality.workflow import BLUNDER_MODES, QualityOptions, assess_quality
 from .base import warn
 
@@ -12,6 +13,8 @@ class QualityParameters:
     VARIANCE_COMPONENTS = "VARIANCE_COMPONENTS"
     CROSS_VALIDATION = "CROSS_VALIDATION"
     MAX_REJECTIONS = "MAX_REJECTIONS"
+    TEST_RULE = "TEST_RULE"
+    ALPHA_FAMILY = "ALPHA_FAMILY"
     ALPHA = "ALPHA"
     POWER = "POWER"
     ALPHA_GLOBAL = "ALPHA_GLOBAL"
@@ -29,6 +32,13 @@ global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect,
 <i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
 value is switched off by a sequential update, the tests are computed again, up to
 MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
+<b>Critical values</b> (TEST_RULE): <i>family-wise</i> (default) sets the level of the largest
+test of the block: with n tested components (two per image measurement) each test is made at
+Šidák's 1 - (1 - ALPHA_FAMILY)^(1/n), so that an error-free block shows any flag with
+probability ALPHA_FAMILY (0.05) at most, whatever its size; <i>per test</i> makes each test at
+ALPHA (Baarda's level, 0.001), which on thousands of tests flags a few good observations of
+every clean block. MDB and external reliability use the same level; the report states the
+rule, the level and the critical |w|.
 <b>Variance components</b> estimates the factor of the stated sigmas per group (image
 measurements per camera, control, each geodetic kind, GNSS, IMU) and applies it. <b>Cross-validation</b>
 leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
@@ -37,8 +47,8 @@ covariance and correlation of chosen points and photos (CSV).</p>"""
 
 
 def add_quality_parameters(alg):
-    """BLUNDERS, VARIANCE_COMPONENTS, CROSS_VALIDATION, MAX_REJECTIONS, ALPHA, POWER and
-    ALPHA_GLOBAL."""
+    """BLUNDERS, VARIANCE_COMPONENTS, CROSS_VALIDATION, TEST_RULE, MAX_REJECTIONS,
+    ALPHA_FAMILY, ALPHA, POWER and ALPHA_GLOBAL."""
     from qgis.core import QgsProcessingParameterBoolean, QgsProcessingParameterEnum, QgsProcessingParameterNumber
     from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
     alg.addParameter(QgsProcessingParameterEnum(
@@ -50,12 +60,19 @@ def add_quality_parameters(alg):
     alg.addParameter(QgsProcessingParameterBoolean(
         P.CROSS_VALIDATION, alg.tr("Cross-validate the control (leave one out, by sequential updates)"),
         defaultValue=False))
+    p = QgsProcessingParameterEnum(
+        P.TEST_RULE, alg.tr("Critical values of the observation tests (family-wise: the level of the "
+                            "largest test of the block; per test: each test at ALPHA)"),
+        options=["family-wise (Šidák)", "per test (Baarda)"], defaultValue=0)
+    p.setFlags(p.flags() | FLAG_ADVANCED)
+    alg.addParameter(p)
     p = QgsProcessingParameterNumber(P.MAX_REJECTIONS, alg.tr("Maximum rejections of data snooping"),
                                      NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
     p.setFlags(p.flags() | FLAG_ADVANCED)
     alg.addParameter(p)
     for name, desc, default in (
-            (P.ALPHA, "Significance level of the observation tests (w, 2D)", 0.001),
+            (P.ALPHA_FAMILY, "Family-wise significance level (of the largest test of the block)", 0.05),
+            (P.ALPHA, "Significance level of each observation test (w, 2D), rule per test", 0.001),
             (P.POWER, "Power of the tests, for the minimal detectable biases", 0.80),
             (P.ALPHA_GLOBAL, "Significance level of the global test", 0.05)):
         p = QgsProcessingParameterNumber(name, alg.tr(desc), NUMBER_DOUBLE, defaultValue=default,
@@ -69,6 +86,8 @@ def quality_options(alg, parameters, context):
     return QualityOptions(
         blunders=BLUNDER_MODES[alg.parameterAsEnum(parameters, P.BLUNDERS, context)],
         alpha=alg.parameterAsDouble(parameters, P.ALPHA, context),
+        rule=TEST_RULES[alg.parameterAsEnum(parameters, P.TEST_RULE, context)],
+        alpha_family=alg.parameterAsDouble(parameters, P.ALPHA_FAMILY, context),
         power=alg.parameterAsDouble(parameters, P.POWER, context),
         alpha_global=alg.parameterAsDouble(parameters, P.ALPHA_GLOBAL, context),
         max_rejections=alg.parameterAsInt(parameters, P.MAX_REJECTIONS, context),
@@ -84,8 +103,10 @@ def quality(alg, parameters, context, feedback, block_of, result, problem, optio
     from .base import EngineFeedback, engine_errors
     opts = quality_options(alg, parameters, context)
     if opts.blunders == "eliminate":
-        feedback.pushInfo(alg.tr("Data snooping at alpha {} (at most {} rejections)").format(
-            opts.alpha, opts.max_rejections))
+        level = (alg.tr("family-wise alpha {}").format(opts.alpha_family) if opts.rule == "familywise"
+                 else alg.tr("alpha {} per test").format(opts.alpha))
+        feedback.pushInfo(alg.tr("Data snooping at {} (at most {} rejections)").format(
+            level, opts.max_rejections))
     fb = EngineFeedback(feedback, 76, 88)
     q = engine_errors(lambda: assess_quality(problem, result, opts, block_of, options, fb.progress,
                                              fb.is_cancelled))

@@ -299,7 +299,7 @@ def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
     order = np.argsort(-a)[:worst]
     order = order[a[order] >= 0]
     n_sus = int(np.count_nonzero(rows["flag"] == "suspect"))
-    body = (f"<p>{n_sus} observation(s) flagged suspect at alpha {alpha} (|w| above "
+    body = (f"<p>{n_sus} observation(s) flagged suspect at alpha {alpha:.3g} per test (|w| above "
             f"{_f(float(norm.ppf(1 - alpha / 2)), 3)}, or the 2D test of a ray above its critical "
             "value). w: standardized residual with the a-priori sigma0; tau: with the "
             "a-posteriori one; r: redundancy number; MDB: minimal detectable bias (image "
@@ -309,7 +309,7 @@ def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
          _f(rows["mdb"][i], 4), rows["flag"][i]) for i in order], left=1)
     sections = [("Global test", test), ("Largest standardized residuals", body)]
     if snooping is not None:
-        rej = (f"<p>Data snooping at alpha {alpha} (critical |w| {_f(snooping.critical_value, 3)}): "
+        rej = (f"<p>Data snooping at alpha {alpha:.3g} per test (critical |w| {_f(snooping.critical_value, 3)}): "
                f"{len(snooping.rejections)} observation(s) rejected, one at a time by sequential "
                f"updates, then relinearized; stopped: {html.escape(snooping.stopped)}.</p>")
         rej += _table(["Step", "Observation", "Kind", "|w| when rejected"], [

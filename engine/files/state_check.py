@@ -320,7 +320,8 @@ def check_values(data):
 
 SETTING_TYPES = {"frame": str, "crs_wkt": str, "crs_label": str, "units": str, "variance_factor": str,
                  "max_iterations": int, "confidence": float, "ellipse_scale": float, "image_sigma": float,
-                 "default_sigma_xy": float, "default_sigma_z": float, "cameras_px": dict, "alpha": float}
+                 "default_sigma_xy": float, "default_sigma_z": float, "cameras_px": dict, "alpha": float,
+                 "test_rule": str, "alpha_family": float}
 
 
 def _check_settings(settings):
@@ -337,8 +338,9 @@ def _check_settings(settings):
         raise _refuse(f"settings: max_iterations {settings['max_iterations']} outside 1..200")
     if "confidence" in settings and not 0 < settings["confidence"] < 1:
         raise _refuse(f"settings: confidence {settings['confidence']} outside (0, 1)")
-    if "alpha" in settings and not 0 < settings["alpha"] < 1:
-        raise _refuse(f"settings: alpha {settings['alpha']} outside (0, 1)")
+    for key in ("alpha", "alpha_family"):
+        if key in settings and not 0 < settings[key] < 1:
+            raise _refuse(f"settings: {key} {settings[key]} outside (0, 1)")
     if settings.get("units", "mm") not in ("mm", "px"):
         raise _refuse(f"settings: units {settings['units']!r}")
     if settings.get("variance_factor", "a-posteriori") not in ("a-posteriori", "a-priori"):

@@ -1,5 +1,6 @@
 """Data snooping (Baarda) by sequential elimination: the observation with the largest |w| above
-the critical value z(1 - alpha/2) is switched off by a sequential update (no new adjustment),
+the critical value z(1 - alpha/2) (alpha per test, or from the family-wise level:
+engine.quality.critical) is switched off by a sequential update (no new adjustment),
 the tests are computed again from the updated system, and so on until no test exceeds the
 critical value or MAX_REJECTIONS; then the block is relinearized. An image measurement is
 removed as a whole ray (its larger |w| of x and y is its test value), a control point with all
@@ -75,10 +76,13 @@ def tested_values(problem, stats):
 
 
 def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=True,
-                  progress=None, is_cancelled=None):
+                  progress=None, is_cancelled=None, alpha_family=None):
     """Eliminate blunders from a :class:`engine.sequential.block.SequentialBlock` in place; returns
-    the :class:`SnoopingReport`. ``progress(fraction, message)``, ``is_cancelled()``."""
+    the :class:`SnoopingReport`. ``alpha``: the per-test level; with ``alpha_family`` the level
+    is the family-wise one's over the observations still active at each step
+    (engine.quality.critical). ``progress(fraction, message)``, ``is_cancelled()``."""
     from ..errors import CancelledError
+    from .critical import count_of_tests, sidak_alpha
     t0 = time.perf_counter()
     report = SnoopingReport(critical_value=float(norm.ppf(1 - alpha / 2)))
     prob = seq.problem
@@ -94,6 +98,9 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
         if len(report.rejections) >= max_rejections:
             report.stopped = f"MAX_REJECTIONS ({max_rejections}) reached"
             break
+        if alpha_family is not None:
+            alpha = sidak_alpha(alpha_family, count_of_tests(prob))
+            report.critical_value = float(norm.ppf(1 - alpha / 2))
         stats = observation_statistics(prob, seq.result(), alpha, power, tests_only=True,
                                        aqa=seq.ray_cofactors if track else None)
         candidates = []

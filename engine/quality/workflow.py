@@ -14,22 +14,40 @@ _VCE, _SNOOPING, _CROSS = (0.0, 0.4), (0.4, 0.85), (0.85, 1.0)
 class QualityOptions:
     """What the quality workflow does, and at which levels."""
     blunders: str = "report"          # one of BLUNDER_MODES
-    alpha: float = 0.001              # observation tests (w, 2D)
+    alpha: float = 0.001              # observation tests (w, 2D), per test (rule per-test)
     power: float = 0.80               # for the minimal detectable biases
     alpha_global: float = 0.05        # global test of v'Pv
     max_rejections: int = 20          # of data snooping
     variance_components: bool = False
     cross_validation: bool = False
     vce_iterations: int = 10
+    rule: str = "familywise"          # critical values: one of engine.quality.critical.TEST_RULES
+    alpha_family: float = 0.05        # of the largest test (rule familywise)
 
     def __post_init__(self):
+        from .critical import TEST_RULES
         if self.blunders not in BLUNDER_MODES:
             raise ValueError(f"blunder detection {self.blunders!r}: one of {', '.join(BLUNDER_MODES)}")
+        if self.rule not in TEST_RULES:
+            raise ValueError(f"test rule {self.rule!r}: one of {', '.join(TEST_RULES)}")
 
-    def settings(self):
-        """(name, value) rows for the report."""
-        rows = [("Blunder detection", self.blunders), ("Alpha (observation tests)", self.alpha),
-                ("Power", self.power), ("Alpha (global test)", self.alpha_global)]
+    def test_alpha(self, problem):
+        """The per-test level for ``problem``'s active observations (engine.quality.critical)."""
+        from .critical import per_test_level
+        return per_test_level(self.rule, self.alpha, self.alpha_family, problem)
+
+    def settings(self, test_alpha=None):
+        """(name, value) rows for the report (``test_alpha``: the per-test level used)."""
+        from scipy.stats import norm
+        if self.rule == "familywise":
+            rows = [("Blunder detection", self.blunders),
+                    ("Test rule", f"family-wise (Šidák): alpha {self.alpha_family} for the largest test")]
+        else:
+            rows = [("Blunder detection", self.blunders), ("Test rule", "per test (Baarda)")]
+        a = self.alpha if test_alpha is None else test_alpha
+        rows += [("Alpha (each observation test)", f"{a:.3g}"),
+                 ("Critical |w|", f"{norm.ppf(1 - a / 2):.3f}"),
+                 ("Power", self.power), ("Alpha (global test)", self.alpha_global)]
         if self.blunders == "eliminate":
             rows.append(("Maximum rejections", self.max_rejections))
         return rows
@@ -45,14 +63,16 @@ class QualityOutcome:
     vce: object = None            # engine.quality.vce.VarianceComponents
     cross: object = None          # engine.quality.cross_validation.CrossValidation
     block: object = None          # the SequentialBlock eliminated or cross-validated in
+    test_alpha: float = None      # the per-test level of the final tests (options.rule)
 
     @property
     def alpha(self):
-        return self.options.alpha
+        """The per-test level the tests, flags and MDBs used."""
+        return self.options.alpha if self.test_alpha is None else self.test_alpha
 
     @property
     def settings(self):
-        return self.options.settings()
+        return self.options.settings(self.alpha)
 
 
 def assess_quality(problem, result, options, block_of, solver_options=None, progress=None,
@@ -75,15 +95,17 @@ def assess_quality(problem, result, options, block_of, solver_options=None, prog
             problem, result, solver_options, options.vce_iterations, stage(_VCE), is_cancelled)
     if options.blunders == "eliminate":
         out.block = block_of(out.result)
-        out.snooping = data_snooping(out.block, options.alpha, options.power, options.max_rejections, True,
-                                     stage(_SNOOPING), is_cancelled)
+        out.snooping = data_snooping(out.block, options.test_alpha(problem), options.power,
+                                     options.max_rejections, True, stage(_SNOOPING), is_cancelled,
+                                     options.alpha_family if options.rule == "familywise" else None)
         out.result = out.block.result()
     if options.cross_validation:
         if out.block is None:
             out.block = block_of(out.result)
         out.cross = cross_validate_control(out.block, stage(_CROSS), is_cancelled)
+    out.test_alpha = options.test_alpha(problem)        # of the observations active now
     if options.blunders != "off":
-        out.stats = observation_statistics(problem, out.result, options.alpha, options.power,
+        out.stats = observation_statistics(problem, out.result, out.test_alpha, options.power,
                                            options.alpha_global)
     progress(1.0, "Quality control done")
     return out

@@ -8,6 +8,8 @@ import numpy as np
 from ..geometry.geodetic import KINDS as GEODETIC_KINDS
 from ..problem.keys import control_keys, geodetic_keys, photo_keys, ray_keys
 from ..problem.model import KIND_CHECK, KIND_NAMES
+from ..errors import InputError
+from ..quality.critical import TEST_RULES
 from ..quality.workflow import QualityOptions
 from ..solve.solver import SolverOptions
 from ..files.state_file import load_state, save_state, state_problem, state_settings
@@ -39,8 +41,13 @@ class AdjustmentSession:
         self.block = restore(problem, data, self.options)
         self._result = self.block.result()
         self._rows = self._stats = None
-        # the levels of the tests: the state's ALPHA, the defaults otherwise
-        self.quality = QualityOptions(alpha=float(self.settings.get("alpha", 0.001)))
+        # the levels of the tests: the state's rule and levels (a state written before the
+        # family-wise rule has its per-test ALPHA only), the defaults otherwise
+        rule = self.settings.get("test_rule", "per-test" if "alpha" in self.settings else "familywise")
+        if rule not in TEST_RULES:
+            raise InputError("STATE", f"settings: test_rule {rule!r}: one of {', '.join(TEST_RULES)}")
+        self.quality = QualityOptions(alpha=float(self.settings.get("alpha", 0.001)), rule=rule,
+                                      alpha_family=float(self.settings.get("alpha_family", 0.05)))
         self.rejected = {}          # residual row -> reason, of data snooping in this session
 
     def _active_row(self, i):
@@ -107,12 +114,13 @@ class AdjustmentSession:
             return None
         if self._rows is None:
             from ..quality.statistics import observation_rows, observation_statistics
+            alpha = self.quality.test_alpha(self.problem)
             if self._stats is None:
-                self._stats = observation_statistics(self.problem, self._result, self.quality.alpha,
+                self._stats = observation_statistics(self.problem, self._result, alpha,
                                                      self.quality.power, self.quality.alpha_global)
             # rejected by data snooping and not switched on again since
             rejected = {i: why for i, why in self.rejected.items() if not self._active_row(i)}
-            self._rows = observation_rows(self.problem, self._stats, self.quality.alpha, rejected)
+            self._rows = observation_rows(self.problem, self._stats, alpha, rejected)
         return self._rows
 
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):

@@ -588,3 +588,43 @@ def test_additional_parameters_through_blockadjustment(run, tmp_path, ap_model, 
     other = "g" if letter == "e" else "e"
     assert f"{other}1" not in cams      # the other set's rows are not listed
     assert f"CAM1:{names[-2]}" in Path(res["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+
+
+def test_family_wise_critical_values_through_blockadjustment(run, tmp_path):
+    """blockadjustment's default TEST_RULE (family-wise) tests each observation at Šidák's level
+    for ALPHA_FAMILY over the block's tested components: its report names the rule and the
+    critical |w| (above the per-test 3.291 of alpha 0.001), the residual layer flags suspect
+    exactly the rows above it (or above the 2D critical value at the same level); TEST_RULE
+    per test gives 3.291; the state carries the rule to updateadjustment."""
+    from scipy.stats import chi2 as chi2_dist, norm
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]")
+    state = str(tmp_path / "fam.seqstate")
+    fam = adjust(run, sim, tmp_path / "fam", OUTPUT_STATE=state)
+    per = adjust(run, sim, tmp_path / "per", TEST_RULE=1)
+    text = Path(fam["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "family-wise (Šidák)" in text and "per test (Baarda)" in Path(per["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    import re
+    rows = layer_rows(fam["OUTPUT_RESIDUALS"])[0]
+    a = float(re.search(r"Alpha \(each observation test\)</td><td>([^<]+)<", text).group(1))
+    crit = float(re.search(r"Critical \|w\|</td><td>([^<]+)<", text).group(1))
+    assert crit == pytest.approx(norm.ppf(1 - a / 2), abs=2e-3)
+    # Šidák's level over the tested components: two per image measurement, the weighted
+    # components of the control rows (full 3, vertical 1; check points none)
+    comps = {"image": 2, "control full": 3, "control vertical": 1, "control planimetric": 2, "control check": 0}
+    n = sum(comps[r["type"]] for r in rows if r["flag"] != "off")
+    assert a == pytest.approx(1 - (1 - 0.05) ** (1 / n), rel=1e-3) and crit > 4.0
+    crit_2d = chi2_dist.ppf(1 - a, 2)
+    def number(v):
+        return None if v in (None, "") else float(v)
+    tested = 0
+    for r in rows:
+        w, t2 = number(r["w"]), number(r["test_2d"])
+        if r["flag"] in ("off", "check") or w is None:
+            continue
+        tested += 1
+        above = abs(w) > crit or (t2 is not None and t2 > crit_2d)
+        assert (r["flag"] == "suspect") == above, r
+    assert tested > 450
+    upd = run("seqadjust:updateadjustment", {"STATE": state, "OUTPUT_POINTS": str(tmp_path / "u.gpkg"),
+                                             "OUTPUT_REPORT": str(tmp_path / "u.html")})
+    assert "family-wise (Šidák)" in Path(upd["OUTPUT_REPORT"]).read_text(encoding="utf-8")
