@@ -2,8 +2,10 @@
 adjustment of the same block in the same run (issue 5: at most 3 times).
 
 usage: /usr/bin/python3 benchmarks/bench_snooping.py [--case 20x50] [--max-rejections 20]
-Blunders of 30 to 50 micrometres (image noise 5 micrometres; the block's smallest MDB is about
-24) are added to x of measurements of 10 tie points seen 5 times or more. Timed: the adjustment
+       [--rule familywise|per-test]
+Blunders of 1.5 to 3 times each measurement's MDB in x (at the tests' level of the rule, from an
+adjustment of the clean block; image noise 5 micrometres) are added to x of measurements of 10
+tie points seen 5 times or more. Timed: the adjustment
 (from the approximations, with every covariance), the observation statistics once, and the data
 snooping (sequential set-up, one statistics computation per step, the rejections as sequential
 updates, the final relinearization to convergence); then the cross-validation of all control
@@ -25,7 +27,11 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", default="20x50")
     ap.add_argument("--max-rejections", type=int, default=20)
+    ap.add_argument("--rule", choices=("familywise", "per-test"), default="familywise",
+                    help="critical values of the tests (engine.quality.critical)")
     args = ap.parse_args()
+    from engine.quality.workflow import QualityOptions
+    options = QualityOptions(rule=args.rule)
     import numpy as np
     from cases import spec
     from engine.problem.build import build_problem, tables_from_simulation
@@ -43,7 +49,14 @@ def main():
     well = set(ids[counts >= 5]) - set(t["control"].ids("point_id"))
     rng = np.random.default_rng(7)
     rows = rng.choice(np.flatnonzero(np.isin(cols["point_id"], list(well))), 10, replace=False)
-    sizes = np.linspace(0.030, 0.050, 10)
+    # sizes of 1.5 to 3 times each ray's MDB in x at the rule's level, from the clean block
+    clean = build_problem(t["cameras"], t["photos"], meas, t["control"], frame="geodetic", crs="EPSG:32632")
+    clean_stats = observation_statistics(clean, adjust(clean), options.test_alpha(clean), options.power,
+                                         tests_only=True)
+    ray_of = {f"{clean.photos.ids[j]}/{clean.points.ids[q]}": a
+              for a, (j, q) in enumerate(zip(clean.rays.photo, clean.rays.point))}
+    mdb = clean_stats.ray_mdb[[ray_of[f"{cols['photo_id'][i]}/{cols['point_id'][i]}"] for i in rows], 0]
+    sizes = np.linspace(1.5, 3.0, 10) * mdb
     cols["x"][rows] += sizes
     planted = {f"{cols['photo_id'][i]}/{cols['point_id'][i]}" for i in rows}
     t["measurements"] = Table(meas.name, cols, meas.rows, meas.fields)
@@ -57,7 +70,8 @@ def main():
     t_stats = time.perf_counter() - t0
     t0 = time.perf_counter()
     seq = SequentialBlock(p, result)
-    rep = data_snooping(seq, max_rejections=args.max_rejections)
+    rep = data_snooping(seq, options.test_alpha(p), max_rejections=args.max_rejections,
+                        alpha_family=options.alpha_family if args.rule == "familywise" else None)
     t_snoop = time.perf_counter() - t0
     keys = [r.key for r in rep.rejections]
     from engine.quality.cross_validation import cross_validate_control
@@ -68,10 +82,12 @@ def main():
     t0 = time.perf_counter()
     _, vce = estimate_variance_components(p, seq.result())
     t_vce = time.perf_counter() - t0
-    out = {"case": args.case, "photos": len(p.photos.ids), "measurements": len(p.rays.photo),
+    out = {"case": args.case, "rule": args.rule, "critical_w": round(rep.critical_value, 3),
+           "photos": len(p.photos.ids), "measurements": len(p.rays.photo),
            "adjustment_s": t_adjust, "statistics_s": t_stats, "snooping_s": t_snoop,
            "ratio": t_snoop / t_adjust, "rejected": len(keys),
            "planted_found": len(planted & set(keys)), "planted": len(planted),
+           "planted_mm": [round(float(v), 4) for v in sizes], "planted_mdb_mm": [round(float(v), 4) for v in mdb],
            "other_rejected": len(set(keys) - planted), "stopped": rep.stopped,
            "first_10_are_planted": set(keys[:10]) == planted,
            "w_of_others": [round(abs(r.w), 2) for r in rep.rejections if r.key not in planted],
