@@ -14,6 +14,7 @@ class QualityParameters:
     CROSS_VALIDATION = "CROSS_VALIDATION"
     MAX_REJECTIONS = "MAX_REJECTIONS"
     TEST_RULE = "TEST_RULE"
+    DROP_UNLOCATABLE = "DROP_UNLOCATABLE"
     ALPHA_FAMILY = "ALPHA_FAMILY"
     ALPHA = "ALPHA"
     POWER = "POWER"
@@ -31,7 +32,14 @@ effect on the points (external reliability), the 2D test of each image measureme
 global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
 <i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
 value is switched off by a sequential update, the tests are computed again, up to
-MAX_REJECTIONS; rejected rows keep flag rejected and the reason. <i>off</i> skips the tests.
+MAX_REJECTIONS; rejected rows keep flag rejected and the reason. A point seen in two photos
+only (and not control) has the same test in both rays: a blunder there cannot be placed in one,
+so snooping drops the point with its two rays as one rejection (DROP_UNLOCATABLE; otherwise
+they stay, flagged, with that reason). A component without redundancy has no test (w empty,
+MDB infinite, reason given). The 2D test of a ray is T = v' Q_vv^-1 v of its two coordinates,
+chi-square with 2 degrees of freedom, or with 1 when the ray has a single redundant direction
+(a point with two rays); the ray's redundancy in the layer is the sum over its two coordinates
+(0 to 2). <i>off</i> skips the tests.
 <b>Critical values</b> (TEST_RULE): <i>family-wise</i> (default) sets the level of the largest
 test of the block: with n tested components (two per image measurement) each test is made at
 Šidák's 1 - (1 - ALPHA_FAMILY)^(1/n), so that an error-free block shows any flag with
@@ -66,6 +74,11 @@ def add_quality_parameters(alg):
         options=["family-wise (Šidák)", "per test (Baarda)"], defaultValue=0)
     p.setFlags(p.flags() | FLAG_ADVANCED)
     alg.addParameter(p)
+    p = QgsProcessingParameterBoolean(
+        P.DROP_UNLOCATABLE, alg.tr("Data snooping: drop a point seen twice whose rays show a blunder "
+                                   "(it cannot be placed in one of them)"), defaultValue=True)
+    p.setFlags(p.flags() | FLAG_ADVANCED)
+    alg.addParameter(p)
     p = QgsProcessingParameterNumber(P.MAX_REJECTIONS, alg.tr("Maximum rejections of data snooping"),
                                      NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
     p.setFlags(p.flags() | FLAG_ADVANCED)
@@ -88,6 +101,7 @@ def quality_options(alg, parameters, context):
         alpha=alg.parameterAsDouble(parameters, P.ALPHA, context),
         rule=TEST_RULES[alg.parameterAsEnum(parameters, P.TEST_RULE, context)],
         alpha_family=alg.parameterAsDouble(parameters, P.ALPHA_FAMILY, context),
+        drop_unlocatable=alg.parameterAsBool(parameters, P.DROP_UNLOCATABLE, context),
         power=alg.parameterAsDouble(parameters, P.POWER, context),
         alpha_global=alg.parameterAsDouble(parameters, P.ALPHA_GLOBAL, context),
         max_rejections=alg.parameterAsInt(parameters, P.MAX_REJECTIONS, context),

@@ -28,9 +28,14 @@ class Rejection:
     index: int           # into problem.rays / control / geodetic
     key: str
     w: float             # its test value when it was rejected
+    also: tuple = ()     # rays rejected with it (the other ray of a point dropped whole)
+    point: str = ""      # the point dropped, when a pair of rays could not be told apart
 
     @property
     def reason(self):
+        if self.point:
+            return (f"data snooping, step {self.step}: |w| = {abs(self.w):.2f}, point {self.point} "
+                    "dropped with its two rays (a blunder in one of them cannot be located)")
         return f"data snooping, step {self.step}: |w| = {abs(self.w):.2f}"
 
 
@@ -75,12 +80,31 @@ def tested_values(problem, stats):
     return out
 
 
+def _pair_of(problem, kind, i):
+    """The other ray of ``i``'s point when that point has exactly two active rays and no
+    active control (then both rays have the same test and the blunder cannot be assigned to
+    either), else None."""
+    if kind != "image":
+        return None
+    rays, ctrl = problem.rays, problem.control
+    p = rays.point[i]
+    mine = np.flatnonzero(rays.active & (rays.point == p))
+    if len(mine) != 2:
+        return None
+    rows = np.flatnonzero(ctrl.point == p)
+    if len(rows) and (ctrl.components(rows) & (ctrl.sigma[rows] > 0) & ctrl.active[rows, None]).any():
+        return None
+    return int(mine[mine != i][0])
+
+
 def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=True,
-                  progress=None, is_cancelled=None, alpha_family=None):
+                  progress=None, is_cancelled=None, alpha_family=None, drop_pairs=True):
     """Eliminate blunders from a :class:`engine.sequential.block.SequentialBlock` in place; returns
     the :class:`SnoopingReport`. ``alpha``: the per-test level; with ``alpha_family`` the level
     is the family-wise one's over the observations still active at each step
-    (engine.quality.critical). ``progress(fraction, message)``, ``is_cancelled()``."""
+    (engine.quality.critical). ``drop_pairs``: a suspect ray of a point with two rays (and no
+    control) takes its point out with both rays, as one rejection (else it is reported not
+    removable). ``progress(fraction, message)``, ``is_cancelled()``."""
     from ..errors import CancelledError
     from .critical import count_of_tests, sidak_alpha
     t0 = time.perf_counter()
@@ -112,13 +136,23 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
             break
         for v, kind, i in sorted(candidates, reverse=True):
             key = _key(prob, kind, i)
+            other = _pair_of(prob, kind, i) if drop_pairs else None
             try:
-                seq.update(**{f"{SWITCH[kind]}_off": [i]})
+                if other is None:
+                    seq.update(**{f"{SWITCH[kind]}_off": [i]})
+                else:
+                    seq.update(rays_off=[i, other], drop_undetermined=True)
             except UndeterminedError as exc:
                 refused.add((kind, i))
                 report.skipped.append((key, str(exc)))
                 continue
-            report.rejections.append(Rejection(len(report.rejections) + 1, kind, i, key, v))
+            if other is None:
+                report.rejections.append(Rejection(len(report.rejections) + 1, kind, i, key, v))
+            else:
+                refused.add((kind, other))
+                report.rejections.append(Rejection(
+                    len(report.rejections) + 1, kind, i, f"{key} + {_key(prob, kind, other)}", v,
+                    also=(other,), point=str(prob.points.ids[prob.rays.point[i]])))
             if progress is not None:
                 progress(min(0.9, len(report.rejections) / max_rejections),
                          f"Rejected {key} (|w| = {v:.2f})")
@@ -142,4 +176,4 @@ def rejected_rows(problem, report):
     q = 0 if problem.geodetic is None else len(problem.geodetic.ids)
     a = 0 if problem.gnss is None else len(problem.gnss.photo)
     offset = {"image": 0, "control": k, "geodetic": k + g, "gnss": k + g + q, "imu": k + g + q + a}
-    return {offset[r.kind] + r.index: r.reason for r in report.rejections}
+    return {offset[r.kind] + i: r.reason for r in report.rejections for i in (r.index,) + tuple(r.also)}

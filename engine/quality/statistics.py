@@ -10,7 +10,8 @@ and per component (Baarda, Pope; Förstner's reliability):
     standardized w      w = v / sqrt(Q_vv,ii)        (a-priori sigma0 = 1)
     Pope's tau          tau = w / s0                (a-posteriori)
     MDB                 nabla = delta0 sqrt(Q_ll,ii) / sqrt(r),   delta0 = z(1 - alpha/2) + z(power)
-    2D test of a ray    T = v' Q_vv^-1 v            (chi-square with 2 dof)
+    2D test of a ray    T = v' Q_vv^-1 v            (chi-square with 2 dof; 1 dof with its
+                                                 pseudo-inverse when Q_vv has rank 1: ray_test_2d)
 For a ray a = (photo j, point p) with rows [B C]: A Q_xx A' = B Q_jj B' + C Q_pp C' + B Q_jp C'
 + (B Q_jp C')', and Q_jp = -[S^-1 W V^-1]_jp = -sum_j' Z_jj' W_j'p V_p^-1, whose blocks Z of
 S^-1 are all on the band of the selected inverse (the photos that see a point are coupled).
@@ -55,6 +56,8 @@ class ObservationStatistics:
     sigma0: float
     global_test: dict          # statistic, lower, upper, alpha, passed
     photo: dict = None         # {"gnss" | "imu": {"r", "w", "tau", "mdb": (q, 3)}} (m; rad)
+    ray_t_dof: np.ndarray = None   # (k,) degrees of freedom of the 2D test: 2, 1 (one redundant
+    #                                direction), 0 (none: no test)
 
 
 def mdb_factor(alpha, power):
@@ -88,6 +91,35 @@ def ray_cofactors(problem, result, q_jp=None):
     return aqa
 
 
+# redundancy below which an observation component has no test (rounding, not redundancy)
+R_MIN = 1e-6
+
+
+def ray_test_2d(qvv, v, sigma, used):
+    """(T (k,), dof (k,)) of the 2D test of each ray, T = v' Q_vv^+ v, by the eigenvalues of
+    the ray's Q_vv normalized by its sigmas (its redundancy matrix, trace = r_x + r_y): both
+    above R_MIN, chi-square with 2 dof; one, T = (e1' v)^2 / lambda1 with 1 dof (a ray of a
+    point with two rays has one redundant direction, and the inverse of the other, a rounding
+    error, would decide T); none, NaN (no test)."""
+    s0, s1 = sigma[:, 0], sigma[:, 1]
+    a, c = qvv[:, 0, 0] / s0 ** 2, qvv[:, 1, 1] / s1 ** 2
+    b = 0.5 * (qvv[:, 0, 1] + qvv[:, 1, 0]) / (s0 * s1)
+    x, y = v[:, 0] / s0, v[:, 1] / s1
+    mean, half = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+    lam1, lam2 = mean + half, mean - half
+    angle = 0.5 * np.arctan2(2 * b, a - c)
+    e1 = np.cos(angle) * x + np.sin(angle) * y                   # along the larger eigenvalue
+    e2 = -np.sin(angle) * x + np.cos(angle) * y
+    with np.errstate(invalid="ignore", divide="ignore"):
+        two = e1 ** 2 / lam1 + e2 ** 2 / lam2
+        one = e1 ** 2 / lam1
+    # a ray switched off: Q_vv = Q_ll + A Q A', always of full rank
+    full = ~used | (lam2 > R_MIN)
+    single = ~full & (lam1 > R_MIN)
+    t = np.where(full, two, np.where(single, one, np.nan))
+    return t, np.where(full, 2, np.where(single, 1, 0))
+
+
 def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_global=0.05,
                            tests_only=False, aqa=None):
     """:class:`ObservationStatistics` of a converged :class:`BlockResult` (with covariances).
@@ -115,11 +147,12 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
     qvv_d = np.einsum("kii->ki", qvv)
     with np.errstate(invalid="ignore", divide="ignore"):
         r = np.where(used[:, None], qvv_d / rays.sigma ** 2, np.nan)
-        w = v / np.sqrt(qvv_d)
-        det = qvv[:, 0, 0] * qvv[:, 1, 1] - qvv[:, 0, 1] * qvv[:, 1, 0]     # 2x2, explicitly
-        t = (qvv[:, 1, 1] * v[:, 0] ** 2 - 2 * qvv[:, 0, 1] * v[:, 0] * v[:, 1]
-             + qvv[:, 0, 0] * v[:, 1] ** 2) / det
-        mdb = d0 * rays.sigma / np.sqrt(r)
+        # a component without redundancy (to rounding: a point left with two rays has none in
+        # x) has no test: w NaN, MDB infinite, not the quotient of two rounding errors
+        untestable = used[:, None] & ~(r > R_MIN)
+        w = np.where(untestable, np.nan, v / np.sqrt(qvv_d))
+        t, t_dof = ray_test_2d(qvv, v, rays.sigma, used)
+        mdb = np.where(untestable, np.inf, d0 * rays.sigma / np.sqrt(r))
         external = np.full(len(rays.photo), np.nan)
         if not tests_only:
             # shift of the point by the MDB of each coordinate: (Q_pj B' + Q_pp C') P e_c nabla_c
@@ -132,8 +165,10 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
                     s = slice(a, a + 50_000)
                     E = ray_columns(lin.jac_camera[s], result.params, cam[s])
                     g[s] += border.point_ray_terms(E, rays.point[s])
-            shift = g * (mdb / rays.sigma ** 2)[:, None, :]
-            external = np.linalg.norm(shift, axis=1).max(axis=1)
+            shift = g * (np.where(untestable, np.nan, mdb) / rays.sigma ** 2)[:, None, :]
+            norms = np.linalg.norm(shift, axis=1)
+            external = np.where(np.isfinite(norms).any(axis=1),
+                                np.where(np.isfinite(norms), norms, -np.inf).max(axis=1), np.nan)
     for a in (r, w, mdb):
         a[~ok] = np.nan
     t[~ok], external[~ok] = np.nan, np.nan
@@ -158,7 +193,8 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
     vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
     return ObservationStatistics(
         geodetic_r=g_r, geodetic_w=g_w, geodetic_tau=g_w / s0, geodetic_mdb=g_mdb, geodetic_external=g_ext,
-        ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_mdb=mdb, ray_external=external,
+        ray_qvv=qvv, ray_r=r, ray_w=w, ray_tau=w / s0, ray_t=t, ray_t_dof=t_dof, ray_mdb=mdb,
+        ray_external=external,
         control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb,
         control_external=c_ext, dof=result.dof,
         vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global),
@@ -277,13 +313,12 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
     from ..geometry.geodetic import ANGULAR
     from ..problem.geodetic_tables import from_radians
     crit_w = float(norm.ppf(1 - alpha / 2))
-    crit_2d = float(chi2.ppf(1 - alpha, 2))
 
     def worst(w, *others):
         # |w| equal to 1e-6 relative (a point on two rays has w_x = -w_y exactly) pick the
         # first component, whatever the rounding of the last digits
         with np.errstate(invalid="ignore"):
-            a = np.abs(np.where(np.isfinite(w), w, -1.0))
+            a = np.where(np.isfinite(w), np.abs(w), -1.0)
             a = np.round(a / np.maximum(a.max(axis=1, keepdims=True), 1e-300), 6)
         i = np.argmax(a, axis=1)[:, None]
         return [np.take_along_axis(x, i, axis=1)[:, 0] for x in (w,) + others]
@@ -318,16 +353,47 @@ def observation_rows(problem, stats, alpha=0.001, rejected=None):
                           np.full(n_ph, np.nan)],
     }
     active = np.r_[rays.active, ctrl.active, geo.active if k_g else np.zeros(0, bool), *ph_active]
+    # the 2D test at its own degrees of freedom (engine.quality.statistics.ray_test_2d)
+    t_dof = stats.ray_t_dof if stats.ray_t_dof is not None else np.full(len(rays.photo), 2)
+    crit_2d = np.r_[np.where(t_dof > 0, chi2.ppf(1 - alpha, np.maximum(t_dof, 1)), np.nan),
+                    np.full(len(ctrl.point) + k_g + n_ph, np.nan)]
     with np.errstate(invalid="ignore"):
         suspect = (np.abs(out["w"]) > crit_w) | (out["test_2d"] > crit_2d)
     check = np.r_[np.zeros(len(rays.photo), bool), ctrl.kind == KIND_CHECK, np.zeros(k_g + n_ph, bool)]
     out["flag"] = np.where(check, "check", np.where(~active, "off", np.where(suspect, "suspect", "ok"))
                            ).astype(object)
     out["reason"] = np.full(len(active), None, dtype=object)
+    _reasons_of_rays(problem, stats, out)
     for i, why in (rejected or {}).items():
         out["flag"][i] = "rejected"
         out["reason"][i] = why
     return out
+
+
+def _reasons_of_rays(problem, stats, out):
+    """Why an image measurement keeps its flag where the numbers alone do not say it: a ray
+    of a point left with two rays (their tests are the same, so a blunder cannot be assigned
+    to one: data snooping drops the point), a ray without redundancy (no test)."""
+    from ..problem.keys import measurement_keys
+    rays = problem.rays
+    active = rays.active.copy()
+    n_rays = np.bincount(rays.point[active], minlength=len(problem.points.ids))
+    controlled = np.zeros(len(problem.points.ids), dtype=bool)
+    ctrl = problem.control
+    if len(ctrl.point):
+        comp = ctrl.components() & (ctrl.sigma > 0) & ctrl.active[:, None]
+        controlled[ctrl.point[comp.any(axis=1)]] = True
+    k = len(rays.photo)
+    untestable = active & ~np.isfinite(stats.ray_w).any(axis=1) & np.isfinite(stats.ray_r).all(axis=1)
+    out["reason"][:k][untestable] = ("not testable: no redundancy (its point has too few other "
+                                     "observations)")
+    pair = active & (n_rays[rays.point] == 2) & ~controlled[rays.point] & (out["flag"][:k] == "suspect")
+    for i in np.flatnonzero(pair):
+        other = np.flatnonzero(active & (rays.point == rays.point[i]))
+        other = other[other != i]
+        key = measurement_keys(problem.photos.ids[rays.photo[other]], problem.points.ids[rays.point[other]])[0]
+        out["reason"][i] = (f"cannot be told from {key}: point {problem.points.ids[rays.point[i]]} has two "
+                            "rays, whose tests are the same (eliminate drops the point)")
 
 
 def all_w(problem, stats):

@@ -23,6 +23,7 @@ class QualityOptions:
     vce_iterations: int = 10
     rule: str = "familywise"          # critical values: one of engine.quality.critical.TEST_RULES
     alpha_family: float = 0.05        # of the largest test (rule familywise)
+    drop_unlocatable: bool = True     # snooping drops a point of two rays whose blunder it cannot place
 
     def __post_init__(self):
         from .critical import TEST_RULES
@@ -50,6 +51,7 @@ class QualityOptions:
                  ("Power", self.power), ("Alpha (global test)", self.alpha_global)]
         if self.blunders == "eliminate":
             rows.append(("Maximum rejections", self.max_rejections))
+            rows.append(("Points of two rays with a blunder", "dropped" if self.drop_unlocatable else "kept"))
         return rows
 
 
@@ -97,7 +99,8 @@ def assess_quality(problem, result, options, block_of, solver_options=None, prog
         out.block = block_of(out.result)
         out.snooping = data_snooping(out.block, options.test_alpha(problem), options.power,
                                      options.max_rejections, True, stage(_SNOOPING), is_cancelled,
-                                     options.alpha_family if options.rule == "familywise" else None)
+                                     options.alpha_family if options.rule == "familywise" else None,
+                                     options.drop_unlocatable)
         out.result = out.block.result()
     if options.cross_validation:
         if out.block is None:

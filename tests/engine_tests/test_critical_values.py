@@ -72,3 +72,33 @@ def test_the_workflow_reports_the_rule_and_uses_its_level():
     np.testing.assert_allclose(q.stats.ray_mdb[ok] / q2.stats.ray_mdb[ok], ratio, rtol=1e-9)
     with pytest.raises(ValueError):
         QualityOptions(rule="bonferroni")
+
+
+def test_the_2d_test_of_a_ray_takes_the_rank_of_its_residual_cofactor():
+    """ray_test_2d against the textbook on random 2x2 cofactors: full rank, v' Q_vv^-1 v with 2
+    degrees of freedom; rank one to rounding (a ray of a point seen twice), v' Q_vv^+ v with 1
+    (the pseudo-inverse, for residuals in its range as residuals are), the same for a rounding
+    error of 1e-12 either way; none, no test."""
+    from engine.quality.statistics import ray_test_2d
+    rng = np.random.default_rng(4)
+    k = 200
+    sigma = rng.uniform(0.002, 0.006, (k, 2))
+    d = np.stack([np.diag(s) for s in sigma])
+    full = np.array([(lambda a: a @ a.T * 0.2)(rng.normal(size=(2, 2))) for _ in range(k)])
+    u = rng.normal(size=(k, 2))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    rank1 = 0.4 * u[:, :, None] * u[:, None, :]
+    v_any = rng.normal(size=(k, 2)) * sigma
+    # residuals lie in the range of their cofactor (v = -Q_vv P e): of rank one, along D u
+    v_line = np.einsum("kij,kj->ki", d, u) * rng.normal(size=(k, 1))
+    used = np.ones(k, dtype=bool)
+    for normalized, v, dof in ((full, v_any, 2), (rank1, v_line, 1), (rank1 + 1e-12 * np.eye(2), v_line, 1),
+                               (rank1 - 1e-12 * np.eye(2), v_line, 1), (np.zeros((k, 2, 2)), v_any, 0)):
+        qvv = d @ normalized @ d
+        t, t_dof = ray_test_2d(qvv, v, sigma, used)
+        assert (t_dof == dof).all()
+        if dof == 0:
+            assert np.isnan(t).all()
+            continue
+        ref = np.array([vi @ np.linalg.pinv(q, rcond=1e-6, hermitian=True) @ vi for q, vi in zip(qvv, v)])
+        np.testing.assert_allclose(t, ref, rtol=1e-8)

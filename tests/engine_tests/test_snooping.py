@@ -152,3 +152,53 @@ def test_a_distance_off_by_5_cm_is_found_in_a_block_with_geodetic_observations()
     res = seq.result()
     assert res.dof == ref.dof
     assert np.abs(res.state.points - ref.state.points).max() < 1e-4
+
+
+def test_after_elimination_every_row_equals_a_fresh_adjustment_without_the_rejected():
+    """Blunders in three rays, one control point and one ray of a tie point seen twice (in x,
+    its one redundant direction, about 3 of its MDBs); BLUNDERS
+    eliminate with the defaults (family-wise critical value): the planted ones are rejected and
+    nothing else, the point of two rays dropped with both its rays as one rejection (the two
+    rays have the same test: the blunder cannot be placed in one); then every row of the
+    residual table (redundancy, w, tau, MDB, 2D test, external reliability, flag, reason) equals
+    that of a fresh adjustment of the block without the rejected observations."""
+    from engine.quality.snooping import rejected_rows
+    from engine.quality.statistics import observation_rows
+    from engine.quality.workflow import QualityOptions, assess_quality
+    clean = tables_from_simulation(simulate_block(SPEC))
+    t, planted = _planted(clean, image=(0.030, 0.045, 0.060))
+    meas = t["measurements"]
+    cols = {k: np.asarray(v).copy() for k, v in meas.columns.items()}
+    ids, counts = np.unique(cols["point_id"], return_counts=True)
+    controls = set(t["control"].ids("point_id"))
+    i2 = next(i for i, pid in enumerate(cols["point_id"]) if pid in set(ids[counts == 2]) - controls)
+    cols["x"] = cols["x"].astype(float)
+    cols["x"][i2] += 0.080      # along the strips: the redundant direction of a point seen twice
+    t["measurements"] = Table(meas.name, cols, meas.rows, meas.fields)
+    pair_point = str(cols["point_id"][i2])
+    p = _problem(t)
+    q = assess_quality(p, adjust(p), QualityOptions(blunders="eliminate"), lambda r: SequentialBlock(p, r))
+    rejected = q.snooping.rejections
+    dropped = [r for r in rejected if r.point]
+    assert len(dropped) == 1 and dropped[0].point == pair_point and len(dropped[0].also) == 1
+    assert sorted(r.key for r in rejected if not r.point) == sorted(planted)
+    assert "no test value" in q.snooping.stopped
+    rows = observation_rows(p, q.stats, q.alpha, rejected_rows(p, q.snooping))
+    # the fresh adjustment without them
+    f = _problem(t)
+    off_rays = [r.index for r in rejected if r.kind == "image"] + [j for r in rejected for j in r.also]
+    f.rays.active[off_rays] = False
+    f.control.active[[r.index for r in rejected if r.kind == "control"]] = False
+    fr = adjust(f)
+    fresh = observation_rows(f, observation_statistics(f, fr, q.alpha), q.alpha, rejected_rows(f, q.snooping))
+    assert np.isin(pair_point, f.points.ids[fr.absent])
+    for name in ("redundancy", "w", "tau", "mdb", "test_2d", "external"):
+        a, b = rows[name].astype(float), fresh[name].astype(float)
+        assert np.array_equal(np.isfinite(a), np.isfinite(b)), name
+        both = np.isfinite(a)
+        np.testing.assert_allclose(a[both], b[both], rtol=1e-5, atol=1e-9, err_msg=name)
+    assert list(rows["flag"]) == list(fresh["flag"])
+    assert list(rows["reason"]) == list(fresh["reason"])
+    # the two rays of the dropped point carry the reason
+    k = np.flatnonzero(np.isin(np.arange(len(p.rays.photo)), [dropped[0].index, dropped[0].also[0]]))
+    assert all("dropped with its two rays" in rows["reason"][i] for i in k)

@@ -44,13 +44,16 @@ def test_statistics_equal_dense(name):
         assert np.allclose(st.ray_qvv[a], ref, rtol=1e-7, atol=1e-9 * qll.max()), a
     v = -res.ray_residual
     ref_w = v / np.sqrt(np.einsum("kii->ki", st.ray_qvv))
+    # components without redundancy (below R_MIN: rounding) have no test
+    from engine.quality.statistics import R_MIN
+    ref_w[used[:, None] & ~(st.ray_r > R_MIN)] = np.nan
     assert np.allclose(st.ray_w, ref_w, equal_nan=True)
     assert np.all(np.isnan(st.ray_r[~used])) and np.all(st.ray_r[used] > 0) and np.all(st.ray_r[used] < 1)
     # redundancy numbers sum to the degrees of freedom
     total = np.nansum(st.ray_r) + np.nansum(st.control_r)
     assert abs(total - res.dof) < 1e-6 * res.dof
     # the 2D test of a ray and the MDB by their textbook formulas
-    a = int(np.flatnonzero(used)[3])
+    a = int(np.flatnonzero(used & (st.ray_t_dof == 2))[3])
     assert st.ray_t[a] == pytest.approx(v[a] @ np.linalg.solve(st.ray_qvv[a], v[a]), rel=1e-9)
     d0 = norm.ppf(1 - 0.001 / 2) + norm.ppf(0.8)
     assert st.ray_mdb[a, 0] == pytest.approx(d0 * p.rays.sigma[a, 0] / np.sqrt(st.ray_r[a, 0]), rel=1e-12)
