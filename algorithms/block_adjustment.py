@@ -287,7 +287,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "default_sigma_xy": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             "default_sigma_z": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
             "cameras_px": _pixel_geometry(tables["cameras"]) if units == "px" else {},
-            "alpha": q.options.alpha, "test_rule": q.options.rule, "alpha_family": q.options.alpha_family}))
+            "alpha": q.options.alpha, "test_rule": q.options.rule, "alpha_family": q.options.alpha_family,
+            "alpha_used": q.alpha}))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
         return results

@@ -15,6 +15,7 @@ class QualityParameters:
     MAX_REJECTIONS = "MAX_REJECTIONS"
     TEST_RULE = "TEST_RULE"
     DROP_UNLOCATABLE = "DROP_UNLOCATABLE"
+    MC_DRAWS = "MC_DRAWS"
     ALPHA_FAMILY = "ALPHA_FAMILY"
     ALPHA = "ALPHA"
     POWER = "POWER"
@@ -45,8 +46,12 @@ test of the block: with n tested components (two per image measurement) each tes
 Šidák's 1 - (1 - ALPHA_FAMILY)^(1/n), so that an error-free block shows any flag with
 probability ALPHA_FAMILY (0.05) at most, whatever its size; <i>per test</i> makes each test at
 ALPHA (Baarda's level, 0.001), which on thousands of tests flags a few good observations of
-every clean block. MDB and external reliability use the same level; the report states the
-rule, the level and the critical |w|.
+every clean block; <i>Monte Carlo</i> draws MC_DRAWS noise vectors through the block's own
+factorization and takes the 1 - ALPHA_FAMILY quantile of their largest |w| (Lehmann 2012): it
+accounts for the tests' correlation, so the rate is ALPHA_FAMILY itself where Šidák's stays
+below; it costs MC_DRAWS right-hand sides (not with geodetic networks or calibration yet).
+MDB and external reliability use the same level; the report states the rule, the level and the
+critical |w| (Monte Carlo: with its 95 % band and its time).
 <b>Variance components</b> estimates the factor of the stated sigmas per group (image
 measurements per camera, control, each geodetic kind, GNSS, IMU) and applies it. <b>Cross-validation</b>
 leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
@@ -71,7 +76,12 @@ def add_quality_parameters(alg):
     p = QgsProcessingParameterEnum(
         P.TEST_RULE, alg.tr("Critical values of the observation tests (family-wise: the level of the "
                             "largest test of the block; per test: each test at ALPHA)"),
-        options=["family-wise (Šidák)", "per test (Baarda)"], defaultValue=0)
+        options=["family-wise (Šidák)", "per test (Baarda)", "Monte Carlo (Lehmann; costs MC_DRAWS solves)"],
+        defaultValue=0)
+    p.setFlags(p.flags() | FLAG_ADVANCED)
+    alg.addParameter(p)
+    p = QgsProcessingParameterNumber(P.MC_DRAWS, alg.tr("Monte Carlo critical value: number of draws"),
+                                     NUMBER_INTEGER, defaultValue=1000, minValue=100, maxValue=1000000)
     p.setFlags(p.flags() | FLAG_ADVANCED)
     alg.addParameter(p)
     p = QgsProcessingParameterBoolean(
@@ -102,6 +112,7 @@ def quality_options(alg, parameters, context):
         rule=TEST_RULES[alg.parameterAsEnum(parameters, P.TEST_RULE, context)],
         alpha_family=alg.parameterAsDouble(parameters, P.ALPHA_FAMILY, context),
         drop_unlocatable=alg.parameterAsBool(parameters, P.DROP_UNLOCATABLE, context),
+        mc_draws=alg.parameterAsInt(parameters, P.MC_DRAWS, context),
         power=alg.parameterAsDouble(parameters, P.POWER, context),
         alpha_global=alg.parameterAsDouble(parameters, P.ALPHA_GLOBAL, context),
         max_rejections=alg.parameterAsInt(parameters, P.MAX_REJECTIONS, context),
@@ -117,8 +128,9 @@ def quality(alg, parameters, context, feedback, block_of, result, problem, optio
     from .base import EngineFeedback, engine_errors
     opts = quality_options(alg, parameters, context)
     if opts.blunders == "eliminate":
-        level = (alg.tr("family-wise alpha {}").format(opts.alpha_family) if opts.rule == "familywise"
-                 else alg.tr("alpha {} per test").format(opts.alpha))
+        level = {"familywise": alg.tr("family-wise alpha {}").format(opts.alpha_family),
+                 "montecarlo": alg.tr("the Monte Carlo critical value of alpha {}").format(opts.alpha_family),
+                 "per-test": alg.tr("alpha {} per test").format(opts.alpha)}[opts.rule]
         feedback.pushInfo(alg.tr("Data snooping at {} (at most {} rejections)").format(
             level, opts.max_rejections))
     fb = EngineFeedback(feedback, 76, 88)

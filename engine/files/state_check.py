@@ -321,7 +321,7 @@ def check_values(data):
 SETTING_TYPES = {"frame": str, "crs_wkt": str, "crs_label": str, "units": str, "variance_factor": str,
                  "max_iterations": int, "confidence": float, "ellipse_scale": float, "image_sigma": float,
                  "default_sigma_xy": float, "default_sigma_z": float, "cameras_px": dict, "alpha": float,
-                 "test_rule": str, "alpha_family": float}
+                 "test_rule": str, "alpha_family": float, "alpha_used": float}
 
 
 def _check_settings(settings):
@@ -338,7 +338,7 @@ def _check_settings(settings):
         raise _refuse(f"settings: max_iterations {settings['max_iterations']} outside 1..200")
     if "confidence" in settings and not 0 < settings["confidence"] < 1:
         raise _refuse(f"settings: confidence {settings['confidence']} outside (0, 1)")
-    for key in ("alpha", "alpha_family"):
+    for key in ("alpha", "alpha_family", "alpha_used"):
         if key in settings and not 0 < settings[key] < 1:
             raise _refuse(f"settings: {key} {settings[key]} outside (0, 1)")
     if settings.get("units", "mm") not in ("mm", "px"):

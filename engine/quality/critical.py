@@ -5,13 +5,15 @@ test above its critical value is 1 - (1 - alpha_i)^n: with thousands of tests an
 0.001 most clean blocks look dirty. The family-wise rule (the default) sets the level of the
 largest test instead: Šidák's alpha_i = 1 - (1 - alpha)^(1/n) makes that chance alpha for
 independent tests and at most alpha for correlated ones (Šidák 1967; for data snooping
-Lehmann 2012, J Geod 86: the critical value of max |w|). The per-test rule (Baarda's
-B-method level, alpha_i given) stays available. MDB and external reliability use the same
+Lehmann 2012, J Geod 86: the critical value of max |w|). The Monte Carlo rule takes the
+critical value of max |w| under the block's own correlation (engine.quality.montecarlo), which
+makes the chance alpha itself. The per-test rule (Baarda's B-method level, alpha_i given)
+stays available. MDB and external reliability use the same
 alpha_i (engine.quality.statistics takes it as its ``alpha``).
 """
 import numpy as np
 
-TEST_RULES = ("familywise", "per-test")
+TEST_RULES = ("familywise", "per-test", "montecarlo")
 
 
 def sidak_alpha(alpha_family, n):
@@ -37,10 +39,17 @@ def count_of_tests(problem):
     return n
 
 
-def per_test_level(rule, alpha, alpha_family, problem):
-    """The per-test level of ``rule`` (TEST_RULES) for ``problem``'s active observations."""
+def per_test_level(rule, alpha, alpha_family, problem, critical=None):
+    """The per-test level of ``rule`` (TEST_RULES) for ``problem``'s active observations; the
+    Monte Carlo rule's from its ``critical`` value of max |w| (engine.quality.montecarlo):
+    alpha_i = 2 (1 - Phi(c)), the level whose critical |w| is c."""
+    from scipy.stats import norm
     if rule == "familywise":
         return sidak_alpha(alpha_family, count_of_tests(problem))
     if rule == "per-test":
         return float(alpha)
+    if rule == "montecarlo":
+        if critical is None:
+            raise ValueError("the Monte Carlo rule needs its critical value (engine.quality.montecarlo)")
+        return float(2.0 * norm.sf(critical))
     raise ValueError(f"test rule {rule!r}: one of {', '.join(TEST_RULES)}")

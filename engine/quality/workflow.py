@@ -7,7 +7,7 @@ from dataclasses import dataclass
 BLUNDER_MODES = ("off", "report", "eliminate")
 
 # the stages' shares of the progress
-_VCE, _SNOOPING, _CROSS = (0.0, 0.4), (0.4, 0.85), (0.85, 1.0)
+_VCE, _MONTE_CARLO, _SNOOPING, _CROSS = (0.0, 0.3), (0.3, 0.45), (0.45, 0.85), (0.85, 1.0)
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,8 @@ class QualityOptions:
     rule: str = "familywise"          # critical values: one of engine.quality.critical.TEST_RULES
     alpha_family: float = 0.05        # of the largest test (rule familywise)
     drop_unlocatable: bool = True     # snooping drops a point of two rays whose blunder it cannot place
+    mc_draws: int = 1000              # of the Monte Carlo critical value (rule montecarlo)
+    mc_seed: int = 1
 
     def __post_init__(self):
         from .critical import TEST_RULES
@@ -32,17 +34,26 @@ class QualityOptions:
         if self.rule not in TEST_RULES:
             raise ValueError(f"test rule {self.rule!r}: one of {', '.join(TEST_RULES)}")
 
-    def test_alpha(self, problem):
-        """The per-test level for ``problem``'s active observations (engine.quality.critical)."""
+    def test_alpha(self, problem, critical=None):
+        """The per-test level for ``problem``'s active observations (engine.quality.critical;
+        ``critical``: the Monte Carlo critical value, rule montecarlo)."""
         from .critical import per_test_level
-        return per_test_level(self.rule, self.alpha, self.alpha_family, problem)
+        return per_test_level(self.rule, self.alpha, self.alpha_family, problem, critical)
 
-    def settings(self, test_alpha=None):
-        """(name, value) rows for the report (``test_alpha``: the per-test level used)."""
+    def settings(self, test_alpha=None, monte_carlo=None):
+        """(name, value) rows for the report (``test_alpha``: the per-test level used;
+        ``monte_carlo``: (critical value, (low, high), seconds) of the Monte Carlo rule)."""
         from scipy.stats import norm
         if self.rule == "familywise":
             rows = [("Blunder detection", self.blunders),
                     ("Test rule", f"family-wise (Šidák): alpha {self.alpha_family} for the largest test")]
+        elif self.rule == "montecarlo":
+            rows = [("Blunder detection", self.blunders),
+                    ("Test rule", f"Monte Carlo (Lehmann 2012): alpha {self.alpha_family} for the largest "
+                                  f"test, {self.mc_draws} draws")]
+            if monte_carlo is not None:
+                c, (lo, hi), seconds = monte_carlo
+                rows.append(("Monte Carlo critical value", f"{c:.3f} (95 %: {lo:.3f} - {hi:.3f}; {seconds:.1f} s)"))
         else:
             rows = [("Blunder detection", self.blunders), ("Test rule", "per test (Baarda)")]
         a = self.alpha if test_alpha is None else test_alpha
@@ -66,6 +77,7 @@ class QualityOutcome:
     cross: object = None          # engine.quality.cross_validation.CrossValidation
     block: object = None          # the SequentialBlock eliminated or cross-validated in
     test_alpha: float = None      # the per-test level of the final tests (options.rule)
+    monte_carlo: tuple = None     # (critical value, (low, high), seconds) of the Monte Carlo rule
 
     @property
     def alpha(self):
@@ -74,7 +86,7 @@ class QualityOutcome:
 
     @property
     def settings(self):
-        return self.options.settings(self.alpha)
+        return self.options.settings(self.alpha, self.monte_carlo)
 
 
 def assess_quality(problem, result, options, block_of, solver_options=None, progress=None,
@@ -95,9 +107,18 @@ def assess_quality(problem, result, options, block_of, solver_options=None, prog
         from .vce import estimate_variance_components
         out.result, out.vce = estimate_variance_components(
             problem, result, solver_options, options.vce_iterations, stage(_VCE), is_cancelled)
+    critical = None
+    if options.rule == "montecarlo" and options.blunders != "off":
+        from .montecarlo import monte_carlo_critical_value
+        base = observation_statistics(problem, out.result, 0.001, options.power, options.alpha_global,
+                                      tests_only=True)
+        out.monte_carlo = monte_carlo_critical_value(problem, out.result, base, options.alpha_family,
+                                                     options.mc_draws, options.mc_seed, stage(_MONTE_CARLO),
+                                                     is_cancelled)
+        critical = out.monte_carlo[0]
     if options.blunders == "eliminate":
         out.block = block_of(out.result)
-        out.snooping = data_snooping(out.block, options.test_alpha(problem), options.power,
+        out.snooping = data_snooping(out.block, options.test_alpha(problem, critical), options.power,
                                      options.max_rejections, True, stage(_SNOOPING), is_cancelled,
                                      options.alpha_family if options.rule == "familywise" else None,
                                      options.drop_unlocatable)
@@ -106,7 +127,7 @@ def assess_quality(problem, result, options, block_of, solver_options=None, prog
         if out.block is None:
             out.block = block_of(out.result)
         out.cross = cross_validate_control(out.block, stage(_CROSS), is_cancelled)
-    out.test_alpha = options.test_alpha(problem)        # of the observations active now
+    out.test_alpha = options.test_alpha(problem, critical)        # of the observations active now
     if options.blunders != "off":
         out.stats = observation_statistics(problem, out.result, out.test_alpha, options.power,
                                            options.alpha_global)

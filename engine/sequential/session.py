@@ -46,7 +46,10 @@ class AdjustmentSession:
         rule = self.settings.get("test_rule", "per-test" if "alpha" in self.settings else "familywise")
         if rule not in TEST_RULES:
             raise InputError("STATE", f"settings: test_rule {rule!r}: one of {', '.join(TEST_RULES)}")
-        self.quality = QualityOptions(alpha=float(self.settings.get("alpha", 0.001)), rule=rule,
+        alpha = float(self.settings.get("alpha", 0.001))
+        if rule == "montecarlo":    # the panel keeps the level the Monte Carlo value gave
+            rule, alpha = "per-test", float(self.settings.get("alpha_used", alpha))
+        self.quality = QualityOptions(alpha=alpha, rule=rule,
                                       alpha_family=float(self.settings.get("alpha_family", 0.05)))
         self.rejected = {}          # residual row -> reason, of data snooping in this session
 

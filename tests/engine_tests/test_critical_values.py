@@ -102,3 +102,64 @@ def test_the_2d_test_of_a_ray_takes_the_rank_of_its_residual_cofactor():
             continue
         ref = np.array([vi @ np.linalg.pinv(q, rcond=1e-6, hermitian=True) @ vi for q, vi in zip(qvv, v)])
         np.testing.assert_allclose(t, ref, rtol=1e-8)
+
+
+def test_monte_carlo_critical_value_equals_the_dense_textbook():
+    """The engine's Monte Carlo critical value of max |w| (noise adjusted through the block's
+    factorization) against the same drawn densely: v = -Q_vv P e with Q_vv = Q_ll - A N^-1 A'
+    of the dense normal matrix, e ~ N(0, Q_ll), w = v / sigma_v over the tested components;
+    the two 95 % quantiles (4000 draws each, independent draws) agree within their Monte Carlo
+    bands."""
+    from dense import dense_system
+    from engine.quality.montecarlo import monte_carlo_critical_value
+    p, r = _clean_block(5)
+    st = observation_statistics(p, r, 0.001, 0.8, tests_only=True)
+    c, (lo, hi), _ = monte_carlo_critical_value(p, r, st, 0.05, draws=4000, seed=3)
+    A, w, _, N, _, _ = dense_system(p, r.linearization, r.fixed)
+    Q = np.linalg.inv(N)
+    qvv = np.diag(np.where(w > 0, 1 / np.where(w > 0, w, 1), 0)) - A @ Q @ A.T
+    sd = np.sqrt(np.clip(np.diag(qvv), 0, None))
+    tested = (w > 0) & (np.diag(qvv) * w > 1e-6)
+    rng = np.random.default_rng(11)
+    e = rng.standard_normal((4000, len(w))) / np.sqrt(np.where(w > 0, w, np.inf))
+    v = -(qvv @ (w[:, None] * e.T)).T
+    maxima = np.abs(v[:, tested] / sd[tested]).max(axis=1)
+    dense_c = np.quantile(maxima, 0.95)
+    half = (hi - lo) / 2
+    assert abs(c - dense_c) < 1.5 * half, (c, dense_c, lo, hi)
+    assert 3.0 < c < sidak_critical(0.05, count_of_tests(p)) + half
+
+
+def sidak_critical(alpha, n):
+    return norm.ppf(1 - sidak_alpha(alpha, n) / 2)
+
+
+def test_error_free_blocks_are_flagged_at_the_monte_carlo_rate():
+    """150 error-free blocks, each with its own Monte Carlo critical value (500 draws): the
+    number with any |w| above it is within the binomial bounds of the 5 % asked (the rule
+    accounts for the tests' correlation: the rate is alpha itself, where Šidák's stays below)."""
+    seeds, flagged = 150, 0
+    from engine.quality.montecarlo import monte_carlo_critical_value
+    for seed in range(1, seeds + 1):
+        p, r = _clean_block(1000 + seed)
+        st = observation_statistics(p, r, 0.001, 0.8, tests_only=True)
+        c, _, _ = monte_carlo_critical_value(p, r, st, 0.05, draws=500, seed=seed)
+        w = np.r_[np.abs(st.ray_w).ravel(), np.abs(st.control_w).ravel()]
+        flagged += np.nanmax(w) > c
+    lo, hi = binom.ppf([ALPHA / 2, 1 - ALPHA / 2], seeds, 0.05)
+    assert lo <= flagged <= hi, (flagged, lo, hi)
+
+
+def test_monte_carlo_is_refused_with_a_message_where_it_cannot_draw_yet():
+    """A block with geodetic networks: the Monte Carlo rule is refused with a typed error that
+    names the way out (the family-wise rule), not a traceback."""
+    from engine.errors import InputError
+    spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=25, seed=5, crs="EPSG:32632",
+                          geodetic={"slope_distance": 8, "zenith": 6}, geodetic_points=0.15)
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632", geodetic=t["geodetic"])
+    r = adjust(p)
+    with pytest.raises(InputError) as exc:
+        assess_quality(p, r, QualityOptions(rule="montecarlo"), None)
+    assert "family-wise" in str(exc.value) and "geodetic networks" in str(exc.value)

@@ -631,3 +631,34 @@ def test_family_wise_critical_values_through_blockadjustment(run, tmp_path):
     upd = run("seqadjust:updateadjustment", {"STATE": state, "OUTPUT_POINTS": str(tmp_path / "u.gpkg"),
                                              "OUTPUT_REPORT": str(tmp_path / "u.html")})
     assert "family-wise (Šidák)" in Path(upd["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+
+
+def test_monte_carlo_critical_value_through_blockadjustment(run, tmp_path):
+    """TEST_RULE Monte Carlo with MC_DRAWS 500: the report gives the Monte Carlo critical value
+    with its band and time, below Šidák's for the same block (the tests are correlated), and
+    the per-test level of the report is the one whose critical |w| it is; updateadjustment
+    from the state with the same rule draws the same value within the bands."""
+    import re
+    from scipy.stats import norm
+    sim = simulate(run, tmp_path / "sim", CHECK_POINTS=12, CRS="EPSG:32632", CENTRE="690000,5300000 [EPSG:32632]")
+    state = str(tmp_path / "mc.seqstate")
+    mc = adjust(run, sim, tmp_path / "mc", TEST_RULE=2, MC_DRAWS=500, OUTPUT_STATE=state)
+    fam = adjust(run, sim, tmp_path / "fam")
+    text = Path(mc["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    c, lo, hi = (float(x) for x in re.search(
+        r"Monte Carlo critical value</td><td>([0-9.]+) \(95 %: ([0-9.]+) - ([0-9.]+);", text).groups())
+    assert lo <= c <= hi
+    a = float(re.search(r"Alpha \(each observation test\)</td><td>([^<]+)<", text).group(1))
+    assert norm.ppf(1 - a / 2) == pytest.approx(c, abs=2e-3)
+    sidak = float(re.search(r"Critical \|w\|</td><td>([^<]+)<",
+                            Path(fam["OUTPUT_REPORT"]).read_text(encoding="utf-8")).group(1))
+    assert 3.0 < c < sidak
+    # updateadjustment draws its own through the sequential block's factorization: the same
+    # block, the same value within the bands
+    upd = run("seqadjust:updateadjustment", {"STATE": state, "OUTPUT_POINTS": str(tmp_path / "u.gpkg"),
+                                             "OUTPUT_REPORT": str(tmp_path / "u.html"), "TEST_RULE": 2,
+                                             "MC_DRAWS": 500})
+    utext = Path(upd["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    uc, ulo, uhi = (float(x) for x in re.search(
+        r"Monte Carlo critical value</td><td>([0-9.]+) \(95 %: ([0-9.]+) - ([0-9.]+);", utext).groups())
+    assert abs(uc - c) < (hi - lo) + (uhi - ulo)
