@@ -202,3 +202,77 @@ def test_after_elimination_every_row_equals_a_fresh_adjustment_without_the_rejec
     # the two rays of the dropped point carry the reason
     k = np.flatnonzero(np.isin(np.arange(len(p.rays.photo)), [dropped[0].index, dropped[0].also[0]]))
     assert all("dropped with its two rays" in rows["reason"][i] for i in k)
+
+
+def test_blunders_of_one_and_a_half_to_three_mdb_are_all_found_over_many_blocks():
+    """60 blocks (3 x 6 photos, image noise 3 micrometres), each with blunders of 1.5 to 3 of
+    their MDBs (at the family-wise level, from the clean block) in three rays of points seen
+    exactly four times (their rays' tests are correlated with their neighbours' in the same
+    strip) and in the height of a control point seen four times or more; BLUNDERS
+    eliminate with the defaults:
+    every planted blunder is found in every block; a block with a further rejection is a false
+    alarm of the clean remainder, which the family-wise level allows in 5 % of blocks at most
+    (binomial bound); in the others the result equals the clean adjustment without exactly the
+    planted observations."""
+    from scipy.stats import binom
+    from engine.quality.workflow import QualityOptions, assess_quality
+    seeds, extra = 60, 0
+    opts = QualityOptions(blunders="eliminate")
+    for seed in range(1, seeds + 1):
+        spec = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, seed=seed,
+                              crs="EPSG:32632", image_noise=0.003)
+        clean_t = tables_from_simulation(simulate_block(spec))
+        c = _problem(clean_t)
+        st = observation_statistics(c, adjust(c), opts.test_alpha(c), 0.8, tests_only=True)
+        rng = np.random.default_rng(seed)
+        n_rays = np.bincount(c.rays.point, minlength=len(c.points.ids))
+        in_control = np.zeros(len(c.points.ids), bool)
+        in_control[c.control.point] = True
+        four = np.flatnonzero((n_rays[c.rays.point] == 4) & ~in_control[c.rays.point])
+        chosen, seen = [], set()
+        for a in rng.permutation(four):
+            if c.rays.point[a] not in seen:
+                seen.add(c.rays.point[a])
+                chosen.append(int(a))
+            if len(chosen) == 3:
+                break
+        t = dict(clean_t)
+        meas = t["measurements"]
+        cols = {k: np.asarray(v).copy() for k, v in meas.columns.items()}
+        row_of = {f"{a}/{b}": i for i, (a, b) in enumerate(zip(cols["photo_id"], cols["point_id"]))}
+        keys = ray_keys(c)
+        planted = []
+        for a in chosen:
+            comp = int(rng.integers(2))
+            name = "xy"[comp]
+            cols[name] = cols[name].astype(float)
+            cols[name][row_of[str(keys[a])]] += rng.uniform(1.5, 3.0) * st.ray_mdb[a, comp] * rng.choice([-1, 1])
+            planted.append(str(keys[a]))
+        t["measurements"] = Table(meas.name, cols, meas.rows, meas.fields)
+        ctrl = t["control"]
+        ccols = {k: np.asarray(v, dtype=object).copy() for k, v in ctrl.columns.items()}
+        # a height control point seen four times or more (the block's corners, seen twice or
+        # three times, cannot be told from their rays: that separability is left to do)
+        seen4 = set(c.points.ids[n_rays >= 4])
+        j = next(i for i, (kind, pid) in enumerate(zip(ccols["kind"], ccols["point_id"]))
+                 if kind in ("full", "vertical") and pid in seen4)
+        g = int(np.flatnonzero(c.points.ids[c.control.point] == ccols["point_id"][j])[0])
+        ccols["Z"][j] = float(ccols["Z"][j]) + rng.uniform(1.5, 3.0) * st.control_mdb[g, 2]
+        planted.append(f"GCP:{ccols['point_id'][j]}")
+        t["control"] = Table(ctrl.name, ccols, ctrl.rows, ctrl.fields)
+        p = _problem(t)
+        q = assess_quality(p, adjust(p), opts, lambda r: SequentialBlock(p, r))
+        rejected = {r.key for r in q.snooping.rejections}
+        assert set(planted) <= rejected, (seed, set(planted) - rejected)
+        if rejected != set(planted):
+            extra += 1
+            continue
+        ref = _problem(clean_t)
+        off = np.isin(_keys(ref), planted)
+        ref.rays.active[off[:len(ref.rays.photo)]] = False
+        ref.control.active[off[len(ref.rays.photo):]] = False
+        r_ref, res = adjust(ref), q.result
+        # in the CRS: the two problems' frames are centred on their own (differing) inputs
+        diff = p.frame.from_frame(res.state.points) - ref.frame.from_frame(r_ref.state.points)
+        assert res.dof == r_ref.dof and np.abs(diff).max() < 1e-4, seed
+    assert extra <= binom.ppf(0.999, seeds, 0.05), extra
