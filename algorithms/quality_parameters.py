@@ -33,7 +33,10 @@ effect on the points (external reliability), the 2D test of each image measureme
 global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect, off or check.
 <i>eliminate</i> runs data snooping: the observation with the largest |w| above the critical
 value is switched off by a sequential update, the tests are computed again, up to
-MAX_REJECTIONS; rejected rows keep flag rejected and the reason. A point seen in two photos
+MAX_REJECTIONS; after each rejection the observations rejected before are tested again and
+those no longer significant switched back on (re-insertion: a good observation taken for a
+correlated neighbour's blunder comes back). Rejected rows keep flag rejected and the reason.
+A point seen in two photos
 only (and not control) has the same test in both rays: a blunder there cannot be placed in one,
 so snooping drops the point with its two rays as one rejection (DROP_UNLOCATABLE; otherwise
 they stay, flagged, with that reason). A component without redundancy has no test (w empty,
@@ -146,6 +149,8 @@ def quality(alg, parameters, context, feedback, block_of, result, problem, optio
     if q.snooping is not None:
         for r in q.snooping.rejections:
             feedback.pushInfo(alg.tr("Rejected {}: {}").format(r.key, r.reason))
+        for r, t, _ in q.snooping.readmitted:
+            feedback.pushInfo(alg.tr("Re-admitted {}: its test back in is {:.2f}").format(r.key, t))
         for key, why in q.snooping.skipped:
             warn(feedback, alg.tr("Not rejected {}: {}").format(key, why))
         feedback.pushInfo(alg.tr("Data snooping: {} rejected in {:.2f} s; {}").format(

@@ -314,6 +314,11 @@ def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
                f"updates, then relinearized; stopped: {html.escape(snooping.stopped)}.</p>")
         rej += _table(["Step", "Observation", "Kind", "|w| when rejected"], [
             (r.step, r.key, r.kind, _f(abs(r.w), 2)) for r in snooping.rejections], left=0)
+        if snooping.readmitted:
+            rej += ("<p>Re-admitted: rejected, then re-tested after later rejections and no longer "
+                    "significant (their test back in below the critical value):</p>")
+            rej += _table(["Rejected at step", "Observation", "|w| when rejected", "|w| back in"], [
+                (r.step, r.key, _f(abs(r.w), 2), _f(t, 2)) for r, t, _ in snooping.readmitted], left=1)
         if snooping.skipped:
             rej += "<p>Not removable (they would leave parameters undetermined):</p><ul>" + "".join(
                 f"<li>{html.escape(k)}: {html.escape(w)}</li>" for k, w in snooping.skipped) + "</ul>"

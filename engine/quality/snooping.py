@@ -41,8 +41,9 @@ class Rejection:
 
 @dataclass
 class SnoopingReport:
-    rejections: list = field(default_factory=list)
+    rejections: list = field(default_factory=list)   # the observations off at the end
     skipped: list = field(default_factory=list)      # (key, why) removals refused
+    readmitted: list = field(default_factory=list)   # (Rejection, its re-test |w|, after step)
     stopped: str = ""
     critical_value: float = 0.0
     seconds: float = 0.0
@@ -97,20 +98,71 @@ def _pair_of(problem, kind, i):
     return int(mine[mine != i][0])
 
 
+def _retest(stats, kind, i, problem):
+    """The test value an observation switched off would have back in: for a ray, from its
+    predicted residual v_o and cofactor Q_o = Q_ll + A Q A' (the ray's two coordinates
+    together), v = Q_ll Q_o^-1 v_o and Q_vv = Q_ll Q_o^-1 Q_ll (the update of the solution by
+    the ray), the larger |v_c| / sqrt(Q_vv,cc); for one-component observations that is the
+    predicted |w| itself, and for control and GNSS/IMU components the predicted |w| of each (an
+    approximation of their joint return). NaN when there is none."""
+    if kind == "image":
+        sig2 = problem.rays.sigma[i] ** 2
+        qo = stats.ray_qvv[i]
+        vo = stats.ray_w[i] * np.sqrt(np.diag(qo))        # the predicted residual back from w
+        if not np.isfinite(vo).all():
+            w = stats.ray_w[i]
+        else:
+            g = np.linalg.solve(qo, np.column_stack([vo, np.diag(sig2)]))
+            v_in = sig2 * g[:, 0]
+            q_in = sig2[:, None] * g[:, 1:]
+            w = v_in / np.sqrt(np.diag(q_in))
+    elif kind == "control":
+        w = stats.control_w[i]
+    elif kind == "geodetic":
+        w = stats.geodetic_w[i:i + 1]
+    else:
+        w = stats.photo[kind]["w"][i]
+    w = np.abs(np.asarray(w, dtype=float))
+    return float(np.max(w[np.isfinite(w)])) if np.isfinite(w).any() else float("nan")
+
+
+def _readmit(seq, prob, stats, report, readmitted_once):
+    """Re-test the observations rejected so far and switch back on those whose predicted
+    residual is no longer significant (each at most once, so the sequence ends); whether any
+    was."""
+    back = [(r, _retest(stats, r.kind, r.index, prob)) for r in report.rejections
+            if not r.point and (r.kind, r.index) not in readmitted_once]
+    back = [(r, t) for r, t in back if np.isfinite(t) and t <= report.critical_value]
+    if not back:
+        return False
+    on = {}
+    for r, _ in back:
+        on.setdefault(f"{SWITCH[r.kind]}_on", []).append(r.index)
+    seq.update(**on)
+    for r, t in back:
+        readmitted_once.add((r.kind, r.index))
+        report.rejections.remove(r)
+        report.readmitted.append((r, t, len(report.rejections) + len(report.readmitted)))
+    return True
+
+
 def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=True,
-                  progress=None, is_cancelled=None, alpha_family=None, drop_pairs=True):
+                  progress=None, is_cancelled=None, alpha_family=None, drop_pairs=True, reinsert=True):
     """Eliminate blunders from a :class:`engine.sequential.block.SequentialBlock` in place; returns
     the :class:`SnoopingReport`. ``alpha``: the per-test level; with ``alpha_family`` the level
     is the family-wise one's over the observations still active at each step
     (engine.quality.critical). ``drop_pairs``: a suspect ray of a point with two rays (and no
     control) takes its point out with both rays, as one rejection (else it is reported not
-    removable). ``progress(fraction, message)``, ``is_cancelled()``."""
+    removable). ``reinsert``: after each rejection the rejected ones are re-tested and those no
+    longer significant switched back on (iterative data snooping with re-insertion: a good
+    observation taken for a correlated neighbour's blunder comes back once the blunder is out).
+    ``progress(fraction, message)``, ``is_cancelled()``."""
     from ..errors import CancelledError
     from .critical import count_of_tests, sidak_alpha
     t0 = time.perf_counter()
     report = SnoopingReport(critical_value=float(norm.ppf(1 - alpha / 2)))
     prob = seq.problem
-    refused = set()
+    refused, readmitted_once = set(), set()
     # the rays' A Q A' kept current by the block's low-rank corrections instead of recomputed
     # from the S^-1 blocks at every step (not with geodetic networks: their couplings differ)
     track = not seq.structure.cluster_groups and seq.statistics_current
@@ -127,6 +179,8 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
             report.critical_value = float(norm.ppf(1 - alpha / 2))
         stats = observation_statistics(prob, seq.result(), alpha, power, tests_only=True,
                                        aqa=seq.ray_cofactors if track else None)
+        if reinsert and _readmit(seq, prob, stats, report, readmitted_once):
+            continue
         candidates = []
         for kind, idx, w in tested_values(prob, stats):
             ok = np.isfinite(w) & (w > report.critical_value)

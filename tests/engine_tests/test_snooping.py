@@ -276,3 +276,28 @@ def test_blunders_of_one_and_a_half_to_three_mdb_are_all_found_over_many_blocks(
         diff = p.frame.from_frame(res.state.points) - ref.frame.from_frame(r_ref.state.points)
         assert res.dof == r_ref.dof and np.abs(diff).max() < 1e-4, seed
     assert extra <= binom.ppf(0.999, seeds, 0.05), extra
+
+
+def test_the_re_test_of_a_rejected_ray_is_its_test_back_in():
+    """Re-insertion compares a rejected ray's test with the critical value: computed from its
+    predicted residual and cofactor while it is off (v = Q_ll Q_o^-1 v_o, Q_vv = Q_ll Q_o^-1 Q_ll),
+    it equals the larger |w| the ray has once switched back on (a linear update both ways), for
+    rays with blunders and without; a per-coordinate predicted |w| would not."""
+    from engine.quality.snooping import _retest
+    t, planted = _planted(tables_from_simulation(simulate_block(SPEC)), image=(0.030,), control_m=0.3)
+    p = _problem(t)
+    seq = SequentialBlock(p, adjust(p))
+    keys = list(ray_keys(p))
+    n_rays = np.bincount(p.rays.point)
+    many = [int(a) for a in np.flatnonzero(n_rays[p.rays.point] >= 4)]
+    differs = 0
+    for i in [keys.index(planted[0])] + many[5:200:60]:
+        seq.update(rays_off=[i])
+        off = observation_statistics(p, seq.result(), 0.001, tests_only=True)
+        predicted = _retest(off, "image", i, p)
+        seq.update(rays_on=[i])
+        on = observation_statistics(p, seq.result(), 0.001, tests_only=True)
+        back = float(np.nanmax(np.abs(on.ray_w[i])))
+        assert predicted == pytest.approx(back, rel=1e-6), (i, predicted, back)
+        differs += abs(float(np.nanmax(np.abs(off.ray_w[i]))) - back) > 1e-3 * back
+    assert differs >= 1
