@@ -35,7 +35,10 @@ global test of v'Pv at ALPHA_GLOBAL; the residual layer's flag says ok, suspect,
 value is switched off by a sequential update, the tests are computed again, up to
 MAX_REJECTIONS; after each rejection the observations rejected before are tested again and
 those no longer significant switched back on (re-insertion: a good observation taken for a
-correlated neighbour's blunder comes back). Rejected rows keep flag rejected and the reason.
+correlated neighbour's blunder comes back); when the rejected test is correlated beyond 0.9
+with another suspect's (a control point seen twice and one of its rays), the pair is reported
+with its correlation, in the report and the row's reason. Rejected rows keep flag rejected and
+the reason.
 A point seen in two photos
 only (and not control) has the same test in both rays: a blunder there cannot be placed in one,
 so snooping drops the point with its two rays as one rejection (DROP_UNLOCATABLE; otherwise

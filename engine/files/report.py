@@ -314,6 +314,11 @@ def statistics_sections(problem, stats, rows, alpha, snooping=None, worst=20):
                f"updates, then relinearized; stopped: {html.escape(snooping.stopped)}.</p>")
         rej += _table(["Step", "Observation", "Kind", "|w| when rejected"], [
             (r.step, r.key, r.kind, _f(abs(r.w), 2)) for r in snooping.rejections], left=0)
+        if snooping.inseparable:
+            rej += ("<p>Not separable: the rejected observation's test and another suspect's are "
+                    "correlated beyond 0.9, so the blunder may be in either (check both):</p>")
+            rej += _table(["Rejected", "Other suspect", "rho"], [
+                (a, b_, _f(rho, 3)) for a, b_, rho in snooping.inseparable], left=2)
         if snooping.readmitted:
             rej += ("<p>Re-admitted: rejected, then re-tested after later rejections and no longer "
                     "significant (their test back in below the critical value):</p>")

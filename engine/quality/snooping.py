@@ -30,13 +30,18 @@ class Rejection:
     w: float             # its test value when it was rejected
     also: tuple = ()     # rays rejected with it (the other ray of a point dropped whole)
     point: str = ""      # the point dropped, when a pair of rays could not be told apart
+    inseparable: tuple = ()   # (key, rho) of the other suspects its test could not be told from
 
     @property
     def reason(self):
         if self.point:
             return (f"data snooping, step {self.step}: |w| = {abs(self.w):.2f}, point {self.point} "
                     "dropped with its two rays (a blunder in one of them cannot be located)")
-        return f"data snooping, step {self.step}: |w| = {abs(self.w):.2f}"
+        text = f"data snooping, step {self.step}: |w| = {abs(self.w):.2f}"
+        if self.inseparable:
+            text += "; not separable from " + ", ".join(f"{k} (rho {r:+.2f})" for k, r in self.inseparable) + \
+                    ": the blunder may be in either"
+        return text
 
 
 @dataclass
@@ -44,6 +49,7 @@ class SnoopingReport:
     rejections: list = field(default_factory=list)   # the observations off at the end
     skipped: list = field(default_factory=list)      # (key, why) removals refused
     readmitted: list = field(default_factory=list)   # (Rejection, its re-test |w|, after step)
+    inseparable: list = field(default_factory=list)  # (rejected key, other suspect's key, rho)
     stopped: str = ""
     critical_value: float = 0.0
     seconds: float = 0.0
@@ -96,6 +102,15 @@ def _pair_of(problem, kind, i):
     if len(rows) and (ctrl.components(rows) & (ctrl.sigma[rows] > 0) & ctrl.active[rows, None]).any():
         return None
     return int(mine[mine != i][0])
+
+
+def _inseparable(prob, seq, stats, kind, i, candidates):
+    """((key, rho), ...) of the other suspects (above the critical value) of ``i``'s point whose
+    test is correlated with ``i``'s beyond RHO_SEPARABLE (engine.quality.separability)."""
+    from .separability import RHO_SEPARABLE, correlations
+    suspects = {(k, j) for _, k, j in candidates}
+    return tuple((_key(prob, k, j), rho) for k, j, rho in correlations(prob, seq.result(), stats, kind, i)
+                 if (k, j) in suspects and abs(rho) > RHO_SEPARABLE)
 
 
 def _retest(stats, kind, i, problem):
@@ -191,6 +206,7 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
         for v, kind, i in sorted(candidates, reverse=True):
             key = _key(prob, kind, i)
             other = _pair_of(prob, kind, i) if drop_pairs else None
+            close = _inseparable(prob, seq, stats, kind, i, candidates) if other is None else ()
             try:
                 if other is None:
                     seq.update(**{f"{SWITCH[kind]}_off": [i]})
@@ -201,7 +217,9 @@ def data_snooping(seq, alpha=0.001, power=0.80, max_rejections=20, relinearize=T
                 report.skipped.append((key, str(exc)))
                 continue
             if other is None:
-                report.rejections.append(Rejection(len(report.rejections) + 1, kind, i, key, v))
+                report.rejections.append(Rejection(len(report.rejections) + 1, kind, i, key, v,
+                                                   inseparable=close))
+                report.inseparable += [(key, k, rho) for k, rho in close]
             else:
                 refused.add((kind, other))
                 report.rejections.append(Rejection(

@@ -301,3 +301,38 @@ def test_the_re_test_of_a_rejected_ray_is_its_test_back_in():
         assert predicted == pytest.approx(back, rel=1e-6), (i, predicted, back)
         differs += abs(float(np.nanmax(np.abs(off.ray_w[i]))) - back) > 1e-3 * back
     assert differs >= 1
+
+
+def test_a_blunder_that_cannot_be_separated_is_reported_with_its_correlation():
+    """A height blunder of 2.1 MDB on a control point at the block's corner, seen in two
+    photos: its Z test and the x-parallax test of one of its rays are correlated beyond 0.9
+    (dense-checked in test_separability.py), so data snooping cannot know which holds the
+    blunder; it rejects one and reports the other with rho, in the report and in the rejected
+    row's reason."""
+    from engine.quality.snooping import rejected_rows
+    from engine.quality.statistics import observation_rows
+    from engine.quality.workflow import QualityOptions, assess_quality
+    spec = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=40, seed=25, crs="EPSG:32632",
+                          image_noise=0.003)
+    t = tables_from_simulation(simulate_block(spec))
+    c = _problem(t)
+    opts = QualityOptions(blunders="eliminate")
+    st = observation_statistics(c, adjust(c), opts.test_alpha(c), 0.8, tests_only=True)
+    ctrl = t["control"]
+    ccols = {k: np.asarray(v, dtype=object).copy() for k, v in ctrl.columns.items()}
+    j = next(i for i, kind in enumerate(ccols["kind"]) if kind == "full")
+    pid = str(ccols["point_id"][j])
+    g = int(np.flatnonzero(c.points.ids[c.control.point] == pid)[0])
+    assert np.count_nonzero(c.rays.point == c.control.point[g]) == 2
+    ccols["Z"][j] = float(ccols["Z"][j]) + 2.1 * st.control_mdb[g, 2]
+    t["control"] = Table(ctrl.name, ccols, ctrl.rows, ctrl.fields)
+    p = _problem(t)
+    q = assess_quality(p, adjust(p), opts, lambda r: SequentialBlock(p, r))
+    first = q.snooping.rejections[0]
+    assert first.key == f"GCP:{pid}" or first.key.endswith(f"/{pid}")
+    assert len(q.snooping.inseparable) >= 1
+    a, b, rho = q.snooping.inseparable[0]
+    assert a == first.key and abs(rho) > 0.9 and (b == f"GCP:{pid}" or b.endswith(f"/{pid}")) and a != b
+    rows = observation_rows(p, q.stats, q.alpha, rejected_rows(p, q.snooping))
+    keys = _keys(p)
+    assert "not separable from " + b in rows["reason"][list(keys).index(first.key)]
