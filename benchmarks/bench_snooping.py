@@ -2,7 +2,7 @@
 adjustment of the same block in the same run (issue 5: at most 3 times).
 
 usage: /usr/bin/python3 benchmarks/bench_snooping.py [--case 20x50] [--max-rejections 20]
-       [--rule familywise|per-test]
+       [--rule familywise|per-test|montecarlo] [--draws 1000]
 Blunders of 1.5 to 3 times each measurement's MDB in x (at the tests' level of the rule, from an
 adjustment of the clean block; image noise 5 micrometres) are added to x of measurements of 10
 tie points seen 5 times or more. Timed: the adjustment
@@ -27,11 +27,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", default="20x50")
     ap.add_argument("--max-rejections", type=int, default=20)
-    ap.add_argument("--rule", choices=("familywise", "per-test"), default="familywise",
-                    help="critical values of the tests (engine.quality.critical)")
+    ap.add_argument("--rule", choices=("familywise", "per-test", "montecarlo"), default="familywise",
+                    help="critical values of the tests (engine.quality.critical, engine.quality.montecarlo)")
+    ap.add_argument("--draws", type=int, default=1000, help="of the Monte Carlo critical value")
     args = ap.parse_args()
     from engine.quality.workflow import QualityOptions
-    options = QualityOptions(rule=args.rule)
+    options = QualityOptions(rule=args.rule, mc_draws=args.draws)
     import numpy as np
     from cases import spec
     from engine.problem.build import build_problem, tables_from_simulation
@@ -51,7 +52,13 @@ def main():
     rows = rng.choice(np.flatnonzero(np.isin(cols["point_id"], list(well))), 10, replace=False)
     # sizes of 1.5 to 3 times each ray's MDB in x at the rule's level, from the clean block
     clean = build_problem(t["cameras"], t["photos"], meas, t["control"], frame="geodetic", crs="EPSG:32632")
-    clean_stats = observation_statistics(clean, adjust(clean), options.test_alpha(clean), options.power,
+    clean_result = adjust(clean)
+    critical, t_mc = None, 0.0
+    if args.rule == "montecarlo":      # the clean block's, for the planted sizes
+        from engine.quality.montecarlo import monte_carlo_critical_value
+        critical = monte_carlo_critical_value(clean, clean_result, observation_statistics(
+            clean, clean_result, tests_only=True), options.alpha_family, args.draws)[0]
+    clean_stats = observation_statistics(clean, clean_result, options.test_alpha(clean, critical), options.power,
                                          tests_only=True)
     ray_of = {f"{clean.photos.ids[j]}/{clean.points.ids[q]}": a
               for a, (j, q) in enumerate(zip(clean.rays.photo, clean.rays.point))}
@@ -68,9 +75,17 @@ def main():
     t0 = time.perf_counter()
     observation_statistics(p, result)
     t_stats = time.perf_counter() - t0
+    mc = None
+    if args.rule == "montecarlo":      # timed: the block's own Monte Carlo critical value
+        from engine.quality.montecarlo import monte_carlo_critical_value
+        t0 = time.perf_counter()
+        mc = monte_carlo_critical_value(p, result, observation_statistics(p, result, tests_only=True),
+                                        options.alpha_family, args.draws)
+        t_mc = time.perf_counter() - t0
+        critical = mc[0]
     t0 = time.perf_counter()
     seq = SequentialBlock(p, result)
-    rep = data_snooping(seq, options.test_alpha(p), max_rejections=args.max_rejections,
+    rep = data_snooping(seq, options.test_alpha(p, critical), max_rejections=args.max_rejections,
                         alpha_family=options.alpha_family if args.rule == "familywise" else None)
     t_snoop = time.perf_counter() - t0
     keys = [r.key for r in rep.rejections]
@@ -83,6 +98,8 @@ def main():
     _, vce = estimate_variance_components(p, seq.result())
     t_vce = time.perf_counter() - t0
     out = {"case": args.case, "rule": args.rule, "critical_w": round(rep.critical_value, 3),
+           "monte_carlo_s": t_mc, "monte_carlo_band": None if mc is None else [round(v, 3) for v in mc[1]],
+           "draws": args.draws if mc is not None else 0,
            "photos": len(p.photos.ids), "measurements": len(p.rays.photo),
            "adjustment_s": t_adjust, "statistics_s": t_stats, "snooping_s": t_snoop,
            "ratio": t_snoop / t_adjust, "rejected": len(keys),
