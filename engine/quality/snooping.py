@@ -109,7 +109,11 @@ def _inseparable(prob, seq, stats, kind, i, candidates):
     test is correlated with ``i``'s beyond RHO_SEPARABLE (engine.quality.separability)."""
     from .separability import RHO_SEPARABLE, correlations
     suspects = {(k, j) for _, k, j in candidates}
-    return tuple((_key(prob, k, j), rho) for k, j, rho in correlations(prob, seq.result(), stats, kind, i)
+    if kind == "geodetic" and stats.geodetic_partner is not None:
+        pairs = [("geodetic", int(stats.geodetic_partner[i]), float(stats.geodetic_rho[i]))]
+    else:
+        pairs = correlations(prob, seq.result(), stats, kind, i)
+    return tuple((_key(prob, k, j), rho) for k, j, rho in pairs
                  if (k, j) in suspects and abs(rho) > RHO_SEPARABLE)
 
 

@@ -58,6 +58,8 @@ class ObservationStatistics:
     photo: dict = None         # {"gnss" | "imu": {"r", "w", "tau", "mdb": (q, 3)}} (m; rad)
     ray_t_dof: np.ndarray = None   # (k,) degrees of freedom of the 2D test: 2, 1 (one redundant
     #                                direction), 0 (none: no test)
+    geodetic_partner: np.ndarray = None   # (k_g,) the most correlated test of its network, -1: none
+    geodetic_rho: np.ndarray = None       # (k_g,) that correlation (engine.quality.separability)
 
 
 def mdb_factor(alpha, power):
@@ -188,7 +190,7 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         c_shift = np.linalg.norm(q_point[ctrl.point] * (c_mdb / sig2)[:, None, :], axis=1)
         c_ext = np.nanmax(np.where(np.isfinite(c_shift), c_shift, -np.inf), axis=1)
         c_ext[~np.isfinite(c_ext)] = np.nan
-    g_r, g_w, g_mdb, g_ext = _geodetic(problem, result, d0)
+    g_r, g_w, g_mdb, g_ext, g_partner, g_rho = _geodetic(problem, result, d0)
     photo = _photo_observations(problem, result, d0, s0)
     vpv = float(result.sigma0 ** 2 * result.dof) if result.dof > 0 else 0.0
     return ObservationStatistics(
@@ -198,7 +200,7 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
         control_r=c_r, control_w=c_w, control_tau=c_w / s0, control_mdb=c_mdb,
         control_external=c_ext, dof=result.dof,
         vpv=vpv, sigma0=result.sigma0, global_test=global_test(vpv, result.dof, alpha_global),
-        photo=photo)
+        photo=photo, geodetic_partner=g_partner, geodetic_rho=g_rho)
 
 
 def _photo_observations(problem, result, d0, s0):
@@ -237,9 +239,10 @@ def _geodetic(problem, result, d0):
     obs = problem.geodetic
     k = 0 if obs is None else len(obs.ids)
     r, w, mdb, ext = np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan), np.full(k, np.nan)
+    partner, partner_rho = np.full(k, -1), np.zeros(k)
     st = result.structure
     if not k or st.clusters is None:
-        return r, w, mdb, ext
+        return r, w, mdb, ext, partner, partner_rho
     cl, m = st.clusters, len(problem.points.ids)
     _, A = GeodeticObservations.linearize(problem, result.state, result.linearization.point_level)
     fixed_unknown = np.zeros(A.shape[1], dtype=bool)
@@ -296,7 +299,17 @@ def _geodetic(problem, result, d0):
             n_pts = int(np.count_nonzero(st.cluster_groups[kk].unknowns[pos] < 3 * m)) // 3
             tri = shift[:, :3 * n_pts].reshape(len(rows), n_pts, 3)
             ext[rows] = np.linalg.norm(tri, axis=2).max(axis=1) if n_pts else np.nan
-    return r, w, mdb, ext
+            # each observation's most correlated test in its network (separability)
+            d = np.sqrt(np.abs(np.diag(qvv)))
+            rho = qvv / np.outer(d, d)
+        rho[~(act[:, None] & act[None, :])] = 0.0
+        np.fill_diagonal(rho, 0.0)
+        rho[~np.isfinite(rho)] = 0.0
+        if len(rows) > 1:
+            j = np.argmax(np.abs(rho), axis=1)
+            partner[rows] = np.where(rho[np.arange(len(rows)), j] != 0, rows[j], -1)
+            partner_rho[rows] = rho[np.arange(len(rows)), j]
+    return r, w, mdb, ext, partner, partner_rho
 
 
 def observation_rows(problem, stats, alpha=0.001, rejected=None):

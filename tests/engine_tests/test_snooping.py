@@ -336,3 +336,50 @@ def test_a_blunder_that_cannot_be_separated_is_reported_with_its_correlation():
     rows = observation_rows(p, q.stats, q.alpha, rejected_rows(p, q.snooping))
     keys = _keys(p)
     assert "not separable from " + b in rows["reason"][list(keys).index(first.key)]
+
+
+def test_geodetic_blunders_are_found_or_reported_with_their_inseparable_partner():
+    """40 blocks with distances, zenith angles and height differences, a blunder of 1.5 to 3
+    of its MDB (at the family-wise level) in one geodetic observation with redundancy above
+    0.3: it is rejected, or the observation rejected in its place is reported not separable
+    from it (two measurements of one quantity have the same test, |rho| near 1); further
+    rejections stay within the family-wise rate."""
+    from scipy.stats import binom
+    from engine.geometry.geodetic import ANGULAR
+    from engine.problem.geodetic_tables import from_radians
+    from engine.quality.workflow import QualityOptions, assess_quality
+
+    def problem(tb):
+        return build_problem(tb["cameras"], tb["photos"], tb["measurements"], tb["control"],
+                             frame="geodetic", crs="EPSG:32632", geodetic=tb["geodetic"])
+    seeds, extra, inseparable = 40, 0, 0
+    opts = QualityOptions(blunders="eliminate")
+    for seed in range(1, seeds + 1):
+        spec = SimulationSpec(strips=2, photos_per_strip=6, points_per_photo=30, seed=seed, crs="EPSG:32632",
+                              image_noise=0.003, geodetic={"slope_distance": 12, "zenith": 10,
+                                                           "height_difference": 8}, geodetic_points=0.15)
+        clean = tables_from_simulation(simulate_block(spec))
+        c = problem(clean)
+        st = observation_statistics(c, adjust(c), opts.test_alpha(c), 0.8, tests_only=True)
+        rng = np.random.default_rng(seed)
+        g = clean["geodetic"]
+        cols = {k: np.asarray(v, dtype=object).copy() for k, v in g.columns.items()}
+        i = int(rng.choice(np.flatnonzero(np.isfinite(st.geodetic_mdb) & (st.geodetic_r > 0.3))))
+        mdb = st.geodetic_mdb[i]
+        if c.geodetic.kind[i] in ANGULAR:       # the MDB in the table's unit of the observation
+            mdb = float(from_radians(np.array([mdb]), c.geodetic_units[i:i + 1])[0])
+        cols["value"][i] = float(cols["value"][i]) + rng.uniform(1.5, 3.0) * mdb * rng.choice([-1, 1])
+        t = dict(clean)
+        t["geodetic"] = Table(g.name, cols, g.rows, g.fields)
+        p = problem(t)
+        q = assess_quality(p, adjust(p), opts, lambda r: SequentialBlock(p, r))
+        want = str(cols["obs_id"][i])
+        keys = [r.key for r in q.snooping.rejections]
+        partners = {(a, b) for a, b, rho in q.snooping.inseparable if abs(rho) > 0.9}
+        if want not in keys:
+            assert any(b == want for _, b in partners), (seed, want, keys, q.snooping.inseparable)
+            inseparable += 1
+        explained = {want} | {a for a, b in partners if b == want}
+        extra += any(k not in explained for k in keys)
+    assert inseparable < seeds // 4
+    assert extra <= binom.ppf(0.999, seeds, 0.05), extra
