@@ -184,10 +184,13 @@ def observation_statistics(problem, result, alpha=0.001, power=0.80, alpha_globa
     cv = -result.control_residual
     with np.errstate(invalid="ignore", divide="ignore"):
         c_r = np.where(c_used, c_qvv / np.where(sig2 > 0, sig2, np.nan), np.nan)
-        c_w = np.where(comp, cv / np.sqrt(c_qvv), np.nan)
-        c_mdb = np.where(c_used, d0 * ctrl.sigma / np.sqrt(c_r), np.nan)
+        # a component without redundancy (the point fixed by this control alone) has no test
+        c_untestable = c_used & ~(c_r > R_MIN)
+        c_w = np.where(comp & ~c_untestable, cv / np.sqrt(c_qvv), np.nan)
+        c_mdb = np.where(c_untestable, np.inf, np.where(c_used, d0 * ctrl.sigma / np.sqrt(c_r), np.nan))
         # the point moves by Q_pp P e_c nabla_c for a bias nabla_c in component c
-        c_shift = np.linalg.norm(q_point[ctrl.point] * (c_mdb / sig2)[:, None, :], axis=1)
+        c_shift = np.linalg.norm(q_point[ctrl.point] * (np.where(c_untestable, np.nan, c_mdb) / sig2)[:, None, :],
+                                 axis=1)
         c_ext = np.nanmax(np.where(np.isfinite(c_shift), c_shift, -np.inf), axis=1)
         c_ext[~np.isfinite(c_ext)] = np.nan
     g_r, g_w, g_mdb, g_ext, g_partner, g_rho = _geodetic(problem, result, d0)
@@ -400,6 +403,10 @@ def _reasons_of_rays(problem, stats, out):
     untestable = active & ~np.isfinite(stats.ray_w).any(axis=1) & np.isfinite(stats.ray_r).all(axis=1)
     out["reason"][:k][untestable] = ("not testable: no redundancy (its point has too few other "
                                      "observations)")
+    c_observed = np.isfinite(stats.control_r)
+    c_untestable = ctrl.active & c_observed.any(axis=1) & ~np.isfinite(stats.control_w).any(axis=1)
+    out["reason"][k:k + len(ctrl.point)][c_untestable] = (
+        "not testable: no redundancy (its point is fixed by this control alone)")
     pair = active & (n_rays[rays.point] == 2) & ~controlled[rays.point] & (out["flag"][:k] == "suspect")
     for i in np.flatnonzero(pair):
         other = np.flatnonzero(active & (rays.point == rays.point[i]))

@@ -163,3 +163,26 @@ def test_monte_carlo_is_refused_with_a_message_where_it_cannot_draw_yet():
     with pytest.raises(InputError) as exc:
         assess_quality(p, r, QualityOptions(rule="montecarlo"), None)
     assert "family-wise" in str(exc.value) and "geodetic networks" in str(exc.value)
+
+
+def test_observations_without_redundancy_have_no_test_and_say_why():
+    """A height control point left with one ray: its ray and its height fix the point and
+    nothing checks them (redundancy 0 to rounding). Their rows have no w (NaN), an infinite MDB
+    and the reason, not the quotient of two rounding errors; the block's other rows keep
+    their tests."""
+    from engine.problem.model import KIND_NAMES
+    from engine.quality.statistics import observation_rows
+    p, _ = _clean_block(3)
+    ctrl = p.control
+    g = next(int(c) for c in range(len(ctrl.point)) if KIND_NAMES[ctrl.kind[c]] == "vertical"
+             and np.count_nonzero(p.rays.point == ctrl.point[c]) >= 2)
+    rays = np.flatnonzero(p.rays.point == ctrl.point[g])
+    p.rays.active[rays[1:]] = False
+    r = adjust(p, SolverOptions(variance_factor="a-priori"))
+    st = observation_statistics(p, r, 0.001)
+    assert np.all(st.control_r[g, 2] < 1e-6) and np.isnan(st.control_w[g, 2]) and np.isinf(st.control_mdb[g, 2])
+    assert np.isnan(st.ray_w[rays[0]]).all() and np.isinf(st.ray_mdb[rays[0]]).all()
+    rows = observation_rows(p, st, 0.001)
+    k = len(p.rays.photo)
+    assert "not testable" in rows["reason"][k + g] and "not testable" in rows["reason"][rays[0]]
+    assert np.isfinite(rows["w"][:k][p.rays.active]).sum() > 0.9 * p.rays.active.sum()
