@@ -70,6 +70,10 @@ def add_quality_parameters(alg):
     ALPHA_FAMILY, ALPHA, POWER and ALPHA_GLOBAL."""
     from qgis.core import QgsProcessingParameterBoolean, QgsProcessingParameterEnum, QgsProcessingParameterNumber
     from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER
+
+    def advanced(p):
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        alg.addParameter(p)
     alg.addParameter(QgsProcessingParameterEnum(
         P.BLUNDERS, alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
                            "eliminate: data snooping)"), options=list(BLUNDER_MODES), defaultValue=1))
@@ -79,35 +83,25 @@ def add_quality_parameters(alg):
     alg.addParameter(QgsProcessingParameterBoolean(
         P.CROSS_VALIDATION, alg.tr("Cross-validate the control (leave one out, by sequential updates)"),
         defaultValue=False))
-    p = QgsProcessingParameterEnum(
+    advanced(QgsProcessingParameterEnum(
         P.TEST_RULE, alg.tr("Critical values of the observation tests (family-wise: the level of the "
                             "largest test of the block; per test: each test at ALPHA)"),
         options=["family-wise (Šidák)", "per test (Baarda)", "Monte Carlo (Lehmann; costs MC_DRAWS solves)"],
-        defaultValue=0)
-    p.setFlags(p.flags() | FLAG_ADVANCED)
-    alg.addParameter(p)
-    p = QgsProcessingParameterNumber(P.MC_DRAWS, alg.tr("Monte Carlo critical value: number of draws"),
-                                     NUMBER_INTEGER, defaultValue=1000, minValue=100, maxValue=1000000)
-    p.setFlags(p.flags() | FLAG_ADVANCED)
-    alg.addParameter(p)
-    p = QgsProcessingParameterBoolean(
+        defaultValue=0))
+    advanced(QgsProcessingParameterNumber(P.MC_DRAWS, alg.tr("Monte Carlo critical value: number of draws"),
+                                          NUMBER_INTEGER, defaultValue=1000, minValue=100, maxValue=1000000))
+    advanced(QgsProcessingParameterBoolean(
         P.DROP_UNLOCATABLE, alg.tr("Data snooping: drop a point seen twice whose rays show a blunder "
-                                   "(it cannot be placed in one of them)"), defaultValue=True)
-    p.setFlags(p.flags() | FLAG_ADVANCED)
-    alg.addParameter(p)
-    p = QgsProcessingParameterNumber(P.MAX_REJECTIONS, alg.tr("Maximum rejections of data snooping"),
-                                     NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000)
-    p.setFlags(p.flags() | FLAG_ADVANCED)
-    alg.addParameter(p)
+                                   "(it cannot be placed in one of them)"), defaultValue=True))
+    advanced(QgsProcessingParameterNumber(P.MAX_REJECTIONS, alg.tr("Maximum rejections of data snooping"),
+                                          NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000))
     for name, desc, default in (
             (P.ALPHA_FAMILY, "Family-wise significance level (of the largest test of the block)", 0.05),
             (P.ALPHA, "Significance level of each observation test (w, 2D), rule per test", 0.001),
             (P.POWER, "Power of the tests, for the minimal detectable biases", 0.80),
             (P.ALPHA_GLOBAL, "Significance level of the global test", 0.05)):
-        p = QgsProcessingParameterNumber(name, alg.tr(desc), NUMBER_DOUBLE, defaultValue=default,
-                                         minValue=1e-9, maxValue=0.999999)
-        p.setFlags(p.flags() | FLAG_ADVANCED)
-        alg.addParameter(p)
+        advanced(QgsProcessingParameterNumber(name, alg.tr(desc), NUMBER_DOUBLE, defaultValue=default,
+                                              minValue=1e-9, maxValue=0.999999))
 
 
 def quality_options(alg, parameters, context):

@@ -17,12 +17,14 @@ Covered: image measurements, control, GNSS and IMU; blocks with geodetic network
 unknowns (calibrated cameras, GNSS corrections) are refused (InputError) for now.
 """
 import time
+from dataclasses import replace
 
 import numpy as np
 from scipy.stats import norm
 
 from ..errors import CancelledError, InputError
-from ..reduced.schur import _sum_per_point
+from ..linearize.normals import add_rows
+from ..reduced.schur import back_substitute, reduced_rhs
 from .statistics import R_MIN
 
 BATCH_VALUES = 4e6      # doubles per per-ray array of a batch (bounds the batch's memory)
@@ -44,7 +46,6 @@ def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, s
                          "corrections): use the family-wise (Šidák) rule")
     t0 = time.perf_counter()
     lin, nm, rays, ctrl = result.linearization, result.normals, problem.rays, problem.control
-    v_inv = result.inverses[0]
     k, m = len(rays.photo), len(problem.points.ids)
     used = rays.active & ~result.absent[rays.point] if result.absent is not None else rays.active
     sw = np.sqrt(lin.weight)                                          # (k, 2): 1/sigma, 0 when off
@@ -71,20 +72,19 @@ def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, s
         z = rng.standard_normal((k, 2, q)) * ((sw > 0) & used[:, None])[:, :, None]
         zc = rng.standard_normal(cw.shape + (q,)) * (cw > 0)[:, :, None]
         g_photo = st.sum_per_photo(np.einsum("kri,krq->kiq", b, z))             # A' P e
-        g_point = _sum_per_point(st, np.einsum("kri,krq->kiq", c, z))
-        np.add.at(g_point, ctrl.point, zc * cw[:, :, None])
+        g_point = st.sum_per_point(np.einsum("kri,krq->kiq", c, z))
+        add_rows(g_point, ctrl.point, zc * cw[:, :, None])
         zp = []
         for obs, w_, _ in photo:
             zo = rng.standard_normal(w_.shape + (q,)) * (w_ > 0)[:, :, None]
-            np.add.at(g_photo, obs.photo, np.einsum("pri,prq->piq", obs.jacobian * w_[:, :, None], zo))
+            add_rows(g_photo, obs.photo, np.einsum("pri,prq->piq", obs.jacobian * w_[:, :, None], zo))
             zp.append(zo)
         g_point[fixed] = 0.0
         # dx = N^-1 A' P e by the block's factorization (engine.reduced.schur)
-        y = np.matmul(v_inv, g_point)                                 # V^-1 g
-        r = g_photo - st.sum_per_photo(np.matmul(nm.W, y[rays.point]))
-        dx_photo = st.from_ordered(result.factor.solve(st.to_ordered(r)).reshape(-1, q))
-        w_dx = np.matmul(np.swapaxes(nm.W, 1, 2), dx_photo[rays.photo])
-        dx_point = np.matmul(v_inv, g_point - _sum_per_point(st, w_dx))
+        noise = replace(nm, g_photo=g_photo, g_point=g_point)
+        r = reduced_rhs(st, noise, result.inverses, rays.point, st.singles)
+        dx_photo = st.from_ordered(result.factor.solve(r).reshape(-1, q))
+        dx_point, _ = back_substitute(noise, result.inverses, dx_photo, rays.photo, st)
         # whitened residuals P^1/2 v = P^1/2 A dx - z, standardized by sqrt(r)
         v = np.einsum("kri,kiq->krq", b, dx_photo[rays.photo]) + np.einsum("kri,kiq->krq", c, dx_point[rays.point]) - z
         worst = np.abs(v * ray_scale[:, :, None]).reshape(-1, q).max(axis=0)

@@ -92,14 +92,23 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
     return mat, rhs, (v_inv, vc_inv)
 
 
+def _columns(a):
+    """``a`` (..., r) or (..., r, q) as columns (..., r, q), and whether it was one vector."""
+    return (a[..., None], True) if a.ndim == 2 else (a, False)
+
+
 def reduced_rhs(structure, normals, inverses, ray_point, single):
     """r = g_photo - sum_p W_p V_p^-1 g_p - sum_C W_C V_C^-1 g_C (ordered), over the points
-    marked ``single`` (eliminated on their own) and all clusters."""
+    marked ``single`` (eliminated on their own) and all clusters. Several right-hand sides
+    (g_photo (n, 6, q), g_point (m, 3, q)) go through at once, without clusters."""
     v_inv, vc_inv = inverses
-    q = np.matmul(v_inv, normals.g_point[:, :, None])[:, :, 0]
+    g_point, one = _columns(normals.g_point)
+    q = np.matmul(v_inv, g_point)
     q[~single] = 0.0
-    per_ray = np.matmul(normals.W, q[ray_point][:, :, None])[:, :, 0]
-    reduced_g = normals.g_photo - structure.sum_per_photo(per_ray)
+    per_ray = np.matmul(normals.W, q[ray_point])
+    reduced_g = normals.g_photo - structure.sum_per_photo(per_ray[..., 0] if one else per_ray)
+    if structure.cluster_groups and not one:
+        raise ValueError("several right-hand sides with geodetic networks are not supported")
     photos, terms = [], []
     for k, g in enumerate(structure.cluster_groups):
         if g.n:
@@ -132,11 +141,18 @@ class SingularClustersError(SingularSystemError):
 
 def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0):
     """dx_p = V_p^-1 (g_p - sum_j W_jp' dx_j) for all points; for a cluster the same with its
-    block. Returns (dx_points (m, 3), dx_sets (n_sets,))."""
+    block. Returns (dx_points (m, 3), dx_sets (n_sets,)); several right-hand sides
+    (dx_photo (n, 6, q), g_point (m, 3, q)) at once, without clusters: (m, 3, q)."""
     v_inv, vc_inv = inverses
-    w_dx = np.matmul(np.swapaxes(normals.W, 1, 2), dx_photo[ray_photo][:, :, None])[:, :, 0]
-    rhs = normals.g_point - _sum_per_point(structure, w_dx)
-    dx = np.matmul(v_inv, rhs[:, :, None])[:, :, 0]
+    d_photo, one = _columns(dx_photo)
+    w_dx = np.matmul(np.swapaxes(normals.W, 1, 2), d_photo[ray_photo])
+    g_point = normals.g_point[..., None] if one else normals.g_point
+    dx = np.matmul(v_inv, g_point - structure.sum_per_point(w_dx))
+    if not one:
+        if structure.cluster_groups:
+            raise ValueError("several right-hand sides with geodetic networks are not supported")
+        return dx, np.zeros((n_sets,) + dx.shape[2:])
+    dx = dx[..., 0]
     d_sets = np.zeros(n_sets)
     m = len(dx)
     for k, g in enumerate(structure.cluster_groups):
@@ -149,10 +165,3 @@ def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0)
         dx.reshape(-1)[unk[pt]] = d[pt]
         d_sets[unk[~pt] - 3 * m] = d[~pt]
     return dx, d_sets
-
-
-def _sum_per_point(structure, values):
-    out = np.zeros((structure.n_points,) + values.shape[1:])
-    for g in structure.groups:
-        out[g.points] = values[g.rays].sum(axis=1)
-    return out

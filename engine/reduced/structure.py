@@ -288,21 +288,12 @@ class ReducedStructure:
         padded = padded.reshape(self.n_photos, -1, c)
         return np.matmul(np.swapaxes(padded, 1, 2), padded)
 
-    def cross_per_photo(self, a, b):
-        """sum over the rays of each photo of a_r' b_r for per-ray rows a (k, r, i), b (k, r, q):
-        (n, i, q), one batched product of the padded per-photo matrices (as gram_per_photo)."""
-        pa = np.concatenate([a, np.zeros((1,) + a.shape[1:])])[self.photo_rays].reshape(self.n_photos, -1, a.shape[2])
-        pb = np.concatenate([b, np.zeros((1,) + b.shape[1:])])[self.photo_rays].reshape(self.n_photos, -1, b.shape[2])
-        return np.matmul(np.swapaxes(pa, 1, 2), pb)
-
-    def cross_per_point(self, a, b):
-        """The same per point (m, i, q), by the groups of points with equal numbers of rays
-        (points of geodetic networks are not summed: zero)."""
-        out = np.zeros((self.n_points, a.shape[2], b.shape[2]))
+    def sum_per_point(self, values):
+        """Sum of per-ray rows (k, ...) into (n_points, ...) by the groups of points with equal
+        numbers of rays (points of geodetic networks: zero)."""
+        out = np.zeros((self.n_points,) + values.shape[1:])
         for g in self.groups:
-            pa = a[g.rays].reshape(len(g.points), -1, a.shape[2])
-            pb = b[g.rays].reshape(len(g.points), -1, b.shape[2])
-            out[g.points] = np.matmul(np.swapaxes(pa, 1, 2), pb)
+            out[g.points] = values[g.rays].sum(axis=1)
         return out
 
     def gram_per_point(self, rows, rhs=None):

@@ -21,6 +21,7 @@ changes of K.
 import numpy as np
 
 from ..errors import SingularSystemError
+from ..linearize.normals import add_rows
 from ..problem.calibration import ray_columns
 from ..reduced.border import (Border, BorderLayout, ReducedBorder, border_normals, factor_border,
                               point_couplings, reduce_border, solve_bordered)
@@ -97,7 +98,7 @@ class SequentialBorder:
         for p in points:
             for part, sign in ((old[p], -1.0), (new[p], 1.0)):
                 photos, rows, n, rt, v, y = self.point_terms(block, part)
-                np.add.at(delta, photos, sign * rows)
+                add_rows(delta, photos, sign * rows)
                 self.S_t[:self.gc, :self.gc] += sign * n
                 self.r_t[:self.gc] += sign * rt
             self.V[p], self.Y[p] = v, y          # the new part's, the last of the loop
@@ -109,7 +110,7 @@ class SequentialBorder:
         obs = block.lin.photo_obs[kind]
         jt = obs.jac_theta[rows] * weight_change[:, :, None]
         delta = np.zeros((block.n, 6, self.params.size))
-        np.add.at(delta, obs.photo[rows], np.einsum("qra,qri->qai", obs.jacobian[rows], jt))
+        add_rows(delta, obs.photo[rows], np.einsum("qra,qri->qai", obs.jacobian[rows], jt))
         self._dSx += block.structure.to_ordered(delta)
         self.S_t += np.einsum("qri,qrj->ij", jt, obs.jac_theta[rows])
         self.r_t += np.einsum("qri,qr->i", jt, obs.residual[rows])
