@@ -104,6 +104,26 @@ def add_rows(target, index, values):
         target[index] += values
 
 
+class RowPattern:
+    """The sparsity of rows grouped by owner: row (a, r) of the p x r rows holds its w values at
+    the w columns of its owner (a photo's six unknowns, a point's three), as a CSR matrix
+    (p r x w count) in the rows' own order, so that the data are the (p, r, w) Jacobian rows as
+    they are, without gathering. Built once, applied to new values by :meth:`matrix`."""
+
+    def __init__(self, owner, rows, width, count):
+        p = len(owner)
+        big = max(p * rows * width + 1, width * count) >= 2 ** 31
+        itype = np.int64 if big else np.int32
+        self.cols = np.broadcast_to((width * np.asarray(owner, dtype=itype))[:, None, None]
+                                    + np.arange(width, dtype=itype), (p, rows, width)).ravel()
+        self.ptr = np.arange(0, p * rows * width + 1, width, dtype=itype)
+        self.shape = (p * rows, width * count)
+
+    def matrix(self, values):
+        """Sparse (p r x w count) of ``values`` (p, r, w)."""
+        return sp.csr_matrix((np.asarray(values).reshape(-1), self.cols, self.ptr), shape=self.shape)
+
+
 def sum_by(index, values, n):  # used where no layout is at hand (intersection)
     """Sum of rows of ``values`` (k, ...) grouped by ``index`` (k,) into (n, ...)."""
     flat = values.reshape(len(values), -1)

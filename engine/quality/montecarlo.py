@@ -5,33 +5,115 @@ Gauss-Markov models").
 
 Under the null hypothesis the residuals are v = -Q_vv P e with e ~ N(0, Q_ll): the residuals of
 adjusting pure noise. Each draw adjusts a noise vector with the block's own factorization (the
-linear system at the solution: one reduced right-hand side, one solve of the band, one
-back-substitution; no new factorization), standardizes its residuals with the block's
-redundancy numbers, w_i = v_i / (sigma_i sqrt(r_i)), and keeps max |w| over the tested
+linear system at the solution; no new factorization), standardizes its residuals with the
+block's redundancy numbers, w_i = v_i / (sigma_i sqrt(r_i)), and keeps max |w| over the tested
 components; the critical value is the (1 - alpha) quantile of those maxima, with its Monte
 Carlo uncertainty from the order statistics. Unlike Šidák's, it accounts for the correlation
-of the tests, so an error-free block shows a flag with probability alpha, not less. Draws go
-in batches through the solves (several right-hand sides at once).
+of the tests, so an error-free block shows a flag with probability alpha, not less.
+
+The noise adjustment of whitened noise z = P^1/2 e ~ N(0, I), with the whitened rows
+B = P^1/2 A_photo and C = P^1/2 A_point of every observation (rays, control, GNSS and IMU) as
+sparse matrices, by the Schur complement of the points (Triggs et al. 2000, section 6.1):
+    y = V^-1 C'z,  S dx_photo = B'(z - C y),  dx_point = y - V^-1 C'(B dx_photo),
+    P^1/2 v = B dx_photo + C dx_point - z,
+which is dx = N^-1 A'P e written with B'C = W, so that each product is one sparse product of
+the rows with a batch of draws. Batches go through two threads (the sparse products and the
+solves release the interpreter), each batch with its own random stream (spawned from the
+seed in batch order), so that the result does not depend on the threads. The draws are in
+single precision (the solve in double): on the 1000-photo block the maxima of the same noise
+agree with double precision's to 3e-5 relative, a three-hundredth of the Monte Carlo error
+of 1000 draws (about 1 %).
 
 Covered: image measurements, control, GNSS and IMU; blocks with geodetic networks or global
 unknowns (calibrated cameras, GNSS corrections) are refused (InputError) for now.
 """
 import time
-from dataclasses import replace
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.stats import norm
 
 from ..errors import CancelledError, InputError
-from ..linearize.normals import add_rows
-from ..reduced.schur import back_substitute, reduced_rhs
+from ..linearize.normals import RowPattern
 from .statistics import R_MIN
 
-BATCH_VALUES = 4e6      # doubles per per-ray array of a batch (bounds the batch's memory)
+BATCH_VALUES = 2e6      # values of one (components x draws) array of a batch: small batches stay in
+#                         the caches and under glibc's mmap threshold, so that they reuse their memory
+THREADS = 2
+DRAW_TYPE = np.float32
 
 
-def _testable(r, active):
-    return active & np.isfinite(r) & (r > R_MIN)
+def _scale(r, observed):
+    """1 / sqrt(r) of the tested components (redundancy above R_MIN), 0 for the others: w = v
+    scale for whitened residuals v."""
+    test = observed & np.isfinite(r) & (r > R_MIN)
+    return np.where(test, 1.0 / np.sqrt(np.where(test, r, 1.0)), 0.0)
+
+
+def _rows(owner, values, count):
+    return RowPattern(owner, values.shape[1], values.shape[2], count).matrix(values)
+
+
+class _NoiseSystem:
+    """The block's whitened rows, their tests' scales and the factorization, for the draws."""
+
+    def __init__(self, problem, result, stats):
+        st, lin, rays, ctrl = result.structure, result.linearization, problem.rays, problem.control
+        n, m = len(problem.photos.ids), len(problem.points.ids)
+        used = rays.active & ~result.absent[rays.point] if result.absent is not None else rays.active
+        sw = np.sqrt(lin.weight) * used[:, None]                             # (k, 2): 1/sigma, 0 when off
+        keep = ~result.fixed                                                 # fixed components: no unknowns
+        b_parts = [_rows(rays.photo, lin.jac_photo * sw[:, :, None], n)]
+        c_parts = [_rows(rays.point, lin.jac_point * sw[:, :, None] * keep[rays.point][:, None, :], m)]
+        scales = [_scale(stats.ray_r, sw > 0)]
+        observed = [sw > 0]
+        cw = np.sqrt(lin.control_weight)                                     # (g, 3)
+        if len(ctrl.point):
+            b_parts.append(sp.csr_matrix((cw.size, 6 * n)))
+            c_parts.append(_rows(ctrl.point, (cw * keep[ctrl.point])[:, :, None] * np.eye(3), m))
+            scales.append(_scale(stats.control_r, cw > 0))
+            observed.append(cw > 0)
+        for kind, obs in (lin.photo_obs or {}).items():
+            w_ = np.sqrt(obs.weight)
+            r_ = stats.photo[kind]["r"]
+            b_parts.append(_rows(obs.photo, obs.jacobian * w_[:, :, None], n))
+            c_parts.append(sp.csr_matrix((w_.size, 3 * m)))
+            scales.append(_scale(r_, w_ > 0))
+            observed.append(w_ > 0)
+        seen = np.flatnonzero(np.concatenate([o.ravel() for o in observed]))    # rows without weight: none
+        self.B = sp.vstack(b_parts, format="csr")[seen].astype(DRAW_TYPE)
+        self.C = sp.vstack(c_parts, format="csr")[seen].astype(DRAW_TYPE)
+        self.Bt, self.Ct = self.B.T.tocsr(), self.C.T.tocsr()
+        self.scale = np.concatenate([s.ravel() for s in scales])[seen].astype(DRAW_TYPE)
+        self.v_inv = result.inverses[0].astype(DRAW_TYPE)
+        self.single = st.singles
+        self.structure, self.factor = st, result.factor
+        self.n, self.m = n, m
+
+    def maxima(self, rng, q):
+        """max |w| over the tested components of q draws."""
+        return np.abs(self.standardized(rng, q)).max(axis=0)
+
+    def standardized(self, rng, q):
+        """w (observed components x q) of q draws of adjusted noise (module docstring); 0 for
+        the components without a test."""
+        n, m, v_inv = self.n, self.m, self.v_inv
+        z = rng.standard_normal((len(self.scale), q), dtype=DRAW_TYPE)
+        y = np.matmul(v_inv, (self.Ct @ z).reshape(m, 3, q))
+        y[~self.single] = 0.0
+        u = self.C @ y.reshape(3 * m, q)
+        np.subtract(z, u, out=u)
+        r = (self.Bt @ u).reshape(n, 6, q)
+        del u                                                            # its memory for v
+        st = self.structure
+        dx_photo = st.from_ordered(self.factor.solve(st.to_ordered(r)).reshape(-1, q)).astype(DRAW_TYPE)
+        v = self.B @ dx_photo.reshape(6 * n, q)
+        y -= np.matmul(v_inv, (self.Ct @ v).reshape(m, 3, q))            # dx_point
+        v += self.C @ y.reshape(3 * m, q)
+        v -= z
+        v *= self.scale[:, None]
+        return v
 
 
 def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, seed=1,
@@ -45,58 +127,23 @@ def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, s
                          "with geodetic networks or estimated global unknowns (calibration, GNSS "
                          "corrections): use the family-wise (Šidák) rule")
     t0 = time.perf_counter()
-    lin, nm, rays, ctrl = result.linearization, result.normals, problem.rays, problem.control
-    k, m = len(rays.photo), len(problem.points.ids)
-    used = rays.active & ~result.absent[rays.point] if result.absent is not None else rays.active
-    sw = np.sqrt(lin.weight)                                          # (k, 2): 1/sigma, 0 when off
-    b, c = lin.jac_photo * sw[:, :, None], lin.jac_point * sw[:, :, None]
-    ray_test = _testable(stats.ray_r, used[:, None])
-    ray_scale = np.where(ray_test, 1.0 / np.sqrt(np.where(ray_test, stats.ray_r, 1.0)), 0.0)
-    cw = np.sqrt(lin.control_weight)                                  # (g, 3)
-    ctrl_test = _testable(stats.control_r, (cw > 0))
-    ctrl_scale = np.where(ctrl_test, 1.0 / np.sqrt(np.where(ctrl_test, stats.control_r, 1.0)), 0.0)
-    photo = []
-    for kind, obs in (lin.photo_obs or {}).items():
-        w_ = np.sqrt(obs.weight)
-        test = _testable(stats.photo[kind]["r"], w_ > 0)
-        photo.append((obs, w_, np.where(test, 1.0 / np.sqrt(np.where(test, stats.photo[kind]["r"], 1.0)), 0.0)))
-    fixed = result.fixed
-    rng = np.random.default_rng(seed)
-    batch = int(max(1, min(draws, BATCH_VALUES // max(2 * k, 1))))
+    system = _NoiseSystem(problem, result, stats)
+    batch = int(max(1, min(draws, BATCH_VALUES // max(len(system.scale), 1))))
+    sizes = [min(batch, draws - s) for s in range(0, draws, batch)]
+    streams = np.random.SeedSequence(seed).spawn(len(sizes))
     maxima = []
-    while len(maxima) < draws:
-        if is_cancelled is not None and is_cancelled():
-            raise CancelledError("The Monte Carlo critical value was cancelled by the user.")
-        q = min(batch, draws - len(maxima))
-        # whitened noise z = P^1/2 e ~ N(0, I) on the observed components
-        z = rng.standard_normal((k, 2, q)) * ((sw > 0) & used[:, None])[:, :, None]
-        zc = rng.standard_normal(cw.shape + (q,)) * (cw > 0)[:, :, None]
-        g_photo = st.sum_per_photo(np.einsum("kri,krq->kiq", b, z))             # A' P e
-        g_point = st.sum_per_point(np.einsum("kri,krq->kiq", c, z))
-        add_rows(g_point, ctrl.point, zc * cw[:, :, None])
-        zp = []
-        for obs, w_, _ in photo:
-            zo = rng.standard_normal(w_.shape + (q,)) * (w_ > 0)[:, :, None]
-            add_rows(g_photo, obs.photo, np.einsum("pri,prq->piq", obs.jacobian * w_[:, :, None], zo))
-            zp.append(zo)
-        g_point[fixed] = 0.0
-        # dx = N^-1 A' P e by the block's factorization (engine.reduced.schur)
-        noise = replace(nm, g_photo=g_photo, g_point=g_point)
-        r = reduced_rhs(st, noise, result.inverses, rays.point, st.singles)
-        dx_photo = st.from_ordered(result.factor.solve(r).reshape(-1, q))
-        dx_point, _ = back_substitute(noise, result.inverses, dx_photo, rays.photo, st)
-        # whitened residuals P^1/2 v = P^1/2 A dx - z, standardized by sqrt(r)
-        v = np.einsum("kri,kiq->krq", b, dx_photo[rays.photo]) + np.einsum("kri,kiq->krq", c, dx_point[rays.point]) - z
-        worst = np.abs(v * ray_scale[:, :, None]).reshape(-1, q).max(axis=0)
-        if len(ctrl.point):
-            vc = dx_point[ctrl.point] * cw[:, :, None] - zc
-            worst = np.maximum(worst, np.abs(vc * ctrl_scale[:, :, None]).reshape(-1, q).max(axis=0, initial=0.0))
-        for (obs, w_, scale), zo in zip(photo, zp):
-            vo = np.einsum("pri,piq->prq", obs.jacobian, dx_photo[obs.photo]) * w_[:, :, None] - zo
-            worst = np.maximum(worst, np.abs(vo * scale[:, :, None]).reshape(-1, q).max(axis=0, initial=0.0))
-        maxima.extend(worst.tolist())
-        if progress is not None:
-            progress(len(maxima) / draws, f"Monte Carlo critical value: {len(maxima)} of {draws} draws")
+    with ThreadPoolExecutor(THREADS) as pool:
+        pending = [pool.submit(system.maxima, np.random.default_rng(s), q) for s, q in zip(streams, sizes)]
+        try:
+            for f in pending:
+                if is_cancelled is not None and is_cancelled():
+                    raise CancelledError("The Monte Carlo critical value was cancelled by the user.")
+                maxima.extend(f.result().tolist())
+                if progress is not None:
+                    progress(len(maxima) / draws, f"Monte Carlo critical value: {len(maxima)} of {draws} draws")
+        finally:
+            for f in pending:
+                f.cancel()
     maxima = np.sort(np.asarray(maxima))
     n = len(maxima)
     j = (1 - alpha) * n

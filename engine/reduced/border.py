@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 
 from ..errors import SingularSystemError
-from ..linearize.normals import add_rows
+from ..linearize.normals import RowPattern, add_rows
 
 CHUNK = 50_000      # rays per batched product (bounds the per-ray temporaries)
 GROUP_ROWS = 2e7    # doubles of the gathered K per batched product of a point group
@@ -63,29 +63,16 @@ class BorderLayout:
             if len(rays) == self.k:
                 rays = slice(None)           # every ray: views, not copies
             self.cameras.append((rays, local, params.column[c, local]))
-        self._photo_pattern = self._pattern(ray_photo, 6, n_photos)
-        self._point_pattern = self._pattern(ray_point, 3, n_points)
-
-    def _pattern(self, owner, width, count):
-        """(indices, indptr, shape) of the (2k x width count) CSR matrix whose row (a, r) holds
-        the ray a's row r at the columns of its photo or point, in the rays' order: the data
-        are then the (k, 2, width) Jacobian rows as they are, without gathering."""
-        k = self.k
-        big = max(2 * k * width + 1, width * count) >= 2 ** 31
-        itype = np.int64 if big else np.int32
-        cols = np.broadcast_to((width * np.asarray(owner, dtype=itype))[:, None, None]
-                               + np.arange(width, dtype=itype), (k, 2, width)).ravel()
-        return cols, np.arange(0, 2 * k * width + 1, width, dtype=itype), (2 * k, width * count)
+        self._photo_pattern = RowPattern(ray_photo, 2, 6, n_photos)
+        self._point_pattern = RowPattern(ray_point, 2, 3, n_points)
 
     def photo_rows(self, b):
         """Sparse (2k x 6n) of the rays' rows b (k, 2, 6) by their photos' unknowns."""
-        cols, ptr, shape = self._photo_pattern
-        return sp.csr_matrix((b.reshape(-1), cols, ptr), shape=shape)
+        return self._photo_pattern.matrix(b)
 
     def point_rows(self, c):
         """Sparse (2k x 3m) of the rays' rows c (k, 2, 3) by their points' unknowns."""
-        cols, ptr, shape = self._point_pattern
-        return sp.csr_matrix((c.reshape(-1), cols, ptr), shape=shape)
+        return self._point_pattern.matrix(c)
 
 
 def border_normals(lin, params, theta, layout, fixed, structure):

@@ -7,7 +7,7 @@ family-wise alpha; the per-test rule's chance grows with the number of tests.
 """
 import numpy as np
 import pytest
-from scipy.stats import binom, norm
+from scipy.stats import binom, chi2, norm
 
 from engine.problem.build import build_problem, tables_from_simulation
 from engine.quality.critical import count_of_tests, per_test_level, sidak_alpha
@@ -186,3 +186,35 @@ def test_observations_without_redundancy_have_no_test_and_say_why():
     k = len(p.rays.photo)
     assert "not testable" in rows["reason"][k + g] and "not testable" in rows["reason"][rays[0]]
     assert np.isfinite(rows["w"][:k][p.rays.active]).sum() > 0.9 * p.rays.active.sum()
+
+
+def test_monte_carlo_draws_have_the_redundancy_of_every_tested_component():
+    """A block with GNSS antennas and IMU attitudes: the w of adjusted noise (the Monte Carlo
+    draws) have unit variance on every tested component, rays, control, GNSS and IMU rows, as
+    Var(v_i) = sigma_i^2 r_i with the redundancy numbers of the statistics (which come from the
+    covariance path, not from the draws): mean of w^2 over 600 draws within its chi-square
+    bounds per component (independent draws: chi-square with 600 degrees of freedom over 600,
+    Šidák-corrected over the components); untested components stay 0."""
+    from engine.quality.montecarlo import _NoiseSystem
+    spec = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=30, seed=4, crs="EPSG:32632",
+                          control_layout="corners", gnss_sigma=(0.05, 0.08), imu_sigma=0.005)
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632")
+    r = adjust(p, SolverOptions(variance_factor="a-priori"))
+    st = observation_statistics(p, r, 0.001, 0.8, tests_only=True)
+    system = _NoiseSystem(p, r, st)
+    draws = 600
+    w = np.concatenate([system.standardized(np.random.default_rng(b), 100) for b in range(draws // 100)], axis=1)
+    kinds = np.concatenate([np.full(st.ray_r.size, "rays"), np.full(st.control_r.size, "control")]
+                           + [np.full(st.photo[k]["r"].size, k) for k in (r.linearization.photo_obs or {})])
+    observed = np.concatenate([np.sqrt(r.linearization.weight).ravel() > 0, r.linearization.control_weight.ravel() > 0]
+                              + [o.weight.ravel() > 0 for o in r.linearization.photo_obs.values()])
+    kinds = kinds[observed]
+    tested = system.scale > 0
+    assert {"rays", "control", "gnss", "imu"} <= set(kinds[tested])
+    mean_sq = (w[tested] ** 2).mean(axis=1)
+    level = sidak_alpha(ALPHA, tested.sum())
+    lo, hi = chi2.ppf([level / 2, 1 - level / 2], draws) / draws
+    assert lo < mean_sq.min() and mean_sq.max() < hi, (mean_sq.min(), mean_sq.max(), lo, hi)
+    assert not w[~tested].any()
