@@ -10,7 +10,8 @@ tie points seen 5 times or more. Timed: the adjustment
 snooping (sequential set-up, one statistics computation per step, the rejections as sequential
 updates, the final relinearization to convergence); then the cross-validation of all control
 points by sequential downdates, and the variance component estimation (iterated, each iteration
-one statistics computation and one warm re-adjustment). Results: benchmarks/results/snooping.json.
+one statistics computation and one warm re-adjustment). Results: benchmarks/results/snooping.json
+(the other rules: snooping-<rule>.json).
 """
 import argparse
 import json
@@ -112,7 +113,8 @@ def main():
            "variance_components_s": t_vce, "vce_iterations": vce.iterations,
            "vce_factors": {g: round(float(f), 4) for g, f in zip(vce.groups, vce.factors)}}
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    with open(os.path.join(HERE, "results", "snooping.json"), "w") as fh:
+    name = "snooping.json" if args.rule == "familywise" else f"snooping-{args.rule}.json"
+    with open(os.path.join(HERE, "results", name), "w") as fh:
         json.dump(out, fh, indent=2)
     print(json.dumps(out, indent=2))
 
