@@ -140,12 +140,17 @@ class GeodeticFrame:
     def from_frame(self, local):
         """Block frame -> CRS coordinates (E, N, h): the exact inverse of :meth:`to_frame`."""
         local = np.atleast_2d(np.asarray(local, dtype=float))
-        ecef = local @ self.rotation + self.origin_ecef
-        lon, lat, h = self._ecef_to_lonlat(ecef)
+        return self.earth_centred_to_crs(local @ self.rotation + self.origin_ecef)[0]
+
+    def earth_centred_to_crs(self, ecef):
+        """(CRS coordinates (n, 3), Earth-centred -> east-north-up rotations (n, 3, 3)) of
+        Earth-centred positions (n, 3) on the CRS's ellipsoid."""
+        lon, lat, h = self._ecef_to_lonlat(np.atleast_2d(np.asarray(ecef, dtype=float)))
+        enu = enu_rotation(np.radians(lon), np.radians(lat))
         if self.is_geographic:
-            return np.stack([lon, lat, h], axis=-1)
+            return np.stack([lon, lat, h], axis=-1), enu
         e, n = self._to_lonlat.transform(lon, lat, direction=TransformDirection.INVERSE)
-        return np.stack([np.asarray(e), np.asarray(n), h], axis=-1)
+        return np.stack([np.asarray(e), np.asarray(n), h], axis=-1), enu
 
     def level_rotations(self, local):
         """Block frame -> local level (east, north, up) at each position: R_enu(p) R0^T."""

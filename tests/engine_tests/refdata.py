@@ -201,9 +201,9 @@ def assert_photos_printed(published, keys, centres, angles, sd, angle_digits=Non
 
 def dbat_report(path):
     """sigma0, per-photo EO (values and deviations) and the posterior control and check points
-    of a DBAT result file."""
+    of a DBAT result file (by DBAT's point number; "label": the points' labels where printed)."""
     lines = Path(path).read_text(encoding="utf-8").splitlines()
-    out = {"photos": {}, "ctrl": {}, "check": {}}
+    out = {"photos": {}, "ctrl": {}, "check": {}, "label": {}}
     photo = param = None
     section = None
     for i, line in enumerate(lines):
@@ -236,6 +236,8 @@ def dbat_report(path):
         elif section and s and s[0].isdigit() and "," in s and locals().get("sub") == "post":
             f = [v.strip() for v in s.split(",")]
             out[section][f[0]] = [Printed(v) for v in f[1:7]]
+            if len(f) >= 9:                  # "..., rays, label" (DBAT's own numbering in f[0])
+                out["label"][f[0]] = f[-1]
     return out
 
 
