@@ -5,12 +5,11 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterNumber, QgsProcessingParameterPoint, QgsProcessingParameterString)
 
-from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
+from ..engine.geometry.distortion import COEFFICIENTS
 from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
-from ..layers.compat import (FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR,
-                             WKB_NOGEOMETRY, WKB_POINTZ)
-from ..layers.features import make_fields, points_z, write_rows
+from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR
 from .base import SeqAdjustAlgorithm
+from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_OBS_SPEC, PHOTO_SPEC, write_table
 
 FRAMES = ["geodetic", "local"]
 DEFAULT_CRS = "EPSG:32632"
@@ -44,22 +43,8 @@ them. The true camera is the output True camera. GNSS_STRIP_SHIFT and GNSS_STRIP
 strip a random GNSS shift and drift (estimate them with GNSS corrections shift_drift), BORESIGHT_X/Y/Z
 the IMU a boresight misalignment (calibrate boresight).</p>"""
 
-CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
-               ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
-               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS if k not in GRUEN] + [
-                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"),
-                   ("boresight_x", "float"), ("boresight_y", "float"), ("boresight_z", "float"), ("calibrate", "str")]
 LENS_MODELS = ["none", "brown", "opencv"]
 LENS = COEFFICIENTS[:8]          # what the simulator's parameters give (Ebner's not)
-PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
-              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
-PHOTO_OBS_SPEC = [("strip", "str"), ("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
-                  ("sigma_gnss_z", "float"), ("imu_omega", "float"), ("imu_phi", "float"),
-                  ("imu_kappa", "float"), ("sigma_imu", "float")]
-MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),
-             ("sigma", "float"), ("active", "bool")]
-CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
-                ("sigma_xy", "float"), ("sigma_z", "float")]
 TRUE_POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"),
                    ("Z", "float"), ("n_rays", "int")]
 GEODETIC_SPEC = [("obs_id", "str"), ("kind", "str"), ("station", "str"), ("target", "str"),
@@ -225,36 +210,29 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
         out_crs = crs if crs.isValid() else QgsCoordinateReferenceSystem()
         results = {}
 
-        def sink(name, spec_, wkb, columns, xyz=None):
-            fields = make_fields(spec_)
-            s, dest = self.outputs.sink(name, fields, wkb,
-                                        out_crs if xyz is not None else QgsCoordinateReferenceSystem())
-            if s is None:       # an optional output that was not asked for
-                return
-            results[name] = dest
-            write_rows(s, fields, columns, points_z(xyz) if xyz is not None else None, feedback, name)
-
+        def sink(name, spec_, columns, xyz=None):
+            write_table(self, results, name, spec_, columns, feedback, xyz, out_crs)
         c, ph, m, g = sim["cameras"], sim["photos"], sim["measurements"], sim["control"]
         tp, tph = sim["true_points"], sim["true_photos"]
         lens_default = {"distortion_model": np.array([""], dtype=object), **{k: np.zeros(1) for k in COEFFICIENTS},
                         "lever_x": np.zeros(1), "lever_y": np.zeros(1), "lever_z": np.zeros(1),
                         "calibrate": np.array([""], dtype=object),
                         **{f"boresight_{a}": np.zeros(1) for a in "xyz"}}
-        sink("OUTPUT_CAMERAS", CAMERA_SPEC, WKB_NOGEOMETRY, [c.get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
-        sink("OUTPUT_TRUE_CAMERA", CAMERA_SPEC, WKB_NOGEOMETRY,
+        sink("OUTPUT_CAMERAS", CAMERA_SPEC, [c.get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
+        sink("OUTPUT_TRUE_CAMERA", CAMERA_SPEC,
              [sim["true_camera"].get(k, lens_default.get(k)) for k, _ in CAMERA_SPEC])
         xyz = lambda t: np.stack([t["X"], t["Y"], t["Z"]], -1)  # noqa: E731
         n_ph = len(ph["photo_id"])
-        sink("OUTPUT_PHOTOS", PHOTO_SPEC + PHOTO_OBS_SPEC, WKB_POINTZ,
+        sink("OUTPUT_PHOTOS", PHOTO_SPEC + PHOTO_OBS_SPEC,
              [ph[k] for k, _ in PHOTO_SPEC] + [ph.get(k, np.full(n_ph, np.nan)) for k, _ in PHOTO_OBS_SPEC], xyz(ph))
         feedback.setProgress(50)
-        sink("OUTPUT_MEASUREMENTS", MEAS_SPEC, WKB_NOGEOMETRY, [m[k] for k, _ in MEAS_SPEC])
+        sink("OUTPUT_MEASUREMENTS", MEAS_SPEC, [m[k] for k, _ in MEAS_SPEC])
         feedback.setProgress(85)
-        sink("OUTPUT_CONTROL", CONTROL_SPEC, WKB_POINTZ, [g[k] for k, _ in CONTROL_SPEC], xyz(g))
-        sink("OUTPUT_TRUE_POINTS", TRUE_POINT_SPEC, WKB_POINTZ, [tp[k] for k, _ in TRUE_POINT_SPEC], xyz(tp))
-        sink("OUTPUT_TRUE_PHOTOS", PHOTO_SPEC, WKB_POINTZ, [tph[k] for k, _ in PHOTO_SPEC], xyz(tph))
+        sink("OUTPUT_CONTROL", CONTROL_SPEC, [g[k] for k, _ in CONTROL_SPEC], xyz(g))
+        sink("OUTPUT_TRUE_POINTS", TRUE_POINT_SPEC, [tp[k] for k, _ in TRUE_POINT_SPEC], xyz(tp))
+        sink("OUTPUT_TRUE_PHOTOS", PHOTO_SPEC, [tph[k] for k, _ in PHOTO_SPEC], xyz(tph))
         gd = sim["geodetic"]
-        sink("OUTPUT_GEODETIC", GEODETIC_SPEC, WKB_NOGEOMETRY, [gd[k] for k, _ in GEODETIC_SPEC])
+        sink("OUTPUT_GEODETIC", GEODETIC_SPEC, [gd[k] for k, _ in GEODETIC_SPEC])
         results.update({"N_PHOTOS": len(ph["photo_id"]), "N_POINTS": len(tp["point_id"]),
                         "N_MEASUREMENTS": len(m["x"])})
         return results

@@ -16,13 +16,11 @@ from engine.errors import InputError
 from engine.files import metashape
 from engine.files.metashape import read_metashape
 from engine.problem.build import build_problem
-from engine.simulate import SimulationSpec, simulate_block
 from engine.solve.solver import adjust
-from metashape_writer import project_files, write_psx, write_psz
+from metashape_writer import project_files, simulated_tables, write_psx, write_psz
 from refdata import assert_photos_printed, assert_printed, dbat_report, ref_path
 
 SXB_PS = ("dbat", "data", "prague2016", "sxb", "psprojects")
-LENS = (0.012, -0.0021, 0.0003, 0.0004, -0.00025)
 
 
 def test_sxb_photoscan_project_reproduces_dbat():
@@ -55,19 +53,6 @@ def test_sxb_photoscan_project_reproduces_dbat():
         for k in range(3):
             assert_printed(xyz[i, k], vals[k], f"control {ref['label'][number]} coordinate {k}")
             assert_printed(psd[i, k], vals[3 + k], f"control {ref['label'][number]} sigma {k}")
-
-
-def _simulated(crs=None, seed=4):
-    spec = SimulationSpec(strips=2, photos_per_strip=5, points_per_photo=25, seed=seed, crs=crs,
-                          control_layout="perimeter-every-2-bases", check_points=2,
-                          distortion_model="opencv", distortion=LENS + (0.0, 0.0, 0.0), principal_point=(0.011, -0.017))
-    t = {k: dict(v) for k, v in simulate_block(spec).items() if k in ("cameras", "photos", "measurements", "control")}
-    cam, meas = t["cameras"], t["measurements"]
-    cam["b1"], cam["b2"] = np.array([0.0031]), np.array([-0.0012])   # Metashape's affinity and skew, mm
-    w, h, ps = cam["width_px"][0], cam["height_px"][0], cam["pixel_size_mm"][0]
-    meas["x"] = meas["x"] / ps + 0.5 * w                              # pixels, origin top left, rows down
-    meas["y"] = 0.5 * h - meas["y"] / ps
-    return t
 
 
 def _check_round_trip(t, project, tol_xyz):
@@ -110,7 +95,7 @@ def test_psz_of_a_local_block_reads_back_its_tables(tmp_path):
     """A simulated block in a local frame, written as a .psz with a chunk transform (scale 37.5,
     a random rotation and shift), the lens as Metashape's (f, cx, cy, B1, B2 in pixels, P1 and
     P2 swapped): read back, every table equals the one written (tie point ids as track ids)."""
-    t = _simulated()
+    t = simulated_tables()
     files = project_files(t, chunk_transform=_similarity(1))
     project = read_metashape(str(write_psz(tmp_path / "block.psz", files)))
     assert project.crs is None and project.notes == []
@@ -127,7 +112,7 @@ def test_psx_of_a_block_in_a_crs_reads_back_its_tables(tmp_path):
     chunk transform maps to Earth-centred coordinates (Metashape's convention for a chunk in a
     CRS): read back, the centres are in the CRS again (pyproj both ways) and the attitudes in
     the local level frame at each centre, as the engine's geodetic frame takes them."""
-    t = _simulated("EPSG:32632")
+    t = simulated_tables("EPSG:32632")
     centre = np.array([4.2e6, 0.75e6, 4.7e6])
     files = project_files(t, crs="EPSG:32632", chunk_transform=(12.0, _similarity(2)[1], centre))
     project = read_metashape(str(write_psx(str(tmp_path / "block.psx"), files)))
@@ -139,7 +124,7 @@ def test_what_metashape_does_not_count_is_left_out_and_said(tmp_path):
     """An unpinned marker position (projected, not measured), a disabled camera, a tie point
     filtered from the cloud, a tie point left with one ray: none is an observation, each is
     counted in the notes; the initial calibration is used only when asked for."""
-    t = _simulated()
+    t = simulated_tables()
     meas = t["measurements"]
     ctrl0 = t["control"]["point_id"][0]
     loc = (meas["photo_id"][meas["point_id"] == ctrl0][0], ctrl0)
@@ -177,7 +162,7 @@ def _rewrite(path, files, **changes):
 
 @pytest.fixture(scope="module")
 def block_files():
-    return project_files(_simulated())
+    return project_files(simulated_tables())
 
 
 def _refused(path, *words, **kw):

@@ -1,0 +1,51 @@
+"""The block's input tables as the Processing algorithms write them, so that Bundle block
+adjustment reads them as they are: their fields, and one writer for a table."""
+import numpy as np
+from qgis.core import QgsCoordinateReferenceSystem
+
+from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
+from ..layers.compat import WKB_NOGEOMETRY, WKB_POINTZ
+from ..layers.features import make_fields, points_z, write_rows
+
+CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
+               ("width_px", "int"), ("height_px", "int"), ("pixel_size_mm", "float"),
+               ("distortion_model", "str")] + [(k, "float") for k in COEFFICIENTS if k not in GRUEN] + [
+                   ("lever_x", "float"), ("lever_y", "float"), ("lever_z", "float"),
+                   ("boresight_x", "float"), ("boresight_y", "float"), ("boresight_z", "float"), ("calibrate", "str")]
+PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "float"),
+              ("Z", "float"), ("omega", "float"), ("phi", "float"), ("kappa", "float")]
+PHOTO_OBS_SPEC = [("strip", "str"), ("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
+                  ("sigma_gnss_z", "float"), ("imu_omega", "float"), ("imu_phi", "float"),
+                  ("imu_kappa", "float"), ("sigma_imu", "float")]
+MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),
+             ("sigma", "float"), ("active", "bool")]
+CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
+                ("sigma_xy", "float"), ("sigma_z", "float")]
+EMPTY = {"str": "", "float": np.nan, "int": 0, "bool": True}   # a field the table does not have
+
+
+def spec_columns(spec, columns, n, defaults=None):
+    """``columns`` ({field: array}) in the order of ``spec``, the fields it lacks filled with
+    ``defaults`` or their type's EMPTY value (n rows)."""
+    defaults = defaults or {}
+    out = []
+    for key, kind in spec:
+        if key in columns:
+            out.append(columns[key])
+        else:
+            value = defaults.get(key, EMPTY[kind])
+            out.append(np.full(n, value, dtype=object if kind == "str" else None))
+    return out
+
+
+def write_table(alg, results, name, spec, columns, feedback, xyz=None, crs=None):
+    """The table ``columns`` (in ``spec`` order) to the sink ``name`` of ``alg.outputs``, as
+    points (``xyz`` (n, 3), in ``crs``) or without geometry; skipped when the output was not
+    asked for (optional outputs)."""
+    fields = make_fields(spec)
+    sink, dest = alg.outputs.sink(name, fields, WKB_POINTZ if xyz is not None else WKB_NOGEOMETRY,
+                                  crs if xyz is not None and crs is not None else QgsCoordinateReferenceSystem())
+    if sink is None:
+        return
+    results[name] = dest
+    write_rows(sink, fields, columns, points_z(xyz) if xyz is not None else None, feedback, name)

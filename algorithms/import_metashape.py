@@ -1,0 +1,109 @@
+"""seqadjust:importmetashape - an Agisoft Metashape / PhotoScan project to the block's tables."""
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
+                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink, QgsProcessingParameterFile,
+                       QgsProcessingParameterString)
+
+from ..engine.files.metashape import CALIBRATIONS, read_metashape
+from ..layers.compat import SOURCE_POINT, SOURCE_VECTOR
+from .base import SeqAdjustAlgorithm, engine_errors, warn
+from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
+
+HELP = """<p>Reads one chunk of an Agisoft Metashape (or PhotoScan) project into the tables that
+<i>Bundle block adjustment</i> reads: cameras (one per sensor), approximate photos (the aligned
+cameras), image measurements (markers and tie points, in pixels) and ground control (the markers'
+references), so that the project gets a rigorous adjustment with its control weighted, check
+points apart and full precision and reliability.</p>
+<p><b>INPUT</b>: a <code>.psz</code> archive, a <code>.psx</code> project (with its
+<code>.files</code> folder beside it) or the <code>doc.xml</code> of an unpacked archive.
+<b>CHUNK</b>: its label or number (empty: the active chunk). <b>CALIBRATION</b>: the sensors'
+adjusted calibration (Metashape's own self-calibration; the initial one where a sensor has none)
+or the initial one.</p>
+<p>Conventions converted: Metashape's frame camera model is written as the <i>opencv</i> lens
+model (its P1 and P2 exchanged to OpenCV's order; f, cx, cy, B1, B2 from pixels to mm; the
+principal point about the image centre with y up); K4, P3, P4 and fisheye or spherical sensors
+are refused. Pixel coordinates keep Metashape's origin at the top-left image corner: run the
+adjustment with <b>MEASUREMENT_UNITS = px</b>. The camera transforms, through the chunk
+transform, give the centres and omega-phi-kappa attitudes; a chunk in a CRS is converted from its
+Earth-centred frame to the CRS (run the adjustment in the geodetic frame; the photos layer carries
+the CRS), a chunk without one is a local engineering frame (run it with FRAME = local).</p>
+<p>Weights: markers at the chunk's marker projection accuracy, tie points at its tie point
+accuracy (pixels), control at each marker's reference accuracy (or the chunk's marker accuracy).
+Unchecked marker references become check points. Left out, and counted in the log: disabled or
+unaligned cameras, unpinned marker positions (projected by Metashape, not measured), tie points
+filtered from the cloud or seen in one camera only. Tie point ids are <code>t</code> and
+Metashape's track number.</p>"""
+
+
+class ImportMetashapeAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "importmetashape"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Import Metashape project")
+
+    def group(self):
+        return self.tr("Import and export")
+
+    def groupId(self):  # noqa: N802
+        return "exchange"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Reads a Metashape / PhotoScan chunk into cameras, photos, measurements and control.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        self.addParameter(QgsProcessingParameterFile(
+            "INPUT", self.tr("Metashape project (.psz, .psx or an unpacked doc.xml)"),
+            fileFilter="Metashape projects (*.psz *.psx *.xml *.PSZ *.PSX *.XML)"))
+        self.addParameter(QgsProcessingParameterString("CHUNK", self.tr("Chunk (label or number; empty: the active one)"),
+                                                       optional=True))
+        self.addParameter(QgsProcessingParameterEnum("CALIBRATION", self.tr("Sensor calibration"),
+                                                     options=list(CALIBRATIONS), defaultValue=0))
+        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
+                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
+                                 ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR),
+                                 ("OUTPUT_CONTROL", "Ground control and check points", SOURCE_POINT)):
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"),
+                           ("N_CONTROL", "Control and check points")):
+            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+        self.addOutput(QgsProcessingOutputString("CRS", self.tr("CRS of the chunk (empty: a local frame)")))
+        self.addOutput(QgsProcessingOutputString("FRAME", self.tr("Frame to adjust in (geodetic or local)")))
+        self.addOutput(QgsProcessingOutputString("NOTES", self.tr("What was left out")))
+
+    def process(self, parameters, context, feedback):
+        path = self.parameterAsFile(parameters, "INPUT", context)
+        chunk = (self.parameterAsString(parameters, "CHUNK", context) or "").strip() or None
+        calibration = CALIBRATIONS[self.parameterAsEnum(parameters, "CALIBRATION", context)]
+        feedback.pushInfo(self.tr("Reading {}").format(path))
+        project = engine_errors(lambda: read_metashape(path, chunk, calibration))
+        feedback.setProgress(50)
+        t = project.tables
+        crs = QgsCoordinateReferenceSystem.fromWkt(project.crs) if project.crs else QgsCoordinateReferenceSystem()
+        frame = "geodetic" if project.crs else "local"
+        feedback.pushInfo(self.tr("Chunk {!r}: {} photos, {} image measurements, {} control and check points; "
+                                  "frame {} ({}); calibration {}").format(
+            project.chunk, t["photos"].n, t["measurements"].n, t["control"].n, frame,
+            crs.authid() or crs.description() or "no CRS",
+            ", ".join(f"{k}: {v}" for k, v in project.calibration.items())))
+        for note in project.notes:
+            warn(feedback, note)
+        results = {}
+        cols = lambda table: table.columns  # noqa: E731
+        xyz = lambda table: np.stack([table.columns[k] for k in "XYZ"], -1)  # noqa: E731
+        write_table(self, results, "OUTPUT_CAMERAS", CAMERA_SPEC,
+                    spec_columns(CAMERA_SPEC, cols(t["cameras"]), t["cameras"].n), feedback)
+        write_table(self, results, "OUTPUT_PHOTOS", PHOTO_SPEC, spec_columns(PHOTO_SPEC, cols(t["photos"]), t["photos"].n),
+                    feedback, xyz(t["photos"]), crs)
+        feedback.setProgress(70)
+        write_table(self, results, "OUTPUT_MEASUREMENTS", MEAS_SPEC,
+                    spec_columns(MEAS_SPEC, cols(t["measurements"]), t["measurements"].n), feedback)
+        write_table(self, results, "OUTPUT_CONTROL", CONTROL_SPEC,
+                    spec_columns(CONTROL_SPEC, cols(t["control"]), t["control"].n), feedback, xyz(t["control"]), crs)
+        results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n,
+                        "N_CONTROL": t["control"].n, "CRS": crs.authid() or (project.crs or ""),
+                        "FRAME": frame, "NOTES": "; ".join(project.notes)})
+        return results
