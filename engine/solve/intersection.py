@@ -19,11 +19,8 @@ def image_xy(problem, index):
 
 
 def intersect_points(problem, centres, angles, ray_mask, frame):
-    """Least-squares intersection of the rays of every point (the point nearest to all its
-    rays): sum_a (I - d_a d_a') X = sum_a (I - d_a d_a') C_a over the point's rays a.
-
-    Returns (m, 3) block-frame points, NaN where fewer than two rays intersect well.
-    """
+    """Least-squares intersection of the rays of every point (:func:`intersect_rays`): (m, 3)
+    block-frame points, NaN where fewer than two rays intersect well."""
     rays = problem.rays
     cams = problem.cameras
     m_tot = rotation_matrix(angles) @ frame.level_rotations(centres)
@@ -31,11 +28,17 @@ def intersect_points(problem, centres, angles, ray_mask, frame):
     j, p = rays.photo[sel], rays.point[sel]
     cam = problem.photos.camera[j]
     d = ray_directions(m_tot[j], image_xy(problem, sel), cams.focal[cam], cams.x0[cam], cams.y0[cam])
+    return intersect_rays(p, d, centres[j], len(problem.points.ids))
+
+
+def intersect_rays(point, d, origin, n_pts):
+    """The least-squares intersection of rays (origins (k, 3), unit directions d (k, 3)) grouped
+    by ``point`` (k,): per point sum_a (I - d_a d_a') X = sum_a (I - d_a d_a') C_a; (n_pts, 3),
+    NaN where fewer than two rays intersect well."""
     proj = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
-    n_pts = len(problem.points.ids)
-    a = sum_by(p, proj, n_pts)
-    b = sum_by(p, np.einsum("kij,kj->ki", proj, centres[j]), n_pts)
-    count = np.bincount(p, minlength=n_pts)
+    a = sum_by(point, proj, n_pts)
+    b = sum_by(point, np.einsum("kij,kj->ki", proj, origin), n_pts)
+    count = np.bincount(point, minlength=n_pts)
     out = np.full((n_pts, 3), np.nan)
     # a well-conditioned A means rays that are not parallel
     ok = count >= 2

@@ -17,7 +17,8 @@ from engine.files import metashape
 from engine.files.metashape import read_metashape
 from engine.problem.build import build_problem
 from engine.solve.solver import adjust
-from metashape_writer import project_files, simulated_tables, write_psx, write_psz
+from metashape_writer import project_files, write_psx, write_psz
+from pixel_tables import simulated_tables
 from refdata import assert_photos_printed, assert_printed, dbat_report, ref_path
 
 SXB_PS = ("dbat", "data", "prague2016", "sxb", "psprojects")

@@ -10,7 +10,8 @@ import pytest
 
 from conftest import layer_rows
 from hostile import assert_ran, assert_refused, run as run_process
-from metashape_writer import project_files, simulated_tables, write_psx
+from metashape_writer import project_files, write_psx
+from pixel_tables import simulated_tables
 from refdata import dbat_report, ref_path
 
 SXB = ref_path("dbat", "data", "prague2016", "sxb", "psprojects")

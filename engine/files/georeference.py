@@ -1,0 +1,92 @@
+"""A model from an arbitrary frame (COLMAP, OpenSfM without GPS) placed in the block's frame.
+
+The similarity from model coordinates to the block frame (engine.geometry.similarity, fitted
+robustly) comes from reference positions of photos (GNSS, or any known centres: photo id and
+X Y Z in the CRS) and/or control points measured in the images: those are intersected in the
+model from their measurements (the model's poses and lenses, engine.solve.intersection) and
+paired with their coordinates. Both are converted to the block frame first (the local level
+frame at their centre for a CRS, engine.geometry.frames): the fit never treats map-projection
+coordinates as Cartesian. The photos then get centres in the CRS and attitudes in the local
+level frame at each centre; every reference keeps its residual (east, north, up in m).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry.collinearity import ray_directions
+from ..geometry.distortion import MODELS, distortion_free, lens_coefficients
+from ..geometry.frames import GeodeticFrame, LocalFrame
+from ..geometry.rotation import angles_from_matrix
+from ..geometry.similarity import robust_similarity
+from ..problem.build import pixels_to_mm
+from ..solve.intersection import intersect_rays
+
+LENS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2")
+
+
+@dataclass
+class Placement:
+    """The similarity model -> block frame, the frame (its CRS: ``frame.crs_input``), and per
+    reference its id, kind ("photo" or "control"), residual (n, 3) east/north/up in m and
+    whether the robust fit kept it."""
+    similarity: object
+    frame: object
+    ids: list
+    kinds: list
+    residuals: np.ndarray
+    used: np.ndarray
+
+
+def control_in_model(cameras, photo_camera, centres, axes, ray_photo, ray_xy_px, ray_point, n_points):
+    """Model coordinates (n_points, 3; NaN where fewer than two rays) of points measured in the
+    images (pixels ``ray_xy_px`` (k, 2) in photos ``ray_photo``, grouped by ``ray_point``), from
+    the model's centres and camera axes (columns: photogrammetric x, y, z) and the CAMERAS table
+    (mm, opencv lens)."""
+    c = cameras.columns
+    cam = photo_camera[ray_photo]
+    x, y = pixels_to_mm(ray_xy_px[:, 0], ray_xy_px[:, 1], c["width_px"][cam], c["height_px"][cam],
+                        c["pixel_size_mm"][cam])
+    coeff = np.stack([lens_coefficients([c[k][i] for k in LENS]) for i in cam]) if len(cam) else np.zeros((0, 64))
+    model = np.array([MODELS[str(c["distortion_model"][i])] for i in cam], dtype=int)
+    focal, x0, y0 = c["focal_mm"][cam], c["x0_mm"][cam], c["y0_mm"][cam]
+    xy = distortion_free(np.stack([x, y], -1), model, focal, x0, y0, coeff)
+    d = ray_directions(np.swapaxes(axes[ray_photo], 1, 2), xy, focal, x0, y0)
+    return intersect_rays(ray_point, d, centres[ray_photo], n_points)
+
+
+def fit_placement(model_xyz, ref_xyz, ids, kinds, crs=None, threshold=None):
+    """:class:`Placement` from pairs of model coordinates and reference coordinates (in ``crs``,
+    or a local engineering frame when None); at least three pairs not on one line."""
+    model_xyz, ref_xyz = np.asarray(model_xyz, dtype=float), np.asarray(ref_xyz, dtype=float)
+    good = np.all(np.isfinite(model_xyz), axis=1) & np.all(np.isfinite(ref_xyz), axis=1)
+    if good.sum() < 3:
+        raise InputError("REFERENCE", f"{int(good.sum())} usable reference position(s): placing the model "
+                         "needs three or more (photo positions or control points measured in two or more images)")
+    frame = GeodeticFrame(crs, np.mean(ref_xyz[good], axis=0)) if crs else LocalFrame()
+    target = frame.to_frame(ref_xyz[good])
+    try:
+        sim = robust_similarity(model_xyz[good], target, threshold)
+    except ValueError as exc:
+        raise InputError("REFERENCE", f"the reference positions cannot place the model: {exc}") from None
+    residuals = np.full(ref_xyz.shape, np.nan)
+    level = frame.level_rotations(sim.apply(model_xyz[good]))
+    residuals[good] = np.einsum("nij,nj->ni", level, target - sim.apply(model_xyz[good]))
+    used = np.zeros(len(ref_xyz), dtype=bool)
+    used[np.flatnonzero(good)[sim.used]] = True
+    return Placement(sim, frame, list(ids), list(kinds), residuals, used)
+
+
+def place_photos(placement, centres, axes):
+    """(centres (n, 3) in the placement's CRS or local frame, omega-phi-kappa (n, 3) in degrees
+    in the local level frame at each centre) of model centres and camera axes."""
+    sim, frame = placement.similarity, placement.frame
+    block = sim.apply(centres)
+    level_axes = frame.level_rotations(block) @ (sim.rotation @ axes)
+    return frame.from_frame(block), np.degrees(angles_from_matrix(np.swapaxes(level_axes, 1, 2)))
+
+
+def unplaced(centres, axes):
+    """The model's own frame as a local frame (no reference): its centres and the attitudes of
+    its axes."""
+    return np.asarray(centres, dtype=float), np.degrees(angles_from_matrix(np.swapaxes(axes, 1, 2)))
