@@ -25,11 +25,13 @@ class SeqAdjustProvider(QgsProcessingProvider):
 
     def loadAlgorithms(self):  # noqa: N802
         from ..algorithms.block_adjustment import BlockAdjustmentAlgorithm
+        from ..algorithms.import_colmap import ImportColmapAlgorithm
         from ..algorithms.import_gama import ImportGamaAlgorithm
         from ..algorithms.import_metashape import ImportMetashapeAlgorithm
         from ..algorithms.network_adjustment import NetworkAdjustmentAlgorithm
         from ..algorithms.simulate_block import SimulateBlockAlgorithm
         from ..algorithms.update_adjustment import UpdateAdjustmentAlgorithm
         for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm(), UpdateAdjustmentAlgorithm(),
-                    ImportGamaAlgorithm(), NetworkAdjustmentAlgorithm(), ImportMetashapeAlgorithm()):
+                    ImportGamaAlgorithm(), NetworkAdjustmentAlgorithm(), ImportMetashapeAlgorithm(),
+                    ImportColmapAlgorithm()):
             self.addAlgorithm(alg)

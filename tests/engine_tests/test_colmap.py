@@ -13,8 +13,8 @@ from scipy.stats import chi2
 
 from colmap_writer import write_model
 from engine.errors import InputError
-from engine.files.colmap import camera_row, colmap_block, read_colmap
-from engine.files.georeference import control_in_model, fit_placement, place_photos
+from engine.files.colmap import camera_row, colmap_block, import_colmap, read_colmap
+from engine.files.georeference import fit_placement, place_photos
 from engine.geometry.similarity import fit_similarity
 from engine.problem.build import build_problem
 from engine.problem.tables import Table
@@ -79,32 +79,22 @@ def test_a_model_placed_by_control_adjusts_to_its_truth(tmp_path):
     truth = dict(t["true_photos"], camera_id=t["photos"]["camera_id"])
     write_model(tmp_path, dict(t, photos=truth), "bin", "EPSG:32632", _random_similarity(5),
                 skip_points=set(ctrl["point_id"]))
-    model = read_colmap(tmp_path)
-    cameras, names, cams, centres, axes, meas, notes = colmap_block(model, pixel_size=0.012, image_sigma=0.4167)
     m = t["measurements"]
     is_ctrl = np.isin(m["point_id"], ctrl["point_id"])
-    cids = sorted(set(m["point_id"][is_ctrl]))
-    photo_index = {n: k for k, n in enumerate(names)}
-    ray_photo = np.array([photo_index[p] for p in m["photo_id"][is_ctrl]])
-    ray_point = np.array([cids.index(p) for p in m["point_id"][is_ctrl]])
-    cam_index = {c: k for k, c in enumerate(cameras.columns["camera_id"])}
-    photo_cam = np.array([cam_index[c] for c in cams])
-    in_model = control_in_model(cameras, photo_cam, centres, axes, ray_photo,
-                                np.stack([m["x"][is_ctrl], m["y"][is_ctrl]], -1), ray_point, len(cids))
-    full = [i for i, p in enumerate(cids) if ctrl["kind"][list(ctrl["point_id"]).index(p)] == "full"]
-    ref = np.array([[ctrl[c][list(ctrl["point_id"]).index(cids[i])] for c in "XYZ"] for i in full])
-    placement = fit_placement(in_model[full], ref, [cids[i] for i in full], ["control"] * len(full), "EPSG:32632")
+    measured = Table("CONTROL_MEASUREMENTS", {k: m[k][is_ctrl] for k in ("photo_id", "point_id", "x", "y")})
+    control = Table("CONTROL", dict(ctrl))
+    imported = import_colmap(str(tmp_path), 0.012, 0.4167, control=control, control_measurements=measured,
+                             crs="EPSG:32632")
+    placement = imported.placement
+    assert set(placement.kinds) == {"control"} and len(placement.ids) == int(np.sum(ctrl["kind"] == "full"))
     rms = np.sqrt(np.nanmean(placement.residuals ** 2, axis=0))
     assert rms[0] < 0.1 and rms[2] < 0.3, rms        # control sigma 0.02/0.03 m plus the intersection
-    xyz, angles = place_photos(placement, centres, axes)
+    photos, all_meas = imported.tables["photos"], imported.tables["measurements"]
+    xyz = np.stack([photos.columns[k] for k in "XYZ"], -1)
     true_xyz = np.stack([t["true_photos"][k] for k in "XYZ"], -1)
     assert np.abs(xyz - true_xyz).max() < 1.0
-    photos = Table("PHOTOS", {"photo_id": names, "camera_id": cams, "X": xyz[:, 0], "Y": xyz[:, 1], "Z": xyz[:, 2],
-                              "omega": angles[:, 0], "phi": angles[:, 1], "kappa": angles[:, 2]})
-    all_meas = Table("MEASUREMENTS", {k: np.concatenate([meas.columns[k], v]) for k, v in (
-        ("photo_id", m["photo_id"][is_ctrl]), ("point_id", m["point_id"][is_ctrl]), ("x", m["x"][is_ctrl]),
-        ("y", m["y"][is_ctrl]), ("sigma", np.full(int(is_ctrl.sum()), 0.4167)))})
-    control = Table("CONTROL", dict(ctrl))
+    assert all_meas.n == len(m["x"])
+    cameras = imported.tables["cameras"]
     p = build_problem(cameras, photos, all_meas, control, frame="geodetic", crs="EPSG:32632", units="px")
     r = adjust(p)
     assert r.converged and 0.8 < r.sigma0 < 1.25

@@ -1,0 +1,132 @@
+"""seqadjust:importcolmap - a COLMAP sparse model to the block's tables, placed in the CRS."""
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessing, QgsProcessingOutputNumber,
+                       QgsProcessingOutputString, QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink,
+                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFile,
+                       QgsProcessingParameterNumber)
+
+from ..engine.files.colmap import import_colmap
+from ..layers.compat import NUMBER_DOUBLE, SOURCE_POINT, SOURCE_VECTOR
+from .base import SeqAdjustAlgorithm, engine_errors, warn
+from .block_tables import CAMERA_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
+
+PLACEMENT_SPEC = [("reference_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
+                  ("used", "bool")]
+
+HELP = """<p>Reads a COLMAP sparse model (a folder with <code>cameras</code>, <code>images</code> and
+<code>points3D</code>, as <code>.bin</code> or <code>.txt</code>) into the tables that <i>Bundle block
+adjustment</i> reads: cameras (one per COLMAP camera), approximate photos and image measurements in
+pixels (every 2D point with a 3D point seen in two or more registered images; ids
+<code>p</code> and the POINT3D_ID).</p>
+<p><b>Placing the model.</b> A COLMAP model lives in a frame of its own (arbitrary scale, rotation and
+shift). Give REFERENCE_PHOTOS (photo_id = the image name, X Y Z: GNSS or known centres) and/or
+CONTROL with CONTROL_MEASUREMENTS (photo_id, point_id, x, y in pixels, optional sigma): the control
+points are intersected in the model from their measurements, and a similarity from the model to the
+CRS is fitted to all pairs, robustly (pairs further than THRESHOLD, or than 3 times the median's
+scale when THRESHOLD is 0, are left out and listed), in the local level frame, never on map
+coordinates. Each reference's residual goes to OUTPUT_PLACEMENT (east, north, up, m). Without
+references the model's own frame is a local frame. The control measurements join the image
+measurements; give the same CONTROL to the adjustment.</p>
+<p><b>Cameras.</b> SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV and FULL_OPENCV (without its
+rational denominator) become the <i>opencv</i> lens model (fx != fy as the affinity b1); fisheye,
+FOV and thin-prism models are refused by name. COLMAP has no pixel size: PIXEL_SIZE sets the mm scale
+of focal lengths and image coordinates (the adjusted geometry does not depend on it). Pixel
+coordinates keep COLMAP's origin at the top-left image corner: adjust with
+<b>MEASUREMENT_UNITS = px</b>, and with FRAME = local when the model was not placed in a CRS.</p>"""
+
+
+class ImportColmapAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "importcolmap"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Import COLMAP model")
+
+    def group(self):
+        return self.tr("Import and export")
+
+    def groupId(self):  # noqa: N802
+        return "exchange"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Reads a COLMAP sparse model into cameras, photos and measurements, placed by references.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        self.addParameter(QgsProcessingParameterFile("INPUT", self.tr("COLMAP model folder"),
+                                                     behavior=QgsProcessingParameterFile.Folder))
+        self.addParameter(QgsProcessingParameterNumber("PIXEL_SIZE", self.tr("Pixel size (mm)"), NUMBER_DOUBLE,
+                                                       defaultValue=0.001, minValue=1e-6))
+        self.addParameter(QgsProcessingParameterNumber("IMAGE_SIGMA", self.tr("Sigma of the image points (px)"),
+                                                       NUMBER_DOUBLE, defaultValue=1.0, minValue=1e-6))
+        for name, desc, types in (
+                ("REFERENCE_PHOTOS", "Reference positions of photos (photo_id, X, Y, Z)", [QgsProcessing.TypeVector]),
+                ("CONTROL", "Ground control (point_id, kind, X, Y, Z)", [QgsProcessing.TypeVector]),
+                ("CONTROL_MEASUREMENTS", "Image measurements of the control (photo_id, point_id, x, y px)",
+                 [QgsProcessing.TypeVector])):
+            self.addParameter(QgsProcessingParameterFeatureSource(name, self.tr(desc), types, optional=True))
+        self.addParameter(QgsProcessingParameterCrs(
+            "CRS", self.tr("CRS of the references (empty: that of the reference or control layer)"), optional=True))
+        self.addParameter(QgsProcessingParameterNumber(
+            "THRESHOLD", self.tr("Largest residual of a reference kept in the placement (m; 0: automatic)"),
+            NUMBER_DOUBLE, defaultValue=0.0, minValue=0.0))
+        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
+                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
+                                 ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR)):
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        self.addParameter(QgsProcessingParameterFeatureSink(
+            "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,
+            createByDefault=True))
+        for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"),
+                           ("PLACEMENT_RMS", "RMS of the references kept (m)")):
+            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+        self.addOutput(QgsProcessingOutputString("CRS", self.tr("CRS of the photos (empty: a local frame)")))
+        self.addOutput(QgsProcessingOutputString("FRAME", self.tr("Frame to adjust in (geodetic or local)")))
+        self.addOutput(QgsProcessingOutputString("NOTES", self.tr("What was left out")))
+
+    def process(self, parameters, context, feedback):
+        folder = self.parameterAsFile(parameters, "INPUT", context)
+        reference = self.read_table(parameters, context, feedback, "REFERENCE_PHOTOS", ["photo_id", "X", "Y", "Z"],
+                                    geometry_xyz=True)
+        control = self.read_table(parameters, context, feedback, "CONTROL", ["point_id", "kind", "X", "Y", "Z"],
+                                  geometry_xyz=True)
+        measured = self.read_table(parameters, context, feedback, "CONTROL_MEASUREMENTS",
+                                   ["photo_id", "point_id", "x", "y", "sigma"])
+        crs = self.crs_parameter(parameters, context, "CRS", "REFERENCE_PHOTOS" if reference is not None else "CONTROL")
+        threshold = self.parameterAsDouble(parameters, "THRESHOLD", context)
+        feedback.pushInfo(self.tr("Reading {}").format(folder))
+        out = engine_errors(lambda: import_colmap(
+            folder, self.parameterAsDouble(parameters, "PIXEL_SIZE", context),
+            self.parameterAsDouble(parameters, "IMAGE_SIGMA", context), reference, control, measured,
+            (crs.authid() or crs.toWkt()) if crs.isValid() else None, threshold or None))
+        feedback.setProgress(50)
+        t, placement = out.tables, out.placement
+        out_crs = QgsCoordinateReferenceSystem(crs) if out.crs else QgsCoordinateReferenceSystem()
+        rms = float("nan")
+        if placement is not None:
+            kept = placement.residuals[placement.used]
+            rms = float(np.sqrt(np.mean(np.sum(kept ** 2, axis=1))))
+            feedback.pushInfo(self.tr("Placed by {} of {} references (scale {:.6g}): RMS {:.3f} m").format(
+                int(placement.used.sum()), len(placement.ids), placement.similarity.scale, rms))
+        for note in out.notes:
+            warn(feedback, note)
+        results = {}
+        write_table(self, results, "OUTPUT_CAMERAS", CAMERA_SPEC,
+                    spec_columns(CAMERA_SPEC, t["cameras"].columns, t["cameras"].n), feedback)
+        xyz = np.stack([t["photos"].columns[k] for k in "XYZ"], -1)
+        write_table(self, results, "OUTPUT_PHOTOS", PHOTO_SPEC, spec_columns(PHOTO_SPEC, t["photos"].columns, t["photos"].n),
+                    feedback, xyz, out_crs)
+        feedback.setProgress(70)
+        write_table(self, results, "OUTPUT_MEASUREMENTS", MEAS_SPEC,
+                    spec_columns(MEAS_SPEC, t["measurements"].columns, t["measurements"].n), feedback)
+        if placement is not None:
+            r = placement.residuals
+            write_table(self, results, "OUTPUT_PLACEMENT", PLACEMENT_SPEC,
+                        [np.array(placement.ids, dtype=object), np.array(placement.kinds, dtype=object),
+                         r[:, 0], r[:, 1], r[:, 2], placement.used], feedback)
+        results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n, "PLACEMENT_RMS": rms,
+                        "CRS": out_crs.authid() or (out_crs.toWkt() if out_crs.isValid() else ""),
+                        "FRAME": "geodetic" if out.crs else "local", "NOTES": "; ".join(out.notes)})
+        return results
