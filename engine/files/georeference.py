@@ -20,6 +20,7 @@ from ..geometry.frames import GeodeticFrame, LocalFrame
 from ..geometry.rotation import angles_from_matrix
 from ..geometry.similarity import robust_similarity
 from ..problem.build import pixels_to_mm
+from ..problem.tables import Table
 from ..solve.intersection import intersect_rays
 
 LENS = ("k1", "k2", "k3", "p1", "p2", "b1", "b2")
@@ -90,3 +91,75 @@ def unplaced(centres, axes):
     """The model's own frame as a local frame (no reference): its centres and the attitudes of
     its axes."""
     return np.asarray(centres, dtype=float), np.degrees(angles_from_matrix(np.swapaxes(axes, 1, 2)))
+
+
+def place_block(cameras, names, cams, centres, axes, meas, notes, reference=None, control=None,
+                control_measurements=None, crs=None, threshold=None, image_sigma=1.0):
+    """(CAMERAS, PHOTOS, MEASUREMENTS tables, :class:`Placement` or None, CRS or None) of a model
+    (its cameras, photo names and camera ids, centres and axes in the model frame, its
+    measurements) placed by the PHOTOS-like table ``reference`` (photo_id = image name, X Y Z in
+    ``crs``) and/or the CONTROL table's full points (check points never place) measured in
+    ``control_measurements`` (photo_id, point_id, x, y in pixels, optional sigma, default
+    ``image_sigma``), which join the measurements; ``notes`` gets what was left out."""
+    photo_index = {n: k for k, n in enumerate(names)}
+    model_xyz, ref_xyz, ref_ids, kinds = [], [], [], []
+    if reference is not None and reference.n:
+        ids = reference.ids("photo_id")
+        xyz = np.stack([reference.numbers(k) for k in "XYZ"], -1)
+        known = np.array([i in photo_index for i in ids])
+        if not known.any():
+            raise InputError(reference.name, "no photo_id is the name of an image of the model (e.g. "
+                             f"{names[0]!r})", field=reference.field_name("photo_id"))
+        if (~known).any():
+            notes.append(f"{int((~known).sum())} reference photo(s) not in the model left out")
+        model_xyz.append(centres[[photo_index[i] for i in ids[known]]])
+        ref_xyz.append(xyz[known])
+        ref_ids += list(ids[known])
+        kinds += ["photo"] * int(known.sum())
+    extra = None
+    if control_measurements is not None and control_measurements.n:
+        cm = control_measurements
+        photo = cm.ids("photo_id")
+        unknown = np.flatnonzero(~np.isin(photo, names))
+        if len(unknown):
+            raise cm.error(f"photo {photo[unknown[0]]!r} is not an image of the model", unknown[0], "photo_id")
+        point = cm.ids("point_id")
+        xy = np.stack([cm.numbers("x"), cm.numbers("y")], -1)
+        sigma = cm.numbers("sigma", default=float(image_sigma)) if cm.has("sigma") else np.full(cm.n, float(image_sigma))
+        extra = Table("MEASUREMENTS", {"photo_id": photo.astype(object), "point_id": point.astype(object),
+                                       "x": xy[:, 0], "y": xy[:, 1], "sigma": sigma})
+        if control is not None and control.n:
+            cid = control.ids("point_id")
+            kind = np.array([str(k).strip().lower() for k in control.columns["kind"]]) if control.has("kind") \
+                else np.full(control.n, "full")
+            full = cid[kind == "full"]
+            pts = sorted(set(point) & set(full))
+            if pts:
+                sel = np.isin(point, pts)
+                cam_index = {c: k for k, c in enumerate(cameras.columns["camera_id"])}
+                photo_cam = np.array([cam_index[c] for c in cams])
+                in_model = control_in_model(cameras, photo_cam, centres, axes,
+                                            np.array([photo_index[p] for p in photo[sel]]), xy[sel],
+                                            np.array([pts.index(p) for p in point[sel]]), len(pts))
+                row = {p: k for k, p in enumerate(cid)}
+                cxyz = np.stack([control.numbers(k) for k in "XYZ"], -1)
+                model_xyz.append(in_model)
+                ref_xyz.append(cxyz[[row[p] for p in pts]])
+                ref_ids += pts
+                kinds += ["control"] * len(pts)
+    if model_xyz:
+        placement = fit_placement(np.concatenate(model_xyz), np.concatenate(ref_xyz), ref_ids, kinds, crs, threshold)
+        xyz, angles = place_photos(placement, centres, axes)
+        dropped = [i for i, u in zip(ref_ids, placement.used) if not u]
+        if dropped:
+            notes.append(f"{len(dropped)} reference(s) left out of the placement as gross: {', '.join(map(str, dropped[:10]))}")
+    else:
+        placement, crs = None, None
+        xyz, angles = unplaced(centres, axes)
+        notes.append("no reference positions: the model's own frame (arbitrary scale and orientation) as a "
+                     "local frame; give photo positions or measured control to place it")
+    photos = Table("PHOTOS", {"photo_id": names, "camera_id": cams, "X": xyz[:, 0], "Y": xyz[:, 1], "Z": xyz[:, 2],
+                              "omega": angles[:, 0], "phi": angles[:, 1], "kappa": angles[:, 2]})
+    if extra is not None:
+        meas = Table("MEASUREMENTS", {k: np.concatenate([meas.columns[k], extra.columns[k]]) for k in meas.columns})
+    return {"cameras": cameras, "photos": photos, "measurements": meas}, placement, crs
