@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..problem.tables import Table
-from .georeference import place_block
+from .georeference import ModelImport, place_block
 
 MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL", 4), 3: ("RADIAL", 5),
           4: ("OPENCV", 8), 5: ("OPENCV_FISHEYE", 8), 6: ("FULL_OPENCV", 12), 7: ("FOV", 5),
@@ -296,19 +296,6 @@ def colmap_block(model, pixel_size=0.001, image_sigma=1.0):
         "photo_id": names[image[keep]], "point_id": np.char.add("p", point[keep].astype(str)).astype(object),
         "x": model.obs_xy[keep, 0], "y": model.obs_xy[keep, 1], "sigma": np.full(int(keep.sum()), float(image_sigma))})
     return cameras, names, cams, centres, axes, meas, notes
-
-
-@dataclass
-class ModelImport:
-    """The tables of an imported model (CAMERAS, PHOTOS, MEASUREMENTS, and CONTROL where the
-    files hold it), its placement
-    (engine.files.georeference.Placement; None: the model's own frame), the CRS (None: local)
-    and what was left out."""
-    tables: dict
-    placement: object
-    crs: str
-    notes: list
-    kind: str
 
 
 def import_colmap(folder, pixel_size=0.001, image_sigma=1.0, reference=None, control=None,

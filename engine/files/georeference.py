@@ -39,6 +39,19 @@ class Placement:
     used: np.ndarray
 
 
+@dataclass
+class ModelImport:
+    """The tables of an imported model (CAMERAS, PHOTOS, MEASUREMENTS, and CONTROL where the
+    files hold it), its placement
+    (engine.files.georeference.Placement; None: the model's own frame), the CRS (None: local)
+    and what was left out."""
+    tables: dict
+    placement: object
+    crs: str
+    notes: list
+    kind: str
+
+
 def control_in_model(cameras, photo_camera, centres, axes, ray_photo, ray_xy_px, ray_point, n_points):
     """Model coordinates (n_points, 3; NaN where fewer than two rays) of points measured in the
     images (pixels ``ray_xy_px`` (k, 2) in photos ``ray_photo``, grouped by ``ray_point``), from
