@@ -28,10 +28,11 @@ class SeqAdjustProvider(QgsProcessingProvider):
         from ..algorithms.import_colmap import ImportColmapAlgorithm
         from ..algorithms.import_gama import ImportGamaAlgorithm
         from ..algorithms.import_metashape import ImportMetashapeAlgorithm
+        from ..algorithms.import_opensfm import ImportOpenSfmAlgorithm
         from ..algorithms.network_adjustment import NetworkAdjustmentAlgorithm
         from ..algorithms.simulate_block import SimulateBlockAlgorithm
         from ..algorithms.update_adjustment import UpdateAdjustmentAlgorithm
         for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm(), UpdateAdjustmentAlgorithm(),
                     ImportGamaAlgorithm(), NetworkAdjustmentAlgorithm(), ImportMetashapeAlgorithm(),
-                    ImportColmapAlgorithm()):
+                    ImportColmapAlgorithm(), ImportOpenSfmAlgorithm()):
             self.addAlgorithm(alg)

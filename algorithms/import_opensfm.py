@@ -1,0 +1,126 @@
+"""seqadjust:importopensfm - an OpenDroneMap / OpenSfM reconstruction to the block's tables."""
+import os
+
+import numpy as np
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
+                       QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink, QgsProcessingParameterFile,
+                       QgsProcessingParameterNumber)
+
+from ..engine.files.opensfm import import_opensfm
+from ..layers.compat import NUMBER_DOUBLE, SOURCE_POINT, SOURCE_VECTOR
+from .base import SeqAdjustAlgorithm, engine_errors, warn
+from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
+from .import_colmap import PLACEMENT_SPEC
+
+HELP = """<p>Reads an OpenDroneMap / OpenSfM reconstruction (<code>reconstruction.json</code> with
+<code>tracks.csv</code> beside it, and <code>reference_lla.json</code> when the reconstruction was
+made with GPS) and its ground control (<code>gcp_list.txt</code>; empty: the one beside the
+reconstruction or in the folder above, as OpenDroneMap keeps it) into the tables that <i>Bundle block
+adjustment</i> reads: cameras, approximate photos, image measurements in pixels (tie points
+<code>t</code> and the track id, and the GCPs' image positions) and control (the GCPs, kind full,
+with GCP_SIGMA_XY and GCP_SIGMA_Z).</p>
+<p><b>The frame.</b> With a reference latitude, longitude and altitude the reconstruction is
+topocentric (east, north, up there on WGS 84): the photos go to CRS (empty: the GCP list's CRS, else
+the UTM zone of the reference) exactly, without a fit. Without one the GCPs place it (a similarity
+fitted robustly in the local level frame; residuals in OUTPUT_PLACEMENT), or it stays in its own
+local frame. OpenSfM takes the reference altitude (from the photos' GPS) as an ellipsoidal height.</p>
+<p><b>Cameras.</b> perspective, simple_radial, radial and brown become the <i>opencv</i> lens model
+(normalized focal lengths and principal point times the larger image dimension; focal_x != focal_y
+as the affinity b1); fisheye, spherical and dual are refused by name. PIXEL_SIZE sets the mm scale.
+Pixel positions have their origin at the top-left image corner (OpenSfM's GCP pixels, whose first
+pixel's centre is 0, 0, are shifted by half a pixel): adjust with <b>MEASUREMENT_UNITS = px</b>.</p>"""
+
+
+class ImportOpenSfmAlgorithm(SeqAdjustAlgorithm):
+    def name(self):
+        return "importopensfm"
+
+    def displayName(self):  # noqa: N802
+        return self.tr("Import OpenDroneMap / OpenSfM reconstruction")
+
+    def group(self):
+        return self.tr("Import and export")
+
+    def groupId(self):  # noqa: N802
+        return "exchange"
+
+    def shortDescription(self):  # noqa: N802
+        return self.tr("Reads an OpenSfM reconstruction and its GCP list into the block's tables.")
+
+    def shortHelpString(self):  # noqa: N802
+        return self.tr(HELP)
+
+    def initAlgorithm(self, config=None):  # noqa: N802
+        self.addParameter(QgsProcessingParameterFile("INPUT", self.tr("reconstruction.json"), extension="json"))
+        self.addParameter(QgsProcessingParameterFile("GCP_LIST", self.tr("GCP list (empty: gcp_list.txt beside it or above)"),
+                                                     extension="txt", optional=True))
+        for name, desc, value in (("PIXEL_SIZE", "Pixel size (mm)", 0.001),
+                                  ("IMAGE_SIGMA", "Sigma of the tie points (px)", 1.0),
+                                  ("GCP_IMAGE_SIGMA", "Sigma of the GCPs' image positions (px)", 0.5),
+                                  ("GCP_SIGMA_XY", "Sigma of the GCPs' positions (m)", 0.02),
+                                  ("GCP_SIGMA_Z", "Sigma of the GCPs' heights (m)", 0.04)):
+            self.addParameter(QgsProcessingParameterNumber(name, self.tr(desc), NUMBER_DOUBLE, defaultValue=value,
+                                                           minValue=1e-9))
+        self.addParameter(QgsProcessingParameterCrs("CRS", self.tr("CRS of the photos (empty: the GCP list's or UTM)"),
+                                                    optional=True))
+        self.addParameter(QgsProcessingParameterNumber(
+            "THRESHOLD", self.tr("Largest residual of a GCP kept in the placement (m; 0: automatic)"),
+            NUMBER_DOUBLE, defaultValue=0.0, minValue=0.0))
+        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
+                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
+                                 ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR),
+                                 ("OUTPUT_CONTROL", "Ground control (the GCPs)", SOURCE_POINT)):
+            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        self.addParameter(QgsProcessingParameterFeatureSink(
+            "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,
+            createByDefault=False))
+        for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"), ("N_CONTROL", "GCPs")):
+            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+        self.addOutput(QgsProcessingOutputString("CRS", self.tr("CRS of the photos (empty: a local frame)")))
+        self.addOutput(QgsProcessingOutputString("FRAME", self.tr("Frame to adjust in (geodetic or local)")))
+        self.addOutput(QgsProcessingOutputString("NOTES", self.tr("What was left out")))
+
+    def process(self, parameters, context, feedback):
+        path = self.parameterAsFile(parameters, "INPUT", context)
+        gcp = self.parameterAsFile(parameters, "GCP_LIST", context) or None
+        if gcp is None:
+            here = os.path.dirname(os.path.abspath(path))
+            for candidate in (os.path.join(here, "gcp_list.txt"), os.path.join(os.path.dirname(here), "gcp_list.txt")):
+                if os.path.isfile(candidate):
+                    gcp = candidate
+                    feedback.pushInfo(self.tr("GCP list: {}").format(candidate))
+                    break
+        crs = self.crs_parameter(parameters, context, "CRS")
+        d = lambda n: self.parameterAsDouble(parameters, n, context)  # noqa: E731
+        out = engine_errors(lambda: import_opensfm(
+            path, gcp, d("PIXEL_SIZE"), d("IMAGE_SIGMA"), d("GCP_SIGMA_XY"), d("GCP_SIGMA_Z"), d("GCP_IMAGE_SIGMA"),
+            (crs.authid() or crs.toWkt()) if crs.isValid() else None, d("THRESHOLD") or None))
+        feedback.setProgress(50)
+        t, placement = out.tables, out.placement
+        out_crs = QgsCoordinateReferenceSystem(out.crs) if out.crs else QgsCoordinateReferenceSystem()
+        if placement is not None and len(placement.ids):
+            kept = placement.residuals[placement.used]
+            feedback.pushInfo(self.tr("Placed by {} of {} GCPs: RMS {:.3f} m").format(
+                int(placement.used.sum()), len(placement.ids), float(np.sqrt(np.mean(np.sum(kept ** 2, axis=1))))))
+        for note in out.notes:
+            warn(feedback, note)
+        results = {}
+        for name, spec, key in (("OUTPUT_CAMERAS", CAMERA_SPEC, "cameras"), ("OUTPUT_PHOTOS", PHOTO_SPEC, "photos"),
+                                ("OUTPUT_MEASUREMENTS", MEAS_SPEC, "measurements"), ("OUTPUT_CONTROL", CONTROL_SPEC, "control")):
+            table = t.get(key)
+            n = 0 if table is None else table.n
+            columns = spec_columns(spec, {} if table is None else table.columns, n)
+            xyz = None
+            if key in ("photos", "control"):
+                xyz = np.stack([table.columns[k] for k in "XYZ"], -1) if n else np.zeros((0, 3))
+            write_table(self, results, name, spec, columns, feedback, xyz, out_crs)
+        if placement is not None and len(placement.ids):
+            r = placement.residuals
+            write_table(self, results, "OUTPUT_PLACEMENT", PLACEMENT_SPEC,
+                        [np.array(placement.ids, dtype=object), np.array(placement.kinds, dtype=object),
+                         r[:, 0], r[:, 1], r[:, 2], placement.used], feedback)
+        results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n,
+                        "N_CONTROL": t["control"].n if "control" in t else 0,
+                        "CRS": out_crs.authid() or (out_crs.toWkt() if out_crs.isValid() else ""),
+                        "FRAME": "geodetic" if out.crs else "local", "NOTES": "; ".join(out.notes)})
+        return results
