@@ -165,7 +165,14 @@ def _images_txt(path):
         xyz = xyz.reshape(-1, 3)
         images.append(_image(int(nums[0]), name, int(nums[8]), nums[1:5], nums[5:8], f"images.txt, line {no}"))
         _observations(obs, len(images) - 1, xyz[:, :2], xyz[:, 2].astype(np.int64))
-    return images, [np.concatenate(a) if a else np.zeros(0, dtype=t) for a, t in zip(obs, (np.int64, np.int64, float))]
+    return images, _stacked(obs)
+
+
+def _stacked(obs):
+    """The observations' (image, point, xy) arrays, empty ones of the right shapes."""
+    if not obs[0]:
+        return [np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, 2))]
+    return [np.concatenate(a) for a in obs]
 
 
 def _image(iid, name, cid, q, t, where):
@@ -238,7 +245,7 @@ def _images_bin(path):
         images.append(_image(int(head["id"]), name, int(head["camera"]), head["q"], head["t"],
                              f"{f.name}, image record {k + 1}"))
         _observations(obs, len(images) - 1, pts["xy"], pts["id"].astype(np.int64))
-    return images, [np.concatenate(a) if a else np.zeros(0, dtype=t) for a, t in zip(obs, (np.int64, np.int64, float))]
+    return images, _stacked(obs)
 
 
 def camera_row(model, w, h, params, ps, where):
