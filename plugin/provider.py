@@ -25,6 +25,7 @@ class SeqAdjustProvider(QgsProcessingProvider):
 
     def loadAlgorithms(self):  # noqa: N802
         from ..algorithms.block_adjustment import BlockAdjustmentAlgorithm
+        from ..algorithms.export_orientations import ExportOrientationsAlgorithm
         from ..algorithms.import_colmap import ImportColmapAlgorithm
         from ..algorithms.import_gama import ImportGamaAlgorithm
         from ..algorithms.import_metashape import ImportMetashapeAlgorithm
@@ -34,5 +35,5 @@ class SeqAdjustProvider(QgsProcessingProvider):
         from ..algorithms.update_adjustment import UpdateAdjustmentAlgorithm
         for alg in (SimulateBlockAlgorithm(), BlockAdjustmentAlgorithm(), UpdateAdjustmentAlgorithm(),
                     ImportGamaAlgorithm(), NetworkAdjustmentAlgorithm(), ImportMetashapeAlgorithm(),
-                    ImportColmapAlgorithm(), ImportOpenSfmAlgorithm()):
+                    ImportColmapAlgorithm(), ImportOpenSfmAlgorithm(), ExportOrientationsAlgorithm()):
             self.addAlgorithm(alg)

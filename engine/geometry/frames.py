@@ -114,6 +114,11 @@ class GeodeticFrame:
         """What rebuilds this frame: ``frame_from_description(frame.description())``."""
         return {"name": self.name, "crs": self.crs_input, "centre": self.centre_input}
 
+    def origin_lonlat(self):
+        """(longitude, latitude in degrees, ellipsoidal height in m) of the block frame's origin."""
+        lon, lat, h = self._lonlat(np.array([self.centre_input]))
+        return float(lon[0]), float(lat[0]), float(h[0])
+
     def _lonlat(self, xyz):
         xyz = np.asarray(xyz, dtype=float)
         if self.is_geographic:
