@@ -91,3 +91,49 @@ def test_import_through_qgis_process_and_a_broken_project_refused(qgis_profile, 
         os.remove(folder / v)
     refused = run_process(qgis_profile, folder, "seqadjust:importmetashape", "INPUT=broken.psz", *args)
     assert_refused(refused, "broken.psz", "zip archive")
+
+
+MODEL = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                     "resources", "models", "import_adjust_update_export.model3")
+
+
+@pytest.mark.skipif(not os.path.isdir(SXB), reason="reference data not found")
+def test_the_shipped_model_imports_adjusts_updates_and_exports(qgis_app, qgis_profile, tmp_path):
+    """resources/models/import_adjust_update_export.model3 on the SXB project, as the model
+    designer runs it (processing.run) and headless (qgis_process run model3): the report, the
+    points after switching one marker measurement off, and the orientations CSV of the updated
+    photos; the update moved the photo of the switched-off measurement, and both runs agree."""
+    import csv
+    import subprocess
+    import processing
+    from qgis.core import QgsProcessingModelAlgorithm
+    from conftest import QGIS_PROCESS
+    model = QgsProcessingModelAlgorithm()
+    assert model.fromFile(MODEL)
+    ok, errors = model.validate()
+    assert ok, errors
+    params = {"project": os.path.join(SXB, "sxb.psz"), "frame": 1, "off": "8811.jpg/216"}
+    out = processing.run(model, {**params, "adj:report": str(tmp_path / "report.html"),
+                                 "adj:state": str(tmp_path / "block.seqstate"),
+                                 "upd:points": str(tmp_path / "points.gpkg"), "exp:orientations": str(tmp_path / "opk.csv")})
+    assert "sigma0" in (tmp_path / "report.html").read_text(encoding="utf-8").lower()
+    rows, _ = layer_rows(out["upd:points"])
+    assert len(rows) == 1182
+    with open(tmp_path / "opk.csv", newline="") as fh:
+        opk = list(csv.DictReader(fh.read().splitlines()[1:]))
+    assert [r["photo_id"] for r in opk] == ["8811.jpg", "8936.jpg", "8937.jpg", "8938.jpg", "9111.jpg"]
+    ref = dbat_report(os.path.join(SXB, "sxb-dbatreport.txt"))["photos"]["1"]
+    moved = abs(float(opk[0]["X"]) - ref["Xc"])
+    assert 2 * ref["Xc"].tolerance < moved < 0.5       # one marker ray fewer: photo 1 moves, a little
+    headless = tmp_path / "headless"
+    headless.mkdir()
+    p = subprocess.run([QGIS_PROCESS, "--json", "run", MODEL, "--", f"project={params['project']}", "frame=1",
+                        "off=8811.jpg/216", f"adj:report={headless / 'report.html'}", f"adj:state={headless / 'b.seqstate'}",
+                        f"upd:points={headless / 'points.gpkg'}", f"exp:orientations={headless / 'opk.csv'}"],
+                       env=qgis_profile, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    with open(headless / "opk.csv", newline="") as fh:
+        again = list(csv.DictReader(fh.read().splitlines()[1:]))
+    assert [r["photo_id"] for r in again] == [r["photo_id"] for r in opk]
+    for a, b in zip(opk, again):         # the same to rounding (another process, other summation order)
+        assert all(abs(float(a[k]) - float(b[k])) < 1e-6 for k in ("X", "Y", "Z", "omega", "phi", "kappa"))
