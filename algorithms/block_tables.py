@@ -21,6 +21,8 @@ MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "fl
              ("sigma", "float"), ("active", "bool")]
 CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
                 ("sigma_xy", "float"), ("sigma_z", "float")]
+PLACEMENT_SPEC = [("reference_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
+                  ("used", "bool")]
 EMPTY = {"str": "", "float": np.nan, "int": 0, "bool": True}   # a field the table does not have
 
 
@@ -49,3 +51,19 @@ def write_table(alg, results, name, spec, columns, feedback, xyz=None, crs=None)
         return
     results[name] = dest
     write_rows(sink, fields, columns, points_z(xyz) if xyz is not None else None, feedback, name)
+
+
+def write_placement(alg, results, placement, feedback, what="references"):
+    """The placement of an imported model (engine.files.georeference.Placement) said in the log
+    and written to OUTPUT_PLACEMENT (one row per reference: its residual east, north, up and
+    whether the fit kept it); returns the RMS of the kept ones (m), NaN without references."""
+    if placement is None or not len(placement.ids):
+        return float("nan")
+    r = placement.residuals
+    rms = float(np.sqrt(np.mean(np.sum(r[placement.used] ** 2, axis=1))))
+    feedback.pushInfo(alg.tr("Placed by {} of {} {} (scale {:.6g}): RMS {:.3f} m").format(
+        int(placement.used.sum()), len(placement.ids), what, placement.similarity.scale, rms))
+    write_table(alg, results, "OUTPUT_PLACEMENT", PLACEMENT_SPEC,
+                [np.array(placement.ids, dtype=object), np.array(placement.kinds, dtype=object),
+                 r[:, 0], r[:, 1], r[:, 2], placement.used], feedback)
+    return rms

@@ -8,10 +8,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessing, QgsProcessin
 from ..engine.files.colmap import import_colmap
 from ..layers.compat import NUMBER_DOUBLE, SOURCE_POINT, SOURCE_VECTOR
 from .base import SeqAdjustAlgorithm, engine_errors, warn
-from .block_tables import CAMERA_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
-
-PLACEMENT_SPEC = [("reference_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
-                  ("used", "bool")]
+from .block_tables import CAMERA_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_placement, write_table
 
 HELP = """<p>Reads a COLMAP sparse model (a folder with <code>cameras</code>, <code>images</code> and
 <code>points3D</code>, as <code>.bin</code> or <code>.txt</code>) into the tables that <i>Bundle block
@@ -104,15 +101,10 @@ class ImportColmapAlgorithm(SeqAdjustAlgorithm):
         feedback.setProgress(50)
         t, placement = out.tables, out.placement
         out_crs = QgsCoordinateReferenceSystem(crs) if out.crs else QgsCoordinateReferenceSystem()
-        rms = float("nan")
-        if placement is not None:
-            kept = placement.residuals[placement.used]
-            rms = float(np.sqrt(np.mean(np.sum(kept ** 2, axis=1))))
-            feedback.pushInfo(self.tr("Placed by {} of {} references (scale {:.6g}): RMS {:.3f} m").format(
-                int(placement.used.sum()), len(placement.ids), placement.similarity.scale, rms))
+        results = {}
+        rms = write_placement(self, results, placement, feedback)
         for note in out.notes:
             warn(feedback, note)
-        results = {}
         write_table(self, results, "OUTPUT_CAMERAS", CAMERA_SPEC,
                     spec_columns(CAMERA_SPEC, t["cameras"].columns, t["cameras"].n), feedback)
         xyz = np.stack([t["photos"].columns[k] for k in "XYZ"], -1)
@@ -121,11 +113,6 @@ class ImportColmapAlgorithm(SeqAdjustAlgorithm):
         feedback.setProgress(70)
         write_table(self, results, "OUTPUT_MEASUREMENTS", MEAS_SPEC,
                     spec_columns(MEAS_SPEC, t["measurements"].columns, t["measurements"].n), feedback)
-        if placement is not None:
-            r = placement.residuals
-            write_table(self, results, "OUTPUT_PLACEMENT", PLACEMENT_SPEC,
-                        [np.array(placement.ids, dtype=object), np.array(placement.kinds, dtype=object),
-                         r[:, 0], r[:, 1], r[:, 2], placement.used], feedback)
         results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n, "PLACEMENT_RMS": rms,
                         "CRS": out_crs.authid() or (out_crs.toWkt() if out_crs.isValid() else ""),
                         "FRAME": "geodetic" if out.crs else "local", "NOTES": "; ".join(out.notes)})

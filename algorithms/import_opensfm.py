@@ -9,8 +9,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, 
 from ..engine.files.opensfm import import_opensfm
 from ..layers.compat import NUMBER_DOUBLE, SOURCE_POINT, SOURCE_VECTOR
 from .base import SeqAdjustAlgorithm, engine_errors, warn
-from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
-from .import_colmap import PLACEMENT_SPEC
+from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_placement, write_table
 
 HELP = """<p>Reads an OpenDroneMap / OpenSfM reconstruction (<code>reconstruction.json</code> with
 <code>tracks.csv</code> beside it, and <code>reference_lla.json</code> when the reconstruction was
@@ -98,13 +97,10 @@ class ImportOpenSfmAlgorithm(SeqAdjustAlgorithm):
         feedback.setProgress(50)
         t, placement = out.tables, out.placement
         out_crs = QgsCoordinateReferenceSystem(out.crs) if out.crs else QgsCoordinateReferenceSystem()
-        if placement is not None and len(placement.ids):
-            kept = placement.residuals[placement.used]
-            feedback.pushInfo(self.tr("Placed by {} of {} GCPs: RMS {:.3f} m").format(
-                int(placement.used.sum()), len(placement.ids), float(np.sqrt(np.mean(np.sum(kept ** 2, axis=1))))))
+        results = {}
+        write_placement(self, results, placement, feedback, "GCPs")
         for note in out.notes:
             warn(feedback, note)
-        results = {}
         for name, spec, key in (("OUTPUT_CAMERAS", CAMERA_SPEC, "cameras"), ("OUTPUT_PHOTOS", PHOTO_SPEC, "photos"),
                                 ("OUTPUT_MEASUREMENTS", MEAS_SPEC, "measurements"), ("OUTPUT_CONTROL", CONTROL_SPEC, "control")):
             table = t.get(key)
@@ -114,11 +110,6 @@ class ImportOpenSfmAlgorithm(SeqAdjustAlgorithm):
             if key in ("photos", "control"):
                 xyz = np.stack([table.columns[k] for k in "XYZ"], -1) if n else np.zeros((0, 3))
             write_table(self, results, name, spec, columns, feedback, xyz, out_crs)
-        if placement is not None and len(placement.ids):
-            r = placement.residuals
-            write_table(self, results, "OUTPUT_PLACEMENT", PLACEMENT_SPEC,
-                        [np.array(placement.ids, dtype=object), np.array(placement.kinds, dtype=object),
-                         r[:, 0], r[:, 1], r[:, 2], placement.used], feedback)
         results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n,
                         "N_CONTROL": t["control"].n if "control" in t else 0,
                         "CRS": out_crs.authid() or (out_crs.toWkt() if out_crs.isValid() else ""),
