@@ -17,15 +17,20 @@ sparse matrices, by the Schur complement of the points (Triggs et al. 2000, sect
     y = V^-1 C'z,  S dx_photo = B'(z - C y),  dx_point = y - V^-1 C'(B dx_photo),
     P^1/2 v = B dx_photo + C dx_point - z,
 which is dx = N^-1 A'P e written with B'C = W, so that each product is one sparse product of
-the rows with a batch of draws. Batches go through two threads (the sparse products and the
+the rows with a batch of draws. With global unknowns θ (calibrated cameras, lever arms,
+boresights, GNSS corrections per strip; rows E = P^1/2 A_θ, their priors as rows of their own)
+the points are eliminated from both, and the arrowhead system is solved with the block's
+factorized border (engine.reduced.border): r = B'u, r_θ = E'u with u = z - C y,
+x0 = S^-1 r, dθ = C_θ^-1 (r_θ - S_xθ' x0), dx_photo = x0 - K dθ, and B dx + E dθ in place of
+B dx above. Batches go through two threads (the sparse products and the
 solves release the interpreter), each batch with its own random stream (spawned from the
 seed in batch order), so that the result does not depend on the threads. The draws are in
 single precision (the solve in double): on the 1000-photo block the maxima of the same noise
 agree with double precision's to 3e-5 relative, a three-hundredth of the Monte Carlo error
 of 1000 draws (about 1 %).
 
-Covered: image measurements, control, GNSS and IMU; blocks with geodetic networks or global
-unknowns (calibrated cameras, GNSS corrections) are refused (InputError) for now.
+Covered: image measurements, control, GNSS and IMU, global unknowns; blocks with geodetic
+networks are refused (InputError) for now.
 """
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -36,6 +41,7 @@ from scipy.stats import norm
 
 from ..errors import CancelledError, InputError
 from ..linearize.normals import RowPattern
+from ..reduced.border import border_normals
 from .statistics import R_MIN
 
 BATCH_VALUES = 2e6      # values of one (components x draws) array of a batch: small batches stay in
@@ -74,17 +80,42 @@ class _NoiseSystem:
             c_parts.append(_rows(ctrl.point, (cw * keep[ctrl.point])[:, :, None] * np.eye(3), m))
             scales.append(_scale(stats.control_r, cw > 0))
             observed.append(cw > 0)
+        border = getattr(result, "border", None)
+        e_parts = None
+        if border is not None:
+            g = result.params.size
+            bn = border_normals(lin, result.params, result.state.theta, border.layout, result.fixed, st)
+            e2 = bn.rows[2] * np.repeat(used, 2)[:, None]                  # (2k, gc), rays of absent points out
+            e_parts = [sp.csr_matrix(e2, shape=(e2.shape[0], g))]
+            if len(ctrl.point):
+                e_parts.append(sp.csr_matrix((cw.size, g)))
         for kind, obs in (lin.photo_obs or {}).items():
             w_ = np.sqrt(obs.weight)
             r_ = stats.photo[kind]["r"]
             b_parts.append(_rows(obs.photo, obs.jacobian * w_[:, :, None], n))
             c_parts.append(sp.csr_matrix((w_.size, 3 * m)))
+            if e_parts is not None:
+                e_parts.append(sp.csr_matrix((obs.jac_theta * w_[:, :, None]).reshape(-1, g)) if obs.jac_theta is not None
+                               else sp.csr_matrix((w_.size, g)))
             scales.append(_scale(r_, w_ > 0))
             observed.append(w_ > 0)
+        if e_parts is not None:                           # the priors of θ: rows of their own, untested
+            prior = result.params.prior_sigma > 0
+            pw = np.where(prior, 1.0 / np.where(prior, result.params.prior_sigma, 1.0), 0.0)
+            b_parts.append(sp.csr_matrix((g, 6 * n)))
+            c_parts.append(sp.csr_matrix((g, 3 * m)))
+            e_parts.append(sp.diags(pw, format="csr"))
+            scales.append(np.zeros(g))
+            observed.append(prior)
         seen = np.flatnonzero(np.concatenate([o.ravel() for o in observed]))    # rows without weight: none
         self.B = sp.vstack(b_parts, format="csr")[seen].astype(DRAW_TYPE)
         self.C = sp.vstack(c_parts, format="csr")[seen].astype(DRAW_TYPE)
         self.Bt, self.Ct = self.B.T.tocsr(), self.C.T.tocsr()
+        self.E = self.Et = None
+        if e_parts is not None:
+            self.E = sp.vstack(e_parts, format="csr")[seen].astype(DRAW_TYPE)
+            self.Et = self.E.T.tocsr()
+            self.S_xt, self.K, self.Q = border.reduced.S_x, border.solution.K, border.Q
         self.scale = np.concatenate([s.ravel() for s in scales])[seen].astype(DRAW_TYPE)
         self.v_inv = result.inverses[0].astype(DRAW_TYPE)
         self.single = st.singles
@@ -105,10 +136,17 @@ class _NoiseSystem:
         u = self.C @ y.reshape(3 * m, q)
         np.subtract(z, u, out=u)
         r = (self.Bt @ u).reshape(n, 6, q)
+        r_theta = None if self.E is None else self.Et @ u
         del u                                                            # its memory for v
         st = self.structure
-        dx_photo = st.from_ordered(self.factor.solve(st.to_ordered(r)).reshape(-1, q)).astype(DRAW_TYPE)
+        x = self.factor.solve(st.to_ordered(r)).reshape(-1, q)
+        if r_theta is not None:                         # the arrowhead system (module docstring)
+            d_theta = self.Q @ (r_theta - self.S_xt.T @ x)
+            x = x - self.K @ d_theta
+        dx_photo = st.from_ordered(x).astype(DRAW_TYPE)
         v = self.B @ dx_photo.reshape(6 * n, q)
+        if r_theta is not None:
+            v += self.E @ d_theta.astype(DRAW_TYPE)
         y -= np.matmul(v_inv, (self.Ct @ v).reshape(m, 3, q))            # dx_point
         v += self.C @ y.reshape(3 * m, q)
         v -= z
@@ -122,10 +160,9 @@ def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, s
     ``alpha`` by ``draws`` noise adjustments (module docstring); ``stats``: the block's
     engine.quality.statistics.ObservationStatistics (its redundancy numbers)."""
     st = result.structure
-    if st.cluster_groups or getattr(result, "params", None) is not None:
+    if st.cluster_groups:
         raise InputError("BLUNDERS", "the Monte Carlo critical value is not available yet for blocks "
-                         "with geodetic networks or estimated global unknowns (calibration, GNSS "
-                         "corrections): use the family-wise (Šidák) rule")
+                         "with geodetic networks: use the family-wise (Šidák) rule")
     t0 = time.perf_counter()
     system = _NoiseSystem(problem, result, stats)
     batch = int(max(1, min(draws, BATCH_VALUES // max(len(system.scale), 1))))

@@ -245,6 +245,7 @@ class Border:
     camera rows of L, so that the (3m x g) rows are never multiplied by L."""
 
     def __init__(self, structure, solution, reduced, W, layout, wk=None):
+        self.solution, self.reduced, self.layout = solution, reduced, layout   # for solves with it later
         self.Q = solution.inverse()                                   # C^-1
         self._root = self._root_of(self.Q)
         self.G_photo = self.rooted(structure.from_ordered(solution.K))   # (n, 6, g)

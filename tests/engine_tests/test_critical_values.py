@@ -188,28 +188,43 @@ def test_observations_without_redundancy_have_no_test_and_say_why():
     assert np.isfinite(rows["w"][:k][p.rays.active]).sum() > 0.9 * p.rays.active.sum()
 
 
-def test_monte_carlo_draws_have_the_redundancy_of_every_tested_component():
-    """A block with GNSS antennas and IMU attitudes: the w of adjusted noise (the Monte Carlo
-    draws) have unit variance on every tested component, rays, control, GNSS and IMU rows, as
-    Var(v_i) = sigma_i^2 r_i with the redundancy numbers of the statistics (which come from the
-    covariance path, not from the draws): mean of w^2 over 600 draws within its chi-square
-    bounds per component (independent draws: chi-square with 600 degrees of freedom over 600,
-    Šidák-corrected over the components); untested components stay 0."""
-    from engine.quality.montecarlo import _NoiseSystem
-    spec = SimulationSpec(strips=3, photos_per_strip=6, points_per_photo=30, seed=4, crs="EPSG:32632",
-                          control_layout="corners", gnss_sigma=(0.05, 0.08), imu_sigma=0.005)
+def _gnss_block(global_unknowns):
+    """A GNSS/IMU block; with ``global_unknowns`` also its camera (focal, principal point, k1)
+    calibrated, a boresight and a lever arm estimated and GNSS shifts per strip: a bordered
+    system (engine.reduced.border)."""
+    extra = dict(calibrate="focal x0 y0 k1 lever boresight", focal_error=0.02, gnss_strip_shift=0.3,
+                 boresight=(0.05, -0.03, 0.08), lever_arm=(0.12, -0.25, 1.4)) if global_unknowns else {}
+    spec = SimulationSpec(**dict(dict(strips=3, photos_per_strip=6, points_per_photo=30, seed=4, crs="EPSG:32632",
+                                      control_layout="corners", gnss_sigma=(0.05, 0.08), imu_sigma=0.005), **extra))
     t = tables_from_simulation(simulate_block(spec))
     p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
-                      crs="EPSG:32632")
-    r = adjust(p, SolverOptions(variance_factor="a-priori"))
+                      crs="EPSG:32632", gnss_corrections="shift" if global_unknowns else "none")
+    return p, adjust(p, SolverOptions(variance_factor="a-priori"))
+
+
+@pytest.mark.parametrize("global_unknowns", [False, True])
+def test_monte_carlo_draws_have_the_redundancy_of_every_tested_component(global_unknowns):
+    """The w of adjusted noise (the Monte Carlo draws) have unit variance on every tested
+    component, rays, control, GNSS and IMU rows, as Var(v_i) = sigma_i^2 r_i with the redundancy
+    numbers of the statistics (which come from the covariance path, not from the draws): mean of
+    w^2 over 600 draws within its chi-square bounds per component (independent draws: chi-square
+    with 600 degrees of freedom over 600, Šidák-corrected over the components); untested
+    components stay 0. With global unknowns the draws go through the border's arrowhead solve
+    and the statistics take its rank-g covariance terms: the two must still agree."""
+    from engine.quality.montecarlo import _NoiseSystem
+    p, r = _gnss_block(global_unknowns)
+    assert (r.params is not None) == global_unknowns
     st = observation_statistics(p, r, 0.001, 0.8, tests_only=True)
     system = _NoiseSystem(p, r, st)
     draws = 600
     w = np.concatenate([system.standardized(np.random.default_rng(b), 100) for b in range(draws // 100)], axis=1)
+    lin = r.linearization
     kinds = np.concatenate([np.full(st.ray_r.size, "rays"), np.full(st.control_r.size, "control")]
-                           + [np.full(st.photo[k]["r"].size, k) for k in (r.linearization.photo_obs or {})])
-    observed = np.concatenate([np.sqrt(r.linearization.weight).ravel() > 0, r.linearization.control_weight.ravel() > 0]
-                              + [o.weight.ravel() > 0 for o in r.linearization.photo_obs.values()])
+                           + [np.full(st.photo[k]["r"].size, k) for k in (lin.photo_obs or {})]
+                           + ([np.full(r.params.size, "prior")] if global_unknowns else []))
+    observed = np.concatenate([np.sqrt(lin.weight).ravel() > 0, lin.control_weight.ravel() > 0]
+                              + [o.weight.ravel() > 0 for o in lin.photo_obs.values()]
+                              + ([r.params.prior_sigma > 0] if global_unknowns else []))
     kinds = kinds[observed]
     tested = system.scale > 0
     assert {"rays", "control", "gnss", "imu"} <= set(kinds[tested])
