@@ -55,7 +55,7 @@ ALPHA (Baarda's level, 0.001), which on thousands of tests flags a few good obse
 every clean block; <i>Monte Carlo</i> draws MC_DRAWS noise vectors through the block's own
 factorization and takes the 1 - ALPHA_FAMILY quantile of their largest |w| (Lehmann 2012): it
 accounts for the tests' correlation, so the rate is ALPHA_FAMILY itself where Šidák's stays
-below; it costs MC_DRAWS right-hand sides (not with geodetic networks yet).
+below; it costs MC_DRAWS right-hand sides (not yet with correlated geodetic observations).
 MDB and external reliability use the same level; the report states the rule, the level and the
 critical |w| (Monte Carlo: with its 95 % band and its time).
 <b>Variance components</b> estimates the factor of the stated sigmas per group (image

@@ -29,8 +29,15 @@ single precision (the solve in double): on the 1000-photo block the maxima of th
 agree with double precision's to 3e-5 relative, a three-hundredth of the Monte Carlo error
 of 1000 draws (about 1 %).
 
-Covered: image measurements, control, GNSS and IMU, global unknowns; blocks with geodetic
-networks are refused (InputError) for now.
+Geodetic networks: their observations are rows of the points' side (the network points'
+coordinates and the direction sets' orientations, whitened by their sigmas), so that the points'
+block V of the formulas above holds the networks' dense blocks V_C, applied by their inverses
+(engine.reduced.schur's cluster elimination, batched); their w are those of independent
+observations, v / (sigma sqrt(r)).
+
+Covered: image measurements, control, GNSS and IMU, global unknowns, geodetic networks of
+independent observations; correlated geodetic observations (a COVARIANCE table) are refused
+(InputError) for now.
 """
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -40,6 +47,7 @@ import scipy.sparse as sp
 from scipy.stats import norm
 
 from ..errors import CancelledError, InputError
+from ..linearize.kinds import GeodeticObservations
 from ..linearize.normals import RowPattern
 from ..reduced.border import border_normals
 from .statistics import R_MIN
@@ -99,6 +107,17 @@ class _NoiseSystem:
                                else sp.csr_matrix((w_.size, g)))
             scales.append(_scale(r_, w_ > 0))
             observed.append(w_ > 0)
+        n_local = 3 * m + problem.n_sets                  # the points' side: coordinates, set orientations
+        if st.cluster_groups:
+            geo = problem.geodetic
+            _, A = GeodeticObservations.linearize(problem, result.state, lin.point_level)
+            free = np.ones(n_local)
+            free[:3 * m] = keep.ravel()
+            A = (GeodeticObservations.weights(problem) @ A @ sp.diags(free)).tocsr()
+            b_parts.append(sp.csr_matrix((A.shape[0], 6 * n)))
+            c_parts.append(A)
+            scales.append(_scale(stats.geodetic_r, geo.active))
+            observed.append(np.asarray(geo.active, dtype=bool))
         if e_parts is not None:                           # the priors of θ: rows of their own, untested
             prior = result.params.prior_sigma > 0
             pw = np.where(prior, 1.0 / np.where(prior, result.params.prior_sigma, 1.0), 0.0)
@@ -109,6 +128,8 @@ class _NoiseSystem:
             observed.append(prior)
         seen = np.flatnonzero(np.concatenate([o.ravel() for o in observed]))    # rows without weight: none
         self.B = sp.vstack(b_parts, format="csr")[seen].astype(DRAW_TYPE)
+        c_parts = [c if c.shape[1] == n_local else sp.hstack([c, sp.csr_matrix((c.shape[0], n_local - c.shape[1]))])
+                   for c in c_parts]
         self.C = sp.vstack(c_parts, format="csr")[seen].astype(DRAW_TYPE)
         self.Bt, self.Ct = self.B.T.tocsr(), self.C.T.tocsr()
         self.E = self.Et = None
@@ -118,9 +139,20 @@ class _NoiseSystem:
             self.S_xt, self.K, self.Q = border.reduced.S_x, border.solution.K, border.Q
         self.scale = np.concatenate([s.ravel() for s in scales])[seen].astype(DRAW_TYPE)
         self.v_inv = result.inverses[0].astype(DRAW_TYPE)
-        self.single = st.singles
+        self.vc_inv = [q.astype(DRAW_TYPE) for q in (result.inverses[1] or [])]
+        self.n_local = n_local
         self.structure, self.factor = st, result.factor
         self.n, self.m = n, m
+
+    def _points_inverse(self, g):
+        """V^-1 g (n_local, q) for the points' side: the points' 3x3 blocks, then the networks'
+        dense blocks over their unknowns (the points of networks are not eliminated alone)."""
+        m, q = self.m, g.shape[1]
+        y = np.zeros_like(g)
+        y[:3 * m] = np.matmul(self.v_inv, g[:3 * m].reshape(m, 3, q)).reshape(3 * m, q)
+        for grp, vc_inv in zip(self.structure.cluster_groups, self.vc_inv):
+            y[grp.unknowns] = np.matmul(vc_inv, g[grp.unknowns])
+        return y
 
     def maxima(self, rng, q):
         """max |w| over the tested components of q draws."""
@@ -129,11 +161,10 @@ class _NoiseSystem:
     def standardized(self, rng, q):
         """w (observed components x q) of q draws of adjusted noise (module docstring); 0 for
         the components without a test."""
-        n, m, v_inv = self.n, self.m, self.v_inv
+        n = self.n
         z = rng.standard_normal((len(self.scale), q), dtype=DRAW_TYPE)
-        y = np.matmul(v_inv, (self.Ct @ z).reshape(m, 3, q))
-        y[~self.single] = 0.0
-        u = self.C @ y.reshape(3 * m, q)
+        y = self._points_inverse(self.Ct @ z)
+        u = self.C @ y
         np.subtract(z, u, out=u)
         r = (self.Bt @ u).reshape(n, 6, q)
         r_theta = None if self.E is None else self.Et @ u
@@ -147,8 +178,8 @@ class _NoiseSystem:
         v = self.B @ dx_photo.reshape(6 * n, q)
         if r_theta is not None:
             v += self.E @ d_theta.astype(DRAW_TYPE)
-        y -= np.matmul(v_inv, (self.Ct @ v).reshape(m, 3, q))            # dx_point
-        v += self.C @ y.reshape(3 * m, q)
+        y -= self._points_inverse(self.Ct @ v)                            # dx of the points' side
+        v += self.C @ y
         v -= z
         v *= self.scale[:, None]
         return v
@@ -160,9 +191,10 @@ def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, s
     ``alpha`` by ``draws`` noise adjustments (module docstring); ``stats``: the block's
     engine.quality.statistics.ObservationStatistics (its redundancy numbers)."""
     st = result.structure
-    if st.cluster_groups:
+    if problem.geodetic is not None and (getattr(problem.geodetic, "cov_groups", None) or []):
         raise InputError("BLUNDERS", "the Monte Carlo critical value is not available yet for blocks "
-                         "with geodetic networks: use the family-wise (Šidák) rule")
+                         "with correlated geodetic observations (a COVARIANCE table): use the "
+                         "family-wise (Šidák) rule")
     t0 = time.perf_counter()
     system = _NoiseSystem(problem, result, stats)
     batch = int(max(1, min(draws, BATCH_VALUES // max(len(system.scale), 1))))

@@ -151,18 +151,14 @@ def test_error_free_blocks_are_flagged_at_the_monte_carlo_rate():
 
 
 def test_monte_carlo_is_refused_with_a_message_where_it_cannot_draw_yet():
-    """A block with geodetic networks: the Monte Carlo rule is refused with a typed error that
-    names the way out (the family-wise rule), not a traceback."""
+    """A block with correlated geodetic observations (a COVARIANCE table): the Monte Carlo rule
+    is refused with a typed error that names the way out (the family-wise rule), not a
+    traceback."""
     from engine.errors import InputError
-    spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=25, seed=5, crs="EPSG:32632",
-                          geodetic={"slope_distance": 8, "zenith": 6}, geodetic_points=0.15)
-    t = tables_from_simulation(simulate_block(spec))
-    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
-                      crs="EPSG:32632", geodetic=t["geodetic"])
-    r = adjust(p)
+    p, r = _geodetic_block(covariance=True)
     with pytest.raises(InputError) as exc:
         assess_quality(p, r, QualityOptions(rule="montecarlo"), None)
-    assert "family-wise" in str(exc.value) and "geodetic networks" in str(exc.value)
+    assert "family-wise" in str(exc.value) and "correlated geodetic observations" in str(exc.value)
 
 
 def test_observations_without_redundancy_have_no_test_and_say_why():
@@ -188,6 +184,24 @@ def test_observations_without_redundancy_have_no_test_and_say_why():
     assert np.isfinite(rows["w"][:k][p.rays.active]).sum() > 0.9 * p.rays.active.sum()
 
 
+def _geodetic_block(covariance=False):
+    """A small block whose tie points carry slope distances and zenith angles (geodetic networks
+    inside the block); with ``covariance`` two of its distances correlated."""
+    spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=25, seed=5, crs="EPSG:32632",
+                          geodetic={"slope_distance": 8, "zenith": 6}, geodetic_points=0.15)
+    t = tables_from_simulation(simulate_block(spec))
+    cov = None
+    if covariance:
+        from engine.problem.tables import Table
+        g = t["geodetic"]
+        ids, sig = np.asarray(g.columns["obs_id"]), np.asarray(g.columns["sigma"], dtype=float)
+        d = [i for i, k in enumerate(g.columns["kind"]) if k == "slope_distance"][:2]
+        cov = Table("COVARIANCE", {"obs_id_a": [ids[d[0]]], "obs_id_b": [ids[d[1]]], "value": [0.4 * sig[d[0]] * sig[d[1]]]})
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                      crs="EPSG:32632", geodetic=t["geodetic"], covariance=cov)
+    return p, adjust(p, SolverOptions(variance_factor="a-priori"))
+
+
 def _gnss_block(global_unknowns):
     """A GNSS/IMU block; with ``global_unknowns`` also its camera (focal, principal point, k1)
     calibrated, a boresight and a lever arm estimated and GNSS shifts per strip: a bordered
@@ -202,32 +216,37 @@ def _gnss_block(global_unknowns):
     return p, adjust(p, SolverOptions(variance_factor="a-priori"))
 
 
-@pytest.mark.parametrize("global_unknowns", [False, True])
-def test_monte_carlo_draws_have_the_redundancy_of_every_tested_component(global_unknowns):
+@pytest.mark.parametrize("block", ["gnss", "global unknowns", "geodetic networks"])
+def test_monte_carlo_draws_have_the_redundancy_of_every_tested_component(block):
     """The w of adjusted noise (the Monte Carlo draws) have unit variance on every tested
     component, rays, control, GNSS and IMU rows, as Var(v_i) = sigma_i^2 r_i with the redundancy
     numbers of the statistics (which come from the covariance path, not from the draws): mean of
     w^2 over 600 draws within its chi-square bounds per component (independent draws: chi-square
     with 600 degrees of freedom over 600, Šidák-corrected over the components); untested
     components stay 0. With global unknowns the draws go through the border's arrowhead solve
-    and the statistics take its rank-g covariance terms: the two must still agree."""
+    and the statistics take its rank-g covariance terms; with geodetic networks through their
+    dense blocks, against the statistics' network cofactors: the two must still agree."""
     from engine.quality.montecarlo import _NoiseSystem
-    p, r = _gnss_block(global_unknowns)
+    global_unknowns = block == "global unknowns"
+    p, r = _geodetic_block() if block == "geodetic networks" else _gnss_block(global_unknowns)
     assert (r.params is not None) == global_unknowns
     st = observation_statistics(p, r, 0.001, 0.8, tests_only=True)
     system = _NoiseSystem(p, r, st)
     draws = 600
     w = np.concatenate([system.standardized(np.random.default_rng(b), 100) for b in range(draws // 100)], axis=1)
     lin = r.linearization
+    geo = p.geodetic is not None
     kinds = np.concatenate([np.full(st.ray_r.size, "rays"), np.full(st.control_r.size, "control")]
                            + [np.full(st.photo[k]["r"].size, k) for k in (lin.photo_obs or {})]
+                           + ([np.full(len(p.geodetic.ids), "geodetic")] if geo else [])
                            + ([np.full(r.params.size, "prior")] if global_unknowns else []))
     observed = np.concatenate([np.sqrt(lin.weight).ravel() > 0, lin.control_weight.ravel() > 0]
-                              + [o.weight.ravel() > 0 for o in lin.photo_obs.values()]
+                              + [o.weight.ravel() > 0 for o in (lin.photo_obs or {}).values()]
+                              + ([np.asarray(p.geodetic.active, dtype=bool)] if geo else [])
                               + ([r.params.prior_sigma > 0] if global_unknowns else []))
     kinds = kinds[observed]
     tested = system.scale > 0
-    assert {"rays", "control", "gnss", "imu"} <= set(kinds[tested])
+    assert ({"rays", "control", "geodetic"} if geo else {"rays", "control", "gnss", "imu"}) <= set(kinds[tested])
     mean_sq = (w[tested] ** 2).mean(axis=1)
     level = sidak_alpha(ALPHA, tested.sum())
     lo, hi = chi2.ppf([level / 2, 1 - level / 2], draws) / draws
