@@ -102,9 +102,8 @@ def metashape_cameras_xml(cams, photo_ids, photo_cams, frame, xyz, angles_deg, c
     with its adjusted calibration, one camera per photo with its camera-to-chunk transform; the
     chunk frame is Earth-centred for a CRS (chunk transform identity, the CRS as reference), the
     local frame otherwise."""
-    doc = ET.Element("document", version="1.2.0")
-    chunk = ET.SubElement(ET.SubElement(doc, "chunks", next_id="1", active_id="0"), "chunk", id="0",
-                          label="SeqAdjust", enabled="true")
+    doc = ET.Element("document", version="1.5.0")                    # Agisoft XML: document/chunk
+    chunk = ET.SubElement(doc, "chunk", label="SeqAdjust", enabled="1")
     sensors = ET.SubElement(chunk, "sensors")
     index = {}
     for i, cid in enumerate(cams["camera_id"]):
@@ -132,7 +131,7 @@ def metashape_cameras_xml(cams, photo_ids, photo_cams, frame, xyz, angles_deg, c
         mat = np.eye(4)
         mat[:3, :3], mat[:3, 3] = axes_out[j], pos[j]
         cam = ET.SubElement(cameras, "camera", id=str(j), label=str(pid), sensor_id=index[str(photo_cams[j])],
-                            enabled="true")
+                            enabled="1")
         ET.SubElement(cam, "transform").text = " ".join(repr(float(v)) for v in mat.ravel())
     if crs_wkt:
         ET.SubElement(chunk, "reference").text = crs_wkt

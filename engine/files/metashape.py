@@ -17,6 +17,8 @@ What is read, and the conventions converted here (the edge):
   b1 = (fx - fy) ps, x0 = (cx - w/2) ps, y0 = (h/2 - cy) ps. Pixel coordinates have their origin
   at the image's top-left corner (the centre of the first pixel at 0.5, 0.5), as ours. K4 and
   P3, P4 have no counterpart: a sensor that uses them is refused, named.
+* The document: a project's ``doc.xml`` (``chunks/chunk``) or Metashape's cameras export (Agisoft
+  XML, ``document/chunk``).
 * Cameras (enabled, with a transform): the 4 x 4 camera-to-chunk matrix (the camera looks
   along +z, x right, y down) and the chunk transform (X = s R x + t) to the reference frame: a
   local metric frame, or, when the chunk has a CRS, Earth-centred coordinates of the CRS's
@@ -141,7 +143,7 @@ def read_metashape(path, chunk=None, calibration="adjusted"):
         place = _Place.open_zip(path, None)
         place.folder = None
         root = place.document()
-    chunks = root.findall("chunks/chunk")
+    chunks = root.findall("chunks/chunk") or root.findall("chunk")   # a project's doc.xml, or Agisoft XML
     if not chunks:
         raise InputError(f"{place.name}: doc.xml", "has no chunk")
     element, label = _choose_chunk(root, chunks, chunk, place.name)
@@ -171,7 +173,7 @@ class _Folder:
 def _choose_chunk(root, chunks, wanted, where):
     labels = [c.get("label") or f"Chunk {c.get('id')}" for c in chunks]
     if wanted is None or str(wanted).strip() == "":
-        active = root.find("chunks").get("active_id")
+        active = root.find("chunks").get("active_id") if root.find("chunks") is not None else None
         ids = [c.get("id") for c in chunks]
         k = ids.index(active) if active in ids else 0
     elif str(wanted) in labels:
