@@ -37,7 +37,9 @@ What is read, and the conventions converted here (the edge):
 Files are untrusted input: XML and PLY members are size-bounded before they are read, member
 paths must stay inside the project, and every refusal names the file, element and field.
 """
+import io
 import os
+import posixpath
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, field
@@ -69,10 +71,13 @@ class MetashapeProject:
 
 class _Place:
     """Where a document's files are: a zip archive (its members), and for a .psx project the
-    folder the archive lies in (the next archives are found from there, inside ``root``)."""
+    folder the archive lies in (the next archives are found from there, inside ``root``); in a
+    .psz the next archives are members of the outermost one (``outer``), found from the folder
+    ``inner`` this archive has there (Metashape 1.5 and later archive a whole .psx layout)."""
 
-    def __init__(self, name, archive, folder=None, root=None):
+    def __init__(self, name, archive, folder=None, root=None, outer=None, inner=""):
         self.name, self.archive, self.folder, self.root = name, archive, folder, root
+        self.outer, self.inner = outer or self, inner
 
     @staticmethod
     def open_zip(path, root):
@@ -102,8 +107,18 @@ class _Place:
     def next_archive(self, path):
         """The archive at ``path`` relative to this one (.psx: chunk.zip -> frame.zip ->
         point_cloud.zip), kept inside the project folder."""
-        if self.folder is None:                 # a .psz names members of itself
-            return self
+        if self.folder is None:                 # a .psz: members of itself, or archives inside it
+            if not path.lower().endswith(".zip"):
+                return self
+            member = posixpath.normpath(posixpath.join(self.inner, path.replace("\\", "/")))
+            if member.startswith("../") or member.startswith("/"):
+                raise InputError(self.name, f"names {path!r}, outside the archive: refused")
+            data = self.outer.read(member, MAX_PLY)
+            try:
+                nested = zipfile.ZipFile(io.BytesIO(data))
+            except zipfile.BadZipFile as exc:
+                raise InputError(f"{self.outer.name}: {member}", f"is not a zip archive ({exc})") from None
+            return _Place(f"{self.outer.name}: {member}", nested, outer=self.outer, inner=posixpath.dirname(member))
         full = os.path.realpath(os.path.join(self.folder, path))
         if os.path.commonpath([full, self.root]) != self.root:
             raise InputError(self.name, f"names {path!r}, outside the project folder: refused")
@@ -476,11 +491,12 @@ def _tie_points(frame, place, photos, sigma_px, where, notes):
             continue
         what = f"{place.name}: {path}"
         v, names = read_vertices(place.read(path, MAX_PLY), what)
-        for key in ("x", "y", "id"):
+        track_key = "id" if "id" in names else "track_id"
+        for key in ("x", "y", track_key):
             if key not in names:
-                raise InputError(what, f"has no {key} property")
+                raise InputError(what, f"has no {key} property (of the point's track: id or track_id)")
         cams.append(np.full(len(v), k))
-        ids.append(v["id"].astype(np.int64))
+        ids.append(v[track_key].astype(np.int64))
         xs.append(v["x"].astype(float))
         ys.append(v["y"].astype(float))
     if not cams:

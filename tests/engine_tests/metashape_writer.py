@@ -177,3 +177,22 @@ def write_psx(path, files):
         fh.write('<?xml version="1.0" encoding="UTF-8"?>\n<document version="1.2.0" path="{projectname}.files/project.zip"/>\n')
     return path
 
+
+
+def write_psz_of_psx(path, files):
+    """The project as Metashape 1.5 and later archive it: a .psz holding the .psx layout, the
+    project's doc.xml at the top and the chunk, frame and point cloud archives as members."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        write_psx(os.path.join(tmp, "p.psx"), files)
+        base = os.path.join(tmp, "p.files")
+        with zipfile.ZipFile(path, "w") as z:
+            with zipfile.ZipFile(os.path.join(base, "project.zip")) as pz:
+                z.writestr("doc.xml", pz.read("doc.xml"))
+            for root, _, names in os.walk(base):
+                for name in names:
+                    full = os.path.join(root, name)
+                    rel = os.path.relpath(full, base).replace(os.sep, "/")
+                    if rel != "project.zip":
+                        z.write(full, rel)
+    return path

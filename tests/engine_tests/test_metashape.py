@@ -17,7 +17,7 @@ from engine.files import metashape
 from engine.files.metashape import read_metashape
 from engine.problem.build import build_problem
 from engine.solve.solver import adjust
-from metashape_writer import project_files, write_psx, write_psz
+from metashape_writer import project_files, write_psx, write_psz, write_psz_of_psx
 from pixel_tables import simulated_tables
 from refdata import assert_photos_printed, assert_printed, dbat_report, ref_path
 
@@ -119,6 +119,24 @@ def test_psx_of_a_block_in_a_crs_reads_back_its_tables(tmp_path):
     project = read_metashape(str(write_psx(str(tmp_path / "block.psx"), files)))
     assert CRS.from_wkt(project.crs) == CRS("EPSG:32632")
     _check_round_trip(t, project, 2e-6)
+
+
+def test_a_psz_that_archives_the_psx_layout_reads_back_its_tables(tmp_path):
+    """Metashape 1.5 and later archive a whole .psx layout in a .psz (the project's doc.xml at
+    the top, the chunk, frame and point cloud archives as members): read through the nested
+    archives, the same tables; an archive path out of the .psz is refused."""
+    t = simulated_tables("EPSG:32632")
+    files = project_files(t, crs="EPSG:32632", chunk_transform=(12.0, _similarity(3)[1], np.array([4.2e6, 0.75e6, 4.7e6])))
+    path = write_psz_of_psx(str(tmp_path / "new.psz"), files)
+    _check_round_trip(t, read_metashape(path), 2e-6)
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    members["doc.xml"] = members["doc.xml"].replace(b'path="0/chunk.zip"', b'path="../../chunk.zip"')
+    bad = tmp_path / "bad.psz"
+    with zipfile.ZipFile(bad, "w") as z:
+        for n, d in members.items():
+            z.writestr(n, d)
+    _refused(str(bad), "outside the archive")
 
 
 def test_what_metashape_does_not_count_is_left_out_and_said(tmp_path):
