@@ -17,6 +17,8 @@ PHOTO_SPEC = [("photo_id", "str"), ("camera_id", "str"), ("X", "float"), ("Y", "
 PHOTO_OBS_SPEC = [("strip", "str"), ("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
                   ("sigma_gnss_z", "float"), ("imu_omega", "float"), ("imu_phi", "float"),
                   ("imu_kappa", "float"), ("sigma_imu", "float")]
+GNSS_SPEC = [("gnss_X", "float"), ("gnss_Y", "float"), ("gnss_Z", "float"), ("sigma_gnss_xy", "float"),
+             ("sigma_gnss_z", "float"), ("gnss_active", "bool")]
 MEAS_SPEC = [("photo_id", "str"), ("point_id", "str"), ("x", "float"), ("y", "float"),
              ("sigma", "float"), ("active", "bool")]
 CONTROL_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),

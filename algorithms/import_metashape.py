@@ -7,7 +7,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, 
 from ..engine.files.metashape import CALIBRATIONS, read_metashape
 from ..layers.compat import SOURCE_POINT, SOURCE_VECTOR
 from .base import SeqAdjustAlgorithm, engine_errors, warn
-from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
+from .block_tables import CAMERA_SPEC, CONTROL_SPEC, GNSS_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
 
 HELP = """<p>Reads one chunk of an Agisoft Metashape (or PhotoScan) project into the tables that
 <i>Bundle block adjustment</i> reads: cameras (one per sensor), approximate photos (the aligned
@@ -27,6 +27,9 @@ adjustment with <b>MEASUREMENT_UNITS = px</b>. The camera transforms, through th
 transform, give the centres and omega-phi-kappa attitudes; a chunk in a CRS is converted from its
 Earth-centred frame to the CRS (run the adjustment in the geodetic frame; the photos layer carries
 the CRS), a chunk without one is a local engineering frame (run it with FRAME = local).</p>
+<p>Camera reference positions (GNSS) become the photos' gnss_X/Y/Z with sigma_gnss_xy/z (their
+accuracies, or the chunk's camera accuracy) and gnss_active (the reference's check box): GNSS
+observations of the centres in the adjustment (lever arms from the cameras table, 0 here).</p>
 <p>Weights: markers at the chunk's marker projection accuracy, tie points at its tie point
 accuracy (pixels), control at each marker's reference accuracy (or the chunk's marker accuracy).
 Unchecked marker references become check points. Left out, and counted in the log: disabled or
@@ -96,7 +99,8 @@ class ImportMetashapeAlgorithm(SeqAdjustAlgorithm):
         xyz = lambda table: np.stack([table.columns[k] for k in "XYZ"], -1)  # noqa: E731
         write_table(self, results, "OUTPUT_CAMERAS", CAMERA_SPEC,
                     spec_columns(CAMERA_SPEC, cols(t["cameras"]), t["cameras"].n), feedback)
-        write_table(self, results, "OUTPUT_PHOTOS", PHOTO_SPEC, spec_columns(PHOTO_SPEC, cols(t["photos"]), t["photos"].n),
+        photo_spec = PHOTO_SPEC + (GNSS_SPEC if t["photos"].has("gnss_X") else [])
+        write_table(self, results, "OUTPUT_PHOTOS", photo_spec, spec_columns(photo_spec, cols(t["photos"]), t["photos"].n),
                     feedback, xyz(t["photos"]), crs)
         feedback.setProgress(70)
         write_table(self, results, "OUTPUT_MEASUREMENTS", MEAS_SPEC,

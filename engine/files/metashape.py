@@ -25,6 +25,9 @@ What is read, and the conventions converted here (the edge):
   datum, converted to the CRS by pyproj; the attitudes become omega, phi, kappa of the
   photogrammetric camera (y up, looking along -z; engine.geometry.rotation) in the local level
   frame at each centre (engine.geometry.frames), in degrees.
+* Camera references (GNSS positions of the camera centres, with sxy/sx sy/sz or the chunk's
+  camera accuracy): the PHOTOS fields gnss_X/Y/Z, sigma_gnss_xy/z, and gnss_active as the
+  reference's check box.
 * Markers: their references (x y z, sxy or sx sy, sz; the chunk's marker accuracy where none is
   given) become CONTROL (kind full; a marker whose reference is unchecked: check), their pinned
   image positions MEASUREMENTS with the marker projection accuracy as sigma; markers without a
@@ -54,7 +57,7 @@ from .ply import read_vertices
 
 MAX_XML = 256 * 1024 ** 2          # bytes of one doc.xml
 MAX_PLY = 2 * 1024 ** 3            # bytes of one PLY member
-MARKER_PIXELS, TIE_PIXELS, MARKER_METRES = 0.5, 1.0, 0.005   # Metashape's default accuracies
+MARKER_PIXELS, TIE_PIXELS, MARKER_METRES, CAMERA_METRES = 0.5, 1.0, 0.005, 10.0   # Metashape's defaults
 PHOTO_CV = np.diag([1.0, -1.0, -1.0])  # computer-vision camera axes (y down, +z ahead) -> photogrammetric
 CALIBRATIONS = ("adjusted", "initial")
 
@@ -359,11 +362,27 @@ def _cameras(chunk, sensors, where, notes):
             raise InputError(here, f"the label {label!r} is used by two cameras: photo ids must be unique",
                              field="label")
         seen.add(label)
-        out.append((cid, label, c.get("sensor_id"), _matrix(c.findtext("transform"), 4, here, "transform")))
+        out.append((cid, label, c.get("sensor_id"), _matrix(c.findtext("transform"), 4, here, "transform"),
+                    _camera_reference(c.find("reference"), f"{here} <reference>")))
     if skipped:
         notes.append(f"{len(skipped)} camera(s) disabled or not aligned, left out: {', '.join(skipped[:10])}"
                      + (" ..." if len(skipped) > 10 else ""))
     return out
+
+
+def _camera_reference(ref, where):
+    """(x, y, z, sxy or None, sz or None, enabled) of a camera's reference position (GNSS), or
+    None without one."""
+    if ref is None or ref.get("x") is None or ref.get("y") is None or ref.get("z") is None:
+        return None
+    xyz = [_number(ref, k, where) for k in "xyz"]
+    sxy = ref.get("sxy") or ref.get("sx") or ref.get("sxyz")
+    sz = ref.get("sz") or ref.get("sxyz")
+    sxy = _number(ref, "sxy" if ref.get("sxy") else "sx" if ref.get("sx") else "sxyz", where) if sxy else None
+    if sxy is not None and ref.get("sy") and not ref.get("sxy"):
+        sxy = max(sxy, _number(ref, "sy", where))
+    sz = _number(ref, "sz" if ref.get("sz") else "sxyz", where) if sz else None
+    return (*xyz, sxy, sz, ref.get("enabled", "true").lower() not in ("false", "0"))
 
 
 def _tables(chunk, frame, place, sensors, photos, transform, crs, settings, where, notes):
@@ -378,8 +397,8 @@ def _tables(chunk, frame, place, sensors, photos, transform, crs, settings, wher
     if len(set(cameras.columns["camera_id"])) < len(s_ids):
         cameras.columns["camera_id"] = np.array([f"{sensors[s][0]} ({s})" for s in s_ids])
     cam_of = dict(zip(s_ids, cameras.columns["camera_id"]))
-    centre_chunk = np.array([m[:3, 3] for _, _, _, m in photos])
-    axes_chunk = np.array([m[:3, :3] for _, _, _, m in photos])
+    centre_chunk = np.array([p[3][:3, 3] for p in photos])
+    axes_chunk = np.array([p[3][:3, :3] for p in photos])
     axes_chunk /= np.cbrt(np.linalg.det(axes_chunk))[:, None, None]
     centres = scale * centre_chunk @ rot.T + shift
     axes = rot @ axes_chunk                                  # camera (CV) axes in the reference frame
@@ -392,8 +411,19 @@ def _tables(chunk, frame, place, sensors, photos, transform, crs, settings, wher
         "X": centres[:, 0], "Y": centres[:, 1], "Z": centres[:, 2],
         "omega": angles[:, 0], "phi": angles[:, 1], "kappa": angles[:, 2]})
     photo_of = {p[0]: p[1] for p in photos}
-    acc = {k: float(settings[k]) for k in ("accuracy_projections", "accuracy_tiepoints", "accuracy_markers")
-           if settings.get(k) not in (None, "")}
+    acc = {k: float(settings[k]) for k in ("accuracy_projections", "accuracy_tiepoints", "accuracy_markers",
+                                           "accuracy_cameras") if settings.get(k) not in (None, "")}
+    refs = [p[4] for p in photos]
+    if any(r is not None for r in refs):
+        default = acc.get("accuracy_cameras", CAMERA_METRES)
+        value = np.array([r[:3] if r is not None else (np.nan,) * 3 for r in refs], dtype=float)
+        photos_table.columns.update({
+            "gnss_X": value[:, 0], "gnss_Y": value[:, 1], "gnss_Z": value[:, 2],
+            "sigma_gnss_xy": np.array([np.nan if r is None else (r[3] or default) for r in refs]),
+            "sigma_gnss_z": np.array([np.nan if r is None else (r[4] or default) for r in refs]),
+            "gnss_active": np.array([r is not None and r[5] for r in refs])})
+        if "accuracy_cameras" not in acc and any(r is not None and (r[3] is None or r[4] is None) for r in refs):
+            notes.append(f"camera reference positions without accuracy: Metashape's default {CAMERA_METRES} m used")
     control, marker_rows = _markers(chunk, frame, photo_of, acc.get("accuracy_markers", MARKER_METRES),
                                     acc.get("accuracy_projections", MARKER_PIXELS), where, notes)
     tie_rows = _tie_points(frame, place, photos, acc.get("accuracy_tiepoints", TIE_PIXELS), where, notes)
@@ -485,7 +515,7 @@ def _tie_points(frame, place, photos, sigma_px, where, notes):
             keep = keep[pts["valid"] != 0]
     by_camera = {p.get("camera_id"): p.get("path") for p in cloud.findall("projections")}
     cams, ids, xs, ys = [], [], [], []
-    for k, (cid, label, _, _) in enumerate(photos):
+    for k, (cid, label, *_) in enumerate(photos):
         path = by_camera.get(cid)
         if path is None:
             continue

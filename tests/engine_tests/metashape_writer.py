@@ -35,7 +35,8 @@ def project_files(tables, crs=None, chunk_transform=(1.0, np.eye(3), np.zeros(3)
     tables (CAMERAS in mm with the opencv model and width/height/pixel size, PHOTOS in degrees,
     MEASUREMENTS in pixels, CONTROL); the chunk transform (s, R, t) maps chunk coordinates to
     the reference frame: the CRS's Earth-centred coordinates when ``crs`` is given. ``extra``:
-    {"unpinned": [(photo, point)], "disabled": [photo], "filtered": [point], "initial": {...}}
+    {"unpinned": [(photo, point)], "disabled": [photo], "filtered": [point], "initial": {...},
+    "gnss_off": [photo]}
     to write what the reader must leave out or choose."""
     extra = extra or {}
     cams, ph, meas, ctrl = tables["cameras"], tables["photos"], tables["measurements"], tables["control"]
@@ -80,6 +81,11 @@ def project_files(tables, crs=None, chunk_transform=(1.0, np.eye(3), np.zeros(3)
         ce = ET.SubElement(cameras, "camera", id=str(j), label=str(pid), sensor_id=sensor_of[ph["camera_id"][j]],
                            enabled="false" if pid in extra.get("disabled", ()) else "true")
         ET.SubElement(ce, "transform").text = _text(mat)
+        if "gnss_X" in ph and np.isfinite(ph["gnss_X"][j]):     # the camera's reference position (GNSS)
+            ET.SubElement(ce, "reference", x=repr(float(ph["gnss_X"][j])), y=repr(float(ph["gnss_Y"][j])),
+                          z=repr(float(ph["gnss_Z"][j])), sxy=repr(float(ph["sigma_gnss_xy"][j])),
+                          sz=repr(float(ph["sigma_gnss_z"][j])),
+                          enabled="false" if pid in extra.get("gnss_off", ()) else "true")
     markers = ET.SubElement(chunk, "markers")
     ctrl_ids = list(ctrl["point_id"])
     for k, pid in enumerate(ctrl_ids):

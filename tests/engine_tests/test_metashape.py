@@ -139,6 +139,28 @@ def test_a_psz_that_archives_the_psx_layout_reads_back_its_tables(tmp_path):
     _refused(str(bad), "outside the archive")
 
 
+def test_camera_references_become_gnss_observations(tmp_path):
+    """Camera reference positions (GNSS) with their accuracies: the PHOTOS table's gnss fields,
+    gnss_active from the reference's check box; the block adjusts with them as GNSS observations
+    of the centres (one switched off)."""
+    from pixel_tables import simulated_tables as tables
+    t = tables("EPSG:32632", affinity=False, gnss_sigma=(0.05, 0.08))
+    off = t["photos"]["photo_id"][2]
+    files = project_files(t, crs="EPSG:32632", chunk_transform=(10.0, np.eye(3), np.array([4.2e6, 0.75e6, 4.7e6])),
+                          extra={"gnss_off": [off], "tie_sigma": 0.005 / 0.012, "marker_sigma": 0.005 / 0.012})
+    out = read_metashape(str(write_psz(tmp_path / "gnss.psz", files)))
+    ph = out.tables["photos"].columns
+    for k in ("gnss_X", "gnss_Y", "gnss_Z", "sigma_gnss_xy", "sigma_gnss_z"):
+        np.testing.assert_array_equal(ph[k], t["photos"][k], err_msg=k)
+    assert list(ph["gnss_active"]) == [p != off for p in ph["photo_id"]]
+    tab = out.tables
+    p = build_problem(tab["cameras"], tab["photos"], tab["measurements"], tab["control"], frame="geodetic",
+                      crs=out.crs, units="px")
+    assert p.gnss is not None and int(p.gnss.active.sum()) == len(ph["photo_id"]) - 1
+    r = adjust(p)
+    assert r.converged and 0.8 < r.sigma0 < 1.25
+
+
 def test_what_metashape_does_not_count_is_left_out_and_said(tmp_path):
     """An unpinned marker position (projected, not measured), a disabled camera, a tie point
     filtered from the cloud, a tie point left with one ray: none is an observation, each is

@@ -57,10 +57,11 @@ def test_sxb_imported_and_adjusted_in_qgis_reproduces_dbat(run, tmp_path):
 
 
 def test_a_block_in_a_crs_comes_back_in_its_crs(run, tmp_path):
-    """A simulated UTM block written as a .psx (Earth-centred chunk): the photos and control
-    layers carry EPSG:32632, the centres equal the written ones, and the adjustment in the
-    geodetic frame takes the CRS from the photos layer and converges with a sigma0 near 1."""
-    t = simulated_tables("EPSG:32632", seed=6, affinity=False)
+    """A simulated UTM block with GNSS written as a .psx (Earth-centred chunk, the cameras'
+    reference positions): the photos and control layers carry EPSG:32632, the photos their GNSS
+    fields, the centres equal the written ones, and the adjustment in the geodetic frame takes
+    the CRS from the photos layer and converges with a sigma0 near 1."""
+    t = simulated_tables("EPSG:32632", seed=6, affinity=False, gnss_sigma=(0.05, 0.08))
     files = project_files(t, crs="EPSG:32632", chunk_transform=(10.0, np.eye(3), np.array([4.2e6, 0.75e6, 4.7e6])),
                           extra={"tie_sigma": 0.005 / 0.012, "marker_sigma": 0.005 / 0.012})
     path = write_psx(str(tmp_path / "block.psx"), files)
@@ -68,6 +69,7 @@ def test_a_block_in_a_crs_comes_back_in_its_crs(run, tmp_path):
     assert imp["CRS"] == "EPSG:32632" and imp["FRAME"] == "geodetic"
     rows, layer = layer_rows(imp["OUTPUT_PHOTOS"])
     assert layer.crs().authid() == "EPSG:32632"
+    assert {"gnss_X", "sigma_gnss_xy", "gnss_active"} <= set(layer.fields().names())   # the cameras' references
     got = {str(r["photo_id"]): (float(r["X"]), float(r["Y"]), float(r["Z"])) for r in rows}
     for j, pid in enumerate(t["photos"]["photo_id"]):
         assert np.allclose(got[pid], [t["photos"][k][j] for k in "XYZ"], atol=2e-6, rtol=0)
