@@ -13,6 +13,7 @@ CASES = {
     "10x20": (10, 20),
     "15x20": (15, 20),
     "20x50": (20, 50),
+    "50x100": (50, 100),      # issue 15: the 5000-photo block of the scale check
     "20x50+geodetic": (20, 50),
     "20x50+gnss": (20, 50),
     "20x50+gnss+calibration": (20, 50),
