@@ -129,6 +129,9 @@ class _Place:
 
 
 def _parse(data, where):
+    if b"<!DOCTYPE" in data[:65536] or b"<!ENTITY" in data[:65536]:
+        # Metashape writes no DTD; entities are how hostile XML multiplies itself
+        raise InputError(where, "declares a DTD or entities, which Metashape never writes: refused")
     try:
         return ET.fromstring(data)
     except ET.ParseError as exc:

@@ -233,6 +233,10 @@ def test_malformed_and_unsupported_projects_are_refused_by_name(tmp_path, block_
     (tmp_path / "f.psz").write_bytes(b"not a zip at all")
     _refused(str(tmp_path / "f.psz"), "f.psz", "zip archive")
     _refused(str(write_psz(tmp_path / "g.psz", block_files)), "no chunk 'Chunk 9'", "Chunk 1", chunk="Chunk 9")
+    laughs = ('<?xml version="1.0"?><!DOCTYPE d [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;&a;&a;&a;&a;">]>'
+              + doc.split("?>", 1)[1].replace('label="Chunk 1"', 'label="&b;"'))
+    _refused(_rewrite(tmp_path / "h.psz", block_files, **{"doc.xml": laughs.encode()}), "h.psz: doc.xml",
+             "DTD or entities")
 
 
 def test_hostile_ply_and_oversized_members_are_refused(tmp_path, block_files, monkeypatch):
