@@ -19,7 +19,8 @@ What is read, and the conventions converted here (the edge):
   P3, P4 have no counterpart: a sensor that uses them is refused, named.
 * The document: a project's ``doc.xml`` (``chunks/chunk``) or Metashape's cameras export (Agisoft
   XML, ``document/chunk``).
-* Cameras (enabled, with a transform): the 4 x 4 camera-to-chunk matrix (the camera looks
+* Cameras (enabled, with a transform; a label used twice, as two flights' files of the same name,
+  gets its camera id appended): the 4 x 4 camera-to-chunk matrix (the camera looks
   along +z, x right, y down) and the chunk transform (X = s R x + t) to the reference frame: a
   local metric frame, or, when the chunk has a CRS, Earth-centred coordinates of the CRS's
   datum, converted to the CRS by pyproj; the attitudes become omega, phi, kappa of the
@@ -42,6 +43,7 @@ paths must stay inside the project, and every refusal names the file, element an
 """
 import io
 import os
+from collections import Counter
 import posixpath
 import xml.etree.ElementTree as ET
 import zipfile
@@ -351,7 +353,7 @@ def _crs(chunk, where):
 
 def _cameras(chunk, sensors, where, notes):
     """[(camera id, label, sensor id, 4 x 4 camera-to-chunk)] of the enabled aligned cameras."""
-    out, skipped, seen = [], [], set()
+    out, skipped = [], []
     for c in chunk.findall("cameras/camera"):
         cid, label = c.get("id"), c.get("label") or f"camera {c.get('id')}"
         here = f"{where} <camera id={cid}>"
@@ -361,15 +363,16 @@ def _cameras(chunk, sensors, where, notes):
         if c.get("sensor_id") not in sensors:
             raise InputError(here, f"names sensor {c.get('sensor_id')!r}, which the chunk does not have",
                              field="sensor_id")
-        if label in seen:
-            raise InputError(here, f"the label {label!r} is used by two cameras: photo ids must be unique",
-                             field="label")
-        seen.add(label)
         out.append((cid, label, c.get("sensor_id"), _matrix(c.findtext("transform"), 4, here, "transform"),
                     _camera_reference(c.find("reference"), f"{here} <reference>")))
     if skipped:
         notes.append(f"{len(skipped)} camera(s) disabled or not aligned, left out: {', '.join(skipped[:10])}"
                      + (" ..." if len(skipped) > 10 else ""))
+    twice = {lab for lab, k in Counter(p[1] for p in out).items() if k > 1}
+    if twice:       # the same file name in two folders (two flights): the camera id tells them apart
+        out = [(p[0], f"{p[1]} ({p[0]})" if p[1] in twice else p[1], *p[2:]) for p in out]
+        notes.append(f"{len(twice)} camera label(s) used by several cameras, told apart by their camera id: "
+                     + ", ".join(sorted(twice)[:5]))
     return out
 
 

@@ -195,6 +195,23 @@ def test_what_metashape_does_not_count_is_left_out_and_said(tmp_path):
     assert initial.tables["cameras"].columns["focal_mm"][0] == 150.0
 
 
+def test_a_label_of_two_cameras_gets_their_camera_ids(tmp_path):
+    """Two flights with files of the same name: the label of two cameras is told apart by their
+    camera ids, each keeps its own measurements, and the note says so."""
+    t = simulated_tables()
+    files = project_files(t)
+    a, b = t["photos"]["photo_id"][0], t["photos"]["photo_id"][1]
+    files["doc.xml"] = files["doc.xml"].replace(f'label="{b}"'.encode(), f'label="{a}"'.encode())
+    out = read_metashape(str(write_psz(tmp_path / "twice.psz", files)))
+    ids = list(out.tables["photos"].columns["photo_id"])
+    assert ids[:2] == [f"{a} (0)", f"{a} (1)"] and len(set(ids)) == len(ids)
+    m = out.tables["measurements"].columns
+    for k, old in enumerate((a, b)):
+        want = int(np.sum(t["measurements"]["photo_id"] == old))
+        assert int(np.sum(m["photo_id"] == ids[k])) == want
+    assert any("told apart by their camera id" in n for n in out.notes)
+
+
 def _rewrite(path, files, **changes):
     files = dict(files)
     files.update(changes)
