@@ -219,6 +219,8 @@ def _read_chunk(place, chunk, label, calibration):
         raise InputError(where, f"chunk {label!r} has no enabled, aligned camera (with a transform)")
     settings = {p.get("name"): p.get("value") for p in chunk.findall("settings/property")}
     frame_place, frame = place, chunk.find("frames/frame")
+    if len(chunk.findall("frames/frame")) > 1:
+        notes.append(f"the chunk has {len(chunk.findall('frames/frame'))} frames (a 4D sequence): the first is read")
     if frame is not None and frame.get("path"):       # .psx: the frame is an archive of its own
         frame_place = place.next_archive(frame.get("path"))
         frame = frame_place.document()
