@@ -18,9 +18,8 @@ import os
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.rotation import angles_from_matrix
+from ..geometry.rotation import angles_from_matrix, rodrigues
 from ..problem.tables import Table
-from .opensfm import rodrigues
 
 MAX_FILE = 4 * 1024 ** 3
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..geometry.rotation import pose_of_world_to_camera, quaternion_matrix
 from ..problem.tables import Table
 from .georeference import ModelImport, place_block
 
@@ -45,7 +46,6 @@ MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL", 4), 
 BY_NAME = {name: (mid, n) for mid, (name, n) in MODELS.items()}
 TAKEN = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV")
 MAX_FILE = 4 * 1024 ** 3
-PHOTO_CV = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass
@@ -60,17 +60,6 @@ class ColmapModel:
     obs_xy: np.ndarray
     kind: str
     folder: str = ""
-
-
-def quaternion_matrix(q):
-    """R of unit quaternions q (n, 4) = (w, x, y, z), Hamilton convention as COLMAP's qvec2rotmat:
-    R = [[1-2(y²+z²), 2(xy-wz), 2(xz+wy)], [2(xy+wz), 1-2(x²+z²), 2(yz-wx)], [2(xz-wy), 2(yz+wx), 1-2(x²+y²)]]."""
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
 def read_colmap(folder):
@@ -284,10 +273,8 @@ def colmap_block(model, pixel_size=0.001, image_sigma=1.0):
                        f"cameras.{model.kind}, camera {c}") for c in ids]
     cameras = Table("CAMERAS", {"camera_id": np.array([str(c) for c in ids]),
                                 **{k: np.array([r[k] for r in rows]) for k in rows[0]}})
-    rot = np.array([im[3] for im in model.images]).reshape(-1, 3, 3)
-    t = np.array([im[4] for im in model.images]).reshape(-1, 3)
-    centres = -np.einsum("nji,nj->ni", rot, t)
-    axes = np.swapaxes(rot, 1, 2) @ PHOTO_CV
+    centres, axes = pose_of_world_to_camera(np.array([im[3] for im in model.images]).reshape(-1, 3, 3),
+                                            np.array([im[4] for im in model.images]).reshape(-1, 3))
     names = np.array([im[1] for im in model.images], dtype=object)
     cams = np.array([str(im[2]) for im in model.images], dtype=object)
     notes = []

@@ -17,12 +17,10 @@ counterpart there and is refused by name rather than approximated.
 import xml.etree.ElementTree as ET
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from ..geometry.rotation import angles_from_matrix, rotation_matrix
+from ..geometry.rotation import CV_TO_PHOTO, angles_from_matrix, matrix_quaternions, rotation_matrix
 
-PHOTO_CV = np.diag([1.0, -1.0, -1.0])
 FORWARD_ONLY = ("k1", "k2", "k3", "p1", "p2", "b1", "b2")
 
 
@@ -94,7 +92,7 @@ def _axes(frame, xyz, angles_deg):
     local = frame.to_frame(np.asarray(xyz, dtype=float))
     m_level = rotation_matrix(np.radians(np.asarray(angles_deg, dtype=float)))
     m_block = m_level @ frame.level_rotations(local)                      # block frame -> image
-    return local, np.swapaxes(m_block, 1, 2) @ PHOTO_CV
+    return local, np.swapaxes(m_block, 1, 2) @ CV_TO_PHOTO
 
 
 def metashape_cameras_xml(cams, photo_ids, photo_cams, frame, xyz, angles_deg, crs_wkt=None):
@@ -159,7 +157,7 @@ def colmap_text(cams, photo_ids, photo_cams, frame, xyz, angles_deg, origin_note
     local, axes = _axes(frame, xyz, angles_deg)
     r = np.swapaxes(axes, 1, 2)                                      # world -> camera
     t = -np.einsum("nij,nj->ni", r, local)
-    q = _quaternions(r)
+    q = matrix_quaternions(r)
     img = ["# Image list with two lines of data per image:",
            "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME", "#   POINTS2D[] as (X, Y, POINT3D_ID)"]
     if origin_note:
@@ -171,10 +169,3 @@ def colmap_text(cams, photo_ids, photo_cams, frame, xyz, angles_deg, origin_note
         img.append("")
     points = "# 3D point list with one line of data per point:\n#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[]\n"
     return "\n".join(cam_lines) + "\n", "\n".join(img) + "\n", points
-
-
-def _quaternions(r):
-    """Unit quaternions (w, x, y, z), w >= 0 (COLMAP's qvec, Hamilton) of rotations r (n, 3, 3)."""
-    q = Rotation.from_matrix(r).as_quat()                    # scalar last
-    q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)
-    return q * np.where(q[:, :1] < 0, -1.0, 1.0)

@@ -53,14 +53,13 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry.frames import GeodeticFrame
-from ..geometry.rotation import angles_from_matrix
+from ..geometry.rotation import CV_TO_PHOTO, angles_from_matrix
 from ..problem.tables import Table
 from .ply import read_vertices
 
 MAX_XML = 256 * 1024 ** 2          # bytes of one doc.xml
 MAX_PLY = 2 * 1024 ** 3            # bytes of one PLY member
 MARKER_PIXELS, TIE_PIXELS, MARKER_METRES, CAMERA_METRES = 0.5, 1.0, 0.005, 10.0   # Metashape's defaults
-PHOTO_CV = np.diag([1.0, -1.0, -1.0])  # computer-vision camera axes (y down, +z ahead) -> photogrammetric
 CALIBRATIONS = ("adjusted", "initial")
 
 
@@ -412,7 +411,7 @@ def _tables(chunk, frame, place, sensors, photos, transform, crs, settings, wher
     axes = rot @ axes_chunk                                  # camera (CV) axes in the reference frame
     if crs is not None:
         centres, axes = _to_crs(centres, axes, crs)
-    m = PHOTO_CV @ np.swapaxes(axes, 1, 2)                   # object -> photogrammetric image axes
+    m = CV_TO_PHOTO @ np.swapaxes(axes, 1, 2)                # object -> photogrammetric image axes
     angles = np.degrees(angles_from_matrix(m))
     photos_table = Table("PHOTOS", {
         "photo_id": np.array([p[1] for p in photos]), "camera_id": np.array([cam_of[p[2]] for p in photos]),

@@ -37,27 +37,14 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry.frames import GeodeticFrame
+from ..geometry.rotation import pose_of_world_to_camera, rodrigues
 from ..geometry.similarity import Similarity
 from ..problem.tables import Table
 from .georeference import ModelImport, Placement, place_block, place_photos
 
 MAX_JSON = 1024 ** 3
 MAX_TRACKS = 4 * 1024 ** 3
-PHOTO_CV = np.diag([1.0, -1.0, -1.0])
 TAKEN = ("perspective", "simple_radial", "radial", "brown")
-
-
-def rodrigues(v):
-    """R (n, 3, 3) of axis-angle vectors v (n, 3): R = I + sin(a) K + (1 - cos(a)) K², K the
-    cross-product matrix of the unit axis, a = |v| (Rodrigues' formula)."""
-    v = np.asarray(v, dtype=float).reshape(-1, 3)
-    a = np.linalg.norm(v, axis=1)
-    k = v / np.where(a > 0, a, 1.0)[:, None]
-    kx = np.zeros((len(v), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx -= np.swapaxes(kx, 1, 2)
-    s, c = np.sin(a)[:, None, None], np.cos(a)[:, None, None]
-    return np.eye(3)[None] + s * kx + (1 - c) * (kx @ kx)
 
 
 def _load_json(path, name):
@@ -245,9 +232,7 @@ def import_opensfm(path, gcp_list=None, pixel_size=0.001, image_sigma=1.0, gcp_s
         rot.append(r)
         trans.append(t)
         cams.append(shot["camera"])
-    world_to_cam = rodrigues(np.array(rot))
-    centres = -np.einsum("nji,nj->ni", world_to_cam, np.array(trans))
-    axes = np.swapaxes(world_to_cam, 1, 2) @ PHOTO_CV
+    centres, axes = pose_of_world_to_camera(rodrigues(np.array(rot)), np.array(trans))
     cams = np.array(cams, dtype=object)
     folder = os.path.dirname(os.path.abspath(path))
     tracks_path = os.path.join(folder, "tracks.csv")

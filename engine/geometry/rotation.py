@@ -1,7 +1,9 @@
 """Rotation matrices of the omega-phi-kappa photogrammetric convention (Wolf/Dewitt).
 
 M = R_kappa R_phi R_omega rotates object-space vectors into the image system; omega is about
-X, phi about Y, kappa about Z. All functions are vectorized over a leading axis.
+X, phi about Y, kappa about Z. Also the conversions of the computer-vision poses other tools
+write (quaternions, axis-angle vectors, world-to-camera poses), once for every importer and
+export. All functions are vectorized over a leading axis.
 """
 import numpy as np
 
@@ -84,3 +86,49 @@ def angles_from_matrix(m):
     omega = np.arctan2(-m[:, 2, 1], m[:, 2, 2])
     kappa = np.arctan2(-m[:, 1, 0], m[:, 0, 0])
     return np.stack([omega, phi, kappa], axis=-1)
+
+
+# The computer-vision camera (x right, y down, looking along +z; COLMAP, OpenSfM, Metashape) and
+# the photogrammetric one (x right, y up, looking along -z) differ by this axis flip, its own inverse.
+CV_TO_PHOTO = np.diag([1.0, -1.0, -1.0])
+
+
+def quaternion_matrix(q):
+    """R (n, 3, 3) of quaternions q (n, 4) = (w, x, y, z), normalized, Hamilton convention (COLMAP's
+    qvec2rotmat): R = [[1-2(y²+z²), 2(xy-wz), 2(xz+wy)], [2(xy+wz), 1-2(x²+z²), 2(yz-wx)],
+    [2(xz-wy), 2(yz+wx), 1-2(x²+y²)]]."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def matrix_quaternions(r):
+    """Unit quaternions (n, 4) = (w, x, y, z), w >= 0, of rotations r (n, 3, 3): the inverse of
+    :func:`quaternion_matrix` (scipy's Rotation, whose quaternions are scalar-last)."""
+    from scipy.spatial.transform import Rotation
+    q = Rotation.from_matrix(r).as_quat()
+    q = np.concatenate([q[:, 3:], q[:, :3]], axis=1)
+    return q * np.where(q[:, :1] < 0, -1.0, 1.0)
+
+
+def rodrigues(v):
+    """R (n, 3, 3) of axis-angle vectors v (n, 3) (Rodrigues' formula): R = I + sin(a) K +
+    (1 - cos(a)) K², K the cross-product matrix of the unit axis, a = |v|."""
+    v = np.asarray(v, dtype=float).reshape(-1, 3)
+    a = np.linalg.norm(v, axis=1)
+    k = v / np.where(a > 0, a, 1.0)[:, None]
+    kx = np.zeros((len(v), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx -= np.swapaxes(kx, 1, 2)
+    s, c = np.sin(a)[:, None, None], np.cos(a)[:, None, None]
+    return np.eye(3)[None] + s * kx + (1 - c) * (kx @ kx)
+
+
+def pose_of_world_to_camera(r, t):
+    """(centres (n, 3), photogrammetric camera axes (n, 3, 3): columns x, y, z in the world) of
+    computer-vision poses X_cam = R X + t (R (n, 3, 3), t (n, 3)): C = -R't, axes R' CV_TO_PHOTO."""
+    r, t = np.asarray(r, dtype=float), np.asarray(t, dtype=float)
+    return -np.einsum("nji,nj->ni", r, t), np.swapaxes(r, 1, 2) @ CV_TO_PHOTO

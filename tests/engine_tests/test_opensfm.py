@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from engine.errors import InputError
-from engine.files.opensfm import camera_row, import_opensfm, rodrigues
+from engine.files.opensfm import camera_row, import_opensfm
+from engine.geometry.rotation import rodrigues
 from engine.problem.build import build_problem
 from engine.solve.solver import adjust
 from opensfm_writer import write_reconstruction
