@@ -121,8 +121,8 @@ def metashape_cameras_xml(cams, photo_ids, photo_cams, frame, xyz, angles_deg, c
             ET.SubElement(cal, key).text = repr(float(value))
     cameras = ET.SubElement(chunk, "cameras")
     local, axes = _axes(frame, xyz, angles_deg)
-    pos = local @ frame.rotation + frame.origin_ecef if crs_wkt else local
-    axes_out = np.swapaxes(frame.rotation, 0, 1) @ axes if crs_wkt else axes
+    rot, origin = frame.cartesian()          # Earth-centred for a CRS, the input system for a local frame
+    pos, axes_out = local @ rot.T + origin, rot @ axes
     for j, pid in enumerate(photo_ids):
         if str(photo_cams[j]) not in index:
             raise InputError("PHOTOS", f"photo {pid!r} names camera {photo_cams[j]!r}, which CAMERAS does not have")
