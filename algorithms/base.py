@@ -177,6 +177,16 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         return source.sourceCrs() if source is not None else QgsCoordinateReferenceSystem()
 
 
+class ExchangeAlgorithm(SeqAdjustAlgorithm):
+    """An importer or exporter of other tools' projects: the toolbox group they share."""
+
+    def group(self):
+        return self.tr("Import and export")
+
+    def groupId(self):  # noqa: N802
+        return "exchange"
+
+
 def field_param(parent, key):
     """Name of the field parameter of ``key`` in source ``parent``, e.g. PHOTOS_FIELD_photo_id."""
     return f"{parent}_FIELD_{key}"

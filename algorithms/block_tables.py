@@ -1,10 +1,11 @@
 """The block's input tables as the Processing algorithms write them, so that Bundle block
-adjustment reads them as they are: their fields, and one writer for a table."""
+adjustment reads them as they are: their fields, one writer for a table, and the outputs every
+importer of a project shares (the four tables, the placement of a model)."""
 import numpy as np
-from qgis.core import QgsCoordinateReferenceSystem
+from qgis.core import QgsCoordinateReferenceSystem, QgsProcessingParameterFeatureSink
 
 from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
-from ..layers.compat import WKB_NOGEOMETRY, WKB_POINTZ
+from ..layers.compat import SOURCE_POINT, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ
 from ..layers.features import make_fields, points_z, write_rows
 
 CAMERA_SPEC = [("camera_id", "str"), ("focal_mm", "float"), ("x0_mm", "float"), ("y0_mm", "float"),
@@ -69,3 +70,40 @@ def write_placement(alg, results, placement, feedback, what="references"):
                 [np.array(placement.ids, dtype=object), np.array(placement.kinds, dtype=object),
                  r[:, 0], r[:, 1], r[:, 2], placement.used], feedback)
     return rms
+
+
+def add_block_table_outputs(alg, control=None):
+    """The sinks of an importer: cameras, approximate photos, image measurements (pixels) and,
+    with ``control`` (its description), the control points."""
+    outputs = [("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR), ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
+               ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR)]
+    if control:
+        outputs.append(("OUTPUT_CONTROL", control, SOURCE_POINT))
+    for name, desc, kind in outputs:
+        alg.addParameter(QgsProcessingParameterFeatureSink(name, alg.tr(desc), kind))
+
+
+def write_block_tables(alg, results, tables, crs, feedback):
+    """The engine tables ``tables`` (cameras, photos, measurements, and control when the
+    algorithm has OUTPUT_CONTROL: empty where the project has none) to their sinks; the photos
+    with their GNSS fields when they have them, photos and control as points in ``crs``."""
+    def xyz(table):
+        return np.stack([table.columns[k] for k in "XYZ"], -1) if table.n else np.zeros((0, 3))
+
+    photos = tables["photos"]
+    photo_spec = PHOTO_SPEC + (GNSS_SPEC if photos.has("gnss_X") else [])
+    parts = [("OUTPUT_CAMERAS", CAMERA_SPEC, tables["cameras"], False), ("OUTPUT_PHOTOS", photo_spec, photos, True),
+             ("OUTPUT_MEASUREMENTS", MEAS_SPEC, tables["measurements"], False)]
+    if alg.parameterDefinition("OUTPUT_CONTROL") is not None:
+        parts.append(("OUTPUT_CONTROL", CONTROL_SPEC, tables.get("control"), True))
+    for k, (name, spec, table, points) in enumerate(parts):
+        n = 0 if table is None else table.n
+        columns = spec_columns(spec, {} if table is None else table.columns, n)
+        write_table(alg, results, name, spec, columns, feedback,
+                    (xyz(table) if table is not None else np.zeros((0, 3))) if points else None, crs)
+        feedback.setProgress(50 + 50 * (k + 1) / len(parts))
+
+
+def crs_text(crs):
+    """The CRS output of an importer: its authority id, its WKT, or '' for a local frame."""
+    return crs.authid() or (crs.toWkt() if crs.isValid() else "")

@@ -5,7 +5,7 @@ from qgis.core import (QgsProcessing, QgsProcessingException, QgsProcessingParam
 
 from ..engine.files.exports import colmap_text, grid_angles, metashape_cameras_xml, metashape_reference_csv, opk_csv
 from ..engine.geometry.frames import GeodeticFrame, LocalFrame
-from .base import SeqAdjustAlgorithm, engine_errors
+from .base import ExchangeAlgorithm, engine_errors
 from .block_tables import CAMERA_SPEC
 
 FORMATS = ["omega-phi-kappa CSV", "Metashape reference CSV", "Metashape cameras XML", "COLMAP text model"]
@@ -32,18 +32,12 @@ model lenses forward: a camera with the brown correction model, Ebner's or Grün
 refused by name rather than approximated. Nothing is written unless every output can be.</p>"""
 
 
-class ExportOrientationsAlgorithm(SeqAdjustAlgorithm):
+class ExportOrientationsAlgorithm(ExchangeAlgorithm):
     def name(self):
         return "exportorientations"
 
     def displayName(self):  # noqa: N802
         return self.tr("Export orientations")
-
-    def group(self):
-        return self.tr("Import and export")
-
-    def groupId(self):  # noqa: N802
-        return "exchange"
 
     def shortDescription(self):  # noqa: N802
         return self.tr("Writes adjusted photos and cameras as omega-phi-kappa CSV, for Metashape or COLMAP.")

@@ -1,14 +1,13 @@
 """seqadjust:importcolmap - a COLMAP sparse model to the block's tables, placed in the CRS."""
-import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessing, QgsProcessingOutputNumber,
                        QgsProcessingOutputString, QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterFeatureSource, QgsProcessingParameterFile,
                        QgsProcessingParameterNumber)
 
 from ..engine.files.colmap import import_colmap
-from ..layers.compat import NUMBER_DOUBLE, SOURCE_POINT, SOURCE_VECTOR
-from .base import SeqAdjustAlgorithm, engine_errors, warn
-from .block_tables import CAMERA_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_placement, write_table
+from ..layers.compat import NUMBER_DOUBLE, SOURCE_VECTOR
+from .base import ExchangeAlgorithm, engine_errors, warn
+from .block_tables import add_block_table_outputs, crs_text, write_block_tables, write_placement
 
 HELP = """<p>Reads a COLMAP sparse model (a folder with <code>cameras</code>, <code>images</code> and
 <code>points3D</code>, as <code>.bin</code> or <code>.txt</code>) into the tables that <i>Bundle block
@@ -32,18 +31,12 @@ coordinates keep COLMAP's origin at the top-left image corner: adjust with
 <b>MEASUREMENT_UNITS = px</b>, and with FRAME = local when the model was not placed in a CRS.</p>"""
 
 
-class ImportColmapAlgorithm(SeqAdjustAlgorithm):
+class ImportColmapAlgorithm(ExchangeAlgorithm):
     def name(self):
         return "importcolmap"
 
     def displayName(self):  # noqa: N802
         return self.tr("Import COLMAP model")
-
-    def group(self):
-        return self.tr("Import and export")
-
-    def groupId(self):  # noqa: N802
-        return "exchange"
 
     def shortDescription(self):  # noqa: N802
         return self.tr("Reads a COLMAP sparse model into cameras, photos and measurements, placed by references.")
@@ -69,10 +62,7 @@ class ImportColmapAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterNumber(
             "THRESHOLD", self.tr("Largest residual of a reference kept in the placement (m; 0: automatic)"),
             NUMBER_DOUBLE, defaultValue=0.0, minValue=0.0))
-        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
-                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
-                                 ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR)):
-            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        add_block_table_outputs(self)
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,
             createByDefault=True))
@@ -105,15 +95,8 @@ class ImportColmapAlgorithm(SeqAdjustAlgorithm):
         rms = write_placement(self, results, placement, feedback)
         for note in out.notes:
             warn(feedback, note)
-        write_table(self, results, "OUTPUT_CAMERAS", CAMERA_SPEC,
-                    spec_columns(CAMERA_SPEC, t["cameras"].columns, t["cameras"].n), feedback)
-        xyz = np.stack([t["photos"].columns[k] for k in "XYZ"], -1)
-        write_table(self, results, "OUTPUT_PHOTOS", PHOTO_SPEC, spec_columns(PHOTO_SPEC, t["photos"].columns, t["photos"].n),
-                    feedback, xyz, out_crs)
-        feedback.setProgress(70)
-        write_table(self, results, "OUTPUT_MEASUREMENTS", MEAS_SPEC,
-                    spec_columns(MEAS_SPEC, t["measurements"].columns, t["measurements"].n), feedback)
+        write_block_tables(self, results, t, out_crs, feedback)
         results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n, "PLACEMENT_RMS": rms,
-                        "CRS": out_crs.authid() or (out_crs.toWkt() if out_crs.isValid() else ""),
+                        "CRS": crs_text(out_crs),
                         "FRAME": "geodetic" if out.crs else "local", "NOTES": "; ".join(out.notes)})
         return results

@@ -1,13 +1,11 @@
 """seqadjust:importmetashape - an Agisoft Metashape / PhotoScan project to the block's tables."""
-import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
-                       QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink, QgsProcessingParameterFile,
+                       QgsProcessingParameterEnum, QgsProcessingParameterFile,
                        QgsProcessingParameterString)
 
 from ..engine.files.metashape import CALIBRATIONS, read_metashape
-from ..layers.compat import SOURCE_POINT, SOURCE_VECTOR
-from .base import SeqAdjustAlgorithm, engine_errors, warn
-from .block_tables import CAMERA_SPEC, CONTROL_SPEC, GNSS_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_table
+from .base import ExchangeAlgorithm, engine_errors, warn
+from .block_tables import add_block_table_outputs, crs_text, write_block_tables
 
 HELP = """<p>Reads one chunk of an Agisoft Metashape (or PhotoScan) project into the tables that
 <i>Bundle block adjustment</i> reads: cameras (one per sensor), approximate photos (the aligned
@@ -38,18 +36,12 @@ filtered from the cloud or seen in one camera only. Tie point ids are <code>t</c
 Metashape's track number.</p>"""
 
 
-class ImportMetashapeAlgorithm(SeqAdjustAlgorithm):
+class ImportMetashapeAlgorithm(ExchangeAlgorithm):
     def name(self):
         return "importmetashape"
 
     def displayName(self):  # noqa: N802
         return self.tr("Import Metashape project")
-
-    def group(self):
-        return self.tr("Import and export")
-
-    def groupId(self):  # noqa: N802
-        return "exchange"
 
     def shortDescription(self):  # noqa: N802
         return self.tr("Reads a Metashape / PhotoScan chunk into cameras, photos, measurements and control.")
@@ -65,11 +57,7 @@ class ImportMetashapeAlgorithm(SeqAdjustAlgorithm):
                                                        optional=True))
         self.addParameter(QgsProcessingParameterEnum("CALIBRATION", self.tr("Sensor calibration"),
                                                      options=list(CALIBRATIONS), defaultValue=0))
-        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
-                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
-                                 ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR),
-                                 ("OUTPUT_CONTROL", "Ground control and check points", SOURCE_POINT)):
-            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        add_block_table_outputs(self, control="Ground control and check points")
         for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"),
                            ("N_CONTROL", "Control and check points")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
@@ -95,19 +83,8 @@ class ImportMetashapeAlgorithm(SeqAdjustAlgorithm):
         for note in project.notes:
             warn(feedback, note)
         results = {}
-        cols = lambda table: table.columns  # noqa: E731
-        xyz = lambda table: np.stack([table.columns[k] for k in "XYZ"], -1)  # noqa: E731
-        write_table(self, results, "OUTPUT_CAMERAS", CAMERA_SPEC,
-                    spec_columns(CAMERA_SPEC, cols(t["cameras"]), t["cameras"].n), feedback)
-        photo_spec = PHOTO_SPEC + (GNSS_SPEC if t["photos"].has("gnss_X") else [])
-        write_table(self, results, "OUTPUT_PHOTOS", photo_spec, spec_columns(photo_spec, cols(t["photos"]), t["photos"].n),
-                    feedback, xyz(t["photos"]), crs)
-        feedback.setProgress(70)
-        write_table(self, results, "OUTPUT_MEASUREMENTS", MEAS_SPEC,
-                    spec_columns(MEAS_SPEC, cols(t["measurements"]), t["measurements"].n), feedback)
-        write_table(self, results, "OUTPUT_CONTROL", CONTROL_SPEC,
-                    spec_columns(CONTROL_SPEC, cols(t["control"]), t["control"].n), feedback, xyz(t["control"]), crs)
+        write_block_tables(self, results, t, crs, feedback)
         results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n,
-                        "N_CONTROL": t["control"].n, "CRS": crs.authid() or (project.crs or ""),
+                        "N_CONTROL": t["control"].n, "CRS": crs_text(crs),
                         "FRAME": frame, "NOTES": "; ".join(project.notes)})
         return results

@@ -1,15 +1,14 @@
 """seqadjust:importopensfm - an OpenDroneMap / OpenSfM reconstruction to the block's tables."""
 import os
 
-import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
                        QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink, QgsProcessingParameterFile,
                        QgsProcessingParameterNumber)
 
 from ..engine.files.opensfm import import_opensfm
-from ..layers.compat import NUMBER_DOUBLE, SOURCE_POINT, SOURCE_VECTOR
-from .base import SeqAdjustAlgorithm, engine_errors, warn
-from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_SPEC, spec_columns, write_placement, write_table
+from ..layers.compat import NUMBER_DOUBLE, SOURCE_VECTOR
+from .base import ExchangeAlgorithm, engine_errors, warn
+from .block_tables import add_block_table_outputs, crs_text, write_block_tables, write_placement
 
 HELP = """<p>Reads an OpenDroneMap / OpenSfM reconstruction (<code>reconstruction.json</code> with
 <code>tracks.csv</code> beside it, and <code>reference_lla.json</code> when the reconstruction was
@@ -30,18 +29,12 @@ Pixel positions have their origin at the top-left image corner (OpenSfM's GCP pi
 pixel's centre is 0, 0, are shifted by half a pixel): adjust with <b>MEASUREMENT_UNITS = px</b>.</p>"""
 
 
-class ImportOpenSfmAlgorithm(SeqAdjustAlgorithm):
+class ImportOpenSfmAlgorithm(ExchangeAlgorithm):
     def name(self):
         return "importopensfm"
 
     def displayName(self):  # noqa: N802
         return self.tr("Import OpenDroneMap / OpenSfM reconstruction")
-
-    def group(self):
-        return self.tr("Import and export")
-
-    def groupId(self):  # noqa: N802
-        return "exchange"
 
     def shortDescription(self):  # noqa: N802
         return self.tr("Reads an OpenSfM reconstruction and its GCP list into the block's tables.")
@@ -65,11 +58,7 @@ class ImportOpenSfmAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterNumber(
             "THRESHOLD", self.tr("Largest residual of a GCP kept in the placement (m; 0: automatic)"),
             NUMBER_DOUBLE, defaultValue=0.0, minValue=0.0))
-        for name, desc, kind in (("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR),
-                                 ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
-                                 ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR),
-                                 ("OUTPUT_CONTROL", "Ground control (the GCPs)", SOURCE_POINT)):
-            self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind))
+        add_block_table_outputs(self, control="Ground control (the GCPs)")
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,
             createByDefault=False))
@@ -101,17 +90,9 @@ class ImportOpenSfmAlgorithm(SeqAdjustAlgorithm):
         write_placement(self, results, placement, feedback, "GCPs")
         for note in out.notes:
             warn(feedback, note)
-        for name, spec, key in (("OUTPUT_CAMERAS", CAMERA_SPEC, "cameras"), ("OUTPUT_PHOTOS", PHOTO_SPEC, "photos"),
-                                ("OUTPUT_MEASUREMENTS", MEAS_SPEC, "measurements"), ("OUTPUT_CONTROL", CONTROL_SPEC, "control")):
-            table = t.get(key)
-            n = 0 if table is None else table.n
-            columns = spec_columns(spec, {} if table is None else table.columns, n)
-            xyz = None
-            if key in ("photos", "control"):
-                xyz = np.stack([table.columns[k] for k in "XYZ"], -1) if n else np.zeros((0, 3))
-            write_table(self, results, name, spec, columns, feedback, xyz, out_crs)
+        write_block_tables(self, results, t, out_crs, feedback)
         results.update({"N_PHOTOS": t["photos"].n, "N_MEASUREMENTS": t["measurements"].n,
                         "N_CONTROL": t["control"].n if "control" in t else 0,
-                        "CRS": out_crs.authid() or (out_crs.toWkt() if out_crs.isValid() else ""),
+                        "CRS": crs_text(out_crs),
                         "FRAME": "geodetic" if out.crs else "local", "NOTES": "; ".join(out.notes)})
         return results
