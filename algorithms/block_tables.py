@@ -2,7 +2,8 @@
 adjustment reads them as they are: their fields, one writer for a table, and the outputs every
 importer of a project shares (the four tables, the placement of a model)."""
 import numpy as np
-from qgis.core import QgsCoordinateReferenceSystem, QgsProcessingParameterFeatureSink
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
+                       QgsProcessingParameterFeatureSink)
 
 from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
 from ..layers.compat import SOURCE_POINT, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ
@@ -74,13 +75,21 @@ def write_placement(alg, results, placement, feedback, what="references"):
 
 def add_block_table_outputs(alg, control=None):
     """The sinks of an importer: cameras, approximate photos, image measurements (pixels) and,
-    with ``control`` (its description), the control points."""
+    with ``control`` (its description), the control points; and its outputs N_PHOTOS,
+    N_MEASUREMENTS (N_CONTROL), CRS, FRAME and NOTES."""
     outputs = [("OUTPUT_CAMERAS", "Cameras", SOURCE_VECTOR), ("OUTPUT_PHOTOS", "Photos (approximate)", SOURCE_POINT),
                ("OUTPUT_MEASUREMENTS", "Image measurements (px)", SOURCE_VECTOR)]
+    numbers = [("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements")]
     if control:
         outputs.append(("OUTPUT_CONTROL", control, SOURCE_POINT))
+        numbers.append(("N_CONTROL", "Control points"))
     for name, desc, kind in outputs:
         alg.addParameter(QgsProcessingParameterFeatureSink(name, alg.tr(desc), kind))
+    for name, desc in numbers:
+        alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
+    for name, desc in (("CRS", "CRS of the photos (empty: a local frame)"),
+                       ("FRAME", "Frame to adjust in (geodetic or local)"), ("NOTES", "What was left out")):
+        alg.addOutput(QgsProcessingOutputString(name, alg.tr(desc)))
 
 
 def write_block_tables(alg, results, tables, crs, feedback):

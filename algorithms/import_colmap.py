@@ -1,6 +1,6 @@
 """seqadjust:importcolmap - a COLMAP sparse model to the block's tables, placed in the CRS."""
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessing, QgsProcessingOutputNumber,
-                       QgsProcessingOutputString, QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink,
+                       QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterFeatureSource, QgsProcessingParameterFile,
                        QgsProcessingParameterNumber)
 
@@ -66,12 +66,7 @@ class ImportColmapAlgorithm(ExchangeAlgorithm):
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,
             createByDefault=True))
-        for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"),
-                           ("PLACEMENT_RMS", "RMS of the references kept (m)")):
-            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
-        self.addOutput(QgsProcessingOutputString("CRS", self.tr("CRS of the photos (empty: a local frame)")))
-        self.addOutput(QgsProcessingOutputString("FRAME", self.tr("Frame to adjust in (geodetic or local)")))
-        self.addOutput(QgsProcessingOutputString("NOTES", self.tr("What was left out")))
+        self.addOutput(QgsProcessingOutputNumber("PLACEMENT_RMS", self.tr("RMS of the references kept (m)")))
 
     def process(self, parameters, context, feedback):
         folder = self.parameterAsFile(parameters, "INPUT", context)

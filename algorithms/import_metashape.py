@@ -1,6 +1,5 @@
 """seqadjust:importmetashape - an Agisoft Metashape / PhotoScan project to the block's tables."""
-from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
-                       QgsProcessingParameterEnum, QgsProcessingParameterFile,
+from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingParameterEnum, QgsProcessingParameterFile,
                        QgsProcessingParameterString)
 
 from ..engine.files.metashape import CALIBRATIONS, read_metashape
@@ -58,12 +57,6 @@ class ImportMetashapeAlgorithm(ExchangeAlgorithm):
         self.addParameter(QgsProcessingParameterEnum("CALIBRATION", self.tr("Sensor calibration"),
                                                      options=list(CALIBRATIONS), defaultValue=0))
         add_block_table_outputs(self, control="Ground control and check points")
-        for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"),
-                           ("N_CONTROL", "Control and check points")):
-            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
-        self.addOutput(QgsProcessingOutputString("CRS", self.tr("CRS of the chunk (empty: a local frame)")))
-        self.addOutput(QgsProcessingOutputString("FRAME", self.tr("Frame to adjust in (geodetic or local)")))
-        self.addOutput(QgsProcessingOutputString("NOTES", self.tr("What was left out")))
 
     def process(self, parameters, context, feedback):
         path = self.parameterAsFile(parameters, "INPUT", context)

@@ -1,7 +1,7 @@
 """seqadjust:importopensfm - an OpenDroneMap / OpenSfM reconstruction to the block's tables."""
 import os
 
-from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber, QgsProcessingOutputString,
+from qgis.core import (QgsCoordinateReferenceSystem,
                        QgsProcessingParameterCrs, QgsProcessingParameterFeatureSink, QgsProcessingParameterFile,
                        QgsProcessingParameterNumber)
 
@@ -62,11 +62,6 @@ class ImportOpenSfmAlgorithm(ExchangeAlgorithm):
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,
             createByDefault=False))
-        for name, desc in (("N_PHOTOS", "Photos"), ("N_MEASUREMENTS", "Image measurements"), ("N_CONTROL", "GCPs")):
-            self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
-        self.addOutput(QgsProcessingOutputString("CRS", self.tr("CRS of the photos (empty: a local frame)")))
-        self.addOutput(QgsProcessingOutputString("FRAME", self.tr("Frame to adjust in (geodetic or local)")))
-        self.addOutput(QgsProcessingOutputString("NOTES", self.tr("What was left out")))
 
     def process(self, parameters, context, feedback):
         path = self.parameterAsFile(parameters, "INPUT", context)
