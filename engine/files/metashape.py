@@ -358,7 +358,7 @@ def _cameras(chunk, sensors, where, notes):
     for c in chunk.findall("cameras/camera"):
         cid, label = c.get("id"), c.get("label") or f"camera {c.get('id')}"
         here = f"{where} <camera id={cid}>"
-        if c.get("enabled", "true").lower() in ("false", "0") or c.find("transform") is None:
+        if not _enabled(c) or c.find("transform") is None:
             skipped.append(label)
             continue
         if c.get("sensor_id") not in sensors:
@@ -377,19 +377,29 @@ def _cameras(chunk, sensors, where, notes):
     return out
 
 
+def _enabled(element):
+    """Metashape's check box of an element: ``enabled`` true/1 (the default) or false/0."""
+    return element.get("enabled", "true").lower() not in ("false", "0")
+
+
+def _reference_sigmas(ref, where):
+    """(sxy, sz) of a reference (a marker's or a camera's): sxy, else the larger of sx and sy,
+    else sxyz; sz, else sxyz; None where it gives none."""
+    def first(*keys):
+        key = next((k for k in keys if ref.get(k) is not None), None)
+        return None if key is None else _number(ref, key, where)
+    sxy = first("sxy")
+    if sxy is None and ref.get("sx") is not None:
+        sxy = max(first("sx"), first("sy", "sx"))
+    return (first("sxyz") if sxy is None else sxy), first("sz", "sxyz")
+
+
 def _camera_reference(ref, where):
     """(x, y, z, sxy or None, sz or None, enabled) of a camera's reference position (GNSS), or
     None without one."""
-    if ref is None or ref.get("x") is None or ref.get("y") is None or ref.get("z") is None:
+    if ref is None or any(ref.get(k) is None for k in "xyz"):
         return None
-    xyz = [_number(ref, k, where) for k in "xyz"]
-    sxy = ref.get("sxy") or ref.get("sx") or ref.get("sxyz")
-    sz = ref.get("sz") or ref.get("sxyz")
-    sxy = _number(ref, "sxy" if ref.get("sxy") else "sx" if ref.get("sx") else "sxyz", where) if sxy else None
-    if sxy is not None and ref.get("sy") and not ref.get("sxy"):
-        sxy = max(sxy, _number(ref, "sy", where))
-    sz = _number(ref, "sz" if ref.get("sz") else "sxyz", where) if sz else None
-    return (*xyz, sxy, sz, ref.get("enabled", "true").lower() not in ("false", "0"))
+    return (*[_number(ref, k, where) for k in "xyz"], *_reference_sigmas(ref, where), _enabled(ref))
 
 
 def _tables(chunk, frame, place, sensors, photos, transform, crs, settings, where, notes):
@@ -463,15 +473,11 @@ def _markers(chunk, frame, photo_of, sigma_m, sigma_px, where, notes):
             continue
         here = f"{where} <marker id={mid}> <reference>"
         ids.append(label)
-        kind.append("full" if ref.get("enabled", "true").lower() not in ("false", "0") else "check")
+        kind.append("full" if _enabled(ref) else "check")
         xyz.append([_number(ref, k, here) for k in "xyz"])
-        if ref.get("sxy") is not None:
-            sxy.append(_number(ref, "sxy", here))
-        elif ref.get("sx") is not None:
-            sxy.append(max(_number(ref, "sx", here), _number(ref, "sy", here, _number(ref, "sx", here))))
-        else:
-            sxy.append(sigma_m)
-        sz.append(_number(ref, "sz", here, sigma_m))
+        s_xy, s_z = _reference_sigmas(ref, here)
+        sxy.append(sigma_m if s_xy is None else s_xy)
+        sz.append(sigma_m if s_z is None else s_z)
     if len(set(labels.values())) < len(labels):
         raise InputError(where, "two markers share a label: point ids must be unique", field="label")
     xyz = np.array(xyz, dtype=float).reshape(-1, 3)
