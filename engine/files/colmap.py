@@ -30,6 +30,7 @@ bounded by the file's size before anything is allocated, and a refusal names the
 line (text) or record (binary).
 """
 import os
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,9 +88,8 @@ def read_colmap(folder):
         if cid not in cameras:
             raise InputError(f"images.{kind}", f"image {iid} ({iname}) names camera {cid}, which cameras.{kind} "
                              "does not have")
-    names = [im[1] for im in images]
-    if len(set(names)) < len(names):
-        dup = next(n for n in names if names.count(n) > 1)
+    dup = next((n for n, c in Counter(im[1] for im in images).items() if c > 1), None)
+    if dup is not None:
         raise InputError(f"images.{kind}", f"two images are named {dup!r}: photo ids must be unique")
     return ColmapModel(cameras, images, obs[0], obs[1], obs[2], kind, folder)
 

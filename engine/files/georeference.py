@@ -61,8 +61,9 @@ def control_in_model(cameras, photo_camera, centres, axes, ray_photo, ray_xy_px,
     cam = photo_camera[ray_photo]
     x, y = pixels_to_mm(ray_xy_px[:, 0], ray_xy_px[:, 1], c["width_px"][cam], c["height_px"][cam],
                         c["pixel_size_mm"][cam])
-    coeff = np.stack([lens_coefficients([c[k][i] for k in LENS]) for i in cam]) if len(cam) else np.zeros((0, 64))
-    model = np.array([MODELS[str(c["distortion_model"][i])] for i in cam], dtype=int)
+    per_camera = np.stack([lens_coefficients([c[k][i] for k in LENS]) for i in range(cameras.n)])
+    coeff = per_camera[cam]
+    model = np.array([MODELS[str(m)] for m in c["distortion_model"]], dtype=int)[cam]
     focal, x0, y0 = c["focal_mm"][cam], c["x0_mm"][cam], c["y0_mm"][cam]
     xy = distortion_free(np.stack([x, y], -1), model, focal, x0, y0, coeff)
     d = ray_directions(np.swapaxes(axes[ray_photo], 1, 2), xy, focal, x0, y0)
