@@ -20,6 +20,14 @@ def grid_rotation(gamma):
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
+def grid_to_crs(frame, local):
+    """(m, 2, 2): grid-axis metres (east and north along the grid) -> CRS units at each
+    position, the projection's Jacobian times the level-to-grid rotation transposed; and the
+    convergence (m,) it was made with."""
+    jac, gamma = frame.grid_axes(local)
+    return jac @ np.swapaxes(grid_rotation(gamma), 1, 2), gamma
+
+
 def ellipse_axes(cov2):
     """1-sigma semi-axes a >= b and the major axis azimuth (rad, from north, in [0, pi)) of
     (n, 2, 2) covariances in (east, north): eigen-decomposition of the symmetric 2x2."""
@@ -61,7 +69,7 @@ def precision_rows(frame, ids, kind, points, cov_level, n_obs):
     rows, for points that took no part, stay NaN)."""
     with np.errstate(invalid="ignore"):
         xyz = frame.from_frame(points)
-        gamma = frame.grid_convergence(points)
+        _, gamma = frame.grid_axes(points)
     rot = np.zeros((len(points), 3, 3))
     rot[:, :2, :2] = grid_rotation(gamma)
     rot[:, 2, 2] = 1.0
@@ -87,11 +95,13 @@ def point_rows(problem, result):
     return rows
 
 
-def ellipse_rings(frame, points, rows, confidence, scale, vertices=48):
+def ellipse_rings(frame, points, rows, confidence, scale, vertices=32):
     """Closed rings (m, vertices + 1, 2) in CRS coordinates: the confidence ellipse of every
     point, enlarged ``scale`` times, drawn in the point's level frame and mapped to the CRS
     through the projection's Jacobian at the point (exact to the second-order term d^2 / R,
-    under a millimetre for ellipses drawn tens of metres wide)."""
+    under a millimetre for ellipses drawn tens of metres wide). 32 sides by default: the
+    polygon departs from the ellipse by at most 1 - cos(pi / 32), half a percent of the semi-axis
+    (a quarter pixel on an ellipse drawn 100 pixels wide), at two thirds of the bytes of 48."""
     k = confidence_scale(confidence) * scale
     t = np.linspace(0, 2 * np.pi, vertices + 1)
     a, b, az = rows.ellipse[:, 0], rows.ellipse[:, 1], np.radians(rows.ellipse[:, 2])
@@ -100,9 +110,7 @@ def ellipse_rings(frame, points, rows, confidence, scale, vertices=48):
     minor = np.stack([np.cos(az), -np.sin(az)], -1)
     off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
                + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
-    gamma = frame.grid_convergence(points)
-    # grid-axis metres -> level metres -> CRS units
-    to_crs = frame.grid_jacobian(points) @ np.swapaxes(grid_rotation(gamma), 1, 2)
+    to_crs, _ = grid_to_crs(frame, points)
     return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(to_crs, 1, 2))
 
 
@@ -234,36 +242,34 @@ def residual_vectors(problem, result, scale=0.0):
     v_img[:, :2] = -result.ray_residual                                        # adjusted - observed
     # mm in the image x (depth in m / principal distance in mm) = metres on the ground
     ground = np.einsum("kji,kj->ki", m_tot[j], v_img) * (np.abs(d[:, 2]) / focal)[:, None]
+    # the frame's conversions once per point (pyproj's transforms are most of the time), then per ray
     with np.errstate(invalid="ignore"):
-        start = fr.from_frame(st.points[p])
-        extent = float(np.nanmax(np.ptp(fr.from_frame(st.points[np.isfinite(st.points).all(axis=1)])[:, :2],
-                                        axis=0))) if len(st.points) > 1 else 1.0
-    with np.errstate(invalid="ignore"):
-        level = fr.level_rotations(st.points[p])
-    en = np.einsum("kij,kj->ki", level, ground)[:, :2]                          # east, north (m)
+        xy_points = fr.from_frame(st.points)[:, :2]
+        level = fr.level_rotations(st.points)
+        to_crs_points, _ = grid_to_crs(fr, st.points)
+    live = np.isfinite(xy_points).all(axis=1)
+    extent = float(np.max(np.ptp(xy_points[live], axis=0))) if live.sum() > 1 else 1.0
+    start = xy_points[p]
+    en = np.einsum("kij,kj->ki", level[p], ground)[:, :2]                       # east, north (m)
     if scale <= 0:
         med = float(np.nanmedian(np.linalg.norm(en, axis=1))) if len(en) else 0.0
         raw = extent / 200.0 / med if med > 0 else 1.0
         e = np.floor(np.log10(raw))
         scale = float(next((m * 10 ** e for m in (1, 2, 5, 10) if m * 10 ** e >= raw), raw))
-    with np.errstate(invalid="ignore"):     # points that took no part: NaN lines
-        gamma = fr.grid_convergence(st.points[p])
-        to_crs = fr.grid_jacobian(st.points[p]) @ np.swapaxes(grid_rotation(gamma), 1, 2)
-    image = np.stack([start[:, :2], start[:, :2] + np.einsum("kij,kj->ki", to_crs, en * scale)], axis=1)
+    # points that took no part: NaN lines
+    image = np.stack([start, start + np.einsum("kij,kj->ki", to_crs_points[p], en * scale)], axis=1)
     c_start = ctrl.input_xyz[:, :2]
     cv = -result.control_residual[:, :2] * ctrl.components()[:, :2]    # constrained components only
-    cg = fr.grid_convergence(ctrl.xyz)
-    c_crs = fr.grid_jacobian(ctrl.xyz) @ np.swapaxes(grid_rotation(cg), 1, 2)
+    c_crs, _ = grid_to_crs(fr, ctrl.xyz)
     control = np.stack([c_start, c_start + np.einsum("kij,kj->ki", c_crs, cv * scale)], axis=1)
     parts = [image, control]
     if geo is not None:
-        xy = fr.from_frame(st.points)[:, :2]
-        parts.append(np.stack([xy[geo.station], xy[geo.target]], axis=1))
+        parts.append(np.stack([xy_points[geo.station], xy_points[geo.target]], axis=1))
     if problem.gnss is not None:     # from the observed antenna along (vE, vN), enlarged as control
         g = problem.gnss
         gv = (-result.photo_residual["gnss"][:, :2] if result.photo_residual is not None
               else np.zeros((len(g.photo), 2)))
-        g_crs = fr.grid_jacobian(g.value) @ np.swapaxes(grid_rotation(fr.grid_convergence(g.value)), 1, 2)
+        g_crs, _ = grid_to_crs(fr, g.value)
         start_g = g.input_value[:, :2]
         parts.append(np.stack([start_g, start_g + np.einsum("kij,kj->ki", g_crs, gv * scale)], axis=1))
     if problem.imu is not None:      # attitudes have no line on the map

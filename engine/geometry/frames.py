@@ -60,6 +60,10 @@ class LocalFrame:
         """d(x, y)/d(east, north): the identity for an engineering system."""
         return np.broadcast_to(np.eye(2), (len(local), 2, 2)).copy()
 
+    def grid_axes(self, local):
+        """(grid Jacobian, grid convergence) at each position: the identity and zero here."""
+        return self.grid_jacobian(local), self.grid_convergence(local)
+
     def frame_turn_rates(self, local):
         """(m, 2, 3): how the level frame turns per metre moved east / north (zero here:
         parallel verticals)."""
@@ -183,8 +187,15 @@ class GeodeticFrame:
         from the grid bearing of the north axis: -atan2(dx/dn, dy/dn)."""
         if self.is_geographic:
             return np.zeros(len(np.atleast_2d(local)))
+        return self.grid_axes(local)[1]
+
+    def grid_axes(self, local):
+        """(grid Jacobian (m, 2, 2), meridian convergence (m,)) at each position from one
+        evaluation of the Jacobian (see grid_jacobian and grid_convergence)."""
         jac = self.grid_jacobian(local)
-        return -np.arctan2(jac[:, 0, 1], jac[:, 1, 1])
+        if self.is_geographic:
+            return jac, np.zeros(len(jac))
+        return jac, -np.arctan2(jac[:, 0, 1], jac[:, 1, 1])
 
     def frame_turn_rates(self, local):
         """(m, 2, 3): rotation vectors (rad per metre, in each point's own east-north-up axes)
