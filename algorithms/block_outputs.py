@@ -18,9 +18,8 @@ from ..engine.quality.workflow import QualityOptions, QualityOutcome
 from ..engine.files.output import CAMERA_ALPHA
 from ..layers.block_layers import (CAMERA_SPEC, CROSS_SPEC, RELATIVE_SPEC, SPECS, STATE_FILTER,
                                    block_output_columns, camera_columns)
-from ..layers.compat import (SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_LINESTRING,
-                             WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON)
-from ..layers.features import make_fields, polygons_from_rings, write_rows
+from ..layers.compat import SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR
+from ..layers.geometry import GeometryArray
 from .base import warn
 
 
@@ -89,24 +88,19 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         problem, result, confidence, scale, rows)
     state_path = alg.outputs.final("OUTPUT_STATE")
     results = {}
-    for n, (key, role, wkb, sink_crs) in enumerate((
-            ("OUTPUT_POINTS", "points", WKB_POINTZ, crs), ("OUTPUT_ELLIPSES", "ellipses", WKB_POLYGON, crs),
-            ("OUTPUT_PHOTOS", "photos", WKB_POINTZ, crs),
-            ("OUTPUT_RESIDUALS", "residuals", WKB_LINESTRING, crs))):
-        fields = make_fields(SPECS[role])
-        sink, dest = alg.outputs.sink(key, fields, wkb, sink_crs)
-        if sink is None:
+    for n, (key, role) in enumerate((("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
+                                     ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals"))):
+        columns, geometries = content[role]
+        dest = alg.outputs.write_layer(key, SPECS[role], columns, geometries, crs, feedback, role)
+        if dest is None:
             continue
         results[key] = dest
-        columns, geometries = content[role]
-        write_rows(sink, fields, columns, geometries, feedback, role)
         feedback.setProgress(82 + 4 * n)
         alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""})
-    fields = make_fields(CAMERA_SPEC)
-    sink, dest = alg.outputs.sink("OUTPUT_CAMERAS", fields, WKB_NOGEOMETRY, QgsCoordinateReferenceSystem())
-    if sink is not None:
+    dest = alg.outputs.write_layer("OUTPUT_CAMERAS", CAMERA_SPEC, camera_columns(problem, result, CAMERA_ALPHA),
+                                   None, QgsCoordinateReferenceSystem(), feedback, "cameras")
+    if dest is not None:
         results["OUTPUT_CAMERAS"] = dest
-        write_rows(sink, fields, camera_columns(problem, result, CAMERA_ALPHA), None, feedback, "cameras")
     report_path = alg.outputs.file("OUTPUT_REPORT")
     if report_path:
         settings = list(report_settings) + [("Ellipse enlargement", scale)]
@@ -129,13 +123,13 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
                                            confidence, scale, solve))
     if q.cross is not None:
         c = q.cross
-        sink, results["OUTPUT_CROSS_VALIDATION"] = alg.outputs.sink(
-            "OUTPUT_CROSS_VALIDATION", make_fields(CROSS_SPEC), WKB_NOGEOMETRY, QgsCoordinateReferenceSystem())
-        if sink is not None:
-            with np.errstate(invalid="ignore"):
-                z = np.nanmax(np.abs(c.d / c.sigma), axis=1)
-            write_rows(sink, make_fields(CROSS_SPEC), [c.ids, c.kind, *c.d.T, *c.sigma.T, z, c.status],
-                       None, feedback, "cross-validation")
+        with np.errstate(invalid="ignore"):
+            z = np.nanmax(np.abs(c.d / c.sigma), axis=1)
+        dest = alg.outputs.write_layer("OUTPUT_CROSS_VALIDATION", CROSS_SPEC,
+                                       [c.ids, c.kind, *c.d.T, *c.sigma.T, z, c.status], None,
+                                       QgsCoordinateReferenceSystem(), feedback, "cross-validation")
+        if dest is not None:
+            results["OUTPUT_CROSS_VALIDATION"] = dest
     results.update({"SIGMA0": result.sigma0, "DOF": result.dof,
                     "ITERATIONS": len(result.iterations), "ELLIPSE_SCALE_USED": scale})
     results["REJECTED"] = len(snooping.rejections) if snooping is not None else 0
@@ -219,8 +213,7 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     photos (at most engine.marginals.relative.MAX_PHOTO_PAIRS, the shortest)."""
     from ..engine.marginals.relative import neighbour_pairs, photo_pair_covariances, relative_covariances
     from ..engine.files.output import precision_rows
-    sink, dest = alg.outputs.sink("OUTPUT_RELATIVE_ELLIPSES", make_fields(RELATIVE_SPEC), WKB_POLYGON, crs)
-    if sink is None:
+    if not alg.outputs.wanted("OUTPUT_RELATIVE_ELLIPSES"):
         return {}
     g_pairs, g_cov = relative_covariances(problem, result)
     p_pairs, found = neighbour_pairs(problem, result)
@@ -243,8 +236,9 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     s_dist = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", ul, cov, ul), 0.0))
     rings = ellipse_rings(problem.frame, mid, rows, confidence, scale)
     n = len(pairs)
-    write_rows(sink, make_fields(RELATIVE_SPEC), [
+    dest = alg.outputs.write_layer("OUTPUT_RELATIVE_ELLIPSES", RELATIVE_SPEC, [
         problem.points.ids[pairs[:, 0]], problem.points.ids[pairs[:, 1]], relation, dist, *rows.ellipse.T, s_dist,
-        np.full(n, confidence), np.full(n, scale)], polygons_from_rings(rings), feedback, "relative ellipses")
+        np.full(n, confidence), np.full(n, scale)], GeometryArray("polygon", rings), crs, feedback,
+        "relative ellipses")
     feedback.pushInfo(alg.tr("{} relative error ellipses").format(n))
     return {"OUTPUT_RELATIVE_ELLIPSES": dest}

@@ -26,8 +26,9 @@ import tempfile
 from dataclasses import dataclass
 
 from .atomic_files import merge_geopackage_layers, move_with_sidecars
-from ..layers.compat import FLAG_OPTIONAL
-from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingException,
+from ..layers.compat import (FLAG_OPTIONAL, LAYER_HINT_VECTOR, WKB_LINESTRING, WKB_NOGEOMETRY, WKB_POINTZ,
+                             WKB_POLYGON)
+from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingContext, QgsProcessingException,
                        QgsProcessingFeatureSourceDefinition, QgsProcessingOutputLayerDefinition,
                        QgsProcessingUtils,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFeatureSource,
@@ -40,6 +41,7 @@ from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingException,
 PART_PREFIX = "seqadjust-part-"
 # formats that hold several layers: an output there is a layer, not the whole file
 CONTAINERS = (".gpkg", ".sqlite")
+_WKB = {"pointz": WKB_POINTZ, "polygon": WKB_POLYGON, "line": WKB_LINESTRING, None: WKB_NOGEOMETRY}
 FILE_IS_LAYER = (".shp", ".dbf", ".csv", ".tab", ".mif", ".xlsx", ".ods")
 
 
@@ -306,6 +308,61 @@ class OutputPlan:
         # as the caller drops it, before the next output opens the same GeoPackage
         out.written = dest
         return sink, dest
+
+    def write_layer(self, key, spec, columns, geometries, crs, feedback, what):
+        """Write output layer ``key`` (fields ``spec``, ``columns`` in its order, a
+        layers.geometry.GeometryArray or None for a table, QgsCoordinateReferenceSystem ``crs``);
+        returns its destination id, None when the output was not asked for. A layer of a
+        GeoPackage file is written in bulk (layers.geopackage) into this run's temporary file,
+        anything else through a QGIS feature sink."""
+        from ..layers.features import make_fields, write_rows
+        target = self._bulk_target(key)
+        if target is None:
+            fields = make_fields(spec)
+            wkb = _WKB[geometries.kind if geometries is not None else None]
+            sink, dest = self.sink(key, fields, wkb, crs)
+            if sink is None:
+                return None
+            write_rows(sink, fields, columns, geometries, feedback, what)
+            return dest
+        from ..layers.geopackage import GeoPackageWriteError, write_layer
+        path, layer = target
+        crs_text = (crs.authid() if crs.authid().upper().startswith("EPSG:") else crs.toWkt()) if crs.isValid() else ""
+        try:
+            write_layer(path, layer, spec, columns, geometries, crs_text, feedback.isCanceled)
+        except GeoPackageWriteError as exc:
+            raise QgsProcessingException(self.alg.tr("{}: {}").format(key, exc)) from None
+        if feedback.isCanceled():
+            raise QgsProcessingException(self.alg.tr("Cancelled while writing {}").format(what))
+        return self._bulk_written(key, f"{path}|layername={layer}")
+
+    def _bulk_target(self, key):
+        """(temporary GeoPackage, layer) for output ``key`` when it is a layer of a GeoPackage file
+        with no creation options or field mapping of its own; None: write it through a sink."""
+        out = self.outputs.get(key)
+        if out is None or not out.path or os.path.splitext(out.path)[1].lower() != ".gpkg":
+            return None
+        original = self.parameters.get(key)
+        if isinstance(original, QgsProcessingOutputLayerDefinition) and (
+                original.createOptions or original.useRemapping()):
+            return None
+        return out.temp, out.layer or os.path.splitext(os.path.basename(out.path))[0]
+
+    def _bulk_written(self, key, dest):
+        """Record a layer written in bulk as parameterAsSink records a sink: its destination id,
+        and the layer to load into the project on completion when the run was asked to."""
+        out = self.outputs[key]
+        out.written = dest
+        original = self.parameters.get(key)
+        if isinstance(original, QgsProcessingOutputLayerDefinition) and original.destinationProject is not None:
+            name = original.destinationName or self.alg.parameterDefinition(key).description()
+            self.context.addLayerToLoadOnCompletion(dest, QgsProcessingContext.LayerDetails(
+                name, original.destinationProject, key, LAYER_HINT_VECTOR))
+        return dest
+
+    def wanted(self, key):
+        """Whether output ``key`` was asked for."""
+        return key in self.outputs
 
     def file(self, key):
         """The path to write file output ``key`` to ('' when not asked for)."""

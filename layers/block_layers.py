@@ -6,7 +6,7 @@ import numpy as np
 from ..engine.files.output import (camera_rows, control_rows, ellipse_rings, geodetic_rows, photo_rows, point_rows,
                                    residual_rows, residual_vectors)
 from ..engine.problem.keys import control_keys_of, geodetic_keys_of
-from .features import lines_from_segments, points_z, polygons_from_rings
+from .geometry import GeometryArray
 
 POINT_SPEC = [("point_id", "str"), ("kind", "str"), ("X", "float"), ("Y", "float"), ("Z", "float"),
               ("sx", "float"), ("sy", "float"), ("sz", "float"), ("ellipse_a", "float"),
@@ -41,7 +41,7 @@ STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
 
 def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
-    """{role: (columns in the role's field order, geometries or None)} for "points",
+    """{role: (columns in the role's field order, a layers.geometry.GeometryArray)} for "points",
     "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows, residual line
     segments and their enlargement the report uses. Points that take no part in the
     adjustment (too few active observations) have no point and no ellipse; their measurements
@@ -57,13 +57,13 @@ def block_output_columns(problem, result, confidence, scale, stats=None, residua
     segments, r_scale = residual_vectors(problem, result, residual_scale)
     content = {
         "points": ([sub.ids, sub.kind, *sub.xyz.T, *sub.sigma.T, *sub.ellipse.T, sub.n_rays,
-                    *sub.check_diff.T], points_z(sub.xyz)),
+                    *sub.check_diff.T], GeometryArray("pointz", sub.xyz)),
         "ellipses": ([sub.ids, sub.kind, np.full(m, confidence), np.full(m, scale), *sub.ellipse.T],
-                     polygons_from_rings(rings)),
+                     GeometryArray("polygon", rings)),
         "photos": ([photos.ids, photos.camera, *photos.xyz.T, *photos.angles.T, *photos.sigma.T,
-                    photos.n_points, *photos.gnss_v.T, *photos.imu_v.T], points_z(photos.xyz)),
+                    photos.n_points, *photos.gnss_v.T, *photos.imu_v.T], GeometryArray("pointz", photos.xyz)),
         "residuals": (residual_columns(problem, result, residual_rows(problem, result), controls, stats),
-                      lines_from_segments(segments)),
+                      GeometryArray("line", segments)),
     }
     return content, (points, photos, controls, segments, r_scale)
 

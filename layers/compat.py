@@ -1,6 +1,6 @@
 """Enum values that exist in QGIS 3.22 and stay valid in later 3.x (never plain ints: 3.36+
 raise TypeError on them, 3.22 accepts them silently)."""
-from qgis.core import (Qgis, QgsFeatureRequest, QgsFeatureSink, QgsProcessing,
+from qgis.core import (Qgis, QgsFeatureRequest, QgsFeatureSink, QgsProcessing, QgsProcessingUtils,
                        QgsProcessingParameterDefinition, QgsProcessingParameterField,
                        QgsProcessingParameterNumber, QgsVectorDataProvider, QgsWkbTypes)
 
@@ -38,3 +38,4 @@ CAP_CHANGE_ATTRIBUTES = _pick("VectorProviderCapability.ChangeAttributeValues",
 CAP_CHANGE_GEOMETRIES = _pick("VectorProviderCapability.ChangeGeometries",
                               QgsVectorDataProvider.Capability.ChangeGeometries)
 CAP_ADD_FEATURES = _pick("VectorProviderCapability.AddFeatures", QgsVectorDataProvider.Capability.AddFeatures)
+LAYER_HINT_VECTOR = _pick("ProcessingLayerHint.Vector", getattr(getattr(QgsProcessingUtils, "LayerHint", None), "Vector", None))

@@ -1,10 +1,11 @@
 """Features from numpy columns: fields from a specification, rows written in slices, point,
-polygon and line geometries built through WKB."""
+polygon and line geometries built through WKB (from layers.geometry.GeometryArray)."""
 import numpy as np
-from qgis.core import QgsFeature, QgsField, QgsFields, QgsGeometry, QgsPoint, QgsProcessingException
+from qgis.core import QgsFeature, QgsField, QgsFields, QgsGeometry, QgsProcessingException
 from qgis.PyQt.QtCore import QVariant
 
 from .compat import FAST_INSERT
+from .geometry import GeometryArray
 
 FIELD_TYPES = {"str": QVariant.String, "float": QVariant.Double, "int": QVariant.Int,
                "bool": QVariant.Bool}
@@ -33,17 +34,19 @@ def python_column(col):
 
 def write_rows(sink, fields, columns, geometries=None, feedback=None, what="features", chunk=10000):
     """Add one feature per row: ``columns`` is a list of arrays in field order; ``geometries``
-    a list of QgsGeometry (or None for tables). Converted and written in slices, so that only
-    one slice of rows exists as Python objects at a time."""
+    a layers.geometry.GeometryArray, a list of QgsGeometry, or None for tables. Converted and
+    written in slices, so that only one slice of rows exists as Python objects at a time."""
     n = len(columns[0]) if columns else 0
     for a in range(0, n, chunk):
         batch = []
         rows = zip(*[python_column(np.asarray(c)[a:a + chunk]) for c in columns])
-        for i, row in enumerate(rows, start=a):
+        geoms = (qgis_geometries(geometries, a, a + chunk) if isinstance(geometries, GeometryArray)
+                 else geometries[a:a + chunk] if geometries is not None else None)
+        for i, row in enumerate(rows):
             f = QgsFeature(fields)
             f.setAttributes(list(row))
-            if geometries is not None:
-                f.setGeometry(geometries[i])
+            if geoms is not None:
+                f.setGeometry(geoms[i])
             batch.append(f)
         _flush(sink, batch, what)
         if feedback is not None and feedback.isCanceled():
@@ -56,41 +59,31 @@ def _flush(sink, batch, what):
     batch.clear()
 
 
+def qgis_geometries(geoms, start=0, stop=None):
+    """QgsGeometry objects of rows ``start:stop`` of a GeometryArray, built from its WKB (an
+    empty geometry where a row has none)."""
+    sub = GeometryArray(geoms.kind, geoms.coords[start:stop])
+    wkb = sub.wkb()
+    present = sub.present().tolist()
+    out = []
+    for i, ok in enumerate(present):
+        g = QgsGeometry()
+        if ok:
+            g.fromWkb(wkb[i].tobytes())
+        out.append(g)
+    return out
+
+
 def points_z(xyz):
-    return [QgsGeometry(QgsPoint(float(x), float(y), float(z))) for x, y, z in xyz]
+    return qgis_geometries(GeometryArray("pointz", xyz))
 
 
 def polygons_from_rings(rings):
-    """QgsGeometry polygons from closed rings (m, v, 2), built through WKB in one numpy pass."""
-    m, v, _ = rings.shape
-    header = np.zeros(m, dtype=[("order", "u1"), ("type", "<u4"), ("nrings", "<u4"), ("npts", "<u4")])
-    header["order"] = 1
-    header["type"] = 3
-    header["nrings"] = 1
-    header["npts"] = v
-    coords = np.ascontiguousarray(rings, dtype="<f8").reshape(m, -1)
-    out = []
-    hb = header.tobytes()
-    hs = header.dtype.itemsize
-    for i in range(m):
-        g = QgsGeometry()
-        g.fromWkb(hb[i * hs:(i + 1) * hs] + coords[i].tobytes())
-        out.append(g)
-    return out
+    """QgsGeometry polygons from closed rings (m, v, 2)."""
+    return qgis_geometries(GeometryArray("polygon", rings))
 
 
 def lines_from_segments(segments):
-    """QgsGeometry two-point lines from (rows, 2, 2) coordinates through WKB (an empty geometry
-    where a coordinate is not finite)."""
-    seg = np.ascontiguousarray(segments, dtype="<f8")
-    ok = np.isfinite(seg).all(axis=(1, 2))
-    header = np.zeros(1, dtype=[("order", "u1"), ("type", "<u4"), ("npts", "<u4")])
-    header["order"], header["type"], header["npts"] = 1, 2, 2
-    hb = header.tobytes()
-    out = []
-    for i in range(len(seg)):
-        g = QgsGeometry()
-        if ok[i]:
-            g.fromWkb(hb + seg[i].tobytes())
-        out.append(g)
-    return out
+    """QgsGeometry two-point lines from (rows, 2, 2) coordinates (an empty geometry where a
+    coordinate is not finite)."""
+    return qgis_geometries(GeometryArray("line", segments))

@@ -5,7 +5,8 @@ added, those of points that left emptied."""
 from qgis.core import QgsFeature, QgsFeatureRequest, QgsGeometry
 
 from ..layers.block_layers import ELLIPSE_SPEC, PHOTO_SPEC, POINT_SPEC, RESIDUAL_SPEC
-from ..layers.features import python_column
+from ..layers.features import python_column, qgis_geometries
+from ..layers.geometry import GeometryArray
 from ..layers.compat import (CAP_ADD_FEATURES, CAP_CHANGE_ATTRIBUTES, CAP_CHANGE_GEOMETRIES,
                                   REQUEST_NO_GEOMETRY)
 
@@ -31,6 +32,8 @@ def sync_layer(layer, role, columns, geometries):
     request = QgsFeatureRequest().setFlags(REQUEST_NO_GEOMETRY)
     fid_of = {str(f[id_field]): f.id() for f in layer.getFeatures(request)}
     values = [python_column(c) for c in columns]
+    if isinstance(geometries, GeometryArray):
+        geometries = qgis_geometries(geometries)
     ids = values[names.index(id_field)]
     attrs, geoms, new = {}, {}, []
     for i, key in enumerate(ids):

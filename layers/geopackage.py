@@ -1,0 +1,275 @@
+"""A GeoPackage layer written in bulk: the layer created by OGR (tables, CRS, the R-tree of the
+GeoPackage spatial index extension and its triggers), its rows inserted by one SQLite
+``executemany`` of GeoPackage geometry blobs built in numpy, and its R-tree filled by a
+Sort-Tile-Recursive bulk load written straight into the R-tree's shadow tables, all in one
+transaction. The same file as OGR writes feature by feature, in a fraction of the time: the
+feature-by-feature path of a QGIS sink spends most of its time in one Python QgsFeature per row,
+and an R-tree filled by its triggers in SQLite's one-by-one R*-tree inserts.
+
+Pure Python, numpy, sqlite3 and GDAL's OGR: no QGIS here."""
+import sqlite3
+from datetime import datetime, timezone
+
+import numpy as np
+
+# GeoPackage binary header flags (GPKG 1.2.1, 2.1.3.1.1): bit 0 little endian, bits 1-3 the
+# envelope: 0 none, 1 [minx, maxx, miny, maxy]; bit 4 empty geometry
+_FLAGS_NO_ENVELOPE = 0b00000001
+_FLAGS_XY_ENVELOPE = 0b00000011
+
+
+class GeoPackageWriteError(Exception):
+    """A layer could not be written (the message names the file and layer)."""
+
+
+def geometry_blobs(geoms, srs_id):
+    """Each row's GeoPackage binary geometry (GPKG 1.2.1, 2.1.3: "GP", version 0, flags, srs_id,
+    envelope, then the ISO WKB), as a list of bytes, None where a row has no geometry. Points
+    carry no envelope (GDAL's practice), lines and polygons their XY envelope."""
+    m = len(geoms)
+    present = geoms.present()
+    wkb = geoms.wkb()
+    if geoms.kind == "pointz":
+        head = np.zeros(m, dtype=[("magic", "S2"), ("version", "u1"), ("flags", "u1"), ("srs", "<i4")])
+        head["flags"] = _FLAGS_NO_ENVELOPE
+    else:
+        head = np.zeros(m, dtype=[("magic", "S2"), ("version", "u1"), ("flags", "u1"), ("srs", "<i4"),
+                                  ("env", "<f8", 4)])
+        head["flags"] = _FLAGS_XY_ENVELOPE
+        head["env"] = geoms.bounds()
+    head["magic"] = b"GP"
+    head["srs"] = srs_id
+    rows = np.concatenate([head.view(np.uint8).reshape(m, head.dtype.itemsize), wkb], axis=1)
+    buf = rows.tobytes()
+    w = rows.shape[1]
+    return [buf[i * w:(i + 1) * w] if ok else None for i, ok in enumerate(present.tolist())]
+
+
+def _float32_down(x):
+    """The largest float32 not above each value (SQLite's R-tree rounds a box's minima down)."""
+    f = x.astype(np.float32)
+    return np.where(f.astype(np.float64) > x, np.nextafter(f, np.float32(-np.inf)), f)
+
+
+def _float32_up(x):
+    f = x.astype(np.float32)
+    return np.where(f.astype(np.float64) < x, np.nextafter(f, np.float32(np.inf)), f)
+
+
+def _str_groups(cx, cy, per_node):
+    """Sort-Tile-Recursive grouping (Leutenegger, Lopez, Edgington 1997): entries sorted by x
+    into ceil(sqrt(P)) vertical slices of whole nodes, each slice sorted by y and cut into nodes
+    of nearly equal size (P = ceil(n / per_node) nodes). Returns (order of the entries, node
+    index of each entry in that order, number of nodes)."""
+    n = len(cx)
+    nodes = -(-n // per_node)
+    slices = int(np.ceil(np.sqrt(nodes)))
+    per_slice = slices * per_node
+    slice_of = np.empty(n, dtype=np.int64)
+    slice_of[np.argsort(cx, kind="stable")] = np.arange(n) // per_slice
+    order = np.lexsort((cy, slice_of))
+    s = slice_of[order]
+    counts = np.bincount(s)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    k = -(-counts // per_node)                        # nodes in each slice
+    first = np.concatenate([[0], np.cumsum(k)[:-1]])
+    j = np.arange(n) - starts[s]                      # position within the slice
+    node = first[s] + (j * k[s]) // counts[s]
+    return order, node, int(k.sum())
+
+
+def rtree_rows(ids, bounds, node_size):
+    """The shadow tables of an SQLite R*-tree holding boxes ``bounds`` (n, 4: min x, max x,
+    min y, max y) of rows ``ids``, bulk loaded by Sort-Tile-Recursive packing. SQLite's format
+    (ext/rtree/rtree.c, "Database Format of R-Tree Tables"): node 1 is the root, each node a
+    blob of ``node_size`` bytes: the tree depth (root only) and the cell count as big-endian
+    16-bit integers, then cells of a big-endian 64-bit rowid (leaves) or child node number and
+    four big-endian float32 coordinates, minima rounded down and maxima up. Returns
+    (node rows (nodeno, blob), parent rows (nodeno, parentnode), rowid rows (rowid, nodeno))."""
+    per_node = (node_size - 4) // 24
+    cells = np.zeros(len(ids), dtype=[("id", ">i8"), ("c", ">f4", 4)])
+    cells["id"] = ids
+    cells["c"][:, 0] = _float32_down(bounds[:, 0])
+    cells["c"][:, 1] = _float32_up(bounds[:, 1])
+    cells["c"][:, 2] = _float32_down(bounds[:, 2])
+    cells["c"][:, 3] = _float32_up(bounds[:, 3])
+    # per level, from the leaves up: (cells in node order, node index of each cell, node count);
+    # above the leaves a cell's id is first the index of its child node in the level below
+    levels = []
+    while True:
+        if len(cells) <= per_node:
+            levels.append((cells, np.zeros(len(cells), dtype=np.int64), 1))
+            break
+        c = cells["c"].astype(np.float64)
+        order, node, count = _str_groups(0.5 * (c[:, 0] + c[:, 1]), 0.5 * (c[:, 2] + c[:, 3]), per_node)
+        cells = cells[order]
+        levels.append((cells, node, count))
+        starts = np.flatnonzero(np.r_[True, node[1:] != node[:-1]])
+        upper = np.zeros(count, dtype=cells.dtype)
+        upper["id"] = np.arange(count)
+        box = cells["c"]
+        upper["c"][:, 0] = np.minimum.reduceat(box[:, 0], starts)
+        upper["c"][:, 1] = np.maximum.reduceat(box[:, 1], starts)
+        upper["c"][:, 2] = np.minimum.reduceat(box[:, 2], starts)
+        upper["c"][:, 3] = np.maximum.reduceat(box[:, 3], starts)
+        cells = upper
+    # node numbers: the root 1, then level by level from the root down
+    depth = len(levels) - 1
+    numbers = [None] * len(levels)
+    numbers[depth] = np.array([1])
+    nxt = 2
+    for lev in range(depth - 1, -1, -1):
+        numbers[lev] = np.arange(nxt, nxt + levels[lev][2])
+        nxt += levels[lev][2]
+    node_rows, parent_rows = [], []
+    for lev, (lcells, node, _) in enumerate(levels):
+        if lev > 0:
+            child = lcells["id"].astype(np.int64)
+            parent_rows.extend(zip(numbers[lev - 1][child].tolist(), numbers[lev][node].tolist()))
+            lcells = lcells.copy()
+            lcells["id"] = numbers[lev - 1][child]
+        starts = np.flatnonzero(np.r_[True, node[1:] != node[:-1]])
+        ends = np.r_[starts[1:], len(node)]
+        raw = lcells.tobytes()
+        for i, (a, b) in enumerate(zip(starts.tolist(), ends.tolist())):
+            head = (depth if lev == depth else 0).to_bytes(2, "big") + (b - a).to_bytes(2, "big")
+            blob = head + raw[a * 24:b * 24]
+            node_rows.append((int(numbers[lev][i]), blob + bytes(node_size - len(blob))))
+    leaf_numbers = numbers[0][levels[0][1]]
+    rowid_rows = zip(levels[0][0]["id"].astype(np.int64).tolist(), leaf_numbers.tolist())
+    return node_rows, parent_rows, rowid_rows
+
+
+def _values(col, kind):
+    """A column as plain Python values SQLite binds (NaN binds as NULL; None is NULL)."""
+    a = np.asarray(col)
+    if kind == "float":
+        if a.dtype.kind not in "fiub":
+            a = np.array([np.nan if v is None else v for v in a.tolist()], dtype=float)
+        return a.astype(np.float64).tolist()
+    if kind == "int":
+        if a.dtype.kind == "f":
+            return [None if v != v else int(v) for v in a.tolist()]
+        return a.astype(np.int64).tolist() if a.dtype.kind != "O" else [None if v is None else int(v) for v in a]
+    if kind == "bool":
+        return [None if v is None else bool(v) for v in a.tolist()] if a.dtype.kind == "O" \
+            else a.astype(bool).tolist()
+    return [None if v is None else str(v) for v in a.tolist()]
+
+
+def _all_null(col):
+    """Whether every value of a column is NULL (None, or NaN in a float column)."""
+    a = np.asarray(col)
+    if a.dtype.kind == "f":
+        return bool(np.isnan(a).all())
+    if a.dtype.kind == "O":
+        return all(v is None for v in a.tolist())
+    return len(a) == 0
+
+
+def _quoted(name):
+    return '"' + name.replace('"', '""') + '"'
+
+
+def create_layer(path, name, spec, kind, crs_text):
+    """Create (through OGR) layer ``name`` of GeoPackage ``path`` (the file is created when
+    absent) with fields ``spec`` [(name, "str" | "float" | "int" | "bool")] and geometries of
+    ``kind`` ("pointz", "polygon", "line"; None: a table), a spatial index, the CRS ``crs_text``
+    (an authority id such as EPSG:32632, or WKT; '' for none)."""
+    from osgeo import gdal, ogr, osr
+    gdal.UseExceptions()
+    types = {"pointz": ogr.wkbPoint25D, "polygon": ogr.wkbPolygon, "line": ogr.wkbLineString,
+             None: ogr.wkbNone}
+    try:
+        import os
+        if os.path.exists(path):
+            ds = gdal.OpenEx(path, gdal.OF_VECTOR | gdal.OF_UPDATE)
+        else:
+            ds = ogr.GetDriverByName("GPKG").CreateDataSource(path)
+        if ds.GetLayerByName(name) is not None:
+            raise GeoPackageWriteError(f"{path}: a layer {name} is there already")
+        srs = None
+        if crs_text:
+            srs = osr.SpatialReference()
+            srs.SetFromUserInput(crs_text)
+            srs.SetAxisMappingStrategy(osr.OAMS_TRADITIONAL_GIS_ORDER)
+        options = ["FID=fid"] + (["GEOMETRY_NAME=geom", "SPATIAL_INDEX=YES"] if kind else [])
+        layer = ds.CreateLayer(name, srs, types[kind], options=options)
+        for field, ftype in spec:
+            fd = ogr.FieldDefn(field, {"str": ogr.OFTString, "float": ogr.OFTReal, "int": ogr.OFTInteger,
+                                       "bool": ogr.OFTInteger}[ftype])
+            if ftype == "bool":
+                fd.SetSubType(ogr.OFSTBoolean)
+            layer.CreateField(fd)
+        layer = None
+        ds = None
+    except RuntimeError as exc:
+        raise GeoPackageWriteError(f"{path}: could not create layer {name}: {exc}") from None
+
+
+def write_layer(path, name, spec, columns, geoms, crs_text, cancelled=None):
+    """Write a new layer ``name`` into GeoPackage ``path``: fields ``spec``, one row per value of
+    ``columns`` (in spec order), geometries ``geoms`` (a layers.geometry.GeometryArray, or None
+    for a table), CRS ``crs_text`` (as create_layer). Rows, spatial index, feature count and extent
+    in one transaction: on any failure the layer stays empty. ``cancelled()`` is asked between
+    the steps."""
+    kind = geoms.kind if geoms is not None else None
+    n = len(columns[0]) if columns else (len(geoms) if geoms is not None else 0)
+    if any(len(c) != n for c in columns) or (geoms is not None and len(geoms) != n):
+        raise GeoPackageWriteError(f"{path}: layer {name}: columns of different lengths")
+    create_layer(path, name, spec, kind, crs_text)
+    con = sqlite3.connect(path, isolation_level=None)
+    try:
+        con.execute("BEGIN IMMEDIATE")
+        triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
+                               (name,)).fetchall()
+        for trigger, _ in triggers:    # the R-tree and feature count are filled in bulk below
+            con.execute(f"DROP TRIGGER {_quoted(trigger)}")
+        blobs = [None] * n
+        srs_id = 0
+        if geoms is not None:
+            srs_id = con.execute("SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
+                                 (name,)).fetchone()[0]
+            blobs = geometry_blobs(geoms, srs_id)
+        # a column NULL in every row is left to its default (NULL): fewer values to bind
+        kept = [(f, c, k) for c, (f, k) in zip(columns, spec) if not _all_null(c)]
+        names = ["fid"] + (["geom"] if geoms is not None else []) + [f for f, _, _ in kept]
+        values = [range(1, n + 1)] + ([blobs] if geoms is not None else []) + [_values(c, k) for _, c, k in kept]
+        con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, names))}) VALUES "
+                        f"({', '.join('?' * len(names))})", zip(*values))
+        if cancelled is not None and cancelled():
+            raise GeoPackageWriteError(f"{path}: writing layer {name} was cancelled")
+        extent = (None,) * 4
+        if geoms is not None:
+            present = geoms.present()
+            box = geoms.bounds()[present]
+            rtree = f"rtree_{name}_geom"
+            if len(box):
+                extent = (float(box[:, 0].min()), float(box[:, 2].min()), float(box[:, 1].max()),
+                          float(box[:, 3].max()))
+            has_rtree = con.execute("SELECT count(*) FROM sqlite_master WHERE name = ?", (rtree + "_node",)
+                                    ).fetchone()[0]
+            if has_rtree and len(box):
+                node_size = con.execute(f"SELECT length(data) FROM {_quoted(rtree + '_node')} WHERE nodeno = 1"
+                                        ).fetchone()[0]
+                nodes, parents, rowids = rtree_rows(np.flatnonzero(present) + 1, box, node_size)
+                for table in ("_node", "_parent", "_rowid"):
+                    con.execute(f"DELETE FROM {_quoted(rtree + table)}")
+                con.executemany(f"INSERT INTO {_quoted(rtree + '_node')} VALUES (?, ?)", nodes)
+                con.executemany(f"INSERT INTO {_quoted(rtree + '_parent')} VALUES (?, ?)", parents)
+                con.executemany(f"INSERT INTO {_quoted(rtree + '_rowid')} VALUES (?, ?)", rowids)
+        for _, sql in triggers:
+            con.execute(sql)
+        con.execute("UPDATE gpkg_ogr_contents SET feature_count = ? WHERE lower(table_name) = lower(?)", (n, name))
+        stamp = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+        con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, last_change = ? "
+                    "WHERE lower(table_name) = lower(?)", (*extent, stamp, name))
+        con.execute("COMMIT")
+    except (sqlite3.Error, GeoPackageWriteError) as exc:
+        if con.in_transaction:
+            con.execute("ROLLBACK")
+        if isinstance(exc, GeoPackageWriteError):
+            raise
+        raise GeoPackageWriteError(f"{path}: could not write layer {name}: {exc}") from None
+    finally:
+        con.close()
