@@ -13,6 +13,7 @@ from ..engine.problem.tables import Table
 from ..layers.compat import FIELD_ANY, FLAG_ADVANCED, GEOMETRY_POINT, REQUEST_NO_GEOMETRY
 from ..layers.resources import ICON, STYLES
 from .destinations import OutputPlan
+from .ogr_columns import bulk_reader
 
 VARIANCE_FACTORS = ["a-posteriori", "a-priori"]
 
@@ -113,6 +114,11 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         fields.update({k: f"geometry {k.lower()}" for k in use_geom})
         for key, field in missing:
             fields.setdefault(key, field)
+        if not use_geom:
+            reader = bulk_reader(parameters.get(parent), self.parameterAsVectorLayer(parameters, parent, context),
+                                 sorted(set(mapping.values())))
+            if reader is not None:
+                return self._read_bulk(reader, parent, mapping, fields, feedback, check)
         request = QgsFeatureRequest()
         if not use_geom:
             request.setFlags(REQUEST_NO_GEOMETRY)
@@ -149,10 +155,22 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
                 if feedback.isCanceled():
                     raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
         flush()
-        rows = np.concatenate(row_parts) if row_parts else np.zeros(0, dtype=np.int64)
-        feedback.pushDebugInfo(f"{parent}: {len(rows)} rows read")
-        return Table(parent, {k: (_concatenate(v) if v else np.zeros(0, dtype=object))
-                              for k, v in parts.items()}, rows=rows, fields=fields)
+        return _table(parent, parts, row_parts, fields, feedback)
+
+    def _read_bulk(self, reader, parent, mapping, fields, feedback, check):
+        """read_table's rows from a bulk reader (algorithms.ogr_columns): slices of numpy columns."""
+        parts = {key: [] for key in mapping}
+        row_parts = []
+        for fids, batch in reader.read(READ_CHUNK):
+            part = {key: batch[f] for key, f in mapping.items()}
+            if check is not None:
+                engine_errors(lambda: check(Table(parent, part, rows=fids, fields=fields)))
+            for key, col in part.items():
+                parts[key].append(col)
+            row_parts.append(fids)
+            if feedback.isCanceled():
+                raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
+        return _table(parent, parts, row_parts, fields, feedback)
 
     def crs_parameter(self, parameters, context, name="CRS", fallback=None):
         """The CRS parameter ``name``; empty: that of source ``fallback`` (invalid if none). A
@@ -193,6 +211,14 @@ def field_param(parent, key):
 
 
 READ_CHUNK = 50000
+
+
+def _table(parent, parts, row_parts, fields, feedback):
+    """The Table of the slices read (columns' slices, feature ids' slices)."""
+    rows = np.concatenate(row_parts) if row_parts else np.zeros(0, dtype=np.int64)
+    feedback.pushDebugInfo(f"{parent}: {len(rows)} rows read")
+    return Table(parent, {k: (_concatenate(v) if v else np.zeros(0, dtype=object))
+                          for k, v in parts.items()}, rows=rows, fields=fields)
 
 
 def _point_xyz(g):
