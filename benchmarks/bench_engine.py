@@ -165,6 +165,8 @@ def main():
         e, c = entry["engine"], entry.get("ceres", {})
         if "adjust_s" in e and "solve_s" in c:
             entry["ratio_to_ceres"] = e["adjust_s"] / c["solve_s"]
+        if "adjust_s" in e and "wall_s" in entry.get("qgis_process", {}):
+            entry["qgis_to_engine"] = entry["qgis_process"]["wall_s"] / e["adjust_s"]
         results["cases"][case] = entry
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "latest.json"), "w") as fh:
@@ -174,8 +176,8 @@ def main():
 
 
 def table(results):
-    lines = ["| block | photos | points | measurements | SeqAdjust engine (s) | iterations | adjust peak (MiB) | process peak RSS (MiB) | Ceres solve (s) | Ceres iterations | image v'Pv SeqAdjust / Ceres | ratio | qgis_process wall (s) | qgis_process peak RSS (MiB) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| block | photos | points | measurements | SeqAdjust engine (s) | iterations | adjust peak (MiB) | process peak RSS (MiB) | Ceres solve (s) | Ceres iterations | image v'Pv SeqAdjust / Ceres | ratio | qgis_process wall (s) | qgis_process peak RSS (MiB) | qgis_process / engine |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for case, e in results["cases"].items():
         en, ce, qp = e["engine"], e.get("ceres", {}), e.get("qgis_process", {})
         f = lambda d, k, fmt="{:.2f}": fmt.format(d[k]) if k in d else "-"  # noqa: E731
@@ -183,7 +185,8 @@ def table(results):
                      f"{f(en, 'adjust_s')} | {f(en, 'iterations', '{}')} | {f(en, 'adjust_peak_mib', '{:.0f}')} | "
                      f"{f(en, 'process_peak_rss_mib', '{:.0f}')} | {f(ce, 'solve_s')} | {f(ce, 'iterations', '{}')} | "
                      f"{f(en, 'image_vtpv', '{:.0f}')} / {f(ce, 'image_vtpv', '{:.0f}')} | {f(e, 'ratio_to_ceres')} | "
-                     f"{f(qp, 'wall_s')} | {f(qp, 'peak_rss_mib', '{:.0f}')} |")
+                     f"{f(qp, 'wall_s')} | {f(qp, 'peak_rss_mib', '{:.0f}')} | "
+                     f"{f(e, 'qgis_to_engine')} |")
     tol = next((e["ceres"]["tolerances"] for e in results["cases"].values()
                 if "tolerances" in e.get("ceres", {})), None)
     if tol:
