@@ -62,7 +62,7 @@ def _flush(sink, batch, what):
 def qgis_geometries(geoms, start=0, stop=None):
     """QgsGeometry objects of rows ``start:stop`` of a GeometryArray, built from its WKB (an
     empty geometry where a row has none)."""
-    sub = GeometryArray(geoms.kind, geoms.coords[start:stop])
+    sub = geoms.rows(start, stop)
     wkb = sub.wkb()
     present = sub.present().tolist()
     out = []

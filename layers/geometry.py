@@ -28,6 +28,10 @@ class GeometryArray:
     def __len__(self):
         return len(self.coords)
 
+    def rows(self, start, stop):
+        """The rows ``start:stop`` as a GeometryArray."""
+        return GeometryArray(self.kind, self.coords[start:stop])
+
     def vertices(self):
         """(m, n, d): every row's vertices (a point is one vertex)."""
         c = self.coords

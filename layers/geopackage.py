@@ -16,6 +16,8 @@ import numpy as np
 # envelope: 0 none, 1 [minx, maxx, miny, maxy]; bit 4 empty geometry
 _FLAGS_NO_ENVELOPE = 0b00000001
 _FLAGS_XY_ENVELOPE = 0b00000011
+# rows inserted per executemany: the Python values of one slice exist at a time
+INSERT_CHUNK = 65536
 
 
 class GeoPackageWriteError(Exception):
@@ -225,20 +227,23 @@ def write_layer(path, name, spec, columns, geoms, crs_text, cancelled=None):
                                (name,)).fetchall()
         for trigger, _ in triggers:    # the R-tree and feature count are filled in bulk below
             con.execute(f"DROP TRIGGER {_quoted(trigger)}")
-        blobs = [None] * n
         srs_id = 0
         if geoms is not None:
             srs_id = con.execute("SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
                                  (name,)).fetchone()[0]
-            blobs = geometry_blobs(geoms, srs_id)
-        # a column NULL in every row is left to its default (NULL): fewer values to bind
-        kept = [(f, c, k) for c, (f, k) in zip(columns, spec) if not _all_null(c)]
-        names = ["fid"] + (["geom"] if geoms is not None else []) + [f for f, _, _ in kept]
-        values = [range(1, n + 1)] + ([blobs] if geoms is not None else []) + [_values(c, k) for _, c, k in kept]
-        con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, names))}) VALUES "
-                        f"({', '.join('?' * len(names))})", zip(*values))
-        if cancelled is not None and cancelled():
-            raise GeoPackageWriteError(f"{path}: writing layer {name} was cancelled")
+        for a in range(0, n, INSERT_CHUNK):
+            b = min(n, a + INSERT_CHUNK)
+            # a column NULL in every row of the slice is left to its default (NULL): fewer values to
+            # bind (the residuals' image rows have no geodetic or GNSS fields)
+            kept = [(f, np.asarray(c)[a:b], k) for c, (f, k) in zip(columns, spec)]
+            kept = [(f, c, k) for f, c, k in kept if not _all_null(c)]
+            names = ["fid"] + (["geom"] if geoms is not None else []) + [f for f, _, _ in kept]
+            values = [range(a + 1, b + 1)] + ([geometry_blobs(geoms.rows(a, b), srs_id)] if geoms is not None
+                                              else []) + [_values(c, k) for _, c, k in kept]
+            con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, names))}) VALUES "
+                            f"({', '.join('?' * len(names))})", zip(*values))
+            if cancelled is not None and cancelled():
+                raise GeoPackageWriteError(f"{path}: writing layer {name} was cancelled")
         extent = (None,) * 4
         if geoms is not None:
             present = geoms.present()

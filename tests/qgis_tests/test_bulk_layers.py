@@ -10,7 +10,7 @@ import pytest
 
 from conftest import layer_rows
 
-SPEC = [("key", "str"), ("v", "float"), ("n", "int"), ("ok", "bool")]
+SPEC = [("key", "str"), ("v", "float"), ("n", "int"), ("ok", "bool"), ("w", "float"), ("note", "str")]
 
 
 def _columns(n, rng):
@@ -18,7 +18,11 @@ def _columns(n, rng):
     v[::7] = np.nan
     keys = np.array([f"k{i}/é" for i in range(n)], dtype=object)
     keys[3::11] = None
-    return [keys, v, np.arange(n) * 3 - 5, rng.random(n) > 0.5]
+    w = rng.normal(size=n)
+    w[:n // 2] = np.nan                  # NULL in whole slices of rows, then not
+    note = np.full(n, None, dtype=object)
+    note[-3:] = "last"
+    return [keys, v, np.arange(n) * 3 - 5, rng.random(n) > 0.5, w, note]
 
 
 def _geometries(kind, n, rng):
@@ -52,8 +56,10 @@ def _write(tmp_path, kind, n, seed=3):
 
 
 @pytest.mark.parametrize("kind,n", [("line", 20000), ("polygon", 700), ("pointz", 40), ("line", 0)])
-def test_bulk_layer_reads_back_as_written(qgis_app, tmp_path, kind, n):
+def test_bulk_layer_reads_back_as_written(qgis_app, tmp_path, kind, n, monkeypatch):
     from qgis.core import QgsFeatureSource
+    import seqadjust.layers.geopackage as geopackage
+    monkeypatch.setattr(geopackage, "INSERT_CHUNK", 4096)      # several slices
     path, name, cols, geoms = _write(tmp_path, kind, n)
     rows, layer = layer_rows(path, name)
     assert layer.crs().authid() == "EPSG:32632"
@@ -63,6 +69,8 @@ def test_bulk_layer_reads_back_as_written(qgis_app, tmp_path, kind, n):
         assert _null(r["key"]) if cols[0][i] is None else r["key"] == cols[0][i]
         assert _null(r["v"]) if np.isnan(cols[1][i]) else r["v"] == cols[1][i]
         assert r["n"] == cols[2][i] and bool(r["ok"]) == bool(cols[3][i])
+        assert _null(r["w"]) if np.isnan(cols[4][i]) else r["w"] == cols[4][i]
+        assert _null(r["note"]) if cols[5][i] is None else r["note"] == cols[5][i]
         g = r["_geom"]
         assert g.isNull() == (not present[i])
         if present[i]:
