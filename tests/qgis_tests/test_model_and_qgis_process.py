@@ -97,3 +97,16 @@ def test_qgis_process_runs_a_saved_model(qgis_app, qgis_profile, tmp_path):
     assert p.returncode == 0, p.stderr
     rows, _ = layer_rows(out)
     assert len(rows) > 50
+
+
+def test_numpy_matrix_products_run_on_its_own_blas_in_qgis_process(qgis_profile):
+    """qgis_process loads GSL's reference CBLAS globally (through libqgis_analysis); the plugin
+    imports numpy so that its cblas_dgemm binds to the BLAS numpy depends on (OpenBLAS), not
+    to libgslcblas (twice the covariance step's time when it did)."""
+    env = dict(qgis_profile, LD_DEBUG="bindings")
+    p = qgis_process(env, "help", "seqadjust:blockadjustment")
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = [line for line in p.stderr.splitlines()
+             if "_multiarray_umath" in line and "symbol `cblas_dgemm'" in line]
+    assert lines, "numpy was not loaded by the plugin"
+    assert all("libgslcblas" not in line for line in lines), lines
