@@ -278,3 +278,104 @@ def write_layer(path, name, spec, columns, geoms, crs_text, cancelled=None):
         raise GeoPackageWriteError(f"{path}: could not write layer {name}: {exc}") from None
     finally:
         con.close()
+
+
+def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), keep_geometry=True):
+    """Rewrite layer ``name`` of GeoPackage ``path`` in place to hold ``columns`` (in ``spec``
+    order, geometries ``geoms`` or None), rows matched by ``id_field``: rows of known ids
+    updated, rows of new ids added, rows whose id is no longer given emptied (every field but
+    ``keep_fields``; their geometry kept with ``keep_geometry``, else NULL). Only the fields of
+    ``spec`` the layer has are written; the spatial index is bulk loaded anew from the rows'
+    geometries, the extent and feature count follow; one transaction, waiting up to 30 s for
+    readers to let go. Returns (rows updated, rows added, rows emptied)."""
+    con = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+    try:
+        con.execute("BEGIN IMMEDIATE")
+        info = con.execute(f"PRAGMA table_info({_quoted(name)})").fetchall()
+        if not info:
+            raise GeoPackageWriteError(f"{path}: no layer {name}")
+        have = {r[1] for r in info}
+        fid = next((r[1] for r in info if r[5] == 1), None)
+        geom_row = con.execute("SELECT column_name, srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = "
+                               "lower(?)", (name,)).fetchone()
+        if fid is None or id_field not in have:
+            raise GeoPackageWriteError(f"{path}: layer {name} has no primary key or no field {id_field}")
+        names = [f for f, _ in spec]
+        write = [(f, k, columns[i]) for i, (f, k) in enumerate(spec) if f in have]
+        ids = [None if v is None else str(v) for v in np.asarray(columns[names.index(id_field)]).tolist()]
+        fid_of = {}
+        for f_, key in con.execute(f"SELECT {_quoted(fid)}, {_quoted(id_field)} FROM {_quoted(name)}"):
+            fid_of.setdefault(str(key), f_)
+        triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
+                               (name,)).fetchall()
+        for trigger, _ in triggers:      # their ST_ functions are GDAL's, not plain SQLite's
+            con.execute(f"DROP TRIGGER {_quoted(trigger)}")
+        target = np.array([fid_of.pop(k, -1) for k in ids], dtype=np.int64)
+        new = np.flatnonzero(target < 0)
+        start = (con.execute(f"SELECT max({_quoted(fid)}) FROM {_quoted(name)}").fetchone()[0] or 0) + 1
+        target[new] = start + np.arange(len(new))
+        gcol = geom_row[0] if geom_row and geoms is not None else None
+        blobs = geometry_blobs(geoms, geom_row[1]) if gcol else None
+        values = [_values(c, k) for _, k, c in write] + ([blobs] if gcol else [])
+        cols = [f for f, _, _ in write] + ([gcol] if gcol else [])
+        old = np.flatnonzero(target < start)
+        fids = target.tolist()
+        con.executemany(f"UPDATE {_quoted(name)} SET {', '.join(f'{_quoted(c)} = ?' for c in cols)} "
+                        f"WHERE {_quoted(fid)} = ?", ((*[v[i] for v in values], fids[i]) for i in old.tolist()))
+        con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, cols + [fid]))}) VALUES "
+                        f"({', '.join('?' * (len(cols) + 1))})",
+                        ((*[v[i] for v in values], fids[i]) for i in new.tolist()))
+        emptied = list(fid_of.values())
+        cleared = [f for f, _, _ in write if f not in keep_fields and f != id_field] + \
+            ([gcol] if gcol and not keep_geometry else [])
+        if emptied and cleared:
+            con.executemany(f"UPDATE {_quoted(name)} SET {', '.join(f'{_quoted(c)} = NULL' for c in cleared)} "
+                            f"WHERE {_quoted(fid)} = ?", ((f_,) for f_ in emptied))
+        if gcol:
+            _reload_rtree(con, name, gcol, fid, target, geoms, emptied if keep_geometry else [])
+        for _, sql in triggers:
+            con.execute(sql)
+        con.execute("UPDATE gpkg_ogr_contents SET feature_count = (SELECT count(*) FROM "
+                    f"{_quoted(name)}) WHERE lower(table_name) = lower(?)", (name,))
+        con.execute("COMMIT")
+        return len(old), len(new), len(emptied)
+    except (sqlite3.Error, GeoPackageWriteError) as exc:
+        if con.in_transaction:
+            con.execute("ROLLBACK")
+        if isinstance(exc, GeoPackageWriteError):
+            raise
+        raise GeoPackageWriteError(f"{path}: could not update layer {name}: {exc}") from None
+    finally:
+        con.close()
+
+
+def _reload_rtree(con, name, gcol, fid, fids, geoms, kept):
+    """Bulk load the R-tree of ``name`` anew: rows ``fids`` with ``geoms``, plus rows ``kept``
+    whose geometry did not change (their boxes as the tree had them); the layer's extent from
+    the same boxes."""
+    rtree = f"rtree_{name}_{gcol}"
+    present = geoms.present()
+    box = geoms.bounds()[present]
+    ids = fids[present]
+    if kept:
+        old = np.array(con.execute(f"SELECT id, minx, maxx, miny, maxy FROM {_quoted(rtree)} WHERE id IN "
+                                   f"({', '.join('?' * len(kept))})", kept).fetchall(), dtype=float).reshape(-1, 5)
+        ids = np.r_[ids, old[:, 0].astype(np.int64)]
+        box = np.r_[box, old[:, 1:]]
+    if con.execute("SELECT count(*) FROM sqlite_master WHERE name = ?", (rtree + "_node",)).fetchone()[0]:
+        node_size = con.execute(f"SELECT length(data) FROM {_quoted(rtree + '_node')} WHERE nodeno = 1").fetchone()[0]
+        for table in ("_node", "_parent", "_rowid"):
+            con.execute(f"DELETE FROM {_quoted(rtree + table)}")
+        if len(ids):
+            nodes, parents, rowids = rtree_rows(ids, box, node_size)
+        else:
+            nodes, parents, rowids = [(1, bytes(node_size))], [], []
+        con.executemany(f"INSERT INTO {_quoted(rtree + '_node')} VALUES (?, ?)", nodes)
+        con.executemany(f"INSERT INTO {_quoted(rtree + '_parent')} VALUES (?, ?)", parents)
+        con.executemany(f"INSERT INTO {_quoted(rtree + '_rowid')} VALUES (?, ?)", rowids)
+    if len(box):
+        stamp = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+        con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, last_change = ? "
+                    "WHERE lower(table_name) = lower(?)",
+                    (float(box[:, 0].min()), float(box[:, 2].min()), float(box[:, 1].max()), float(box[:, 3].max()),
+                     stamp, name))

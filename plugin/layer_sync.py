@@ -1,11 +1,14 @@
 """The output layers of an adjustment rewritten in place after a sequential update: features
-matched by their id field, attributes and geometries changed through the data provider (the
-file itself, so that the map shows the new ellipses at once), features of returning points
-added, those of points that left emptied."""
+matched by their id field, attributes and geometries changed in the file itself (so that the map
+shows the new ellipses at once), features of returning points added, those of points that left
+emptied. GeoPackage layers are rewritten in bulk by SQLite, in the panel's background task
+(update_file_layer), then only reloaded on the main thread (reload_layer); other layers through
+their data provider on the main thread (sync_layer)."""
 from qgis.core import QgsFeature, QgsFeatureRequest, QgsGeometry
 
 from ..layers.block_layers import ELLIPSE_SPEC, PHOTO_SPEC, POINT_SPEC, RESIDUAL_SPEC
 from ..layers.features import python_column, qgis_geometries
+from ..layers.geopackage import update_layer
 from ..layers.geometry import GeometryArray
 from ..layers.compat import (CAP_ADD_FEATURES, CAP_CHANGE_ATTRIBUTES, CAP_CHANGE_GEOMETRIES,
                                   REQUEST_NO_GEOMETRY)
@@ -51,7 +54,7 @@ def sync_layer(layer, role, columns, geometries):
         if geometries is not None:
             geoms[fid] = geometries[i]
     # ids that are no longer in the adjustment (points that left): values emptied
-    keep = {index[n] for n in (id_field, "kind", "point_id", "photo_id", "key", "type") if n in index}
+    keep = {index[n] for n in (id_field, *KEEP_FIELDS) if n in index}
     for fid in fid_of.values():
         attrs[fid] = {i: None for i in index.values() if i >= 0 and i not in keep}
         if not keep_geometry and geometries is not None:
@@ -63,3 +66,38 @@ def sync_layer(layer, role, columns, geometries):
         ok = provider.addFeatures(new)[0] and ok
     layer.triggerRepaint()
     return "" if ok else f"layer {layer.name()}: the provider refused some changes"
+
+
+# fields a feature whose id left the adjustment keeps (besides its id)
+KEEP_FIELDS = ("kind", "point_id", "photo_id", "key", "type")
+
+
+def file_targets(layers):
+    """[(role, layer id, GeoPackage path, layer name)] of the layers in ``layers`` ({role:
+    [QgsVectorLayer]}) that can be rewritten in their file off the main thread: GeoPackage
+    layers of the OGR provider, not being edited, without a subset string. Decided on the main
+    thread (layer objects are not for other threads)."""
+    from qgis.core import QgsProviderRegistry
+    out = []
+    for role, group in layers.items():
+        for layer in group:
+            if layer.providerType() != "ogr" or layer.isEditable() or layer.subsetString():
+                continue
+            parts = QgsProviderRegistry.instance().decodeUri("ogr", layer.source())
+            path, name = parts.get("path") or "", parts.get("layerName") or ""
+            if path.lower().endswith(".gpkg") and name:
+                out.append((role, layer.id(), path, name))
+    return out
+
+
+def update_file_layer(path, name, role, columns, geometries):
+    """Rewrite GeoPackage layer ``name`` (an output of ``role``) in its file: as sync_layer, in
+    bulk (layers.geopackage.update_layer). Safe off the main thread."""
+    spec, id_field, keep_geometry = ROLES[role]
+    return update_layer(path, name, spec, id_field, columns, geometries, KEEP_FIELDS, keep_geometry)
+
+
+def reload_layer(layer):
+    """Show what was written into ``layer``'s file by another connection."""
+    layer.dataProvider().reloadData()
+    layer.triggerRepaint()

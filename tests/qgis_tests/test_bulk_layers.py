@@ -230,3 +230,51 @@ def test_blockadjustment_writes_the_same_layers_in_bulk_and_through_sinks(run, t
             assert {k.lower(): (None if _null(v) else v) for k, v in a.items()} == \
                 {k.lower(): (None if _null(v) else v) for k, v in b.items()}, key
             assert ga.isNull() == gb.isNull() and (ga.isNull() or ga.asWkt(17) == gb.asWkt(17)), key
+
+
+@pytest.mark.parametrize("keep_geometry", [True, False])
+def test_update_in_place_matches_rows_by_id_and_keeps_the_index_valid(qgis_app, tmp_path, keep_geometry):
+    """update_layer: rows of known ids take the new values and geometries, new ids are added,
+    ids no longer given are emptied (their kept fields and, if asked, geometry stay); the R-tree
+    holds exactly the rows' new boxes."""
+    from seqadjust.layers.geopackage import update_layer
+    from seqadjust.layers.geometry import GeometryArray
+    spec = [("point_id", "str"), ("kind", "str"), ("a", "float")]
+    rng = np.random.default_rng(5)
+    n = 3000
+    ids = np.array([f"P{i}" for i in range(n)], dtype=object)
+    xyz = np.c_[690000 + rng.random((n, 2)) * 4000, rng.random(n)]
+    from seqadjust.layers.geopackage import write_layer
+    path = str(tmp_path / "u.gpkg")
+    write_layer(path, "points", spec, [ids, np.full(n, "tie", dtype=object), rng.random(n)],
+                GeometryArray("pointz", xyz), "EPSG:32632")
+    # the update: the first 100 ids leave, 50 new ones come, everything else moves
+    keep = np.arange(100, n)
+    new_ids = np.r_[ids[keep], np.array([f"N{i}" for i in range(50)], dtype=object)]
+    new_xyz = np.r_[xyz[keep] + rng.normal(size=(len(keep), 3)), np.c_[695000 + rng.random((50, 2)) * 100,
+                                                                        np.zeros(50)]]
+    a = rng.random(len(new_ids))
+    changed = update_layer(path, "points", spec, "point_id", [new_ids, np.full(len(new_ids), "tie", dtype=object), a],
+                           GeometryArray("pointz", new_xyz), keep_fields=("kind",), keep_geometry=keep_geometry)
+    assert changed == (n - 100, 50, 100)
+    rows, layer = layer_rows(path, "points")
+    by_id = {r["point_id"]: r for r in rows}
+    assert len(rows) == n + 50 == layer.featureCount()
+    for i, pid in enumerate(new_ids):
+        r = by_id[pid]
+        assert r["a"] == a[i] and r["kind"] == "tie"
+        p = next(r["_geom"].vertices())
+        assert (p.x(), p.y(), p.z()) == tuple(new_xyz[i])
+    for pid in ids[:100]:
+        r = by_id[pid]
+        assert _null(r["a"]) and r["kind"] == "tie"
+        assert r["_geom"].isNull() != keep_geometry
+    con = sqlite3.connect(path)
+    assert con.execute("SELECT rtreecheck('rtree_points_geom')").fetchone()[0] == "ok"
+    stored = {int(r[0]): r[1:] for r in con.execute("SELECT id, minx, maxx, miny, maxy FROM rtree_points_geom")}
+    fid = {r[1]: r[0] for r in con.execute("SELECT fid, point_id FROM points")}
+    expect = {fid[p]: (x[0], x[0], x[1], x[1]) for p, x in zip(new_ids, new_xyz)}
+    if keep_geometry:
+        expect.update({fid[p]: (x[0], x[0], x[1], x[1]) for p, x in zip(ids[:100], xyz[:100])})
+    assert stored.keys() == expect.keys()
+    assert max(max(abs(u - v) for u, v in zip(stored[k], expect[k])) for k in expect) <= 1.0
