@@ -4,17 +4,18 @@ measurement layer) runs the sequential update in a background task and rewrites 
 layers in place."""
 import os
 
+import numpy as np
 from qgis.core import QgsApplication, QgsMessageLog, QgsProject, QgsTask, QgsVectorLayer
 from qgis.gui import QgsDockWidget
-from qgis.PyQt.QtCore import (QAbstractTableModel, QModelIndex, QSortFilterProxyModel, Qt, QTimer,
-                              pyqtSignal)
+from qgis.PyQt.QtCore import QAbstractTableModel, QModelIndex, Qt, QTimer, pyqtSignal
 from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
                                  QPushButton, QSpinBox, QTableView, QVBoxLayout, QWidget)
 
 from ..layers.block_layers import STATE_FILTER, block_output_columns
 from ..engine.errors import AdjustmentError
 from ..engine.problem.keys import control_keys_of, geodetic_keys_of, measurement_keys
-from .layer_sync import ROLES, sync_layer
+from ..layers.geopackage import GeoPackageWriteError
+from .layer_sync import ROLES, file_targets, reload_layer, sync_layer, update_file_layer
 
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 ROLE_PROPERTY = "seqadjust/role"
@@ -22,8 +23,10 @@ STATE_PROPERTY = "seqadjust/state"
 
 
 class ObservationModel(QAbstractTableModel):
-    """Rows of an engine.sequential.session.ObservationList; the checkbox asks for a switch (signal
-    ``toggled``) instead of changing the row: the row changes when the update is done."""
+    """Rows of an engine.sequential.session.ObservationList, sorted and filtered by numpy (a
+    QSortFilterProxyModel sorts through one Python call per comparison: seconds on a block of
+    hundreds of thousands of observations); the checkbox asks for a switch (signal ``toggled``)
+    instead of changing the row: the row changes when the update is done."""
     COLUMNS = ("Active", "Key", "Kind", "Residual", "Unit", "w", "Flag")
     toggled = pyqtSignal(str, bool)
 
@@ -31,14 +34,65 @@ class ObservationModel(QAbstractTableModel):
         super().__init__(parent)
         self.obs = None
         self.enabled = True
+        self.order = np.zeros(0, dtype=np.int64)     # the observations shown, in their order
+        self.sort_column, self.sort_order = 5, Qt.SortOrder.DescendingOrder
+        self.filter_text = ""
+        self._keys_lower = None
 
     def set_observations(self, obs):
+        """Show ``obs`` (the same sort and filter as before)."""
         self.beginResetModel()
         self.obs = obs
+        self._keys_lower = None          # made when a filter needs it
+        self.order = self._arranged()
         self.endResetModel()
 
+    def set_filter(self, text):
+        """Show the observations whose key contains ``text`` (any case)."""
+        self.beginResetModel()
+        self.filter_text = text or ""
+        self.order = self._arranged()
+        self.endResetModel()
+
+    def sort(self, column, order=Qt.SortOrder.AscendingOrder):
+        self.layoutAboutToBeChanged.emit()
+        self.sort_column, self.sort_order = column, order
+        self.order = self._arranged()
+        self.layoutChanged.emit()
+
+    def _arranged(self):
+        """The rows to show: those matching the filter, stably sorted by the sort column."""
+        if self.obs is None:
+            return np.zeros(0, dtype=np.int64)
+        rows = np.arange(len(self.obs.key))
+        if self.filter_text:
+            if self._keys_lower is None:
+                self._keys_lower = np.char.lower(np.asarray(self.obs.key).astype(str))
+            rows = rows[np.char.find(self._keys_lower, self.filter_text.lower()) >= 0]
+        keys = self._sort_keys(self.sort_column)[rows]
+        descending = self.sort_order == Qt.SortOrder.DescendingOrder
+        if keys.dtype.kind == "f":
+            by = np.argsort(-keys if descending else keys, kind="stable")
+        else:
+            by = np.argsort(keys, kind="stable")
+            by = by[::-1] if descending else by
+        return rows[by]
+
+    def _sort_keys(self, column):
+        """One sort value per observation for ``column`` (numbers: |value|, NaN last)."""
+        o = self.obs
+        if column == 0:
+            return np.asarray(o.active, dtype=float)
+        if column in (3, 5):
+            v = np.abs(np.asarray(o.residual if column == 3 else o.w, dtype=float))
+            return np.where(np.isfinite(v), v, -1.0)
+        values = {1: o.key, 2: o.kind, 4: o.unit, 6: o.flag}[column]
+        if values is None:
+            return np.zeros(len(o.key), dtype=str)
+        return np.array(["" if v is None else str(v) for v in np.asarray(values, dtype=object).tolist()])
+
     def rowCount(self, parent=QModelIndex()):  # noqa: N802
-        return 0 if self.obs is None or parent.isValid() else len(self.obs.key)
+        return 0 if parent.isValid() else len(self.order)
 
     def columnCount(self, parent=QModelIndex()):  # noqa: N802
         return len(self.COLUMNS)
@@ -49,9 +103,9 @@ class ObservationModel(QAbstractTableModel):
         return None
 
     def data(self, index, role=Qt.ItemDataRole.DisplayRole):
-        if not index.isValid() or self.obs is None:
+        if not index.isValid() or self.obs is None or index.row() >= len(self.order):
             return None
-        i, c = index.row(), index.column()
+        i, c = int(self.order[index.row()]), index.column()
         o = self.obs
         if c == 0 and role == Qt.ItemDataRole.CheckStateRole:
             return Qt.CheckState.Checked if o.active[i] else Qt.CheckState.Unchecked
@@ -80,7 +134,7 @@ class ObservationModel(QAbstractTableModel):
     def setData(self, index, value, role=Qt.ItemDataRole.EditRole):  # noqa: N802
         if index.column() != 0 or role != Qt.ItemDataRole.CheckStateRole or not self.enabled:
             return False
-        self.toggled.emit(str(self.obs.key[index.row()]), _checked(value))
+        self.toggled.emit(str(self.obs.key[int(self.order[index.row()])]), _checked(value))
         return False
 
 
@@ -128,8 +182,9 @@ class ObservationsDock(QgsDockWidget):
         self.relinearize = QSpinBox()
         self.relinearize.setRange(0, 20)
         self.relinearize.setValue(1)
-        self.relinearize.setToolTip(self.tr("Gauss-Newton iterations after each update (0: the "
-                                            "linear sequential update only)"))
+        self.relinearize.setToolTip(self.tr("Gauss-Newton iterations after each update, run after "
+                                            "its linear result is shown (0: the linear sequential "
+                                            "update only)"))
         row.addWidget(self.relinearize)
         self.drop = QCheckBox(self.tr("Drop undetermined points"))
         row.addWidget(self.drop)
@@ -138,19 +193,14 @@ class ObservationsDock(QgsDockWidget):
         row.addWidget(self.filter)
         lay.addLayout(row)
         self.model = ObservationModel(self)
-        self.proxy = QSortFilterProxyModel(self)
-        self.proxy.setSourceModel(self.model)
-        self.proxy.setSortRole(SORT_ROLE)
-        self.proxy.setFilterKeyColumn(1)
-        self.proxy.setFilterCaseSensitivity(Qt.CaseSensitivity.CaseInsensitive)
         self.table = QTableView()
-        self.table.setModel(self.proxy)
+        self.table.setModel(self.model)
         self.table.setSortingEnabled(True)
         self.table.sortByColumn(5, Qt.SortOrder.DescendingOrder)      # largest |w| first
         self.table.setSelectionBehavior(QTableView.SelectionBehavior.SelectRows)
         lay.addWidget(self.table)
         self.setWidget(body)
-        self.filter.textChanged.connect(self.proxy.setFilterFixedString)
+        self.filter.textChanged.connect(self.model.set_filter)
         self.model.toggled.connect(lambda key, on: self.switch([], [key]) if on else self.switch([key], []))
         self.load_button.clicked.connect(self._choose_state)
         self.save_button.clicked.connect(self._save_state)
@@ -169,13 +219,14 @@ class ObservationsDock(QgsDockWidget):
         """Restore the adjustment of state file ``path`` (background task) and link the layers
         of the project that are its outputs."""
         from ..engine.sequential.session import AdjustmentSession
+        targets = file_targets(self._find_layers(path))
         self._run(self.tr("SeqAdjust: restoring {}").format(os.path.basename(path)),
-                  lambda task: self._with_content(AdjustmentSession(path)), self._loaded)
+                  lambda task: self._with_content(AdjustmentSession(path), None, targets), self._loaded)
 
     def _loaded(self, payload):
-        self.session, content, _ = payload
+        self.session = payload[0]
         self.layers = self._find_layers(self.session.path)
-        self._show(content, None)
+        self._show(*payload[1:])
 
     def switch(self, off=(), on=()):
         """Switch observations (keys) off / on: a sequential update in a background task."""
@@ -188,12 +239,26 @@ class ObservationsDock(QgsDockWidget):
         off, on = list(off), list(on)
         relin, drop = self.relinearize.value(), self.drop.isChecked()
         session = self.session
+        targets = file_targets(self.layers)
 
         def work(task):
-            report = session.switch(off, on, relinearize=relin, drop_undetermined=drop)
-            return self._with_content(session, report)
-        self._run(self.tr("SeqAdjust: switching {} off, {} on").format(len(off), len(on)), work,
-                  lambda payload: self._show(payload[1], payload[2]))
+            # the linear update first, shown at once; Gauss-Newton iterations (RELINEARIZE) after it
+            report = session.switch(off, on, relinearize=0, drop_undetermined=drop)
+            return self._with_content(session, report, targets)
+
+        def done(payload):
+            self._show(*payload[1:])
+            if relin > 0 and payload[2].method == "sequential":
+                self._refine(session, relin, targets)
+        self._run(self.tr("SeqAdjust: switching {} off, {} on").format(len(off), len(on)), work, done)
+
+    def _refine(self, session, iterations, targets):
+        """Gauss-Newton iterations from the linear update just shown, in the background; the
+        layers and the table follow again when they are done."""
+        def work(task):
+            return self._with_content(session, session.relinearize(iterations), targets)
+        self._run(self.tr("SeqAdjust: relinearizing"), work, lambda payload: self._show(*payload[1:]),
+                  status=self.status.text() + self.tr("; relinearizing..."))
 
     def eliminate_blunders(self):
         """Data snooping on the panel's adjustment in a background task; the layers follow."""
@@ -202,14 +267,16 @@ class ObservationsDock(QgsDockWidget):
                        else self.tr("An update is still running"))
             return
         session = self.session
+        targets = file_targets(self.layers)
 
         def work(task):
             report = session.snoop()
             self.last_snooping = report
-            return self._with_content(session, None)
+            return self._with_content(session, None, targets)
+
         def done(payload):
             rep = self.last_snooping
-            self._show(payload[1], None)
+            self._show(*payload[1:])
             self.status.setText(self.status.text() + self.tr("; data snooping: {} rejected ({})").format(
                 len(rep.rejections), rep.stopped))
         self._run(self.tr("SeqAdjust: data snooping"), work, done)
@@ -230,15 +297,26 @@ class ObservationsDock(QgsDockWidget):
         self.switch([] if active else keys, keys if active else [])
 
     # -- background work ------------------------------------------------------------------------------
-    def _with_content(self, session, report=None):
-        """(session, layer content, report): computed in the task (statistics included), so the
-        map only waits for the provider writes."""
+    def _with_content(self, session, report=None, targets=()):
+        """(session, layer content, report, the ids of the layers written here, the observation
+        list): the content computed in the task (statistics included), and the
+        GeoPackage layers among ``targets`` (see file_targets) rewritten in their files here too,
+        so that the main thread only reloads them and refreshes the table; a layer that could not
+        be written here is written on the main thread."""
         s = session.settings
         content, _ = block_output_columns(session.problem, session.result, float(s.get("confidence", 0.95)),
                                           float(s.get("ellipse_scale", 1.0)) or 1.0, session.quality_rows())
-        return session, content, report
+        written = set()
+        for role, layer_id, path, name in targets:
+            columns, geometries = content[role]
+            try:
+                update_file_layer(path, name, role, columns, geometries)
+                written.add(layer_id)
+            except GeoPackageWriteError as exc:
+                QgsMessageLog.logMessage(f"{exc}; written through QGIS instead", "SeqAdjust")
+        return session, content, report, written, session.observations()
 
-    def _run(self, description, work, done):
+    def _run(self, description, work, done, status=None):
         def finished(exception, result=None):
             self._task = None
             self._set_busy(False)
@@ -248,30 +326,39 @@ class ObservationsDock(QgsDockWidget):
                 return
             done(result)
         self._task = QgsTask.fromFunction(description, work, on_finished=finished)
-        self._set_busy(True)
+        self._set_busy(True, status)
         QgsApplication.taskManager().addTask(self._task)
 
-    def _set_busy(self, busy):
+    def _set_busy(self, busy, status=None):
         self.model.enabled = not busy
         for b in (self.load_button, self.save_button, self.off_button, self.on_button, self.snoop_button):
             b.setEnabled(not busy)
         if busy:
-            self.status.setText(self.tr("Updating..."))
+            self.status.setText(status or self.tr("Updating..."))
 
-    def _show(self, content, report):
+    def _show(self, content, report, written=None, observations=None):
         problems = []
         for role, layers in self.layers.items():
             columns, geometries = content[role]
             for layer in layers:
+                if written is not None and layer.id() in written:
+                    if layer.isEditable():      # editing began while the task wrote the file
+                        problems.append(self.tr("layer {} is being edited: its file holds the update, "
+                                                "reload it after the edits").format(layer.name()))
+                    else:
+                        reload_layer(layer)
+                    continue
                 msg = sync_layer(layer, role, columns, geometries)
                 if msg:
                     problems.append(msg)
-        self.model.set_observations(self.session.observations())
+        self.model.set_observations(observations if observations is not None else self.session.observations())
         res = self.session.result
         text = self.tr("{}: sigma0 {:.4f}, {} degrees of freedom").format(
             os.path.basename(self.session.path), res.sigma0, res.dof)
         if report is not None:
             text += self.tr("; last update: {} ({:.3f} s)").format(report.method, report.seconds)
+            if report.relinearized:
+                text += self.tr(", {} Gauss-Newton iteration(s)").format(report.relinearized)
             for label, pts in (("left", report.left_points), ("dropped", report.dropped_points)):
                 if pts:
                     text += self.tr("; points {}: {}").format(label, ", ".join(pts[:10]))

@@ -1,6 +1,7 @@
 """An adjustment restored from its state file, switched observation by observation (the
 interactive use behind the Observations panel): keys, the list of observations with their
 residuals, updates, saving the state again."""
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -131,6 +132,17 @@ class AdjustmentSession:
         :class:`engine.sequential.block.UpdateReport`. Unknown keys: InputError; refused removals:
         UndeterminedError, nothing changed."""
         report = self.block.switch(off, on, relinearize=relinearize, drop_undetermined=drop_undetermined)
+        self._result = self.block.result()
+        self._rows = self._stats = None
+        return report
+
+    def relinearize(self, iterations=1):
+        """Gauss-Newton iterations (a new factorization) from the current state: what
+        ``switch``'s ``relinearize`` does, on its own (the panel shows the linear update first,
+        then this); an UpdateReport."""
+        t0 = time.perf_counter()
+        report = self.block.relinearize(f"RELINEARIZE = {iterations}", iterations)
+        report.seconds = time.perf_counter() - t0
         self._result = self.block.result()
         self._rows = self._stats = None
         return report

@@ -107,18 +107,18 @@ def test_panel_picks_up_the_adjustment_and_lists_its_observations(loaded):
     assert dock.model.rowCount() == n_meas + n_ctrl
     assert f"{base['SIGMA0']:.4f}" in dock.status.text()
     # sorted by |w| at first, as the residual layer's w
-    ws = [dock.proxy.index(i, 5).data(SORT_ROLE) for i in range(5)]
+    ws = [dock.model.index(i, 5).data(SORT_ROLE) for i in range(5)]
     assert ws == sorted(ws, reverse=True)
     rows = layer_rows(base["OUTPUT_RESIDUALS"])[0]
     assert ws[0] == pytest.approx(max(abs(r["w"]) for r in rows if _val(r["w"]) is not None), rel=1e-9)
     # sorted by residual, largest first; the largest is the largest of the residual layer
     dock.table.sortByColumn(3, Qt.SortOrder.DescendingOrder)
-    top = [dock.proxy.index(i, 3).data(SORT_ROLE) for i in range(5)]
+    top = [dock.model.index(i, 3).data(SORT_ROLE) for i in range(5)]
     assert top == sorted(top, reverse=True)
     rows = layer_rows(base["OUTPUT_RESIDUALS"])[0]
     vmax = max((r["vx"] ** 2 + r["vy"] ** 2) ** 0.5 for r in rows if r["type"] == "image")
     assert top[0] >= vmax - 1e-12
-    assert dock.proxy.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Checked
+    assert dock.model.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Checked
 
 
 def test_checkbox_and_selected_features_update_the_layers_in_place(loaded):
@@ -127,26 +127,28 @@ def test_checkbox_and_selected_features_update_the_layers_in_place(loaded):
     keys = _switchable(sim, 3)
     # one checkbox
     dock.filter.setText(keys[0])
-    assert dock.proxy.rowCount() == 1
+    assert dock.model.rowCount() == 1
     reports = []
     dock.updated.connect(reports.append)
-    dock.proxy.setData(dock.proxy.index(0, 0), Qt.CheckState.Unchecked, Qt.ItemDataRole.CheckStateRole)
+    dock.model.setData(dock.model.index(0, 0), Qt.CheckState.Unchecked, Qt.ItemDataRole.CheckStateRole)
     assert dock.busy                       # in the background
     _wait(dock, lambda: reports)
-    assert reports[0].method == "sequential"
-    assert dock.proxy.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Unchecked
+    # the linear update shown first, then the RELINEARIZE iteration (the panel's default 1)
+    assert [r.method for r in reports] == ["sequential", "sequential"]
+    assert [r.relinearized for r in reports] == [0, 1]
+    assert dock.model.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Unchecked
     _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "one", off=keys[:1]))
     # selected features of the residual layer
     res = dock.layers["residuals"][0]
     res.selectByExpression(" OR ".join(f"\"key\" = '{k}'" for k in keys[1:]))
     assert res.selectedFeatureCount() == 2
     dock.switch_selected(False, res)
-    _wait(dock, lambda: len(reports) == 2)
+    _wait(dock, lambda: len(reports) == 4)
     _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "three", off=keys))
     # all back on: the first adjustment again
     res.selectByExpression(" OR ".join(f"\"key\" = '{k}'" for k in keys))
     dock.switch_selected(True, res)
-    _wait(dock, lambda: len(reports) == 3)
+    _wait(dock, lambda: len(reports) == 6)
     _assert_layers_equal(dock.layers, base)
 
 
@@ -226,3 +228,20 @@ def test_eliminate_blunders_from_the_panel(qgis_app, tmp_path):
     assert "data snooping" in dock.status.text()
     dock.unload()
     project.clear()
+
+
+def test_geopackage_layers_are_rewritten_in_the_background(loaded, monkeypatch):
+    """The loaded outputs are GeoPackage layers: the update task rewrites them in their file and
+    the main thread only reloads them (no feature-by-feature provider writes); they then hold
+    what updateadjustment computes."""
+    import seqadjust.plugin.observations_panel as panel
+    sim, dock, base, tmp_path = loaded
+    main_thread_writes = []
+    monkeypatch.setattr(panel, "sync_layer", lambda *a: main_thread_writes.append(a[1]) or "")
+    keys = _switchable(sim, 2)
+    reports = []
+    dock.updated.connect(reports.append)
+    dock.switch(off=keys)
+    _wait(dock, lambda: reports)
+    assert main_thread_writes == []
+    _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "bg", off=keys))
