@@ -27,6 +27,11 @@ class BlockTridiagonal:
         self.sub = _Blocks([self.data[a:b].reshape(r, c) for a, b, r, c in
                             zip(self.sub_offset[:-1], self.sub_offset[1:], sizes[1:], sizes[:-1])])
 
+    def copy(self):
+        out = BlockTridiagonal(self.sizes)
+        out.data[:] = self.data
+        return out
+
     @classmethod
     def uniform(cls, nb, m):
         return cls(np.full(nb, m))

@@ -56,13 +56,8 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         U = U.copy()
         i = np.arange(6)
         U[:, i, i] *= 1.0 + damping
-    V = normals.V
     single = structure.singles
-    if not single.all():
-        # points of clusters are eliminated with their cluster, not on their own
-        V = V.copy()
-        V[~single] = np.eye(3)
-    v_inv = point_inverses(V, damping)
+    v_inv = point_inverses(_single_points_V(structure, normals), damping)
     chol = cholesky3(v_inv)
     sums = np.zeros((structure.n_slots, 36))
     sums[structure.diag_slot] += U.reshape(-1, 36)
@@ -90,6 +85,23 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
     mat.data[structure.slot_index.ravel()] = sums.ravel()
     rhs = reduced_rhs(structure, normals, (v_inv, vc_inv), ray_point, single)
     return mat, rhs, (v_inv, vc_inv)
+
+
+def _single_points_V(structure, normals):
+    """V of the points eliminated on their own (those of clusters, eliminated with their
+    cluster, get the identity as a placeholder)."""
+    V = normals.V
+    if not structure.singles.all():
+        V = V.copy()
+        V[~structure.singles] = np.eye(3)
+    return V
+
+
+def eliminated_inverses(structure, normals):
+    """(V^-1 (m, 3, 3) of the single points, [V_C^-1 per cluster group]): the inverses that
+    reduce_points gives with S, without forming S."""
+    return (point_inverses(_single_points_V(structure, normals)),
+            [_cluster_inverses(normals.VC[k], g)[0] for k, g in enumerate(structure.cluster_groups)])
 
 
 def _columns(a):

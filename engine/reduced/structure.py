@@ -260,6 +260,18 @@ class ReducedStructure:
         local = np.arange(NODE)[None, :, None] * stride[:, None, None] + np.arange(NODE)[None, None, :]
         return base[:, None] + local.reshape(len(base), -1)
 
+    def add_blocks(self, mat, photos, D):
+        """mat += D (6k, 6k) on the rows and columns of photos ``photos`` (k,): the blocks of
+        its lower band scattered into the matrix's buffer (a change of a point's contribution
+        to S, engine.sequential.factor.Change)."""
+        pos = self.pos[np.asarray(photos, dtype=np.int64)]
+        k = len(pos)
+        a, b = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+        lower = pos[a] >= pos[b]
+        a, b = a[lower], b[lower]
+        blocks = np.asarray(D).reshape(k, NODE, k, NODE)[a, :, b, :]          # (pairs, 6, 6)
+        np.add.at(mat.data, self._flat_indices(pos[a], pos[b]).ravel(), blocks.reshape(-1))
+
     def new_matrix(self):
         """An empty reduced matrix."""
         return BlockTridiagonal(self.block_sizes)

@@ -29,12 +29,12 @@ from ..errors import UndeterminedError
 from ..marginals.covariance import slot_blocks
 from ..marginals.marginals import Marginals
 from ..problem.model import KIND_COMPONENTS
-from ..reduced.schur import reduce_points, reduced_rhs
+from ..reduced.schur import eliminated_inverses, reduce_points, reduced_rhs
 from ..solve.solver import SolverOptions, adjust, apply_step
 from . import networks
 from .border_update import BorderLost, SequentialBorder
 from .cofactors import SequentialCofactors
-from .factor import UpdatedFactor
+from .factor import UpdatedFactor, WoodburyCorrection
 from .linear_update import Switch, UpdateReport, apply_linear, update_points
 from .points import CouplingOperator, ObservationIndex
 
@@ -81,6 +81,7 @@ class SequentialBlock:
         self.index = ObservationIndex(problem, m)
         self.grown = False          # observations appended since the base (structure is stale)
         self.factor = UpdatedFactor(result.factor, st.size)
+        self._reduced = None        # S of self.factor's base, once a refactorization formed it
         z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
         scale = result.variance_factor if result.variance_factor else 1.0
         q_photo, q_point = result.photo_cov / scale, result.point_cov / scale
@@ -168,6 +169,8 @@ class SequentialBlock:
         geodetic_back = ([], 0.0) if not len(sw.geodetic_on) + len(sw.geodetic_off) else \
             networks.geodetic_changes(self, back.geodetic_on, back.geodetic_off)
         apply_linear(self, back, back.points(self.problem), geodetic_back, UpdateReport(), True, ())
+        if self.refactorizes_after():     # apply_linear left the cofactors to it
+            self._refactor(UpdateReport(), "the chain of corrections after switching back")
 
     def switch(self, off=(), on=(), relinearize=1, drop_undetermined=False):
         """:meth:`update` by observation keys (engine.problem.keys): ``off`` switched off, ``on``
@@ -276,6 +279,12 @@ class SequentialBlock:
         return bool(np.any(np.abs(self.lin.control_residual[control_on][fix]) > 1e-9))
 
     # -- refactorizing and re-adjusting ------------------------------------------------------------
+    def refactorizes_after(self):
+        """Whether the update under way ends in a refactorization that makes every cofactor
+        anew (the chain of corrections too long; not after additions, which re-adjust, and not
+        while the rays' A Q A' are tracked, which the refactorization keeps as downdated)."""
+        return self.factor.rank > MAX_CHAIN_RANK and not self.grown and self.cofactors.rays is None
+
     def _refactor_if_needed(self, report, relinearize):
         report.drift = self.drift()
         why = (f"{self.factor.rank} accumulated correction ranks" if self.factor.rank > MAX_CHAIN_RANK else
@@ -291,13 +300,24 @@ class SequentialBlock:
             self._readjust(f"RELINEARIZE = {relinearize}", report, relinearize, converge=False)
 
     def _refactor(self, report, reason):
-        """Reduced system formed and factored anew from the current blocks (same linearization)."""
+        """Reduced system factored anew for the current blocks (same linearization): S of the
+        last factorization plus the blocks of every change since (each point's or network's
+        change of its contribution, as the corrections applied them), or, the first time, S
+        formed from all points (engine.reduced.schur.reduce_points)."""
         st = self.structure
         V = self.normals.V.copy()
         V[self.left] = np.eye(3)
         nm = replace(self.normals, V=V)
-        mat, _, inverses = reduce_points(st, nm, self.problem.rays.point)
+        if self._reduced is not None and all(isinstance(c, WoodburyCorrection) for c in self.factor.chain):
+            mat = self._reduced.copy()
+            for layer in self.factor.chain:
+                for change in layer.changes:
+                    st.add_blocks(mat, change.photos, change.D)
+            inverses = eliminated_inverses(st, nm)
+        else:
+            mat, _, inverses = reduce_points(st, nm, self.problem.rays.point)
         factor = mat.cholesky()
+        self._reduced = mat
         self.factor = UpdatedFactor(factor, st.size)
         z = factor.selected_inverse()
         marginals = Marginals(st, nm, inverses, self.fixed, self.problem.n_sets, z)

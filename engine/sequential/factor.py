@@ -34,6 +34,7 @@ class WoodburyCorrection:
     m_inv: np.ndarray         # M^-1 (q, q)
     U: np.ndarray
     lam: np.ndarray
+    changes: tuple = ()       # the Change blocks U diag(lam) U' stands for (to refactorize from)
 
     def eigen(self):
         """(lam_m, F) with M^-1 = F diag(lam_m) F': the downdates of cofactors use K F."""
@@ -89,9 +90,10 @@ class UpdatedFactor:
         """``t`` photos appended, each with the placeholder block ``c_block`` (6, 6)."""
         self.chain.append(Border(np.kron(np.eye(t), c_block), np.kron(np.eye(t), np.linalg.inv(c_block))))
 
-    def correct(self, U, lam):
-        """Apply S -> S + U diag(lam) U'; the :class:`WoodburyCorrection`, or UndeterminedError
-        (nothing changed) when S+ would not be positive definite."""
+    def correct(self, U, lam, changes=()):
+        """Apply S -> S + U diag(lam) U' (the blocks of ``changes``); the
+        :class:`WoodburyCorrection`, or UndeterminedError (nothing changed) when S+ would not be
+        positive definite."""
         K = self.solve(U)
         # M = L^-1 + U'K in the congruent, well-scaled form Ms = |L|^1/2 M |L|^1/2 =
         # sign(L) + |L|^1/2 U'K |L|^1/2 (same inertia; eigenvalues of order 1 whatever the
@@ -104,7 +106,7 @@ class UpdatedFactor:
             raise UndeterminedError(
                 "switching these observations off would leave the block undetermined (photos "
                 "without enough rays, or the datum lost); the update was not applied")
-        correction = WoodburyCorrection(K, sq[:, None] * np.linalg.inv(Ms) * sq[None, :], U, lam)
+        correction = WoodburyCorrection(K, sq[:, None] * np.linalg.inv(Ms) * sq[None, :], U, lam, tuple(changes))
         self.chain.append(correction)
         self.rank += len(lam)
         return correction

@@ -152,11 +152,16 @@ def apply_linear(block, sw, points, geodetic, report, drop_undetermined, extra_c
         block.lpl += b.lpl - a.lpl
         block.n_obs += b.n_obs - a.n_obs
     block.dx_photo = block.structure.from_ordered(block.solve_photos())
-    if correction is not None:
+    # the cofactors of every point are made anew by the refactorization that follows a long chain:
+    # their downdate (the product of all points' couplings with the correction, rank columns) is
+    # then skipped
+    refactor_next = correction is not None and block.refactorizes_after()
+    if correction is not None and not refactor_next:
         block.cofactors.downdate_untouched(block, correction)
     update_points(block)
-    block.cofactors.recompute_points(block, points)
-    networks.recompute_network_cofactors(block, updates)
+    if not refactor_next:
+        block.cofactors.recompute_points(block, points)
+        networks.recompute_network_cofactors(block, updates)
 
 
 @dataclass(frozen=True)
@@ -196,10 +201,11 @@ def _correct(block, changes, report):
     if U is None:
         block.rhs = block.rhs + st.to_ordered(dr)
         return None
-    correction = block.factor.correct(U, lam)
+    correction = block.factor.correct(U, lam, changes)
     block.rhs = block.rhs + st.to_ordered(dr)
     report.rank = len(lam)
-    block.cofactors.correct_photos(st, correction, block.n, not block.grown)
+    if not block.refactorizes_after():      # else the refactorization makes them anew
+        block.cofactors.correct_photos(st, correction, block.n, not block.grown)
     return correction
 
 

@@ -484,3 +484,42 @@ def test_new_photo_joins_by_resection_and_a_bordered_update(tables, relinearize)
     assert_same_by_id(seq.result(), seq.problem, ref, full)
     with pytest.raises(UndeterminedError):
         seq.update(rays_off=np.arange(k0, len(seq.problem.rays.photo)))
+
+
+def _reduced_from_scratch(seq):
+    """S formed from all points' current blocks (what a refactorization from nothing forms)."""
+    from dataclasses import replace
+    from engine.reduced.schur import reduce_points
+    V = seq.normals.V.copy()
+    V[seq.left] = np.eye(3)
+    return reduce_points(seq.structure, replace(seq.normals, V=V), seq.problem.rays.point)[0]
+
+
+@pytest.mark.parametrize("geodetic", [False, True])
+def test_refactorization_adds_the_changes_to_the_last_system(tables, monkeypatch, geodetic):
+    """A refactorization after the first forms S from the last one plus the blocks of the
+    changes since: the same S as formed from all points (to rounding), the same result as a
+    fresh adjustment; with geodetic networks, their changes included."""
+    monkeypatch.setattr(sequential, "MAX_CHAIN_RANK", 10)
+    t = tables_from_simulation(simulate_block(GEO_SPEC)) if geodetic else tables
+    p = fresh_problem(t, geodetic)
+    seq = SequentialBlock(p, adjust(p))
+    rays = well_observed_rays(seq.problem, 5)
+    rng = np.random.default_rng(4)
+    methods = []
+    last = dict(rays_off=np.zeros(0, dtype=np.int64), geodetic_off=np.zeros(0, dtype=np.int64))
+    for _ in range(4):      # each time some off, and those of the time before on again
+        changes = dict(rays_off=rng.choice(np.setdiff1d(rays, last["rays_off"]), 6, replace=False),
+                       rays_on=last["rays_off"])
+        if geodetic:
+            changes.update(geodetic_off=rng.choice(np.setdiff1d(np.arange(len(seq.problem.geodetic.ids)),
+                                                                last["geodetic_off"]), 2, replace=False),
+                           geodetic_on=last["geodetic_off"])
+        rep = seq.update(**changes)
+        last = {k: changes.get(k, last[k]) for k in last}
+        methods.append(rep.method)
+        if rep.method == "refactorized":
+            ref = _reduced_from_scratch(seq)
+            assert np.abs(seq._reduced.data - ref.data).max() <= 1e-10 * np.abs(ref.data).max()
+    assert methods.count("refactorized") >= 3
+    assert_equal_to_fresh(seq, t, geodetic)
