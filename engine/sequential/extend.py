@@ -9,7 +9,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import InputError
-from ..problem.keys import measurement_keys, ray_keys
+from ..problem.keys import measurement_keys
 from ..problem.model import KIND_CHECK, KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL
 
 
@@ -107,15 +107,21 @@ def extend_problem(problem, rays=None, control=None, photos=None):
                 pt_index[p] = len(problem.points.ids) + len(new_ids)
                 new_ids.append(p)
             point[i] = pt_index[p]
-        existing = set(ray_keys(problem).tolist())
-        seen = set()
-        new_keys = measurement_keys(np.asarray(all_ids, dtype=object)[photo].astype(str),
-                                    np.asarray(rays.point_ids).astype(str))
-        for i, key in enumerate(new_keys.tolist()):
-            if key in existing or key in seen:
-                raise InputError(rays.table, f"image measurement {key} exists already", row=rows[i],
-                                 field="point_id")
-            seen.add(key)
+        # a measurement that exists already: the same (photo, point) pair, compared as numbers
+        # (the keys of all measurements would be formed as text for every addition)
+        n_ph = len(all_ids)
+        code = point * n_ph + photo
+        r = problem.rays
+        old_code = r.point * n_ph + r.photo
+        _, first = np.unique(code, return_index=True)
+        dup = np.setdiff1d(np.arange(k), first)
+        clash = np.flatnonzero(np.isin(code, old_code))
+        bad = np.r_[dup, clash]
+        if len(bad):
+            i = int(bad.min())
+            key = measurement_keys([str(all_ids[photo[i]])], [str(rays.point_ids[i])])[0]
+            raise InputError(rays.table, f"image measurement {key} exists already", row=rows[i],
+                             field="point_id")
     g = 0 if control is None else len(control.point_ids)
     if g:
         c_rows = _rows(control, g)

@@ -110,8 +110,10 @@ def grow(block, m_old, ray_idx, ctrl_idx):
     block.cofactors.point = np.r_[block.cofactors.point, np.full((n_new, 3, 3), np.nan)]
     block.dx_point = np.r_[block.dx_point, np.zeros((n_new, 3))]
     block.index = ObservationIndex(prob, block.m)
-    block.coupling_operator = CouplingOperator(prob, block.structure, block.index, block.couplings,
-                                               block.m, block.n)
+    block.coupling_operator = (
+        block.coupling_operator.with_new_points(prob, block.structure, block.index, block.couplings, m_old,
+                                                block.m, block.n)
+        or CouplingOperator(prob, block.structure, block.index, block.couplings, block.m, block.n))
     block.forget_geodetic_base()
     block.grown = True
 

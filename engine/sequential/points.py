@@ -155,6 +155,37 @@ class CouplingOperator:
         data[pos.ravel()] = couplings.ravel()
         self.matrix = sp.csr_matrix((data, indices, row_start), shape=(3 * m, 6 * n))
 
+    def with_new_points(self, problem, structure, index, couplings, m_old, m, n):
+        """The operator after rays of new points only (points m_old.. m-1, each ray appended
+        after the existing ones) joined: their rows appended to the CSR arrays, the existing
+        entries where they were; None when other rays joined too (then build it anew)."""
+        rays = problem.rays
+        k_old = len(self.positions)
+        new = np.arange(k_old, len(rays.photo))
+        if n * 6 != self.matrix.shape[1] or not len(new) or rays.point[new].min() < m_old \
+                or rays.point[:k_old].max(initial=-1) >= m_old:
+            return None
+        cnt = np.diff(index.ray_start)[m_old:m]                          # rays of each new point
+        ray_rank = np.empty(len(new), dtype=np.int64)
+        order = index.rays_by_point[index.ray_start[m_old]:] - k_old     # the new rays by point
+        ray_rank[order] = np.arange(len(new)) - np.repeat(index.ray_start[m_old:m] - index.ray_start[m_old], cnt)
+        nnz = self.matrix.indptr[-1]
+        row_start = nnz + np.r_[0, np.cumsum(np.repeat(6 * cnt, 3))].astype(np.int64)
+        a = np.arange(len(new))[:, None, None]
+        c = np.arange(6)[None, :, None]
+        i = np.arange(3)[None, None, :]
+        pos = row_start[3 * (rays.point[new][:, None, None] - m_old) + i] + 6 * ray_rank[a] + c
+        indices = np.empty(18 * len(new), dtype=np.int64)
+        indices[pos.ravel() - nnz] = np.broadcast_to(6 * structure.pos[rays.photo[new]][:, None, None] + c,
+                                                     pos.shape).ravel()
+        data = np.empty(18 * len(new))
+        data[pos.ravel() - nnz] = couplings[new].ravel()
+        out = CouplingOperator.__new__(CouplingOperator)
+        out.positions = np.r_[self.positions, pos]
+        out.matrix = sp.csr_matrix((np.r_[self.matrix.data, data], np.r_[self.matrix.indices, indices],
+                                    np.r_[self.matrix.indptr, row_start[1:]]), shape=(3 * m, 6 * n))
+        return out
+
     def set_rays(self, rays, couplings):
         """New couplings (r, 6, 3) of ``rays``."""
         self.matrix.data[self.positions[rays].ravel()] = couplings.ravel()

@@ -523,3 +523,39 @@ def test_refactorization_adds_the_changes_to_the_last_system(tables, monkeypatch
             assert np.abs(seq._reduced.data - ref.data).max() <= 1e-10 * np.abs(ref.data).max()
     assert methods.count("refactorized") >= 3
     assert_equal_to_fresh(seq, t, geodetic)
+
+
+def test_new_points_extend_the_coupling_operator_as_building_it_anew(tables, monkeypatch):
+    """Rays of new points only: the points' coupling operator gets their rows appended; the
+    same matrix and entry positions as one built anew for the grown block; a measurement
+    given twice among the new ones is refused by name."""
+    from engine.errors import InputError
+    from engine.sequential.extend import NewRays
+    from engine.sequential.points import CouplingOperator
+    full = fresh_problem(tables)
+    cnt = np.bincount(full.rays.point)
+    ctrl_pts = set(full.control.point)
+    new = [q for q in np.flatnonzero(cnt >= 4) if q not in ctrl_pts][:2]
+    t = tables
+    for q in new:
+        t = _without(t, pid=str(full.points.ids[q]))
+    p = fresh_problem(t)
+    seq = SequentialBlock(p, adjust(p))
+    mine = np.flatnonzero(np.isin(full.rays.point, new))
+    rays = NewRays(full.photos.ids[full.rays.photo[mine]], full.points.ids[full.rays.point[mine]],
+                   full.rays.xy[mine], full.rays.sigma[mine])
+    twice = NewRays(*(np.r_[a, a[:1]] for a in (rays.photo_ids, rays.point_ids, rays.xy, rays.sigma)))
+    with pytest.raises(InputError, match="exists already"):
+        seq.add(rays=twice)
+    import engine.sequential.growth as growth
+    built = []
+    real = growth.CouplingOperator
+    monkeypatch.setattr(growth, "CouplingOperator", lambda *a: built.append(1) or real(*a))
+    seq.add(rays=rays)
+    assert not built          # extended, not built anew
+    op = seq.coupling_operator
+    ref = CouplingOperator(seq.problem, seq.structure, seq.index, seq.couplings, seq.m, seq.n)
+    assert op.matrix.shape == ref.matrix.shape
+    assert np.array_equal(op.positions, ref.positions)
+    for a in ("indptr", "indices", "data"):
+        assert np.array_equal(getattr(op.matrix, a), getattr(ref.matrix, a)), a
