@@ -93,8 +93,9 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterString(
             "ACTIVATE", self.tr("Switch on (keys)"), multiLine=True, optional=True))
         self.addParameter(QgsProcessingParameterNumber(
-            "RELINEARIZE", self.tr("Relinearize: Gauss-Newton iterations after the update"),
-            NUMBER_INTEGER, defaultValue=1, minValue=0, maxValue=50))
+            "RELINEARIZE", self.tr("Relinearize: Gauss-Newton iterations after the update (-1: one, only "
+                                   "when its first step would move an unknown by over 0.05 sigma)"),
+            NUMBER_INTEGER, defaultValue=1, minValue=-1, maxValue=50))
         p = QgsProcessingParameterBoolean(
             "DROP_UNDETERMINED", self.tr("Drop points left undetermined by a removal"), defaultValue=False)
         p.setFlags(p.flags() | FLAG_ADVANCED)
@@ -165,14 +166,18 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                           "outside the adjustment: {}").format(", ".join(added.dropped_points[:30])))
         if feedback.isCanceled():
             raise QgsProcessingException(self.tr("Cancelled"))
+        relinearize = self.parameterAsInt(parameters, "RELINEARIZE", context)
         report = engine_errors(lambda: seq.update(
-            **todo, relinearize=self.parameterAsInt(parameters, "RELINEARIZE", context),
+            **todo, relinearize="auto" if relinearize < 0 else relinearize,
             drop_undetermined=self.parameterAsBool(parameters, "DROP_UNDETERMINED", context)))
         t_update = time.perf_counter()
         feedback.setProgress(80)
         method = report.method + (f" ({report.reason})" if report.reason else "")
         feedback.pushInfo(self.tr("Update: {}, rank {}, {:.3f} s; {} relinearization iteration(s)").format(
             method, report.rank, report.seconds, report.relinearized))
+        if report.step_in_sigmas is not None:
+            feedback.pushInfo(self.tr("First Gauss-Newton step from the linear update: {:.3g} sigma at most").format(
+                report.step_in_sigmas))
         for label, pts in (("left the adjustment", report.left_points),
                            ("dropped as undetermined", report.dropped_points)):
             if pts:

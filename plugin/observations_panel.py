@@ -13,6 +13,7 @@ from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QL
 
 from ..layers.block_layers import STATE_FILTER, block_output_columns
 from ..engine.errors import AdjustmentError
+from ..engine.sequential.nonlinearity import AUTO_TOLERANCE
 from ..engine.problem.keys import control_keys_of, geodetic_keys_of, measurement_keys
 from ..layers.geopackage import GeoPackageWriteError
 from .layer_sync import ROLES, file_targets, reload_layer, sync_layer, update_file_layer
@@ -180,11 +181,13 @@ class ObservationsDock(QgsDockWidget):
         row = QHBoxLayout()
         row.addWidget(QLabel(self.tr("Relinearize")))
         self.relinearize = QSpinBox()
-        self.relinearize.setRange(0, 20)
-        self.relinearize.setValue(1)
+        self.relinearize.setRange(-1, 20)
+        self.relinearize.setSpecialValueText(self.tr("auto"))     # shown for -1
+        self.relinearize.setValue(-1)
         self.relinearize.setToolTip(self.tr("Gauss-Newton iterations after each update, run after "
                                             "its linear result is shown (0: the linear sequential "
-                                            "update only)"))
+                                            "update only; auto: one, when its first step would move "
+                                            "an unknown by over {} sigma)").format(AUTO_TOLERANCE))
         row.addWidget(self.relinearize)
         self.drop = QCheckBox(self.tr("Drop undetermined points"))
         row.addWidget(self.drop)
@@ -244,12 +247,16 @@ class ObservationsDock(QgsDockWidget):
         def work(task):
             # the linear update first, shown at once; Gauss-Newton iterations (RELINEARIZE) after it
             report = session.switch(off, on, relinearize=0, drop_undetermined=drop)
+            if relin < 0 and report.method == "sequential":
+                report.step_in_sigmas = session.relinearization_step()
             return self._with_content(session, report, targets)
 
         def done(payload):
             self._show(*payload[1:])
-            if relin > 0 and payload[2].method == "sequential":
-                self._refine(session, relin, targets)
+            rep = payload[2]
+            step = rep.step_in_sigmas
+            if rep.method == "sequential" and (relin > 0 or (relin < 0 and (step is None or step > AUTO_TOLERANCE))):
+                self._refine(session, max(relin, 1), targets)
         self._run(self.tr("SeqAdjust: switching {} off, {} on").format(len(off), len(on)), work, done)
 
     def _refine(self, session, iterations, targets):
@@ -359,6 +366,8 @@ class ObservationsDock(QgsDockWidget):
             text += self.tr("; last update: {} ({:.3f} s)").format(report.method, report.seconds)
             if report.relinearized:
                 text += self.tr(", {} Gauss-Newton iteration(s)").format(report.relinearized)
+            if report.step_in_sigmas is not None:
+                text += self.tr("; next Gauss-Newton step {:.2g} sigma").format(report.step_in_sigmas)
             for label, pts in (("left", report.left_points), ("dropped", report.dropped_points)):
                 if pts:
                     text += self.tr("; points {}: {}").format(label, ", ".join(pts[:10]))

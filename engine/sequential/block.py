@@ -42,6 +42,11 @@ MAX_CHAIN_RANK = 120      # correction ranks kept before the reduced system is r
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 
 
+def _at_least_one(relinearize):
+    """Iterations of a re-adjustment that has to run anyway ("auto" counts as 1)."""
+    return 1 if relinearize == "auto" else max(int(relinearize), 1)
+
+
 class SequentialBlock:
     """A converged block adjustment that takes sequential updates.
 
@@ -147,7 +152,7 @@ class SequentialBlock:
         if reason:
             sw.apply(self.problem)
             try:
-                self._readjust(reason, report, max(relinearize, 1), converge=True)
+                self._readjust(reason, report, _at_least_one(relinearize), converge=True)
             except Exception:     # nothing applied: the flags as they were
                 sw.apply(self.problem, undo=True)
                 raise
@@ -292,10 +297,16 @@ class SequentialBlock:
                if report.drift > DRIFT_TOL else "")
         if why:
             if self.grown:     # the reduced structure does not know the new observations
-                self._readjust(why + " after additions", report, max(relinearize, 1), converge=True)
+                self._readjust(why + " after additions", report, _at_least_one(relinearize), converge=True)
                 relinearize = 0
             else:
                 self._refactor(report, why)
+        if relinearize == "auto":      # only when its first step would move an unknown
+            from .nonlinearity import AUTO_TOLERANCE, relinearization_step
+            report.step_in_sigmas = relinearization_step(self)
+            if report.step_in_sigmas is not None and report.step_in_sigmas <= AUTO_TOLERANCE:
+                return
+            relinearize = 1
         if relinearize:
             self._readjust(f"RELINEARIZE = {relinearize}", report, relinearize, converge=False)
 
@@ -355,7 +366,7 @@ class SequentialBlock:
         prob.rays.active[new.rays] = True
         prob.control.active[new.control] = True
         self._readjust("new observations in a block with geodetic networks", report,
-                       max(relinearize, 1), converge=True, start=start)
+                       _at_least_one(relinearize), converge=True, start=start)
         report.seconds = time.perf_counter() - t0
         return report
 

@@ -35,6 +35,7 @@ class UpdateReport:
     seconds: float = 0.0
     relinearized: int = 0
     drift: float = 0.0               # |S dx - r| / |r| after the update (before refactorizing)
+    step_in_sigmas: float = None     # RELINEARIZE "auto": the first Gauss-Newton step's largest |dx| / sigma
 
 
 @dataclass(frozen=True)

@@ -147,6 +147,12 @@ class AdjustmentSession:
         self._rows = self._stats = None
         return report
 
+    def relinearization_step(self):
+        """The first Gauss-Newton step a relinearization would take from the current solution,
+        in standard deviations (engine.sequential.nonlinearity; None where not available)."""
+        from .nonlinearity import relinearization_step
+        return relinearization_step(self.block)
+
     def snoop(self, max_rejections=20):
         """Data snooping on the current adjustment (the engine's quality workflow,
         engine.quality.workflow), at the state's ALPHA; the

@@ -76,7 +76,7 @@ def apply_step(state, photo_level, point_level, dx_photo, dx_point, dx_sets, d_t
     return new
 
 
-class _Geodetic:
+class GeodeticPart:
     """The geodetic part of the block: weights and its linearization at a state."""
 
     def __init__(self, problem):
@@ -160,7 +160,7 @@ class _Setup:
     fixed: np.ndarray
     absent: np.ndarray
     state: BlockState
-    geo: _Geodetic
+    geo: GeodeticPart
     clusters: object
     structure: ReducedStructure
     scale: float              # median ray length: positions' steps relative to it
@@ -250,7 +250,7 @@ def _set_up(problem, start):
     layout = None if params is None else BorderLayout(
         params, rays.photo, rays.point, problem.photos.camera[rays.photo], len(problem.photos.ids),
         len(problem.points.ids))
-    return _Setup(ray_w, ctrl_w, fixed, absent, state, _Geodetic(problem), clusters, structure, scale,
+    return _Setup(ray_w, ctrl_w, fixed, absent, state, GeodeticPart(problem), clusters, structure, scale,
                   params, layout)
 
 

@@ -559,3 +559,43 @@ def test_new_points_extend_the_coupling_operator_as_building_it_anew(tables, mon
     assert np.array_equal(op.positions, ref.positions)
     for a in ("indptr", "indices", "data"):
         assert np.array_equal(getattr(op.matrix, a), getattr(ref.matrix, a)), a
+
+
+def _control_shifted(t, metres):
+    """The tables with the first control point moved ``metres`` in X and in Z."""
+    from engine.problem.tables import Table
+    c = t["control"]
+    cols = {k: np.asarray(v).copy() for k, v in c.columns.items()}
+    for k in ("X", "Z"):
+        cols[k] = cols[k].astype(float)
+        cols[k][0] += metres
+    return {**t, "control": Table(c.name, cols, c.rows, c.fields)}
+
+
+@pytest.mark.parametrize("metres,relinearized", [(1.0, 0), (20.0, 1)])
+def test_auto_relinearizes_only_when_its_first_step_would_matter(tables, metres, relinearized):
+    """RELINEARIZE "auto": the first Gauss-Newton step from the linear update (estimated with
+    the block's own factorization, in standard deviations) predicts what one relinearization
+    moves the points (to 25 %); a control point 1 m off switched off keeps the linear update,
+    one 20 m off is relinearized."""
+    from engine.sequential.nonlinearity import AUTO_TOLERANCE, relinearization_step
+    t = _control_shifted(tables, metres)
+    p = fresh_problem(t)
+    result = adjust(p)
+    a = SequentialBlock(p, result)
+    a.update(control_off=[0], relinearize=0)
+    estimate = relinearization_step(a)
+    linear = a.result()
+    sd = np.sqrt(np.einsum("mii->mi", linear.point_cov))
+    a.relinearize("the step it predicts", 1)
+    level = p.frame.level_rotations(linear.state.points)
+    moved = np.einsum("mij,mj->mi", level, a.result().state.points - linear.state.points) / sd
+    assert abs(estimate / np.nanmax(np.abs(moved)) - 1) < 0.25
+    q = fresh_problem(t)
+    b = SequentialBlock(q, adjust(q))
+    rep = b.update(control_off=[0], relinearize="auto")
+    assert rep.step_in_sigmas == pytest.approx(estimate, rel=1e-6)
+    assert (rep.step_in_sigmas > AUTO_TOLERANCE) == bool(relinearized)
+    assert rep.relinearized == relinearized
+    if not relinearized:
+        assert np.array_equal(b.result().state.points, linear.state.points, equal_nan=True)

@@ -133,22 +133,26 @@ def test_checkbox_and_selected_features_update_the_layers_in_place(loaded):
     dock.model.setData(dock.model.index(0, 0), Qt.CheckState.Unchecked, Qt.ItemDataRole.CheckStateRole)
     assert dock.busy                       # in the background
     _wait(dock, lambda: reports)
-    # the linear update shown first, then the RELINEARIZE iteration (the panel's default 1)
-    assert [r.method for r in reports] == ["sequential", "sequential"]
-    assert [r.relinearized for r in reports] == [0, 1]
+    # the panel's default RELINEARIZE "auto": the linear update, kept (its next Gauss-Newton
+    # step is far under 0.05 sigma)
+    assert [(r.method, r.relinearized) for r in reports] == [("sequential", 0)]
+    assert 0 <= reports[0].step_in_sigmas < 1e-3
+    assert "next Gauss-Newton step" in dock.status.text()
     assert dock.model.index(0, 0).data(Qt.ItemDataRole.CheckStateRole) == Qt.CheckState.Unchecked
     _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "one", off=keys[:1]))
     # selected features of the residual layer
     res = dock.layers["residuals"][0]
     res.selectByExpression(" OR ".join(f"\"key\" = '{k}'" for k in keys[1:]))
     assert res.selectedFeatureCount() == 2
+    dock.relinearize.setValue(1)          # the linear update shown first, then one iteration
     dock.switch_selected(False, res)
-    _wait(dock, lambda: len(reports) == 4)
+    _wait(dock, lambda: len(reports) == 3)
+    assert [r.relinearized for r in reports[1:]] == [0, 1]
     _assert_layers_equal(dock.layers, _update(tmp_path, base["OUTPUT_STATE"], "three", off=keys))
     # all back on: the first adjustment again
     res.selectByExpression(" OR ".join(f"\"key\" = '{k}'" for k in keys))
     dock.switch_selected(True, res)
-    _wait(dock, lambda: len(reports) == 6)
+    _wait(dock, lambda: len(reports) == 5)
     _assert_layers_equal(dock.layers, base)
 
 

@@ -117,9 +117,11 @@ def test_keys_off_equal_a_fresh_adjustment_and_back_on_return(run, block, tmp_pa
     # the control point switched off acts as a check point: its discrepancy in the points layer
     pt = next(r for r in layer_rows(upd["OUTPUT_POINTS"])[0] if r["point_id"] == gcp[4:])
     assert pt["dX"] is not None and abs(pt["dX"]) < 0.5
-    # back on from the new state: the first adjustment again
+    # back on from the new state, RELINEARIZE -1 ("auto": kept linear, its step being tiny): the
+    # first adjustment again
     back = run("seqadjust:updateadjustment", {
-        "STATE": upd["OUTPUT_STATE"], "ACTIVATE": ";".join(keys + [gcp]), **_outputs(tmp_path / "back")})
+        "STATE": upd["OUTPUT_STATE"], "ACTIVATE": ";".join(keys + [gcp]), "RELINEARIZE": -1,
+        **_outputs(tmp_path / "back")})
     assert back["SWITCHED_ON"] == 4
     assert_same_block(back, base)
 
