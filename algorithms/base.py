@@ -161,15 +161,20 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         """read_table's rows from a bulk reader (algorithms.ogr_columns): slices of numpy columns."""
         parts = {key: [] for key in mapping}
         row_parts = []
-        for fids, batch in reader.read(READ_CHUNK):
-            part = {key: batch[f] for key, f in mapping.items()}
-            if check is not None:
-                engine_errors(lambda: check(Table(parent, part, rows=fids, fields=fields)))
-            for key, col in part.items():
-                parts[key].append(col)
-            row_parts.append(fids)
-            if feedback.isCanceled():
-                raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
+        try:
+            for fids, batch in reader.read(READ_CHUNK):
+                part = {key: batch[f] for key, f in mapping.items()}
+                if check is not None:
+                    engine_errors(lambda: check(Table(parent, part, rows=fids, fields=fields)))
+                for key, col in part.items():
+                    parts[key].append(col)
+                row_parts.append(fids)
+                if feedback.isCanceled():
+                    raise QgsProcessingException(self.tr("Cancelled while reading {}").format(parent))
+        except UnicodeDecodeError as exc:
+            raise QgsProcessingException(self.tr(
+                "{}: the file's text is not UTF-8 ({}); give the layer its encoding (layer "
+                "properties, Source) or save it as UTF-8").format(parent, exc.reason)) from None
         return _table(parent, parts, row_parts, fields, feedback)
 
     def crs_parameter(self, parameters, context, name="CRS", fallback=None):

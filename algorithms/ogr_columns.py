@@ -23,6 +23,8 @@ def bulk_reader(value, layer, names):
     path = parts.get("path") or ""
     if not path or parts.get("openOptions") or parts.get("subset"):
         return None
+    if layer.dataProvider().encoding().replace("-", "").lower() not in ("utf8", ""):
+        return None      # text QGIS recodes from the layer's own encoding
     try:
         from osgeo import gdal, ogr
         gdal.UseExceptions()

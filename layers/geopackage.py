@@ -1,6 +1,6 @@
 """A GeoPackage layer written in bulk: the layer created by OGR (tables, CRS, the R-tree of the
-GeoPackage spatial index extension and its triggers), its rows inserted by one SQLite
-``executemany`` of GeoPackage geometry blobs built in numpy, and its R-tree filled by a
+GeoPackage spatial index extension and its triggers), its rows inserted by SQLite's
+``executemany`` of GeoPackage geometry blobs built in numpy, slice by slice, and its R-tree filled by a
 Sort-Tile-Recursive bulk load written straight into the R-tree's shadow tables, all in one
 transaction. The same file as OGR writes feature by feature, in a fraction of the time: the
 feature-by-feature path of a QGIS sink spends most of its time in one Python QgsFeature per row,

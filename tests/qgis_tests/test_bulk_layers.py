@@ -278,3 +278,17 @@ def test_update_in_place_matches_rows_by_id_and_keeps_the_index_valid(qgis_app, 
         expect.update({fid[p]: (x[0], x[0], x[1], x[1]) for p, x in zip(ids[:100], xyz[:100])})
     assert stored.keys() == expect.keys()
     assert max(max(abs(u - v) for u, v in zip(stored[k], expect[k])) for k in expect) <= 1.0
+
+
+def test_a_file_that_is_not_utf8_is_a_clear_error_or_read_by_qgis(qgis_app, tmp_path, monkeypatch):
+    """Latin-1 text in a CSV: refused naming the table (QGIS's OGR provider assumes UTF-8 as
+    the bulk reader does); with the layer's encoding set to Latin-1, QGIS reads it."""
+    from qgis.core import QgsProcessingException, QgsVectorLayer
+    import seqadjust.algorithms.base as base
+    path = tmp_path / "m.csv"
+    path.write_bytes("photo_id,point_id,x,y\nA,P\xe9,1,2\n".encode("latin-1"))
+    with pytest.raises(QgsProcessingException, match="MEASUREMENTS: the file's text is not UTF-8"):
+        _read(str(path), ["photo_id", "point_id", "x", "y"], True, monkeypatch)
+    layer = QgsVectorLayer(str(path), "m", "ogr")
+    layer.setProviderEncoding("ISO-8859-1")
+    assert base.bulk_reader(layer, layer, ["point_id"]) is None
