@@ -71,7 +71,9 @@ def _column(values):
     mask = np.ma.getmaskarray(values) if np.ma.isMaskedArray(values) else None
     data = np.ma.getdata(values)
     if data.dtype.kind == "S":
-        data = np.char.decode(data, "utf-8")
+        # ASCII (most ids and numbers as text) converts in one C pass; other UTF-8 element-wise
+        ascii_only = data.size == 0 or bool((np.ascontiguousarray(data).view(np.uint8) < 128).all())
+        data = data.astype(str) if ascii_only else np.char.decode(data, "utf-8")
     elif data.dtype.kind == "O":
         data = np.array([v.decode("utf-8") if isinstance(v, bytes) else v for v in data.tolist()], dtype=object)
     elif data.dtype.kind in "iu":

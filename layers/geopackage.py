@@ -165,7 +165,7 @@ def _all_null(col):
     if a.dtype.kind == "f":
         return bool(np.isnan(a).all())
     if a.dtype.kind == "O":
-        return all(v is None for v in a.tolist())
+        return a.tolist().count(None) == len(a)
     return len(a) == 0
 
 
