@@ -280,14 +280,15 @@ def write_layer(path, name, spec, columns, geoms, crs_text, cancelled=None):
         con.close()
 
 
-def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), keep_geometry=True):
+def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), keep_geometry=True, static=()):
     """Rewrite layer ``name`` of GeoPackage ``path`` in place to hold ``columns`` (in ``spec``
     order, geometries ``geoms`` or None), rows matched by ``id_field``: rows of known ids
     updated, rows of new ids added, rows whose id is no longer given emptied (every field but
     ``keep_fields``; their geometry kept with ``keep_geometry``, else NULL). Only the fields of
-    ``spec`` the layer has are written; the spatial index is bulk loaded anew from the rows'
-    geometries, the extent and feature count follow; one transaction, waiting up to 30 s for
-    readers to let go. Returns (rows updated, rows added, rows emptied)."""
+    ``spec`` the layer has are written (``static`` ones, which do not change for a given id, only
+    into new rows); the spatial index is bulk loaded anew from the rows' geometries, the extent
+    and feature count follow; one transaction, waiting up to 30 s for readers to let go. Returns
+    (rows updated, rows added, rows emptied)."""
     con = sqlite3.connect(path, timeout=30.0, isolation_level=None)
     try:
         con.execute("BEGIN IMMEDIATE")
@@ -320,8 +321,11 @@ def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), kee
         cols = [f for f, _, _ in write] + ([gcol] if gcol else [])
         old = np.flatnonzero(target < start)
         fids = target.tolist()
-        con.executemany(f"UPDATE {_quoted(name)} SET {', '.join(f'{_quoted(c)} = ?' for c in cols)} "
-                        f"WHERE {_quoted(fid)} = ?", ((*[v[i] for v in values], fids[i]) for i in old.tolist()))
+        changing = [j for j, c in enumerate(cols) if c not in static]
+        if changing:
+            assign = ", ".join(f"{_quoted(cols[j])} = ?" for j in changing)
+            con.executemany(f"UPDATE {_quoted(name)} SET {assign} WHERE {_quoted(fid)} = ?",
+                            ((*[values[j][i] for j in changing], fids[i]) for i in old.tolist()))
         con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, cols + [fid]))}) VALUES "
                         f"({', '.join('?' * (len(cols) + 1))})",
                         ((*[v[i] for v in values], fids[i]) for i in new.tolist()))

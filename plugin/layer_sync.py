@@ -70,6 +70,10 @@ def sync_layer(layer, role, columns, geometries):
 
 # fields a feature whose id left the adjustment keeps (besides its id)
 KEEP_FIELDS = ("kind", "point_id", "photo_id", "key", "type")
+# fields that do not change for a given id, not rewritten by an update (their rows are never
+# emptied, or the fields are kept when they are)
+STATIC = {"points": ("point_id", "kind"), "ellipses": ("point_id", "kind"), "photos": ("photo_id", "camera_id"),
+          "residuals": ("key", "type", "photo_id", "point_id", "obs_id", "kind", "station", "target", "unit")}
 
 
 def file_targets(layers):
@@ -94,7 +98,7 @@ def update_file_layer(path, name, role, columns, geometries):
     """Rewrite GeoPackage layer ``name`` (an output of ``role``) in its file: as sync_layer, in
     bulk (layers.geopackage.update_layer). Safe off the main thread."""
     spec, id_field, keep_geometry = ROLES[role]
-    return update_layer(path, name, spec, id_field, columns, geometries, KEEP_FIELDS, keep_geometry)
+    return update_layer(path, name, spec, id_field, columns, geometries, KEEP_FIELDS, keep_geometry, STATIC[role])
 
 
 def reload_layer(layer):

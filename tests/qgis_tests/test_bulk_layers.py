@@ -254,15 +254,17 @@ def test_update_in_place_matches_rows_by_id_and_keeps_the_index_valid(qgis_app, 
     new_xyz = np.r_[xyz[keep] + rng.normal(size=(len(keep), 3)), np.c_[695000 + rng.random((50, 2)) * 100,
                                                                         np.zeros(50)]]
     a = rng.random(len(new_ids))
-    changed = update_layer(path, "points", spec, "point_id", [new_ids, np.full(len(new_ids), "tie", dtype=object), a],
-                           GeometryArray("pointz", new_xyz), keep_fields=("kind",), keep_geometry=keep_geometry)
+    # "kind" static: written into new rows only (the existing keep theirs)
+    changed = update_layer(path, "points", spec, "point_id", [new_ids, np.full(len(new_ids), "new", dtype=object), a],
+                           GeometryArray("pointz", new_xyz), keep_fields=("kind",), keep_geometry=keep_geometry,
+                           static=("kind",))
     assert changed == (n - 100, 50, 100)
     rows, layer = layer_rows(path, "points")
     by_id = {r["point_id"]: r for r in rows}
     assert len(rows) == n + 50 == layer.featureCount()
     for i, pid in enumerate(new_ids):
         r = by_id[pid]
-        assert r["a"] == a[i] and r["kind"] == "tie"
+        assert r["a"] == a[i] and r["kind"] == ("new" if pid.startswith("N") else "tie")
         p = next(r["_geom"].vertices())
         assert (p.x(), p.y(), p.z()) == tuple(new_xyz[i])
     for pid in ids[:100]:
