@@ -8,6 +8,7 @@ and an R-tree filled by its triggers in SQLite's one-by-one R*-tree inserts.
 
 Pure Python, numpy, sqlite3 and GDAL's OGR: no QGIS here."""
 import sqlite3
+from contextlib import contextmanager
 from datetime import datetime, timezone
 
 import numpy as np
@@ -220,13 +221,7 @@ def write_layer(path, name, spec, columns, geoms, crs_text, cancelled=None):
     if any(len(c) != n for c in columns) or (geoms is not None and len(geoms) != n):
         raise GeoPackageWriteError(f"{path}: layer {name}: columns of different lengths")
     create_layer(path, name, spec, kind, crs_text)
-    con = sqlite3.connect(path, isolation_level=None)
-    try:
-        con.execute("BEGIN IMMEDIATE")
-        triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
-                               (name,)).fetchall()
-        for trigger, _ in triggers:    # the R-tree and feature count are filled in bulk below
-            con.execute(f"DROP TRIGGER {_quoted(trigger)}")
+    with _transaction(path, f"write layer {name}") as con, _triggers_off(con, name):
         srs_id = 0
         if geoms is not None:
             srs_id = con.execute("SELECT srs_id FROM gpkg_geometry_columns WHERE lower(table_name) = lower(?)",
@@ -244,40 +239,12 @@ def write_layer(path, name, spec, columns, geoms, crs_text, cancelled=None):
                             f"({', '.join('?' * len(names))})", zip(*values))
             if cancelled is not None and cancelled():
                 raise GeoPackageWriteError(f"{path}: writing layer {name} was cancelled")
-        extent = (None,) * 4
         if geoms is not None:
             present = geoms.present()
             box = geoms.bounds()[present]
-            rtree = f"rtree_{name}_geom"
-            if len(box):
-                extent = (float(box[:, 0].min()), float(box[:, 2].min()), float(box[:, 1].max()),
-                          float(box[:, 3].max()))
-            has_rtree = con.execute("SELECT count(*) FROM sqlite_master WHERE name = ?", (rtree + "_node",)
-                                    ).fetchone()[0]
-            if has_rtree and len(box):
-                node_size = con.execute(f"SELECT length(data) FROM {_quoted(rtree + '_node')} WHERE nodeno = 1"
-                                        ).fetchone()[0]
-                nodes, parents, rowids = rtree_rows(np.flatnonzero(present) + 1, box, node_size)
-                for table in ("_node", "_parent", "_rowid"):
-                    con.execute(f"DELETE FROM {_quoted(rtree + table)}")
-                con.executemany(f"INSERT INTO {_quoted(rtree + '_node')} VALUES (?, ?)", nodes)
-                con.executemany(f"INSERT INTO {_quoted(rtree + '_parent')} VALUES (?, ?)", parents)
-                con.executemany(f"INSERT INTO {_quoted(rtree + '_rowid')} VALUES (?, ?)", rowids)
-        for _, sql in triggers:
-            con.execute(sql)
+            _load_rtree(con, f"rtree_{name}_geom", np.flatnonzero(present) + 1, box)
+            _set_extent(con, name, box)
         con.execute("UPDATE gpkg_ogr_contents SET feature_count = ? WHERE lower(table_name) = lower(?)", (n, name))
-        stamp = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
-        con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, last_change = ? "
-                    "WHERE lower(table_name) = lower(?)", (*extent, stamp, name))
-        con.execute("COMMIT")
-    except (sqlite3.Error, GeoPackageWriteError) as exc:
-        if con.in_transaction:
-            con.execute("ROLLBACK")
-        if isinstance(exc, GeoPackageWriteError):
-            raise
-        raise GeoPackageWriteError(f"{path}: could not write layer {name}: {exc}") from None
-    finally:
-        con.close()
 
 
 def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), keep_geometry=True, static=()):
@@ -289,9 +256,7 @@ def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), kee
     into new rows); the spatial index is bulk loaded anew from the rows' geometries, the extent
     and feature count follow; one transaction, waiting up to 30 s for readers to let go. Returns
     (rows updated, rows added, rows emptied)."""
-    con = sqlite3.connect(path, timeout=30.0, isolation_level=None)
-    try:
-        con.execute("BEGIN IMMEDIATE")
+    with _transaction(path, f"update layer {name}", timeout=30.0) as con:
         info = con.execute(f"PRAGMA table_info({_quoted(name)})").fetchall()
         if not info:
             raise GeoPackageWriteError(f"{path}: no layer {name}")
@@ -307,57 +272,96 @@ def update_layer(path, name, spec, id_field, columns, geoms, keep_fields=(), kee
         fid_of = {}
         for f_, key in con.execute(f"SELECT {_quoted(fid)}, {_quoted(id_field)} FROM {_quoted(name)}"):
             fid_of.setdefault(str(key), f_)
-        triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
-                               (name,)).fetchall()
-        for trigger, _ in triggers:      # their ST_ functions are GDAL's, not plain SQLite's
-            con.execute(f"DROP TRIGGER {_quoted(trigger)}")
-        target = np.array([fid_of.pop(k, -1) for k in ids], dtype=np.int64)
-        new = np.flatnonzero(target < 0)
-        start = (con.execute(f"SELECT max({_quoted(fid)}) FROM {_quoted(name)}").fetchone()[0] or 0) + 1
-        target[new] = start + np.arange(len(new))
-        gcol = geom_row[0] if geom_row and geoms is not None else None
-        blobs = geometry_blobs(geoms, geom_row[1]) if gcol else None
-        values = [_values(c, k) for _, k, c in write] + ([blobs] if gcol else [])
-        cols = [f for f, _, _ in write] + ([gcol] if gcol else [])
-        old = np.flatnonzero(target < start)
-        fids = target.tolist()
-        changing = [j for j, c in enumerate(cols) if c not in static]
-        if changing:
-            assign = ", ".join(f"{_quoted(cols[j])} = ?" for j in changing)
-            con.executemany(f"UPDATE {_quoted(name)} SET {assign} WHERE {_quoted(fid)} = ?",
-                            ((*[values[j][i] for j in changing], fids[i]) for i in old.tolist()))
-        con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, cols + [fid]))}) VALUES "
-                        f"({', '.join('?' * (len(cols) + 1))})",
-                        ((*[v[i] for v in values], fids[i]) for i in new.tolist()))
-        emptied = list(fid_of.values())
-        cleared = [f for f, _, _ in write if f not in keep_fields and f != id_field] + \
-            ([gcol] if gcol and not keep_geometry else [])
-        if emptied and cleared:
-            con.executemany(f"UPDATE {_quoted(name)} SET {', '.join(f'{_quoted(c)} = NULL' for c in cleared)} "
-                            f"WHERE {_quoted(fid)} = ?", ((f_,) for f_ in emptied))
-        if gcol:
-            _reload_rtree(con, name, gcol, fid, target, geoms, emptied if keep_geometry else [])
-        for _, sql in triggers:
-            con.execute(sql)
+        with _triggers_off(con, name):
+            target = np.array([fid_of.pop(k, -1) for k in ids], dtype=np.int64)
+            new = np.flatnonzero(target < 0)
+            start = (con.execute(f"SELECT max({_quoted(fid)}) FROM {_quoted(name)}").fetchone()[0] or 0) + 1
+            target[new] = start + np.arange(len(new))
+            gcol = geom_row[0] if geom_row and geoms is not None else None
+            values = [_values(c, k) for _, k, c in write] + ([geometry_blobs(geoms, geom_row[1])] if gcol else [])
+            cols = [f for f, _, _ in write] + ([gcol] if gcol else [])
+            old = np.flatnonzero(target < start)
+            fids = target.tolist()
+            changing = [j for j, c in enumerate(cols) if c not in static]
+            if changing:
+                assign = ", ".join(f"{_quoted(cols[j])} = ?" for j in changing)
+                con.executemany(f"UPDATE {_quoted(name)} SET {assign} WHERE {_quoted(fid)} = ?",
+                                ((*[values[j][i] for j in changing], fids[i]) for i in old.tolist()))
+            con.executemany(f"INSERT INTO {_quoted(name)} ({', '.join(map(_quoted, cols + [fid]))}) VALUES "
+                            f"({', '.join('?' * (len(cols) + 1))})",
+                            ((*[v[i] for v in values], fids[i]) for i in new.tolist()))
+            emptied = list(fid_of.values())
+            cleared = [f for f, _, _ in write if f not in keep_fields and f != id_field] + \
+                ([gcol] if gcol and not keep_geometry else [])
+            if emptied and cleared:
+                con.executemany(f"UPDATE {_quoted(name)} SET {', '.join(f'{_quoted(c)} = NULL' for c in cleared)} "
+                                f"WHERE {_quoted(fid)} = ?", ((f_,) for f_ in emptied))
+            if gcol:
+                _reload_rtree(con, f"rtree_{name}_{gcol}", name, target, geoms, emptied if keep_geometry else [])
         con.execute("UPDATE gpkg_ogr_contents SET feature_count = (SELECT count(*) FROM "
                     f"{_quoted(name)}) WHERE lower(table_name) = lower(?)", (name,))
-        con.execute("COMMIT")
         return len(old), len(new), len(emptied)
+
+
+@contextmanager
+def _transaction(path, what, timeout=5.0):
+    """A connection to ``path`` in one immediate transaction: committed when the block ends,
+    rolled back on any error; SQLite's errors become GeoPackageWriteError naming file and ``what``."""
+    con = sqlite3.connect(path, timeout=timeout, isolation_level=None)
+    try:
+        con.execute("BEGIN IMMEDIATE")
+        yield con
+        con.execute("COMMIT")
     except (sqlite3.Error, GeoPackageWriteError) as exc:
         if con.in_transaction:
             con.execute("ROLLBACK")
         if isinstance(exc, GeoPackageWriteError):
             raise
-        raise GeoPackageWriteError(f"{path}: could not update layer {name}: {exc}") from None
+        raise GeoPackageWriteError(f"{path}: could not {what}: {exc}") from None
     finally:
         con.close()
 
 
-def _reload_rtree(con, name, gcol, fid, fids, geoms, kept):
-    """Bulk load the R-tree of ``name`` anew: rows ``fids`` with ``geoms``, plus rows ``kept``
-    whose geometry did not change (their boxes as the tree had them); the layer's extent from
-    the same boxes."""
-    rtree = f"rtree_{name}_{gcol}"
+@contextmanager
+def _triggers_off(con, name):
+    """The triggers of table ``name`` dropped for the block and created again after it (inside
+    the caller's transaction): they keep the R-tree and feature count row by row, with GDAL's ST_
+    functions that plain SQLite lacks; the block fills both in bulk."""
+    triggers = con.execute("SELECT name, sql FROM sqlite_master WHERE type = 'trigger' AND tbl_name = ?",
+                           (name,)).fetchall()
+    for trigger, _ in triggers:
+        con.execute(f"DROP TRIGGER {_quoted(trigger)}")
+    yield
+    for _, sql in triggers:
+        con.execute(sql)
+
+
+def _load_rtree(con, rtree, ids, box):
+    """R-tree ``rtree`` (when the table has one) emptied and bulk loaded with rows ``ids`` and
+    their boxes ``box`` (n, 4); an empty tree keeps its root node, zeroed."""
+    if not con.execute("SELECT count(*) FROM sqlite_master WHERE name = ?", (rtree + "_node",)).fetchone()[0]:
+        return
+    node_size = con.execute(f"SELECT length(data) FROM {_quoted(rtree + '_node')} WHERE nodeno = 1").fetchone()[0]
+    for table in ("_node", "_parent", "_rowid"):
+        con.execute(f"DELETE FROM {_quoted(rtree + table)}")
+    nodes, parents, rowids = rtree_rows(ids, box, node_size) if len(ids) else ([(1, bytes(node_size))], [], [])
+    con.executemany(f"INSERT INTO {_quoted(rtree + '_node')} VALUES (?, ?)", nodes)
+    con.executemany(f"INSERT INTO {_quoted(rtree + '_parent')} VALUES (?, ?)", parents)
+    con.executemany(f"INSERT INTO {_quoted(rtree + '_rowid')} VALUES (?, ?)", rowids)
+
+
+def _set_extent(con, name, box):
+    """The layer's extent in gpkg_contents from the boxes (n, 4) of its rows (NULL for none)."""
+    extent = ((float(box[:, 0].min()), float(box[:, 2].min()), float(box[:, 1].max()), float(box[:, 3].max()))
+              if len(box) else (None,) * 4)
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, last_change = ? "
+                "WHERE lower(table_name) = lower(?)", (*extent, stamp, name))
+
+
+def _reload_rtree(con, rtree, name, fids, geoms, kept):
+    """The R-tree and extent of layer ``name`` anew: rows ``fids`` with ``geoms``, plus rows
+    ``kept`` whose geometry did not change (their boxes as the tree had them)."""
     present = geoms.present()
     box = geoms.bounds()[present]
     ids = fids[present]
@@ -366,20 +370,6 @@ def _reload_rtree(con, name, gcol, fid, fids, geoms, kept):
                                    f"({', '.join('?' * len(kept))})", kept).fetchall(), dtype=float).reshape(-1, 5)
         ids = np.r_[ids, old[:, 0].astype(np.int64)]
         box = np.r_[box, old[:, 1:]]
-    if con.execute("SELECT count(*) FROM sqlite_master WHERE name = ?", (rtree + "_node",)).fetchone()[0]:
-        node_size = con.execute(f"SELECT length(data) FROM {_quoted(rtree + '_node')} WHERE nodeno = 1").fetchone()[0]
-        for table in ("_node", "_parent", "_rowid"):
-            con.execute(f"DELETE FROM {_quoted(rtree + table)}")
-        if len(ids):
-            nodes, parents, rowids = rtree_rows(ids, box, node_size)
-        else:
-            nodes, parents, rowids = [(1, bytes(node_size))], [], []
-        con.executemany(f"INSERT INTO {_quoted(rtree + '_node')} VALUES (?, ?)", nodes)
-        con.executemany(f"INSERT INTO {_quoted(rtree + '_parent')} VALUES (?, ?)", parents)
-        con.executemany(f"INSERT INTO {_quoted(rtree + '_rowid')} VALUES (?, ?)", rowids)
+    _load_rtree(con, rtree, ids, box)
     if len(box):
-        stamp = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
-        con.execute("UPDATE gpkg_contents SET min_x = ?, min_y = ?, max_x = ?, max_y = ?, last_change = ? "
-                    "WHERE lower(table_name) = lower(?)",
-                    (float(box[:, 0].min()), float(box[:, 2].min()), float(box[:, 1].max()), float(box[:, 3].max()),
-                     stamp, name))
+        _set_extent(con, name, box)
