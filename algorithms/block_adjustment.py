@@ -15,6 +15,7 @@ from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_e
 from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality
 from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
+from ..layers.crs import crs_text
 
 FRAMES = ["geodetic", "local"]
 UNITS = ["mm", "px"]
@@ -234,10 +235,10 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             if tables[key] is None:
                 raise QgsProcessingException(self.tr("Input {} is missing").format(key.upper()))
         t_read = time.perf_counter()
-        crs_text = crs_for_engine(crs) if frame == "geodetic" else None
+        engine_crs = crs_text(crs) if frame == "geodetic" else None
         problem = engine_errors(lambda: build_problem(
             tables["cameras"], tables["photos"], tables["measurements"], tables["control"],
-            frame=frame, crs=crs_text, units=units,
+            frame=frame, crs=engine_crs, units=units,
             image_sigma=self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             default_sigma_xy=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),
             default_sigma_z=self.parameterAsDouble(parameters, "DEFAULT_SIGMA_Z", context),
@@ -292,14 +293,6 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, {} iterations").format(
             result.sigma0, result.dof, len(result.iterations)))
         return results
-
-
-def crs_for_engine(crs):
-    """What pyproj gets: the authority id when there is one, else the WKT."""
-    auth = crs.authid()
-    if auth and ":" in auth and not auth.upper().startswith("USER"):
-        return auth
-    return crs.toWkt()
 
 
 def _pixel_geometry(cameras):

@@ -111,8 +111,3 @@ def write_block_tables(alg, results, tables, crs, feedback):
         write_table(alg, results, name, spec, columns, feedback,
                     (xyz(table) if table is not None else np.zeros((0, 3))) if points else None, crs)
         feedback.setProgress(50 + 50 * (k + 1) / len(parts))
-
-
-def crs_text(crs):
-    """The CRS output of an importer: its authority id, its WKT, or '' for a local frame."""
-    return crs.authid() or (crs.toWkt() if crs.isValid() else "")

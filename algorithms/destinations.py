@@ -26,6 +26,7 @@ import tempfile
 from dataclasses import dataclass
 
 from .atomic_files import merge_geopackage_layers, move_with_sidecars
+from ..layers.crs import crs_text
 from ..layers.compat import (FLAG_OPTIONAL, LAYER_HINT_VECTOR, WKB_LINESTRING, WKB_NOGEOMETRY, WKB_POINTZ,
                              WKB_POLYGON)
 from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingContext, QgsProcessingException,
@@ -327,9 +328,8 @@ class OutputPlan:
             return dest
         from ..layers.geopackage import GeoPackageWriteError, write_layer
         path, layer = target
-        crs_text = (crs.authid() if crs.authid().upper().startswith("EPSG:") else crs.toWkt()) if crs.isValid() else ""
         try:
-            write_layer(path, layer, spec, columns, geometries, crs_text, feedback.isCanceled)
+            write_layer(path, layer, spec, columns, geometries, crs_text(crs), feedback.isCanceled)
         except GeoPackageWriteError as exc:
             raise QgsProcessingException(self.alg.tr("{}: {}").format(key, exc)) from None
         if feedback.isCanceled():

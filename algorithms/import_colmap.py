@@ -7,7 +7,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessing, QgsProcessin
 from ..engine.files.colmap import import_colmap
 from ..layers.compat import NUMBER_DOUBLE, SOURCE_VECTOR
 from .base import ExchangeAlgorithm, engine_errors, warn
-from .block_tables import add_block_table_outputs, crs_text, write_block_tables, write_placement
+from .block_tables import add_block_table_outputs, write_block_tables, write_placement
+from ..layers.crs import crs_text
 
 HELP = """<p>Reads a COLMAP sparse model (a folder with <code>cameras</code>, <code>images</code> and
 <code>points3D</code>, as <code>.bin</code> or <code>.txt</code>) into the tables that <i>Bundle block

@@ -4,7 +4,8 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingParameterEnum,
 
 from ..engine.files.metashape import CALIBRATIONS, read_metashape
 from .base import ExchangeAlgorithm, engine_errors, warn
-from .block_tables import add_block_table_outputs, crs_text, write_block_tables
+from .block_tables import add_block_table_outputs, write_block_tables
+from ..layers.crs import crs_text
 
 HELP = """<p>Reads one chunk of an Agisoft Metashape (or PhotoScan) project into the tables that
 <i>Bundle block adjustment</i> reads: cameras (one per sensor), approximate photos (the aligned

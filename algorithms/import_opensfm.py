@@ -8,7 +8,8 @@ from qgis.core import (QgsCoordinateReferenceSystem,
 from ..engine.files.opensfm import import_opensfm
 from ..layers.compat import NUMBER_DOUBLE, SOURCE_VECTOR
 from .base import ExchangeAlgorithm, engine_errors, warn
-from .block_tables import add_block_table_outputs, crs_text, write_block_tables, write_placement
+from .block_tables import add_block_table_outputs, write_block_tables, write_placement
+from ..layers.crs import crs_text
 
 HELP = """<p>Reads an OpenDroneMap / OpenSfM reconstruction (<code>reconstruction.json</code> with
 <code>tracks.csv</code> beside it, and <code>reference_lla.json</code> when the reconstruction was

@@ -13,7 +13,8 @@ from ..engine.files.report import network_report
 from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC
 from ..layers.features import make_fields, points_z, polygons_from_rings, write_rows
 from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors
-from .block_adjustment import GEODETIC_FIELDS, crs_for_engine
+from .block_adjustment import GEODETIC_FIELDS
+from ..layers.crs import crs_text
 from ..layers.compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
 
 FRAMES = ["geodetic", "local"]
@@ -108,7 +109,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         covariance = self.read_table(parameters, context, feedback, "COVARIANCE",
                                      ["obs_id_a", "obs_id_b", "value"])
         problem = engine_errors(lambda: build_network(
-            points, geodetic, frame=frame, crs=crs_for_engine(crs) if frame == "geodetic" else None,
+            points, geodetic, frame=frame, crs=crs_text(crs) if frame == "geodetic" else None,
             covariance=covariance))
         feedback.setProgress(20)
         variance = VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
