@@ -4,10 +4,9 @@ so that the relinearization runs only where it would change something (the issue
 "auto")."""
 import numpy as np
 
-from ..linearize.kinds import weights
 from ..linearize.normals import form_normals, linearize
 from ..reduced.schur import back_substitute, eliminated_inverses, reduced_rhs
-from ..solve.solver import GeodeticPart
+from ..solve.solver import GeodeticPart, weights_without
 
 # a relinearization is skipped when its first step moves no unknown by more than this many of
 # its standard deviations
@@ -29,9 +28,7 @@ def relinearization_step(block):
     state = block.state()
     left = block.left
     state.points[left] = block.base.state.points[left]      # no unknowns: held, not NaN
-    ray_w, ctrl_w, fixed = weights(prob)
-    fixed = fixed | left[:, None]
-    ray_w[left[prob.rays.point]] = 0.0
+    ray_w, ctrl_w, fixed = weights_without(prob, left)
     lin = linearize(prob, state, ray_w, ctrl_w, prob.frame)
     glin = GeodeticPart(prob).linearize(state, lin.point_level)
     st = block.structure

@@ -209,15 +209,24 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     return _finish(problem, options, setup, done, timings, t0, progress)
 
 
+def weights_without(problem, absent, given=None):
+    """The observations' weights and the fixed components (engine.linearize.kinds.weights, or
+    ``given`` as it returned them) with the points ``absent`` (m,) out of the adjustment: no
+    unknowns (held where they are), and their rays do not count."""
+    ray_w, ctrl_w, fixed = weights(problem) if given is None else given
+    fixed = fixed | absent[:, None]
+    ray_w[absent[problem.rays.point]] = 0.0
+    return ray_w, ctrl_w, fixed
+
+
 def _set_up(problem, start):
     """Weights, the points that take no part, the start state, the datum check, the geodetic
     clusters and the reduced system's structure."""
     frame = problem.frame
     rays = problem.rays
-    ray_w, ctrl_w, fixed = weights(problem)
-    absent = absent_points(problem, ray_w, ctrl_w, fixed)
-    fixed = fixed | absent[:, None]     # no unknowns: held where they are
-    ray_w[absent[rays.point]] = 0.0     # and their observations do not count
+    given = weights(problem)
+    absent = absent_points(problem, *given)
+    ray_w, ctrl_w, fixed = weights_without(problem, absent, given)
     ctrl = problem.control
     comp = ctrl.components()
     used = comp.any(axis=1)
