@@ -175,7 +175,8 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
     parts.append("<h2>Convergence</h2>" + _table(
         ["Iteration", "v'Pv", "Damping", "Max position step (m)", "Max angle step (rad)", "Accepted"],
         [(r.iteration, f"{r.cost:.6g}", f"{r.damping:.3g}", f"{r.max_position_step:.3g}",
-          f"{r.max_angle_step:.3g}", "yes" if r.accepted else "no") for r in result.iterations]))
+          f"{r.max_angle_step:.3g}", ("yes (below the tolerance: converged)" if r.final else "yes") if r.accepted else "no")
+         for r in result.iterations]))
     for heading, body in extra:
         parts.append(f"<h2>{html.escape(heading)}</h2>" + body)
     parts.append("<h2>Check points</h2>")

@@ -53,12 +53,18 @@ def angle_rates(angles):
     """T (n, 3, 3): the small rotation about the image axes that changes of (omega, phi, kappa)
     give, dM = -[T da]x M (from dM/da M' = -[t_a]x, column a of T = t_a, the axial vector of
     -dM/da M' : (S32, S13, S21) of S = -dM/da M')."""
+    return rotation_and_rates(angles)[1]
+
+
+def rotation_and_rates(angles):
+    """(M (n, 3, 3), T (n, 3, 3) of :func:`angle_rates`) from one evaluation of M and its
+    derivatives."""
     m, dm = rotation_and_derivatives(angles)
     t = np.empty((len(m), 3, 3))
     for a in range(3):
         s = -np.matmul(dm[a], np.swapaxes(m, 1, 2))
         t[:, :, a] = np.stack([s[:, 2, 1], s[:, 0, 2], s[:, 1, 0]], axis=-1)
-    return t
+    return m, t
 
 
 def small_rotation(b):

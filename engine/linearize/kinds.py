@@ -28,7 +28,7 @@ from ..geometry.distortion import (BROWN, OPENCV, brown_parameter_jacobian, dist
 from ..geometry.rotation import angle_rates
 from ..problem.calibration import cameras_at, mounts_at, strip_corrections
 from ..geometry.geodetic import wrap
-from ..geometry.rotation import rotation_and_derivatives
+from ..geometry.rotation import rotation_and_derivatives, rotation_and_rates
 from .geodetic_block import linearize_geodetic, whitening
 
 
@@ -49,19 +49,17 @@ class ImageMeasurements:
         (engine.problem.calibration.GlobalParameters) estimates some."""
         rays = problem.rays
         cams = cameras_at(problem, state.theta, params)
-        m, dm = rotation_and_derivatives(state.angles)
-        m_tot = m @ photo_level
-        dm_tot = [d @ photo_level for d in dm]
-        j, p = rays.photo, rays.point
-        cam = problem.photos.camera[j]
+        m, angle_t = rotation_and_rates(state.angles)
+        photo_cam = problem.photos.camera
         rates = frame.frame_turn_rates(state.centres)                  # (n, 2, 3), level axes
         # in the block frame: W_c = R_j' w_c
-        turn = np.einsum("nji,ncj->nci", photo_level, rates)[j] if rates.any() else None
+        turn = np.einsum("nji,ncj->nci", photo_level, rates) if rates.any() else None
         predicted, jac_photo, jac_point = linearize_rays(
-            m_tot[j], tuple(d[j] for d in dm_tot), state.centres[j], state.points[p],
-            cams.focal[cam], cams.x0[cam], cams.y0[cam], photo_level[j], point_level[p], turn)
+            rays.photo, rays.point, m, angle_t, state.centres, state.points, cams.focal[photo_cam],
+            cams.x0[photo_cam], cams.y0[photo_cam], photo_level, point_level, turn)
         if params is None and not cams.distorts():
             return predicted, rays.xy - predicted, jac_photo, jac_point, None
+        cam = photo_cam[rays.photo]
         columns = None if params is None else (params.column >= 0).any(axis=0)
         return ImageMeasurements._with_distortion(cams, cam, rays.xy, predicted, jac_photo, jac_point,
                                                   columns)

@@ -42,6 +42,17 @@ class Linearization:
             total += float(np.sum(obs.weight * obs.residual ** 2))
         return total
 
+    def residuals_after(self, dx_photo, dx_point, ray_photo, ray_point, control_point):
+        """(rays (k, 2), control (g, 3), {kind: photo observations (q, 3)} or None): the residuals
+        l - J dx after corrections dx_photo (n, 6), dx_point (m, 3) of the photos and points, to
+        first order at this linearization (its Jacobians)."""
+        ray = (self.residual - np.matmul(self.jac_photo, np.take(dx_photo, ray_photo, axis=0)[:, :, None])[:, :, 0]
+               - np.matmul(self.jac_point, np.take(dx_point, ray_point, axis=0)[:, :, None])[:, :, 0])
+        control = self.control_residual - dx_point[control_point]
+        photo = {kind: obs.residual - np.matmul(obs.jacobian, dx_photo[obs.photo][:, :, None])[:, :, 0]
+                 for kind, obs in (self.photo_obs or {}).items()} or None
+        return ray, control, photo
+
 
 @dataclass
 class PhotoLinearization:
@@ -87,7 +98,8 @@ def hold_fixed(W, V, g_point, fixed, ray_point):
     (W of their rays, ``ray_point`` (k,)), unit diagonal and no other entry in V, zero g."""
     if not fixed.any():
         return
-    W *= ~fixed[ray_point][:, None, :]
+    rays = np.flatnonzero(fixed.any(axis=1)[ray_point])
+    W[rays] *= ~fixed[ray_point[rays]][:, None, :]
     V[fixed[:, :, None] | fixed[:, None, :]] = 0.0
     idx = np.nonzero(fixed)
     V[idx[0], idx[1], idx[1]] = 1.0
@@ -167,11 +179,18 @@ def form_normals(problem, lin, fixed, structure, geodetic=None):
     U and V are Gram matrices of the weighted Jacobian rows of each photo / point, formed as
     batched products over the layouts of ``structure``. ``geodetic``: (residual, A, weight) of
     the geodetic observations (engine.linearize.geodetic_block), which go into the cluster blocks."""
-    rb, rc, wr = whitened_rays(lin.jac_photo, lin.jac_point, lin.residual, lin.weight)
-    U = structure.gram_per_photo(rb)
-    g_photo = structure.sum_per_photo(np.matmul(np.swapaxes(rb, 1, 2), wr[:, :, None])[:, :, 0])
-    V, g_point = structure.gram_per_point(rc, wr)
-    W = np.matmul(np.swapaxes(rb, 1, 2), rc)
+    # the whitened rows with the whitened residual as one more column: [B l]' [B l] holds U and
+    # g of a photo in one Gram product, [C l]' [C l] V and g of a point
+    sw = np.sqrt(lin.weight)[:, :, None]
+    rows_b = np.concatenate([lin.jac_photo, lin.residual[:, :, None]], axis=2)
+    rows_b *= sw
+    rows_c = np.concatenate([lin.jac_point, lin.residual[:, :, None]], axis=2)
+    rows_c *= sw
+    gram_b = structure.gram_per_photo(rows_b)
+    U, g_photo = np.ascontiguousarray(gram_b[:, :6, :6]), np.ascontiguousarray(gram_b[:, :6, 6])
+    gram_c = structure.gram_per_point(rows_c)
+    V, g_point = np.ascontiguousarray(gram_c[:, :3, :3]), np.ascontiguousarray(gram_c[:, :3, 3])
+    W = np.matmul(np.swapaxes(rows_b[:, :, :6], 1, 2), rows_c[:, :, :3])
     for obs in (lin.photo_obs or {}).values():
         add_photo_observations(U, g_photo, obs)
     add_control(V, g_point, problem.control.point, lin.control_weight, lin.control_residual)

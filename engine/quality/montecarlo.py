@@ -92,7 +92,7 @@ class _NoiseSystem:
         e_parts = None
         if border is not None:
             g = result.params.size
-            bn = border_normals(lin, result.params, result.state.theta, border.layout, result.fixed, st)
+            bn = border_normals(lin, result.params, result.base_state.theta, border.layout, result.fixed, st)
             e2 = bn.rows[2] * np.repeat(used, 2)[:, None]                  # (2k, gc), rays of absent points out
             e_parts = [sp.csr_matrix(e2, shape=(e2.shape[0], g))]
             if len(ctrl.point):

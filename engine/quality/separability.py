@@ -10,6 +10,8 @@ all from the blocks of S^-1 between the point's photos (on the band of the selec
 as engine.marginals.covariance forms the point's own cofactors. Blocks with global unknowns
 (their rank-g terms) are not covered yet: no correlations then.
 """
+from dataclasses import replace
+
 import numpy as np
 
 from ..marginals.covariance import both_orientations, cofactors_from_inverse, inverse_times_couplings
@@ -33,8 +35,7 @@ def _point_blocks(result, p):
     both = both_orientations(st, marg.z)
     v_inv = result.inverses[0][g.points[pos]]
     y = np.matmul(result.normals.W[g.rays[pos]], v_inv[:, None])          # (1, n, 6, 3)
-    zy = inverse_times_couplings(st, both, type(g)(**{**g.__dict__, "full_slot": g.full_slot[pos],
-                                                      "full_trans": g.full_trans[pos]}), y)
+    zy = inverse_times_couplings(st, both, replace(g, full_slot=g.full_slot[pos], full_trans=g.full_trans[pos]), y)
     z = both[g.full_slot[pos] + st.n_slots * g.full_trans[pos]][0]          # (n, n, 6, 6)
     q_pp = cofactors_from_inverse(v_inv, y, zy)[0]
     return g.rays[pos][0], z, -zy[0], 0.5 * (q_pp + q_pp.T)

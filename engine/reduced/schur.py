@@ -63,8 +63,8 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
     sums[structure.diag_slot] += U.reshape(-1, 36)
     for g in structure.groups:
         P, n = len(g.points), g.n
-        r = elimination(normals.W[g.rays].reshape(P, 6 * n, 3), chol[g.points]).reshape(P, n, 6, n, 6)
-        sums -= g.to_slots @ r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36)
+        sums -= g.to_slots @ g.pair_blocks(elimination(np.take(normals.W, g.rays, axis=0).reshape(P, 6 * n, 3),
+                                                       np.take(chol, g.points, axis=0)))
     vc_inv = []
     pair_blocks = []
     for k, g in enumerate(structure.cluster_groups):
@@ -77,8 +77,7 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
         inv, ln = _cluster_inverses(vc, g)
         vc_inv.append(inv)
         if n:
-            r = elimination(normals.WC[k].reshape(P, 6 * n, u), ln).reshape(P, n, 6, n, 6)
-            pair_blocks.append(r[g.pair_point, g.pair_a, :, g.pair_b, :].reshape(-1, 36))
+            pair_blocks.append(g.pair_blocks(elimination(normals.WC[k].reshape(P, 6 * n, u), ln)))
     if pair_blocks:
         sums -= structure.cluster_to_slots @ np.concatenate(pair_blocks)
     mat = structure.new_matrix()

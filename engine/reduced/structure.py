@@ -8,7 +8,7 @@ Two layouts of the rays make the block sums dense batched products (BLAS) instea
 * per point: points grouped by their number of rays n, so that the n rays of each point form
   a (6n x 3) matrix and one batched product gives all pairs of its rays (``groups``).
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -32,6 +32,14 @@ class PointGroup:
     to_slots: object        # sparse (n_slots x q): sums pair blocks into slots
     full_slot: np.ndarray   # (P, n, n) slot of block (a, b) of S, for every ordered pair
     full_trans: np.ndarray  # (P, n, n) True where that slot holds block (b, a)
+    pair_rows: np.ndarray = field(init=False, repr=False)   # see pair_blocks
+
+    def __post_init__(self):
+        self.pair_rows = _pair_rows(self.pair_point, self.pair_a, self.pair_b, self.n)
+
+    def pair_blocks(self, products):
+        """The kept pairs' 6x6 blocks (q, 36) of the batched Schur products (P, 6n, 6n)."""
+        return _take_pairs(products, self.pair_rows)
 
 
 @dataclass
@@ -51,6 +59,28 @@ class ClusterGroup:
     to_slots: object
     full_slot: np.ndarray
     full_trans: np.ndarray
+    pair_rows: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        self.pair_rows = _pair_rows(self.pair_point, self.pair_a, self.pair_b, self.n)
+
+    def pair_blocks(self, products):
+        """The kept pairs' 6x6 blocks (q, 36) of the batched Schur products (P, 6n, 6n)."""
+        return _take_pairs(products, self.pair_rows)
+
+
+def _pair_rows(pair_point, pair_a, pair_b, n):
+    """The rows of the (P n 6 n, 6) view of batched (P, 6n, 6n) products, laid out
+    (point, ray a, row i, ray b, column j), that hold block (a, b) of each pair: six rows per
+    pair, so that one gather of contiguous rows picks them (faster than numpy's indexing with
+    slices between the index arrays)."""
+    itype = np.int64 if len(pair_point) * 36 * max(n, 1) >= 2 ** 31 else np.int32
+    first = (pair_point.astype(itype) * n + pair_a) * 6
+    return ((first[:, None] + np.arange(6, dtype=itype)) * n + pair_b[:, None]).ravel()
+
+
+def _take_pairs(products, rows):
+    return np.take(products.reshape(-1, 6), rows, axis=0).reshape(-1, 36)
 
 
 class ReducedStructure:

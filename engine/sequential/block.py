@@ -64,6 +64,10 @@ class SequentialBlock:
     # -- set-up at a base linearization ------------------------------------------------------
     def _rebase(self, problem, result):
         self.problem = problem
+        if result.linearized_state is not None:
+            # the base is the linearization: the solver's last correction is then the first
+            # linear solution S^-1 r below (the same state)
+            result = replace(result, state=result.linearized_state, linearized_state=None)
         self.base = result
         self.lin = result.linearization
         self.structure = st = result.structure
@@ -413,19 +417,14 @@ class SequentialBlock:
     def result(self):
         """A :class:`BlockResult` of the current adjustment (for engine.files.output)."""
         lin, rays, cof = self.lin, self.problem.rays, self.cofactors
-        ray_res = (lin.residual - np.einsum("kij,kj->ki", lin.jac_photo, self.dx_photo[rays.photo])
-                   - np.einsum("kij,kj->ki", lin.jac_point, self.dx_point[rays.point]))
-        ctrl_res = lin.control_residual - self.dx_point[self.problem.control.point]
+        ray_res, ctrl_res, photo_res = lin.residuals_after(self.dx_photo, self.dx_point, rays.photo, rays.point,
+                                                          self.problem.control.point)
         factor, source = self._variance_factor()
         orient_sd = np.sqrt(np.maximum(factor * cof.sets, 0.0)) if len(cof.sets) else self.base.orient_sd
         geo_res = None
         if self.problem.geodetic is not None:
             A, resid = self.geodetic_base()
             geo_res = resid - A @ np.r_[self.dx_point.ravel(), self.dx_sets]
-        photo_res = None
-        if self.lin.photo_obs:     # l - J dx of the photos' observations
-            photo_res = {kind: obs.residual - np.einsum("kij,kj->ki", obs.jacobian, self.dx_photo[obs.photo])
-                         for kind, obs in self.lin.photo_obs.items()}
         covariances = dict(photo_cov=factor * cof.photo, point_cov=factor * cof.point)
         if self.border is not None:     # the global unknowns: their corrections and rank-g terms
             ray_e, photo_e = self.border.ray_corrections(self)

@@ -43,7 +43,7 @@ class SequentialBorder:
         self.params = params = result.params
         self.layout = BorderLayout(params, rays.photo, rays.point, problem.photos.camera[rays.photo],
                                    block.n, block.m)
-        bn = border_normals(block.lin, params, result.state.theta, self.layout, result.fixed,
+        bn = border_normals(block.lin, params, block.base.state.theta, self.layout, result.fixed,
                             block.structure)
         red = reduce_border(block.structure, block.normals, bn, block.v_inv, self.layout)
         self.prior_lpl = bn.cost

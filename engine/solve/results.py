@@ -18,6 +18,7 @@ class IterationRecord:
     max_position_step: float
     max_angle_step: float
     accepted: bool
+    final: bool = False       # the last correction, below the tolerance (applied without linearizing again)
 
 
 @dataclass
@@ -56,3 +57,11 @@ class BlockResult:
     params: Any = None              # engine.problem.calibration.GlobalParameters of the calibrated cameras
     theta_cov: Optional[np.ndarray] = None   # (g, g) scaled covariance of the camera parameters
     border: Any = None              # engine.reduced.border.Border: their rank-g covariance terms
+    # the state at which linearization, normals and factor were formed, when not ``state``: the
+    # last correction (below the tolerance) applied without linearizing again
+    linearized_state: Any = None
+
+    @property
+    def base_state(self):
+        """The state of the linearization, the normals and the factorization."""
+        return self.state if self.linearized_state is None else self.linearized_state

@@ -87,11 +87,12 @@ class GeodeticPart:
             self.w = problem.geodetic.active.astype(float)
 
     def linearize(self, state, point_level):
-        """(whitened residual, whitened design matrix, unit weights, raw residual)."""
+        """(whitened residual, whitened design matrix, unit weights, raw residual, raw design
+        matrix)."""
         if self.problem.geodetic is None:
             return None
         resid, A = GeodeticObservations.linearize(self.problem, state, point_level)
-        return self.white @ resid, (self.white @ A).tocsr(), self.w, resid
+        return self.white @ resid, (self.white @ A).tocsr(), self.w, resid, A
 
     def cost(self, lin):
         return 0.0 if lin is None else float(np.sum(lin[2] * lin[0] ** 2))
@@ -178,6 +179,9 @@ class _Iterated:
     cost: float
     history: list
     converged: bool
+    factorized: Optional[tuple] = None       # the undamped factorization of ``normals``, if made
+    linearized: Optional[BlockState] = None  # the state of ``lin``, when not ``state``
+    moved: Optional["_Residuals"] = None     # the residuals at ``state``, when not ``lin``'s
 
 
 def adjust(problem, options=None, progress: Optional[Callable] = None,
@@ -283,6 +287,7 @@ class _Step:
     dx_point: np.ndarray
     dx_sets: np.ndarray
     d_theta: Optional[np.ndarray] = None     # of the global unknowns, when there are some
+    factorized: Optional[tuple] = None       # what _factorize gave (reused at the solution)
 
 
 def _factorize(problem, setup, normals, damping):
@@ -311,7 +316,7 @@ def _step(problem, setup, normals, damping):
         blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta[:gc]))
     dx_photo = structure.from_ordered(dx)
     dx_point, dx_sets = back_substitute(blocks, v_inv, dx_photo, rays.photo, structure, problem.n_sets)
-    return _Step(dx_photo, dx_point, dx_sets, d_theta)
+    return _Step(dx_photo, dx_point, dx_sets, d_theta, (factor, v_inv, rhs, reduced, solution))
 
 
 def _theta_step(problem, setup, normals, d_theta):
@@ -347,6 +352,7 @@ def _iterate(problem, options, setup, progress, is_cancelled):
     params = setup.params
     history = []
     damping = 0.0
+    factorized = linearized = moved = None
     lin = _linearize(problem, state, setup)
     glin = geo.linearize(state, lin.point_level)
     normals = _Normals(problem, setup, lin, glin, state.theta)
@@ -362,18 +368,31 @@ def _iterate(problem, options, setup, progress, is_cancelled):
                 raise CancelledError("Adjustment cancelled by the user.")
             step = _step(problem, setup, normals, damping)
             dx_photo, dx_point, dx_sets, d_theta = step.dx_photo, step.dx_point, step.dx_sets, step.d_theta
-            trial = apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets, d_theta)
-            trial_lin = _linearize(problem, trial, setup)
-            trial_glin = geo.linearize(trial, trial_lin.point_level)
-            trial_cost = trial_lin.cost() + geo.cost(trial_glin) + prior_cost(params, trial.theta)
             theta_pos, theta_ang = _theta_step(problem, setup, normals, d_theta)
             pos_step = max(float(np.abs(dx_photo[:, :3]).max(initial=0)),
                            float(np.abs(dx_point).max(initial=0))) / scale
             pos_step = max(pos_step, theta_pos)
             ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
                            float(np.abs(dx_sets).max(initial=0)), theta_ang)
-            accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
             small = pos_step < options.tolerance and ang_step < options.tolerance
+            if small and damping == 0.0 and params is None:
+                # the undamped Gauss-Newton correction from here is below the tolerance (a relative
+                # 1e-9 of the ray length): applied, it gives the solution; these normals and their
+                # factorization stand for the covariances, without linearizing at a state that
+                # differs from this one by less than the tolerance; the residuals follow the
+                # correction to first order (as in the sequential engine's results)
+                linearized = state
+                state = apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets, d_theta)
+                moved = _moved_residuals(problem, lin, glin, geo, dx_photo, dx_point, dx_sets)
+                cost = moved.cost
+                history.append(IterationRecord(it, cost, damping, pos_step * scale, ang_step, True, final=True))
+                converged, factorized = True, step.factorized
+                break
+            trial = apply_step(state, lin.photo_level, lin.point_level, dx_photo, dx_point, dx_sets, d_theta)
+            trial_lin = _linearize(problem, trial, setup)
+            trial_glin = geo.linearize(trial, trial_lin.point_level)
+            trial_cost = trial_lin.cost() + geo.cost(trial_glin) + prior_cost(params, trial.theta)
+            accepted = np.isfinite(trial_cost) and trial_cost <= cost * (1 + 1e-12)
             # an undamped Gauss-Newton step near the tolerance (within 1e3 times: 1e-6 of the ray
             # length, 1e-6 rad, far below any standard deviation) that does not lower v'Pv but
             # changes it only at the level at which v'Pv itself is computed (heights through PROJ:
@@ -404,7 +423,33 @@ def _iterate(problem, options, setup, progress, is_cancelled):
                     break
     except SingularSystemError as exc:
         raise SingularSystemError(f"{exc} {_hints(problem, setup.state, state, lin)}") from exc
-    return _Iterated(state, lin, glin, normals, cost, history, converged)
+    return _Iterated(state, lin, glin, normals, cost, history, converged, factorized, linearized, moved)
+
+
+@dataclass
+class _Residuals:
+    """The residuals of every kind at the solution and their v'Pv."""
+    ray: np.ndarray
+    control: np.ndarray
+    photo: Optional[dict]
+    geodetic: Optional[np.ndarray]
+    cost: float
+
+
+def _moved_residuals(problem, lin, glin, geo, dx_photo, dx_point, dx_sets):
+    """:class:`_Residuals` l - J dx of the observations after the last correction, to first
+    order at the linearization ``lin`` (and ``glin`` of the geodetic part), and their v'Pv."""
+    ray, control, photo = lin.residuals_after(dx_photo, dx_point, problem.rays.photo, problem.rays.point,
+                                              problem.control.point)
+    cost = float(np.sum(lin.weight * ray ** 2) + np.sum(lin.control_weight * control ** 2))
+    for kind, obs in (lin.photo_obs or {}).items():
+        cost += float(np.sum(obs.weight * photo[kind] ** 2))
+    geodetic = None
+    if glin is not None:
+        dx = np.r_[dx_point.ravel(), dx_sets]
+        geodetic = glin[3] - glin[4] @ dx
+        cost += geo.cost((glin[0] - glin[1] @ dx, None, glin[2]))
+    return _Residuals(ray, control, photo, geodetic, cost)
 
 
 def _linearize(problem, state, setup):
@@ -417,7 +462,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     covariances (engine.marginals.marginals) and the :class:`BlockResult`."""
     t_cov = time.perf_counter()
     structure, fixed, params = setup.structure, setup.fixed, setup.params
-    factor, v_inv, _, reduced, solution = _factorize(problem, setup, done.normals, 0.0)
+    factor, v_inv, _, reduced, solution = done.factorized or _factorize(problem, setup, done.normals, 0.0)
     blocks = done.normals.blocks
     n_obs, n_unk = observation_counts(problem, setup.ray_w, setup.ctrl_w, fixed)
     if done.glin is not None:
@@ -450,14 +495,17 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     timings["total"] = time.perf_counter() - t0
     progress(1.0, f"Converged after {len(done.history)} iterations, sigma0 = {sigma0:.4g}")
     lin, glin = done.lin, done.glin
+    res = done.moved or _Residuals(lin.residual, lin.control_residual,
+                                   {name: obs.residual for name, obs in (lin.photo_obs or {}).items()} or None,
+                                   None if glin is None else glin[3], done.cost)
     return BlockResult(
         state=done.state, photo_cov=photo_cov, point_cov=point_cov,
-        ray_residual=lin.residual, control_residual=lin.control_residual,
+        ray_residual=res.ray, control_residual=res.control,
         sigma0=sigma0, dof=dof, n_observations=n_obs, n_unknowns=n_unk,
         variance_factor=factor_used, variance_factor_source=source, iterations=done.history,
         timings=timings, converged=done.converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=blocks, factor=factor,
-        selected_inverse=z, fixed=fixed, geodetic_residual=None if glin is None else glin[3],
+        selected_inverse=z, fixed=fixed, geodetic_residual=res.geodetic,
         orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
-        photo_residual={name: obs.residual for name, obs in (lin.photo_obs or {}).items()} or None,
-        params=params, theta_cov=theta_cov, border=border)
+        photo_residual=res.photo,
+        params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized)

@@ -2,7 +2,7 @@
 import numpy as np
 
 from engine.geometry.collinearity import linearize_rays, project
-from engine.geometry.rotation import angles_from_matrix, rotation_and_derivatives, rotation_matrix
+from engine.geometry.rotation import angle_rates, angles_from_matrix, rotation_and_derivatives, rotation_matrix
 
 
 def test_rotation_is_the_wolf_dewitt_product():
@@ -48,9 +48,9 @@ def test_collinearity_jacobians_by_central_differences():
         m = rotation_matrix(a) @ lp
         return project(m, c, x, focal, x0, y0)[0]
 
-    m, dm = rotation_and_derivatives(angles)
-    pred, jb, jc = linearize_rays(m @ lp, tuple(d @ lp for d in dm), centre, point, focal, x0, y0,
-                                  lp, lx)
+    rays = np.arange(k)
+    pred, jb, jc = linearize_rays(rays, rays, rotation_matrix(angles), angle_rates(angles), centre, point,
+                                  focal, x0, y0, lp, lx)
     assert np.allclose(pred, predict(centre, angles, point))
     h = 1e-4
     for i in range(3):
