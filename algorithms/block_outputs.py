@@ -76,8 +76,9 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     t0 = time.perf_counter()
     q = quality_ or QualityOutcome(result, QualityOptions(blunders="off"))
     stats, snooping, alpha = q.stats, q.snooping, q.alpha
+    points = point_rows(problem, result)
     if scale <= 0:
-        scale = automatic_ellipse_scale(result.state.points, point_rows(problem, result))
+        scale = automatic_ellipse_scale(result.state.points, points)
     absent = ~(np.isfinite(result.point_cov).all(axis=(1, 2)) & np.isfinite(result.state.points).all(axis=1))
     if absent.any():
         feedback.pushInfo(alg.tr("{} point(s) take no part (too few active observations): {}").format(
@@ -85,7 +86,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     rejected = rejected_rows(problem, snooping) if snooping is not None else None
     rows = observation_rows(problem, stats, alpha, rejected) if stats is not None else None
     content, (points, photos, controls, segments, r_scale) = block_output_columns(
-        problem, result, confidence, scale, rows)
+        problem, result, confidence, scale, rows, points=points)
     state_path = alg.outputs.final("OUTPUT_STATE")
     results = {}
     for n, (key, role) in enumerate((("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
@@ -234,7 +235,7 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     level = problem.frame.level_rotations(pts[pairs[:, 0]])
     ul = np.einsum("kij,kj->ki", level, u)
     s_dist = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", ul, cov, ul), 0.0))
-    rings = ellipse_rings(problem.frame, mid, rows, confidence, scale)
+    rings = ellipse_rings(rows, confidence, scale)
     n = len(pairs)
     dest = alg.outputs.write_layer("OUTPUT_RELATIVE_ELLIPSES", RELATIVE_SPEC, [
         problem.points.ids[pairs[:, 0]], problem.points.ids[pairs[:, 1]], relation, dist, *rows.ellipse.T, s_dist,

@@ -127,7 +127,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         scale = self.parameterAsDouble(parameters, "ELLIPSE_SCALE", context)
         if scale <= 0:
             scale = automatic_ellipse_scale(result.points, rows)
-        rings = ellipse_rings(problem.frame, result.points, rows, confidence, scale)
+        rings = ellipse_rings(rows, confidence, scale)
         angular = np.isin(o.kind, ANGULAR)
         v = np.where(angular, from_radians(-result.residual, problem.units), -result.residual)
         ids = problem.point_ids

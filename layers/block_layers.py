@@ -40,21 +40,21 @@ SPECS = {"points": POINT_SPEC, "ellipses": ELLIPSE_SPEC, "photos": PHOTO_SPEC, "
 STATE_FILTER = "SeqAdjust state (*.seqstate)"
 
 
-def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0):
+def block_output_columns(problem, result, confidence, scale, stats=None, residual_scale=0.0, points=None):
     """{role: (columns in the role's field order, a layers.geometry.GeometryArray)} for "points",
     "ellipses", "photos", "residuals", and the PointRows/PhotoRows/ControlRows, residual line
     segments and their enlargement the report uses. Points that take no part in the
     adjustment (too few active observations) have no point and no ellipse; their measurements
-    stay among the residuals."""
-    points = point_rows(problem, result)
+    stay among the residuals. ``points``: the point_rows of the result, when the caller has them."""
+    points = point_rows(problem, result) if points is None else points
     photos = photo_rows(problem, result)
     controls = control_rows(problem, result)
     live = np.flatnonzero(np.isfinite(result.point_cov).all(axis=(1, 2))
                           & np.isfinite(result.state.points).all(axis=1))
     sub = points.subset(live)
-    rings = ellipse_rings(problem.frame, result.state.points[live], sub, confidence, scale)
+    rings = ellipse_rings(sub, confidence, scale)
     m = len(live)
-    segments, r_scale = residual_vectors(problem, result, residual_scale)
+    segments, r_scale = residual_vectors(problem, result, residual_scale, points)
     content = {
         "points": ([sub.ids, sub.kind, *sub.xyz.T, *sub.sigma.T, *sub.ellipse.T, sub.n_rays,
                     *sub.check_diff.T], GeometryArray("pointz", sub.xyz)),

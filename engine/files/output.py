@@ -25,7 +25,12 @@ def grid_to_crs(frame, local):
     position, the projection's Jacobian times the level-to-grid rotation transposed; and the
     convergence (m,) it was made with."""
     jac, gamma = frame.grid_axes(local)
-    return jac @ np.swapaxes(grid_rotation(gamma), 1, 2), gamma
+    return _grid_to_crs(jac, gamma), gamma
+
+
+def _grid_to_crs(jac, gamma):
+    """grid_to_crs from the projection's Jacobian and the convergence."""
+    return jac @ np.swapaxes(grid_rotation(gamma), 1, 2)
 
 
 def ellipse_axes(cov2):
@@ -58,6 +63,7 @@ class PointRows:
     n_rays: np.ndarray
     check_diff: np.ndarray  # (m, 3), NaN where not a check point
     cov_grid: np.ndarray    # (m, 3, 3) in grid east, north, up
+    to_crs: np.ndarray      # (m, 2, 2) grid metres -> CRS units at the point (grid_to_crs)
 
     def subset(self, index):
         """The rows ``index`` (indices or mask)."""
@@ -69,7 +75,7 @@ def precision_rows(frame, ids, kind, points, cov_level, n_obs):
     rows, for points that took no part, stay NaN)."""
     with np.errstate(invalid="ignore"):
         xyz = frame.from_frame(points)
-        _, gamma = frame.grid_axes(points)
+        jac, gamma = frame.grid_axes(points)
     rot = np.zeros((len(points), 3, 3))
     rot[:, :2, :2] = grid_rotation(gamma)
     rot[:, 2, 2] = 1.0
@@ -78,7 +84,7 @@ def precision_rows(frame, ids, kind, points, cov_level, n_obs):
     a, b, az = ellipse_axes(cov[:, :2, :2])
     return PointRows(np.asarray(ids), np.asarray(kind), xyz, sigma,
                      np.stack([a, b, np.degrees(az)], -1), np.asarray(n_obs),
-                     np.full((len(points), 3), np.nan), cov)
+                     np.full((len(points), 3), np.nan), cov, _grid_to_crs(jac, gamma))
 
 
 def point_rows(problem, result):
@@ -95,9 +101,9 @@ def point_rows(problem, result):
     return rows
 
 
-def ellipse_rings(frame, points, rows, confidence, scale, vertices=32):
+def ellipse_rings(rows, confidence, scale, vertices=32):
     """Closed rings (m, vertices + 1, 2) in CRS coordinates: the confidence ellipse of every
-    point, enlarged ``scale`` times, drawn in the point's level frame and mapped to the CRS
+    point of ``rows`` (PointRows), enlarged ``scale`` times, drawn in the point's level frame and mapped to the CRS
     through the projection's Jacobian at the point (exact to the second-order term d^2 / R,
     under a millimetre for ellipses drawn tens of metres wide). 32 sides by default: the
     polygon departs from the ellipse by at most 1 - cos(pi / 32), half a percent of the semi-axis
@@ -110,8 +116,7 @@ def ellipse_rings(frame, points, rows, confidence, scale, vertices=32):
     minor = np.stack([np.cos(az), -np.sin(az)], -1)
     off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
                + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
-    to_crs, _ = grid_to_crs(frame, points)
-    return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(to_crs, 1, 2))
+    return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(rows.to_crs, 1, 2))
 
 
 def automatic_ellipse_scale(points, rows):
@@ -222,14 +227,15 @@ def geodetic_rows(problem, result):
             "unit": problem.geodetic_units, "active": g.active}
 
 
-def residual_vectors(problem, result, scale=0.0):
+def residual_vectors(problem, result, scale=0.0, points=None):
     """Start and end (rows, 2, 2) in CRS coordinates of a line per residual row, and the
     enlargement used: image measurements from the adjusted point along the ground image of the
     residual, v_ground = M' (vx, vy, 0) |depth| / c (M the photo's rotation, depth the point's
     distance along the camera axis), enlarged ``scale`` times; control from the given point
     along (vE, vN); geodetic observations from station to target (not enlarged); GNSS from the
     observed antenna along (vE, vN), enlarged; IMU none (NaN). ``scale`` 0:
-    the median image vector becomes 1/200 of the block's extent (rounded to 1, 2, 5 x 10^k)."""
+    the median image vector becomes 1/200 of the block's extent (rounded to 1, 2, 5 x 10^k).
+    ``points``: the result's point_rows (positions and grid axes of every point), when at hand."""
     from ..geometry.rotation import rotation_matrix
     fr = problem.frame
     rays, ctrl, geo = problem.rays, problem.control, problem.geodetic
@@ -244,9 +250,10 @@ def residual_vectors(problem, result, scale=0.0):
     ground = np.einsum("kji,kj->ki", m_tot[j], v_img) * (np.abs(d[:, 2]) / focal)[:, None]
     # the frame's conversions once per point (pyproj's transforms are most of the time), then per ray
     with np.errstate(invalid="ignore"):
-        xy_points = fr.from_frame(st.points)[:, :2]
+        if points is None:
+            points = point_rows(problem, result)
+        xy_points, to_crs_points = points.xyz[:, :2], points.to_crs
         level = fr.level_rotations(st.points)
-        to_crs_points, _ = grid_to_crs(fr, st.points)
     live = np.isfinite(xy_points).all(axis=1)
     extent = float(np.max(np.ptp(xy_points[live], axis=0))) if live.sum() > 1 else 1.0
     start = xy_points[p]

@@ -22,7 +22,7 @@ def test_ellipse_rings_match_the_rigorous_transform_of_every_vertex(geodetic_blo
     problem, result = geodetic_block
     rows = point_rows(problem, result)
     scale = 2000.0
-    rings = ellipse_rings(problem.frame, result.state.points, rows, 0.95, scale, vertices=16)
+    rings = ellipse_rings(rows, 0.95, scale, vertices=16)
     # rigorous: each vertex built in the point's level frame and transformed through the CRS
     frame = problem.frame
     k = np.sqrt(-2 * np.log(0.05)) * scale
