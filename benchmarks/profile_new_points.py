@@ -55,7 +55,7 @@ def main():
         took = time.perf_counter() - t0
         if prof:
             prof.disable()
-            pstats.Stats(prof).sort_stats("cumulative").print_stats(30)
+            pstats.Stats(prof).sort_stats(os.environ.get("SORT", "cumulative")).print_stats(30)
         print(f"point {pid}: {int(sel.sum())} rays, {took:.3f} s ({rep.method}, rank {rep.rank})", flush=True)
     return 0
 

@@ -35,6 +35,7 @@ from . import networks
 from .border_update import BorderLost, SequentialBorder
 from .cofactors import SequentialCofactors
 from .factor import UpdatedFactor, WoodburyCorrection
+from .growable import with_room
 from .linear_update import Switch, UpdateReport, apply_linear, update_points
 from .points import CouplingOperator, ObservationIndex
 
@@ -69,24 +70,28 @@ class SequentialBlock:
             # linear solution S^-1 r below (the same state)
             result = replace(result, state=result.linearized_state, linearized_state=None)
         self.base = result
-        self.lin = result.linearization
+        lin = result.linearization
+        # the arrays of rays and points with room for additions (engine.sequential.growable)
+        self.lin = replace(lin, **{name: with_room(getattr(lin, name)) for name in (
+            "point_level", "predicted", "residual", "jac_photo", "jac_point", "weight", "control_residual",
+            "control_weight")})
         self.structure = st = result.structure
         nm = result.normals
         self.n, self.m = n, m = len(problem.photos.ids), len(problem.points.ids)
         rays = problem.rays
         self.ray_weight = 1.0 / rays.sigma ** 2
-        self.normals = replace(nm, U=nm.U.copy(), V=nm.V.copy(), W=nm.W.copy(), g_photo=nm.g_photo.copy(),
-                               g_point=nm.g_point.copy(), VC=[a.copy() for a in nm.VC or []] or None,
+        self.normals = replace(nm, U=nm.U.copy(), V=with_room(nm.V), W=with_room(nm.W), g_photo=nm.g_photo.copy(),
+                               g_point=with_room(nm.g_point), VC=[a.copy() for a in nm.VC or []] or None,
                                gC=[a.copy() for a in nm.gC or []] or None,
                                WC=[a.copy() for a in nm.WC or []] or None)
-        self.v_inv = result.inverses[0].copy()
+        self.v_inv = with_room(result.inverses[0])
         self.vc_inv = [a.copy() for a in result.inverses[1]]
         self._geodetic_lin = None      # (A, residual) of the geodetic observations at the base
-        self.fixed = result.fixed.copy()
+        self.fixed = with_room(result.fixed)
         # points whose parameters left (or never took part)
-        self.left = result.absent.copy() if result.absent is not None else np.zeros(m, dtype=bool)
-        self.in_cluster = (result.clusters.of_point >= 0 if result.clusters is not None
-                           else np.zeros(m, dtype=bool))
+        self.left = with_room(result.absent if result.absent is not None else np.zeros(m, dtype=bool))
+        self.in_cluster = with_room(result.clusters.of_point >= 0 if result.clusters is not None
+                                    else np.zeros(m, dtype=bool))
         self.index = ObservationIndex(problem, m)
         self.grown = False          # observations appended since the base (structure is stale)
         self.factor = UpdatedFactor(result.factor, st.size)
@@ -104,7 +109,7 @@ class SequentialBlock:
         self.border = SequentialBorder(self, result) if result.params is not None else None
         self.dx_photo = st.from_ordered(self.solve_photos())
         # Y_a = W_a V_p^-1; points of networks go with their networks
-        self.couplings = np.matmul(self.normals.W, self.v_inv[rays.point])
+        self.couplings = with_room(np.matmul(self.normals.W, self.v_inv[rays.point]))
         self.couplings[self.in_cluster[rays.point]] = 0.0
         self.coupling_operator = CouplingOperator(problem, st, self.index, self.couplings, m, n)
         self._point_constants()

@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import InputError
 from ..problem.keys import measurement_keys
 from ..problem.model import KIND_CHECK, KIND_TIE, KIND_FULL, KIND_HORIZONTAL, KIND_VERTICAL
+from .growable import appended
 
 
 @dataclass
@@ -146,42 +147,42 @@ def extend_problem(problem, rays=None, control=None, photos=None):
         ph = problem.photos
         photo_idx = np.arange(len(ph.ids), len(ph.ids) + t)
         ph.ids = all_ids
-        ph.camera = np.r_[ph.camera, p_cam]
-        ph.centre = np.r_[ph.centre, centres]
-        ph.angles = np.r_[ph.angles, np.asarray(photos.angles, dtype=float)]
+        ph.camera = appended(ph.camera, p_cam)
+        ph.centre = appended(ph.centre, centres)
+        ph.angles = appended(ph.angles, np.asarray(photos.angles, dtype=float))
     ray_idx = np.zeros(0, dtype=np.int64)
     if k:
         r = problem.rays
         start = len(r.photo)
-        r.photo = np.r_[r.photo, photo]
-        r.point = np.r_[r.point, point]
-        r.xy = np.r_[r.xy, np.asarray(rays.xy, dtype=float)]
-        r.sigma = np.r_[r.sigma, np.asarray(rays.sigma, dtype=float)]
-        r.active = np.r_[r.active, np.zeros(k, dtype=bool)]
-        r.row = np.r_[r.row, rows]
+        r.photo = appended(r.photo, photo)
+        r.point = appended(r.point, point)
+        r.xy = appended(r.xy, np.asarray(rays.xy, dtype=float))
+        r.sigma = appended(r.sigma, np.asarray(rays.sigma, dtype=float))
+        r.active = appended(r.active, np.zeros(k, dtype=bool))
+        r.row = appended(r.row, rows)
         if r.input_xy is not None:
             given = rays.input_xy if rays.input_xy is not None else rays.xy
-            r.input_xy = np.r_[r.input_xy, np.asarray(given, dtype=float)]
+            r.input_xy = appended(r.input_xy, np.asarray(given, dtype=float))
         ray_idx = np.arange(start, start + k)
     if new_ids:
         pts = problem.points
         problem.excluded_points = [p for p in problem.excluded_points if p not in set(new_ids)]
-        pts.ids = np.r_[pts.ids.astype(str), np.array(new_ids, dtype=str)]
-        pts.kind = np.r_[pts.kind, np.full(len(new_ids), KIND_TIE)]
+        pts.ids = appended(pts.ids.astype(str), np.array(new_ids, dtype=str))
+        pts.kind = appended(pts.kind, np.full(len(new_ids), KIND_TIE))
         if pts.approx is not None:
-            pts.approx = np.r_[pts.approx, np.full((len(new_ids), 3), np.nan)]
+            pts.approx = appended(pts.approx, np.full((len(new_ids), 3), np.nan))
     ctrl_idx = np.zeros(0, dtype=np.int64)
     if g:
         c = problem.control
         start = len(c.point)
         xyz = np.asarray(control.input_xyz, dtype=float)
-        c.point = np.r_[c.point, c_point]
-        c.kind = np.r_[c.kind, kind]
-        c.xyz = np.r_[c.xyz, problem.frame.to_frame(xyz)]
-        c.input_xyz = np.r_[c.input_xyz, xyz]
-        c.sigma = np.r_[c.sigma, np.asarray(control.sigma, dtype=float)]
-        c.active = np.r_[c.active, np.zeros(g, dtype=bool)]
-        c.row = np.r_[c.row, c_rows]
+        c.point = appended(c.point, c_point)
+        c.kind = appended(c.kind, kind)
+        c.xyz = appended(c.xyz, problem.frame.to_frame(xyz))
+        c.input_xyz = appended(c.input_xyz, xyz)
+        c.sigma = appended(c.sigma, np.asarray(control.sigma, dtype=float))
+        c.active = appended(c.active, np.zeros(g, dtype=bool))
+        c.row = appended(c.row, c_rows)
         ctrl_idx = np.arange(start, start + g)
         # the point's kind follows its control, as build_problem gives it
         tie = problem.points.kind[c_point] == KIND_TIE

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..problem.model import KIND_FULL, ControlObservations, ImageObservations
 from .factor import Change
+from .growable import appended
 from .points import CouplingOperator, ObservationIndex
 
 
@@ -76,39 +77,39 @@ def grow(block, m_old, ray_idx, ctrl_idx):
         ctrl = prob.control
         on_new = ctrl_idx[(ctrl.point[ctrl_idx] >= m_old) & (ctrl.kind[ctrl_idx] == KIND_FULL)]
         approx[ctrl.point[on_new] - m_old] = ctrl.xyz[on_new]
-        base.points = np.r_[base.points, approx]
+        base.points = appended(base.points, approx)
     r = prob.rays
     sub = replace(prob, rays=ImageObservations(r.photo[ray_idx], r.point[ray_idx], r.xy[ray_idx],
                                                r.sigma[ray_idx], np.ones(len(ray_idx), bool)),
                   control=ControlObservations(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)),
                                               np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool)))
     new = linearize(sub, base, np.ones((len(ray_idx), 2)), np.zeros((0, 3)), prob.frame)
-    point_level = np.r_[lin.point_level, new.point_level[m_old:]]
+    point_level = appended(lin.point_level, new.point_level[m_old:])
     c = prob.control
     ctrl_res = np.einsum("gij,gj->gi", point_level[c.point[ctrl_idx]],
                          c.xyz[ctrl_idx] - base.points[c.point[ctrl_idx]])
     block.lin = lin = replace(
-        lin, point_level=point_level, predicted=np.r_[lin.predicted, new.predicted],
-        residual=np.r_[lin.residual, new.residual], jac_photo=np.r_[lin.jac_photo, new.jac_photo],
-        jac_point=np.r_[lin.jac_point, new.jac_point],
-        weight=np.r_[lin.weight, np.zeros((len(ray_idx), 2))],
-        control_residual=np.r_[lin.control_residual, ctrl_res],
-        control_weight=np.r_[lin.control_weight, np.zeros((len(ctrl_idx), 3))])
+        lin, point_level=point_level, predicted=appended(lin.predicted, new.predicted),
+        residual=appended(lin.residual, new.residual), jac_photo=appended(lin.jac_photo, new.jac_photo),
+        jac_point=appended(lin.jac_point, new.jac_point),
+        weight=appended(lin.weight, np.zeros((len(ray_idx), 2))),
+        control_residual=appended(lin.control_residual, ctrl_res),
+        control_weight=appended(lin.control_weight, np.zeros((len(ctrl_idx), 3))))
     block.base = replace(block.base, state=base, linearization=lin)
     k_new = len(ray_idx)
     block.ray_weight = 1.0 / r.sigma ** 2
     nm = block.normals
-    nm.W = np.r_[nm.W, np.zeros((k_new, 6, 3))]
-    block.couplings = np.r_[block.couplings, np.zeros((k_new, 6, 3))]
+    nm.W = appended(nm.W, np.zeros((k_new, 6, 3)))
+    block.couplings = appended(block.couplings, np.zeros((k_new, 6, 3)))
     eye = np.broadcast_to(np.eye(3), (n_new, 3, 3))
-    nm.V, block.v_inv = np.r_[nm.V, eye], np.r_[block.v_inv, eye]
-    nm.g_point = np.r_[nm.g_point, np.zeros((n_new, 3))]
-    block.v_inv_g = np.r_[block.v_inv_g, np.zeros((n_new, 3))]
-    block.left = np.r_[block.left, np.ones(n_new, dtype=bool)]
-    block.fixed = np.r_[block.fixed, np.zeros((n_new, 3), dtype=bool)]
-    block.in_cluster = np.r_[block.in_cluster, np.zeros(n_new, dtype=bool)]
-    block.cofactors.point = np.r_[block.cofactors.point, np.full((n_new, 3, 3), np.nan)]
-    block.dx_point = np.r_[block.dx_point, np.zeros((n_new, 3))]
+    nm.V, block.v_inv = appended(nm.V, eye), appended(block.v_inv, eye)
+    nm.g_point = appended(nm.g_point, np.zeros((n_new, 3)))
+    block.v_inv_g = appended(block.v_inv_g, np.zeros((n_new, 3)))
+    block.left = appended(block.left, np.ones(n_new, dtype=bool))
+    block.fixed = appended(block.fixed, np.zeros((n_new, 3), dtype=bool))
+    block.in_cluster = appended(block.in_cluster, np.zeros(n_new, dtype=bool))
+    block.cofactors.point = appended(block.cofactors.point, np.full((n_new, 3, 3), np.nan))
+    block.dx_point = appended(block.dx_point, np.zeros((n_new, 3)))
     block.index = ObservationIndex(prob, block.m)
     block.coupling_operator = (
         block.coupling_operator.with_new_points(prob, block.structure, block.index, block.couplings, m_old,

@@ -15,6 +15,7 @@ from ..linearize.kinds import ControlPoints
 from ..linearize.normals import add_control, hold_fixed, whitened_rays
 from ..reduced.schur import elimination
 from .factor import Change
+from .growable import appended, with_room
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,12 @@ def point_change(old, new):
     return Change(photos, D, dr)
 
 
+def _index_dtype(nnz, columns):
+    """The index dtype scipy keeps for a CSR matrix of ``nnz`` entries and ``columns`` columns
+    (int32 when they fit: it would convert them otherwise)."""
+    return np.int32 if max(nnz, columns) < 2 ** 31 - 1 else np.int64
+
+
 class CouplingOperator:
     """The sparse Y' (3m x 6n, columns in ordering positions) of the couplings Y_a = W_a V_p^-1
     of all rays: T = Y' K sums Y_a' K_j(a) over the rays of every point in one product, and
@@ -147,13 +154,16 @@ class CouplingOperator:
         c = np.arange(6)[None, :, None]
         i = np.arange(3)[None, None, :]
         pos = row_start[3 * rays.point[a] + i] + 6 * ray_rank[a] + c               # (k, 6, 3)
-        self.positions = pos
+        self.positions = with_room(pos)
         indices = np.empty(18 * k, dtype=np.int64)
         indices[pos.ravel()] = np.broadcast_to(6 * structure.pos[rays.photo][:, None, None] + c,
                                                pos.shape).ravel()
         data = np.empty(18 * k)
         data[pos.ravel()] = couplings.ravel()
-        self.matrix = sp.csr_matrix((data, indices, row_start), shape=(3 * m, 6 * n))
+        # with room for the rays of new points (with_new_points), in scipy's index dtype
+        itype = _index_dtype(18 * k, 6 * n)
+        self.matrix = sp.csr_matrix((with_room(data), with_room(indices.astype(itype)),
+                                     with_room(row_start.astype(itype))), shape=(3 * m, 6 * n), copy=False)
 
     def with_new_points(self, problem, structure, index, couplings, m_old, m, n):
         """The operator after rays of new points only (points m_old.. m-1, each ray appended
@@ -181,9 +191,12 @@ class CouplingOperator:
         data = np.empty(18 * len(new))
         data[pos.ravel() - nnz] = couplings[new].ravel()
         out = CouplingOperator.__new__(CouplingOperator)
-        out.positions = np.r_[self.positions, pos]
-        out.matrix = sp.csr_matrix((np.r_[self.matrix.data, data], np.r_[self.matrix.indices, indices],
-                                    np.r_[self.matrix.indptr, row_start[1:]]), shape=(3 * m, 6 * n))
+        out.positions = appended(self.positions, pos)
+        itype = _index_dtype(nnz + len(data), 6 * n)
+        out.matrix = sp.csr_matrix((appended(self.matrix.data, data),
+                                    appended(self.matrix.indices.astype(itype, copy=False), indices.astype(itype)),
+                                    appended(self.matrix.indptr.astype(itype, copy=False), row_start[1:].astype(itype))),
+                                   shape=(3 * m, 6 * n), copy=False)
         return out
 
     def set_rays(self, rays, couplings):
