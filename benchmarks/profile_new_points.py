@@ -46,7 +46,7 @@ def main():
         xy = np.stack([np.asarray(rows["x"], float)[sel], np.asarray(rows["y"], float)[sel]], -1)
         new = NewRays(np.asarray(rows["photo_id"])[sel].astype(str), np.asarray(rows["point_id"])[sel].astype(str),
                       xy, np.full_like(xy, 0.005))
-        prof = cProfile.Profile() if args.profile and k == 0 else None
+        prof = cProfile.Profile() if args.profile and k == int(os.environ.get("PROFILE_ADDITION", "0")) else None
         if prof:
             prof.enable()
         t0 = time.perf_counter()

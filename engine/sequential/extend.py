@@ -89,7 +89,7 @@ def extend_problem(problem, rays=None, control=None, photos=None):
             raise InputError(photos.table, "approximate orientations of new photos must be given",
                              row=p_rows[0])
     all_ids = np.r_[problem.photos.ids.astype(str), np.asarray(photos.ids if t else [], dtype=str)]
-    pt_index = {str(p): i for i, p in enumerate(problem.points.ids)}
+    pt_index = {p: i for i, p in enumerate(np.asarray(problem.points.ids).astype(str).tolist())}
     new_ids = []
     k = 0 if rays is None else len(rays.photo_ids)
     if k:
