@@ -413,9 +413,14 @@ class OutputPlan:
         out_results = dict(results)
         for out in self.outputs.values():
             final = self._final_dest(out) if out.kind == "sink" else out.dest
-            if out.written and out.written in loads and out.written != final:
-                loads[final] = loads.pop(out.written)
-                changed = True
+            # the layer to load is the final one: under the id the writer recorded, and under the
+            # destination as given (parameterAsOutputLayer records an "ogr:dbname=..." one, which
+            # QGIS cannot load and would report as not generated)
+            for recorded in dict.fromkeys((out.written, out.dest if out.kind == "sink" and out.written else None)):
+                if recorded and recorded in loads and recorded != final:
+                    details = loads.pop(recorded)
+                    loads.setdefault(final, details)
+                    changed = True
             if out.key in out_results and out_results[out.key]:
                 out_results[out.key] = final
         if changed:

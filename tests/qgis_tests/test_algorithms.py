@@ -268,6 +268,40 @@ def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
     project.clear()
 
 
+def test_layers_of_one_geopackage_given_as_ogr_uris_load_once_each_without_a_warning(qgis_app, block, tmp_path):
+    """The Processing dialog's "Save to GeoPackage" gives ogr:dbname=... table=... destinations:
+    after the run each layer is loaded once from the GeoPackage, and Processing reports no layer
+    as "not correctly generated" (the given URI is not a layer it can load)."""
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+
+    class Errors(QgsProcessingFeedback):
+        def __init__(self):
+            super().__init__()
+            self.errors = []
+
+        def reportError(self, error, fatalError=False):
+            self.errors.append(error)
+    sim, _ = block
+    project = QgsProject.instance()
+    project.clear()
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    g = str(tmp_path / "adj.gpkg")
+    tables = {"OUTPUT_POINTS": "points", "OUTPUT_ELLIPSES": "ellipses", "OUTPUT_PHOTOS": "photos",
+              "OUTPUT_RESIDUALS": "residuals"}
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"]}
+    params.update({k: f"ogr:dbname='{g}' table=\"{t}\" (geom)" for k, t in tables.items()})
+    feedback = Errors()
+    processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=feedback, context=ctx)
+    sources = sorted(lyr.source() for lyr in project.mapLayers().values())
+    assert sources == sorted(f"{g}|layername={t}" for t in tables.values())
+    assert all(lyr.featureCount() > 0 for lyr in project.mapLayers().values())
+    assert not [e for e in feedback.errors if "not correctly generated" in e], feedback.errors
+    project.clear()
+
+
 def test_block_with_geodetic_observations(run, tmp_path):
     """simulateblock with geodetic observations, adjusted with them: one residual row per
     geodetic observation in its unit, survey points, and sigma0 from all residuals."""
