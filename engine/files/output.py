@@ -114,9 +114,14 @@ def ellipse_rings(rows, confidence, scale, vertices=32):
     # axes directions in grid (E, N): major at azimuth az, minor at az + 90 deg
     major = np.stack([np.sin(az), np.cos(az)], -1)
     minor = np.stack([np.cos(az), -np.sin(az)], -1)
-    off = k * (a[:, None, None] * np.cos(t)[None, :, None] * major[:, None, :]
-               + b[:, None, None] * np.sin(t)[None, :, None] * minor[:, None, :])   # (m, v, 2)
-    return rows.xyz[:, None, :2] + np.matmul(off, np.swapaxes(rows.to_crs, 1, 2))
+    # the vertex at t: centre + J (k a cos t major + k b sin t minor), the CRS images of the
+    # semi-axes (J the grid-to-CRS Jacobian) formed once per point
+    axis_a = k * a[:, None] * np.matmul(rows.to_crs, major[:, :, None])[:, :, 0]      # (m, 2)
+    axis_b = k * b[:, None] * np.matmul(rows.to_crs, minor[:, :, None])[:, :, 0]
+    rings = np.multiply.outer(axis_a, np.cos(t))                  # (m, 2, v): t the fast axis
+    rings += np.multiply.outer(axis_b, np.sin(t))
+    rings += rows.xyz[:, :2, None]
+    return np.ascontiguousarray(rings.transpose(0, 2, 1))
 
 
 def automatic_ellipse_scale(points, rows):
