@@ -41,3 +41,23 @@ def cholesky3(a):
     out[:, 0, 0], out[:, 1, 0], out[:, 2, 0] = l00, l10, l20
     out[:, 1, 1], out[:, 2, 1], out[:, 2, 2] = l11, l21, l22
     return out
+
+
+def symmetric_eigenvalues3(a):
+    """(smallest, largest) eigenvalues of symmetric (m, 3, 3) matrices, closed form (Smith,
+    Eigenvalues of a symmetric 3x3 matrix, Comm. ACM 4(4), 1961): with q = tr(A)/3,
+    p = sqrt(tr((A - qI)^2)/6), B = (A - qI)/p and phi = arccos(det(B)/2)/3, the eigenvalues are
+    q + 2p cos(phi + 2 pi k/3), k = 0 (largest), 1 (smallest), 2. Their absolute error is about
+    the rounding of the largest (a relative 1e-16 of it), enough to test a condition number."""
+    a00, a11, a22 = a[:, 0, 0], a[:, 1, 1], a[:, 2, 2]
+    a01, a02, a12 = a[:, 0, 1], a[:, 0, 2], a[:, 1, 2]
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 ** 2 + b11 ** 2 + b22 ** 2 + 2.0 * (a01 ** 2 + a02 ** 2 + a12 ** 2)) / 6.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        det_b = (b00 * (b11 * b22 - a12 ** 2) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02))
+        r = np.where(p > 0, det_b / (2.0 * p ** 3), 0.0)
+    phi = np.arccos(np.clip(r, -1.0, 1.0)) / 3.0
+    largest = q + 2.0 * p * np.cos(phi)
+    smallest = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return smallest, largest

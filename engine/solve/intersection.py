@@ -3,6 +3,7 @@ import numpy as np
 
 from ..geometry.collinearity import ray_directions
 from ..geometry.distortion import distortion_free
+from ..geometry.small import symmetric_eigenvalues3
 from ..linearize.normals import sum_by
 from ..geometry.rotation import rotation_matrix
 
@@ -43,8 +44,8 @@ def intersect_rays(point, d, origin, n_pts):
     # a well-conditioned A means rays that are not parallel
     ok = count >= 2
     if ok.any():
-        ev = np.linalg.eigvalsh(a[ok])
-        good = ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300)
+        smallest, largest = symmetric_eigenvalues3(a[ok])
+        good = smallest > 1e-8 * np.maximum(largest, 1e-300)
         idx = np.flatnonzero(ok)[good]
         out[idx] = np.linalg.solve(a[idx], b[idx][:, :, None])[:, :, 0]
     return out

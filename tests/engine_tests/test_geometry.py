@@ -68,3 +68,21 @@ def test_collinearity_jacobians_by_central_differences():
         da[:, i] = ha
         fd = (predict(centre, angles + da, point) - predict(centre, angles - da, point)) / (2 * ha)
         assert np.abs(fd - jb[:, :, 3 + i]).max() < 1e-5 * np.abs(jb[:, :, 3 + i]).max()
+
+
+def test_closed_form_eigenvalues_of_symmetric_3x3_match_lapack():
+    """symmetric_eigenvalues3 against numpy's eigvalsh (LAPACK) on random positive
+    semidefinite matrices, nearly singular ones (a condition number of 1e9), diagonal, zero
+    and repeated eigenvalues: within 1e-13 of the largest eigenvalue."""
+    from engine.geometry.small import symmetric_eigenvalues3
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(2000, 3, 5))
+    y = rng.normal(size=(500, 3, 2))
+    a = np.concatenate([x @ np.swapaxes(x, 1, 2), y @ np.swapaxes(y, 1, 2) + 1e-9 * np.eye(3),
+                        np.stack([np.diag(rng.uniform(0, 5, 3)) for _ in range(50)]),
+                        np.broadcast_to(2.0 * np.eye(3), (5, 3, 3)), np.zeros((3, 3, 3))])
+    ev = np.linalg.eigvalsh(a)
+    lo, hi = symmetric_eigenvalues3(a)
+    scale = np.maximum(ev[:, -1], 1e-300)
+    assert np.all(np.abs(lo - ev[:, 0]) <= 1e-13 * scale + 1e-300)
+    assert np.all(np.abs(hi - ev[:, -1]) <= 1e-13 * scale + 1e-300)
