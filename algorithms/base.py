@@ -52,6 +52,12 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
     def tr(self, text):
         return QCoreApplication.translate("SeqAdjust", text)
 
+    def help_html(self, text):
+        """The help string (HTML) translated, its lines joined: QGIS's algorithm dialog makes every
+        line of a help string a paragraph of its own, so the HTML's own <p>, <h3> and <ul> alone
+        must make them."""
+        return " ".join(line.strip() for line in self.tr(text).splitlines() if line.strip())
+
     def createInstance(self):  # noqa: N802
         return type(self)()
 

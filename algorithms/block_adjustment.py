@@ -80,7 +80,7 @@ mm), and k1, k2, k3, p1, p2, b1, b2, as (empty: 0). Film and large-format camera
 ap_model <i>gruen44</i> with ap_base adds Grün's 44 parameters g1..g44 (the same construction on
 a 5 x 5 grid: the products of the polynomials orthogonal on five points from -b to b, up to the
 fourth degree in x and in y, less the six the exterior orientation absorbs; each g in mm; the
-formulas are in the README), read from fields g1 .. g44 (and sigma_g1 .. sigma_g44).
+formulas are in the README), read from fields g1 .. g44 (and sigma_g1 .. sigma_g44).<br>
 <b>Self-calibration</b>: calibrate lists the parameters of the camera to estimate with the block
 (focal x0 y0 k1 k2 k3 p1 p2 b1 b2 as e1 .. e12 g1 .. g44, space separated; pp = x0 y0, radial = k1 k2 k3,
 tangential = p1 p2, affinity = b1 b2, ebner = e1 .. e12, gruen = g1 .. g44, all = focal x0 y0 k1 k2 k3 p1 p2 b1 b2;
@@ -158,7 +158,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                        "with error ellipses, photos, residuals and a report.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP + QUALITY_HELP)
+        return self.help_html(HELP + QUALITY_HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         for name, desc, types, optional in (

@@ -43,7 +43,7 @@ class ExportOrientationsAlgorithm(ExchangeAlgorithm):
         return self.tr("Writes adjusted photos and cameras as omega-phi-kappa CSV, for Metashape or COLMAP.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFeatureSource("PHOTOS", self.tr("Adjusted photos"),

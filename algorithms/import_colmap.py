@@ -43,7 +43,7 @@ class ImportColmapAlgorithm(ExchangeAlgorithm):
         return self.tr("Reads a COLMAP sparse model into cameras, photos and measurements, placed by references.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile("INPUT", self.tr("COLMAP model folder"),

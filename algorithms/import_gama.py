@@ -46,7 +46,7 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
         return self.tr("Reads a gama-local .gkf network into points and geodetic observation tables.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile("INPUT", self.tr("Gama input (.gkf)"),

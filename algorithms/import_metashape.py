@@ -47,7 +47,7 @@ class ImportMetashapeAlgorithm(ExchangeAlgorithm):
         return self.tr("Reads a Metashape / PhotoScan chunk into cameras, photos, measurements and control.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile(

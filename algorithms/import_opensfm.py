@@ -41,7 +41,7 @@ class ImportOpenSfmAlgorithm(ExchangeAlgorithm):
         return self.tr("Reads an OpenSfM reconstruction and its GCP list into the block's tables.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile("INPUT", self.tr("reconstruction.json"), extension="json"))

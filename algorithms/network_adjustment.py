@@ -68,7 +68,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                        "azimuths and height differences.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFeatureSource("POINTS", self.tr("Points"), [SOURCE_VECTOR]))

@@ -46,8 +46,8 @@ they stay, flagged, with that reason). A component without redundancy has no tes
 MDB infinite, reason given). The 2D test of a ray is T = v' Q_vv^-1 v of its two coordinates,
 chi-square with 2 degrees of freedom, or with 1 when the ray has a single redundant direction
 (a point with two rays); the ray's redundancy in the layer is the sum over its two coordinates
-(0 to 2). <i>off</i> skips the tests.
-<b>Critical values</b> (TEST_RULE): <i>family-wise</i> (default) sets the level of the largest
+(0 to 2). <i>off</i> skips the tests.</p>
+<p><b>Critical values</b> (TEST_RULE): <i>family-wise</i> (default) sets the level of the largest
 test of the block: with n tested components (two per image measurement) each test is made at
 Šidák's 1 - (1 - ALPHA_FAMILY)^(1/n), so that an error-free block shows any flag with
 probability ALPHA_FAMILY (0.05) at most, whatever its size; <i>per test</i> makes each test at
@@ -57,8 +57,8 @@ factorization and takes the 1 - ALPHA_FAMILY quantile of their largest |w| (Lehm
 accounts for the tests' correlation, so the rate is ALPHA_FAMILY itself where Šidák's stays
 below; it costs MC_DRAWS right-hand sides (not yet with correlated geodetic observations).
 MDB and external reliability use the same level; the report states the rule, the level and the
-critical |w| (Monte Carlo: with its 95 % band and its time).
-<b>Variance components</b> estimates the factor of the stated sigmas per group (image
+critical |w| (Monte Carlo: with its 95 % band and its time).</p>
+<p><b>Variance components</b> estimates the factor of the stated sigmas per group (image
 measurements per camera, control, each geodetic kind, GNSS, IMU) and applies it. <b>Cross-validation</b>
 leaves each control point out in turn (OUTPUT_CROSS_VALIDATION). OUTPUT_RELATIVE_ELLIPSES gives
 relative error ellipses of connected points; COVARIANCE_OF with OUTPUT_COVARIANCE the full

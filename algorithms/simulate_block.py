@@ -73,7 +73,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                        "with its truth.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP)
+        return self.help_html(HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         d = SimulationSpec()

@@ -76,7 +76,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                        "precision without a new adjustment.")
 
     def shortHelpString(self):  # noqa: N802
-        return self.tr(HELP + QUALITY_HELP)
+        return self.help_html(HELP + QUALITY_HELP)
 
     def initAlgorithm(self, config=None):  # noqa: N802
         self.addParameter(QgsProcessingParameterFile(

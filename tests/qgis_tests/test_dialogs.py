@@ -1,0 +1,48 @@
+"""What the Processing dialogs show: help strings that QGIS lays out as written."""
+from html.parser import HTMLParser
+
+BLOCK_TAGS = {"p", "ul", "ol", "li", "h2", "h3", "h4", "table", "tr", "td", "th", "pre", "div"}
+VOID_TAGS = {"br", "hr", "img"}
+
+
+class _Structure(HTMLParser):
+    """Text outside any block element, tags closed that were not open, and tags left open."""
+
+    def __init__(self):
+        super().__init__()
+        self.open, self.loose, self.errors = [], [], []
+
+    def handle_starttag(self, tag, attrs):
+        if tag in VOID_TAGS:
+            return
+        if tag == "p" and "p" in self.open:
+            self.errors.append("a paragraph inside a paragraph")
+        self.open.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag not in self.open:
+            self.errors.append(f"</{tag}> without <{tag}>")
+            return
+        while self.open.pop() != tag:
+            pass
+
+    def handle_data(self, data):
+        if data.strip() and not BLOCK_TAGS.intersection(self.open):
+            self.loose.append(data.strip()[:60])
+
+
+def test_every_help_string_is_one_line_of_well_formed_html(qgis_app):
+    """QGIS 3.22's dialog turns every line of shortHelpString into a paragraph of its own, which
+    split sentences mid-phrase and took list items out of their lists: the help of every algorithm
+    is one line, all its text inside paragraphs, lists or headings, every tag closed."""
+    from qgis.core import QgsApplication
+    algorithms = QgsApplication.processingRegistry().providerById("seqadjust").algorithms()
+    assert len(algorithms) >= 9
+    for alg in algorithms:
+        text = alg.shortHelpString()
+        assert text and "\n" not in text, alg.name()
+        parsed = _Structure()
+        parsed.feed(text)
+        parsed.close()
+        assert not parsed.loose and not parsed.errors and not parsed.open, \
+            (alg.name(), parsed.loose[:3], parsed.errors[:3], parsed.open)
