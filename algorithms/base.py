@@ -313,10 +313,11 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
     them)."""
     _keep = []   # post-processors must outlive processAlgorithm
 
-    def __init__(self, qml, properties=None):
+    def __init__(self, qml, properties=None, name=None, default_name=None):
         super().__init__()
         self.qml = qml
         self.properties = properties or {}
+        self.name, self.default_name = name, default_name
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802
         if not isinstance(layer, QgsVectorLayer):
@@ -326,12 +327,16 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
             layer.triggerRepaint()
         for key, value in self.properties.items():   # after the style: a QML replaces them
             layer.setCustomProperty(key, value)
+        # the name that says the run, unless the user (or a model) named the layer
+        if self.name and layer.name() in (self.default_name, ""):
+            layer.setName(self.name)
 
     @classmethod
-    def attach(cls, context, dest_id, style_name, properties=None):
-        """Style ``style_name`` (None: no style) and ``properties`` for output ``dest_id``."""
+    def attach(cls, context, dest_id, style_name, properties=None, name=None, default_name=None):
+        """Style ``style_name`` (None: no style), ``properties`` and the layer ``name`` (given when
+        the layer would have ``default_name``, the output's description) for output ``dest_id``."""
         if dest_id and context.willLoadLayerOnCompletion(dest_id):
             qml = os.path.join(STYLES, style_name + ".qml") if style_name else None
-            proc = cls(qml, properties)
+            proc = cls(qml, properties, name, default_name)
             cls._keep.append(proc)
             context.layerToLoadOnCompletionDetails(dest_id).setPostProcessor(proc)

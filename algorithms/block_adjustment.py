@@ -12,7 +12,7 @@ from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
-from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
+from .block_outputs import add_block_outputs, run_label, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality
 from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 from ..layers.crs import crs_text
@@ -135,9 +135,12 @@ x = x0 - c (M dX)_1/(M dX)_3, y = y0 - c (M dX)_2/(M dX)_3 with dX = point - pro
 Residuals v = adjusted - observed: vx, vy (mm) for image measurements, vE, vN, vU (m, along east,
 north, up at the point) for control. Point sigmas along grid east, north, up (m); ellipse axes are
 1-sigma semi-axes, azimuth in degrees clockwise from grid north; the ellipse polygons are drawn at
-the Confidence level and enlarged Ellipse scale times (0 = automatic). The residual layer draws
-image residuals enlarged on the ground from the adjusted point, control residual vectors and
-geodetic observations from station to target (a CSV output keeps the attributes only).</p>"""
+the Confidence level and enlarged Ellipse scale times (0 = automatic: the median ellipse drawn at
+most half as long as the median distance between neighbouring points, rounded down to 1, 2 or 5
+x 10^n, so that neighbouring ellipses rarely touch). The residual layer draws image residuals
+enlarged on the ground from the adjusted point (automatically: the median one at most 0.3 of that
+distance), control residual vectors and geodetic observations from station to target (a CSV
+output keeps the attributes only). The layers' names say the confidence and the enlargements.</p>"""
 
 
 class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
@@ -200,6 +203,11 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.add_fields("GEODETIC", GEODETIC_FIELDS)
         add_quality_parameters(self)
         add_block_outputs(self)
+
+    def _block_name(self, parameters, context):
+        """The block's name in the layers' names: that of the photos layer."""
+        source = self.parameterAsSource(parameters, "PHOTOS", context)
+        return source.sourceName() if source is not None else ""
 
     def process(self, parameters, context, feedback):
         t0 = time.perf_counter()
@@ -276,7 +284,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                           "adjustment (engine)": t_adj - t_read,
                                           "statistics and blunder detection (engine)": t_stats - t_adj},
                                       quality_=q,
-                                      solve=q.block.solve if q.block is not None else None)
+                                      solve=q.block.solve if q.block is not None else None,
+                                      run=run_label(self._block_name(parameters, context)))
         results.update(write_covariance(self, parameters, context, feedback, problem, result,
                                         q.block.solve if q.block is not None else result.factor.solve))
         results.update(write_state(self, parameters, context, feedback, problem, result.state, {

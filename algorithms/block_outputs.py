@@ -65,20 +65,40 @@ def add_block_outputs(alg):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
 
 
+def run_label(name):
+    """What tells the layers of this run apart in the legend: ``name`` (the block's) and the time."""
+    return f"{name} {time.strftime('%H:%M')}".strip()
+
+
+def _number(v):
+    return f"{v:.0f}" if float(v).is_integer() else f"{v:g}"
+
+
+def layer_names(confidence, scale, residual_scale, run=""):
+    """The names of the block's layers in the project: the confidence and enlargement of the
+    ellipses, the enlargement of the image residuals, and the run."""
+    suffix = f" ({run})" if run else ""
+    return {"points": "Adjusted points" + suffix,
+            "ellipses": f"Error ellipses {_number(100 * confidence)} %, x{_number(scale)}" + suffix,
+            "photos": "Adjusted photos" + suffix,
+            "residuals": f"Residuals (images x{_number(residual_scale)})" + suffix}
+
+
 def write_block_outputs(alg, parameters, context, feedback, problem, result, crs, confidence,
                         scale, report_settings, timings, title="SeqAdjust bundle block adjustment",
-                        quality_=None, solve=None):
+                        quality_=None, solve=None, run=""):
     """Write every output of a block adjustment; returns the results dict (without the state).
 
     ``scale`` 0 = automatic; ``report_settings`` (name, value) pairs; ``timings`` {what: s};
     ``quality_``: the engine.quality.workflow.QualityOutcome (None: quality fields NULL);
-    ``solve``: S^-1 b of the current system (default the result's factor)."""
+    ``solve``: S^-1 b of the current system (default the result's factor); ``run``: the
+    :func:`run_label` in the layers' names."""
     t0 = time.perf_counter()
     q = quality_ or QualityOutcome(result, QualityOptions(blunders="off"))
     stats, snooping, alpha = q.stats, q.snooping, q.alpha
     points = point_rows(problem, result)
     if scale <= 0:
-        scale = automatic_ellipse_scale(result.state.points, points)
+        scale = automatic_ellipse_scale(result.state.points, points, confidence)
     absent = ~(np.isfinite(result.point_cov).all(axis=(1, 2)) & np.isfinite(result.state.points).all(axis=1))
     if absent.any():
         feedback.pushInfo(alg.tr("{} point(s) take no part (too few active observations): {}").format(
@@ -88,6 +108,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     content, (points, photos, controls, segments, r_scale) = block_output_columns(
         problem, result, confidence, scale, rows, points=points)
     state_path = alg.outputs.final("OUTPUT_STATE")
+    names = layer_names(confidence, scale, r_scale, run)
     results = {}
     for n, (key, role) in enumerate((("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
                                      ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals"))):
@@ -97,7 +118,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             continue
         results[key] = dest
         feedback.setProgress(82 + 4 * n)
-        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""})
+        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""}, names[role])
     dest = alg.outputs.write_layer("OUTPUT_CAMERAS", CAMERA_SPEC, camera_columns(problem, result, CAMERA_ALPHA),
                                    None, QgsCoordinateReferenceSystem(), feedback, "cameras")
     if dest is not None:

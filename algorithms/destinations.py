@@ -426,18 +426,20 @@ class OutputPlan:
         if changed:
             self.context.setLayersToLoadOnCompletion(loads)
         from .base import StylePostProcessor
-        for key, (style, properties) in self._styles.items():
+        for key, (style, properties, name) in self._styles.items():
             out = self.outputs.get(key)
             if out is not None and out_results.get(key):
-                StylePostProcessor.attach(self.context, out_results[key], style, properties)
+                default = self.alg.parameterDefinition(key).description()
+                StylePostProcessor.attach(self.context, out_results[key], style, properties, name, default)
         self.outputs = {}
         return out_results
 
-    def style(self, key, style_name, properties=None):
+    def style(self, key, style_name, properties=None, name=None):
         """Style output ``key`` with resources/styles/``style_name``.qml (and tag it with
         ``properties``) when it is loaded into a project: attached after the commit, under the
-        final destination (a post-processor belongs to the layer details it is attached to)."""
-        self._styles[key] = (style_name, properties)
+        final destination (a post-processor belongs to the layer details it is attached to).
+        ``name``: the layer's name in the project, unless the run gave it one of its own."""
+        self._styles[key] = (style_name, properties, name)
 
     def discard(self):
         """Remove every temporary file of this run that is still there."""

@@ -126,7 +126,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         confidence = self.parameterAsDouble(parameters, "CONFIDENCE", context)
         scale = self.parameterAsDouble(parameters, "ELLIPSE_SCALE", context)
         if scale <= 0:
-            scale = automatic_ellipse_scale(result.points, rows)
+            scale = automatic_ellipse_scale(result.points, rows, confidence)
         rings = ellipse_rings(rows, confidence, scale)
         angular = np.isin(o.kind, ANGULAR)
         v = np.where(angular, from_radians(-result.residual, problem.units), -result.residual)

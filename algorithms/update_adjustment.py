@@ -1,4 +1,5 @@
 """seqadjust:updateadjustment - switch observations of an adjusted block on or off sequentially."""
+import os
 import time
 
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
@@ -15,7 +16,7 @@ from ..engine.sequential.restore import restore
 from ..engine.sequential.block import SequentialBlock
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
-from .block_outputs import add_block_outputs, write_block_outputs, write_covariance, write_state
+from .block_outputs import add_block_outputs, run_label, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality, quality_options
 from ..layers.compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
@@ -215,7 +216,8 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             self, parameters, context, feedback, seq.problem, result, crs, confidence, scale,
             report_settings + q.settings, {"restoring the state (engine)": t_restore - t0,
                                            "sequential update (engine)": t_update - t_restore},
-            title="SeqAdjust sequential update", quality_=q, solve=seq.solve)
+            title="SeqAdjust sequential update", quality_=q, solve=seq.solve,
+            run=run_label(os.path.splitext(os.path.basename(path))[0] + " updated"))
         results.update(write_covariance(self, parameters, context, feedback, seq.problem, result, seq.solve))
         results.update(write_state(self, parameters, context, feedback, seq.problem, seq.state(), settings))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}").format(result.sigma0, result.dof))

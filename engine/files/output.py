@@ -124,21 +124,45 @@ def ellipse_rings(rows, confidence, scale, vertices=32):
     return np.ascontiguousarray(rings.transpose(0, 2, 1))
 
 
-def automatic_ellipse_scale(points, rows):
-    """An enlargement that makes the median 1-sigma ellipse about 1/300 of the block's extent, rounded
-    to 1, 2 or 5 times a power of ten."""
-    pts = points
-    extent = float(np.max(np.ptp(pts[:, :2], axis=0))) if len(pts) > 1 else 1.0
-    a = np.median(rows.ellipse[:, 0][np.isfinite(rows.ellipse[:, 0]) & (rows.ellipse[:, 0] > 0)]) \
-        if np.any(rows.ellipse[:, 0] > 0) else 0.0
-    if not a > 0:
+ELLIPSE_SHARE = 0.5     # the median drawn ellipse's major axis, as a share of the point spacing
+RESIDUAL_SHARE = 0.3    # the median drawn image residual, as a share of the point spacing
+
+
+def point_spacing(points):
+    """The median horizontal distance (m) from a point to its nearest neighbour: positions
+    (m, 3) in the block frame (metres along its level axes), NaN rows left out, points at the
+    same place counted once (scipy.spatial.cKDTree). NaN with fewer than two points."""
+    from scipy.spatial import cKDTree
+    xy = np.asarray(points, dtype=float)[:, :2]
+    xy = np.unique(xy[np.isfinite(xy).all(axis=1)], axis=0)
+    if len(xy) < 2:
+        return float("nan")
+    dist, _ = cKDTree(xy).query(xy, k=2)
+    return float(np.median(dist[:, 1]))
+
+
+def round_down_125(raw):
+    """The largest of 1, 2, 5 times a power of ten not above ``raw`` (> 0), at least 1: an
+    enlargement that reads as a round number and never draws more than asked."""
+    if not raw >= 1.0:
         return 1.0
-    raw = extent / 300.0 / a
-    exp = np.floor(np.log10(raw))
-    for m in (1, 2, 5, 10):
-        if m * 10 ** exp >= raw:
-            return float(m * 10 ** exp)
-    return float(raw)
+    e = 10.0 ** np.floor(np.log10(raw))
+    return float(max(m * e for m in (1, 2, 5) if m * e <= raw * (1 + 1e-12)))
+
+
+def automatic_ellipse_scale(points, rows, confidence):
+    """The enlargement at which the median confidence ellipse (at ``confidence``) is drawn with a
+    major axis of at most ELLIPSE_SHARE of the median nearest-neighbour spacing of ``points``
+    (block frame, :func:`point_spacing`), rounded down to 1, 2 or 5 times a power of ten (at
+    least 1): neighbouring ellipses then rarely touch at any block size, where one scaled from
+    the block's extent covered dense blocks with a solid mass. 1 when no ellipse has a size."""
+    a = rows.ellipse[:, 0]
+    a = a[np.isfinite(a) & (a > 0)]
+    spacing = point_spacing(points)
+    if not len(a) or not spacing > 0:
+        return 1.0
+    major = 2.0 * confidence_scale(confidence) * float(np.median(a))
+    return round_down_125(ELLIPSE_SHARE * spacing / major)
 
 
 @dataclass
@@ -238,8 +262,9 @@ def residual_vectors(problem, result, scale=0.0, points=None):
     residual, v_ground = M' (vx, vy, 0) |depth| / c (M the photo's rotation, depth the point's
     distance along the camera axis), enlarged ``scale`` times; control from the given point
     along (vE, vN); geodetic observations from station to target (not enlarged); GNSS from the
-    observed antenna along (vE, vN), enlarged; IMU none (NaN). ``scale`` 0:
-    the median image vector becomes 1/200 of the block's extent (rounded to 1, 2, 5 x 10^k).
+    observed antenna along (vE, vN), enlarged; IMU none (NaN). ``scale`` 0: the median image
+    vector of the active measurements is drawn RESIDUAL_SHARE of the median nearest-neighbour
+    spacing of the points long at most (rounded down to 1, 2, 5 x 10^k, at least 1).
     ``points``: the result's point_rows (positions and grid axes of every point), when at hand."""
     from ..geometry.rotation import rotation_matrix
     fr = problem.frame
@@ -259,15 +284,14 @@ def residual_vectors(problem, result, scale=0.0, points=None):
             points = point_rows(problem, result)
         xy_points, to_crs_points = points.xyz[:, :2], points.to_crs
         level = fr.level_rotations(st.points)
-    live = np.isfinite(xy_points).all(axis=1)
-    extent = float(np.max(np.ptp(xy_points[live], axis=0))) if live.sum() > 1 else 1.0
     start = xy_points[p]
     en = np.einsum("kij,kj->ki", level[p], ground)[:, :2]                       # east, north (m)
     if scale <= 0:
-        med = float(np.nanmedian(np.linalg.norm(en, axis=1))) if len(en) else 0.0
-        raw = extent / 200.0 / med if med > 0 else 1.0
-        e = np.floor(np.log10(raw))
-        scale = float(next((m * 10 ** e for m in (1, 2, 5, 10) if m * 10 ** e >= raw), raw))
+        length = np.linalg.norm(en[rays.active], axis=1) if len(en) else np.zeros(0)
+        length = length[np.isfinite(length) & (length > 0)]
+        spacing = point_spacing(st.points)
+        scale = (round_down_125(RESIDUAL_SHARE * spacing / float(np.median(length)))
+                 if len(length) and spacing > 0 else 1.0)
     # points that took no part: NaN lines
     image = np.stack([start, start + np.einsum("kij,kj->ki", to_crs_points[p], en * scale)], axis=1)
     c_start = ctrl.input_xyz[:, :2]

@@ -97,3 +97,42 @@ def test_residual_vectors_on_the_ground():
     comp = c.components()
     cv = np.linalg.norm(seg[k:k + len(c.point), 1] - seg[k:k + len(c.point), 0], axis=1) / scale
     assert np.allclose(cv, np.linalg.norm(-res.control_residual[:, :2] * comp[:, :2], axis=1))
+
+
+def _brute_force_spacing(xy):
+    """The median nearest-neighbour distance by all pairwise distances (independent of the
+    k-d tree the engine uses)."""
+    d = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return float(np.median(d.min(axis=1)))
+
+
+@pytest.mark.parametrize("points_per_photo", [15, 60])
+def test_automatic_enlargements_follow_the_point_spacing(points_per_photo):
+    """The automatic enlargements come from the median nearest-neighbour spacing of the points:
+    the median 95 % ellipse is drawn with a major axis of at most half of it (and, the enlargement
+    being rounded down to 1, 2 or 5 x 10^k, more than a fifth of it), the median image residual
+    at most 0.3 of it; at two densities of points."""
+    from engine.files.output import (automatic_ellipse_scale, confidence_scale, point_spacing,
+                                     residual_vectors, round_down_125)
+    spec = SimulationSpec(strips=2, photos_per_strip=4, points_per_photo=points_per_photo, seed=4)
+    t = tables_from_simulation(simulate_block(spec))
+    p = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"])
+    res = adjust(p)
+    rows = point_rows(p, res)
+    spacing = _brute_force_spacing(res.state.points[:, :2])
+    assert point_spacing(res.state.points) == pytest.approx(spacing, rel=1e-12)
+    scale = automatic_ellipse_scale(res.state.points, rows, 0.95)
+    assert scale == round_down_125(scale) and scale > 1
+    drawn = 2 * confidence_scale(0.95) * np.median(rows.ellipse[:, 0]) * scale
+    assert 0.5 * spacing / 2.5 < drawn <= 0.5 * spacing
+    seg, r_scale = residual_vectors(p, res)
+    k = len(p.rays.photo)
+    vec = np.median(np.linalg.norm(seg[:k, 1] - seg[:k, 0], axis=1))       # map units = metres here
+    assert r_scale == round_down_125(r_scale) and 0.3 * spacing / 2.5 < vec <= 0.3 * spacing * (1 + 1e-9)
+
+
+def test_enlargements_round_down_to_one_two_five():
+    from engine.files.output import round_down_125
+    assert [round_down_125(v) for v in (0.3, 1.0, 1.9, 2.0, 4.99, 5.0, 9.99, 10.0, 2345.0)] == \
+        [1.0, 1.0, 1.0, 2.0, 2.0, 5.0, 5.0, 10.0, 2000.0]

@@ -302,6 +302,44 @@ def test_layers_of_one_geopackage_given_as_ogr_uris_load_once_each_without_a_war
     project.clear()
 
 
+def test_automatic_enlargement_follows_the_point_spacing_and_the_layer_names_say_it(qgis_app, block, tmp_path):
+    """With the automatic enlargement the median 95 % ellipse is drawn at most half as long as the
+    median distance between neighbouring points (computed here from the points layer, by brute
+    force) and, rounded down to 1, 2 or 5 x 10^n, more than a fifth of it; the loaded layers'
+    names say the confidence and the enlargements used, and the run (the photos layer's name)."""
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+    sim, _ = block
+    project = QgsProject.instance()
+    project.clear()
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"],
+              "OUTPUT_POINTS": str(tmp_path / "points.gpkg"), "OUTPUT_ELLIPSES": str(tmp_path / "ellipses.gpkg"),
+              "OUTPUT_RESIDUALS": str(tmp_path / "residuals.gpkg")}
+    out = processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(),
+                                       context=ctx)
+    scale = out["ELLIPSE_SCALE_USED"]
+    rows, _ = layer_rows(out["OUTPUT_POINTS"])
+    xy = np.array([[r["X"], r["Y"]] for r in rows])
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    spacing = np.median(d.min(axis=1))                   # UTM metres: within 0.1 % of the ground's
+    drawn = 2 * np.sqrt(-2 * np.log(0.05)) * np.median([r["ellipse_a"] for r in rows]) * scale
+    assert 0.5 * spacing / 2.5 * 0.999 < drawn <= 0.5 * spacing * 1.001
+    assert f"{scale:.0f}"[0] in "125" and set(f"{scale:.0f}"[1:]) <= {"0"}
+    names = sorted(lyr.name() for lyr in project.mapLayers().values())
+    ell = [n for n in names if n.startswith("Error ellipses")]
+    assert len(ell) == 1 and ell[0].startswith(f"Error ellipses 95 %, x{scale:.0f} (")
+    res = [n for n in names if n.startswith("Residuals (images x")]
+    assert len(res) == 1
+    run = ell[0][ell[0].index("(") + 1:-1]
+    assert run.split()[0] == os.path.splitext(os.path.basename(sim["OUTPUT_PHOTOS"]))[0]
+    assert all(n.endswith(f"({run})") for n in names), names
+    project.clear()
+
+
 def test_block_with_geodetic_observations(run, tmp_path):
     """simulateblock with geodetic observations, adjusted with them: one residual row per
     geodetic observation in its unit, survey points, and sigma0 from all residuals."""
