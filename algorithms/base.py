@@ -49,6 +49,10 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         """The algorithm's work; returns the results dict (as processAlgorithm would)."""
         raise NotImplementedError
 
+    def default_outputs(self, plan):
+        """Outputs written by default where the parameters do not name them (before the checks of
+        the :class:`OutputPlan` ``plan``, through its ``default_beside``): none here."""
+
     def tr(self, text):
         return QCoreApplication.translate("SeqAdjust", text)
 

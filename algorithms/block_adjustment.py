@@ -12,7 +12,7 @@ from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
-from .block_outputs import add_block_outputs, run_label, write_block_outputs, write_covariance, write_state
+from .block_outputs import add_block_outputs, default_state, run_label, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality
 from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 from ..layers.crs import crs_text
@@ -208,6 +208,9 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         """The block's name in the layers' names: that of the photos layer."""
         source = self.parameterAsSource(parameters, "PHOTOS", context)
         return source.sourceName() if source is not None else ""
+
+    def default_outputs(self, plan):
+        default_state(plan)
 
     def process(self, parameters, context, feedback):
         t0 = time.perf_counter()

@@ -41,8 +41,8 @@ def add_block_outputs(alg):
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_REPORT", alg.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
     alg.addParameter(QgsProcessingParameterFileDestination(
-        "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates)"), fileFilter=STATE_FILTER,
-        optional=True, createByDefault=False))
+        "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates; not given: beside the adjusted points)"),
+        fileFilter=STATE_FILTER, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (with CROSS_VALIDATION)"),
         SOURCE_VECTOR, optional=True, createByDefault=False))
@@ -63,6 +63,12 @@ def add_block_outputs(alg):
                        ("REJECTED", "Observations rejected by data snooping"),
                        ("GLOBAL_TEST_PASSED", "Global test passed (1) or failed (0)")):
         alg.addOutput(QgsProcessingOutputNumber(name, alg.tr(desc)))
+
+
+def default_state(plan):
+    """The state file is written by default, beside the adjusted points (points.gpkg ->
+    points.seqstate), so that the Observations panel can switch observations after any run."""
+    plan.default_beside("OUTPUT_STATE", "OUTPUT_POINTS", ".seqstate")
 
 
 def run_label(name):

@@ -137,6 +137,7 @@ class OutputPlan:
                 path = self.alg.parameterAsFileOutput(self.parameters, d.name(), self.context)
                 if path:
                     self.outputs[d.name()] = _Output(d.name(), "file", _real(path), dest=path)
+        self.alg.default_outputs(self)
         for out in self.outputs.values():
             if out.path:
                 self._check_destination(out)
@@ -359,6 +360,17 @@ class OutputPlan:
             self.context.addLayerToLoadOnCompletion(dest, QgsProcessingContext.LayerDetails(
                 name, original.destinationProject, key, LAYER_HINT_VECTOR))
         return dest
+
+    def default_beside(self, key, beside, extension):
+        """File output ``key``, when not given, beside output ``beside`` (a file): the same folder
+        and name with ``extension``; left out when that is an input or ``beside`` is no file."""
+        out = self.outputs.get(beside)
+        if key in self.outputs or out is None or not out.path:
+            return
+        path = os.path.join(os.path.dirname(out.path), os.path.splitext(os.path.basename(out.path))[0] + extension)
+        if any(p == _real(path) for _, p, _ in self.inputs):
+            return
+        self.outputs[key] = _Output(key, "file", _real(path), dest=path)
 
     def wanted(self, key):
         """Whether output ``key`` was asked for."""

@@ -16,7 +16,7 @@ from ..engine.sequential.restore import restore
 from ..engine.sequential.block import SequentialBlock
 from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
-from .block_outputs import add_block_outputs, run_label, write_block_outputs, write_covariance, write_state
+from .block_outputs import add_block_outputs, default_state, run_label, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality, quality_options
 from ..layers.compat import FLAG_ADVANCED, NUMBER_INTEGER, SOURCE_VECTOR
 
@@ -111,6 +111,9 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
                            ("ADDED", "New observations added"),
                            ("ADDED_PHOTOS", "New photos added")):
             self.addOutput(QgsProcessingOutputNumber(name, self.tr(desc)))
+
+    def default_outputs(self, plan):
+        default_state(plan)
 
     def process(self, parameters, context, feedback):
         t0 = time.perf_counter()

@@ -340,6 +340,26 @@ def test_automatic_enlargement_follows_the_point_spacing_and_the_layer_names_say
     project.clear()
 
 
+def test_the_state_is_written_beside_the_points_when_not_given_and_never_over_an_input(run, block, tmp_path):
+    """Without OUTPUT_STATE the adjustment writes its state beside the adjusted points
+    (adj.gpkg -> adj.seqstate), a state the update reads; an update whose default would be its
+    own input state leaves that file as it was and writes none."""
+    from engine.files.state_file import load_state, state_problem
+    sim, _ = block
+    out = run("seqadjust:blockadjustment", {
+        "CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"], "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"],
+        "CONTROL": sim["OUTPUT_CONTROL"], "OUTPUT_POINTS": str(tmp_path / "adj.gpkg")})
+    state = tmp_path / "adj.seqstate"
+    assert out["OUTPUT_STATE"] == str(state) and state.exists()
+    assert len(state_problem(load_state(str(state))).points.ids) == len(layer_rows(out["OUTPUT_POINTS"])[0])
+    before = hashlib.sha256(state.read_bytes()).hexdigest()
+    upd = run("seqadjust:updateadjustment", {"STATE": str(state), "OUTPUT_POINTS": str(tmp_path / "adj.gpkg")})
+    assert not upd.get("OUTPUT_STATE")
+    assert hashlib.sha256(state.read_bytes()).hexdigest() == before
+    upd = run("seqadjust:updateadjustment", {"STATE": str(state), "OUTPUT_POINTS": str(tmp_path / "upd.gpkg")})
+    assert upd["OUTPUT_STATE"] == str(tmp_path / "upd.seqstate") and (tmp_path / "upd.seqstate").exists()
+
+
 def test_block_with_geodetic_observations(run, tmp_path):
     """simulateblock with geodetic observations, adjusted with them: one residual row per
     geodetic observation in its unit, survey points, and sigma0 from all residuals."""

@@ -330,7 +330,8 @@ def test_warnings_of_a_good_run_are_not_errors(qgis_profile, project):
     out = run(qgis_profile, project, BLOCK, *BLOCK_ARGS, "OUTPUT_POINTS=p.gpkg")
     assert_ran(out)
     assert "LONELY" in out.text and "ERROR" not in out.text
-    assert out.new == ["p.gpkg"]      # only the output that was named
+    # only the output that was named, and the state beside it (written by default)
+    assert out.new == ["p.gpkg", "p.seqstate"]
 
 
 def test_a_network_needs_only_its_points_output(qgis_profile, project):
