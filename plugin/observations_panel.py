@@ -167,19 +167,17 @@ class ObservationsDock(QgsDockWidget):
                                      "adjustment state output, or load a state file."))
         self.status.setWordWrap(True)
         lay.addWidget(self.status)
-        row = QHBoxLayout()
+        # four short rows: the dock fits beside the map on a 1366 x 768 screen (about 330 px
+        # wide), where five buttons in one row took 729 px
         self.load_button = QPushButton(self.tr("Load state..."))
         self.save_button = QPushButton(self.tr("Save state..."))
-        self.off_button = QPushButton(self.tr("Switch selected features off"))
-        self.on_button = QPushButton(self.tr("Switch selected features on"))
+        self.off_button = QPushButton(self.tr("Selected off"))
+        self.off_button.setToolTip(self.tr("Switch the observations of the selected features (or table rows) off"))
+        self.on_button = QPushButton(self.tr("Selected on"))
+        self.on_button.setToolTip(self.tr("Switch the observations of the selected features (or table rows) on"))
         self.snoop_button = QPushButton(self.tr("Eliminate blunders"))
         self.snoop_button.setToolTip(self.tr("Data snooping: switch off the observation with the largest "
                                              "|w| above the critical value, update, and again"))
-        for b in (self.load_button, self.save_button, self.off_button, self.on_button, self.snoop_button):
-            row.addWidget(b)
-        lay.addLayout(row)
-        row = QHBoxLayout()
-        row.addWidget(QLabel(self.tr("Relinearize")))
         self.relinearize = QSpinBox()
         self.relinearize.setRange(-1, 20)
         self.relinearize.setSpecialValueText(self.tr("auto"))     # shown for -1
@@ -188,13 +186,19 @@ class ObservationsDock(QgsDockWidget):
                                             "its linear result is shown (0: the linear sequential "
                                             "update only; auto: one, when its first step would move "
                                             "an unknown by over {} sigma)").format(AUTO_TOLERANCE))
-        row.addWidget(self.relinearize)
-        self.drop = QCheckBox(self.tr("Drop undetermined points"))
-        row.addWidget(self.drop)
+        relinearize_label = QLabel(self.tr("Relinearize"))
+        relinearize_label.setToolTip(self.relinearize.toolTip())
+        self.drop = QCheckBox(self.tr("Drop undetermined"))
+        self.drop.setToolTip(self.tr("Points an update leaves undetermined (too few active rays) leave "
+                                     "the adjustment instead of refusing the update"))
         self.filter = QLineEdit()
         self.filter.setPlaceholderText(self.tr("Filter keys"))
-        row.addWidget(self.filter)
-        lay.addLayout(row)
+        for widgets in ((self.load_button, self.save_button), (self.off_button, self.on_button),
+                        (self.snoop_button, relinearize_label, self.relinearize), (self.drop, self.filter)):
+            row = QHBoxLayout()
+            for w in widgets:
+                row.addWidget(w)
+            lay.addLayout(row)
         self.model = ObservationModel(self)
         self.table = QTableView()
         self.table.setModel(self.model)

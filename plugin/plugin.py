@@ -30,7 +30,11 @@ class SeqAdjustPlugin:
         from ..layers.resources import ICON
         from .observations_panel import ObservationsDock
         self.dock = ObservationsDock(self.iface, self.iface.mainWindow())
-        self.iface.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
+        # a tab beside the Processing toolbox, where the run that fills it starts
+        if hasattr(self.iface, "addTabifiedDockWidget"):
+            self.iface.addTabifiedDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock, ["ProcessingToolbox"])
+        else:
+            self.iface.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
         self.dock.hide()
         self.action = QAction(QIcon(ICON), "SeqAdjust observations", self.iface.mainWindow())
         self.action.setCheckable(True)

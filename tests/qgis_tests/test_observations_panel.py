@@ -190,11 +190,27 @@ def test_plugin_adds_the_panel_and_removes_it(qgis_app):
     plugin = SeqAdjustPlugin(iface)
     plugin.initGui()
     assert isinstance(plugin.dock, ObservationsDock)
-    iface.addDockWidget.assert_called_once()
+    # a tab beside the Processing toolbox (QGIS 3.14 and later), hidden until a run fills it
+    iface.addTabifiedDockWidget.assert_called_once()
+    area, dock, beside = iface.addTabifiedDockWidget.call_args[0]
+    assert dock is plugin.dock and beside == ["ProcessingToolbox"] and not dock.isVisible()
+    iface.addDockWidget.assert_not_called()
     assert plugin.action.isCheckable()
     plugin.unload()
     assert plugin.dock is None
     iface.removeDockWidget.assert_called_once()
+
+
+def test_the_panel_fits_beside_the_map_of_a_small_screen(qgis_app):
+    """On a 1366 x 768 screen the dock, at its narrowest, takes at most a third of the width (five
+    buttons in one row took 729 px), with every button still there."""
+    from qgis.PyQt.QtWidgets import QPushButton
+    from seqadjust.plugin.observations_panel import ObservationsDock
+    dock = ObservationsDock(None)
+    assert dock.minimumSizeHint().width() <= 1366 // 3
+    labels = {b.text() for b in dock.findChildren(QPushButton)}
+    assert {"Load state...", "Save state...", "Selected off", "Selected on", "Eliminate blunders"} <= labels
+    dock.deleteLater()
 
 
 def test_eliminate_blunders_from_the_panel(qgis_app, tmp_path):
