@@ -5,9 +5,10 @@ layers in place."""
 import os
 
 import numpy as np
-from qgis.core import QgsApplication, QgsMessageLog, QgsProject, QgsTask, QgsVectorLayer
+from qgis.core import QgsApplication, QgsExpression, QgsMessageLog, QgsProject, QgsTask, QgsVectorLayer
 from qgis.gui import QgsDockWidget
-from qgis.PyQt.QtCore import QAbstractTableModel, QModelIndex, Qt, QTimer, pyqtSignal
+from qgis.PyQt.QtCore import (QAbstractTableModel, QItemSelection, QItemSelectionModel, QModelIndex, Qt, QTimer,
+                              pyqtSignal)
 from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
                                  QPushButton, QSpinBox, QTableView, QVBoxLayout, QWidget)
 
@@ -167,6 +168,12 @@ class ObservationsDock(QgsDockWidget):
                                      "adjustment state output, or load a state file."))
         self.status.setWordWrap(True)
         lay.addWidget(self.status)
+        # refusals and failures below the status, which keeps the adjustment's summary
+        self.message = QLabel("")
+        self.message.setWordWrap(True)
+        self.message.setStyleSheet("color: #b00020")
+        self.message.hide()
+        lay.addWidget(self.message)
         # four short rows: the dock fits beside the map on a 1366 x 768 screen (about 330 px
         # wide), where five buttons in one row took 729 px
         self.load_button = QPushButton(self.tr("Load state..."))
@@ -206,6 +213,9 @@ class ObservationsDock(QgsDockWidget):
         self.table.sortByColumn(5, Qt.SortOrder.DescendingOrder)      # largest |w| first
         self.table.setSelectionBehavior(QTableView.SelectionBehavior.SelectRows)
         lay.addWidget(self.table)
+        self._syncing = False        # a selection being passed between the table and the map
+        self._watched = []           # residual layers whose selection the table follows
+        self.table.selectionModel().selectionChanged.connect(self._rows_selected)
         self.setWidget(body)
         self.filter.textChanged.connect(self.model.set_filter)
         self.model.toggled.connect(lambda key, on: self.switch([], [key]) if on else self.switch([key], []))
@@ -233,7 +243,64 @@ class ObservationsDock(QgsDockWidget):
     def _loaded(self, payload):
         self.session = payload[0]
         self.layers = self._find_layers(self.session.path)
+        self._follow_selection()
         self._show(*payload[1:])
+
+    # -- selection between the table and the map ------------------------------------------------------
+    def _residual_layers(self):
+        return [lyr for lyr in self.layers.get("residuals", []) if "key" in lyr.fields().names()]
+
+    def _follow_selection(self):
+        """The table follows the selection of the residual layers (and they follow the table's)."""
+        for layer in self._watched:
+            try:
+                layer.selectionChanged.disconnect(self._features_selected)
+            except (TypeError, RuntimeError):
+                pass
+        self._watched = self._residual_layers()
+        for layer in self._watched:
+            layer.selectionChanged.connect(self._features_selected)
+
+    def _rows_selected(self, *_):
+        """Rows selected in the table: their features selected in the residual layers, the map
+        zoomed to them."""
+        if self._syncing or self.model.obs is None:
+            return
+        rows = sorted({i.row() for i in self.table.selectionModel().selectedRows()})
+        keys = [str(self.model.obs.key[int(self.model.order[r])]) for r in rows if r < len(self.model.order)]
+        self._syncing = True
+        try:
+            for layer in self._residual_layers():
+                if keys:
+                    layer.selectByExpression("\"key\" IN ({})".format(", ".join(QgsExpression.quotedString(k)
+                                                                               for k in keys)))
+                else:
+                    layer.removeSelection()
+                if keys and self.iface is not None and layer.selectedFeatureCount():
+                    self.iface.mapCanvas().zoomToSelected(layer)
+        finally:
+            self._syncing = False
+
+    def _features_selected(self, *_):
+        """Features selected on the map (a residual layer): their rows selected in the table."""
+        layer = self.sender()
+        if self._syncing or self.model.obs is None or not isinstance(layer, QgsVectorLayer):
+            return
+        keys = feature_keys(layer, layer.selectedFeatures())
+        shown = np.asarray(self.model.obs.key)[self.model.order]
+        rows = np.flatnonzero(np.isin(shown.astype(str), np.asarray(keys, dtype=str))) if keys else []
+        selection = QItemSelection()
+        last = self.model.columnCount() - 1
+        for r in rows:
+            selection.select(self.model.index(int(r), 0), self.model.index(int(r), last))
+        self._syncing = True
+        try:
+            self.table.selectionModel().select(
+                selection, QItemSelectionModel.SelectionFlag.ClearAndSelect | QItemSelectionModel.SelectionFlag.Rows)
+            if len(rows):
+                self.table.scrollTo(self.model.index(int(rows[0]), 0))
+        finally:
+            self._syncing = False
 
     def switch(self, off=(), on=()):
         """Switch observations (keys) off / on: a sequential update in a background task."""
@@ -346,6 +413,7 @@ class ObservationsDock(QgsDockWidget):
             b.setEnabled(not busy)
         if busy:
             self.status.setText(status or self.tr("Updating..."))
+            self.message.hide()
 
     def _show(self, content, report, written=None, observations=None):
         problems = []
@@ -381,7 +449,8 @@ class ObservationsDock(QgsDockWidget):
         self.updated.emit(report)
 
     def _fail(self, message):
-        self.status.setText(message)
+        self.message.setText(message)
+        self.message.show()
         QgsMessageLog.logMessage(message, "SeqAdjust")
         if self.iface is not None:
             self.iface.messageBar().pushWarning("SeqAdjust", message)
@@ -439,6 +508,8 @@ class ObservationsDock(QgsDockWidget):
             QgsProject.instance().layersAdded.disconnect(self._watch_layers)
         except TypeError:
             pass
+        self.layers = {}
+        self._follow_selection()        # no layer followed any more
 
 
 def feature_keys(layer, features):

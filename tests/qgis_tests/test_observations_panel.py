@@ -179,6 +179,29 @@ def test_refused_switch_leaves_the_layers_as_they_were(loaded):
     assert len(errors) == 1
 
 
+def test_rows_and_features_select_each_other(loaded):
+    """Rows selected in the table select their residual features on the map, and features
+    selected on the map select their rows; a refusal leaves the status line's summary."""
+    from qgis.PyQt.QtCore import QItemSelectionModel
+    _, dock, _, _ = loaded
+    layer = dock.layers["residuals"][0]
+    flags = QItemSelectionModel.SelectionFlag.Select | QItemSelectionModel.SelectionFlag.Rows
+    for r in (0, 3, 7):
+        dock.table.selectionModel().select(dock.model.index(r, 0), flags)
+    want = {dock.model.index(r, 1).data() for r in (0, 3, 7)}
+    assert {str(f["key"]) for f in layer.selectedFeatures()} == want
+    fids = sorted(f.id() for f in layer.getFeatures())[10:14]
+    layer.selectByIds(fids)
+    keys = {str(layer.getFeature(i)["key"]) for i in fids}
+    rows = {i.row() for i in dock.table.selectionModel().selectedRows()}
+    assert {dock.model.index(r, 1).data() for r in rows} == keys and len(rows) == len(keys)
+    layer.removeSelection()
+    assert not dock.table.selectionModel().selectedRows()
+    summary = dock.status.text()
+    dock.switch_selected(False, layer)              # nothing selected: refused
+    assert dock.status.text() == summary and "Select features" in dock.message.text()
+
+
 def test_plugin_adds_the_panel_and_removes_it(qgis_app):
     from unittest.mock import MagicMock
     from qgis.PyQt.QtWidgets import QMainWindow
