@@ -56,6 +56,12 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
     def tr(self, text):
         return QCoreApplication.translate("SeqAdjust", text)
 
+    def addParameter(self, definition, createOutput=True):  # noqa: N802
+        """Every parameter's tooltip gives its name, what scripts and qgis_process call it."""
+        if hasattr(definition, "setHelp") and not definition.help():
+            definition.setHelp(self.tr("Parameter {}").format(definition.name()))
+        return super().addParameter(definition, createOutput)
+
     def help_html(self, text):
         """The help string (HTML) translated, its lines joined: QGIS's algorithm dialog makes every
         line of a help string a paragraph of its own, so the HTML's own <p>, <h3> and <ul> alone
@@ -72,9 +78,14 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
     # ---- parameters -------------------------------------------------------------------
     def add_fields(self, parent, specs):
         """One optional field parameter per (canonical name, description), default = the name,
-        advanced so that the dialog stays short: users map their own columns when needed."""
+        advanced so that the dialog stays short: users map their own columns when needed. The
+        label names the table ("Image measurements: point id field"): the advanced parameters of
+        several tables stand in one list."""
+        table = self.parameterDefinition(parent).description().split(" (")[0]
         for key, description in specs:
-            p = QgsProcessingParameterField(field_param(parent, key), self.tr(description),
+            description = self.tr(description)
+            label = "{}: {}".format(table, description[:1].lower() + description[1:])
+            p = QgsProcessingParameterField(field_param(parent, key), label,
                                             defaultValue=key, parentLayerParameterName=parent,
                                             type=FIELD_ANY, optional=True)
             p.setFlags(p.flags() | FLAG_ADVANCED)

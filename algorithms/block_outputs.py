@@ -44,7 +44,7 @@ def add_block_outputs(alg):
         "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates; not given: beside the adjusted points)"),
         fileFilter=STATE_FILTER, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (with CROSS_VALIDATION)"),
+        "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (when the control is cross-validated)"),
         SOURCE_VECTOR, optional=True, createByDefault=False))
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of connected points (geodetic "

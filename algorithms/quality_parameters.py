@@ -85,8 +85,8 @@ def add_quality_parameters(alg):
         defaultValue=False))
     advanced(QgsProcessingParameterEnum(
         P.TEST_RULE, alg.tr("Critical values of the observation tests (family-wise: the level of the "
-                            "largest test of the block; per test: each test at ALPHA)"),
-        options=["family-wise (Šidák)", "per test (Baarda)", "Monte Carlo (Lehmann; costs MC_DRAWS solves)"],
+                            "largest test of the block; per test: each test at its own significance level)"),
+        options=["family-wise (Šidák)", "per test (Baarda)", "Monte Carlo (Lehmann; costs one solve per draw)"],
         defaultValue=0))
     advanced(QgsProcessingParameterNumber(P.MC_DRAWS, alg.tr("Monte Carlo critical value: number of draws"),
                                           NUMBER_INTEGER, defaultValue=1000, minValue=100, maxValue=1000000))

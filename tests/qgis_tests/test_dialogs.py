@@ -1,6 +1,7 @@
 """What the Processing dialogs show: help strings that QGIS lays out as written."""
 from html.parser import HTMLParser
 
+ABBREVIATIONS = {"CRS", "GNSS", "IMU"}      # words, though parameters are named so too
 BLOCK_TAGS = {"p", "ul", "ol", "li", "h2", "h3", "h4", "table", "tr", "td", "th", "pre", "div"}
 VOID_TAGS = {"br", "hr", "img"}
 
@@ -46,3 +47,25 @@ def test_every_help_string_is_one_line_of_well_formed_html(qgis_app):
         parsed.close()
         assert not parsed.loose and not parsed.errors and not parsed.open, \
             (alg.name(), parsed.loose[:3], parsed.errors[:3], parsed.open)
+
+
+def test_labels_are_words_distinct_within_a_dialog_with_the_name_in_the_tooltip(qgis_app):
+    """No two parameters of a dialog share a label (the advanced field parameters say their
+    table: "Image measurements: point id field"), no label or option spells another parameter's
+    name (MAX_REJECTIONS), and every tooltip gives the parameter's name for scripts."""
+    import re
+    from qgis.core import QgsApplication
+    for alg in QgsApplication.processingRegistry().providerById("seqadjust").algorithms():
+        params = alg.parameterDefinitions()
+        names = {p.name() for p in params}
+        labels = [p.description() for p in params]
+        assert len(labels) == len(set(labels)), (alg.name(), sorted(l for l in labels if labels.count(l) > 1))
+        for p in params:
+            texts = [p.description()] + list(getattr(p, "options", lambda: [])())
+            spelled = {t for text in texts for t in re.findall(r"\b[A-Z][A-Z0-9_]{2,}\b", text)} & names - ABBREVIATIONS
+            assert not spelled, (alg.name(), p.name(), spelled)
+            assert p.name() in p.help(), (alg.name(), p.name(), p.help())
+    fields = [p.description() for p in
+              QgsApplication.processingRegistry().algorithmById("seqadjust:blockadjustment").parameterDefinitions()
+              if p.name().startswith("MEASUREMENTS_FIELD_")]
+    assert "Image measurements: point id field" in fields
