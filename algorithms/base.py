@@ -68,6 +68,18 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         must make them."""
         return " ".join(line.strip() for line in self.tr(text).splitlines() if line.strip())
 
+    HELP_SECTION = ""     # the heading of the algorithm's section of the README
+
+    def helpUrl(self):  # noqa: N802
+        """The README's section of the algorithm as an HTML page (layers.help_pages)."""
+        if not self.HELP_SECTION:
+            return ""
+        from qgis.core import QgsProcessingUtils
+        from qgis.PyQt.QtCore import QUrl
+        from ..layers.help_pages import help_page
+        path = help_page(self.HELP_SECTION, QgsProcessingUtils.tempFolder())
+        return QUrl.fromLocalFile(path).toString() if path else ""
+
     def createInstance(self):  # noqa: N802
         return type(self)()
 

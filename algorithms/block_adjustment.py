@@ -144,6 +144,8 @@ output keeps the attributes only). The layers' names say the confidence and the 
 
 
 class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
+    HELP_SECTION = "Bundle block adjustment"
+
     def name(self):
         return "blockadjustment"
 

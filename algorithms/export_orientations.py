@@ -33,6 +33,8 @@ refused by name rather than approximated. Nothing is written unless every output
 
 
 class ExportOrientationsAlgorithm(ExchangeAlgorithm):
+    HELP_SECTION = "Adjusted results back to the tools"
+
     def name(self):
         return "exportorientations"
 

@@ -33,6 +33,8 @@ coordinates keep COLMAP's origin at the top-left image corner: adjust with
 
 
 class ImportColmapAlgorithm(ExchangeAlgorithm):
+    HELP_SECTION = "Projects of image-matching tools"
+
     def name(self):
         return "importcolmap"
 

@@ -30,6 +30,8 @@ be taken are listed in UNSUPPORTED and in the log, never dropped silently.</p>""
 
 
 class ImportGamaAlgorithm(SeqAdjustAlgorithm):
+    HELP_SECTION = "Geodetic network adjustment"
+
     def name(self):
         return "importgama"
 

@@ -37,6 +37,8 @@ Metashape's track number.</p>"""
 
 
 class ImportMetashapeAlgorithm(ExchangeAlgorithm):
+    HELP_SECTION = "Projects of image-matching tools"
+
     def name(self):
         return "importmetashape"
 

@@ -31,6 +31,8 @@ pixel's centre is 0, 0, are shifted by half a pixel): adjust with <b>MEASUREMENT
 
 
 class ImportOpenSfmAlgorithm(ExchangeAlgorithm):
+    HELP_SECTION = "Projects of image-matching tools"
+
     def name(self):
         return "importopensfm"
 

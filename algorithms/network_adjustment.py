@@ -51,6 +51,8 @@ parallel verticals (construction sites, gama-local).</p>
 
 
 class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
+    HELP_SECTION = "Geodetic network adjustment"
+
     def name(self):
         return "networkadjustment"
 

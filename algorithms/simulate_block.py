@@ -56,6 +56,8 @@ GEODETIC_KINDS = ("slope_distance", "horizontal_distance", "zenith", "azimuth", 
 
 
 class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
+    HELP_SECTION = "Simulate aerial block"
+
     def name(self):
         return "simulateblock"
 

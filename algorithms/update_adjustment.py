@@ -60,6 +60,8 @@ went.</p>"""
 
 
 class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
+    HELP_SECTION = "Sequential updates"
+
     def name(self):
         return "updateadjustment"
 

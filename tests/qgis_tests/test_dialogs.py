@@ -69,3 +69,21 @@ def test_labels_are_words_distinct_within_a_dialog_with_the_name_in_the_tooltip(
               QgsApplication.processingRegistry().algorithmById("seqadjust:blockadjustment").parameterDefinitions()
               if p.name().startswith("MEASUREMENTS_FIELD_")]
     assert "Image measurements: point id field" in fields
+
+
+def test_every_algorithm_has_a_help_page_of_its_readme_section(qgis_app):
+    """The dialog's Help button opens helpUrl(): a local HTML page of the README's section on the
+    algorithm (rendered by Qt's Markdown reader), with the heading and the algorithm's id."""
+    import html
+    import re
+    from urllib.parse import urlparse, unquote
+    from qgis.core import QgsApplication
+    for alg in QgsApplication.processingRegistry().providerById("seqadjust").algorithms():
+        url = alg.helpUrl()
+        assert url.startswith("file://"), alg.name()
+        path = unquote(urlparse(url).path)
+        with open(path, encoding="utf-8") as fh:
+            text = html.unescape(re.sub(r"<[^>]+>", " ", fh.read()))
+        words = " ".join(text.split())
+        assert alg.HELP_SECTION in words, alg.name()
+        assert f"seqadjust:{alg.name()}" in words or alg.name() in words, alg.name()
