@@ -134,6 +134,20 @@ def _photo_observations_table(problem, result):
     return table
 
 
+SOLVER_STEPS = {"setup": "set-up", "iterations": "iterations", "covariance": "covariances",
+                "total": "all (set-up to covariances)"}
+
+
+def timing_rows(solver, steps):
+    """(label, seconds) of the report's timings: the run's ``steps`` in their order, the solver's
+    own (engine.solve.solver.adjust's timings) as parts of the first engine step after it, so
+    that no part reads as larger than its whole."""
+    rows = list(steps.items())
+    parts = [(f"... of which the solver: {SOLVER_STEPS.get(k, k)}", t) for k, t in solver.items()]
+    at = next((i + 1 for i, (k, _) in enumerate(rows) if "(engine)" in k), len(rows))
+    return rows[:at] + parts + rows[at:]
+
+
 def block_report(problem, result, points, photos, controls, settings, extra_timings=None,
                  title="SeqAdjust bundle block adjustment", extra=()):
     """HTML text of the report. ``settings``: ordered (name, value) pairs of the run's options;
@@ -238,10 +252,8 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
             ["Kind", "Active", "Unit", "RMS residual", "RMS v/sigma", "max |v|/sigma"], rows, left=1))
         parts.append(f"<p>{problem.n_sets} direction set(s); {n_survey} survey point(s) determined by "
                      "geodetic observations only. v = adjusted - observed.</p>")
-    timings = dict(result.timings)
-    timings.update(extra_timings or {})
-    parts.append("<h2>Timings</h2>" + _table(["Step", "Seconds"],
-                                             [(k, f"{t:.3f}") for k, t in timings.items()]))
+    parts.append("<h2>Timings</h2>" + _table(["Step", "Seconds"], [
+        (k, f"{t:.3f}") for k, t in timing_rows(result.timings, extra_timings or {})]))
     parts.append("<h2>Conventions</h2><p>Rotation M = R_kappa R_phi R_omega (object to image, "
                  "Wolf/Dewitt), angles relative to the local level frame (east, north, up) at the "
                  "projection centre; x = x0 - c (M dX)_1/(M dX)_3, y = y0 - c (M dX)_2/(M dX)_3. "

@@ -754,3 +754,21 @@ def test_monte_carlo_critical_value_through_blockadjustment(run, tmp_path):
     uc, ulo, uhi = (float(x) for x in re.search(
         r"Monte Carlo critical value</td><td>([0-9.]+) \(95 %: ([0-9.]+) - ([0-9.]+);", utext).groups())
     assert abs(uc - c) < (hi - lo) + (uhi - ulo)
+
+
+def test_report_timings_show_the_solver_as_part_of_the_engine_step(block):
+    """The report's timings: the solver's own steps follow the engine step they belong to, each
+    no longer than it (the report said 'total 0.055 s' above 'adjustment (engine) 0.067 s')."""
+    import re
+    _, res = block
+    with open(res["OUTPUT_REPORT"], encoding="utf-8") as fh:
+        page = fh.read()
+    table = page[page.index("<h2>Timings</h2>"):].split("</table>")[0]
+    rows = [(re.sub("<[^>]+>", "", a).strip(), float(b)) for a, b in
+            re.findall(r"<tr><td[^>]*>(.*?)</td><td[^>]*>([0-9.]+)</td></tr>", table)]
+    labels = [r[0] for r in rows]
+    engine = labels.index("adjustment (engine)")
+    parts = [r for r in rows if r[0].startswith("... of which the solver")]
+    assert len(parts) == 4 and labels[engine + 1:engine + 5] == [p[0] for p in parts]
+    assert all(t <= rows[engine][1] + 1e-9 for _, t in parts)
+    assert labels[0] == "reading tables (QGIS)" and labels[-1] == "writing layers (QGIS)"
