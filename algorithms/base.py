@@ -340,11 +340,12 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
     them)."""
     _keep = []   # post-processors must outlive processAlgorithm
 
-    def __init__(self, qml, properties=None, name=None, default_name=None):
+    def __init__(self, qml, properties=None, name=None, default_name=None, visible_to=0.0):
         super().__init__()
         self.qml = qml
         self.properties = properties or {}
         self.name, self.default_name = name, default_name
+        self.visible_to = visible_to
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802
         if not isinstance(layer, QgsVectorLayer):
@@ -357,13 +358,19 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
         # the name that says the run, unless the user (or a model) named the layer
         if self.name and layer.name() in (self.default_name, ""):
             layer.setName(self.name)
+        if self.visible_to > 0:        # drawn only where it can be read (scale denominator)
+            layer.setScaleBasedVisibility(True)
+            layer.setMinimumScale(self.visible_to)
+            layer.setMaximumScale(0.0)
 
     @classmethod
-    def attach(cls, context, dest_id, style_name, properties=None, name=None, default_name=None):
-        """Style ``style_name`` (None: no style), ``properties`` and the layer ``name`` (given when
-        the layer would have ``default_name``, the output's description) for output ``dest_id``."""
+    def attach(cls, context, dest_id, style_name, properties=None, name=None, default_name=None,
+               visible_to=0.0):
+        """Style ``style_name`` (None: no style), ``properties``, the layer ``name`` (given when
+        the layer would have ``default_name``, the output's description) and the smallest scale
+        ``visible_to`` (a denominator; 0: every scale) for output ``dest_id``."""
         if dest_id and context.willLoadLayerOnCompletion(dest_id):
             qml = os.path.join(STYLES, style_name + ".qml") if style_name else None
-            proc = cls(qml, properties, name, default_name)
+            proc = cls(qml, properties, name, default_name, visible_to)
             cls._keep.append(proc)
             context.layerToLoadOnCompletionDetails(dest_id).setPostProcessor(proc)

@@ -8,7 +8,7 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingOutputNumber,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFileDestination)
 
-from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, point_rows
+from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, point_rows, point_spacing, round_down_125
 from ..engine.files.report import (block_report, cross_validation_section, figures_section,
                                    statistics_sections, variance_components_section)
 from ..engine.files.state_file import save_state
@@ -71,6 +71,17 @@ def default_state(plan):
     plan.default_beside("OUTPUT_STATE", "OUTPUT_POINTS", ".seqstate")
 
 
+MIN_GAP_MM = 1.5     # the median gap between points on the map below which ellipses and residuals hide
+
+
+def readable_to(spacing):
+    """The smallest scale (its denominator) at which the block's ellipses and residual lines are
+    drawn: where the median distance between neighbouring points (``spacing``, m) is MIN_GAP_MM on
+    the map, rounded down to 1, 2, 5 x 10^n (0: at every scale, when the spacing is unknown).
+    Zoomed out beyond it the points alone show the block."""
+    return round_down_125(spacing / (MIN_GAP_MM / 1000.0)) if spacing > 0 else 0.0
+
+
 def run_label(name):
     """What tells the layers of this run apart in the legend: ``name`` (the block's) and the time."""
     return f"{name} {time.strftime('%H:%M')}".strip()
@@ -115,6 +126,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         problem, result, confidence, scale, rows, points=points)
     state_path = alg.outputs.final("OUTPUT_STATE")
     names = layer_names(confidence, scale, r_scale, run)
+    visible = readable_to(point_spacing(result.state.points))
     results = {}
     for n, (key, role) in enumerate((("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
                                      ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals"))):
@@ -124,7 +136,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             continue
         results[key] = dest
         feedback.setProgress(82 + 4 * n)
-        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""}, names[role])
+        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""}, names[role],
+                          visible if role in ("ellipses", "residuals") else 0.0)
     dest = alg.outputs.write_layer("OUTPUT_CAMERAS", CAMERA_SPEC, camera_columns(problem, result, CAMERA_ALPHA),
                                    None, QgsCoordinateReferenceSystem(), feedback, "cameras")
     if dest is not None:

@@ -438,20 +438,22 @@ class OutputPlan:
         if changed:
             self.context.setLayersToLoadOnCompletion(loads)
         from .base import StylePostProcessor
-        for key, (style, properties, name) in self._styles.items():
+        for key, (style, properties, name, visible_to) in self._styles.items():
             out = self.outputs.get(key)
             if out is not None and out_results.get(key):
                 default = self.alg.parameterDefinition(key).description()
-                StylePostProcessor.attach(self.context, out_results[key], style, properties, name, default)
+                StylePostProcessor.attach(self.context, out_results[key], style, properties, name, default,
+                                          visible_to)
         self.outputs = {}
         return out_results
 
-    def style(self, key, style_name, properties=None, name=None):
+    def style(self, key, style_name, properties=None, name=None, visible_to=0.0):
         """Style output ``key`` with resources/styles/``style_name``.qml (and tag it with
         ``properties``) when it is loaded into a project: attached after the commit, under the
         final destination (a post-processor belongs to the layer details it is attached to).
-        ``name``: the layer's name in the project, unless the run gave it one of its own."""
-        self._styles[key] = (style_name, properties, name)
+        ``name``: the layer's name in the project, unless the run gave it one of its own;
+        ``visible_to``: the smallest scale (denominator) at which it is drawn (0: all)."""
+        self._styles[key] = (style_name, properties, name, visible_to)
 
     def discard(self):
         """Remove every temporary file of this run that is still there."""

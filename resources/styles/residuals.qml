@@ -412,7 +412,7 @@
             <Option name="dash_pattern_offset_unit" value="MM" type="QString"/>
             <Option name="draw_inside_polygon" value="0" type="QString"/>
             <Option name="joinstyle" value="bevel" type="QString"/>
-            <Option name="line_color" value="123,50,148,255" type="QString"/>
+            <Option name="line_color" value="44,123,182,255" type="QString"/>
             <Option name="line_style" value="solid" type="QString"/>
             <Option name="line_width" value="0.3" type="QString"/>
             <Option name="line_width_unit" value="MM" type="QString"/>
@@ -427,7 +427,7 @@
             <Option name="trim_distance_start_map_unit_scale" value="3x:0,0,0,0,0,0" type="QString"/>
             <Option name="trim_distance_start_unit" value="MM" type="QString"/>
             <Option name="tweak_dash_pattern_on_corners" value="0" type="QString"/>
-            <Option name="use_custom_dash" value="0" type="QString"/>
+            <Option name="use_custom_dash" value="1" type="QString"/>
             <Option name="width_map_unit_scale" value="3x:0,0,0,0,0,0" type="QString"/>
           </Option>
           <prop k="align_dash_pattern" v="0"/>
@@ -440,7 +440,7 @@
           <prop k="dash_pattern_offset_unit" v="MM"/>
           <prop k="draw_inside_polygon" v="0"/>
           <prop k="joinstyle" v="bevel"/>
-          <prop k="line_color" v="123,50,148,255"/>
+          <prop k="line_color" v="44,123,182,255"/>
           <prop k="line_style" v="solid"/>
           <prop k="line_width" v="0.3"/>
           <prop k="line_width_unit" v="MM"/>
@@ -455,7 +455,7 @@
           <prop k="trim_distance_start_map_unit_scale" v="3x:0,0,0,0,0,0"/>
           <prop k="trim_distance_start_unit" v="MM"/>
           <prop k="tweak_dash_pattern_on_corners" v="0"/>
-          <prop k="use_custom_dash" v="0"/>
+          <prop k="use_custom_dash" v="1"/>
           <prop k="width_map_unit_scale" v="3x:0,0,0,0,0,0"/>
           <data_defined_properties>
             <Option type="Map">

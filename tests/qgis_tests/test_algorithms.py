@@ -337,6 +337,21 @@ def test_automatic_enlargement_follows_the_point_spacing_and_the_layer_names_say
     run = ell[0][ell[0].index("(") + 1:-1]
     assert run.split()[0] == os.path.splitext(os.path.basename(sim["OUTPUT_PHOTOS"]))[0]
     assert all(n.endswith(f"({run})") for n in names), names
+    # ellipses and residual lines drawn down to the scale where neighbouring points are 1.5 mm
+    # apart (rounded down to 1, 2, 5 x 10^n); the points at every scale
+    raw = spacing / 0.0015
+    e = 10 ** np.floor(np.log10(raw))
+    expected = max(m * e for m in (1, 2, 5) if m * e <= raw)
+    by_name = {lyr.name(): lyr for lyr in project.mapLayers().values()}
+    for name in ell + res:
+        lyr = by_name[name]
+        assert lyr.hasScaleBasedVisibility() and lyr.minimumScale() == pytest.approx(expected, rel=2e-3)
+    pts = next(lyr for n, lyr in by_name.items() if n.startswith("Adjusted points"))
+    assert not pts.hasScaleBasedVisibility()
+    # every flag of the residual layer has a colour of its own in the legend
+    resid = by_name[res[0]]
+    colours = [c.symbol().color().name() for c in resid.renderer().categories()]
+    assert len(colours) == len(set(colours)) == 6
     project.clear()
 
 
