@@ -57,9 +57,11 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         return QCoreApplication.translate("SeqAdjust", text)
 
     def addParameter(self, definition, createOutput=True):  # noqa: N802
-        """Every parameter's tooltip gives its name, what scripts and qgis_process call it."""
-        if hasattr(definition, "setHelp") and not definition.help():
-            definition.setHelp(self.tr("Parameter {}").format(definition.name()))
+        """Every parameter's tooltip gives its name, what scripts and qgis_process call it (after
+        the explanation :func:`explained` gave it)."""
+        if hasattr(definition, "setHelp"):
+            named = self.tr("parameter {}").format(definition.name())
+            definition.setHelp(f"{definition.help()} ({named})" if definition.help() else named[:1].upper() + named[1:])
         return super().addParameter(definition, createOutput)
 
     def help_html(self, text):
@@ -241,6 +243,12 @@ class ExchangeAlgorithm(SeqAdjustAlgorithm):
 
     def groupId(self):  # noqa: N802
         return "exchange"
+
+
+def explained(definition, text):
+    """``definition`` with ``text`` as its help (the dialog's tooltip): what a short label leaves out."""
+    definition.setHelp(text)
+    return definition
 
 
 def field_param(parent, key):

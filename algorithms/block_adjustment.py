@@ -57,7 +57,7 @@ GEODETIC_FIELDS = [("obs_id", "Observation id field"), ("kind", "Kind field"), (
                    ("sigma", "Sigma field"), ("unit", "Unit field"), ("sigma_ppm", "Sigma ppm field"),
                    ("set_id", "Direction set field"), ("instrument_height", "Instrument height field"),
                    ("target_height", "Target height field"), ("active", "Active field"),
-                   ("correlated", "Correlated flag field (observations with covariances)")]
+                   ("correlated", "Correlated flag field")]
 
 HELP = """<p>Simultaneous least-squares adjustment of an aerial or close-range photogrammetric block:
 image measurements, cameras, approximate photo orientations and ground control in, adjusted

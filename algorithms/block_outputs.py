@@ -20,7 +20,7 @@ from ..layers.block_layers import (CAMERA_SPEC, CROSS_SPEC, RELATIVE_SPEC, SPECS
                                    block_output_columns, camera_columns)
 from ..layers.compat import SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR
 from ..layers.geometry import GeometryArray
-from .base import warn
+from .base import explained, warn
 
 
 def add_block_outputs(alg):
@@ -32,28 +32,30 @@ def add_block_outputs(alg):
         "OUTPUT_ELLIPSES", alg.tr("Error ellipses"), SOURCE_POLYGON, optional=True, createByDefault=True))
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_PHOTOS", alg.tr("Adjusted photos"), SOURCE_POINT, optional=True, createByDefault=True))
-    alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_RESIDUALS", alg.tr("Residuals (lines: enlarged residual vectors; geodetic: station to target)"),
-        SOURCE_LINE, optional=True, createByDefault=True))
-    alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_CAMERAS", alg.tr("Cameras (every parameter with its standard deviation and significance)"),
-        SOURCE_VECTOR, optional=True, createByDefault=True))
+    alg.addParameter(explained(QgsProcessingParameterFeatureSink(
+        "OUTPUT_RESIDUALS", alg.tr("Residuals (enlarged residual lines)"), SOURCE_LINE, optional=True,
+        createByDefault=True), alg.tr("Image residuals enlarged on the ground from the adjusted point, control "
+                                      "residual vectors, geodetic observations from station to target")))
+    alg.addParameter(explained(QgsProcessingParameterFeatureSink(
+        "OUTPUT_CAMERAS", alg.tr("Cameras (parameters with their precision)"), SOURCE_VECTOR, optional=True,
+        createByDefault=True), alg.tr("Every camera parameter with its standard deviation, significance test "
+                                      "and largest correlation")))
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_REPORT", alg.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
-    alg.addParameter(QgsProcessingParameterFileDestination(
-        "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates; not given: beside the adjusted points)"),
-        fileFilter=STATE_FILTER, optional=True, createByDefault=True))
+    alg.addParameter(explained(QgsProcessingParameterFileDestination(
+        "OUTPUT_STATE", alg.tr("Adjustment state (for sequential updates)"), fileFilter=STATE_FILTER, optional=True,
+        createByDefault=True), alg.tr("Not given: written beside the adjusted points (adj.gpkg -> adj.seqstate)")))
     alg.addParameter(QgsProcessingParameterFeatureSink(
         "OUTPUT_CROSS_VALIDATION", alg.tr("Control cross-validation (when the control is cross-validated)"),
         SOURCE_VECTOR, optional=True, createByDefault=False))
-    alg.addParameter(QgsProcessingParameterFeatureSink(
-        "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of connected points (geodetic "
-                                           "observations, neighbours in photos)"), SOURCE_POLYGON, optional=True,
-        createByDefault=False))
+    alg.addParameter(explained(QgsProcessingParameterFeatureSink(
+        "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of connected points"), SOURCE_POLYGON,
+        optional=True, createByDefault=False), alg.tr("Pairs connected by geodetic observations, and each point "
+                                                      "with its nearest neighbour among the points of its photos")))
     from qgis.core import QgsProcessingParameterString
-    alg.addParameter(QgsProcessingParameterString(
-        "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids, comma separated)"),
-        optional=True))
+    alg.addParameter(explained(QgsProcessingParameterString(
+        "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids)"), optional=True),
+        alg.tr("Point and photo ids, comma separated")))
     alg.addParameter(QgsProcessingParameterFileDestination(
         "OUTPUT_COVARIANCE", alg.tr("Covariance and correlation matrix (CSV)"), fileFilter="CSV files (*.csv)",
         optional=True, createByDefault=False))

@@ -6,7 +6,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessing, QgsProcessin
 
 from ..engine.files.colmap import import_colmap
 from ..layers.compat import NUMBER_DOUBLE, SOURCE_VECTOR
-from .base import ExchangeAlgorithm, engine_errors, warn
+from .base import ExchangeAlgorithm, engine_errors, explained, warn
 from .block_tables import add_block_table_outputs, write_block_tables, write_placement
 from ..layers.crs import crs_text
 
@@ -61,10 +61,10 @@ class ImportColmapAlgorithm(ExchangeAlgorithm):
                  [QgsProcessing.TypeVector])):
             self.addParameter(QgsProcessingParameterFeatureSource(name, self.tr(desc), types, optional=True))
         self.addParameter(QgsProcessingParameterCrs(
-            "CRS", self.tr("CRS of the references (empty: that of the reference or control layer)"), optional=True))
-        self.addParameter(QgsProcessingParameterNumber(
-            "THRESHOLD", self.tr("Largest residual of a reference kept in the placement (m; 0: automatic)"),
-            NUMBER_DOUBLE, defaultValue=0.0, minValue=0.0))
+            "CRS", self.tr("CRS of the references (empty: the layer's)"), optional=True))
+        self.addParameter(explained(QgsProcessingParameterNumber(
+            "THRESHOLD", self.tr("Largest residual of a reference kept (m; 0: automatic)"),
+            NUMBER_DOUBLE, defaultValue=0.0, minValue=0.0), self.tr("In the placement of the model by its references")))
         add_block_table_outputs(self)
         self.addParameter(QgsProcessingParameterFeatureSink(
             "OUTPUT_PLACEMENT", self.tr("Residuals of the placement"), SOURCE_VECTOR, optional=True,

@@ -4,7 +4,7 @@ workflow (variance components, blunder detection, cross-validation); the message
 the log."""
 from ..engine.quality.critical import TEST_RULES
 from ..engine.quality.workflow import BLUNDER_MODES, QualityOptions, assess_quality
-from .base import warn
+from .base import explained, warn
 
 
 class QualityParameters:
@@ -74,25 +74,25 @@ def add_quality_parameters(alg):
     def advanced(p):
         p.setFlags(p.flags() | FLAG_ADVANCED)
         alg.addParameter(p)
-    alg.addParameter(QgsProcessingParameterEnum(
-        P.BLUNDERS, alg.tr("Blunder detection (off: no statistics; report: tests and flags; "
-                           "eliminate: data snooping)"), options=list(BLUNDER_MODES), defaultValue=1))
-    alg.addParameter(QgsProcessingParameterBoolean(
-        P.VARIANCE_COMPONENTS, alg.tr("Estimate variance components per observation group and apply "
-                                      "them"), defaultValue=False))
+    alg.addParameter(explained(QgsProcessingParameterEnum(
+        P.BLUNDERS, alg.tr("Blunder detection"), options=list(BLUNDER_MODES), defaultValue=1),
+        alg.tr("off: no statistics; report: tests and flags; eliminate: data snooping")))
+    alg.addParameter(explained(QgsProcessingParameterBoolean(
+        P.VARIANCE_COMPONENTS, alg.tr("Estimate and apply variance components"), defaultValue=False),
+        alg.tr("One factor of the stated sigmas per observation group")))
     alg.addParameter(QgsProcessingParameterBoolean(
         P.CROSS_VALIDATION, alg.tr("Cross-validate the control (leave one out, by sequential updates)"),
         defaultValue=False))
-    advanced(QgsProcessingParameterEnum(
-        P.TEST_RULE, alg.tr("Critical values of the observation tests (family-wise: the level of the "
-                            "largest test of the block; per test: each test at its own significance level)"),
+    advanced(explained(QgsProcessingParameterEnum(
+        P.TEST_RULE, alg.tr("Critical values of the observation tests"),
         options=["family-wise (Šidák)", "per test (Baarda)", "Monte Carlo (Lehmann; costs one solve per draw)"],
-        defaultValue=0))
+        defaultValue=0), alg.tr("family-wise: the level of the largest test of the block; per test: each test at "
+                                "its own significance level")))
     advanced(QgsProcessingParameterNumber(P.MC_DRAWS, alg.tr("Monte Carlo critical value: number of draws"),
                                           NUMBER_INTEGER, defaultValue=1000, minValue=100, maxValue=1000000))
-    advanced(QgsProcessingParameterBoolean(
-        P.DROP_UNLOCATABLE, alg.tr("Data snooping: drop a point seen twice whose rays show a blunder "
-                                   "(it cannot be placed in one of them)"), defaultValue=True))
+    advanced(explained(QgsProcessingParameterBoolean(
+        P.DROP_UNLOCATABLE, alg.tr("Data snooping: drop points seen twice that show a blunder"), defaultValue=True),
+        alg.tr("A blunder in a point seen twice cannot be placed in one of its two rays")))
     advanced(QgsProcessingParameterNumber(P.MAX_REJECTIONS, alg.tr("Maximum rejections of data snooping"),
                                           NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=100000))
     for name, desc, default in (

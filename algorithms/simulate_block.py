@@ -8,7 +8,7 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
 from ..engine.geometry.distortion import COEFFICIENTS
 from ..engine.simulate import CONTROL_LAYOUTS, SimulationSpec, simulate_block
 from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_POINT, SOURCE_VECTOR
-from .base import SeqAdjustAlgorithm
+from .base import SeqAdjustAlgorithm, explained
 from .block_tables import CAMERA_SPEC, CONTROL_SPEC, MEAS_SPEC, PHOTO_OBS_SPEC, PHOTO_SPEC, write_table
 
 FRAMES = ["geodetic", "local"]
@@ -119,11 +119,10 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             brown = f"brown: {unit}" if unit else "brown: unitless"
             other = "opencv: mm" if name.startswith("b") else "opencv: unitless"
             number(name.upper(), f"Lens {name} ({brown}; {other})", 0.0, advanced=True)
-        number("FOCAL_ERROR", "Focal length error of the cameras table (mm: table = truth + error)", 0.0,
-               advanced=True)
-        p = QgsProcessingParameterString("CALIBRATE", self.tr(
-            "Camera parameters to calibrate (the cameras table's calibrate field; they start at 0)"),
-            defaultValue="", optional=True)
+        number("FOCAL_ERROR", "Focal length error of the cameras table (mm)", 0.0, advanced=True)
+        p = explained(QgsProcessingParameterString("CALIBRATE", self.tr("Camera parameters to calibrate"),
+                                                   defaultValue="", optional=True),
+                      self.tr("The cameras table's calibrate field; they start at 0"))
         p.setFlags(p.flags() | FLAG_ADVANCED)
         self.addParameter(p)
         number("GNSS_SIGMA_XY", "GNSS per photo: sigma horizontal (m; 0: no GNSS)", 0.0, minimum=0, advanced=True)

@@ -14,7 +14,7 @@ from ..engine.solve.solver import SolverOptions
 from ..engine.files.state_file import load_state, state_problem, state_settings
 from ..engine.sequential.restore import restore
 from ..engine.sequential.block import SequentialBlock
-from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors
+from .base import EngineFeedback, SeqAdjustAlgorithm, engine_errors, explained
 from .block_adjustment import CONTROL_FIELDS, GEODETIC_FIELDS, MEASUREMENT_FIELDS, PHOTO_FIELDS
 from .block_outputs import add_block_outputs, default_state, run_label, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality, quality_options
@@ -95,10 +95,10 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
             multiLine=True, optional=True))
         self.addParameter(QgsProcessingParameterString(
             "ACTIVATE", self.tr("Switch on (keys)"), multiLine=True, optional=True))
-        self.addParameter(QgsProcessingParameterNumber(
-            "RELINEARIZE", self.tr("Relinearize: Gauss-Newton iterations after the update (-1: one, only "
-                                   "when its first step would move an unknown by over 0.05 sigma)"),
-            NUMBER_INTEGER, defaultValue=1, minValue=-1, maxValue=50))
+        self.addParameter(explained(QgsProcessingParameterNumber(
+            "RELINEARIZE", self.tr("Gauss-Newton iterations after the update (-1: auto)"),
+            NUMBER_INTEGER, defaultValue=1, minValue=-1, maxValue=50),
+            self.tr("-1: one, only when its first step would move an unknown by over 0.05 sigma")))
         p = QgsProcessingParameterBoolean(
             "DROP_UNDETERMINED", self.tr("Drop points left undetermined by a removal"), defaultValue=False)
         p.setFlags(p.flags() | FLAG_ADVANCED)

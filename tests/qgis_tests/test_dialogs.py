@@ -1,6 +1,7 @@
 """What the Processing dialogs show: help strings that QGIS lays out as written."""
 from html.parser import HTMLParser
 
+MAX_LABEL = 66      # characters: about 560 px in the test's font
 ABBREVIATIONS = {"CRS", "GNSS", "IMU"}      # words, though parameters are named so too
 BLOCK_TAGS = {"p", "ul", "ol", "li", "h2", "h3", "h4", "table", "tr", "td", "th", "pre", "div"}
 VOID_TAGS = {"br", "hr", "img"}
@@ -52,7 +53,8 @@ def test_every_help_string_is_one_line_of_well_formed_html(qgis_app):
 def test_labels_are_words_distinct_within_a_dialog_with_the_name_in_the_tooltip(qgis_app):
     """No two parameters of a dialog share a label (the advanced field parameters say their
     table: "Image measurements: point id field"), no label or option spells another parameter's
-    name (MAX_REJECTIONS), and every tooltip gives the parameter's name for scripts."""
+    name (MAX_REJECTIONS), no label is longer than MAX_LABEL, and every tooltip gives the
+    parameter's name for scripts."""
     import re
     from qgis.core import QgsApplication
     for alg in QgsApplication.processingRegistry().providerById("seqadjust").algorithms():
@@ -65,6 +67,9 @@ def test_labels_are_words_distinct_within_a_dialog_with_the_name_in_the_tooltip(
             spelled = {t for text in texts for t in re.findall(r"\b[A-Z][A-Z0-9_]{2,}\b", text)} & names - ABBREVIATIONS
             assert not spelled, (alg.name(), p.name(), spelled)
             assert p.name() in p.help(), (alg.name(), p.name(), p.help())
+            # the dialog's default width holds the label (a 645 px one forced a scrollbar):
+            # what a short label leaves out is in the tooltip
+            assert len(p.description()) <= MAX_LABEL, (alg.name(), p.name(), p.description())
     fields = [p.description() for p in
               QgsApplication.processingRegistry().algorithmById("seqadjust:blockadjustment").parameterDefinitions()
               if p.name().startswith("MEASUREMENTS_FIELD_")]
