@@ -138,7 +138,8 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
             continue
         results[key] = dest
         feedback.setProgress(82 + 4 * n)
-        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or ""}, names[role],
+        alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or "",
+                                      "seqadjust/report": alg.outputs.final("OUTPUT_REPORT") or ""}, names[role],
                           visible if role in ("ellipses", "residuals") else 0.0)
     dest = alg.outputs.write_layer("OUTPUT_CAMERAS", CAMERA_SPEC, camera_columns(problem, result, CAMERA_ALPHA),
                                    None, QgsCoordinateReferenceSystem(), feedback, "cameras")

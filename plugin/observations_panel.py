@@ -22,6 +22,7 @@ from .layer_sync import ROLES, file_targets, reload_layer, sync_layer, update_fi
 SORT_ROLE = Qt.ItemDataRole.UserRole + 1
 ROLE_PROPERTY = "seqadjust/role"
 STATE_PROPERTY = "seqadjust/state"
+REPORT_PROPERTY = "seqadjust/report"
 
 
 class ObservationModel(QAbstractTableModel):
@@ -160,6 +161,7 @@ class ObservationsDock(QgsDockWidget):
         self._task = None
         self._pending_state = None
         self.last_snooping = None
+        self.report_path = ""        # the report of the run whose layers the panel follows
         self.setObjectName("SeqAdjustObservations")
         self.setWindowTitle(self.tr("SeqAdjust observations"))
         body = QWidget(self)
@@ -243,6 +245,8 @@ class ObservationsDock(QgsDockWidget):
     def _loaded(self, payload):
         self.session = payload[0]
         self.layers = self._find_layers(self.session.path)
+        reports = [str(lyr.customProperty(REPORT_PROPERTY) or "") for ls in self.layers.values() for lyr in ls]
+        self.report_path = next((r for r in reports if r and os.path.exists(r)), "")
         self._follow_selection()
         self._show(*payload[1:])
 
@@ -314,13 +318,14 @@ class ObservationsDock(QgsDockWidget):
         relin, drop = self.relinearize.value(), self.drop.isChecked()
         session = self.session
         targets = file_targets(self.layers)
+        report_file = self.report_path
 
         def work(task):
             # the linear update first, shown at once; Gauss-Newton iterations (RELINEARIZE) after it
             report = session.switch(off, on, relinearize=0, drop_undetermined=drop)
             if relin < 0 and report.method == "sequential":
                 report.step_in_sigmas = session.relinearization_step()
-            return self._with_content(session, report, targets)
+            return self._with_content(session, report, targets, report_file)
 
         def done(payload):
             self._show(*payload[1:])
@@ -333,8 +338,10 @@ class ObservationsDock(QgsDockWidget):
     def _refine(self, session, iterations, targets):
         """Gauss-Newton iterations from the linear update just shown, in the background; the
         layers and the table follow again when they are done."""
+        report_file = self.report_path
+
         def work(task):
-            return self._with_content(session, session.relinearize(iterations), targets)
+            return self._with_content(session, session.relinearize(iterations), targets, report_file)
         self._run(self.tr("SeqAdjust: relinearizing"), work, lambda payload: self._show(*payload[1:]),
                   status=self.status.text() + self.tr("; relinearizing..."))
 
@@ -346,11 +353,12 @@ class ObservationsDock(QgsDockWidget):
             return
         session = self.session
         targets = file_targets(self.layers)
+        report_file = self.report_path
 
         def work(task):
             report = session.snoop()
             self.last_snooping = report
-            return self._with_content(session, None, targets)
+            return self._with_content(session, None, targets, report_file)
 
         def done(payload):
             rep = self.last_snooping
@@ -375,12 +383,13 @@ class ObservationsDock(QgsDockWidget):
         self.switch([] if active else keys, keys if active else [])
 
     # -- background work ------------------------------------------------------------------------------
-    def _with_content(self, session, report=None, targets=()):
+    def _with_content(self, session, report=None, targets=(), report_file=""):
         """(session, layer content, report, the ids of the layers written here, the observation
         list): the content computed in the task (statistics included), and the
         GeoPackage layers among ``targets`` (see file_targets) rewritten in their files here too,
         so that the main thread only reloads them and refreshes the table; a layer that could not
-        be written here is written on the main thread."""
+        be written here is written on the main thread. The run's report ``report_file`` is
+        written anew after edits, so that it says what the layers show."""
         s = session.settings
         content, _ = block_output_columns(session.problem, session.result, float(s.get("confidence", 0.95)),
                                           float(s.get("ellipse_scale", 1.0)) or 1.0, session.quality_rows())
@@ -392,6 +401,15 @@ class ObservationsDock(QgsDockWidget):
                 written.add(layer_id)
             except GeoPackageWriteError as exc:
                 QgsMessageLog.logMessage(f"{exc}; written through QGIS instead", "SeqAdjust")
+        if report_file and session.unsaved:
+            try:
+                html = session.report_html(self.tr("SeqAdjust: {} after edits in the Observations panel").format(
+                    os.path.basename(session.path)))
+                with open(report_file + ".part", "w", encoding="utf-8") as fh:
+                    fh.write(html)
+                os.replace(report_file + ".part", report_file)
+            except OSError as exc:
+                QgsMessageLog.logMessage(f"{report_file}: the report could not be written anew: {exc}", "SeqAdjust")
         return session, content, report, written, session.observations()
 
     def _run(self, description, work, done, status=None):
@@ -445,6 +463,9 @@ class ObservationsDock(QgsDockWidget):
                     text += self.tr("; points {}: {}").format(label, ", ".join(pts[:10]))
         if not any(self.layers.values()):
             text += self.tr(" (no output layers of this state in the project)")
+        if self.session.unsaved:
+            text += self.tr("; edits not saved in the state file (Save state...)")
+        self.setWindowTitle(self.tr("SeqAdjust observations") + (" *" if self.session.unsaved else ""))
         self.status.setText(text + ("\n" + "\n".join(problems) if problems else ""))
         self.updated.emit(report)
 
@@ -499,9 +520,20 @@ class ObservationsDock(QgsDockWidget):
     def _save_state(self):
         if self.session is None:
             return
-        path, _ = QFileDialog.getSaveFileName(self, self.tr("Save adjustment state"), "", STATE_FILTER)
+        path, _ = QFileDialog.getSaveFileName(self, self.tr("Save adjustment state"), self.session.path, STATE_FILTER)
         if path:
-            self.session.save(path if path.endswith(".seqstate") else path + ".seqstate")
+            self.save_state(path if path.endswith(".seqstate") else path + ".seqstate")
+
+    def save_state(self, path):
+        """Write the session's state to ``path`` (then the session's file): the edits are saved."""
+        try:
+            self.session.save(path)
+        except (OSError, AdjustmentError) as exc:
+            self._fail(self.tr("The state could not be saved: {}").format(exc))
+            return
+        self.setWindowTitle(self.tr("SeqAdjust observations"))
+        text = self.status.text().replace(self.tr("; edits not saved in the state file (Save state...)"), "")
+        self.status.setText(text + self.tr("; state saved to {}").format(os.path.basename(path)))
 
     def unload(self):
         try:

@@ -53,6 +53,7 @@ class AdjustmentSession:
         self.quality = QualityOptions(alpha=alpha, rule=rule,
                                       alpha_family=float(self.settings.get("alpha_family", 0.05)))
         self.rejected = {}          # residual row -> reason, of data snooping in this session
+        self.unsaved = False        # edits since the state was read or saved
 
     def _active_row(self, i):
         """The active flag of residual row i (rays, control, geodetic, GNSS, IMU)."""
@@ -134,6 +135,7 @@ class AdjustmentSession:
         report = self.block.switch(off, on, relinearize=relinearize, drop_undetermined=drop_undetermined)
         self._result = self.block.result()
         self._rows = self._stats = None
+        self.unsaved = True
         return report
 
     def relinearize(self, iterations=1):
@@ -145,6 +147,7 @@ class AdjustmentSession:
         report.seconds = time.perf_counter() - t0
         self._result = self.block.result()
         self._rows = self._stats = None
+        self.unsaved = True
         return report
 
     def relinearization_step(self):
@@ -163,8 +166,32 @@ class AdjustmentSession:
         out = assess_quality(self.problem, self._result, opts, lambda result: self.block)
         self.rejected.update(rejected_rows(self.problem, out.snooping))
         self._result, self._stats, self._rows = out.result, out.stats, None
+        self.unsaved = True
         return out.snooping
 
     def save(self, path):
-        """Write the current state (for updateadjustment or a later session)."""
+        """Write the current state (for updateadjustment or a later session); the session is then
+        that file's."""
         save_state(path, self.problem, self.block.state(), self.settings)
+        self.path, self.unsaved = path, False
+
+    def report_html(self, title):
+        """The report (engine.files.report.block_report) of the current adjustment: the same
+        sections as the adjustment's report, its statistics when they are current."""
+        from ..files.output import control_rows, photo_rows, point_rows, residual_vectors
+        from ..files.report import block_report, figures_section, statistics_sections
+        from ..quality.statistics import all_w
+        problem, result = self.problem, self._result
+        points, photos, controls = point_rows(problem, result), photo_rows(problem, result), control_rows(problem, result)
+        rows = self.quality_rows()
+        extra = [] if rows is None else statistics_sections(problem, self._stats, rows,
+                                                             self.quality.test_alpha(problem))
+        segments, r_scale = residual_vectors(problem, result, 0.0, points)
+        vectors = segments[:len(problem.rays.photo)][problem.rays.active]
+        scale = float(self.settings.get("ellipse_scale", 1.0)) or 1.0
+        extra.append(figures_section(problem, points, photos, controls,
+                                     all_w(problem, self._stats) if rows is not None else [], scale, vectors,
+                                     r_scale))
+        settings = [("State file", self.path), ("Edits not yet saved in it", "yes" if self.unsaved else "no"),
+                    ("Ellipse enlargement", scale)]
+        return block_report(problem, result, points, photos, controls, settings, {}, title=title, extra=extra)

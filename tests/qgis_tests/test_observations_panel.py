@@ -72,7 +72,7 @@ def loaded(qgis_app, tmp_path):
     g = tmp_path / "adj.gpkg"
     params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
               "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"],
-              "OUTPUT_STATE": str(tmp_path / "adj.seqstate")}
+              "OUTPUT_STATE": str(tmp_path / "adj.seqstate"), "OUTPUT_REPORT": str(tmp_path / "adj.html")}
     for key, table in (("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
                        ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals")):
         params[key] = f"ogr:dbname='{g}' table=\"{table}\" (geom)"
@@ -200,6 +200,35 @@ def test_rows_and_features_select_each_other(loaded):
     summary = dock.status.text()
     dock.switch_selected(False, layer)              # nothing selected: refused
     assert dock.status.text() == summary and "Select features" in dock.message.text()
+
+
+def test_edits_mark_the_session_unsaved_renew_the_report_and_save_the_state(loaded):
+    """After an edit in the panel the run's report says the edited adjustment (its sigma0), the
+    panel says the state file does not hold the edits yet, and saving writes them: a state whose
+    observation is off."""
+    from engine.files.state_file import load_state, state_problem
+    from engine.problem.keys import ray_keys
+    _, dock, base, tmp_path = loaded
+    report = tmp_path / "adj.html"
+    before = report.read_text(encoding="utf-8")
+    assert f"{base['SIGMA0']:.4f}" in dock.status.text() and not dock.windowTitle().endswith("*")
+    key = next(dock.model.index(r, 1).data() for r in range(dock.model.rowCount())
+               if dock.model.index(r, 2).data() == "image")
+    reports = []
+    dock.updated.connect(reports.append)
+    dock.switch(off=[key])
+    _wait(dock, lambda: reports)
+    sigma0 = dock.session.result.sigma0
+    after = report.read_text(encoding="utf-8")
+    assert after != before and "after edits in the Observations panel" in after
+    assert f"{sigma0:.4g}" in after and "Edits not yet saved in it" in after
+    assert dock.windowTitle().endswith("*") and "edits not saved" in dock.status.text()
+    saved = tmp_path / "edited.seqstate"
+    dock.save_state(str(saved))
+    assert not dock.windowTitle().endswith("*") and "edits not saved" not in dock.status.text()
+    problem = state_problem(load_state(str(saved)))
+    keys = list(ray_keys(problem))
+    assert key in keys and not problem.rays.active[keys.index(key)]
 
 
 def test_plugin_adds_the_panel_and_removes_it(qgis_app):
