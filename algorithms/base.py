@@ -5,7 +5,7 @@ import os
 import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsFeature, QgsFeatureRequest, QgsProcessingAlgorithm,
                        QgsProcessingException, QgsProcessingLayerPostProcessorInterface,
-                       QgsProcessingParameterField, QgsVectorLayer, QgsWkbTypes)
+                       QgsProcessingParameterField, QgsRasterLayer, QgsVectorLayer, QgsWkbTypes)
 from qgis.PyQt.QtCore import QCoreApplication, QVariant
 
 from ..engine.errors import AdjustmentError, CancelledError
@@ -348,14 +348,21 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
     them)."""
     _keep = []   # post-processors must outlive processAlgorithm
 
-    def __init__(self, qml, properties=None, name=None, default_name=None, visible_to=0.0):
+    def __init__(self, qml, properties=None, name=None, default_name=None, visible_to=0.0, renderer=None):
         super().__init__()
         self.qml = qml
         self.properties = properties or {}
         self.name, self.default_name = name, default_name
         self.visible_to = visible_to
+        self.renderer = renderer
 
     def postProcessLayer(self, layer, context, feedback):  # noqa: N802
+        if self.renderer is not None and isinstance(layer, QgsRasterLayer):
+            layer.setRenderer(self.renderer(layer))
+            if self.name and layer.name() in (self.default_name, ""):
+                layer.setName(self.name)
+            layer.triggerRepaint()
+            return
         if not isinstance(layer, QgsVectorLayer):
             return
         if self.qml and os.path.exists(self.qml):
@@ -373,12 +380,12 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
 
     @classmethod
     def attach(cls, context, dest_id, style_name, properties=None, name=None, default_name=None,
-               visible_to=0.0):
+               visible_to=0.0, renderer=None):
         """Style ``style_name`` (None: no style), ``properties``, the layer ``name`` (given when
         the layer would have ``default_name``, the output's description) and the smallest scale
         ``visible_to`` (a denominator; 0: every scale) for output ``dest_id``."""
         if dest_id and context.willLoadLayerOnCompletion(dest_id):
             qml = os.path.join(STYLES, style_name + ".qml") if style_name else None
-            proc = cls(qml, properties, name, default_name, visible_to)
+            proc = cls(qml, properties, name, default_name, visible_to, renderer)
             cls._keep.append(proc)
             context.layerToLoadOnCompletionDetails(dest_id).setPostProcessor(proc)

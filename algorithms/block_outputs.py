@@ -52,7 +52,12 @@ def add_block_outputs(alg):
         "OUTPUT_RELATIVE_ELLIPSES", alg.tr("Relative error ellipses of connected points"), SOURCE_POLYGON,
         optional=True, createByDefault=False), alg.tr("Pairs connected by geodetic observations, and each point "
                                                       "with its nearest neighbour among the points of its photos")))
-    from qgis.core import QgsProcessingParameterString
+    from qgis.core import QgsProcessingParameterRasterDestination, QgsProcessingParameterString
+    alg.addParameter(explained(QgsProcessingParameterRasterDestination(
+        "OUTPUT_PRECISION_MAP", alg.tr("Precision map (raster of the points' standard deviations)"), optional=True,
+        createByDefault=False), alg.tr("GeoTIFF in the output CRS: band 1 the horizontal, band 2 the vertical "
+                                       "standard deviation (m), interpolated between the points; for the whole "
+                                       "block at once, where single ellipses are too small to read")))
     alg.addParameter(explained(QgsProcessingParameterString(
         "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids)"), optional=True),
         alg.tr("Point and photo ids, comma separated")))
@@ -141,6 +146,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or "",
                                       "seqadjust/report": alg.outputs.final("OUTPUT_REPORT") or ""}, names[role],
                           visible if role in ("ellipses", "residuals") else 0.0)
+    results.update(write_precision_map(alg, feedback, points, crs, run))
     dest = alg.outputs.write_layer("OUTPUT_CAMERAS", CAMERA_SPEC, camera_columns(problem, result, CAMERA_ALPHA),
                                    None, QgsCoordinateReferenceSystem(), feedback, "cameras")
     if dest is not None:
@@ -247,6 +253,28 @@ def write_covariance(alg, parameters, context, feedback, problem, result, solve)
                 w.writerow([la, lb, repr(float(cov[a, b])), repr(float(corr[a, b]))])
     os.replace(tmp, path)
     return {"OUTPUT_COVARIANCE": path}
+
+
+def write_precision_map(alg, feedback, points, crs, run=""):
+    """OUTPUT_PRECISION_MAP when asked for: the points' standard deviations on a grid
+    (engine.files.precision_grid) as a GeoTIFF, coloured by the horizontal one when loaded."""
+    path = alg.outputs.file("OUTPUT_PRECISION_MAP")
+    if not path:
+        return {}
+    from ..engine.files.precision_grid import precision_grid
+    from ..layers.precision_raster import precision_renderer, write_geotiff
+    live = np.isfinite(points.sigma).all(axis=1)
+    try:
+        grid = precision_grid(points.xyz[live, :2], points.sigma[live])
+    except ValueError as exc:
+        warn(feedback, alg.tr("The precision map was not written: {}").format(exc))
+        return {}
+    write_geotiff(path, grid, crs.toWkt() if crs.isValid() else "")
+    rows, cols = grid.shape
+    feedback.pushInfo(alg.tr("Precision map: {} x {} cells of {:.4g} CRS units").format(cols, rows, grid.cell))
+    alg.outputs.style("OUTPUT_PRECISION_MAP", None, None,
+                      alg.tr("Precision map, horizontal sd (m)") + (f" ({run})" if run else ""), renderer=precision_renderer)
+    return {"OUTPUT_PRECISION_MAP": alg.outputs.final("OUTPUT_PRECISION_MAP")}
 
 
 def write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs, confidence, scale,

@@ -34,6 +34,7 @@ from qgis.core import (QgsDataSourceUri, QgsMapLayer, QgsProcessingContext, QgsP
                        QgsProcessingUtils,
                        QgsProcessingParameterFeatureSink, QgsProcessingParameterFeatureSource,
                        QgsProcessingParameterFile, QgsProcessingParameterFileDestination,
+                       QgsProcessingParameterRasterDestination,
                        QgsProcessingParameters, QgsProcessingParameterVectorLayer, QgsProperty,
                        QgsProviderRegistry)
 
@@ -135,6 +136,12 @@ class OutputPlan:
                 self._add_sink(d)
             elif isinstance(d, QgsProcessingParameterFileDestination):
                 path = self.alg.parameterAsFileOutput(self.parameters, d.name(), self.context)
+                if path:
+                    self.outputs[d.name()] = _Output(d.name(), "file", _real(path), dest=path)
+            elif isinstance(d, QgsProcessingParameterRasterDestination):
+                # a file; asked for with a project, QGIS loads it from its final path
+                value = self.parameters.get(d.name())
+                path = QgsProcessingParameters.parameterAsOutputLayer(d, value, self.context) if value else ""
                 if path:
                     self.outputs[d.name()] = _Output(d.name(), "file", _real(path), dest=path)
         self.alg.default_outputs(self)
@@ -438,22 +445,23 @@ class OutputPlan:
         if changed:
             self.context.setLayersToLoadOnCompletion(loads)
         from .base import StylePostProcessor
-        for key, (style, properties, name, visible_to) in self._styles.items():
+        for key, (style, properties, name, visible_to, renderer) in self._styles.items():
             out = self.outputs.get(key)
             if out is not None and out_results.get(key):
                 default = self.alg.parameterDefinition(key).description()
                 StylePostProcessor.attach(self.context, out_results[key], style, properties, name, default,
-                                          visible_to)
+                                          visible_to, renderer)
         self.outputs = {}
         return out_results
 
-    def style(self, key, style_name, properties=None, name=None, visible_to=0.0):
+    def style(self, key, style_name, properties=None, name=None, visible_to=0.0, renderer=None):
         """Style output ``key`` with resources/styles/``style_name``.qml (and tag it with
         ``properties``) when it is loaded into a project: attached after the commit, under the
         final destination (a post-processor belongs to the layer details it is attached to).
         ``name``: the layer's name in the project, unless the run gave it one of its own;
-        ``visible_to``: the smallest scale (denominator) at which it is drawn (0: all)."""
-        self._styles[key] = (style_name, properties, name, visible_to)
+        ``visible_to``: the smallest scale (denominator) at which it is drawn (0: all);
+        ``renderer``: renderer(layer) for a raster output."""
+        self._styles[key] = (style_name, properties, name, visible_to, renderer)
 
     def discard(self):
         """Remove every temporary file of this run that is still there."""

@@ -787,3 +787,41 @@ def test_report_timings_show_the_solver_as_part_of_the_engine_step(block):
     assert len(parts) == 4 and labels[engine + 1:engine + 5] == [p[0] for p in parts]
     assert all(t <= rows[engine][1] + 1e-9 for _, t in parts)
     assert labels[0] == "reading tables (QGIS)" and labels[-1] == "writing layers (QGIS)"
+
+
+def test_precision_map_is_a_georeferenced_raster_of_the_points_sigmas(qgis_app, block, tmp_path):
+    """OUTPUT_PRECISION_MAP: a two-band GeoTIFF in the block's CRS whose cell at each adjusted
+    point holds about that point's horizontal and vertical standard deviation (the median ratio
+    within 10 %), no data away from the points, loaded with a colour ramp and a name that says it."""
+    import processing
+    from osgeo import gdal
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject, QgsRasterLayer
+    sim, _ = block
+    project = QgsProject.instance()
+    project.clear()
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    tif = tmp_path / "precision.tif"
+    out = processing.runAndLoadResults("seqadjust:blockadjustment", {
+        "CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"], "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"],
+        "CONTROL": sim["OUTPUT_CONTROL"], "OUTPUT_POINTS": str(tmp_path / "points.gpkg"),
+        "OUTPUT_PRECISION_MAP": str(tif)}, feedback=QgsProcessingFeedback(), context=ctx)
+    assert out["OUTPUT_PRECISION_MAP"] == str(tif)
+    ds = gdal.Open(str(tif))
+    assert ds.RasterCount == 2 and "32632" in ds.GetProjection()
+    x0, dx, _, y0, _, dy = ds.GetGeoTransform()
+    bands = [ds.GetRasterBand(b).ReadAsArray() for b in (1, 2)]
+    rows, _ = layer_rows(out["OUTPUT_POINTS"])
+    ratios_h, ratios_v = [], []
+    for r in rows:
+        i, j = int((r["Y"] - y0) / dy), int((r["X"] - x0) / dx)
+        h, v = bands[0][i, j], bands[1][i, j]
+        if np.isfinite(h):
+            ratios_h.append(h / np.hypot(r["sx"], r["sy"]))
+            ratios_v.append(v / r["sz"])
+    assert len(ratios_h) > 0.8 * len(rows)
+    assert abs(np.median(ratios_h) - 1) < 0.1 and abs(np.median(ratios_v) - 1) < 0.1
+    assert not np.isfinite(bands[0][0, 0]) or not np.isfinite(bands[0][-1, -1])    # a corner beyond the hull
+    layer = next(lyr for lyr in project.mapLayers().values() if isinstance(lyr, QgsRasterLayer))
+    assert layer.renderer().type() == "singlebandpseudocolor" and layer.name().startswith("Precision map")
+    project.clear()
