@@ -9,7 +9,7 @@ from qgis.core import QgsApplication, QgsExpression, QgsMessageLog, QgsProject, 
 from qgis.gui import QgsDockWidget
 from qgis.PyQt.QtCore import (QAbstractTableModel, QItemSelection, QItemSelectionModel, QModelIndex, Qt, QTimer,
                               pyqtSignal)
-from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QLabel, QLineEdit,
+from qgis.PyQt.QtWidgets import (QCheckBox, QFileDialog, QHBoxLayout, QHeaderView, QLabel, QLineEdit,
                                  QPushButton, QSpinBox, QTableView, QVBoxLayout, QWidget)
 
 from ..layers.block_layers import STATE_FILTER, block_output_columns
@@ -126,6 +126,8 @@ class ObservationModel(QAbstractTableModel):
             return "" if v != v else f"{v:.2f}"
         if role in (Qt.ItemDataRole.DisplayRole, SORT_ROLE) and c in (1, 2, 4, 6):
             return str({1: o.key, 2: o.kind, 4: o.unit, 6: o.flag}[c][i] or "")
+        if role == Qt.ItemDataRole.ToolTipRole and c == 1:       # the whole key, however narrow the column
+            return str(o.key[i])
         return None
 
     def flags(self, index):
@@ -214,6 +216,11 @@ class ObservationsDock(QgsDockWidget):
         self.table.setSortingEnabled(True)
         self.table.sortByColumn(5, Qt.SortOrder.DescendingOrder)      # largest |w| first
         self.table.setSelectionBehavior(QTableView.SelectionBehavior.SelectRows)
+        # the key takes the width the other columns leave (it was cut at a fixed width)
+        header = self.table.horizontalHeader()
+        for column in range(len(ObservationModel.COLUMNS)):
+            header.setSectionResizeMode(column, QHeaderView.ResizeMode.ResizeToContents)
+        header.setSectionResizeMode(1, QHeaderView.ResizeMode.Stretch)
         lay.addWidget(self.table)
         self._syncing = False        # a selection being passed between the table and the map
         self._watched = []           # residual layers whose selection the table follows

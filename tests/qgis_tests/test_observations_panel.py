@@ -197,6 +197,11 @@ def test_rows_and_features_select_each_other(loaded):
     assert {dock.model.index(r, 1).data() for r in rows} == keys and len(rows) == len(keys)
     layer.removeSelection()
     assert not dock.table.selectionModel().selectedRows()
+    # the key column takes the free width, and its tooltip the whole key
+    from qgis.PyQt.QtCore import Qt
+    from qgis.PyQt.QtWidgets import QHeaderView
+    assert dock.table.horizontalHeader().sectionResizeMode(1) == QHeaderView.ResizeMode.Stretch
+    assert dock.model.index(0, 1).data(Qt.ItemDataRole.ToolTipRole) == dock.model.index(0, 1).data()
     summary = dock.status.text()
     dock.switch_selected(False, layer)              # nothing selected: refused
     assert dock.status.text() == summary and "Select features" in dock.message.text()
