@@ -367,7 +367,9 @@ class StylePostProcessor(QgsProcessingLayerPostProcessorInterface):
             return
         if self.qml and os.path.exists(self.qml):
             layer.loadNamedStyle(self.qml)
-            layer.triggerRepaint()
+        if self.renderer is not None:       # built on the style's symbols
+            layer.setRenderer(self.renderer(layer))
+        layer.triggerRepaint()
         for key, value in self.properties.items():   # after the style: a QML replaces them
             layer.setCustomProperty(key, value)
         # the name that says the run, unless the user (or a model) named the layer

@@ -20,6 +20,7 @@ from ..layers.block_layers import (CAMERA_SPEC, CROSS_SPEC, RELATIVE_SPEC, SPECS
                                    block_output_columns, camera_columns)
 from ..layers.compat import SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR
 from ..layers.geometry import GeometryArray
+from ..layers.precision_styles import class_breaks, photos_renderer, points_renderer
 from .base import explained, warn
 
 
@@ -134,6 +135,10 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
     state_path = alg.outputs.final("OUTPUT_STATE")
     names = layer_names(confidence, scale, r_scale, run)
     visible = readable_to(point_spacing(result.state.points))
+    h_points = np.hypot(points.sigma[:, 0], points.sigma[:, 1])
+    h_photos = np.hypot(photos.sigma[:, 0], photos.sigma[:, 1])
+    renderers = {"points": points_renderer(class_breaks(h_points), 0.0, visible),
+                 "photos": photos_renderer(class_breaks(h_photos), 0.0)}
     results = {}
     for n, (key, role) in enumerate((("OUTPUT_POINTS", "points"), ("OUTPUT_ELLIPSES", "ellipses"),
                                      ("OUTPUT_PHOTOS", "photos"), ("OUTPUT_RESIDUALS", "residuals"))):
@@ -145,7 +150,7 @@ def write_block_outputs(alg, parameters, context, feedback, problem, result, crs
         feedback.setProgress(82 + 4 * n)
         alg.outputs.style(key, role, {"seqadjust/role": role, "seqadjust/state": state_path or "",
                                       "seqadjust/report": alg.outputs.final("OUTPUT_REPORT") or ""}, names[role],
-                          visible if role in ("ellipses", "residuals") else 0.0)
+                          visible if role in ("ellipses", "residuals") else 0.0, renderers.get(role))
     results.update(write_precision_map(alg, feedback, points, crs, run))
     dest = alg.outputs.write_layer("OUTPUT_CAMERAS", CAMERA_SPEC, camera_columns(problem, result, CAMERA_ALPHA),
                                    None, QgsCoordinateReferenceSystem(), feedback, "cameras")

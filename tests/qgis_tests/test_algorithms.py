@@ -258,10 +258,18 @@ def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
     processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(),
                                  context=ctx)
     layers = {lyr.source().split("|")[0]: lyr for lyr in project.mapLayers().values()}
+    # the points by kind where the ellipses show, by horizontal precision zoomed out beyond
     pts = layers[str(tmp_path / "points.gpkg")]
-    assert pts.renderer().type() == "categorizedSymbol"
-    assert pts.renderer().classAttribute() == "kind"
+    assert pts.renderer().type() == "RuleRenderer"
+    near, far = pts.renderer().rootRule().children()
     ell = layers[str(tmp_path / "ellipses.gpkg")]
+    assert near.label() == "by kind" and near.maximumScale() == 0
+    assert near.minimumScale() == pytest.approx(ell.minimumScale()) and far.maximumScale() == near.minimumScale()
+    assert {r.filterExpression().split("=")[-1].strip().strip("'") for r in near.children()} >= {"tie", "full"}
+    assert all('"sx"' in r.filterExpression() for r in far.children()) and len(far.children()) >= 2
+    photos = layers[str(tmp_path / "photos.gpkg")]
+    assert photos.renderer().type() == "graduatedSymbol" and '"sX"' in photos.renderer().classAttribute()
+    assert len(photos.renderer().ranges()) >= 2
     assert ell.renderer().symbol().symbolLayer(0).brushStyle() == 0   # Qt.NoBrush: outline only
     res = next(lyr for src, lyr in layers.items() if src.startswith(str(tmp_path / "residuals")))
     assert res.renderer().type() == "categorizedSymbol" and res.renderer().classAttribute() == "flag"
