@@ -4,6 +4,7 @@ their position. Applied after the layers' QML styles (their symbols are kept).""
 import numpy as np
 
 COLOURS = ((26, 150, 65), (166, 217, 106), (255, 255, 191), (253, 174, 97), (215, 25, 28))
+FAR_SIZE_MM = 1.0     # the points' marker size zoomed out, where they stand for the block
 HORIZONTAL = {"points": 'sqrt("sx" * "sx" + "sy" * "sy")', "photos": 'sqrt("sX" * "sX" + "sY" * "sY")'}
 
 
@@ -63,7 +64,10 @@ def points_renderer(breaks, lower, visible_to):
         for rng in _ranges(base, breaks, lower):
             expr = f'{HORIZONTAL["points"]} > {lo!r} AND {HORIZONTAL["points"]} <= {rng.upperValue()!r}' if lo != lower \
                 else f'{HORIZONTAL["points"]} <= {rng.upperValue()!r}'
-            far.appendChild(QgsRuleBasedRenderer.Rule(rng.symbol().clone(), 0, 0, expr, rng.label()))
+            symbol = rng.symbol().clone()
+            if hasattr(symbol, "setSize"):       # small dots: thousands of points make the map
+                symbol.setSize(min(symbol.size(), FAR_SIZE_MM))
+            far.appendChild(QgsRuleBasedRenderer.Rule(symbol, 0, 0, expr, rng.label()))
             lo = rng.upperValue()
         root.appendChild(near)
         root.appendChild(far)

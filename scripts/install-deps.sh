@@ -4,6 +4,8 @@
 set -euo pipefail
 PACKAGES=(qgis python3-qgis qgis-providers python3-numpy python3-scipy python3-pyproj python3-gdal
           python3-pytest python3-hypothesis make)
+# --desktop: also what scripts/screenshots.sh needs (a virtual X screen for the QGIS desktop)
+[ "${1:-}" = "--desktop" ] && PACKAGES+=(xvfb xauth python3-pil)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

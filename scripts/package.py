@@ -7,7 +7,7 @@ import zipfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 INCLUDE = ("__init__.py", "metadata.txt", "LICENSE", "README.md", "plugin", "algorithms", "layers", "engine",
            "resources")
-SKIP_PARTS = {"__pycache__", ".pytest_cache", ".hypothesis"}
+SKIP_PARTS = {"__pycache__", ".pytest_cache", ".hypothesis", "screenshots"}   # screenshots: for the README
 
 
 def files():
