@@ -92,7 +92,7 @@ def readable_to(spacing):
 
 def run_label(name):
     """What tells the layers of this run apart in the legend: ``name`` (the block's) and the time."""
-    return f"{name} {time.strftime('%H:%M')}".strip()
+    return f"{name} {time.strftime('%H:%M:%S')}".strip()
 
 
 def _number(v):
