@@ -17,7 +17,9 @@ from .block_adjustment import GEODETIC_FIELDS
 from ..layers.crs import crs_text
 from ..layers.compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
 
-FRAMES = ["geodetic", "local"]
+FRAMES = ["geodetic", "local", "automatic"]
+FRAME_OPTIONS = ["geodetic (a CRS, rigorously in the Earth-centred frame)", "local (engineering coordinates)",
+                 "automatic: local when the points have no CRS, else geodetic"]
 POINT_FIELDS = [("point_id", "Point id field"), ("X", "X field"), ("Y", "Y field"), ("Z", "Z field"),
                 ("fix", "Fixed coordinates field (x, y, z)"), ("adjust", "Adjusted coordinates field"),
                 ("sigma_xy", "Sigma XY (m) field"), ("sigma_z", "Sigma Z (m) field"),
@@ -79,7 +81,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterFeatureSource(
             "COVARIANCE", self.tr("Covariances of correlated observations"), [SOURCE_VECTOR], optional=True))
         self.addParameter(QgsProcessingParameterEnum("FRAME", self.tr("Computation frame"),
-                                                     options=FRAMES, defaultValue=0))
+                                                     options=FRAME_OPTIONS, defaultValue=2))
         self.addParameter(QgsProcessingParameterCrs(
             "CRS", self.tr("CRS of the coordinates (empty: that of the points layer)"), optional=True))
         self.add_precision_parameters()
@@ -101,6 +103,9 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
     def process(self, parameters, context, feedback):
         frame = FRAMES[self.parameterAsEnum(parameters, "FRAME", context)]
         crs = self.crs_parameter(parameters, context, "CRS", "POINTS")
+        if frame == "automatic":      # what Gama users expect of coordinates without a CRS
+            frame = "geodetic" if crs.isValid() else "local"
+            feedback.pushInfo(self.tr("Computation frame: {}").format(frame))
         if frame == "geodetic" and not crs.isValid():
             raise QgsProcessingException(self.tr(
                 "The geodetic frame needs the CRS of the coordinates: set CRS, give the points layer "

@@ -29,8 +29,9 @@ def test_import_then_adjust_reproduces_gama(run, tmp_path, name):
                                         "OUTPUT_POINTS": str(tmp_path / "points.csv"),
                                         "OUTPUT_GEODETIC": str(tmp_path / "geodetic.csv")})
     assert imp["UNSUPPORTED"] == ""
+    # FRAME not given: automatic, the local frame for points without a CRS (as gama-local)
     out = run("seqadjust:networkadjustment", {
-        "POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"], "FRAME": 1,
+        "POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"],
         "OUTPUT_POINTS": str(tmp_path / "adj.gpkg"), "OUTPUT_ELLIPSES": str(tmp_path / "ell.gpkg"),
         "OUTPUT_ORIENTATIONS": str(tmp_path / "or.csv"), "OUTPUT_RESIDUALS": str(tmp_path / "res.csv"),
         "OUTPUT_REPORT": str(tmp_path / "report.html")})
