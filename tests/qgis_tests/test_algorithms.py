@@ -35,6 +35,22 @@ def adjust(run, sim, folder, **params):
     return run("seqadjust:blockadjustment", p)
 
 
+def run_and_load(sim, outputs, feedback=None):
+    """blockadjustment on the simulated block with ``outputs``, loaded into a cleared project as
+    the Processing dialog loads them: (results, project)."""
+    import processing
+    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+    project = QgsProject.instance()
+    project.clear()
+    ctx = QgsProcessingContext()
+    ctx.setProject(project)
+    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
+              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"], **outputs}
+    out = processing.runAndLoadResults("seqadjust:blockadjustment", params,
+                                       feedback=feedback or QgsProcessingFeedback(), context=ctx)
+    return out, project
+
+
 @pytest.fixture(scope="module")
 def block(qgis_app, tmp_path_factory):
     import processing
@@ -244,19 +260,10 @@ def test_dbat_sxb_block_through_the_algorithm(run, tmp_path):
 
 
 def test_outputs_loaded_in_a_project_get_the_styles(qgis_app, block, tmp_path):
-    import processing
-    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
     sim, _ = block
-    project = QgsProject.instance()
-    project.clear()
-    ctx = QgsProcessingContext()
-    ctx.setProject(project)
-    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
-              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"]}
-    params.update({k: str(tmp_path / v) for k, v in ADJ_OUT.items()})
-    params["OUTPUT_RESIDUALS"] = str(tmp_path / "residuals.gpkg")       # lines (a CSV drops them)
-    processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(),
-                                 context=ctx)
+    outputs = {k: str(tmp_path / v) for k, v in ADJ_OUT.items()}
+    outputs["OUTPUT_RESIDUALS"] = str(tmp_path / "residuals.gpkg")       # lines (a CSV drops them)
+    _, project = run_and_load(sim, outputs)
     layers = {lyr.source().split("|")[0]: lyr for lyr in project.mapLayers().values()}
     # the points by kind where the ellipses show, by horizontal precision zoomed out beyond
     pts = layers[str(tmp_path / "points.gpkg")]
@@ -280,8 +287,7 @@ def test_layers_of_one_geopackage_given_as_ogr_uris_load_once_each_without_a_war
     """The Processing dialog's "Save to GeoPackage" gives ogr:dbname=... table=... destinations:
     after the run each layer is loaded once from the GeoPackage, and Processing reports no layer
     as "not correctly generated" (the given URI is not a layer it can load)."""
-    import processing
-    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
+    from qgis.core import QgsProcessingFeedback
 
     class Errors(QgsProcessingFeedback):
         def __init__(self):
@@ -291,18 +297,12 @@ def test_layers_of_one_geopackage_given_as_ogr_uris_load_once_each_without_a_war
         def reportError(self, error, fatalError=False):
             self.errors.append(error)
     sim, _ = block
-    project = QgsProject.instance()
-    project.clear()
-    ctx = QgsProcessingContext()
-    ctx.setProject(project)
     g = str(tmp_path / "adj.gpkg")
     tables = {"OUTPUT_POINTS": "points", "OUTPUT_ELLIPSES": "ellipses", "OUTPUT_PHOTOS": "photos",
               "OUTPUT_RESIDUALS": "residuals"}
-    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
-              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"]}
-    params.update({k: f"ogr:dbname='{g}' table=\"{t}\" (geom)" for k, t in tables.items()})
     feedback = Errors()
-    processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=feedback, context=ctx)
+    _, project = run_and_load(sim, {k: f"ogr:dbname='{g}' table=\"{t}\" (geom)" for k, t in tables.items()},
+                              feedback)
     sources = sorted(lyr.source() for lyr in project.mapLayers().values())
     assert sources == sorted(f"{g}|layername={t}" for t in tables.values())
     assert all(lyr.featureCount() > 0 for lyr in project.mapLayers().values())
@@ -315,19 +315,10 @@ def test_automatic_enlargement_follows_the_point_spacing_and_the_layer_names_say
     median distance between neighbouring points (computed here from the points layer, by brute
     force) and, rounded down to 1, 2 or 5 x 10^n, more than a fifth of it; the loaded layers'
     names say the confidence and the enlargements used, and the run (the photos layer's name)."""
-    import processing
-    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject
     sim, _ = block
-    project = QgsProject.instance()
-    project.clear()
-    ctx = QgsProcessingContext()
-    ctx.setProject(project)
-    params = {"CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"],
-              "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"], "CONTROL": sim["OUTPUT_CONTROL"],
-              "OUTPUT_POINTS": str(tmp_path / "points.gpkg"), "OUTPUT_ELLIPSES": str(tmp_path / "ellipses.gpkg"),
-              "OUTPUT_RESIDUALS": str(tmp_path / "residuals.gpkg")}
-    out = processing.runAndLoadResults("seqadjust:blockadjustment", params, feedback=QgsProcessingFeedback(),
-                                       context=ctx)
+    out, project = run_and_load(sim, {"OUTPUT_POINTS": str(tmp_path / "points.gpkg"),
+                                      "OUTPUT_ELLIPSES": str(tmp_path / "ellipses.gpkg"),
+                                      "OUTPUT_RESIDUALS": str(tmp_path / "residuals.gpkg")})
     scale = out["ELLIPSE_SCALE_USED"]
     rows, _ = layer_rows(out["OUTPUT_POINTS"])
     xy = np.array([[r["X"], r["Y"]] for r in rows])
@@ -801,19 +792,11 @@ def test_precision_map_is_a_georeferenced_raster_of_the_points_sigmas(qgis_app, 
     """OUTPUT_PRECISION_MAP: a two-band GeoTIFF in the block's CRS whose cell at each adjusted
     point holds about that point's horizontal and vertical standard deviation (the median ratio
     within 10 %), no data away from the points, loaded with a colour ramp and a name that says it."""
-    import processing
     from osgeo import gdal
-    from qgis.core import QgsProcessingContext, QgsProcessingFeedback, QgsProject, QgsRasterLayer
+    from qgis.core import QgsRasterLayer
     sim, _ = block
-    project = QgsProject.instance()
-    project.clear()
-    ctx = QgsProcessingContext()
-    ctx.setProject(project)
     tif = tmp_path / "precision.tif"
-    out = processing.runAndLoadResults("seqadjust:blockadjustment", {
-        "CAMERAS": sim["OUTPUT_CAMERAS"], "PHOTOS": sim["OUTPUT_PHOTOS"], "MEASUREMENTS": sim["OUTPUT_MEASUREMENTS"],
-        "CONTROL": sim["OUTPUT_CONTROL"], "OUTPUT_POINTS": str(tmp_path / "points.gpkg"),
-        "OUTPUT_PRECISION_MAP": str(tif)}, feedback=QgsProcessingFeedback(), context=ctx)
+    out, project = run_and_load(sim, {"OUTPUT_POINTS": str(tmp_path / "points.gpkg"), "OUTPUT_PRECISION_MAP": str(tif)})
     assert out["OUTPUT_PRECISION_MAP"] == str(tif)
     ds = gdal.Open(str(tif))
     assert ds.RasterCount == 2 and "32632" in ds.GetProjection()
