@@ -26,6 +26,7 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
     checked against the inputs and each other before anything is read, and nothing is moved into
     place until the whole run has succeeded."""
     outputs = None
+    HELP_SECTION = ""     # the heading of the algorithm's section of the README
 
     def processAlgorithm(self, parameters, context, feedback):  # noqa: N802
         plan = OutputPlan(self, parameters, context, feedback)
@@ -69,8 +70,6 @@ class SeqAdjustAlgorithm(QgsProcessingAlgorithm):
         line of a help string a paragraph of its own, so the HTML's own <p>, <h3> and <ul> alone
         must make them."""
         return " ".join(line.strip() for line in self.tr(text).splitlines() if line.strip())
-
-    HELP_SECTION = ""     # the heading of the algorithm's section of the README
 
     def helpUrl(self):  # noqa: N802
         """The README's section of the algorithm as an HTML page (layers.help_pages)."""

@@ -5,7 +5,7 @@ layers in place."""
 import os
 
 import numpy as np
-from qgis.core import QgsApplication, QgsExpression, QgsMessageLog, QgsProject, QgsTask, QgsVectorLayer
+from qgis.core import Qgis, QgsApplication, QgsExpression, QgsMessageLog, QgsProject, QgsTask, QgsVectorLayer
 from qgis.gui import QgsDockWidget
 from qgis.PyQt.QtCore import (QAbstractTableModel, QItemSelection, QItemSelectionModel, QModelIndex, Qt, QTimer,
                               pyqtSignal)
@@ -164,6 +164,7 @@ class ObservationsDock(QgsDockWidget):
         self._pending_state = None
         self.last_snooping = None
         self.report_path = ""        # the report of the run whose layers the panel follows
+        self._offered_for = None     # the session whose unsaved edits the message bar offered to save
         self.setObjectName("SeqAdjustObservations")
         self.setWindowTitle(self.tr("SeqAdjust observations"))
         body = QWidget(self)
@@ -472,6 +473,7 @@ class ObservationsDock(QgsDockWidget):
             text += self.tr(" (no output layers of this state in the project)")
         if self.session.unsaved:
             text += self.tr("; edits not saved in the state file (Save state...)")
+            self._offer_saving()
         self.setWindowTitle(self.tr("SeqAdjust observations") + (" *" if self.session.unsaved else ""))
         self.status.setText(text + ("\n" + "\n".join(problems) if problems else ""))
         self.updated.emit(report)
@@ -524,6 +526,20 @@ class ObservationsDock(QgsDockWidget):
         if path:
             self.load_state(path)
 
+    def _offer_saving(self):
+        """Once after the state was read or saved: a message above the map with a button that
+        saves the edits."""
+        if self.iface is None or self._offered_for is self.session:
+            return
+        self._offered_for = self.session
+        bar = self.iface.messageBar()
+        item = bar.createMessage(self.tr("SeqAdjust"), self.tr("{}: the edits are not in the state file yet").format(
+            os.path.basename(self.session.path)))
+        button = QPushButton(self.tr("Save state..."), item)
+        button.clicked.connect(self._save_state)
+        item.layout().addWidget(button)
+        bar.pushWidget(item, Qgis.Info if hasattr(Qgis, "Info") else Qgis.MessageLevel.Info)
+
     def _save_state(self):
         if self.session is None:
             return
@@ -539,6 +555,7 @@ class ObservationsDock(QgsDockWidget):
             self._fail(self.tr("The state could not be saved: {}").format(exc))
             return
         self.setWindowTitle(self.tr("SeqAdjust observations"))
+        self._offered_for = None
         text = self.status.text().replace(self.tr("; edits not saved in the state file (Save state...)"), "")
         self.status.setText(text + self.tr("; state saved to {}").format(os.path.basename(path)))
 

@@ -228,6 +228,18 @@ def test_edits_mark_the_session_unsaved_renew_the_report_and_save_the_state(load
     assert after != before and "after edits in the Observations panel" in after
     assert f"{sigma0:.4g}" in after and "Edits not yet saved in it" in after
     assert dock.windowTitle().endswith("*") and "edits not saved" in dock.status.text()
+    # in the desktop a message above the map offers to save them, once
+    from unittest.mock import MagicMock
+    from qgis.gui import QgsMessageBar
+    from qgis.PyQt.QtWidgets import QPushButton
+    bar = QgsMessageBar()
+    dock.iface = MagicMock()
+    dock.iface.messageBar.return_value = bar
+    dock._offer_saving()
+    dock._offer_saving()
+    buttons = [b.text() for b in bar.findChildren(QPushButton)]
+    assert buttons.count("Save state...") == 1
+    dock.iface = None
     saved = tmp_path / "edited.seqstate"
     dock.save_state(str(saved))
     assert not dock.windowTitle().endswith("*") and "edits not saved" not in dock.status.text()
