@@ -21,7 +21,7 @@ from ..layers.block_layers import (CAMERA_SPEC, CROSS_SPEC, RELATIVE_SPEC, SPECS
 from ..layers.compat import SOURCE_LINE, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR
 from ..layers.geometry import GeometryArray
 from ..layers.precision_styles import class_breaks, photos_renderer, points_renderer
-from .base import explained, warn
+from .base import engine_errors, explained, warn
 
 
 def add_block_outputs(alg):
@@ -59,6 +59,11 @@ def add_block_outputs(alg):
         createByDefault=False), alg.tr("GeoTIFF in the output CRS: band 1 the horizontal, band 2 the vertical "
                                        "standard deviation (m), interpolated between the points; for the whole "
                                        "block at once, where single ellipses are too small to read")))
+    alg.addParameter(explained(QgsProcessingParameterString(
+        "RELATIVE_PAIRS", alg.tr("Relative precision of these point pairs (a, b; c, d)"), optional=True),
+        alg.tr("Pairs of point ids, the two ids of a pair separated by a comma, pairs by semicolons or "
+               "lines: their relative ellipse and the standard deviations of distance and azimuth in "
+               "the relative ellipses output")))
     alg.addParameter(explained(QgsProcessingParameterString(
         "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids)"), optional=True),
         alg.tr("Point and photo ids, comma separated")))
@@ -288,19 +293,35 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     midpoint, with the standard deviation of their distance: pairs connected by geodetic
     observations, and every other point with its nearest neighbour among the points of its
     photos (at most engine.marginals.relative.MAX_PHOTO_PAIRS, the shortest)."""
-    from ..engine.marginals.relative import neighbour_pairs, photo_pair_covariances, relative_covariances
+    from ..engine.marginals.relative import (chosen_pair_covariances, neighbour_pairs, photo_pair_covariances,
+                                             relative_covariances)
     from ..engine.files.output import precision_rows
+    from ..engine.problem.keys import parse_pairs
+    from qgis.core import QgsProcessingException
+    chosen = engine_errors(lambda: parse_pairs(alg.parameterAsString(parameters, "RELATIVE_PAIRS", context)))
     if not alg.outputs.wanted("OUTPUT_RELATIVE_ELLIPSES"):
+        if chosen:
+            warn(feedback, alg.tr("The relative precision of the chosen pairs needs the relative error "
+                                  "ellipses output (OUTPUT_RELATIVE_ELLIPSES)"))
         return {}
+    index = {str(p): i for i, p in enumerate(problem.points.ids)}
+    missing = [p for pair in chosen for p in pair if p not in index]
+    if missing:
+        raise QgsProcessingException(alg.tr("RELATIVE_PAIRS: no point {}").format(", ".join(missing[:10])))
+    c_pairs = np.array([[index[a], index[b]] for a, b in chosen], dtype=np.int64).reshape(-1, 2)
+    if result.absent is not None and len(c_pairs) and result.absent[c_pairs].any():
+        raise QgsProcessingException(alg.tr("RELATIVE_PAIRS: points that take no part in the adjustment"))
+    c_cov = engine_errors(lambda: chosen_pair_covariances(problem, result, c_pairs, solve or result.factor.solve))
     g_pairs, g_cov = relative_covariances(problem, result)
     p_pairs, found = neighbour_pairs(problem, result)
     if found > len(p_pairs):
         feedback.pushInfo(alg.tr("{} neighbour pairs sharing photos; the {} shortest are given").format(
             found, len(p_pairs)))
     p_cov = photo_pair_covariances(problem, result, p_pairs, solve or result.factor.solve)
-    pairs = np.r_[g_pairs, p_pairs].astype(np.int64)
-    cov = np.r_[g_cov, p_cov]
-    relation = np.r_[np.full(len(g_pairs), "geodetic"), np.full(len(p_pairs), "photos")].astype(object)
+    pairs = np.r_[c_pairs, g_pairs, p_pairs].astype(np.int64)
+    cov = np.r_[c_cov, g_cov, p_cov]
+    relation = np.r_[np.full(len(c_pairs), "chosen"), np.full(len(g_pairs), "geodetic"),
+                     np.full(len(p_pairs), "photos")].astype(object)
     pts = result.state.points
     mid = 0.5 * (pts[pairs[:, 0]] + pts[pairs[:, 1]])
     rows = precision_rows(problem.frame, [f"{problem.points.ids[a]}-{problem.points.ids[b]}" for a, b in pairs],
@@ -311,11 +332,16 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     level = problem.frame.level_rotations(pts[pairs[:, 0]])
     ul = np.einsum("kij,kj->ki", level, u)
     s_dist = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", ul, cov, ul), 0.0))
+    # azimuth t = atan2(dE, dN) of the difference in the level axes: dt = (dN dE' - dE dN') / h^2
+    dl = np.einsum("kij,kj->ki", level, d)
+    h2 = np.maximum(dl[:, 0] ** 2 + dl[:, 1] ** 2, 1e-300)
+    grad = np.stack([dl[:, 1] / h2, -dl[:, 0] / h2, np.zeros(len(dl))], axis=-1)
+    s_az = np.degrees(np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", grad, cov, grad), 0.0))) * 3600.0
     rings = ellipse_rings(rows, confidence, scale)
     n = len(pairs)
     dest = alg.outputs.write_layer("OUTPUT_RELATIVE_ELLIPSES", RELATIVE_SPEC, [
         problem.points.ids[pairs[:, 0]], problem.points.ids[pairs[:, 1]], relation, dist, *rows.ellipse.T, s_dist,
-        np.full(n, confidence), np.full(n, scale)], GeometryArray("polygon", rings), crs, feedback,
+        s_az, np.full(n, confidence), np.full(n, scale)], GeometryArray("polygon", rings), crs, feedback,
         "relative ellipses")
     feedback.pushInfo(alg.tr("{} relative error ellipses").format(n))
     return {"OUTPUT_RELATIVE_ELLIPSES": dest}

@@ -28,8 +28,8 @@ RESIDUAL_SPEC = [("key", "str"), ("type", "str"), ("photo_id", "str"), ("point_i
                  ("test_2d", "float"), ("external", "float"), ("flag", "str"), ("reason", "str")]
 STAT_FIELDS = ("redundancy", "w", "tau", "mdb", "test_2d", "external", "flag", "reason")
 RELATIVE_SPEC = [("point_a", "str"), ("point_b", "str"), ("relation", "str"), ("distance", "float"), ("a", "float"),
-                 ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("confidence", "float"),
-                 ("scale", "float")]
+                 ("b", "float"), ("azimuth", "float"), ("s_distance", "float"), ("s_azimuth", "float"),
+                 ("confidence", "float"), ("scale", "float")]
 CROSS_SPEC = [("point_id", "str"), ("kind", "str"), ("dE", "float"), ("dN", "float"), ("dU", "float"),
               ("sE", "float"), ("sN", "float"), ("sU", "float"), ("max_ratio", "float"), ("status", "str")]
 CAMERA_SPEC = [("camera_id", "str"), ("parameter", "str"), ("unit", "str"), ("value", "float"),

@@ -22,6 +22,17 @@ def relative_covariances(problem, result):
     cl = st.clusters
     c = cl.of_point[pairs[:, 0]]
     pairs = pairs[(c >= 0) & (c == cl.of_point[pairs[:, 1]])]
+    return pairs, cluster_pair_covariances(problem, result, pairs)
+
+
+def cluster_pair_covariances(problem, result, pairs):
+    """Relative covariances (P, 3, 3), scaled by the variance factor, of point pairs (P, 2) of
+    one geodetic network each (both points in the same cluster), from the network's full
+    cofactor block."""
+    st = result.structure
+    cl = st.clusters
+    if not len(pairs):
+        return np.zeros((0, 3, 3))
     z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
     qcs = cluster_cofactors(st, z, result.inverses[1], result.normals.WC)
     m = len(problem.points.ids)
@@ -43,7 +54,34 @@ def relative_covariances(problem, result):
         qbb = q[r, lb[sel][:, :, None], lb[sel][:, None, :]]
         qab = q[r, la[sel][:, :, None], lb[sel][:, None, :]]
         out[sel] = qaa + qbb - qab - np.swapaxes(qab, 1, 2)
-    return pairs, (result.variance_factor or 1.0) * out
+    return (result.variance_factor or 1.0) * out
+
+
+def chosen_pair_covariances(problem, result, pairs, solve):
+    """Relative covariances (P, 3, 3), scaled by the variance factor, of any point pairs (P, 2)
+    (indices): pairs of points outside geodetic networks by :func:`photo_pair_covariances` (exact
+    for any two such points, whether they share photos or not), pairs inside one network by
+    :func:`cluster_pair_covariances`. A pair across networks, or between a network point and
+    another point, is an InputError of RELATIVE_PAIRS (not computed yet)."""
+    from ..errors import InputError
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    cl = result.structure.clusters
+    of = cl.of_point if cl is not None else np.full(len(problem.points.ids), -1)
+    a, b = of[pairs[:, 0]], of[pairs[:, 1]]
+    single, same = (a < 0) & (b < 0), (a >= 0) & (a == b)
+    bad = np.flatnonzero(~(single | same))
+    if len(bad):
+        ids = problem.points.ids
+        p, q = pairs[bad[0]]
+        raise InputError("RELATIVE_PAIRS", f"pair {ids[p]}, {ids[q]}: its points are in different geodetic "
+                                           "networks, or one in a network: their relative precision is not "
+                                           "computed yet")
+    out = np.zeros((len(pairs), 3, 3))
+    if single.any():
+        out[single] = photo_pair_covariances(problem, result, pairs[single], solve)
+    if same.any():
+        out[same] = cluster_pair_covariances(problem, result, pairs[same])
+    return out
 
 
 MAX_PHOTO_PAIRS = 20000     # neighbour pairs of points sharing photos computed at most

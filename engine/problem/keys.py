@@ -126,6 +126,20 @@ def parse_keys(text):
     return [k.strip() for k in re.split(r"[,;\n\r]+", str(text)) if k.strip()]
 
 
+def parse_pairs(text, name="RELATIVE_PAIRS"):
+    """Pairs of ids from a parameter string: pairs separated by semicolons or line breaks, the two
+    ids of a pair by a comma ("51, 52; 53, 57"). A pair without exactly two ids is an InputError."""
+    pairs = []
+    for chunk in re.split(r"[;\n\r]+", "" if text is None else str(text)):
+        if not chunk.strip():
+            continue
+        ids = [k.strip() for k in chunk.split(",")]
+        if len(ids) != 2 or not all(ids):
+            raise InputError(name, f"{chunk.strip()!r}: a pair is two point ids separated by a comma")
+        pairs.append(tuple(ids))
+    return pairs
+
+
 def key_index(problem):
     """{key: (kind, index)} of every observation (kind 'rays', 'control', 'geodetic', 'gnss' or
     'imu'). Two observations with one key (a repeated measurement or control row) are an

@@ -816,3 +816,53 @@ def test_precision_map_is_a_georeferenced_raster_of_the_points_sigmas(qgis_app, 
     layer = next(lyr for lyr in project.mapLayers().values() if isinstance(lyr, QgsRasterLayer))
     assert layer.renderer().type() == "singlebandpseudocolor" and layer.name().startswith("Precision map")
     project.clear()
+
+
+def test_chosen_pairs_get_relative_precision_equal_to_the_covariance_export(run, block, tmp_path):
+    """RELATIVE_PAIRS: two points far apart (no photo in common) get a relative ellipse whose
+    horizontal size, distance and azimuth standard deviations equal those from the exported full
+    covariance of the two points (the export in level axes, the distance and azimuth in the level
+    frame of the first point: within the 1e-4 rad between the points' axes); a malformed pair is
+    refused naming the parameter."""
+    import csv
+    sim, base = block
+    pts = layer_rows(base["OUTPUT_POINTS"])[0]
+    ties = [p for p in pts if p["kind"] == "tie"]
+    a = min(ties, key=lambda p: p["X"] + p["Y"])["point_id"]
+    b = max(ties, key=lambda p: p["X"] + p["Y"])["point_id"]
+    res = adjust(run, sim, tmp_path / "a", RELATIVE_PAIRS=f"{a}, {b}", OUTPUT_RELATIVE_ELLIPSES=str(tmp_path / "rel.gpkg"),
+                 COVARIANCE_OF=f"{a},{b}", OUTPUT_COVARIANCE=str(tmp_path / "c.csv"))
+    chosen = [r for r in layer_rows(res["OUTPUT_RELATIVE_ELLIPSES"])[0] if r["relation"] == "chosen"]
+    assert len(chosen) == 1 and (chosen[0]["point_a"], chosen[0]["point_b"]) == (a, b)
+    r = chosen[0]
+    with open(res["OUTPUT_COVARIANCE"], newline="", encoding="utf-8") as fh:
+        cov = {(row["row"], row["column"]): float(row["covariance"]) for row in csv.DictReader(fh)}
+    q = np.zeros((3, 3))
+    for i, ci in enumerate("ENU"):
+        for j, cj in enumerate("ENU"):
+            q[i, j] = (cov[(f"{a}:{ci}", f"{a}:{cj}")] + cov[(f"{b}:{ci}", f"{b}:{cj}")]
+                       - cov[(f"{a}:{ci}", f"{b}:{cj}")] - cov[(f"{b}:{ci}", f"{a}:{cj}")])
+    assert abs(np.sqrt(q[0, 0] + q[1, 1]) / np.hypot(r["a"], r["b"]) - 1) < 1e-6
+    # the difference in the east-north-up axes at the first point, through the Earth-centred
+    # frame (pyproj; the block's heights are ellipsoidal)
+    from pyproj import Transformer
+    by_id = {p["point_id"]: p for p in pts}
+    to_geo = Transformer.from_crs("EPSG:32632", "EPSG:4979", always_xy=True)
+    to_ecef = Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
+    lon, lat, h = to_geo.transform([by_id[p]["X"] for p in (a, b)], [by_id[p]["Y"] for p in (a, b)],
+                                   [by_id[p]["Z"] for p in (a, b)])
+    xyz = np.array(to_ecef.transform(lon, lat, h)).T
+    lo, la = np.radians(lon[0]), np.radians(lat[0])
+    enu = np.array([[-np.sin(lo), np.cos(lo), 0.0],
+                    [-np.sin(la) * np.cos(lo), -np.sin(la) * np.sin(lo), np.cos(la)],
+                    [np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)]])
+    dl = enu @ (xyz[1] - xyz[0])
+    u = dl / np.linalg.norm(dl)
+    h2 = dl[0] ** 2 + dl[1] ** 2
+    g = np.array([dl[1] / h2, -dl[0] / h2, 0.0])
+    # the export's point covariances are each in its own point's axes, 1e-4 rad apart here
+    assert abs(np.sqrt(u @ q @ u) / r["s_distance"] - 1) < 1e-3
+    assert abs(np.degrees(np.sqrt(g @ q @ g)) * 3600 / r["s_azimuth"] - 1) < 1e-3
+    from qgis.core import QgsProcessingException
+    with pytest.raises(QgsProcessingException, match="RELATIVE_PAIRS"):
+        adjust(run, sim, tmp_path / "bad", RELATIVE_PAIRS=f"{a}", OUTPUT_RELATIVE_ELLIPSES=str(tmp_path / "r2.gpkg"))
