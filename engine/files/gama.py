@@ -198,14 +198,24 @@ def read_gama(path):
                             set_counter[0] += 1
                             set_id = f"{station or 'set'}#{set_counter[0]}"
                             hi0 = _float(item.get("from_dh", 0) or 0)
+                            cov_el = next((o for o in item if local_name(o.tag) == "cov-mat"), None)
+                            first, units = n_obs[0], []
                             for o in item:
                                 with lines.at(o):
                                     ot = local_name(o.tag)
+                                    if ot == "cov-mat":
+                                        continue
                                     if ot not in SUPPORTED_OBS:
                                         unsupported.append(f"<{ot}> in <obs from={station}>")
                                         continue
+                                    before = n_obs[0]
                                     _observation(add, ot, o, station, set_id, hi0, defaults, sigma_apr,
-                                                 sense, unsupported)
+                                                 sense, unsupported, unit_stdev=cov_el is not None)
+                                    if n_obs[0] > before:
+                                        units.append(obs["sigma"][-1])
+                            if cov_el is not None:
+                                _set_covariance(cov_el, first, units, covariances, unsupported, lines,
+                                                station)
                         elif t == "height-differences":
                             for o in item:
                                 with lines.at(o):
@@ -325,8 +335,24 @@ def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, 
     covariances.append((np.array([i for i, _ in ids]), cov * np.outer(signs, signs)))
 
 
-def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, unsupported):
-    """One Gama observation element in our kinds and units (radians, metres)."""
+def _set_covariance(cov_el, first, units, covariances, unsupported, lines, station):
+    """The <cov-mat> of an <obs> set: variances and covariances of its observations in their
+    stdev units (cc or arc seconds, mm) squared, as a covariance in radians and metres: C_ij u_i
+    u_j with u the unit of each observation's standard deviation (``units``: what a stdev of 1
+    gives). Gama: the set's matrix replaces the observations' own standard deviations."""
+    with lines.at(cov_el):
+        cov = _cov_values(cov_el)
+    if cov.shape[0] != len(units):
+        unsupported.append(f"<cov-mat> of <obs from={station}> of dimension {cov.shape[0]} for {len(units)} "
+                           "observations")
+        return
+    u = np.asarray(units, dtype=float)
+    covariances.append((first + np.arange(len(u)), cov * np.outer(u, u)))
+
+
+def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, unsupported, unit_stdev=False):
+    """One Gama observation element in our kinds and units (radians, metres). ``unit_stdev``: a
+    set with a covariance matrix: the sigma given is that of a stdev of 1 (the matrix's unit)."""
     station = (o.get("from") or station or "").strip()
     target = (o.get("to") or o.get("fs") or "").strip()
     if not station or not target:
@@ -334,7 +360,7 @@ def _observation(add, tag, o, station, set_id, hi0, defaults, sigma_apr, sense, 
         return
     hi = _float(o.get("from_dh", hi0) or 0.0)
     ht = _float(o.get("to_dh", 0.0) or 0.0)
-    stdev = o.get("stdev")
+    stdev = "1" if unit_stdev else o.get("stdev")
     val = o.get("val")
     if val is None:
         raise ValueError("attribute 'val' is missing")

@@ -25,7 +25,9 @@ def gama_tables(net):
                 if cov[a, b] != 0.0:
                     cov_rows["obs_id_a"].append(str(o["obs_id"][idx[a]]))
                     cov_rows["obs_id_b"].append(str(o["obs_id"][idx[b]]))
-                    cov_rows["value"].append(float(cov[a, b]))
+                    # in the product of the two observations' units (gon for angles, m)
+                    unit = (GON if angular[idx[a]] else 1.0) * (GON if angular[idx[b]] else 1.0)
+                    cov_rows["value"].append(float(cov[a, b]) * unit)
     geodetic = {
         "obs_id": o["obs_id"].astype(str), "kind": o["kind"].astype(str),
         "station": o["station"].astype(str), "target": o["target"].astype(str),

@@ -29,6 +29,7 @@ MUST_PASS = {
     "gama-local",
     "geodet-pc-123",
     "geodet-pc-218",
+    "jezerka-ang",
     "jezerka-dir",
     "krumm/1D/Baumann_Height_fix",
     "krumm/1D/Ghilani12_6_Height_fix",
