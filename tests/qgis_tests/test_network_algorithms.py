@@ -132,3 +132,24 @@ def test_qgis_process_import_and_adjust(qgis_profile, tmp_path):
     m, ref = _expected("gama-local")
     assert res["DOF"] == 37
     assert res["SIGMA0"] * 10.0 == pytest.approx(ref["aposteriori"], rel=1e-5)
+
+
+def test_correlated_angles_are_imported_and_adjusted_as_gama_does(run, tmp_path):
+    """jezerka-ang: angles whose sets carry a <cov-mat> (each angle the difference of two
+    directions) are imported with their covariances, and the adjustment reproduces Gama's
+    degrees of freedom, m0 and coordinates."""
+    imp = run("seqadjust:importgama", {"INPUT": os.path.join(GAMA, "jezerka-ang.gkf"),
+                                        "OUTPUT_POINTS": str(tmp_path / "p.csv"),
+                                        "OUTPUT_GEODETIC": str(tmp_path / "g.csv"),
+                                        "OUTPUT_COVARIANCE": str(tmp_path / "c.csv")})
+    assert imp["UNSUPPORTED"] == ""
+    out = run("seqadjust:networkadjustment", {"POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"],
+                                              "COVARIANCE": imp["OUTPUT_COVARIANCE"],
+                                              "OUTPUT_POINTS": str(tmp_path / "adj.gpkg")})
+    m, ref = _expected("jezerka-ang")
+    assert out["DOF"] == int(ref["degrees-of-freedom"])
+    assert out["SIGMA0"] * ref["apriori"] == pytest.approx(ref["aposteriori"], rel=1e-4)     # Gama: m0 in sigma-apr units
+    pts = {r["point_id"]: r for r in layer_rows(out["OUTPUT_POINTS"])[0]}
+    for pid, c in ref["order"]:
+        axis = m[:, "xy".index(c)]
+        assert abs(axis @ np.array([float(pts[pid]["X"]), float(pts[pid]["Y"])]) - ref["points"][pid][c]) < 1e-4
