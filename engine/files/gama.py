@@ -215,15 +215,25 @@ def read_gama(path):
                                         units.append(obs["sigma"][-1])
                             if cov_el is not None:
                                 _set_covariance(cov_el, first, units, covariances, unsupported, lines,
-                                                station)
+                                                f"<obs from={station}>")
                         elif t == "height-differences":
+                            cov_el = next((o for o in item if local_name(o.tag) == "cov-mat"), None)
+                            first, units = n_obs[0], []
                             for o in item:
                                 with lines.at(o):
+                                    if local_name(o.tag) == "cov-mat":
+                                        continue
                                     if local_name(o.tag) != "dh":
                                         unsupported.append(f"<{local_name(o.tag)}> in <height-differences>")
                                         continue
+                                    before = n_obs[0]
                                     _observation(add, "dh", o, _required(o, "from"), None, 0.0, defaults,
-                                                 sigma_apr, sense, unsupported)
+                                                 sigma_apr, sense, unsupported, unit_stdev=cov_el is not None)
+                                    if n_obs[0] > before:
+                                        units.append(obs["sigma"][-1])
+                            if cov_el is not None:
+                                _set_covariance(cov_el, first, units, covariances, unsupported, lines,
+                                                "<height-differences>")
                         elif t in ("vectors", "coordinates"):
                             _cluster_with_covariance(t, item, add, pts, order, m, covariances, n_obs,
                                                      unsupported, lines)
@@ -335,16 +345,15 @@ def _cluster_with_covariance(tag, item, add, pts, order, m, covariances, n_obs, 
     covariances.append((np.array([i for i, _ in ids]), cov * np.outer(signs, signs)))
 
 
-def _set_covariance(cov_el, first, units, covariances, unsupported, lines, station):
-    """The <cov-mat> of an <obs> set: variances and covariances of its observations in their
+def _set_covariance(cov_el, first, units, covariances, unsupported, lines, where):
+    """The <cov-mat> of an <obs> or <height-differences> set (``where``): variances and covariances of its observations in their
     stdev units (cc or arc seconds, mm) squared, as a covariance in radians and metres: C_ij u_i
     u_j with u the unit of each observation's standard deviation (``units``: what a stdev of 1
     gives). Gama: the set's matrix replaces the observations' own standard deviations."""
     with lines.at(cov_el):
         cov = _cov_values(cov_el)
     if cov.shape[0] != len(units):
-        unsupported.append(f"<cov-mat> of <obs from={station}> of dimension {cov.shape[0]} for {len(units)} "
-                           "observations")
+        unsupported.append(f"<cov-mat> of {where} of dimension {cov.shape[0]} for {len(units)} observations")
         return
     u = np.asarray(units, dtype=float)
     covariances.append((first + np.arange(len(u)), cov * np.outer(u, u)))

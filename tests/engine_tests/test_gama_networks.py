@@ -70,6 +70,7 @@ MUST_PASS = {
     "minimal",
     "seq-dsuloha-d",
     "stroner-levelling-a",
+    "stroner-levelling-b",
     "tetrahedron",
     "triangle-1",
     "triangle-2",
