@@ -508,10 +508,22 @@ def test_covariance_export_agrees_with_the_layers(run, block, tmp_path):
     assert all(abs(float(r["correlation"]) - 1) < 1e-9 for r in rows if r["row"] == r["column"])
 
 
+def _relative_from_export(path, a, b):
+    """Q_aa + Q_bb - Q_ab - Q_ba (E, N, U) of points ``a`` and ``b`` from an OUTPUT_COVARIANCE CSV."""
+    import csv
+    with open(path, newline="", encoding="utf-8") as fh:
+        cov = {(row["row"], row["column"]): float(row["covariance"]) for row in csv.DictReader(fh)}
+    q = np.zeros((3, 3))
+    for i, ci in enumerate("ENU"):
+        for j, cj in enumerate("ENU"):
+            q[i, j] = (cov[(f"{a}:{ci}", f"{a}:{cj}")] + cov[(f"{b}:{ci}", f"{b}:{cj}")]
+                       - cov[(f"{a}:{ci}", f"{b}:{cj}")] - cov[(f"{b}:{ci}", f"{a}:{cj}")])
+    return q
+
+
 def test_relative_ellipses_of_neighbours_agree_with_the_covariance_export(run, block, tmp_path):
     """Relative ellipses of neighbours sharing photos; for one pair the standard deviation of
     the distance equals that from the exported full covariance of the two points."""
-    import csv
     sim, base = block
     rel_path = str(tmp_path / "rel.gpkg")
     res = adjust(run, sim, tmp_path / "a", OUTPUT_RELATIVE_ELLIPSES=rel_path)
@@ -520,16 +532,10 @@ def test_relative_ellipses_of_neighbours_agree_with_the_covariance_export(run, b
     r = rel[len(rel) // 2]
     a, b = r["point_a"], r["point_b"]
     res2 = adjust(run, sim, tmp_path / "b", COVARIANCE_OF=f"{a},{b}", OUTPUT_COVARIANCE=str(tmp_path / "c.csv"))
-    with open(res2["OUTPUT_COVARIANCE"], newline="", encoding="utf-8") as fh:
-        cov = {(row["row"], row["column"]): float(row["covariance"]) for row in csv.DictReader(fh)}
+    q = _relative_from_export(res2["OUTPUT_COVARIANCE"], a, b)
     pts = {p["point_id"]: p for p in layer_rows(res["OUTPUT_POINTS"])[0]}
     d = np.array([pts[b]["X"] - pts[a]["X"], pts[b]["Y"] - pts[a]["Y"], pts[b]["Z"] - pts[a]["Z"]])
     u = d / np.linalg.norm(d)
-    q = np.zeros((3, 3))
-    for i, ci in enumerate("ENU"):
-        for j, cj in enumerate("ENU"):
-            q[i, j] = (cov[(f"{a}:{ci}", f"{a}:{cj}")] + cov[(f"{b}:{ci}", f"{b}:{cj}")]
-                       - cov[(f"{a}:{ci}", f"{b}:{cj}")] - cov[(f"{b}:{ci}", f"{a}:{cj}")])
     # the horizontal trace a^2 + b^2 does not depend on the axes (grid or level: they differ
     # by the meridian convergence, 1.8 degrees here)
     assert abs(np.sqrt(q[0, 0] + q[1, 1]) / np.hypot(r["a"], r["b"]) - 1) < 1e-6
@@ -824,7 +830,6 @@ def test_chosen_pairs_get_relative_precision_equal_to_the_covariance_export(run,
     covariance of the two points (the export in level axes, the distance and azimuth in the level
     frame of the first point: within the 1e-4 rad between the points' axes); a malformed pair is
     refused naming the parameter."""
-    import csv
     sim, base = block
     pts = layer_rows(base["OUTPUT_POINTS"])[0]
     ties = [p for p in pts if p["kind"] == "tie"]
@@ -835,13 +840,7 @@ def test_chosen_pairs_get_relative_precision_equal_to_the_covariance_export(run,
     chosen = [r for r in layer_rows(res["OUTPUT_RELATIVE_ELLIPSES"])[0] if r["relation"] == "chosen"]
     assert len(chosen) == 1 and (chosen[0]["point_a"], chosen[0]["point_b"]) == (a, b)
     r = chosen[0]
-    with open(res["OUTPUT_COVARIANCE"], newline="", encoding="utf-8") as fh:
-        cov = {(row["row"], row["column"]): float(row["covariance"]) for row in csv.DictReader(fh)}
-    q = np.zeros((3, 3))
-    for i, ci in enumerate("ENU"):
-        for j, cj in enumerate("ENU"):
-            q[i, j] = (cov[(f"{a}:{ci}", f"{a}:{cj}")] + cov[(f"{b}:{ci}", f"{b}:{cj}")]
-                       - cov[(f"{a}:{ci}", f"{b}:{cj}")] - cov[(f"{b}:{ci}", f"{a}:{cj}")])
+    q = _relative_from_export(res["OUTPUT_COVARIANCE"], a, b)
     assert abs(np.sqrt(q[0, 0] + q[1, 1]) / np.hypot(r["a"], r["b"]) - 1) < 1e-6
     # the difference in the east-north-up axes at the first point, through the Earth-centred
     # frame (pyproj; the block's heights are ellipsoidal)
