@@ -167,6 +167,26 @@ def read_gama(path):
         obs["instrument_height"].append(hi)
         obs["target_height"].append(ht)
 
+    def observation_set(item, supported, where, read):
+        """The observations of a set (<obs>, <height-differences>) through ``read(tag, element,
+        unit_stdev)``, and its <cov-mat> when it has one (_set_covariance)."""
+        cov_el = next((o for o in item if local_name(o.tag) == "cov-mat"), None)
+        first, units = n_obs[0], []
+        for o in item:
+            with lines.at(o):
+                ot = local_name(o.tag)
+                if ot == "cov-mat":
+                    continue
+                if ot not in supported:
+                    unsupported.append(f"<{ot}> in {where}")
+                    continue
+                before = n_obs[0]
+                read(ot, o, cov_el is not None)
+                if n_obs[0] > before:
+                    units.append(obs["sigma"][-1])
+        if cov_el is not None:
+            _set_covariance(cov_el, first, units, covariances, unsupported, lines, where)
+
     for el in network:
         with lines.at(el):
             tag = local_name(el.tag)
@@ -198,42 +218,14 @@ def read_gama(path):
                             set_counter[0] += 1
                             set_id = f"{station or 'set'}#{set_counter[0]}"
                             hi0 = _float(item.get("from_dh", 0) or 0)
-                            cov_el = next((o for o in item if local_name(o.tag) == "cov-mat"), None)
-                            first, units = n_obs[0], []
-                            for o in item:
-                                with lines.at(o):
-                                    ot = local_name(o.tag)
-                                    if ot == "cov-mat":
-                                        continue
-                                    if ot not in SUPPORTED_OBS:
-                                        unsupported.append(f"<{ot}> in <obs from={station}>")
-                                        continue
-                                    before = n_obs[0]
-                                    _observation(add, ot, o, station, set_id, hi0, defaults, sigma_apr,
-                                                 sense, unsupported, unit_stdev=cov_el is not None)
-                                    if n_obs[0] > before:
-                                        units.append(obs["sigma"][-1])
-                            if cov_el is not None:
-                                _set_covariance(cov_el, first, units, covariances, unsupported, lines,
-                                                f"<obs from={station}>")
+                            observation_set(item, SUPPORTED_OBS, f"<obs from={station}>",
+                                            lambda ot, o, u: _observation(add, ot, o, station, set_id, hi0, defaults,
+                                                                          sigma_apr, sense, unsupported, unit_stdev=u))
                         elif t == "height-differences":
-                            cov_el = next((o for o in item if local_name(o.tag) == "cov-mat"), None)
-                            first, units = n_obs[0], []
-                            for o in item:
-                                with lines.at(o):
-                                    if local_name(o.tag) == "cov-mat":
-                                        continue
-                                    if local_name(o.tag) != "dh":
-                                        unsupported.append(f"<{local_name(o.tag)}> in <height-differences>")
-                                        continue
-                                    before = n_obs[0]
-                                    _observation(add, "dh", o, _required(o, "from"), None, 0.0, defaults,
-                                                 sigma_apr, sense, unsupported, unit_stdev=cov_el is not None)
-                                    if n_obs[0] > before:
-                                        units.append(obs["sigma"][-1])
-                            if cov_el is not None:
-                                _set_covariance(cov_el, first, units, covariances, unsupported, lines,
-                                                "<height-differences>")
+                            observation_set(item, {"dh"}, "<height-differences>",
+                                            lambda ot, o, u: _observation(add, "dh", o, _required(o, "from"), None, 0.0,
+                                                                          defaults, sigma_apr, sense, unsupported,
+                                                                          unit_stdev=u))
                         elif t in ("vectors", "coordinates"):
                             _cluster_with_covariance(t, item, add, pts, order, m, covariances, n_obs,
                                                      unsupported, lines)
