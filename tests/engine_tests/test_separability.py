@@ -22,7 +22,11 @@ def test_correlations_of_a_points_tests_equal_the_dense_residual_cofactors():
     r = adjust(p, SolverOptions(variance_factor="a-priori"))
     st = observation_statistics(p, r, 0.001)
     A, w, _, N, _, keep = dense_system(p, r.linearization, r.fixed)
-    qvv = np.diag(np.where(w > 0, 1 / np.where(w > 0, w, 1), 0)) - A @ np.linalg.inv(N) @ A.T
+    # N^-1 through its Jacobi scaling (the photos' and points' unknowns differ by orders of
+    # magnitude): the reference's own rounding then stays far below the tolerance
+    d = 1.0 / np.sqrt(np.diag(N))
+    q = d[:, None] * np.linalg.inv(d[:, None] * N * d[None, :]) * d[None, :]
+    qvv = np.diag(np.where(w > 0, 1 / np.where(w > 0, w, 1), 0)) - A @ q @ A.T
     k = len(p.rays.photo)
     rows_of = {("image", a): [2 * a, 2 * a + 1] for a in range(k)}
     rows_of.update({("control", c): [2 * k + 3 * c + j for j in range(3)] for c in range(len(p.control.point))})
