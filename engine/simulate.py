@@ -45,6 +45,9 @@ class SimulationSpec:
     # geodetic observations between neighbouring points: how many of each kind
     geodetic: dict = None              # {"slope_distance": 20, "zenith": 20, ...}
     geodetic_points: float = 0.05      # fraction of the points that stations and targets come from
+    geodetic_line: bool = False        # the observations along one line through those points (a
+    #                                    traverse or levelling line: one network), not to neighbours;
+    #                                    each kind at most once per segment of the line
     # the lens: principal point (mm about the image centre) and distortion (engine.geometry.distortion)
     principal_point: tuple = (0.0, 0.0)
     distortion_model: str = "brown"
@@ -389,6 +392,21 @@ def _simulate_geodetic(spec, rng, frame, point_ids, truth, kinds, n_rays):
         raise ValueError("too many geodetic points for the simulation")
     np.fill_diagonal(d, np.inf)
     order = np.argsort(d, axis=1)
+    path = None
+    if spec.geodetic_line:
+        # a line from the westernmost point, always on to the nearest point not yet on it; each
+        # point's "nearest" is then the next on the line, its "second" the previous
+        path = [int(np.argmin(local[sub, 0]))]
+        free = np.ones(len(sub), dtype=bool)
+        free[path[0]] = False
+        for _ in range(len(sub) - 1):
+            path.append(int(np.argmin(np.where(free, d[path[-1]], np.inf))))
+            free[path[-1]] = False
+        path = np.array(path)
+        nxt, prv = np.empty(len(sub), dtype=int), np.empty(len(sub), dtype=int)
+        nxt[path[:-1]], prv[path[1:]] = path[1:], path[:-1]
+        nxt[path[-1]], prv[path[0]] = path[-2], path[1]
+        order = np.stack([nxt, prv], axis=1)
     n_obs = 0
     # a line (unordered pair) gets a slope or a horizontal distance, not both: a surveyor
     # records one of them (the instrument reduces one to the other with the zenith angle), and
@@ -405,7 +423,8 @@ def _simulate_geodetic(spec, rng, frame, point_ids, truth, kinds, n_rays):
             if other is not None:
                 free = candidates[~np.isin(line, other)]
                 candidates = free if len(free) else candidates
-        st = rng.choice(candidates, size=count, replace=True)
+        st = (rng.choice(candidates, size=count, replace=True) if path is None
+              else path[np.arange(min(count, len(sub) - 1))])      # at most one per segment
         if kind in ("slope_distance", "horizontal_distance"):
             distance_lines[kind] = np.unique(line[st])
         for i in st:

@@ -1,12 +1,15 @@
 """Geodetic observations inside the bundle block adjustment.
 
 Points connected by geodetic observations (and the orientation unknowns of their direction
-sets) form *clusters*. A cluster is eliminated exactly like a tie point, but as one dense block
-of u = 3 c + s unknowns (c points, s sets): the Schur complement is exact, so the solution is
-that of the full system, while the reduced camera system keeps its band (the photos seeing a
-cluster are neighbours). Clusters larger than MAX_CLUSTER_UNKNOWNS would make dense blocks and
-widen the band; they are refused with a clear message (numbering them apart in the reduced
-system is the way for big networks).
+sets) form *clusters* (networks). A network takes one of two routes, whichever is estimated
+to cost less (:func:`choose_routes`):
+
+* eliminated like a tie point, as one dense block of u = 3 c + s unknowns (c points, s sets):
+  exact, and the reduced camera system keeps its band as long as the photos seeing the network
+  are neighbours. A network seen by photos far apart in the ordering would fill S between them;
+* numbered apart, after the photos, as a border of the reduced system (the seed paper's
+  ordering; engine.reduced.network_border): S keeps its band, and the network's unknowns are
+  eliminated last, from the arrowhead [S E; E' V_C].
 """
 from dataclasses import dataclass
 
@@ -18,7 +21,9 @@ from ..errors import InputError
 from ..geometry.geodetic import (ANGLE, ANGULAR, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST,
                        VECTOR_KINDS, ZENITH, predict, wrap)
 
-MAX_CLUSTER_UNKNOWNS = 300
+# bytes of the border's dense blocks (network unknowns x (photos' and points' unknowns)) that a
+# block may take: a network larger than that is refused with the sizes named
+BORDER_BYTES = 6e9
 # observations that depend on the station's level frame (not slope distances or heights)
 FRAME_KINDS = (HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)
 
@@ -34,6 +39,11 @@ class Clusters:
     point_local: np.ndarray    # (m,) position of the point's first unknown in its cluster
     n_points: np.ndarray       # (n_clusters,) points of each cluster
     n_sets: np.ndarray         # (n_clusters,) direction sets of each cluster
+    border: np.ndarray = None  # (n_clusters,) True: numbered apart as the border (choose_routes)
+
+    def __post_init__(self):
+        if self.border is None:
+            self.border = np.zeros(len(self.size), dtype=bool)
 
 
 def find_clusters(n_points, obs, n_sets):
@@ -63,12 +73,6 @@ def find_clusters(n_points, obs, n_sets):
     n_pts = np.bincount(of_point[involved], minlength=n_clusters)
     n_st = np.bincount(set_cluster[set_cluster >= 0], minlength=n_clusters) if n_sets else np.zeros(n_clusters, dtype=int)
     size = 3 * n_pts + n_st
-    big = np.flatnonzero(size > MAX_CLUSTER_UNKNOWNS)
-    if len(big):
-        raise InputError("GEODETIC", f"the geodetic observations connect {int(n_pts[big[0]])} points "
-                         f"into one network ({int(size[big[0]])} unknowns); inside a photo block "
-                         f"networks of up to {MAX_CLUSTER_UNKNOWNS // 3} points are supported: adjust "
-                         "a larger network with seqadjust:networkadjustment, or split it")
     unknown_cluster = np.full(3 * n_points + n_sets, -1)
     unknown_local = np.full(3 * n_points + n_sets, -1)
     point_local = np.full(n_points, -1)
@@ -90,6 +94,64 @@ def find_clusters(n_points, obs, n_sets):
         unknown_cluster[3 * n_points + s_order] = set_cluster[s_order]
         unknown_local[3 * n_points + s_order] = 3 * n_pts[set_cluster[s_order]] + s_rank
     return Clusters(of_point, size, unknown_cluster, unknown_local, point_local, n_pts, n_st)
+
+
+def route_costs(clusters, ray_photo, ray_point, n_photos):
+    """Estimated flops (dense, border) of each network's two routes. Dense: its u x u
+    inverse and the fill of S among the n_c photos that see it, (6 n_c)^3 / 3 when they are not
+    neighbours (an upper bound: photos of one neighbourhood fill nothing outside the band).
+    Border: its share of K = S^-1 E, 2 (6 n) b u with the band b estimated as 12 sqrt(n) (two
+    strips' overlap of a regular block), of C = V_C - E' K, 6 n_c u^2, and of C's Cholesky
+    factor, u^3 / 3."""
+    of_ray = clusters.of_point[ray_point]
+    seen = of_ray >= 0
+    n_cl = len(clusters.size)
+    pairs = np.unique(of_ray[seen].astype(np.int64) * max(n_photos, 1) + ray_photo[seen])
+    n_c = np.bincount(pairs // max(n_photos, 1), minlength=n_cl).astype(float)
+    u = clusters.size.astype(float)
+    dense = u ** 3 + (6.0 * n_c) ** 3 / 3.0
+    band = 12.0 * np.sqrt(max(n_photos, 1))
+    border = 2.0 * 6.0 * n_photos * band * u + 6.0 * n_c * u ** 2 + u ** 3 / 3.0
+    return dense, border
+
+
+def choose_routes(clusters, ray_photo, ray_point, n_photos, n_points, route="automatic"):
+    """Set ``clusters.border``: per network the route of lower estimated cost (:func:`route_costs`),
+    or every network "dense" or "border" as asked. Networks that no photo sees are eliminated
+    dense (they couple to nothing). Refuses a border whose dense blocks (u x (6 n + 3 m) doubles,
+    the photos' and points' rank-u covariance terms) would exceed BORDER_BYTES."""
+    if route not in ("automatic", "dense", "border"):
+        raise ValueError(f"unknown network route {route!r}")
+    dense, border = route_costs(clusters, ray_photo, ray_point, n_photos)
+    seen = np.bincount(clusters.of_point[ray_point][clusters.of_point[ray_point] >= 0],
+                       minlength=len(clusters.size)) > 0
+    if route == "automatic":
+        clusters.border = seen & (border < dense)
+    else:
+        clusters.border = seen & (route == "border")
+    g = int(clusters.size[clusters.border].sum())
+    need = 8.0 * g * (6 * n_photos + 3 * n_points + 2 * g)
+    if need > BORDER_BYTES:
+        raise InputError("GEODETIC", f"the geodetic networks inside this block have {g} unknowns "
+                         f"({int(clusters.n_points[clusters.border].sum())} points) seen by its "
+                         f"{n_photos} photos: their border would take {need / 2 ** 30:.1f} GiB; adjust "
+                         "the networks with seqadjust:networkadjustment, or split them")
+    return clusters
+
+
+def describe_routes(clusters):
+    """One sentence for the report: how the networks were eliminated."""
+    if clusters is None or not len(clusters.size):
+        return ""
+    b = clusters.border
+    parts = []
+    if (~b).any():
+        parts.append(f"{int((~b).sum())} eliminated as dense blocks (largest "
+                     f"{int(clusters.n_points[~b].max())} points)")
+    if b.any():
+        parts.append(f"{int(b.sum())} numbered apart as the border of the reduced system "
+                     f"({int(clusters.size[b].sum())} unknowns, {int(clusters.n_points[b].sum())} points)")
+    return f"Geodetic networks: {len(b)}; " + ", ".join(parts) + "."
 
 
 def linearize_geodetic(obs, points, orient, frame, point_level):

@@ -53,6 +53,9 @@ def photo_point_cross(structure, z, normals, inverses, ray_photo):
     n_photos = structure.n_photos
     for k, g in enumerate(structure.cluster_groups):
         mine = np.flatnonzero((net >= 0) & (structure.cluster_group_of[np.maximum(net, 0)] == k))
+        if g.border:          # all of it is the border's rank-u term (engine.reduced.network_border)
+            out[mine] = 0.0
+            continue
         if not len(mine) or not g.n:
             continue
         y = np.matmul(normals.WC[k], vc_inv[k][:, None])                 # (P, n, 6, u)
@@ -112,7 +115,8 @@ def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
         unk = g.unknowns
         n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
         for lp in range(0, 3 * n_pts, 3):
-            q[unk[:, lp] // 3] = qc[:, lp:lp + 3, lp:lp + 3]
+            # a border network's points: all of it is the border's rank-u term
+            q[unk[:, lp] // 3] = 0.0 if g.border else qc[:, lp:lp + 3, lp:lp + 3]
         for ls in range(3 * n_pts, u):
             q_sets[unk[:, ls] - 3 * m] = qc[:, ls, ls]
     if fixed.any():
@@ -131,11 +135,15 @@ def slot_blocks(structure, z):
 def cluster_cofactors(structure, z, vc_inv, WC):
     """Full (u x u) cofactor blocks of every geodetic network (cluster), per cluster group:
     Q_c = VC^-1 + Y_c' [S^-1]_c Y_c, Y_c = WC VC^-1 (list of (P, u, u)); ``z``: the selected
-    inverse or its slot blocks."""
+    inverse or its slot blocks. For a network of the border ``vc_inv`` holds its blocks of
+    C^-1 already (engine.reduced.network_border.network_cofactors)."""
     both = both_orientations(structure, z)
     out = []
     for k, g in enumerate(structure.cluster_groups):
         qc = vc_inv[k].copy()
+        if g.border:
+            out.append(qc)
+            continue
         if g.n:
             y = np.matmul(WC[k], vc_inv[k][:, None])                                # (P,n,6,u)
             qc = cofactors_from_inverse(vc_inv[k], y, inverse_times_couplings(structure, both, g, y))

@@ -24,6 +24,7 @@ class Marginals:
     z: object = None
     solve: Optional[Callable] = None
     border: object = None     # engine.reduced.border.Border of calibrated cameras: rank-g terms
+    network: object = None    # engine.reduced.network_border.NetworkTerms: the border networks' terms
 
     @classmethod
     def of_result(cls, result, n_sets=0, solve=None):
@@ -32,19 +33,25 @@ class Marginals:
         z = result.slot_inverse if result.slot_inverse is not None else result.selected_inverse
         return cls(result.structure, result.normals, result.inverses, result.fixed, n_sets, z,
                    solve or (result.factor.solve if result.factor is not None else None),
-                   getattr(result, "border", None))
+                   getattr(result, "border", None), getattr(result, "network_border", None))
+
+    def _terms(self):
+        return [t for t in (self.border, self.network) if t is not None]
 
     def photos(self):
         """(n, 6, 6) cofactors of the photos (centre in its level axes, omega, phi, kappa)."""
         q = photo_cofactors(self.structure, self.z)
-        return q if self.border is None else q + self.border.photo_terms()
+        for terms in self._terms():
+            q = q + terms.photo_terms()
+        return q
 
     def points(self):
         """((m, 3, 3) cofactors of the points in their level axes, (sets,) of the direction-set
         orientations)."""
         q, q_sets = point_cofactors(self.structure, self.z, self.inverses, self.normals, self.fixed, self.n_sets)
-        if self.border is not None:
-            q = q + self.border.point_terms()
+        for terms in self._terms():
+            q = q + terms.point_terms()
+        if self._terms():
             if self.fixed.any():
                 q[self.fixed[:, :, None] | self.fixed[:, None, :]] = 0.0
         return q, q_sets
@@ -57,8 +64,8 @@ class Marginals:
     def photo_point(self, ray_photo):
         """(k, 6, 3) cross cofactors Q_jp of every ray's photo and point."""
         q = photo_point_cross(self.structure, self.z, self.normals, self.inverses, ray_photo)
-        if self.border is not None:
-            q = q + self.border.cross_terms(ray_photo, self.structure.ray_point)
+        for terms in self._terms():
+            q = q + terms.cross_terms(ray_photo, self.structure.ray_point)
         return q
 
     def joint(self, photos, points, ray_photo):
@@ -66,5 +73,7 @@ class Marginals:
         calibrated cameras (ValueError)."""
         if self.border is not None:
             raise ValueError("the joint covariance export does not take calibrated cameras yet")
+        if self.network is not None:
+            raise ValueError("the joint covariance export does not take networks numbered apart yet")
         return full_covariance(self.structure, self.solve, self.normals, self.inverses, self.fixed,
                                photos, points, ray_photo)

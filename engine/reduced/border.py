@@ -171,10 +171,11 @@ class BorderSolution:
         return cho_solve(self.chol, b / self.scale) / self.scale
 
 
-def factor_border(solve, reduced, names, K=None):
+def factor_border(solve, reduced, names, K=None, explain=None):
     """:class:`BorderSolution` from ``solve(b)`` = S^-1 b (ordered; a factor's solve, or a
     sequential block's), or from K = S^-1 S_xθ when known; a singular C names the parameters
-    the block cannot determine."""
+    the block cannot determine (in ``explain``, a message with {} for their names, when the
+    border is not the global unknowns')."""
     K = solve(reduced.S_x) if K is None else K
     C = reduced.S_t - reduced.S_x.T @ K
     C = 0.5 * (C + C.T)
@@ -187,6 +188,8 @@ def factor_border(solve, reduced, names, K=None):
     except LinAlgError:
         w, v = np.linalg.eigh(C / np.outer(scale, scale))
         worst = np.argsort(-np.abs(v[:, 0]))[:4]
+        if explain is not None:
+            raise SingularSystemError(explain.format(", ".join(names[i] for i in worst))) from None
         raise SingularSystemError(
             "The global unknowns (calibrated camera parameters, lever arms, boresights, GNSS "
             "corrections per strip) are not determined by the block (their normal equations are "

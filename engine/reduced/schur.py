@@ -68,6 +68,9 @@ def reduce_points(structure, normals, ray_point, damping=0.0):
     vc_inv = []
     pair_blocks = []
     for k, g in enumerate(structure.cluster_groups):
+        if g.border:          # numbered apart: eliminated last (engine.reduced.network_border)
+            vc_inv.append(None)
+            continue
         P, n, u = len(g.clusters), g.n, g.u
         vc = normals.VC[k]
         if damping:
@@ -100,7 +103,8 @@ def eliminated_inverses(structure, normals):
     """(V^-1 (m, 3, 3) of the single points, [V_C^-1 per cluster group]): the inverses that
     reduce_points gives with S, without forming S."""
     return (point_inverses(_single_points_V(structure, normals)),
-            [_cluster_inverses(normals.VC[k], g)[0] for k, g in enumerate(structure.cluster_groups)])
+            [None if g.border else _cluster_inverses(normals.VC[k], g)[0]
+             for k, g in enumerate(structure.cluster_groups)])
 
 
 def _columns(a):
@@ -122,7 +126,7 @@ def reduced_rhs(structure, normals, inverses, ray_point, single):
         raise ValueError("several right-hand sides with geodetic networks are not supported")
     photos, terms = [], []
     for k, g in enumerate(structure.cluster_groups):
-        if g.n:
+        if g.n and not g.border:
             qc = np.matmul(vc_inv[k], normals.gC[k][:, :, None])[:, :, 0]     # (P, u)
             photos.append(g.photos.ravel())
             terms.append(np.einsum("pasu,pu->pas", normals.WC[k], qc).reshape(-1, 6))
@@ -152,7 +156,8 @@ class SingularClustersError(SingularSystemError):
 
 def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0):
     """dx_p = V_p^-1 (g_p - sum_j W_jp' dx_j) for all points; for a cluster the same with its
-    block. Returns (dx_points (m, 3), dx_sets (n_sets,)); several right-hand sides
+    block (the networks of the border are left at zero: their corrections are the border's).
+    Returns (dx_points (m, 3), dx_sets (n_sets,)); several right-hand sides
     (dx_photo (n, 6, q), g_point (m, 3, q)) at once, without clusters: (m, 3, q)."""
     v_inv, vc_inv = inverses
     d_photo, one = _columns(dx_photo)
@@ -167,6 +172,8 @@ def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0)
     d_sets = np.zeros(n_sets)
     m = len(dx)
     for k, g in enumerate(structure.cluster_groups):
+        if g.border:          # the border's corrections (engine.reduced.network_border)
+            continue
         rc = normals.gC[k]
         if g.n:
             rc = rc - np.einsum("pasu,pas->pu", normals.WC[k], dx_photo[g.photos])

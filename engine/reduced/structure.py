@@ -59,6 +59,8 @@ class ClusterGroup:
     to_slots: object
     full_slot: np.ndarray
     full_trans: np.ndarray
+    border: bool = False     # numbered apart as the border of the reduced system: not eliminated,
+    #                          no pairs in S (engine.reduced.network_border)
     pair_rows: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -112,10 +114,14 @@ class ReducedStructure:
         n_photos, n_points, clusters, k = self.n_photos, self.n_points, self.clusters, self.n_rays
         # a cluster couples every photo that sees one of its points: it is one "point" here
         owner = ray_point.copy()
+        coupling = np.ones(k)
         if clusters is not None:
             owner = np.where(in_cluster[ray_point], n_points + clusters.of_point[ray_point], ray_point)
+            # a network of the border couples no photos in S
+            coupling[in_cluster[ray_point] & clusters.border[np.maximum(clusters.of_point[ray_point], 0)]] = 0.0
         n_owners = n_points + (len(clusters.size) if clusters is not None else 0)
-        incidence = sp.csr_matrix((np.ones(k), (ray_photo, owner)), shape=(n_photos, n_owners))
+        incidence = sp.csr_matrix((coupling, (ray_photo, owner)), shape=(n_photos, n_owners))
+        incidence.eliminate_zeros()
         graph = (incidence @ incidence.T).tocsr()
         graph.data[:] = 1.0
         graph = (graph + sp.identity(n_photos, format="csr")).tocsr()
@@ -174,7 +180,7 @@ class ReducedStructure:
         if clusters is not None and len(clusters.size):
             raw += self._cluster_items(clusters, ray_point, pos_of_ray, n_points, n_photos)
         diag_keys = np.arange(n_photos, dtype=np.int64) * (n_photos + 1)
-        keys = np.unique(np.concatenate([diag_keys] + [r[7].ravel() for r in raw]))
+        keys = np.unique(np.concatenate([diag_keys] + [r[7].ravel() for r in raw if r[0] != "border"]))
         self.slot_rows, self.slot_cols = keys // n_photos, keys % n_photos
         self.n_slots = len(keys)
         self.diag_slot = np.searchsorted(keys, pos * (n_photos + 1))
@@ -182,6 +188,9 @@ class ReducedStructure:
         self.groups = []
         self.cluster_groups = []
         for kind, members, rays, extra, pi, ai, bi, full_keys, full_trans in raw:
+            if kind == "border":     # no pairs in S: none kept, no slots
+                pi = ai = bi = np.zeros(0, dtype=np.int64)
+                full_keys = np.zeros(full_keys.shape, dtype=np.int64)
             full_slot = np.searchsorted(keys, full_keys)
             pair_slot = full_slot[pi, ai, bi]
             to_slots = sp.csr_matrix((np.ones(len(pi)), (pair_slot, np.arange(len(pi)))),
@@ -193,7 +202,7 @@ class ReducedStructure:
             else:
                 self.cluster_groups.append(ClusterGroup(int(n), extra.shape[1], members, rays,
                                                         extra, pi, ai, bi, to_slots,
-                                                        full_slot, full_trans))
+                                                        full_slot, full_trans, kind == "border"))
         self.singles = single
 
     def _lay_out_clusters(self):
@@ -202,6 +211,7 @@ class ReducedStructure:
         clusters = self.clusters
         # all cluster pairs summed into slots by one product (one per group would fill a full
         # n_slots x 36 array each time)
+        self.border_groups = [k for k, g in enumerate(self.cluster_groups) if g.border]
         if self.cluster_groups:
             slots = np.concatenate([g.full_slot[g.pair_point, g.pair_a, g.pair_b]
                                     for g in self.cluster_groups])
@@ -252,16 +262,17 @@ class ReducedStructure:
         ustart = np.r_[0, np.cumsum(clusters.size)[:-1]]
         items = []
         # one layout per group: the same photos, points and sets (points first, then sets)
-        shapes = np.stack([n_ph, clusters.n_points, clusters.n_sets], -1)
-        for n, c, s in np.unique(shapes, axis=0):
+        shapes = np.stack([n_ph, clusters.n_points, clusters.n_sets, clusters.border], -1)
+        for n, c, s, b in np.unique(shapes, axis=0):
             u = 3 * c + s
-            members = np.flatnonzero((n_ph == n) & (clusters.n_points == c) & (clusters.n_sets == s))
+            members = np.flatnonzero((n_ph == n) & (clusters.n_points == c) & (clusters.n_sets == s)
+                                     & (clusters.border == b))
             step = max(1, int(GROUP_BUDGET // max(36 * n * n, u * u, 1)))
             for c0 in range(0, len(members), step):
                 cl = members[c0:c0 + step]
                 pos = pair_pos[pstart[cl][:, None] + np.arange(n)[None, :]].reshape(len(cl), n)
                 unknowns = uc[ustart[cl][:, None] + np.arange(u)[None, :]]
-                items.append(("cluster", cl, self.order[pos], unknowns) + _pairs(pos, n_photos))
+                items.append(("border" if b else "cluster", cl, self.order[pos], unknowns) + _pairs(pos, n_photos))
         return items
 
     def _cluster_coupling_index(self, clusters):

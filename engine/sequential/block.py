@@ -39,6 +39,9 @@ from .growable import with_room
 from .linear_update import Switch, UpdateReport, apply_linear, update_points
 from .points import CouplingOperator, ObservationIndex
 
+# a block whose geodetic networks are numbered apart as the border of the reduced system takes
+# every change as a warm re-adjustment (exact; the networks' border in the Woodbury chain is to come)
+NETWORK_BORDER_REASON = "geodetic networks numbered apart as the border of the reduced system"
 MAX_CHAIN_RANK = 120      # correction ranks kept before the reduced system is refactorized
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 
@@ -118,6 +121,13 @@ class SequentialBlock:
             self.lpl += self.border.prior_lpl
         self.n_obs, self.n_unk = result.n_observations, result.n_unknowns
         update_points(self)
+        if st.border_groups:
+            # networks numbered apart (engine.reduced.network_border): the base is the converged
+            # adjustment itself (the solver applies no last correction without linearizing then),
+            # and every change re-adjusts (_readjust_reason), so the solution is the base's
+            self.dx_photo, self.dx_point = np.zeros_like(self.dx_photo), np.zeros_like(self.dx_point)
+            self.dx_sets = np.zeros_like(self.dx_sets)
+            self.vpv = float(nm.cost)
 
     def _point_constants(self):
         """V_p^-1 g_p of the single points and the part of v'Pv that does not depend on the
@@ -127,6 +137,8 @@ class SequentialBlock:
         self.v_inv_g[~(st.singles & ~self.left)] = 0.0
         self.eliminated_cost = float(np.sum(nm.g_point * self.v_inv_g))
         for k in range(len(st.cluster_groups)):
+            if st.cluster_groups[k].border:
+                continue
             self.eliminated_cost += float(np.einsum("pi,pij,pj->", nm.gC[k], self.vc_inv[k], nm.gC[k]))
 
     # -- the public API --------------------------------------------------------------------------
@@ -155,9 +167,12 @@ class SequentialBlock:
         report = UpdateReport(len(sw.rays_on), len(sw.rays_off), len(sw.control_on), len(sw.control_off),
                               len(sw.geodetic_on) + len(sw.geodetic_off))
         points = sw.points(self.problem)
-        geodetic = (networks.geodetic_changes(self, sw.geodetic_on, sw.geodetic_off)
-                    if report.geodetic_changed else ([], 0.0))
-        reason = self._readjust_reason(sw, geodetic)
+        if self.structure.border_groups:
+            geodetic, reason = ([], 0.0), NETWORK_BORDER_REASON
+        else:
+            geodetic = (networks.geodetic_changes(self, sw.geodetic_on, sw.geodetic_off)
+                        if report.geodetic_changed else ([], 0.0))
+            reason = self._readjust_reason(sw, geodetic)
         if reason:
             sw.apply(self.problem)
             try:

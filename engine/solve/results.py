@@ -60,6 +60,8 @@ class BlockResult:
     # the state at which linearization, normals and factor were formed, when not ``state``: the
     # last correction (below the tolerance) applied without linearizing again
     linearized_state: Any = None
+    network_border: Any = None      # engine.reduced.network_border.NetworkTerms of networks numbered apart
+    network_routes: str = ""        # how the geodetic networks were eliminated (for the report)
 
     @property
     def base_state(self):

@@ -22,13 +22,15 @@ from ..linearize.normals import form_normals, linearize, observation_counts
 from ..problem.model import KIND_NAMES
 from ..reduced.structure import ReducedStructure
 from ..solve.results import BlockResult, IterationRecord
-from ..linearize.geodetic_block import find_clusters
+from ..linearize.geodetic_block import choose_routes, describe_routes, find_clusters
 from ..reduced.schur import SingularClustersError, SingularPointsError, back_substitute, reduce_points
 from ..problem.estimates import BlockState
 from .initial import initial_state, snap_fixed_components
 from ..problem.calibration import global_parameters, prior_cost
 from ..reduced.border import (Border, BorderLayout, border_normals, factor_border, reduce_border,
                               solve_bordered)
+from ..reduced.network_border import (NetworkColumns, NetworkTerms, factor_networks, network_cofactors,
+                                      reduce_networks, scatter_networks)
 
 
 @dataclass
@@ -38,6 +40,10 @@ class SolverOptions:
     variance_factor: str = "a-posteriori"   # or "a-priori"
     covariances: bool = True
     require_convergence: bool = True   # False: stop after max_iterations without an error
+    # how geodetic networks inside a block are eliminated: "automatic" (per network the cheaper
+    # by estimate), "dense" (as one block, as a tie point) or "border" (numbered apart after
+    # the photos); engine.linearize.geodetic_block.choose_routes
+    network_route: str = "automatic"
 
 
 # relative rise of v'Pv taken as rounding when a step near the tolerance is rejected (adjust)
@@ -167,6 +173,8 @@ class _Setup:
     scale: float              # median ray length: positions' steps relative to it
     params: object = None     # engine.problem.calibration.GlobalParameters, when cameras are calibrated
     layout: object = None     # engine.reduced.border.BorderLayout of those
+    columns: object = None    # engine.reduced.network_border.NetworkColumns of networks numbered apart
+    column_names: list = None  # their names, for a singular border's message
 
 
 @dataclass
@@ -197,7 +205,7 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     is_cancelled = is_cancelled or (lambda: False)
     timings = {}
     t0 = time.perf_counter()
-    setup = _set_up(problem, start)
+    setup = _set_up(problem, start, options.network_route)
     timings["setup"] = time.perf_counter() - t0
     t_iter = time.perf_counter()
     done = _iterate(problem, options, setup, progress, is_cancelled)
@@ -223,7 +231,7 @@ def weights_without(problem, absent, given=None):
     return ray_w, ctrl_w, fixed
 
 
-def _set_up(problem, start):
+def _set_up(problem, start, network_route="automatic"):
     """Weights, the points that take no part, the start state, the datum check, the geodetic
     clusters and the reduced system's structure."""
     frame = problem.frame
@@ -250,6 +258,9 @@ def _set_up(problem, start):
                     [str(problem.points.ids[p]) for p in ctrl.point[used]], extent)
     clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
                 if problem.geodetic is not None else None)
+    if clusters is not None and len(clusters.size):
+        choose_routes(clusters, rays.photo, rays.point, len(problem.photos.ids), len(problem.points.ids),
+                      network_route)
     params = global_parameters(problem)
     if params is not None and clusters is not None and len(clusters.size):
         raise SingularSystemError(
@@ -263,8 +274,13 @@ def _set_up(problem, start):
     layout = None if params is None else BorderLayout(
         params, rays.photo, rays.point, problem.photos.camera[rays.photo], len(problem.photos.ids),
         len(problem.points.ids))
+    columns = names = None
+    if structure.border_groups:
+        columns = NetworkColumns.of(structure)
+        set_ids = getattr(problem.geodetic, "set_ids", None)
+        names = columns.names(problem.points.ids, set_ids, len(problem.points.ids))
     return _Setup(ray_w, ctrl_w, fixed, absent, state, GeodeticPart(problem), clusters, structure, scale,
-                  params, layout)
+                  params, layout, columns, names)
 
 
 class _Normals:
@@ -295,6 +311,9 @@ def _factorize(problem, setup, normals, damping):
     there is one (engine.reduced.border): (factor, inverses, rhs, reduced border, its
     factorization; the last two None without)."""
     mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping)
+    if setup.columns is not None:      # geodetic networks numbered apart
+        reduced = reduce_networks(setup.structure, normals.blocks, setup.columns, damping)
+        return factor, v_inv, rhs, reduced, factor_networks(factor.solve, reduced, setup.column_names)
     if normals.border is None:
         return factor, v_inv, rhs, None, None
     reduced = reduce_border(setup.structure, normals.blocks, normals.border, v_inv[0], setup.layout, damping)
@@ -307,8 +326,10 @@ def _step(problem, setup, normals, damping):
     structure, rays = setup.structure, problem.rays
     factor, v_inv, rhs, reduced, solution = _factorize(problem, setup, normals, damping)
     blocks = normals.blocks
-    d_theta = None
-    if normals.border is None:
+    d_theta = d_net = None
+    if setup.columns is not None:
+        dx, d_net = solve_bordered(factor.solve, reduced, rhs, solution)
+    elif normals.border is None:
         dx = factor.solve(rhs)
     else:
         dx, d_theta = solve_bordered(factor.solve, reduced, rhs, solution)
@@ -316,6 +337,8 @@ def _step(problem, setup, normals, damping):
         blocks = replace(blocks, g_point=blocks.g_point - np.matmul(normals.border.V, d_theta[:gc]))
     dx_photo = structure.from_ordered(dx)
     dx_point, dx_sets = back_substitute(blocks, v_inv, dx_photo, rays.photo, structure, problem.n_sets)
+    if d_net is not None:
+        scatter_networks(setup.columns, d_net, dx_point, dx_sets)
     return _Step(dx_photo, dx_point, dx_sets, d_theta, (factor, v_inv, rhs, reduced, solution))
 
 
@@ -375,7 +398,7 @@ def _iterate(problem, options, setup, progress, is_cancelled):
             ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
                            float(np.abs(dx_sets).max(initial=0)), theta_ang)
             small = pos_step < options.tolerance and ang_step < options.tolerance
-            if small and damping == 0.0 and params is None:
+            if small and damping == 0.0 and params is None and setup.columns is None:
                 # the undamped Gauss-Newton correction from here is below the tolerance (a relative
                 # 1e-9 of the ray length): applied, it gives the solution; these normals and their
                 # factorization stand for the covariances, without linearizing at a state that
@@ -473,6 +496,12 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         n_unk += params.size
         n_obs += int(np.count_nonzero(params.prior_sigma > 0))
         border = Border(structure, solution, reduced, blocks.W, setup.layout).set_point_inverses(v_inv[0])
+    network = None
+    if setup.columns is not None:
+        # the networks' unknowns are the border's: their blocks of C^-1 stand for V_C^-1 + ...
+        network = NetworkTerms(structure, solution, reduced, blocks.W, problem.rays.photo, setup.columns, v_inv[0])
+        q_net = network_cofactors(setup.columns, structure, network.Q)
+        v_inv = (v_inv[0], [q if q is not None else vc for q, vc in zip(q_net, v_inv[1])])
     dof = n_obs - n_unk
     sigma0 = float(np.sqrt(done.cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:
@@ -483,7 +512,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     z = None
     if options.covariances:
         z = factor.selected_inverse()
-        marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z, border=border)
+        marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z, border=border, network=network)
         photo_cov = factor_used * marginals.photos()
         q_pts, q_sets = marginals.points()
         point_cov = factor_used * q_pts
@@ -508,4 +537,5 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         selected_inverse=z, fixed=fixed, geodetic_residual=res.geodetic,
         orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
         photo_residual=res.photo,
-        params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized)
+        params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized,
+        network_border=network, network_routes=describe_routes(setup.clusters))

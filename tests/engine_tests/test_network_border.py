@@ -1,0 +1,156 @@
+"""Geodetic networks numbered apart as the border of the reduced system (issue 17): the same
+solution and marginals as a dense textbook solution and as the dense-cluster route, a long
+line of a few hundred points inside a block (refused before: networks of more than 100
+points), its truth within the computed bounds, and the sequential engine on such a block."""
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from dense import dense_system
+from engine.linearize.geodetic_block import choose_routes, find_clusters
+from engine.problem.build import build_problem, tables_from_simulation
+from engine.quality.statistics import observation_statistics
+from engine.sequential.block import NETWORK_BORDER_REASON, SequentialBlock
+from engine.simulate import SimulationSpec, simulate_block
+from engine.solve import solver as sv
+
+EVERY_KIND = SimulationSpec(strips=3, photos_per_strip=6, seed=5, crs="EPSG:32633",
+                            centre=(820000.0, 5500000.0), geodetic_points=0.3,
+                            geodetic={"slope_distance": 6, "horizontal_distance": 4, "zenith": 6,
+                                      "azimuth": 3, "direction": 3, "angle": 3, "height_difference": 5})
+# a traverse and levelling line through a twentieth of the tie points: one network
+LINE = SimulationSpec(strips=10, photos_per_strip=20, seed=3, crs="EPSG:32633",
+                      centre=(500000.0, 5400000.0), geodetic_points=0.05, geodetic_line=True,
+                      geodetic={"horizontal_distance": 10 ** 6, "height_difference": 10 ** 6,
+                                "zenith": 10 ** 6})
+
+
+def _tables(spec):
+    sim = simulate_block(spec)
+    return sim, tables_from_simulation(sim)
+
+
+def _problem(t, spec):
+    return build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                         crs=spec.crs, geodetic=t["geodetic"])
+
+
+@pytest.fixture(scope="module")
+def every_kind():
+    return _tables(EVERY_KIND)[1]
+
+
+@pytest.fixture(scope="module")
+def line():
+    return _tables(LINE)
+
+
+def test_border_step_and_cofactors_equal_dense(every_kind):
+    """One Gauss-Newton step and the cofactors through the border equal N^-1 g and N^-1 of the
+    dense normal equations at the same linearization (1e-9)."""
+    problem = _problem(every_kind, EVERY_KIND)
+    start = sv.adjust(_problem(every_kind, EVERY_KIND), sv.SolverOptions(max_iterations=2,
+                                                                       require_convergence=False)).state
+    setup = sv._set_up(problem, start, "border")
+    assert setup.columns is not None and setup.columns.size == int(setup.clusters.size[setup.clusters.border].sum())
+    lin = sv._linearize(problem, setup.state, setup)
+    glin = setup.geo.linearize(setup.state, lin.point_level)
+    normals = sv._Normals(problem, setup, lin, glin, setup.state.theta)
+    step = sv._step(problem, setup, normals, 0.0)
+    A, p, l, N, g, keep = dense_system(problem, lin, setup.fixed, glin[:3])
+    x = np.linalg.solve(N, g)
+    ours = np.r_[step.dx_photo.ravel(), step.dx_point.ravel(), step.dx_sets][keep]
+    assert np.abs(ours - x).max() <= 1e-9 * np.abs(x).max()
+
+    done = sv._Iterated(setup.state, lin, glin, normals, normals.cost, [], True, step.factorized)
+    result = sv._finish(problem, sv.SolverOptions(variance_factor="a-priori"), setup, done, {}, 0.0,
+                        lambda f, m: None)
+    Q = np.zeros((len(keep), len(keep)))
+    Q[np.ix_(keep, keep)] = np.linalg.inv(N)
+    n, m = len(problem.photos.ids), len(problem.points.ids)
+    ref_photo = np.stack([Q[6 * j:6 * j + 6, 6 * j:6 * j + 6] for j in range(n)])
+    ref_point = np.stack([Q[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * i:6 * n + 3 * i + 3] for i in range(m)])
+    sd_photo = np.sqrt(np.einsum("nii->ni", ref_photo))
+    sd_point = np.sqrt(np.einsum("mii->mi", ref_point))
+    assert np.abs((result.photo_cov - ref_photo) / (sd_photo[:, :, None] * sd_photo[:, None, :])).max() < 1e-9
+    net = setup.clusters.of_point >= 0
+    assert net.sum() > 20
+    rel = (result.point_cov - ref_point) / (sd_point[:, :, None] * sd_point[:, None, :])
+    assert np.abs(rel).max() < 1e-9, "tie points and the networks' points"
+    ref_sets = np.diag(Q)[-problem.n_sets:]
+    assert np.abs(result.orient_sd ** 2 / ref_sets - 1).max() < 1e-9
+    # the rays' photo-point cross blocks (the statistics' A Q A'): Q_jp of the dense inverse
+    from engine.marginals.marginals import Marginals
+    q_jp = Marginals.of_result(result, problem.n_sets).photo_point(problem.rays.photo)
+    rays = np.flatnonzero(net[problem.rays.point])[:40]
+    ref = np.stack([Q[6 * j:6 * j + 6, 6 * n + 3 * p_:6 * n + 3 * p_ + 3]
+                    for j, p_ in zip(problem.rays.photo[rays], problem.rays.point[rays])])
+    scale = sd_photo[problem.rays.photo[rays]][:, :, None] * sd_point[problem.rays.point[rays]][:, None, :]
+    assert np.abs((q_jp[rays] - ref) / scale).max() < 1e-9
+
+
+def test_routes_reach_the_same_minimum_and_statistics(every_kind):
+    """The dense-cluster route and the border give the same adjustment: coordinates, v'Pv,
+    covariances and redundancy numbers (to the convergence tolerance)."""
+    out = {}
+    for route in ("dense", "border"):
+        problem = _problem(every_kind, EVERY_KIND)
+        result = sv.adjust(problem, sv.SolverOptions(network_route=route))
+        out[route] = (result, observation_statistics(problem, result))
+    (a, sa), (b, sb) = out["dense"], out["border"]
+    assert "dense blocks" in a.network_routes and "border" in b.network_routes
+    assert np.abs(a.state.points - b.state.points).max() < 1e-7
+    assert abs(a.sigma0 - b.sigma0) < 1e-8 * a.sigma0
+    assert a.dof == b.dof
+    assert np.nanmax(np.abs(a.point_cov - b.point_cov)) < 1e-7 * np.nanmax(np.abs(a.point_cov))
+    assert np.abs(a.photo_cov - b.photo_cov).max() < 1e-7 * np.abs(a.photo_cov).max()
+    for name in ("ray_r", "geodetic_r", "geodetic_external"):
+        assert np.nanmax(np.abs(getattr(sa, name) - getattr(sb, name))) < 1e-6, name
+
+
+def test_a_long_line_inside_the_block_is_the_border_and_meets_its_truth(line):
+    """A traverse with levelling through about a hundred points of a 200-photo block (more than
+    the dense clusters' former limit of 100 points): numbered apart automatically, and its
+    points' errors against the truth follow their covariances (chi-square of 3 per point)."""
+    sim, t = line
+    problem = _problem(t, LINE)
+    clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
+    assert len(clusters.size) == 1 and clusters.n_points[0] > 80
+    choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids),
+                  len(problem.points.ids))
+    assert clusters.border.all(), "the cheaper route for a line across the block"
+    result = sv.adjust(problem)
+    assert "numbered apart as the border" in result.network_routes
+    assert 0.9 < result.sigma0 < 1.1
+    tp = sim["true_points"]
+    idx = {p: i for i, p in enumerate(tp["point_id"])}
+    net = np.flatnonzero(clusters.of_point >= 0)
+    rows = np.array([idx[p] for p in problem.points.ids[net]])
+    truth = problem.frame.to_frame(np.stack([tp["X"], tp["Y"], tp["Z"]], -1)[rows])
+    err = result.state.points[net] - truth
+    err = np.einsum("mij,mj->mi", result.linearization.point_level[net], err)
+    q = np.einsum("mi,mij,mj->m", err, np.linalg.inv(result.point_cov[net]), err)
+    assert q.sum() < chi2.ppf(0.999, 3 * len(net))
+    assert q.sum() > chi2.ppf(0.001, 3 * len(net))
+
+
+def test_sequential_switches_in_a_border_block_re_adjust_to_the_fresh_result(line):
+    """A sequential block on networks numbered apart: its result is the adjustment's, and a
+    geodetic observation switched off is a warm re-adjustment equal to a fresh one."""
+    _, t = line
+    problem = _problem(t, LINE)
+    result = sv.adjust(problem)
+    seq = SequentialBlock(problem, result)
+    same = seq.result()
+    assert np.abs(same.state.points - result.state.points).max() == 0.0
+    assert same.sigma0 == pytest.approx(result.sigma0, rel=1e-12)
+    off = [3, 10]
+    rep = seq.update(geodetic_off=off)
+    assert NETWORK_BORDER_REASON in rep.reason
+    fresh_problem = _problem(t, LINE)
+    fresh_problem.geodetic.active[off] = False
+    fresh = sv.adjust(fresh_problem)
+    got = seq.result()
+    assert np.abs(got.state.points - fresh.state.points).max() < 1e-6
+    assert got.sigma0 == pytest.approx(fresh.sigma0, rel=1e-8)
+    assert np.nanmax(np.abs(got.point_cov - fresh.point_cov)) < 1e-6 * np.nanmax(np.abs(fresh.point_cov))
