@@ -11,13 +11,15 @@ from ..engine.problem.calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTION
 from ..engine.problem.build import MeasurementCheck, build_problem
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
-from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, warn
+from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, explained, warn
 from .block_outputs import add_block_outputs, default_state, run_label, write_block_outputs, write_covariance, write_state
 from .quality_parameters import QUALITY_HELP, add_quality_parameters, quality
 from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE_VECTOR
 from ..layers.crs import crs_text
 
 FRAMES = ["geodetic", "local"]
+# how geodetic networks inside the block are eliminated (engine.solve.solver.SolverOptions.network_route)
+NETWORK_ROUTES = ["automatic", "dense", "border"]
 UNITS = ["mm", "px"]
 
 CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (mm) field"),
@@ -198,6 +200,14 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
                                          NUMBER_INTEGER, defaultValue=20, minValue=1, maxValue=200)
         p.setFlags(p.flags() | FLAG_ADVANCED)
         self.addParameter(p)
+        p = explained(QgsProcessingParameterEnum(
+            "NETWORK_ROUTE", self.tr("Geodetic networks inside the block: elimination"),
+            options=NETWORK_ROUTES, defaultValue=0, optional=True),   # optional: models saved before it stay valid
+            self.tr("automatic: per network the cheaper by estimate; dense: as one block, like a tie "
+                    "point; border: numbered apart after the photos (large networks). The same "
+                    "solution either way; the report says which"))
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        self.addParameter(p)
         self.add_fields("CAMERAS", CAMERA_FIELDS)
         self.add_fields("PHOTOS", PHOTO_FIELDS)
         self.add_fields("MEASUREMENTS", MEASUREMENT_FIELDS)
@@ -263,7 +273,8 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             len(problem.photos.ids), len(problem.points.ids), len(problem.rays.photo)))
         options = SolverOptions(
             max_iterations=self.parameterAsInt(parameters, "MAX_ITERATIONS", context),
-            variance_factor=VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)])
+            variance_factor=VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)],
+            network_route=NETWORK_ROUTES[self.parameterAsEnum(parameters, "NETWORK_ROUTE", context)])
         fb = EngineFeedback(feedback, 5, 80)
         result = engine_errors(lambda: adjust(problem, options, fb.progress, fb.is_cancelled))
         t_adj = time.perf_counter()
@@ -297,6 +308,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "frame": frame, "crs_wkt": crs.toWkt() if crs.isValid() else "",
             "crs_label": crs.authid() or crs.description() or "none", "units": units,
             "variance_factor": options.variance_factor, "max_iterations": options.max_iterations,
+            "network_route": options.network_route,
             "confidence": confidence, "ellipse_scale": results["ELLIPSE_SCALE_USED"],
             "image_sigma": self.parameterAsDouble(parameters, "IMAGE_SIGMA", context),
             "default_sigma_xy": self.parameterAsDouble(parameters, "DEFAULT_SIGMA_XY", context),

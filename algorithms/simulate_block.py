@@ -1,7 +1,8 @@
 """seqadjust:simulateblock - a fictitious aerial block with its truth, for planning and tests."""
 import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsPointXY,
-                       QgsProcessingException, QgsProcessingOutputNumber, QgsProcessingParameterCrs,
+                       QgsProcessingException, QgsProcessingOutputNumber, QgsProcessingParameterBoolean,
+                       QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
                        QgsProcessingParameterNumber, QgsProcessingParameterPoint, QgsProcessingParameterString)
 
@@ -27,7 +28,8 @@ photos, image measurements in mm, control) plus the truth (true points, true pho
 model (simulate, then adjust) shows what a block design delivers. With the geodetic frame the block
 lies in CRS (a projected CRS) around CENTRE and is computed rigorously on the ellipsoid.</p>
 <p>Geodetic observations (counts per kind, default none) are simulated between neighbouring points of
-a random subset of the tie points (GEODETIC_POINTS percent), from the truth with realistic noise:
+a random subset of the tie points (GEODETIC_POINTS percent), or with GEODETIC_LINE along one line
+through them (a traverse or levelling line, each kind at most once per leg), from the truth with realistic noise:
 3 mm + 2 ppm distances, 1 mgon angles and directions, 1 mm per sqrt(km) levelling; each direction set
 gets two directions.</p>
 <p>The lens (advanced): a principal point offset (PRINCIPAL_POINT_X/Y) and, with DISTORTION_MODEL
@@ -139,6 +141,10 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
                    NUMBER_INTEGER, 0, 100000)
         number("GEODETIC_POINTS", "Points carrying geodetic observations (%)", 100 * d.geodetic_points,
                minimum=0.1, maximum=100, advanced=True)
+        p = QgsProcessingParameterBoolean("GEODETIC_LINE", self.tr("Geodetic observations along one line (a traverse)"),
+                                          defaultValue=False, optional=True)   # optional: older models stay valid
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        self.addParameter(p)
         self.addParameter(QgsProcessingParameterEnum("FRAME", self.tr("Frame"), options=FRAMES, defaultValue=0))
         # optional: QGIS 3.22 rejects a missing non-optional CRS even when it has a default
         self.addParameter(QgsProcessingParameterCrs("CRS", self.tr("CRS (projected)"),
@@ -192,6 +198,7 @@ class SimulateBlockAlgorithm(SeqAdjustAlgorithm):
             centre=(centre.x(), centre.y()),
             geodetic={k: i(f"N_{k.upper()}") for k in GEODETIC_KINDS},
             geodetic_points=p("GEODETIC_POINTS") / 100.0,
+            geodetic_line=self.parameterAsBoolean(parameters, "GEODETIC_LINE", context),
             principal_point=(p("PRINCIPAL_POINT_X"), p("PRINCIPAL_POINT_Y")),
             distortion_model=lens if lens != "none" else "brown",
             distortion=None if lens == "none" else tuple(p(k.upper()) for k in LENS),

@@ -156,8 +156,7 @@ class UpdateAdjustmentAlgorithm(SeqAdjustAlgorithm):
         feedback.pushInfo(self.tr("{} observation(s) to switch off, {} to switch on").format(n_off, n_on))
         feedback.setProgress(5)
 
-        options = SolverOptions(max_iterations=int(settings.get("max_iterations", 20)),
-                                variance_factor=settings.get("variance_factor", "a-posteriori"))
+        options = SolverOptions.from_settings(settings)
         fb = EngineFeedback(feedback, 5, 40)
         feedback.pushInfo(self.tr("Restoring the factorized adjustment from the state"))
         seq = engine_errors(lambda: restore(problem, data, options, fb.progress, fb.is_cancelled))

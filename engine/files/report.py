@@ -175,6 +175,8 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
     ]
     parts.append(_table(["Item", "Value"], summary))
     parts.append(f"<p>{html.escape(result.datum)} Precisions refer to this datum.</p>")
+    if getattr(result, "network_routes", ""):     # how the geodetic networks were eliminated
+        parts.append(f"<p>{html.escape(result.network_routes)}</p>")
     if problem.warnings:
         parts.append("<h2>Warnings</h2><ul>" + "".join(
             f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")

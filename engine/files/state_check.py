@@ -321,7 +321,7 @@ def check_values(data):
 SETTING_TYPES = {"frame": str, "crs_wkt": str, "crs_label": str, "units": str, "variance_factor": str,
                  "max_iterations": int, "confidence": float, "ellipse_scale": float, "image_sigma": float,
                  "default_sigma_xy": float, "default_sigma_z": float, "cameras_px": dict, "alpha": float,
-                 "test_rule": str, "alpha_family": float, "alpha_used": float}
+                 "test_rule": str, "alpha_family": float, "alpha_used": float, "network_route": str}
 
 
 def _check_settings(settings):
@@ -345,6 +345,8 @@ def _check_settings(settings):
         raise _refuse(f"settings: units {settings['units']!r}")
     if settings.get("variance_factor", "a-posteriori") not in ("a-posteriori", "a-priori"):
         raise _refuse(f"settings: variance_factor {settings['variance_factor']!r}")
+    if settings.get("network_route", "automatic") not in ("automatic", "dense", "border"):
+        raise _refuse(f"settings: network_route {settings['network_route']!r}")
     for cam, geom in settings.get("cameras_px", {}).items():
         if not (isinstance(geom, list) and len(geom) == 3 and
                 all(isinstance(g, (int, float)) and np.isfinite(g) and g > 0 for g in geom)):

@@ -18,7 +18,8 @@ v'Pv = l'Pl - r' S^-1 r - sum_p g_p' V_p^-1 g_p (the minimum of the linearized p
 Changes that alter the networks themselves (an observation joining two networks or a new point
 to one), control of network points, new observations in a block with networks and fixed control
 switched on away from the block's point are computed by a warm-started re-adjustment (said in
-the report). Growth (new points, photos) is engine.sequential.growth.
+the report), and so is every change in a block whose networks are numbered apart as the border
+of the reduced system (engine.reduced.network_border). Growth (new points, photos) is engine.sequential.growth.
 """
 import time
 from dataclasses import replace

@@ -37,8 +37,7 @@ class AdjustmentSession:
         self.path = path
         self.settings = state_settings(data)
         problem = state_problem(data)
-        self.options = SolverOptions(max_iterations=int(self.settings.get("max_iterations", 20)),
-                                     variance_factor=self.settings.get("variance_factor", "a-posteriori"))
+        self.options = SolverOptions.from_settings(self.settings)
         self.block = restore(problem, data, self.options)
         self._result = self.block.result()
         self._rows = self._stats = None

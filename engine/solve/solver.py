@@ -45,6 +45,13 @@ class SolverOptions:
     # the photos); engine.linearize.geodetic_block.choose_routes
     network_route: str = "automatic"
 
+    @classmethod
+    def from_settings(cls, settings):
+        """The options a state file's settings saved (engine.files.state_check validated them)."""
+        return cls(max_iterations=int(settings.get("max_iterations", 20)),
+                   variance_factor=settings.get("variance_factor", "a-posteriori"),
+                   network_route=settings.get("network_route", "automatic"))
+
 
 # relative rise of v'Pv taken as rounding when a step near the tolerance is rejected (adjust)
 ROUNDING = 1e-9

@@ -256,6 +256,39 @@ def test_geodetic_observations_by_key_and_by_layer(run, tmp_path):
         assert abs(float(res[g["obs_id"]]["residual"]) - float(ref[g["obs_id"]]["residual"])) < 1e-5
 
 
+def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, tmp_path):
+    """A traverse with levelling along 150 tie points of a 128-photo block (networks of more
+    than 100 points were refused inside a block): blockadjustment with NETWORK_ROUTE border
+    numbers it apart and says so in the report, and equals the automatic choice; its geodetic
+    observations switched off by key give the fresh adjustment without them (a warm
+    re-adjustment with the state's route, said as the method)."""
+    from pathlib import Path
+    sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
+                   STRIPS=8, PHOTOS_PER_STRIP=16, POINTS_PER_PHOTO=30, GEODETIC_POINTS=15, GEODETIC_LINE=True,
+                   N_SLOPE_DISTANCE=100000, N_ZENITH=100000, N_HEIGHT_DIFFERENCE=100000,
+                   OUTPUT_GEODETIC=str(tmp_path / "sim" / "geodetic.csv"))
+    geo = _read_csv(sim["OUTPUT_GEODETIC"])
+    stations = {g["station"] for g in geo} | {g["target"] for g in geo}
+    assert len(stations) > 140
+    base = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"], NETWORK_ROUTE=2,
+                  OUTPUT_STATE=str(tmp_path / "adj.seqstate"))
+    assert 0.85 < base["SIGMA0"] < 1.15
+    report = Path(base["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert f"numbered apart as the border of the reduced system ({3 * len(stations)} unknowns" in report
+    # the automatic choice (here: dense, by estimate) reaches the same adjustment
+    auto = adjust(run, sim, tmp_path / "auto", GEODETIC=sim["OUTPUT_GEODETIC"])
+    assert "Geodetic networks: 1; 1 " in Path(auto["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert_same_block(auto, base)
+    off = [g["obs_id"] for g in geo if g["kind"] == "height_difference"][10:13]
+    upd = run("seqadjust:updateadjustment", {"STATE": base["OUTPUT_STATE"], "DEACTIVATE": ",".join(off),
+                                              **_outputs(tmp_path / "upd")})
+    assert upd["SWITCHED_OFF"] == 3 and upd["UPDATE_METHOD"] == "re-adjusted"
+    for g in geo:
+        g["active"] = "false" if g["obs_id"] in off else "true"
+    fresh = adjust(run, sim, tmp_path / "fresh", GEODETIC=_write_csv(tmp_path / "geodetic_edited.csv", geo))
+    assert_same_block(upd, fresh)
+
+
 def test_new_photo_from_the_photos_layer_joins(run, block, tmp_path):
     """A block adjusted without one photo; the full PHOTOS and MEASUREMENTS layers given to the
     update add it (resection, then the bordered sequential update): equal to the full block."""

@@ -1,0 +1,84 @@
+"""Geodetic networks inside the 1000-photo block (issue 17): the adjustment with every
+covariance with and without a traverse-and-levelling line through a share of the tie points,
+by the automatic route and by each route forced; a geodetic observation switched off.
+
+usage: /usr/bin/python3 benchmarks/bench_networks.py [--line 0.02,0.04] [--routes automatic,dense,border]
+Each run in a fresh process (peak memory is the process's): the block of bench_engine's
+"20x50" (290 points per photo), its line network from engine.simulate (geodetic_line: a
+slope distance, a zenith angle and a height difference per leg). Results:
+benchmarks/results/networks.json, printed as a markdown table.
+"""
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+
+def worker(share, route):
+    from dataclasses import replace
+    from cases import spec
+    from engine.problem.build import build_problem, tables_from_simulation
+    from engine.sequential.block import SequentialBlock
+    from engine.simulate import simulate_block
+    from engine.solve.solver import SolverOptions, adjust
+    s = spec("20x50")
+    if share > 0:
+        s = replace(s, geodetic_points=share, geodetic_line=True,
+                    geodetic={"slope_distance": 10 ** 6, "zenith": 10 ** 6, "height_difference": 10 ** 6})
+    t = tables_from_simulation(simulate_block(s))
+    problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
+                            crs=s.crs, geodetic=t["geodetic"] if share > 0 else None)
+    t0 = time.perf_counter()
+    result = adjust(problem, SolverOptions(network_route=route))
+    seconds = time.perf_counter() - t0
+    out = dict(share=share, route=route, seconds=round(seconds, 2), iterations=len(result.iterations),
+               sigma0=round(result.sigma0, 5), routes=result.network_routes,
+               covariance_s=round(result.timings.get("covariance", 0.0), 2),
+               geodetic=int(problem.geodetic.active.sum()) if problem.geodetic is not None else 0)
+    if share > 0:
+        seq = SequentialBlock(problem, result)
+        t1 = time.perf_counter()
+        rep = seq.update(geodetic_off=[5])
+        out["toggle_s"] = round(time.perf_counter() - t1, 2)
+        out["toggle_method"] = rep.method
+    out["peak_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20, 2)
+    print(json.dumps(out))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--line", default="0.02,0.04")
+    ap.add_argument("--routes", default="automatic,dense,border")
+    ap.add_argument("--worker", nargs=2)
+    a = ap.parse_args()
+    if a.worker:
+        worker(float(a.worker[0]), a.worker[1])
+        return
+    rows = []
+    runs = [(0.0, "automatic")] + [(float(f), r) for f in a.line.split(",") for r in a.routes.split(",")]
+    for share, route in runs:
+        p = subprocess.run([sys.executable, __file__, "--worker", str(share), route],
+                           capture_output=True, text=True)
+        line = [x for x in p.stdout.splitlines() if x.startswith("{")]
+        row = json.loads(line[-1]) if line else dict(share=share, route=route, failed=p.stderr.strip()[-300:])
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    with open(os.path.join(HERE, "results", "networks.json"), "w") as fh:
+        json.dump(dict(date=time.strftime("%Y-%m-%d"), runs=rows), fh, indent=1)
+    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | toggle s |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['share']} | {r['route']} | {r.get('routes', r.get('failed', ''))} | {r.get('seconds', '')} | "
+              f"{r.get('iterations', '')} | {r.get('peak_gib', '')} | {r.get('toggle_s', '')} |")
+
+
+if __name__ == "__main__":
+    main()
