@@ -23,7 +23,7 @@ from ..geometry.geodetic import (ANGLE, ANGULAR, AZIMUTH, COORDINATE_KINDS, DIRE
 
 # bytes of the border's dense blocks (network unknowns x (photos' and points' unknowns)) that a
 # block may take: a network larger than that is refused with the sizes named
-BORDER_BYTES = 6e9
+BORDER_BYTES = 12e9
 # observations that depend on the station's level frame (not slope distances or heights)
 FRAME_KINDS = (HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)
 
@@ -97,40 +97,50 @@ def find_clusters(n_points, obs, n_sets):
 
 
 def route_costs(clusters, ray_photo, ray_point, n_photos):
-    """Estimated flops (dense, border) of each network's two routes. Dense: its u x u
-    inverse and the fill of S among the n_c photos that see it, (6 n_c)^3 / 3 when they are not
-    neighbours (an upper bound: photos of one neighbourhood fill nothing outside the band).
-    Border: its share of K = S^-1 E, 2 (6 n) b u with the band b estimated as 12 sqrt(n) (two
-    strips' overlap of a regular block), of C = V_C - E' K, 6 n_c u^2, and of C's Cholesky
-    factor, u^3 / 3."""
+    """Estimated flops (dense, border) of each network's two routes, and the bytes of the
+    dense route's largest temporary. Dense: its u x u inverse, the fill of S among the n_c
+    photos that see it, (6 n_c)^3 / 3 when they are not neighbours (an upper bound: photos of
+    one neighbourhood fill nothing outside the band), and its marginals' S^-1 Y over those
+    photos, 36 n_c^2 u (an (n_c, n_c, 6, u) temporary). Border: its share of K = S^-1 E,
+    2 (6 n) b u with the band b estimated as 12 sqrt(n) (two strips' overlap of a regular
+    block), of C = V_C - E' K, 6 n_c u^2, and of C's Cholesky factor, u^3 / 3."""
     of_ray = clusters.of_point[ray_point]
     seen = of_ray >= 0
     n_cl = len(clusters.size)
     pairs = np.unique(of_ray[seen].astype(np.int64) * max(n_photos, 1) + ray_photo[seen])
     n_c = np.bincount(pairs // max(n_photos, 1), minlength=n_cl).astype(float)
     u = clusters.size.astype(float)
-    dense = u ** 3 + (6.0 * n_c) ** 3 / 3.0
+    dense = u ** 3 + (6.0 * n_c) ** 3 / 3.0 + 36.0 * n_c ** 2 * u
     band = 12.0 * np.sqrt(max(n_photos, 1))
     border = 2.0 * 6.0 * n_photos * band * u + 6.0 * n_c * u ** 2 + u ** 3 / 3.0
-    return dense, border
+    return dense, border, 8.0 * 6.0 * n_c ** 2 * u
 
 
 def choose_routes(clusters, ray_photo, ray_point, n_photos, n_points, route="automatic"):
     """Set ``clusters.border``: per network the route of lower estimated cost (:func:`route_costs`),
     or every network "dense" or "border" as asked. Networks that no photo sees are eliminated
-    dense (they couple to nothing). Refuses a border whose dense blocks (u x (6 n + 3 m) doubles,
-    the photos' and points' rank-u covariance terms) would exceed BORDER_BYTES."""
+    dense (they couple to nothing). A network whose dense route would take more than BORDER_BYTES
+    goes to the border; refuses a border whose dense blocks (u x (6 n + 3 m) doubles, the
+    photos' and points' rank-u covariance terms, four times for their temporaries) would exceed
+    BORDER_BYTES."""
     if route not in ("automatic", "dense", "border"):
         raise ValueError(f"unknown network route {route!r}")
-    dense, border = route_costs(clusters, ray_photo, ray_point, n_photos)
+    dense, border, dense_bytes = route_costs(clusters, ray_photo, ray_point, n_photos)
     seen = np.bincount(clusters.of_point[ray_point][clusters.of_point[ray_point] >= 0],
                        minlength=len(clusters.size)) > 0
+    too_big = dense_bytes > BORDER_BYTES       # the dense route's marginals would not fit
     if route == "automatic":
-        clusters.border = seen & (border < dense)
+        clusters.border = seen & ((border < dense) | too_big)
     else:
         clusters.border = seen & (route == "border")
+    if (too_big & ~clusters.border).any():
+        c = int(np.flatnonzero(too_big & ~clusters.border)[0])
+        raise InputError("GEODETIC", f"a geodetic network of {int(clusters.n_points[c])} points seen by "
+                         "many photos is too large to eliminate as one dense block "
+                         f"({dense_bytes[c] / 2 ** 30:.1f} GiB): choose the automatic or border route")
     g = int(clusters.size[clusters.border].sum())
-    need = 8.0 * g * (6 * n_photos + 3 * n_points + 2 * g)
+    # with the temporaries of forming them measured at about four times that (benchmarks/README)
+    need = 4.0 * 8.0 * g * (6 * n_photos + 3 * n_points + 2 * g)
     if need > BORDER_BYTES:
         raise InputError("GEODETIC", f"the geodetic networks inside this block have {g} unknowns "
                          f"({int(clusters.n_points[clusters.border].sum())} points) seen by its "

@@ -130,8 +130,8 @@ def photo_pair_covariances(problem, result, pairs, solve):
     """Relative covariances (P, 3, 3) of point pairs outside geodetic networks, scaled by the
     variance factor: Q_pp + Q_qq - Q_pq - Q_qp with Q_pq = Y_p' S^-1 Y_q (Y = W V^-1 of the
     points' rays), S^-1 Y_q from multiple-right-hand-side solves (``solve``: S^-1 b for
-    ordered b) in chunks of CHUNK points; with global unknowns (engine.reduced.border) Q_pq
-    gains H_p C^-1 H_q'."""
+    ordered b) in chunks of CHUNK points; with global unknowns (engine.reduced.border) or
+    networks numbered apart (engine.reduced.network_border) Q_pq gains H_p C^-1 H_q'."""
     st = result.structure
     rays = problem.rays
     n = len(problem.photos.ids)
@@ -167,8 +167,8 @@ def photo_pair_covariances(problem, result, pairs, solve):
         qpq = np.zeros((len(sel), 3, 3))
         np.add.at(qpq, pair_of, np.einsum("rsi,rjs->rij", y, zq))
         a, b = pairs[sel, 0], pairs[sel, 1]
-        border = getattr(result, "border", None)
-        if border is not None:            # the global unknowns' rank-g term H_p C^-1 H_q'
-            qpq += border.point_pair_terms(a, b)
+        for terms in (getattr(result, "border", None), getattr(result, "network_border", None)):
+            if terms is not None:         # the global unknowns' or border networks' rank-g term H_p C^-1 H_q'
+                qpq += terms.point_pair_terms(a, b)
         out[sel] = q_pt[a] + q_pt[b] - qpq - np.swapaxes(qpq, 1, 2)
     return scale * out

@@ -154,3 +154,18 @@ def test_sequential_switches_in_a_border_block_re_adjust_to_the_fresh_result(lin
     assert np.abs(got.state.points - fresh.state.points).max() < 1e-6
     assert got.sigma0 == pytest.approx(fresh.sigma0, rel=1e-8)
     assert np.nanmax(np.abs(got.point_cov - fresh.point_cov)) < 1e-6 * np.nanmax(np.abs(fresh.point_cov))
+
+
+def test_networks_too_large_for_memory_are_refused_by_name(line, monkeypatch):
+    """With the memory bound at a few kB, the line's border and its dense block are refused
+    with a message that names the network's size and what to do (not a MemoryError later)."""
+    from engine.errors import InputError
+    from engine.linearize import geodetic_block
+    _, t = line
+    problem = _problem(t, LINE)
+    monkeypatch.setattr(geodetic_block, "BORDER_BYTES", 4e3)
+    for route, words in (("automatic", "their border would take"), ("dense", "too large to eliminate as one dense block")):
+        clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
+        with pytest.raises(InputError, match=words):
+            choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids),
+                          len(problem.points.ids), route)
