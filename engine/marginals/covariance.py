@@ -53,7 +53,7 @@ def photo_point_cross(structure, z, normals, inverses, ray_photo):
     n_photos = structure.n_photos
     for k, g in enumerate(structure.cluster_groups):
         mine = np.flatnonzero((net >= 0) & (structure.cluster_group_of[np.maximum(net, 0)] == k))
-        if g.border:          # all of it is the border's rank-u term (engine.reduced.network_border)
+        if g.border:          # the border's cross blocks (engine.reduced.network_border.NetworkTerms)
             out[mine] = 0.0
             continue
         if not len(mine) or not g.n:
@@ -92,7 +92,10 @@ def ray_cofactor(B, C, q_photo, q_point, q_cross):
 
 
 def photo_cofactors(structure, z):
-    """(n, 6, 6) diagonal blocks of S^-1 in photo order."""
+    """(n, 6, 6) diagonal blocks of S^-1 in photo order (``z``: the selected inverse or its
+    slot blocks)."""
+    if isinstance(z, np.ndarray):
+        return z[structure.diag_slot]
     return z.data[structure.slot_index[structure.diag_slot]].reshape(-1, 6, 6)
 
 
@@ -115,8 +118,7 @@ def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
         unk = g.unknowns
         n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
         for lp in range(0, 3 * n_pts, 3):
-            # a border network's points: all of it is the border's rank-u term
-            q[unk[:, lp] // 3] = 0.0 if g.border else qc[:, lp:lp + 3, lp:lp + 3]
+            q[unk[:, lp] // 3] = qc[:, lp:lp + 3, lp:lp + 3]
         for ls in range(3 * n_pts, u):
             q_sets[unk[:, ls] - 3 * m] = qc[:, ls, ls]
     if fixed.any():

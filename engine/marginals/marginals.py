@@ -24,7 +24,8 @@ class Marginals:
     z: object = None
     solve: Optional[Callable] = None
     border: object = None     # engine.reduced.border.Border of calibrated cameras: rank-g terms
-    network: object = None    # engine.reduced.network_border.NetworkTerms: the border networks' terms
+    network: object = None    # engine.reduced.network_border.NetworkTerms of networks numbered apart:
+    #                           their slot terms are in ``z`` already, their rays' cross blocks added here
 
     @classmethod
     def of_result(cls, result, n_sets=0, solve=None):
@@ -35,23 +36,17 @@ class Marginals:
                    solve or (result.factor.solve if result.factor is not None else None),
                    getattr(result, "border", None), getattr(result, "network_border", None))
 
-    def _terms(self):
-        return [t for t in (self.border, self.network) if t is not None]
-
     def photos(self):
         """(n, 6, 6) cofactors of the photos (centre in its level axes, omega, phi, kappa)."""
         q = photo_cofactors(self.structure, self.z)
-        for terms in self._terms():
-            q = q + terms.photo_terms()
-        return q
+        return q if self.border is None else q + self.border.photo_terms()
 
     def points(self):
         """((m, 3, 3) cofactors of the points in their level axes, (sets,) of the direction-set
         orientations)."""
         q, q_sets = point_cofactors(self.structure, self.z, self.inverses, self.normals, self.fixed, self.n_sets)
-        for terms in self._terms():
-            q = q + terms.point_terms()
-        if self._terms():
+        if self.border is not None:
+            q = q + self.border.point_terms()
             if self.fixed.any():
                 q[self.fixed[:, :, None] | self.fixed[:, None, :]] = 0.0
         return q, q_sets
@@ -64,8 +59,9 @@ class Marginals:
     def photo_point(self, ray_photo):
         """(k, 6, 3) cross cofactors Q_jp of every ray's photo and point."""
         q = photo_point_cross(self.structure, self.z, self.normals, self.inverses, ray_photo)
-        for terms in self._terms():
-            q = q + terms.cross_terms(ray_photo, self.structure.ray_point)
+        for terms in (self.border, self.network):
+            if terms is not None:
+                q = q + terms.cross_terms(ray_photo, self.structure.ray_point)
         return q
 
     def joint(self, photos, points, ray_photo):

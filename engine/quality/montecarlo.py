@@ -36,8 +36,8 @@ block V of the formulas above holds the networks' dense blocks V_C, applied by t
 observations, v / (sigma sqrt(r)).
 
 Covered: image measurements, control, GNSS and IMU, global unknowns, geodetic networks of
-independent observations; correlated geodetic observations (a COVARIANCE table) are refused
-(InputError) for now.
+independent observations; correlated geodetic observations (a COVARIANCE table) and networks
+numbered apart (engine.reduced.network_border) are refused (InputError) for now.
 """
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -195,6 +195,10 @@ def monte_carlo_critical_value(problem, result, stats, alpha=0.05, draws=1000, s
         raise InputError("BLUNDERS", "the Monte Carlo critical value is not available yet for blocks "
                          "with correlated geodetic observations (a COVARIANCE table): use the "
                          "family-wise (Šidák) rule")
+    if st.border_groups:
+        raise InputError("BLUNDERS", "the Monte Carlo critical value is not available yet for blocks "
+                         "whose geodetic networks are numbered apart (the border of the reduced "
+                         "system): use the family-wise (Šidák) rule, or NETWORK_ROUTE dense")
     t0 = time.perf_counter()
     system = _NoiseSystem(problem, result, stats)
     batch = int(max(1, min(draws, BATCH_VALUES // max(len(system.scale), 1))))

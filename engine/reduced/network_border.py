@@ -8,12 +8,16 @@ come after the photos. With the tie points eliminated the normal equations are t
 V_C the networks' own normal blocks (their rays, control and geodetic observations). S keeps
 its band (a network couples no photos in it), and the networks are eliminated last:
     K = S^-1 E,   C = V_C - E' K,   dθ = C^-1 (g_C - K' r),   dx = S^-1 r - K dθ
-(engine.reduced.border: the same arrowhead as the global unknowns'). Covariances, with
-C^-1 = L L': the networks' unknowns Q_θθ = C^-1; a photo's Q_jj = [S^-1]_jj + K_j C^-1 K_j';
-a tie point's Q_pp = Q0_pp + H_p C^-1 H_p', H_p = -V_p^-1 sum_j W_jp' K_j; the cross blocks
--K_j C^-1 and -H_p C^-1 (the inverse of a bordered matrix). With G = H L every one is G G':
-a network point's G is -L at its rows, so that the rank-u terms of :class:`NetworkTerms` are
-exact for every block the marginals ask for.
+(engine.reduced.border: the same arrowhead as the global unknowns'). Covariances (the
+inverse of a bordered matrix), with C^-1 = L L' and G_j = K_j L:
+    Q_θθ = C^-1 (the networks' blocks),   Q_jθ = -K_j C^-1 (photo j),
+    Q_jk = [S^-1]_jk + G_j G_k'           (photos j, k),
+so that the full photo covariance on the photo-pair slots of the selected inverse is the slot
+blocks of S^-1 plus G_j G_k' (:meth:`NetworkTerms.slot_terms`): every marginal that follows
+from the photos' (tie points V^-1 + Y' Q_photos Y, dense networks, the rays' cross blocks)
+is then exact through the selected-inverse code, at n_slots x 36 x g, never (tie points x g).
+A pair of tie points' relative covariance adds H_p C^-1 H_q' with
+H_p L = -V_p^-1 sum_j W_jp' G_j, formed for the asked points only.
 """
 from dataclasses import dataclass
 
@@ -109,23 +113,63 @@ def network_cofactors(columns, structure, Q):
     return out
 
 
-class _RayPhotos:
-    """What :class:`engine.reduced.border.Border` asks of a layout: the rays' photos."""
+class NetworkTerms:
+    """The border networks' covariance terms (module docstring) from the factorized border:
+    ``Q`` = C^-1, ``G_photo`` = K L per photo (n, 6, g); the photo-pair slot terms, the rays'
+    cross blocks with the networks' points, and the relative terms of chosen point pairs."""
 
-    def __init__(self, ray_photo):
-        self.ray_photo = ray_photo
+    CHUNK = 4000     # slots or rays per batched product (bounds the (chunk, 6, g) gathers)
 
-
-class NetworkTerms(Border):
-    """The rank-u covariance terms of the border networks (see the module docstring): those of
-    the photos and of the tie points (Border's), and of the networks' own points, whose G rows
-    are -L at their columns, so that their marginal blocks (the base gives them zero), their
-    cross blocks with photos and their pairs are all G G'."""
-
-    def __init__(self, structure, solution, reduced, W, ray_photo, columns, v_inv):
-        super().__init__(structure, solution, reduced, W, _RayPhotos(ray_photo))
-        self.columns = columns
-        self.set_point_inverses(v_inv)
+    def __init__(self, structure, solution, columns, W, v_inv, ray_photo):
+        self.structure, self.columns = structure, columns
+        self.Q = solution.inverse()
+        self._root = Border._root_of(self.Q)
+        n, g = structure.n_photos, columns.size
+        K = structure.from_ordered(solution.K)                             # (n, 6, g)
+        self.G_photo = (K.reshape(6 * n, g) @ self._root).reshape(n, 6, g)
         m3 = 3 * structure.n_points
+        self._row = np.full(m3, -1)                     # column of each network point unknown
         pt = np.flatnonzero(columns.unknown < m3)
-        self.G_point.reshape(m3, -1)[columns.unknown[pt]] = -self._root[pt]
+        self._row[columns.unknown[pt]] = pt
+        self._W, self._v_inv, self._ray_photo = W, v_inv, ray_photo
+
+    def slot_terms(self):
+        """(n_slots, 6, 6) G_j G_k' at the structure's photo-pair slots (rows: the later photo
+        in the ordering, as the selected inverse's blocks)."""
+        st = self.structure
+        a, b = st.order[st.slot_rows], st.order[st.slot_cols]
+        out = np.empty((st.n_slots, 6, 6))
+        for c in range(0, st.n_slots, self.CHUNK):
+            s = slice(c, c + self.CHUNK)
+            out[s] = np.matmul(self.G_photo[a[s]], np.swapaxes(self.G_photo[b[s]], 1, 2))
+        return out
+
+    def _point_rows(self, points):
+        """(len(points), 3, g) rows of L of network points (zero for points not in the border)."""
+        rows = self._row[3 * np.asarray(points)[:, None] + np.arange(3)]
+        return self._root[rows] * (rows >= 0)[:, :, None]
+
+    def cross_terms(self, ray_photo, ray_point):
+        """(k, 6, 3) Q_jp = -K_j C^-1 e_p of the rays of the networks' points (zero for the
+        others: theirs come from the slots)."""
+        out = np.zeros((len(ray_photo), 6, 3))
+        mine = np.flatnonzero(self._row[3 * ray_point] >= 0)
+        for c in range(0, len(mine), self.CHUNK):
+            r = mine[c:c + self.CHUNK]
+            out[r] = -np.matmul(self.G_photo[ray_photo[r]], np.swapaxes(self._point_rows(ray_point[r]), 1, 2))
+        return out
+
+    def point_pair_terms(self, a, b):
+        """(q, 3, 3) H_p C^-1 H_q' of the point pairs (a[i], b[i]) (tie points or the networks'):
+        H_p L = -V_p^-1 sum_j W_jp' G_j for a tie point, -L at its rows for a network point."""
+        pts, inv = np.unique(np.r_[a, b], return_inverse=True)
+        hl = -self._point_rows(pts)                                       # network points
+        tie = self._row[3 * pts] < 0
+        ray_point = self.structure.ray_point
+        rays = np.flatnonzero(np.isin(ray_point, pts[tie]))
+        if len(rays):
+            sums = np.zeros((len(pts), 3, self.G_photo.shape[2]))
+            np.add.at(sums, np.searchsorted(pts, ray_point[rays]),
+                      np.matmul(np.swapaxes(self._W[rays], 1, 2), self.G_photo[self._ray_photo[rays]]))
+            hl[tie] = -np.matmul(self._v_inv[pts[tie]], sums[tie])
+        return np.matmul(hl[inv[:len(a)]], np.swapaxes(hl[inv[len(a):]], 1, 2))

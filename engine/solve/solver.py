@@ -14,6 +14,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..reduced.blocktridiag import SingularBlockError
+from ..marginals.covariance import slot_blocks
 from ..marginals.marginals import Marginals
 from ..solve.datum import check_datum
 from ..errors import CancelledError, DivergenceError, SingularSystemError
@@ -503,12 +504,6 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         n_unk += params.size
         n_obs += int(np.count_nonzero(params.prior_sigma > 0))
         border = Border(structure, solution, reduced, blocks.W, setup.layout).set_point_inverses(v_inv[0])
-    network = None
-    if setup.columns is not None:
-        # the networks' unknowns are the border's: their blocks of C^-1 stand for V_C^-1 + ...
-        network = NetworkTerms(structure, solution, reduced, blocks.W, problem.rays.photo, setup.columns, v_inv[0])
-        q_net = network_cofactors(setup.columns, structure, network.Q)
-        v_inv = (v_inv[0], [q if q is not None else vc for q, vc in zip(q_net, v_inv[1])])
     dof = n_obs - n_unk
     sigma0 = float(np.sqrt(done.cost / dof)) if dof > 0 else float("nan")
     if options.variance_factor == "a-priori" or dof <= 0:
@@ -516,10 +511,18 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     else:
         factor_used, source = sigma0 ** 2, "a-posteriori"
     photo_cov = point_cov = orient_sd = None
-    z = None
+    z = slots = network = None
     if options.covariances:
         z = factor.selected_inverse()
-        marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z, border=border, network=network)
+        if setup.columns is not None:
+            # networks numbered apart: the photos' full covariance on the slots (S^-1 + G G'), and
+            # the networks' blocks of C^-1 in place of V_C^-1 (engine.reduced.network_border)
+            network = NetworkTerms(structure, solution, setup.columns, blocks.W, v_inv[0], problem.rays.photo)
+            slots = slot_blocks(structure, z) + network.slot_terms()
+            q_net = network_cofactors(setup.columns, structure, network.Q)
+            v_inv = (v_inv[0], [q if q is not None else vc for q, vc in zip(q_net, v_inv[1])])
+        marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z if slots is None else slots,
+                              border=border, network=network)
         photo_cov = factor_used * marginals.photos()
         q_pts, q_sets = marginals.points()
         point_cov = factor_used * q_pts
@@ -541,7 +544,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         variance_factor=factor_used, variance_factor_source=source, iterations=done.history,
         timings=timings, converged=done.converged, datum=datum_description(problem),
         structure=structure, linearization=lin, normals=blocks, factor=factor,
-        selected_inverse=z, fixed=fixed, geodetic_residual=res.geodetic,
+        selected_inverse=z, slot_inverse=slots, fixed=fixed, geodetic_residual=res.geodetic,
         orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
         photo_residual=res.photo,
         params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized,

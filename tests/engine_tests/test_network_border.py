@@ -45,14 +45,25 @@ def line():
     return _tables(LINE)
 
 
-def test_border_step_and_cofactors_equal_dense(every_kind):
+def _some_border(clusters, *args, **kwargs):
+    """Networks 0, 2, 4, ... numbered apart, the others dense: both routes in one block."""
+    clusters.border = np.arange(len(clusters.size)) % 2 == 0
+    return clusters
+
+
+@pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
+def test_border_step_and_cofactors_equal_dense(every_kind, mixed, monkeypatch):
     """One Gauss-Newton step and the cofactors through the border equal N^-1 g and N^-1 of the
-    dense normal equations at the same linearization (1e-9)."""
+    dense normal equations at the same linearization (1e-9), with every network numbered apart
+    and with some of them dense (their blocks then see the border's term through the photos)."""
     problem = _problem(every_kind, EVERY_KIND)
     start = sv.adjust(_problem(every_kind, EVERY_KIND), sv.SolverOptions(max_iterations=2,
                                                                        require_convergence=False)).state
+    if mixed:
+        monkeypatch.setattr(sv, "choose_routes", _some_border)
     setup = sv._set_up(problem, start, "border")
     assert setup.columns is not None and setup.columns.size == int(setup.clusters.size[setup.clusters.border].sum())
+    assert (~setup.clusters.border).any() == mixed
     lin = sv._linearize(problem, setup.state, setup)
     glin = setup.geo.linearize(setup.state, lin.point_level)
     normals = sv._Normals(problem, setup, lin, glin, setup.state.theta)
@@ -87,6 +98,19 @@ def test_border_step_and_cofactors_equal_dense(every_kind):
                     for j, p_ in zip(problem.rays.photo[rays], problem.rays.point[rays])])
     scale = sd_photo[problem.rays.photo[rays]][:, :, None] * sd_point[problem.rays.point[rays]][:, None, :]
     assert np.abs((q_jp[rays] - ref) / scale).max() < 1e-9
+    # relative covariances Q_aa + Q_bb - Q_ab - Q_ba of tie-point pairs (with the border's
+    # H_a C^-1 H_b') and of pairs inside one network
+    from engine.marginals.relative import chosen_pair_covariances
+    tie = np.flatnonzero(~net & (np.bincount(problem.rays.point, minlength=m) >= 2))
+    of = setup.clusters.of_point
+    big = int(np.argmax(setup.clusters.n_points * setup.clusters.border))
+    inside = np.flatnonzero(of == big)
+    pairs = np.r_[np.stack([tie[:12], tie[-12:]], 1), np.stack([inside[:-1], inside[1:]], 1)]
+    got = chosen_pair_covariances(problem, result, pairs, result.factor.solve)
+    blk = lambda i, j: Q[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * j:6 * n + 3 * j + 3]  # noqa: E731
+    ref = np.stack([blk(a, a) + blk(b, b) - blk(a, b) - blk(b, a) for a, b in pairs])
+    sd = np.sqrt(np.einsum("pii->pi", ref))
+    assert np.abs((got - ref) / (sd[:, :, None] * sd[:, None, :])).max() < 1e-9
 
 
 def test_routes_reach_the_same_minimum_and_statistics(every_kind):
