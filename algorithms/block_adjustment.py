@@ -9,6 +9,7 @@ from qgis.core import (QgsProcessingException, QgsProcessingParameterCrs,
 from ..engine.geometry.distortion import COEFFICIENTS, GRUEN
 from ..engine.problem.calibration import CALIBRATION_PARAMETERS, GNSS_CORRECTIONS
 from ..engine.problem.build import MeasurementCheck, build_problem
+from ..engine.linearize.geodetic_block import NETWORK_ROUTES
 from ..engine.solve.solver import SolverOptions, adjust
 from ..engine.sequential.block import SequentialBlock
 from .base import VARIANCE_FACTORS, EngineFeedback, SeqAdjustAlgorithm, engine_errors, explained, warn
@@ -18,8 +19,6 @@ from ..layers.compat import FLAG_ADVANCED, NUMBER_DOUBLE, NUMBER_INTEGER, SOURCE
 from ..layers.crs import crs_text
 
 FRAMES = ["geodetic", "local"]
-# how geodetic networks inside the block are eliminated (engine.solve.solver.SolverOptions.network_route)
-NETWORK_ROUTES = ["automatic", "dense", "border"]
 UNITS = ["mm", "px"]
 
 CAMERA_FIELDS = [("camera_id", "Camera id field"), ("focal_mm", "Focal length (mm) field"),
@@ -202,7 +201,7 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(p)
         p = explained(QgsProcessingParameterEnum(
             "NETWORK_ROUTE", self.tr("Geodetic networks inside the block: elimination"),
-            options=NETWORK_ROUTES, defaultValue=0, optional=True),   # optional: models saved before it stay valid
+            options=list(NETWORK_ROUTES), defaultValue=0, optional=True),   # optional: models saved before it stay valid
             self.tr("automatic: per network the cheaper by estimate; dense: as one block, like a tie "
                     "point; border: numbered apart after the photos (large networks). The same "
                     "solution either way; the report says which"))

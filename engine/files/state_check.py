@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry.distortion import COEFFICIENTS, G0, GRUEN
+from ..linearize.geodetic_block import NETWORK_ROUTES
 from ..problem.calibration import CALIBRATION_PARAMETERS
 
 # member -> (dtype kinds, shape in count symbols); counts: c cameras, n photos, m points,
@@ -345,7 +346,7 @@ def _check_settings(settings):
         raise _refuse(f"settings: units {settings['units']!r}")
     if settings.get("variance_factor", "a-posteriori") not in ("a-posteriori", "a-priori"):
         raise _refuse(f"settings: variance_factor {settings['variance_factor']!r}")
-    if settings.get("network_route", "automatic") not in ("automatic", "dense", "border"):
+    if settings.get("network_route", "automatic") not in NETWORK_ROUTES:
         raise _refuse(f"settings: network_route {settings['network_route']!r}")
     for cam, geom in settings.get("cameras_px", {}).items():
         if not (isinstance(geom, list) and len(geom) == 3 and

@@ -21,9 +21,11 @@ from ..errors import InputError
 from ..geometry.geodetic import (ANGLE, ANGULAR, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST,
                        VECTOR_KINDS, ZENITH, predict, wrap)
 
-# bytes of the border's dense blocks (network unknowns x (photos' and points' unknowns)) that a
-# block may take: a network larger than that is refused with the sizes named
+# bytes of the border's dense blocks (network unknowns x photos' unknowns, network unknowns
+# squared) that a block may take: a network larger than that is refused with the sizes named
 BORDER_BYTES = 12e9
+# how the networks inside a block are eliminated (choose_routes); the first is the default
+NETWORK_ROUTES = ("automatic", "dense", "border")
 # observations that depend on the station's level frame (not slope distances or heights)
 FRAME_KINDS = (HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)
 
@@ -116,14 +118,13 @@ def route_costs(clusters, ray_photo, ray_point, n_photos):
     return dense, border, 8.0 * 6.0 * n_c ** 2 * u
 
 
-def choose_routes(clusters, ray_photo, ray_point, n_photos, n_points, route="automatic"):
+def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     """Set ``clusters.border``: per network the route of lower estimated cost (:func:`route_costs`),
     or every network "dense" or "border" as asked. Networks that no photo sees are eliminated
     dense (they couple to nothing). A network whose dense route would take more than BORDER_BYTES
-    goes to the border; refuses a border whose dense blocks (u x (6 n + 3 m) doubles, the
-    photos' and points' rank-u covariance terms, four times for their temporaries) would exceed
-    BORDER_BYTES."""
-    if route not in ("automatic", "dense", "border"):
+    goes to the border; refuses a border whose dense blocks (6 n x u and u x u doubles with
+    their temporaries) would exceed BORDER_BYTES."""
+    if route not in NETWORK_ROUTES:
         raise ValueError(f"unknown network route {route!r}")
     dense, border, dense_bytes = route_costs(clusters, ray_photo, ray_point, n_photos)
     seen = np.bincount(clusters.of_point[ray_point][clusters.of_point[ray_point] >= 0],
@@ -139,8 +140,9 @@ def choose_routes(clusters, ray_photo, ray_point, n_photos, n_points, route="aut
                          "many photos is too large to eliminate as one dense block "
                          f"({dense_bytes[c] / 2 ** 30:.1f} GiB): choose the automatic or border route")
     g = int(clusters.size[clusters.border].sum())
-    # with the temporaries of forming them measured at about four times that (benchmarks/README)
-    need = 4.0 * 8.0 * g * (6 * n_photos + 3 * n_points + 2 * g)
+    # the (6n x g) blocks S_xθ, K = S^-1 S_xθ, G = K L with the solves' temporaries (about 24 of
+    # them at the peak, measured: benchmarks/README) and the (g x g) C, its factor, C^-1, L
+    need = 8.0 * g * (24 * 6 * n_photos + 8 * g)
     if need > BORDER_BYTES:
         raise InputError("GEODETIC", f"the geodetic networks inside this block have {g} unknowns "
                          f"({int(clusters.n_points[clusters.border].sum())} points) seen by its "

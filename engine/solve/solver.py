@@ -267,8 +267,7 @@ def _set_up(problem, start, network_route="automatic"):
     clusters = (find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
                 if problem.geodetic is not None else None)
     if clusters is not None and len(clusters.size):
-        choose_routes(clusters, rays.photo, rays.point, len(problem.photos.ids), len(problem.points.ids),
-                      network_route)
+        choose_routes(clusters, rays.photo, rays.point, len(problem.photos.ids), network_route)
     params = global_parameters(problem)
     if params is not None and clusters is not None and len(clusters.size):
         raise SingularSystemError(

@@ -140,8 +140,7 @@ def test_a_long_line_inside_the_block_is_the_border_and_meets_its_truth(line):
     problem = _problem(t, LINE)
     clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
     assert len(clusters.size) == 1 and clusters.n_points[0] > 80
-    choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids),
-                  len(problem.points.ids))
+    choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids))
     assert clusters.border.all(), "the cheaper route for a line across the block"
     result = sv.adjust(problem)
     assert "numbered apart as the border" in result.network_routes
@@ -191,5 +190,4 @@ def test_networks_too_large_for_memory_are_refused_by_name(line, monkeypatch):
     for route, words in (("automatic", "their border would take"), ("dense", "too large to eliminate as one dense block")):
         clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
         with pytest.raises(InputError, match=words):
-            choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids),
-                          len(problem.points.ids), route)
+            choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids), route)
