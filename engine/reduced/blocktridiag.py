@@ -122,6 +122,43 @@ class BlockCholesky:
             x[i] = solve_triangular(self.diag[i], r, lower=True, trans="T", check_finite=False)
         return np.concatenate(x).reshape(np.shape(rhs))
 
+    def forward(self, rhs):
+        """y = L^-1 rhs (n, q). A column is zero above its first nonzero block and stays so in
+        y: the columns are taken in the order of that block, and block i solves only those that
+        have begun (for right-hand sides that start at different blocks, as the couplings of
+        points seen by a few photos: about half the work of all columns everywhere)."""
+        b = np.asarray(rhs, dtype=float)
+        nz = np.zeros((self.nb, b.shape[1]), dtype=bool)
+        for i in range(self.nb):
+            nz[i] = np.any(b[self.bounds[i]:self.bounds[i + 1]] != 0.0, axis=0)
+        first = np.where(nz.any(axis=0), np.argmax(nz, axis=0), self.nb)
+        order = np.argsort(first, kind="stable")
+        begun = np.searchsorted(first[order], np.arange(self.nb), side="right")   # columns begun by block i
+        y = np.zeros((self.bounds[-1], b.shape[1]))
+        prev = None
+        for i in range(self.nb):
+            c = int(begun[i])
+            if c == 0:
+                continue
+            cols = order[:c]
+            r = b[self.bounds[i]:self.bounds[i + 1]][:, cols]
+            if prev is not None and prev[1]:
+                r[:, :prev[1]] -= self.sub[i - 1] @ prev[0]
+            yi = solve_triangular(self.diag[i], r, lower=True, check_finite=False)
+            y[self.bounds[i]:self.bounds[i + 1], cols] = yi
+            prev = (yi, c)
+        return y
+
+    def backward(self, y):
+        """x = L^-T y (n, q): the second half of :meth:`solve`."""
+        y = np.asarray(y, dtype=float)
+        x = [None] * self.nb
+        for i in range(self.nb - 1, -1, -1):
+            yi = y[self.bounds[i]:self.bounds[i + 1]]
+            r = yi if i == self.nb - 1 else yi - self.sub[i].T @ x[i + 1]
+            x[i] = solve_triangular(self.diag[i], r, lower=True, trans="T", check_finite=False)
+        return np.concatenate(x)
+
     def multiply(self, x):
         """S x = L (L^T x) for x (n,) or (n, q): the factored matrix times x (for checking a
         solution against it)."""

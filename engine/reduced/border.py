@@ -171,13 +171,18 @@ class BorderSolution:
         return cho_solve(self.chol, b / self.scale) / self.scale
 
 
-def factor_border(solve, reduced, names, K=None, explain=None):
+def factor_border(solve, reduced, names, K=None):
     """:class:`BorderSolution` from ``solve(b)`` = S^-1 b (ordered; a factor's solve, or a
     sequential block's), or from K = S^-1 S_xθ when known; a singular C names the parameters
-    the block cannot determine (in ``explain``, a message with {} for their names, when the
-    border is not the global unknowns')."""
+    the block cannot determine."""
     K = solve(reduced.S_x) if K is None else K
-    C = reduced.S_t - reduced.S_x.T @ K
+    return BorderSolution(K, *scaled_cholesky(reduced.S_t - reduced.S_x.T @ K, names))
+
+
+def scaled_cholesky(C, names, explain=None):
+    """(scale, Cholesky factor) of the Jacobi-scaled C = S_θθ - S_xθ' S^-1 S_xθ; a singular C
+    names the border unknowns most involved (in ``explain``, a message with {} for their names,
+    when the border is not the global unknowns')."""
     C = 0.5 * (C + C.T)
     d = np.sqrt(np.abs(np.diag(C)))
     scale = np.where(d > 0, d, 1.0)
@@ -197,7 +202,7 @@ def factor_border(solve, reduced, names, K=None, explain=None):
             + ". Calibrate fewer parameters or give them a-priori standard deviations (camera "
             "parameters: add convergent or rotated photos; a strip's corrections need GNSS on its "
             "photos; a lever arm and strip shifts are one offset per flight direction).") from None
-    return BorderSolution(K, scale, chol)
+    return scale, chol
 
 
 def solve_bordered(solve, reduced, rhs, solution):

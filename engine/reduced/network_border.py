@@ -8,7 +8,11 @@ come after the photos. With the tie points eliminated the normal equations are t
 V_C the networks' own normal blocks (their rays, control and geodetic observations). S keeps
 its band (a network couples no photos in it), and the networks are eliminated last:
     K = S^-1 E,   C = V_C - E' K,   dθ = C^-1 (g_C - K' r),   dx = S^-1 r - K dθ
-(engine.reduced.border: the same arrowhead as the global unknowns'). Covariances (the
+(engine.reduced.border: the same arrowhead as the global unknowns'). With S = L L' the
+iterations need only F = L^-1 E (C = V_C - F'F, K' r = F' L^-1 r, dx = S^-1 (r - E dθ)): half a
+solve per column, and less where E's columns begin late in the ordering (a network point is
+seen by a few photos; engine.reduced.blocktridiag.BlockCholesky.forward); K = L^-T F is formed
+for the covariances only. Covariances (the
 inverse of a bordered matrix), with C^-1 = L L' and G_j = K_j L:
     Q_θθ = C^-1 (the networks' blocks),   Q_jθ = -K_j C^-1 (photo j),
     Q_jk = [S^-1]_jk + G_j G_k'           (photos j, k),
@@ -23,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .border import Border, ReducedBorder, factor_border
+from .border import Border, BorderSolution, ReducedBorder, scaled_cholesky
 
 
 @dataclass
@@ -82,13 +86,38 @@ def reduce_networks(structure, normals, columns, damping=0.0):
     return ReducedBorder(structure.to_ordered(S_x), S_t, r_t, np.zeros((structure.n_points, 3, 0)))
 
 
-def factor_networks(solve, reduced, names):
-    """The factorized border (engine.reduced.border.BorderSolution) of the networks; a singular
-    C names the network unknowns the block cannot determine."""
-    return factor_border(solve, reduced, names, explain=(
+@dataclass
+class NetworkSolution(BorderSolution):
+    """The factorized border of the networks: F = L^-1 S_xθ (ordered) with the photos' factor
+    L, and C's scaled Cholesky factor; K = S^-1 S_xθ (:meth:`couplings`) when asked."""
+    F: np.ndarray = None
+    factor: object = None
+
+    def couplings(self):
+        """K = L^-T F (ordered, 6n x g), formed once."""
+        if self.K is None:
+            self.K = self.factor.backward(self.F)
+        return self.K
+
+
+def factor_networks(factor, reduced, names):
+    """:class:`NetworkSolution` from the photos' factor (engine.reduced.blocktridiag.BlockCholesky);
+    a singular C names the network unknowns the block cannot determine."""
+    F = factor.forward(reduced.S_x)
+    scale, chol = scaled_cholesky(reduced.S_t - F.T @ F, names, explain=(
         "The geodetic networks numbered apart are not determined by the block and their "
         "observations (their normal equations are singular); most involved: {}. Give the "
         "networks' points more observations or control."))
+    return NetworkSolution(None, scale, chol, F, factor)
+
+
+def solve_networks(reduced, rhs, solution):
+    """(dx ordered (6n,), dθ (g,)) of the arrowhead: dθ = C^-1 (r_θ - F' L^-1 r),
+    dx = S^-1 (r - S_xθ dθ)."""
+    factor = solution.factor
+    y = factor.forward(rhs[:, None])[:, 0]
+    d_theta = solution.solve(reduced.r_t - solution.F.T @ y)
+    return factor.solve(rhs - reduced.S_x @ d_theta), d_theta
 
 
 def scatter_networks(columns, d_theta, dx_point, dx_sets):
@@ -125,7 +154,7 @@ class NetworkTerms:
         self.Q = solution.inverse()
         self._root = Border._root_of(self.Q)
         n, g = structure.n_photos, columns.size
-        K = structure.from_ordered(solution.K)                             # (n, 6, g)
+        K = structure.from_ordered(solution.couplings())                   # (n, 6, g)
         self.G_photo = (K.reshape(6 * n, g) @ self._root).reshape(n, 6, g)
         m3 = 3 * structure.n_points
         self._row = np.full(m3, -1)                     # column of each network point unknown

@@ -31,7 +31,7 @@ from ..problem.calibration import global_parameters, prior_cost
 from ..reduced.border import (Border, BorderLayout, border_normals, factor_border, reduce_border,
                               solve_bordered)
 from ..reduced.network_border import (NetworkColumns, NetworkTerms, factor_networks, network_cofactors,
-                                      reduce_networks, scatter_networks)
+                                      reduce_networks, scatter_networks, solve_networks)
 
 
 @dataclass
@@ -320,7 +320,7 @@ def _factorize(problem, setup, normals, damping):
     mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping)
     if setup.columns is not None:      # geodetic networks numbered apart
         reduced = reduce_networks(setup.structure, normals.blocks, setup.columns, damping)
-        return factor, v_inv, rhs, reduced, factor_networks(factor.solve, reduced, setup.column_names)
+        return factor, v_inv, rhs, reduced, factor_networks(factor, reduced, setup.column_names)
     if normals.border is None:
         return factor, v_inv, rhs, None, None
     reduced = reduce_border(setup.structure, normals.blocks, normals.border, v_inv[0], setup.layout, damping)
@@ -335,7 +335,7 @@ def _step(problem, setup, normals, damping):
     blocks = normals.blocks
     d_theta = d_net = None
     if setup.columns is not None:
-        dx, d_net = solve_bordered(factor.solve, reduced, rhs, solution)
+        dx, d_net = solve_networks(reduced, rhs, solution)
     elif normals.border is None:
         dx = factor.solve(rhs)
     else:

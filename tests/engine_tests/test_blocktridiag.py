@@ -90,3 +90,27 @@ def test_partition_keeps_every_coupling_within_neighbouring_blocks():
         uniform = np.r_[np.arange(0, n, band), n]
         sizes = 6.0 * np.diff(uniform)
         assert cost <= _block_cost(sizes, np.r_[0.0, sizes[:-1]]).sum() * (1 + 1e-12)
+
+
+def test_forward_and_backward_solves_equal_dense_triangular_solves():
+    """BlockCholesky.forward (columns that begin at different blocks, one all zero) and
+    backward equal L^-1 b and L^-T b of the dense Cholesky factor of the same matrix."""
+    rng = np.random.default_rng(1)
+    sizes = np.array([12, 18, 6, 24, 12])
+    T = BlockTridiagonal(sizes)
+    n, b = int(sizes.sum()), np.r_[0, np.cumsum(sizes)]
+    A = np.zeros((n, n))
+    for i in range(len(sizes)):
+        m = rng.normal(size=(sizes[i], sizes[i]))
+        T.diag[i] = m @ m.T + 30 * np.eye(sizes[i])
+        A[b[i]:b[i + 1], b[i]:b[i + 1]] = T.diag[i]
+    for i in range(len(sizes) - 1):
+        s = rng.normal(size=(sizes[i + 1], sizes[i]))
+        T.sub[i] = s
+        A[b[i + 1]:b[i + 2], b[i]:b[i + 1]] = s
+        A[b[i]:b[i + 1], b[i + 1]:b[i + 2]] = s.T
+    L, dense = T.cholesky(), np.linalg.cholesky(A)
+    R = rng.normal(size=(n, 9))
+    R[:30, 2] = R[:60, 5] = R[:12, 0] = R[:, 7] = 0.0
+    assert np.abs(L.forward(R) - np.linalg.solve(dense, R)).max() < 1e-13
+    assert np.abs(L.backward(R) - np.linalg.solve(dense.T, R)).max() < 1e-13
