@@ -122,32 +122,48 @@ class BlockCholesky:
             x[i] = solve_triangular(self.diag[i], r, lower=True, trans="T", check_finite=False)
         return np.concatenate(x).reshape(np.shape(rhs))
 
-    def forward(self, rhs):
-        """y = L^-1 rhs (n, q). A column is zero above its first nonzero block and stays so in
-        y: the columns are taken in the order of that block, and block i solves only those that
-        have begun (for right-hand sides that start at different blocks, as the couplings of
-        points seen by a few photos: about half the work of all columns everywhere)."""
+    def forward(self, rhs, gram=False):
+        """y = L^-1 rhs (n, q), and with ``gram`` also y' y (q, q). A column is zero above its
+        first nonzero block and stays so in y: the columns are taken in the order of that block,
+        block i solves only those that have begun, and the Gram product of each group of
+        columns starts at its first row (for right-hand sides that start at different blocks,
+        as the couplings of points seen by a few photos: about half the solve's work of all
+        columns everywhere, a third of the Gram product's)."""
         b = np.asarray(rhs, dtype=float)
         nz = np.zeros((self.nb, b.shape[1]), dtype=bool)
         for i in range(self.nb):
             nz[i] = np.any(b[self.bounds[i]:self.bounds[i + 1]] != 0.0, axis=0)
         first = np.where(nz.any(axis=0), np.argmax(nz, axis=0), self.nb)
         order = np.argsort(first, kind="stable")
-        begun = np.searchsorted(first[order], np.arange(self.nb), side="right")   # columns begun by block i
-        y = np.zeros((self.bounds[-1], b.shape[1]))
-        prev = None
+        first = first[order]
+        begun = np.searchsorted(first, np.arange(self.nb), side="right")     # columns begun by block i
+        bp = b[:, order]                          # in that order: every block takes a leading slice
+        y = np.zeros_like(bp)
+        done = 0
         for i in range(self.nb):
             c = int(begun[i])
             if c == 0:
                 continue
-            cols = order[:c]
-            r = b[self.bounds[i]:self.bounds[i + 1]][:, cols]
-            if prev is not None and prev[1]:
-                r[:, :prev[1]] -= self.sub[i - 1] @ prev[0]
-            yi = solve_triangular(self.diag[i], r, lower=True, check_finite=False)
-            y[self.bounds[i]:self.bounds[i + 1], cols] = yi
-            prev = (yi, c)
-        return y
+            rows = slice(self.bounds[i], self.bounds[i + 1])
+            r = bp[rows, :c]
+            if done:
+                r[:, :done] -= self.sub[i - 1] @ y[self.bounds[i - 1]:self.bounds[i], :done]
+            y[rows, :c] = solve_triangular(self.diag[i], r, lower=True, check_finite=False)
+            done = c
+        out = np.empty_like(y)
+        out[:, order] = y
+        if not gram:
+            return out
+        q = y.shape[1]
+        yy = np.zeros((q, q))
+        edges = np.unique(np.r_[np.linspace(0, q, 9).astype(int), q])
+        for a0, a1 in zip(edges[:-1], edges[1:]):    # groups of columns; rows above their first are zero
+            r0 = self.bounds[first[a0]]
+            yy[a0:a1, a0:] = y[r0:, a0:a1].T @ y[r0:, a0:]
+            yy[a1:, a0:a1] = yy[a0:a1, a1:].T
+        gram_out = np.empty_like(yy)
+        gram_out[np.ix_(order, order)] = yy
+        return out, gram_out
 
     def backward(self, y):
         """x = L^-T y (n, q): the second half of :meth:`solve`."""

@@ -16,10 +16,10 @@ for the covariances only. Covariances (the
 inverse of a bordered matrix), with C^-1 = L L' and G_j = K_j L:
     Q_θθ = C^-1 (the networks' blocks),   Q_jθ = -K_j C^-1 (photo j),
     Q_jk = [S^-1]_jk + G_j G_k'           (photos j, k),
-so that the full photo covariance on the photo-pair slots of the selected inverse is the slot
-blocks of S^-1 plus G_j G_k' (:meth:`NetworkTerms.slot_terms`): every marginal that follows
+so that the full photo covariance on the band of the selected inverse is that of S^-1 plus
+G_j G_k' (:meth:`NetworkTerms.add_to`, dense products per band block): every marginal that follows
 from the photos' (tie points V^-1 + Y' Q_photos Y, dense networks, the rays' cross blocks)
-is then exact through the selected-inverse code, at n_slots x 36 x g, never (tie points x g).
+is then exact through the selected-inverse code, at (6n x band x g), never (tie points x g).
 A pair of tie points' relative covariance adds H_p C^-1 H_q' with
 H_p L = -V_p^-1 sum_j W_jp' G_j, formed for the asked points only.
 """
@@ -68,7 +68,7 @@ def reduce_networks(structure, normals, columns, damping=0.0):
     6n x g), S_θθ = V_C (block diagonal per network), r_θ = g_C; ``damping`` multiplies the
     diagonal of V_C by (1 + lambda) as reduce_points does the photos' and points'."""
     n, g = structure.n_photos, columns.size
-    S_x = np.zeros((n, 6, g))
+    S_x = np.zeros((n, 6, g))          # by ordering position: the reduced system's order
     S_t = np.zeros((g, g))
     r_t = np.zeros(g)
     for k, first in zip(columns.groups, columns.first):
@@ -79,11 +79,11 @@ def reduce_networks(structure, normals, columns, damping=0.0):
         for i in range(P):        # one block per network (a handful): no per-observation loop
             S_t[np.ix_(cols[i], cols[i])] = vc[i]
             # a cluster's photo slots are distinct photos: one fancy-indexed assignment
-            S_x[grp.photos[i][:, None], :, cols[i][None, :]] = np.swapaxes(normals.WC[k][i], 1, 2)
+            S_x[structure.pos[grp.photos[i]][:, None], :, cols[i][None, :]] = np.swapaxes(normals.WC[k][i], 1, 2)
         r_t[cols.ravel()] = normals.gC[k].ravel()
     if damping:
         S_t[np.arange(g), np.arange(g)] *= 1.0 + damping
-    return ReducedBorder(structure.to_ordered(S_x), S_t, r_t, np.zeros((structure.n_points, 3, 0)))
+    return ReducedBorder(S_x.reshape(6 * n, g), S_t, r_t, np.zeros((structure.n_points, 3, 0)))
 
 
 @dataclass
@@ -103,8 +103,8 @@ class NetworkSolution(BorderSolution):
 def factor_networks(factor, reduced, names):
     """:class:`NetworkSolution` from the photos' factor (engine.reduced.blocktridiag.BlockCholesky);
     a singular C names the network unknowns the block cannot determine."""
-    F = factor.forward(reduced.S_x)
-    scale, chol = scaled_cholesky(reduced.S_t - F.T @ F, names, explain=(
+    F, FF = factor.forward(reduced.S_x, gram=True)
+    scale, chol = scaled_cholesky(reduced.S_t - FF, names, explain=(
         "The geodetic networks numbered apart are not determined by the block and their "
         "observations (their normal equations are singular); most involved: {}. Give the "
         "networks' points more observations or control."))
@@ -147,30 +147,32 @@ class NetworkTerms:
     ``Q`` = C^-1, ``G_photo`` = K L per photo (n, 6, g); the photo-pair slot terms, the rays'
     cross blocks with the networks' points, and the relative terms of chosen point pairs."""
 
-    CHUNK = 4000     # slots or rays per batched product (bounds the (chunk, 6, g) gathers)
+    CHUNK = 4000     # rays per batched product (bounds the (chunk, 6, g) gathers)
 
     def __init__(self, structure, solution, columns, W, v_inv, ray_photo):
         self.structure, self.columns = structure, columns
         self.Q = solution.inverse()
         self._root = Border._root_of(self.Q)
-        n, g = structure.n_photos, columns.size
-        K = structure.from_ordered(solution.couplings())                   # (n, 6, g)
-        self.G_photo = (K.reshape(6 * n, g) @ self._root).reshape(n, 6, g)
+        self._G_ordered = solution.couplings() @ self._root                # (6n, g), ordered
+        self.G_photo = structure.from_ordered(self._G_ordered)              # (n, 6, g)
         m3 = 3 * structure.n_points
         self._row = np.full(m3, -1)                     # column of each network point unknown
         pt = np.flatnonzero(columns.unknown < m3)
         self._row[columns.unknown[pt]] = pt
         self._W, self._v_inv, self._ray_photo = W, v_inv, ray_photo
 
-    def slot_terms(self):
-        """(n_slots, 6, 6) G_j G_k' at the structure's photo-pair slots (rows: the later photo
-        in the ordering, as the selected inverse's blocks)."""
-        st = self.structure
-        a, b = st.order[st.slot_rows], st.order[st.slot_cols]
-        out = np.empty((st.n_slots, 6, 6))
-        for c in range(0, st.n_slots, self.CHUNK):
-            s = slice(c, c + self.CHUNK)
-            out[s] = np.matmul(self.G_photo[a[s]], np.swapaxes(self.G_photo[b[s]], 1, 2))
+    def add_to(self, z):
+        """A copy of the selected inverse ``z`` (engine.reduced.blocktridiag.BlockTridiagonal,
+        ordered) with G G' added on its band: the diagonal blocks G_i G_i' and subdiagonal blocks
+        G_{i+1} G_i' of the ordered rows of G, dense products per block of the band."""
+        out = z.copy()
+        G = self._G_ordered
+        b = np.r_[0, np.cumsum(z.sizes)]
+        for i in range(z.nb):
+            gi = G[b[i]:b[i + 1]]
+            out.diag[i] = out.diag[i] + gi @ gi.T
+            if i < z.nb - 1:
+                out.sub[i] = out.sub[i] + G[b[i + 1]:b[i + 2]] @ gi.T
         return out
 
     def _point_rows(self, points):

@@ -517,7 +517,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
             # networks numbered apart: the photos' full covariance on the slots (S^-1 + G G'), and
             # the networks' blocks of C^-1 in place of V_C^-1 (engine.reduced.network_border)
             network = NetworkTerms(structure, solution, setup.columns, blocks.W, v_inv[0], problem.rays.photo)
-            slots = slot_blocks(structure, z) + network.slot_terms()
+            slots = slot_blocks(structure, network.add_to(z))
             q_net = network_cofactors(setup.columns, structure, network.Q)
             v_inv = (v_inv[0], [q if q is not None else vc for q, vc in zip(q_net, v_inv[1])])
         marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z if slots is None else slots,

@@ -113,4 +113,7 @@ def test_forward_and_backward_solves_equal_dense_triangular_solves():
     R = rng.normal(size=(n, 9))
     R[:30, 2] = R[:60, 5] = R[:12, 0] = R[:, 7] = 0.0
     assert np.abs(L.forward(R) - np.linalg.solve(dense, R)).max() < 1e-13
+    y, yy = L.forward(R, gram=True)
+    ref = np.linalg.solve(dense, R)
+    assert np.abs(y - ref).max() < 1e-13 and np.abs(yy - ref.T @ ref).max() < 1e-12
     assert np.abs(L.backward(R) - np.linalg.solve(dense.T, R)).max() < 1e-13
