@@ -12,8 +12,9 @@ its band (a network couples no photos in it), and the networks are eliminated la
 iterations need only F = L^-1 E (C = V_C - F'F, K' r = F' L^-1 r, dx = S^-1 (r - E dθ)): half a
 solve per column, and less where E's columns begin late in the ordering (a network point is
 seen by a few photos; engine.reduced.blocktridiag.BlockCholesky.forward); K = L^-T F is formed
-for the covariances only. Covariances (the
-inverse of a bordered matrix), with C^-1 = L L' and G_j = K_j L:
+for the covariances only.
+
+Covariances (the inverse of a bordered matrix), with C^-1 = L L' and G_j = K_j L:
     Q_θθ = C^-1 (the networks' blocks),   Q_jθ = -K_j C^-1 (photo j),
     Q_jk = [S^-1]_jk + G_j G_k'           (photos j, k),
 so that the full photo covariance on the band of the selected inverse is that of S^-1 plus
