@@ -73,6 +73,8 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
         unsupported = sorted(set(net.unsupported))
         for item in unsupported:
             warn(feedback, self.tr("Not imported: {}").format(item))
+        for item in net.left_out:
+            warn(feedback, self.tr("Left out as Gama leaves it out: {}").format(item))
         if len(covariance["value"]) and not self.outputs.final("OUTPUT_COVARIANCE"):
             raise QgsProcessingException(self.tr(
                 "OUTPUT_COVARIANCE: the network has {} covariances between its observations; give "
@@ -90,5 +92,5 @@ class ImportGamaAlgorithm(SeqAdjustAlgorithm):
             results[name] = dest
             write_rows(sink, fields, [table[k] for k, _ in spec], None, feedback, name)
         results.update({"N_POINTS": len(points["point_id"]), "N_OBSERVATIONS": len(geodetic["obs_id"]),
-                        "UNSUPPORTED": "; ".join(unsupported)})
+                        "UNSUPPORTED": "; ".join(unsupported + net.left_out)})
         return results

@@ -57,6 +57,7 @@ class GamaNetwork:
         self.axes = axes
         self.angles = angles
         self.description = description
+        self.left_out = []      # observations not taken, one line each (undeclared points)
 
 
 def _float(text):
@@ -256,9 +257,33 @@ def read_gama(path):
               "adj_z": np.array([a[1] for a in adj], dtype=bool),
               "constrained": np.array(constrained, dtype=bool)}
     observations = {k: np.array(v, dtype=object) for k, v in obs.items()}
+    observations, covariances, left_out = _without_undeclared(observations, covariances, set(order))
     net = GamaNetwork(points, observations, sigma_apr, unsupported, axes, angles, description)
     net.covariances = covariances
+    net.left_out = left_out
     return net
+
+
+def _without_undeclared(observations, covariances, declared):
+    """The observations without those to or from a point that is not declared (Gama leaves them
+    out of its adjustment: it has neither coordinates nor a flag to adjust it), a covariance
+    matrix reduced to the rows kept (the marginal of the rest); and one line per observation
+    left out."""
+    ends = [observations[k] for k in ("station", "target", "backsight")]
+    drop = np.array([any(e[i] is not None and e[i] not in declared for e in ends)
+                     for i in range(len(ends[0]))], dtype=bool)
+    if not drop.any():
+        return observations, covariances, []
+    left_out = [f"{observations['kind'][i]} {observations['station'][i]} -> {observations['target'][i]}: "
+                f"point {next(e[i] for e in ends if e[i] is not None and e[i] not in declared)!r} is not declared"
+                for i in np.flatnonzero(drop)]
+    new_index = np.cumsum(~drop) - 1
+    kept = []
+    for idx, cov in covariances:
+        keep = ~drop[idx]
+        if keep.any():
+            kept.append((new_index[idx[keep]], cov[np.ix_(keep, keep)]))
+    return {k: v[~drop] for k, v in observations.items()}, kept, left_out
 
 
 def _axis_map(m):

@@ -72,3 +72,32 @@ def robust_similarity(x, y, threshold=None, iterations=20):
         used = keep
     fit.used = used
     return fit
+
+
+@dataclass
+class Similarity2D:
+    """y = a x + b in the plane, with x, y as complex numbers E + iN: a = scale * exp(-i rotation)."""
+    a: complex
+    b: complex
+    residuals: np.ndarray = None  # (n,) |y - (a x + b)| of every pair
+
+    def apply(self, x):
+        z = self.a * (x[:, 0] + 1j * x[:, 1]) + self.b
+        return np.stack([z.real, z.imag], axis=1)
+
+
+def fit_similarity_2d(x, y):
+    """:class:`Similarity2D` of y = a x + b in least squares, x, y (n, 2) east, north, n >= 2
+    distinct points: with the centroids mx, my of the complex coordinates,
+    a = sum conj(x - mx) (y - my) / sum |x - mx|², b = my - a mx (the 2D Helmert transformation;
+    a proper similarity, never a reflection)."""
+    zx = np.asarray(x, dtype=float) @ np.array([1.0, 1j])
+    zy = np.asarray(y, dtype=float) @ np.array([1.0, 1j])
+    mx, my = zx.mean(), zy.mean()
+    var = float(np.sum(np.abs(zx - mx) ** 2))
+    if len(zx) < 2 or var <= 1e-24 * max(1.0, float(np.abs(zx).max()) ** 2):
+        raise ValueError("a plane similarity needs two distinct points")
+    a = complex(np.sum(np.conj(zx - mx) * (zy - my)) / var)
+    out = Similarity2D(a, complex(my - a * mx))
+    out.residuals = np.abs(zy - (a * zx + out.b))
+    return out

@@ -6,7 +6,7 @@ factored by a sparse LU with a fill-reducing ordering, and the marginal covarian
 points come from solves on blocks of unit columns, never from a dense inverse. Point unknowns
 are corrections in each point's level axes (east, north, up), as in the block adjustment.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -14,7 +14,8 @@ from scipy.sparse.linalg import splu
 
 from ..errors import DatumDefectError, DivergenceError, InputError
 from .approximate import approximate
-from ..geometry.geodetic import set_orientation
+from ..geometry.geodetic import (ANGLE, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, SLOPE,
+                                 VECTOR_KINDS, ZENITH, set_orientation, wrap)
 from ..linearize.geodetic_block import linearize_geodetic, whitening
 
 
@@ -33,6 +34,9 @@ class NetworkResult:
     variance_factor: float
     datum: str = ""
     defect: int = 0
+    approximation_order: list = None  # approximate.Approximations.order: how each point was found
+    left_out: np.ndarray = None  # (m, 3) bool: components marked unknown that no observation involves
+    warnings: list = None
 
 
 def linearize(problem, x, orient):
@@ -47,12 +51,43 @@ def linearize(problem, x, orient):
     return resid, A[:, cols].tocsr(), index
 
 
-def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor="a-posteriori"):
-    """Gauss-Newton adjustment of a network with a fixed or weighted datum."""
+# How the iterations end: "converged" (until the corrections vanish; the residuals, sigma0 and
+# covariances at the solution) or "gama" (GNU Gama's convention, below)
+LINEARIZATIONS = ("converged", "gama")
+GAMA_LINEARIZATION_TEST = 5e-7   # m: Gama's largest positional linearization error (0.0005 mm)
+GAMA_REFINEMENTS = 5             # Gama's default max-linearization-iterations
+
+
+def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor="a-posteriori",
+                   linearization="converged"):
+    """Gauss-Newton adjustment of a network with a fixed or weighted datum.
+
+    ``linearization="gama"`` ends the iterations as GNU Gama's gama-local does
+    (local/test_linearization_visitor.cpp): after each solution, the adjusted horizontal and
+    slope distances, directions and angles computed from the linearized residuals are compared
+    with those computed from the adjusted coordinates, as a positional difference (distance;
+    angle times the distance); the network is linearized again at the adjusted coordinates only
+    while the largest difference is 0.0005 mm or more, at most 5 times; the residuals, m0 and
+    covariances are those of the last linearization (m0 from the linearized residuals,
+    v'Pv = l'Pl - g'dx). (Gama's source also never repeats a free network whose adjusted points
+    are all datum points; its stored results of such networks, Wolf_DistanceDirectionAngle_free,
+    are those of repeated linearizations, and so is this.)"""
+    if linearization not in LINEARIZATIONS:
+        raise InputError("LINEARIZATION", f"unknown linearization {linearization!r}; one of "
+                         + ", ".join(LINEARIZATIONS))
     o = problem.observations
     if not len(o.kind):
         raise InputError("GEODETIC", "no observations to adjust")
-    x = approximate(problem)
+    left_out = unobserved_components(problem)
+    warnings = []
+    if left_out.any():
+        names = [f"{problem.point_ids[i]} ({'height' if c == 2 else 'horizontal'})"
+                 for i, c in zip(*np.nonzero(left_out)) if c != 1]
+        warnings.append("not adjusted, no observation involves them (as Gama leaves them out): "
+                        + ", ".join(names[:20]) + (", ..." if len(names) > 20 else ""))
+        problem = replace(problem, unknown=problem.unknown & ~left_out)
+    approximations = approximate(problem)
+    x = approximations.x
     n_sets = 0 if o.set_ids is None else len(o.set_ids)
     orient = np.zeros(n_sets)
     for s in range(n_sets):
@@ -62,25 +97,22 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     w = o.active.astype(float)       # unit weights of the whitened rows
     prior = problem.prior_sigma
     scale = max(float(np.ptp(x[:, :2], axis=0).max()), 1.0)
-    converged = False
-    for it in range(1, max_iterations + 1):
-        _, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
-        dx = system.solve(g)
-        level = problem.frame.level_rotations(x)
-        d_level = np.zeros(x.shape)
-        d_level[problem.unknown] = dx[:int(problem.unknown.sum())]
-        x = x + np.einsum("mji,mj->mi", level, d_level)
-        orient = orient + dx[int(problem.unknown.sum()):]
-        step = max(float(np.abs(d_level).max(initial=0)) / scale,
-                   float(np.abs(dx[int(problem.unknown.sum()):]).max(initial=0)))
-        if step < tolerance:
-            converged = True
-            break
-    if not converged:
-        raise DivergenceError(f"The network adjustment did not converge in {max_iterations} "
-                              "iterations: check the approximations and gross errors.")
-    raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
-    vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x)
+    if linearization == "gama":
+        x, orient, raw, vtpv, index, N, system, it = _gama_iterations(problem, x, orient, white, w)
+    else:
+        converged = False
+        for it in range(1, max_iterations + 1):
+            _, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+            dx = system.solve(g)
+            x, orient, step = _step(problem, x, orient, dx, scale)
+            if step < tolerance:
+                converged = True
+                break
+        if not converged:
+            raise DivergenceError(f"The network adjustment did not converge in {max_iterations} "
+                                  "iterations: check the approximations and gross errors.")
+        raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+        vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x)
     n_obs = int(np.count_nonzero(w)) + int(np.count_nonzero(prior[problem.unknown]))
     n_unk = N.shape[0]
     dof = n_obs - n_unk + system.defect
@@ -88,7 +120,78 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     factor = sigma0 ** 2 if variance_factor == "a-posteriori" and dof > 0 else 1.0
     q_pts, q_orient = _marginals(system.lu, index, system.size, n_sets, n_unk)
     return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), raw, sigma0,
-                         dof, n_obs, n_unk, it, factor, system.description, system.defect)
+                         dof, n_obs, n_unk, it, factor, system.description, system.defect,
+                         approximations.order, left_out, warnings)
+
+
+def _step(problem, x, orient, dx, scale):
+    """(x, orient) corrected by dx (point corrections in level axes, then orientations), and the
+    step's size: the largest point correction over the network's extent, or orientation change."""
+    n_pts = int(problem.unknown.sum())
+    level = problem.frame.level_rotations(x)
+    d_level = np.zeros(x.shape)
+    d_level[problem.unknown] = dx[:n_pts]
+    step = max(float(np.abs(d_level).max(initial=0)) / scale, float(np.abs(dx[n_pts:]).max(initial=0)))
+    return x + np.einsum("mji,mj->mi", level, d_level), orient + dx[n_pts:], step
+
+
+def _gama_iterations(problem, x, orient, white, w):
+    """Iterations ended by Gama's test of linearization (adjust_network): the adjusted
+    coordinates, orientations, linearized raw residuals, linearized v'Pv, and the index, normal
+    matrix and system of the last linearization."""
+    for it in range(1, GAMA_REFINEMENTS + 2):
+        raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+        dx = system.solve(g)
+        _, A, _ = linearize(problem, x, orient)
+        linear = raw - A @ dx                       # observed - adjusted, to first order
+        vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x) - float(g @ dx)
+        x_new, orient_new, _ = _step(problem, x, orient, dx, 1.0)
+        again = (it <= GAMA_REFINEMENTS and _linearization_error(problem, x_new, orient_new, linear) >= GAMA_LINEARIZATION_TEST)
+        x, orient = x_new, orient_new
+        if not again:
+            return x, orient, linear, vtpv, index, N, system, it
+
+
+def _linearization_error(problem, x, orient, linear):
+    """Gama's test quantity: the largest difference between the adjusted horizontal and slope
+    distances, directions and angles from the linearized residuals and from the adjusted
+    coordinates x, as a position (m): distance differences as they are, direction differences
+    times the distance, angle differences times the longer of the two sides."""
+    o = problem.observations
+    raw, _, _ = linearize(problem, x, orient)
+    diff = linear - raw                              # both observed minus adjusted
+    diff = np.abs(np.where(np.isin(o.kind, (DIRECTION, ANGLE)), wrap(diff), diff))
+    d = x[o.target, :2] - x[o.station, :2]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    back = x[np.maximum(o.backsight, 0), :2] - x[o.station, :2]
+    pos = np.where(np.isin(o.kind, (HDIST, SLOPE)), diff, 0.0)
+    pos = np.where(o.kind == DIRECTION, diff * dist, pos)
+    pos = np.where(o.kind == ANGLE, diff * np.maximum(dist, np.hypot(back[:, 0], back[:, 1])), pos)
+    return float(np.max(pos[o.active], initial=0.0))
+
+
+def unobserved_components(problem):
+    """(m, 3) bool: the point components marked unknown that no active observation involves:
+    horizontal ones without a distance, direction, angle, azimuth or zenith angle at the point
+    or a coordinate or vector along a horizontal axis; heights without a slope distance, zenith
+    angle, height difference or coordinate or vector along a vertical axis. Such a component is
+    not adjustable (a zero column of the design matrix), whatever its flag says."""
+    o = problem.observations
+    m = len(problem.point_ids)
+    rc, _ = problem.frame.cartesian()
+    touches = np.zeros((len(o.kind), 3), dtype=bool)      # row -> (east, north, up) involved
+    touches[np.isin(o.kind, (SLOPE, HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)), :2] = True
+    touches[np.isin(o.kind, (SLOPE, ZENITH, HDIFF)), 2] = True
+    axis_kinds = np.isin(o.kind, COORDINATE_KINDS + VECTOR_KINDS)
+    axis = (o.kind[axis_kinds] - COORDINATE_KINDS[0]) % 3
+    touches[axis_kinds] = np.abs(rc[axis]) > 1e-12        # the block axes each Cartesian axis has
+    observed = np.zeros((m, 3), dtype=bool)
+    act = o.active
+    for ends in (o.station, o.target, o.backsight):
+        sel = act & (ends >= 0)
+        np.logical_or.at(observed, ends[sel], touches[sel])
+    observed[:, :2] = observed[:, :2].any(axis=1)[:, None]
+    return problem.unknown & ~observed
 
 
 def _normal_system(problem, x, orient, white, w):

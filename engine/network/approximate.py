@@ -1,131 +1,192 @@
-"""Approximate coordinates of network points from the geodetic observations: oriented rays
-(direction sets oriented on their known targets, azimuths, angles), polar points, intersections
-and levelling, repeated until nothing new can be computed."""
+"""Approximate coordinates of network points from the geodetic observations, and the order in
+which they were found.
+
+Passes repeat until every point is known or nothing new follows, each trying in turn:
+- observed coordinates and coordinate differences (GNSS vectors) from a known end, either end;
+- oriented rays: direction sets oriented on their known targets, azimuths (from a known station,
+  or back from a known target), angles from a known backsight (or back from a known target);
+  a ray with a horizontal distance gives a polar point, rays from two or more known stations
+  crossing at 3 degrees or more intersect (least squares);
+- free stations (resection, ``free_station``): an unknown station's directions, distances,
+  angles and azimuths to known points, solved for its position and set orientations;
+- heights: a zenith angle with a slope distance (dz = s cos z), or with the horizontal distance
+  (observed or from the coordinates: dz = h / tan z), plus instrument minus target height;
+  levelled height differences.
+When that stops short, a local network: two points of an unknown part placed at (0, 0) and
+(0, d) (d the observed horizontal distance between them, or 1 with the distances then unused
+so that the scale stays one), the same ray, intersection and free-station steps on the
+observations alone (no azimuths: the local frame has its own orientation), and the 2D similarity
+that puts its points on the known ones (two or more in common) maps the rest.
+"""
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import InputError
-from ..geometry.geodetic import ANGLE, AZIMUTH, DIRECTION, HDIFF, HDIST, SLOPE, ZENITH, set_orientation
+from ..geometry.geodetic import (ANGLE, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, SLOPE,
+                                 VECTOR_KINDS, ZENITH, set_orientation)
+from ..geometry.similarity import fit_similarity_2d
+from .free_station import (ANGLE_ROW, AZIMUTH_ROW, DIRECTION_ROW, DISTANCE_ROW, StationRows,
+                           solve_free_station)
+
+MIN_CROSSING = np.radians(3.0)    # rays crossing at less than this do not intersect reliably
+MAX_LOCAL_SEEDS = 40              # pairs of points tried as the start of a local network
+FREE_STATION_RMS = 0.01           # a free station is accepted with rms up to this x its target distance
+
+
+@dataclass
+class Approximations:
+    x: np.ndarray     # (m, 3) block frame, 0 where a component is not needed
+    order: list       # [(point index, "horizontal" | "height" | "east" | "north" | "up", how)] as found
 
 
 def approximate(problem):
-    """Approximate coordinates where missing, repeated until nothing new can be computed:
-    oriented rays (direction sets oriented on their known targets, azimuths, angles from a
-    known backsight) with a horizontal or slope distance give polar points; two or more rays
-    from known stations intersect; heights follow from slope distances with zenith angles,
-    horizontal distances with zenith angles, or levelled height differences.
-    Raises naming the points that stay unknown."""
-    x = problem.approx.copy()
+    """:class:`Approximations` of the points' missing coordinates (module docstring). Raises
+    naming the points that stay unknown."""
     o = problem.observations
-    act = o.active
-    _from_coordinate_observations(problem, x)
+    ids = [str(p) for p in problem.point_ids]
+    x = problem.approx.copy()
+    order = []
+    _from_coordinate_observations(problem, x, order, ids)
     for _ in range(len(x) + 2):
-        known_h = ~np.isnan(x[:, :2]).any(axis=1)
-        known_z = ~np.isnan(x[:, 2])
-        before = (known_h.sum(), known_z.sum())
-        rays = _oriented_rays(o, x, known_h)
-        dist = {}
-        for i in np.flatnonzero(act & np.isin(o.kind, (HDIST, SLOPE))):
-            for key in ((o.station[i], o.target[i]), (o.target[i], o.station[i])):
-                if o.kind[i] == HDIST or key not in dist:
-                    dist[key] = (o.kind[i], o.value[i])
-        zen = {(o.station[i], o.target[i]): (o.value[i], i)
-               for i in np.flatnonzero(act & (o.kind == ZENITH))}
-        by_target = {}
-        for s_, t, az in rays:
-            by_target.setdefault(t, []).append((s_, az))
-        for t, lst in by_target.items():
-            if known_h[t]:
-                continue
-            polar = [(s_, az, dist[(s_, t)]) for s_, az in lst if (s_, t) in dist]
-            if polar:
-                s_, az, (kind, val) = polar[0]
-                z = zen.get((s_, t))
-                h = val if kind == HDIST else val * (np.sin(z[0]) if z is not None else 1.0)
-                x[t, :2] = x[s_, :2] + h * np.array([np.sin(az), np.cos(az)])
-            elif len({s_ for s_, _ in lst}) >= 2:
-                x[t, :2] = _intersect(x, lst)
-            else:
-                continue
-            known_h[t] = True
-        # heights
-        for (s_, t), (z, i) in zen.items():
-            for a, b, sign in ((s_, t, 1.0), (t, s_, -1.0)):
-                if known_z[a] and not known_z[b] and known_h[a] and known_h[b]:
-                    kind_val = dist.get((s_, t))
-                    if kind_val is None:
-                        continue
-                    kind, val = kind_val
-                    dz = val * np.cos(z) if kind == SLOPE else np.hypot(*(x[t, :2] - x[s_, :2])) / np.tan(z)
-                    x[b, 2] = x[a, 2] + sign * (dz + o.hi[i] - o.ht[i])
-                    known_z[b] = True
-        for i in np.flatnonzero(act & (o.kind == HDIFF)):
-            s_, t = o.station[i], o.target[i]
-            if known_z[s_] and not known_z[t]:
-                x[t, 2] = x[s_, 2] + o.value[i]
-                known_z[t] = True
-            elif known_z[t] and not known_z[s_]:
-                x[s_, 2] = x[t, 2] - o.value[i]
-                known_z[s_] = True
-        if (known_h.sum(), known_z.sum()) == before:
+        before = _known_count(x)
+        _rays_pass(o, x, order, ids)
+        _free_stations(o, x, order, ids)
+        _heights_pass(o, x, order, ids)
+        if _known_count(x) == before and not _local_network(o, x, order, ids):
             break
     horizontal_obs = np.isin(o.kind, (SLOPE, HDIST, AZIMUTH, DIRECTION, ANGLE, ZENITH))
     used = np.zeros(len(x), dtype=bool)
     used[o.station[horizontal_obs]] = True
     used[o.target[horizontal_obs]] = True
-    missing = [str(problem.point_ids[i]) for i in np.flatnonzero(
+    missing = [ids[i] for i in np.flatnonzero(
         (np.isnan(x[:, :2]).any(axis=1) & (problem.unknown[:, :2].any(axis=1) | used))
         | (np.isnan(x[:, 2]) & problem.unknown[:, 2]))]
     if missing:
         raise InputError("POINTS", "no approximate coordinates could be computed for: "
                          + ", ".join(missing[:30]) + "; give approximations in the POINTS table")
     x[np.isnan(x)] = 0.0
-    return x
+    return Approximations(x, order)
 
 
-def _from_coordinate_observations(problem, x):
-    """Observed coordinates (and vectors from known points) as approximations."""
-    from ..geometry.geodetic import COORDINATE_KINDS, VECTOR_KINDS
+def _known_count(x):
+    return int((~np.isnan(x[:, :2]).any(axis=1)).sum()), int((~np.isnan(x[:, 2])).sum())
+
+
+def _from_coordinate_observations(problem, x, order, ids):
+    """Observed coordinates, and coordinate differences from whichever end is known."""
     o = problem.observations
     rc, oc = problem.frame.cartesian()
-    for _ in range(3):
-        for i in np.flatnonzero(o.active & np.isin(o.kind, COORDINATE_KINDS + VECTOR_KINDS)):
+    rows = np.flatnonzero(o.active & np.isin(o.kind, COORDINATE_KINDS + VECTOR_KINDS))
+    for _ in range(len(x) + 1):
+        found = False
+        for i in rows:
             c = (o.kind[i] - COORDINATE_KINDS[0]) % 3
             if abs(rc[c, c]) < 1 - 1e-9:
                 continue    # Earth-centred axes: not one block axis; left to the other methods
             sign = rc[c, c]
-            p = o.station[i] if o.kind[i] in COORDINATE_KINDS else o.target[i]
-            if not np.isnan(x[p, c]):
-                continue
+            axis = ("east", "north", "up")[c]
             if o.kind[i] in COORDINATE_KINDS:
-                x[p, c] = sign * (o.value[i] - oc[c])
-            elif not np.isnan(x[o.station[i], c]):
-                x[p, c] = x[o.station[i], c] + sign * o.value[i]
+                p = o.station[i]
+                if np.isnan(x[p, c]):
+                    x[p, c] = sign * (o.value[i] - oc[c])
+                    order.append((p, axis, "observed coordinate"))
+                    found = True
+                continue
+            s, t = o.station[i], o.target[i]
+            if np.isnan(x[t, c]) and not np.isnan(x[s, c]):
+                x[t, c] = x[s, c] + sign * o.value[i]
+                order.append((t, axis, f"vector from {ids[s]}"))
+                found = True
+            elif np.isnan(x[s, c]) and not np.isnan(x[t, c]):
+                x[s, c] = x[t, c] - sign * o.value[i]
+                order.append((s, axis, f"vector to {ids[t]}"))
+                found = True
+        if not found:
+            break
 
 
-def _oriented_rays(o, x, known_h):
-    """(station, target, azimuth) of every ray whose azimuth is known now."""
+def _horizontal_distances(o):
+    """(a, b) -> horizontal distance, both ways: observed, or a slope distance reduced with a
+    zenith angle at either end (s sin z), or counted as horizontal without one."""
+    act = o.active
+    zen = {}
+    for i in np.flatnonzero(act & (o.kind == ZENITH)):
+        zen.setdefault((o.station[i], o.target[i]), o.value[i])
+        zen.setdefault((o.target[i], o.station[i]), o.value[i])
+    dist = {}
+    for i in np.flatnonzero(act & np.isin(o.kind, (HDIST, SLOPE))):
+        s, t = o.station[i], o.target[i]
+        if o.kind[i] == HDIST:
+            h = o.value[i]
+        elif (s, t) in dist:
+            continue
+        else:
+            h = o.value[i] * np.sin(zen.get((s, t), np.pi / 2))
+        dist[(s, t)] = dist[(t, s)] = h
+    return dist
+
+
+def _oriented_rays(o, x, known, local):
+    """(station, target, azimuth, how) of every ray whose azimuth is known now; ``local``: no
+    azimuth observations (a local network has its own orientation)."""
     act = o.active
     rays = []
     for s in np.unique(o.set_index[(o.set_index >= 0) & act]):
         members = np.flatnonzero((o.set_index == s) & act)
-        ok = members[known_h[o.target[members]] & known_h[o.station[members]]]
+        ok = members[known[o.target[members]] & known[o.station[members]]]
         if not len(ok):
             continue
         orient = set_orientation(x[o.station[ok]], x[o.target[ok]], o.value[ok])
-        rays += [(o.station[i], o.target[i], o.value[i] + orient) for i in members
-                 if known_h[o.station[i]]]
-    rays += [(o.station[i], o.target[i], o.value[i])
-             for i in np.flatnonzero(act & (o.kind == AZIMUTH)) if known_h[o.station[i]]]
+        rays += [(o.station[i], o.target[i], o.value[i] + orient, "direction") for i in members
+                 if known[o.station[i]]]
+    if not local:
+        for i in np.flatnonzero(act & (o.kind == AZIMUTH)):
+            s, t = o.station[i], o.target[i]
+            if known[s]:
+                rays.append((s, t, o.value[i], "azimuth"))
+            elif known[t]:
+                rays.append((t, s, o.value[i] + np.pi, "azimuth"))
     for i in np.flatnonzero(act & (o.kind == ANGLE)):
-        s, b = o.station[i], o.backsight[i]
-        if known_h[s] and known_h[b]:
+        s, b, t = o.station[i], o.backsight[i], o.target[i]
+        if not known[s]:
+            continue
+        if known[b]:
             d = x[b, :2] - x[s, :2]
-            rays.append((s, o.target[i], np.arctan2(d[0], d[1]) + o.value[i]))
+            rays.append((s, t, np.arctan2(d[0], d[1]) + o.value[i], "angle"))
+        elif known[t]:
+            d = x[t, :2] - x[s, :2]
+            rays.append((s, b, np.arctan2(d[0], d[1]) - o.value[i], "angle"))
     return rays
 
 
+def _rays_pass(o, x, order, ids, local=False, distances=True):
+    """Polar points and intersections of the oriented rays to unknown points."""
+    known = ~np.isnan(x[:, :2]).any(axis=1)
+    dist = _horizontal_distances(o) if distances else {}
+    by_target = {}
+    for s, t, az, how in _oriented_rays(o, x, known, local):
+        if not known[t]:
+            by_target.setdefault(t, []).append((s, az, how))
+    for t, lst in by_target.items():
+        polar = [(s, az, how) for s, az, how in lst if (s, t) in dist]
+        if polar:
+            s, az, how = polar[0]
+            x[t, :2] = x[s, :2] + dist[(s, t)] * np.array([np.sin(az), np.cos(az)])
+            order.append((t, "horizontal", f"polar from {ids[s]} ({how}, distance)"))
+            continue
+        stations = sorted({s for s, _, _ in lst})
+        az = np.array([a for _, a, _ in lst])
+        crossing = np.abs(np.sin(az[:, None] - az[None, :])).max()
+        if len(stations) >= 2 and crossing >= np.sin(MIN_CROSSING):
+            x[t, :2] = _intersect(x, [(s, a) for s, a, _ in lst])
+            order.append((t, "horizontal", "intersection of rays from "
+                          + ", ".join(ids[s] for s in stations)))
+
+
 def _intersect(x, rays):
-    """Least-squares intersection of horizontal rays (station, azimuth)."""
+    """Least-squares intersection of horizontal rays (station, azimuth): the point nearest to
+    every line, sum (I - d d') p = sum (I - d d') s."""
     a = np.zeros((2, 2))
     b = np.zeros(2)
     for s, az in rays:
@@ -134,3 +195,155 @@ def _intersect(x, rays):
         a += p
         b += p @ x[s, :2]
     return np.linalg.solve(a, b)
+
+
+def _free_stations(o, x, order, ids, local=False, distances=True):
+    """Unknown stations resected from their observations to known points (free_station)."""
+    act = o.active
+    known = ~np.isnan(x[:, :2]).any(axis=1)
+    dist = _horizontal_distances(o) if distances else {}
+    rays = {}
+    for s, t, az, _ in _oriented_rays(o, x, known, local):
+        if not known[t]:
+            rays.setdefault(t, []).append((s, az))
+    at_known = np.isin(o.kind, (DIRECTION, ANGLE, AZIMUTH)) & known[o.target]
+    candidates = np.unique(np.r_[o.station[act & at_known], list(rays),
+                                 [a for (a, b) in dist if known[b]]]).astype(int)
+    for p in candidates[~known[candidates]]:
+        rows = _station_rows(o, x, known, dist, rays.get(p, []), p, local)
+        if rows is None:
+            continue
+        station_rows, n_sets = rows
+        fs = solve_free_station(station_rows, n_sets, FREE_STATION_RMS)
+        if fs is None:
+            continue
+        x[p, :2] = fs.position
+        known[p] = True
+        n_known = len(np.unique(station_rows.target, axis=0))
+        order.append((p, "horizontal", f"free station on {n_known} known points"))
+
+
+def _station_rows(o, x, known, dist, rays, p, local):
+    """(StationRows, number of sets) of point p's observations to known points, with the
+    oriented rays (station, azimuth) from known stations to p as azimuths back to them, or None."""
+    act = o.active
+    at = np.flatnonzero(act & (o.station == p))
+    kind, target, back, value, set_index = [], [], [], [], []
+    for s, az in rays:
+        kind.append(AZIMUTH_ROW), set_index.append(-1)
+        target.append(x[s, :2]), back.append([np.nan, np.nan]), value.append(az + np.pi)
+    sets = {}
+    for i in at:
+        t = o.target[i]
+        if o.kind[i] == DIRECTION and known[t]:
+            j = sets.setdefault(o.set_index[i], len(sets))
+            kind.append(DIRECTION_ROW), set_index.append(j)
+        elif o.kind[i] == AZIMUTH and known[t] and not local:
+            kind.append(AZIMUTH_ROW), set_index.append(-1)
+        elif o.kind[i] == ANGLE and known[t] and known[o.backsight[i]]:
+            kind.append(ANGLE_ROW), set_index.append(-1)
+        else:
+            continue
+        target.append(x[t, :2])
+        back.append(x[o.backsight[i], :2] if o.kind[i] == ANGLE else [np.nan, np.nan])
+        value.append(o.value[i])
+    for (a, b), h in dist.items():
+        if a == p and known[b]:
+            kind.append(DISTANCE_ROW), set_index.append(-1)
+            target.append(x[b, :2]), back.append([np.nan, np.nan]), value.append(h)
+    if len(kind) < 2:
+        return None
+    return StationRows(np.array(kind), np.array(target, dtype=float), np.array(back, dtype=float),
+                       np.array(value, dtype=float), np.array(set_index)), len(sets)
+
+
+def _heights_pass(o, x, order, ids):
+    """Heights from zenith angles (with a slope or horizontal distance) and levelling."""
+    act = o.active
+    known_h = ~np.isnan(x[:, :2]).any(axis=1)
+    known_z = ~np.isnan(x[:, 2])
+    slope = {}
+    hdist = {}
+    for i in np.flatnonzero(act & np.isin(o.kind, (SLOPE, HDIST))):
+        key = (o.station[i], o.target[i])
+        (slope if o.kind[i] == SLOPE else hdist)[key] = o.value[i]
+    for i in np.flatnonzero(act & (o.kind == ZENITH)):
+        s, t = o.station[i], o.target[i]
+        z = o.value[i]
+        if known_z[s] == known_z[t]:
+            continue
+        if (s, t) in slope or (t, s) in slope:
+            dz, how = slope.get((s, t), slope.get((t, s))) * np.cos(z), "zenith angle, slope distance"
+        elif (s, t) in hdist or (t, s) in hdist:
+            dz, how = hdist.get((s, t), hdist.get((t, s))) / np.tan(z), "zenith angle, horizontal distance"
+        elif known_h[s] and known_h[t]:
+            dz, how = np.hypot(*(x[t, :2] - x[s, :2])) / np.tan(z), "zenith angle, coordinates"
+        else:
+            continue
+        dz += o.hi[i] - o.ht[i]
+        if known_z[s]:
+            x[t, 2] = x[s, 2] + dz
+            order.append((t, "height", f"from {ids[s]} ({how})"))
+            known_z[t] = True
+        else:
+            x[s, 2] = x[t, 2] - dz
+            order.append((s, "height", f"from {ids[t]} ({how})"))
+            known_z[s] = True
+    for i in np.flatnonzero(act & (o.kind == HDIFF)):
+        s, t = o.station[i], o.target[i]
+        if known_z[s] and not known_z[t]:
+            x[t, 2] = x[s, 2] + o.value[i]
+            order.append((t, "height", f"levelled from {ids[s]}"))
+            known_z[t] = True
+        elif known_z[t] and not known_z[s]:
+            x[s, 2] = x[t, 2] - o.value[i]
+            order.append((s, "height", f"levelled from {ids[t]}"))
+            known_z[s] = True
+
+
+def _seed_pairs(o, known):
+    """Pairs (a, b, distance or None) that can start a local network: a direction or angle from
+    a to b with at least one of them unknown; those with a horizontal distance first."""
+    act = o.active
+    dist = _horizontal_distances(o)
+    pairs = {}
+    for i in np.flatnonzero(act & np.isin(o.kind, (DIRECTION, ANGLE))):
+        for a, b in ((o.station[i], o.target[i]),) + (((o.station[i], o.backsight[i]),)
+                                                       if o.kind[i] == ANGLE else ()):
+            if not (known[a] and known[b]):
+                pairs.setdefault((a, b), dist.get((a, b)))
+    n_obs = np.bincount(o.station[act], minlength=len(known))
+    ranked = sorted(pairs.items(), key=lambda kv: (kv[1] is None, -n_obs[kv[0][0]], kv[0]))
+    return [(a, b, d) for (a, b), d in ranked[:MAX_LOCAL_SEEDS]]
+
+
+def _local_network(o, x, order, ids):
+    """Points of an unknown part from a local network fitted onto the known points (module
+    docstring); True when it gave at least one new point."""
+    known = ~np.isnan(x[:, :2]).any(axis=1)
+    for a, b, d in _seed_pairs(o, known):
+        y = np.full(x.shape, np.nan)
+        y[a, :2] = 0.0
+        y[b, :2] = (0.0, d if d is not None else 1.0)
+        local_order = []
+        for _ in range(len(x) + 2):
+            before = _known_count(y)[0]
+            _rays_pass(o, y, local_order, ids, local=True, distances=d is not None)
+            _free_stations(o, y, local_order, ids, local=True, distances=d is not None)
+            if _known_count(y)[0] == before:
+                break
+        in_local = ~np.isnan(y[:, :2]).any(axis=1)
+        common = np.flatnonzero(in_local & known)
+        new = np.flatnonzero(in_local & ~known)
+        if len(common) < 2 or not len(new):
+            continue
+        try:
+            fit = fit_similarity_2d(y[common, :2], x[common, :2])
+        except ValueError:
+            continue
+        x[new, :2] = fit.apply(y[new, :2])
+        how = (f"local network from {ids[a]}, {ids[b]} fitted to "
+               + ", ".join(ids[c] for c in common[:6]) + (", ..." if len(common) > 6 else ""))
+        order += [(p, "horizontal", how) for p in new]
+        return True
+    return False

@@ -76,7 +76,7 @@ def _complete_from_geodetic(problem, points):
     unknown[missing] = True
     net = NetworkProblem(problem.points.ids, points, unknown, np.zeros(points.shape),
                          problem.geodetic, problem.frame)
-    return approximate(net)
+    return approximate(net).x
 
 
 def _set_orientations(obs, points, frame, n_sets):

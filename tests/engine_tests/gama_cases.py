@@ -37,8 +37,9 @@ def networks():
                                                                       recursive=True))
 
 
-def compare(name):
-    """(status, detail): status 'pass', 'fail', 'no-result' or 'unsupported'."""
+def compare(name, linearization="converged"):
+    """(status, detail): status 'pass', 'fail', 'no-result' or 'unsupported';
+    ``linearization`` as engine.network.adjust.adjust_network takes it."""
     gkf = os.path.join(GAMA, name + ".gkf")
     xml = gkf[:-4] + ".xml"
     if not os.path.exists(xml):
@@ -49,7 +50,7 @@ def compare(name):
         problem = problem_from_gama(net, LocalFrame())
         left_out = _leave_out(problem, GAMA_LEAVES_OUT.get(name, []))
         res = adjust_network(problem, variance_factor="a-priori" if ref.get("used") == "apriori"
-                             else "a-posteriori")
+                             else "a-posteriori", linearization=linearization)
     except AdjustmentError as exc:
         return "unsupported", str(exc)[:160] + (f" (not read: {', '.join(sorted(set(net.unsupported)))[:120]})"
                                                 if net.unsupported else "")
@@ -73,17 +74,25 @@ def compare(name):
         # Gama writes zero covariances when it has no degrees of freedom
         if not no_sd:
             smax = max(smax, abs(np.sqrt(var) * 1000 / ref_sd - 1) if ref_sd > 0 else np.inf)
-    m0 = res.sigma0 * net.sigma_apr
+    # m0 = sigma0 x the a-priori sigma the result was computed with: its own <apriori> (one
+    # stored result, Wolf_DistanceDirectionAngle_free, was written from sigma-apr 25 where the
+    # input now says 2500; the variance factor sigma0 compared is the same)
+    apriori = ref.get("apriori") or net.sigma_apr
+    m0 = res.sigma0 * apriori
     dof_ok = res.dof == int(ref["degrees-of-freedom"])
     if ref["aposteriori"]:
         m0_rel = abs(m0 / ref["aposteriori"] - 1)
+        if abs(m0) < 1e-6 * apriori and abs(ref["aposteriori"]) < 1e-6 * apriori:
+            m0_rel = 0.0    # exact data: both m0 at the rounding level of the observations
     else:   # exact data (m0 at rounding level of the observations), or no dof: nan for us
-        m0_rel = 0.0 if (res.dof == 0 and np.isnan(m0)) or abs(m0) < 1e-6 * net.sigma_apr else np.inf
+        m0_rel = 0.0 if (res.dof == 0 and np.isnan(m0)) or abs(m0) < 1e-6 * apriori else np.inf
     ok = dmax < COORD_TOL and smax < SD_TOL and dof_ok and m0_rel < M0_TOL and not net.unsupported
     detail = (f"dof {res.dof} ({int(ref['degrees-of-freedom'])}), m0 {m0:.6g} ({ref['aposteriori']:.6g}), "
               f"max coordinate difference {dmax * 1000:.2g} mm, max sd difference {100 * smax:.2g} %")
-    if left_out:
-        detail += "; left out as in Gama's result: " + ", ".join(left_out)
+    if abs(apriori / net.sigma_apr - 1) > 1e-9:
+        detail += f"; m0 with the result's a-priori sigma {apriori:g} (the input says {net.sigma_apr:g})"
+    if left_out or net.left_out:
+        detail += "; left out as in Gama's result: " + ", ".join(left_out + net.left_out)
     if no_sd:
         detail += "; standard deviations not compared (Gama writes m0 = 0 and zero covariances)"
     if net.unsupported:

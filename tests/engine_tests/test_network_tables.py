@@ -10,7 +10,9 @@ from engine.files.gama import AXES, read_gama
 from engine.files.gama_result import read_gama_result
 from engine.files.gama_tables import gama_tables
 from engine.problem.geodetic_tables import build_network, degrees_to_dms, dms_to_degrees, to_radians
+from engine.geometry.frames import LocalFrame
 from engine.network.adjust import adjust_network
+from engine.network.from_gama import problem_from_gama
 from engine.problem.tables import Table
 from refdata import ref_path
 
@@ -81,3 +83,47 @@ def test_sigma_ppm_adds_to_the_distance_sigma():
                              "sigma_ppm": np.array([2.0])})
     problem = build_network(pts, geo)
     assert np.isclose(problem.observations.sigma[0], 0.003 + 2e-6 * 2000.0)
+
+
+def _gkf(tmp_path, name, vectors, cov):
+    text = f"""<?xml version="1.0" ?>
+<gama-local xmlns="http://www.gnu.org/software/gama/gama-local">
+<network axes-xy="en" angles="left-handed"><parameters sigma-apr="1" />
+<points-observations>
+<point id="A" x="0" y="0" z="0" fix="xyz" />
+<point id="B" x="100" y="50" z="5" adj="xyz" />
+<point id="D" x="-80" y="30" z="2" adj="xyz" />
+<vectors>
+{vectors}
+<cov-mat dim="{len(cov)}" band="{len(cov) - 1}">
+{" ".join(" ".join(f"{v:g}" for v in row[i:]) for i, row in enumerate(cov))}
+</cov-mat>
+</vectors>
+</points-observations></network></gama-local>"""
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def test_observations_to_undeclared_points_are_left_out_as_gama_does(tmp_path):
+    # three vectors with a full covariance matrix, the middle one to an undeclared point C:
+    # read as the file without it and without its rows and columns (the marginal of the rest)
+    rng = np.random.default_rng(7)
+    f = rng.normal(size=(9, 9))
+    cov = f @ f.T + 9 * np.eye(9)
+    vec = ['<vec from="A" to="B" dx="100.001" dy="49.998" dz="5.002" />',
+           '<vec from="A" to="C" dx="10" dy="20" dz="1" />',
+           '<vec from="A" to="D" dx="-80.002" dy="30.001" dz="1.997" />']
+    with_c = read_gama(_gkf(tmp_path, "c.gkf", "\n".join(vec), cov))
+    keep = np.r_[0:3, 6:9]
+    without = read_gama(_gkf(tmp_path, "no_c.gkf", "\n".join(vec[::2]), cov[np.ix_(keep, keep)]))
+    assert with_c.left_out == [f"vector_{c} A -> C: point 'C' is not declared" for c in ("dx", "dy", "dz")]
+    assert without.left_out == []
+    for key in ("kind", "station", "target", "value"):
+        assert list(with_c.observations[key]) == list(without.observations[key])
+    (idx_a, cov_a), = with_c.covariances
+    (idx_b, cov_b), = without.covariances
+    assert np.array_equal(idx_a, idx_b) and np.allclose(cov_a, cov_b, rtol=1e-15)
+    res_a = adjust_network(problem_from_gama(with_c, LocalFrame()))
+    res_b = adjust_network(problem_from_gama(without, LocalFrame()))
+    assert np.allclose(res_a.points, res_b.points, atol=1e-12) and res_a.dof == res_b.dof == 0
