@@ -7,15 +7,16 @@ from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
 
 from ..engine.geometry.geodetic import ANGULAR, KINDS
 from ..engine.problem.geodetic_tables import build_network, from_radians
-from ..engine.network.adjust import adjust_network
+from ..engine.network.adjust import LINEARIZATIONS, adjust_network
 from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, precision_rows
 from ..engine.files.report import network_report
 from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC
 from ..layers.features import make_fields, points_z, polygons_from_rings, write_rows
-from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors
+from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors, explained, warn
 from .block_adjustment import GEODETIC_FIELDS
 from ..layers.crs import crs_text
-from ..layers.compat import SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY, WKB_POINTZ, WKB_POLYGON
+from ..layers.compat import (FLAG_ADVANCED, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
+                             WKB_POINTZ, WKB_POLYGON)
 
 FRAMES = ["geodetic", "local", "automatic"]
 FRAME_OPTIONS = ["geodetic (a CRS, rigorously in the Earth-centred frame)", "local (engineering coordinates)",
@@ -49,7 +50,19 @@ such.</p>
 <h3>Frame</h3><p><b>geodetic</b>: coordinates in the CRS with ellipsoidal heights, every observation
 referred to its station's own ellipsoid normal. <b>local</b>: a local engineering system with
 parallel verticals (construction sites, gama-local).</p>
+<h3>Approximations</h3><p>Points without coordinates get them from the observations: free
+stations (resection on known points by directions, distances and angles), polar points,
+intersections, vectors, levelling and zenith angles, and where those stop a local network fitted
+onto the known points. The report lists the order in which they were found and how. A
+coordinate marked adjusted that no observation involves is not adjusted (a warning names it).</p>
+<h3>Linearization</h3><p><b>to convergence</b> (default): the iterations go on until the
+corrections vanish; residuals, sigma0 and covariances at the solution. <b>as GNU Gama</b>: the
+iterations end when Gama's test of linearization passes (adjusted distances, directions and
+angles from the linearized residuals within 0.0005 mm of those from the adjusted coordinates, at
+most 5 re-linearizations), with sigma0 and covariances of that last linearization, to reproduce
+gama-local's results.</p>
 <p>Residuals v = adjusted - observed, in the unit of the observation.</p>"""
+LINEARIZATION_OPTIONS = ["to convergence", "as GNU Gama (its test of linearization)"]
 
 
 class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
@@ -85,6 +98,13 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
         self.addParameter(QgsProcessingParameterCrs(
             "CRS", self.tr("CRS of the coordinates (empty: that of the points layer)"), optional=True))
         self.add_precision_parameters()
+        p = explained(QgsProcessingParameterEnum(
+            "LINEARIZATION", self.tr("Linearization"), options=LINEARIZATION_OPTIONS, defaultValue=0,
+            optional=True),    # optional: models saved before it stay valid
+            self.tr("to convergence, or ended by GNU Gama's test of linearization (Gama's m0 and "
+                    "covariances, to reproduce gama-local)"))
+        p.setFlags(p.flags() | FLAG_ADVANCED)
+        self.addParameter(p)
         self.add_fields("POINTS", POINT_FIELDS)
         self.add_fields("GEODETIC", GEODETIC_FIELDS)
         for name, desc, kind in (("OUTPUT_POINTS", "Adjusted points", SOURCE_POINT),
@@ -120,12 +140,19 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             covariance=covariance))
         feedback.setProgress(20)
         variance = VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
-        result = engine_errors(lambda: adjust_network(problem, variance_factor=variance))
+        linearization = LINEARIZATIONS[self.parameterAsEnum(parameters, "LINEARIZATION", context)]
+        result = engine_errors(lambda: adjust_network(problem, variance_factor=variance,
+                                                      linearization=linearization))
+        for w in problem.warnings + result.warnings:
+            warn(feedback, w)
+        if result.approximation_order:
+            feedback.pushInfo(self.tr("Approximate coordinates computed for {} points (the report lists "
+                                      "how)").format(len({p for p, _, _ in result.approximation_order})))
         feedback.pushInfo(self.tr("sigma0 = {:.4f}, degrees of freedom = {}, datum: {}").format(
             result.sigma0, result.dof, result.datum))
         feedback.setProgress(70)
         o = problem.observations
-        fixed_any = ~problem.unknown.any(axis=1)
+        fixed_any = ~(problem.unknown & ~result.left_out).any(axis=1)
         weighted = (problem.prior_sigma > 0).any(axis=1)
         kind = np.where(fixed_any, "fixed", np.where(weighted, "weighted", "survey"))
         n_obs = np.bincount(np.r_[o.station, o.target], minlength=len(problem.point_ids))
@@ -175,7 +202,8 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             html = network_report(problem, result, rows, (o.ids, kinds, ids[o.station], ids[o.target],
                                                           v, problem.units),
                                   [("Frame", frame), ("CRS", crs.authid() or "none"),
-                                   ("Variance factor", variance), ("Confidence", confidence),
+                                   ("Variance factor", variance), ("Linearization", linearization),
+                                   ("Confidence", confidence),
                                    ("Ellipse enlargement", scale)])
             with open(report_path, "w", encoding="utf-8") as fh:
                 fh.write(html)

@@ -282,6 +282,14 @@ def network_report(problem, result, rows, residual_rows, settings, title="SeqAdj
         ("Frame", problem.frame.name)]))
     parts.append(f"<p>Datum: {html.escape(result.datum)}. Precisions refer to this datum.</p>")
     parts.append("<h2>Settings</h2>" + _table(["Setting", "Value"], settings))
+    if result.warnings:
+        parts.append("".join(f"<p>Warning: {html.escape(w)}</p>" for w in result.warnings))
+    if result.approximation_order:
+        parts.append("<h2>Approximate coordinates</h2><p>Computed from the observations, in this "
+                     "order (points given in the POINTS table are not listed).</p>" + _table(
+                         ["Step", "Point", "Component", "How"],
+                         [(k + 1, problem.point_ids[p], c, how)
+                          for k, (p, c, how) in enumerate(result.approximation_order)], left=4))
     parts.append("<h2>Adjusted points</h2>" + _table(
         ["Point", "Kind", "X", "Y", "Z", "sx (m)", "sy (m)", "sz (m)", "a (m)", "b (m)", "azimuth (deg)"],
         [(rows.ids[i], rows.kind[i], _f(rows.xyz[i, 0]), _f(rows.xyz[i, 1]), _f(rows.xyz[i, 2]),

@@ -153,3 +153,57 @@ def test_correlated_angles_are_imported_and_adjusted_as_gama_does(run, tmp_path)
     for pid, c in ref["order"]:
         axis = m[:, "xy".index(c)]
         assert abs(axis @ np.array([float(pts[pid]["X"]), float(pts[pid]["Y"])]) - ref["points"][pid][c]) < 1e-4
+
+
+def _import_and_adjust(run, tmp_path, name, **extra):
+    imp = run("seqadjust:importgama", {"INPUT": os.path.join(GAMA, name + ".gkf"),
+                                        "OUTPUT_POINTS": str(tmp_path / "points.csv"),
+                                        "OUTPUT_GEODETIC": str(tmp_path / "geodetic.csv")})
+    out = run("seqadjust:networkadjustment", {
+        "POINTS": imp["OUTPUT_POINTS"], "GEODETIC": imp["OUTPUT_GEODETIC"],
+        "OUTPUT_POINTS": str(tmp_path / "adj.gpkg"), "OUTPUT_REPORT": str(tmp_path / "report.html"),
+        **extra})
+    return imp, out
+
+
+def _coordinates_match(name, out):
+    m, ref = _expected(name)
+    pts = {r["point_id"]: r for r in layer_rows(out["OUTPUT_POINTS"])[0]}
+    for pid, c in ref["order"]:
+        r = pts[pid]
+        value = (m[:, "xy".index(c)] @ np.array([float(r["X"]), float(r["Y"])])) if c in "xy" else float(r["Z"])
+        assert abs(value - ref["points"][pid][c]) < 1e-4, (pid, c)
+    return ref
+
+
+def test_free_stations_get_approximations_and_the_report_says_how(run, tmp_path):
+    # barta phase 1: two free stations without coordinates, each on 18 known points
+    imp, out = _import_and_adjust(run, tmp_path, "ctu/2020-barta-phase_1-1TK")
+    ref = _coordinates_match("ctu/2020-barta-phase_1-1TK", out)
+    assert out["DOF"] == int(ref["degrees-of-freedom"])
+    report = Path(out["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "Approximate coordinates" in report
+    assert report.count("free station on 18 known points") == 2
+
+
+def test_observations_to_undeclared_points_are_left_out_and_said(run, tmp_path):
+    imp, out = _import_and_adjust(run, tmp_path, "ctu/2021-talapkova")
+    assert "direction 1014 -> 3021: point '3021' is not declared" in imp["UNSUPPORTED"]
+    ref = _coordinates_match("ctu/2021-talapkova", out)
+    assert out["DOF"] == int(ref["degrees-of-freedom"])
+    assert out["SIGMA0"] * 1.0 == pytest.approx(ref["aposteriori"], rel=1e-4)
+
+
+def test_gamas_linearization_reproduces_gamas_m0(run, tmp_path):
+    # Carosio: Gama stops after one linearization and takes m0 from its linearized residuals
+    name = "krumm/2D/Carosio_DistanceDirection_fix"
+    m, ref = _expected(name)
+    _, converged = _import_and_adjust(run, tmp_path, name)
+    (tmp_path / "g").mkdir()
+    _, as_gama = _import_and_adjust(run, tmp_path / "g", name, LINEARIZATION=1)
+    apriori = ref["apriori"]
+    assert as_gama["SIGMA0"] * apriori == pytest.approx(ref["aposteriori"], rel=1e-6)
+    assert abs(converged["SIGMA0"] * apriori / ref["aposteriori"] - 1) > 3e-4
+    _coordinates_match(name, as_gama)
+    assert "<td>converged</td>" in Path(converged["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+    assert "<td>gama</td>" in Path(as_gama["OUTPUT_REPORT"]).read_text(encoding="utf-8")
