@@ -293,8 +293,8 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     midpoint, with the standard deviation of their distance: pairs connected by geodetic
     observations, and every other point with its nearest neighbour among the points of its
     photos (at most engine.marginals.relative.MAX_PHOTO_PAIRS, the shortest)."""
-    from ..engine.marginals.relative import (chosen_pair_covariances, neighbour_pairs, photo_pair_covariances,
-                                             relative_covariances)
+    from ..engine.marginals.relative import (chosen_pair_covariances, distance_azimuth_precision, neighbour_pairs,
+                                             photo_pair_covariances, relative_covariances)
     from ..engine.files.output import precision_rows
     from ..engine.problem.keys import parse_pairs
     from qgis.core import QgsProcessingException
@@ -326,17 +326,9 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
     mid = 0.5 * (pts[pairs[:, 0]] + pts[pairs[:, 1]])
     rows = precision_rows(problem.frame, [f"{problem.points.ids[a]}-{problem.points.ids[b]}" for a, b in pairs],
                           np.full(len(pairs), "relative"), mid, cov, np.zeros(len(pairs), int))
-    d = pts[pairs[:, 1]] - pts[pairs[:, 0]]
-    dist = np.linalg.norm(d, axis=1)
-    u = d / np.maximum(dist, 1e-300)[:, None]
-    level = problem.frame.level_rotations(pts[pairs[:, 0]])
-    ul = np.einsum("kij,kj->ki", level, u)
-    s_dist = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", ul, cov, ul), 0.0))
-    # azimuth t = atan2(dE, dN) of the difference in the level axes: dt = (dN dE' - dE dN') / h^2
-    dl = np.einsum("kij,kj->ki", level, d)
-    h2 = np.maximum(dl[:, 0] ** 2 + dl[:, 1] ** 2, 1e-300)
-    grad = np.stack([dl[:, 1] / h2, -dl[:, 0] / h2, np.zeros(len(dl))], axis=-1)
-    s_az = np.degrees(np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", grad, cov, grad), 0.0))) * 3600.0
+    dist, s_dist, s_az = distance_azimuth_precision(problem.frame.level_rotations(pts[pairs[:, 0]]),
+                                                    pts[pairs[:, 0]], pts[pairs[:, 1]], cov)
+    s_az = np.degrees(s_az) * 3600.0
     rings = ellipse_rings(rows, confidence, scale)
     n = len(pairs)
     dest = alg.outputs.write_layer("OUTPUT_RELATIVE_ELLIPSES", RELATIVE_SPEC, [

@@ -3,14 +3,17 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingOutputNumber, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
-                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination)
+                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination,
+                       QgsProcessingParameterString)
 
 from ..engine.geometry.geodetic import ANGULAR, KINDS
 from ..engine.problem.geodetic_tables import build_network, from_radians
+from ..engine.marginals.relative import distance_azimuth_precision
 from ..engine.network.adjust import LINEARIZATIONS, adjust_network
+from ..engine.problem.keys import parse_pairs
 from ..engine.files.output import automatic_ellipse_scale, ellipse_rings, precision_rows
 from ..engine.files.report import network_report
-from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC
+from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC, RELATIVE_SPEC
 from ..layers.features import make_fields, points_z, polygons_from_rings, write_rows
 from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors, explained, warn
 from .block_adjustment import GEODETIC_FIELDS
@@ -61,6 +64,12 @@ iterations end when Gama's test of linearization passes (adjusted distances, dir
 angles from the linearized residuals within 0.0005 mm of those from the adjusted coordinates, at
 most 5 re-linearizations), with sigma0 and covariances of that last linearization, to reproduce
 gama-local's results.</p>
+<h3>Relative precision</h3><p>The relative error ellipses output holds one ellipse per pair of
+points connected by an observation and per pair asked for in RELATIVE_PAIRS ("a, b; c, d"), at
+the pair's midpoint, with the standard deviations of their distance (m) and azimuth (arc
+seconds), from the covariance of the coordinate difference Q_aa + Q_bb - Q_ab - Q_ba. The
+distance's is independent of the datum; in a free network the ellipse and the azimuth's refer to
+the datum like the points'.</p>
 <p>Residuals v = adjusted - observed, in the unit of the observation.</p>"""
 LINEARIZATION_OPTIONS = ["to convergence", "as GNU Gama (its test of linearization)"]
 
@@ -114,6 +123,15 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             optional = name != "OUTPUT_POINTS"
             self.addParameter(QgsProcessingParameterFeatureSink(name, self.tr(desc), kind, optional=optional,
                                                                 createByDefault=True))
+        self.addParameter(explained(QgsProcessingParameterFeatureSink(
+            "OUTPUT_RELATIVE_ELLIPSES", self.tr("Relative error ellipses"), SOURCE_POLYGON, optional=True,
+            createByDefault=False), self.tr("Pairs connected by an observation and the pairs of "
+                                            "RELATIVE_PAIRS, with the sd of distance and azimuth")))
+        self.addParameter(explained(QgsProcessingParameterString(
+            "RELATIVE_PAIRS", self.tr("Relative precision of these point pairs (a, b; c, d)"), optional=True),
+            self.tr("Pairs of point ids, the two ids of a pair separated by a comma, pairs by semicolons "
+                    "or lines: their relative ellipse and the standard deviations of distance and "
+                    "azimuth in the relative ellipses output")))
         self.addParameter(QgsProcessingParameterFileDestination(
             "OUTPUT_REPORT", self.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
         for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),
@@ -139,10 +157,11 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             points, geodetic, frame=frame, crs=crs_text(crs) if frame == "geodetic" else None,
             covariance=covariance))
         feedback.setProgress(20)
+        pairs, relation = self._pairs(parameters, context, problem)
         variance = VARIANCE_FACTORS[self.parameterAsEnum(parameters, "VARIANCE_FACTOR", context)]
         linearization = LINEARIZATIONS[self.parameterAsEnum(parameters, "LINEARIZATION", context)]
         result = engine_errors(lambda: adjust_network(problem, variance_factor=variance,
-                                                      linearization=linearization))
+                                                      linearization=linearization, pairs=pairs))
         for w in problem.warnings + result.warnings:
             warn(feedback, w)
         if result.approximation_order:
@@ -193,6 +212,18 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             o.set_ids if o.set_ids is not None else np.zeros(0, dtype=str),
             from_radians(np.mod(result.orientations, 2 * np.pi), set_units),
             from_radians(result.orientation_sd, set_units), set_units])
+        if pairs is not None:
+            a, b = result.points[pairs[:, 0]], result.points[pairs[:, 1]]
+            level = problem.frame.level_rotations(a)
+            dist, s_dist, s_az = distance_azimuth_precision(level, a, b, result.pair_cov)
+            rel = precision_rows(problem.frame, [f"{ids[p]}-{ids[q]}" for p, q in pairs],
+                                 np.full(len(pairs), "relative"), 0.5 * (a + b), result.pair_cov,
+                                 np.zeros(len(pairs), int))
+            n = len(pairs)
+            sink("OUTPUT_RELATIVE_ELLIPSES", RELATIVE_SPEC, WKB_POLYGON, [
+                ids[pairs[:, 0]], ids[pairs[:, 1]], relation, dist, *rel.ellipse.T, s_dist,
+                np.degrees(s_az) * 3600.0, np.full(n, confidence), np.full(n, scale)],
+                polygons_from_rings(ellipse_rings(rel, confidence, scale)), out_crs)
         kinds = np.array([KINDS[k] for k in o.kind])
         sink("OUTPUT_RESIDUALS", RESIDUAL_SPEC, WKB_NOGEOMETRY, [
             o.ids, kinds, ids[o.station], ids[o.target], v, problem.units,
@@ -213,3 +244,33 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                 self.outputs.style(key, style)
         results.update({"SIGMA0": result.sigma0, "DOF": result.dof, "DEFECT": result.defect})
         return results
+
+    def _pairs(self, parameters, context, problem):
+        """(pairs (P, 2) point indices, relation (P,)) for the relative ellipses: the pairs of
+        RELATIVE_PAIRS ("chosen"), then those connected by an active observation with an adjusted
+        point ("observed"); (None, None) when the output is not asked for."""
+        chosen = engine_errors(lambda: parse_pairs(self.parameterAsString(parameters, "RELATIVE_PAIRS", context)))
+        if not self.outputs.wanted("OUTPUT_RELATIVE_ELLIPSES"):
+            if chosen:
+                raise QgsProcessingException(self.tr(
+                    "RELATIVE_PAIRS: the relative precision of the chosen pairs needs the relative error "
+                    "ellipses output (OUTPUT_RELATIVE_ELLIPSES)"))
+            return None, None
+        index = {str(p): i for i, p in enumerate(problem.point_ids)}
+        missing = [p for pair in chosen for p in pair if p not in index]
+        if missing:
+            raise QgsProcessingException(self.tr("RELATIVE_PAIRS: no point {}").format(", ".join(missing[:10])))
+        same = [a for a, b in chosen if a == b]
+        if same:
+            raise QgsProcessingException(self.tr("RELATIVE_PAIRS: the pair {0}, {0} is one point").format(same[0]))
+        c_pairs = np.array([[index[a], index[b]] for a, b in chosen], dtype=np.int64).reshape(-1, 2)
+        o = problem.observations
+        ends = np.stack([o.station, o.target], axis=1)[o.active]
+        ends = np.unique(np.sort(ends, axis=1), axis=0)
+        adjusted = problem.unknown.any(axis=1)
+        ends = ends[(ends[:, 0] != ends[:, 1]) & adjusted[ends].any(axis=1)]
+        known = {tuple(sorted(p)) for p in c_pairs.tolist()}
+        ends = np.array([p for p in ends.tolist() if tuple(p) not in known], dtype=np.int64).reshape(-1, 2)
+        pairs = np.r_[c_pairs, ends]
+        relation = np.r_[np.full(len(c_pairs), "chosen"), np.full(len(ends), "observed")].astype(object)
+        return pairs, relation

@@ -84,6 +84,22 @@ def chosen_pair_covariances(problem, result, pairs, solve):
     return out
 
 
+def distance_azimuth_precision(level, points_a, points_b, cov):
+    """Distance d = |b - a|, and the standard deviations of the distance and of the azimuth
+    t = atan2(dE, dN) of b - a (rad) from the relative covariances (P, 3, 3) in the level axes
+    ``level`` (P, 3, 3) of the first points: s_d^2 = u' Q u with u the unit vector of b - a,
+    s_t^2 = g' Q g with g = (dN, -dE, 0) / h^2 (the gradient of atan2 by the difference)."""
+    d = np.asarray(points_b, dtype=float) - np.asarray(points_a, dtype=float)
+    dist = np.linalg.norm(d, axis=1)
+    dl = np.einsum("kij,kj->ki", level, d)
+    u = dl / np.maximum(dist, 1e-300)[:, None]
+    s_dist = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", u, cov, u), 0.0))
+    h2 = np.maximum(dl[:, 0] ** 2 + dl[:, 1] ** 2, 1e-300)
+    grad = np.stack([dl[:, 1] / h2, -dl[:, 0] / h2, np.zeros(len(dl))], axis=-1)
+    s_az = np.sqrt(np.maximum(np.einsum("ki,kij,kj->k", grad, cov, grad), 0.0))
+    return dist, s_dist, s_az
+
+
 MAX_PHOTO_PAIRS = 20000     # neighbour pairs of points sharing photos computed at most
 CHUNK = 1500                # points per multiple-right-hand-side solve
 

@@ -37,6 +37,7 @@ class NetworkResult:
     approximation_order: list = None  # approximate.Approximations.order: how each point was found
     left_out: np.ndarray = None  # (m, 3) bool: components marked unknown that no observation involves
     warnings: list = None
+    pair_cov: np.ndarray = None  # (P, 3, 3) relative covariances of the asked pairs (level axes)
 
 
 def linearize(problem, x, orient):
@@ -59,8 +60,10 @@ GAMA_REFINEMENTS = 5             # Gama's default max-linearization-iterations
 
 
 def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor="a-posteriori",
-                   linearization="converged"):
-    """Gauss-Newton adjustment of a network with a fixed or weighted datum.
+                   linearization="converged", pairs=None):
+    """Gauss-Newton adjustment of a network with a fixed or weighted datum; with ``pairs``
+    (P, 2) point indices also their relative covariances Q_aa + Q_bb - Q_ab - Q_ba
+    (``pair_cov``, from solves on the factored normal equations).
 
     ``linearization="gama"`` ends the iterations as GNU Gama's gama-local does
     (local/test_linearization_visitor.cpp): after each solution, the adjusted horizontal and
@@ -118,10 +121,15 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     dof = n_obs - n_unk + system.defect
     sigma0 = float(np.sqrt(vtpv / dof)) if dof > 0 else float("nan")
     factor = sigma0 ** 2 if variance_factor == "a-posteriori" and dof > 0 else 1.0
-    q_pts, q_orient = _marginals(system.lu, index, system.size, n_sets, n_unk)
+    q_pts, q_orient, q_ab = _marginals(system.lu, index, system.size, n_sets, n_unk, pairs=pairs)
+    pair_cov = None
+    if pairs is not None:
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        qa, qb = q_pts[pairs[:, 0]], q_pts[pairs[:, 1]]
+        pair_cov = factor * (qa + qb - q_ab - np.swapaxes(q_ab, 1, 2))
     return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), raw, sigma0,
                          dof, n_obs, n_unk, it, factor, system.description, system.defect,
-                         approximations.order, left_out, warnings)
+                         approximations.order, left_out, warnings, pair_cov)
 
 
 def _step(problem, x, orient, dx, scale):
@@ -337,13 +345,17 @@ def _factor(N, problem, index):
     return lu
 
 
-def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256):
+def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256, pairs=None):
     """3x3 blocks of the cofactor matrix for every point and the orientation variances, by
     solves on chunks of unit columns (memory O(n x chunk)); ``n_unk`` is the size of the
-    factored system (the bordered one for a free network), ``n_params`` that of the unknowns."""
+    factored system (the bordered one for a free network: its inverse's first block is the
+    datum's cofactor matrix), ``n_params`` that of the unknowns. With ``pairs`` (P, 2) point
+    indices also the cross blocks Q_ab (P, 3, 3), from the same solves (the columns of b)."""
     m = len(index)
     q = np.zeros((m, 3, 3))
     qo = np.zeros(n_sets)
+    pairs = np.zeros((0, 2), dtype=np.int64) if pairs is None else np.asarray(pairs, dtype=np.int64)
+    q_ab = np.zeros((len(pairs), 3, 3))
     n_pt = (n_params if n_params is not None else n_unk) - n_sets
     pts = np.flatnonzero((index >= 0).any(axis=1))
     for a in range(0, len(pts), chunk // 3):
@@ -360,9 +372,14 @@ def _marginals(lu, index, n_unk, n_sets, n_params=None, chunk=256):
         ok = (ci >= 0) & (cj >= 0)
         blocks = np.where(ok, x[np.maximum(ci, 0), colpos[np.maximum(cj, 0)]], 0.0)
         q[group] = blocks
+        sel = np.flatnonzero(np.isin(pairs[:, 1], group))
+        if len(sel):
+            ri, cj = index[pairs[sel, 0]][:, :, None], index[pairs[sel, 1]][:, None, :]
+            ok = (ri >= 0) & (cj >= 0)
+            q_ab[sel] = np.where(ok, x[np.maximum(ri, 0), colpos[np.maximum(cj, 0)]], 0.0)
     for a in range(0, n_sets, chunk):
         cols = np.arange(n_pt + a, min(n_pt + a + chunk, n_pt + n_sets))
         e = np.zeros((n_unk, len(cols)))
         e[cols, np.arange(len(cols))] = 1.0
         qo[a:a + len(cols)] = lu.solve(e)[cols, np.arange(len(cols))]
-    return 0.5 * (q + np.swapaxes(q, 1, 2)), qo
+    return 0.5 * (q + np.swapaxes(q, 1, 2)), qo, q_ab

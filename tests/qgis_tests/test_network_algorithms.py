@@ -207,3 +207,43 @@ def test_gamas_linearization_reproduces_gamas_m0(run, tmp_path):
     _coordinates_match(name, as_gama)
     assert "<td>converged</td>" in Path(converged["OUTPUT_REPORT"]).read_text(encoding="utf-8")
     assert "<td>gama</td>" in Path(as_gama["OUTPUT_REPORT"]).read_text(encoding="utf-8")
+
+
+def test_relative_precision_of_chosen_and_observed_pairs(run, tmp_path):
+    # gama-local: the chosen pair 403, 418 is not observed directly; the standard deviation of its
+    # distance against the dense textbook inverse of the normal equations (engine, Gama file)
+    from seqadjust.engine.files.gama import read_gama
+    from seqadjust.engine.geometry.frames import LocalFrame
+    from seqadjust.engine.linearize.geodetic_block import whitening
+    from seqadjust.engine.network.adjust import adjust_network, linearize
+    from seqadjust.engine.network.from_gama import problem_from_gama
+    imp, out = _import_and_adjust(run, tmp_path, "gama-local", RELATIVE_PAIRS="403, 418",
+                                  OUTPUT_RELATIVE_ELLIPSES=str(tmp_path / "rel.gpkg"))
+    rows = layer_rows(out["OUTPUT_RELATIVE_ELLIPSES"])[0]
+    chosen = [r for r in rows if r["relation"] == "chosen"]
+    assert [(r["point_a"], r["point_b"]) for r in chosen] == [("403", "418")]
+    observed = [r for r in rows if r["relation"] == "observed"]
+    assert len(observed) > 20 and all(float(r["s_distance"]) > 0 for r in observed)
+    problem = problem_from_gama(read_gama(os.path.join(GAMA, "gama-local.gkf")), LocalFrame())
+    res = adjust_network(problem)
+    _, A, index = linearize(problem, res.points, res.orientations)
+    wa = (whitening(problem.observations) @ A).toarray()
+    q = np.linalg.inv(wa.T @ wa) * res.variance_factor
+    ids = list(problem.point_ids)
+    a, b = ids.index("403"), ids.index("418")
+    d = res.points[b] - res.points[a]
+    u = d[:2] / np.linalg.norm(d[:2])
+    ja, jb = index[a, :2], index[b, :2]
+    qd = q[np.ix_(ja, ja)] + q[np.ix_(jb, jb)] - q[np.ix_(ja, jb)] - q[np.ix_(jb, ja)]
+    assert float(chosen[0]["s_distance"]) == pytest.approx(np.sqrt(u @ qd @ u), rel=1e-8)
+    assert float(chosen[0]["distance"]) == pytest.approx(np.linalg.norm(d), rel=1e-12)
+
+
+def test_chosen_pairs_without_the_relative_output_are_refused(run, tmp_path):
+    from qgis.core import QgsProcessingException
+    with pytest.raises(QgsProcessingException, match="OUTPUT_RELATIVE_ELLIPSES"):
+        _import_and_adjust(run, tmp_path, "gama-local", RELATIVE_PAIRS="403, 418")
+    (tmp_path / "b").mkdir()
+    with pytest.raises(QgsProcessingException, match="RELATIVE_PAIRS: no point 9999"):
+        _import_and_adjust(run, tmp_path / "b", "gama-local", RELATIVE_PAIRS="403, 9999",
+                           OUTPUT_RELATIVE_ELLIPSES=str(tmp_path / "b" / "rel.gpkg"))
