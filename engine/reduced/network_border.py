@@ -14,6 +14,13 @@ solve per column, and less where E's columns begin late in the ordering (a netwo
 seen by a few photos; engine.reduced.blocktridiag.BlockCholesky.forward); K = L^-T F is formed
 for the covariances only.
 
+The Gauss-Newton iterations before the solution need only the steps, not C itself: there
+dθ solves C dθ = g_C - E' S^-1 r by conjugate gradients (Hestenes & Stiefel 1952, preconditioned
+with the networks' own sparse V_C), each product C v = V_C v - E' S^-1 (E v) one banded solve,
+O(n b) in place of F's O(n b g) and C's O(n g^2); the solution's factorization (covariances,
+the last step) is the exact one above. A preconditioned solve that does not reach its
+tolerance falls back to the exact factorization.
+
 Covariances (the inverse of a bordered matrix), with C^-1 = L L' and G_j = K_j L:
     Q_θθ = C^-1 (the networks' blocks),   Q_jθ = -K_j C^-1 (photo j),
     Q_jk = [S^-1]_jk + G_j G_k'           (photos j, k),
@@ -27,8 +34,13 @@ H_p L = -V_p^-1 sum_j W_jp' G_j, formed for the asked points only.
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
 
 from .border import Border, BorderSolution, ReducedBorder, scaled_cholesky
+
+CG_TOLERANCE = 1e-12      # relative residual |b - C dθ| / |b| of an iteration's step
+CG_MAX_ITERATIONS = 300
 
 
 @dataclass
@@ -66,33 +78,54 @@ class NetworkColumns:
 
 def reduce_networks(structure, normals, columns, damping=0.0):
     """:class:`engine.reduced.border.ReducedBorder` of the border networks: S_xθ = E (ordered,
-    6n x g), S_θθ = V_C (block diagonal per network), r_θ = g_C; ``damping`` multiplies the
-    diagonal of V_C by (1 + lambda) as reduce_points does the photos' and points'."""
+    6n x g, sparse: a network point's column has the rows of the few photos that see it),
+    S_θθ = V_C (block diagonal per network, sparse: a network's observations join few of its
+    unknowns), r_θ = g_C; ``damping`` multiplies the diagonal of
+    V_C by (1 + lambda) as reduce_points does the photos' and points'."""
     n, g = structure.n_photos, columns.size
-    S_x = np.zeros((n, 6, g))          # by ordering position: the reduced system's order
-    S_t = np.zeros((g, g))
     r_t = np.zeros(g)
+    rows, cols_e, vals = [], [], []
+    t_rows, t_cols, t_vals = [], [], []
     for k, first in zip(columns.groups, columns.first):
         grp = structure.cluster_groups[k]
         P, u = len(grp.clusters), grp.u
         cols = first + np.arange(P * u).reshape(P, u)
         vc = normals.VC[k]
-        for i in range(P):        # one block per network (a handful): no per-observation loop
-            S_t[np.ix_(cols[i], cols[i])] = vc[i]
-            # a cluster's photo slots are distinct photos: one fancy-indexed assignment
-            S_x[structure.pos[grp.photos[i]][:, None], :, cols[i][None, :]] = np.swapaxes(normals.WC[k][i], 1, 2)
+        wc = normals.WC[k]                                   # (P, photo slots, 6, u)
+        # V_C: a network's (u x u) block, nonzero where its observations join unknowns
+        p_, i_, j_ = np.nonzero(vc)
+        t_rows.append(cols[p_, i_]), t_cols.append(cols[p_, j_]), t_vals.append(vc[p_, i_, j_])
+        # entry (slot s, row r, unknown c) goes to (6 pos(s) + r, column c); a cluster's slots
+        # are distinct photos
+        pos = structure.pos[grp.photos]                      # (P, slots)
+        # a cluster's block per slot is (6 x u), nonzero in the columns of the points it sees
+        nz = np.flatnonzero(wc.ravel())
+        rows.append(np.broadcast_to((6 * pos)[:, :, None, None] + np.arange(6)[:, None], wc.shape).ravel()[nz])
+        cols_e.append(np.broadcast_to(cols[:, None, None, :], wc.shape).ravel()[nz])
+        vals.append(wc.ravel()[nz])
         r_t[cols.ravel()] = normals.gC[k].ravel()
+    S_t = sp.csr_matrix((np.concatenate(t_vals) if t_vals else np.zeros(0),
+                         (np.concatenate(t_rows) if t_rows else np.zeros(0, int),
+                          np.concatenate(t_cols) if t_cols else np.zeros(0, int))), shape=(g, g))
     if damping:
-        S_t[np.arange(g), np.arange(g)] *= 1.0 + damping
-    return ReducedBorder(S_x.reshape(6 * n, g), S_t, r_t, np.zeros((structure.n_points, 3, 0)))
+        S_t = S_t + sp.diags(damping * S_t.diagonal())
+    E = sp.csr_matrix((np.concatenate(vals) if vals else np.zeros(0),
+                       (np.concatenate(rows) if rows else np.zeros(0, int),
+                        np.concatenate(cols_e) if cols_e else np.zeros(0, int))), shape=(6 * n, g))
+    return ReducedBorder(E, S_t, r_t, np.zeros((structure.n_points, 3, 0)))
 
 
 @dataclass
 class NetworkSolution(BorderSolution):
     """The factorized border of the networks: F = L^-1 S_xθ (ordered) with the photos' factor
-    L, and C's scaled Cholesky factor; K = S^-1 S_xθ (:meth:`couplings`) when asked."""
+    L, and C's scaled Cholesky factor; K = S^-1 S_xθ (:meth:`couplings`) when asked. For an
+    iteration's step only (``exact`` False in :func:`factor_networks`): F and C absent, the
+    preconditioner's factorization of V_C for conjugate gradients, with V_C sparse
+    (``pre``: (splu, V_C))."""
     F: np.ndarray = None
     factor: object = None
+    pre: object = None
+    names: list = None
 
     def couplings(self):
         """K = L^-T F (ordered, 6n x g), formed once."""
@@ -101,11 +134,22 @@ class NetworkSolution(BorderSolution):
         return self.K
 
 
-def factor_networks(factor, reduced, names):
+def factor_networks(factor, reduced, names, exact=True):
     """:class:`NetworkSolution` from the photos' factor (engine.reduced.blocktridiag.BlockCholesky);
-    a singular C names the network unknowns the block cannot determine."""
-    F, FF = factor.forward(reduced.S_x, gram=True)
-    scale, chol = scaled_cholesky(reduced.S_t - FF, names, explain=(
+    a singular C names the network unknowns the block cannot determine. ``exact`` False: for
+    an iteration's step by conjugate gradients (module docstring), V_C's sparse factorization
+    only (the exact one where V_C is singular, so that it names the unknowns)."""
+    if not exact:
+        try:
+            v_c = reduced.S_t.tocsc()
+            pre = splu(v_c, permc_spec="MMD_AT_PLUS_A")
+            # the products of conjugate gradients with the sparse E (a network point's column
+            # has the rows of a few photos) and V_C
+            return NetworkSolution(None, None, None, None, factor, (pre, v_c), names)
+        except RuntimeError:        # V_C singular: its exact factorization says where
+            pass
+    F, FF = factor.forward(reduced.S_x.toarray(), gram=True)
+    scale, chol = scaled_cholesky(reduced.S_t.toarray() - FF, names, explain=(
         "The geodetic networks numbered apart are not determined by the block and their "
         "observations (their normal equations are singular); most involved: {}. Give the "
         "networks' points more observations or control."))
@@ -116,9 +160,47 @@ def solve_networks(reduced, rhs, solution):
     """(dx ordered (6n,), dθ (g,)) of the arrowhead: dθ = C^-1 (r_θ - F' L^-1 r),
     dx = S^-1 (r - S_xθ dθ)."""
     factor = solution.factor
-    y = factor.forward(rhs[:, None])[:, 0]
-    d_theta = solution.solve(reduced.r_t - solution.F.T @ y)
+    if solution.F is None:
+        d_theta = _conjugate_gradients(reduced, rhs, solution)
+        if d_theta is None:      # not to tolerance: the exact factorization
+            return solve_networks(reduced, rhs, factor_networks(factor, reduced, solution.names))
+    else:
+        y = factor.forward(rhs[:, None])[:, 0]
+        d_theta = solution.solve(reduced.r_t - solution.F.T @ y)
     return factor.solve(rhs - reduced.S_x @ d_theta), d_theta
+
+
+def _conjugate_gradients(reduced, rhs, solution):
+    """dθ of C dθ = r_θ - E' S^-1 r by preconditioned conjugate gradients (Hestenes & Stiefel
+    1952: x += a p, r -= a C p, a = r'z / p'C p, z = M^-1 r, p = z + (r'z)_new / (r'z)_old p,
+    M = V_C), C v = V_C v - E' S^-1 E v; None when CG_MAX_ITERATIONS do not reach CG_TOLERANCE."""
+    solve = solution.factor.solve
+    pre, v_c = solution.pre
+    E = reduced.S_x
+
+    def apply(v):
+        return v_c @ v - E.T @ solve(E @ v)
+
+    b = reduced.r_t - E.T @ solve(rhs)
+    norm_b = float(np.linalg.norm(b))
+    x = np.zeros_like(b)
+    if norm_b == 0.0:
+        return x
+    r = b.copy()
+    z = pre.solve(r)
+    p = z.copy()
+    rz = float(r @ z)
+    for _ in range(CG_MAX_ITERATIONS):
+        cp = apply(p)
+        a = rz / float(p @ cp)
+        x += a * p
+        r -= a * cp
+        if np.linalg.norm(r) <= CG_TOLERANCE * norm_b:
+            return x
+        z = pre.solve(r)
+        rz, rz_old = float(r @ z), rz
+        p = z + (rz / rz_old) * p
+    return None
 
 
 def scatter_networks(columns, d_theta, dx_point, dx_sets):

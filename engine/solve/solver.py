@@ -313,14 +313,15 @@ class _Step:
     factorized: Optional[tuple] = None       # what _factorize gave (reused at the solution)
 
 
-def _factorize(problem, setup, normals, damping):
+def _factorize(problem, setup, normals, damping, exact=True):
     """Reduce and factor the normal equations, with the border of the global unknowns when
     there is one (engine.reduced.border): (factor, inverses, rhs, reduced border, its
-    factorization; the last two None without)."""
+    factorization; the last two None without). ``exact`` False: networks numbered apart get
+    what an iteration's step needs only (engine.reduced.network_border, conjugate gradients)."""
     mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping)
     if setup.columns is not None:      # geodetic networks numbered apart
         reduced = reduce_networks(setup.structure, normals.blocks, setup.columns, damping)
-        return factor, v_inv, rhs, reduced, factor_networks(factor, reduced, setup.column_names)
+        return factor, v_inv, rhs, reduced, factor_networks(factor, reduced, setup.column_names, exact)
     if normals.border is None:
         return factor, v_inv, rhs, None, None
     reduced = reduce_border(setup.structure, normals.blocks, normals.border, v_inv[0], setup.layout, damping)
@@ -331,7 +332,7 @@ def _step(problem, setup, normals, damping):
     """Reduce, factor and solve the normal equations (:func:`_factorize`), then
     back-substitute the points."""
     structure, rays = setup.structure, problem.rays
-    factor, v_inv, rhs, reduced, solution = _factorize(problem, setup, normals, damping)
+    factor, v_inv, rhs, reduced, solution = _factorize(problem, setup, normals, damping, exact=False)
     blocks = normals.blocks
     d_theta = d_net = None
     if setup.columns is not None:
@@ -492,7 +493,8 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     covariances (engine.marginals.marginals) and the :class:`BlockResult`."""
     t_cov = time.perf_counter()
     structure, fixed, params = setup.structure, setup.fixed, setup.params
-    factor, v_inv, _, reduced, solution = done.factorized or _factorize(problem, setup, done.normals, 0.0)
+    reuse = done.factorized is not None and not (setup.columns is not None and done.factorized[4].F is None)
+    factor, v_inv, _, reduced, solution = done.factorized if reuse else _factorize(problem, setup, done.normals, 0.0)
     blocks = done.normals.blocks
     n_obs, n_unk = observation_counts(problem, setup.ray_w, setup.ctrl_w, fixed)
     if done.glin is not None:

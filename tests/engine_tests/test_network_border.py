@@ -191,3 +191,37 @@ def test_networks_too_large_for_memory_are_refused_by_name(line, monkeypatch):
         clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
         with pytest.raises(InputError, match=words):
             choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids), route)
+
+
+@pytest.mark.parametrize("cg_iterations", [300, 1], ids=["conjugate gradients", "fallback to the exact factor"])
+def test_an_iterations_step_by_conjugate_gradients_or_its_fallback_equals_dense(every_kind, cg_iterations,
+                                                                                 monkeypatch):
+    """The iterations' steps solve C dθ = b by conjugate gradients (no F, no C); one that does
+    not reach its tolerance (here after a single iteration) is solved by the exact factorization:
+    both equal N^-1 g of the dense normal equations."""
+    import engine.reduced.network_border as nb
+    monkeypatch.setattr(nb, "CG_MAX_ITERATIONS", cg_iterations)
+    exact_calls = []
+    forward = nb.factor_networks
+
+    def spy(factor, reduced, names, exact=True):
+        exact_calls.append(exact)
+        return forward(factor, reduced, names, exact)
+
+    monkeypatch.setattr(nb, "factor_networks", spy)
+    monkeypatch.setattr(sv, "factor_networks", spy)
+    problem = _problem(every_kind, EVERY_KIND)
+    start = sv.adjust(_problem(every_kind, EVERY_KIND), sv.SolverOptions(max_iterations=1,
+                                                                       require_convergence=False)).state
+    setup = sv._set_up(problem, start, "border")
+    lin = sv._linearize(problem, setup.state, setup)
+    glin = setup.geo.linearize(setup.state, lin.point_level)
+    normals = sv._Normals(problem, setup, lin, glin, setup.state.theta)
+    exact_calls.clear()
+    step = sv._step(problem, setup, normals, 0.0)
+    assert step.factorized[4].F is None                       # the step's factorization has no F
+    assert exact_calls == ([False] if cg_iterations > 1 else [False, True])
+    A, p, l, N, g, keep = dense_system(problem, lin, setup.fixed, glin[:3])
+    x = np.linalg.solve(N, g)
+    ours = np.r_[step.dx_photo.ravel(), step.dx_point.ravel(), step.dx_sets][keep]
+    assert np.abs(ours - x).max() <= 1e-9 * np.abs(x).max()
