@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.linalg.lapack import dlauum, dtrtri
 
 from ..errors import SingularSystemError
 from ..linearize.normals import RowPattern, add_rows
@@ -165,6 +166,23 @@ class BorderSolution:
         """C^-1 (g x g): the cofactors of the global unknowns."""
         g = len(self.scale)
         return cho_solve(self.chol, np.eye(g)) / np.outer(self.scale, self.scale)
+
+    def inverse_and_root(self):
+        """(C^-1, T) with T T' = C^-1 from the factor of the Jacobi-scaled C = D R R' D:
+        T = D^-1 R^-T (R^-1 by LAPACK trtri) and C^-1 = D^-1 R^-T R^-1 D^-1 (lauum), each
+        g^3 / 3 flops: a third of the solves with the identity and no second Cholesky."""
+        c, lower = self.chol
+        r_inv, info = dtrtri(c if lower else c.T, lower=1)
+        if info != 0:
+            raise LinAlgError("the border's factor is singular")
+        r_inv = np.tril(r_inv)
+        q, info = dlauum(r_inv, lower=1)                   # lower triangle of R^-T R^-1
+        if info != 0:
+            raise LinAlgError("lauum failed")
+        q = np.tril(q)
+        q = q + np.tril(q, -1).T
+        d = 1.0 / self.scale
+        return q * np.outer(d, d), r_inv.T * d[:, None]
 
     def solve(self, b):
         """C^-1 b."""

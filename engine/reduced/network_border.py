@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from .border import Border, BorderSolution, ReducedBorder, scaled_cholesky
+from .border import BorderSolution, ReducedBorder, scaled_cholesky
 
 CG_TOLERANCE = 1e-12      # relative residual |b - C dθ| / |b| of an iteration's step
 CG_MAX_ITERATIONS = 300
@@ -234,8 +234,7 @@ class NetworkTerms:
 
     def __init__(self, structure, solution, columns, W, v_inv, ray_photo):
         self.structure, self.columns = structure, columns
-        self.Q = solution.inverse()
-        self._root = Border._root_of(self.Q)
+        self.Q, self._root = solution.inverse_and_root()
         self._G_ordered = solution.couplings() @ self._root                # (6n, g), ordered
         self.G_photo = structure.from_ordered(self._G_ordered)              # (n, 6, g)
         m3 = 3 * structure.n_points

@@ -225,3 +225,19 @@ def test_an_iterations_step_by_conjugate_gradients_or_its_fallback_equals_dense(
     x = np.linalg.solve(N, g)
     ours = np.r_[step.dx_photo.ravel(), step.dx_point.ravel(), step.dx_sets][keep]
     assert np.abs(ours - x).max() <= 1e-9 * np.abs(x).max()
+
+
+def test_the_borders_inverse_and_root_from_its_factor_equal_the_dense_inverse():
+    # C^-1 and T (T T' = C^-1) by trtri and lauum from the Jacobi-scaled Cholesky factor, on a
+    # badly scaled C (columns scaled over six decades)
+    from engine.reduced.border import BorderSolution, scaled_cholesky
+    rng = np.random.default_rng(17)
+    a = rng.normal(size=(60, 60))
+    d = 10.0 ** rng.uniform(-3, 3, 60)
+    C = (a @ a.T + 60 * np.eye(60)) * np.outer(d, d)
+    solution = BorderSolution(None, *scaled_cholesky(C, [str(i) for i in range(60)]))
+    Q, T = solution.inverse_and_root()
+    ref = np.linalg.inv(C)
+    assert np.allclose(Q, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+    assert np.allclose(T @ T.T, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+    assert np.array_equal(Q, Q.T)
