@@ -15,8 +15,11 @@ Passes repeat until every point is known or nothing new follows, each trying in 
 When that stops short, a local network: two points of an unknown part placed at (0, 0) and
 (0, d) (d the observed horizontal distance between them, or 1 with the distances then unused
 so that the scale stays one), the same ray, intersection and free-station steps on the
-observations alone (no azimuths: the local frame has its own orientation), and the 2D similarity
-that puts its points on the known ones (two or more in common) maps the rest.
+observations alone (no azimuths: the local frame has its own orientation), then a free-network
+pre-adjustment of its horizontal distances, directions and angles alone (least squares, inner
+constraints over all its points; the propagated coordinates stay where it is not determined),
+and the 2D similarity that puts its points on the known ones (two or more in common) maps the
+rest.
 """
 from dataclasses import dataclass
 
@@ -337,13 +340,58 @@ def _local_network(o, x, order, ids):
         new = np.flatnonzero(in_local & ~known)
         if len(common) < 2 or not len(new):
             continue
+        y, adjusted = _pre_adjusted(o, y, in_local, ids)
         try:
             fit = fit_similarity_2d(y[common, :2], x[common, :2])
         except ValueError:
             continue
         x[new, :2] = fit.apply(y[new, :2])
-        how = (f"local network from {ids[a]}, {ids[b]} fitted to "
+        how = (f"local network from {ids[a]}, {ids[b]}" + (", pre-adjusted," if adjusted else "") + " fitted to "
                + ", ".join(ids[c] for c in common[:6]) + (", ..." if len(common) > 6 else ""))
         order += [(p, "horizontal", how) for p in new]
         return True
     return False
+
+
+PRE_ADJUSTED_KINDS = (HDIST, DIRECTION, ANGLE)
+
+
+def _pre_adjusted(o, y, in_local, ids):
+    """(coordinates, adjusted): the local network's points adjusted by least squares on its
+    horizontal distances, directions and angles alone, as a free network (inner constraints over
+    all its points), from the propagated coordinates y; y itself (adjusted False) where that
+    adjustment is not determined (too few of those observations, a further defect) or does not
+    converge."""
+    from .adjust import adjust_network              # adjust imports this module
+    from ..errors import AdjustmentError
+    from ..geometry.frames import LocalFrame
+    from ..problem.model import GeodeticSet, NetworkProblem
+    back_ok = (o.backsight < 0) | in_local[np.maximum(o.backsight, 0)]
+    rows = np.flatnonzero(o.active & np.isin(o.kind, PRE_ADJUSTED_KINDS) & in_local[o.station]
+                          & in_local[o.target] & back_ok)
+    if not len(rows):
+        return y, False
+    sets = o.set_index[rows]
+    used = np.unique(sets[sets >= 0])
+    remap = np.full(int(o.set_index.max(initial=0)) + 1, -1)
+    remap[used] = np.arange(len(used))
+    sub = GeodeticSet(
+        ids=o.ids[rows], kind=o.kind[rows], station=o.station[rows], target=o.target[rows],
+        backsight=o.backsight[rows], value=o.value[rows], sigma=o.sigma[rows],
+        set_index=np.where(sets >= 0, remap[np.maximum(sets, 0)], -1), hi=np.zeros(len(rows)),
+        ht=np.zeros(len(rows)), active=np.ones(len(rows), dtype=bool),
+        set_ids=(o.set_ids[used] if o.set_ids is not None else used.astype(str)) if len(used) else None)
+    m = len(y)
+    approx = np.where(in_local[:, None], y, np.nan)
+    approx[in_local, 2] = 0.0
+    unknown = np.zeros((m, 3), dtype=bool)
+    unknown[in_local, :2] = True
+    problem = NetworkProblem(np.asarray(ids), approx, unknown, np.zeros((m, 3)), sub, LocalFrame(),
+                             datum_points=in_local.copy())
+    try:
+        res = adjust_network(problem, max_iterations=10)
+    except AdjustmentError:
+        return y, False
+    out = y.copy()
+    out[in_local, :2] = res.points[in_local, :2]
+    return out, True

@@ -211,6 +211,31 @@ def test_a_triangulation_by_angles_from_two_known_points():
     assert all(c == "horizontal" for _, c, _ in a.order)
 
 
+def test_a_noisy_local_network_is_pre_adjusted_to_the_least_squares_solution():
+    # angles with 3 cc of noise along a chain of triangles, its two end points known (the minimum
+    # datum of an angle network: translation, rotation, scale; no triangle has two known points,
+    # so that nothing follows from them directly): the chain propagated in a local frame drifts,
+    # pre-adjusted as a free network and fitted onto the two points it is the least-squares
+    # solution itself
+    m = 14
+    truth = np.c_[np.arange(m) * 120.0 + RNG.uniform(-10, 10, m),
+                  np.where(np.arange(m) % 2, 100.0, 0.0) + RNG.uniform(-10, 10, m), np.zeros(m)]
+    net = Net(truth)
+    for i in range(m - 2):
+        a, b, c = i, i + 1, i + 2
+        net.angle(a, b, c), net.angle(b, c, a), net.angle(c, a, b)
+    noise = RNG.normal(0.0, 3e-4 * np.pi / 200, len(net.rows))
+    net.rows = [r[:3] + (r[3] + e, 3e-4 * np.pi / 200) + r[5:] for r, e in zip(net.rows, noise)]
+    known = np.zeros(m, dtype=bool)
+    known[[0, m - 1]] = True
+    problem = net.problem(known, unknown_z=False)
+    a = approximate(problem)
+    assert len(a.order) == m - 2 and all("pre-adjusted" in h for _, _, h in a.order)
+    res = adjust_network(problem)
+    assert np.abs(a.x[:, :2] - res.points[:, :2]).max() < 1e-6
+    assert np.abs(res.points[:, :2] - truth[:, :2]).max() > 1e-4      # the noise shows in the solution
+
+
 def test_a_network_with_unoriented_sets_at_the_known_points():
     # the known points see only unknown points (their sets cannot be oriented) and no unknown
     # station sees both: a local network from an unknown part, fitted onto the known points
