@@ -15,7 +15,9 @@ Passes repeat until every point is known or nothing new follows, each trying in 
 When that stops short, a local network: two points of an unknown part placed at (0, 0) and
 (0, d) (d the observed horizontal distance between them, or 1 with the distances then unused
 so that the scale stays one), the same ray, intersection and free-station steps on the
-observations alone (no azimuths: the local frame has its own orientation), then a free-network
+observations alone (no azimuths: the local frame has its own orientation; a trilateration, with
+distances alone, places its third point on one side and decides the side by the fit, which then
+needs three points in common), then a free-network
 pre-adjustment of its horizontal distances, directions and angles alone (least squares, inner
 constraints over all its points; the propagated coordinates stay where it is not determined),
 and the 2D similarity that puts its points on the known ones (two or more in common) maps the
@@ -305,12 +307,13 @@ def _heights_pass(o, x, order, ids):
 
 
 def _seed_pairs(o, known):
-    """Pairs (a, b, distance or None) that can start a local network: a direction or angle from
-    a to b with at least one of them unknown; those with a horizontal distance first."""
+    """Pairs (a, b, distance or None) that can start a local network: a direction, angle or
+    distance from a to b with at least one of them unknown; those with a horizontal distance
+    first."""
     act = o.active
     dist = _horizontal_distances(o)
     pairs = {}
-    for i in np.flatnonzero(act & np.isin(o.kind, (DIRECTION, ANGLE))):
+    for i in np.flatnonzero(act & np.isin(o.kind, (DIRECTION, ANGLE, HDIST, SLOPE))):
         for a, b in ((o.station[i], o.target[i]),) + (((o.station[i], o.backsight[i]),)
                                                        if o.kind[i] == ANGLE else ()):
             if not (known[a] and known[b]):
@@ -324,15 +327,20 @@ def _local_network(o, x, order, ids):
     """Points of an unknown part from a local network fitted onto the known points (module
     docstring); True when it gave at least one new point."""
     known = ~np.isnan(x[:, :2]).any(axis=1)
+    # a trilateration's frame has a free side (mirror image); angles and azimuths would fix it
+    distances_only = not np.isin(o.kind[o.active], (DIRECTION, ANGLE, AZIMUTH)).any()
     for a, b, d in _seed_pairs(o, known):
         y = np.full(x.shape, np.nan)
         y[a, :2] = 0.0
         y[b, :2] = (0.0, d if d is not None else 1.0)
         local_order = []
+        mirrored = False       # a point placed on one side by choice: the frame may be a mirror image
         for _ in range(len(x) + 2):
             before = _known_count(y)[0]
             _rays_pass(o, y, local_order, ids, local=True, distances=d is not None)
             _free_stations(o, y, local_order, ids, local=True, distances=d is not None)
+            if _known_count(y)[0] == before and d is not None and not mirrored and distances_only:
+                mirrored = _third_point(o, y)
             if _known_count(y)[0] == before:
                 break
         in_local = ~np.isnan(y[:, :2]).any(axis=1)
@@ -342,15 +350,91 @@ def _local_network(o, x, order, ids):
             continue
         y, adjusted = _pre_adjusted(o, y, in_local, ids)
         try:
-            fit = fit_similarity_2d(y[common, :2], x[common, :2])
+            fit = _fit_onto(o, x, y, common, new, mirrored)
         except ValueError:
             continue
+        if fit is None:
+            continue
+        fit, sign = fit
+        y = y * np.array([sign, 1.0, 1.0])
         x[new, :2] = fit.apply(y[new, :2])
         how = (f"local network from {ids[a]}, {ids[b]}" + (", pre-adjusted," if adjusted else "") + " fitted to "
                + ", ".join(ids[c] for c in common[:6]) + (", ..." if len(common) > 6 else ""))
         order += [(p, "horizontal", how) for p in new]
         return True
     return False
+
+
+def _third_point(o, y):
+    """A point with horizontal distances to two points of the local network (a trilateration
+    has nothing else), placed on the left of the line between them: the local frame's one free
+    choice of side (a mirror image), decided when it is fitted; of all such the one farthest
+    from that line relative to its length (a triangle far from flat, on which the rest can
+    stand). True when one was placed."""
+    known = ~np.isnan(y[:, :2]).any(axis=1)
+    to = {}
+    for (a, b), h in _horizontal_distances(o).items():
+        if known[a] and not known[b]:
+            to.setdefault(b, []).append((a, h))
+    best, best_height = None, 0.0
+    for c, ends in to.items():
+        for i in range(len(ends)):
+            for j in range(i + 1, len(ends)):
+                (p, rp), (q, rq) = ends[i], ends[j]
+                point = _circles_left(y[p, :2], rp, y[q, :2], rq)
+                if point is None:
+                    continue
+                base = y[q, :2] - y[p, :2]
+                d = point - y[p, :2]
+                height = abs(base[0] * d[1] - base[1] * d[0]) / float(base @ base)
+                if height > best_height:
+                    best, best_height = (c, point), height
+    if best is None or best_height < 1e-3:
+        return False
+    y[best[0], :2] = best[1]
+    return True
+
+
+def _circles_left(p, rp, q, rq):
+    """The intersection of the circles (p, rp) and (q, rq) on the left of p -> q (None when they
+    do not cut): along the line at a = (d^2 + rp^2 - rq^2) / 2d from p, h = sqrt(rp^2 - a^2) to
+    the side."""
+    v = q - p
+    d = float(np.hypot(*v))
+    if d == 0.0:
+        return None
+    a = (d * d + rp * rp - rq * rq) / (2 * d)
+    h2 = rp * rp - a * a
+    if h2 < 0.0:
+        return None
+    u = v / d
+    left = np.array([-u[1], u[0]])      # east, north: the left normal of u
+    return p + a * u + np.sqrt(h2) * left
+
+
+def _fit_onto(o, x, y, common, new, mirrored):
+    """(plane similarity of the local points y onto the known x at the common points, sign of
+    the local east axis). When the local frame may be a mirror image, both signs are fitted and
+    judged by every horizontal distance between the points then known (the common points alone
+    cannot tell with two of them): the clearly better, or None when the two fit alike."""
+    fit = fit_similarity_2d(y[common, :2], x[common, :2])
+    if not mirrored:
+        return fit, 1.0
+    dist = _horizontal_distances(o)
+    scores = []
+    for sign in (1.0, -1.0):
+        ys = y[:, :2] * np.array([sign, 1.0])
+        f = fit_similarity_2d(ys[common], x[common, :2])
+        z = x[:, :2].copy()
+        z[new] = f.apply(ys[new])
+        err = [np.hypot(*(z[a] - z[b])) - h for (a, b), h in dist.items()
+               if a < b and not np.isnan(z[[a, b]]).any()]
+        scores.append((float(np.sum(np.square(err))) + float(np.sum(f.residuals ** 2)), f, sign))
+    (s1, f1, g1), (s2, f2, g2) = sorted(scores, key=lambda t: t[0])
+    extent = max(float(np.nanmax(np.ptp(x[common, :2], axis=0))), 1.0)
+    if s2 <= 4.0 * s1 or s2 < (1e-6 * extent) ** 2:
+        return None
+    return f1, g1
 
 
 PRE_ADJUSTED_KINDS = (HDIST, DIRECTION, ANGLE)

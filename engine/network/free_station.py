@@ -154,6 +154,8 @@ def solve_free_station(rows, n_sets, rms_limit=0.01, iterations=30):
     targets = np.unique(rows.target, axis=0)
     if q < n_unknowns or len(targets) < 2:
         return None
+    if np.all(rows.kind == DISTANCE_ROW) and len(targets) < 3:
+        return None       # two circles: two points, mirror images across the line of the targets
     centre = targets.mean(axis=0)
     scale = max(float(np.linalg.norm(targets - centre, axis=1).mean()), 1e-3)
     starts = []

@@ -252,6 +252,25 @@ def test_a_network_with_unoriented_sets_at_the_known_points():
     assert any("local network" in h for _, _, h in a.order)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_a_trilateration_without_approximations(seed):
+    # distances alone; each unknown point has distances to at most two known points, so that
+    # nothing follows from the known points directly: a local network whose third point is put
+    # on one side, the side decided by the fit onto the three known points
+    rng = np.random.default_rng(seed)
+    truth = np.c_[rng.uniform(-400, 400, (9, 2)), np.zeros(9)]
+    net = Net(truth)
+    for i in range(3, 9):
+        for j in range(i + 1, 9):
+            net.distance(i, j)
+    for k, targets in ((0, (3, 4, 5)), (1, (5, 6, 7)), (2, (7, 8, 3))):
+        for t in targets:
+            net.distance(k, t)
+    known = np.arange(9) < 3
+    a = _check(net.problem(known, unknown_z=False), truth, heights=False)
+    assert all("local network" in h for _, _, h in a.order)
+
+
 def test_vectors_from_either_end_and_heights_from_zenith_angles_alone():
     truth = _points(6)
     net = Net(truth)
