@@ -59,11 +59,7 @@ def add_block_outputs(alg):
         createByDefault=False), alg.tr("GeoTIFF in the output CRS: band 1 the horizontal, band 2 the vertical "
                                        "standard deviation (m), interpolated between the points; for the whole "
                                        "block at once, where single ellipses are too small to read")))
-    alg.addParameter(explained(QgsProcessingParameterString(
-        "RELATIVE_PAIRS", alg.tr("Relative precision of these point pairs (a, b; c, d)"), optional=True),
-        alg.tr("Pairs of point ids, the two ids of a pair separated by a comma, pairs by semicolons or "
-               "lines: their relative ellipse and the standard deviations of distance and azimuth in "
-               "the relative ellipses output")))
+    add_relative_pairs_parameter(alg)
     alg.addParameter(explained(QgsProcessingParameterString(
         "COVARIANCE_OF", alg.tr("Full covariance of these points and photos (ids)"), optional=True),
         alg.tr("Point and photo ids, comma separated")))
@@ -285,6 +281,17 @@ def write_precision_map(alg, feedback, points, crs, run=""):
     alg.outputs.style("OUTPUT_PRECISION_MAP", None, None,
                       alg.tr("Precision map, horizontal sd (m)") + (f" ({run})" if run else ""), renderer=precision_renderer)
     return {"OUTPUT_PRECISION_MAP": alg.outputs.final("OUTPUT_PRECISION_MAP")}
+
+
+def add_relative_pairs_parameter(alg):
+    """RELATIVE_PAIRS: the point pairs asked for in the relative ellipses output (blockadjustment,
+    networkadjustment)."""
+    from qgis.core import QgsProcessingParameterString
+    alg.addParameter(explained(QgsProcessingParameterString(
+        "RELATIVE_PAIRS", alg.tr("Relative precision of these point pairs (a, b; c, d)"), optional=True),
+        alg.tr("Pairs of point ids, the two ids of a pair separated by a comma, pairs by semicolons or "
+               "lines: their relative ellipse and the standard deviations of distance and azimuth in "
+               "the relative ellipses output")))
 
 
 def write_relative_ellipses(alg, parameters, context, feedback, problem, result, crs, confidence, scale,

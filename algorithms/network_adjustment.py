@@ -3,8 +3,7 @@ import numpy as np
 from qgis.core import (QgsCoordinateReferenceSystem, QgsProcessingException,
                        QgsProcessingOutputNumber, QgsProcessingParameterCrs,
                        QgsProcessingParameterEnum, QgsProcessingParameterFeatureSink,
-                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination,
-                       QgsProcessingParameterString)
+                       QgsProcessingParameterFeatureSource, QgsProcessingParameterFileDestination)
 
 from ..engine.geometry.geodetic import ANGULAR, KINDS
 from ..engine.problem.geodetic_tables import build_network, from_radians
@@ -17,6 +16,7 @@ from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC, RELATIVE_SPEC
 from ..layers.features import make_fields, points_z, polygons_from_rings, write_rows
 from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors, explained, warn
 from .block_adjustment import GEODETIC_FIELDS
+from .block_outputs import add_relative_pairs_parameter
 from ..layers.crs import crs_text
 from ..layers.compat import (FLAG_ADVANCED, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
                              WKB_POINTZ, WKB_POLYGON)
@@ -127,11 +127,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
             "OUTPUT_RELATIVE_ELLIPSES", self.tr("Relative error ellipses"), SOURCE_POLYGON, optional=True,
             createByDefault=False), self.tr("Pairs connected by an observation and the pairs of "
                                             "RELATIVE_PAIRS, with the sd of distance and azimuth")))
-        self.addParameter(explained(QgsProcessingParameterString(
-            "RELATIVE_PAIRS", self.tr("Relative precision of these point pairs (a, b; c, d)"), optional=True),
-            self.tr("Pairs of point ids, the two ids of a pair separated by a comma, pairs by semicolons "
-                    "or lines: their relative ellipse and the standard deviations of distance and "
-                    "azimuth in the relative ellipses output")))
+        add_relative_pairs_parameter(self)
         self.addParameter(QgsProcessingParameterFileDestination(
             "OUTPUT_REPORT", self.tr("Report"), fileFilter="HTML files (*.html)", optional=True))
         for name, desc in (("SIGMA0", "A-posteriori sigma0"), ("DOF", "Degrees of freedom"),

@@ -40,11 +40,18 @@ def set_orientation(station, target, direction, level=None):
     circular mean o = atan2(mean sin(a - r), mean cos(a - r)) of azimuth a = atan2(de, dn) minus
     direction r. station, target (k, 3); ``level`` (k, 3, 3) block -> level frame at the
     station (None: the first two axes are east and north)."""
-    d = target - station
+    return float(set_orientations(station, target, direction, np.zeros(len(direction), dtype=int), 1, level)[0])
+
+
+def set_orientations(station, target, direction, set_index, n_sets, level=None):
+    """The orientations (n_sets,) of many direction sets at once, each the circular mean
+    atan2(sum sin(a - r), sum cos(a - r)) over its rows (set_index (k,)); 0 for a set without
+    rows. station, target (k, 3) as :func:`set_orientation`."""
+    d = np.asarray(target, dtype=float) - np.asarray(station, dtype=float)
     if level is not None:
         d = np.einsum("kij,kj->ki", level, d)
     diff = np.arctan2(d[:, 0], d[:, 1]) - direction
-    return float(np.arctan2(np.sin(diff).mean(), np.cos(diff).mean()))
+    return np.arctan2(np.bincount(set_index, np.sin(diff), n_sets), np.bincount(set_index, np.cos(diff), n_sets))
 
 
 def _horizontal(level, d):

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry.geodetic import (ANGLE, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, SLOPE,
-                                 VECTOR_KINDS, ZENITH, set_orientation)
+                                 VECTOR_KINDS, ZENITH, set_orientations)
 from ..geometry.similarity import fit_similarity_2d
 from .free_station import (ANGLE_ROW, AZIMUTH_ROW, DIRECTION_ROW, DISTANCE_ROW, StationRows,
                            solve_free_station)
@@ -53,12 +53,14 @@ def approximate(problem):
     x = problem.approx.copy()
     order = []
     _from_coordinate_observations(problem, x, order, ids)
+    dist = _horizontal_distances(o)
+    lengths = _lengths(o)
     for _ in range(len(x) + 2):
         before = _known_count(x)
-        _rays_pass(o, x, order, ids)
-        _free_stations(o, x, order, ids)
-        _heights_pass(o, x, order, ids)
-        if _known_count(x) == before and not _local_network(o, x, order, ids):
+        _rays_pass(o, x, order, ids, dist)
+        _free_stations(o, x, order, ids, dist)
+        _heights_pass(o, x, order, ids, lengths)
+        if _known_count(x) == before and not _local_network(o, x, order, ids, dist):
             break
     horizontal_obs = np.isin(o.kind, (SLOPE, HDIST, AZIMUTH, DIRECTION, ANGLE, ZENITH))
     used = np.zeros(len(x), dtype=bool)
@@ -111,15 +113,26 @@ def _from_coordinate_observations(problem, x, order, ids):
             break
 
 
+class _Distances(dict):
+    """(a, b) -> horizontal distance, with ``ends`` (q, 2) the keys as an array (formed once)."""
+
+    @property
+    def ends(self):
+        if getattr(self, "_ends", None) is None or len(self._ends) != len(self):
+            self._ends = np.array(list(self), dtype=np.int64).reshape(-1, 2)
+        return self._ends
+
+
 def _horizontal_distances(o):
-    """(a, b) -> horizontal distance, both ways: observed, or a slope distance reduced with a
-    zenith angle at either end (s sin z), or counted as horizontal without one."""
+    """(a, b) -> horizontal distance (:class:`_Distances`), both ways: observed, or a slope
+    distance reduced with a zenith angle at either end (s sin z), or counted as horizontal
+    without one."""
     act = o.active
     zen = {}
     for i in np.flatnonzero(act & (o.kind == ZENITH)):
         zen.setdefault((o.station[i], o.target[i]), o.value[i])
         zen.setdefault((o.target[i], o.station[i]), o.value[i])
-    dist = {}
+    dist = _Distances()
     for i in np.flatnonzero(act & np.isin(o.kind, (HDIST, SLOPE))):
         s, t = o.station[i], o.target[i]
         if o.kind[i] == HDIST:
@@ -133,42 +146,45 @@ def _horizontal_distances(o):
 
 
 def _oriented_rays(o, x, known, local):
-    """(station, target, azimuth, how) of every ray whose azimuth is known now; ``local``: no
-    azimuth observations (a local network has its own orientation)."""
+    """(station, target, azimuth, how) of every ray from a known station to an unknown point
+    whose azimuth is known now: directions of sets oriented on their known targets (circular
+    mean of azimuth - direction, geometry.geodetic.set_orientations, for all sets at once),
+    azimuths (from a known station, or back from a known target; not ``local``: a local network
+    has its own orientation), angles from a known backsight or back from a known target."""
     act = o.active
     rays = []
-    for s in np.unique(o.set_index[(o.set_index >= 0) & act]):
-        members = np.flatnonzero((o.set_index == s) & act)
-        ok = members[known[o.target[members]] & known[o.station[members]]]
-        if not len(ok):
-            continue
-        orient = set_orientation(x[o.station[ok]], x[o.target[ok]], o.value[ok])
-        rays += [(o.station[i], o.target[i], o.value[i] + orient, "direction") for i in members
-                 if known[o.station[i]]]
+    rows = np.flatnonzero(act & (o.set_index >= 0))
+    if len(rows):
+        st, tg, si = o.station[rows], o.target[rows], o.set_index[rows]
+        both = known[st] & known[tg]
+        n = int(si.max()) + 1
+        orient = set_orientations(x[st[both]], x[tg[both]], o.value[rows[both]],
+                                  si[both], n)
+        sel = (np.bincount(si[both], minlength=n) > 0)[si] & known[st] & ~known[tg]
+        rays += [(s_, t_, a_, "direction") for s_, t_, a_ in
+                 zip(st[sel], tg[sel], o.value[rows[sel]] + orient[si[sel]])]
     if not local:
-        for i in np.flatnonzero(act & (o.kind == AZIMUTH)):
-            s, t = o.station[i], o.target[i]
-            if known[s]:
-                rays.append((s, t, o.value[i], "azimuth"))
-            elif known[t]:
-                rays.append((t, s, o.value[i] + np.pi, "azimuth"))
-    for i in np.flatnonzero(act & (o.kind == ANGLE)):
-        s, b, t = o.station[i], o.backsight[i], o.target[i]
-        if not known[s]:
-            continue
-        if known[b]:
-            d = x[b, :2] - x[s, :2]
-            rays.append((s, t, np.arctan2(d[0], d[1]) + o.value[i], "angle"))
-        elif known[t]:
-            d = x[t, :2] - x[s, :2]
-            rays.append((s, b, np.arctan2(d[0], d[1]) - o.value[i], "angle"))
+        az = np.flatnonzero(act & (o.kind == AZIMUTH))
+        s_, t_ = o.station[az], o.target[az]
+        fwd = known[s_] & ~known[t_]
+        back = known[t_] & ~known[s_]
+        rays += [(a, b, v, "azimuth") for a, b, v in zip(s_[fwd], t_[fwd], o.value[az[fwd]])]
+        rays += [(a, b, v + np.pi, "azimuth") for a, b, v in zip(t_[back], s_[back], o.value[az[back]])]
+    an = np.flatnonzero(act & (o.kind == ANGLE))
+    s_, b_, t_ = o.station[an], o.backsight[an], o.target[an]
+    fwd = known[s_] & known[b_] & ~known[t_]
+    back = known[s_] & known[t_] & ~known[b_]
+    for sel, ref, to, sign in ((fwd, b_, t_, 1.0), (back, t_, b_, -1.0)):
+        d = x[ref[sel], :2] - x[s_[sel], :2]
+        rays += [(a, b, v, "angle") for a, b, v in
+                 zip(s_[sel], to[sel], np.arctan2(d[:, 0], d[:, 1]) + sign * o.value[an[sel]])]
     return rays
 
 
-def _rays_pass(o, x, order, ids, local=False, distances=True):
-    """Polar points and intersections of the oriented rays to unknown points."""
+def _rays_pass(o, x, order, ids, dist, local=False):
+    """Polar points (with the horizontal distances ``dist``, :func:`_horizontal_distances`) and
+    intersections of the oriented rays to unknown points."""
     known = ~np.isnan(x[:, :2]).any(axis=1)
-    dist = _horizontal_distances(o) if distances else {}
     by_target = {}
     for s, t, az, how in _oriented_rays(o, x, known, local):
         if not known[t]:
@@ -202,18 +218,19 @@ def _intersect(x, rays):
     return np.linalg.solve(a, b)
 
 
-def _free_stations(o, x, order, ids, local=False, distances=True):
-    """Unknown stations resected from their observations to known points (free_station)."""
+def _free_stations(o, x, order, ids, dist, local=False):
+    """Unknown stations resected from their observations (and distances ``dist``) to known
+    points (free_station)."""
     act = o.active
     known = ~np.isnan(x[:, :2]).any(axis=1)
-    dist = _horizontal_distances(o) if distances else {}
     rays = {}
     for s, t, az, _ in _oriented_rays(o, x, known, local):
         if not known[t]:
             rays.setdefault(t, []).append((s, az))
     at_known = np.isin(o.kind, (DIRECTION, ANGLE, AZIMUTH)) & known[o.target]
+    ends = dist.ends
     candidates = np.unique(np.r_[o.station[act & at_known], list(rays),
-                                 [a for (a, b) in dist if known[b]]]).astype(int)
+                                 ends[known[ends[:, 1]], 0]]).astype(int)
     for p in candidates[~known[candidates]]:
         rows = _station_rows(o, x, known, dist, rays.get(p, []), p, local)
         if rows is None:
@@ -262,16 +279,25 @@ def _station_rows(o, x, known, dist, rays, p, local):
                        np.array(value, dtype=float), np.array(set_index)), len(sets)
 
 
-def _heights_pass(o, x, order, ids):
-    """Heights from zenith angles (with a slope or horizontal distance) and levelling."""
+def _lengths(o):
+    """({(station, target): slope distance}, {(station, target): horizontal distance}) as
+    observed, for the heights."""
+    slope, hdist = {}, {}
+    for i in np.flatnonzero(o.active & np.isin(o.kind, (SLOPE, HDIST))):
+        (slope if o.kind[i] == SLOPE else hdist)[(o.station[i], o.target[i])] = o.value[i]
+    return slope, hdist
+
+
+def _heights_pass(o, x, order, ids, lengths):
+    """Heights from zenith angles (with a slope or horizontal distance, ``lengths`` of
+    :func:`_lengths`) and levelling."""
     act = o.active
     known_h = ~np.isnan(x[:, :2]).any(axis=1)
     known_z = ~np.isnan(x[:, 2])
-    slope = {}
-    hdist = {}
-    for i in np.flatnonzero(act & np.isin(o.kind, (SLOPE, HDIST))):
-        key = (o.station[i], o.target[i])
-        (slope if o.kind[i] == SLOPE else hdist)[key] = o.value[i]
+    vertical = act & np.isin(o.kind, (ZENITH, HDIFF))
+    if not np.any(vertical & (known_z[o.station] != known_z[o.target])):
+        return
+    slope, hdist = lengths
     for i in np.flatnonzero(act & (o.kind == ZENITH)):
         s, t = o.station[i], o.target[i]
         z = o.value[i]
@@ -306,12 +332,11 @@ def _heights_pass(o, x, order, ids):
             known_z[s] = True
 
 
-def _seed_pairs(o, known):
+def _seed_pairs(o, known, dist):
     """Pairs (a, b, distance or None) that can start a local network: a direction, angle or
     distance from a to b with at least one of them unknown; those with a horizontal distance
     first."""
     act = o.active
-    dist = _horizontal_distances(o)
     pairs = {}
     for i in np.flatnonzero(act & np.isin(o.kind, (DIRECTION, ANGLE, HDIST, SLOPE))):
         for a, b in ((o.station[i], o.target[i]),) + (((o.station[i], o.backsight[i]),)
@@ -323,13 +348,13 @@ def _seed_pairs(o, known):
     return [(a, b, d) for (a, b), d in ranked[:MAX_LOCAL_SEEDS]]
 
 
-def _local_network(o, x, order, ids):
+def _local_network(o, x, order, ids, dist):
     """Points of an unknown part from a local network fitted onto the known points (module
     docstring); True when it gave at least one new point."""
     known = ~np.isnan(x[:, :2]).any(axis=1)
     # a trilateration's frame has a free side (mirror image); angles and azimuths would fix it
     distances_only = not np.isin(o.kind[o.active], (DIRECTION, ANGLE, AZIMUTH)).any()
-    for a, b, d in _seed_pairs(o, known):
+    for a, b, d in _seed_pairs(o, known, dist):
         y = np.full(x.shape, np.nan)
         y[a, :2] = 0.0
         y[b, :2] = (0.0, d if d is not None else 1.0)
@@ -337,10 +362,10 @@ def _local_network(o, x, order, ids):
         mirrored = False       # a point placed on one side by choice: the frame may be a mirror image
         for _ in range(len(x) + 2):
             before = _known_count(y)[0]
-            _rays_pass(o, y, local_order, ids, local=True, distances=d is not None)
-            _free_stations(o, y, local_order, ids, local=True, distances=d is not None)
+            _rays_pass(o, y, local_order, ids, dist if d is not None else _Distances(), local=True)
+            _free_stations(o, y, local_order, ids, dist if d is not None else _Distances(), local=True)
             if _known_count(y)[0] == before and d is not None and not mirrored and distances_only:
-                mirrored = _third_point(o, y)
+                mirrored = _third_point(y, dist)
             if _known_count(y)[0] == before:
                 break
         in_local = ~np.isnan(y[:, :2]).any(axis=1)
@@ -350,7 +375,7 @@ def _local_network(o, x, order, ids):
             continue
         y, adjusted = _pre_adjusted(o, y, in_local, ids)
         try:
-            fit = _fit_onto(o, x, y, common, new, mirrored)
+            fit = _fit_onto(x, y, common, new, mirrored, dist)
         except ValueError:
             continue
         if fit is None:
@@ -365,7 +390,7 @@ def _local_network(o, x, order, ids):
     return False
 
 
-def _third_point(o, y):
+def _third_point(y, dist):
     """A point with horizontal distances to two points of the local network (a trilateration
     has nothing else), placed on the left of the line between them: the local frame's one free
     choice of side (a mirror image), decided when it is fitted; of all such the one farthest
@@ -373,7 +398,7 @@ def _third_point(o, y):
     stand). True when one was placed."""
     known = ~np.isnan(y[:, :2]).any(axis=1)
     to = {}
-    for (a, b), h in _horizontal_distances(o).items():
+    for (a, b), h in dist.items():
         if known[a] and not known[b]:
             to.setdefault(b, []).append((a, h))
     best, best_height = None, 0.0
@@ -412,7 +437,7 @@ def _circles_left(p, rp, q, rq):
     return p + a * u + np.sqrt(h2) * left
 
 
-def _fit_onto(o, x, y, common, new, mirrored):
+def _fit_onto(x, y, common, new, mirrored, dist):
     """(plane similarity of the local points y onto the known x at the common points, sign of
     the local east axis). When the local frame may be a mirror image, both signs are fitted and
     judged by every horizontal distance between the points then known (the common points alone
@@ -420,7 +445,6 @@ def _fit_onto(o, x, y, common, new, mirrored):
     fit = fit_similarity_2d(y[common, :2], x[common, :2])
     if not mirrored:
         return fit, 1.0
-    dist = _horizontal_distances(o)
     scores = []
     for sign in (1.0, -1.0):
         ys = y[:, :2] * np.array([sign, 1.0])

@@ -194,21 +194,29 @@ def test_a_resection_from_directions_alone():
     assert a.order[0][2] == "free station on 4 known points"
 
 
-def test_a_triangulation_by_angles_from_two_known_points():
-    # a chain of triangles measured by angles only, two known points at one end and a single
-    # distance nowhere near them: a local network fitted onto the two known points
-    m = 10
+def _angle_chain(m):
+    """A chain of m points zigzagging 120 m on, every angle of its triangles measured."""
     truth = np.c_[np.arange(m) * 120.0 + RNG.uniform(-10, 10, m),
                   np.where(np.arange(m) % 2, 100.0, 0.0) + RNG.uniform(-10, 10, m), np.zeros(m)]
     net = Net(truth)
     for i in range(m - 2):
         a, b, c = i, i + 1, i + 2
         net.angle(a, b, c), net.angle(b, c, a), net.angle(c, a, b)
+    return truth, net
+
+
+def test_a_triangulation_by_angles_from_two_known_points():
+    # a chain of triangles measured by angles only, two known points at one end and a single
+    # distance nowhere near them: intersections along the chain from the two known points (and
+    # free stations on a ray and an angle)
+    m = 10
+    truth, net = _angle_chain(m)
     net.distance(m - 2, m - 1)
     known = np.zeros(m, dtype=bool)
     known[[0, 1]] = True
     a = _check(net.problem(known, unknown_z=False), truth, heights=False)
-    assert all(c == "horizontal" for _, c, _ in a.order)
+    assert all(c == "horizontal" and h.startswith(("intersection of rays", "free station"))
+               for _, c, h in a.order)
 
 
 def test_a_noisy_local_network_is_pre_adjusted_to_the_least_squares_solution():
@@ -218,12 +226,7 @@ def test_a_noisy_local_network_is_pre_adjusted_to_the_least_squares_solution():
     # pre-adjusted as a free network and fitted onto the two points it is the least-squares
     # solution itself
     m = 14
-    truth = np.c_[np.arange(m) * 120.0 + RNG.uniform(-10, 10, m),
-                  np.where(np.arange(m) % 2, 100.0, 0.0) + RNG.uniform(-10, 10, m), np.zeros(m)]
-    net = Net(truth)
-    for i in range(m - 2):
-        a, b, c = i, i + 1, i + 2
-        net.angle(a, b, c), net.angle(b, c, a), net.angle(c, a, b)
+    truth, net = _angle_chain(m)
     noise = RNG.normal(0.0, 3e-4 * np.pi / 200, len(net.rows))
     net.rows = [r[:3] + (r[3] + e, 3e-4 * np.pi / 200) + r[5:] for r, e in zip(net.rows, noise)]
     known = np.zeros(m, dtype=bool)
