@@ -15,7 +15,7 @@ from scipy.sparse.linalg import splu
 from ..errors import DatumDefectError, DivergenceError, InputError
 from .approximate import approximate
 from ..geometry.geodetic import (ANGLE, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, SLOPE,
-                                 VECTOR_KINDS, ZENITH, set_orientation, wrap)
+                                 VECTOR_KINDS, ZENITH, set_orientations, wrap)
 from ..linearize.geodetic_block import linearize_geodetic, whitening
 
 
@@ -92,10 +92,8 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     approximations = approximate(problem)
     x = approximations.x
     n_sets = 0 if o.set_ids is None else len(o.set_ids)
-    orient = np.zeros(n_sets)
-    for s in range(n_sets):
-        sel = np.flatnonzero(o.set_index == s)
-        orient[s] = set_orientation(x[o.station[sel]], x[o.target[sel]], o.value[sel])
+    rows = np.flatnonzero(o.set_index >= 0)
+    orient = set_orientations(x[o.station[rows]], x[o.target[rows]], o.value[rows], o.set_index[rows], n_sets)
     white = whitening(o)
     w = o.active.astype(float)       # unit weights of the whitened rows
     prior = problem.prior_sigma
@@ -154,7 +152,8 @@ def _gama_iterations(problem, x, orient, white, w):
         linear = raw - A @ dx                       # observed - adjusted, to first order
         vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x) - float(g @ dx)
         x_new, orient_new, _ = _step(problem, x, orient, dx, 1.0)
-        again = (it <= GAMA_REFINEMENTS and _linearization_error(problem, x_new, orient_new, linear) >= GAMA_LINEARIZATION_TEST)
+        again = (it <= GAMA_REFINEMENTS
+                 and _linearization_error(problem, x_new, orient_new, linear) >= GAMA_LINEARIZATION_TEST)
         x, orient = x_new, orient_new
         if not again:
             return x, orient, linear, vtpv, index, N, system, it
