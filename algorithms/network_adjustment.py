@@ -55,8 +55,9 @@ referred to its station's own ellipsoid normal. <b>local</b>: a local engineerin
 parallel verticals (construction sites, gama-local).</p>
 <h3>Approximations</h3><p>Points without coordinates get them from the observations: free
 stations (resection on known points by directions, distances and angles), polar points,
-intersections, vectors, levelling and zenith angles, and where those stop a local network fitted
-onto the known points. The report lists the order in which they were found and how. A
+intersections, vectors, levelling and zenith angles, and where those stop a local network
+(also a trilateration by distances alone), pre-adjusted by least squares as a free network and
+fitted onto the known points. The report lists the order in which they were found and how. A
 coordinate marked adjusted that no observation involves is not adjusted (a warning names it).</p>
 <h3>Linearization</h3><p><b>to convergence</b> (default): the iterations go on until the
 corrections vanish; residuals, sigma0 and covariances at the solution. <b>as GNU Gama</b>: the
