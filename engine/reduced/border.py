@@ -169,8 +169,9 @@ class BorderSolution:
 
     def inverse_and_root(self):
         """(C^-1, T) with T T' = C^-1 from the factor of the Jacobi-scaled C = D R R' D:
-        T = D^-1 R^-T (R^-1 by LAPACK trtri) and C^-1 = D^-1 R^-T R^-1 D^-1 (lauum), each
-        g^3 / 3 flops: a third of the solves with the identity and no second Cholesky."""
+        T = D^-1 R^-T (upper triangular; R^-1 by LAPACK trtri) and C^-1 = D^-1 R^-T R^-1 D^-1
+        (lauum), each g^3 / 3 flops: a third of the solves with the identity and no second
+        Cholesky."""
         c, lower = self.chol
         r_inv, info = dtrtri(c if lower else c.T, lower=1)
         if info != 0:

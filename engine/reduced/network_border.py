@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg.blas import dtrmm
 from scipy.sparse.linalg import splu
 
 from .border import BorderSolution, ReducedBorder, scaled_cholesky
@@ -234,8 +235,9 @@ class NetworkTerms:
 
     def __init__(self, structure, solution, columns, W, v_inv, ray_photo):
         self.structure, self.columns = structure, columns
-        self.Q, self._root = solution.inverse_and_root()
-        self._G_ordered = solution.couplings() @ self._root                # (6n, g), ordered
+        self.Q, self._root = solution.inverse_and_root()                  # the root upper triangular
+        # G = K T as (T' K')' by BLAS trmm: half the flops of a full product
+        self._G_ordered = dtrmm(1.0, self._root, solution.couplings().T, side=0, lower=0, trans_a=1).T
         self.G_photo = structure.from_ordered(self._G_ordered)              # (n, 6, g)
         m3 = 3 * structure.n_points
         self._row = np.full(m3, -1)                     # column of each network point unknown

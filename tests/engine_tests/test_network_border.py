@@ -241,3 +241,4 @@ def test_the_borders_inverse_and_root_from_its_factor_equal_the_dense_inverse():
     assert np.allclose(Q, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
     assert np.allclose(T @ T.T, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
     assert np.array_equal(Q, Q.T)
+    assert not np.tril(T, -1).any()           # upper triangular: NetworkTerms multiplies by it with trmm
