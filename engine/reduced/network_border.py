@@ -174,7 +174,8 @@ def solve_networks(reduced, rhs, solution):
 def _conjugate_gradients(reduced, rhs, solution):
     """dθ of C dθ = r_θ - E' S^-1 r by preconditioned conjugate gradients (Hestenes & Stiefel
     1952: x += a p, r -= a C p, a = r'z / p'C p, z = M^-1 r, p = z + (r'z)_new / (r'z)_old p,
-    M = V_C), C v = V_C v - E' S^-1 E v; None when CG_MAX_ITERATIONS do not reach CG_TOLERANCE."""
+    M = V_C), C v = V_C v - E' S^-1 E v; None when CG_MAX_ITERATIONS do not reach CG_TOLERANCE
+    or C shows itself not positive definite (p'Cp <= 0)."""
     solve = solution.factor.solve
     pre, v_c = solution.pre
     E = reduced.S_x
@@ -193,7 +194,10 @@ def _conjugate_gradients(reduced, rhs, solution):
     rz = float(r @ z)
     for _ in range(CG_MAX_ITERATIONS):
         cp = apply(p)
-        a = rz / float(p @ cp)
+        curvature = float(p @ cp)
+        if not np.isfinite(curvature) or curvature <= 0.0:
+            return None          # C not positive definite: the exact factorization says where
+        a = rz / curvature
         x += a * p
         r -= a * cp
         if np.linalg.norm(r) <= CG_TOLERANCE * norm_b:
