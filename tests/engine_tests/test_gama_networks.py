@@ -111,11 +111,13 @@ KNOWN_DIFFERENCES = {
     "removed/2.16/zoltan-test_3d_gon":
         "the same network as zoltan-test_3d_dms in gon (removed from Gama's tests in 2.16)",
     "ctu/2019-prager":
-        "Gama reduces slope distances and zenith angles observed with instrument and target "
-        "heights to the marks before adjusting (lib/gnu_gama/local/acord/reduce_observations.cpp: "
-        "from the observed zenith angle and distance, uncorrelated, standard deviations kept); "
-        "we keep the heights in the observation equations: standard deviations differ by up to "
-        "3.6 % on its 1.7 m sights to 0.1 m targets",
+        "written by gama-local 2.15.1, which reduced slope distances and zenith angles with "
+        "instrument and target heights to the marks from the observed values before adjusting "
+        "(acord/reduce_observations.cpp; a prototype of it, not kept, brought the standard "
+        "deviations within 0.05 % and m0 within 4e-4); we keep the heights in the observation "
+        "equations, and Gama's later results with such heights agree (sim/from-to-dh by 2.16.3 "
+        "and Baumann23_3_4_fix by 2.18.5 pass here, and failed with that prototype): standard "
+        "deviations differ by up to 3.6 % on its 1.7 m sights to 0.1 m targets",
 }
 
 pytestmark = pytest.mark.skipif(not os.path.isdir(GAMA), reason="reference data not found")
