@@ -9,6 +9,12 @@ import numpy as np
 from ..marginals.covariance import cluster_cofactors
 
 
+def difference_covariance(q_aa, q_bb, q_ab):
+    """The covariance (..., 3, 3) of the difference b - a of two points from their blocks:
+    Q_aa + Q_bb - Q_ab - Q_ba (the module docstring's Q_rel)."""
+    return q_aa + q_bb - q_ab - np.swapaxes(q_ab, -1, -2)
+
+
 def relative_covariances(problem, result):
     """(pairs (P, 2) point indices, covariances (P, 3, 3) scaled by the variance factor) of the
     point pairs connected by active geodetic observations (station - target)."""
@@ -53,7 +59,7 @@ def cluster_pair_covariances(problem, result, pairs):
         qaa = q[r, la[sel][:, :, None], la[sel][:, None, :]]
         qbb = q[r, lb[sel][:, :, None], lb[sel][:, None, :]]
         qab = q[r, la[sel][:, :, None], lb[sel][:, None, :]]
-        out[sel] = qaa + qbb - qab - np.swapaxes(qab, 1, 2)
+        out[sel] = difference_covariance(qaa, qbb, qab)
     return (result.variance_factor or 1.0) * out
 
 
@@ -186,5 +192,5 @@ def photo_pair_covariances(problem, result, pairs, solve):
         for terms in (getattr(result, "border", None), getattr(result, "network_border", None)):
             if terms is not None:         # the global unknowns' or border networks' rank-g term H_p C^-1 H_q'
                 qpq += terms.point_pair_terms(a, b)
-        out[sel] = q_pt[a] + q_pt[b] - qpq - np.swapaxes(qpq, 1, 2)
+        out[sel] = difference_covariance(q_pt[a], q_pt[b], qpq)
     return scale * out

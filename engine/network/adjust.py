@@ -17,6 +17,7 @@ from .approximate import approximate
 from ..geometry.geodetic import (ANGLE, AZIMUTH, COORDINATE_KINDS, DIRECTION, HDIFF, HDIST, SLOPE,
                                  VECTOR_KINDS, ZENITH, set_orientations, wrap)
 from ..linearize.geodetic_block import linearize_geodetic, whitening
+from ..marginals.relative import difference_covariance
 
 
 @dataclass
@@ -103,7 +104,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     else:
         converged = False
         for it in range(1, max_iterations + 1):
-            _, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+            _, resid, index, N, g, system, _ = _normal_system(problem, x, orient, white, w)
             dx = system.solve(g)
             x, orient, step = _step(problem, x, orient, dx, scale)
             if step < tolerance:
@@ -112,7 +113,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
         if not converged:
             raise DivergenceError(f"The network adjustment did not converge in {max_iterations} "
                                   "iterations: check the approximations and gross errors.")
-        raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+        raw, resid, index, N, g, system, _ = _normal_system(problem, x, orient, white, w)
         vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x)
     n_obs = int(np.count_nonzero(w)) + int(np.count_nonzero(prior[problem.unknown]))
     n_unk = N.shape[0]
@@ -123,8 +124,7 @@ def adjust_network(problem, max_iterations=20, tolerance=1e-10, variance_factor=
     pair_cov = None
     if pairs is not None:
         pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-        qa, qb = q_pts[pairs[:, 0]], q_pts[pairs[:, 1]]
-        pair_cov = factor * (qa + qb - q_ab - np.swapaxes(q_ab, 1, 2))
+        pair_cov = factor * difference_covariance(q_pts[pairs[:, 0]], q_pts[pairs[:, 1]], q_ab)
     return NetworkResult(x, factor * q_pts, orient, np.sqrt(factor * q_orient), raw, sigma0,
                          dof, n_obs, n_unk, it, factor, system.description, system.defect,
                          approximations.order, left_out, warnings, pair_cov)
@@ -146,9 +146,8 @@ def _gama_iterations(problem, x, orient, white, w):
     coordinates, orientations, linearized raw residuals, linearized v'Pv, and the index, normal
     matrix and system of the last linearization."""
     for it in range(1, GAMA_REFINEMENTS + 2):
-        raw, resid, index, N, g, system = _normal_system(problem, x, orient, white, w)
+        raw, resid, index, N, g, system, A = _normal_system(problem, x, orient, white, w)
         dx = system.solve(g)
-        _, A, _ = linearize(problem, x, orient)
         linear = raw - A @ dx                       # observed - adjusted, to first order
         vtpv = float(np.sum(w * resid ** 2)) + _prior_vtpv(problem, x) - float(g @ dx)
         x_new, orient_new, _ = _step(problem, x, orient, dx, 1.0)
@@ -203,13 +202,14 @@ def unobserved_components(problem):
 
 def _normal_system(problem, x, orient, white, w):
     """Linearize at (x, orient), whiten, form N = A'A and g = A'l with the coordinate priors,
-    and set up the datum: (raw residuals, whitened residuals, index, N, g, DatumSystem)."""
-    raw, A, index = linearize(problem, x, orient)
-    resid, A = white @ raw, (white @ A).tocsr()
+    and set up the datum: (raw residuals, whitened residuals, index, N, g, DatumSystem, raw
+    design matrix)."""
+    raw, A_raw, index = linearize(problem, x, orient)
+    resid, A = white @ raw, (white @ A_raw).tocsr()
     N = (A.T @ sp.diags(w) @ A).tocsc()
     g = A.T @ (w * resid)
     N, g = _add_priors(N, g, problem, x, index)
-    return raw, resid, index, N, g, DatumSystem(problem, x, A, w, N, index)
+    return raw, resid, index, N, g, DatumSystem(problem, x, A, w, N, index), A_raw
 
 
 def _add_priors(N, g, problem, x, index):

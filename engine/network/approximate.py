@@ -114,13 +114,8 @@ def _from_coordinate_observations(problem, x, order, ids):
 
 
 class _Distances(dict):
-    """(a, b) -> horizontal distance, with ``ends`` (q, 2) the keys as an array (formed once)."""
-
-    @property
-    def ends(self):
-        if getattr(self, "_ends", None) is None or len(self._ends) != len(self):
-            self._ends = np.array(list(self), dtype=np.int64).reshape(-1, 2)
-        return self._ends
+    """(a, b) -> horizontal distance, with ``ends`` (q, 2) its keys as an array (set once filled)."""
+    ends = np.zeros((0, 2), dtype=np.int64)
 
 
 def _horizontal_distances(o):
@@ -142,6 +137,7 @@ def _horizontal_distances(o):
         else:
             h = o.value[i] * np.sin(zen.get((s, t), np.pi / 2))
         dist[(s, t)] = dist[(t, s)] = h
+    dist.ends = np.array(list(dist), dtype=np.int64).reshape(-1, 2)
     return dist
 
 

@@ -162,11 +162,6 @@ class BorderSolution:
     scale: np.ndarray
     chol: tuple
 
-    def inverse(self):
-        """C^-1 (g x g): the cofactors of the global unknowns."""
-        g = len(self.scale)
-        return cho_solve(self.chol, np.eye(g)) / np.outer(self.scale, self.scale)
-
     def inverse_and_root(self):
         """(C^-1, T) with T T' = C^-1 from the factor of the Jacobi-scaled C = D R R' D:
         T = D^-1 R^-T (upper triangular; R^-1 by LAPACK trtri) and C^-1 = D^-1 R^-T R^-1 D^-1
@@ -266,15 +261,15 @@ class Border:
     factorized border. ``structure`` orders the photos; ``W`` (k, 6, 3) and the rays of the
     :class:`BorderLayout` give the points' H_p.
 
-    With C^-1 = L L' every term is a product of rooted rows: G = H L for the photos
+    With C^-1 = L L' (L = D^-1 R^-T from C's factor, BorderSolution.inverse_and_root) every
+    term is a product of rooted rows: G = H L for the photos
     (``G_photo``) and points (``G_point``), E L for the rays' Jacobians by the global unknowns
     (:meth:`rooted`); H C^-1 H' = G G'. The points' G_p = Y_p L_c - V_p^-1 W_p'(K L), L_c the
     camera rows of L, so that the (3m x g) rows are never multiplied by L."""
 
     def __init__(self, structure, solution, reduced, W, layout, wk=None):
         self.solution, self.reduced, self.layout = solution, reduced, layout   # for solves with it later
-        self.Q = solution.inverse()                                   # C^-1
-        self._root = self._root_of(self.Q)
+        self.Q, self._root = solution.inverse_and_root()             # C^-1 and L
         self.G_photo = self.rooted(structure.from_ordered(solution.K))   # (n, 6, g)
         # sum_j W_jp' K_j L per point (from ``wk`` = sum_j W_jp' K_j when the sequential engine
         # kept it current)
@@ -282,16 +277,6 @@ class Border:
                      else self.rooted(wk))
         self._Y = reduced.Y                                           # camera columns only
         self.G_point = None
-
-    @staticmethod
-    def _root_of(q):
-        """L with L L' = q (C^-1 of a determined border is positive definite; else the
-        eigen-decomposition's root of its non-negative part)."""
-        try:
-            return np.linalg.cholesky(q)
-        except np.linalg.LinAlgError:
-            w, v = np.linalg.eigh(q)
-            return v * np.sqrt(np.maximum(w, 0.0))
 
     def rooted(self, H):
         """H L (..., r, g) as one product of the stacked rows."""
