@@ -1,6 +1,7 @@
 """Geodetic networks inside the 1000-photo block (issue 17): the adjustment with every
 covariance with and without a traverse-and-levelling line through a share of the tie points,
-by the automatic route and by each route forced; a geodetic observation switched off.
+by the automatic route and by each route forced; a geodetic observation switched off, then
+back on with three others off (each update timed alone), and the sequential result after.
 
 usage: /usr/bin/python3 benchmarks/bench_networks.py [--line 0.02,0.04] [--routes automatic,dense,border]
 Each run in a fresh process (peak memory is the process's): the block of bench_engine's
@@ -47,8 +48,15 @@ def worker(share, route):
         seq = SequentialBlock(problem, result)
         t1 = time.perf_counter()
         rep = seq.update(geodetic_off=[5])
-        out["toggle_s"] = round(time.perf_counter() - t1, 2)
+        out["toggle_s"] = round(time.perf_counter() - t1, 3)
         out["toggle_method"] = rep.method
+        t1 = time.perf_counter()
+        rep = seq.update(geodetic_on=[5], geodetic_off=[7, 9, 11])
+        out["toggle2_s"] = round(time.perf_counter() - t1, 3)
+        out["toggle2_method"] = rep.method
+        t1 = time.perf_counter()
+        seq.result()
+        out["result_s"] = round(time.perf_counter() - t1, 3)
     out["peak_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20, 2)
     print(json.dumps(out))
 
@@ -73,11 +81,12 @@ def main():
         print(json.dumps(row), flush=True)
     with open(os.path.join(HERE, "results", "networks.json"), "w") as fh:
         json.dump(dict(date=time.strftime("%Y-%m-%d"), runs=rows), fh, indent=1)
-    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | toggle s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | toggle s | toggle 2 s | result s |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['share']} | {r['route']} | {r.get('routes', r.get('failed', ''))} | {r.get('seconds', '')} | "
-              f"{r.get('iterations', '')} | {r.get('peak_gib', '')} | {r.get('toggle_s', '')} |")
+              f"{r.get('iterations', '')} | {r.get('peak_gib', '')} | {r.get('toggle_s', '')} "
+              f"({r.get('toggle_method', '')}) | {r.get('toggle2_s', '')} | {r.get('result_s', '')} |")
 
 
 if __name__ == "__main__":

@@ -181,8 +181,9 @@ class BorderSolution:
         return q * np.outer(d, d), r_inv.T * d[:, None]
 
     def solve(self, b):
-        """C^-1 b."""
-        return cho_solve(self.chol, b / self.scale) / self.scale
+        """C^-1 b for b (g,) or (g, q)."""
+        d = self.scale.reshape((-1,) + (1,) * (np.ndim(b) - 1))
+        return cho_solve(self.chol, b / d, check_finite=False) / d
 
 
 def factor_border(solve, reduced, names, K=None):

@@ -232,21 +232,30 @@ def network_cofactors(columns, structure, Q):
 
 class NetworkTerms:
     """The border networks' covariance terms (module docstring) from the factorized border:
-    ``Q`` = C^-1, ``G_photo`` = K L per photo (n, 6, g); the photo-pair slot terms, the rays'
-    cross blocks with the networks' points, and the relative terms of chosen point pairs."""
+    C^-1 = L L' with ``root`` L (upper triangular), its diagonal blocks per network
+    ``cofactor_blocks`` (:func:`network_cofactors`), C's scaled Cholesky ``factor`` (its
+    ``solve``), ``G_ordered`` = K L (ordered, 6n x g)
+    and ``G_photo`` the same per photo (n, 6, g), ``row`` the column of every point unknown (-1
+    outside the border); the photo-pair slot terms, the rays' cross blocks with the networks'
+    points, and the relative terms of chosen point pairs."""
 
     CHUNK = 4000     # rays per batched product (bounds the (chunk, 6, g) gathers)
 
     def __init__(self, structure, solution, columns, W, v_inv, ray_photo):
         self.structure, self.columns = structure, columns
-        self.Q, self._root = solution.inverse_and_root()                  # the root upper triangular
+        Q, self.root = solution.inverse_and_root()                       # the root upper triangular
+        self.cofactor_blocks = network_cofactors(columns, structure, Q)
+        del Q
+        # C's factor (not its inverse) for solves: backward stable where C^-1 b is not (C mixes
+        # metres and radians); engine.sequential.network_border_update
+        self.factor = BorderSolution(None, solution.scale, solution.chol)
         # G = K T as (T' K')' by BLAS trmm: half the flops of a full product
-        self._G_ordered = dtrmm(1.0, self._root, solution.couplings().T, side=0, lower=0, trans_a=1).T
-        self.G_photo = structure.from_ordered(self._G_ordered)              # (n, 6, g)
+        self.G_ordered = dtrmm(1.0, self.root, solution.couplings().T, side=0, lower=0, trans_a=1).T
+        self.G_photo = structure.from_ordered(self.G_ordered)              # (n, 6, g)
         m3 = 3 * structure.n_points
-        self._row = np.full(m3, -1)                     # column of each network point unknown
+        self.row = np.full(m3, -1)                     # column of each network point unknown
         pt = np.flatnonzero(columns.unknown < m3)
-        self._row[columns.unknown[pt]] = pt
+        self.row[columns.unknown[pt]] = pt
         self._W, self._v_inv, self._ray_photo = W, v_inv, ray_photo
 
     def add_to(self, z):
@@ -254,7 +263,7 @@ class NetworkTerms:
         ordered) with G G' added on its band: the diagonal blocks G_i G_i' and subdiagonal blocks
         G_{i+1} G_i' of the ordered rows of G, dense products per block of the band."""
         out = z.copy()
-        G = self._G_ordered
+        G = self.G_ordered
         b = np.r_[0, np.cumsum(z.sizes)]
         for i in range(z.nb):
             gi = G[b[i]:b[i + 1]]
@@ -263,16 +272,17 @@ class NetworkTerms:
                 out.sub[i] = out.sub[i] + G[b[i + 1]:b[i + 2]] @ gi.T
         return out
 
-    def _point_rows(self, points):
-        """(len(points), 3, g) rows of L of network points (zero for points not in the border)."""
-        rows = self._row[3 * np.asarray(points)[:, None] + np.arange(3)]
-        return self._root[rows] * (rows >= 0)[:, :, None]
+    def _point_rows(self, points, by_column=None):
+        """(len(points), 3, r) rows of ``by_column`` (g, r; default L) at the network points'
+        columns (zero for points not in the border)."""
+        rows = self.row[3 * np.asarray(points)[:, None] + np.arange(3)]
+        return (self.root if by_column is None else by_column)[rows] * (rows >= 0)[:, :, None]
 
     def cross_terms(self, ray_photo, ray_point):
         """(k, 6, 3) Q_jp = -K_j C^-1 e_p of the rays of the networks' points (zero for the
         others: theirs come from the slots)."""
         out = np.zeros((len(ray_photo), 6, 3))
-        mine = np.flatnonzero(self._row[3 * ray_point] >= 0)
+        mine = np.flatnonzero(self.row[3 * ray_point] >= 0)
         for c in range(0, len(mine), self.CHUNK):
             r = mine[c:c + self.CHUNK]
             out[r] = -np.matmul(self.G_photo[ray_photo[r]], np.swapaxes(self._point_rows(ray_point[r]), 1, 2))
@@ -282,13 +292,20 @@ class NetworkTerms:
         """(q, 3, 3) H_p C^-1 H_q' of the point pairs (a[i], b[i]) (tie points or the networks'):
         H_p L = -V_p^-1 sum_j W_jp' G_j for a tie point, -L at its rows for a network point."""
         pts, inv = np.unique(np.r_[a, b], return_inverse=True)
-        hl = -self._point_rows(pts)                                       # network points
-        tie = self._row[3 * pts] < 0
+        hl = self.h_times(pts, self.root, self.G_photo)
+        return np.matmul(hl[inv[:len(a)]], np.swapaxes(hl[inv[len(a):]], 1, 2))
+
+    def h_times(self, pts, by_column, by_photo):
+        """(len(pts), 3, r) H_p X of the points ``pts`` (sorted, unique) for a matrix X (g, r) of
+        the border's columns given as ``by_column`` = X and ``by_photo`` = K X per photo (n, 6, r):
+        -X at a network point's rows, -V_p^-1 sum_j W_jp' (K X)_j for a tie point."""
+        hl = -self._point_rows(pts, by_column)                            # network points
+        tie = self.row[3 * pts] < 0
         ray_point = self.structure.ray_point
         rays = np.flatnonzero(np.isin(ray_point, pts[tie]))
         if len(rays):
-            sums = np.zeros((len(pts), 3, self.G_photo.shape[2]))
+            sums = np.zeros((len(pts), 3, by_photo.shape[2]))
             np.add.at(sums, np.searchsorted(pts, ray_point[rays]),
-                      np.matmul(np.swapaxes(self._W[rays], 1, 2), self.G_photo[self._ray_photo[rays]]))
+                      np.matmul(np.swapaxes(self._W[rays], 1, 2), by_photo[self._ray_photo[rays]]))
             hl[tie] = -np.matmul(self._v_inv[pts[tie]], sums[tie])
-        return np.matmul(hl[inv[:len(a)]], np.swapaxes(hl[inv[len(a):]], 1, 2))
+        return hl

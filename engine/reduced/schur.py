@@ -170,6 +170,13 @@ def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0)
         return dx, np.zeros((n_sets,) + dx.shape[2:])
     dx = dx[..., 0]
     d_sets = np.zeros(n_sets)
+    back_substitute_clusters(normals, vc_inv, dx_photo, structure, dx, d_sets)
+    return dx, d_sets
+
+
+def back_substitute_clusters(normals, vc_inv, dx_photo, structure, dx, d_sets):
+    """dx_C = V_C^-1 (g_C - sum_j WC_j' dx_j) of the dense clusters, into the points' (m, 3) and
+    sets' corrections in place (the border's networks are left as they are)."""
     m = len(dx)
     for k, g in enumerate(structure.cluster_groups):
         if g.border:          # the border's corrections (engine.reduced.network_border)
@@ -182,4 +189,3 @@ def back_substitute(normals, inverses, dx_photo, ray_photo, structure, n_sets=0)
         pt = unk < 3 * m
         dx.reshape(-1)[unk[pt]] = d[pt]
         d_sets[unk[~pt] - 3 * m] = d[~pt]
-    return dx, d_sets

@@ -18,8 +18,10 @@ v'Pv = l'Pl - r' S^-1 r - sum_p g_p' V_p^-1 g_p (the minimum of the linearized p
 Changes that alter the networks themselves (an observation joining two networks or a new point
 to one), control of network points, new observations in a block with networks and fixed control
 switched on away from the block's point are computed by a warm-started re-adjustment (said in
-the report), and so is every change in a block whose networks are numbered apart as the border
-of the reduced system (engine.reduced.network_border). Growth (new points, photos) is engine.sequential.growth.
+the report). In a block whose networks are numbered apart as the border of the reduced system
+(engine.reduced.network_border), geodetic observations among the border's unknowns are a
+Woodbury chain on the border's C^-1 (engine.sequential.network_border_update), every other
+change a re-adjustment. Growth (new points, photos) is engine.sequential.growth.
 """
 import time
 from dataclasses import replace
@@ -38,11 +40,13 @@ from .cofactors import SequentialCofactors
 from .factor import UpdatedFactor, WoodburyCorrection
 from .growable import with_room
 from .linear_update import Switch, UpdateReport, apply_linear, update_points
+from .network_border_update import SequentialNetworkBorder
 from .points import CouplingOperator, ObservationIndex
 
 # a block whose geodetic networks are numbered apart as the border of the reduced system takes
-# every change as a warm re-adjustment (exact; the networks' border in the Woodbury chain is to come)
-NETWORK_BORDER_REASON = "geodetic networks numbered apart as the border of the reduced system"
+# every change but geodetic observations among the border's unknowns as a warm re-adjustment
+NETWORK_BORDER_REASON = ("image measurements, control or photo observations in a block whose geodetic "
+                         "networks are numbered apart as the border of the reduced system")
 MAX_CHAIN_RANK = 120      # correction ranks kept before the reduced system is refactorized
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 
@@ -111,6 +115,9 @@ class SequentialBlock:
             None if z is None else slot_blocks(st, z).copy())
         self.rhs = reduced_rhs(st, self.normals, (self.v_inv, self.vc_inv), rays.point, st.singles & ~self.left)
         self.border = SequentialBorder(self, result) if result.params is not None else None
+        # networks numbered apart, with the base's covariance terms (their C^-1) to correct
+        self.network_border = (SequentialNetworkBorder(self, result) if st.border_groups
+                               and result.network_border is not None and result.params is None else None)
         self.dx_photo = st.from_ordered(self.solve_photos())
         # Y_a = W_a V_p^-1; points of networks go with their networks
         self.couplings = with_room(np.matmul(self.normals.W, self.v_inv[rays.point]))
@@ -169,11 +176,10 @@ class SequentialBlock:
                               len(sw.geodetic_on) + len(sw.geodetic_off))
         points = sw.points(self.problem)
         if self.structure.border_groups:
-            geodetic, reason = ([], 0.0), NETWORK_BORDER_REASON
-        else:
-            geodetic = (networks.geodetic_changes(self, sw.geodetic_on, sw.geodetic_off)
-                        if report.geodetic_changed else ([], 0.0))
-            reason = self._readjust_reason(sw, geodetic)
+            return self._update_border_networks(sw, report, relinearize, t0)
+        geodetic = (networks.geodetic_changes(self, sw.geodetic_on, sw.geodetic_off)
+                    if report.geodetic_changed else ([], 0.0))
+        reason = self._readjust_reason(sw, geodetic)
         if reason:
             sw.apply(self.problem)
             try:
@@ -188,6 +194,41 @@ class SequentialBlock:
         except BorderLost as exc:     # the global unknowns lost: switch back
             self._switch_back(sw)
             raise UndeterminedError(f"{exc} The update was not applied.") from None
+        self._refactor_if_needed(report, relinearize)
+        report.seconds = time.perf_counter() - t0
+        return report
+
+    def _update_border_networks(self, sw, report, relinearize, t0):
+        """:meth:`update` in a block whose networks are numbered apart: geodetic observations among
+        the border's unknowns as a linear update (engine.sequential.network_border_update), every
+        other change a warm re-adjustment."""
+        nb = self.network_border
+        others = (len(sw.rays_on) + len(sw.rays_off) + len(sw.control_on) + len(sw.control_off)
+                  or sw.photo_switches())
+        change = None
+        if others:
+            reason = NETWORK_BORDER_REASON
+        elif nb is None:
+            reason = ("geodetic observations in a block whose networks are numbered apart, adjusted "
+                      "without covariances")
+        else:
+            change = nb.switch(self, sw.geodetic_on, sw.geodetic_off)
+            reason = "" if change is not None else (
+                "geodetic observations that involve points outside the networks numbered apart changed")
+        if reason:
+            sw.apply(self.problem)
+            try:
+                self._readjust(reason, report, _at_least_one(relinearize), converge=True)
+            except Exception:     # nothing applied: the flags as they were
+                sw.apply(self.problem, undo=True)
+                raise
+            report.seconds = time.perf_counter() - t0
+            return report
+        report.rank = nb.apply(self, change)        # UndeterminedError: nothing changed
+        sw.apply(self.problem)
+        self.lpl += change.dlpl
+        self.n_obs += len(sw.geodetic_on) - len(sw.geodetic_off)
+        update_points(self)
         self._refactor_if_needed(report, relinearize)
         report.seconds = time.perf_counter() - t0
         return report
@@ -253,7 +294,7 @@ class SequentialBlock:
         the current adjustment, engine.quality.statistics.ray_cofactors), or stop (None). Not
         with global unknowns (their rank-g terms change with every update): then the statistics
         recompute them from the result."""
-        self.cofactors.rays = aqa if self.border is None else None
+        self.cofactors.rays = aqa if self.border is None and not self.structure.border_groups else None
 
     @property
     def ray_cofactors(self):
@@ -279,6 +320,9 @@ class SequentialBlock:
         r = self.factor.multiply(x) - self.rhs
         if self.border is not None:       # the photos' rows of the arrowhead: S dx + S_xθ dθ = r
             r = r + self.border.S_x @ self.border.d_theta
+        if self.network_border is not None:       # both rows of the networks' arrowhead
+            r, b = self.network_border.residual(self, x)
+            scale = max(float(np.linalg.norm(b)), 1e-300)
         return float(np.linalg.norm(r)) / scale
 
     # -- what cannot be a linear update ---------------------------------------------------------
@@ -317,11 +361,16 @@ class SequentialBlock:
 
     def _refactor_if_needed(self, report, relinearize):
         report.drift = self.drift()
-        why = (f"{self.factor.rank} accumulated correction ranks" if self.factor.rank > MAX_CHAIN_RANK else
+        rank = self.factor.rank + (self.network_border.chain.rank if self.network_border is not None else 0)
+        why = (f"{rank} accumulated correction ranks" if rank > MAX_CHAIN_RANK else
                f"accuracy: relative residual {report.drift:.1e} of the reduced normal equations"
                if report.drift > DRIFT_TOL else "")
         if why:
-            if self.grown:     # the reduced structure does not know the new observations
+            if self.network_border is not None:      # C anew: the networks' border re-adjusted (warm)
+                self._readjust(why + " of the networks numbered apart", report, _at_least_one(relinearize),
+                               converge=True)
+                relinearize = 0
+            elif self.grown:     # the reduced structure does not know the new observations
                 self._readjust(why + " after additions", report, _at_least_one(relinearize), converge=True)
                 relinearize = 0
             else:
@@ -460,8 +509,12 @@ class SequentialBlock:
             self.base, state=self.state(), photo_residual=photo_res,
             ray_residual=ray_res, control_residual=ctrl_res, sigma0=self.sigma0, dof=self.dof,
             n_observations=self.n_obs, n_unknowns=self.n_unk, fixed=self.fixed.copy(),
-            absent=self.left.copy(), normals=replace(self.normals), inverses=(self.v_inv, self.vc_inv),
+            absent=self.left.copy(), normals=replace(self.normals),
+            inverses=(self.v_inv, self.vc_inv if self.network_border is None
+                      else self.network_border.cluster_inverses(self.structure, self.vc_inv)),
             slot_inverse=cof.slots if self.statistics_current else None,
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
-            geodetic_residual=geo_res, **covariances)
+            geodetic_residual=geo_res, **covariances,
+            **({} if self.network_border is None else
+               dict(network_border=self.network_border.result_terms(self.structure))))
 

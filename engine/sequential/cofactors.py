@@ -52,7 +52,7 @@ class SequentialCofactors:
                  - np.einsum("kij,kjq->kiq", lin.jac_point, G[rays.point]))
             self.rays -= np.einsum("kiq,q,kjq->kij", g, lam, g)
         for k, g in enumerate(st.cluster_groups):
-            if not g.n:
+            if not g.n or g.border:      # the border's cofactors: engine.sequential.network_border_update
                 continue
             y = np.matmul(block.normals.WC[k], block.vc_inv[k][:, None])      # (P, n, 6, u)
             tc = np.einsum("pasu,pasq->puq", y, Kp[g.photos])                # (P, u, q)

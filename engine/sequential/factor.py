@@ -90,11 +90,11 @@ class UpdatedFactor:
         """``t`` photos appended, each with the placeholder block ``c_block`` (6, 6)."""
         self.chain.append(Border(np.kron(np.eye(t), c_block), np.kron(np.eye(t), np.linalg.inv(c_block))))
 
-    def correct(self, U, lam, changes=()):
-        """Apply S -> S + U diag(lam) U' (the blocks of ``changes``); the
-        :class:`WoodburyCorrection`, or UndeterminedError (nothing changed) when S+ would not be
-        positive definite."""
-        K = self.solve(U)
+    def correct(self, U, lam, changes=(), K=None):
+        """Apply S -> S + U diag(lam) U' (the blocks of ``changes``; ``K`` = S^-1 U when the
+        caller solved it already); the :class:`WoodburyCorrection`, or UndeterminedError (nothing
+        changed) when S+ would not be positive definite."""
+        K = self.solve(U) if K is None else K
         # M = L^-1 + U'K in the congruent, well-scaled form Ms = |L|^1/2 M |L|^1/2 =
         # sign(L) + |L|^1/2 U'K |L|^1/2 (same inertia; eigenvalues of order 1 whatever the
         # spread of L)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import InputError, UndeterminedError
 from ..linearize.normals import PhotoLinearization, add_photo_observations
-from ..reduced.schur import back_substitute
+from ..reduced.schur import back_substitute_clusters
 from . import networks
 from .factor import Change, correction_columns
 from .points import point_change, point_part
@@ -252,18 +252,18 @@ def update_points(block):
     """Point (and set) corrections from the photo corrections, and v'Pv."""
     st = block.structure
     x = st.to_ordered(block.dx_photo)
+    # dx_p = V_p^-1 g_p - sum_a Y_a' dx_j(a): one sparse product (zero for networks' points: their
+    # couplings and V_p^-1 g_p are), then the dense networks' corrections
+    block.dx_point = block.v_inv_g - (block.coupling_operator @ x).reshape(block.m, 3)
+    block.dx_sets = np.zeros(block.problem.n_sets)
     if st.cluster_groups:
-        block.dx_point, block.dx_sets = back_substitute(block.normals, (block.v_inv, block.vc_inv),
-                                                        block.dx_photo, block.problem.rays.photo, st,
-                                                        block.problem.n_sets)
-    else:
-        # dx_p = V_p^-1 g_p - sum_a Y_a' dx_j(a): one sparse product
-        block.dx_point = block.v_inv_g - (block.coupling_operator @ x).reshape(block.m, 3)
-        block.dx_sets = np.zeros(block.problem.n_sets)
+        back_substitute_clusters(block.normals, block.vc_inv, block.dx_photo, st, block.dx_point, block.dx_sets)
     vpv = block.lpl - block.rhs @ x - block.eliminated_cost
     if block.border is not None:       # the global unknowns: - Y_p d_theta, and r_theta' d_theta
         block.dx_point -= block.border.point_correction()
         vpv -= block.border.r_t @ block.border.d_theta
+    if block.network_border is not None:      # networks numbered apart: their dθ
+        vpv = block.network_border.finish_points(block, vpv)
     block.dx_point[block.left] = 0.0
     block.vpv = float(vpv)
 

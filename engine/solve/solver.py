@@ -30,7 +30,7 @@ from .initial import initial_state, snap_fixed_components
 from ..problem.calibration import global_parameters, prior_cost
 from ..reduced.border import (Border, BorderLayout, border_normals, factor_border, reduce_border,
                               solve_bordered)
-from ..reduced.network_border import (NetworkColumns, NetworkTerms, factor_networks, network_cofactors,
+from ..reduced.network_border import (NetworkColumns, NetworkTerms, factor_networks,
                                       reduce_networks, scatter_networks, solve_networks)
 
 
@@ -520,7 +520,7 @@ def _finish(problem, options, setup, done, timings, t0, progress):
             # the networks' blocks of C^-1 in place of V_C^-1 (engine.reduced.network_border)
             network = NetworkTerms(structure, solution, setup.columns, blocks.W, v_inv[0], problem.rays.photo)
             slots = slot_blocks(structure, network.add_to(z))
-            q_net = network_cofactors(setup.columns, structure, network.Q)
+            q_net = network.cofactor_blocks
             v_inv = (v_inv[0], [q if q is not None else vc for q, vc in zip(q_net, v_inv[1])])
         marginals = Marginals(structure, blocks, v_inv, fixed, problem.n_sets, z if slots is None else slots,
                               border=border, network=network)

@@ -10,6 +10,7 @@ from dense import dense_system
 from engine.linearize.geodetic_block import choose_routes, find_clusters
 from engine.problem.build import build_problem, tables_from_simulation
 from engine.quality.statistics import observation_statistics
+from engine.errors import UndeterminedError
 from engine.sequential.block import NETWORK_BORDER_REASON, SequentialBlock
 from engine.simulate import SimulationSpec, simulate_block
 from engine.solve import solver as sv
@@ -157,9 +158,100 @@ def test_a_long_line_inside_the_block_is_the_border_and_meets_its_truth(line):
     assert q.sum() > chi2.ppf(0.001, 3 * len(net))
 
 
-def test_sequential_switches_in_a_border_block_re_adjust_to_the_fresh_result(line):
-    """A sequential block on networks numbered apart: its result is the adjustment's, and a
-    geodetic observation switched off is a warm re-adjustment equal to a fresh one."""
+def _border_observations(problem, clusters):
+    """One active geodetic observation of every kind whose station lies in a network numbered apart."""
+    geo = problem.geodetic
+    mine = (clusters.border[np.maximum(clusters.of_point[geo.station], 0)] & (clusters.of_point[geo.station] >= 0)
+            & geo.active)
+    return [int(np.flatnonzero(mine & (geo.kind == k))[0]) for k in np.unique(geo.kind[mine])]
+
+
+def _assert_equals_dense(seq):
+    """The sequential block's solution, v'Pv and cofactors (photos, points, sets, the rays'
+    photo-point cross blocks, relative covariances of pairs) against the dense textbook solution
+    N^-1 g, N^-1 at its base linearization with its current active observations (1e-9)."""
+    from engine.marginals.marginals import Marginals
+    from engine.marginals.relative import chosen_pair_covariances
+    problem, base = seq.problem, seq.base
+    lin = base.linearization
+    glin = sv.GeodeticPart(problem).linearize(base.state, lin.point_level)
+    A, p, l, N, g, keep = dense_system(problem, lin, base.fixed, glin[:3])
+    x = np.linalg.solve(N, g)
+    ours = np.r_[seq.dx_photo.ravel(), seq.dx_point.ravel(), seq.dx_sets][keep]
+    assert np.abs(ours - x).max() <= 1e-9 * np.abs(x).max()
+    assert seq.vpv == pytest.approx(float(l @ (p * l) - g @ x), rel=1e-12)
+    res = seq.result()
+    assert res.dof == len(l[p > 0]) - int(keep.sum())
+    Q = np.zeros((len(keep), len(keep)))
+    Q[np.ix_(keep, keep)] = np.linalg.inv(N)
+    n, m = len(problem.photos.ids), len(problem.points.ids)
+    blk = lambda i, j: Q[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * j:6 * n + 3 * j + 3]  # noqa: E731
+    ref_photo = np.stack([Q[6 * j:6 * j + 6, 6 * j:6 * j + 6] for j in range(n)])
+    ref_point = np.stack([blk(i, i) for i in range(m)])
+    sd_photo = np.sqrt(np.einsum("nii->ni", ref_photo))
+    sd_point = np.sqrt(np.einsum("mii->mi", ref_point))
+    assert np.abs((res.photo_cov - ref_photo) / (sd_photo[:, :, None] * sd_photo[:, None, :])).max() < 1e-9
+    assert np.abs((res.point_cov - ref_point) / (sd_point[:, :, None] * sd_point[:, None, :])).max() < 1e-9
+    assert np.abs(res.orient_sd ** 2 / np.diag(Q)[-problem.n_sets:] - 1).max() < 1e-9
+    rays = problem.rays
+    q_jp = Marginals.of_result(res, problem.n_sets).photo_point(rays.photo)
+    ref = np.stack([Q[6 * j:6 * j + 6, 6 * n + 3 * q:6 * n + 3 * q + 3] for j, q in zip(rays.photo, rays.point)])
+    scale = sd_photo[rays.photo][:, :, None] * sd_point[rays.point][:, None, :]
+    assert np.abs((q_jp - ref) / scale).max() < 1e-9
+    cl = seq.structure.clusters
+    tie = np.flatnonzero((cl.of_point < 0) & (np.bincount(rays.point, minlength=m) >= 2))
+    inside = np.flatnonzero(cl.of_point == int(np.argmax(cl.n_points * cl.border)))
+    pairs = np.r_[np.stack([tie[:12], tie[-12:]], 1), np.stack([inside[:-1], inside[1:]], 1)]
+    got = chosen_pair_covariances(problem, res, pairs, res.factor.solve)
+    ref = np.stack([blk(a, a) + blk(b, b) - blk(a, b) - blk(b, a) for a, b in pairs])
+    sd = np.sqrt(np.einsum("pii->pi", ref))
+    assert np.abs((got - ref) / (sd[:, :, None] * sd[:, None, :])).max() < 1e-9
+
+
+@pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
+def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(every_kind, mixed, monkeypatch):
+    """Geodetic observations switched inside networks numbered apart: a Woodbury chain on the
+    border's C^-1, equal to the dense solution and inverse at the base linearization (1e-9)
+    after one correction and after a second (some back on, others off); the dense networks'
+    points follow through the photos. Switching off every direction of a set is refused with
+    nothing changed."""
+    if mixed:
+        monkeypatch.setattr(sv, "choose_routes", _some_border)
+    problem = _problem(every_kind, EVERY_KIND)
+    opts = sv.SolverOptions(network_route="border", variance_factor="a-priori")
+    seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
+    off = _border_observations(problem, seq.structure.clusters)
+    assert len(off) >= 6, "most kinds"
+    rep = seq.update(geodetic_off=off)
+    assert rep.method == "sequential" and rep.rank == len(off) and rep.drift < 1e-10
+    _assert_equals_dense(seq)
+    more = _border_observations(problem, seq.structure.clusters)
+    rep = seq.update(geodetic_on=off[:3], geodetic_off=more[:2])
+    assert rep.method == "sequential" and rep.rank == 5
+    _assert_equals_dense(seq)
+    geo = problem.geodetic
+    cl = seq.structure.clusters
+    in_border = cl.border[np.maximum(cl.of_point[geo.station], 0)] & geo.active
+    s = int(np.bincount(geo.set_index[in_border & (geo.set_index >= 0)]).argmax())
+    members = np.flatnonzero((geo.set_index == s) & geo.active)
+    before = (seq.vpv, seq.result().point_cov.copy(), geo.active.copy())
+    with pytest.raises(UndeterminedError, match="numbered apart undetermined"):
+        seq.update(geodetic_off=members)
+    assert seq.vpv == before[0] and np.array_equal(geo.active, before[2])
+    assert np.array_equal(seq.result().point_cov, before[1], equal_nan=True)
+    _assert_equals_dense(seq)
+    if mixed:      # an observation of a dense network with one of the border: re-adjusted
+        dense = np.flatnonzero(~cl.border[np.maximum(cl.of_point[geo.station], 0)] & (cl.of_point[geo.station] >= 0)
+                               & geo.active)
+        rep = seq.update(geodetic_off=[int(dense[0]), more[2]])
+        assert rep.method == "re-adjusted" and "outside the networks numbered apart" in rep.reason
+
+
+def test_sequential_switches_in_a_border_block_equal_the_fresh_result(line):
+    """A sequential block on a line numbered apart: its result is the adjustment's; geodetic
+    observations switched off are a linear update, and with RELINEARIZE "auto" its first
+    Gauss-Newton step decides; an image measurement switched off is a warm re-adjustment;
+    each equal to a fresh adjustment of the same observations."""
     _, t = line
     problem = _problem(t, LINE)
     result = sv.adjust(problem)
@@ -167,16 +259,27 @@ def test_sequential_switches_in_a_border_block_re_adjust_to_the_fresh_result(lin
     same = seq.result()
     assert np.abs(same.state.points - result.state.points).max() == 0.0
     assert same.sigma0 == pytest.approx(result.sigma0, rel=1e-12)
-    off = [3, 10]
-    rep = seq.update(geodetic_off=off)
-    assert NETWORK_BORDER_REASON in rep.reason
-    fresh_problem = _problem(t, LINE)
-    fresh_problem.geodetic.active[off] = False
-    fresh = sv.adjust(fresh_problem)
-    got = seq.result()
-    assert np.abs(got.state.points - fresh.state.points).max() < 1e-6
-    assert got.sigma0 == pytest.approx(fresh.sigma0, rel=1e-8)
-    assert np.nanmax(np.abs(got.point_cov - fresh.point_cov)) < 1e-6 * np.nanmax(np.abs(fresh.point_cov))
+
+    def fresh():
+        p = _problem(t, LINE)
+        p.geodetic.active[:] = problem.geodetic.active
+        p.rays.active[:] = problem.rays.active
+        ref = sv.adjust(p)
+        got = seq.result()
+        assert got.dof == ref.dof
+        assert np.abs(got.state.points - ref.state.points).max() < 1e-4
+        assert got.sigma0 == pytest.approx(ref.sigma0, rel=1e-6)
+        sd, sd_ref = (np.sqrt(np.einsum("mii->mi", c)) for c in (got.point_cov, ref.point_cov))
+        assert np.nanmax(np.abs(sd / sd_ref - 1)) < 1e-3
+    rep = seq.update(geodetic_off=[3, 10])
+    assert rep.method == "sequential" and rep.rank == 2
+    fresh()
+    rep = seq.update(geodetic_on=[3], relinearize="auto")
+    assert rep.method == "sequential" and rep.step_in_sigmas is not None and rep.step_in_sigmas < 0.05
+    fresh()
+    rep = seq.update(rays_off=[int(np.flatnonzero(np.bincount(problem.rays.point)[problem.rays.point] >= 5)[0])])
+    assert rep.method == "re-adjusted" and NETWORK_BORDER_REASON in rep.reason
+    fresh()
 
 
 def test_networks_too_large_for_memory_are_refused_by_name(line, monkeypatch):

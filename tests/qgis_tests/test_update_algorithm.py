@@ -260,8 +260,9 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
     """A traverse with levelling along 150 tie points of a 128-photo block (networks of more
     than 100 points were refused inside a block): blockadjustment with NETWORK_ROUTE border
     numbers it apart and says so in the report, and equals the automatic choice; its geodetic
-    observations switched off by key give the fresh adjustment without them (a warm
-    re-adjustment with the state's route, said as the method)."""
+    observations switched off by key without relinearization (a linear update of the border,
+    said as the method) give the fresh adjustment without them; an image measurement switched
+    off then is a warm re-adjustment, said as the method."""
     from pathlib import Path
     sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
                    STRIPS=8, PHOTOS_PER_STRIP=16, POINTS_PER_PHOTO=30, GEODETIC_POINTS=15, GEODETIC_LINE=True,
@@ -281,12 +282,17 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
     assert_same_block(auto, base)
     off = [g["obs_id"] for g in geo if g["kind"] == "height_difference"][10:13]
     upd = run("seqadjust:updateadjustment", {"STATE": base["OUTPUT_STATE"], "DEACTIVATE": ",".join(off),
-                                              **_outputs(tmp_path / "upd")})
-    assert upd["SWITCHED_OFF"] == 3 and upd["UPDATE_METHOD"] == "re-adjusted"
+                                              "RELINEARIZE": 0, **_outputs(tmp_path / "upd")})
+    assert upd["SWITCHED_OFF"] == 3 and upd["UPDATE_METHOD"] == "sequential"
     for g in geo:
         g["active"] = "false" if g["obs_id"] in off else "true"
     fresh = adjust(run, sim, tmp_path / "fresh", GEODETIC=_write_csv(tmp_path / "geodetic_edited.csv", geo))
     assert_same_block(upd, fresh)
+    ray = _read_csv(sim["OUTPUT_MEASUREMENTS"])[0]
+    again = run("seqadjust:updateadjustment", {"STATE": upd["OUTPUT_STATE"],
+                                                "DEACTIVATE": f"{ray['photo_id']}/{ray['point_id']}",
+                                                **_outputs(tmp_path / "again")})
+    assert again["SWITCHED_OFF"] == 1 and again["UPDATE_METHOD"] == "re-adjusted"
 
 
 def test_new_photo_from_the_photos_layer_joins(run, block, tmp_path):
