@@ -140,9 +140,10 @@ def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
                          "many photos is too large to eliminate as one dense block "
                          f"({dense_bytes[c] / 2 ** 30:.1f} GiB): choose the automatic or border route")
     g = int(clusters.size[clusters.border].sum())
-    # the (6n x g) blocks S_xθ, K = S^-1 S_xθ, G = K L with the solves' temporaries (about 24 of
-    # them at the peak, measured: benchmarks/README) and the (g x g) C, its factor, C^-1, L
-    need = 8.0 * g * (24 * 6 * n_photos + 8 * g)
+    # the (6n x g) blocks F, K = S^-1 S_xθ, G = K L with the solves' temporaries (the peak less
+    # the block's own was 5 to 7 of them at 413 to 1652 points in the 1000-photo block, measured:
+    # benchmarks/README; 8 taken) and the (g x g) C, its factor, C^-1, L and temporaries
+    need = 8.0 * g * (8 * 6 * n_photos + 8 * g)
     if need > BORDER_BYTES:
         raise InputError("GEODETIC", f"the geodetic networks inside this block have {g} unknowns "
                          f"({int(clusters.n_points[clusters.border].sum())} points) seen by its "

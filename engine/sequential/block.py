@@ -19,9 +19,9 @@ Changes that alter the networks themselves (an observation joining two networks 
 to one), control of network points, new observations in a block with networks and fixed control
 switched on away from the block's point are computed by a warm-started re-adjustment (said in
 the report). In a block whose networks are numbered apart as the border of the reduced system
-(engine.reduced.network_border), geodetic observations among the border's unknowns are a
-Woodbury chain on the border's C^-1 (engine.sequential.network_border_update), every other
-change a re-adjustment. Growth (new points, photos) is engine.sequential.growth.
+(engine.reduced.network_border), geodetic observations among the border's unknowns and the
+observations of points outside the networks are Woodbury chains on S and on the border's C
+(engine.sequential.network_border_update); the rays and control of the networks' points re-adjust. Growth (new points, photos) is engine.sequential.growth.
 """
 import time
 from dataclasses import replace
@@ -44,9 +44,9 @@ from .network_border_update import SequentialNetworkBorder
 from .points import CouplingOperator, ObservationIndex
 
 # a block whose geodetic networks are numbered apart as the border of the reduced system takes
-# every change but geodetic observations among the border's unknowns as a warm re-adjustment
-NETWORK_BORDER_REASON = ("image measurements, control or photo observations in a block whose geodetic "
-                         "networks are numbered apart as the border of the reduced system")
+# changes of its networks' points' rays and control as a warm re-adjustment
+NETWORK_BORDER_REASON = ("image measurements or control of points of geodetic networks numbered apart "
+                         "as the border of the reduced system")
 MAX_CHAIN_RANK = 120      # correction ranks kept before the reduced system is refactorized
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 
@@ -118,7 +118,9 @@ class SequentialBlock:
         # networks numbered apart, with the base's covariance terms (their C^-1) to correct
         self.network_border = (SequentialNetworkBorder(self, result) if st.border_groups
                                and result.network_border is not None and result.params is None else None)
-        self.dx_photo = st.from_ordered(self.solve_photos())
+        # networks numbered apart: the base is the converged adjustment itself (below)
+        self.dx_photo = (st.from_ordered(self.solve_photos()) if not st.border_groups
+                         else np.zeros((n, 6)))
         # Y_a = W_a V_p^-1; points of networks go with their networks
         self.couplings = with_room(np.matmul(self.normals.W, self.v_inv[rays.point]))
         self.couplings[self.in_cluster[rays.point]] = 0.0
@@ -131,8 +133,8 @@ class SequentialBlock:
         update_points(self)
         if st.border_groups:
             # networks numbered apart (engine.reduced.network_border): the base is the converged
-            # adjustment itself (the solver applies no last correction without linearizing then),
-            # and every change re-adjusts (_readjust_reason), so the solution is the base's
+            # adjustment itself (the solver applies no last correction without linearizing then);
+            # the linear updates start from it (engine.sequential.network_border_update)
             self.dx_photo, self.dx_point = np.zeros_like(self.dx_photo), np.zeros_like(self.dx_point)
             self.dx_sets = np.zeros_like(self.dx_sets)
             self.vpv = float(nm.cost)
@@ -158,6 +160,8 @@ class SequentialBlock:
     def solve_photos(self):
         """The photos' corrections (ordered) of the current system: S^-1 r, or with global
         unknowns the arrowhead's (engine.sequential.border_update)."""
+        if self.network_border is not None:
+            return self.network_border.photos(self)
         if self.border is None:
             return self.solve(self.rhs)
         return self.border.solve(self)[0]
@@ -176,7 +180,7 @@ class SequentialBlock:
                               len(sw.geodetic_on) + len(sw.geodetic_off))
         points = sw.points(self.problem)
         if self.structure.border_groups:
-            return self._update_border_networks(sw, report, relinearize, t0)
+            return self._update_border_networks(sw, report, relinearize, t0, points, drop_undetermined)
         geodetic = (networks.geodetic_changes(self, sw.geodetic_on, sw.geodetic_off)
                     if report.geodetic_changed else ([], 0.0))
         reason = self._readjust_reason(sw, geodetic)
@@ -198,19 +202,24 @@ class SequentialBlock:
         report.seconds = time.perf_counter() - t0
         return report
 
-    def _update_border_networks(self, sw, report, relinearize, t0):
+    def _update_border_networks(self, sw, report, relinearize, t0, points, drop_undetermined):
         """:meth:`update` in a block whose networks are numbered apart: geodetic observations among
-        the border's unknowns as a linear update (engine.sequential.network_border_update), every
-        other change a warm re-adjustment."""
+        the border's unknowns, or image measurements, control and photo observations of points
+        outside the networks, as a linear update (engine.sequential.network_border_update); other
+        changes (both kinds at once, points of networks) a warm re-adjustment."""
         nb = self.network_border
-        others = (len(sw.rays_on) + len(sw.rays_off) + len(sw.control_on) + len(sw.control_off)
-                  or sw.photo_switches())
+        photo_side = (len(sw.rays_on) + len(sw.rays_off) + len(sw.control_on) + len(sw.control_off)
+                      or sw.photo_switches())
         change = None
-        if others:
-            reason = NETWORK_BORDER_REASON
-        elif nb is None:
-            reason = ("geodetic observations in a block whose networks are numbered apart, adjusted "
-                      "without covariances")
+        if nb is None:
+            reason = "a block whose networks are numbered apart, adjusted without covariances"
+        elif photo_side and report.geodetic_changed:
+            reason = ("geodetic observations together with other observations in a block whose "
+                      "networks are numbered apart")
+        elif photo_side:
+            reason = (NETWORK_BORDER_REASON if self.in_cluster[points].any() else
+                      "a fixed control point was switched on away from its given coordinates"
+                      if self._moves_fixed(sw.control_on) else "")
         else:
             change = nb.switch(self, sw.geodetic_on, sw.geodetic_off)
             reason = "" if change is not None else (
@@ -224,11 +233,14 @@ class SequentialBlock:
                 raise
             report.seconds = time.perf_counter() - t0
             return report
-        report.rank = nb.apply(self, change)        # UndeterminedError: nothing changed
-        sw.apply(self.problem)
-        self.lpl += change.dlpl
-        self.n_obs += len(sw.geodetic_on) - len(sw.geodetic_off)
-        update_points(self)
+        if photo_side:
+            apply_linear(self, sw, points, ([], 0.0), report, drop_undetermined, ())
+        else:
+            report.rank = nb.apply(self, change)        # UndeterminedError: nothing changed
+            sw.apply(self.problem)
+            self.lpl += change.dlpl
+            self.n_obs += len(sw.geodetic_on) - len(sw.geodetic_off)
+            update_points(self)
         self._refactor_if_needed(report, relinearize)
         report.seconds = time.perf_counter() - t0
         return report
@@ -516,5 +528,5 @@ class SequentialBlock:
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
             geodetic_residual=geo_res, **covariances,
             **({} if self.network_border is None else
-               dict(network_border=self.network_border.result_terms(self.structure))))
+               dict(network_border=self.network_border.result_terms(self))))
 

@@ -82,7 +82,9 @@ class SequentialCofactors:
             mine = index.rays_of(p)
             mine = mine[rays.active[mine]]
             np.add.at(E[:, :, 3 * i:3 * i + 3], rays.photo[mine], block.couplings[mine])
-        q, X = cofactors_by_solve(block.structure, block.solve, E, block.v_inv[live], 3)
+        # the photos' full covariance: with networks numbered apart S^-1 + K C^-1 K'
+        solve = block.solve if block.network_border is None else block.network_border.full_solve
+        q, X = cofactors_by_solve(block.structure, solve, E, block.v_inv[live], 3)
         for i, p in enumerate(live):
             self.point[p] = q[i]
             if block.fixed[p].any():

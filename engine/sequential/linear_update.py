@@ -197,6 +197,8 @@ def _part(block, p):
 def _correct(block, changes, report):
     """One Woodbury correction for the changes of points and networks; the photo
     cofactors (and the slot blocks of S^-1) follow it. None when nothing changed S."""
+    if block.network_border is not None:      # S and the networks' C together
+        return block.network_border.correct_photos(block, changes, report)
     st = block.structure
     U, lam, dr = correction_columns(changes, block.n, st)
     if U is None:

@@ -29,11 +29,12 @@ from scipy.linalg import solve_triangular
 from ..errors import UndeterminedError
 from ..reduced.network_border import reduce_networks, scatter_networks
 from .clusters import weight_matrix
-from .factor import EIG_TOL, UpdatedFactor, WoodburyCorrection
+from .factor import EIG_TOL, UpdatedFactor, WoodburyCorrection, correction_columns
 
 
 REFINEMENTS = 3      # iterative refinements of a border solve at most
-REFINED = 1e-13      # relative residual |C+ d - h| / |h| at which refinement stops
+REFINED = 2e-12      # relative residual |C+ d - h| / |h| at which refinement stops
+PAIR_CHUNK = 500     # point pairs per product of their relative terms
 
 
 class _RefinedChain(UpdatedFactor):
@@ -50,12 +51,17 @@ class _RefinedChain(UpdatedFactor):
         return self.refine(super().solve(b), b)
 
     def refine(self, d, b):
-        """d refined as a solution of C+ d = b (the whole chain)."""
+        """d refined as a solution of C+ d = b (the whole chain), until the residual reaches
+        REFINED or stops falling by half (the floor of the product C+ d itself, through S's
+        chain), at most REFINEMENTS times."""
         scale = max(float(np.linalg.norm(b)), 1e-300)
+        last = np.inf
         for _ in range(REFINEMENTS):
-            rho = self._c_times(d, len(self.chain)) - b
-            if np.linalg.norm(rho) <= REFINED * scale:
+            rho = self._c_times(d) - b
+            size = float(np.linalg.norm(rho))
+            if size <= REFINED * scale or size > 0.5 * last:
                 break
+            last = size
             d = d - super().solve(rho)
         return d
 
@@ -83,13 +89,13 @@ class SequentialNetworkBorder:
         self.g_c = reduced.r_t.copy()
         g = self.columns.size
         self.chain = _RefinedChain(terms.factor, self.c_times)
-        self.solve = block.solve
-        self.s_r = block.solve(block.rhs)                      # S^-1 r (S and r stay)
-        self.k_r = self.k_transpose_times(block.rhs)           # K' r
+        self.solve = block.solve                               # S^-1 of the block's current chain
         self.d_theta = np.zeros(g)
         self.column_of = np.full(3 * block.m + block.problem.n_sets, -1)
         self.column_of[self.columns.unknown] = np.arange(g)
-        self.photo_terms = []                                  # X = K Kc of every correction
+        # the full inverse's corrections N+^-1 = N^-1 - Z M^-1 Z' ((Z_x, Z_θ, M^-1) each)
+        self.full_corrections = []
+        self.v_c_changes = []                                  # (U, lam) of the geodetic switches
         u = self.columns.unknown
         self.points = np.unique(u[u < 3 * block.m] // 3)
         self.point_rows = terms.row[3 * self.points[:, None] + np.arange(3)]
@@ -147,30 +153,75 @@ class SequentialNetworkBorder:
         cofactor (module docstring). Returns the rank."""
         if not len(change.lam):
             return 0
-        # C^-1 [U, h] in one pass over the dense C^-1 (it is read once per pass, whatever the
+        # C^-1 [U, h] in one pass over C's factor (it is read once per pass, whatever the
         # columns), then C+^-1 h = y - Kc M^-1 U' y (Woodbury, y = C^-1 h), refined
-        h = self.g_c + change.dg - self.k_r
+        k_r = self.k_transpose_times(block.rhs)
+        h = self.g_c + change.dg - k_r
         Y = self.chain.solve(np.column_stack([change.U, h]))
         try:
             corr = self.chain.correct(change.U, change.lam, K=Y[:, :-1])
         except UndeterminedError:
-            ids = ", ".join(str(i) for i in block.problem.points.ids[change.points[:8]])
-            raise UndeterminedError(
-                "switching these observations off would leave the geodetic network numbered apart "
-                f"undetermined (points {ids}); the update was not applied") from None
+            raise UndeterminedError(self._undetermined(block, change.points)) from None
         self.g_c = self.g_c + change.dg
+        self.v_c_changes.append((change.U, change.lam))
         y = Y[:, -1]
         self.d_theta = self.chain.refine(y - corr.K @ (corr.m_inv @ (change.U.T @ y)), h)
-        block.dx_photo = block.structure.from_ordered(self.s_r - self.k_times(self.d_theta))
-        X = self.k_times(corr.K)
-        self.photo_terms.append(X)
-        projected = WoodburyCorrection(X, corr.m_inv, None, None)
+        block.dx_photo = block.structure.from_ordered(block.solve(block.rhs - self.E @ self.d_theta))
+        # the full inverse's columns N^-1 [0; U] = [-K Kc; Kc]
+        self._downdate(block, -self.k_times(corr.K), corr.K, corr.m_inv)
+        return len(change.lam)
+
+    def correct_photos(self, block, changes, report):
+        """A change of S (points' and photos' own observations: engine.sequential.linear_update's
+        changes, U diag(lam) U' = sum D) in a block with networks numbered apart: the correction of
+        S, and of C by the change of E' S^-1 E,
+            S+^-1 = S^-1 - Ks M^-1 Ks'  =>  C+ = C + (E' Ks) M^-1 (E' Ks)'    (Ks = S^-1 U);
+        the photos' cofactors (and the slots) follow the full inverse's correction
+            N+^-1 = N^-1 - Z Mf^-1 Z',  Z = N^-1 [U; 0] = [Ks + K C^-1 E' Ks; -C^-1 E' Ks],
+            Mf = diag(1/lam) + U' Z_x,
+        and so do the border's points (here) and the untouched points (the caller, with the
+        returned correction). UndeterminedError, nothing changed, when S+ or C+ would not be
+        positive definite. None when nothing changed S."""
+        st = block.structure
+        U, lam, dr = correction_columns(changes, block.n, st)
+        if U is None:
+            block.rhs = block.rhs + st.to_ordered(dr)
+            return None
+        ks = block.solve(U)
+        t = self.chain.solve(self.E.T @ ks)                   # C^-1 E' Ks
+        zx = ks + block.solve(self.E @ t)
+        sq = np.sqrt(np.abs(lam))
+        mf = np.diag(np.sign(lam)) + sq[:, None] * (U.T @ zx) * sq[None, :]
+        mf_inv = sq[:, None] * np.linalg.inv(0.5 * (mf + mf.T)) * sq[None, :]
+        corr_s = block.factor.correct(U, lam, changes, K=ks)     # UndeterminedError: nothing changed
+        lam_m, F = corr_s.eigen()
+        big = np.abs(lam_m) > EIG_TOL * max(np.abs(lam_m).max(initial=0.0), 1e-300)
+        try:
+            self.chain.correct(self.E.T @ (ks @ F[:, big]), lam_m[big], K=t @ F[:, big])
+        except UndeterminedError:
+            block.factor.chain.pop()
+            block.factor.rank -= len(lam)
+            raise UndeterminedError(
+                "switching these observations off would leave the geodetic networks numbered apart "
+                "undetermined; the update was not applied") from None
+        block.rhs = block.rhs + st.to_ordered(dr)
+        report.rank = len(lam)
+        return self._downdate(block, zx, -t, mf_inv, untouched=False)
+
+    def _downdate(self, block, zx, zt, m_inv, untouched=True):
+        """The cofactors after N+^-1 = N^-1 - Z M^-1 Z' (Z = [zx ordered; zt]): photos and slots,
+        the border's points and sets, and (``untouched``) the other points through their
+        couplings; the correction kept for the result's terms. Returns it (as a
+        WoodburyCorrection with K = zx, for engine.sequential.cofactors)."""
+        full = WoodburyCorrection(zx, m_inv, None, None)
+        self.full_corrections.append((zx, zt, m_inv))
         cof = block.cofactors
-        cof.correct_photos(block.structure, projected, block.n, True)
-        cof.downdate_untouched(block, projected)          # tie points and dense networks
-        lam, F = corr.eigen()
-        KF = corr.K @ F
-        t = KF[self.point_rows]                           # (P, 3, q)
+        cof.correct_photos(block.structure, full, block.n, True)
+        if untouched:
+            cof.downdate_untouched(block, full)          # tie points and dense networks
+        lam, F = full.eigen()
+        ZF = zt @ F
+        t = ZF[self.point_rows]                          # (P, 3, q)
         cof.point[self.points] -= np.einsum("pir,r,pjr->pij", t, lam, t)
         f = block.fixed[self.points]
         if f.any():
@@ -178,18 +229,40 @@ class SequentialNetworkBorder:
             q[f[:, :, None] | f[:, None, :]] = 0.0
             cof.point[self.points] = q
         m3 = 3 * block.m
-        cof.sets[self.columns.unknown[self.set_cols] - m3] -= np.einsum("sr,r,sr->s", KF[self.set_cols], lam,
-                                                                        KF[self.set_cols])
-        return len(change.lam)
+        cof.sets[self.columns.unknown[self.set_cols] - m3] -= np.einsum("sr,r,sr->s", ZF[self.set_cols], lam,
+                                                                        ZF[self.set_cols])
+        return full
 
-    def c_times(self, v, layers=None):
-        """C v = V_C v + sum U diag(lam) U' v - E' S^-1 E v for v (g,) or (g, q), with the first
-        ``layers`` corrections of the chain (all by default): C is never formed."""
-        out = self.V_C @ v - self.k_transpose_times(self.E @ v)
-        for layer in self.chain.chain[:layers]:
-            lam = layer.lam.reshape((-1,) + (1,) * (np.ndim(v) - 1))
-            out = out + layer.U @ (lam * (layer.U.T @ v))
+    def photos(self, block):
+        """The photos' corrections (ordered) of the current arrowhead, dθ kept:
+        dθ = C+^-1 (g_C - E' S+^-1 r), dx = S+^-1 (r - E dθ)."""
+        self.d_theta = self.chain.solve(self.g_c - self.k_transpose_times(block.rhs))
+        return block.solve(block.rhs - self.E @ self.d_theta)
+
+    def full_solve(self, b):
+        """The photos' rows of N+^-1 [b; 0] = S+^-1 b + K+ C+^-1 K+' b (ordered b (6n, q)): the
+        photos' full covariance times b, for the cofactors of changed points."""
+        x = self.solve(b)
+        return x + self.solve(self.E @ self.chain.solve(self.E.T @ x))
+
+    @staticmethod
+    def _undetermined(block, points):
+        ids = ", ".join(str(i) for i in block.problem.points.ids[points[:8]])
+        return ("switching these observations off would leave the geodetic network numbered apart "
+                f"undetermined (points {ids}); the update was not applied")
+
+    def v_c_times(self, v):
+        """V_C+ v = V_C v + sum U diag(lam) U' v over the geodetic switches' corrections, for v
+        (g,) or (g, q)."""
+        out = self.V_C @ v
+        for U, lam in self.v_c_changes:
+            out = out + U @ (lam.reshape((-1,) + (1,) * (np.ndim(v) - 1)) * (U.T @ v))
         return out
+
+    def c_times(self, v):
+        """C+ v = V_C+ v - E' S+^-1 E v for v (g,) or (g, q), with the current S (its chain): C is
+        never formed."""
+        return self.v_c_times(v) - self.k_transpose_times(self.E @ v)
 
     def finish_points(self, block, vpv):
         """The border's corrections into the points' and sets' (after back-substitution of the
@@ -202,69 +275,91 @@ class SequentialNetworkBorder:
         photos (ordered) and the networks' g_C of ``normals`` (a relinearization's first step)."""
         g_c = reduce_networks(block.structure, normals, self.columns).r_t
         d_theta = self.chain.solve(g_c - self.k_transpose_times(rhs))
-        return block.solve(rhs) - self.k_times(d_theta), d_theta
+        return block.solve(rhs - self.E @ d_theta), d_theta
 
     def residual(self, block, x):
         """The arrowhead's residuals (S x + E dθ - r, E' x + V_C+ dθ - g_C+) of the current
         solution (x ordered): how far the chain of corrections has drifted."""
         r1 = block.factor.multiply(x) + self.E @ self.d_theta - block.rhs
-        vd = self.V_C @ self.d_theta
-        for layer in self.chain.chain:
-            vd = vd + layer.U @ (layer.lam * (layer.U.T @ self.d_theta))
-        return np.r_[r1, self.E.T @ x + vd - self.g_c], np.r_[block.rhs, self.g_c]
+        return np.r_[r1, self.E.T @ x + self.v_c_times(self.d_theta) - self.g_c], np.r_[block.rhs, self.g_c]
 
     # -- what the result carries ---------------------------------------------------------------------
     @property
     def corrected(self):
-        return bool(self.chain.chain)
+        return bool(self.full_corrections)
 
     def cluster_inverses(self, structure, vc_inv):
-        """vc_inv with the border groups' blocks of C^-1 corrected (copies; others as given)."""
+        """vc_inv with the border groups' blocks of C^-1 (= Q_θθ) corrected, -Z_θ M^-1 Z_θ' of each
+        full correction (copies; others as given)."""
         if not self.corrected:
             return vc_inv
         out = list(vc_inv)
         for k, first in zip(self.columns.groups, self.columns.first):
             grp = structure.cluster_groups[k]
             blocks = vc_inv[k].copy()
-            for layer in self.chain.chain:
-                lam, F = layer.eigen()
-                KF = layer.K @ F
-                kc = KF[first:first + blocks.shape[0] * grp.u].reshape(blocks.shape[0], grp.u, -1)
-                blocks -= np.einsum("pir,r,pjr->pij", kc, lam, kc)
+            for _, zt, m_inv in self.full_corrections:
+                z = zt[first:first + blocks.shape[0] * grp.u].reshape(blocks.shape[0], grp.u, -1)
+                blocks -= np.matmul(z @ m_inv, np.swapaxes(z, 1, 2))
             out[k] = blocks
         return out
 
-    def result_terms(self, structure):
+    def result_terms(self, block):
         """The network terms of the current system for the result (the base's when nothing
         changed)."""
         if not self.corrected:
             return self.terms
-        return CorrectedNetworkTerms(self.terms, structure, [(layer.K, layer.m_inv, X) for layer, X in
-                                                             zip(self.chain.chain, self.photo_terms)])
+        return CorrectedNetworkTerms(self, block)
+
+    def pair_terms(self, block, a, b):
+        """(q, 3, 3) H_p C+^-1 H_q' of the point pairs (a[i], b[i]) at the current system, formed
+        anew: H_p' = -E' S+^-1 Y_p for a tie point (Y_p its couplings W V^-1 per photo), -e_p at a
+        network point's columns; C+^-1 by the chain (refined), in chunks of pairs."""
+        st = block.structure
+        pts, inv = np.unique(np.r_[a, b], return_inverse=True)
+        g, P = self.columns.size, len(pts)
+        rows = self.terms.row[3 * pts[:, None] + np.arange(3)]              # (P, 3)
+        Ht = np.zeros((g, P, 3))
+        net = np.flatnonzero(rows[:, 0] >= 0)
+        Ht[rows[net], net[:, None], np.arange(3)] = -1.0
+        tie = np.flatnonzero(rows[:, 0] < 0)
+        if len(tie):
+            rays = block.problem.rays
+            mine = np.flatnonzero(np.isin(rays.point, pts[tie]) & rays.active)
+            EY = np.zeros((block.n, 6, P, 3))
+            np.add.at(EY, (rays.photo[mine], slice(None), np.searchsorted(pts, rays.point[mine])),
+                      block.couplings[mine])
+            SY = self.solve(st.to_ordered(EY.reshape(block.n, 6, 3 * P)))
+            Ht[:, tie] = -(self.E.T @ SY).reshape(g, P, 3)[:, tie]
+        Z = self.chain.solve(Ht.reshape(g, 3 * P)).reshape(g, P, 3)
+        ia, ib = inv[:len(a)], inv[len(a):]
+        out = np.zeros((len(a), 3, 3))
+        for c in range(0, len(a), PAIR_CHUNK):
+            sl = slice(c, c + PAIR_CHUNK)
+            out[sl] = np.einsum("gqi,gqj->qij", Ht[:, ia[sl]], Z[:, ib[sl]])
+        return out
 
 
 class CorrectedNetworkTerms:
-    """engine.reduced.network_border.NetworkTerms of a C whose inverse has since changed by
-    -sum_i Kc_i M_i^-1 Kc_i' (``corrections``: (Kc (g, q), M^-1, X = K Kc ordered)):
-        Q_jp = -K_j C+^-1 e_p = base + X_j M^-1 Kc_p',
-        H_p C+^-1 H_q' = base - (H_p Kc) M^-1 (H_q Kc)'."""
+    """engine.reduced.network_border.NetworkTerms of the current system of a sequential block
+    whose full inverse has since changed by -sum Z M^-1 Z' (SequentialNetworkBorder's full
+    corrections): the rays' cross blocks Q_jp = base - Z_x,j M^-1 Z_θ,p', and the point pairs'
+    H_p C+^-1 H_q' formed anew (valid while the block takes no further update: refused after)."""
 
-    def __init__(self, base, structure, corrections):
-        self.base, self.structure = base, structure
-        self.corrections = [(kc, m_inv, structure.from_ordered(X)) for kc, m_inv, X in corrections]
+    def __init__(self, border, block):
+        self.border, self.block = border, block
+        self.base = border.terms
+        self.version = len(border.full_corrections)
+        self.corrections = [(block.structure.from_ordered(zx), zt, m_inv) for zx, zt, m_inv in border.full_corrections]
 
     def cross_terms(self, ray_photo, ray_point):
         out = self.base.cross_terms(ray_photo, ray_point)
         mine = np.flatnonzero(self.base.row[3 * ray_point] >= 0)
         rows = self.base.row[3 * ray_point[mine][:, None] + np.arange(3)]
-        for kc, m_inv, xp in self.corrections:
-            out[mine] += np.einsum("kir,rs,kjs->kij", xp[ray_photo[mine]], m_inv, kc[rows])
+        for zxp, zt, m_inv in self.corrections:
+            out[mine] -= np.einsum("kir,rs,kjs->kij", zxp[ray_photo[mine]], m_inv, zt[rows])
         return out
 
     def point_pair_terms(self, a, b):
-        out = self.base.point_pair_terms(a, b)
-        pts, inv = np.unique(np.r_[a, b], return_inverse=True)
-        for kc, m_inv, xp in self.corrections:
-            h = self.base.h_times(pts, kc, xp)
-            out -= np.einsum("qir,rs,qjs->qij", h[inv[:len(a)]], m_inv, h[inv[len(a):]])
-        return out
+        if self.block.network_border is not self.border or len(self.border.full_corrections) != self.version:
+            raise ValueError("the sequential block has been updated since this result: take its result again")
+        return self.border.pair_terms(self.block, np.asarray(a), np.asarray(b))

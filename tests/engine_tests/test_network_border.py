@@ -172,8 +172,11 @@ def _assert_equals_dense(seq):
     N^-1 g, N^-1 at its base linearization with its current active observations (1e-9)."""
     from engine.marginals.marginals import Marginals
     from engine.marginals.relative import chosen_pair_covariances
+    from dataclasses import replace
     problem, base = seq.problem, seq.base
     lin = base.linearization
+    lin = replace(lin, weight=lin.weight * problem.rays.active[:, None],
+                  control_weight=lin.control_weight * problem.control.active[:, None])
     glin = sv.GeodeticPart(problem).linearize(base.state, lin.point_level)
     A, p, l, N, g, keep = dense_system(problem, lin, base.fixed, glin[:3])
     x = np.linalg.solve(N, g)
@@ -202,7 +205,7 @@ def _assert_equals_dense(seq):
     tie = np.flatnonzero((cl.of_point < 0) & (np.bincount(rays.point, minlength=m) >= 2))
     inside = np.flatnonzero(cl.of_point == int(np.argmax(cl.n_points * cl.border)))
     pairs = np.r_[np.stack([tie[:12], tie[-12:]], 1), np.stack([inside[:-1], inside[1:]], 1)]
-    got = chosen_pair_covariances(problem, res, pairs, res.factor.solve)
+    got = chosen_pair_covariances(problem, res, pairs, seq.solve)        # as updateadjustment does
     ref = np.stack([blk(a, a) + blk(b, b) - blk(a, b) - blk(b, a) for a, b in pairs])
     sd = np.sqrt(np.einsum("pii->pi", ref))
     assert np.abs((got - ref) / (sd[:, :, None] * sd[:, None, :])).max() < 1e-9
@@ -247,11 +250,42 @@ def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(ever
         assert rep.method == "re-adjusted" and "outside the networks numbered apart" in rep.reason
 
 
+@pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
+def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense(every_kind, mixed, monkeypatch):
+    """Image measurements of points outside the networks switched in a block whose networks are
+    numbered apart: S and the border's C corrected together (C + E' Ks M^-1 Ks' E), the
+    cofactors by the full inverse's correction, the changed points' anew; equal to the dense
+    solution and inverse (1e-9), also after geodetic switches and the rays back on. Rays of a
+    network's point re-adjust."""
+    if mixed:
+        monkeypatch.setattr(sv, "choose_routes", _some_border)
+    problem = _problem(every_kind, EVERY_KIND)
+    opts = sv.SolverOptions(network_route="border", variance_factor="a-priori")
+    seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
+    rays = problem.rays
+    cnt = np.bincount(rays.point)
+    free = np.flatnonzero(~seq.in_cluster[rays.point] & (cnt[rays.point] >= 4))
+    off = free[np.unique(rays.point[free], return_index=True)[1]][:6]       # one ray of six points
+    rep = seq.update(rays_off=off)
+    assert rep.method == "sequential" and rep.rank > 0
+    _assert_equals_dense(seq)
+    rep = seq.update(geodetic_off=_border_observations(problem, seq.structure.clusters)[:3])
+    assert rep.method == "sequential"
+    _assert_equals_dense(seq)
+    rep = seq.update(rays_on=off[:4])
+    assert rep.method == "sequential"
+    _assert_equals_dense(seq)
+    net = np.flatnonzero(seq.in_cluster[rays.point] & (cnt[rays.point] >= 4))
+    rep = seq.update(rays_off=net[:1])
+    assert rep.method == "re-adjusted" and NETWORK_BORDER_REASON in rep.reason
+
+
 def test_sequential_switches_in_a_border_block_equal_the_fresh_result(line):
     """A sequential block on a line numbered apart: its result is the adjustment's; geodetic
     observations switched off are a linear update, and with RELINEARIZE "auto" its first
-    Gauss-Newton step decides; an image measurement switched off is a warm re-adjustment;
-    each equal to a fresh adjustment of the same observations."""
+    Gauss-Newton step decides; image measurements of tie points are a linear update, one of a
+    network's point a warm re-adjustment; each equal to a fresh adjustment of the same
+    observations."""
     _, t = line
     problem = _problem(t, LINE)
     result = sv.adjust(problem)
@@ -277,7 +311,13 @@ def test_sequential_switches_in_a_border_block_equal_the_fresh_result(line):
     rep = seq.update(geodetic_on=[3], relinearize="auto")
     assert rep.method == "sequential" and rep.step_in_sigmas is not None and rep.step_in_sigmas < 0.05
     fresh()
-    rep = seq.update(rays_off=[int(np.flatnonzero(np.bincount(problem.rays.point)[problem.rays.point] >= 5)[0])])
+    cnt = np.bincount(problem.rays.point)
+    tie = np.flatnonzero(~seq.in_cluster[problem.rays.point] & (cnt[problem.rays.point] >= 5))
+    rep = seq.update(rays_off=tie[:3])
+    assert rep.method == "sequential"
+    fresh()
+    net = np.flatnonzero(seq.in_cluster[problem.rays.point] & (cnt[problem.rays.point] >= 5))
+    rep = seq.update(rays_off=net[:1])
     assert rep.method == "re-adjusted" and NETWORK_BORDER_REASON in rep.reason
     fresh()
 

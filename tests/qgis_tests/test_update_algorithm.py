@@ -261,8 +261,8 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
     than 100 points were refused inside a block): blockadjustment with NETWORK_ROUTE border
     numbers it apart and says so in the report, and equals the automatic choice; its geodetic
     observations switched off by key without relinearization (a linear update of the border,
-    said as the method) give the fresh adjustment without them; an image measurement switched
-    off then is a warm re-adjustment, said as the method."""
+    said as the method) give the fresh adjustment without them; an image measurement of a
+    traverse point switched off then is a warm re-adjustment, said as the method."""
     from pathlib import Path
     sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
                    STRIPS=8, PHOTOS_PER_STRIP=16, POINTS_PER_PHOTO=30, GEODETIC_POINTS=15, GEODETIC_LINE=True,
@@ -288,7 +288,11 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
         g["active"] = "false" if g["obs_id"] in off else "true"
     fresh = adjust(run, sim, tmp_path / "fresh", GEODETIC=_write_csv(tmp_path / "geodetic_edited.csv", geo))
     assert_same_block(upd, fresh)
-    ray = _read_csv(sim["OUTPUT_MEASUREMENTS"])[0]
+    rows = _read_csv(sim["OUTPUT_MEASUREMENTS"])
+    seen = {}
+    for r in rows:
+        seen[r["point_id"]] = seen.get(r["point_id"], 0) + 1
+    ray = next(r for r in rows if r["point_id"] in stations and seen[r["point_id"]] >= 4)
     again = run("seqadjust:updateadjustment", {"STATE": upd["OUTPUT_STATE"],
                                                 "DEACTIVATE": f"{ray['photo_id']}/{ray['point_id']}",
                                                 **_outputs(tmp_path / "again")})
