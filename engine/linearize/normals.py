@@ -72,9 +72,10 @@ class Normals:
     g_photo: np.ndarray  # (n, 6)
     g_point: np.ndarray  # (m, 3)
     cost: float          # v' P v at the linearization point
-    VC: list = None      # per cluster group: (P, u, u) normal blocks of the clusters
+    VC: list = None      # per cluster group: (P, u, u) normal blocks of the clusters (None: the border's)
     gC: list = None      # per cluster group: (P, u)
-    WC: list = None      # per cluster group: (P, n, 6, u) photo-cluster coupling blocks
+    WC: list = None      # per cluster group: (P, n, 6, u) photo-cluster coupling blocks (None: the border's)
+    border: tuple = None  # networks numbered apart: (E (6n x g, ordered rows), V_C (g x g)), sparse
 
 
 def whitened_rays(jac_photo, jac_point, residual, weight):
@@ -196,12 +197,59 @@ def form_normals(problem, lin, fixed, structure, geodetic=None):
     add_control(V, g_point, problem.control.point, lin.control_weight, lin.control_residual)
     hold_fixed(W, V, g_point, fixed, problem.rays.point)
     cost = lin.cost()        # v'Pv as every trial step of the solver measures it
-    VC = gC = WC = None
+    VC = gC = WC = border = None
     if structure.cluster_groups:
         VC, gC, gcost = _cluster_normals(structure, V, g_point, fixed, geodetic, len(V))
         WC = structure.cluster_couplings(W)
         cost += gcost
-    return Normals(U, V, W, g_photo, g_point, cost, VC, gC, WC)
+        if structure.border_groups:
+            border = border_normals(structure, V, W, fixed, geodetic, problem.rays.photo, problem.rays.point)
+    return Normals(U, V, W, g_photo, g_point, cost, VC, gC, WC, border)
+
+
+def border_normals(structure, V, W, fixed, geodetic, ray_photo, ray_point):
+    """The sparse blocks of the networks numbered apart (engine.reduced.network_border), in the
+    border's column order (structure.border_unknowns): E = S_xθ (6n x g, rows in ordering
+    positions), the (6 x 3) W of each ray of a network point at its photo's rows and the point's
+    columns; V_C (g x g), the points' own 3x3 blocks V (rays and control) plus the geodetic
+    normal equations A' P A among the border's unknowns; fixed components with a unit diagonal
+    and no other entry (as hold_fixed does for V and W)."""
+    unk = structure.border_unknowns
+    g, m = len(unk), len(V)
+    n_unknowns = len(structure.clusters.unknown_cluster)
+    col = np.full(n_unknowns, -1)
+    col[unk] = np.arange(g)
+    point_col = col[:3 * m].reshape(m, 3)
+    # E: the rays of the border's points
+    rays = np.flatnonzero(point_col[ray_point, 0] >= 0)
+    rows = (6 * structure.pos[ray_photo[rays]])[:, None, None] + np.arange(6)[None, :, None]
+    cols = point_col[ray_point[rays]][:, None, :]
+    w = W[rays]
+    E = sp.csr_matrix((w.ravel(), (np.broadcast_to(rows, w.shape).ravel(), np.broadcast_to(cols, w.shape).ravel())),
+                      shape=(6 * structure.n_photos, g))
+    E.eliminate_zeros()
+    # V_C: the points' blocks, then the geodetic normals
+    pts = np.flatnonzero(point_col[:, 0] >= 0)
+    pc = point_col[pts]
+    r_, c_, v_ = [np.broadcast_to(pc[:, :, None], (len(pts), 3, 3)).ravel()], \
+        [np.broadcast_to(pc[:, None, :], (len(pts), 3, 3)).ravel()], [V[pts].ravel()]
+    if geodetic is not None:
+        resid, A, wt = geodetic[:3]
+        Ng = (A.T @ sp.diags(wt) @ A).tocoo()
+        rc, cc = col[Ng.row], col[Ng.col]
+        ok = (rc >= 0) & (cc >= 0)
+        r_.append(rc[ok]), c_.append(cc[ok]), v_.append(Ng.data[ok])
+    V_C = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(g, g))
+    f = np.zeros(n_unknowns, dtype=bool)
+    f[:3 * m] = fixed.ravel()
+    fc = np.flatnonzero(f[unk])
+    if len(fc):
+        keep = np.ones(g)
+        keep[fc] = 0.0
+        V_C = sp.diags(keep) @ V_C @ sp.diags(keep) + sp.diags(1.0 - keep)
+    V_C = V_C.tocsr()
+    V_C.eliminate_zeros()
+    return E, V_C
 
 
 def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
@@ -224,16 +272,21 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
         is_pt = unk < 3 * m
         p = np.where(is_pt, unk // 3, 0)
         c = np.where(is_pt, unk % 3, 0)
+        vec = gc_flat[structure.gc_offset[k]:structure.gc_offset[k + 1]].reshape(P, u)
+        vec[...] = np.where(is_pt, g_point[p, c], 0.0)
+        gC.append(vec)
+        if g.border:          # sparse: border_normals
+            VC.append(None)
+            continue
         same = is_pt[:, :, None] & is_pt[:, None, :] & (p[:, :, None] == p[:, None, :])
         blk = vc_flat[structure.vc_offset[k]:structure.vc_offset[k + 1]].reshape(P, u, u)
         blk[...] = V[p[:, :, None], c[:, :, None], c[:, None, :]] * same
-        vec = gc_flat[structure.gc_offset[k]:structure.gc_offset[k + 1]].reshape(P, u)
-        vec[...] = np.where(is_pt, g_point[p, c], 0.0)
         VC.append(blk)
-        gC.append(vec)
+    dense_group = np.array([not g.border for g in structure.cluster_groups], dtype=bool)
     if geodetic is not None and Ng.nnz:
         rc = cl.unknown_cluster[Ng.row]
         ok = rc >= 0
+        ok[ok] = dense_group[group_of[rc[ok]]]
         k = group_of[rc[ok]]
         u = structure.group_u[k]
         flat = (structure.vc_offset[k] + pos_in[rc[ok]] * u * u
@@ -251,10 +304,11 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
     for k, g in enumerate(structure.cluster_groups):
         f = fixed_unknown[g.unknowns]
         if f.any():
-            VC[k][f[:, :, None] | f[:, None, :]] = 0.0
-            pi, li = np.nonzero(f)
-            VC[k][pi, li, li] = 1.0
             gC[k][f] = 0.0
+            if VC[k] is not None:
+                VC[k][f[:, :, None] | f[:, None, :]] = 0.0
+                pi, li = np.nonzero(f)
+                VC[k][pi, li, li] = 1.0
     return VC, gC, gcost
 
 

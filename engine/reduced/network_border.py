@@ -57,14 +57,10 @@ class NetworkColumns:
     @classmethod
     def of(cls, structure):
         groups = list(structure.border_groups)
-        first, unknown, col = [], [], 0
-        for k in groups:
-            g = structure.cluster_groups[k]
-            first.append(col)
-            unknown.append(g.unknowns.ravel())
-            col += g.unknowns.size
-        unknown = np.concatenate(unknown) if unknown else np.zeros(0, dtype=np.int64)
-        return cls(groups, np.array(first, dtype=np.int64), unknown, col)
+        sizes = [structure.cluster_groups[k].unknowns.size for k in groups]
+        first = np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int64) if groups else np.zeros(0, dtype=np.int64)
+        unknown = structure.border_unknowns
+        return cls(groups, first, unknown, len(unknown))
 
     def names(self, point_ids, set_ids, m):
         """A name for every column ("P17 east", "set S3 orientation")."""
@@ -81,38 +77,16 @@ def reduce_networks(structure, normals, columns, damping=0.0):
     """:class:`engine.reduced.border.ReducedBorder` of the border networks: S_xθ = E (ordered,
     6n x g, sparse: a network point's column has the rows of the few photos that see it),
     S_θθ = V_C (block diagonal per network, sparse: a network's observations join few of its
-    unknowns), r_θ = g_C; ``damping`` multiplies the diagonal of
-    V_C by (1 + lambda) as reduce_points does the photos' and points'."""
-    n, g = structure.n_photos, columns.size
+    unknowns), both as engine.linearize.normals.border_normals formed them, and r_θ = g_C;
+    ``damping`` multiplies the diagonal of V_C by (1 + lambda) as reduce_points does the
+    photos' and points'."""
+    g = columns.size
     r_t = np.zeros(g)
-    rows, cols_e, vals = [], [], []
-    t_rows, t_cols, t_vals = [], [], []
     for k, first in zip(columns.groups, columns.first):
-        grp = structure.cluster_groups[k]
-        P, u = len(grp.clusters), grp.u
-        cols = first + np.arange(P * u).reshape(P, u)
-        vc = normals.VC[k]
-        wc = normals.WC[k]                                   # (P, photo slots, 6, u)
-        # V_C: a network's (u x u) block, nonzero where its observations join unknowns
-        p_, i_, j_ = np.nonzero(vc)
-        t_rows.append(cols[p_, i_]), t_cols.append(cols[p_, j_]), t_vals.append(vc[p_, i_, j_])
-        # entry (slot s, row r, unknown c) goes to (6 pos(s) + r, column c); a cluster's slots
-        # are distinct photos
-        pos = structure.pos[grp.photos]                      # (P, slots)
-        # a cluster's block per slot is (6 x u), nonzero in the columns of the points it sees
-        nz = np.flatnonzero(wc.ravel())
-        rows.append(np.broadcast_to((6 * pos)[:, :, None, None] + np.arange(6)[:, None], wc.shape).ravel()[nz])
-        cols_e.append(np.broadcast_to(cols[:, None, None, :], wc.shape).ravel()[nz])
-        vals.append(wc.ravel()[nz])
-        r_t[cols.ravel()] = normals.gC[k].ravel()
-    S_t = sp.csr_matrix((np.concatenate(t_vals) if t_vals else np.zeros(0),
-                         (np.concatenate(t_rows) if t_rows else np.zeros(0, int),
-                          np.concatenate(t_cols) if t_cols else np.zeros(0, int))), shape=(g, g))
+        r_t[first:first + normals.gC[k].size] = normals.gC[k].ravel()
+    E, S_t = normals.border
     if damping:
         S_t = S_t + sp.diags(damping * S_t.diagonal())
-    E = sp.csr_matrix((np.concatenate(vals) if vals else np.zeros(0),
-                       (np.concatenate(rows) if rows else np.zeros(0, int),
-                        np.concatenate(cols_e) if cols_e else np.zeros(0, int))), shape=(6 * n, g))
     return ReducedBorder(E, S_t, r_t, np.zeros((structure.n_points, 3, 0)))
 
 

@@ -224,23 +224,30 @@ class ReducedStructure:
         for k, g in enumerate(self.cluster_groups):
             self.cluster_group_of[g.clusters] = k
             self.cluster_pos_in[g.clusters] = np.arange(len(g.clusters))
-        # one flat buffer for all cluster blocks (views per group): scatters are one bincount
-        sizes_vc = [len(g.clusters) * g.u * g.u for g in self.cluster_groups]
+        # one flat buffer for all cluster blocks (views per group): scatters are one bincount;
+        # the border's networks have no dense blocks (engine.linearize.normals.border_normals)
+        sizes_vc = [0 if g.border else len(g.clusters) * g.u * g.u for g in self.cluster_groups]
         sizes_gc = [len(g.clusters) * g.u for g in self.cluster_groups]
         self.vc_offset = np.r_[0, np.cumsum(sizes_vc)].astype(np.int64)
         self.gc_offset = np.r_[0, np.cumsum(sizes_gc)].astype(np.int64)
         self.group_u = np.array([g.u for g in self.cluster_groups], dtype=np.int64)
-        sizes_wc = [len(g.clusters) * g.n * NODE * g.u for g in self.cluster_groups]
+        sizes_wc = [0 if g.border else len(g.clusters) * g.n * NODE * g.u for g in self.cluster_groups]
         self.wc_offset = np.r_[0, np.cumsum(sizes_wc)].astype(np.int64)
+        # the border's unknowns in column order (engine.reduced.network_border.NetworkColumns):
+        # group by group, cluster by cluster, in each its local numbering
+        self.border_unknowns = (np.concatenate([self.cluster_groups[k].unknowns.ravel() for k in self.border_groups])
+                                if self.border_groups else np.zeros(0, dtype=np.int64))
         if self.cluster_groups:
             self.wc_index = self._cluster_coupling_index(clusters)
 
     def cluster_couplings(self, W):
         """Per cluster group the (P, n, 6, u) blocks W_jC of its photos: the (6 x 3) blocks of
-        the rays of its points in photo j, placed at the points' unknowns."""
-        flat = np.bincount(self.wc_index.ravel(), weights=W[self.cluster_rays].ravel(),
-                           minlength=self.wc_offset[-1])
-        return [flat[self.wc_offset[k]:self.wc_offset[k + 1]].reshape(len(g.clusters), g.n, NODE, g.u)
+        the rays of its points in photo j, placed at the points' unknowns (None for the border's
+        groups: engine.linearize.normals.border_normals)."""
+        rays = self.cluster_rays[self._dense_cluster_ray]
+        flat = np.bincount(self.wc_index.ravel(), weights=W[rays].ravel(), minlength=self.wc_offset[-1])
+        return [None if g.border else
+                flat[self.wc_offset[k]:self.wc_offset[k + 1]].reshape(len(g.clusters), g.n, NODE, g.u)
                 for k, g in enumerate(self.cluster_groups)]
 
     def _cluster_items(self, clusters, ray_point, pos_of_ray, n_points, n_photos):
@@ -277,14 +284,18 @@ class ReducedStructure:
 
     def _cluster_coupling_index(self, clusters):
         """Flat index into the buffer of all (P, n, 6, u) coupling blocks of every element
-        (6 x 3) of W for each cluster ray: one bincount forms all of them."""
-        rc = self.cluster_rays
-        cl = clusters.of_point[self.ray_point[rc]]
+        (6 x 3) of W for each ray of a dense cluster (not the border's): one bincount forms all
+        of them."""
+        cl = clusters.of_point[self.ray_point[self.cluster_rays]]
         k = self.cluster_group_of[cl]
+        self._dense_cluster_ray = ~np.array([g.border for g in self.cluster_groups], dtype=bool)[k]
+        rc = self.cluster_rays[self._dense_cluster_ray]
+        cl, k = cl[self._dense_cluster_ray], k[self._dense_cluster_ray]
         n = np.array([g.n for g in self.cluster_groups], dtype=np.int64)[k]
         u = self.group_u[k]
         local = clusters.point_local[self.ray_point[rc]]
-        base = self.wc_offset[k] + (self.cluster_pos_in[cl] * n + self._cluster_ray_slot) * 6 * u + local
+        slot = self._cluster_ray_slot[self._dense_cluster_ray]
+        base = self.wc_offset[k] + (self.cluster_pos_in[cl] * n + slot) * 6 * u + local
         rows = np.arange(NODE)[None, :, None] * u[:, None, None]
         return base[:, None, None] + rows + np.arange(3)[None, None, :]
 

@@ -51,6 +51,11 @@ MAX_CHAIN_RANK = 120      # correction ranks kept before the reduced system is r
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 
 
+def _copies(blocks):
+    """A list of per-group arrays copied (None entries kept: the border's), or None."""
+    return [None if a is None else a.copy() for a in blocks] if blocks else None
+
+
 def _at_least_one(relinearize):
     """Iterations of a re-adjustment that has to run anyway ("auto" counts as 1)."""
     return 1 if relinearize == "auto" else max(int(relinearize), 1)
@@ -89,9 +94,8 @@ class SequentialBlock:
         rays = problem.rays
         self.ray_weight = 1.0 / rays.sigma ** 2
         self.normals = replace(nm, U=nm.U.copy(), V=with_room(nm.V), W=with_room(nm.W), g_photo=nm.g_photo.copy(),
-                               g_point=with_room(nm.g_point), VC=[a.copy() for a in nm.VC or []] or None,
-                               gC=[a.copy() for a in nm.gC or []] or None,
-                               WC=[a.copy() for a in nm.WC or []] or None)
+                               g_point=with_room(nm.g_point), VC=_copies(nm.VC), gC=_copies(nm.gC),
+                               WC=_copies(nm.WC))
         self.v_inv = with_room(result.inverses[0])
         self.vc_inv = [a.copy() for a in result.inverses[1]]
         self._geodetic_lin = None      # (A, residual) of the geodetic observations at the base
@@ -212,7 +216,8 @@ class SequentialBlock:
                       or sw.photo_switches())
         change = None
         if nb is None:
-            reason = "a block whose networks are numbered apart, adjusted without covariances"
+            reason = ("a block whose networks are numbered apart, without their border's covariance terms "
+                      "(adjusted without covariances, or with global unknowns)")
         elif photo_side and report.geodetic_changed:
             reason = ("geodetic observations together with other observations in a block whose "
                       "networks are numbered apart")
