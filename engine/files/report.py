@@ -177,6 +177,9 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
     parts.append(f"<p>{html.escape(result.datum)} Precisions refer to this datum.</p>")
     if getattr(result, "network_routes", ""):     # how the geodetic networks were eliminated
         parts.append(f"<p>{html.escape(result.network_routes)}</p>")
+    if getattr(result, "approximation_order", None):    # survey points without rays
+        parts.append(approximations_section(problem.points.ids, result.approximation_order,
+                                            "points with rays or control are not listed"))
     if problem.warnings:
         parts.append("<h2>Warnings</h2><ul>" + "".join(
             f"<li class='warn'>{html.escape(w)}</li>" for w in problem.warnings) + "</ul>")
@@ -265,6 +268,15 @@ def block_report(problem, result, points, photos, controls, settings, extra_timi
     return "\n".join(parts)
 
 
+def approximations_section(point_ids, order, not_listed):
+    """The "Approximate coordinates" section: how each point's approximation was found from the
+    geodetic observations (engine.network.approximate.Approximations.order), in that order."""
+    return ("<h2>Approximate coordinates</h2><p>Computed from the geodetic observations, in this "
+            f"order ({html.escape(not_listed)}).</p>"
+            + _table(["Step", "Point", "Component", "How"],
+                     [(k + 1, point_ids[p], c, how) for k, (p, c, how) in enumerate(order)], left=4))
+
+
 def network_report(problem, result, rows, residual_rows, settings, title="SeqAdjust network adjustment"):
     """HTML report of a geodetic network adjustment."""
     o = problem.observations
@@ -285,11 +297,8 @@ def network_report(problem, result, rows, residual_rows, settings, title="SeqAdj
     if result.warnings:
         parts.append("".join(f"<p>Warning: {html.escape(w)}</p>" for w in result.warnings))
     if result.approximation_order:
-        parts.append("<h2>Approximate coordinates</h2><p>Computed from the observations, in this "
-                     "order (points given in the POINTS table are not listed).</p>" + _table(
-                         ["Step", "Point", "Component", "How"],
-                         [(k + 1, problem.point_ids[p], c, how)
-                          for k, (p, c, how) in enumerate(result.approximation_order)], left=4))
+        parts.append(approximations_section(problem.point_ids, result.approximation_order,
+                                            "points given in the POINTS table are not listed"))
     parts.append("<h2>Adjusted points</h2>" + _table(
         ["Point", "Kind", "X", "Y", "Z", "sx (m)", "sy (m)", "sz (m)", "a (m)", "b (m)", "azimuth (deg)"],
         [(rows.ids[i], rows.kind[i], _f(rows.xyz[i, 0]), _f(rows.xyz[i, 1]), _f(rows.xyz[i, 2]),

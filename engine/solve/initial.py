@@ -25,9 +25,11 @@ def snap_fixed_components(problem, points):
     points[p] += np.einsum("gji,gj->gi", level, diff * fix[rows])
 
 
-def initial_state(problem):
+def initial_state(problem, order=None):
     """Photo approximations as given; points from control where given, otherwise by forward
-    intersection; fixed components put exactly on their control values."""
+    intersection; fixed components put exactly on their control values; survey points without
+    rays from the geodetic observations (how, in ``order`` when given: a list it extends with
+    engine.network.approximate.Approximations.order)."""
     frame = problem.frame
     centres = problem.photos.centre.copy()
     angles = problem.photos.angles.copy()
@@ -57,16 +59,17 @@ def initial_state(problem):
         points[p] += np.einsum("gji,gj->gi", level, diff * comp[partial])
     orient = np.zeros(problem.n_sets)
     if problem.geodetic is not None:
-        points = _complete_from_geodetic(problem, points)
+        points = _complete_from_geodetic(problem, points, order)
         orient = _set_orientations(problem.geodetic, points, frame, problem.n_sets)
     params = global_parameters(problem)
     theta = params.start.copy() if params is not None else np.zeros(0)
     return BlockState(centres, angles, points, orient, theta)
 
 
-def _complete_from_geodetic(problem, points):
+def _complete_from_geodetic(problem, points, order=None):
     """Survey points without rays: approximations from the geodetic observations (polar
-    points, intersections, levelling) relative to the points known so far."""
+    points, intersections, free stations, levelling, local networks) relative to the points
+    known so far; how each was found appended to ``order``."""
     missing = np.isnan(points).any(axis=1)
     if not missing.any():
         return points
@@ -76,7 +79,10 @@ def _complete_from_geodetic(problem, points):
     unknown[missing] = True
     net = NetworkProblem(problem.points.ids, points, unknown, np.zeros(points.shape),
                          problem.geodetic, problem.frame)
-    return approximate(net).x
+    found = approximate(net)
+    if order is not None:
+        order.extend(found.order)
+    return found.x
 
 
 def _set_orientations(obs, points, frame, n_sets):

@@ -62,6 +62,9 @@ class BlockResult:
     linearized_state: Any = None
     network_border: Any = None      # engine.reduced.network_border.NetworkTerms of networks numbered apart
     network_routes: str = ""        # how the geodetic networks were eliminated (for the report)
+    # how survey points without rays or control got their approximations from the geodetic
+    # observations (engine.network.approximate.Approximations.order), when the solver computed them
+    approximation_order: Optional[list] = None
 
     @property
     def base_state(self):

@@ -183,6 +183,7 @@ class _Setup:
     layout: object = None     # engine.reduced.border.BorderLayout of those
     columns: object = None    # engine.reduced.network_border.NetworkColumns of networks numbered apart
     column_names: list = None  # their names, for a singular border's message
+    approximation_order: list = None   # how survey points without rays were approximated
 
 
 @dataclass
@@ -250,7 +251,8 @@ def _set_up(problem, start, network_route="automatic"):
     ctrl = problem.control
     comp = ctrl.components()
     used = comp.any(axis=1)
-    state = initial_state(problem) if start is None else start.copy()
+    order = []
+    state = initial_state(problem, order) if start is None else start.copy()
     missing = np.isnan(state.points).any(axis=1)
     if start is not None and missing.any():   # points that had left: where their rays meet
         state.points[missing] = initial_state(problem).points[missing]
@@ -287,7 +289,7 @@ def _set_up(problem, start, network_route="automatic"):
         set_ids = getattr(problem.geodetic, "set_ids", None)
         names = columns.names(problem.points.ids, set_ids, len(problem.points.ids))
     return _Setup(ray_w, ctrl_w, fixed, absent, state, GeodeticPart(problem), clusters, structure, scale,
-                  params, layout, columns, names)
+                  params, layout, columns, names, order or None)
 
 
 class _Normals:
@@ -549,4 +551,5 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
         photo_residual=res.photo,
         params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized,
-        network_border=network, network_routes=describe_routes(setup.clusters))
+        network_border=network, network_routes=describe_routes(setup.clusters),
+        approximation_order=setup.approximation_order)

@@ -113,3 +113,12 @@ def test_pure_survey_point_without_rays():
     # error-free observations: the survey point follows its stations (within their precision)
     sd = np.sqrt(np.diag(result.point_cov[i]))
     assert np.all(np.abs(est - sv) < 4 * sd + 1e-3)
+    # how it got its approximation (polar from a station with distance, azimuth, zenith angle),
+    # and the report's table of it
+    assert [p for p, _, _ in result.approximation_order] == [i] * len(result.approximation_order)
+    assert {c for _, c, _ in result.approximation_order} >= {"horizontal", "height"}
+    from engine.files.output import control_rows, photo_rows, point_rows
+    from engine.files.report import block_report
+    html = block_report(problem, result, point_rows(problem, result), photo_rows(problem, result),
+                        control_rows(problem, result), [])
+    assert "Approximate coordinates" in html and "SV1" in html.split("Approximate coordinates")[1]
