@@ -1,8 +1,8 @@
 """Geodetic networks inside the 1000-photo block (issue 17): the adjustment with every
 covariance with and without a traverse-and-levelling line through a share of the tie points,
 by the automatic route and by each route forced; a geodetic observation switched off, then
-back on with three others off, then three image measurements of tie points off (each update
-timed alone), and the sequential result after.
+back on with three others off, then three image measurements of tie points off, then one of
+three network points (each update timed alone), and the sequential result after.
 
 usage: /usr/bin/python3 benchmarks/bench_networks.py [--line 0.02,0.04] [--routes automatic,dense,border] [--issue]
 Each run in a fresh process (peak memory is the process's): the block of bench_engine's
@@ -96,6 +96,12 @@ def worker(share, route):
         rep = seq.update(rays_off=tie[:3])
         out["rays_s"] = round(time.perf_counter() - t1, 3)
         out["rays_method"] = rep.method
+        own = np.flatnonzero(seq.in_cluster[rays.point] & (cnt[rays.point] >= 5))
+        own = own[np.unique(rays.point[own], return_index=True)[1]][:3]      # one ray of three points
+        t1 = time.perf_counter()
+        rep = seq.update(rays_off=own)
+        out["network_rays_s"] = round(time.perf_counter() - t1, 3)
+        out["network_rays_method"] = rep.method
         t1 = time.perf_counter()
         seq.result()
         out["result_s"] = round(time.perf_counter() - t1, 3)
@@ -127,13 +133,15 @@ def main():
         print(json.dumps(row), flush=True)
     with open(os.path.join(HERE, "results", "networks.json"), "w") as fh:
         json.dump(dict(date=time.strftime("%Y-%m-%d"), runs=rows), fh, indent=1)
-    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | toggle s | toggle 2 s | rays s | result s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | toggle s | toggle 2 s | rays s "
+          "| network rays s | result s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['share']} | {r['route']} | {r.get('routes', r.get('failed', ''))} | {r.get('seconds', '')} | "
               f"{r.get('iterations', '')} | {r.get('peak_gib', '')} | {r.get('toggle_s', '')} "
               f"({r.get('toggle_method', '')}) | {r.get('toggle2_s', '')} | {r.get('rays_s', '')} "
-              f"({r.get('rays_method', '')}) | {r.get('result_s', '')} |")
+              f"({r.get('rays_method', '')}) | {r.get('network_rays_s', '')} ({r.get('network_rays_method', '')}) | "
+              f"{r.get('result_s', '')} |")
 
 
 if __name__ == "__main__":

@@ -19,9 +19,10 @@ Changes that alter the networks themselves (an observation joining two networks 
 to one), control of network points, new observations in a block with networks and fixed control
 switched on away from the block's point are computed by a warm-started re-adjustment (said in
 the report). In a block whose networks are numbered apart as the border of the reduced system
-(engine.reduced.network_border), geodetic observations among the border's unknowns and the
-observations of points outside the networks are Woodbury chains on S and on the border's C
-(engine.sequential.network_border_update); the rays and control of the networks' points re-adjust. Growth (new points, photos) is engine.sequential.growth.
+(engine.reduced.network_border), every switch is a Woodbury correction of S and of the border's
+C (engine.sequential.network_border_update): geodetic observations among the border's
+unknowns, the rays and control of the networks' points, the observations of the other points;
+geodetic observations switched together with other observations re-adjust. Growth (new points, photos) is engine.sequential.growth.
 """
 import time
 from dataclasses import replace
@@ -43,10 +44,6 @@ from .linear_update import Switch, UpdateReport, apply_linear, update_points
 from .network_border_update import SequentialNetworkBorder
 from .points import CouplingOperator, ObservationIndex
 
-# a block whose geodetic networks are numbered apart as the border of the reduced system takes
-# changes of its networks' points' rays and control as a warm re-adjustment
-NETWORK_BORDER_REASON = ("image measurements or control of points of geodetic networks numbered apart "
-                         "as the border of the reduced system")
 MAX_CHAIN_RANK = 120      # correction ranks kept before the reduced system is refactorized
 DRIFT_TOL = 1e-8          # relative residual of the reduced normal equations that refactorizes
 
@@ -222,24 +219,18 @@ class SequentialBlock:
             reason = ("geodetic observations together with other observations in a block whose "
                       "networks are numbered apart")
         elif photo_side:
-            reason = (NETWORK_BORDER_REASON if self.in_cluster[points].any() else
-                      "a fixed control point was switched on away from its given coordinates"
+            reason = ("a fixed control point was switched on away from its given coordinates"
                       if self._moves_fixed(sw.control_on) else "")
         else:
             change = nb.switch(self, sw.geodetic_on, sw.geodetic_off)
             reason = "" if change is not None else (
                 "geodetic observations that involve points outside the networks numbered apart changed")
         if reason:
-            sw.apply(self.problem)
-            try:
-                self._readjust(reason, report, _at_least_one(relinearize), converge=True)
-            except Exception:     # nothing applied: the flags as they were
-                sw.apply(self.problem, undo=True)
-                raise
-            report.seconds = time.perf_counter() - t0
-            return report
+            return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
         if photo_side:
-            apply_linear(self, sw, points, ([], 0.0), report, drop_undetermined, ())
+            reason = self._switch_border_points(sw, points, report, drop_undetermined)
+            if reason:           # fixed components of a network's point changed: nothing applied
+                return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
         else:
             report.rank = nb.apply(self, change)        # UndeterminedError: nothing changed
             sw.apply(self.problem)
@@ -249,6 +240,65 @@ class SequentialBlock:
         self._refactor_if_needed(report, relinearize)
         report.seconds = time.perf_counter() - t0
         return report
+
+    def _update_border_networks_readjusting(self, sw, report, relinearize, t0, reason):
+        sw.apply(self.problem)
+        try:
+            self._readjust(reason, report, _at_least_one(relinearize), converge=True)
+        except Exception:     # nothing applied: the flags as they were
+            sw.apply(self.problem, undo=True)
+            raise
+        report.seconds = time.perf_counter() - t0
+        return report
+
+    def _switch_border_points(self, sw, points, report, drop_undetermined):
+        """Image measurements, control and photo observations switched in a block with networks
+        numbered apart: those of the networks' own points as one correction of the arrowhead
+        (engine.sequential.network_border_update.correct_network_points), then the others as a
+        linear update (engine.sequential.linear_update.apply_linear); when the second is refused
+        the first is switched back. Returns a reason to re-adjust instead ("": done), with
+        nothing changed."""
+        from .linear_update import _part
+        prob = self.problem
+        net = points[self.in_cluster[points]]
+        if not len(net):
+            apply_linear(self, sw, points, ([], 0.0), report, drop_undetermined, ())
+            return ""
+        mine_r = self.in_cluster[prob.rays.point]
+        mine_c = self.in_cluster[prob.control.point]
+        own = replace(sw, rays_on=sw.rays_on[mine_r[sw.rays_on]], rays_off=sw.rays_off[mine_r[sw.rays_off]],
+                      control_on=sw.control_on[mine_c[sw.control_on]],
+                      control_off=sw.control_off[mine_c[sw.control_off]],
+                      geodetic_on=sw.geodetic_on[:0], geodetic_off=sw.geodetic_off[:0],
+                      gnss_on=sw.gnss_on[:0], gnss_off=sw.gnss_off[:0], imu_on=sw.imu_on[:0], imu_off=sw.imu_off[:0])
+        rest = replace(sw, rays_on=sw.rays_on[~mine_r[sw.rays_on]], rays_off=sw.rays_off[~mine_r[sw.rays_off]],
+                       control_on=sw.control_on[~mine_c[sw.control_on]],
+                       control_off=sw.control_off[~mine_c[sw.control_off]])
+        old = {p: _part(self, p) for p in net}
+        own.apply(prob)
+        new = {p: _part(self, p) for p in net}
+        if any((old[p].fixed != new[p].fixed).any() for p in net):
+            own.apply(prob, undo=True)
+            return "fixed components of a point of a network numbered apart changed"
+        try:
+            rank = self.network_border.correct_network_points(self, net, old, new)
+        except Exception:
+            own.apply(prob, undo=True)
+            raise
+        tie = points[~self.in_cluster[points]]
+        if len(tie) or rest.photo_switches():
+            try:
+                apply_linear(self, rest, tie, ([], 0.0), report, drop_undetermined, ())
+                report.rank += rank
+            except Exception:     # the network points' switch taken back (one more correction)
+                own.apply(prob, undo=True)
+                self.network_border.correct_network_points(self, net, new, old)
+                update_points(self)
+                raise
+        else:
+            report.rank = rank
+            update_points(self)
+        return ""
 
     def _switch_back(self, sw):
         """Undo a switch that apply_linear committed (its inverse, as a linear update)."""

@@ -112,6 +112,19 @@ class UpdatedFactor:
         return correction
 
 
+def low_rank_factors(D):
+    """(U, lam) with U diag(lam) U' = D (symmetric) to rounding: the eigenvectors of the
+    Jacobi-scaled D / (s s'), s_i = |D_ii|^1/2, whose eigenvalues carry more than rounding,
+    scaled back (U = diag(s) F). The scaling matters: a photo's six unknowns mix metres and
+    radians, and an eigenvalue small against the largest unscaled one may still be the whole
+    change of an angle."""
+    s = np.sqrt(np.abs(np.diag(D)))
+    s = np.where(s > 0, s, 1.0)
+    lam, F = np.linalg.eigh(0.5 * (D + D.T) / np.outer(s, s))
+    keep = np.abs(lam) > EIG_TOL * max(np.abs(lam).max(initial=0.0), 1e-300)
+    return s[:, None] * F[:, keep], lam[keep]
+
+
 def correction_columns(changes, n, structure):
     """(U ordered (6n', q), lam (q,), dr (n, 6)) of a list of :class:`Change`: the eigenvectors
     of every D that carry more than rounding, put in place, and the summed right-hand sides."""
@@ -120,14 +133,13 @@ def correction_columns(changes, n, structure):
     for change in changes:
         k = len(change.photos)
         np.add.at(dr, change.photos, change.dr)
-        lam, F = np.linalg.eigh(0.5 * (change.D + change.D.T))
-        keep = np.abs(lam) > EIG_TOL * max(np.abs(lam).max(initial=0.0), 1e-300)
-        if not keep.any():
+        F, lam = low_rank_factors(change.D)
+        if not len(lam):
             continue
-        full = np.zeros((n, 6, int(keep.sum())))
-        full[change.photos] = F[:, keep].reshape(k, 6, -1)
+        full = np.zeros((n, 6, len(lam)))
+        full[change.photos] = F.reshape(k, 6, -1)
         cols.append(structure.to_ordered(full))
-        lams.append(lam[keep])
+        lams.append(lam)
     if not cols:
         return None, None, dr
     return np.concatenate(cols, axis=1), np.concatenate(lams), dr

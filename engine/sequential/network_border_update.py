@@ -29,7 +29,7 @@ from scipy.linalg import solve_triangular
 from ..errors import UndeterminedError
 from ..reduced.network_border import reduce_networks, scatter_networks
 from .clusters import weight_matrix
-from .factor import EIG_TOL, UpdatedFactor, WoodburyCorrection, correction_columns
+from .factor import Change, UpdatedFactor, WoodburyCorrection, correction_columns, low_rank_factors
 
 
 REFINEMENTS = 3      # iterative refinements of a border solve at most
@@ -66,6 +66,20 @@ class _RefinedChain(UpdatedFactor):
         return d
 
 
+def _low_rank(U, lam):
+    """U diag(lam) U' as a sparse matrix (U's rows nonzero only at the unknowns it involves)."""
+    Us = sp.csr_matrix(U)
+    return Us @ sp.diags(lam) @ Us.T
+
+
+def _block_diagonal(blocks):
+    """(k b, k b) block diagonal of (k, b, b) blocks."""
+    k, b = blocks.shape[0], blocks.shape[1]
+    out = np.zeros((k, b, k, b))
+    out[np.arange(k), :, np.arange(k), :] = blocks
+    return out.reshape(k * b, k * b)
+
+
 @dataclass(frozen=True)
 class BorderSwitch:
     """The change of the border's blocks by a switch of geodetic observations."""
@@ -95,7 +109,6 @@ class SequentialNetworkBorder:
         self.column_of[self.columns.unknown] = np.arange(g)
         # the full inverse's corrections N+^-1 = N^-1 - Z M^-1 Z' ((Z_x, Z_θ, M^-1) each)
         self.full_corrections = []
-        self.v_c_changes = []                                  # (U, lam) of the geodetic switches
         u = self.columns.unknown
         self.points = np.unique(u[u < 3 * block.m] // 3)
         self.point_rows = terms.row[3 * self.points[:, None] + np.arange(3)]
@@ -141,11 +154,10 @@ class SequentialNetworkBorder:
         keep = ~fixed[a.col]                # fixed components take no change
         a_c = sp.csr_matrix((a.data[keep], (a.row[keep], col[keep])), shape=(len(rows), g))
         lr = resid[rows]
-        lam, F = np.linalg.eigh(0.5 * (dp + dp.T))
-        big = np.abs(lam) > EIG_TOL * max(np.abs(lam).max(initial=0.0), 1e-300)
-        U = np.asarray(a_c.T @ F[:, big])
+        F, lam = low_rank_factors(dp)
+        U = np.asarray(a_c.T @ F)
         pts = np.unique(a.col[a.col < 3 * block.m] // 3)
-        return BorderSwitch(U, lam[big], np.asarray(a_c.T @ (dp @ lr)).ravel(), float(lr @ dp @ lr), pts)
+        return BorderSwitch(U, lam, np.asarray(a_c.T @ (dp @ lr)).ravel(), float(lr @ dp @ lr), pts)
 
     def apply(self, block, change):
         """C -> C + U diag(lam) U' as one correction of the chain (UndeterminedError, nothing
@@ -163,7 +175,7 @@ class SequentialNetworkBorder:
         except UndeterminedError:
             raise UndeterminedError(self._undetermined(block, change.points)) from None
         self.g_c = self.g_c + change.dg
-        self.v_c_changes.append((change.U, change.lam))
+        self.V_C = (self.V_C + _low_rank(change.U, change.lam)).tocsr()
         y = Y[:, -1]
         self.d_theta = self.chain.refine(y - corr.K @ (corr.m_inv @ (change.U.T @ y)), h)
         block.dx_photo = block.structure.from_ordered(block.solve(block.rhs - self.E @ self.d_theta))
@@ -173,40 +185,42 @@ class SequentialNetworkBorder:
 
     def correct_photos(self, block, changes, report):
         """A change of S (points' and photos' own observations: engine.sequential.linear_update's
-        changes, U diag(lam) U' = sum D) in a block with networks numbered apart: the correction of
-        S, and of C by the change of E' S^-1 E,
-            S+^-1 = S^-1 - Ks M^-1 Ks'  =>  C+ = C + (E' Ks) M^-1 (E' Ks)'    (Ks = S^-1 U);
-        the photos' cofactors (and the slots) follow the full inverse's correction
-            N+^-1 = N^-1 - Z Mf^-1 Z',  Z = N^-1 [U; 0] = [Ks + K C^-1 E' Ks; -C^-1 E' Ks],
-            Mf = diag(1/lam) + U' Z_x,
-        and so do the border's points (here) and the untouched points (the caller, with the
-        returned correction). UndeterminedError, nothing changed, when S+ or C+ would not be
-        positive definite. None when nothing changed S."""
+        changes, U diag(lam) U' = sum D) in a block with networks numbered apart: the full
+        inverse's correction
+            N+^-1 = N^-1 - Z M^-1 Z',  Z = N^-1 [U; 0] = [Ks + K C^-1 E' Ks; -C^-1 E' Ks],
+            M = diag(1/lam) + U' Z_x   (Ks = S^-1 U),
+        S's chain corrected by U diag(lam) U', C's by the θθ block C+^-1 = C^-1 - Z_θ M^-1 Z_θ';
+        the photos' cofactors (and the slots) and the border's points follow (here), the untouched
+        points too (the caller, with the returned correction). UndeterminedError, nothing
+        changed, when N+ would not be positive definite. None when nothing changed S."""
         st = block.structure
         U, lam, dr = correction_columns(changes, block.n, st)
         if U is None:
             block.rhs = block.rhs + st.to_ordered(dr)
             return None
-        ks = block.solve(U)
-        t = self.chain.solve(self.E.T @ ks)                   # C^-1 E' Ks
-        zx = ks + block.solve(self.E @ t)
-        sq = np.sqrt(np.abs(lam))
-        mf = np.diag(np.sign(lam)) + sq[:, None] * (U.T @ zx) * sq[None, :]
-        mf_inv = sq[:, None] * np.linalg.inv(0.5 * (mf + mf.T)) * sq[None, :]
-        corr_s = block.factor.correct(U, lam, changes, K=ks)     # UndeterminedError: nothing changed
-        lam_m, F = corr_s.eigen()
-        big = np.abs(lam_m) > EIG_TOL * max(np.abs(lam_m).max(initial=0.0), 1e-300)
-        try:
-            self.chain.correct(self.E.T @ (ks @ F[:, big]), lam_m[big], K=t @ F[:, big])
-        except UndeterminedError:
-            block.factor.chain.pop()
-            block.factor.rank -= len(lam)
-            raise UndeterminedError(
-                "switching these observations off would leave the geodetic networks numbered apart "
-                "undetermined; the update was not applied") from None
+        zx, zt = self.arrowhead_solve(U, np.zeros((self.columns.size, len(lam))))
+        m_inv = self._capacitance(block, lam, U.T @ zx, np.zeros(0, dtype=np.int64))
+        block.factor.correct(U, lam, changes)           # S+ is positive definite with N+
+        self.chain.chain.append(WoodburyCorrection(zt, m_inv, None, None))
+        self.chain.rank += len(lam)
         block.rhs = block.rhs + st.to_ordered(dr)
         report.rank = len(lam)
-        return self._downdate(block, zx, -t, mf_inv, untouched=False)
+        return self._downdate(block, zx, zt, m_inv, untouched=False)
+
+    def _capacitance(self, block, lam, uz, points):
+        """M^-1 of a full correction, M = diag(1/lam) + U' N^-1 U (``uz`` = U' N^-1 U), from its
+        congruent, well-scaled form sign(lam) + |lam|^1/2 U' N^-1 U |lam|^1/2; UndeterminedError
+        when N+ would not be positive definite (M's inertia against lam's, Haynsworth; the
+        message names ``points``)."""
+        sq = np.sqrt(np.abs(lam))
+        ms = np.diag(np.sign(lam)) + sq[:, None] * uz * sq[None, :]
+        ms = 0.5 * (ms + ms.T)
+        ev = np.linalg.eigvalsh(ms)
+        if np.count_nonzero(ev < 0) != np.count_nonzero(lam < 0) or (len(ev) and np.abs(ev).min() < 1e-9):
+            raise UndeterminedError(self._undetermined(block, points) if len(points) else (
+                "switching these observations off would leave the block or its geodetic networks "
+                "numbered apart undetermined; the update was not applied"))
+        return sq[:, None] * np.linalg.inv(ms) * sq[None, :]
 
     def _downdate(self, block, zx, zt, m_inv, untouched=True):
         """The cofactors after N+^-1 = N^-1 - Z M^-1 Z' (Z = [zx ordered; zt]): photos and slots,
@@ -233,6 +247,90 @@ class SequentialNetworkBorder:
                                                                         ZF[self.set_cols])
         return full
 
+    def correct_network_points(self, block, points, old, new):
+        """The image measurements and control of the networks' own points ``points`` switched
+        (their engine.sequential.points.PointPart before and after, ``old`` / ``new``): the
+        arrowhead changes on those points' columns and their rays' photos by
+            dN = [blockdiag dU_j   dW ]  = U diag(lam) U'   (eigenvectors of the dense change
+                 [dW'              dV ]                       on the photos and points touched)
+        (dW: the rays' B' P C into E, dV into V_C, dU into S), one correction of S by its photos'
+        part and the full inverse's Woodbury correction N+^-1 = N^-1 - Z M^-1 Z' (Z = N^-1 U,
+        M = diag(1/lam) + U' Z), whose θθ block C+^-1 = C^-1 - Z_θ M^-1 Z_θ' joins C's chain;
+        UndeterminedError, nothing changed, when N+ would not be positive definite (M's inertia,
+        Haynsworth). Returns the rank."""
+        st, n, g = block.structure, block.n, self.columns.size
+        photos = np.unique(np.concatenate([np.r_[old[p].photos, new[p].photos] for p in points]).astype(np.int64))
+        k, P = len(photos), len(points)
+        d_u = np.zeros((k, 6, 6))
+        d_w = np.zeros((k, 6, P, 3))
+        d_v = np.zeros((P, 3, 3))
+        dg_photo, dg_point = np.zeros((k, 6)), np.zeros((P, 3))
+        dlpl, dn = 0.0, 0
+        for i, p in enumerate(points):
+            for part, sign in ((old[p], -1.0), (new[p], 1.0)):
+                slot = np.searchsorted(photos, part.photos)
+                np.add.at(d_u, slot, sign * part.U)
+                np.add.at(d_w[:, :, i], slot, sign * part.W)
+                np.add.at(dg_photo, slot, sign * part.g_photo)
+                d_v[i] += sign * part.V
+                dg_point[i] += sign * part.g
+                dlpl += sign * part.lpl
+                dn += int(sign) * part.n_obs
+        D = np.zeros((6 * k + 3 * P, 6 * k + 3 * P))
+        D[:6 * k, :6 * k] = _block_diagonal(d_u)
+        D[:6 * k, 6 * k:] = d_w.reshape(6 * k, 3 * P)
+        D[6 * k:, :6 * k] = D[:6 * k, 6 * k:].T
+        D[6 * k:, 6 * k:] = _block_diagonal(d_v)
+        F, lam = low_rank_factors(D)
+        if not len(lam):          # nothing that weighs changed
+            return 0
+        cols = self.terms.row[3 * np.asarray(points)[:, None] + np.arange(3)].ravel()
+        ux = np.zeros((n, 6, len(lam)))
+        ux[photos] = F[:6 * k].reshape(k, 6, -1)
+        ux = st.to_ordered(ux)
+        ut = np.zeros((g, len(lam)))
+        ut[cols] = F[6 * k:]
+        zx, zt = self.arrowhead_solve(ux, ut)
+        m_inv = self._capacitance(block, lam, ux.T @ zx + ut.T @ zt, np.asarray(points))
+        # S by the photos' part, C's chain by the full inverse's θθ block
+        changes = [Change(photos, _block_diagonal(d_u), dg_photo)]
+        U, lam_s, dr = correction_columns(changes, n, st)
+        if U is not None:
+            block.factor.correct(U, lam_s, changes)
+        block.rhs = block.rhs + st.to_ordered(dr)
+        self.chain.chain.append(WoodburyCorrection(zt, m_inv, None, None))
+        self.chain.rank += len(lam)
+        rows = (6 * st.pos[photos])[:, None] + np.arange(6)                 # (k, 6)
+        d_e = sp.csr_matrix((d_w.ravel(), (np.broadcast_to(rows[:, :, None, None], d_w.shape).ravel(),
+                                           np.broadcast_to(cols.reshape(P, 3)[None, None], d_w.shape).ravel())),
+                            shape=self.E.shape)
+        self.E = (self.E + d_e).tocsr()
+        cc = cols.reshape(P, 3)
+        self.V_C = (self.V_C + sp.csr_matrix((d_v.ravel(), (np.broadcast_to(cc[:, :, None], d_v.shape).ravel(),
+                                                             np.broadcast_to(cc[:, None, :], d_v.shape).ravel())),
+                                             shape=self.V_C.shape)).tocsr()
+        self.g_c = self.g_c.copy()
+        self.g_c[cols] += dg_point.ravel()
+        # the block's normal blocks (statistics, results) and counts
+        nm = block.normals
+        nm.U[photos] += d_u
+        nm.g_photo[photos] += dg_photo
+        for p in points:
+            nm.W[block.index.rays_of(p)] = 0.0
+            nm.W[new[p].rays] = new[p].W
+            nm.V[p], nm.g_point[p] = new[p].V, new[p].g
+        block.lpl += dlpl
+        block.n_obs += dn
+        self._downdate(block, zx, zt, m_inv)
+        block.dx_photo = st.from_ordered(self.photos(block))
+        return len(lam)
+
+    def arrowhead_solve(self, bx, bt):
+        """N^-1 [bx; bt] of the current arrowhead (bx ordered): t = C^-1 (bt - E' S^-1 bx),
+        x = S^-1 (bx - E t)."""
+        t = self.chain.solve(bt - self.k_transpose_times(bx))
+        return self.solve(bx - self.E @ t), t
+
     def photos(self, block):
         """The photos' corrections (ordered) of the current arrowhead, dθ kept:
         dθ = C+^-1 (g_C - E' S+^-1 r), dx = S+^-1 (r - E dθ)."""
@@ -252,12 +350,8 @@ class SequentialNetworkBorder:
                 f"undetermined (points {ids}); the update was not applied")
 
     def v_c_times(self, v):
-        """V_C+ v = V_C v + sum U diag(lam) U' v over the geodetic switches' corrections, for v
-        (g,) or (g, q)."""
-        out = self.V_C @ v
-        for U, lam in self.v_c_changes:
-            out = out + U @ (lam.reshape((-1,) + (1,) * (np.ndim(v) - 1)) * (U.T @ v))
-        return out
+        """V_C+ v (the current, sparse V_C) for v (g,) or (g, q)."""
+        return self.V_C @ v
 
     def c_times(self, v):
         """C+ v = V_C+ v - E' S+^-1 E v for v (g,) or (g, q), with the current S (its chain): C is

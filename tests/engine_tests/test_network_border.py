@@ -11,7 +11,7 @@ from engine.linearize.geodetic_block import choose_routes, find_clusters
 from engine.problem.build import build_problem, tables_from_simulation
 from engine.quality.statistics import observation_statistics
 from engine.errors import UndeterminedError
-from engine.sequential.block import NETWORK_BORDER_REASON, SequentialBlock
+from engine.sequential.block import SequentialBlock
 from engine.simulate import SimulationSpec, simulate_block
 from engine.solve import solver as sv
 
@@ -252,11 +252,11 @@ def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(ever
 
 @pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
 def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense(every_kind, mixed, monkeypatch):
-    """Image measurements of points outside the networks switched in a block whose networks are
-    numbered apart: S and the border's C corrected together (C + E' Ks M^-1 Ks' E), the
-    cofactors by the full inverse's correction, the changed points' anew; equal to the dense
-    solution and inverse (1e-9), also after geodetic switches and the rays back on. Rays of a
-    network's point re-adjust."""
+    """Image measurements switched in a block whose networks are numbered apart: of points
+    outside the networks (S and the border's C corrected together, C + E' Ks M^-1 Ks' E, the
+    changed points' cofactors anew), of the networks' own points (S, E and V_C together: the
+    full inverse's correction), both at once, and weighted control of a network's point; equal
+    to the dense solution and inverse (1e-9) after each, also after geodetic switches."""
     if mixed:
         monkeypatch.setattr(sv, "choose_routes", _some_border)
     problem = _problem(every_kind, EVERY_KIND)
@@ -275,17 +275,31 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     rep = seq.update(rays_on=off[:4])
     assert rep.method == "sequential"
     _assert_equals_dense(seq)
-    net = np.flatnonzero(seq.in_cluster[rays.point] & (cnt[rays.point] >= 4))
-    rep = seq.update(rays_off=net[:1])
-    assert rep.method == "re-adjusted" and NETWORK_BORDER_REASON in rep.reason
+    # the networks' own points: their rays change S, E and V_C together
+    border_pt = seq.in_cluster[rays.point] & seq.structure.clusters.border[
+        np.maximum(seq.structure.clusters.of_point[rays.point], 0)]
+    net = np.flatnonzero(border_pt & (cnt[rays.point] >= 4))
+    net = net[np.unique(rays.point[net], return_index=True)[1]][:3]
+    rep = seq.update(rays_off=net)
+    assert rep.method == "sequential" and rep.rank > 0
+    _assert_equals_dense(seq)
+    # both kinds in one switch, and back
+    rep = seq.update(rays_on=np.r_[net, off[4:]], rays_off=off[:2])
+    assert rep.method == "sequential"
+    _assert_equals_dense(seq)
+    ctrl = problem.control
+    weighted = np.flatnonzero(seq.in_cluster[ctrl.point] & ctrl.active & (ctrl.sigma > 0).all(axis=1))
+    if len(weighted):       # weighted control of a network's point
+        rep = seq.update(control_off=weighted[:1])
+        assert rep.method == "sequential"
+        _assert_equals_dense(seq)
 
 
 def test_sequential_switches_in_a_border_block_equal_the_fresh_result(line):
     """A sequential block on a line numbered apart: its result is the adjustment's; geodetic
     observations switched off are a linear update, and with RELINEARIZE "auto" its first
-    Gauss-Newton step decides; image measurements of tie points are a linear update, one of a
-    network's point a warm re-adjustment; each equal to a fresh adjustment of the same
-    observations."""
+    Gauss-Newton step decides; image measurements of tie points and of the line's points are
+    linear updates too; each equal to a fresh adjustment of the same observations."""
     _, t = line
     problem = _problem(t, LINE)
     result = sv.adjust(problem)
@@ -317,8 +331,8 @@ def test_sequential_switches_in_a_border_block_equal_the_fresh_result(line):
     assert rep.method == "sequential"
     fresh()
     net = np.flatnonzero(seq.in_cluster[problem.rays.point] & (cnt[problem.rays.point] >= 5))
-    rep = seq.update(rays_off=net[:1])
-    assert rep.method == "re-adjusted" and NETWORK_BORDER_REASON in rep.reason
+    rep = seq.update(rays_off=net[:2])
+    assert rep.method == "sequential"
     fresh()
 
 

@@ -262,7 +262,7 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
     numbers it apart and says so in the report, and equals the automatic choice; its geodetic
     observations switched off by key without relinearization (a linear update of the border,
     said as the method) give the fresh adjustment without them; an image measurement of a
-    traverse point switched off then is a warm re-adjustment, said as the method."""
+    traverse point switched off then is a linear update too."""
     from pathlib import Path
     sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
                    STRIPS=8, PHOTOS_PER_STRIP=16, POINTS_PER_PHOTO=30, GEODETIC_POINTS=15, GEODETIC_LINE=True,
@@ -296,7 +296,7 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
     again = run("seqadjust:updateadjustment", {"STATE": upd["OUTPUT_STATE"],
                                                 "DEACTIVATE": f"{ray['photo_id']}/{ray['point_id']}",
                                                 **_outputs(tmp_path / "again")})
-    assert again["SWITCHED_OFF"] == 1 and again["UPDATE_METHOD"] == "re-adjusted"
+    assert again["SWITCHED_OFF"] == 1 and again["UPDATE_METHOD"] == "sequential"
 
 
 def test_new_photo_from_the_photos_layer_joins(run, block, tmp_path):
