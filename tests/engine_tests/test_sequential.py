@@ -599,3 +599,19 @@ def test_auto_relinearizes_only_when_its_first_step_would_matter(tables, metres,
     assert rep.relinearized == relinearized
     if not relinearized:
         assert np.array_equal(b.result().state.points, linear.state.points, equal_nan=True)
+
+
+def test_low_rank_factors_keep_a_small_change_of_an_angle():
+    """A change of a photo's block mixes metres and radians: two rays' B' P B with position
+    terms near 1e10 and an angle's near 1e-1. Its low-rank factors reproduce every entry to
+    rounding relative to the entry's own scale (an unscaled eigenvalue cut at 1e-10 of the
+    largest drops the angle's part)."""
+    from engine.sequential.factor import low_rank_factors
+    rng = np.random.default_rng(4)
+    scale = np.array([1e5, 1e5, 1e5, 0.3, 0.3, 0.3])
+    B = rng.normal(size=(4, 6)) * scale
+    D = -(B.T @ B)
+    U, lam = low_rank_factors(D)
+    assert len(lam) == 4 and (lam < 0).all()
+    rel = np.abs(U @ np.diag(lam) @ U.T - D) / np.sqrt(np.outer(np.diag(D), np.diag(D)))
+    assert rel.max() < 1e-12
