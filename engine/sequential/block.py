@@ -204,10 +204,12 @@ class SequentialBlock:
         return report
 
     def _update_border_networks(self, sw, report, relinearize, t0, points, drop_undetermined):
-        """:meth:`update` in a block whose networks are numbered apart: geodetic observations among
-        the border's unknowns, or image measurements, control and photo observations of points
-        outside the networks, as a linear update (engine.sequential.network_border_update); other
-        changes (both kinds at once, points of networks) a warm re-adjustment."""
+        """:meth:`update` in a block whose networks are numbered apart, as linear updates
+        (engine.sequential.network_border_update): geodetic observations among the border's
+        unknowns first, then image measurements, control and photo observations (of the networks'
+        points and of the others); a refused second part takes the first back. Geodetic
+        observations reaching outside the networks, fixed control switched on away from the
+        base and fixed components of a network's point changed are a warm re-adjustment."""
         nb = self.network_border
         photo_side = (len(sw.rays_on) + len(sw.rays_off) + len(sw.control_on) + len(sw.control_off)
                       or sw.photo_switches())
@@ -215,31 +217,53 @@ class SequentialBlock:
         if nb is None:
             reason = ("a block whose networks are numbered apart, without their border's covariance terms "
                       "(adjusted without covariances, or with global unknowns)")
-        elif photo_side and report.geodetic_changed:
-            reason = ("geodetic observations together with other observations in a block whose "
-                      "networks are numbered apart")
-        elif photo_side:
-            reason = ("a fixed control point was switched on away from its given coordinates"
-                      if self._moves_fixed(sw.control_on) else "")
+        elif photo_side and self._moves_fixed(sw.control_on):
+            reason = "a fixed control point was switched on away from its given coordinates"
         else:
-            change = nb.switch(self, sw.geodetic_on, sw.geodetic_off)
-            reason = "" if change is not None else (
-                "geodetic observations that involve points outside the networks numbered apart changed")
+            reason = ""
+            if report.geodetic_changed:
+                change = nb.switch(self, sw.geodetic_on, sw.geodetic_off)
+                if change is None:
+                    reason = "geodetic observations that involve points outside the networks numbered apart changed"
         if reason:
             return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
-        if photo_side:
-            reason = self._switch_border_points(sw, points, report, drop_undetermined)
-            if reason:           # fixed components of a network's point changed: nothing applied
-                return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
-        else:
-            report.rank = nb.apply(self, change)        # UndeterminedError: nothing changed
-            sw.apply(self.problem)
+        geodetic = replace(sw, rays_on=sw.rays_on[:0], rays_off=sw.rays_off[:0], control_on=sw.control_on[:0],
+                           control_off=sw.control_off[:0], gnss_on=sw.gnss_on[:0], gnss_off=sw.gnss_off[:0],
+                           imu_on=sw.imu_on[:0], imu_off=sw.imu_off[:0])
+        if change is not None:            # the geodetic observations first (UndeterminedError: nothing changed)
+            rank = nb.apply(self, change)
+            geodetic.apply(self.problem)
             self.lpl += change.dlpl
             self.n_obs += len(sw.geodetic_on) - len(sw.geodetic_off)
             update_points(self)
+        if photo_side:
+            others = replace(sw, geodetic_on=sw.geodetic_on[:0], geodetic_off=sw.geodetic_off[:0])
+            try:
+                reason = self._switch_border_points(others, points, report, drop_undetermined)
+            except Exception:
+                if change is not None:      # the geodetic switch taken back (one more correction)
+                    self._geodetic_back(geodetic)
+                raise
+            if reason:           # fixed components of a network's point changed: nothing applied of them
+                if change is not None:
+                    self._geodetic_back(geodetic)
+                return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
+            report.rank += rank if change is not None else 0
+        else:
+            report.rank = rank if change is not None else 0
         self._refactor_if_needed(report, relinearize)
         report.seconds = time.perf_counter() - t0
         return report
+
+    def _geodetic_back(self, geodetic):
+        """Undo a geodetic switch applied by the networks' border (its inverse, one more correction)."""
+        back = replace(geodetic, geodetic_on=geodetic.geodetic_off, geodetic_off=geodetic.geodetic_on)
+        nb_change = self.network_border.switch(self, back.geodetic_on, back.geodetic_off)
+        self.network_border.apply(self, nb_change)
+        back.apply(self.problem)
+        self.lpl += nb_change.dlpl
+        self.n_obs += len(back.geodetic_on) - len(back.geodetic_off)
+        update_points(self)
 
     def _update_border_networks_readjusting(self, sw, report, relinearize, t0, reason):
         sw.apply(self.problem)

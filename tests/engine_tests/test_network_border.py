@@ -255,8 +255,10 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     """Image measurements switched in a block whose networks are numbered apart: of points
     outside the networks (S and the border's C corrected together, C + E' Ks M^-1 Ks' E, the
     changed points' cofactors anew), of the networks' own points (S, E and V_C together: the
-    full inverse's correction), both at once, and weighted control of a network's point; equal
-    to the dense solution and inverse (1e-9) after each, also after geodetic switches."""
+    full inverse's correction), both at once, with geodetic observations in the same switch
+    (and that switch refused whole when its second part would leave a point undetermined), and
+    weighted control of a network's point; equal to the dense solution and inverse (1e-9) after
+    each."""
     if mixed:
         monkeypatch.setattr(sv, "choose_routes", _some_border)
     problem = _problem(every_kind, EVERY_KIND)
@@ -286,6 +288,20 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     # both kinds in one switch, and back
     rep = seq.update(rays_on=np.r_[net, off[4:]], rays_off=off[:2])
     assert rep.method == "sequential"
+    _assert_equals_dense(seq)
+    # geodetic observations with image measurements in one switch; one that would leave a point
+    # undetermined takes the geodetic part back: the block as it was (to rounding)
+    geo_off = _border_observations(problem, seq.structure.clusters)[:2]
+    rep = seq.update(geodetic_off=geo_off, rays_off=off[2:4])
+    assert rep.method == "sequential"
+    _assert_equals_dense(seq)
+    before = (seq.vpv, seq.result().point_cov.copy(), problem.geodetic.active.copy(), rays.active.copy())
+    lone = np.flatnonzero(~seq.in_cluster & (cnt >= 2) & (np.bincount(rays.point, weights=rays.active) >= 2))[0]
+    with pytest.raises(UndeterminedError, match="undetermined"):
+        seq.update(geodetic_on=geo_off, rays_off=np.flatnonzero((rays.point == lone) & rays.active)[1:])
+    assert np.array_equal(problem.geodetic.active, before[2]) and np.array_equal(rays.active, before[3])
+    assert seq.vpv == pytest.approx(before[0], rel=1e-10)
+    assert np.nanmax(np.abs(seq.result().point_cov - before[1])) < 1e-10 * np.nanmax(np.abs(before[1]))
     _assert_equals_dense(seq)
     ctrl = problem.control
     weighted = np.flatnonzero(seq.in_cluster[ctrl.point] & ctrl.active & (ctrl.sigma > 0).all(axis=1))
