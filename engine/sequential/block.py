@@ -186,14 +186,7 @@ class SequentialBlock:
                     if report.geodetic_changed else ([], 0.0))
         reason = self._readjust_reason(sw, geodetic)
         if reason:
-            sw.apply(self.problem)
-            try:
-                self._readjust(reason, report, _at_least_one(relinearize), converge=True)
-            except Exception:     # nothing applied: the flags as they were
-                sw.apply(self.problem, undo=True)
-                raise
-            report.seconds = time.perf_counter() - t0
-            return report
+            return self._readjusting(sw, report, relinearize, t0, reason)
         try:
             apply_linear(self, sw, points, geodetic, report, drop_undetermined, extra_changes)
         except BorderLost as exc:     # the global unknowns lost: switch back
@@ -226,7 +219,7 @@ class SequentialBlock:
                 if change is None:
                     reason = "geodetic observations that involve points outside the networks numbered apart changed"
         if reason:
-            return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
+            return self._readjusting(sw, report, relinearize, t0, reason)
         geodetic = replace(sw, rays_on=sw.rays_on[:0], rays_off=sw.rays_off[:0], control_on=sw.control_on[:0],
                            control_off=sw.control_off[:0], gnss_on=sw.gnss_on[:0], gnss_off=sw.gnss_off[:0],
                            imu_on=sw.imu_on[:0], imu_off=sw.imu_off[:0])
@@ -247,7 +240,7 @@ class SequentialBlock:
             if reason:           # fixed components of a network's point changed: nothing applied of them
                 if change is not None:
                     self._geodetic_back(geodetic)
-                return self._update_border_networks_readjusting(sw, report, relinearize, t0, reason)
+                return self._readjusting(sw, report, relinearize, t0, reason)
             report.rank += rank if change is not None else 0
         else:
             report.rank = rank if change is not None else 0
@@ -265,7 +258,9 @@ class SequentialBlock:
         self.n_obs += len(back.geodetic_on) - len(back.geodetic_off)
         update_points(self)
 
-    def _update_border_networks_readjusting(self, sw, report, relinearize, t0, reason):
+    def _readjusting(self, sw, report, relinearize, t0, reason):
+        """:meth:`update` by a warm re-adjustment with the switch applied (``reason`` said in the
+        report); the flags back as they were when it fails."""
         sw.apply(self.problem)
         try:
             self._readjust(reason, report, _at_least_one(relinearize), converge=True)

@@ -29,11 +29,10 @@ def weight_matrix(obs):
     return (w.T @ w).tocsr()
 
 
-def cluster_changes(obs, on, off, A, resid, structure, fixed_unknown):
-    """([ClusterChange], d(l'Pl)) of switching ``on`` / ``off`` (indices; the flags of ``obs``
-    are restored) at the base (A, resid raw, not whitened). None when the change does not stay
-    inside the base's clusters (an observation joining two clusters, or a point of none): the
-    cluster structure itself changes then."""
+def weight_change(obs, on, off):
+    """(rows, dP) of switching ``on`` / ``off`` (indices; the flags of ``obs`` are restored):
+    the observations whose weights change (with their correlated groups' members) and
+    P_new - P_old on them (sparse, rows x rows)."""
     p_old = weight_matrix(obs)
     before = obs.active.copy()
     try:
@@ -45,9 +44,17 @@ def cluster_changes(obs, on, off, A, resid, structure, fixed_unknown):
     dp = (p_new - p_old).tocsr()
     dp.eliminate_zeros()
     rows = np.unique(dp.nonzero()[0])
+    return rows, dp[rows][:, rows]
+
+
+def cluster_changes(obs, on, off, A, resid, structure, fixed_unknown):
+    """([ClusterChange], d(l'Pl)) of switching ``on`` / ``off`` (indices; the flags of ``obs``
+    are restored) at the base (A, resid raw, not whitened). None when the change does not stay
+    inside the base's clusters (an observation joining two clusters, or a point of none): the
+    cluster structure itself changes then."""
+    rows, dp = weight_change(obs, on, off)
     if not len(rows):
         return [], 0.0
-    dp = dp[rows][:, rows]
     a = A[rows]
     lr = resid[rows]
     dn = (a.T @ dp @ a).tocoo()

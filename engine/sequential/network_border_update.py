@@ -28,7 +28,7 @@ from scipy.linalg import solve_triangular
 
 from ..errors import UndeterminedError
 from ..reduced.network_border import reduce_networks, scatter_networks
-from .clusters import weight_matrix
+from .clusters import weight_change
 from .factor import Change, UpdatedFactor, WoodburyCorrection, correction_columns, low_rank_factors
 
 
@@ -128,23 +128,12 @@ class SequentialNetworkBorder:
         """The :class:`BorderSwitch` of switching geodetic observations ``on`` / ``off`` (the
         flags of the problem are restored), or None when a changed observation involves an
         unknown outside the border (the structure changes: re-adjust)."""
-        obs = block.problem.geodetic
         A, resid = block.geodetic_base()
-        p_old = weight_matrix(obs)
-        before = obs.active.copy()
-        try:
-            obs.active[on] = True
-            obs.active[off] = False
-            p_new = weight_matrix(obs)
-        finally:
-            obs.active[:] = before
-        dp = (p_new - p_old).tocsr()
-        dp.eliminate_zeros()
-        rows = np.unique(dp.nonzero()[0])
+        rows, dp = weight_change(block.problem.geodetic, on, off)
         g = self.columns.size
         if not len(rows):
             return BorderSwitch(np.zeros((g, 0)), np.zeros(0), np.zeros(g), 0.0, np.zeros(0, dtype=np.int64))
-        dp = dp[rows][:, rows].toarray()
+        dp = dp.toarray()
         a = A[rows].tocoo()
         col = self.column_of[a.col]
         if (col < 0).any():
