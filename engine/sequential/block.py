@@ -19,10 +19,10 @@ Changes that alter the networks themselves (an observation joining two networks 
 to one), control of network points, new observations in a block with networks and fixed control
 switched on away from the block's point are computed by a warm-started re-adjustment (said in
 the report). In a block whose networks are numbered apart as the border of the reduced system
-(engine.reduced.network_border), every switch is a Woodbury correction of S and of the border's
-C (engine.sequential.network_border_update): geodetic observations among the border's
-unknowns, the rays and control of the networks' points, the observations of the other points;
-geodetic observations switched together with other observations re-adjust. Growth (new points, photos) is engine.sequential.growth.
+(engine.reduced.network_border), a switch is a Woodbury correction of S and of the border's C
+(engine.sequential.network_border_update): geodetic observations among the border's unknowns,
+the rays and control of the border's points, the observations of the other points (the same
+exceptions for its dense networks). Growth (new points, photos) is engine.sequential.growth.
 """
 import time
 from dataclasses import replace
@@ -213,8 +213,8 @@ class SequentialBlock:
         elif photo_side and self._moves_fixed(sw.control_on):
             reason = "a fixed control point was switched on away from its given coordinates"
         else:
-            reason = ""
-            if report.geodetic_changed:
+            reason = self._dense_network_reason(sw) if photo_side else ""
+            if not reason and report.geodetic_changed:
                 change = nb.switch(self, sw.geodetic_on, sw.geodetic_off)
                 if change is None:
                     reason = "geodetic observations that involve points outside the networks numbered apart changed"
@@ -248,6 +248,18 @@ class SequentialBlock:
         report.seconds = time.perf_counter() - t0
         return report
 
+    def _dense_network_reason(self, sw):
+        """Why a switch of rays or control of the dense networks' points (in a block with networks
+        numbered apart) cannot be a linear update ("" when it can), as for a block without."""
+        prob = self.problem
+        dense = self.in_cluster & ~self.network_border.is_border_point
+        if dense[prob.control.point[np.r_[sw.control_on, sw.control_off].astype(int)]].any():
+            return "control of points tied by geodetic observations changed"
+        rays = np.r_[sw.rays_on, sw.rays_off].astype(int)
+        if not networks.rays_in_network_photos(self, rays[dense[prob.rays.point[rays]]]):
+            return "image measurements of network points in photos that did not see their network"
+        return ""
+
     def _geodetic_back(self, geodetic):
         """Undo a geodetic switch applied by the networks' border (its inverse, one more correction)."""
         back = replace(geodetic, geodetic_on=geodetic.geodetic_off, geodetic_off=geodetic.geodetic_on)
@@ -279,12 +291,13 @@ class SequentialBlock:
         nothing changed."""
         from .linear_update import _part
         prob = self.problem
-        net = points[self.in_cluster[points]]
+        border = self.network_border.is_border_point
+        net = points[border[points]]
         if not len(net):
             apply_linear(self, sw, points, ([], 0.0), report, drop_undetermined, ())
             return ""
-        mine_r = self.in_cluster[prob.rays.point]
-        mine_c = self.in_cluster[prob.control.point]
+        mine_r = border[prob.rays.point]
+        mine_c = border[prob.control.point]
         own = replace(sw, rays_on=sw.rays_on[mine_r[sw.rays_on]], rays_off=sw.rays_off[mine_r[sw.rays_off]],
                       control_on=sw.control_on[mine_c[sw.control_on]],
                       control_off=sw.control_off[mine_c[sw.control_off]],
@@ -304,7 +317,7 @@ class SequentialBlock:
         except Exception:
             own.apply(prob, undo=True)
             raise
-        tie = points[~self.in_cluster[points]]
+        tie = points[~border[points]]           # and the dense networks' points
         if len(tie) or rest.photo_switches():
             try:
                 apply_linear(self, rest, tie, ([], 0.0), report, drop_undetermined, ())

@@ -111,6 +111,8 @@ class SequentialNetworkBorder:
         self.full_corrections = []
         u = self.columns.unknown
         self.points = np.unique(u[u < 3 * block.m] // 3)
+        self.is_border_point = np.zeros(block.m, dtype=bool)
+        self.is_border_point[self.points] = True
         self.point_rows = terms.row[3 * self.points[:, None] + np.arange(3)]
         self.set_cols = np.flatnonzero(u >= 3 * block.m)
 

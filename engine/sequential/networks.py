@@ -169,7 +169,9 @@ def recompute_network_cofactors(block, updates):
         if g.n:
             E = np.zeros((block.n, 6, g.u))
             E[g.photos[pos]] = block.normals.WC[k][pos] @ u.inverse
-            q = cofactors_by_solve(st, block.solve, E, u.inverse[None], g.u)[0][0]
+            # the photos' full covariance: with networks numbered apart S^-1 + K C^-1 K'
+            solve = block.solve if block.network_border is None else block.network_border.full_solve
+            q = cofactors_by_solve(st, solve, E, u.inverse[None], g.u)[0][0]
         unk = g.unknowns[pos]
         pt = np.flatnonzero(unk < 3 * m)
         for a in range(0, len(pt), 3):

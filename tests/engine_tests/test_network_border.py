@@ -255,7 +255,8 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     """Image measurements switched in a block whose networks are numbered apart: of points
     outside the networks (S and the border's C corrected together, C + E' Ks M^-1 Ks' E, the
     changed points' cofactors anew), of the networks' own points (S, E and V_C together: the
-    full inverse's correction), both at once, with geodetic observations in the same switch
+    full inverse's correction), of a dense network's point, both at once, with geodetic
+    observations in the same switch
     (and that switch refused whole when its second part would leave a point undetermined), and
     weighted control of a network's point; equal to the dense solution and inverse (1e-9) after
     each."""
@@ -303,6 +304,11 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     assert seq.vpv == pytest.approx(before[0], rel=1e-10)
     assert np.nanmax(np.abs(seq.result().point_cov - before[1])) < 1e-10 * np.nanmax(np.abs(before[1]))
     _assert_equals_dense(seq)
+    if mixed:      # a ray of a dense network's point (in photos that see its network)
+        dense_pt = seq.in_cluster[rays.point] & ~border_pt & (cnt[rays.point] >= 4)
+        rep = seq.update(rays_off=np.flatnonzero(dense_pt)[:1])
+        assert rep.method == "sequential"
+        _assert_equals_dense(seq)
     ctrl = problem.control
     weighted = np.flatnonzero(seq.in_cluster[ctrl.point] & ctrl.active & (ctrl.sigma > 0).all(axis=1))
     if len(weighted):       # weighted control of a network's point
