@@ -391,8 +391,8 @@ class SequentialBlock:
     def track_ray_cofactors(self, aqa):
         """Keep the rays' A Q A' (k, 2, 2) current through the updates from ``aqa`` (those of
         the current adjustment, engine.quality.statistics.ray_cofactors), or stop (None). Not
-        with global unknowns (their rank-g terms change with every update): then the statistics
-        recompute them from the result."""
+        with global unknowns or networks numbered apart (their border's terms change with every
+        update): then the statistics recompute them from the result."""
         self.cofactors.rays = aqa if self.border is None and not self.structure.border_groups else None
 
     @property

@@ -1,30 +1,34 @@
-"""Geodetic observations switched inside the networks numbered apart as the border of the
-reduced system (engine.reduced.network_border), as a linear sequential update.
+"""Switches in a block whose geodetic networks are numbered apart as the border of the reduced
+system (engine.reduced.network_border): linear sequential updates of the arrowhead
+    N = [S  E; E'  V_C],   C = V_C - E' S^-1 E,
+kept as a Woodbury chain on S (the block's factor) and one on C over the base's Cholesky factor
+of C (refined iteratively: C mixes metres and radians), with E and V_C current and sparse.
 
-A switch of geodetic observations that join only the border's unknowns changes the networks'
-own block V_C by A' (P_new - P_old) A = U diag(lam) U' (U = A' F, dP = F diag(lam) F' on the
-changed rows: engine.sequential.clusters' weight change, rank that of the rows) and g_C by
-A' dP l; S, E = S_xθ and r stay. C = V_C - E' S^-1 E changes by the same U diag(lam) U', taken as
-a Woodbury chain on C^-1 (engine.sequential.factor.UpdatedFactor over the base's factor of C,
-with its inertia check: a removal that leaves the networks undetermined is refused; its
-solves refined iteratively). With K = S^-1 E (never formed: K v = S^-1 (E v), one banded solve):
-    dθ = C+^-1 (g_C+ - K' r),   dx = S^-1 r - K dθ,
-    v'Pv = l'Pl - sum_p g_p' V_p^-1 g_p - r' dx - g_C+' dθ
-(the minimum of the linearized problem), and every cofactor follows the rank-q change of C^-1,
--Kc M^-1 Kc' with Kc = C^-1 U before the correction (its K):
-    photos (and S^-1 + G G' at the slots)   -X M^-1 X',   X = K Kc,
-    tie points and dense networks            through their couplings, as after a correction
-                                             of S (engine.sequential.cofactors.downdate_untouched
-                                             with X in place of S^-1 U),
-    the border's points and sets             -Kc_i M^-1 Kc_i'.
-Costs per switch: one pass over C's factor (g^2) for Kc and y = C^-1 h together, a few banded
-solves with q columns, the couplings' sparse products; never C itself, nor K.
+Every change of N is U diag(lam) U' on some rows (the low-rank factors of the change), and the
+full inverse follows one Woodbury correction
+    N+^-1 = N^-1 - Z M^-1 Z',   Z = N^-1 U,   M = diag(1/lam) + U' Z,
+refused (UndeterminedError, nothing changed) when M's inertia is not lam's (Haynsworth: N+
+would not be positive definite). Its θθ block C+^-1 = C^-1 - Z_θ M^-1 Z_θ' is the correction of
+C's chain; S's chain takes the change's photo part. Three kinds of change:
+    geodetic observations among the border's unknowns   U = [0; A' F]   (dP = F diag(lam) F')
+    image measurements, control and photo observations   U = [U_s; 0]   (S's change after the
+      of points outside the border                                       points' elimination)
+    image measurements and control of the border's       U on the rays' photos and the points'
+      own points                                          columns: S, E and V_C change together
+Then, with K = S^-1 E (never formed: K v = S^-1 (E v), one banded solve),
+    dθ = C+^-1 (g_C - K' r),   dx = S+^-1 (r - E dθ),
+    v'Pv = l'Pl - sum_p g_p' V_p^-1 g_p - r' dx - g_C' dθ
+(the minimum of the linearized problem), and every cofactor follows -Z M^-1 Z': photos and the
+slots by Z_x, the border's points and sets by Z_θ, the other points through their couplings
+(engine.sequential.cofactors.downdate_untouched with Z_x), the changed points anew by the
+photos' full covariance (:meth:`SequentialNetworkBorder.full_solve`). Costs per switch: one or
+two passes over C's factor (g^2 each), a few banded solves with q columns, the couplings'
+sparse products; never C itself, nor K.
 """
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.linalg import solve_triangular
 
 from ..errors import UndeterminedError
 from ..reduced.network_border import reduce_networks, scatter_networks
@@ -91,8 +95,9 @@ class BorderSwitch:
 
 
 class SequentialNetworkBorder:
-    """The border networks of a sequential block at its base (a result with covariances:
-    its ``network_border`` terms) and the corrections of C since."""
+    """The border networks of a sequential block (module docstring): from its base (a result
+    with covariances: its ``network_border`` terms), C's chain, the current E, V_C and g_C, the
+    full inverse's corrections since."""
 
     def __init__(self, block, result):
         st = block.structure
@@ -116,7 +121,7 @@ class SequentialNetworkBorder:
         self.point_rows = terms.row[3 * self.points[:, None] + np.arange(3)]
         self.set_cols = np.flatnonzero(u >= 3 * block.m)
 
-    # -- K = S^-1 E = G L^-1 -------------------------------------------------------------------------
+    # -- K = S^-1 E, never formed ----------------------------------------------------------------------
     def k_times(self, v):
         """K v = S^-1 (E v) (ordered rows) for v (g,) or (g, q)."""
         return self.solve(self.E @ v)
@@ -300,7 +305,6 @@ class SequentialNetworkBorder:
         self.V_C = (self.V_C + sp.csr_matrix((d_v.ravel(), (np.broadcast_to(cc[:, :, None], d_v.shape).ravel(),
                                                              np.broadcast_to(cc[:, None, :], d_v.shape).ravel())),
                                              shape=self.V_C.shape)).tocsr()
-        self.g_c = self.g_c.copy()
         self.g_c[cols] += dg_point.ravel()
         # the block's normal blocks (statistics, results) and counts
         nm = block.normals
