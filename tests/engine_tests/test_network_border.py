@@ -205,6 +205,13 @@ def _assert_equals_dense(seq):
     tie = np.flatnonzero((cl.of_point < 0) & (np.bincount(rays.point, minlength=m) >= 2))
     inside = np.flatnonzero(cl.of_point == int(np.argmax(cl.n_points * cl.border)))
     pairs = np.r_[np.stack([tie[:12], tie[-12:]], 1), np.stack([inside[:-1], inside[1:]], 1)]
+    # the rays' redundancy numbers r = 1 - p a Q a' (the statistics of the updated result)
+    k = len(rays.photo)
+    aq = A[:2 * k] @ Q[np.ix_(keep, keep)]
+    ref_r = (1.0 - p[:2 * k] * np.einsum("ij,ij->i", aq, A[:2 * k])).reshape(k, 2)
+    stats = observation_statistics(problem, res)
+    act = rays.active
+    assert np.abs(stats.ray_r[act] - ref_r[act]).max() < 1e-9
     got = chosen_pair_covariances(problem, res, pairs, seq.solve)        # as updateadjustment does
     ref = np.stack([blk(a, a) + blk(b, b) - blk(a, b) - blk(b, a) for a, b in pairs])
     sd = np.sqrt(np.einsum("pii->pi", ref))
