@@ -114,8 +114,10 @@ def _from_coordinate_observations(problem, x, order, ids):
 
 
 class _Distances(dict):
-    """(a, b) -> horizontal distance, with ``ends`` (q, 2) its keys as an array (set once filled)."""
+    """(a, b) -> horizontal distance, with ``ends`` (q, 2) its keys and ``horizontal`` (q,) its
+    distances as arrays (set once filled)."""
     ends = np.zeros((0, 2), dtype=np.int64)
+    horizontal = np.zeros(0)
 
 
 def _horizontal_distances(o):
@@ -138,6 +140,7 @@ def _horizontal_distances(o):
             h = o.value[i] * np.sin(zen.get((s, t), np.pi / 2))
         dist[(s, t)] = dist[(t, s)] = h
     dist.ends = np.array(list(dist), dtype=np.int64).reshape(-1, 2)
+    dist.horizontal = np.array(list(dist.values()), dtype=float)
     return dist
 
 
@@ -265,10 +268,10 @@ def _station_rows(o, x, known, dist, rays, p, local):
         target.append(x[t, :2])
         back.append(x[o.backsight[i], :2] if o.kind[i] == ANGLE else [np.nan, np.nan])
         value.append(o.value[i])
-    for (a, b), h in dist.items():
-        if a == p and known[b]:
-            kind.append(DISTANCE_ROW), set_index.append(-1)
-            target.append(x[b, :2]), back.append([np.nan, np.nan]), value.append(h)
+    ends = dist.ends
+    for j in np.flatnonzero((ends[:, 0] == p) & known[ends[:, 1]]):       # its distances to known points
+        kind.append(DISTANCE_ROW), set_index.append(-1)
+        target.append(x[ends[j, 1], :2]), back.append([np.nan, np.nan]), value.append(dist.horizontal[j])
     if len(kind) < 2:
         return None
     return StationRows(np.array(kind), np.array(target, dtype=float), np.array(back, dtype=float),
@@ -286,46 +289,58 @@ def _lengths(o):
 
 def _heights_pass(o, x, order, ids, lengths):
     """Heights from zenith angles (with a slope or horizontal distance, ``lengths`` of
-    :func:`_lengths`) and levelling."""
+    :func:`_lengths`) and levelling, propagated from the known heights level by level (a
+    breadth-first search over the vertical observations, vectorized per level): a point takes
+    its height from the first observation that reaches it, zenith angles before levelling."""
     act = o.active
     known_h = ~np.isnan(x[:, :2]).any(axis=1)
     known_z = ~np.isnan(x[:, 2])
     vertical = act & np.isin(o.kind, (ZENITH, HDIFF))
     if not np.any(vertical & (known_z[o.station] != known_z[o.target])):
         return
+    rows, dz, how = _height_differences(o, x, known_h, lengths)
+    s, t = o.station[rows], o.target[rows]
+    while True:
+        fwd = known_z[s] & ~known_z[t]
+        back = known_z[t] & ~known_z[s]
+        edge = np.flatnonzero(fwd | back)            # in priority order
+        if not len(edge):
+            break
+        node = np.where(fwd[edge], t[edge], s[edge])
+        node, first = np.unique(node, return_index=True)
+        edge = edge[np.sort(first)]                   # the first edge of each node, in priority order
+        for e in edge:
+            if fwd[e]:
+                x[t[e], 2] = x[s[e], 2] + dz[e]
+                order.append((t[e], "height", how[e].format(ids[s[e]])))
+            else:
+                x[s[e], 2] = x[t[e], 2] - dz[e]
+                order.append((s[e], "height", how[e].format(ids[t[e]])))
+        known_z[node] = True
+
+
+def _height_differences(o, x, known_h, lengths):
+    """(rows, dz, how) of the active vertical observations that give a height difference
+    (target minus station, with the instrument and target heights), zenith angles first then
+    levelling, each in its order: a zenith angle with a slope distance (s cos z), a horizontal
+    distance (h / tan z) or both ends' coordinates; ``how`` a text with {} for the known end."""
     slope, hdist = lengths
-    for i in np.flatnonzero(act & (o.kind == ZENITH)):
-        s, t = o.station[i], o.target[i]
+    rows, dz, how = [], [], []
+    for i in np.flatnonzero(o.active & (o.kind == ZENITH)):
+        a, b = o.station[i], o.target[i]
         z = o.value[i]
-        if known_z[s] == known_z[t]:
-            continue
-        if (s, t) in slope or (t, s) in slope:
-            dz, how = slope.get((s, t), slope.get((t, s))) * np.cos(z), "zenith angle, slope distance"
-        elif (s, t) in hdist or (t, s) in hdist:
-            dz, how = hdist.get((s, t), hdist.get((t, s))) / np.tan(z), "zenith angle, horizontal distance"
-        elif known_h[s] and known_h[t]:
-            dz, how = np.hypot(*(x[t, :2] - x[s, :2])) / np.tan(z), "zenith angle, coordinates"
+        if (a, b) in slope or (b, a) in slope:
+            d, text = slope.get((a, b), slope.get((b, a))) * np.cos(z), "zenith angle, slope distance"
+        elif (a, b) in hdist or (b, a) in hdist:
+            d, text = hdist.get((a, b), hdist.get((b, a))) / np.tan(z), "zenith angle, horizontal distance"
+        elif known_h[a] and known_h[b]:
+            d, text = np.hypot(*(x[b, :2] - x[a, :2])) / np.tan(z), "zenith angle, coordinates"
         else:
             continue
-        dz += o.hi[i] - o.ht[i]
-        if known_z[s]:
-            x[t, 2] = x[s, 2] + dz
-            order.append((t, "height", f"from {ids[s]} ({how})"))
-            known_z[t] = True
-        else:
-            x[s, 2] = x[t, 2] - dz
-            order.append((s, "height", f"from {ids[t]} ({how})"))
-            known_z[s] = True
-    for i in np.flatnonzero(act & (o.kind == HDIFF)):
-        s, t = o.station[i], o.target[i]
-        if known_z[s] and not known_z[t]:
-            x[t, 2] = x[s, 2] + o.value[i]
-            order.append((t, "height", f"levelled from {ids[s]}"))
-            known_z[t] = True
-        elif known_z[t] and not known_z[s]:
-            x[s, 2] = x[t, 2] - o.value[i]
-            order.append((s, "height", f"levelled from {ids[t]}"))
-            known_z[s] = True
+        rows.append(i), dz.append(d + o.hi[i] - o.ht[i]), how.append("from {} (" + text + ")")
+    lev = np.flatnonzero(o.active & (o.kind == HDIFF))
+    return (np.r_[np.array(rows, dtype=np.int64), lev], np.r_[np.array(dz, dtype=float), o.value[lev]],
+            how + ["levelled from {}"] * len(lev))
 
 
 def _seed_pairs(o, known, dist):

@@ -116,11 +116,7 @@ class BlockCholesky:
         for i in range(self.nb):
             r = blocks[i] if i == 0 else blocks[i] - self.sub[i - 1] @ y[i - 1]
             y.append(solve_triangular(self.diag[i], r, lower=True, check_finite=False))
-        x = [None] * self.nb
-        for i in range(self.nb - 1, -1, -1):
-            r = y[i] if i == self.nb - 1 else y[i] - self.sub[i].T @ x[i + 1]
-            x[i] = solve_triangular(self.diag[i], r, lower=True, trans="T", check_finite=False)
-        return np.concatenate(x).reshape(np.shape(rhs))
+        return self.backward(np.concatenate(y)).reshape(np.shape(rhs))
 
     def forward(self, rhs, gram=False):
         """y = L^-1 rhs (n, q), and with ``gram`` also y' y (q, q). A column is zero above its

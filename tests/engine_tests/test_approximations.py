@@ -319,3 +319,26 @@ def test_a_height_no_observation_involves_is_left_out_and_said():
     assert res.left_out[3, 2] and "P3 (height)" in res.warnings[0]
     assert np.allclose(res.points[4], truth[4], atol=1e-6)
     assert res.point_cov[3, 2, 2] == 0.0
+
+
+def test_a_levelling_line_in_any_order_is_levelled_from_its_known_end():
+    # 300 height differences along a line, recorded in random order, the first point's height
+    # known: every other point is levelled from its neighbour on the line (exact data: its
+    # height exact), each once, in the order of the line
+    n = 300
+    h = np.cumsum(RNG.normal(0.0, 1.0, n))
+    st = RNG.permutation(n - 1)
+    k = n - 1
+    obs = GeodeticSet(np.array([f"h{i}" for i in range(k)]), np.full(k, KIND_CODES["height_difference"]),
+                      st, st + 1, np.full(k, -1), h[st + 1] - h[st], np.full(k, 0.001), np.full(k, -1),
+                      np.zeros(k), np.zeros(k), np.ones(k, dtype=bool))
+    x = np.zeros((n, 3))
+    x[1:, 2] = np.nan
+    x[0, 2] = h[0]
+    unknown = np.zeros((n, 3), dtype=bool)
+    unknown[1:, 2] = True
+    ids = np.array([f"L{i}" for i in range(n)])
+    a = approximate(NetworkProblem(ids, x, unknown, np.zeros((n, 3)), obs, LocalFrame()))
+    assert np.abs(a.x[:, 2] - h).max() < 1e-9
+    assert [p for p, _, _ in a.order] == list(range(1, n))
+    assert all(c == "height" and how == f"levelled from L{p - 1}" for p, c, how in a.order)
