@@ -283,6 +283,20 @@ def write_precision_map(alg, feedback, points, crs, run=""):
     return {"OUTPUT_PRECISION_MAP": alg.outputs.final("OUTPUT_PRECISION_MAP")}
 
 
+def chosen_pairs(alg, chosen, point_ids):
+    """(P, 2) point indices of the RELATIVE_PAIRS ``chosen`` (engine.problem.keys.parse_pairs);
+    QgsProcessingException naming a point that is not in ``point_ids`` or a pair of one point."""
+    from qgis.core import QgsProcessingException
+    index = {str(p): i for i, p in enumerate(point_ids)}
+    missing = [p for pair in chosen for p in pair if p not in index]
+    if missing:
+        raise QgsProcessingException(alg.tr("RELATIVE_PAIRS: no point {}").format(", ".join(missing[:10])))
+    same = [a for a, b in chosen if a == b]
+    if same:
+        raise QgsProcessingException(alg.tr("RELATIVE_PAIRS: the pair {0}, {0} is one point").format(same[0]))
+    return np.array([[index[a], index[b]] for a, b in chosen], dtype=np.int64).reshape(-1, 2)
+
+
 def add_relative_pairs_parameter(alg):
     """RELATIVE_PAIRS: the point pairs asked for in the relative ellipses output (blockadjustment,
     networkadjustment)."""
@@ -311,11 +325,7 @@ def write_relative_ellipses(alg, parameters, context, feedback, problem, result,
             warn(feedback, alg.tr("The relative precision of the chosen pairs needs the relative error "
                                   "ellipses output (OUTPUT_RELATIVE_ELLIPSES)"))
         return {}
-    index = {str(p): i for i, p in enumerate(problem.points.ids)}
-    missing = [p for pair in chosen for p in pair if p not in index]
-    if missing:
-        raise QgsProcessingException(alg.tr("RELATIVE_PAIRS: no point {}").format(", ".join(missing[:10])))
-    c_pairs = np.array([[index[a], index[b]] for a, b in chosen], dtype=np.int64).reshape(-1, 2)
+    c_pairs = chosen_pairs(alg, chosen, problem.points.ids)
     if result.absent is not None and len(c_pairs) and result.absent[c_pairs].any():
         raise QgsProcessingException(alg.tr("RELATIVE_PAIRS: points that take no part in the adjustment"))
     c_cov = engine_errors(lambda: chosen_pair_covariances(problem, result, c_pairs, solve or result.factor.solve))

@@ -16,7 +16,7 @@ from ..layers.block_layers import ELLIPSE_SPEC, POINT_SPEC, RELATIVE_SPEC
 from ..layers.features import make_fields, points_z, polygons_from_rings, write_rows
 from .base import VARIANCE_FACTORS, SeqAdjustAlgorithm, engine_errors, explained, warn
 from .block_adjustment import GEODETIC_FIELDS
-from .block_outputs import add_relative_pairs_parameter
+from .block_outputs import add_relative_pairs_parameter, chosen_pairs
 from ..layers.crs import crs_text
 from ..layers.compat import (FLAG_ADVANCED, SOURCE_POINT, SOURCE_POLYGON, SOURCE_VECTOR, WKB_NOGEOMETRY,
                              WKB_POINTZ, WKB_POLYGON)
@@ -253,14 +253,7 @@ class NetworkAdjustmentAlgorithm(SeqAdjustAlgorithm):
                     "RELATIVE_PAIRS: the relative precision of the chosen pairs needs the relative error "
                     "ellipses output (OUTPUT_RELATIVE_ELLIPSES)"))
             return None, None
-        index = {str(p): i for i, p in enumerate(problem.point_ids)}
-        missing = [p for pair in chosen for p in pair if p not in index]
-        if missing:
-            raise QgsProcessingException(self.tr("RELATIVE_PAIRS: no point {}").format(", ".join(missing[:10])))
-        same = [a for a, b in chosen if a == b]
-        if same:
-            raise QgsProcessingException(self.tr("RELATIVE_PAIRS: the pair {0}, {0} is one point").format(same[0]))
-        c_pairs = np.array([[index[a], index[b]] for a, b in chosen], dtype=np.int64).reshape(-1, 2)
+        c_pairs = chosen_pairs(self, chosen, problem.point_ids)
         o = problem.observations
         ends = np.stack([o.station, o.target], axis=1)[o.active]
         ends = np.unique(np.sort(ends, axis=1), axis=0)
