@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry.geodetic import wrap
+from ..geometry.geodetic import set_orientations, wrap
 from ..geometry.similarity import fit_similarity_2d
 
 DIRECTION_ROW, DISTANCE_ROW, ANGLE_ROW, AZIMUTH_ROW = range(4)
@@ -85,14 +85,10 @@ def _residuals(rows, k, u, scale):
 
 
 def _orientations(rows, k, p):
-    """Each set's orientation from a station position: circular mean of az - r."""
-    az, _ = _azimuth(p, rows.target)
-    out = np.zeros(k)
-    for j in range(k):
-        sel = (rows.kind == DIRECTION_ROW) & (rows.set_index == j)
-        diff = az[sel] - rows.value[sel]
-        out[j] = np.arctan2(np.sin(diff).mean(), np.cos(diff).mean())
-    return out
+    """Each set's orientation from a station position (geometry.geodetic.set_orientations)."""
+    sel = rows.kind == DIRECTION_ROW
+    target = rows.target[sel]
+    return set_orientations(np.broadcast_to(p, target.shape), target, rows.value[sel], rows.set_index[sel], k)
 
 
 def _helmert_start(rows, k):
