@@ -202,9 +202,11 @@ class BlockAdjustmentAlgorithm(SeqAdjustAlgorithm):
         p = explained(QgsProcessingParameterEnum(
             "NETWORK_ROUTE", self.tr("Geodetic networks inside the block: elimination"),
             options=list(NETWORK_ROUTES), defaultValue=0, optional=True),   # optional: models saved before it stay valid
-            self.tr("automatic: per network the cheaper by estimate; dense: as one block, like a tie "
-                    "point; border: numbered apart after the photos (large networks). The same "
-                    "solution either way; the report says which"))
+            self.tr("automatic: per network the cheaper by estimate, large networks numbered into "
+                    "the photos' band; dense: as one block, like a tie point; border: numbered apart "
+                    "after the photos; band: numbered into the photos' band beside the photos that see "
+                    "them (the few points that do not fit after it). The same solution either way; "
+                    "the report says which"))
         p.setFlags(p.flags() | FLAG_ADVANCED)
         self.addParameter(p)
         self.add_fields("CAMERAS", CAMERA_FIELDS)

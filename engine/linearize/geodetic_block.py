@@ -9,7 +9,10 @@ to cost less (:func:`choose_routes`):
   are neighbours. A network seen by photos far apart in the ordering would fill S between them;
 * numbered apart, after the photos, as a border of the reduced system (the seed paper's
   ordering; engine.reduced.network_border): S keeps its band, and the network's unknowns are
-  eliminated last, from the arrowhead [S E; E' V_C].
+  eliminated last, from the arrowhead [S E; E' V_C];
+* the same arrowhead with the network's unknowns numbered into the photos' band, each beside
+  the photos that see it (route "band", engine.reduced.network_band): one block tridiagonal
+  factorization, the few unknowns that do not fit left on a small border.
 """
 from dataclasses import dataclass
 
@@ -25,7 +28,7 @@ from ..geometry.geodetic import (ANGLE, ANGULAR, AZIMUTH, COORDINATE_KINDS, DIRE
 # squared) that a block may take: a network larger than that is refused with the sizes named
 BORDER_BYTES = 12e9
 # how the networks inside a block are eliminated (choose_routes); the first is the default
-NETWORK_ROUTES = ("automatic", "dense", "border")
+NETWORK_ROUTES = ("automatic", "dense", "border", "band")
 # observations that depend on the station's level frame (not slope distances or heights)
 FRAME_KINDS = (HDIST, ZENITH, AZIMUTH, DIRECTION, ANGLE)
 
@@ -42,6 +45,7 @@ class Clusters:
     n_points: np.ndarray       # (n_clusters,) points of each cluster
     n_sets: np.ndarray         # (n_clusters,) direction sets of each cluster
     border: np.ndarray = None  # (n_clusters,) True: numbered apart as the border (choose_routes)
+    band: bool = False         # the border's networks numbered into the photos' band (route "band")
 
     def __post_init__(self):
         if self.border is None:
@@ -120,7 +124,7 @@ def route_costs(clusters, ray_photo, ray_point, n_photos):
 
 def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     """Set ``clusters.border``: per network the route of lower estimated cost (:func:`route_costs`),
-    or every network "dense" or "border" as asked. Networks that no photo sees are eliminated
+    or every network "dense", "border" or "band" (the border's arrowhead in the photos' band) as asked. Networks that no photo sees are eliminated
     dense (they couple to nothing). A network whose dense route would take more than BORDER_BYTES
     goes to the border; refuses a border whose dense blocks (6 n x u and u x u doubles with
     their temporaries) would exceed BORDER_BYTES."""
@@ -133,7 +137,10 @@ def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     if route == "automatic":
         clusters.border = seen & ((border < dense) | too_big)
     else:
-        clusters.border = seen & (route == "border")
+        clusters.border = seen & (route in ("border", "band"))
+    # numbered apart, into the photos' band: the border's arrowhead, factored block tridiagonal
+    # with the few unknowns that do not fit the band after it (never dearer than the border)
+    clusters.band = route in ("automatic", "band") and bool(clusters.border.any())
     if (too_big & ~clusters.border).any():
         c = int(np.flatnonzero(too_big & ~clusters.border)[0])
         raise InputError("GEODETIC", f"a geodetic network of {int(clusters.n_points[c])} points seen by "
@@ -144,7 +151,7 @@ def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     # the block's own was 5 to 7 of them at 413 to 1652 points in the 1000-photo block, measured:
     # benchmarks/README; 8 taken) and the (g x g) C, its factor, C^-1, L and temporaries
     need = 8.0 * g * (8 * 6 * n_photos + 8 * g)
-    if need > BORDER_BYTES:
+    if need > BORDER_BYTES and not clusters.band:
         raise InputError("GEODETIC", f"the geodetic networks inside this block have {g} unknowns "
                          f"({int(clusters.n_points[clusters.border].sum())} points) seen by its "
                          f"{n_photos} photos: their border would take {need / 2 ** 30:.1f} GiB; adjust "
@@ -152,8 +159,9 @@ def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     return clusters
 
 
-def describe_routes(clusters):
-    """One sentence for the report: how the networks were eliminated."""
+def describe_routes(clusters, remainder=None):
+    """One sentence for the report: how the networks were eliminated (``remainder``: the
+    unknowns the band route left on a border)."""
     if clusters is None or not len(clusters.size):
         return ""
     b = clusters.border
@@ -161,7 +169,11 @@ def describe_routes(clusters):
     if (~b).any():
         parts.append(f"{int((~b).sum())} eliminated as dense blocks (largest "
                      f"{int(clusters.n_points[~b].max())} points)")
-    if b.any():
+    if b.any() and clusters.band:
+        parts.append(f"{int(b.sum())} numbered into the photos' band ({int(clusters.size[b].sum())} unknowns, "
+                     f"{int(clusters.n_points[b].sum())} points; {int(remainder or 0)} unknowns that do not "
+                     "fit the band numbered apart after it)")
+    elif b.any():
         parts.append(f"{int(b.sum())} numbered apart as the border of the reduced system "
                      f"({int(clusters.size[b].sum())} unknowns, {int(clusters.n_points[b].sum())} points)")
     return f"Geodetic networks: {len(b)}; " + ", ".join(parts) + "."

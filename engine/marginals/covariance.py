@@ -117,6 +117,13 @@ def point_cofactors(structure, z, inverses, normals, fixed, n_sets=0):
         # points first (3 unknowns each), then the sets: the same layout for the whole group
         unk = g.unknowns
         n_pts = int(np.count_nonzero(unk[0] < 3 * m)) // 3
+        if not isinstance(qc, np.ndarray):       # networks in the band (engine.reduced.network_band)
+            pts = unk[:, :3 * n_pts:3].ravel() // 3
+            q[pts] = qc.point_blocks(pts)
+            sets = unk[:, 3 * n_pts:].ravel() - 3 * m
+            if len(sets):
+                q_sets[sets] = qc.set_variances(sets, m)
+            continue
         for lp in range(0, 3 * n_pts, 3):
             q[unk[:, lp] // 3] = qc[:, lp:lp + 3, lp:lp + 3]
         for ls in range(3 * n_pts, u):
@@ -138,14 +145,15 @@ def cluster_cofactors(structure, z, vc_inv, WC):
     """Full (u x u) cofactor blocks of every geodetic network (cluster), per cluster group:
     Q_c = VC^-1 + Y_c' [S^-1]_c Y_c, Y_c = WC VC^-1 (list of (P, u, u)); ``z``: the selected
     inverse or its slot blocks. For a network of the border ``vc_inv`` holds its blocks of
-    C^-1 already (engine.reduced.network_border.network_cofactors)."""
+    C^-1 already (engine.reduced.network_border.network_cofactors), or the band's cofactors
+    (engine.reduced.network_band.BandCofactors), returned as they are."""
     both = both_orientations(structure, z)
     out = []
     for k, g in enumerate(structure.cluster_groups):
-        qc = vc_inv[k].copy()
-        if g.border:
-            out.append(qc)
+        if g.border:        # C^-1's blocks, or the band's (engine.reduced.network_band.BandCofactors)
+            out.append(vc_inv[k])
             continue
+        qc = vc_inv[k].copy()
         if g.n:
             y = np.matmul(WC[k], vc_inv[k][:, None])                                # (P,n,6,u)
             qc = cofactors_from_inverse(vc_inv[k], y, inverse_times_couplings(structure, both, g, y))

@@ -34,7 +34,7 @@ from ..marginals.covariance import slot_blocks
 from ..marginals.marginals import Marginals
 from ..problem.model import KIND_COMPONENTS
 from ..reduced.schur import eliminated_inverses, reduce_points, reduced_rhs
-from ..solve.solver import SolverOptions, adjust, apply_step
+from ..solve.solver import SolverOptions, adjust, apply_step, border_result
 from . import networks
 from .border_update import BorderLost, SequentialBorder
 from .cofactors import SequentialCofactors
@@ -75,6 +75,9 @@ class SequentialBlock:
     # -- set-up at a base linearization ------------------------------------------------------
     def _rebase(self, problem, result):
         self.problem = problem
+        if result.clusters is not None and result.clusters.band:
+            # networks numbered into the band: the chains start from the border's factorization
+            result = border_result(problem, result, self.options)
         if result.linearized_state is not None:
             # the base is the linearization: the solver's last correction is then the first
             # linear solution S^-1 r below (the same state)

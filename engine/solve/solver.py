@@ -30,6 +30,7 @@ from .initial import initial_state, snap_fixed_components
 from ..problem.calibration import global_parameters, prior_cost
 from ..reduced.border import (Border, BorderLayout, border_normals, factor_border, reduce_border,
                               solve_bordered)
+from ..reduced.network_band import NetworkBandTerms, PhotoBlock, band_layout, factor_band, solve_band
 from ..reduced.network_border import (NetworkColumns, NetworkTerms, factor_networks,
                                       reduce_networks, scatter_networks, solve_networks)
 
@@ -42,8 +43,8 @@ class SolverOptions:
     covariances: bool = True
     require_convergence: bool = True   # False: stop after max_iterations without an error
     # how geodetic networks inside a block are eliminated: "automatic" (per network the cheaper
-    # by estimate), "dense" (as one block, as a tie point) or "border" (numbered apart after
-    # the photos); engine.linearize.geodetic_block.choose_routes
+    # by estimate), "dense" (as one block, as a tie point), "border" (numbered apart after
+    # the photos) or "band" (numbered into the photos' band); engine.linearize.geodetic_block.choose_routes
     network_route: str = "automatic"
 
     @classmethod
@@ -112,11 +113,12 @@ class GeodeticPart:
         return 0.0 if lin is None else float(np.sum(lin[2] * lin[0] ** 2))
 
 
-def _factor(problem, structure, normals, damping=0.0):
-    """Reduce, factor, and turn numerical failures into messages that name photos or points."""
+def _factor(problem, structure, normals, damping=0.0, factorize=True):
+    """Reduce, factor (unless ``factorize`` is False: the network band factors S with its
+    networks), and turn numerical failures into messages that name photos or points."""
     try:
         mat, rhs, v_inv = reduce_points(structure, normals, problem.rays.point, damping)
-        return mat, rhs, v_inv, mat.cholesky()
+        return mat, rhs, v_inv, mat.cholesky() if factorize else None
     except SingularClustersError as exc:
         cl = structure.clusters
         names = [", ".join(str(problem.points.ids[p]) for p in np.flatnonzero(cl.of_point == c)[:8])
@@ -184,6 +186,7 @@ class _Setup:
     columns: object = None    # engine.reduced.network_border.NetworkColumns of networks numbered apart
     column_names: list = None  # their names, for a singular border's message
     approximation_order: list = None   # how survey points without rays were approximated
+    band: object = None       # engine.reduced.network_band.BandLayout when the networks are in the band
 
 
 @dataclass
@@ -228,6 +231,25 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
             "gross errors in the measurements, or raise the iteration limit. "
             + _hints(problem, setup.state, done.state, done.lin))
     return _finish(problem, options, setup, done, timings, t0, progress)
+
+
+def border_result(problem, result, options=None):
+    """A result of networks numbered into the photos' band (engine.reduced.network_band) as the
+    border route would give it at the same solution: linearized at its state, S factored alone,
+    the networks' C and covariance terms (engine.reduced.network_border.NetworkTerms) in place.
+    The sequential engine's Woodbury chains start from that factorization
+    (engine.sequential.network_border_update); the coordinates, sigma0 and covariances are the
+    band's (to the convergence tolerance)."""
+    options = replace(options or SolverOptions(), network_route="border")
+    timings = {}
+    t0 = time.perf_counter()
+    setup = _set_up(problem, result.state, "border")
+    lin = _linearize(problem, setup.state, setup)
+    glin = setup.geo.linearize(setup.state, lin.point_level)
+    normals = _Normals(problem, setup, lin, glin, setup.state.theta)
+    done = _Iterated(setup.state, lin, glin, normals, normals.cost, list(result.iterations), True)
+    out = _finish(problem, options, setup, done, timings, t0, lambda f, m: None)
+    return replace(out, timings=dict(result.timings, border=timings["total"]))
 
 
 def weights_without(problem, absent, given=None):
@@ -320,7 +342,17 @@ def _factorize(problem, setup, normals, damping, exact=True):
     there is one (engine.reduced.border): (factor, inverses, rhs, reduced border, its
     factorization; the last two None without). ``exact`` False: networks numbered apart get
     what an iteration's step needs only (engine.reduced.network_border, conjugate gradients)."""
-    mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping)
+    banded = setup.clusters is not None and setup.clusters.band
+    mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping, not banded)
+    if banded:                         # networks numbered into the photos' band
+        reduced = reduce_networks(setup.structure, normals.blocks, setup.columns, damping)
+        if setup.band is None:        # the layout follows the sparsity, the same every iteration
+            setup.band = band_layout(setup.structure, reduced.S_x, reduced.S_t)
+        try:
+            solution = factor_band(mat, reduced, setup.band, setup.column_names)
+        except SingularBlockError as exc:
+            raise SingularSystemError(_singular_message(problem, setup.structure, exc)) from exc
+        return PhotoBlock(solution), v_inv, rhs, reduced, solution
     if setup.columns is not None:      # geodetic networks numbered apart
         reduced = reduce_networks(setup.structure, normals.blocks, setup.columns, damping)
         return factor, v_inv, rhs, reduced, factor_networks(factor, reduced, setup.column_names, exact)
@@ -337,7 +369,9 @@ def _step(problem, setup, normals, damping):
     factor, v_inv, rhs, reduced, solution = _factorize(problem, setup, normals, damping, exact=False)
     blocks = normals.blocks
     d_theta = d_net = None
-    if setup.columns is not None:
+    if setup.band is not None:
+        dx, d_net = solve_band(reduced, rhs, solution)
+    elif setup.columns is not None:
         dx, d_net = solve_networks(reduced, rhs, solution)
     elif normals.border is None:
         dx = factor.solve(rhs)
@@ -516,8 +550,17 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     photo_cov = point_cov = orient_sd = None
     z = slots = network = None
     if options.covariances:
-        z = factor.selected_inverse()
-        if setup.columns is not None:
+        if setup.band is not None:
+            # networks numbered into the band: the photos' block of the full inverse from T's
+            # selected inverse, the networks' entries where they are asked (engine.reduced.network_band)
+            network = NetworkBandTerms(structure, solution, setup.columns)
+            z = network.photo_inverse()
+            slots = slot_blocks(structure, z)
+            v_inv = (v_inv[0], [network.cofactors(k) if g.border else vc
+                                for k, (g, vc) in enumerate(zip(structure.cluster_groups, v_inv[1]))])
+        else:
+            z = factor.selected_inverse()
+        if setup.columns is not None and setup.band is None:
             # networks numbered apart: the photos' full covariance on the slots (S^-1 + G G'), and
             # the networks' blocks of C^-1 in place of V_C^-1 (engine.reduced.network_border)
             network = NetworkTerms(structure, solution, setup.columns, blocks.W, v_inv[0], problem.rays.photo)
@@ -551,5 +594,6 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         orient_sd=orient_sd, clusters=setup.clusters, inverses=v_inv, absent=setup.absent,
         photo_residual=res.photo,
         params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized,
-        network_border=network, network_routes=describe_routes(setup.clusters),
+        network_border=network,
+        network_routes=describe_routes(setup.clusters, None if setup.band is None else len(setup.band.rest)),
         approximation_order=setup.approximation_order)

@@ -52,23 +52,51 @@ def _some_border(clusters, *args, **kwargs):
     return clusters
 
 
-@pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
-def test_border_step_and_cofactors_equal_dense(every_kind, mixed, monkeypatch):
-    """One Gauss-Newton step and the cofactors through the border equal N^-1 g and N^-1 of the
-    dense normal equations at the same linearization (1e-9), with every network numbered apart
-    and with some of them dense (their blocks then see the border's term through the photos)."""
+def _some_band(clusters, *args, **kwargs):
+    """Networks 0, 2, 4, ... numbered into the photos' band, the others dense."""
+    _some_border(clusters)
+    clusters.band = True
+    return clusters
+
+
+def _with_remainder(monkeypatch):
+    """Every third column of the band on its remainder border (as if it did not fit the band)."""
+    from engine.reduced import network_band
+    place = network_band.place_columns
+
+    def placed(*args):
+        out = place(*args)
+        out[::3] = -1
+        return out
+    monkeypatch.setattr(network_band, "place_columns", placed)
+
+
+@pytest.mark.parametrize("route,mixed,remainder", [
+    ("border", False, False), ("border", True, False), ("band", False, False), ("band", True, False),
+    ("band", False, True)], ids=["all border", "border and dense networks", "all in the band",
+                                 "band and dense networks", "band with a remainder"])
+def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remainder, monkeypatch):
+    """One Gauss-Newton step and the cofactors through the border (or the networks numbered into
+    the photos' band, with and without unknowns left on a remainder border) equal N^-1 g and
+    N^-1 of the dense normal equations at the same linearization (1e-9), with every network
+    numbered apart and with some of them dense (their blocks then see the border's term through
+    the photos)."""
     problem = _problem(every_kind, EVERY_KIND)
     start = sv.adjust(_problem(every_kind, EVERY_KIND), sv.SolverOptions(max_iterations=2,
                                                                        require_convergence=False)).state
     if mixed:
-        monkeypatch.setattr(sv, "choose_routes", _some_border)
-    setup = sv._set_up(problem, start, "border")
+        monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
+    if remainder:
+        _with_remainder(monkeypatch)
+    setup = sv._set_up(problem, start, route)
     assert setup.columns is not None and setup.columns.size == int(setup.clusters.size[setup.clusters.border].sum())
     assert (~setup.clusters.border).any() == mixed
     lin = sv._linearize(problem, setup.state, setup)
     glin = setup.geo.linearize(setup.state, lin.point_level)
     normals = sv._Normals(problem, setup, lin, glin, setup.state.theta)
     step = sv._step(problem, setup, normals, 0.0)
+    if route == "band":
+        assert setup.band is not None and (len(setup.band.rest) > 20) == remainder
     A, p, l, N, g, keep = dense_system(problem, lin, setup.fixed, glin[:3])
     x = np.linalg.solve(N, g)
     ours = np.r_[step.dx_photo.ravel(), step.dx_point.ravel(), step.dx_sets][keep]
@@ -114,16 +142,18 @@ def test_border_step_and_cofactors_equal_dense(every_kind, mixed, monkeypatch):
     assert np.abs((got - ref) / (sd[:, :, None] * sd[:, None, :])).max() < 1e-9
 
 
-def test_routes_reach_the_same_minimum_and_statistics(every_kind):
-    """The dense-cluster route and the border give the same adjustment: coordinates, v'Pv,
-    covariances and redundancy numbers (to the convergence tolerance)."""
+@pytest.mark.parametrize("route", ["border", "band"])
+def test_routes_reach_the_same_minimum_and_statistics(every_kind, route):
+    """The dense-cluster route and the border (or the band) give the same adjustment:
+    coordinates, v'Pv, covariances and redundancy numbers (to the convergence tolerance)."""
     out = {}
-    for route in ("dense", "border"):
+    for name in ("dense", route):
         problem = _problem(every_kind, EVERY_KIND)
-        result = sv.adjust(problem, sv.SolverOptions(network_route=route))
-        out[route] = (result, observation_statistics(problem, result))
-    (a, sa), (b, sb) = out["dense"], out["border"]
-    assert "dense blocks" in a.network_routes and "border" in b.network_routes
+        result = sv.adjust(problem, sv.SolverOptions(network_route=name))
+        out[name] = (result, observation_statistics(problem, result))
+    (a, sa), (b, sb) = out["dense"], out[route]
+    assert "dense blocks" in a.network_routes
+    assert ("numbered into the photos' band" if route == "band" else "border") in b.network_routes
     assert np.abs(a.state.points - b.state.points).max() < 1e-7
     assert abs(a.sigma0 - b.sigma0) < 1e-8 * a.sigma0
     assert a.dof == b.dof
@@ -133,18 +163,21 @@ def test_routes_reach_the_same_minimum_and_statistics(every_kind):
         assert np.nanmax(np.abs(getattr(sa, name) - getattr(sb, name))) < 1e-6, name
 
 
-def test_a_long_line_inside_the_block_is_the_border_and_meets_its_truth(line):
+@pytest.mark.parametrize("route", ["automatic", "border", "band"])
+def test_a_long_line_inside_the_block_is_the_border_and_meets_its_truth(line, route):
     """A traverse with levelling through about a hundred points of a 200-photo block (more than
-    the dense clusters' former limit of 100 points): numbered apart automatically, and its
-    points' errors against the truth follow their covariances (chi-square of 3 per point)."""
+    the dense clusters' former limit of 100 points): numbered apart automatically (into the
+    photos' band), and its points' errors against the truth follow their covariances
+    (chi-square of 3 per point), by either way of numbering it apart."""
     sim, t = line
     problem = _problem(t, LINE)
     clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
     assert len(clusters.size) == 1 and clusters.n_points[0] > 80
     choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids))
     assert clusters.border.all(), "the cheaper route for a line across the block"
-    result = sv.adjust(problem)
-    assert "numbered apart as the border" in result.network_routes
+    result = sv.adjust(problem, sv.SolverOptions(network_route=route))
+    assert ("numbered apart as the border" if route == "border" else "numbered into the photos' band") \
+        in result.network_routes
     assert 0.9 < result.sigma0 < 1.1
     tp = sim["true_points"]
     idx = {p: i for i, p in enumerate(tp["point_id"])}
@@ -366,17 +399,22 @@ def test_sequential_switches_in_a_border_block_equal_the_fresh_result(line):
 
 
 def test_networks_too_large_for_memory_are_refused_by_name(line, monkeypatch):
-    """With the memory bound at a few kB, the line's border and its dense block are refused
-    with a message that names the network's size and what to do (not a MemoryError later)."""
+    """With the memory bound at a few kB, the line's border, its dense block and its band are
+    refused with a message that names the network's size and what to do (not a MemoryError
+    later)."""
     from engine.errors import InputError
     from engine.linearize import geodetic_block
     _, t = line
     problem = _problem(t, LINE)
     monkeypatch.setattr(geodetic_block, "BORDER_BYTES", 4e3)
-    for route, words in (("automatic", "their border would take"), ("dense", "too large to eliminate as one dense block")):
+    for route, words in (("border", "their border would take"), ("dense", "too large to eliminate as one dense block")):
         clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
         with pytest.raises(InputError, match=words):
             choose_routes(clusters, problem.rays.photo, problem.rays.point, len(problem.photos.ids), route)
+    for route in ("automatic", "band"):     # the band's size is known once its columns are placed
+        with pytest.raises(InputError, match=r"258 unknowns \(\d+ of them outside the photos' band\): "
+                                             r"their band would take"):
+            sv.adjust(_problem(t, LINE), sv.SolverOptions(network_route=route))
 
 
 @pytest.mark.parametrize("cg_iterations", [300, 1], ids=["conjugate gradients", "fallback to the exact factor"])

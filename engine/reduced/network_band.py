@@ -1,0 +1,514 @@
+"""Geodetic networks numbered into the photos' band.
+
+The networks numbered apart (engine.reduced.network_border) give the arrowhead
+    [ S    E   ] [dx]   [r  ]
+    [ E'   V_C ] [dθ] = [g_C]
+whose border C = V_C - E' S^-1 E is dense (g x g) although E and V_C are sparse: the dense
+route costs O(n b g + n_c g^2 + g^3). But S is block tridiagonal over band blocks of photos
+(engine.reduced.structure), a network point is seen by photos of one block or of two
+neighbours, and a geodetic observation mostly joins points of one block or of neighbours.
+Each border column c placed into a band block b(c), beside that block's photos, so that every
+entry of E (to a photo of block b') and of V_C (to a column of block b(c')) has
+|b(c) - b'| <= 1, keeps the whole matrix block tridiagonal:
+    T = [S E_B; E_B' V_BB]  with the rows of block b: its photos, then its columns,
+and its Cholesky factor and the selected inverse on its band (engine.reduced.blocktridiag)
+cost O(n_T m^2) with blocks m wider by the columns they took, in place of dense (6n x g) and
+(g x g) products. The columns that cannot be placed (an observation between points far apart in
+the ordering, a point whose photos span more than two neighbouring blocks) stay a small border
+R after T, the arrowhead of engine.reduced.border; with T = L L' and F = L^-1 E_R (a forward
+solve only, of columns that begin where their couplings do):
+    C = V_RR - F'F,   dθ_R = C^-1 (r_R - F' L^-1 r_T),   x_T = L^-T (L^-1 r_T - F dθ_R),
+and with K = T^-1 E_R = L^-T F the inverse is [[T^-1 + K C^-1 K', -K C^-1], [-C^-1 K', C^-1]]:
+on T's band the selected inverse plus the rank-r term (M K' with M = K C^-1), the remainder's
+blocks dense (r x r). An entry of the inverse outside T's band (two points of a network far
+apart) is not on that pattern: a network's whole cofactor block is formed by solves when a user
+reads every entry (:meth:`NetworkBandTerms.dense_cofactors`).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError
+from ..linearize import geodetic_block
+from .blocktridiag import BlockTridiagonal, SingularBlockError
+from .border import BorderSolution, scaled_cholesky
+
+PLACEMENT_SWEEPS = 4     # passes of moving conflicting columns to a better block
+SOLVE_CHUNK = 512        # right-hand sides per solve when a network's dense cofactor is asked
+
+
+@dataclass
+class BandLayout:
+    """Where the border's columns go in T: ``block`` (g,) the band block of every column (-1:
+    the remainder R, ``rest``); T's block ``sizes`` and ``start`` (nb + 1,); the T index of every
+    ordered row of S (``row_t``, 6n) and of every column (``col_t``, g; -1 for the remainder);
+    ``photo_sizes`` S's block sizes."""
+    block: np.ndarray
+    rest: np.ndarray
+    sizes: np.ndarray
+    start: np.ndarray
+    row_t: np.ndarray
+    col_t: np.ndarray
+    photo_sizes: np.ndarray
+    cache: tuple = None      # engine entries' places in T for one sparsity (_placement)
+
+    @property
+    def n(self):
+        return int(self.start[-1])
+
+    @property
+    def t_block(self):
+        """(n_T,) the band block of every row of T."""
+        return np.repeat(np.arange(len(self.sizes)), self.sizes)
+
+
+def place_columns(block_of_row, nb, E, V_C):
+    """(g,) the band block of every border column, -1 for the remainder (module docstring): a
+    column seen by photos of blocks lo .. hi may stand in hi - 1 .. lo + 1; columns no photo
+    sees (a point without rays, a set's orientation) take the mean block of their placed
+    neighbours in V_C, spread outward; then the columns whose couplings in V_C span more than a
+    neighbour move, a column at a time, to the allowed block with the fewest such conflicts
+    (PLACEMENT_SWEEPS passes); the columns with the most conflicts left go to the remainder
+    until none is left. ``block_of_row`` (6n,): band block of every ordered row of S."""
+    g = E.shape[1]
+    Ec = sp.csc_matrix(E)
+    owner = np.repeat(np.arange(g), np.diff(Ec.indptr))
+    blk = block_of_row[Ec.indices]
+    lo, hi = np.full(g, nb, dtype=np.int64), np.full(g, -1, dtype=np.int64)
+    np.minimum.at(lo, owner, blk)
+    np.maximum.at(hi, owner, blk)
+    seen = hi >= 0
+    low = np.where(seen, np.maximum(hi - 1, 0), 0)
+    high = np.where(seen, np.minimum(lo + 1, nb - 1), nb - 1)
+    out = np.full(g, -1, dtype=np.int64)
+    out[seen] = np.clip((lo[seen] + hi[seen]) // 2, low[seen], high[seen])
+    adj = sp.csr_matrix(V_C, copy=True)
+    adj.setdiag(0)
+    adj.eliminate_zeros()
+    adj.data[:] = 1.0
+    adj = ((adj + adj.T) > 0).astype(float).tocsr()
+    free = ~seen
+    while free.any():          # unseen columns from their placed neighbours, outward
+        placed = (out >= 0).astype(float)
+        count = adj @ placed
+        total = adj @ np.where(out >= 0, out, 0).astype(float)
+        now = free & (count > 0)
+        if not now.any():
+            out[free] = 0          # a component no photo sees: it couples to nothing placed
+            break
+        out[now] = np.rint(total[now] / count[now]).astype(np.int64)
+        free &= ~now
+    unplaceable = low > high
+    out[unplaceable] = -1
+    coo = sp.triu(adj, k=1).tocoo()
+    a, b = coo.row.astype(np.int64), coo.col.astype(np.int64)
+    indptr, indices = adj.indptr, adj.indices
+
+    def conflicts():
+        bad = (out[a] >= 0) & (out[b] >= 0) & (np.abs(out[a] - out[b]) > 1)
+        return np.bincount(np.r_[a[bad], b[bad]], minlength=g)
+
+    for _ in range(PLACEMENT_SWEEPS):
+        count = conflicts()
+        moving = np.flatnonzero(count > 0)
+        if not len(moving):
+            break
+        for c in moving:      # only the conflicting columns: a few per cent of them
+            nbr = out[indices[indptr[c]:indptr[c + 1]]]
+            nbr = nbr[nbr >= 0]
+            cand = np.arange(low[c], high[c] + 1)
+            cost = (np.abs(cand[:, None] - nbr[None, :]) > 1).sum(axis=1)
+            out[c] = cand[int(cost.argmin())]
+    count = conflicts()
+    while count.any():
+        worst = int(count.argmax())
+        out[worst] = -1
+        count = conflicts()
+    return out
+
+
+def band_layout(structure, E, V_C):
+    """:class:`BandLayout` of the border columns for the reduced structure's band blocks."""
+    nb = structure.nb
+    photo_sizes = structure.block_sizes.astype(np.int64)
+    block_of_row = np.repeat(np.arange(nb), photo_sizes)
+    block = place_columns(block_of_row, nb, E, V_C)
+    band = block >= 0
+    per_block = np.bincount(block[band], minlength=nb)
+    sizes = photo_sizes + per_block
+    start = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    photo_start = np.r_[0, np.cumsum(photo_sizes)].astype(np.int64)
+    row_t = np.arange(int(photo_sizes.sum())) - photo_start[block_of_row] + start[block_of_row]
+    col_t = np.full(len(block), -1, dtype=np.int64)
+    cols = np.flatnonzero(band)
+    cols = cols[np.argsort(block[cols], kind="stable")]
+    first = np.r_[0, np.cumsum(per_block)[:-1]]
+    rank = np.arange(len(cols)) - first[block[cols]]
+    col_t[cols] = start[block[cols]] + photo_sizes[block[cols]] + rank
+    layout = BandLayout(block, np.flatnonzero(~band), sizes, start, row_t, col_t, photo_sizes)
+    need = band_bytes(layout)
+    if need > geodetic_block.BORDER_BYTES:
+        raise InputError("GEODETIC", f"the geodetic networks inside this block have {len(block)} unknowns "
+                         f"({len(layout.rest)} of them outside the photos' band): their band would take "
+                         f"{need / 2 ** 30:.1f} GiB; adjust the networks with seqadjust:networkadjustment, "
+                         "or split them")
+    return layout
+
+
+def band_bytes(layout):
+    """Bytes of the band's arrays: T, its factor and its selected inverse (diagonal and
+    subdiagonal blocks), and the remainder's F, K, M (n_T x r) and C, its factor and C^-1."""
+    m = layout.sizes.astype(float)
+    blocks = float(np.sum(m ** 2) + np.sum(m[1:] * m[:-1]))
+    r = float(len(layout.rest))
+    return 8.0 * (3 * blocks + 3 * layout.n * r + 3 * r * r)
+
+
+def _flat_indices(layout, T, i, j):
+    """Flat indices into T's buffer of positions (i, j) of its lower block triangle (i's block
+    >= j's): a diagonal block's row-major entry, or the subdiagonal block's."""
+    tb = layout.t_block
+    bi, bj = tb[i], tb[j]
+    if np.any((bi != bj) & (bi != bj + 1)):
+        raise AssertionError("an entry outside T's block tridiagonal band")
+    li, lj = i - layout.start[bi], j - layout.start[bj]
+    base = np.where(bi == bj, T.diag_offset[bi], T.sub_offset[np.minimum(bj, T.nb - 1)])
+    return base + li * layout.sizes[bj] + lj
+
+
+def _placement(layout, T, E, V):
+    """Where E's and V_C's entries (CSR, in their data order) go in T's buffer: (flat indices,
+    the entries they take) for E at (column, photo row) and at (photo row, column), for V_C at
+    (column, column), each only where it falls in the lower block triangle (both in a diagonal
+    block). The same sparsity gives the same placement: cached on the layout."""
+    key = (E.indptr, E.indices, V.indptr, V.indices)
+    cached = layout.cache
+    if cached is not None and all(np.array_equal(a, b) for a, b in zip(cached[0], key)):
+        return cached[1]
+    tb = layout.t_block
+    er = layout.row_t[np.repeat(np.arange(E.shape[0]), np.diff(E.indptr))]
+    ec = layout.col_t[E.indices]
+    e_band = np.flatnonzero(ec >= 0)
+    ri, ci = er[e_band], ec[e_band]
+    vr = layout.col_t[np.repeat(np.arange(V.shape[0]), np.diff(V.indptr))]
+    vc = layout.col_t[V.indices]
+    v_band = np.flatnonzero((vr >= 0) & (vc >= 0))
+    out = []
+    for sel, i, j in ((e_band, ri, ci), (e_band, ci, ri), (v_band, vr[v_band], vc[v_band])):
+        lower = tb[i] >= tb[j]
+        out.append((_flat_indices(layout, T, i[lower], j[lower]), sel[lower]))
+    layout.cache = (tuple(a.copy() for a in key), out)
+    return out
+
+
+def assemble_band(S, reduced, layout):
+    """T from the photos' reduced matrix ``S`` (BlockTridiagonal) and the border's
+    ReducedBorder (E = S_x, V_C = S_t): S's blocks copied into T's, E's and V_C's entries
+    among the placed columns put in place (each position is taken once)."""
+    T = BlockTridiagonal(layout.sizes)
+    ps = layout.photo_sizes
+    for b in range(T.nb):
+        T.diag[b][:ps[b], :ps[b]] = S.diag[b]
+        if b < T.nb - 1:
+            T.sub[b][:ps[b + 1], :ps[b]] = S.sub[b]
+    E, V = sp.csr_matrix(reduced.S_x), sp.csr_matrix(reduced.S_t)
+    (f1, s1), (f2, s2), (f3, s3) = _placement(layout, T, E, V)
+    T.data[f1] = E.data[s1]
+    T.data[f2] = E.data[s2]
+    T.data[f3] = V.data[s3]
+    return T
+
+
+def remainder_couplings(reduced, layout):
+    """(E_R (n_T x r) sparse: the remainder's couplings to T's rows (photos and placed columns),
+    V_RR (r x r) dense)."""
+    rest = layout.rest
+    E = reduced.S_x.tocsc()[:, rest].tocoo()
+    V = reduced.S_t.tocsc()[:, rest].tocoo()
+    vt = layout.col_t[V.row]
+    keep = vt >= 0
+    rows = np.r_[layout.row_t[E.row], vt[keep]]
+    cols = np.r_[E.col, V.col[keep]]
+    E_R = sp.csr_matrix((np.r_[E.data, V.data[keep]], (rows, cols)), shape=(layout.n, len(rest)))
+    V_RR = reduced.S_t.tocsr()[rest][:, rest].toarray()
+    return E_R, V_RR
+
+
+@dataclass
+class BandSolution:
+    """The factorized network band: T's factor (engine.reduced.blocktridiag.BlockCholesky), the
+    layout, and for the remainder its couplings E_R, F = L^-1 E_R with T = L L' and C's
+    factorization (``rest``, a BorderSolution; None without a remainder)."""
+    layout: BandLayout
+    factor: object
+    E_R: object = None
+    F: np.ndarray = None
+    rest: BorderSolution = None
+    _K: np.ndarray = None
+
+    def couplings(self):
+        """K = T^-1 E_R = L^-T F (n_T x r), formed once (for the covariances)."""
+        if self._K is None:
+            self._K = self.factor.backward(self.F)
+        return self._K
+
+    def solve_t(self, rhs_t):
+        """x of the whole system (T and the remainder) for the right-hand side (n_T + r,) or
+        (n_T + r, q), T's rows first: y = L^-1 r_T, dθ_R = C^-1 (r_R - F' y),
+        x_T = L^-T (y - F dθ_R)."""
+        n = self.layout.n
+        top = np.asarray(rhs_t[:n], dtype=float)
+        if self.rest is None:
+            return self.factor.solve(top)
+        y = self.factor.forward(top.reshape(n, -1)).reshape(top.shape)
+        d_rest = self.rest.solve(rhs_t[n:] - self.F.T @ y)
+        x0 = self.factor.backward((y - self.F @ d_rest).reshape(n, -1)).reshape(top.shape)
+        return np.concatenate([x0, d_rest])
+
+    def to_t(self, rhs, r_theta):
+        """The right-hand side in T's order: ordered photo rows ``rhs`` (6n, ...) and the border's
+        columns ``r_theta`` (g, ...)."""
+        lay = self.layout
+        out = np.zeros((lay.n + len(lay.rest),) + np.shape(rhs)[1:])
+        out[lay.row_t] = rhs
+        band = lay.col_t >= 0
+        out[lay.col_t[band]] = r_theta[band]
+        out[lay.n:] = r_theta[lay.rest]
+        return out
+
+    def from_t(self, x):
+        """(photo rows ordered (6n, ...), border columns (g, ...)) of a vector in T's order."""
+        lay = self.layout
+        theta = np.zeros((len(lay.block),) + np.shape(x)[1:])
+        band = lay.col_t >= 0
+        theta[band] = x[lay.col_t[band]]
+        theta[lay.rest] = x[lay.n:]
+        return x[lay.row_t], theta
+
+    def photo_solve(self, b):
+        """The photo rows of N^-1 [b; 0] for ordered photo rows b (6n,) or (6n, q): the photos'
+        block of the full inverse times b (the solve of the relative covariances of tie points;
+        engine.marginals.relative)."""
+        g = len(self.layout.block)
+        return self.from_t(self.solve_t(self.to_t(b, np.zeros((g,) + np.shape(b)[1:]))))[0]
+
+
+class PhotoBlock:
+    """The photos' block of the full inverse as a factor's ``solve`` (what a result's
+    ``factor`` offers its users when the networks are in the band: engine.marginals)."""
+
+    def __init__(self, solution):
+        self.solution = solution
+
+    def solve(self, b):
+        return self.solution.photo_solve(b)
+
+
+def factor_band(S, reduced, layout, names):
+    """:class:`BandSolution` of T (assemble_band) and the remainder; a singular T or C names the
+    network unknowns (``names``) or raises SingularBlockError at a photo block."""
+    T = assemble_band(S, reduced, layout)
+    try:
+        factor = T.cholesky()
+    except SingularBlockError as exc:
+        b = exc.block
+        ps = int(layout.photo_sizes[b])
+        if exc.column is not None and exc.column >= ps:      # a network column failed
+            cols = np.flatnonzero(layout.col_t == layout.start[b] + exc.column)
+            raise _singular(names, cols) from exc
+        raise SingularBlockError(b, exc.column) from exc
+    if not len(layout.rest):
+        return BandSolution(layout, factor)
+    E_R, V_RR = remainder_couplings(reduced, layout)
+    F, FF = factor.forward(E_R.toarray(), gram=True)
+    scale, chol = scaled_cholesky(V_RR - FF, [names[c] for c in layout.rest], explain=EXPLAIN)
+    return BandSolution(layout, factor, E_R, F, BorderSolution(None, scale, chol))
+
+
+EXPLAIN = ("The geodetic networks numbered into the band are not determined by the block and their "
+           "observations (their normal equations are singular); most involved: {}. Give the "
+           "networks' points more observations or control.")
+
+
+def _singular(names, cols):
+    from ..errors import SingularSystemError
+    return SingularSystemError(EXPLAIN.format(", ".join(names[c] for c in cols[:4]) or "?"))
+
+
+def solve_band(reduced, rhs, solution):
+    """(dx ordered (6n,), dθ (g,)) of the arrowhead [S E; E' V_C] through T and the remainder."""
+    x = solution.solve_t(solution.to_t(rhs, reduced.r_t))
+    return solution.from_t(x)
+
+
+class NetworkBandTerms:
+    """The full inverse of a factorized network band, on the patterns its users read: T's
+    selected inverse with the remainder's rank-r term (``z``, BlockTridiagonal in T's sizes),
+    the remainder's C^-1 (``q_rest``) and M = K C^-1 (n_T x r). :meth:`inverse_at` gives any
+    entry of the inverse within T's band or in the remainder's rows; :meth:`photo_inverse` the
+    photos' part in S's layout (the slots of the marginals); :meth:`point_blocks`, :meth:`cross_terms`,
+    :meth:`dense_cofactors` the networks' point blocks, the rays' photo-point cross blocks and
+    a network's whole cofactor block (by solves, when asked)."""
+
+    def __init__(self, structure, solution, columns):
+        self.structure, self.solution, self.columns = structure, solution, columns
+        lay = self.layout = solution.layout
+        self.z = solution.factor.selected_inverse()
+        self.q_rest = self.M = None
+        if solution.rest is not None:
+            self.q_rest, _ = solution.rest.inverse_and_root()
+            K = solution.couplings()
+            self.M = K @ self.q_rest
+            tb = np.r_[0, np.cumsum(lay.sizes)]
+            for i in range(self.z.nb):        # + K C^-1 K' on the band, dense per block
+                mi, ki = self.M[tb[i]:tb[i + 1]], K[tb[i]:tb[i + 1]]
+                self.z.diag[i] = self.z.diag[i] + 0.5 * (mi @ ki.T + ki @ mi.T)
+                if i < self.z.nb - 1:
+                    self.z.sub[i] = self.z.sub[i] + self.M[tb[i + 1]:tb[i + 2]] @ ki.T
+        m3 = 3 * structure.n_points
+        self.row = np.full(m3, -1)                       # column of each network point unknown
+        pt = np.flatnonzero(columns.unknown < m3)
+        self.row[columns.unknown[pt]] = pt
+        # every column's index in the extended order: T's rows, then the remainder
+        self.ext = lay.col_t.copy()
+        self.ext[lay.rest] = lay.n + np.arange(len(lay.rest))
+        self._dense = {}
+
+    def inverse_at(self, i, j):
+        """Entries (N^-1)_ij at extended indices (T's rows, then the remainder's n_T + k) of equal
+        shape; a pair of T's rows must lie within its band (same or neighbouring blocks)."""
+        i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
+        shape = i.shape
+        i, j = i.ravel(), j.ravel()
+        n = self.layout.n
+        out = np.empty(len(i))
+        tt = (i < n) & (j < n)
+        a, b = np.maximum(i[tt], j[tt]), np.minimum(i[tt], j[tt])
+        tb = self.layout.t_block
+        ba, bb = tb[a], tb[b]
+        if np.any(ba - bb > 1):
+            raise ValueError("an entry of the inverse outside the band of T")
+        z = self.z
+        la, lb = a - self.layout.start[ba], b - self.layout.start[bb]
+        flat = np.where(ba == bb, z.diag_offset[ba], z.sub_offset[np.minimum(bb, z.nb - 1)]) + la * self.layout.sizes[bb] + lb
+        out[tt] = z.data[flat]
+        rr = (i >= n) & (j >= n)
+        if rr.any():
+            out[rr] = self.q_rest[i[rr] - n, j[rr] - n]
+        tr = ~tt & ~rr
+        if tr.any():
+            t, r = np.where(i[tr] < n, i[tr], j[tr]), np.where(i[tr] < n, j[tr], i[tr]) - n
+            out[tr] = -self.M[t, r]
+        return out.reshape(shape)
+
+    def photo_inverse(self):
+        """The photos' block of the full inverse on S's band (BlockTridiagonal in S's sizes): the
+        photo rows of T's blocks (with the remainder's term)."""
+        ps = self.layout.photo_sizes
+        out = BlockTridiagonal(ps)
+        for b in range(out.nb):
+            out.diag[b] = self.z.diag[b][:ps[b], :ps[b]]
+            if b < out.nb - 1:
+                out.sub[b] = self.z.sub[b][:ps[b + 1], :ps[b]]
+        return out
+
+    def point_blocks(self, points):
+        """(len(points), 3, 3) cofactors of network points (their columns in the border)."""
+        rows = self.ext[self.row[3 * np.asarray(points)[:, None] + np.arange(3)]]
+        return self.inverse_at(rows[:, :, None], rows[:, None, :])
+
+    def set_variances(self, sets, m):
+        """(len(sets),) cofactors of direction-set orientations of the border."""
+        unknown = self.columns.unknown
+        order = np.argsort(unknown)
+        col = order[np.searchsorted(unknown[order], 3 * m + np.asarray(sets, dtype=np.int64))]
+        e = self.ext[col]
+        return self.inverse_at(e, e)
+
+    def cross_terms(self, ray_photo, ray_point):
+        """(k, 6, 3) Q_jp of the rays of the networks' points (zero for the others: theirs come
+        from the slots): entries of the inverse between the photo's rows and the point's columns."""
+        out = np.zeros((len(ray_photo), 6, 3))
+        mine = np.flatnonzero(self.row[3 * ray_point] >= 0)
+        if not len(mine):
+            return out
+        st = self.structure
+        prow = self.layout.row_t[(6 * st.pos[ray_photo[mine]])[:, None] + np.arange(6)]      # (r, 6)
+        pcol = self.ext[self.row[(3 * ray_point[mine])[:, None] + np.arange(3)]]            # (r, 3)
+        out[mine] = self.inverse_at(prow[:, :, None], pcol[:, None, :])
+        return out
+
+    def point_pair_terms(self, a, b):
+        """No rank term: the relative covariances of tie points come from the full photo block
+        (their ``solve`` is :meth:`BandSolution.photo_solve`)."""
+        return np.zeros((len(a), 3, 3))
+
+    def cofactors(self, k):
+        """The networks' cofactors of cluster group k as its users index them
+        (:class:`BandCofactors`: point blocks and set variances directly, the whole block by
+        :meth:`dense_cofactors` on first indexing)."""
+        return BandCofactors(self, k)
+
+    def dense_cofactors(self, k):
+        """(P, u, u) the whole cofactor blocks of the networks of cluster group k (of
+        structure.cluster_groups), by solves with unit right-hand sides (SOLVE_CHUNK at a time):
+        for the statistics of the geodetic observations and the relative covariances inside a
+        network, which read every entry."""
+        if k in self._dense:
+            return self._dense[k]
+        cols = self.columns
+        i = cols.groups.index(k)
+        first = int(cols.first[i])
+        grp = self.structure.cluster_groups[k]
+        P, u = len(grp.clusters), grp.u
+        mine = np.arange(first, first + P * u)
+        ext = self.ext[mine]
+        n_ext = self.layout.n + len(self.layout.rest)
+        out = np.empty((P, u, u))
+        for c0 in range(0, P * u, SOLVE_CHUNK):
+            e = ext[c0:c0 + SOLVE_CHUNK]
+            rhs = np.zeros((n_ext, len(e)))
+            rhs[e, np.arange(len(e))] = 1.0
+            x = self.solution.solve_t(rhs)[ext]               # (P u, chunk)
+            for p in range(P):
+                lo, hi = max(c0, p * u), min(c0 + len(e), (p + 1) * u)
+                if lo < hi:
+                    out[p, :, lo - p * u:hi - p * u] = x[p * u:(p + 1) * u, lo - c0:hi - c0]
+        out = 0.5 * (out + np.swapaxes(out, 1, 2))
+        self._dense[k] = out
+        return out
+
+
+class BandCofactors:
+    """The cofactor blocks (P, u, u) of the networks of one cluster group numbered into the band,
+    in place of the dense array of the other routes (a result's ``inverses[1][k]``): the marginals
+    take the points' blocks and the sets' variances (:meth:`point_blocks`, :meth:`set_variances`,
+    entries on T's band); indexing or copying forms the whole block by solves
+    (NetworkBandTerms.dense_cofactors), for the users that read every entry."""
+
+    def __init__(self, terms, k):
+        self.terms, self.k = terms, k
+        grp = terms.structure.cluster_groups[k]
+        self.shape = (len(grp.clusters), grp.u, grp.u)
+
+    def point_blocks(self, points):
+        return self.terms.point_blocks(points)
+
+    def set_variances(self, sets, m):
+        return self.terms.set_variances(sets, m)
+
+    def dense(self):
+        return self.terms.dense_cofactors(self.k)
+
+    def __getitem__(self, index):
+        return self.dense()[index]
+
+    def __array__(self, dtype=None):
+        return np.asarray(self.dense(), dtype=dtype)
+
+    def copy(self):
+        return self.dense().copy()
+
+    def astype(self, dtype):
+        return self.dense().astype(dtype)
