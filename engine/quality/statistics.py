@@ -24,6 +24,7 @@ Global test: v'Pv against chi-square(dof) at ALPHA_GLOBAL, two-sided.
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.stats import chi2, norm
 
 from ..problem.model import KIND_CHECK
@@ -280,25 +281,32 @@ def _geodetic(problem, result, d0):
         kk, pos = int(st.cluster_group_of[c]), int(st.cluster_pos_in[c])
         u = int(st.group_u[kk])
         e = e_order[e_bounds[c + 1]:e_bounds[c + 2]]
-        a = np.zeros((len(rows), u))
-        np.add.at(a, (slot[row[e]], cl.unknown_local[col[e]]), val[e])
-        aqa = a @ qcs[kk][pos] @ a.T
+        # the design rows (a few entries each: sparse; duplicates summed)
+        a = sp.csr_matrix((val[e], (slot[row[e]], cl.unknown_local[col[e]])), shape=(len(rows), u))
+        # a Q_c: by solves with a' when the network is in the band (its Q_c is not formed),
+        # else from the network's cofactor block; once, for a Q_c a' (symmetric) and the shifts
+        qc = qcs[kk]
+        aq = qc.left_product(pos, a) if hasattr(qc, "left_product") else np.asarray(a @ qc[pos])
+        aqa = np.asarray(a @ aq.T).T
         q = np.diag(obs.sigma[rows] ** 2)
         mine = (of_obs[pi] == c) & (of_obs[pj] == c)
         q[slot[pi[mine]], slot[pj[mine]]] = pv[mine]
         act = obs.active[rows]
         qvv = np.where(act[:, None] & act[None, :], q - aqa, 0.0)
         qvv[np.diag_indices(len(rows))] = np.where(act, np.diag(q - aqa), np.diag(q + aqa))
-        p_act = np.linalg.inv(q[np.ix_(act, act)]) if act.any() else np.zeros((0, 0))
         with np.errstate(invalid="ignore", divide="ignore"):
             rr = np.full(len(rows), np.nan)
-            rr[act] = np.einsum("ij,ji->i", qvv[np.ix_(act, act)], p_act)
+            if mine.any():        # correlated groups: r = diag(Q_vv P) with P = Q_ll^-1
+                p_act = np.linalg.inv(q[np.ix_(act, act)]) if act.any() else np.zeros((0, 0))
+                rr[act] = np.einsum("ij,ji->i", qvv[np.ix_(act, act)], p_act)
+            else:                 # P diagonal: the same, without inverting Q_ll
+                rr[act] = np.diag(qvv)[act] / np.diag(q)[act]
             r[rows] = rr
             w[rows] = v[rows] / np.sqrt(np.diag(qvv))
             mdb[rows] = d0 * obs.sigma[rows] / np.sqrt(rr)
             # the network's points move by Q_c a_i' nabla_i / sigma_i^2 (its points' unknowns
             # come first in the local numbering, three each)
-            shift = (a @ qcs[kk][pos]) * (mdb[rows] / obs.sigma[rows] ** 2)[:, None]
+            shift = aq * (mdb[rows] / obs.sigma[rows] ** 2)[:, None]
             n_pts = int(np.count_nonzero(st.cluster_groups[kk].unknowns[pos] < 3 * m)) // 3
             tri = shift[:, :3 * n_pts].reshape(len(rows), n_pts, 3)
             ext[rows] = np.linalg.norm(tri, axis=2).max(axis=1) if n_pts else np.nan

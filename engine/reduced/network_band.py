@@ -501,6 +501,24 @@ class BandCofactors:
     def dense(self):
         return self.terms.dense_cofactors(self.k)
 
+    def left_product(self, pos, a):
+        """a Q_c (rows, u) for rows ``a`` (rows, u; sparse) in the local numbering of network ``pos`` of
+        the group: N^-1 [0; a'] by solves (SOLVE_CHUNK rows at a time), read at the network's
+        columns; for the statistics of its observations (u x u is not formed)."""
+        terms = self.terms
+        cols = terms.columns
+        u = self.shape[2]
+        first = int(cols.first[cols.groups.index(self.k)]) + pos * u
+        ext = terms.ext[first:first + u]
+        n_ext = terms.layout.n + len(terms.layout.rest)
+        out = np.empty(a.shape)
+        for c0 in range(0, a.shape[0], SOLVE_CHUNK):
+            chunk = a[c0:c0 + SOLVE_CHUNK]
+            rhs = np.zeros((n_ext, chunk.shape[0]))
+            rhs[ext] = chunk.T.toarray()
+            out[c0:c0 + chunk.shape[0]] = terms.solution.solve_t(rhs)[ext].T
+        return out
+
     def __getitem__(self, index):
         return self.dense()[index]
 

@@ -161,6 +161,9 @@ def test_routes_reach_the_same_minimum_and_statistics(every_kind, route):
     assert np.abs(a.photo_cov - b.photo_cov).max() < 1e-7 * np.abs(a.photo_cov).max()
     for name in ("ray_r", "geodetic_r", "geodetic_external"):
         assert np.nanmax(np.abs(getattr(sa, name) - getattr(sb, name))) < 1e-6, name
+    # each test's largest correlation with another of its network (its partner may be either of
+    # two with the same |rho| of opposite signs)
+    assert np.abs(np.abs(sa.geodetic_rho) - np.abs(sb.geodetic_rho)).max() < 1e-6
 
 
 @pytest.mark.parametrize("route", ["automatic", "border", "band"])
