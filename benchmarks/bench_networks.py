@@ -1,10 +1,11 @@
 """Geodetic networks inside the 1000-photo block (issue 17): the adjustment with every
 covariance with and without a traverse-and-levelling line through a share of the tie points,
-by the automatic route and by each route forced; a geodetic observation switched off, then
+by the automatic route and by each route forced (``--issue``: its networks by each route too);
+the sequential block's set-up, a geodetic observation switched off, then
 back on with three others off, then three image measurements of tie points off, then one of
 three network points (each update timed alone), and the sequential result after.
 
-usage: /usr/bin/python3 benchmarks/bench_networks.py [--line 0.02,0.04] [--routes automatic,dense,border] [--issue]
+usage: /usr/bin/python3 benchmarks/bench_networks.py [--line 0.02,0.04] [--routes automatic,dense,border,band] [--issue]
 Each run in a fresh process (peak memory is the process's): the block of bench_engine's
 "20x50" (290 points per photo), its line network from engine.simulate (geodetic_line: a
 slope distance, a zenith angle and a height difference per leg). Results:
@@ -79,7 +80,9 @@ def worker(share, route):
                covariance_s=round(result.timings.get("covariance", 0.0), 2),
                geodetic=int(problem.geodetic.active.sum()) if problem.geodetic is not None else 0)
     if share != 0:
-        seq = SequentialBlock(problem, result)
+        t1 = time.perf_counter()
+        seq = SequentialBlock(problem, result)        # from the band: the border's factorization
+        out["sequential_setup_s"] = round(time.perf_counter() - t1, 2)
         t1 = time.perf_counter()
         rep = seq.update(geodetic_off=[5])
         out["toggle_s"] = round(time.perf_counter() - t1, 3)
@@ -123,7 +126,7 @@ def main():
     rows = []
     runs = [(0.0, "automatic")] + [(float(f), r) for f in a.line.split(",") if f for r in a.routes.split(",")]
     if a.issue:
-        runs.append((-1.0, "automatic"))
+        runs += [(-1.0, r) for r in a.routes.split(",")]
     for share, route in runs:
         p = subprocess.run([sys.executable, __file__, "--worker", str(share), route],
                            capture_output=True, text=True)
@@ -133,12 +136,13 @@ def main():
         print(json.dumps(row), flush=True)
     with open(os.path.join(HERE, "results", "networks.json"), "w") as fh:
         json.dump(dict(date=time.strftime("%Y-%m-%d"), runs=rows), fh, indent=1)
-    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | toggle s | toggle 2 s | rays s "
-          "| network rays s | result s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| line share | route | routes chosen | adjust s | iterations | peak GiB | sequential set-up s | toggle s "
+          "| toggle 2 s | rays s | network rays s | result s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['share']} | {r['route']} | {r.get('routes', r.get('failed', ''))} | {r.get('seconds', '')} | "
-              f"{r.get('iterations', '')} | {r.get('peak_gib', '')} | {r.get('toggle_s', '')} "
+              f"{r.get('iterations', '')} | {r.get('peak_gib', '')} | {r.get('sequential_setup_s', '')} | "
+              f"{r.get('toggle_s', '')} "
               f"({r.get('toggle_method', '')}) | {r.get('toggle2_s', '')} | {r.get('rays_s', '')} "
               f"({r.get('rays_method', '')}) | {r.get('network_rays_s', '')} ({r.get('network_rays_method', '')}) | "
               f"{r.get('result_s', '')} |")

@@ -34,7 +34,8 @@ def relative_covariances(problem, result):
 def cluster_pair_covariances(problem, result, pairs):
     """Relative covariances (P, 3, 3), scaled by the variance factor, of point pairs (P, 2) of
     one geodetic network each (both points in the same cluster), from the network's full
-    cofactor block."""
+    cofactor block (its entries at the pairs' rows and columns; for a network in the band its
+    entries where they are on the band, by solves where not: engine.reduced.network_band)."""
     st = result.structure
     cl = st.clusters
     if not len(pairs):
@@ -52,13 +53,20 @@ def cluster_pair_covariances(problem, result, pairs):
     lb = cl.point_local[pairs[:, 1]][:, None] + np.arange(3)
     for g in np.unique(k):
         sel = np.flatnonzero(k == g)
-        q = qcs[g][pos[sel]]                                           # (s, u, u)
-        unk = st.cluster_groups[g].unknowns[pos[sel]]
-        q = np.where(fixed_unknown[unk][:, :, None] | fixed_unknown[unk][:, None, :], 0.0, q)
-        r = np.arange(len(sel))[:, None, None]
-        qaa = q[r, la[sel][:, :, None], la[sel][:, None, :]]
-        qbb = q[r, lb[sel][:, :, None], lb[sel][:, None, :]]
-        qab = q[r, la[sel][:, :, None], lb[sel][:, None, :]]
+        qc, p_ = qcs[g], pos[sel]
+        a_, b_ = la[sel], lb[sel]
+        if hasattr(qc, "pair_blocks"):      # networks in the band: their entries, not Q_c
+            qaa, qbb, qab = qc.pair_blocks(p_, a_, b_)
+        else:                               # the entries of the networks' blocks (P, u, u)
+            r = p_[:, None, None]
+            qaa = qc[r, a_[:, :, None], a_[:, None, :]]
+            qbb = qc[r, b_[:, :, None], b_[:, None, :]]
+            qab = qc[r, a_[:, :, None], b_[:, None, :]]
+        unknowns = st.cluster_groups[g].unknowns
+        fa, fb = fixed_unknown[unknowns[p_[:, None], a_]], fixed_unknown[unknowns[p_[:, None], b_]]
+        qaa = np.where(fa[:, :, None] | fa[:, None, :], 0.0, qaa)
+        qbb = np.where(fb[:, :, None] | fb[:, None, :], 0.0, qbb)
+        qab = np.where(fa[:, :, None] | fb[:, None, :], 0.0, qab)
         out[sel] = difference_covariance(qaa, qbb, qab)
     return (result.variance_factor or 1.0) * out
 

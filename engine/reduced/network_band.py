@@ -63,14 +63,16 @@ class BandLayout:
         return np.repeat(np.arange(len(self.sizes)), self.sizes)
 
 
-def place_columns(block_of_row, nb, E, V_C):
+def place_columns(block_of_row, nb, E, V_C, point_of=None):
     """(g,) the band block of every border column, -1 for the remainder (module docstring): a
     column seen by photos of blocks lo .. hi may stand in hi - 1 .. lo + 1; columns no photo
     sees (a point without rays, a set's orientation) take the mean block of their placed
     neighbours in V_C, spread outward; then the columns whose couplings in V_C span more than a
     neighbour move, a column at a time, to the allowed block with the fewest such conflicts
-    (PLACEMENT_SWEEPS passes); the columns with the most conflicts left go to the remainder
-    until none is left. ``block_of_row`` (6n,): band block of every ordered row of S."""
+    (PLACEMENT_SWEEPS passes; between equals, the one nearer its neighbours); the columns with
+    the most conflicts left go to the remainder until none is left. ``block_of_row`` (6n,):
+    band block of every ordered row of S; ``point_of`` (g,), optional: the point of every column
+    (-1 for a set's), whose columns are kept together (a fixed component couples to nothing)."""
     g = E.shape[1]
     Ec = sp.csc_matrix(E)
     owner = np.repeat(np.arange(g), np.diff(Ec.indptr))
@@ -84,6 +86,12 @@ def place_columns(block_of_row, nb, E, V_C):
     out = np.full(g, -1, dtype=np.int64)
     out[seen] = np.clip((lo[seen] + hi[seen]) // 2, low[seen], high[seen])
     adj = sp.csr_matrix(V_C, copy=True)
+    if point_of is not None:           # a point's columns as if coupled
+        mine = np.flatnonzero(point_of >= 0)
+        order = mine[np.argsort(point_of[mine], kind="stable")]
+        same = point_of[order[1:]] == point_of[order[:-1]]
+        a_, b_ = order[:-1][same], order[1:][same]
+        adj = adj + sp.csr_matrix((np.ones(len(a_)), (a_, b_)), shape=adj.shape)
     adj.setdiag(0)
     adj.eliminate_zeros()
     adj.data[:] = 1.0
@@ -118,7 +126,10 @@ def place_columns(block_of_row, nb, E, V_C):
             nbr = out[indices[indptr[c]:indptr[c + 1]]]
             nbr = nbr[nbr >= 0]
             cand = np.arange(low[c], high[c] + 1)
-            cost = (np.abs(cand[:, None] - nbr[None, :]) > 1).sum(axis=1)
+            gap = np.maximum(np.abs(cand[:, None] - nbr[None, :]) - 1, 0)
+            # fewest conflicts, then the smallest gaps: the two ends of a long coupling move
+            # towards each other on successive sweeps
+            cost = (gap > 0).sum(axis=1) + 1e-3 * gap.sum(axis=1)
             out[c] = cand[int(cost.argmin())]
     count = conflicts()
     while count.any():
@@ -128,12 +139,13 @@ def place_columns(block_of_row, nb, E, V_C):
     return out
 
 
-def band_layout(structure, E, V_C):
-    """:class:`BandLayout` of the border columns for the reduced structure's band blocks."""
+def band_layout(structure, E, V_C, point_of=None):
+    """:class:`BandLayout` of the border columns for the reduced structure's band blocks
+    (``point_of``: as :func:`place_columns` takes it)."""
     nb = structure.nb
     photo_sizes = structure.block_sizes.astype(np.int64)
     block_of_row = np.repeat(np.arange(nb), photo_sizes)
-    block = place_columns(block_of_row, nb, E, V_C)
+    block = place_columns(block_of_row, nb, E, V_C, point_of)
     band = block >= 0
     per_block = np.bincount(block[band], minlength=nb)
     sizes = photo_sizes + per_block
@@ -439,6 +451,38 @@ class NetworkBandTerms:
         out[mine] = self.inverse_at(prow[:, :, None], pcol[:, None, :])
         return out
 
+    def in_band(self, i, j):
+        """Whether the inverse's entries at extended indices i, j (equal shapes) are on the
+        pattern :meth:`inverse_at` reads: T's rows of the same or neighbouring blocks, or a
+        remainder's."""
+        n = self.layout.n
+        tb = self.layout.t_block
+        both = (i < n) & (j < n)
+        near = np.ones(np.shape(i), dtype=bool)
+        near[both] = np.abs(tb[i[both]] - tb[j[both]]) <= 1
+        return near
+
+    def pair_blocks(self, ea, eb):
+        """(Q_aa, Q_bb, Q_ab), each (s, 3, 3), of point pairs given by the extended indices of
+        their columns ``ea``, ``eb`` (s, 3): on the pattern where they are (a point with itself,
+        points of one observation), else Q_ab from N^-1 at b's columns by solves (SOLVE_CHUNK
+        pairs at a time), read at a's."""
+        qaa = self.inverse_at(ea[:, :, None], ea[:, None, :])
+        qbb = self.inverse_at(eb[:, :, None], eb[:, None, :])
+        near = self.in_band(*np.broadcast_arrays(ea[:, :, None], eb[:, None, :])).all(axis=(1, 2))
+        qab = np.zeros(qaa.shape)
+        if near.any():
+            qab[near] = self.inverse_at(ea[near][:, :, None], eb[near][:, None, :])
+        far = np.flatnonzero(~near)
+        n_ext = self.layout.n + len(self.layout.rest)
+        for c0 in range(0, len(far), SOLVE_CHUNK):
+            f = far[c0:c0 + SOLVE_CHUNK]
+            rhs = np.zeros((n_ext, 3 * len(f)))
+            rhs[eb[f].ravel(), np.arange(3 * len(f))] = 1.0
+            x = self.solution.solve_t(rhs).reshape(n_ext, len(f), 3)
+            qab[f] = x[ea[f][:, :, None], np.arange(len(f))[:, None, None], np.arange(3)[None, None, :]]
+        return qaa, qbb, qab
+
     def point_pair_terms(self, a, b):
         """No rank term: the relative covariances of tie points come from the full photo block
         (their ``solve`` is :meth:`BandSolution.photo_solve`)."""
@@ -500,6 +544,14 @@ class BandCofactors:
 
     def dense(self):
         return self.terms.dense_cofactors(self.k)
+
+    def pair_blocks(self, pos, la, lb):
+        """(Q_aa, Q_bb, Q_ab), each (s, 3, 3), of point pairs of networks ``pos`` (s,) of the group
+        with local first unknowns la, lb (s, 3) (NetworkBandTerms.pair_blocks)."""
+        terms = self.terms
+        cols = terms.columns
+        first = int(cols.first[cols.groups.index(self.k)]) + np.asarray(pos)[:, None] * self.shape[2]
+        return terms.pair_blocks(terms.ext[first + la], terms.ext[first + lb])
 
     def left_product(self, pos, a):
         """a Q_c (rows, u) for rows ``a`` (rows, u; sparse) in the local numbering of network ``pos`` of

@@ -239,8 +239,9 @@ def border_result(problem, result, options=None):
     the networks' C and covariance terms (engine.reduced.network_border.NetworkTerms) in place.
     The sequential engine's Woodbury chains start from that factorization
     (engine.sequential.network_border_update); the coordinates, sigma0 and covariances are the
-    band's (to the convergence tolerance)."""
-    options = replace(options or SolverOptions(), network_route="border")
+    band's (the same linearization, to rounding). The variance factor is the result's."""
+    options = replace(options or SolverOptions(), network_route="border", covariances=True,
+                      variance_factor=result.variance_factor_source)
     timings = {}
     t0 = time.perf_counter()
     setup = _set_up(problem, result.state, "border")
@@ -341,13 +342,17 @@ def _factorize(problem, setup, normals, damping, exact=True):
     """Reduce and factor the normal equations, with the border of the global unknowns when
     there is one (engine.reduced.border): (factor, inverses, rhs, reduced border, its
     factorization; the last two None without). ``exact`` False: networks numbered apart get
-    what an iteration's step needs only (engine.reduced.network_border, conjugate gradients)."""
+    what an iteration's step needs only (engine.reduced.network_border, conjugate gradients).
+    Networks numbered into the band (engine.reduced.network_band): S is not factored alone; the
+    factor is the band's photo block (PhotoBlock), the factorization its BandSolution."""
     banded = setup.clusters is not None and setup.clusters.band
     mat, rhs, v_inv, factor = _factor(problem, setup.structure, normals.blocks, damping, not banded)
     if banded:                         # networks numbered into the photos' band
         reduced = reduce_networks(setup.structure, normals.blocks, setup.columns, damping)
         if setup.band is None:        # the layout follows the sparsity, the same every iteration
-            setup.band = band_layout(setup.structure, reduced.S_x, reduced.S_t)
+            unknown = setup.columns.unknown
+            point_of = np.where(unknown < 3 * len(problem.points.ids), unknown // 3, -1)
+            setup.band = band_layout(setup.structure, reduced.S_x, reduced.S_t, point_of)
         try:
             solution = factor_band(mat, reduced, setup.band, setup.column_names)
         except SingularBlockError as exc:

@@ -90,3 +90,11 @@ def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inv
     got = terms.inverse_at(ext[i][ok], ext[j][ok])
     assert ok.sum() > 0.5 * ok.size
     assert np.abs(got - Q[ok]).max() < 1e-10 * np.abs(Q).max()
+    # blocks of column triples as point pairs: near ones on the pattern, far ones by solves
+    a = np.array([[1, 2, 3], [1, 2, 3], [5, 6, 7]])
+    b = np.array([[2, 3, 4], [9, 10, 12], [8, 9, 10]])
+    qaa, qbb, qab = terms.pair_blocks(terms.ext[a], terms.ext[b])
+    assert not terms.in_band(*np.broadcast_arrays(terms.ext[a][1][:, None], terms.ext[b][1][None, :])).all()
+    for got, (x, y) in ((qaa, (a, a)), (qbb, (b, b)), (qab, (a, b))):
+        ref = Q[n + x[:, :, None], n + y[:, None, :]]
+        assert np.abs(got - ref).max() < 1e-10 * np.abs(Q).max()

@@ -71,19 +71,37 @@ def _with_remainder(monkeypatch):
     monkeypatch.setattr(network_band, "place_columns", placed)
 
 
-@pytest.mark.parametrize("route,mixed,remainder", [
-    ("border", False, False), ("border", True, False), ("band", False, False), ("band", True, False),
-    ("band", False, True)], ids=["all border", "border and dense networks", "all in the band",
-                                 "band and dense networks", "band with a remainder"])
-def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remainder, monkeypatch):
+def _fixed_network_points(t, count=3, spec=EVERY_KIND, every=1):
+    """The tables with ``count`` points of the networks (every ``every``-th) also control, east
+    and north fixed (a standard deviation of 0) and the height weighted, at their true places."""
+    from engine.problem.tables import Table
+    problem = _problem(t, spec)
+    clusters = find_clusters(len(problem.points.ids), problem.geodetic, problem.n_sets)
+    have = set(t["control"].columns["point_id"])
+    ids = [i for i in problem.points.ids[clusters.of_point >= 0] if i not in have][::every][:count]
+    sim = simulate_block(spec)["true_points"]
+    at = [list(sim["point_id"]).index(i) for i in ids]
+    c = t["control"].columns
+    extra = dict(point_id=np.array(ids), kind=np.array(["full"] * count), X=sim["X"][at], Y=sim["Y"][at],
+                 Z=sim["Z"][at], sigma_xy=np.zeros(count), sigma_z=np.full(count, 0.03))
+    return dict(t, control=Table("CONTROL", {k: np.concatenate([c[k], extra[k]]) for k in c}))
+
+
+@pytest.mark.parametrize("route,mixed,remainder,fixed", [
+    ("border", False, False, False), ("border", True, False, False), ("band", False, False, False),
+    ("band", True, False, False), ("band", False, True, False), ("band", False, True, True)],
+    ids=["all border", "border and dense networks", "all in the band", "band and dense networks",
+         "band with a remainder", "band with fixed components"])
+def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remainder, fixed, monkeypatch):
     """One Gauss-Newton step and the cofactors through the border (or the networks numbered into
-    the photos' band, with and without unknowns left on a remainder border) equal N^-1 g and
-    N^-1 of the dense normal equations at the same linearization (1e-9), with every network
-    numbered apart and with some of them dense (their blocks then see the border's term through
-    the photos)."""
-    problem = _problem(every_kind, EVERY_KIND)
-    start = sv.adjust(_problem(every_kind, EVERY_KIND), sv.SolverOptions(max_iterations=2,
-                                                                       require_convergence=False)).state
+    the photos' band, with and without unknowns left on a remainder border, with fixed
+    components of network points) equal N^-1 g and N^-1 of the dense normal equations at the
+    same linearization (1e-9), with every network numbered apart and with some of them dense
+    (their blocks then see the border's term through the photos)."""
+    tables = _fixed_network_points(every_kind) if fixed else every_kind
+    problem = _problem(tables, EVERY_KIND)
+    start = sv.adjust(_problem(tables, EVERY_KIND), sv.SolverOptions(max_iterations=2,
+                                                                   require_convergence=False)).state
     if mixed:
         monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
     if remainder:
@@ -97,6 +115,7 @@ def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remaind
     step = sv._step(problem, setup, normals, 0.0)
     if route == "band":
         assert setup.band is not None and (len(setup.band.rest) > 20) == remainder
+    assert int(setup.fixed[setup.clusters.of_point >= 0].sum()) == (6 if fixed else 0)
     A, p, l, N, g, keep = dense_system(problem, lin, setup.fixed, glin[:3])
     x = np.linalg.solve(N, g)
     ours = np.r_[step.dx_photo.ravel(), step.dx_point.ravel(), step.dx_sets][keep]
@@ -115,8 +134,7 @@ def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remaind
     assert np.abs((result.photo_cov - ref_photo) / (sd_photo[:, :, None] * sd_photo[:, None, :])).max() < 1e-9
     net = setup.clusters.of_point >= 0
     assert net.sum() > 20
-    rel = (result.point_cov - ref_point) / (sd_point[:, :, None] * sd_point[:, None, :])
-    assert np.abs(rel).max() < 1e-9, "tie points and the networks' points"
+    assert _scaled(result.point_cov - ref_point, sd_point, sd_point) < 1e-9, "tie points and the networks' points"
     ref_sets = np.diag(Q)[-problem.n_sets:]
     assert np.abs(result.orient_sd ** 2 / ref_sets - 1).max() < 1e-9
     # the rays' photo-point cross blocks (the statistics' A Q A'): Q_jp of the dense inverse
@@ -125,8 +143,7 @@ def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remaind
     rays = np.flatnonzero(net[problem.rays.point])[:40]
     ref = np.stack([Q[6 * j:6 * j + 6, 6 * n + 3 * p_:6 * n + 3 * p_ + 3]
                     for j, p_ in zip(problem.rays.photo[rays], problem.rays.point[rays])])
-    scale = sd_photo[problem.rays.photo[rays]][:, :, None] * sd_point[problem.rays.point[rays]][:, None, :]
-    assert np.abs((q_jp[rays] - ref) / scale).max() < 1e-9
+    assert _scaled(q_jp[rays] - ref, sd_photo[problem.rays.photo[rays]], sd_point[problem.rays.point[rays]]) < 1e-9
     # relative covariances Q_aa + Q_bb - Q_ab - Q_ba of tie-point pairs (with the border's
     # H_a C^-1 H_b') and of pairs inside one network
     from engine.marginals.relative import chosen_pair_covariances
@@ -134,12 +151,21 @@ def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remaind
     of = setup.clusters.of_point
     big = int(np.argmax(setup.clusters.n_points * setup.clusters.border))
     inside = np.flatnonzero(of == big)
-    pairs = np.r_[np.stack([tie[:12], tie[-12:]], 1), np.stack([inside[:-1], inside[1:]], 1)]
+    pairs = np.r_[np.stack([tie[:12], tie[-12:]], 1), np.stack([inside[:-1], inside[1:]], 1),
+                  [[inside[0], inside[-1]]]]
     got = chosen_pair_covariances(problem, result, pairs, result.factor.solve)
     blk = lambda i, j: Q[6 * n + 3 * i:6 * n + 3 * i + 3, 6 * n + 3 * j:6 * n + 3 * j + 3]  # noqa: E731
     ref = np.stack([blk(a, a) + blk(b, b) - blk(a, b) - blk(b, a) for a, b in pairs])
     sd = np.sqrt(np.einsum("pii->pi", ref))
-    assert np.abs((got - ref) / (sd[:, :, None] * sd[:, None, :])).max() < 1e-9
+    assert _scaled(got - ref, sd, sd) < 1e-9
+
+
+def _scaled(diff, sd_a, sd_b):
+    """max |diff_ij| / (sd_a_i sd_b_j) of blocks (k, r, c); where a standard deviation is zero
+    (a fixed component) the difference must be zero."""
+    scale = sd_a[:, :, None] * sd_b[:, None, :]
+    assert np.all(diff[scale == 0] == 0), "fixed components"
+    return float(np.abs(diff[scale > 0] / scale[scale > 0]).max())
 
 
 @pytest.mark.parametrize("route", ["border", "band"])
@@ -164,6 +190,26 @@ def test_routes_reach_the_same_minimum_and_statistics(every_kind, route):
     # each test's largest correlation with another of its network (its partner may be either of
     # two with the same |rho| of opposite signs)
     assert np.abs(np.abs(sa.geodetic_rho) - np.abs(sb.geodetic_rho)).max() < 1e-6
+
+
+def test_fixed_components_of_a_lines_points_in_the_band_equal_the_border(line):
+    """Points of the line with east and north fixed, spread along it (a fixed component couples
+    to nothing: the band keeps it beside its point's other unknowns): the band's adjustment
+    equals the border's (itself equal to the dense solution above), the fixed components zero."""
+    _, t = line
+    tables = _fixed_network_points(t, count=5, spec=LINE, every=15)
+    out = {}
+    for route in ("border", "band"):
+        problem = _problem(tables, LINE)
+        out[route] = sv.adjust(problem, sv.SolverOptions(network_route=route))
+    a, b = out["border"], out["band"]
+    assert "numbered into the photos' band" in b.network_routes
+    assert int(b.fixed.sum()) == 10
+    assert np.all(b.point_cov[b.fixed[:, :, None] | b.fixed[:, None, :]] == 0)
+    assert abs(a.sigma0 - b.sigma0) < 1e-8 * a.sigma0
+    assert np.abs(a.state.points - b.state.points).max() < 1e-7
+    assert np.nanmax(np.abs(a.point_cov - b.point_cov)) < 1e-7 * np.nanmax(np.abs(a.point_cov))
+    assert np.abs(a.photo_cov - b.photo_cov).max() < 1e-7 * np.abs(a.photo_cov).max()
 
 
 @pytest.mark.parametrize("route", ["automatic", "border", "band"])
