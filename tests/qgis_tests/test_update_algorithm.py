@@ -256,13 +256,14 @@ def test_geodetic_observations_by_key_and_by_layer(run, tmp_path):
         assert abs(float(res[g["obs_id"]]["residual"]) - float(ref[g["obs_id"]]["residual"])) < 1e-5
 
 
-def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, tmp_path):
+@pytest.mark.parametrize("route", [2, 3], ids=["border", "band"])
+def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, tmp_path, route):
     """A traverse with levelling along 150 tie points of a 128-photo block (networks of more
     than 100 points were refused inside a block): blockadjustment with NETWORK_ROUTE border
-    numbers it apart and says so in the report, and equals the automatic choice; its geodetic
-    observations switched off by key without relinearization (a linear update of the border,
-    said as the method) give the fresh adjustment without them; an image measurement of a
-    traverse point switched off then is a linear update too."""
+    (or band) numbers it apart (into the photos' band) and says so in the report, and equals
+    the automatic choice; its geodetic observations switched off by key without relinearization
+    (a linear update of the border, said as the method) give the fresh adjustment without them;
+    an image measurement of a traverse point switched off then is a linear update too."""
     from pathlib import Path
     sim = simulate(run, tmp_path / "sim", CRS="EPSG:32633", CENTRE="820000,5500000 [EPSG:32633]",
                    STRIPS=8, PHOTOS_PER_STRIP=16, POINTS_PER_PHOTO=30, GEODETIC_POINTS=15, GEODETIC_LINE=True,
@@ -271,11 +272,13 @@ def test_a_traverse_of_150_points_across_the_block_is_adjusted_and_updated(run, 
     geo = _read_csv(sim["OUTPUT_GEODETIC"])
     stations = {g["station"] for g in geo} | {g["target"] for g in geo}
     assert len(stations) > 140
-    base = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"], NETWORK_ROUTE=2,
+    base = adjust(run, sim, tmp_path / "adj", GEODETIC=sim["OUTPUT_GEODETIC"], NETWORK_ROUTE=route,
                   OUTPUT_STATE=str(tmp_path / "adj.seqstate"))
     assert 0.85 < base["SIGMA0"] < 1.15
     report = Path(base["OUTPUT_REPORT"]).read_text(encoding="utf-8")
-    assert f"numbered apart as the border of the reduced system ({3 * len(stations)} unknowns" in report
+    said = ("numbered apart as the border of the reduced system" if route == 2
+            else "numbered into the photos&#x27; band")
+    assert f"{said} ({3 * len(stations)} unknowns" in report
     # the automatic choice (here: dense, by estimate) reaches the same adjustment
     auto = adjust(run, sim, tmp_path / "auto", GEODETIC=sim["OUTPUT_GEODETIC"])
     assert "Geodetic networks: 1; 1 " in Path(auto["OUTPUT_REPORT"]).read_text(encoding="utf-8")
