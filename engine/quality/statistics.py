@@ -248,7 +248,10 @@ def _geodetic(problem, result, d0):
     if not k or st.clusters is None:
         return r, w, mdb, ext, partner, partner_rho
     cl, m = st.clusters, len(problem.points.ids)
-    _, A = GeodeticObservations.linearize(problem, result.state, result.linearization.point_level)
+    # the design matrix of the linearization the cofactors belong to (a sequential block's base)
+    A = getattr(result, "geodetic_design", None)
+    if A is None:
+        _, A = GeodeticObservations.linearize(problem, result.base_state, result.linearization.point_level)
     fixed_unknown = np.zeros(A.shape[1], dtype=bool)
     fixed_unknown[:3 * m] = result.fixed.ravel()
     A = A.tocoo()

@@ -354,6 +354,22 @@ def solve_band(reduced, rhs, solution):
     return solution.from_t(x)
 
 
+class BandC:
+    """C^-1 = (N^-1)_θθ of the band's arrowhead as a factor's ``solve`` (C = V_C - E' S^-1 E,
+    the border's Schur complement, never formed): the θ rows of N^-1 [0; b] through T and the
+    remainder. The sequential engine's chain on C starts from it
+    (engine.sequential.network_border_update); ``scale`` gives its size."""
+
+    def __init__(self, solution):
+        self.solution = solution
+        self.scale = np.ones(len(solution.layout.block))
+
+    def solve(self, b):
+        sol = self.solution
+        zero = np.zeros((len(sol.layout.row_t),) + np.shape(b)[1:])
+        return sol.from_t(sol.solve_t(sol.to_t(zero, np.asarray(b, dtype=float))))[1]
+
+
 class NetworkBandTerms:
     """The full inverse of a factorized network band, on the patterns its users read: T's
     selected inverse with the remainder's rank-r term (``z``, BlockTridiagonal in T's sizes),
@@ -363,8 +379,11 @@ class NetworkBandTerms:
     :meth:`dense_cofactors` the networks' point blocks, the rays' photo-point cross blocks and
     a network's whole cofactor block (by solves, when asked)."""
 
+    band = True     # the network terms of the band (not the border's NetworkTerms)
+
     def __init__(self, structure, solution, columns):
         self.structure, self.solution, self.columns = structure, solution, columns
+        self.factor = BandC(solution)
         lay = self.layout = solution.layout
         self.z = solution.factor.selected_inverse()
         self.q_rest = self.M = None
@@ -427,15 +446,22 @@ class NetworkBandTerms:
 
     def point_blocks(self, points):
         """(len(points), 3, 3) cofactors of network points (their columns in the border)."""
-        rows = self.ext[self.row[3 * np.asarray(points)[:, None] + np.arange(3)]]
+        rows = self.ext[self.point_columns(points)]
         return self.inverse_at(rows[:, :, None], rows[:, None, :])
+
+    def point_columns(self, points):
+        """(len(points), 3) the border columns of network points."""
+        return self.row[3 * np.asarray(points)[:, None] + np.arange(3)]
+
+    def set_columns(self, sets, m):
+        """(len(sets),) the border columns of direction sets' orientations."""
+        unknown = self.columns.unknown
+        order = np.argsort(unknown)
+        return order[np.searchsorted(unknown[order], 3 * m + np.asarray(sets, dtype=np.int64))]
 
     def set_variances(self, sets, m):
         """(len(sets),) cofactors of direction-set orientations of the border."""
-        unknown = self.columns.unknown
-        order = np.argsort(unknown)
-        col = order[np.searchsorted(unknown[order], 3 * m + np.asarray(sets, dtype=np.int64))]
-        e = self.ext[col]
+        e = self.ext[self.set_columns(sets, m)]
         return self.inverse_at(e, e)
 
     def cross_terms(self, ray_photo, ray_point):
@@ -528,40 +554,64 @@ class BandCofactors:
     """The cofactor blocks (P, u, u) of the networks of one cluster group numbered into the band,
     in place of the dense array of the other routes (a result's ``inverses[1][k]``): the marginals
     take the points' blocks and the sets' variances (:meth:`point_blocks`, :meth:`set_variances`,
-    entries on T's band); indexing or copying forms the whole block by solves
-    (NetworkBandTerms.dense_cofactors), for the users that read every entry."""
+    entries on T's band), the statistics a Q_c (:meth:`left_product`), the relative covariances
+    the pairs' blocks (:meth:`pair_blocks`); indexing or copying forms the whole block by solves
+    (NetworkBandTerms.dense_cofactors). ``corrections``: the sequential engine's full-inverse
+    corrections since the base, (Z_θ (g, q), M^-1) each, Q = Q_base - sum Z_θ M^-1 Z_θ'
+    (engine.sequential.network_border_update)."""
 
-    def __init__(self, terms, k):
-        self.terms, self.k = terms, k
+    def __init__(self, terms, k, corrections=()):
+        self.terms, self.k, self.corrections = terms, k, tuple(corrections)
         grp = terms.structure.cluster_groups[k]
         self.shape = (len(grp.clusters), grp.u, grp.u)
+        cols = terms.columns
+        self.first = int(cols.first[cols.groups.index(k)])
+
+    def corrected(self, corrections):
+        """The same cofactors after the corrections (Z_θ, M^-1) (a sequential block's)."""
+        return BandCofactors(self.terms, self.k, corrections)
+
+    def _less(self, q, ci, cj):
+        """q (s, a, b) less the corrections' Z_θ M^-1 Z_θ' at border columns ci (s, a), cj (s, b)."""
+        for zt, m_inv in self.corrections:
+            q = q - np.einsum("sar,rt,sbt->sab", zt[ci], m_inv, zt[cj])
+        return q
+
+    def _local(self, pos, local):
+        return self.first + np.asarray(pos)[:, None] * self.shape[2] + local
 
     def point_blocks(self, points):
-        return self.terms.point_blocks(points)
+        c = self.terms.point_columns(points)
+        return self._less(self.terms.point_blocks(points), c, c)
 
     def set_variances(self, sets, m):
-        return self.terms.set_variances(sets, m)
+        c = self.terms.set_columns(sets, m)[:, None]
+        return self._less(self.terms.set_variances(sets, m)[:, None, None], c, c)[:, 0, 0]
 
     def dense(self):
-        return self.terms.dense_cofactors(self.k)
+        base = self.terms.dense_cofactors(self.k)
+        if not self.corrections:
+            return base
+        P, u = self.shape[:2]
+        c = self.first + np.arange(P * u).reshape(P, u)
+        return self._less(base, c, c)
 
     def pair_blocks(self, pos, la, lb):
         """(Q_aa, Q_bb, Q_ab), each (s, 3, 3), of point pairs of networks ``pos`` (s,) of the group
         with local first unknowns la, lb (s, 3) (NetworkBandTerms.pair_blocks)."""
-        terms = self.terms
-        cols = terms.columns
-        first = int(cols.first[cols.groups.index(self.k)]) + np.asarray(pos)[:, None] * self.shape[2]
-        return terms.pair_blocks(terms.ext[first + la], terms.ext[first + lb])
+        ca, cb = self._local(pos, la), self._local(pos, lb)
+        ext = self.terms.ext
+        qaa, qbb, qab = self.terms.pair_blocks(ext[ca], ext[cb])
+        return self._less(qaa, ca, ca), self._less(qbb, cb, cb), self._less(qab, ca, cb)
 
     def left_product(self, pos, a):
         """a Q_c (rows, u) for rows ``a`` (rows, u; sparse) in the local numbering of network ``pos`` of
         the group: N^-1 [0; a'] by solves (SOLVE_CHUNK rows at a time), read at the network's
         columns; for the statistics of its observations (u x u is not formed)."""
         terms = self.terms
-        cols = terms.columns
         u = self.shape[2]
-        first = int(cols.first[cols.groups.index(self.k)]) + pos * u
-        ext = terms.ext[first:first + u]
+        cols = self.first + pos * u + np.arange(u)
+        ext = terms.ext[cols]
         n_ext = terms.layout.n + len(terms.layout.rest)
         out = np.empty(a.shape)
         for c0 in range(0, a.shape[0], SOLVE_CHUNK):
@@ -569,6 +619,9 @@ class BandCofactors:
             rhs = np.zeros((n_ext, chunk.shape[0]))
             rhs[ext] = chunk.T.toarray()
             out[c0:c0 + chunk.shape[0]] = terms.solution.solve_t(rhs)[ext].T
+        for zt, m_inv in self.corrections:
+            z = zt[cols]
+            out -= np.asarray(a @ z) @ m_inv @ z.T
         return out
 
     def __getitem__(self, index):

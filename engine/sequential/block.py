@@ -34,7 +34,7 @@ from ..marginals.covariance import slot_blocks
 from ..marginals.marginals import Marginals
 from ..problem.model import KIND_COMPONENTS
 from ..reduced.schur import eliminated_inverses, reduce_points, reduced_rhs
-from ..solve.solver import SolverOptions, adjust, apply_step, border_result
+from ..solve.solver import SolverOptions, adjust, apply_step, sequential_base
 from . import networks
 from .border_update import BorderLost, SequentialBorder
 from .cofactors import SequentialCofactors
@@ -75,9 +75,10 @@ class SequentialBlock:
     # -- set-up at a base linearization ------------------------------------------------------
     def _rebase(self, problem, result):
         self.problem = problem
-        if result.clusters is not None and result.clusters.band:
-            # networks numbered into the band: the chains start from the border's factorization
-            result = border_result(problem, result, self.options)
+        if result.clusters is not None and result.clusters.band and result.network_border is not None:
+            # networks numbered into the band: S's chain starts from S factored alone, C's from
+            # the band's solves (engine.reduced.network_band.BandC)
+            result = sequential_base(problem, result)
         if result.linearized_state is not None:
             # the base is the linearization: the solver's last correction is then the first
             # linear solution S^-1 r below (the same state)
@@ -97,7 +98,8 @@ class SequentialBlock:
                                g_point=with_room(nm.g_point), VC=_copies(nm.VC), gC=_copies(nm.gC),
                                WC=_copies(nm.WC))
         self.v_inv = with_room(result.inverses[0])
-        self.vc_inv = [a.copy() for a in result.inverses[1]]
+        # (the band's cofactors are not arrays: kept as they are, corrected by the result's terms)
+        self.vc_inv = [a.copy() if isinstance(a, np.ndarray) else a for a in result.inverses[1]]
         self._geodetic_lin = None      # (A, residual) of the geodetic observations at the base
         self.fixed = with_room(result.fixed)
         # points whose parameters left (or never took part)
@@ -593,7 +595,7 @@ class SequentialBlock:
                                                           self.problem.control.point)
         factor, source = self._variance_factor()
         orient_sd = np.sqrt(np.maximum(factor * cof.sets, 0.0)) if len(cof.sets) else self.base.orient_sd
-        geo_res = None
+        geo_res = A = None
         if self.problem.geodetic is not None:
             A, resid = self.geodetic_base()
             geo_res = resid - A @ np.r_[self.dx_point.ravel(), self.dx_sets]
@@ -616,7 +618,7 @@ class SequentialBlock:
                       else self.network_border.cluster_inverses(self.structure, self.vc_inv)),
             slot_inverse=cof.slots if self.statistics_current else None,
             variance_factor=factor, variance_factor_source=source, orient_sd=orient_sd,
-            geodetic_residual=geo_res, **covariances,
+            geodetic_residual=geo_res, geodetic_design=A, **covariances,
             **({} if self.network_border is None else
                dict(network_border=self.network_border.result_terms(self))))
 

@@ -385,6 +385,9 @@ class SequentialNetworkBorder:
         out = list(vc_inv)
         for k, first in zip(self.columns.groups, self.columns.first):
             grp = structure.cluster_groups[k]
+            if not isinstance(vc_inv[k], np.ndarray):   # the band's (engine.reduced.network_band.BandCofactors)
+                out[k] = vc_inv[k].corrected([(zt, m_inv) for _, zt, m_inv in self.full_corrections])
+                continue
             blocks = vc_inv[k].copy()
             for _, zt, m_inv in self.full_corrections:
                 z = zt[first:first + blocks.shape[0] * grp.u].reshape(blocks.shape[0], grp.u, -1)
@@ -394,8 +397,10 @@ class SequentialNetworkBorder:
 
     def result_terms(self, block):
         """The network terms of the current system for the result (the base's when nothing
-        changed)."""
-        if not self.corrected:
+        changed; the band's base terms take the relative covariances of tie points from the
+        photos' full block, not from S^-1 as the sequential block's solve gives it: always formed
+        anew then)."""
+        if not self.corrected and not getattr(self.terms, "band", False):
             return self.terms
         return CorrectedNetworkTerms(self, block)
 

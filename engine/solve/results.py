@@ -61,6 +61,9 @@ class BlockResult:
     # last correction (below the tolerance) applied without linearizing again
     linearized_state: Any = None
     network_border: Any = None      # engine.reduced.network_border.NetworkTerms of networks numbered apart
+    # the geodetic observations' design matrix (raw, sparse) of the linearization, when it is not
+    # at ``base_state`` (a sequential block's result: its base's; engine.quality.statistics)
+    geodetic_design: Any = None
     network_routes: str = ""        # how the geodetic networks were eliminated (for the report)
     # how survey points without rays or control got their approximations from the geodetic
     # observations (engine.network.approximate.Approximations.order), when the solver computed them

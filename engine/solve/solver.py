@@ -233,24 +233,14 @@ def adjust(problem, options=None, progress: Optional[Callable] = None,
     return _finish(problem, options, setup, done, timings, t0, progress)
 
 
-def border_result(problem, result, options=None):
+def sequential_base(problem, result):
     """A result of networks numbered into the photos' band (engine.reduced.network_band) as the
-    border route would give it at the same solution: linearized at its state, S factored alone,
-    the networks' C and covariance terms (engine.reduced.network_border.NetworkTerms) in place.
-    The sequential engine's Woodbury chains start from that factorization
-    (engine.sequential.network_border_update); the coordinates, sigma0 and covariances are the
-    band's (the same linearization, to rounding). The variance factor is the result's."""
-    options = replace(options or SolverOptions(), network_route="border", covariances=True,
-                      variance_factor=result.variance_factor_source)
-    timings = {}
-    t0 = time.perf_counter()
-    setup = _set_up(problem, result.state, "border")
-    lin = _linearize(problem, setup.state, setup)
-    glin = setup.geo.linearize(setup.state, lin.point_level)
-    normals = _Normals(problem, setup, lin, glin, setup.state.theta)
-    done = _Iterated(setup.state, lin, glin, normals, normals.cost, list(result.iterations), True)
-    out = _finish(problem, options, setup, done, timings, t0, lambda f, m: None)
-    return replace(out, timings=dict(result.timings, border=timings["total"]))
+    sequential engine starts from it: S factored alone at the result's normals (its Woodbury
+    chain's base), the band's terms in place of the border's (their C^-1 solves through the
+    band, engine.reduced.network_band.BandC: C itself is never formed), the covariances the
+    band's (engine.sequential.network_border_update)."""
+    _, _, _, factor = _factor(problem, result.structure, result.normals)
+    return replace(result, factor=factor)
 
 
 def weights_without(problem, absent, given=None):

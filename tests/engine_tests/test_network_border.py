@@ -294,24 +294,33 @@ def _assert_equals_dense(seq):
     stats = observation_statistics(problem, res)
     act = rays.active
     assert np.abs(stats.ray_r[act] - ref_r[act]).max() < 1e-9
+    # and the geodetic observations' (their whitened rows, the last of A; uncorrelated here), by
+    # the design matrix of the base linearization: a Q a' sums some ten cofactors of 1e-9 each
+    kg = len(problem.geodetic.ids)
+    ag = A[-kg:] @ Q[np.ix_(keep, keep)]
+    ref_g = 1.0 - np.einsum("ij,ij->i", ag, A[-kg:])
+    on = problem.geodetic.active
+    assert np.abs(stats.geodetic_r[on] - ref_g[on]).max() < 1e-8
     got = chosen_pair_covariances(problem, res, pairs, seq.solve)        # as updateadjustment does
     ref = np.stack([blk(a, a) + blk(b, b) - blk(a, b) - blk(b, a) for a, b in pairs])
     sd = np.sqrt(np.einsum("pii->pi", ref))
     assert np.abs((got - ref) / (sd[:, :, None] * sd[:, None, :])).max() < 1e-9
 
 
-@pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
-def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(every_kind, mixed, monkeypatch):
-    """Geodetic observations switched inside networks numbered apart: a Woodbury chain on the
-    border's C^-1, equal to the dense solution and inverse at the base linearization (1e-9)
+@pytest.mark.parametrize("route,mixed", [("border", False), ("border", True), ("band", False), ("band", True)],
+                         ids=["all border", "border and dense networks", "all in the band", "band and dense networks"])
+def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(every_kind, route, mixed, monkeypatch):
+    """Geodetic observations switched inside networks numbered apart (or into the band, C^-1 of
+    the chain's base then by the band's solves): a Woodbury chain on the border's C^-1, equal to the dense solution and inverse at the base linearization (1e-9)
     after one correction and after a second (some back on, others off); the dense networks'
     points follow through the photos. Switching off every direction of a set is refused with
     nothing changed."""
     if mixed:
-        monkeypatch.setattr(sv, "choose_routes", _some_border)
+        monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
     problem = _problem(every_kind, EVERY_KIND)
-    opts = sv.SolverOptions(network_route="border", variance_factor="a-priori")
+    opts = sv.SolverOptions(network_route=route, variance_factor="a-priori")
     seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
+    assert seq.structure.clusters.band == (route == "band")
     off = _border_observations(problem, seq.structure.clusters)
     assert len(off) >= 6, "most kinds"
     rep = seq.update(geodetic_off=off)
@@ -339,8 +348,9 @@ def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(ever
         assert rep.method == "re-adjusted" and "outside the networks numbered apart" in rep.reason
 
 
-@pytest.mark.parametrize("mixed", [False, True], ids=["all border", "border and dense networks"])
-def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense(every_kind, mixed, monkeypatch):
+@pytest.mark.parametrize("route,mixed", [("border", False), ("border", True), ("band", False), ("band", True)],
+                         ids=["all border", "border and dense networks", "all in the band", "band and dense networks"])
+def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense(every_kind, route, mixed, monkeypatch):
     """Image measurements switched in a block whose networks are numbered apart: of points
     outside the networks (S and the border's C corrected together, C + E' Ks M^-1 Ks' E, the
     changed points' cofactors anew), of the networks' own points (S, E and V_C together: the
@@ -348,12 +358,13 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     observations in the same switch
     (and that switch refused whole when its second part would leave a point undetermined), and
     weighted control of a network's point; equal to the dense solution and inverse (1e-9) after
-    each."""
+    each; the same from a base numbered into the band."""
     if mixed:
-        monkeypatch.setattr(sv, "choose_routes", _some_border)
+        monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
     problem = _problem(every_kind, EVERY_KIND)
-    opts = sv.SolverOptions(network_route="border", variance_factor="a-priori")
+    opts = sv.SolverOptions(network_route=route, variance_factor="a-priori")
     seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
+    assert seq.structure.clusters.band == (route == "band")
     rays = problem.rays
     cnt = np.bincount(rays.point)
     free = np.flatnonzero(~seq.in_cluster[rays.point] & (cnt[rays.point] >= 4))
