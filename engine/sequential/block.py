@@ -124,6 +124,8 @@ class SequentialBlock:
         # networks numbered apart, with the base's covariance terms (their C^-1) to correct
         self.network_border = (SequentialNetworkBorder(self, result) if st.border_groups
                                and result.network_border is not None and result.params is None else None)
+        if self.network_border is not None and problem.geodetic is not None:
+            self.geodetic_base()       # every switch of the networks reads it: formed with the base
         # networks numbered apart: the base is the converged adjustment itself (below)
         self.dx_photo = (st.from_ordered(self.solve_photos()) if not st.border_groups
                          else np.zeros((n, 6)))
