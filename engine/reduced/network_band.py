@@ -377,7 +377,8 @@ class NetworkBandTerms:
     entry of the inverse within T's band or in the remainder's rows; :meth:`photo_inverse` the
     photos' part in S's layout (the slots of the marginals); :meth:`point_blocks`, :meth:`cross_terms`,
     :meth:`dense_cofactors` the networks' point blocks, the rays' photo-point cross blocks and
-    a network's whole cofactor block (by solves, when asked)."""
+    a network's whole cofactor block (by solves, when asked); ``factor`` C^-1's solves
+    (:class:`BandC`) and ``row``, ``columns`` as the sequential engine takes the border's terms."""
 
     band = True     # the network terms of the band (not the border's NetworkTerms)
 
@@ -422,7 +423,8 @@ class NetworkBandTerms:
             raise ValueError("an entry of the inverse outside the band of T")
         z = self.z
         la, lb = a - self.layout.start[ba], b - self.layout.start[bb]
-        flat = np.where(ba == bb, z.diag_offset[ba], z.sub_offset[np.minimum(bb, z.nb - 1)]) + la * self.layout.sizes[bb] + lb
+        base = np.where(ba == bb, z.diag_offset[ba], z.sub_offset[np.minimum(bb, z.nb - 1)])
+        flat = base + la * self.layout.sizes[bb] + lb
         out[tt] = z.data[flat]
         rr = (i >= n) & (j >= n)
         if rr.any():

@@ -311,10 +311,10 @@ def _assert_equals_dense(seq):
                          ids=["all border", "border and dense networks", "all in the band", "band and dense networks"])
 def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(every_kind, route, mixed, monkeypatch):
     """Geodetic observations switched inside networks numbered apart (or into the band, C^-1 of
-    the chain's base then by the band's solves): a Woodbury chain on the border's C^-1, equal to the dense solution and inverse at the base linearization (1e-9)
-    after one correction and after a second (some back on, others off); the dense networks'
-    points follow through the photos. Switching off every direction of a set is refused with
-    nothing changed."""
+    the chain's base then by the band's solves): a Woodbury chain on the border's C^-1, equal
+    to the dense solution and inverse at the base linearization (1e-9) after one correction and
+    after a second (some back on, others off); the dense networks' points follow through the
+    photos. Switching off every direction of a set is refused with nothing changed."""
     if mixed:
         monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
     problem = _problem(every_kind, EVERY_KIND)
