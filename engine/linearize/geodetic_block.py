@@ -124,8 +124,10 @@ def route_costs(clusters, ray_photo, ray_point, n_photos):
 
 def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     """Set ``clusters.border``: per network the route of lower estimated cost (:func:`route_costs`),
-    or every network "dense", "border" or "band" (the border's arrowhead in the photos' band) as asked. Networks that no photo sees are eliminated
-    dense (they couple to nothing). A network whose dense route would take more than BORDER_BYTES
+    or every network "dense", "border" or "band" as asked; ``clusters.band``: the border's
+    networks numbered into the photos' band (automatic and "band"; the border's cost estimate
+    stands for the band's, an upper bound). Networks that no photo sees are eliminated dense
+    (they couple to nothing). A network whose dense route would take more than BORDER_BYTES
     goes to the border; refuses a border whose dense blocks (6 n x u and u x u doubles with
     their temporaries) would exceed BORDER_BYTES."""
     if route not in NETWORK_ROUTES:

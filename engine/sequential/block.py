@@ -79,7 +79,8 @@ class SequentialBlock:
             # networks numbered into the band: S's chain starts from S factored alone, C's from
             # the band's solves (engine.reduced.network_band.BandC)
             result = sequential_base(problem, result)
-        if result.linearized_state is not None:
+        moved = result.linearized_state is not None
+        if moved:
             # the base is the linearization: the solver's last correction is then the first
             # linear solution S^-1 r below (the same state)
             result = replace(result, state=result.linearized_state, linearized_state=None)
@@ -126,9 +127,10 @@ class SequentialBlock:
                                and result.network_border is not None and result.params is None else None)
         if self.network_border is not None and problem.geodetic is not None:
             self.geodetic_base()       # every switch of the networks reads it: formed with the base
-        # networks numbered apart: the base is the converged adjustment itself (below)
-        self.dx_photo = (st.from_ordered(self.solve_photos()) if not st.border_groups
-                         else np.zeros((n, 6)))
+        # networks numbered apart: the base is the converged adjustment itself (below), or its
+        # linearization, the last correction the arrowhead's solution (the band's solver)
+        from_base = not st.border_groups or (moved and self.network_border is not None)
+        self.dx_photo = st.from_ordered(self.solve_photos()) if from_base else np.zeros((n, 6))
         # Y_a = W_a V_p^-1; points of networks go with their networks
         self.couplings = with_room(np.matmul(self.normals.W, self.v_inv[rays.point]))
         self.couplings[self.in_cluster[rays.point]] = 0.0
@@ -139,10 +141,11 @@ class SequentialBlock:
             self.lpl += self.border.prior_lpl
         self.n_obs, self.n_unk = result.n_observations, result.n_unknowns
         update_points(self)
-        if st.border_groups:
+        if not from_base:
             # networks numbered apart (engine.reduced.network_border): the base is the converged
-            # adjustment itself (the solver applies no last correction without linearizing then);
-            # the linear updates start from it (engine.sequential.network_border_update)
+            # adjustment itself (the border's solver applies no last correction without
+            # linearizing then: its steps are conjugate gradients'); the linear updates start
+            # from it (engine.sequential.network_border_update)
             self.dx_photo, self.dx_point = np.zeros_like(self.dx_photo), np.zeros_like(self.dx_point)
             self.dx_sets = np.zeros_like(self.dx_sets)
             self.vpv = float(nm.cost)

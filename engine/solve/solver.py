@@ -437,7 +437,8 @@ def _iterate(problem, options, setup, progress, is_cancelled):
             ang_step = max(float(np.abs(dx_photo[:, 3:]).max(initial=0)),
                            float(np.abs(dx_sets).max(initial=0)), theta_ang)
             small = pos_step < options.tolerance and ang_step < options.tolerance
-            if small and damping == 0.0 and params is None and setup.columns is None:
+            exact = setup.columns is None or setup.band is not None     # not conjugate gradients'
+            if small and damping == 0.0 and params is None and exact:
                 # the undamped Gauss-Newton correction from here is below the tolerance (a relative
                 # 1e-9 of the ray length): applied, it gives the solution; these normals and their
                 # factorization stand for the covariances, without linearizing at a state that
@@ -524,7 +525,9 @@ def _finish(problem, options, setup, done, timings, t0, progress):
     covariances (engine.marginals.marginals) and the :class:`BlockResult`."""
     t_cov = time.perf_counter()
     structure, fixed, params = setup.structure, setup.fixed, setup.params
-    reuse = done.factorized is not None and not (setup.columns is not None and done.factorized[4].F is None)
+    # the iterations' factorization is the exact one, but for the border's conjugate gradients
+    reuse = done.factorized is not None and not (setup.columns is not None and setup.band is None
+                                                 and done.factorized[4].F is None)
     factor, v_inv, _, reduced, solution = done.factorized if reuse else _factorize(problem, setup, done.normals, 0.0)
     blocks = done.normals.blocks
     n_obs, n_unk = observation_counts(problem, setup.ray_w, setup.ctrl_w, fixed)
