@@ -54,9 +54,9 @@ def worker_engine(case):
     return out
 
 
-def write_csv_tables(sim, folder):
+def write_csv_tables(sim, folder, names=("cameras", "photos", "measurements", "control")):
     paths = {}
-    for name in ("cameras", "photos", "measurements", "control"):
+    for name in names:
         cols = sim[name]
         path = os.path.join(folder, name + ".csv")
         with open(path, "w", newline="") as fh:
