@@ -55,6 +55,20 @@ def _issue_tables(s):
     return lev
 
 
+def network_tables(s, line=None):
+    """The block's tables (spec ``s``) with the issue's two networks (:func:`_issue_tables`), or
+    with one line through the share ``line`` of its points (a slope distance, a zenith angle and
+    a height difference per leg)."""
+    from dataclasses import replace
+    from engine.problem.build import tables_from_simulation
+    from engine.simulate import simulate_block
+    if line is None:
+        return _issue_tables(s)
+    return tables_from_simulation(simulate_block(replace(
+        s, geodetic_points=line, geodetic_line=True,
+        geodetic={"slope_distance": 10 ** 6, "zenith": 10 ** 6, "height_difference": 10 ** 6})))
+
+
 def worker(share, route):
     from dataclasses import replace
     from cases import spec

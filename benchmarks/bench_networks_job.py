@@ -32,22 +32,14 @@ def _run(cmd, env):
 
 
 def main():
-    from dataclasses import replace
     import bench_engine
     import bench_networks
     from cases import spec
-    from engine.problem.build import tables_from_simulation
-    from engine.simulate import simulate_block
     ap = argparse.ArgumentParser()
     ap.add_argument("--line", type=float, default=None, help="one line through this share of the points instead")
     a = ap.parse_args()
     s = spec("20x50")
-    if a.line is None:
-        t = bench_networks._issue_tables(s)
-    else:
-        t = tables_from_simulation(simulate_block(replace(
-            s, geodetic_points=a.line, geodetic_line=True,
-            geodetic={"slope_distance": 10 ** 6, "zenith": 10 ** 6, "height_difference": 10 ** 6})))
+    t = bench_networks.network_tables(s, a.line)
     folder = tempfile.mkdtemp(prefix="seqadjust-networks-job-")
     paths = bench_engine.write_csv_tables({k: t[k].columns for k in ("cameras", "photos", "measurements",
                                                                        "control", "geodetic")}, folder,

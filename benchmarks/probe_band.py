@@ -19,24 +19,17 @@ sys.path.insert(0, HERE)
 
 
 def main():
-    from dataclasses import replace
     import numpy as np
     import bench_networks
     from cases import spec
-    from engine.problem.build import build_problem, tables_from_simulation
-    from engine.simulate import simulate_block
+    from engine.problem.build import build_problem
     from engine.solve.solver import _set_up
     ap = argparse.ArgumentParser()
     ap.add_argument("--line", type=float, default=0.02)
     ap.add_argument("--issue", action="store_true")
     a = ap.parse_args()
     s = spec("20x50")
-    if a.issue:
-        t = bench_networks._issue_tables(s)
-    else:
-        t = tables_from_simulation(simulate_block(replace(
-            s, geodetic_points=a.line, geodetic_line=True,
-            geodetic={"slope_distance": 10 ** 6, "zenith": 10 ** 6, "height_difference": 10 ** 6})))
+    t = bench_networks.network_tables(s, None if a.issue else a.line)
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
                             crs=s.crs, geodetic=t["geodetic"])
     setup = _set_up(problem, None)

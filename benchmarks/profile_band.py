@@ -17,25 +17,18 @@ sys.path.insert(0, HERE)
 
 
 def main():
-    from dataclasses import replace
     import numpy as np
     import bench_networks
     from cases import spec
-    from engine.problem.build import build_problem, tables_from_simulation
+    from engine.problem.build import build_problem
     from engine.reduced import network_band as nb
     from engine.reduced.network_border import reduce_networks
-    from engine.simulate import simulate_block
     from engine.solve import solver as sv
     ap = argparse.ArgumentParser()
     ap.add_argument("--line", type=float, default=None)
     a = ap.parse_args()
     s = spec("20x50")
-    if a.line is None:
-        t = bench_networks._issue_tables(s)
-    else:
-        t = tables_from_simulation(simulate_block(replace(
-            s, geodetic_points=a.line, geodetic_line=True,
-            geodetic={"slope_distance": 10 ** 6, "zenith": 10 ** 6, "height_difference": 10 ** 6})))
+    t = bench_networks.network_tables(s, a.line)
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
                             crs=s.crs, geodetic=t["geodetic"])
     setup = sv._set_up(problem, None, "band")
