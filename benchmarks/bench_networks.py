@@ -70,19 +70,15 @@ def network_tables(s, line=None):
 
 
 def worker(share, route):
-    from dataclasses import replace
     from cases import spec
     from engine.problem.build import build_problem, tables_from_simulation
     from engine.sequential.block import SequentialBlock
     from engine.simulate import simulate_block
     from engine.solve.solver import SolverOptions, adjust
     s = spec("20x50")
-    if share < 0:            # the issue's two networks
-        t = _issue_tables(s)
-    elif share > 0:
-        s = replace(s, geodetic_points=share, geodetic_line=True,
-                    geodetic={"slope_distance": 10 ** 6, "zenith": 10 ** 6, "height_difference": 10 ** 6})
-    if share >= 0:
+    if share:                # the issue's two networks (share < 0), or a line
+        t = network_tables(s, share if share > 0 else None)
+    else:
         t = tables_from_simulation(simulate_block(s))
     problem = build_problem(t["cameras"], t["photos"], t["measurements"], t["control"], frame="geodetic",
                             crs=s.crs, geodetic=t["geodetic"] if share != 0 else None)
@@ -95,7 +91,7 @@ def worker(share, route):
                geodetic=int(problem.geodetic.active.sum()) if problem.geodetic is not None else 0)
     if share != 0:
         t1 = time.perf_counter()
-        seq = SequentialBlock(problem, result)        # from the band: the border's factorization
+        seq = SequentialBlock(problem, result)        # from the band: S alone, C by the band's solves
         out["sequential_setup_s"] = round(time.perf_counter() - t1, 2)
         t1 = time.perf_counter()
         rep = seq.update(geodetic_off=[5])
