@@ -240,6 +240,18 @@ def test_a_long_line_inside_the_block_is_the_border_and_meets_its_truth(line, ro
     assert q.sum() > chi2.ppf(0.001, 3 * len(net))
 
 
+def _sequential_block(tables, route, mixed, monkeypatch):
+    """(problem, SequentialBlock) of EVERY_KIND by ``route`` ("border" or "band"), with every
+    other network dense when ``mixed``, a-priori variance factor."""
+    if mixed:
+        monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
+    problem = _problem(tables, EVERY_KIND)
+    opts = sv.SolverOptions(network_route=route, variance_factor="a-priori")
+    seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
+    assert seq.structure.clusters.band == (route == "band")
+    return problem, seq
+
+
 def _border_observations(problem, clusters):
     """One active geodetic observation of every kind whose station lies in a network numbered apart."""
     geo = problem.geodetic
@@ -315,12 +327,7 @@ def test_geodetic_switches_in_the_border_are_a_linear_update_equal_to_dense(ever
     to the dense solution and inverse at the base linearization (1e-9) after one correction and
     after a second (some back on, others off); the dense networks' points follow through the
     photos. Switching off every direction of a set is refused with nothing changed."""
-    if mixed:
-        monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
-    problem = _problem(every_kind, EVERY_KIND)
-    opts = sv.SolverOptions(network_route=route, variance_factor="a-priori")
-    seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
-    assert seq.structure.clusters.band == (route == "band")
+    problem, seq = _sequential_block(every_kind, route, mixed, monkeypatch)
     off = _border_observations(problem, seq.structure.clusters)
     assert len(off) >= 6, "most kinds"
     rep = seq.update(geodetic_off=off)
@@ -359,12 +366,7 @@ def test_image_measurements_in_a_border_block_are_a_linear_update_equal_to_dense
     (and that switch refused whole when its second part would leave a point undetermined), and
     weighted control of a network's point; equal to the dense solution and inverse (1e-9) after
     each; the same from a base numbered into the band."""
-    if mixed:
-        monkeypatch.setattr(sv, "choose_routes", _some_band if route == "band" else _some_border)
-    problem = _problem(every_kind, EVERY_KIND)
-    opts = sv.SolverOptions(network_route=route, variance_factor="a-priori")
-    seq = SequentialBlock(problem, sv.adjust(problem, opts), opts)
-    assert seq.structure.clusters.band == (route == "band")
+    problem, seq = _sequential_block(every_kind, route, mixed, monkeypatch)
     rays = problem.rays
     cnt = np.bincount(rays.point)
     free = np.flatnonzero(~seq.in_cluster[rays.point] & (cnt[rays.point] >= 4))
