@@ -55,7 +55,7 @@ def cluster_pair_covariances(problem, result, pairs):
         sel = np.flatnonzero(k == g)
         qc, p_ = qcs[g], pos[sel]
         a_, b_ = la[sel], lb[sel]
-        if hasattr(qc, "pair_blocks"):      # networks in the band: their entries, not Q_c
+        if not isinstance(qc, np.ndarray):  # networks in the band: their entries, not Q_c
             qaa, qbb, qab = qc.pair_blocks(p_, a_, b_)
         else:                               # the entries of the networks' blocks (P, u, u)
             r = p_[:, None, None]

@@ -289,7 +289,7 @@ def _geodetic(problem, result, d0):
         # a Q_c: by solves with a' when the network is in the band (its Q_c is not formed),
         # else from the network's cofactor block; once, for a Q_c a' (symmetric) and the shifts
         qc = qcs[kk]
-        aq = qc.left_product(pos, a) if hasattr(qc, "left_product") else np.asarray(a @ qc[pos])
+        aq = np.asarray(a @ qc[pos]) if isinstance(qc, np.ndarray) else qc.left_product(pos, a)
         aqa = np.asarray(a @ aq.T).T
         q = np.diag(obs.sigma[rows] ** 2)
         mine = (of_obs[pi] == c) & (of_obs[pj] == c)

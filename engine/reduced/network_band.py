@@ -21,8 +21,9 @@ solve only, of columns that begin where their couplings do):
 and with K = T^-1 E_R = L^-T F the inverse is [[T^-1 + K C^-1 K', -K C^-1], [-C^-1 K', C^-1]]:
 on T's band the selected inverse plus the rank-r term (M K' with M = K C^-1), the remainder's
 blocks dense (r x r). An entry of the inverse outside T's band (two points of a network far
-apart) is not on that pattern: a network's whole cofactor block is formed by solves when a user
-reads every entry (:meth:`NetworkBandTerms.dense_cofactors`).
+apart) is not on that pattern: what needs it solves with its columns (the statistics' a Q_c,
+:meth:`BandCofactors.left_product`; a far pair, :meth:`NetworkBandTerms.pair_blocks`); a
+network's whole (u x u) cofactor block is never formed.
 """
 from dataclasses import dataclass
 
@@ -35,7 +36,7 @@ from .blocktridiag import BlockTridiagonal, SingularBlockError
 from .border import BorderSolution, scaled_cholesky
 
 PLACEMENT_SWEEPS = 4     # passes of moving conflicting columns to a better block
-SOLVE_CHUNK = 512        # right-hand sides per solve when a network's dense cofactor is asked
+SOLVE_CHUNK = 512        # right-hand sides per solve with a network's columns
 
 
 @dataclass
@@ -376,8 +377,8 @@ class NetworkBandTerms:
     the remainder's C^-1 (``q_rest``) and M = K C^-1 (n_T x r). :meth:`inverse_at` gives any
     entry of the inverse within T's band or in the remainder's rows; :meth:`photo_inverse` the
     photos' part in S's layout (the slots of the marginals); :meth:`point_blocks`, :meth:`cross_terms`,
-    :meth:`dense_cofactors` the networks' point blocks, the rays' photo-point cross blocks and
-    a network's whole cofactor block (by solves, when asked); ``factor`` C^-1's solves
+    :meth:`pair_blocks` the networks' point blocks, the rays' photo-point cross blocks and
+    point pairs' blocks (by solves where off the pattern); ``factor`` C^-1's solves
     (:class:`BandC`) and ``row``, ``columns`` as the sequential engine takes the border's terms."""
 
     band = True     # the network terms of the band (not the border's NetworkTerms)
@@ -405,7 +406,6 @@ class NetworkBandTerms:
         # every column's index in the extended order: T's rows, then the remainder
         self.ext = lay.col_t.copy()
         self.ext[lay.rest] = lay.n + np.arange(len(lay.rest))
-        self._dense = {}
 
     def inverse_at(self, i, j):
         """Entries (N^-1)_ij at extended indices (T's rows, then the remainder's n_T + k) of equal
@@ -517,39 +517,9 @@ class NetworkBandTerms:
         return np.zeros((len(a), 3, 3))
 
     def cofactors(self, k):
-        """The networks' cofactors of cluster group k as its users index them
-        (:class:`BandCofactors`: point blocks and set variances directly, the whole block by
-        :meth:`dense_cofactors` on first indexing)."""
+        """The networks' cofactors of cluster group k as the results' users ask them
+        (:class:`BandCofactors`)."""
         return BandCofactors(self, k)
-
-    def dense_cofactors(self, k):
-        """(P, u, u) the whole cofactor blocks of the networks of cluster group k (of
-        structure.cluster_groups), by solves with unit right-hand sides (SOLVE_CHUNK at a time):
-        for the statistics of the geodetic observations and the relative covariances inside a
-        network, which read every entry."""
-        if k in self._dense:
-            return self._dense[k]
-        cols = self.columns
-        i = cols.groups.index(k)
-        first = int(cols.first[i])
-        grp = self.structure.cluster_groups[k]
-        P, u = len(grp.clusters), grp.u
-        mine = np.arange(first, first + P * u)
-        ext = self.ext[mine]
-        n_ext = self.layout.n + len(self.layout.rest)
-        out = np.empty((P, u, u))
-        for c0 in range(0, P * u, SOLVE_CHUNK):
-            e = ext[c0:c0 + SOLVE_CHUNK]
-            rhs = np.zeros((n_ext, len(e)))
-            rhs[e, np.arange(len(e))] = 1.0
-            x = self.solution.solve_t(rhs)[ext]               # (P u, chunk)
-            for p in range(P):
-                lo, hi = max(c0, p * u), min(c0 + len(e), (p + 1) * u)
-                if lo < hi:
-                    out[p, :, lo - p * u:hi - p * u] = x[p * u:(p + 1) * u, lo - c0:hi - c0]
-        out = 0.5 * (out + np.swapaxes(out, 1, 2))
-        self._dense[k] = out
-        return out
 
 
 class BandCofactors:
@@ -557,8 +527,8 @@ class BandCofactors:
     in place of the dense array of the other routes (a result's ``inverses[1][k]``): the marginals
     take the points' blocks and the sets' variances (:meth:`point_blocks`, :meth:`set_variances`,
     entries on T's band), the statistics a Q_c (:meth:`left_product`), the relative covariances
-    the pairs' blocks (:meth:`pair_blocks`); indexing or copying forms the whole block by solves
-    (NetworkBandTerms.dense_cofactors). ``corrections``: the sequential engine's full-inverse
+    the pairs' blocks (:meth:`pair_blocks`); the whole (u x u) block is not formed (it is not an
+    array: indexing it is an error). ``corrections``: the sequential engine's full-inverse
     corrections since the base, (Z_θ (g, q), M^-1) each, Q = Q_base - sum Z_θ M^-1 Z_θ'
     (engine.sequential.network_border_update)."""
 
@@ -590,14 +560,6 @@ class BandCofactors:
         c = self.terms.set_columns(sets, m)[:, None]
         return self._less(self.terms.set_variances(sets, m)[:, None, None], c, c)[:, 0, 0]
 
-    def dense(self):
-        base = self.terms.dense_cofactors(self.k)
-        if not self.corrections:
-            return base
-        P, u = self.shape[:2]
-        c = self.first + np.arange(P * u).reshape(P, u)
-        return self._less(base, c, c)
-
     def pair_blocks(self, pos, la, lb):
         """(Q_aa, Q_bb, Q_ab), each (s, 3, 3), of point pairs of networks ``pos`` (s,) of the group
         with local first unknowns la, lb (s, 3) (NetworkBandTerms.pair_blocks)."""
@@ -625,15 +587,3 @@ class BandCofactors:
             z = zt[cols]
             out -= np.asarray(a @ z) @ m_inv @ z.T
         return out
-
-    def __getitem__(self, index):
-        return self.dense()[index]
-
-    def __array__(self, dtype=None):
-        return np.asarray(self.dense(), dtype=dtype)
-
-    def copy(self):
-        return self.dense().copy()
-
-    def astype(self, dtype):
-        return self.dense().astype(dtype)
