@@ -1,7 +1,8 @@
 """Where a Gauss-Newton step's time goes with the issue's networks numbered into the photos'
 band (issue 17): the solver's step split into its parts (linearization, normals, the points'
-reduction, the band's layout, T's assembly and Cholesky factor, the remainder's F = L^-1 E_R,
-the solve), each the mean of three steps at the approximations, and T's block sizes.
+reduction, the band's layout, T's assembly with the stretches eliminated into it, its Cholesky
+factor and the remainder's F = L^-1 E_R, the solve), each the mean of three steps at the
+approximations, the once-only covariance terms, and T's block sizes.
 
 usage: QT_QPA_PLATFORM=offscreen /usr/bin/python3 benchmarks/profile_band.py [--line 0.02]
 (default: bench_networks' --issue networks, 2,000 + 500 points in the 1000-photo block)
@@ -57,11 +58,15 @@ def main():
                          setup.column_names)
         timed("solve", nb.solve_band, reduced, rhs, solution)
     timed("T's selected inverse (once, the covariances)", solution.factor.selected_inverse)
+    timed("the networks' inverse terms (once, with the above)", nb.NetworkBandTerms, setup.structure, solution,
+          setup.columns)
     for name, v in spent.items():
         print(f"{name:48s} {v / (1 if 'once' in name else 3):.3f} s")
     sizes = setup.band.sizes
+    inner = setup.band.interior
     print(f"T: {len(sizes)} blocks of {sizes.min()} to {sizes.max()} rows (median {int(np.median(sizes))}), "
-          f"{setup.band.n} rows, {len(setup.band.rest)} unknowns on the remainder")
+          f"{setup.band.n} rows, {len(setup.band.rest)} unknowns on the remainder, "
+          f"{0 if inner is None else inner.size} in stretches eliminated first")
 
 
 if __name__ == "__main__":

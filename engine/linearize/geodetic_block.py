@@ -161,9 +161,10 @@ def choose_routes(clusters, ray_photo, ray_point, n_photos, route="automatic"):
     return clusters
 
 
-def describe_routes(clusters, remainder=None):
+def describe_routes(clusters, remainder=None, interior=0):
     """One sentence for the report: how the networks were eliminated (``remainder``: the
-    unknowns the band route left on a border)."""
+    unknowns the band route left on a border; ``interior``: those it eliminated beside the
+    photos before the band's factorization)."""
     if clusters is None or not len(clusters.size):
         return ""
     b = clusters.border
@@ -173,8 +174,9 @@ def describe_routes(clusters, remainder=None):
                      f"{int(clusters.n_points[~b].max())} points)")
     if b.any() and clusters.band:
         parts.append(f"{int(b.sum())} numbered into the photos' band ({int(clusters.size[b].sum())} unknowns, "
-                     f"{int(clusters.n_points[b].sum())} points; {int(remainder or 0)} unknowns that do not "
-                     "fit the band numbered apart after it)")
+                     f"{int(clusters.n_points[b].sum())} points; {int(interior)} unknowns of stretches "
+                     f"eliminated beside the photos first, {int(remainder or 0)} that do not fit the band "
+                     "numbered apart after it)")
     elif b.any():
         parts.append(f"{int(b.sum())} numbered apart as the border of the reduced system "
                      f"({int(clusters.size[b].sum())} unknowns, {int(clusters.n_points[b].sum())} points)")

@@ -118,13 +118,14 @@ class BlockCholesky:
             y.append(solve_triangular(self.diag[i], r, lower=True, check_finite=False))
         return self.backward(np.concatenate(y)).reshape(np.shape(rhs))
 
-    def forward(self, rhs, gram=False):
+    def forward(self, rhs, gram=False, overwrite=False):
         """y = L^-1 rhs (n, q), and with ``gram`` also y' y (q, q). A column is zero above its
         first nonzero block and stays so in y: the columns are taken in the order of that block,
         block i solves only those that have begun, and the Gram product of each group of
         columns starts at its first row (for right-hand sides that start at different blocks,
         as the couplings of points seen by a few photos: about half the solve's work of all
-        columns everywhere, a third of the Gram product's)."""
+        columns everywhere, a third of the Gram product's). Columns already in that order and
+        ``overwrite``: y takes rhs's place (no copy of the n x q block)."""
         b = np.asarray(rhs, dtype=float)
         nz = np.zeros((self.nb, b.shape[1]), dtype=bool)
         for i in range(self.nb):
@@ -133,8 +134,14 @@ class BlockCholesky:
         order = np.argsort(first, kind="stable")
         first = first[order]
         begun = np.searchsorted(first, np.arange(self.nb), side="right")     # columns begun by block i
-        bp = b[:, order]                          # in that order: every block takes a leading slice
-        y = np.zeros_like(bp)
+        in_order = bool(np.all(order == np.arange(len(order))))
+        if in_order:
+            bp = b if overwrite and b.flags.writeable and b.dtype == float else b.copy()
+        else:
+            bp = b[:, order]                      # in that order: every block takes a leading slice
+        # solved in place: block i's rows are read before they are solved, and a column's rows
+        # above its first block (and in blocks before any column begins) are zero already
+        y = bp
         done = 0
         for i in range(self.nb):
             c = int(begun[i])
@@ -146,8 +153,11 @@ class BlockCholesky:
                 r[:, :done] -= self.sub[i - 1] @ y[self.bounds[i - 1]:self.bounds[i], :done]
             y[rows, :c] = solve_triangular(self.diag[i], r, lower=True, check_finite=False)
             done = c
-        out = np.empty_like(y)
-        out[:, order] = y
+        if in_order:
+            out = y
+        else:
+            out = np.empty_like(y)
+            out[:, order] = y
         if not gram:
             return out
         q = y.shape[1]
@@ -157,6 +167,8 @@ class BlockCholesky:
             r0 = self.bounds[first[a0]]
             yy[a0:a1, a0:] = y[r0:, a0:a1].T @ y[r0:, a0:]
             yy[a1:, a0:a1] = yy[a0:a1, a1:].T
+        if in_order:
+            return out, yy
         gram_out = np.empty_like(yy)
         gram_out[np.ix_(order, order)] = yy
         return out, gram_out

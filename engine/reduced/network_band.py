@@ -24,6 +24,12 @@ blocks dense (r x r). An entry of the inverse outside T's band (two points of a 
 apart) is not on that pattern: what needs it solves with its columns (the statistics' a Q_c,
 :meth:`BandCofactors.left_product`; a far pair, :meth:`NetworkBandTerms.pair_blocks`); a
 network's whole (u x u) cofactor block is never formed.
+
+Before T is factored, the stretches of the networks whose neighbours stand in two neighbouring
+blocks (most of a line's points between block boundaries) are eliminated beside the photos, as
+the block's tie points are (engine.reduced.network_interior): T then holds the photos and the
+stretches' separators only, its blocks barely wider than S's, and a vector in the extended order
+has the stretches' unknowns after T's rows and the remainder's.
 """
 from dataclasses import dataclass
 
@@ -34,9 +40,12 @@ from ..errors import InputError
 from ..linearize import geodetic_block
 from .blocktridiag import BlockTridiagonal, SingularBlockError
 from .border import BorderSolution, scaled_cholesky
+from .network_interior import (SingularStretch, eliminate_interior, interior_layout, neighbour_pairs,
+                               photo_span, select_interior)
 
 PLACEMENT_SWEEPS = 4     # passes of moving conflicting columns to a better block
 SOLVE_CHUNK = 512        # right-hand sides per solve with a network's columns
+ELIMINATE_INTERIOR = True   # stretches of the networks eliminated beside the photos (network_interior)
 
 
 @dataclass
@@ -44,7 +53,10 @@ class BandLayout:
     """Where the border's columns go in T: ``block`` (g,) the band block of every column (-1:
     the remainder R, ``rest``); T's block ``sizes`` and ``start`` (nb + 1,); the T index of every
     ordered row of S (``row_t``, 6n) and of every column (``col_t``, g; -1 for the remainder);
-    ``photo_sizes`` S's block sizes."""
+    ``photo_sizes`` S's block sizes; ``interior`` the stretches eliminated beside the photos
+    before T is factored (engine.reduced.network_interior.InteriorLayout; col_t -1 for them;
+    None without). A vector in T's order (the extended order) has T's rows, then the
+    remainder's, then the stretches' (``interior.cols``)."""
     block: np.ndarray
     rest: np.ndarray
     sizes: np.ndarray
@@ -52,11 +64,19 @@ class BandLayout:
     row_t: np.ndarray
     col_t: np.ndarray
     photo_sizes: np.ndarray
+    interior: object = None
     cache: tuple = None      # engine entries' places in T for one sparsity (_placement)
+    scatter: tuple = None    # the stretches' neighbour pairs' places in T (neighbour_pairs)
+    buffer: object = None    # T's BlockTridiagonal, refilled every iteration (assemble_band)
 
     @property
     def n(self):
         return int(self.start[-1])
+
+    @property
+    def n_ext(self):
+        """Length of the extended order: T's rows, the remainder, the stretches."""
+        return self.n + len(self.rest) + (0 if self.interior is None else self.interior.size)
 
     @property
     def t_block(self):
@@ -75,12 +95,7 @@ def place_columns(block_of_row, nb, E, V_C, point_of=None):
     band block of every ordered row of S; ``point_of`` (g,), optional: the point of every column
     (-1 for a set's), whose columns are kept together (a fixed component couples to nothing)."""
     g = E.shape[1]
-    Ec = sp.csc_matrix(E)
-    owner = np.repeat(np.arange(g), np.diff(Ec.indptr))
-    blk = block_of_row[Ec.indices]
-    lo, hi = np.full(g, nb, dtype=np.int64), np.full(g, -1, dtype=np.int64)
-    np.minimum.at(lo, owner, blk)
-    np.maximum.at(hi, owner, blk)
+    lo, hi = photo_span(E, block_of_row, nb)
     seen = hi >= 0
     low = np.where(seen, np.maximum(hi - 1, 0), 0)
     high = np.where(seen, np.minimum(lo + 1, nb - 1), nb - 1)
@@ -132,11 +147,15 @@ def place_columns(block_of_row, nb, E, V_C, point_of=None):
             # towards each other on successive sweeps
             cost = (gap > 0).sum(axis=1) + 1e-3 * gap.sum(axis=1)
             out[c] = cand[int(cost.argmin())]
-    count = conflicts()
-    while count.any():
+    bad = (out[a] >= 0) & (out[b] >= 0) & (np.abs(out[a] - out[b]) > 1)
+    ba, bb = a[bad], b[bad]
+    count = np.bincount(np.r_[ba, bb], minlength=g)
+    while count.any():       # a column moved to the remainder takes its conflicts with it
         worst = int(count.argmax())
         out[worst] = -1
-        count = conflicts()
+        mine = (ba == worst) | (bb == worst)
+        count -= np.bincount(np.r_[ba[mine], bb[mine]], minlength=g)
+        ba, bb = ba[~mine], bb[~mine]
     return out
 
 
@@ -147,7 +166,9 @@ def band_layout(structure, E, V_C, point_of=None):
     photo_sizes = structure.block_sizes.astype(np.int64)
     block_of_row = np.repeat(np.arange(nb), photo_sizes)
     block = place_columns(block_of_row, nb, E, V_C, point_of)
-    band = block >= 0
+    stretch = (select_interior(block, block_of_row, E, V_C, point_of) if ELIMINATE_INTERIOR
+               else np.full(len(block), -1, dtype=np.int64))
+    band = (block >= 0) & (stretch < 0)
     per_block = np.bincount(block[band], minlength=nb)
     sizes = photo_sizes + per_block
     start = np.r_[0, np.cumsum(sizes)].astype(np.int64)
@@ -159,7 +180,10 @@ def band_layout(structure, E, V_C, point_of=None):
     first = np.r_[0, np.cumsum(per_block)[:-1]]
     rank = np.arange(len(cols)) - first[block[cols]]
     col_t[cols] = start[block[cols]] + photo_sizes[block[cols]] + rank
-    layout = BandLayout(block, np.flatnonzero(~band), sizes, start, row_t, col_t, photo_sizes)
+    interior = interior_layout(stretch, E, V_C, row_t, col_t, int(start[-1]), point_of)
+    rest = np.flatnonzero(block < 0)
+    rest = rest[np.argsort(_first_blocks(rest, E, V_C, block_of_row, block, band, nb), kind="stable")]
+    layout = BandLayout(block, rest, sizes, start, row_t, col_t, photo_sizes, interior)
     need = band_bytes(layout)
     if need > geodetic_block.BORDER_BYTES:
         raise InputError("GEODETIC", f"the geodetic networks inside this block have {len(block)} unknowns "
@@ -169,13 +193,31 @@ def band_layout(structure, E, V_C, point_of=None):
     return layout
 
 
+def _first_blocks(rest, E, V_C, block_of_row, block, band, nb):
+    """(r,) the first band block each remainder column couples to (its photos', its placed
+    neighbours'; nb for none): the remainder taken in that order, F = L^-1 E_R is solved in
+    place (engine.reduced.blocktridiag.BlockCholesky.forward)."""
+    first = photo_span(E, block_of_row, nb)[0][rest]
+    V = sp.coo_matrix(V_C)
+    at = np.full(len(block), -1, dtype=np.int64)
+    at[rest] = np.arange(len(rest))
+    mine = (at[V.col] >= 0) & band[V.row]
+    np.minimum.at(first, at[V.col[mine]], block[V.row[mine]])
+    return first
+
+
 def band_bytes(layout):
     """Bytes of the band's arrays: T, its factor and its selected inverse (diagonal and
-    subdiagonal blocks), and the remainder's F, K, M (n_T x r) and C, its factor and C^-1."""
+    subdiagonal blocks), the remainder's F, K, M (n_T x r) and C, its factor and C^-1, and the
+    stretches' V_K^-1, W_K, their terms and covariances (s k^2, s k p, s p^2 each)."""
     m = layout.sizes.astype(float)
     blocks = float(np.sum(m ** 2) + np.sum(m[1:] * m[:-1]))
     r = float(len(layout.rest))
-    return 8.0 * (3 * blocks + 3 * layout.n * r + 3 * r * r)
+    stretches = 0.0
+    if layout.interior is not None:
+        stretches = float(sum(s * (2 * k * k + 3 * k * p + 2 * p * p)
+                              for _, s, k, p, _, _ in layout.interior.classes))
+    return 8.0 * (3 * blocks + 3 * layout.n * r + 3 * r * r + stretches)
 
 
 def _flat_indices(layout, T, i, j):
@@ -218,8 +260,14 @@ def _placement(layout, T, E, V):
 def assemble_band(S, reduced, layout):
     """T from the photos' reduced matrix ``S`` (BlockTridiagonal) and the border's
     ReducedBorder (E = S_x, V_C = S_t): S's blocks copied into T's, E's and V_C's entries
-    among the placed columns put in place (each position is taken once)."""
-    T = BlockTridiagonal(layout.sizes)
+    among the placed columns put in place (each position is taken once). The stretches are not
+    in it (:func:`factor_band` eliminates them into it). T's buffer is the layout's, zeroed and
+    filled anew at every call (tens of MB: a fresh one costs its pages' first touch every
+    iteration); it is a work array, read by its factorization only."""
+    if layout.buffer is None:
+        layout.buffer = BlockTridiagonal(layout.sizes)
+    T = layout.buffer
+    T.data.fill(0.0)
     ps = layout.photo_sizes
     for b in range(T.nb):
         T.diag[b][:ps[b], :ps[b]] = S.diag[b]
@@ -258,6 +306,7 @@ class BandSolution:
     E_R: object = None
     F: np.ndarray = None
     rest: BorderSolution = None
+    interior: object = None       # the stretches' InteriorFactor (engine.reduced.network_interior)
     _K: np.ndarray = None
 
     def couplings(self):
@@ -267,11 +316,25 @@ class BandSolution:
         return self._K
 
     def solve_t(self, rhs_t):
-        """x of the whole system (T and the remainder) for the right-hand side (n_T + r,) or
-        (n_T + r, q), T's rows first: y = L^-1 r_T, dθ_R = C^-1 (r_R - F' y),
-        x_T = L^-T (y - F dθ_R)."""
+        """x of the whole system (T, the remainder and the stretches) for the right-hand side
+        (n_ext,) or (n_ext, q) in the extended order: the stretches' part taken from T's rows
+        (r_T - G_K V_K^-1 r_K), then y = L^-1 r_T, dθ_R = C^-1 (r_R - F' y),
+        x_T = L^-T (y - F dθ_R), then the stretches' x_K = V_K^-1 (r_K - G_K' x_N)."""
+        rhs_t = np.asarray(rhs_t, dtype=float)
+        if self.interior is None:
+            return self._solve_rest(rhs_t)
+        n, r = self.layout.n, len(self.layout.rest)
+        flat = rhs_t.reshape(len(rhs_t), -1)
+        rest = flat[:n + r].copy()
+        r_x = flat[n + r:]
+        rest[:n] -= self.interior.reduce(r_x)
+        x_rest = self._solve_rest(rest)
+        return np.concatenate([x_rest, self.interior.back(r_x, x_rest[:n])]).reshape(rhs_t.shape)
+
+    def _solve_rest(self, rhs_t):
+        """x of T and the remainder (n_T + r, ...)."""
         n = self.layout.n
-        top = np.asarray(rhs_t[:n], dtype=float)
+        top = rhs_t[:n]
         if self.rest is None:
             return self.factor.solve(top)
         y = self.factor.forward(top.reshape(n, -1)).reshape(top.shape)
@@ -283,11 +346,14 @@ class BandSolution:
         """The right-hand side in T's order: ordered photo rows ``rhs`` (6n, ...) and the border's
         columns ``r_theta`` (g, ...)."""
         lay = self.layout
-        out = np.zeros((lay.n + len(lay.rest),) + np.shape(rhs)[1:])
+        out = np.zeros((lay.n_ext,) + np.shape(rhs)[1:])
         out[lay.row_t] = rhs
         band = lay.col_t >= 0
         out[lay.col_t[band]] = r_theta[band]
-        out[lay.n:] = r_theta[lay.rest]
+        r = len(lay.rest)
+        out[lay.n:lay.n + r] = r_theta[lay.rest]
+        if lay.interior is not None:
+            out[lay.n + r:] = r_theta[lay.interior.cols]
         return out
 
     def from_t(self, x):
@@ -296,7 +362,10 @@ class BandSolution:
         theta = np.zeros((len(lay.block),) + np.shape(x)[1:])
         band = lay.col_t >= 0
         theta[band] = x[lay.col_t[band]]
-        theta[lay.rest] = x[lay.n:]
+        r = len(lay.rest)
+        theta[lay.rest] = x[lay.n:lay.n + r]
+        if lay.interior is not None:
+            theta[lay.interior.cols] = x[lay.n + r:]
         return x[lay.row_t], theta
 
     def photo_solve(self, b):
@@ -322,6 +391,15 @@ def factor_band(S, reduced, layout, names):
     """:class:`BandSolution` of T (assemble_band) and the remainder; a singular T or C names the
     network unknowns (``names``) or raises SingularBlockError at a photo block."""
     T = assemble_band(S, reduced, layout)
+    interior = None
+    if layout.interior is not None:
+        if layout.scatter is None:       # the stretches' neighbour pairs: the same every iteration
+            layout.scatter = neighbour_pairs(layout.interior, lambda i, j: _flat_indices(layout, T, i, j))
+        try:
+            interior = eliminate_interior(T, sp.csr_matrix(reduced.S_x), sp.csr_matrix(reduced.S_t),
+                                          layout.interior, layout.scatter)
+        except SingularStretch as exc:
+            raise _singular(names, exc.cols) from exc
     try:
         factor = T.cholesky()
     except SingularBlockError as exc:
@@ -332,11 +410,11 @@ def factor_band(S, reduced, layout, names):
             raise _singular(names, cols) from exc
         raise SingularBlockError(b, exc.column) from exc
     if not len(layout.rest):
-        return BandSolution(layout, factor)
+        return BandSolution(layout, factor, interior=interior)
     E_R, V_RR = remainder_couplings(reduced, layout)
-    F, FF = factor.forward(E_R.toarray(), gram=True)
+    F, FF = factor.forward(E_R.toarray(), gram=True, overwrite=True)
     scale, chol = scaled_cholesky(V_RR - FF, [names[c] for c in layout.rest], explain=EXPLAIN)
-    return BandSolution(layout, factor, E_R, F, BorderSolution(None, scale, chol))
+    return BandSolution(layout, factor, E_R, F, BorderSolution(None, scale, chol), interior)
 
 
 EXPLAIN = ("The geodetic networks numbered into the band are not determined by the block and their "
@@ -374,8 +452,10 @@ class BandC:
 class NetworkBandTerms:
     """The full inverse of a factorized network band, on the patterns its users read: T's
     selected inverse with the remainder's rank-r term (``z``, BlockTridiagonal in T's sizes),
-    the remainder's C^-1 (``q_rest``) and M = K C^-1 (n_T x r). :meth:`inverse_at` gives any
-    entry of the inverse within T's band or in the remainder's rows; :meth:`photo_inverse` the
+    the remainder's C^-1 (``q_rest``) and M = K C^-1 (n_T x r), the stretches' (N^-1)_KK and
+    (N^-1)_KN (``q_kk``, ``q_kn``, engine.reduced.network_interior). :meth:`inverse_at` gives
+    any entry of the inverse within T's band, in the remainder's rows or at a stretch with its
+    own columns and neighbours; :meth:`photo_inverse` the
     photos' part in S's layout (the slots of the marginals); :meth:`point_blocks`, :meth:`cross_terms`,
     :meth:`pair_blocks` the networks' point blocks, the rays' photo-point cross blocks and
     point pairs' blocks (by solves where off the pattern); ``factor`` C^-1's solves
@@ -396,20 +476,67 @@ class NetworkBandTerms:
             tb = np.r_[0, np.cumsum(lay.sizes)]
             for i in range(self.z.nb):        # + K C^-1 K' on the band, dense per block
                 mi, ki = self.M[tb[i]:tb[i + 1]], K[tb[i]:tb[i + 1]]
-                self.z.diag[i] = self.z.diag[i] + 0.5 * (mi @ ki.T + ki @ mi.T)
+                term = mi @ ki.T                      # K_i C^-1 K_i', symmetric to rounding
+                self.z.diag[i] += 0.5 * (term + term.T)
                 if i < self.z.nb - 1:
-                    self.z.sub[i] = self.z.sub[i] + self.M[tb[i + 1]:tb[i + 2]] @ ki.T
+                    self.z.sub[i] += self.M[tb[i + 1]:tb[i + 2]] @ ki.T
         m3 = 3 * structure.n_points
         self.row = np.full(m3, -1)                       # column of each network point unknown
         pt = np.flatnonzero(columns.unknown < m3)
         self.row[columns.unknown[pt]] = pt
-        # every column's index in the extended order: T's rows, then the remainder
+        # every column's index in the extended order: T's rows, the remainder, the stretches
         self.ext = lay.col_t.copy()
         self.ext[lay.rest] = lay.n + np.arange(len(lay.rest))
+        self.n_tr = lay.n + len(lay.rest)
+        if lay.interior is not None:
+            self.ext[lay.interior.cols] = self.n_tr + np.arange(lay.interior.size)
+            q_kk, q_kn = solution.interior.covariances(lambda f: self.z.data[f], lay.scatter)
+            self.q_kk = np.concatenate([q.ravel() for q in q_kk])
+            self.q_kn = np.concatenate([q.ravel() for q in q_kn])
 
     def inverse_at(self, i, j):
-        """Entries (N^-1)_ij at extended indices (T's rows, then the remainder's n_T + k) of equal
-        shape; a pair of T's rows must lie within its band (same or neighbouring blocks)."""
+        """Entries (N^-1)_ij at extended indices (T's rows, the remainder's n_T + k, the
+        stretches' n_T + r + k) of equal shape; a pair of T's rows must lie within its band (same
+        or neighbouring blocks), a stretch's partner must be of its stretch or its neighbours
+        (:meth:`in_band`)."""
+        i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
+        shape = i.shape
+        i, j = i.ravel(), j.ravel()
+        x = (i >= self.n_tr) | (j >= self.n_tr)
+        if not x.any():
+            return self._inverse_tr(i, j).reshape(shape)
+        out = np.empty(len(i))
+        out[~x] = self._inverse_tr(i[~x], j[~x])
+        at, ok = self._stretch_places(i[x], j[x])
+        if not ok.all():
+            raise ValueError("an entry of the inverse outside a stretch and its neighbours")
+        out[x] = at
+        return out.reshape(shape)
+
+    def _stretch_places(self, i, j):
+        """(entries, found) of the inverse at pairs with a stretch's column (i or j >= n_T + r):
+        (N^-1)_KK of one stretch, (N^-1)_KN with one of its neighbours (T rows)."""
+        lay = self.layout.interior
+        first = i >= self.n_tr
+        a = np.where(first, i, j) - self.n_tr           # the stretch's column
+        b = np.where(first, j, i)                       # its partner
+        st, la = lay.stretch[a], lay.local[a]
+        out = np.zeros(len(a))
+        same = b >= self.n_tr
+        lb = lay.local[np.where(same, b - self.n_tr, 0)]
+        ok = same & (lay.stretch[np.where(same, b - self.n_tr, 0)] == st)
+        out[ok] = self.q_kk[lay.v_base[st[ok]] + la[ok] * lay.k_of[st[ok]] + lb[ok]]
+        nb_ = ~same & (b < self.layout.n)
+        key = st[nb_] * np.int64(lay.n_t) + b[nb_]
+        at = np.minimum(np.searchsorted(lay.key, key), len(lay.key) - 1)
+        hit = lay.key[at] == key
+        rows = np.flatnonzero(nb_)[hit]
+        out[rows] = self.q_kn[lay.g_base[st[rows]] + la[rows] * lay.p_of[st[rows]] + lay.key_at[at[hit]]]
+        ok[rows] = True
+        return out, ok
+
+    def _inverse_tr(self, i, j):
+        """Entries of the inverse at extended indices of T's rows and the remainder's."""
         i, j = np.broadcast_arrays(np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64))
         shape = i.shape
         i, j = i.ravel(), j.ravel()
@@ -481,35 +608,42 @@ class NetworkBandTerms:
 
     def in_band(self, i, j):
         """Whether the inverse's entries at extended indices i, j (equal shapes) are on the
-        pattern :meth:`inverse_at` reads: T's rows of the same or neighbouring blocks, or a
-        remainder's."""
+        pattern :meth:`inverse_at` reads: T's rows of the same or neighbouring blocks, a
+        remainder's, a stretch's with its stretch or its neighbours."""
         n = self.layout.n
         tb = self.layout.t_block
         both = (i < n) & (j < n)
         near = np.ones(np.shape(i), dtype=bool)
         near[both] = np.abs(tb[i[both]] - tb[j[both]]) <= 1
+        x = (i >= self.n_tr) | (j >= self.n_tr)
+        if x.any():
+            near[x] = self._stretch_places(i[x], j[x])[1]
         return near
 
     def pair_blocks(self, ea, eb):
         """(Q_aa, Q_bb, Q_ab), each (s, 3, 3), of point pairs given by the extended indices of
         their columns ``ea``, ``eb`` (s, 3): on the pattern where they are (a point with itself,
-        points of one observation), else Q_ab from N^-1 at b's columns by solves (SOLVE_CHUNK
-        pairs at a time), read at a's."""
-        qaa = self.inverse_at(ea[:, :, None], ea[:, None, :])
-        qbb = self.inverse_at(eb[:, :, None], eb[:, None, :])
+        points of one observation), else from N^-1 at the second's columns by solves
+        (:meth:`blocks_at`)."""
+        return self.blocks_at(ea, ea), self.blocks_at(eb, eb), self.blocks_at(ea, eb)
+
+    def blocks_at(self, ea, eb):
+        """(s, 3, 3) blocks of the inverse between the columns ``ea`` and ``eb`` (s, 3, extended
+        indices): on the pattern where a block is wholly on it, else N^-1 at b's columns by
+        solves (SOLVE_CHUNK blocks at a time), read at a's."""
         near = self.in_band(*np.broadcast_arrays(ea[:, :, None], eb[:, None, :])).all(axis=(1, 2))
-        qab = np.zeros(qaa.shape)
+        out = np.zeros((len(ea), 3, 3))
         if near.any():
-            qab[near] = self.inverse_at(ea[near][:, :, None], eb[near][:, None, :])
+            out[near] = self.inverse_at(ea[near][:, :, None], eb[near][:, None, :])
         far = np.flatnonzero(~near)
-        n_ext = self.layout.n + len(self.layout.rest)
+        n_ext = self.layout.n_ext
         for c0 in range(0, len(far), SOLVE_CHUNK):
             f = far[c0:c0 + SOLVE_CHUNK]
             rhs = np.zeros((n_ext, 3 * len(f)))
             rhs[eb[f].ravel(), np.arange(3 * len(f))] = 1.0
             x = self.solution.solve_t(rhs).reshape(n_ext, len(f), 3)
-            qab[f] = x[ea[f][:, :, None], np.arange(len(f))[:, None, None], np.arange(3)[None, None, :]]
-        return qaa, qbb, qab
+            out[f] = x[ea[f][:, :, None], np.arange(len(f))[:, None, None], np.arange(3)[None, None, :]]
+        return out
 
     def point_pair_terms(self, a, b):
         """No rank term: the relative covariances of tie points come from the full photo block
@@ -576,7 +710,7 @@ class BandCofactors:
         u = self.shape[2]
         cols = self.first + pos * u + np.arange(u)
         ext = terms.ext[cols]
-        n_ext = terms.layout.n + len(terms.layout.rest)
+        n_ext = terms.layout.n_ext
         out = np.empty(a.shape)
         for c0 in range(0, a.shape[0], SOLVE_CHUNK):
             chunk = a[c0:c0 + SOLVE_CHUNK]

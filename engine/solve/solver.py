@@ -135,6 +135,14 @@ def _factor(problem, structure, normals, damping=0.0, factorize=True):
         raise SingularSystemError(_singular_message(problem, structure, exc)) from exc
 
 
+def _band_counts(layout):
+    """(unknowns on the remainder, unknowns of stretches eliminated beside the photos) of a band
+    layout, for the report (None, 0 without the band)."""
+    if layout is None:
+        return None, 0
+    return len(layout.rest), 0 if layout.interior is None else layout.interior.size
+
+
 def _singular_message(problem, structure, exc):
     first, last = structure.bounds[exc.block], structure.bounds[exc.block + 1]
     photos = structure.order[first:last]
@@ -593,5 +601,5 @@ def _finish(problem, options, setup, done, timings, t0, progress):
         photo_residual=res.photo,
         params=params, theta_cov=theta_cov, border=border, linearized_state=done.linearized,
         network_border=network,
-        network_routes=describe_routes(setup.clusters, None if setup.band is None else len(setup.band.rest)),
+        network_routes=describe_routes(setup.clusters, *_band_counts(setup.band)),
         approximation_order=setup.approximation_order)

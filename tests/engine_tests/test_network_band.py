@@ -3,12 +3,15 @@ placement of the border's columns into band blocks, and the banded factorization
 arrowhead with its remainder against a dense solution and inverse. The whole adjustment through
 the band against the dense textbook solution is in test_network_border.py."""
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
+from engine.reduced import network_band
 from engine.reduced.blocktridiag import BlockTridiagonal
 from engine.reduced.border import ReducedBorder
 from engine.reduced.network_band import (NetworkBandTerms, band_layout, factor_band, place_columns,
                                          solve_band)
+from engine.reduced.network_interior import select_interior
 
 
 def _chain(nb=6, rows_per_block=6):
@@ -43,10 +46,40 @@ def test_columns_are_placed_beside_their_photos_and_neighbours():
     assert out[13] == 2
 
 
-def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inverse():
-    """T (photos and placed columns, block tridiagonal) with the remainder after it: the solution
-    of the arrowhead [S E; E' V_C] and its inverse's entries on T's band, between the remainder
-    and T, and among the remainder equal numpy's dense solve and inverse (1e-10)."""
+def assert_stretches_keep_the_band(stretch, block, block_of_row, E, V):
+    """Every stretch's neighbours (the photo rows of its columns, the kept columns coupled to
+    them) stand in two neighbouring band blocks, none on the remainder; no two stretches are
+    coupled (engine.reduced.network_interior)."""
+    Ec, Vc = sp.csc_matrix(E), sp.coo_matrix(V)
+    for k in np.unique(stretch[stretch >= 0]):
+        cols = np.flatnonzero(stretch == k)
+        photo = block_of_row[np.unique(Ec[:, cols].indices)]
+        near = Vc.col[np.isin(Vc.row, cols)]
+        assert np.all(stretch[near][stretch[near] >= 0] == k)
+        kept = near[stretch[near] < 0]
+        assert np.all(block[kept] >= 0)
+        blocks = np.r_[photo, block[kept]]
+        assert not len(blocks) or blocks.max() - blocks.min() <= 1
+
+
+def test_stretches_keep_the_band_on_a_constructed_chain():
+    """On the chain, the stretches keep T block tridiagonal and take some columns (three or more,
+    none next to the remainder's)."""
+    block_of_row, nb, E, V = _chain()
+    block = place_columns(block_of_row, nb, E, V)
+    stretch = select_interior(block, block_of_row, E, V)
+    assert_stretches_keep_the_band(stretch, block, block_of_row, E, V)
+    assert (stretch >= 0).sum() >= 3 and np.all(stretch[block < 0] < 0)
+
+
+@pytest.mark.parametrize("interior", [False, True], ids=["T and its remainder", "stretches eliminated first"])
+def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inverse(interior, monkeypatch):
+    """T (photos and placed columns, block tridiagonal) with the remainder after it, and with
+    stretches of the chain eliminated beside the photos first: the solution of the arrowhead
+    [S E; E' V_C] and its inverse's entries on the pattern (T's band, between the remainder and
+    T, among the remainder, a stretch with itself and its neighbours; every coupling of N among
+    them) equal numpy's dense solve and inverse (1e-10)."""
+    monkeypatch.setattr(network_band, "ELIMINATE_INTERIOR", interior)
     rng = np.random.default_rng(4)
     block_of_row, nb, E, V = _chain()
     E = E.multiply(rng.normal(size=E.shape)).tocsr()
@@ -72,6 +105,7 @@ def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inv
     structure = type("S", (), dict(nb=nb, block_sizes=np.full(nb, 6)))()
     layout = band_layout(structure, E, V)
     assert np.array_equal(layout.block, block) and len(layout.rest) == 2
+    assert (layout.interior is not None and layout.interior.size >= 3) == interior
     solution = factor_band(S, reduced, layout, [f"c{i}" for i in range(g)])
     N = np.block([[S_dense, E.toarray()], [E.toarray().T, Vd]])
     rhs = rng.normal(size=n)
@@ -83,12 +117,14 @@ def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inv
     terms = NetworkBandTerms(type("S", (), dict(n_points=0))(), solution, cols)
     Q = np.linalg.inv(N)
     ext = np.r_[layout.row_t, terms.ext]                        # every unknown's extended index
-    tb = np.r_[layout.t_block, np.full(len(layout.rest), -10)]  # band block (the remainder apart)
     i, j = np.meshgrid(np.arange(n + g), np.arange(n + g), indexing="ij")
-    bi, bj = tb[ext[i]], tb[ext[j]]
-    ok = (np.abs(bi - bj) <= 1) | (ext[i] >= layout.n) | (ext[j] >= layout.n)
+    ok = terms.in_band(ext[i], ext[j])
+    if not interior:               # T's band (same or neighbouring blocks) and the remainder's
+        tb = np.r_[layout.t_block, np.full(len(layout.rest), -10)]
+        bi, bj = tb[ext[i]], tb[ext[j]]
+        assert np.array_equal(ok, (np.abs(bi - bj) <= 1) | (ext[i] >= layout.n) | (ext[j] >= layout.n))
+    assert ok[N != 0].all() and ok.sum() > (0.5 if not interior else 0.3) * ok.size
     got = terms.inverse_at(ext[i][ok], ext[j][ok])
-    assert ok.sum() > 0.5 * ok.size
     assert np.abs(got - Q[ok]).max() < 1e-10 * np.abs(Q).max()
     # blocks of column triples as point pairs: near ones on the pattern, far ones by solves
     a = np.array([[1, 2, 3], [1, 2, 3], [5, 6, 7]])

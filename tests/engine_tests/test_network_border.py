@@ -60,15 +60,30 @@ def _some_band(clusters, *args, **kwargs):
 
 
 def _with_remainder(monkeypatch):
-    """Every third column of the band on its remainder border (as if it did not fit the band)."""
+    """The columns of every third point of the band on its remainder border (as if they did not
+    fit the band; the other points may still form stretches)."""
     from engine.reduced import network_band
     place = network_band.place_columns
 
-    def placed(*args):
-        out = place(*args)
-        out[::3] = -1
+    def placed(block_of_row, nb, E, V_C, point_of):
+        out = place(block_of_row, nb, E, V_C, point_of)
+        out[np.isin(point_of, np.unique(point_of[point_of >= 0])[::3])] = -1
         return out
     monkeypatch.setattr(network_band, "place_columns", placed)
+
+
+def _every_other_stretch(monkeypatch):
+    """Every other stretch kept in T (its points then stand in the band beside the eliminated
+    stretches' photos; stretches are never coupled, so the others' neighbours stay within two
+    blocks): T with separators, stretches and both kinds of coupling."""
+    from engine.reduced import network_band
+    select = network_band.select_interior
+
+    def selected(*args):
+        out = select(*args)
+        out[out % 2 == 1] = -1
+        return np.where(out >= 0, np.unique(out, return_inverse=True)[1] - (out < 0).any(), -1)
+    monkeypatch.setattr(network_band, "select_interior", selected)
 
 
 def _fixed_network_points(t, count=3, spec=EVERY_KIND, every=1):
@@ -87,17 +102,24 @@ def _fixed_network_points(t, count=3, spec=EVERY_KIND, every=1):
     return dict(t, control=Table("CONTROL", {k: np.concatenate([c[k], extra[k]]) for k in c}))
 
 
-@pytest.mark.parametrize("route,mixed,remainder,fixed", [
-    ("border", False, False, False), ("border", True, False, False), ("band", False, False, False),
-    ("band", True, False, False), ("band", False, True, False), ("band", False, True, True)],
-    ids=["all border", "border and dense networks", "all in the band", "band and dense networks",
-         "band with a remainder", "band with fixed components"])
-def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remainder, fixed, monkeypatch):
+@pytest.mark.parametrize("route,mixed,remainder,fixed,stretches", [
+    ("border", False, False, False, False), ("border", True, False, False, False),
+    ("band", False, False, False, True), ("band", False, False, False, False), ("band", False, False, False, "half"),
+    ("band", True, False, False, True), ("band", False, True, False, True), ("band", False, True, True, True)],
+    ids=["all border", "border and dense networks", "all in the band", "all in the band, no stretches",
+         "every other stretch kept in the band", "band and dense networks", "band with a remainder",
+         "band with fixed components"])
+def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remainder, fixed, stretches, monkeypatch):
     """One Gauss-Newton step and the cofactors through the border (or the networks numbered into
     the photos' band, with and without unknowns left on a remainder border, with fixed
-    components of network points) equal N^-1 g and N^-1 of the dense normal equations at the
-    same linearization (1e-9), with every network numbered apart and with some of them dense
-    (their blocks then see the border's term through the photos)."""
+    components of network points, with and without stretches of the networks eliminated beside
+    the photos first) equal N^-1 g and N^-1 of the dense normal equations at the same
+    linearization (1e-9), with every network numbered apart and with some of them dense (their
+    blocks then see the border's term through the photos)."""
+    from engine.reduced import network_band
+    monkeypatch.setattr(network_band, "ELIMINATE_INTERIOR", bool(stretches))
+    if stretches == "half":
+        _every_other_stretch(monkeypatch)
     tables = _fixed_network_points(every_kind) if fixed else every_kind
     problem = _problem(tables, EVERY_KIND)
     start = sv.adjust(_problem(tables, EVERY_KIND), sv.SolverOptions(max_iterations=2,
@@ -115,6 +137,9 @@ def test_border_step_and_cofactors_equal_dense(every_kind, route, mixed, remaind
     step = sv._step(problem, setup, normals, 0.0)
     if route == "band":
         assert setup.band is not None and (len(setup.band.rest) > 20) == remainder
+        assert (setup.band.interior is not None and setup.band.interior.size > 20) == bool(stretches)
+        if stretches == "half":      # separators beside the stretches in T
+            assert int((setup.band.col_t >= 0).sum()) > 20
     assert int(setup.fixed[setup.clusters.of_point >= 0].sum()) == (6 if fixed else 0)
     A, p, l, N, g, keep = dense_system(problem, lin, setup.fixed, glin[:3])
     x = np.linalg.solve(N, g)
