@@ -326,10 +326,10 @@ class BandSolution:
         n, r = self.layout.n, len(self.layout.rest)
         flat = rhs_t.reshape(len(rhs_t), -1)
         rest = flat[:n + r].copy()
-        r_x = flat[n + r:]
-        rest[:n] -= self.interior.reduce(r_x)
+        f = self.interior.forward(flat[n + r:])
+        rest[:n] -= self.interior.reduce(f)
         x_rest = self._solve_rest(rest)
-        return np.concatenate([x_rest, self.interior.back(r_x, x_rest[:n])]).reshape(rhs_t.shape)
+        return np.concatenate([x_rest, self.interior.back(f, x_rest[:n])]).reshape(rhs_t.shape)
 
     def _solve_rest(self, rhs_t):
         """x of T and the remainder (n_T + r, ...)."""

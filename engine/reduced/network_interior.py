@@ -372,26 +372,28 @@ class InteriorFactor:
         self.gather = sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(lay.n_t, at))
         self.q_kk = self.q_kn = None
 
-    def _forward(self, r_x):
-        """Per class L^-1 D r_K (s, k, q) for r_x (x, q)."""
+    def forward(self, r_x):
+        """Per class L^-1 D r_K (s, k, q) for r_x (x, q): what :meth:`reduce` and :meth:`back`
+        take of the stretches' right-hand side."""
         out = []
         for (first, s, k, p, nbr, st0), (d, low, y) in zip(self.lay.classes, self.factors):
             out.append(np.linalg.solve(low, d[:, :, None] * r_x[first:first + s * k].reshape(s, k, -1)))
         return out
 
-    def reduce(self, r_x):
-        """G_K V_K^-1 r_K summed onto T's rows (n_T, q), for r_x (x, q): what the stretches take
-        from the rest's right-hand side."""
-        parts = [(y.transpose(0, 2, 1) @ f).reshape(len(y) * y.shape[2], -1)
-                 for (d, low, y), f in zip(self.factors, self._forward(r_x))]
+    def reduce(self, f):
+        """G_K V_K^-1 r_K = Y' L^-1 D r_K summed onto T's rows (n_T, q), from f = :meth:`forward`
+        (r_x): what the stretches take from the rest's right-hand side."""
+        parts = [(y.transpose(0, 2, 1) @ fk).reshape(len(y) * y.shape[2], -1)
+                 for (d, low, y), fk in zip(self.factors, f)]
         return self.gather @ np.concatenate(parts)
 
-    def back(self, r_x, x_t):
-        """x_K = V_K^-1 (r_K - G_K' x_N) (x, q) from the rest's solution x_t (n_T, q)."""
-        out = np.empty_like(r_x)
-        for (first, s, k, p, nbr, st0), (d, low, y), f in zip(self.lay.classes, self.factors, self._forward(r_x)):
+    def back(self, f, x_t):
+        """x_K = V_K^-1 (r_K - G_K' x_N) = D L^-T (L^-1 D r_K - Y x_N) (x, q), from f =
+        :meth:`forward` (r_x) and the rest's solution x_t (n_T, q)."""
+        out = np.empty((self.lay.size,) + f[0].shape[2:]) if f else np.empty((0, x_t.shape[1]))
+        for (first, s, k, p, nbr, st0), (d, low, y), fk in zip(self.lay.classes, self.factors, f):
             xn = x_t[np.maximum(nbr, 0)]                                  # padding: Y's zero columns
-            z = np.linalg.solve(low.transpose(0, 2, 1), f - y @ xn)
+            z = np.linalg.solve(low.transpose(0, 2, 1), fk - y @ xn)
             out[first:first + s * k] = (d[:, :, None] * z).reshape(s * k, -1)
         return out
 
