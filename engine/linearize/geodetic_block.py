@@ -222,7 +222,10 @@ def linearize_geodetic(obs, points, orient, frame, point_level):
                                        up[t], obs.hi[sel], obs.ht[sel])
         if kind == HDIFF:
             if heights is None:
-                heights = frame.heights(points)
+                # ellipsoidal heights of the levelled points only (one pyproj call for them)
+                used = np.unique(np.r_[s, t])
+                heights = np.zeros(len(points))
+                heights[used] = frame.heights(points[used])
             pred = heights[t] - heights[s]
         if kind == DIRECTION:
             pred = pred - orient[obs.set_index[sel]]
