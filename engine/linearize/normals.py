@@ -236,20 +236,26 @@ def border_normals(structure, V, W, fixed, geodetic, ray_photo, ray_point):
     if geodetic is not None:
         resid, A, wt = geodetic[:3]
         Ng = (A.T @ sp.diags(wt) @ A).tocoo()
-        rc, cc = col[Ng.row], col[Ng.col]
-        ok = (rc >= 0) & (cc >= 0)
-        r_.append(rc[ok]), c_.append(cc[ok]), v_.append(Ng.data[ok])
-    V_C = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))), shape=(g, g))
+        # with A'A's structural pattern (A's entries whatever their values, zeros among them):
+        # V_C's sparsity is then the same at every linearization (a product of entries that
+        # vanish at one state, 1e-27 at the next, would change it), as the band's layout and
+        # its cached places take it (engine.reduced.network_band)
+        Ap = A.copy()
+        Ap.data[:] = 1.0
+        Sg = (Ap.T @ Ap).tocoo()
+        for part, vals in ((Ng, Ng.data), (Sg, np.zeros(Sg.nnz))):
+            rc, cc = col[part.row], col[part.col]
+            ok = (rc >= 0) & (cc >= 0)
+            r_.append(rc[ok]), c_.append(cc[ok]), v_.append(vals[ok])
+    rows, cols, vals = np.concatenate(r_), np.concatenate(c_), np.concatenate(v_)
     f = np.zeros(n_unknowns, dtype=bool)
     f[:3 * m] = fixed.ravel()
-    fc = np.flatnonzero(f[unk])
-    if len(fc):
-        keep = np.ones(g)
-        keep[fc] = 0.0
-        V_C = sp.diags(keep) @ V_C @ sp.diags(keep) + sp.diags(1.0 - keep)
-    V_C = V_C.tocsr()
-    V_C.eliminate_zeros()
-    return E, V_C
+    fb = f[unk]
+    if fb.any():          # a fixed component couples to nothing, with a unit diagonal
+        keep = ~(fb[rows] | fb[cols])
+        fc = np.flatnonzero(fb)
+        rows, cols, vals = np.r_[rows[keep], fc], np.r_[cols[keep], fc], np.r_[vals[keep], np.ones(len(fc))]
+    return E, sp.csr_matrix((vals, (rows, cols)), shape=(g, g))
 
 
 def _cluster_normals(structure, V, g_point, fixed, geodetic, m):

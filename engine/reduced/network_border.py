@@ -85,8 +85,9 @@ def reduce_networks(structure, normals, columns, damping=0.0):
     for k, first in zip(columns.groups, columns.first):
         r_t[first:first + normals.gC[k].size] = normals.gC[k].ravel()
     E, S_t = normals.border
-    if damping:
-        S_t = S_t + sp.diags(damping * S_t.diagonal())
+    if damping:                 # on the diagonal's entries: the same sparsity as undamped
+        S_t = S_t.copy()
+        S_t.setdiag(S_t.diagonal() * (1.0 + damping))
     return ReducedBorder(E, S_t, r_t, np.zeros((structure.n_points, 3, 0)))
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..reduced.blocktridiag import SingularBlockError
 from ..marginals.covariance import slot_blocks
@@ -100,14 +101,25 @@ class GeodeticPart:
             # whitened rows (correlated groups too) with unit weights
             self.white = GeodeticObservations.weights(problem)
             self.w = problem.geodetic.active.astype(float)
+        self._pattern = None
 
     def linearize(self, state, point_level):
         """(whitened residual, whitened design matrix, unit weights, raw residual, raw design
-        matrix)."""
+        matrix). The whitened matrix keeps the structural pattern of W A (an entry that is zero
+        at this state stays an explicit zero), the same at every state: what the networks'
+        sparse normals build their pattern on (engine.linearize.normals.border_normals)."""
         if self.problem.geodetic is None:
             return None
         resid, A = GeodeticObservations.linearize(self.problem, state, point_level)
-        return self.white @ resid, (self.white @ A).tocsr(), self.w, resid, A
+        if self._pattern is None:
+            a_ones, w_ones = A.copy(), abs(self.white).tocsr()
+            a_ones.data[:] = 1.0
+            self._pattern = (w_ones @ a_ones).tocoo()
+        aw = (self.white @ A).tocoo()
+        pat = self._pattern
+        white_a = sp.csr_matrix((np.r_[aw.data, np.zeros(pat.nnz)], (np.r_[aw.row, pat.row], np.r_[aw.col, pat.col])),
+                                shape=aw.shape)
+        return self.white @ resid, white_a, self.w, resid, A
 
     def cost(self, lin):
         return 0.0 if lin is None else float(np.sum(lin[2] * lin[0] ** 2))
