@@ -263,9 +263,11 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
     plus the geodetic normal equations A' P A, in the clusters' local numbering."""
     cl = structure.clusters
     gcost = 0.0
+    dense_group = np.array([not g.border for g in structure.cluster_groups], dtype=bool)
     if geodetic is not None:
         resid, A, w = geodetic[:3]
-        Ng = (A.T @ sp.diags(w) @ A).tocoo()
+        # A'PA for the dense groups only (the border's: border_normals)
+        Ng = (A.T @ sp.diags(w) @ A).tocoo() if dense_group.any() else None
         gg = A.T @ (w * resid)
         gcost = float(np.sum(w * resid ** 2))
     group_of, pos_in = structure.cluster_group_of, structure.cluster_pos_in
@@ -288,8 +290,7 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
         blk = vc_flat[structure.vc_offset[k]:structure.vc_offset[k + 1]].reshape(P, u, u)
         blk[...] = V[p[:, :, None], c[:, :, None], c[:, None, :]] * same
         VC.append(blk)
-    dense_group = np.array([not g.border for g in structure.cluster_groups], dtype=bool)
-    if geodetic is not None and Ng.nnz:
+    if geodetic is not None and Ng is not None and Ng.nnz:
         rc = cl.unknown_cluster[Ng.row]
         ok = rc >= 0
         ok[ok] = dense_group[group_of[rc[ok]]]
@@ -298,6 +299,7 @@ def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
         flat = (structure.vc_offset[k] + pos_in[rc[ok]] * u * u
                 + cl.unknown_local[Ng.row[ok]] * u + cl.unknown_local[Ng.col[ok]])
         vc_flat += np.bincount(flat, weights=Ng.data[ok], minlength=len(vc_flat))
+    if geodetic is not None:
         nz = np.flatnonzero(gg)
         uc = cl.unknown_cluster[nz]
         ok = uc >= 0
