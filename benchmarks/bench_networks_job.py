@@ -9,6 +9,7 @@ usage: /usr/bin/python3 benchmarks/bench_networks_job.py [--line 0.02]
 Results: benchmarks/results/networks_job.json.
 """
 import argparse
+import html
 import json
 import os
 import resource
@@ -62,7 +63,8 @@ def main():
     res = json.loads(proc.stdout)["results"]
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2 ** 20
     report = open(os.path.join(folder, "adjusted.html"), encoding="utf-8").read()
-    routes = next((line for line in report.split("<p>") if "Geodetic networks" in line), "").split("</p>")[0]
+    routes = html.unescape(next((line for line in report.split("<p>") if "Geodetic networks" in line),
+                                "").split("</p>")[0])
     out = dict(date=time.strftime("%Y-%m-%d"), network="issue" if a.line is None else f"line {a.line}",
                adjustment=dict(wall_s=round(wall, 1), sigma0=res["SIGMA0"], peak_gib=round(peak, 2),
                                routes=routes))
