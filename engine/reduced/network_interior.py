@@ -173,8 +173,7 @@ def interior_layout(stretch, E, V_C, row_t, col_t, n_t, point_of=None):
     the others; ``n_t`` T's size). A stretch's neighbours are the six rows of every photo that
     sees one of its columns and every column of the kept units (``point_of``: as
     :func:`select_interior` takes it) its columns couple to: a unit's, not only the coupled
-    columns, as the pattern of an observation's entries among its points' components may grow
-    once the points move (a height difference's horizontal terms)."""
+    columns (the buffers then hold any coupling between two joined points)."""
     cols_x = np.flatnonzero(stretch >= 0)
     if not len(cols_x):
         return None
@@ -195,7 +194,8 @@ def interior_layout(stretch, E, V_C, row_t, col_t, n_t, point_of=None):
     u_start = np.searchsorted(unit[by_unit], np.arange(n_unit + 1))
     count = u_start[near[:, 1] + 1] - u_start[near[:, 1]]
     ends = np.cumsum(count)
-    member = by_unit[np.repeat(u_start[near[:, 1]] - (ends - count), count) + np.arange(int(ends[-1]) if len(ends) else 0)]
+    total = int(ends[-1]) if len(ends) else 0
+    member = by_unit[np.repeat(u_start[near[:, 1]] - (ends - count), count) + np.arange(total)]   # their columns
     if np.any(col_t[member] < 0):
         raise AssertionError("a stretch coupled to the remainder")
     keys = np.unique(np.r_[n_st, np.repeat(near[:, 0], count)] * np.int64(n_t) + np.r_[n_row, col_t[member]])

@@ -217,6 +217,34 @@ def test_routes_reach_the_same_minimum_and_statistics(every_kind, route):
     assert np.abs(np.abs(sa.geodetic_rho) - np.abs(sb.geodetic_rho)).max() < 1e-6
 
 
+def test_the_lines_stretches_keep_the_band_and_its_points_whole(line):
+    """The line through the 200-photo block: its stretches (most of its unknowns) keep T block
+    tridiagonal (every stretch's photos and kept neighbours within two neighbouring blocks, no
+    two stretches coupled, none next to the remainder), a point's three columns in one stretch
+    or all kept, and the separators stand in T."""
+    from engine.reduced.network_border import reduce_networks
+    from test_network_band import assert_stretches_keep_the_band
+    _, t = line
+    problem = _problem(t, LINE)
+    setup = sv._set_up(problem, None, "band")
+    lin = sv._linearize(problem, setup.state, setup)
+    normals = sv._Normals(problem, setup, lin, setup.geo.linearize(setup.state, lin.point_level), setup.state.theta)
+    sv._step(problem, setup, normals, 0.0)
+    lay = setup.band
+    stretch = np.full(len(lay.block), -1)
+    stretch[lay.interior.cols] = lay.interior.stretch
+    reduced = reduce_networks(setup.structure, normals.blocks, setup.columns)
+    block_of_row = np.repeat(np.arange(setup.structure.nb), lay.photo_sizes)
+    assert_stretches_keep_the_band(stretch, lay.block, block_of_row, reduced.S_x, reduced.S_t)
+    unknown = setup.columns.unknown
+    pts = unknown < 3 * len(problem.points.ids)
+    per_point = stretch[pts][np.argsort(unknown[pts])].reshape(-1, 3)
+    assert np.all(per_point == per_point[:, :1])
+    kept = int((lay.col_t >= 0).sum())
+    assert lay.interior.size > 0.4 * len(lay.block) and kept > 0
+    assert lay.interior.size + kept + len(lay.rest) == len(lay.block)
+
+
 def test_fixed_components_of_a_lines_points_in_the_band_equal_the_border(line):
     """Points of the line with east and north fixed, spread along it (a fixed component couples
     to nothing: the band keeps it beside its point's other unknowns): the band's adjustment
