@@ -68,6 +68,7 @@ class BandLayout:
     cache: tuple = None      # engine entries' places in T for one sparsity (_placement)
     scatter: tuple = None    # the stretches' neighbour pairs' places in T (neighbour_pairs)
     buffer: object = None    # T's BlockTridiagonal, refilled every iteration (assemble_band)
+    dirty: tuple = None      # the buffer's flat places written outside S's blocks last time
 
     @property
     def n(self):
@@ -261,13 +262,16 @@ def assemble_band(S, reduced, layout):
     """T from the photos' reduced matrix ``S`` (BlockTridiagonal) and the border's
     ReducedBorder (E = S_x, V_C = S_t): S's blocks copied into T's, E's and V_C's entries
     among the placed columns put in place (each position is taken once). The stretches are not
-    in it (:func:`factor_band` eliminates them into it). T's buffer is the layout's, zeroed and
-    filled anew at every call (tens of MB: a fresh one costs its pages' first touch every
-    iteration); it is a work array, read by its factorization only."""
+    in it (:func:`factor_band` eliminates them into it). T's buffer is the layout's, filled anew
+    at every call (tens of MB: a fresh one costs its pages' first touch every iteration, zeroing
+    all of it a pass over memory): S's blocks overwrite their part, and the places written
+    outside them last time (``layout.dirty``: E's and V_C's, the stretches') are zeroed first.
+    It is a work array, read by its factorization only."""
     if layout.buffer is None:
         layout.buffer = BlockTridiagonal(layout.sizes)
     T = layout.buffer
-    T.data.fill(0.0)
+    for places in layout.dirty or ():
+        T.data[places] = 0.0
     ps = layout.photo_sizes
     for b in range(T.nb):
         T.diag[b][:ps[b], :ps[b]] = S.diag[b]
@@ -278,6 +282,7 @@ def assemble_band(S, reduced, layout):
     T.data[f1] = E.data[s1]
     T.data[f2] = E.data[s2]
     T.data[f3] = V.data[s3]
+    layout.dirty = (f1, f2, f3)
     return T
 
 
@@ -395,6 +400,7 @@ def factor_band(S, reduced, layout, names):
     if layout.interior is not None:
         if layout.scatter is None:       # the stretches' neighbour pairs: the same every iteration
             layout.scatter = neighbour_pairs(layout.interior, lambda i, j: _flat_indices(layout, T, i, j))
+        layout.dirty += (layout.scatter[0],)
         try:
             interior = eliminate_interior(T, sp.csr_matrix(reduced.S_x), sp.csr_matrix(reduced.S_t),
                                           layout.interior, layout.scatter)
