@@ -109,9 +109,9 @@ def place_columns(block_of_row, nb, E, V_C, point_of=None):
         same = point_of[order[1:]] == point_of[order[:-1]]
         a_, b_ = order[:-1][same], order[1:][same]
         adj = adj + sp.csr_matrix((np.ones(len(a_)), (a_, b_)), shape=adj.shape)
-    adj.setdiag(0)
-    adj.eliminate_zeros()
-    adj.data[:] = 1.0
+    adj = adj.tocoo()
+    off = adj.row != adj.col                 # the couplings, not a column with itself
+    adj = sp.csr_matrix((np.ones(int(off.sum())), (adj.row[off], adj.col[off])), shape=adj.shape)
     adj = ((adj + adj.T) > 0).astype(float).tocsr()
     free = ~seen
     while free.any():          # unseen columns from their placed neighbours, outward

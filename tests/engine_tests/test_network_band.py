@@ -72,19 +72,11 @@ def test_stretches_keep_the_band_on_a_constructed_chain():
     assert (stretch >= 0).sum() >= 3 and np.all(stretch[block < 0] < 0)
 
 
-@pytest.mark.parametrize("interior", [False, True], ids=["T and its remainder", "stretches eliminated first"])
-def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inverse(interior, monkeypatch):
-    """T (photos and placed columns, block tridiagonal) with the remainder after it, and with
-    stretches of the chain eliminated beside the photos first: the solution of the arrowhead
-    [S E; E' V_C] and its inverse's entries on the pattern (T's band, between the remainder and
-    T, among the remainder, a stretch with itself and its neighbours; every coupling of N among
-    them) equal numpy's dense solve and inverse (1e-10)."""
-    monkeypatch.setattr(network_band, "ELIMINATE_INTERIOR", interior)
-    rng = np.random.default_rng(4)
-    block_of_row, nb, E, V = _chain()
+def _arrowhead(rng, nb, E, V):
+    """(S (BlockTridiagonal, 6 rows per block), S dense, E with random entries on the chain's
+    pattern, V_C dense on its pattern): diagonally dominant, positive definite."""
     E = E.multiply(rng.normal(size=E.shape)).tocsr()
     n, g = E.shape
-    # S block tridiagonal (6 rows per block), diagonally dominant
     S_dense = np.zeros((n, n))
     for b in range(nb):
         r = slice(6 * b, 6 * b + 6)
@@ -98,7 +90,41 @@ def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inv
         if b < nb - 1:
             S.sub[b] = S_dense[6 * b + 6:6 * b + 12, 6 * b:6 * b + 6]
     Vd = V.toarray() * rng.normal(size=(g, g))
-    Vd = 0.5 * (Vd + Vd.T) + 20 * np.eye(g)
+    return S, S_dense, E, 0.5 * (Vd + Vd.T) + 20 * np.eye(g)
+
+
+@pytest.mark.parametrize("kept", [False, True], ids=["in a stretch", "kept in T"])
+def test_a_singular_network_unknown_is_named(kept):
+    """A network unknown with nothing on its diagonal (its couplings left, so the system is not
+    positive definite): refused naming it, whether its stretch's V_K or T's factorization
+    finds it."""
+    from engine.errors import SingularSystemError
+    rng = np.random.default_rng(7)
+    block_of_row, nb, E, V = _chain()
+    S, _, E, Vd = _arrowhead(rng, nb, E, V)
+    structure = type("S", (), dict(nb=nb, block_sizes=np.full(nb, 6)))()
+    layout = band_layout(structure, E, sp.csr_matrix(Vd))
+    c = int(np.flatnonzero(layout.col_t >= 0)[0] if kept else layout.interior.cols[0])
+    Vd[c, c] = 0.0
+    V = sp.csr_matrix(Vd)
+    layout = band_layout(structure, E, V)
+    assert (layout.col_t[c] >= 0) == kept
+    with pytest.raises(SingularSystemError, match=f"c{c}\\b"):
+        factor_band(S, ReducedBorder(E, V, np.zeros(E.shape[1]), None), layout, [f"c{i}" for i in range(E.shape[1])])
+
+
+@pytest.mark.parametrize("interior", [False, True], ids=["T and its remainder", "stretches eliminated first"])
+def test_the_banded_arrowhead_and_its_remainder_equal_the_dense_solution_and_inverse(interior, monkeypatch):
+    """T (photos and placed columns, block tridiagonal) with the remainder after it, and with
+    stretches of the chain eliminated beside the photos first: the solution of the arrowhead
+    [S E; E' V_C] and its inverse's entries on the pattern (T's band, between the remainder and
+    T, among the remainder, a stretch with itself and its neighbours; every coupling of N among
+    them) equal numpy's dense solve and inverse (1e-10)."""
+    monkeypatch.setattr(network_band, "ELIMINATE_INTERIOR", interior)
+    rng = np.random.default_rng(4)
+    block_of_row, nb, E, V = _chain()
+    S, S_dense, E, Vd = _arrowhead(rng, nb, E, V)
+    n, g = E.shape
     V = sp.csr_matrix(Vd)
     reduced = ReducedBorder(E, V, rng.normal(size=g), None)
     block = place_columns(block_of_row, nb, E, V)
