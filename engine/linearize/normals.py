@@ -220,14 +220,7 @@ def border_normals(structure, V, W, fixed, geodetic, ray_photo, ray_point):
     col = np.full(n_unknowns, -1)
     col[unk] = np.arange(g)
     point_col = col[:3 * m].reshape(m, 3)
-    # E: the rays of the border's points
-    rays = np.flatnonzero(point_col[ray_point, 0] >= 0)
-    rows = (6 * structure.pos[ray_photo[rays]])[:, None, None] + np.arange(6)[None, :, None]
-    cols = point_col[ray_point[rays]][:, None, :]
-    w = W[rays]
-    E = sp.csr_matrix((w.ravel(), (np.broadcast_to(rows, w.shape).ravel(), np.broadcast_to(cols, w.shape).ravel())),
-                      shape=(6 * structure.n_photos, g))
-    E.eliminate_zeros()
+    E = _border_couplings(structure, W, fixed, point_col, ray_photo, ray_point, g)
     # V_C: the points' blocks, then the geodetic normals
     pts = np.flatnonzero(point_col[:, 0] >= 0)
     pc = point_col[pts]
@@ -240,9 +233,7 @@ def border_normals(structure, V, W, fixed, geodetic, ray_photo, ray_point):
         # V_C's sparsity is then the same at every linearization (a product of entries that
         # vanish at one state, 1e-27 at the next, would change it), as the band's layout and
         # its cached places take it (engine.reduced.network_band)
-        Ap = A.copy()
-        Ap.data[:] = 1.0
-        Sg = (Ap.T @ Ap).tocoo()
+        Sg = _structural_gram(structure, A)
         for part, vals in ((Ng, Ng.data), (Sg, np.zeros(Sg.nnz))):
             rc, cc = col[part.row], col[part.col]
             ok = (rc >= 0) & (cc >= 0)
@@ -256,6 +247,47 @@ def border_normals(structure, V, W, fixed, geodetic, ray_photo, ray_point):
         fc = np.flatnonzero(fb)
         rows, cols, vals = np.r_[rows[keep], fc], np.r_[cols[keep], fc], np.r_[vals[keep], np.ones(len(fc))]
     return E, sp.csr_matrix((vals, (rows, cols)), shape=(g, g))
+
+
+def _border_couplings(structure, W, fixed, point_col, ray_photo, ray_point, g):
+    """E (6n x g, CSR): the (6 x 3) W of each ray of a border point at its photo's rows (ordering
+    positions) and the point's columns, a fixed component's column left out (by mask: the
+    pattern does not follow the values). The pattern and the order of W's entries in it are the
+    same for the same rays and fixed components: kept on ``structure`` and reused (a CSR built
+    from 300,000 entries every iteration otherwise)."""
+    cached = getattr(structure, "_border_couplings", None)
+    fixed_key = fixed.tobytes()
+    if cached is None or cached[0] != fixed_key or not (np.array_equal(cached[1], ray_photo)
+                                                        and np.array_equal(cached[2], ray_point)):
+        rays = np.flatnonzero(point_col[ray_point, 0] >= 0)
+        shape = (len(rays), 6, 3)
+        rows = np.broadcast_to((6 * structure.pos[ray_photo[rays]])[:, None, None] + np.arange(6)[None, :, None],
+                               shape).ravel()
+        cols = np.broadcast_to(point_col[ray_point[rays]][:, None, :], shape).ravel()
+        keep = np.flatnonzero(~np.broadcast_to(fixed[ray_point[rays]][:, None, :], shape).ravel())
+        at = sp.csr_matrix((np.arange(1, len(keep) + 1, dtype=float), (rows[keep], cols[keep])),
+                           shape=(6 * structure.n_photos, g))
+        # a point measured twice in one photo sums two entries into one: no order then
+        order = (at.data - 1).astype(np.int64) if at.nnz == len(keep) else None
+        cached = (fixed_key, np.array(ray_photo), np.array(ray_point), rays, keep, order, at, rows, cols)
+        structure._border_couplings = cached
+    rays, keep, order, at, rows, cols = cached[3:]
+    data = W[rays].ravel()[keep]
+    if order is None:
+        return sp.csr_matrix((data, (rows[keep], cols[keep])), shape=at.shape)
+    return sp.csr_matrix((data[order], at.indices, at.indptr), shape=at.shape)
+
+
+def _structural_gram(structure, A):
+    """A'A's pattern (COO, entries 1) of the geodetic design's pattern, the same at every
+    linearization: kept on ``structure`` for the same pattern."""
+    cached = getattr(structure, "_structural_gram", None)
+    if cached is None or not (np.array_equal(cached[0], A.indptr) and np.array_equal(cached[1], A.indices)):
+        ones = A.copy()
+        ones.data[:] = 1.0
+        cached = (A.indptr.copy(), A.indices.copy(), (ones.T @ ones).tocoo())
+        structure._structural_gram = cached
+    return cached[2]
 
 
 def _cluster_normals(structure, V, g_point, fixed, geodetic, m):
