@@ -27,6 +27,20 @@ class BlockTridiagonal:
         self.sub = _Blocks([self.data[a:b].reshape(r, c) for a, b, r, c in
                             zip(self.sub_offset[:-1], self.sub_offset[1:], sizes[1:], sizes[:-1])])
 
+    def flat_index(self, i, j):
+        """Flat indices into ``data`` of the entries (i, j) (element rows and columns, equal
+        shapes) of the lower block triangle: i's block the same as j's (a diagonal block's
+        row-major entry) or the next (the subdiagonal block's). ValueError for a pair outside
+        the band."""
+        if not hasattr(self, "_start"):
+            self._start = np.r_[0, np.cumsum(self.sizes)].astype(np.int64)
+            self._block_of = np.repeat(np.arange(self.nb), self.sizes)
+        bi, bj = self._block_of[i], self._block_of[j]
+        if np.any((bi != bj) & (bi != bj + 1)):
+            raise ValueError("an entry outside the block tridiagonal band (or above it)")
+        base = np.where(bi == bj, self.diag_offset[bi], self.sub_offset[np.minimum(bj, self.nb - 1)])
+        return base + (i - self._start[bi]) * self.sizes[bj] + (j - self._start[bj])
+
     def copy(self):
         out = BlockTridiagonal(self.sizes)
         out.data[:] = self.data

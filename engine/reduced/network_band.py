@@ -221,18 +221,6 @@ def band_bytes(layout):
     return 8.0 * (3 * blocks + 3 * layout.n * r + 3 * r * r + stretches)
 
 
-def _flat_indices(layout, T, i, j):
-    """Flat indices into T's buffer of positions (i, j) of its lower block triangle (i's block
-    >= j's): a diagonal block's row-major entry, or the subdiagonal block's."""
-    tb = layout.t_block
-    bi, bj = tb[i], tb[j]
-    if np.any((bi != bj) & (bi != bj + 1)):
-        raise AssertionError("an entry outside T's block tridiagonal band")
-    li, lj = i - layout.start[bi], j - layout.start[bj]
-    base = np.where(bi == bj, T.diag_offset[bi], T.sub_offset[np.minimum(bj, T.nb - 1)])
-    return base + li * layout.sizes[bj] + lj
-
-
 def _placement(layout, T, E, V):
     """Where E's and V_C's entries (CSR, in their data order) go in T's buffer: (flat indices,
     the entries they take) for E at (column, photo row) and at (photo row, column), for V_C at
@@ -253,7 +241,7 @@ def _placement(layout, T, E, V):
     out = []
     for sel, i, j in ((e_band, ri, ci), (e_band, ci, ri), (v_band, vr[v_band], vc[v_band])):
         lower = tb[i] >= tb[j]
-        out.append((_flat_indices(layout, T, i[lower], j[lower]), sel[lower]))
+        out.append((T.flat_index(i[lower], j[lower]), sel[lower]))
     layout.cache = (tuple(a.copy() for a in key), out)
     return out
 
@@ -399,7 +387,7 @@ def factor_band(S, reduced, layout, names):
     interior = None
     if layout.interior is not None:
         if layout.scatter is None:       # the stretches' neighbour pairs: the same every iteration
-            layout.scatter = neighbour_pairs(layout.interior, lambda i, j: _flat_indices(layout, T, i, j))
+            layout.scatter = neighbour_pairs(layout.interior, T.flat_index)
         layout.dirty += (layout.scatter[0],)
         try:
             interior = eliminate_interior(T, sp.csr_matrix(reduced.S_x), sp.csr_matrix(reduced.S_t),
@@ -549,16 +537,7 @@ class NetworkBandTerms:
         n = self.layout.n
         out = np.empty(len(i))
         tt = (i < n) & (j < n)
-        a, b = np.maximum(i[tt], j[tt]), np.minimum(i[tt], j[tt])
-        tb = self.layout.t_block
-        ba, bb = tb[a], tb[b]
-        if np.any(ba - bb > 1):
-            raise ValueError("an entry of the inverse outside the band of T")
-        z = self.z
-        la, lb = a - self.layout.start[ba], b - self.layout.start[bb]
-        base = np.where(ba == bb, z.diag_offset[ba], z.sub_offset[np.minimum(bb, z.nb - 1)])
-        flat = base + la * self.layout.sizes[bb] + lb
-        out[tt] = z.data[flat]
+        out[tt] = self.z.data[self.z.flat_index(np.maximum(i[tt], j[tt]), np.minimum(i[tt], j[tt]))]
         rr = (i >= n) & (j >= n)
         if rr.any():
             out[rr] = self.q_rest[i[rr] - n, j[rr] - n]

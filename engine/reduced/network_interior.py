@@ -161,10 +161,26 @@ class InteriorLayout:
     col_t: np.ndarray
     n_t: int
     cache: tuple = None
+    _gather: object = None
 
     @property
     def size(self):
         return len(self.cols)
+
+    @property
+    def gather(self):
+        """(n_T x sum s p) sparse: every class's (s, p) neighbour slots summed onto their T rows
+        (padding left out); the same for every factorization of this layout."""
+        if self._gather is None:
+            rows, cols, at = [], [], 0
+            for first, s, k, p, nbr, st0 in self.classes:
+                ok = np.flatnonzero(nbr.ravel() >= 0)
+                rows.append(nbr.ravel()[ok])
+                cols.append(at + ok)
+                at += s * p
+            r, c = np.concatenate(rows), np.concatenate(cols)
+            self._gather = sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(self.n_t, at))
+        return self._gather
 
 
 def interior_layout(stretch, E, V_C, row_t, col_t, n_t, point_of=None):
@@ -362,14 +378,6 @@ class InteriorFactor:
 
     def __init__(self, lay, factors):
         self.lay, self.factors = lay, factors
-        rows, cols, at = [], [], 0
-        for first, s, k, p, nbr, st0 in lay.classes:
-            ok = np.flatnonzero(nbr.ravel() >= 0)
-            rows.append(nbr.ravel()[ok])
-            cols.append(at + ok)
-            at += s * p
-        r, c = np.concatenate(rows), np.concatenate(cols)
-        self.gather = sp.csr_matrix((np.ones(len(r)), (r, c)), shape=(lay.n_t, at))
         self.q_kk = self.q_kn = None
 
     def forward(self, r_x):
@@ -385,7 +393,7 @@ class InteriorFactor:
         (r_x): what the stretches take from the rest's right-hand side."""
         parts = [(y.transpose(0, 2, 1) @ fk).reshape(len(y) * y.shape[2], -1)
                  for (d, low, y), fk in zip(self.factors, f)]
-        return self.gather @ np.concatenate(parts)
+        return self.lay.gather @ np.concatenate(parts)
 
     def back(self, f, x_t):
         """x_K = V_K^-1 (r_K - G_K' x_N) = D L^-T (L^-1 D r_K - Y x_N) (x, q), from f =

@@ -117,3 +117,25 @@ def test_forward_and_backward_solves_equal_dense_triangular_solves():
     ref = np.linalg.solve(dense, R)
     assert np.abs(y - ref).max() < 1e-13 and np.abs(yy - ref.T @ ref).max() < 1e-12
     assert np.abs(L.backward(R) - np.linalg.solve(dense.T, R)).max() < 1e-13
+
+
+def test_flat_index_reads_the_entry_of_the_dense_matrix():
+    """flat_index(i, j) of every pair in the lower block triangle (blocks of different sizes)
+    reads the entry (i, j) of the dense matrix the blocks stand for; a pair two blocks apart or
+    above the band is refused."""
+    sizes = np.array([3, 5, 2, 4])
+    T = BlockTridiagonal(sizes)
+    T.data[:] = np.random.default_rng(2).normal(size=T.data.shape)
+    start = np.r_[0, np.cumsum(sizes)]
+    dense = np.zeros((start[-1], start[-1]))
+    for b in range(len(sizes)):
+        dense[start[b]:start[b + 1], start[b]:start[b + 1]] = T.diag[b]
+        if b < len(sizes) - 1:
+            dense[start[b + 1]:start[b + 2], start[b]:start[b + 1]] = T.sub[b]
+    blk = np.repeat(np.arange(len(sizes)), sizes)
+    i, j = np.nonzero((blk[:, None] - blk[None, :] >= 0) & (blk[:, None] - blk[None, :] <= 1))
+    assert np.array_equal(T.data[T.flat_index(i, j)], dense[i, j])
+    with pytest.raises(ValueError):
+        T.flat_index(np.array([start[2]]), np.array([0]))
+    with pytest.raises(ValueError):
+        T.flat_index(np.array([0]), np.array([start[1]]))
